@@ -1,0 +1,432 @@
+//! CSV files: one column per channel, one row per sample.
+//!
+//! Layout read (and written):
+//!
+//! ```text
+//! # any comment lines; a `# fs: 1024` line gives the sampling frequency in Hz
+//! time,front_left,front_right        <- header row: channel names (a `time`/`t` column is optional)
+//! s,mm,mm                            <- optional units row (a row in which no field is a number)
+//! 0,0.125,-0.5
+//! 0.0009765625,0.25,-0.25
+//! ```
+//!
+//! The sampling frequency comes from, in order: the reader's explicit `fs` option, an `# fs:` comment
+//! before the header, the time column. A time column must be uniformly spaced: every step within
+//! 1e-6 (relative) of the mean step; an `fs` derived from it within 1e-9 of an integer is snapped to
+//! that integer. `#` lines after the header are comments. Values are written in Rust's shortest
+//! round-trip form, so a written file reads back bit for bit.
+
+use super::{ReadOptions, WriteFailure, WriteOptions};
+use crate::signal::Signals;
+use std::io::{BufRead, BufReader, Read, Write};
+
+/// Relative tolerance on the spacing of a time column.
+pub const TIME_TOLERANCE: f64 = 1e-6;
+
+fn is_time_name(name: &str) -> Option<f64> {
+    let n = name.trim().to_ascii_lowercase();
+    match n.as_str() {
+        "time" | "t" | "time_s" | "time [s]" | "time (s)" | "time[s]" | "time(s)" => Some(1.0),
+        "time_ms" | "time [ms]" | "time (ms)" | "time[ms]" | "time(ms)" => Some(1e-3),
+        _ => None,
+    }
+}
+
+fn parse_fs_comment(text: &str) -> Option<Result<f64, String>> {
+    let body = text.trim_start_matches('#').trim();
+    let (key, value) = body.split_once([':', '='])?;
+    if !key.trim().eq_ignore_ascii_case("fs") {
+        return None;
+    }
+    let v = value.trim().trim_end_matches("Hz").trim();
+    Some(
+        v.parse::<f64>()
+            .ok()
+            .filter(|f| f.is_finite() && *f > 0.0)
+            .ok_or_else(|| format!("`# fs:` line has `{}`, not a positive number of Hz", value.trim())),
+    )
+}
+
+/// Reads CSV text. Errors name the line, the channel and the sample.
+pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
+    let mut br = BufReader::with_capacity(1 << 16, r);
+    let mut line_no = 0usize;
+    let mut raw = Vec::new();
+    let mut fs_comment = None;
+    let header_text;
+    loop {
+        raw.clear();
+        let n = br
+            .read_until(b'\n', &mut raw)
+            .map_err(|e| format!("read failed at line {}: {}", line_no + 1, super::os_message(&e)))?;
+        if n == 0 {
+            return Err("no header row: the file holds no channel names (is it empty?)".into());
+        }
+        line_no += 1;
+        let text = std::str::from_utf8(&raw)
+            .map_err(|_| format!("line {line_no} is not valid UTF-8 text"))?;
+        let t = text.trim();
+        if t.is_empty() {
+            continue;
+        }
+        if t.starts_with('#') {
+            if let Some(fs) = parse_fs_comment(t) {
+                fs_comment = Some(fs.map_err(|m| format!("line {line_no}: {m}"))?);
+            }
+            continue;
+        }
+        header_text = raw.clone();
+        break;
+    }
+    let header_line = line_no;
+    let mut rdr = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .comment(Some(b'#'))
+        .trim(csv::Trim::All)
+        .from_reader(std::io::Cursor::new(header_text).chain(br));
+    let line_of = |rec: &csv::ByteRecord| {
+        rec.position()
+            .map_or(0, |p| p.line() as usize + header_line - 1)
+    };
+    let mut rec = csv::ByteRecord::new();
+    let csv_err = |e: csv::Error| {
+        let at = e
+            .position()
+            .map(|p| format!(" at line {}", p.line() as usize + header_line - 1))
+            .unwrap_or_default();
+        format!("malformed CSV{at}: {e}")
+    };
+    if !rdr.read_byte_record(&mut rec).map_err(csv_err)? {
+        return Err("no header row".into());
+    }
+    let mut names = Vec::with_capacity(rec.len());
+    for (i, f) in rec.iter().enumerate() {
+        let s = std::str::from_utf8(f)
+            .map_err(|_| format!("header line {header_line}: column {} is not UTF-8", i + 1))?;
+        names.push(s.to_string());
+    }
+    let time_cols: Vec<(usize, f64)> = names
+        .iter()
+        .enumerate()
+        .filter_map(|(i, n)| is_time_name(n).map(|k| (i, k)))
+        .collect();
+    if time_cols.len() > 1 {
+        return Err(format!(
+            "header line {header_line}: more than one time column ({}); keep one",
+            time_cols
+                .iter()
+                .map(|(i, _)| format!("`{}`", names[*i]))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    let time_col = time_cols.first().copied();
+    for (i, n) in names.iter().enumerate() {
+        if n.is_empty() {
+            return Err(format!(
+                "header line {header_line}: column {} has no name; every column needs a channel name",
+                i + 1
+            ));
+        }
+    }
+    let ncol = names.len();
+    let nchan = ncol - usize::from(time_col.is_some());
+    let mut cols: Vec<Vec<f64>> = vec![Vec::new(); ncol];
+    let mut units: Vec<String> = vec![String::new(); ncol];
+    let mut first = true;
+    while rdr.read_byte_record(&mut rec).map_err(csv_err)? {
+        let line = line_of(&rec);
+        if rec.len() == 1 && rec.get(0).is_some_and(|f| f.is_empty()) {
+            continue; // blank line
+        }
+        if rec.len() != ncol {
+            return Err(format!(
+                "line {line} has {} fields but the header (line {header_line}) has {ncol}",
+                rec.len()
+            ));
+        }
+        if first {
+            first = false;
+            let numeric = rec
+                .iter()
+                .any(|f| std::str::from_utf8(f).is_ok_and(|s| s.parse::<f64>().is_ok()));
+            if !numeric {
+                for (u, f) in units.iter_mut().zip(rec.iter()) {
+                    let text = String::from_utf8_lossy(f);
+                    *u = if text == "-" { String::new() } else { text.to_string() };
+                }
+                continue;
+            }
+        }
+        for (c, f) in rec.iter().enumerate() {
+            let v = std::str::from_utf8(f)
+                .ok()
+                .and_then(|s| s.parse::<f64>().ok())
+                .ok_or_else(|| {
+                    format!(
+                        "line {line}, column {} (`{}`): `{}` is not a number",
+                        c + 1,
+                        names[c],
+                        String::from_utf8_lossy(f)
+                    )
+                })?;
+            if !v.is_finite() {
+                return Err(format!(
+                    "non-finite value `{}` in channel `{}` at line {line} (sample {}); \
+                     every sample must be a finite number",
+                    String::from_utf8_lossy(f),
+                    names[c],
+                    cols[c].len()
+                ));
+            }
+            cols[c].push(v);
+        }
+    }
+    let len = cols.first().map_or(0, |c| c.len());
+    let fs = match (opts.fs, fs_comment, time_col) {
+        (Some(fs), _, _) => fs,
+        (None, fs_c, Some((tc, k))) => {
+            let t = &cols[tc];
+            let from_time = time_fs(t, k, &names[tc])?;
+            match (fs_c, from_time) {
+                (Some(fs), Some(ft)) => {
+                    if ((fs - ft) / fs).abs() > TIME_TOLERANCE {
+                        return Err(format!(
+                            "the `# fs: {fs}` line disagrees with the time column, which gives {ft} Hz"
+                        ));
+                    }
+                    fs
+                }
+                (Some(fs), None) => fs,
+                (None, Some(ft)) => ft,
+                (None, None) => {
+                    return Err(
+                        "the time column has fewer than two samples, so it gives no sampling \
+                         frequency; add a `# fs: <Hz>` line"
+                            .into(),
+                    )
+                }
+            }
+        }
+        (None, Some(fs), None) => fs,
+        (None, None, None) => {
+            return Err(
+                "no sampling frequency: add a `time` column, a `# fs: <Hz>` comment line before \
+                 the header, or give the `fs` option when reading"
+                    .into(),
+            )
+        }
+    };
+    let mut data = Vec::with_capacity(nchan * len);
+    let mut ch_names = Vec::with_capacity(nchan);
+    let mut ch_units = Vec::with_capacity(nchan);
+    for (c, col) in cols.into_iter().enumerate() {
+        if time_col.is_some_and(|(tc, _)| tc == c) {
+            continue;
+        }
+        data.extend_from_slice(&col);
+        ch_names.push(std::mem::take(&mut names[c]));
+        ch_units.push(std::mem::take(&mut units[c]));
+    }
+    Signals::from_channel_major(fs, ch_names, ch_units, data).map_err(super::signal_error)
+}
+
+/// Sampling frequency from a time column (`scale` converts its unit to seconds), after checking
+/// that it is uniformly spaced. `None` when there are fewer than two samples.
+fn time_fs(t: &[f64], scale: f64, name: &str) -> Result<Option<f64>, String> {
+    if t.len() < 2 {
+        return Ok(None);
+    }
+    let n = t.len();
+    let mean = (t[n - 1] - t[0]) / (n - 1) as f64;
+    if mean <= 0.0 {
+        return Err(format!(
+            "time column `{name}` does not increase (from {} to {})",
+            t[0],
+            t[n - 1]
+        ));
+    }
+    for i in 1..n {
+        let step = t[i] - t[i - 1];
+        if ((step - mean) / mean).abs() > TIME_TOLERANCE {
+            return Err(format!(
+                "time column `{name}` is not uniformly spaced: the step before sample {i} is {step}, \
+                 the mean step is {mean} (tolerance {TIME_TOLERANCE} relative); resample the data \
+                 or give the sampling frequency with a `# fs:` line"
+            ));
+        }
+    }
+    let fs = 1.0 / (mean * scale);
+    let rounded = fs.round();
+    Ok(Some(if ((fs - rounded) / fs).abs() < 1e-9 {
+        rounded
+    } else {
+        fs
+    }))
+}
+
+fn needs_quotes(s: &str) -> bool {
+    s.starts_with('#')
+        || s.starts_with(' ')
+        || s.ends_with(' ')
+        || s.contains([',', '"', '\n', '\r'])
+}
+
+fn field(s: &str) -> String {
+    if needs_quotes(s) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// Appends `v` in shortest round-trip form, in exponent notation for very large or small values.
+pub fn push_f64(out: &mut String, v: f64) {
+    use std::fmt::Write as _;
+    let a = v.abs();
+    if a != 0.0 && !(1e-5..1e16).contains(&a) {
+        let _ = write!(out, "{v:e}");
+    } else {
+        let _ = write!(out, "{v}");
+    }
+}
+
+/// Writes CSV text: `# fs:` line, header, units row when any unit is set, one row per sample.
+pub fn write(sig: &Signals, w: &mut dyn Write, opts: &WriteOptions) -> Result<(), WriteFailure> {
+    if opts.time_column {
+        if let Some(n) = sig.names().iter().find(|n| is_time_name(n).is_some()) {
+            return Err(WriteFailure::Data(format!(
+                "channel `{n}` would be read back as the time column; rename it or write with \
+                 #{{time: false}}"
+            )));
+        }
+    }
+    let mut line = String::with_capacity(64 + 24 * (sig.channels() + 1));
+    line.push_str("# fs: ");
+    push_f64(&mut line, sig.fs());
+    line.push('\n');
+    let mut head: Vec<String> = Vec::new();
+    if opts.time_column {
+        head.push("time".into());
+    }
+    head.extend(sig.names().iter().map(|n| field(n)));
+    line.push_str(&head.join(","));
+    line.push('\n');
+    if sig.units().iter().any(|u| !u.is_empty()) {
+        let mut u: Vec<String> = Vec::new();
+        if opts.time_column {
+            u.push("s".into());
+        }
+        // An empty unit is written as `-`; a units row must hold no number.
+        u.extend(sig.units().iter().map(|x| {
+            if x.is_empty() || x.parse::<f64>().is_ok() {
+                "-".to_string()
+            } else {
+                field(x)
+            }
+        }));
+        line.push_str(&u.join(","));
+        line.push('\n');
+    }
+    w.write_all(line.as_bytes())?;
+    let chans: Vec<&[f64]> = sig.iter_channels().collect();
+    for i in 0..sig.len() {
+        line.clear();
+        if opts.time_column {
+            push_f64(&mut line, i as f64 / sig.fs());
+        }
+        for (k, c) in chans.iter().enumerate() {
+            if k > 0 || opts.time_column {
+                line.push(',');
+            }
+            push_f64(&mut line, c[i]);
+        }
+        line.push('\n');
+        w.write_all(line.as_bytes())?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rd(text: &str) -> Result<Signals, String> {
+        read(text.as_bytes(), &ReadOptions::default())
+    }
+
+    #[test]
+    fn reads_time_units_and_comments() {
+        let s = rd("# from a logger\n# fs: 4\ntime,a,b\ns,mm,N\n0,1,2\n0.25,3,4\n# mid comment\n0.5,5,6\n")
+            .unwrap();
+        assert_eq!(s.fs(), 4.0);
+        assert_eq!(s.names(), &["a", "b"]);
+        assert_eq!(s.units(), &["mm", "N"]);
+        assert_eq!(s.channel(1), &[2.0, 4.0, 6.0]);
+    }
+
+    #[test]
+    fn fs_from_time_column_snaps_to_integer() {
+        let s = rd("t,x\n0,1\n0.001,2\n0.002,3\n").unwrap();
+        assert_eq!(s.fs(), 1000.0);
+        let s = rd("time_ms,x\n0,1\n2,2\n4,3\n").unwrap();
+        assert_eq!(s.fs(), 500.0);
+    }
+
+    #[test]
+    fn errors_name_line_channel_and_sample() {
+        assert_eq!(
+            rd("# fs: 10\na,b\n1,2\n3,NaN\n").unwrap_err(),
+            "non-finite value `NaN` in channel `b` at line 4 (sample 1); every sample must be a finite number"
+        );
+        assert_eq!(
+            rd("# fs: 10\na,b\n1,2\n3\n").unwrap_err(),
+            "line 4 has 1 fields but the header (line 2) has 2"
+        );
+        assert_eq!(
+            rd("# fs: 10\na,b\n1,2\n3,x1\n").unwrap_err(),
+            "line 4, column 2 (`b`): `x1` is not a number"
+        );
+        assert!(rd("a,b\n1,2\n").unwrap_err().starts_with("no sampling frequency"));
+        assert!(rd("time,a\n0,1\n0.1,1\n0.3,1\n").unwrap_err().contains("not uniformly spaced"));
+        assert!(rd("").unwrap_err().starts_with("no header row"));
+        assert!(rd("# fs: abc\na\n1\n").unwrap_err().contains("not a positive number"));
+        assert!(rd("# fs: 5\na,a\n1,2\n").unwrap_err().contains("used twice"));
+    }
+
+    #[test]
+    fn round_trip_is_bit_exact() {
+        let vals: Vec<f64> = (0..200)
+            .map(|i| ((i as f64) * 0.7311).sin() * 10f64.powi(i % 40 - 20))
+            .collect();
+        let s = Signals::from_channel_major(
+            1024.0,
+            vec!["left, front".into(), "b\"q".into()],
+            vec!["mm".into(), String::new()],
+            vals.iter().chain(vals.iter().rev()).copied().collect(),
+        )
+        .unwrap();
+        let mut out = Vec::new();
+        write(&s, &mut out, &WriteOptions::default()).unwrap();
+        let back = read(&out[..], &ReadOptions::default()).unwrap();
+        assert_eq!(back.data(), s.data());
+        assert_eq!(back.names(), s.names());
+        assert_eq!(back.units(), s.units());
+        assert_eq!(back.fs(), 1024.0);
+        // a non-integer fs survives through the `# fs:` line
+        let s2 = s.with_units(vec![String::new(); 2]).unwrap();
+        let s2 = Signals::from_channel_major(
+            1000.0 / 3.0,
+            s2.names().to_vec(),
+            s2.units().to_vec(),
+            s2.data().to_vec(),
+        )
+        .unwrap();
+        let mut out = Vec::new();
+        write(&s2, &mut out, &WriteOptions::default()).unwrap();
+        let back = read(&out[..], &ReadOptions::default()).unwrap();
+        assert_eq!(back.fs(), 1000.0 / 3.0);
+        assert_eq!(back.data(), s2.data());
+    }
+}

@@ -1,0 +1,426 @@
+//! File input and output of `Signals`: format dispatch by extension, the typed `IoError` that names
+//! format, file and place, SHA-256 digests taken while reading (for run provenance) and atomic,
+//! never-overwriting writes (temporary file, then a no-clobber link or rename).
+//!
+//! Formats: CSV (`csv`) and WAV (`wav`). Each format lives in its own submodule.
+
+pub mod csv;
+pub mod wav;
+
+use crate::signal::{SignalError, Signals};
+use sha2::{Digest as _, Sha256};
+use std::fmt;
+use std::fs::File;
+use std::io::{BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
+
+/// A file format Reverso reads and writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// Comma-separated text with a header row of channel names.
+    Csv,
+    /// RIFF/WAVE audio container, integer or float samples.
+    Wav,
+}
+
+impl Format {
+    /// The format's short name, used in messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Csv => "CSV",
+            Format::Wav => "WAV",
+        }
+    }
+
+    /// Chooses the format from a path's extension (case-insensitive).
+    pub fn from_path(path: &Path) -> Result<Format, IoError> {
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase());
+        match ext.as_deref() {
+            Some("csv") | Some("txt") => Ok(Format::Csv),
+            Some("wav") | Some("wave") => Ok(Format::Wav),
+            _ => Err(IoError::new(
+                None,
+                path,
+                format!(
+                    "unknown file extension {}; supported: .csv, .wav",
+                    ext.map_or("(none)".to_string(), |e| format!("`.{e}`"))
+                ),
+            )),
+        }
+    }
+}
+
+/// An I/O failure: which format, which file, what went wrong and where in it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IoError {
+    /// The format being read or written, when known.
+    pub format: Option<Format>,
+    /// The file.
+    pub path: PathBuf,
+    /// What was wrong and where (line, byte offset, channel, sample).
+    pub message: String,
+}
+
+impl IoError {
+    /// Creates an error for `path`.
+    pub fn new(format: Option<Format>, path: &Path, message: impl Into<String>) -> IoError {
+        IoError {
+            format,
+            path: path.to_path_buf(),
+            message: message.into(),
+        }
+    }
+}
+
+impl fmt::Display for IoError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.format {
+            Some(fmt_) => write!(
+                f,
+                "{} file `{}`: {}",
+                fmt_.name(),
+                self.path.display(),
+                self.message
+            ),
+            None => write!(f, "file `{}`: {}", self.path.display(), self.message),
+        }
+    }
+}
+
+impl std::error::Error for IoError {}
+
+/// Describes an operating-system error for a message ("no such file", "permission denied").
+pub fn os_message(e: &std::io::Error) -> String {
+    match e.kind() {
+        std::io::ErrorKind::NotFound => "no such file or folder".to_string(),
+        std::io::ErrorKind::PermissionDenied => "permission denied".to_string(),
+        std::io::ErrorKind::UnexpectedEof => "the file ends early (truncated?)".to_string(),
+        _ => e.to_string(),
+    }
+}
+
+/// SHA-256 and size of a file's bytes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FileDigest {
+    /// Lower-case hex SHA-256.
+    pub sha256: String,
+    /// Size in bytes.
+    pub bytes: u64,
+}
+
+/// A reader that hashes every byte passing through it and counts them.
+pub struct HashingReader<R> {
+    inner: R,
+    hasher: Sha256,
+    bytes: u64,
+}
+
+impl<R: Read> HashingReader<R> {
+    /// Wraps `inner`.
+    pub fn new(inner: R) -> Self {
+        HashingReader {
+            inner,
+            hasher: Sha256::new(),
+            bytes: 0,
+        }
+    }
+    /// Bytes read so far.
+    pub fn position(&self) -> u64 {
+        self.bytes
+    }
+    /// Reads whatever is left (so the digest covers the whole input) and returns the digest.
+    pub fn finish(mut self) -> std::io::Result<FileDigest> {
+        std::io::copy(&mut self, &mut std::io::sink())?;
+        Ok(FileDigest {
+            sha256: hex(&self.hasher.finalize()),
+            bytes: self.bytes,
+        })
+    }
+}
+
+impl<R: Read> Read for HashingReader<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.hasher.update(&buf[..n]);
+        self.bytes += n as u64;
+        Ok(n)
+    }
+}
+
+/// Lower-case hex of bytes.
+pub fn hex(bytes: &[u8]) -> String {
+    use fmt::Write as _;
+    let mut s = String::with_capacity(bytes.len() * 2);
+    for b in bytes {
+        let _ = write!(s, "{b:02x}");
+    }
+    s
+}
+
+/// SHA-256 of a byte string, as lower-case hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    hex(&Sha256::digest(bytes))
+}
+
+/// The message for a target that exists already.
+pub const EXISTS: &str = "already exists; recorded data is never overwritten — choose a new name";
+
+/// Options for reading.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ReadOptions {
+    /// Sampling frequency in Hz for CSV files that carry neither a time column nor an `# fs:` line;
+    /// when given it takes precedence over both.
+    pub fs: Option<f64>,
+    /// WAV integer data: the engineering value of integer full scale (default 1).
+    pub full_scale: Option<f64>,
+}
+
+/// How WAV samples are stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WavSample {
+    /// IEEE 32-bit float (engineering values stored as they are, rounded to f32).
+    Float32,
+    /// Signed integer PCM of 16, 24 or 32 bits (8-bit is unsigned PCM).
+    Int(u16),
+}
+
+/// Options for writing.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WriteOptions {
+    /// WAV sample type (default 32-bit float).
+    pub wav_sample: WavSample,
+    /// WAV integer data: the engineering value mapped to integer full scale. Default: 1, so that
+    /// integer data carries values in [−1, 1).
+    pub full_scale: Option<f64>,
+    /// CSV: write a leading `time` column (default true).
+    pub time_column: bool,
+}
+
+impl Default for WriteOptions {
+    fn default() -> Self {
+        WriteOptions {
+            wav_sample: WavSample::Float32,
+            full_scale: None,
+            time_column: true,
+        }
+    }
+}
+
+/// Reads a file, choosing the format by extension; returns the signals and the digest of the file.
+pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<(Signals, FileDigest), IoError> {
+    let format = Format::from_path(path)?;
+    let file = File::open(path)
+        .map_err(|e| IoError::new(Some(format), path, format!("cannot open: {}", os_message(&e))))?;
+    let mut reader = HashingReader::new(std::io::BufReader::with_capacity(1 << 20, file));
+    let sig = match format {
+        Format::Csv => csv::read(&mut reader, opts),
+        Format::Wav => wav::read(&mut reader, opts),
+    }
+    .map_err(|m| IoError::new(Some(format), path, m))?;
+    let digest = reader.finish().map_err(|e| {
+        IoError::new(Some(format), path, format!("read failed: {}", os_message(&e)))
+    })?;
+    Ok((sig, digest))
+}
+
+/// Reads a file, choosing the format by extension.
+pub fn read(path: &Path) -> Result<Signals, IoError> {
+    read_path(path, &ReadOptions::default()).map(|(s, _)| s)
+}
+
+/// Writes `sig` to `path` in the format of its extension, atomically and never over an existing file.
+pub fn write_path(sig: &Signals, path: &Path, opts: &WriteOptions) -> Result<FileDigest, IoError> {
+    let format = Format::from_path(path)?;
+    write_atomic(path, Some(format), |w| match format {
+        Format::Csv => csv::write(sig, w, opts),
+        Format::Wav => wav::write(sig, w, opts),
+    })
+}
+
+/// Writes `sig` with default options.
+pub fn write(sig: &Signals, path: &Path) -> Result<FileDigest, IoError> {
+    write_path(sig, path, &WriteOptions::default())
+}
+
+/// A writer that hashes what it writes.
+pub struct HashingWriter<W> {
+    inner: W,
+    hasher: Sha256,
+    bytes: u64,
+}
+
+impl<W: Write> Write for HashingWriter<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.hasher.update(&buf[..n]);
+        self.bytes += n as u64;
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+/// Error from a format writer: a message (bad data, unsupported option) or an OS failure.
+#[derive(Debug)]
+pub enum WriteFailure {
+    /// The data or options cannot be written in this format; the text says why.
+    Data(String),
+    /// The operating system refused.
+    Os(std::io::Error),
+}
+
+impl From<std::io::Error> for WriteFailure {
+    fn from(e: std::io::Error) -> Self {
+        WriteFailure::Os(e)
+    }
+}
+
+/// Writes through `body` into a temporary file beside `path`, then moves it into place without ever
+/// replacing an existing file. On any failure the temporary file is removed and `path` is untouched.
+pub fn write_atomic(
+    path: &Path,
+    format: Option<Format>,
+    body: impl FnOnce(&mut dyn Write) -> Result<(), WriteFailure>,
+) -> Result<FileDigest, IoError> {
+    let err = |m: String| IoError::new(format, path, m);
+    if path.exists() {
+        return Err(err(
+            EXISTS.into(),
+        ));
+    }
+    if path.file_name().is_none() {
+        return Err(err("is not a file name".into()));
+    }
+    let tmp = temp_beside(path);
+    let file = File::create(&tmp).map_err(|e| {
+        err(format!(
+            "cannot create a temporary file beside it: {}",
+            os_message(&e)
+        ))
+    })?;
+    let mut w = HashingWriter {
+        inner: BufWriter::with_capacity(1 << 20, file),
+        hasher: Sha256::new(),
+        bytes: 0,
+    };
+    let result = body(&mut w).and_then(|_| {
+        w.flush()?;
+        Ok(())
+    });
+    let result = result.and_then(|_| w.inner.get_ref().sync_all().map_err(WriteFailure::Os));
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(err(match e {
+            WriteFailure::Data(m) => m,
+            WriteFailure::Os(e) => format!("write failed: {}", os_message(&e)),
+        }));
+    }
+    let digest = FileDigest {
+        sha256: hex(&w.hasher.finalize()),
+        bytes: w.bytes,
+    };
+    drop(w.inner);
+    place(&tmp, path, format)?;
+    Ok(digest)
+}
+
+/// Moves a finished temporary file to `path` without ever replacing an existing file (a hard link
+/// fails when the target exists; where links are not supported, an existence check and a rename).
+/// The temporary file is gone afterwards, whether or not this succeeds.
+pub fn place(tmp: &Path, path: &Path, format: Option<Format>) -> Result<(), IoError> {
+    let err = |m: String| IoError::new(format, path, m);
+    let placed = match std::fs::hard_link(tmp, path) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Err(err(
+            EXISTS.into(),
+        )),
+        Err(_) if path.exists() => Err(err(
+            EXISTS.into(),
+        )),
+        Err(_) => std::fs::rename(tmp, path)
+            .map_err(|e| err(format!("cannot move into place: {}", os_message(&e)))),
+    };
+    let _ = std::fs::remove_file(tmp);
+    placed
+}
+
+/// A temporary name beside `path` for an atomic write, keeping the extension (some encoders choose
+/// the format by it).
+pub fn temp_beside(path: &Path) -> PathBuf {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_default();
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    dir.join(format!(".{stem}.{}.tmp{ext}", std::process::id()))
+}
+
+/// Maps a signal construction error while reading into a message.
+pub(crate) fn signal_error(e: SignalError) -> String {
+    e.to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn format_by_extension() {
+        assert_eq!(Format::from_path(Path::new("a/B.CSV")).unwrap(), Format::Csv);
+        assert_eq!(Format::from_path(Path::new("x.wav")).unwrap(), Format::Wav);
+        let e = Format::from_path(Path::new("x.xyz")).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "file `x.xyz`: unknown file extension `.xyz`; supported: .csv, .wav"
+        );
+    }
+
+    #[test]
+    fn atomic_write_never_overwrites() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("a.txt");
+        write_atomic(&p, None, |w| {
+            w.write_all(b"one")?;
+            Ok(())
+        })
+        .unwrap();
+        let e = write_atomic(&p, None, |w| {
+            w.write_all(b"two")?;
+            Ok(())
+        })
+        .unwrap_err();
+        assert!(e.message.contains("never overwritten"));
+        assert_eq!(std::fs::read(&p).unwrap(), b"one");
+        // a failing body leaves nothing behind
+        let q = d.path().join("b.txt");
+        let e = write_atomic(&q, None, |_| Err(WriteFailure::Data("bad".into()))).unwrap_err();
+        assert_eq!(e.message, "bad");
+        assert!(!q.exists());
+        assert_eq!(std::fs::read_dir(d.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn digest_of_known_bytes() {
+        assert_eq!(
+            sha256_hex(b"abc"),
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
+        let mut r = HashingReader::new(&b"abc"[..]);
+        let mut one = [0u8; 1];
+        r.read_exact(&mut one).unwrap();
+        let d = r.finish().unwrap();
+        assert_eq!(d.bytes, 3);
+        assert_eq!(d.sha256, sha256_hex(b"abc"));
+    }
+}

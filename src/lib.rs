@@ -1,0 +1,16 @@
+//! Reverso: structural dynamic response reconstruction in the time domain.
+//!
+//! Core numerics (`signal`, `io`, `excite`, `model`, `rig`, `linalg`) know nothing of scripts or
+//! terminals; `report` draws PNGs; `script` is the only module that knows Rhai; `runner` runs
+//! campaigns and emits events that only `reporter` prints. See `../shared/DESIGN.md`.
+
+pub mod io;
+pub mod signal;
+pub mod excite;
+pub mod linalg;
+pub mod model;
+pub mod rig;
+pub mod report;
+pub mod script;
+pub mod reporter;
+pub mod runner;

@@ -1,0 +1,260 @@
+//! The `reverso` command line: clap arguments → validated configuration → runner; exit codes.
+//!
+//! Exit codes: 0 success; 1 the tool could not do its job (unreadable or invalid file, run folder
+//! not writable); 2 usage error; 4 `test` found no campaign; 100 a campaign failed (error, failed
+//! assert or check) or `check` found errors.
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use reverso::reporter::Terminal;
+use reverso::runner::{self, RunConfig, Source};
+use reverso::script::Limits;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::rc::Rc;
+
+const DEMO: &str = include_str!("../scripts/demo.rhai");
+
+#[derive(Parser)]
+#[command(
+    name = "reverso",
+    version,
+    about = "Time waveform replication for multi-actuator test rigs: identification, inversion and \
+             drive iteration, scripted in Rhai",
+    after_help = "Exit codes: 0 success, 1 tool error, 2 usage error, 4 no campaign found, \
+                  100 a campaign failed."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(clap::Args, Clone)]
+struct Sandbox {
+    /// Base folder for run folders (each run gets a new `<UTC time>-<name>` folder inside)
+    #[arg(long, value_name = "DIR", default_value = "runs")]
+    out: PathBuf,
+    /// Another folder the campaign may read and write (repeatable)
+    #[arg(long, value_name = "DIR")]
+    allow: Vec<PathBuf>,
+    /// Script operation limit (stops runaway loops)
+    #[arg(long, value_name = "N", default_value_t = Limits::default().max_operations)]
+    max_operations: u64,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a campaign script
+    Run {
+        /// The campaign (.rhai)
+        script: PathBuf,
+        #[command(flatten)]
+        sandbox: Sandbox,
+        /// A parameter for the script's `params` map (numbers are parsed as numbers; repeatable)
+        #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_kv)]
+        set: Vec<(String, String)>,
+        /// Do not echo the campaign's print output (it is still in output.log)
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Run every *.rhai campaign under the paths as a test (files starting with `_` are modules)
+    Test {
+        /// Files or folders (default: scripts)
+        paths: Vec<PathBuf>,
+        #[command(flatten)]
+        sandbox: Sandbox,
+        /// Echo the campaigns' output
+        #[arg(long)]
+        verbose: bool,
+    },
+    /// Compile a campaign without running it
+    Check {
+        /// The campaign (.rhai)
+        script: PathBuf,
+    },
+    /// List every script function, method and property with its signature and summary
+    Api {
+        /// Show the full documentation and the example of each
+        #[arg(long)]
+        full: bool,
+        /// Print the documentation as JSON
+        #[arg(long)]
+        json: bool,
+    },
+    /// Describe a data file: format, channels, fs, length, statistics per channel
+    Info {
+        /// A .csv or .wav file
+        file: PathBuf,
+    },
+    /// Convert a data file to another format (by the output's extension); never overwrites
+    Convert {
+        /// Input file
+        input: PathBuf,
+        /// Output file (must not exist)
+        output: PathBuf,
+    },
+    /// Run the embedded demo campaign (excitation → virtual rig → responses → plots)
+    Demo {
+        /// Base folder for the run folder
+        #[arg(long, value_name = "DIR", default_value = "runs")]
+        out: PathBuf,
+    },
+}
+
+fn parse_kv(s: &str) -> Result<(String, String), String> {
+    match s.split_once('=') {
+        Some((k, v)) if !k.trim().is_empty() => Ok((k.trim().to_string(), v.to_string())),
+        _ => Err(format!("`{s}` is not KEY=VALUE")),
+    }
+}
+
+fn limits(max_operations: u64) -> Limits {
+    Limits {
+        max_operations,
+        ..Limits::default()
+    }
+}
+
+fn outcome_code(passed: bool) -> ExitCode {
+    if passed {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(100)
+    }
+}
+
+fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Run {
+            script,
+            sandbox,
+            set,
+            quiet,
+        } => {
+            if !script.is_file() {
+                term.warn(&format!(
+                    "error: campaign `{}`: no such file",
+                    script.display()
+                ));
+                return Ok(ExitCode::from(2));
+            }
+            let cfg = RunConfig {
+                source: Source::File(script),
+                out_base: sandbox.out,
+                allow: sandbox.allow,
+                params: set,
+                limits: limits(sandbox.max_operations),
+                echo: !quiet,
+            };
+            let o = runner::run_campaign(&cfg, term.clone())?;
+            term.run_outcome(&o);
+            Ok(outcome_code(o.passed))
+        }
+        Command::Test {
+            paths,
+            sandbox,
+            verbose,
+        } => {
+            let paths = if paths.is_empty() {
+                vec![PathBuf::from("scripts")]
+            } else {
+                paths
+            };
+            for p in &paths {
+                if !p.exists() {
+                    term.warn(&format!("error: `{}`: no such file or folder", p.display()));
+                    return Ok(ExitCode::from(2));
+                }
+            }
+            let cfg = RunConfig {
+                source: Source::File(PathBuf::new()),
+                out_base: sandbox.out,
+                allow: sandbox.allow,
+                params: Vec::new(),
+                limits: limits(sandbox.max_operations),
+                echo: verbose,
+            };
+            let outcomes = runner::run_tests(&paths, &cfg, term.clone())?;
+            if outcomes.is_empty() {
+                term.warn("no campaigns found (looked for *.rhai files)");
+                term.say("0 passed, 0 failed");
+                return Ok(ExitCode::from(4));
+            }
+            Ok(outcome_code(outcomes.iter().all(|o| o.passed)))
+        }
+        Command::Check { script } => {
+            if !script.is_file() {
+                term.warn(&format!(
+                    "error: campaign `{}`: no such file",
+                    script.display()
+                ));
+                return Ok(ExitCode::from(2));
+            }
+            match runner::check_script(&script, &Limits::default())? {
+                Ok(()) => {
+                    term.say(&format!("{}: ok", script.display()));
+                    Ok(ExitCode::SUCCESS)
+                }
+                Err(e) => {
+                    term.warn(&e.rendered);
+                    Ok(ExitCode::from(100))
+                }
+            }
+        }
+        Command::Api { full, json } => {
+            let docs = runner::api_docs()?;
+            if json {
+                term.say(&serde_json::to_string_pretty(&docs).context("encoding the API")?);
+            } else {
+                term.api(&docs, full);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Info { file } => {
+            let info = runner::file_info(&file)?;
+            term.file_info(&info);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Convert { input, output } => {
+            if input == output {
+                bail!("input and output are the same file");
+            }
+            let sig = runner::convert(&input, &output)?;
+            term.say(&format!(
+                "wrote {} ({})",
+                output.display(),
+                sig.shape()
+            ));
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Demo { out } => {
+            let cfg = RunConfig {
+                source: Source::Embedded {
+                    name: "demo.rhai".into(),
+                    text: DEMO.into(),
+                    root: std::env::current_dir().context("the current folder")?,
+                },
+                out_base: out,
+                allow: Vec::new(),
+                params: Vec::new(),
+                limits: Limits::default(),
+                echo: true,
+            };
+            let o = runner::run_campaign(&cfg, term.clone())?;
+            term.run_outcome(&o);
+            Ok(outcome_code(o.passed))
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let term = Rc::new(Terminal);
+    match real_main(term.clone()) {
+        Ok(code) => code,
+        Err(e) => {
+            term.warn(&format!("error: {e:#}"));
+            ExitCode::from(1)
+        }
+    }
+}

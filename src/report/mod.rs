@@ -1,0 +1,258 @@
+//! PNG reports drawn with plotters: pure functions from core results to picture files, in one
+//! consistent style, with the bundled DejaVu Sans font (no system fonts needed). Files are drawn
+//! under a temporary name and moved into place without replacing anything.
+
+use crate::io::{place, temp_beside, IoError};
+use crate::signal::Signals;
+use plotters::prelude::*;
+use std::fmt;
+use std::path::Path;
+use std::sync::Once;
+
+const FONT: &[u8] = include_bytes!("DejaVuSans.ttf");
+const FAMILY: &str = "sans-serif";
+
+/// Palette for overlaid series (colour-blind-safe order).
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(0, 90, 181),
+    RGBColor(220, 50, 32),
+    RGBColor(0, 150, 90),
+    RGBColor(230, 159, 0),
+    RGBColor(120, 60, 160),
+    RGBColor(90, 90, 90),
+];
+
+/// A drawing failure.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReportError(pub String);
+
+impl fmt::Display for ReportError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+impl std::error::Error for ReportError {}
+impl From<IoError> for ReportError {
+    fn from(e: IoError) -> Self {
+        ReportError(e.to_string())
+    }
+}
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // The bundled font is known to be valid; a failure would only lose the text.
+        let _ = plotters::style::register_font(FAMILY, FontStyle::Normal, FONT);
+    });
+}
+
+/// One labelled series of a time-history plot.
+#[derive(Clone, Copy)]
+pub struct Series<'a> {
+    /// Legend text.
+    pub label: &'a str,
+    /// The data; every series of a plot must have the same channel count.
+    pub signals: &'a Signals,
+}
+
+/// Reduces a channel to at most `2·buckets` points that keep every bucket's minimum and maximum,
+/// so that a long record draws fast and no peak is lost.
+pub fn envelope(x: &[f64], fs: f64, buckets: usize) -> Vec<(f64, f64)> {
+    if x.len() <= 2 * buckets || buckets == 0 {
+        return x
+            .iter()
+            .enumerate()
+            .map(|(i, v)| (i as f64 / fs, *v))
+            .collect();
+    }
+    let mut out = Vec::with_capacity(2 * buckets);
+    let per = x.len() as f64 / buckets as f64;
+    for b in 0..buckets {
+        let i0 = (b as f64 * per) as usize;
+        let i1 = (((b + 1) as f64 * per) as usize).min(x.len()).max(i0 + 1);
+        let (mut imin, mut imax) = (i0, i0);
+        for i in i0..i1 {
+            if x[i] < x[imin] {
+                imin = i;
+            }
+            if x[i] > x[imax] {
+                imax = i;
+            }
+        }
+        let (a, b) = if imin <= imax { (imin, imax) } else { (imax, imin) };
+        out.push((a as f64 / fs, x[a]));
+        if b != a {
+            out.push((b as f64 / fs, x[b]));
+        }
+    }
+    out
+}
+
+fn draw_err<E: std::error::Error>(e: E) -> ReportError {
+    ReportError(format!("drawing failed: {e}"))
+}
+
+/// Time histories, one panel per channel, the series overlaid (e.g. desired and achieved), with the
+/// channel name and unit on each panel. At least 1400 × 800 px.
+pub fn time_history(series: &[Series<'_>], title: &str, path: &Path) -> Result<(), ReportError> {
+    let first = series
+        .first()
+        .ok_or_else(|| ReportError("nothing to plot: no series given".into()))?;
+    let ch = first.signals.channels();
+    if ch == 0 {
+        return Err(ReportError("nothing to plot: the signals have no channels".into()));
+    }
+    for s in series {
+        if s.signals.channels() != ch {
+            return Err(ReportError(format!(
+                "series `{}` has {} channels but `{}` has {ch}; overlaid series need the same channels",
+                s.label,
+                s.signals.channels(),
+                first.label
+            )));
+        }
+    }
+    if path.exists() {
+        return Err(ReportError(format!(
+            "`{}` {}",
+            path.display(),
+            crate::io::EXISTS
+        )));
+    }
+    register_font();
+    let width = 1400u32;
+    let panel = 260u32;
+    let height = (80 + panel * ch as u32).max(800);
+    let tmp = temp_beside(path);
+    {
+        let root = BitMapBackend::new(&tmp, (width, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(draw_err)?;
+        let root = root
+            .titled(title, (FAMILY, 28).into_font())
+            .map_err(draw_err)?;
+        let panels = root.split_evenly((ch, 1));
+        let t_end = series
+            .iter()
+            .map(|s| s.signals.duration())
+            .fold(0.0f64, f64::max)
+            .max(1e-12);
+        for (c, area) in panels.iter().enumerate() {
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            let traces: Vec<Vec<(f64, f64)>> = series
+                .iter()
+                .map(|s| envelope(s.signals.channel(c), s.signals.fs(), 2000))
+                .collect();
+            for t in &traces {
+                for (_, v) in t {
+                    lo = lo.min(*v);
+                    hi = hi.max(*v);
+                }
+            }
+            if !lo.is_finite() {
+                (lo, hi) = (-1.0, 1.0);
+            }
+            let pad = ((hi - lo) * 0.08).max(1e-12 * hi.abs().max(1.0));
+            let (lo, hi) = if hi - lo < 1e-300 {
+                (lo - 1.0, hi + 1.0)
+            } else {
+                (lo - pad, hi + pad)
+            };
+            let name = &first.signals.names()[c];
+            let unit = &first.signals.units()[c];
+            let ylabel = if unit.is_empty() {
+                name.clone()
+            } else {
+                format!("{name} [{unit}]")
+            };
+            let mut chart = ChartBuilder::on(area)
+                .margin(12)
+                .x_label_area_size(48)
+                .y_label_area_size(80)
+                .build_cartesian_2d(0.0..t_end, lo..hi)
+                .map_err(draw_err)?;
+            chart
+                .configure_mesh()
+                .x_desc("time [s]")
+                .y_desc(ylabel)
+                .label_style((FAMILY, 15))
+                .axis_desc_style((FAMILY, 17))
+                .light_line_style(RGBColor(235, 235, 235))
+                .draw()
+                .map_err(draw_err)?;
+            for (k, (t, s)) in traces.into_iter().zip(series).enumerate() {
+                let colour = COLOURS[k % COLOURS.len()];
+                let drawn = chart
+                    .draw_series(LineSeries::new(t, colour.stroke_width(1)))
+                    .map_err(draw_err)?;
+                if series.len() > 1 {
+                    drawn.label(s.label).legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
+                    });
+                }
+            }
+            if series.len() > 1 {
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .label_font((FAMILY, 15))
+                    .draw()
+                    .map_err(draw_err)?;
+            }
+        }
+        root.present().map_err(draw_err)?;
+    }
+    place(&tmp, path, None)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn envelope_keeps_extremes() {
+        let x: Vec<f64> = (0..100_000).map(|i| ((i as f64) * 0.01).sin()).collect();
+        let mut y = x.clone();
+        y[54_321] = 7.0;
+        let e = envelope(&y, 1000.0, 500);
+        assert!(e.len() <= 1000);
+        assert!(e.iter().any(|p| p.1 == 7.0));
+        assert_eq!(envelope(&x[..10], 1.0, 500).len(), 10);
+    }
+
+    #[test]
+    fn draws_a_png_that_is_not_blank() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("plot.png");
+        let a = Signals::from_channels(
+            100.0,
+            vec![
+                (0..500).map(|i| (i as f64 * 0.1).sin()).collect(),
+                (0..500).map(|i| (i as f64 * 0.05).cos()).collect(),
+            ],
+            None,
+        )
+        .unwrap();
+        let b = a.scale(0.5).unwrap();
+        time_history(
+            &[
+                Series { label: "desired", signals: &a },
+                Series { label: "achieved", signals: &b },
+            ],
+            "test",
+            &p,
+        )
+        .unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+        // width and height from the IHDR chunk
+        let w = u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);
+        let h = u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]]);
+        assert_eq!((w, h), (1400, 800));
+        assert!(bytes.len() > 20_000, "a plot with text and lines compresses to more than this");
+        // no second write over it
+        assert!(time_history(&[Series { label: "a", signals: &a }], "t", &p).is_err());
+        assert_eq!(std::fs::read_dir(d.path()).unwrap().count(), 1);
+    }
+}

@@ -1,0 +1,117 @@
+//! The terminal reporter: the only place that writes to the terminal. It shows campaign output as it
+//! happens, one line per test campaign, the failures again after the summary, and the closing
+//! `N passed, N failed` line.
+
+use crate::runner::{FileInfo, Outcome, Reporter};
+use crate::script::session::OutputLine;
+use crate::script::ApiDoc;
+
+/// Prints to stdout (results) and stderr (diagnostics).
+pub struct Terminal;
+
+impl Terminal {
+    /// A line of normal output.
+    pub fn say(&self, text: &str) {
+        println!("{text}");
+    }
+    /// A diagnostic on stderr.
+    pub fn warn(&self, text: &str) {
+        eprintln!("{}", text.trim_end());
+    }
+    /// The outcome of `reverso run` / `reverso demo`.
+    pub fn run_outcome(&self, o: &Outcome) {
+        if let Some(e) = &o.error {
+            self.warn(e);
+        }
+        for f in &o.failures {
+            self.warn(&format!("error: {f}"));
+        }
+        let status = if o.passed { "passed" } else { "FAILED" };
+        self.say(&format!(
+            "campaign {} {status} in {:.3}s; run folder: {}",
+            o.script,
+            o.seconds,
+            o.run_dir.display()
+        ));
+    }
+    /// `reverso info`.
+    pub fn file_info(&self, i: &FileInfo) {
+        self.say(&format!("file      {}", i.path));
+        self.say(&format!("format    {}", i.format));
+        self.say(&format!("size      {} bytes, sha256 {}", i.bytes, i.sha256));
+        self.say(&format!("fs        {} Hz", i.fs));
+        self.say(&format!("samples   {} per channel", i.samples));
+        self.say(&format!("duration  {} s", i.duration));
+        self.say(&format!("channels  {}", i.channels.len()));
+        let w = i.channels.iter().map(|c| c.name.len()).max().unwrap_or(4).max(4);
+        let uw = i.channels.iter().map(|c| c.unit.len()).max().unwrap_or(4).max(4);
+        self.say(&format!(
+            "  {:>3}  {:<w$}  {:<uw$}  {:>13}  {:>13}  {:>13}  {:>13}",
+            "#", "name", "unit", "min", "max", "mean", "rms"
+        ));
+        for (k, c) in i.channels.iter().enumerate() {
+            self.say(&format!(
+                "  {:>3}  {:<w$}  {:<uw$}  {:>13.6e}  {:>13.6e}  {:>13.6e}  {:>13.6e}",
+                k, c.name, c.unit, c.min, c.max, c.mean, c.rms
+            ));
+        }
+    }
+    /// `reverso api`.
+    pub fn api(&self, docs: &[ApiDoc], full: bool) {
+        for d in docs {
+            let first = d.doc.split(". ").next().unwrap_or(d.doc);
+            if full {
+                self.say(&format!("{}\n    {}\n", d.signature, d.doc));
+                for l in d.example.lines() {
+                    self.say(&format!("    | {l}"));
+                }
+                self.say("");
+            } else {
+                self.say(&format!("{:<10} {}\n           {}", d.kind, d.signature, first.trim_end_matches('.')));
+            }
+        }
+    }
+}
+
+impl Reporter for Terminal {
+    fn output(&self, _campaign: &str, line: &OutputLine) {
+        if line.kind == "debug" {
+            eprintln!("{}", line.text);
+        } else {
+            println!("{}", line.text);
+        }
+    }
+
+    fn test_result(&self, index: usize, total: usize, o: &Outcome) {
+        println!(
+            "    {} [{:>7.3}s] ({index}/{total}) {}",
+            if o.passed { "PASS" } else { "FAIL" },
+            o.seconds,
+            o.script
+        );
+    }
+
+    fn test_summary(&self, outcomes: &[Outcome]) {
+        let failed: Vec<&Outcome> = outcomes.iter().filter(|o| !o.passed).collect();
+        if !failed.is_empty() {
+            println!("\nfailures:");
+            for o in &failed {
+                println!("\n--- {} (run folder {})", o.script, o.run_dir.display());
+                if let Some(e) = &o.error {
+                    for l in e.lines() {
+                        println!("    {l}");
+                    }
+                }
+                for f in &o.failures {
+                    println!("    {f}");
+                }
+            }
+            println!();
+        }
+        println!(
+            "{} passed, {} failed",
+            outcomes.len() - failed.len(),
+            failed.len()
+        );
+    }
+}

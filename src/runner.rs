@@ -1,0 +1,577 @@
+//! Running campaigns: a new run folder per run, the sandboxed engine, the script's outcome, and the
+//! provenance record `run.json` (tool version, SHA-256 of the script and of every file read,
+//! parameters, seeds, times, outcome, every assert/check) beside the captured output `output.log`.
+//! `reverso test` runs many campaigns and summarises. Nothing here prints: events go to a
+//! `Reporter`.
+
+use crate::io::{os_message, write_atomic, FileDigest};
+use crate::script::errors::{render, ScriptError};
+use crate::script::resolver::SourceMap;
+use crate::script::session::{OutputLine, Records, Session};
+use crate::script::{build_engine, params_map, ApiDoc, Limits};
+use rhai::{Dynamic, Scope};
+use serde::Serialize;
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+/// The tool version recorded in run.json.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// What the runner tells its reporter.
+pub trait Reporter {
+    /// A line the campaign printed (or debugged), as it happens.
+    fn output(&self, campaign: &str, line: &OutputLine);
+    /// A campaign of a `test` run finished.
+    fn test_result(&self, index: usize, total: usize, outcome: &Outcome);
+    /// All campaigns of a `test` run finished.
+    fn test_summary(&self, outcomes: &[Outcome]);
+}
+
+/// A failure of the runner itself (not of the campaign): unreadable script, unwritable run folder.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunError(pub String);
+
+impl fmt::Display for RunError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+impl std::error::Error for RunError {}
+
+/// Where a campaign's text comes from.
+#[derive(Debug, Clone)]
+pub enum Source {
+    /// A script file.
+    File(PathBuf),
+    /// A script embedded in the binary (the demo): display name and text; its root is `root`.
+    Embedded {
+        /// File name shown in messages and used for the copy in the run folder.
+        name: String,
+        /// The script.
+        text: String,
+        /// The campaign root.
+        root: PathBuf,
+    },
+}
+
+/// How to run one campaign.
+#[derive(Debug, Clone)]
+pub struct RunConfig {
+    /// The campaign.
+    pub source: Source,
+    /// Base folder of run folders (default `runs`).
+    pub out_base: PathBuf,
+    /// Extra folders the campaign may read and write.
+    pub allow: Vec<PathBuf>,
+    /// `--set KEY=VALUE` parameters.
+    pub params: Vec<(String, String)>,
+    /// Sandbox limits.
+    pub limits: Limits,
+    /// Echo the campaign's output to the reporter as it happens.
+    pub echo: bool,
+}
+
+/// The result of one campaign.
+#[derive(Debug, Clone, Serialize)]
+pub struct Outcome {
+    /// The script as named on the command line.
+    pub script: String,
+    /// True when the campaign ran to the end with no failed assert or check.
+    pub passed: bool,
+    /// The error that stopped it, rendered.
+    pub error: Option<String>,
+    /// The error's one-line message and location.
+    pub error_message: Option<String>,
+    /// `file:line:col` of the error.
+    pub error_location: Option<String>,
+    /// Messages of the failed checks and asserts, with their locations.
+    pub failures: Vec<String>,
+    /// The run folder.
+    pub run_dir: PathBuf,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+    /// Captured output.
+    pub output: Vec<OutputLine>,
+}
+
+/// `run.json`.
+#[derive(Serialize)]
+struct RunRecord<'a> {
+    tool: &'static str,
+    version: &'static str,
+    script: ScriptRecord<'a>,
+    run_dir: String,
+    params: serde_json::Map<String, serde_json::Value>,
+    started: String,
+    finished: String,
+    seconds: f64,
+    outcome: &'static str,
+    error: Option<ErrorRecord<'a>>,
+    limits: LimitsRecord,
+    #[serde(flatten)]
+    records: &'a Records,
+}
+
+#[derive(Serialize)]
+struct ScriptRecord<'a> {
+    path: &'a str,
+    sha256: &'a str,
+    bytes: u64,
+}
+
+#[derive(Serialize)]
+struct ErrorRecord<'a> {
+    message: &'a str,
+    location: Option<&'a str>,
+    rendered: &'a str,
+}
+
+#[derive(Serialize)]
+struct LimitsRecord {
+    max_operations: u64,
+    max_call_levels: usize,
+    max_string_size: usize,
+    max_array_size: usize,
+    max_map_size: usize,
+}
+
+/// `YYYY-MM-DDTHH:MM:SS.mmmZ` for a time since the Unix epoch.
+pub fn utc_timestamp(t: SystemTime) -> String {
+    let d = t.duration_since(UNIX_EPOCH).unwrap_or_default();
+    let secs = d.as_secs() as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    let (y, m, dd) = civil_from_days(days);
+    format!(
+        "{y:04}-{m:02}-{dd:02}T{:02}:{:02}:{:02}.{:03}Z",
+        rem / 3600,
+        (rem / 60) % 60,
+        rem % 60,
+        d.subsec_millis()
+    )
+}
+
+/// Proleptic Gregorian date of a day count since 1970-01-01 (H. Hinnant's algorithm).
+fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let y = yoe + era * 400;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (if m <= 2 { y + 1 } else { y }, m, d)
+}
+
+/// A new run folder `<base>/<UTC timestamp>-<stem>` (`-2`, `-3`, … if taken); never an existing one.
+pub fn new_run_dir(base: &Path, stem: &str, now: SystemTime) -> Result<PathBuf, RunError> {
+    std::fs::create_dir_all(base).map_err(|e| {
+        RunError(format!(
+            "cannot create the runs folder `{}`: {}",
+            base.display(),
+            os_message(&e)
+        ))
+    })?;
+    let ts: String = utc_timestamp(now)
+        .chars()
+        .map(|c| if c == ':' { '-' } else { c })
+        .collect();
+    for k in 1..10_000 {
+        let name = if k == 1 {
+            format!("{ts}-{stem}")
+        } else {
+            format!("{ts}-{stem}-{k}")
+        };
+        let p = base.join(name);
+        match std::fs::create_dir(&p) {
+            Ok(()) => return Ok(p),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => {
+                return Err(RunError(format!(
+                    "cannot create run folder `{}`: {}",
+                    p.display(),
+                    os_message(&e)
+                )))
+            }
+        }
+    }
+    Err(RunError(format!(
+        "no free run folder name under `{}`",
+        base.display()
+    )))
+}
+
+fn write_text(path: &Path, text: &[u8]) -> Result<FileDigest, RunError> {
+    write_atomic(path, None, |w| {
+        w.write_all(text)?;
+        Ok(())
+    })
+    .map_err(|e| RunError(e.to_string()))
+}
+
+fn json_params(params: &[(String, String)]) -> serde_json::Map<String, serde_json::Value> {
+    let map = params_map(params);
+    let mut out = serde_json::Map::new();
+    for (k, v) in map {
+        let j = if let Ok(i) = v.as_int() {
+            serde_json::Value::from(i)
+        } else if let Ok(f) = v.as_float() {
+            serde_json::Value::from(f)
+        } else if let Ok(b) = v.as_bool() {
+            serde_json::Value::from(b)
+        } else {
+            serde_json::Value::from(v.to_string())
+        };
+        out.insert(k.to_string(), j);
+    }
+    out
+}
+
+/// Reads and checks a campaign's text: (display name, text, root folder, file name).
+fn load(source: &Source) -> Result<(String, String, PathBuf, String), RunError> {
+    match source {
+        Source::File(p) => {
+            let bytes = std::fs::read(p).map_err(|e| {
+                RunError(format!(
+                    "cannot read campaign `{}`: {}",
+                    p.display(),
+                    os_message(&e)
+                ))
+            })?;
+            let text = String::from_utf8(bytes).map_err(|e| {
+                RunError(format!(
+                    "campaign `{}` is not UTF-8 text (byte offset {})",
+                    p.display(),
+                    e.utf8_error().valid_up_to()
+                ))
+            })?;
+            let root = match p.parent() {
+                Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+                _ => PathBuf::from("."),
+            };
+            let fname = p
+                .file_name()
+                .map(|f| f.to_string_lossy().to_string())
+                .unwrap_or_else(|| "campaign.rhai".into());
+            Ok((p.display().to_string(), text, root, fname))
+        }
+        Source::Embedded { name, text, root } => {
+            Ok((name.clone(), text.clone(), root.clone(), name.clone()))
+        }
+    }
+}
+
+/// Runs one campaign. A campaign that fails is an `Outcome` with `passed: false`; `Err` means the
+/// runner itself could not do its job.
+pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outcome, RunError> {
+    let (name, text, root, fname) = load(&cfg.source)?;
+    let stem = Path::new(&fname)
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| "campaign".into());
+    let started = SystemTime::now();
+    let clock = Instant::now();
+    let run_dir = new_run_dir(&cfg.out_base, &stem, started)?;
+    let script_digest = write_text(&run_dir.join(&fname), text.as_bytes())?;
+    let echo_reporter = reporter.clone();
+    let echo_name = name.clone();
+    let echo = cfg.echo;
+    let session = Rc::new(
+        Session::new(
+            name.clone(),
+            &root,
+            &cfg.allow,
+            &run_dir,
+            Box::new(move |line| {
+                if echo {
+                    echo_reporter.output(&echo_name, line)
+                }
+            }),
+        )
+        .map_err(RunError)?,
+    );
+    let sources: SourceMap = Default::default();
+    sources.borrow_mut().insert(name.clone(), text.clone());
+    let (engine, _docs) = build_engine(session.clone(), &cfg.limits, sources.clone());
+    let mut scope = Scope::new();
+    scope.push_constant("params", Dynamic::from_map(params_map(&cfg.params)));
+    let result = engine
+        .compile_with_scope(&scope, &text)
+        .map_err(|e| Box::new(e.into()))
+        .and_then(|mut ast| {
+            ast.set_source(name.as_str());
+            engine.run_ast_with_scope(&mut scope, &ast)
+        });
+    let error: Option<ScriptError> = result
+        .err()
+        .map(|e| render(&e, &name, &sources, cfg.limits.max_operations));
+    drop(engine);
+    let finished = SystemTime::now();
+    let seconds = clock.elapsed().as_secs_f64();
+    let records = session.records.borrow().clone();
+    let failed_checks: Vec<String> = records
+        .checks
+        .iter()
+        .filter(|c| !c.passed)
+        .map(|c| {
+            let msg = if c.message.is_empty() {
+                "(no message)"
+            } else {
+                &c.message
+            };
+            format!("{} failed at {}: {msg}", c.kind, c.at)
+        })
+        .collect();
+    let passed = error.is_none() && failed_checks.is_empty();
+    let record = RunRecord {
+        tool: "reverso",
+        version: VERSION,
+        script: ScriptRecord {
+            path: &name,
+            sha256: &script_digest.sha256,
+            bytes: script_digest.bytes,
+        },
+        run_dir: run_dir.display().to_string(),
+        params: json_params(&cfg.params),
+        started: utc_timestamp(started),
+        finished: utc_timestamp(finished),
+        seconds,
+        outcome: if passed { "passed" } else { "failed" },
+        error: error.as_ref().map(|e| ErrorRecord {
+            message: &e.message,
+            location: e.location.as_deref(),
+            rendered: &e.rendered,
+        }),
+        limits: LimitsRecord {
+            max_operations: cfg.limits.max_operations,
+            max_call_levels: cfg.limits.max_call_levels,
+            max_string_size: cfg.limits.max_string_size,
+            max_array_size: cfg.limits.max_array_size,
+            max_map_size: cfg.limits.max_map_size,
+        },
+        records: &records,
+    };
+    let json = serde_json::to_string_pretty(&record)
+        .map_err(|e| RunError(format!("cannot encode run.json: {e}")))?;
+    let mut log = String::new();
+    for l in &records.output {
+        log.push_str(&l.text);
+        log.push('\n');
+    }
+    if let Some(e) = &error {
+        log.push_str(&e.rendered);
+    }
+    write_text(&run_dir.join("output.log"), log.as_bytes())?;
+    write_text(&run_dir.join("run.json"), json.as_bytes())?;
+    Ok(Outcome {
+        script: name,
+        passed,
+        error: error.as_ref().map(|e| e.rendered.clone()),
+        error_message: error.as_ref().map(|e| e.message.clone()),
+        error_location: error.as_ref().and_then(|e| e.location.clone()),
+        failures: failed_checks,
+        run_dir,
+        seconds,
+        output: records.output,
+    })
+}
+
+/// Every `*.rhai` campaign under `paths` (files given directly are taken as they are; in folders,
+/// files whose name starts with `_` are modules, not campaigns), sorted, without duplicates.
+pub fn discover(paths: &[PathBuf]) -> Result<Vec<PathBuf>, RunError> {
+    let mut out = Vec::new();
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), RunError> {
+        let rd = std::fs::read_dir(dir).map_err(|e| {
+            RunError(format!(
+                "cannot list `{}`: {}",
+                dir.display(),
+                os_message(&e)
+            ))
+        })?;
+        let mut entries: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        entries.sort();
+        for p in entries {
+            let name = p.file_name().map(|n| n.to_string_lossy().to_string());
+            let hidden = name.as_deref().is_some_and(|n| n.starts_with('.'));
+            if p.is_dir() {
+                // run folders hold copies of campaigns; they are records, not tests
+                if !hidden && !p.join("run.json").exists() {
+                    walk(&p, out)?;
+                }
+            } else if p.extension().is_some_and(|e| e == "rhai")
+                && !hidden
+                && !name.as_deref().is_some_and(|n| n.starts_with('_'))
+            {
+                out.push(p);
+            }
+        }
+        Ok(())
+    }
+    for p in paths {
+        if p.is_dir() {
+            walk(p, &mut out)?;
+        } else if p.is_file() {
+            out.push(p.clone());
+        } else {
+            return Err(RunError(format!(
+                "`{}`: no such file or folder",
+                p.display()
+            )));
+        }
+    }
+    out.dedup();
+    Ok(out)
+}
+
+/// Runs every campaign found under `paths`; each gets its own run folder under `base.out_base`.
+pub fn run_tests(
+    paths: &[PathBuf],
+    base: &RunConfig,
+    reporter: Rc<dyn Reporter>,
+) -> Result<Vec<Outcome>, RunError> {
+    let files = discover(paths)?;
+    let total = files.len();
+    let mut outcomes = Vec::with_capacity(total);
+    for (i, f) in files.into_iter().enumerate() {
+        let cfg = RunConfig {
+            source: Source::File(f),
+            ..base.clone()
+        };
+        let o = run_campaign(&cfg, reporter.clone())?;
+        reporter.test_result(i + 1, total, &o);
+        outcomes.push(o);
+    }
+    if total > 0 {
+        reporter.test_summary(&outcomes);
+    }
+    Ok(outcomes)
+}
+
+/// Compiles a campaign without running it; `Err` holds the rendered error.
+pub fn check_script(path: &Path, limits: &Limits) -> Result<Result<(), ScriptError>, RunError> {
+    let (name, text, root, _) = load(&Source::File(path.to_path_buf()))?;
+    let tmp = std::env::temp_dir();
+    let session = Rc::new(
+        Session::new(name.clone(), &root, &[], &tmp, Box::new(|_| {})).map_err(RunError)?,
+    );
+    let sources: SourceMap = Default::default();
+    sources.borrow_mut().insert(name.clone(), text.clone());
+    let (engine, _) = build_engine(session, limits, sources.clone());
+    let mut scope = Scope::new();
+    scope.push_constant("params", Dynamic::from_map(rhai::Map::new()));
+    Ok(match engine.compile_with_scope(&scope, &text) {
+        Ok(_) => Ok(()),
+        Err(e) => Err(render(&e.into(), &name, &sources, limits.max_operations)),
+    })
+}
+
+/// What `reverso info` shows of a file.
+#[derive(Debug, Clone, Serialize)]
+pub struct FileInfo {
+    /// The file.
+    pub path: String,
+    /// Its format.
+    pub format: &'static str,
+    /// Size and SHA-256.
+    pub bytes: u64,
+    /// SHA-256 of the file.
+    pub sha256: String,
+    /// Sampling frequency, Hz.
+    pub fs: f64,
+    /// Samples per channel.
+    pub samples: usize,
+    /// Duration, s.
+    pub duration: f64,
+    /// Per channel: name, unit, min, max, mean, rms.
+    pub channels: Vec<ChannelInfo>,
+}
+
+/// Statistics of one channel.
+#[derive(Debug, Clone, Serialize)]
+pub struct ChannelInfo {
+    /// Name.
+    pub name: String,
+    /// Unit.
+    pub unit: String,
+    /// Smallest value.
+    pub min: f64,
+    /// Largest value.
+    pub max: f64,
+    /// Mean.
+    pub mean: f64,
+    /// Root mean square.
+    pub rms: f64,
+}
+
+/// Reads a file and describes it.
+pub fn file_info(path: &Path) -> Result<FileInfo, RunError> {
+    let format = crate::io::Format::from_path(path).map_err(|e| RunError(e.to_string()))?;
+    let (sig, digest) = crate::io::read_path(path, &crate::io::ReadOptions::default())
+        .map_err(|e| RunError(e.to_string()))?;
+    let (min, max, mean, rms) = (sig.min(), sig.max(), sig.mean(), sig.rms());
+    Ok(FileInfo {
+        path: path.display().to_string(),
+        format: format.name(),
+        bytes: digest.bytes,
+        sha256: digest.sha256,
+        fs: sig.fs(),
+        samples: sig.len(),
+        duration: sig.duration(),
+        channels: (0..sig.channels())
+            .map(|i| ChannelInfo {
+                name: sig.names()[i].clone(),
+                unit: sig.units()[i].clone(),
+                min: min[i],
+                max: max[i],
+                mean: mean[i],
+                rms: rms[i],
+            })
+            .collect(),
+    })
+}
+
+/// Converts a file to another format (chosen by the output's extension); never overwrites.
+pub fn convert(input: &Path, output: &Path) -> Result<crate::signal::Signals, RunError> {
+    let sig = crate::io::read(input).map_err(|e| RunError(e.to_string()))?;
+    let mut opts = crate::io::WriteOptions::default();
+    // integer WAV input keeps its full scale; float output needs none
+    opts.full_scale = None;
+    crate::io::write_path(&sig, output, &opts).map_err(|e| RunError(e.to_string()))?;
+    Ok(sig)
+}
+
+/// The documentation of the whole script API.
+pub fn api_docs() -> Result<Vec<ApiDoc>, RunError> {
+    let tmp = std::env::temp_dir();
+    let session =
+        Rc::new(Session::new("api".into(), &tmp, &[], &tmp, Box::new(|_| {})).map_err(RunError)?);
+    let (_, docs) = build_engine(session, &Limits::default(), Default::default());
+    Ok(docs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn timestamps() {
+        let t = UNIX_EPOCH + std::time::Duration::from_millis(1_797_210_000_123);
+        assert_eq!(utc_timestamp(t), "2026-12-14T01:00:00.123Z");
+        assert_eq!(utc_timestamp(UNIX_EPOCH), "1970-01-01T00:00:00.000Z");
+        let leap = UNIX_EPOCH + std::time::Duration::from_secs(951_782_400); // 2000-02-29
+        assert!(utc_timestamp(leap).starts_with("2000-02-29"));
+    }
+
+    #[test]
+    fn run_dirs_are_never_reused() {
+        let d = tempfile::tempdir().unwrap();
+        let now = SystemTime::now();
+        let a = new_run_dir(d.path(), "x", now).unwrap();
+        let b = new_run_dir(d.path(), "x", now).unwrap();
+        assert_ne!(a, b);
+        assert!(b.to_string_lossy().ends_with("-x-2"));
+    }
+}

@@ -1,0 +1,219 @@
+//! The registry of the script API: every function, method, property and operator is registered
+//! through `Api` together with its signature, its documentation and a runnable example, which
+//! `reverso api` prints and the test suite runs.
+
+use super::session::Session;
+use super::{call_site, fail};
+use super::RhaiResultOf;
+use rhai::{
+    Engine, FuncRegistration, Module, NativeCallContext, RhaiNativeFunc, Variant,
+};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::rc::Rc;
+
+/// Documentation of one script-facing name.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ApiDoc {
+    /// What it is: `function`, `method`, `property` or `operator`.
+    pub kind: &'static str,
+    /// How it is called, e.g. `sig.slice(t0, t1) -> Signals`.
+    pub signature: &'static str,
+    /// What it does (first line: the summary).
+    pub doc: &'static str,
+    /// A complete Rhai snippet that runs (and is run by the tests).
+    pub example: &'static str,
+}
+
+/// Collects registrations for one engine.
+pub struct Api<'e> {
+    engine: &'e mut Engine,
+    modules: BTreeMap<&'static str, Module>,
+    docs: Vec<ApiDoc>,
+}
+
+impl<'e> Api<'e> {
+    /// Starts registering into `engine`.
+    pub fn new(engine: &'e mut Engine) -> Self {
+        Api {
+            engine,
+            modules: BTreeMap::new(),
+            docs: Vec::new(),
+        }
+    }
+
+    /// The engine, for type registration.
+    pub fn engine(&mut self) -> &mut Engine {
+        self.engine
+    }
+
+    /// Documents a name; the registrations that follow implement it (overloads share one entry).
+    pub fn doc(
+        &mut self,
+        kind: &'static str,
+        signature: &'static str,
+        doc: &'static str,
+        example: &'static str,
+    ) -> &mut Self {
+        self.docs.push(ApiDoc {
+            kind,
+            signature,
+            doc,
+            example,
+        });
+        self
+    }
+
+    fn comments(&self) -> Vec<String> {
+        self.docs
+            .last()
+            .map(|d| {
+                vec![d
+                    .doc
+                    .lines()
+                    .map(|l| format!("/// {l}"))
+                    .collect::<Vec<_>>()
+                    .join("\n")]
+            })
+            .unwrap_or_default()
+    }
+
+    /// Registers a global function or method (first parameter `&mut T` makes it a method).
+    pub fn global<A: 'static, const N: usize, const X: bool, R, const F: bool, FUNC>(
+        &mut self,
+        name: &str,
+        f: FUNC,
+    ) -> &mut Self
+    where
+        R: Variant + Clone,
+        FUNC: RhaiNativeFunc<A, N, X, R, F> + 'static,
+    {
+        let c = self.comments();
+        FuncRegistration::new(name)
+            .with_comments(c)
+            .register_into_engine(self.engine, f);
+        self
+    }
+
+    /// Registers a property getter.
+    pub fn getter<A: 'static, const N: usize, const X: bool, R, const F: bool, FUNC>(
+        &mut self,
+        name: &str,
+        f: FUNC,
+    ) -> &mut Self
+    where
+        R: Variant + Clone,
+        FUNC: RhaiNativeFunc<A, N, X, R, F> + 'static,
+    {
+        let c = self.comments();
+        FuncRegistration::new_getter(name)
+            .with_comments(c)
+            .register_into_engine(self.engine, f);
+        self
+    }
+
+    /// Registers an index getter (`sig[i]`, `sig["name"]`).
+    pub fn indexer<A: 'static, const N: usize, const X: bool, R, const F: bool, FUNC>(
+        &mut self,
+        f: FUNC,
+    ) -> &mut Self
+    where
+        R: Variant + Clone,
+        FUNC: RhaiNativeFunc<A, N, X, R, F> + 'static,
+    {
+        let c = self.comments();
+        FuncRegistration::new_index_getter()
+            .with_comments(c)
+            .register_into_engine(self.engine, f);
+        self
+    }
+
+    /// Registers a function of the static module `module` (`io::read`). Static-module functions
+    /// cannot be shadowed by script functions.
+    pub fn module_fn<A: 'static, const N: usize, const X: bool, R, const F: bool, FUNC>(
+        &mut self,
+        module: &'static str,
+        name: &str,
+        f: FUNC,
+    ) -> &mut Self
+    where
+        R: Variant + Clone,
+        FUNC: RhaiNativeFunc<A, N, X, R, F> + 'static,
+    {
+        let c = self.comments();
+        let m = self.modules.entry(module).or_default();
+        FuncRegistration::new(name)
+            .with_comments(c)
+            .set_into_module(m, f);
+        self
+    }
+
+    /// Installs the static modules and returns the documentation.
+    pub fn finish(self) -> Vec<ApiDoc> {
+        for (name, m) in self.modules {
+            self.engine.register_static_module(name, m.into());
+        }
+        self.docs
+    }
+}
+
+/// `assert(cond, msg)` and `check(cond, msg)`: hard and soft acceptance criteria.
+pub fn register_checks(api: &mut Api, session: &Rc<Session>) {
+    api.doc(
+        "function",
+        "assert(condition: bool [, message: string])",
+        "Hard acceptance criterion: records the outcome and, when `condition` is false, stops the \
+         campaign at once with `message`.",
+        r#"let x = 2 + 2;
+assert(x == 4, "arithmetic works");"#,
+    );
+    let s = session.clone();
+    api.global(
+        "assert",
+        move |ctx: NativeCallContext, cond: bool, msg: &str| -> RhaiResultOf<()> {
+            let at = call_site(&ctx, &s.script_name);
+            s.record_check("assert", cond, msg, at);
+            if cond {
+                Ok(())
+            } else {
+                fail(format!("assertion failed: {msg}"))
+            }
+        },
+    );
+    let s = session.clone();
+    api.global(
+        "assert",
+        move |ctx: NativeCallContext, cond: bool| -> RhaiResultOf<()> {
+            let at = call_site(&ctx, &s.script_name);
+            s.record_check("assert", cond, "", at);
+            if cond {
+                Ok(())
+            } else {
+                fail("assertion failed")
+            }
+        },
+    );
+    api.doc(
+        "function",
+        "check(condition: bool [, message: string]) -> bool",
+        "Soft acceptance criterion: records the outcome and lets the campaign go on (so its report \
+         is still drawn); a campaign with a failed check fails. Returns `condition`.",
+        r#"let eta = 0.4;
+if !check(eta < 1.0, "eta below 1 %") { print("look at the report"); }"#,
+    );
+    let s = session.clone();
+    api.global(
+        "check",
+        move |ctx: NativeCallContext, cond: bool, msg: &str| -> bool {
+            let at = call_site(&ctx, &s.script_name);
+            s.record_check("check", cond, msg, at);
+            cond
+        },
+    );
+    let s = session.clone();
+    api.global("check", move |ctx: NativeCallContext, cond: bool| -> bool {
+        let at = call_site(&ctx, &s.script_name);
+        s.record_check("check", cond, "", at);
+        cond
+    });
+}

@@ -1,0 +1,369 @@
+//! Script API of the laboratory: excitation (`excite::`), state-space models (`ss`, `c2d`), rigs
+//! (`rig::`) and pictures (`report::`).
+
+use super::api::Api;
+use super::options::{as_f64, type_of, Opts};
+use super::session::Session;
+use super::signals_api::{err, num, strings};
+use super::{call_site, fail};
+use crate::excite::{random, Psd, RandomSpec};
+use crate::linalg::Mat;
+use crate::model::StateSpace;
+use crate::report::{time_history, Series};
+use crate::rig::{LinearRig, Rig};
+use crate::signal::Signals;
+use super::RhaiResultOf;
+use rhai::{Array, Dynamic, Map, NativeCallContext};
+use std::cell::RefCell;
+use std::rc::Rc;
+use std::sync::Arc;
+
+/// A discrete state-space model as scripts see it (O(1) clone).
+#[derive(Clone)]
+pub struct Model(pub Arc<StateSpace>);
+
+/// A rig as scripts see it: a shared handle, since a rig is stateful.
+#[derive(Clone)]
+pub struct RigHandle(pub Rc<RefCell<Box<dyn Rig>>>);
+
+fn matrix(v: &Dynamic, func: &str, what: &str) -> RhaiResultOf<Mat> {
+    let Some(rows) = v.read_lock::<Array>() else {
+        return fail(format!(
+            "{func}: {what} must be an array of rows, not {}",
+            type_of(v)
+        ));
+    };
+    let mut out = Vec::with_capacity(rows.len());
+    for (i, r) in rows.iter().enumerate() {
+        let Some(r) = r.read_lock::<Array>() else {
+            return fail(format!(
+                "{func}: {what}[{i}] must be a row (an array of numbers), not {}",
+                type_of(r)
+            ));
+        };
+        let mut row = Vec::with_capacity(r.len());
+        for (j, x) in r.iter().enumerate() {
+            match as_f64(x) {
+                Some(f) => row.push(f),
+                None => {
+                    return fail(format!(
+                        "{func}: {what}[{i}][{j}] must be a number, not {}",
+                        type_of(x)
+                    ))
+                }
+            }
+        }
+        out.push(row);
+    }
+    err(&format!("{func}: {what}"), Mat::from_rows(&out))
+}
+
+fn fresh_seed() -> u64 {
+    let t = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0);
+    // splitmix64 finaliser over time and process id
+    let mut z = t ^ ((std::process::id() as u64) << 32) ^ 0x9e37_79b9_7f4a_7c15;
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    (z ^ (z >> 31)) & ((1u64 << 53) - 1)
+}
+
+const RANDOM_KEYS: &[&str] = &[
+    "channels", "fs", "duration", "band", "rms", "psd", "seed", "fade",
+];
+
+fn excite_random(ctx: &NativeCallContext, s: &Session, o: Map) -> RhaiResultOf<Signals> {
+    const F: &str = "excite::random";
+    let o = Opts::new(F, o, RANDOM_KEYS)?;
+    let channels = o.int_in("channels", 1, 4096)?.unwrap_or(1) as usize;
+    let Some(fs) = o.positive("fs")? else {
+        return fail(format!("{F}: option `fs` (Hz) is required"));
+    };
+    let Some(duration) = o.positive("duration")? else {
+        return fail(format!("{F}: option `duration` (s) is required"));
+    };
+    let band = match o.numbers("band")? {
+        None => (0.0, fs / 2.0),
+        Some(b) if b.len() == 2 => (b[0], b[1]),
+        Some(b) => {
+            return fail(format!(
+                "{F}: option `band` must be [lo, hi] in Hz, not {} numbers",
+                b.len()
+            ))
+        }
+    };
+    let rms = match o.get("rms") {
+        None => vec![1.0],
+        Some(v) if v.is_array() => o.numbers("rms")?.unwrap_or_default(),
+        Some(v) => match as_f64(v) {
+            Some(f) => vec![f],
+            None => {
+                return fail(format!(
+                    "{F}: option `rms` must be a number or one per channel, not {}",
+                    type_of(v)
+                ))
+            }
+        },
+    };
+    let psd = match o.get("psd") {
+        None => Psd::Flat,
+        Some(v) if v.is_string() => match o.string("psd", &["flat", "pink"])?.as_deref() {
+            Some("pink") => Psd::Pink,
+            _ => Psd::Flat,
+        },
+        Some(v) if v.is_array() => {
+            let rows = matrix(v, F, "option `psd`")?;
+            if rows.cols() != 2 {
+                return fail(format!(
+                    "{F}: option `psd` table rows must be [f_hz, level], not {} numbers",
+                    rows.cols()
+                ));
+            }
+            Psd::Table((0..rows.rows()).map(|i| (rows.get(i, 0), rows.get(i, 1))).collect())
+        }
+        Some(v) => {
+            return fail(format!(
+                "{F}: option `psd` must be \"flat\", \"pink\" or a table [[f_hz, level], ...], not {}",
+                type_of(v)
+            ))
+        }
+    };
+    let fade = o.f64_in("fade", 0.0, f64::INFINITY)?.unwrap_or(0.0);
+    let given = o.int_in("seed", 0, i64::MAX)?;
+    let seed = given.map(|g| g as u64).unwrap_or_else(fresh_seed);
+    s.record_seed(F, seed, given.is_some(), call_site(ctx, &s.script_name));
+    let spec = RandomSpec {
+        channels,
+        fs,
+        duration,
+        band,
+        rms,
+        psd,
+        seed,
+        fade,
+    };
+    err(F, random(&spec))
+}
+
+fn plot(s: &Session, sigs: &[Signals], path: &str, o: Opts, func: &str) -> RhaiResultOf<String> {
+    let title = o.string("title", &[])?.unwrap_or_default();
+    let labels = match o.get("labels") {
+        Some(v) => match v.read_lock::<Array>() {
+            Some(a) => strings(&a, func, "option `labels`")?,
+            None => return fail(format!("{func}: option `labels` must be an array of strings")),
+        },
+        None => (1..=sigs.len()).map(|i| format!("series {i}")).collect(),
+    };
+    if labels.len() != sigs.len() {
+        return fail(format!(
+            "{func}: {} labels for {} series",
+            labels.len(),
+            sigs.len()
+        ));
+    }
+    let real = match s.resolve_write(path) {
+        Ok(p) => p,
+        Err(m) => return fail(format!("{func}: {m}")),
+    };
+    if real.extension().and_then(|e| e.to_str()) != Some("png") {
+        return fail(format!("{func}: `{path}` must end in .png"));
+    }
+    let series: Vec<Series> = sigs
+        .iter()
+        .zip(&labels)
+        .map(|(sig, label)| Series {
+            label,
+            signals: sig,
+        })
+        .collect();
+    err(func, time_history(&series, &title, &real))?;
+    let bytes = std::fs::read(&real).unwrap_or_default();
+    s.record_write(
+        path,
+        &real,
+        &crate::io::FileDigest {
+            sha256: crate::io::sha256_hex(&bytes),
+            bytes: bytes.len() as u64,
+        },
+    );
+    Ok(real.display().to_string())
+}
+
+pub fn register(api: &mut Api, session: &Rc<Session>) {
+    api.engine()
+        .register_type_with_name::<Model>("Model")
+        .register_fn("to_string", |m: &mut Model| {
+            format!(
+                "Model({} inputs, {} outputs, {} states at {} Hz)",
+                m.0.inputs(),
+                m.0.outputs(),
+                m.0.states(),
+                m.0.fs()
+            )
+        })
+        .register_type_with_name::<RigHandle>("Rig")
+        .register_fn("to_string", |r: &mut RigHandle| r.0.borrow().describe());
+
+    api.doc(
+        "function",
+        "excite::random(#{channels, fs, duration, band, rms, psd, seed, fade}) -> Signals",
+        "Band-limited Gaussian random drives, mutually uncorrelated, synthesised by one inverse \
+         FFT of the whole record with random phases (resolution 1/duration). `band` [lo, hi] Hz \
+         (zero outside; default 0..fs/2), `rms` one value or one per channel (met exactly, \
+         default 1), `psd` \"flat\" (default), \"pink\" or [[f_hz, level], ...] (log-log), `fade` \
+         cosine fade-in/out in s, `seed` (ChaCha20; absent: a fresh seed, recorded in run.json).",
+        r#"let u = excite::random(#{channels: 2, fs: 256, duration: 8, band: [1, 40], rms: 0.5, seed: 1});
+assert(u.channels == 2 && u.len == 2048);
+assert((u.rms()[1] - 0.5).abs() < 1e-9);"#,
+    );
+    let s = session.clone();
+    api.module_fn("excite", "random", move |ctx: NativeCallContext, o: Map| {
+        excite_random(&ctx, &s, o)
+    });
+
+    api.doc(
+        "function",
+        "ss(phi, gamma, c, d, fs) -> Model",
+        "A discrete state-space model x(k+1) = Φx(k) + Γu(k), y(k) = Cx(k) + Du(k) at fs Hz, \
+         matrices given as arrays of rows.",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 10);
+assert(m.states == 1 && m.inputs == 1 && m.outputs == 1);"#,
+    )
+    .global(
+        "ss",
+        |phi: Dynamic, gamma: Dynamic, c: Dynamic, d: Dynamic, fs: Dynamic| {
+            let fs = num(&fs, "ss", "fs")?;
+            let m = StateSpace::new(
+                matrix(&phi, "ss", "phi")?,
+                matrix(&gamma, "ss", "gamma")?,
+                matrix(&c, "ss", "c")?,
+                matrix(&d, "ss", "d")?,
+                fs,
+            );
+            err("ss", m).map(|m| Model(Arc::new(m)))
+        },
+    );
+    api.doc(
+        "function",
+        "c2d(a, b, c, d, fs) -> Model",
+        "Zero-order-hold discretisation at fs Hz of the continuous model ẋ = Ax + Bu, y = Cx + Du \
+         (Φ = e^{AT}, Γ = ∫e^{As}ds·B).",
+        r#"// a 1 kg mass on a 1 kN/m spring with 2 Ns/m damping, force in, displacement out
+let m = c2d([[0, 1], [-1000, -2]], [[0], [1]], [[1, 0]], [[0]], 200);
+assert(m.states == 2 && m.fs == 200.0);"#,
+    )
+    .global(
+        "c2d",
+        |a: Dynamic, b: Dynamic, c: Dynamic, d: Dynamic, fs: Dynamic| {
+            let fs = num(&fs, "c2d", "fs")?;
+            let m = StateSpace::c2d(
+                &matrix(&a, "c2d", "a")?,
+                &matrix(&b, "c2d", "b")?,
+                &matrix(&c, "c2d", "c")?,
+                &matrix(&d, "c2d", "d")?,
+                fs,
+            );
+            err("c2d", m).map(|m| Model(Arc::new(m)))
+        },
+    );
+    api.doc("property", "model.inputs -> int", "Number of model inputs.", r#"assert(ss([[0]], [[1, 1]], [[1]], [[0, 0]], 1).inputs == 2);"#)
+        .getter("inputs", |m: &mut Model| m.0.inputs() as i64);
+    api.doc("property", "model.outputs -> int", "Number of model outputs.", r#"assert(ss([[0]], [[1]], [[1], [2]], [[0], [0]], 1).outputs == 2);"#)
+        .getter("outputs", |m: &mut Model| m.0.outputs() as i64);
+    api.doc("property", "model.states -> int", "Number of states.", r#"assert(ss([[0]], [[1]], [[1]], [[0]], 1).states == 1);"#)
+        .getter("states", |m: &mut Model| m.0.states() as i64);
+    api.doc("property", "model.fs -> float", "Sampling frequency in Hz.", r#"assert(ss([[0]], [[1]], [[1]], [[0]], 50).fs == 50.0);"#)
+        .getter("fs", |m: &mut Model| m.0.fs());
+    api.doc(
+        "method",
+        "model.simulate(u: Signals) -> Signals",
+        "The model's response to `u` from rest (outputs y1, y2, …).",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 10);
+let y = m.simulate(signals(10, [[1, 0, 0, 0]]));
+assert(y.to_array()[0] == [0.0, 1.0, 0.5, 0.25]);"#,
+    )
+    .global("simulate", |m: &mut Model, u: Signals| {
+        err("simulate", m.0.simulate(&u))
+    });
+
+    api.doc(
+        "function",
+        "rig::linear(model: Model) -> Rig",
+        "A virtual rig that plays drives through an exact discrete linear model, from rest each time.",
+        r#"let r = rig::linear(ss([[0.0]], [[1.0]], [[2.0]], [[0.0]], 10));
+assert(r.inputs == 1 && r.outputs == 1);"#,
+    )
+    .module_fn("rig", "linear", |m: Model| {
+        RigHandle(Rc::new(RefCell::new(Box::new(LinearRig::new((*m.0).clone())))))
+    });
+    api.doc("property", "rig.inputs -> int", "Number of drive channels.", r#"assert(rig::linear(ss([[0]], [[1]], [[1]], [[0]], 1)).inputs == 1);"#)
+        .getter("inputs", |r: &mut RigHandle| r.0.borrow().inputs() as i64);
+    api.doc("property", "rig.outputs -> int", "Number of response channels.", r#"assert(rig::linear(ss([[0]], [[1]], [[1]], [[0]], 1)).outputs == 1);"#)
+        .getter("outputs", |r: &mut RigHandle| r.0.borrow().outputs() as i64);
+    api.doc("property", "rig.fs -> float", "The rig's sampling frequency in Hz.", r#"assert(rig::linear(ss([[0]], [[1]], [[1]], [[0]], 64)).fs == 64.0);"#)
+        .getter("fs", |r: &mut RigHandle| r.0.borrow().fs());
+    api.doc(
+        "method",
+        "rig.play(drive: Signals) -> Signals",
+        "Plays `drive` on the rig and returns the measured response.",
+        r#"let r = rig::linear(ss([[0.0]], [[1.0]], [[2.0]], [[0.0]], 10));
+let y = r.play(signals(10, [[1, 1, 1]]));
+assert(y.to_array()[0] == [0.0, 2.0, 4.0]);"#,
+    )
+    .global("play", |r: &mut RigHandle, drive: Signals| {
+        let out = r.0.borrow_mut().play(&drive);
+        err("rig.play", out)
+    });
+
+    api.doc(
+        "function",
+        "report::plot(sig: Signals, path: string [, #{title}]) -> string",
+        "Draws every channel's time history, one panel per channel, into a PNG in the run folder \
+         (at least 1400 × 800 px); returns its full path.",
+        r#"let s = excite::random(#{channels: 2, fs: 100, duration: 4, seed: 3});
+report::plot(s, "drives.png", #{title: "Identification drives"});"#,
+    );
+    let s = session.clone();
+    api.module_fn("report", "plot", move |sig: Signals, p: &str| {
+        plot(&s, &[sig], p, Opts::empty("report::plot"), "report::plot")
+    });
+    let s = session.clone();
+    api.module_fn("report", "plot", move |sig: Signals, p: &str, o: Map| {
+        let o = Opts::new("report::plot", o, &["title"])?;
+        plot(&s, &[sig], p, o, "report::plot")
+    });
+    api.doc(
+        "function",
+        "report::overlay(series: [Signals], path: string [, #{title, labels}]) -> string",
+        "Draws several signals with the same channels overlaid (e.g. desired and achieved), one \
+         panel per channel, with a legend from `labels`; returns the PNG's full path.",
+        r#"let a = excite::random(#{channels: 1, fs: 100, duration: 2, seed: 3});
+report::overlay([a, a * 0.5], "overlay.png", #{labels: ["desired", "achieved"]});"#,
+    );
+    let s = session.clone();
+    api.module_fn("report", "overlay", move |v: Array, p: &str, o: Map| {
+        let o = Opts::new("report::overlay", o, &["title", "labels"])?;
+        let sigs = signals_of(&v)?;
+        plot(&s, &sigs, p, o, "report::overlay")
+    });
+    let s = session.clone();
+    api.module_fn("report", "overlay", move |v: Array, p: &str| {
+        let sigs = signals_of(&v)?;
+        plot(&s, &sigs, p, Opts::empty("report::overlay"), "report::overlay")
+    });
+}
+
+fn signals_of(v: &Array) -> RhaiResultOf<Vec<Signals>> {
+    v.iter()
+        .enumerate()
+        .map(|(i, x)| match x.clone().try_cast::<Signals>() {
+            Some(s) => Ok(s),
+            None => fail(format!(
+                "report::overlay: series[{i}] must be Signals, not {}",
+                type_of(x)
+            )),
+        })
+        .collect()
+}

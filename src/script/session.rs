@@ -1,0 +1,382 @@
+//! The state one campaign run shares with its script functions: the sandbox's file-access rules, the
+//! run folder, and the provenance records (files read and written with their SHA-256, seeds, every
+//! assert/check, the captured output) that the runner turns into `run.json`.
+
+use serde::Serialize;
+use std::cell::RefCell;
+use std::collections::BTreeMap;
+use std::path::{Component, Path, PathBuf};
+
+/// A file read or written by the campaign.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct FileRecord {
+    /// The path as the script gave it.
+    pub given: String,
+    /// The canonical path on disk.
+    pub path: String,
+    /// SHA-256 of the bytes, lower-case hex.
+    pub sha256: String,
+    /// Size in bytes.
+    pub bytes: u64,
+}
+
+/// A seed used by a random choice.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SeedRecord {
+    /// What drew it (`excite::random`).
+    pub what: String,
+    /// The seed.
+    pub seed: u64,
+    /// Whether the script gave it (false: drawn fresh and recorded here).
+    pub given: bool,
+    /// `file:line:col` of the call.
+    pub at: String,
+}
+
+/// One `assert` or `check`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct CheckRecord {
+    /// `assert` (fails the campaign at once) or `check` (recorded, the campaign goes on).
+    pub kind: String,
+    /// Whether it held.
+    pub passed: bool,
+    /// The message given.
+    pub message: String,
+    /// `file:line:col` of the call.
+    pub at: String,
+}
+
+/// A line of script output.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct OutputLine {
+    /// `print` or `debug`.
+    pub kind: String,
+    /// The text.
+    pub text: String,
+}
+
+/// The records a run accumulates.
+#[derive(Debug, Default, Clone, Serialize)]
+pub struct Records {
+    /// Files read, in order.
+    pub reads: Vec<FileRecord>,
+    /// Files written, in order.
+    pub writes: Vec<FileRecord>,
+    /// Seeds drawn.
+    pub seeds: Vec<SeedRecord>,
+    /// Asserts and checks.
+    pub checks: Vec<CheckRecord>,
+    /// Captured output.
+    pub output: Vec<OutputLine>,
+}
+
+/// The sandbox and records of one run.
+pub struct Session {
+    /// Display name of the campaign script (as given on the command line).
+    pub script_name: String,
+    root: PathBuf,
+    allowed: Vec<PathBuf>,
+    run_dir: PathBuf,
+    written: RefCell<BTreeMap<PathBuf, PathBuf>>,
+    /// Provenance records.
+    pub records: RefCell<Records>,
+    echo: Box<dyn Fn(&OutputLine)>,
+}
+
+fn canonical_dir(p: &Path, what: &str) -> Result<PathBuf, String> {
+    let c = p
+        .canonicalize()
+        .map_err(|e| format!("{what} `{}`: {}", p.display(), crate::io::os_message(&e)))?;
+    if !c.is_dir() {
+        return Err(format!("{what} `{}` is not a folder", p.display()));
+    }
+    Ok(c)
+}
+
+/// `a/./b/../c` → `a/c` without touching the disk; `None` if `..` climbs above the start.
+fn normalise_relative(p: &Path) -> Option<PathBuf> {
+    let mut out = PathBuf::new();
+    for c in p.components() {
+        match c {
+            Component::Normal(x) => out.push(x),
+            Component::CurDir => {}
+            Component::ParentDir => {
+                if !out.pop() {
+                    return None;
+                }
+            }
+            Component::RootDir | Component::Prefix(_) => return None,
+        }
+    }
+    Some(out)
+}
+
+impl Session {
+    /// A session for a campaign whose root folder is `root`, writing into `run_dir`, with extra
+    /// readable/writable folders `allowed`; `echo` sees every output line as it happens.
+    pub fn new(
+        script_name: String,
+        root: &Path,
+        allowed: &[PathBuf],
+        run_dir: &Path,
+        echo: Box<dyn Fn(&OutputLine)>,
+    ) -> Result<Session, String> {
+        let root = canonical_dir(root, "campaign root")?;
+        let run_dir = canonical_dir(run_dir, "run folder")?;
+        let mut allowed_c = Vec::new();
+        for a in allowed {
+            allowed_c.push(canonical_dir(a, "--allow folder")?);
+        }
+        Ok(Session {
+            script_name,
+            root,
+            allowed: allowed_c,
+            run_dir,
+            written: RefCell::new(BTreeMap::new()),
+            records: RefCell::new(Records::default()),
+            echo,
+        })
+    }
+
+    /// The campaign root (canonical).
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+    /// The run folder (canonical).
+    pub fn run_dir(&self) -> &Path {
+        &self.run_dir
+    }
+
+    fn roots_text(&self) -> String {
+        let mut v = vec![format!("the campaign root `{}`", self.root.display())];
+        for a in &self.allowed {
+            v.push(format!("`{}`", a.display()));
+        }
+        v.push(format!("the run folder `{}`", self.run_dir.display()));
+        v.join(", ")
+    }
+
+    fn inside(&self, canonical: &Path) -> bool {
+        canonical.starts_with(&self.root)
+            || canonical.starts_with(&self.run_dir)
+            || self.allowed.iter().any(|a| canonical.starts_with(a))
+    }
+
+    fn escape_error(&self, given: &str) -> String {
+        format!(
+            "`{given}` is outside the folders this campaign may use ({}); grant a folder with \
+             --allow DIR",
+            self.roots_text()
+        )
+    }
+
+    /// Where a path given to a read resolves: a relative path that this run wrote is found in the
+    /// run folder, any other relative path in the campaign root; the canonical result must lie
+    /// inside an allowed folder (so `..`, absolute paths and symlinks cannot escape).
+    pub fn resolve_read(&self, given: &str) -> Result<PathBuf, String> {
+        let p = Path::new(given);
+        let candidate = if p.is_relative() {
+            let rel = normalise_relative(p);
+            match rel.as_ref().and_then(|r| self.written.borrow().get(r).cloned()) {
+                Some(w) => w,
+                None => self.root.join(p),
+            }
+        } else {
+            p.to_path_buf()
+        };
+        match candidate.canonicalize() {
+            Ok(c) => {
+                if self.inside(&c) {
+                    Ok(c)
+                } else {
+                    Err(self.escape_error(given))
+                }
+            }
+            Err(e) => {
+                // say "outside" rather than "missing" for paths that point outside anyway
+                let lexical_outside = if p.is_relative() {
+                    normalise_relative(p).is_none()
+                } else {
+                    !self.inside(p)
+                };
+                if lexical_outside {
+                    Err(self.escape_error(given))
+                } else {
+                    Err(format!(
+                        "cannot read `{given}`: {} (looked for `{}`)",
+                        crate::io::os_message(&e),
+                        candidate.display()
+                    ))
+                }
+            }
+        }
+    }
+
+    /// Where a path given to a write goes: relative paths inside the run folder (sub-folders are
+    /// created), absolute ones only inside an allowed folder. Existing files are never replaced.
+    pub fn resolve_write(&self, given: &str) -> Result<PathBuf, String> {
+        let p = Path::new(given);
+        let target = if p.is_relative() {
+            let rel = normalise_relative(p)
+                .filter(|r| r.file_name().is_some())
+                .ok_or_else(|| self.escape_error(given))?;
+            let t = self.run_dir.join(&rel);
+            if let Some(parent) = t.parent() {
+                std::fs::create_dir_all(parent).map_err(|e| {
+                    format!(
+                        "cannot create folder `{}`: {}",
+                        parent.display(),
+                        crate::io::os_message(&e)
+                    )
+                })?;
+            }
+            t
+        } else {
+            p.to_path_buf()
+        };
+        let parent = target
+            .parent()
+            .ok_or_else(|| format!("`{given}` is not a file path"))?;
+        let parent_c = parent.canonicalize().map_err(|e| {
+            if self.inside(parent) {
+                format!(
+                    "cannot write `{given}`: folder `{}`: {}",
+                    parent.display(),
+                    crate::io::os_message(&e)
+                )
+            } else {
+                self.escape_error(given)
+            }
+        })?;
+        if !self.inside(&parent_c) {
+            return Err(self.escape_error(given));
+        }
+        let name = target
+            .file_name()
+            .ok_or_else(|| format!("`{given}` is not a file path"))?;
+        Ok(parent_c.join(name))
+    }
+
+    /// Records a completed read.
+    pub fn record_read(&self, given: &str, path: &Path, digest: &crate::io::FileDigest) {
+        self.records.borrow_mut().reads.push(FileRecord {
+            given: given.to_string(),
+            path: path.display().to_string(),
+            sha256: digest.sha256.clone(),
+            bytes: digest.bytes,
+        });
+    }
+
+    /// Records a completed write; a later relative read of `given` finds this file.
+    pub fn record_write(&self, given: &str, path: &Path, digest: &crate::io::FileDigest) {
+        if Path::new(given).is_relative() {
+            if let Some(rel) = normalise_relative(Path::new(given)) {
+                self.written.borrow_mut().insert(rel, path.to_path_buf());
+            }
+        }
+        self.records.borrow_mut().writes.push(FileRecord {
+            given: given.to_string(),
+            path: path.display().to_string(),
+            sha256: digest.sha256.clone(),
+            bytes: digest.bytes,
+        });
+    }
+
+    /// Records a seed.
+    pub fn record_seed(&self, what: &str, seed: u64, given: bool, at: String) {
+        self.records.borrow_mut().seeds.push(SeedRecord {
+            what: what.to_string(),
+            seed,
+            given,
+            at,
+        });
+    }
+
+    /// Records an assert or check.
+    pub fn record_check(&self, kind: &str, passed: bool, message: &str, at: String) {
+        self.records.borrow_mut().checks.push(CheckRecord {
+            kind: kind.to_string(),
+            passed,
+            message: message.to_string(),
+            at,
+        });
+    }
+
+    /// Captures and echoes a line of output.
+    pub fn output(&self, kind: &str, text: &str) {
+        let line = OutputLine {
+            kind: kind.to_string(),
+            text: text.to_string(),
+        };
+        (self.echo)(&line);
+        self.records.borrow_mut().output.push(line);
+    }
+
+    /// Number of failed checks so far.
+    pub fn failed_checks(&self) -> usize {
+        self.records
+            .borrow()
+            .checks
+            .iter()
+            .filter(|c| !c.passed)
+            .count()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn session(root: &Path, run: &Path) -> Session {
+        Session::new("t.rhai".into(), root, &[], run, Box::new(|_| {})).unwrap()
+    }
+
+    #[test]
+    fn reads_stay_inside_the_root() {
+        let d = tempfile::tempdir().unwrap();
+        let root = d.path().join("campaign");
+        let run = root.join("runs/1");
+        std::fs::create_dir_all(&run).unwrap();
+        std::fs::write(root.join("in.csv"), "x").unwrap();
+        std::fs::write(d.path().join("secret.csv"), "x").unwrap();
+        let s = session(&root, &run);
+        assert!(s.resolve_read("in.csv").is_ok());
+        assert!(s.resolve_read("./sub/../in.csv").is_err()); // sub does not exist
+        let e = s.resolve_read("../secret.csv").unwrap_err();
+        assert!(e.contains("outside the folders"), "{e}");
+        let e = s.resolve_read("/etc/passwd").unwrap_err();
+        assert!(e.contains("outside the folders"), "{e}");
+        #[cfg(unix)]
+        {
+            std::os::unix::fs::symlink(d.path().join("secret.csv"), root.join("link.csv")).unwrap();
+            assert!(s.resolve_read("link.csv").unwrap_err().contains("outside"));
+        }
+        let e = s.resolve_read("missing.csv").unwrap_err();
+        assert!(e.starts_with("cannot read `missing.csv`: no such file"), "{e}");
+    }
+
+    #[test]
+    fn writes_go_to_the_run_folder() {
+        let d = tempfile::tempdir().unwrap();
+        let root = d.path().join("c");
+        let run = d.path().join("run");
+        std::fs::create_dir_all(&root).unwrap();
+        std::fs::create_dir_all(&run).unwrap();
+        let s = session(&root, &run);
+        let w = s.resolve_write("sub/a.csv").unwrap();
+        assert!(w.starts_with(run.canonicalize().unwrap()));
+        assert!(s.resolve_write("../a.csv").unwrap_err().contains("outside"));
+        assert!(s.resolve_write("/tmp/a.csv").unwrap_err().contains("outside"));
+        // a file this run wrote is what a relative read finds
+        std::fs::write(&w, "x").unwrap();
+        s.record_write(
+            "sub/a.csv",
+            &w,
+            &crate::io::FileDigest {
+                sha256: String::new(),
+                bytes: 1,
+            },
+        );
+        assert_eq!(s.resolve_read("sub/a.csv").unwrap(), w);
+    }
+}
