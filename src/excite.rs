@@ -158,12 +158,14 @@ fn validate(spec: &RandomSpec) -> Result<usize, ExciteError> {
             if w[1].0 < w[0].0 {
                 return Err(ExciteError(format!(
                     "psd table row {} ({} Hz) comes before a lower frequency; sort by frequency",
-                    i,
-                    w[0].0
+                    i, w[0].0
                 )));
             }
         }
-        if let Some(r) = t.iter().find(|r| !(r.0 >= 0.0 && r.1 >= 0.0) || !r.1.is_finite()) {
+        if let Some(r) = t
+            .iter()
+            .find(|r| !(r.0 >= 0.0 && r.1 >= 0.0) || !r.1.is_finite())
+        {
             return Err(ExciteError(format!(
                 "psd table row [{}, {}] must have f ≥ 0 and a level ≥ 0",
                 r.0, r.1
@@ -279,9 +281,21 @@ mod tests {
 
     #[test]
     fn bad_parameters() {
-        assert!(random(&RandomSpec { band: (0.0, 300.0), ..spec() }).is_err());
-        assert!(random(&RandomSpec { rms: vec![1.0, 2.0], ..spec() }).is_err());
-        assert!(random(&RandomSpec { fade: 9.0, ..spec() }).is_err());
+        assert!(random(&RandomSpec {
+            band: (0.0, 300.0),
+            ..spec()
+        })
+        .is_err());
+        assert!(random(&RandomSpec {
+            rms: vec![1.0, 2.0],
+            ..spec()
+        })
+        .is_err());
+        assert!(random(&RandomSpec {
+            fade: 9.0,
+            ..spec()
+        })
+        .is_err());
         assert_eq!(
             Psd::Table(vec![(1.0, 1.0), (10.0, 100.0)]).level(3.1622776601683795),
             10.000000000000002

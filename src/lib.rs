@@ -4,13 +4,13 @@
 //! terminals; `report` draws PNGs; `script` is the only module that knows Rhai; `runner` runs
 //! campaigns and emits events that only `reporter` prints. See `../shared/DESIGN.md`.
 
-pub mod io;
-pub mod signal;
 pub mod excite;
+pub mod io;
 pub mod linalg;
 pub mod model;
-pub mod rig;
 pub mod report;
-pub mod script;
 pub mod reporter;
+pub mod rig;
 pub mod runner;
+pub mod script;
+pub mod signal;

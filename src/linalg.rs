@@ -127,7 +127,8 @@ impl Mat {
         }
         if out.data.iter().any(|v| !v.is_finite()) {
             return Err(LinalgError(
-                "the matrix exponential overflowed; is the system extremely fast for this fs?".into(),
+                "the matrix exponential overflowed; is the system extremely fast for this fs?"
+                    .into(),
             ));
         }
         Ok(out)
@@ -163,7 +164,10 @@ mod tests {
         assert_eq!(aa.to_rows(), vec![vec![7.0, 10.0], vec![15.0, 22.0]]);
         // exp of a rotation generator is a rotation
         let w = 0.3;
-        let r = Mat::from_rows(&[vec![0.0, -w], vec![w, 0.0]]).unwrap().expm().unwrap();
+        let r = Mat::from_rows(&[vec![0.0, -w], vec![w, 0.0]])
+            .unwrap()
+            .expm()
+            .unwrap();
         assert!((r.get(0, 0) - w.cos()).abs() < 1e-14);
         assert!((r.get(1, 0) - w.sin()).abs() < 1e-14);
         assert!(Mat::from_rows(&[vec![1.0], vec![1.0, 2.0]]).is_err());

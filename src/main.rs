@@ -221,11 +221,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
                 bail!("input and output are the same file");
             }
             let sig = runner::convert(&input, &output)?;
-            term.say(&format!(
-                "wrote {} ({})",
-                output.display(),
-                sig.shape()
-            ));
+            term.say(&format!("wrote {} ({})", output.display(), sig.shape()));
             Ok(ExitCode::SUCCESS)
         }
         Command::Demo { out } => {

@@ -43,8 +43,20 @@ impl Terminal {
         self.say(&format!("samples   {} per channel", i.samples));
         self.say(&format!("duration  {} s", i.duration));
         self.say(&format!("channels  {}", i.channels.len()));
-        let w = i.channels.iter().map(|c| c.name.len()).max().unwrap_or(4).max(4);
-        let uw = i.channels.iter().map(|c| c.unit.len()).max().unwrap_or(4).max(4);
+        let w = i
+            .channels
+            .iter()
+            .map(|c| c.name.len())
+            .max()
+            .unwrap_or(4)
+            .max(4);
+        let uw = i
+            .channels
+            .iter()
+            .map(|c| c.unit.len())
+            .max()
+            .unwrap_or(4)
+            .max(4);
         self.say(&format!(
             "  {:>3}  {:<w$}  {:<uw$}  {:>13}  {:>13}  {:>13}  {:>13}",
             "#", "name", "unit", "min", "max", "mean", "rms"
@@ -67,7 +79,12 @@ impl Terminal {
                 }
                 self.say("");
             } else {
-                self.say(&format!("{:<10} {}\n           {}", d.kind, d.signature, first.trim_end_matches('.')));
+                self.say(&format!(
+                    "{:<10} {}\n           {}",
+                    d.kind,
+                    d.signature,
+                    first.trim_end_matches('.')
+                ));
             }
         }
     }

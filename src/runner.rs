@@ -454,9 +454,8 @@ pub fn run_tests(
 pub fn check_script(path: &Path, limits: &Limits) -> Result<Result<(), ScriptError>, RunError> {
     let (name, text, root, _) = load(&Source::File(path.to_path_buf()))?;
     let tmp = std::env::temp_dir();
-    let session = Rc::new(
-        Session::new(name.clone(), &root, &[], &tmp, Box::new(|_| {})).map_err(RunError)?,
-    );
+    let session =
+        Rc::new(Session::new(name.clone(), &root, &[], &tmp, Box::new(|_| {})).map_err(RunError)?);
     let sources: SourceMap = Default::default();
     sources.borrow_mut().insert(name.clone(), text.clone());
     let (engine, _) = build_engine(session, limits, sources.clone());

@@ -349,8 +349,7 @@ impl Signals {
     /// Samples `i` with `t0 ≤ i/fs < t1` (times in seconds). `t1` may equal the duration.
     pub fn slice(&self, t0: f64, t1: f64) -> Result<Self, SignalError> {
         let dur = self.duration();
-        if !(t0.is_finite() && t1.is_finite()) || t0 < 0.0 || t1 > dur * (1.0 + 1e-12) || t0 >= t1
-        {
+        if !(t0.is_finite() && t1.is_finite()) || t0 < 0.0 || t1 > dur * (1.0 + 1e-12) || t0 >= t1 {
             return Err(SignalError::Invalid(format!(
                 "slice({t0}, {t1}) is outside the record; need 0 ≤ t0 < t1 ≤ {dur} s (the duration)"
             )));
@@ -427,9 +426,19 @@ impl Signals {
                 right: other.shape(),
             });
         }
-        let names: Vec<String> = self.names.iter().chain(other.names.iter()).cloned().collect();
+        let names: Vec<String> = self
+            .names
+            .iter()
+            .chain(other.names.iter())
+            .cloned()
+            .collect();
         check_names(&names)?;
-        let units: Vec<String> = self.units.iter().chain(other.units.iter()).cloned().collect();
+        let units: Vec<String> = self
+            .units
+            .iter()
+            .chain(other.units.iter())
+            .cloned()
+            .collect();
         let mut data = Vec::with_capacity(self.data.len() + other.data.len());
         data.extend_from_slice(&self.data);
         data.extend_from_slice(&other.data);
@@ -485,6 +494,14 @@ impl Signals {
             )));
         }
         self.with_data(self.data.iter().map(|v| v * k).collect())
+    }
+
+    /// Every sample plus `k`.
+    pub fn offset(&self, k: f64) -> Result<Self, SignalError> {
+        if !k.is_finite() {
+            return Err(SignalError::Invalid(format!("offset {k} is not finite")));
+        }
+        self.with_data(self.data.iter().map(|v| v + k).collect())
     }
 
     fn zip_with(
@@ -596,7 +613,9 @@ mod tests {
     fn non_finite_names_channel_and_sample() {
         let e = Signals::from_channels(1.0, vec![vec![0.0, 1.0], vec![2.0, f64::NAN]], None)
             .unwrap_err();
-        assert!(matches!(e, SignalError::NonFinite { index: 1, ref channel, .. } if channel == "ch2"));
+        assert!(
+            matches!(e, SignalError::NonFinite { index: 1, ref channel, .. } if channel == "ch2")
+        );
         assert_eq!(
             e.to_string(),
             "non-finite sample NaN in channel `ch2` at sample 1; every sample must be a finite number"
@@ -606,7 +625,14 @@ mod tests {
     #[test]
     fn validation_errors() {
         let e = Signals::from_channels(1.0, vec![vec![0.0, 1.0], vec![2.0]], None).unwrap_err();
-        assert!(matches!(e, SignalError::Ragged { len: 1, expected: 2, .. }));
+        assert!(matches!(
+            e,
+            SignalError::Ragged {
+                len: 1,
+                expected: 2,
+                ..
+            }
+        ));
         assert!(matches!(
             Signals::from_channels(0.0, vec![vec![0.0]], None),
             Err(SignalError::BadFs(_))
@@ -638,7 +664,11 @@ mod tests {
         assert_eq!(b.names(), &["b".to_string()]);
         assert_eq!(s.checked_index(-1).unwrap(), 1);
         assert!(s.checked_index(2).is_err());
-        assert!(s.index_of("zz").unwrap_err().to_string().contains("0:`a`, 1:`b`"));
+        assert!(s
+            .index_of("zz")
+            .unwrap_err()
+            .to_string()
+            .contains("0:`a`, 1:`b`"));
     }
 
     #[test]

@@ -43,7 +43,12 @@ fn parse_fs_comment(text: &str) -> Option<Result<f64, String>> {
         v.parse::<f64>()
             .ok()
             .filter(|f| f.is_finite() && *f > 0.0)
-            .ok_or_else(|| format!("`# fs:` line has `{}`, not a positive number of Hz", value.trim())),
+            .ok_or_else(|| {
+                format!(
+                    "`# fs:` line has `{}`, not a positive number of Hz",
+                    value.trim()
+                )
+            }),
     )
 }
 
@@ -56,9 +61,13 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
     let header_text;
     loop {
         raw.clear();
-        let n = br
-            .read_until(b'\n', &mut raw)
-            .map_err(|e| format!("read failed at line {}: {}", line_no + 1, super::os_message(&e)))?;
+        let n = br.read_until(b'\n', &mut raw).map_err(|e| {
+            format!(
+                "read failed at line {}: {}",
+                line_no + 1,
+                super::os_message(&e)
+            )
+        })?;
         if n == 0 {
             return Err("no header row: the file holds no channel names (is it empty?)".into());
         }
@@ -154,7 +163,11 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
             if !numeric {
                 for (u, f) in units.iter_mut().zip(rec.iter()) {
                     let text = String::from_utf8_lossy(f);
-                    *u = if text == "-" { String::new() } else { text.to_string() };
+                    *u = if text == "-" {
+                        String::new()
+                    } else {
+                        text.to_string()
+                    };
                 }
                 continue;
             }
@@ -358,8 +371,10 @@ mod tests {
 
     #[test]
     fn reads_time_units_and_comments() {
-        let s = rd("# from a logger\n# fs: 4\ntime,a,b\ns,mm,N\n0,1,2\n0.25,3,4\n# mid comment\n0.5,5,6\n")
-            .unwrap();
+        let s = rd(
+            "# from a logger\n# fs: 4\ntime,a,b\ns,mm,N\n0,1,2\n0.25,3,4\n# mid comment\n0.5,5,6\n",
+        )
+        .unwrap();
         assert_eq!(s.fs(), 4.0);
         assert_eq!(s.names(), &["a", "b"]);
         assert_eq!(s.units(), &["mm", "N"]);
@@ -388,11 +403,19 @@ mod tests {
             rd("# fs: 10\na,b\n1,2\n3,x1\n").unwrap_err(),
             "line 4, column 2 (`b`): `x1` is not a number"
         );
-        assert!(rd("a,b\n1,2\n").unwrap_err().starts_with("no sampling frequency"));
-        assert!(rd("time,a\n0,1\n0.1,1\n0.3,1\n").unwrap_err().contains("not uniformly spaced"));
+        assert!(rd("a,b\n1,2\n")
+            .unwrap_err()
+            .starts_with("no sampling frequency"));
+        assert!(rd("time,a\n0,1\n0.1,1\n0.3,1\n")
+            .unwrap_err()
+            .contains("not uniformly spaced"));
         assert!(rd("").unwrap_err().starts_with("no header row"));
-        assert!(rd("# fs: abc\na\n1\n").unwrap_err().contains("not a positive number"));
-        assert!(rd("# fs: 5\na,a\n1,2\n").unwrap_err().contains("used twice"));
+        assert!(rd("# fs: abc\na\n1\n")
+            .unwrap_err()
+            .contains("not a positive number"));
+        assert!(rd("# fs: 5\na,a\n1,2\n")
+            .unwrap_err()
+            .contains("used twice"));
     }
 
     #[test]

@@ -212,8 +212,13 @@ impl Default for WriteOptions {
 /// Reads a file, choosing the format by extension; returns the signals and the digest of the file.
 pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<(Signals, FileDigest), IoError> {
     let format = Format::from_path(path)?;
-    let file = File::open(path)
-        .map_err(|e| IoError::new(Some(format), path, format!("cannot open: {}", os_message(&e))))?;
+    let file = File::open(path).map_err(|e| {
+        IoError::new(
+            Some(format),
+            path,
+            format!("cannot open: {}", os_message(&e)),
+        )
+    })?;
     let mut reader = HashingReader::new(std::io::BufReader::with_capacity(1 << 20, file));
     let sig = match format {
         Format::Csv => csv::read(&mut reader, opts),
@@ -221,7 +226,11 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<(Signals, FileDigest
     }
     .map_err(|m| IoError::new(Some(format), path, m))?;
     let digest = reader.finish().map_err(|e| {
-        IoError::new(Some(format), path, format!("read failed: {}", os_message(&e)))
+        IoError::new(
+            Some(format),
+            path,
+            format!("read failed: {}", os_message(&e)),
+        )
     })?;
     Ok((sig, digest))
 }
@@ -288,9 +297,7 @@ pub fn write_atomic(
 ) -> Result<FileDigest, IoError> {
     let err = |m: String| IoError::new(format, path, m);
     if path.exists() {
-        return Err(err(
-            EXISTS.into(),
-        ));
+        return Err(err(EXISTS.into()));
     }
     if path.file_name().is_none() {
         return Err(err("is not a file name".into()));
@@ -335,12 +342,8 @@ pub fn place(tmp: &Path, path: &Path, format: Option<Format>) -> Result<(), IoEr
     let err = |m: String| IoError::new(format, path, m);
     let placed = match std::fs::hard_link(tmp, path) {
         Ok(()) => Ok(()),
-        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Err(err(
-            EXISTS.into(),
-        )),
-        Err(_) if path.exists() => Err(err(
-            EXISTS.into(),
-        )),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Err(err(EXISTS.into())),
+        Err(_) if path.exists() => Err(err(EXISTS.into())),
         Err(_) => std::fs::rename(tmp, path)
             .map_err(|e| err(format!("cannot move into place: {}", os_message(&e)))),
     };
@@ -377,7 +380,10 @@ mod tests {
 
     #[test]
     fn format_by_extension() {
-        assert_eq!(Format::from_path(Path::new("a/B.CSV")).unwrap(), Format::Csv);
+        assert_eq!(
+            Format::from_path(Path::new("a/B.CSV")).unwrap(),
+            Format::Csv
+        );
         assert_eq!(Format::from_path(Path::new("x.wav")).unwrap(), Format::Wav);
         let e = Format::from_path(Path::new("x.xyz")).unwrap_err();
         assert_eq!(

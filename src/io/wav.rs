@@ -67,9 +67,7 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
         let mut reader = reader;
         interleaved.reserve(total.min(1 << 24));
         for (i, s) in reader.samples::<i32>().enumerate() {
-            let s = s.map_err(|e| {
-                format!("sample frame {}: {}", i / ch, wav_error(e))
-            })?;
+            let s = s.map_err(|e| format!("sample frame {}: {}", i / ch, wav_error(e)))?;
             interleaved.push(s as f64 * k);
         }
     } else {
@@ -186,7 +184,10 @@ pub fn write(sig: &Signals, w: &mut dyn Write, opts: &WriteOptions) -> Result<()
     }
     // integer range check first, so that a refused file leaves nothing half written
     let scale = (1u64 << (bits - 1)) as f64 / full_scale;
-    let (lo, hi) = (-((1i64 << (bits - 1)) as f64), ((1i64 << (bits - 1)) - 1) as f64);
+    let (lo, hi) = (
+        -((1i64 << (bits - 1)) as f64),
+        ((1i64 << (bits - 1)) - 1) as f64,
+    );
     if !float {
         for (c, x) in sig.iter_channels().enumerate() {
             if let Some(i) = x.iter().position(|v| {
@@ -376,7 +377,11 @@ mod tests {
     #[test]
     fn malformed_files_are_errors() {
         assert!(read(&b"RIFF"[..], &ReadOptions::default()).is_err());
-        assert!(read(&b"not a wav file at all, sorry"[..], &ReadOptions::default()).is_err());
+        assert!(read(
+            &b"not a wav file at all, sorry"[..],
+            &ReadOptions::default()
+        )
+        .is_err());
         let s = sig(2, 100, 0.5);
         let mut out = Vec::new();
         write(&s, &mut out, &WriteOptions::default()).unwrap();

@@ -79,7 +79,11 @@ pub fn envelope(x: &[f64], fs: f64, buckets: usize) -> Vec<(f64, f64)> {
                 imax = i;
             }
         }
-        let (a, b) = if imin <= imax { (imin, imax) } else { (imax, imin) };
+        let (a, b) = if imin <= imax {
+            (imin, imax)
+        } else {
+            (imax, imin)
+        };
         out.push((a as f64 / fs, x[a]));
         if b != a {
             out.push((b as f64 / fs, x[b]));
@@ -100,7 +104,9 @@ pub fn time_history(series: &[Series<'_>], title: &str, path: &Path) -> Result<(
         .ok_or_else(|| ReportError("nothing to plot: no series given".into()))?;
     let ch = first.signals.channels();
     if ch == 0 {
-        return Err(ReportError("nothing to plot: the signals have no channels".into()));
+        return Err(ReportError(
+            "nothing to plot: the signals have no channels".into(),
+        ));
     }
     for s in series {
         if s.signals.channels() != ch {
@@ -237,8 +243,14 @@ mod tests {
         let b = a.scale(0.5).unwrap();
         time_history(
             &[
-                Series { label: "desired", signals: &a },
-                Series { label: "achieved", signals: &b },
+                Series {
+                    label: "desired",
+                    signals: &a,
+                },
+                Series {
+                    label: "achieved",
+                    signals: &b,
+                },
             ],
             "test",
             &p,
@@ -250,9 +262,20 @@ mod tests {
         let w = u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);
         let h = u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]]);
         assert_eq!((w, h), (1400, 800));
-        assert!(bytes.len() > 20_000, "a plot with text and lines compresses to more than this");
+        assert!(
+            bytes.len() > 20_000,
+            "a plot with text and lines compresses to more than this"
+        );
         // no second write over it
-        assert!(time_history(&[Series { label: "a", signals: &a }], "t", &p).is_err());
+        assert!(time_history(
+            &[Series {
+                label: "a",
+                signals: &a
+            }],
+            "t",
+            &p
+        )
+        .is_err());
         assert_eq!(std::fs::read_dir(d.path()).unwrap().count(), 1);
     }
 }

@@ -3,10 +3,11 @@
 //! `reverso api` prints and the test suite runs.
 
 use super::session::Session;
-use super::{call_site, fail};
 use super::RhaiResultOf;
+use super::{call_site, fail};
 use rhai::{
-    Engine, FuncRegistration, Module, NativeCallContext, RhaiNativeFunc, Variant,
+    Engine, EvalAltResult, FnNamespace, FuncRegistration, Module, NativeCallContext, RhaiFunc,
+    RhaiNativeFunc, Shared, Variant,
 };
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -28,6 +29,8 @@ pub struct ApiDoc {
 /// Collects registrations for one engine.
 pub struct Api<'e> {
     engine: &'e mut Engine,
+    registered: Vec<(String, usize)>,
+    global: Module,
     modules: BTreeMap<&'static str, Module>,
     docs: Vec<ApiDoc>,
 }
@@ -37,6 +40,8 @@ impl<'e> Api<'e> {
     pub fn new(engine: &'e mut Engine) -> Self {
         Api {
             engine,
+            registered: Vec::new(),
+            global: Module::new(),
             modules: BTreeMap::new(),
             docs: Vec::new(),
         }
@@ -64,6 +69,16 @@ impl<'e> Api<'e> {
         self
     }
 
+    /// Every registered name with the index of the documentation entry it belongs to.
+    pub fn registered(&self) -> &[(String, usize)] {
+        &self.registered
+    }
+
+    fn note(&mut self, name: &str) {
+        let at = self.docs.len().wrapping_sub(1);
+        self.registered.push((name.to_string(), at));
+    }
+
     fn comments(&self) -> Vec<String> {
         self.docs
             .last()
@@ -78,6 +93,22 @@ impl<'e> Api<'e> {
             .unwrap_or_default()
     }
 
+    fn put<A: 'static, const N: usize, const X: bool, R, const F: bool, FUNC>(
+        reg: FuncRegistration,
+        module: &mut Module,
+        f: FUNC,
+    ) where
+        R: Variant + Clone,
+        FUNC: RhaiNativeFunc<A, N, X, R, F> + 'static,
+    {
+        let types = FUNC::param_types();
+        reg.set_into_module_raw(
+            module,
+            types,
+            with_call_site(f.into_rhai_function(true, false)),
+        );
+    }
+
     /// Registers a global function or method (first parameter `&mut T` makes it a method).
     pub fn global<A: 'static, const N: usize, const X: bool, R, const F: bool, FUNC>(
         &mut self,
@@ -88,10 +119,11 @@ impl<'e> Api<'e> {
         R: Variant + Clone,
         FUNC: RhaiNativeFunc<A, N, X, R, F> + 'static,
     {
-        let c = self.comments();
-        FuncRegistration::new(name)
-            .with_comments(c)
-            .register_into_engine(self.engine, f);
+        self.note(name);
+        let reg = FuncRegistration::new(name)
+            .with_namespace(FnNamespace::Global)
+            .with_comments(self.comments());
+        Self::put(reg, &mut self.global, f);
         self
     }
 
@@ -105,10 +137,9 @@ impl<'e> Api<'e> {
         R: Variant + Clone,
         FUNC: RhaiNativeFunc<A, N, X, R, F> + 'static,
     {
-        let c = self.comments();
-        FuncRegistration::new_getter(name)
-            .with_comments(c)
-            .register_into_engine(self.engine, f);
+        self.note(name);
+        let reg = FuncRegistration::new_getter(name).with_comments(self.comments());
+        Self::put(reg, &mut self.global, f);
         self
     }
 
@@ -121,10 +152,9 @@ impl<'e> Api<'e> {
         R: Variant + Clone,
         FUNC: RhaiNativeFunc<A, N, X, R, F> + 'static,
     {
-        let c = self.comments();
-        FuncRegistration::new_index_getter()
-            .with_comments(c)
-            .register_into_engine(self.engine, f);
+        self.note("[]");
+        let reg = FuncRegistration::new_index_getter().with_comments(self.comments());
+        Self::put(reg, &mut self.global, f);
         self
     }
 
@@ -140,20 +170,69 @@ impl<'e> Api<'e> {
         R: Variant + Clone,
         FUNC: RhaiNativeFunc<A, N, X, R, F> + 'static,
     {
-        let c = self.comments();
+        self.note(&format!("{module}::{name}"));
+        let reg = FuncRegistration::new(name)
+            .with_namespace(FnNamespace::Internal)
+            .with_comments(self.comments());
         let m = self.modules.entry(module).or_default();
-        FuncRegistration::new(name)
-            .with_comments(c)
-            .set_into_module(m, f);
+        Self::put(reg, m, f);
         self
     }
 
     /// Installs the static modules and returns the documentation.
     pub fn finish(self) -> Vec<ApiDoc> {
+        self.finish_with_names().0
+    }
+
+    /// Like `finish`, also returning every registered name with its documentation index.
+    pub fn finish_with_names(self) -> (Vec<ApiDoc>, Vec<(String, usize)>) {
+        self.engine.register_global_module(self.global.into());
         for (name, m) in self.modules {
             self.engine.register_static_module(name, m.into());
         }
-        self.docs
+        (self.docs, self.registered)
+    }
+}
+
+/// Wraps a native function so that an error it returns without a position gets the call site's,
+/// which the error renderer turns into `file:line:col` and a caret.
+fn with_call_site(f: RhaiFunc) -> RhaiFunc {
+    fn stamp(mut e: Box<EvalAltResult>, pos: Option<rhai::Position>) -> Box<EvalAltResult> {
+        if let (true, Some(p)) = (e.position().is_none(), pos) {
+            e.set_position(p);
+        }
+        e
+    }
+    match f {
+        RhaiFunc::Pure {
+            func,
+            is_pure,
+            is_volatile,
+            ..
+        } => RhaiFunc::Pure {
+            func: Shared::new(move |ctx: Option<NativeCallContext>, args| {
+                let pos = ctx.as_ref().map(|c| c.call_position());
+                func(ctx, args).map_err(|e| stamp(e, pos))
+            }),
+            has_context: true,
+            is_pure,
+            is_volatile,
+        },
+        RhaiFunc::Method {
+            func,
+            is_pure,
+            is_volatile,
+            ..
+        } => RhaiFunc::Method {
+            func: Shared::new(move |ctx: Option<NativeCallContext>, args| {
+                let pos = ctx.as_ref().map(|c| c.call_position());
+                func(ctx, args).map_err(|e| stamp(e, pos))
+            }),
+            has_context: true,
+            is_pure,
+            is_volatile,
+        },
+        other => other,
     }
 }
 

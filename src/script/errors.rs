@@ -39,10 +39,9 @@ fn message_of(e: &EvalAltResult, max_ops: u64) -> (String, bool) {
             "the script's calls nest too deeply (unbounded recursion?)".to_string(),
             true,
         ),
-        EvalAltResult::ErrorDataTooLarge(what, _) => (
-            format!("{what} exceeds the sandbox's size limit"),
-            true,
-        ),
+        EvalAltResult::ErrorDataTooLarge(what, _) => {
+            (format!("{what} exceeds the sandbox's size limit"), true)
+        }
         EvalAltResult::ErrorParsing(p, _) => (format!("syntax error: {p}"), false),
         EvalAltResult::ErrorVariableNotFound(v, _) => (
             format!("unknown variable `{v}` (declare it with `let {v} = ...;`)"),
@@ -55,7 +54,9 @@ fn message_of(e: &EvalAltResult, max_ops: u64) -> (String, bool) {
             let text = if pos.is_none() {
                 text
             } else {
-                text.strip_suffix(&suffix).map(str::to_string).unwrap_or(text)
+                text.strip_suffix(&suffix)
+                    .map(str::to_string)
+                    .unwrap_or(text)
             };
             (text, false)
         }
@@ -103,7 +104,9 @@ pub fn render(err: &EvalAltResult, script: &str, sources: &SourceMap, max_ops: u
                     .take(col - 1)
                     .map(|c| if c == '\t' { '\t' } else { ' ' })
                     .collect();
-                out.push_str(&format!(" {pad} |\n {num} | {src_line}\n {pad} | {lead}^\n"));
+                out.push_str(&format!(
+                    " {pad} |\n {num} | {src_line}\n {pad} | {lead}^\n"
+                ));
             }
         }
     }

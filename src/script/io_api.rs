@@ -4,10 +4,10 @@
 use super::api::Api;
 use super::options::Opts;
 use super::session::Session;
+use super::RhaiResultOf;
 use super::{fail, signals_api::err};
 use crate::io::{read_path, write_path, ReadOptions, WavSample, WriteOptions};
 use crate::signal::Signals;
-use super::RhaiResultOf;
 use rhai::{ImmutableString, Map};
 use std::rc::Rc;
 

@@ -5,6 +5,7 @@ use super::api::Api;
 use super::options::{as_f64, type_of, Opts};
 use super::session::Session;
 use super::signals_api::{err, num, strings};
+use super::RhaiResultOf;
 use super::{call_site, fail};
 use crate::excite::{random, Psd, RandomSpec};
 use crate::linalg::Mat;
@@ -12,7 +13,6 @@ use crate::model::StateSpace;
 use crate::report::{time_history, Series};
 use crate::rig::{LinearRig, Rig};
 use crate::signal::Signals;
-use super::RhaiResultOf;
 use rhai::{Array, Dynamic, Map, NativeCallContext};
 use std::cell::RefCell;
 use std::rc::Rc;
@@ -121,14 +121,16 @@ fn excite_random(ctx: &NativeCallContext, s: &Session, o: Map) -> RhaiResultOf<S
                     rows.cols()
                 ));
             }
-            Psd::Table((0..rows.rows()).map(|i| (rows.get(i, 0), rows.get(i, 1))).collect())
+            Psd::Table(
+                (0..rows.rows())
+                    .map(|i| (rows.get(i, 0), rows.get(i, 1)))
+                    .collect(),
+            )
         }
-        Some(v) => {
-            return fail(format!(
-                "{F}: option `psd` must be \"flat\", \"pink\" or a table [[f_hz, level], ...], not {}",
-                type_of(v)
-            ))
-        }
+        Some(v) => return fail(format!(
+            "{F}: option `psd` must be \"flat\", \"pink\" or a table [[f_hz, level], ...], not {}",
+            type_of(v)
+        )),
     };
     let fade = o.f64_in("fade", 0.0, f64::INFINITY)?.unwrap_or(0.0);
     let given = o.int_in("seed", 0, i64::MAX)?;
@@ -152,7 +154,11 @@ fn plot(s: &Session, sigs: &[Signals], path: &str, o: Opts, func: &str) -> RhaiR
     let labels = match o.get("labels") {
         Some(v) => match v.read_lock::<Array>() {
             Some(a) => strings(&a, func, "option `labels`")?,
-            None => return fail(format!("{func}: option `labels` must be an array of strings")),
+            None => {
+                return fail(format!(
+                    "{func}: option `labels` must be an array of strings"
+                ))
+            }
         },
         None => (1..=sigs.len()).map(|i| format!("series {i}")).collect(),
     };
@@ -268,14 +274,34 @@ assert(m.states == 2 && m.fs == 200.0);"#,
             err("c2d", m).map(|m| Model(Arc::new(m)))
         },
     );
-    api.doc("property", "model.inputs -> int", "Number of model inputs.", r#"assert(ss([[0]], [[1, 1]], [[1]], [[0, 0]], 1).inputs == 2);"#)
-        .getter("inputs", |m: &mut Model| m.0.inputs() as i64);
-    api.doc("property", "model.outputs -> int", "Number of model outputs.", r#"assert(ss([[0]], [[1]], [[1], [2]], [[0], [0]], 1).outputs == 2);"#)
-        .getter("outputs", |m: &mut Model| m.0.outputs() as i64);
-    api.doc("property", "model.states -> int", "Number of states.", r#"assert(ss([[0]], [[1]], [[1]], [[0]], 1).states == 1);"#)
-        .getter("states", |m: &mut Model| m.0.states() as i64);
-    api.doc("property", "model.fs -> float", "Sampling frequency in Hz.", r#"assert(ss([[0]], [[1]], [[1]], [[0]], 50).fs == 50.0);"#)
-        .getter("fs", |m: &mut Model| m.0.fs());
+    api.doc(
+        "property",
+        "model.inputs -> int",
+        "Number of model inputs.",
+        r#"assert(ss([[0]], [[1, 1]], [[1]], [[0, 0]], 1).inputs == 2);"#,
+    )
+    .getter("inputs", |m: &mut Model| m.0.inputs() as i64);
+    api.doc(
+        "property",
+        "model.outputs -> int",
+        "Number of model outputs.",
+        r#"assert(ss([[0]], [[1]], [[1], [2]], [[0], [0]], 1).outputs == 2);"#,
+    )
+    .getter("outputs", |m: &mut Model| m.0.outputs() as i64);
+    api.doc(
+        "property",
+        "model.states -> int",
+        "Number of states.",
+        r#"assert(ss([[0]], [[1]], [[1]], [[0]], 1).states == 1);"#,
+    )
+    .getter("states", |m: &mut Model| m.0.states() as i64);
+    api.doc(
+        "property",
+        "model.fs -> float",
+        "Sampling frequency in Hz.",
+        r#"assert(ss([[0]], [[1]], [[1]], [[0]], 50).fs == 50.0);"#,
+    )
+    .getter("fs", |m: &mut Model| m.0.fs());
     api.doc(
         "method",
         "model.simulate(u: Signals) -> Signals",
@@ -298,17 +324,33 @@ assert(r.inputs == 1 && r.outputs == 1);"#,
     .module_fn("rig", "linear", |m: Model| {
         RigHandle(Rc::new(RefCell::new(Box::new(LinearRig::new((*m.0).clone())))))
     });
-    api.doc("property", "rig.inputs -> int", "Number of drive channels.", r#"assert(rig::linear(ss([[0]], [[1]], [[1]], [[0]], 1)).inputs == 1);"#)
-        .getter("inputs", |r: &mut RigHandle| r.0.borrow().inputs() as i64);
-    api.doc("property", "rig.outputs -> int", "Number of response channels.", r#"assert(rig::linear(ss([[0]], [[1]], [[1]], [[0]], 1)).outputs == 1);"#)
-        .getter("outputs", |r: &mut RigHandle| r.0.borrow().outputs() as i64);
-    api.doc("property", "rig.fs -> float", "The rig's sampling frequency in Hz.", r#"assert(rig::linear(ss([[0]], [[1]], [[1]], [[0]], 64)).fs == 64.0);"#)
-        .getter("fs", |r: &mut RigHandle| r.0.borrow().fs());
+    api.doc(
+        "property",
+        "rig.inputs -> int",
+        "Number of drive channels.",
+        r#"assert(rig::linear(ss([[0]], [[1]], [[1]], [[0]], 1)).inputs == 1);"#,
+    )
+    .getter("inputs", |r: &mut RigHandle| r.0.borrow().inputs() as i64);
+    api.doc(
+        "property",
+        "rig.outputs -> int",
+        "Number of response channels.",
+        r#"assert(rig::linear(ss([[0]], [[1]], [[1]], [[0]], 1)).outputs == 1);"#,
+    )
+    .getter("outputs", |r: &mut RigHandle| r.0.borrow().outputs() as i64);
+    api.doc(
+        "property",
+        "rig.fs -> float",
+        "The rig's sampling frequency in Hz.",
+        r#"assert(rig::linear(ss([[0]], [[1]], [[1]], [[0]], 64)).fs == 64.0);"#,
+    )
+    .getter("fs", |r: &mut RigHandle| r.0.borrow().fs());
     api.doc(
         "method",
         "rig.play(drive: Signals) -> Signals",
         "Plays `drive` on the rig and returns the measured response.",
-        r#"let r = rig::linear(ss([[0.0]], [[1.0]], [[2.0]], [[0.0]], 10));
+        r#"// an integrator with gain 2: x(k+1) = x(k) + u(k), y = 2 x
+let r = rig::linear(ss([[1.0]], [[1.0]], [[2.0]], [[0.0]], 10));
 let y = r.play(signals(10, [[1, 1, 1]]));
 assert(y.to_array()[0] == [0.0, 2.0, 4.0]);"#,
     )
@@ -351,7 +393,13 @@ report::overlay([a, a * 0.5], "overlay.png", #{labels: ["desired", "achieved"]})
     let s = session.clone();
     api.module_fn("report", "overlay", move |v: Array, p: &str| {
         let sigs = signals_of(&v)?;
-        plot(&s, &sigs, p, Opts::empty("report::overlay"), "report::overlay")
+        plot(
+            &s,
+            &sigs,
+            p,
+            Opts::empty("report::overlay"),
+            "report::overlay",
+        )
     });
 }
 

@@ -109,6 +109,120 @@ pub fn build_engine(
     (engine, docs)
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn session(dir: &std::path::Path) -> Rc<Session> {
+        Rc::new(Session::new("example.rhai".into(), dir, &[], dir, Box::new(|_| {})).unwrap())
+    }
+
+    /// Every registered name is documented by the entry it follows, and that entry's signature
+    /// mentions it; every documented example runs and passes in a fresh sandbox.
+    #[test]
+    fn every_function_is_documented_and_its_example_runs() {
+        let d = tempfile::tempdir().unwrap();
+        let s = session(d.path());
+        let mut engine = Engine::new();
+        let mut reg = api::Api::new(&mut engine);
+        signals_api::register(&mut reg);
+        io_api::register(&mut reg, &s);
+        lab_api::register(&mut reg, &s);
+        api::register_checks(&mut reg, &s);
+        let (docs, names) = reg.finish_with_names();
+        assert!(docs.len() >= 40, "{} documented names", docs.len());
+        for (name, at) in &names {
+            let doc = docs
+                .get(*at)
+                .unwrap_or_else(|| panic!("`{name}` has no documentation"));
+            let short = name.rsplit("::").next().unwrap();
+            let short = match short {
+                "[]" => "[",
+                other => other,
+            };
+            assert!(
+                doc.signature.contains(short),
+                "`{name}` is registered under the documentation of `{}`",
+                doc.signature
+            );
+        }
+        for doc in &docs {
+            assert!(
+                !doc.example.trim().is_empty(),
+                "{} has no example",
+                doc.signature
+            );
+            let dir = tempfile::tempdir().unwrap();
+            let s = session(dir.path());
+            let (engine, _) = build_engine(s.clone(), &Limits::default(), Default::default());
+            let r = engine.run(doc.example);
+            assert!(
+                r.is_ok(),
+                "example of `{}` failed: {:?}\n{}",
+                doc.signature,
+                r.err(),
+                doc.example
+            );
+            assert_eq!(
+                s.failed_checks(),
+                0,
+                "example of `{}` failed a check",
+                doc.signature
+            );
+        }
+    }
+
+    #[test]
+    fn options_reject_unknown_keys_and_widen_ints() {
+        let d = tempfile::tempdir().unwrap();
+        let (engine, _) = build_engine(session(d.path()), &Limits::default(), Default::default());
+        let e = engine
+            .run(r#"excite::random(#{fs: 100, duration: 1, chanels: 2});"#)
+            .unwrap_err();
+        assert!(e.to_string().contains(
+            "excite::random: unknown option `chanels`; valid: channels, fs, duration, band, rms, psd, seed, fade"
+        ), "{e}");
+        // INT where a FLOAT is expected
+        engine
+            .run(
+                r#"let u = excite::random(#{fs: 100, duration: 2, rms: 3, seed: 1, band: [1, 20]});
+                    if (u.rms()[0] - 3.0).abs() > 1e-9 { throw "rms"; }"#,
+            )
+            .unwrap();
+        let e = engine
+            .run(r#"excite::random(#{fs: "fast", duration: 1});"#)
+            .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("option `fs` must be a number, not a string"),
+            "{e}"
+        );
+        let e = engine
+            .run(r#"excite::random(#{fs: 100, duration: 1, channels: 0});"#)
+            .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("option `channels` is 0, outside its range 1..=4096"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn sandbox_refuses_eval_and_undeclared_variables() {
+        let d = tempfile::tempdir().unwrap();
+        let (engine, _) = build_engine(session(d.path()), &Limits::default(), Default::default());
+        assert!(engine.compile(r#"eval("1 + 1")"#).is_err());
+        assert!(engine.compile("let a = b + 1;").is_err());
+        let small = Limits {
+            max_operations: 10_000,
+            ..Limits::default()
+        };
+        let (engine, _) = build_engine(session(d.path()), &small, Default::default());
+        let e = engine.run("loop {}").unwrap_err();
+        assert!(matches!(*e, EvalAltResult::ErrorTooManyOperations(_)));
+    }
+}
+
 /// Parameters given with `--set KEY=VALUE`, as a Rhai map (numbers parsed as numbers).
 pub fn params_map(params: &[(String, String)]) -> Map {
     let mut m = Map::new();

@@ -94,7 +94,10 @@ impl ModuleResolver for CampaignResolver {
                 },
             );
             String::from_utf8(bytes).map_err(|_| {
-                runtime(format!("import \"{path}\": `{name}` is not UTF-8 text"), pos)
+                runtime(
+                    format!("import \"{path}\": `{name}` is not UTF-8 text"),
+                    pos,
+                )
             })?
         };
         self.sources.borrow_mut().insert(name.clone(), text.clone());

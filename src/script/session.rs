@@ -177,7 +177,10 @@ impl Session {
         let p = Path::new(given);
         let candidate = if p.is_relative() {
             let rel = normalise_relative(p);
-            match rel.as_ref().and_then(|r| self.written.borrow().get(r).cloned()) {
+            match rel
+                .as_ref()
+                .and_then(|r| self.written.borrow().get(r).cloned())
+            {
                 Some(w) => w,
                 None => self.root.join(p),
             }
@@ -352,7 +355,10 @@ mod tests {
             assert!(s.resolve_read("link.csv").unwrap_err().contains("outside"));
         }
         let e = s.resolve_read("missing.csv").unwrap_err();
-        assert!(e.starts_with("cannot read `missing.csv`: no such file"), "{e}");
+        assert!(
+            e.starts_with("cannot read `missing.csv`: no such file"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -366,7 +372,10 @@ mod tests {
         let w = s.resolve_write("sub/a.csv").unwrap();
         assert!(w.starts_with(run.canonicalize().unwrap()));
         assert!(s.resolve_write("../a.csv").unwrap_err().contains("outside"));
-        assert!(s.resolve_write("/tmp/a.csv").unwrap_err().contains("outside"));
+        assert!(s
+            .resolve_write("/tmp/a.csv")
+            .unwrap_err()
+            .contains("outside"));
         // a file this run wrote is what a relative read finds
         std::fs::write(&w, "x").unwrap();
         s.record_write(

@@ -3,15 +3,18 @@
 use super::api::Api;
 use super::fail;
 use super::options::{as_f64, type_of};
-use crate::signal::Signals;
 use super::RhaiResultOf;
+use crate::signal::Signals;
 use rhai::{Array, Dynamic, ImmutableString};
 
 /// A number argument (INT or FLOAT).
 pub fn num(v: &Dynamic, func: &str, what: &str) -> RhaiResultOf<f64> {
     match as_f64(v) {
         Some(f) => Ok(f),
-        None => fail(format!("{func}: {what} must be a number, not {}", type_of(v))),
+        None => fail(format!(
+            "{func}: {what} must be a number, not {}",
+            type_of(v)
+        )),
     }
 }
 
@@ -28,7 +31,10 @@ pub fn count(v: &Dynamic, func: &str, what: &str) -> RhaiResultOf<usize> {
     match i {
         Some(i) if i >= 0 => Ok(i as usize),
         Some(i) => fail(format!("{func}: {what} is {i}; it must not be negative")),
-        None => fail(format!("{func}: {what} must be an integer, not {}", type_of(v))),
+        None => fail(format!(
+            "{func}: {what} must be an integer, not {}",
+            type_of(v)
+        )),
     }
 }
 
@@ -120,7 +126,9 @@ pub fn register(api: &mut Api) {
         r#"let s = signals(100, [[0.0, 1.0, 0.5], [2, 3, 4]], ["left", "right"]);
 assert(s.channels == 2 && s.len == 3, "shape");"#,
     )
-    .global("signals", |fs: Dynamic, data: Array| from_rows(&fs, &data, None))
+    .global("signals", |fs: Dynamic, data: Array| {
+        from_rows(&fs, &data, None)
+    })
     .global("signals", |fs: Dynamic, data: Array, names: Array| {
         from_rows(&fs, &data, Some(&names))
     });
@@ -139,25 +147,55 @@ assert(z.duration == 4.0, "4 s");"#,
         err("zeros", Signals::zeros(fs, ch, len))
     });
 
-    api.doc("property", "sig.fs -> float", "Sampling frequency in Hz.", r#"let s = zeros(512, 1, 8);
-assert(s.fs == 512.0);"#)
-        .getter("fs", |s: &mut Signals| s.fs());
-    api.doc("property", "sig.len -> int", "Samples per channel.", r#"assert(zeros(10, 2, 7).len == 7);"#)
-        .getter("len", |s: &mut Signals| s.len() as i64);
-    api.doc("property", "sig.channels -> int", "Number of channels.", r#"assert(zeros(10, 2, 7).channels == 2);"#)
-        .getter("channels", |s: &mut Signals| s.channels() as i64);
-    api.doc("property", "sig.duration -> float", "Record length in seconds (len / fs).", r#"assert(zeros(10, 1, 25).duration == 2.5);"#)
-        .getter("duration", |s: &mut Signals| s.duration());
-    api.doc("property", "sig.names -> [string]", "Channel names.", r#"let s = signals(1, [[1], [2]], ["a", "b"]);
-assert(s.names == ["a", "b"]);"#)
-        .getter("names", |s: &mut Signals| -> Array {
-            s.names().iter().map(|n| Dynamic::from(n.clone())).collect()
-        });
-    api.doc("property", "sig.units -> [string]", "Channel units (\"\" where unknown).", r#"let s = signals(1, [[1]]).with_units(["mm"]);
-assert(s.units == ["mm"]);"#)
-        .getter("units", |s: &mut Signals| -> Array {
-            s.units().iter().map(|n| Dynamic::from(n.clone())).collect()
-        });
+    api.doc(
+        "property",
+        "sig.fs -> float",
+        "Sampling frequency in Hz.",
+        r#"let s = zeros(512, 1, 8);
+assert(s.fs == 512.0);"#,
+    )
+    .getter("fs", |s: &mut Signals| s.fs());
+    api.doc(
+        "property",
+        "sig.len -> int",
+        "Samples per channel.",
+        r#"assert(zeros(10, 2, 7).len == 7);"#,
+    )
+    .getter("len", |s: &mut Signals| s.len() as i64);
+    api.doc(
+        "property",
+        "sig.channels -> int",
+        "Number of channels.",
+        r#"assert(zeros(10, 2, 7).channels == 2);"#,
+    )
+    .getter("channels", |s: &mut Signals| s.channels() as i64);
+    api.doc(
+        "property",
+        "sig.duration -> float",
+        "Record length in seconds (len / fs).",
+        r#"assert(zeros(10, 1, 25).duration == 2.5);"#,
+    )
+    .getter("duration", |s: &mut Signals| s.duration());
+    api.doc(
+        "property",
+        "sig.names -> [string]",
+        "Channel names.",
+        r#"let s = signals(1, [[1], [2]], ["a", "b"]);
+assert(s.names == ["a", "b"]);"#,
+    )
+    .getter("names", |s: &mut Signals| -> Array {
+        s.names().iter().map(|n| Dynamic::from(n.clone())).collect()
+    });
+    api.doc(
+        "property",
+        "sig.units -> [string]",
+        "Channel units (\"\" where unknown).",
+        r#"let s = signals(1, [[1]]).with_units(["mm"]);
+assert(s.units == ["mm"]);"#,
+    )
+    .getter("units", |s: &mut Signals| -> Array {
+        s.units().iter().map(|n| Dynamic::from(n.clone())).collect()
+    });
 
     api.doc(
         "method",
@@ -229,7 +267,9 @@ assert(s.names == ["c", "a"]);"#,
 let b = signals(1, [[3, 4]], ["b"]);
 assert(a.stack(b).channels == 2);"#,
     )
-    .global("stack", |s: &mut Signals, o: Signals| err("stack", s.stack(&o)));
+    .global("stack", |s: &mut Signals, o: Signals| {
+        err("stack", s.stack(&o))
+    });
     api.doc(
         "method",
         "sig.append(other: Signals) -> Signals",
@@ -237,7 +277,9 @@ assert(a.stack(b).channels == 2);"#,
         r#"let a = zeros(10, 2, 5);
 assert(a.append(a).len == 10);"#,
     )
-    .global("append", |s: &mut Signals, o: Signals| err("append", s.append(&o)));
+    .global("append", |s: &mut Signals, o: Signals| {
+        err("append", s.append(&o))
+    });
     api.doc(
         "method",
         "sig.reversed() -> Signals",
@@ -247,17 +289,42 @@ assert(s.to_array()[0] == [3.0, 2.0, 1.0]);"#,
     )
     .global("reversed", |s: &mut Signals| s.reversed());
 
-    api.doc("method", "sig.rms() -> [float]", "Root mean square per channel.", r#"let s = signals(1, [[3, -3, 3, -3]]);
-assert(s.rms()[0] == 3.0);"#)
-        .global("rms", |s: &mut Signals| floats(s.rms()));
-    api.doc("method", "sig.max_abs() -> [float]", "Largest absolute value per channel.", r#"assert(signals(1, [[1, -5, 2]]).max_abs() == [5.0]);"#)
-        .global("max_abs", |s: &mut Signals| floats(s.max_abs()));
-    api.doc("method", "sig.mean() -> [float]", "Mean per channel.", r#"assert(signals(1, [[1, 2, 3]]).mean() == [2.0]);"#)
-        .global("mean", |s: &mut Signals| floats(s.mean()));
-    api.doc("method", "sig.min() -> [float]", "Smallest value per channel.", r#"assert(signals(1, [[1, -2, 3]]).min() == [-2.0]);"#)
-        .global("min", |s: &mut Signals| floats(s.min()));
-    api.doc("method", "sig.max() -> [float]", "Largest value per channel.", r#"assert(signals(1, [[1, -2, 3]]).max() == [3.0]);"#)
-        .global("max", |s: &mut Signals| floats(s.max()));
+    api.doc(
+        "method",
+        "sig.rms() -> [float]",
+        "Root mean square per channel.",
+        r#"let s = signals(1, [[3, -3, 3, -3]]);
+assert(s.rms()[0] == 3.0);"#,
+    )
+    .global("rms", |s: &mut Signals| floats(s.rms()));
+    api.doc(
+        "method",
+        "sig.max_abs() -> [float]",
+        "Largest absolute value per channel.",
+        r#"assert(signals(1, [[1, -5, 2]]).max_abs() == [5.0]);"#,
+    )
+    .global("max_abs", |s: &mut Signals| floats(s.max_abs()));
+    api.doc(
+        "method",
+        "sig.mean() -> [float]",
+        "Mean per channel.",
+        r#"assert(signals(1, [[1, 2, 3]]).mean() == [2.0]);"#,
+    )
+    .global("mean", |s: &mut Signals| floats(s.mean()));
+    api.doc(
+        "method",
+        "sig.min() -> [float]",
+        "Smallest value per channel.",
+        r#"assert(signals(1, [[1, -2, 3]]).min() == [-2.0]);"#,
+    )
+    .global("min", |s: &mut Signals| floats(s.min()));
+    api.doc(
+        "method",
+        "sig.max() -> [float]",
+        "Largest value per channel.",
+        r#"assert(signals(1, [[1, -2, 3]]).max() == [3.0]);"#,
+    )
+    .global("max", |s: &mut Signals| floats(s.max()));
     api.doc(
         "method",
         "sig.to_array() -> [[float]]",
@@ -304,4 +371,17 @@ assert((2 * a / 4).to_array() == [[0.5, 1.0]] && (-a).max() == [-1.0]);"#,
         err("/", a.scale(1.0 / k as f64))
     })
     .global("-", |a: &mut Signals| err("-", a.scale(-1.0)));
+    api.doc(
+        "operator",
+        "sig + k, sig - k -> Signals",
+        "Every sample offset by the number `k` (a step of height 1: `zeros(fs, 1, n) + 1`).",
+        r#"let step = zeros(10, 1, 3) + 1;
+assert(step.to_array() == [[1.0, 1.0, 1.0]] && (step - 0.5).mean() == [0.5]);"#,
+    )
+    .global("+", |a: &mut Signals, k: f64| err("+", a.offset(k)))
+    .global("+", |a: &mut Signals, k: i64| err("+", a.offset(k as f64)))
+    .global("-", |a: &mut Signals, k: f64| err("-", a.offset(-k)))
+    .global("-", |a: &mut Signals, k: i64| {
+        err("-", a.offset(-(k as f64)))
+    });
 }

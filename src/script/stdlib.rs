@@ -24,7 +24,11 @@ mod tests {
             if p.extension().is_some_and(|x| x == "rhai") {
                 let stem = p.file_stem().unwrap().to_str().unwrap().to_string();
                 let text = std::fs::read_to_string(&p).unwrap();
-                assert_eq!(super::get(&stem), Some(text.as_str()), "{stem} is not embedded");
+                assert_eq!(
+                    super::get(&stem),
+                    Some(text.as_str()),
+                    "{stem} is not embedded"
+                );
             }
         }
     }

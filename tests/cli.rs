@@ -1,0 +1,449 @@
+//! The `reverso` command line, end to end: every subcommand, exit codes, run folders and the exact
+//! text of the errors a test engineer meets first.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+struct Out {
+    code: i32,
+    stdout: String,
+    stderr: String,
+}
+
+fn reverso(dir: &Path, args: &[&str]) -> Out {
+    let o = Command::new(env!("CARGO_BIN_EXE_reverso"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("the reverso binary runs");
+    Out {
+        code: o.status.code().unwrap_or(-1),
+        stdout: String::from_utf8_lossy(&o.stdout).to_string(),
+        stderr: String::from_utf8_lossy(&o.stderr).to_string(),
+    }
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    if let Some(parent) = p.parent() {
+        std::fs::create_dir_all(parent).unwrap();
+    }
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// The run folder named on the closing line of `reverso run`.
+fn run_folder(o: &Out, cwd: &Path) -> PathBuf {
+    let line = o
+        .stdout
+        .lines()
+        .rev()
+        .find(|l| l.contains("run folder: "))
+        .unwrap_or_else(|| panic!("no run folder line in {}", o.stdout));
+    let p = cwd.join(line.split("run folder: ").nth(1).unwrap().trim());
+    p.canonicalize().unwrap()
+}
+
+#[test]
+fn test_command_reports_pass_and_fail_and_exits_100() {
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "suite/a_pass.rhai",
+        "assert(1 + 1 == 2, \"sum\");\n",
+    );
+    write(
+        d.path(),
+        "suite/b_fail.rhai",
+        "let eta = 3.5;\ncheck(eta < 1.0, \"eta below 1 %\");\nprint(\"report drawn\");\n",
+    );
+    write(d.path(), "suite/_helper.rhai", "fn f() { 1 }\n");
+    let o = reverso(d.path(), &["test", "suite"]);
+    assert_eq!(o.code, 100, "{}{}", o.stdout, o.stderr);
+    let lines: Vec<&str> = o.stdout.lines().collect();
+    assert!(lines[0].starts_with("    PASS ["), "{}", o.stdout);
+    assert!(
+        lines[0].ends_with("s] (1/2) suite/a_pass.rhai"),
+        "{}",
+        o.stdout
+    );
+    assert!(lines[1].starts_with("    FAIL ["), "{}", o.stdout);
+    assert!(
+        lines[1].ends_with("s] (2/2) suite/b_fail.rhai"),
+        "{}",
+        o.stdout
+    );
+    assert!(
+        o.stdout
+            .contains("    check failed at suite/b_fail.rhai:2:1: eta below 1 %"),
+        "{}",
+        o.stdout
+    );
+    assert_eq!(*lines.last().unwrap(), "1 passed, 1 failed");
+    // every campaign got its own run folder with run.json
+    let runs: Vec<_> = std::fs::read_dir(d.path().join("runs")).unwrap().collect();
+    assert_eq!(runs.len(), 2);
+    for r in runs {
+        let r = r.unwrap().path();
+        let json = std::fs::read_to_string(r.join("run.json")).unwrap();
+        assert!(json.contains("\"outcome\""));
+    }
+    // a second test run does not mistake the run folders for campaigns
+    let o2 = reverso(d.path(), &["test", "."]);
+    assert_eq!(
+        o2.stdout.lines().last(),
+        Some("1 passed, 1 failed"),
+        "{}",
+        o2.stdout
+    );
+}
+
+#[test]
+fn test_command_with_nothing_found_exits_4() {
+    let d = tempfile::tempdir().unwrap();
+    std::fs::create_dir(d.path().join("empty")).unwrap();
+    let o = reverso(d.path(), &["test", "empty"]);
+    assert_eq!(o.code, 4);
+    assert_eq!(o.stdout.trim(), "0 passed, 0 failed");
+    let o = reverso(d.path(), &["test", "nowhere"]);
+    assert_eq!(o.code, 2);
+}
+
+#[test]
+fn unknown_option_key_names_the_valid_keys_and_the_place() {
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "c.rhai",
+        "let s = zeros(100, 1, 10);\nio::write(s, \"x.wav\", #{bitz: 16});\n",
+    );
+    let o = reverso(d.path(), &["run", "c.rhai"]);
+    assert_eq!(o.code, 100);
+    assert_eq!(
+        o.stderr,
+        "error: io::write: unknown option `bitz`; valid: bits, format, full_scale, time\n  \
+         --> c.rhai:2:5\n   |\n 2 | io::write(s, \"x.wav\", #{bitz: 16});\n   |     ^\n"
+    );
+}
+
+#[test]
+fn missing_file_and_missing_campaign() {
+    let d = tempfile::tempdir().unwrap();
+    write(d.path(), "c.rhai", "let s = io::read(\"nothere.csv\");\n");
+    let o = reverso(d.path(), &["run", "c.rhai"]);
+    assert_eq!(o.code, 100);
+    let root = d.path().canonicalize().unwrap();
+    let first = o.stderr.lines().next().unwrap();
+    assert_eq!(
+        first,
+        format!(
+            "error: io::read: cannot read `nothere.csv`: no such file or folder (looked for `{}`)",
+            root.join("nothere.csv").display()
+        )
+    );
+    assert!(o.stderr.contains("  --> c.rhai:1:13\n"), "{}", o.stderr);
+    let o = reverso(d.path(), &["run", "absent.rhai"]);
+    assert_eq!(o.code, 2);
+    assert_eq!(o.stderr, "error: campaign `absent.rhai`: no such file\n");
+}
+
+#[test]
+fn sandbox_escapes_name_the_allowed_root() {
+    let d = tempfile::tempdir().unwrap();
+    let camp = d.path().join("campaign");
+    std::fs::create_dir(&camp).unwrap();
+    write(d.path(), "x.csv", "# fs: 1\na\n1\n");
+    write(&camp, "etc.rhai", "let s = io::read(\"/etc/passwd\");\n");
+    write(&camp, "up.rhai", "let s = io::read(\"../x.csv\");\n");
+    write(
+        &camp,
+        "write.rhai",
+        "io::write(zeros(1, 1, 1), \"../y.csv\");\n",
+    );
+    let root = camp.canonicalize().unwrap();
+    for (script, given) in [
+        ("etc.rhai", "/etc/passwd"),
+        ("up.rhai", "../x.csv"),
+        ("write.rhai", "../y.csv"),
+    ] {
+        let o = reverso(&camp, &["run", script]);
+        assert_eq!(o.code, 100, "{script}");
+        let run = run_folder(&o, &camp);
+        let func = if script == "write.rhai" {
+            "io::write"
+        } else {
+            "io::read"
+        };
+        assert_eq!(
+            o.stderr.lines().next().unwrap(),
+            format!(
+                "error: {func}: `{given}` is outside the folders this campaign may use (the \
+                 campaign root `{}`, the run folder `{}`); grant a folder with --allow DIR",
+                root.display(),
+                run.display()
+            )
+        );
+    }
+    assert!(!d.path().join("y.csv").exists());
+    // granted with --allow, the same read works
+    let o = reverso(&camp, &["run", "up.rhai", "--allow", ".."]);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+}
+
+#[test]
+fn non_finite_sample_names_file_channel_and_row() {
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "bad.csv",
+        "time,front,rear\n0,1,2\n0.5,3,4\n1.0,5,nan\n",
+    );
+    write(d.path(), "c.rhai", "let s = io::read(\"bad.csv\");\n");
+    let o = reverso(d.path(), &["run", "c.rhai"]);
+    assert_eq!(o.code, 100);
+    let file = d.path().canonicalize().unwrap().join("bad.csv");
+    assert_eq!(
+        o.stderr.lines().next().unwrap(),
+        format!(
+            "error: io::read: CSV file `{}`: non-finite value `nan` in channel `rear` at line 4 \
+             (sample 2); every sample must be a finite number",
+            file.display()
+        )
+    );
+    // `reverso info` says the same
+    let o = reverso(d.path(), &["info", "bad.csv"]);
+    assert_eq!(o.code, 1);
+    assert_eq!(
+        o.stderr,
+        "error: CSV file `bad.csv`: non-finite value `nan` in channel `rear` at line 4 (sample 2); \
+         every sample must be a finite number\n"
+    );
+}
+
+#[test]
+fn syntax_error_has_line_and_column() {
+    let d = tempfile::tempdir().unwrap();
+    write(d.path(), "c.rhai", "let x = 1;\nlet y = (x + ;\n");
+    let expected = "error: syntax error: Unexpected ';'\n  --> c.rhai:2:14\n   |\n 2 | let y = (x + ;\n   |              ^\n";
+    let o = reverso(d.path(), &["check", "c.rhai"]);
+    assert_eq!(o.code, 100);
+    assert_eq!(o.stderr, expected);
+    let o = reverso(d.path(), &["run", "c.rhai"]);
+    assert_eq!(o.code, 100);
+    assert_eq!(o.stderr, expected);
+    write(d.path(), "ok.rhai", "let x = params;\n");
+    let o = reverso(d.path(), &["check", "ok.rhai"]);
+    assert_eq!((o.code, o.stdout.as_str()), (0, "ok.rhai: ok\n"));
+}
+
+#[test]
+fn runaway_loop_stops_at_the_operation_limit() {
+    let d = tempfile::tempdir().unwrap();
+    write(d.path(), "c.rhai", "let i = 0;\nloop { i += 1; }\n");
+    let t = std::time::Instant::now();
+    let o = reverso(d.path(), &["run", "c.rhai"]);
+    assert!(t.elapsed().as_secs_f64() < 10.0);
+    assert_eq!(o.code, 100);
+    assert!(
+        o.stderr.starts_with(
+            "error: the campaign exceeded its limit of 50000000 script operations (a loop that \
+             never ends?); raise the limit with --max-operations N\n  --> c.rhai:2:"
+        ),
+        "{}",
+        o.stderr
+    );
+}
+
+#[test]
+fn run_records_provenance_params_and_output() {
+    let d = tempfile::tempdir().unwrap();
+    write(d.path(), "in.csv", "# fs: 4\nx\n1\n2\n3\n4\n");
+    write(
+        d.path(),
+        "c.rhai",
+        r#"assert(params.gain == 0.5 && params.n == 3 && params.name == "front", "params typed");
+let s = io::read("in.csv") * params.gain;
+io::write(s, "out/scaled.csv");
+let t = io::read("out/scaled.csv");
+print(`rms ${t.rms()[0]}`);
+let u = excite::random(#{fs: 64, duration: 1});
+"#,
+    );
+    let o = reverso(
+        d.path(),
+        &[
+            "run",
+            "c.rhai",
+            "--set",
+            "gain=0.5",
+            "--set",
+            "n=3",
+            "--set",
+            "name=front",
+        ],
+    );
+    assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
+    assert!(
+        o.stdout.starts_with("rms 1.3693063937629153\n"),
+        "{}",
+        o.stdout
+    );
+    let run = run_folder(&o, d.path());
+    assert!(run.join("c.rhai").is_file(), "the script is copied");
+    assert!(run.join("out/scaled.csv").is_file());
+    assert_eq!(
+        std::fs::read_to_string(run.join("output.log")).unwrap(),
+        "rms 1.3693063937629153\n"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("run.json")).unwrap()).unwrap();
+    assert_eq!(json["outcome"], "passed");
+    assert_eq!(json["version"], env!("CARGO_PKG_VERSION"));
+    assert_eq!(json["params"]["gain"], 0.5);
+    assert_eq!(json["params"]["n"], 3);
+    assert_eq!(json["params"]["name"], "front");
+    let script_sha = reverso::io::sha256_hex(&std::fs::read(d.path().join("c.rhai")).unwrap());
+    assert_eq!(json["script"]["sha256"], script_sha.as_str());
+    let input_sha = reverso::io::sha256_hex(&std::fs::read(d.path().join("in.csv")).unwrap());
+    assert_eq!(json["reads"][0]["given"], "in.csv");
+    assert_eq!(json["reads"][0]["sha256"], input_sha.as_str());
+    assert_eq!(json["reads"][1]["given"], "out/scaled.csv");
+    assert_eq!(json["checks"][0]["passed"], true);
+    assert_eq!(json["seeds"][0]["given"], false);
+    assert!(json["seeds"][0]["seed"].as_u64().is_some());
+    assert!(json["started"].as_str().unwrap().ends_with('Z'));
+}
+
+#[test]
+fn imports_from_stdlib_and_campaign_folder_with_call_chain() {
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "_lib.rhai",
+        "fn twice(x) { x * 2 }\nfn broken(x) { x - \"a\" }\n",
+    );
+    write(
+        d.path(),
+        "c.rhai",
+        "import \"_lib\" as lib;\nimport \"reverso/checks\" as checks;\nchecks::near(lib::twice(2), 4, 0, \"twice\");\nlib::broken(1);\n",
+    );
+    let o = reverso(d.path(), &["run", "c.rhai"]);
+    assert_eq!(o.code, 100);
+    assert!(
+        o.stderr.contains("  --> _lib.rhai:2:18\n"),
+        "location inside the module: {}",
+        o.stderr
+    );
+    assert!(
+        o.stderr
+            .contains("   = in function `broken`, called at c.rhai:4:6\n"),
+        "{}",
+        o.stderr
+    );
+    let o = reverso(d.path(), &["check", "c.rhai"]);
+    assert_eq!(o.code, 0);
+    write(d.path(), "m.rhai", "import \"reverso/nope\" as x;\n");
+    let o = reverso(d.path(), &["run", "m.rhai"]);
+    assert!(
+        o.stderr.starts_with(
+            "error: import: no standard module `reverso/nope`; available: reverso/checks"
+        ),
+        "{}",
+        o.stderr
+    );
+}
+
+#[test]
+fn info_and_convert_both_ways() {
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "a.csv",
+        "# fs: 8\ntime,left,right\ns,mm,N\n0,1,-1\n0.125,2,-2\n0.25,3,-3\n0.375,4,-4\n",
+    );
+    let o = reverso(d.path(), &["info", "a.csv"]);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    for needle in [
+        "format    CSV",
+        "fs        8 Hz",
+        "samples   4 per channel",
+        "duration  0.5 s",
+        "channels  2",
+        "left",
+        "mm",
+        "2.500000e0",
+    ] {
+        assert!(o.stdout.contains(needle), "`{needle}` in\n{}", o.stdout);
+    }
+    let o = reverso(d.path(), &["convert", "a.csv", "a.wav"]);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let o = reverso(d.path(), &["convert", "a.wav", "b.csv"]);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let b = reverso::io::read(&d.path().join("b.csv")).unwrap();
+    assert_eq!(b.channel(1), &[-1.0, -2.0, -3.0, -4.0]);
+    assert_eq!(b.fs(), 8.0);
+    // never over an existing file
+    let o = reverso(d.path(), &["convert", "a.csv", "b.csv"]);
+    assert_eq!(o.code, 1);
+    assert_eq!(
+        o.stderr,
+        "error: CSV file `b.csv`: already exists; recorded data is never overwritten — choose a new name\n"
+    );
+}
+
+#[test]
+fn demo_writes_a_run_folder_with_plots() {
+    let d = tempfile::tempdir().unwrap();
+    let t = std::time::Instant::now();
+    let o = reverso(d.path(), &["demo", "--out", "demo_runs"]);
+    assert!(t.elapsed().as_secs_f64() < 30.0);
+    assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
+    let run = run_folder(&o, d.path());
+    assert!(run.starts_with(d.path().canonicalize().unwrap().join("demo_runs")));
+    assert!(run.join("run.json").is_file());
+    let pngs: Vec<PathBuf> = std::fs::read_dir(&run)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .collect();
+    assert!(pngs.len() >= 2, "{pngs:?}");
+    for p in pngs {
+        let b = std::fs::read(&p).unwrap();
+        assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n");
+        assert!(b.len() > 50_000, "{} looks blank", p.display());
+    }
+}
+
+#[test]
+fn api_lists_every_name_with_signature_and_summary() {
+    let d = tempfile::tempdir().unwrap();
+    let o = reverso(d.path(), &["api"]);
+    assert_eq!(o.code, 0);
+    for needle in [
+        "io::read(path: string",
+        "io::write(sig: Signals",
+        "sig.slice(t0, t1) -> Signals",
+        "sig.fs -> float",
+        "excite::random(#{",
+        "rig::linear(model: Model) -> Rig",
+        "assert(condition: bool",
+        "Multichannel signals from one array of samples per channel, sampled at `fs` Hz",
+    ] {
+        assert!(
+            o.stdout.contains(needle),
+            "`{needle}` missing from `reverso api`"
+        );
+    }
+    let o = reverso(d.path(), &["api", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&o.stdout).unwrap();
+    assert!(v.as_array().unwrap().len() >= 40);
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    let d = tempfile::tempdir().unwrap();
+    let o = reverso(d.path(), &["frobnicate"]);
+    assert_eq!(o.code, 2);
+    let o = reverso(d.path(), &["run", "x.rhai", "--set", "novalue"]);
+    assert_eq!(o.code, 2);
+}
