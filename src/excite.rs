@@ -120,7 +120,7 @@ fn validate(spec: &RandomSpec) -> Result<usize, ExciteError> {
         )));
     }
     let n = (spec.duration * spec.fs).round();
-    if n < 4.0 || n > 1e9 {
+    if !(4.0..=1e9).contains(&n) {
         return Err(ExciteError(format!(
             "duration × fs gives {n} samples; need between 4 and 1e9"
         )));
@@ -164,7 +164,7 @@ fn validate(spec: &RandomSpec) -> Result<usize, ExciteError> {
         }
         if let Some(r) = t
             .iter()
-            .find(|r| !(r.0 >= 0.0 && r.1 >= 0.0) || !r.1.is_finite())
+            .find(|r| !(r.0 >= 0.0 && r.1 >= 0.0 && r.1.is_finite()))
         {
             return Err(ExciteError(format!(
                 "psd table row [{}, {}] must have f ≥ 0 and a level ≥ 0",

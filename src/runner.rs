@@ -205,7 +205,7 @@ pub fn new_run_dir(base: &Path, stem: &str, now: SystemTime) -> Result<PathBuf, 
 }
 
 fn write_text(path: &Path, text: &[u8]) -> Result<FileDigest, RunError> {
-    write_atomic(path, None, |w| {
+    write_atomic(path, None, text.len(), |w| {
         w.write_all(text)?;
         Ok(())
     })
@@ -535,10 +535,8 @@ pub fn file_info(path: &Path) -> Result<FileInfo, RunError> {
 /// Converts a file to another format (chosen by the output's extension); never overwrites.
 pub fn convert(input: &Path, output: &Path) -> Result<crate::signal::Signals, RunError> {
     let sig = crate::io::read(input).map_err(|e| RunError(e.to_string()))?;
-    let mut opts = crate::io::WriteOptions::default();
-    // integer WAV input keeps its full scale; float output needs none
-    opts.full_scale = None;
-    crate::io::write_path(&sig, output, &opts).map_err(|e| RunError(e.to_string()))?;
+    crate::io::write_path(&sig, output, &crate::io::WriteOptions::default())
+        .map_err(|e| RunError(e.to_string()))?;
     Ok(sig)
 }
 

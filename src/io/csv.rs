@@ -92,7 +92,6 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
         .has_headers(false)
         .flexible(true)
         .comment(Some(b'#'))
-        .trim(csv::Trim::All)
         .from_reader(std::io::Cursor::new(header_text).chain(br));
     let line_of = |rec: &csv::ByteRecord| {
         rec.position()
@@ -113,7 +112,7 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
     for (i, f) in rec.iter().enumerate() {
         let s = std::str::from_utf8(f)
             .map_err(|_| format!("header line {header_line}: column {} is not UTF-8", i + 1))?;
-        names.push(s.to_string());
+        names.push(s.trim().to_string());
     }
     let time_cols: Vec<(usize, f64)> = names
         .iter()
@@ -146,7 +145,7 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
     let mut first = true;
     while rdr.read_byte_record(&mut rec).map_err(csv_err)? {
         let line = line_of(&rec);
-        if rec.len() == 1 && rec.get(0).is_some_and(|f| f.is_empty()) {
+        if rec.len() == 1 && rec.get(0).is_some_and(|f| f.trim_ascii().is_empty()) {
             continue; // blank line
         }
         if rec.len() != ncol {
@@ -159,10 +158,10 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
             first = false;
             let numeric = rec
                 .iter()
-                .any(|f| std::str::from_utf8(f).is_ok_and(|s| s.parse::<f64>().is_ok()));
+                .any(|f| std::str::from_utf8(f).is_ok_and(|s| s.trim().parse::<f64>().is_ok()));
             if !numeric {
                 for (u, f) in units.iter_mut().zip(rec.iter()) {
-                    let text = String::from_utf8_lossy(f);
+                    let text = String::from_utf8_lossy(f.trim_ascii());
                     *u = if text == "-" {
                         String::new()
                     } else {
@@ -173,7 +172,7 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
             }
         }
         for (c, f) in rec.iter().enumerate() {
-            let v = std::str::from_utf8(f)
+            let v = std::str::from_utf8(f.trim_ascii())
                 .ok()
                 .and_then(|s| s.parse::<f64>().ok())
                 .ok_or_else(|| {

@@ -11,7 +11,7 @@ use crate::signal::{SignalError, Signals};
 use sha2::{Digest as _, Sha256};
 use std::fmt;
 use std::fs::File;
-use std::io::{BufWriter, Read, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// A file format Reverso reads and writes.
@@ -111,45 +111,6 @@ pub struct FileDigest {
     pub bytes: u64,
 }
 
-/// A reader that hashes every byte passing through it and counts them.
-pub struct HashingReader<R> {
-    inner: R,
-    hasher: Sha256,
-    bytes: u64,
-}
-
-impl<R: Read> HashingReader<R> {
-    /// Wraps `inner`.
-    pub fn new(inner: R) -> Self {
-        HashingReader {
-            inner,
-            hasher: Sha256::new(),
-            bytes: 0,
-        }
-    }
-    /// Bytes read so far.
-    pub fn position(&self) -> u64 {
-        self.bytes
-    }
-    /// Reads whatever is left (so the digest covers the whole input) and returns the digest.
-    pub fn finish(mut self) -> std::io::Result<FileDigest> {
-        std::io::copy(&mut self, &mut std::io::sink())?;
-        Ok(FileDigest {
-            sha256: hex(&self.hasher.finalize()),
-            bytes: self.bytes,
-        })
-    }
-}
-
-impl<R: Read> Read for HashingReader<R> {
-    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-        let n = self.inner.read(buf)?;
-        self.hasher.update(&buf[..n]);
-        self.bytes += n as u64;
-        Ok(n)
-    }
-}
-
 /// Lower-case hex of bytes.
 pub fn hex(bytes: &[u8]) -> String {
     use fmt::Write as _;
@@ -210,29 +171,35 @@ impl Default for WriteOptions {
 }
 
 /// Reads a file, choosing the format by extension; returns the signals and the digest of the file.
+/// The file is read once; its SHA-256 is computed on a second thread while the samples are decoded.
 pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<(Signals, FileDigest), IoError> {
     let format = Format::from_path(path)?;
-    let file = File::open(path).map_err(|e| {
+    let bytes = std::fs::read(path).map_err(|e| {
         IoError::new(
             Some(format),
             path,
-            format!("cannot open: {}", os_message(&e)),
+            format!("cannot read: {}", os_message(&e)),
         )
     })?;
-    let mut reader = HashingReader::new(std::io::BufReader::with_capacity(1 << 20, file));
-    let sig = match format {
-        Format::Csv => csv::read(&mut reader, opts),
-        Format::Wav => wav::read(&mut reader, opts),
-    }
-    .map_err(|m| IoError::new(Some(format), path, m))?;
-    let digest = reader.finish().map_err(|e| {
-        IoError::new(
-            Some(format),
-            path,
-            format!("read failed: {}", os_message(&e)),
-        )
-    })?;
+    let (sig, digest) = std::thread::scope(|s| {
+        let hash = s.spawn(|| digest_of(&bytes));
+        let sig = match format {
+            Format::Csv => csv::read(&bytes[..], opts),
+            Format::Wav => wav::read(&bytes, opts),
+        };
+        (sig, hash.join())
+    });
+    let sig = sig.map_err(|m| IoError::new(Some(format), path, m))?;
+    let digest = digest.unwrap_or_else(|_| digest_of(&bytes));
     Ok((sig, digest))
+}
+
+/// SHA-256 and length of bytes.
+pub fn digest_of(bytes: &[u8]) -> FileDigest {
+    FileDigest {
+        sha256: sha256_hex(bytes),
+        bytes: bytes.len() as u64,
+    }
 }
 
 /// Reads a file, choosing the format by extension.
@@ -243,7 +210,13 @@ pub fn read(path: &Path) -> Result<Signals, IoError> {
 /// Writes `sig` to `path` in the format of its extension, atomically and never over an existing file.
 pub fn write_path(sig: &Signals, path: &Path, opts: &WriteOptions) -> Result<FileDigest, IoError> {
     let format = Format::from_path(path)?;
-    write_atomic(path, Some(format), |w| match format {
+    let samples = sig.len() * sig.channels();
+    let hint = match (format, opts.wav_sample) {
+        (Format::Csv, _) => samples * 20 + 64 * (sig.channels() + 1),
+        (Format::Wav, WavSample::Float32) => samples * 4 + 80,
+        (Format::Wav, WavSample::Int(b)) => samples * (b as usize / 8) + 80,
+    };
+    write_atomic(path, Some(format), hint, |w| match format {
         Format::Csv => csv::write(sig, w, opts),
         Format::Wav => wav::write(sig, w, opts),
     })
@@ -252,25 +225,6 @@ pub fn write_path(sig: &Signals, path: &Path, opts: &WriteOptions) -> Result<Fil
 /// Writes `sig` with default options.
 pub fn write(sig: &Signals, path: &Path) -> Result<FileDigest, IoError> {
     write_path(sig, path, &WriteOptions::default())
-}
-
-/// A writer that hashes what it writes.
-pub struct HashingWriter<W> {
-    inner: W,
-    hasher: Sha256,
-    bytes: u64,
-}
-
-impl<W: Write> Write for HashingWriter<W> {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let n = self.inner.write(buf)?;
-        self.hasher.update(&buf[..n]);
-        self.bytes += n as u64;
-        Ok(n)
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        self.inner.flush()
-    }
 }
 
 /// Error from a format writer: a message (bad data, unsupported option) or an OS failure.
@@ -289,10 +243,13 @@ impl From<std::io::Error> for WriteFailure {
 }
 
 /// Writes through `body` into a temporary file beside `path`, then moves it into place without ever
-/// replacing an existing file. On any failure the temporary file is removed and `path` is untouched.
+/// replacing an existing file. The file image is formed in memory, then written and synced to disk
+/// while a second thread computes its SHA-256. On any failure the temporary file is removed and
+/// `path` is untouched.
 pub fn write_atomic(
     path: &Path,
     format: Option<Format>,
+    size_hint: usize,
     body: impl FnOnce(&mut dyn Write) -> Result<(), WriteFailure>,
 ) -> Result<FileDigest, IoError> {
     let err = |m: String| IoError::new(format, path, m);
@@ -302,35 +259,31 @@ pub fn write_atomic(
     if path.file_name().is_none() {
         return Err(err("is not a file name".into()));
     }
-    let tmp = temp_beside(path);
-    let file = File::create(&tmp).map_err(|e| {
-        err(format!(
-            "cannot create a temporary file beside it: {}",
-            os_message(&e)
-        ))
-    })?;
-    let mut w = HashingWriter {
-        inner: BufWriter::with_capacity(1 << 20, file),
-        hasher: Sha256::new(),
-        bytes: 0,
-    };
-    let result = body(&mut w).and_then(|_| {
-        w.flush()?;
-        Ok(())
-    });
-    let result = result.and_then(|_| w.inner.get_ref().sync_all().map_err(WriteFailure::Os));
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(err(match e {
+    let mut image: Vec<u8> = Vec::with_capacity(size_hint);
+    body(&mut image).map_err(|e| {
+        err(match e {
             WriteFailure::Data(m) => m,
             WriteFailure::Os(e) => format!("write failed: {}", os_message(&e)),
-        }));
+        })
+    })?;
+    let tmp = temp_beside(path);
+    let (written, digest) = std::thread::scope(|s| {
+        let hash = s.spawn(|| digest_of(&image));
+        let written = (|| {
+            let mut f = File::create(&tmp)?;
+            f.write_all(&image)?;
+            f.sync_all()
+        })();
+        (written, hash.join())
+    });
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(err(format!(
+            "cannot write (via a temporary file beside it): {}",
+            os_message(&e)
+        )));
     }
-    let digest = FileDigest {
-        sha256: hex(&w.hasher.finalize()),
-        bytes: w.bytes,
-    };
-    drop(w.inner);
+    let digest = digest.unwrap_or_else(|_| digest_of(&image));
     place(&tmp, path, format)?;
     Ok(digest)
 }
@@ -396,12 +349,12 @@ mod tests {
     fn atomic_write_never_overwrites() {
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("a.txt");
-        write_atomic(&p, None, |w| {
+        write_atomic(&p, None, 0, |w| {
             w.write_all(b"one")?;
             Ok(())
         })
         .unwrap();
-        let e = write_atomic(&p, None, |w| {
+        let e = write_atomic(&p, None, 0, |w| {
             w.write_all(b"two")?;
             Ok(())
         })
@@ -410,7 +363,7 @@ mod tests {
         assert_eq!(std::fs::read(&p).unwrap(), b"one");
         // a failing body leaves nothing behind
         let q = d.path().join("b.txt");
-        let e = write_atomic(&q, None, |_| Err(WriteFailure::Data("bad".into()))).unwrap_err();
+        let e = write_atomic(&q, None, 0, |_| Err(WriteFailure::Data("bad".into()))).unwrap_err();
         assert_eq!(e.message, "bad");
         assert!(!q.exists());
         assert_eq!(std::fs::read_dir(d.path()).unwrap().count(), 1);
@@ -422,10 +375,7 @@ mod tests {
             sha256_hex(b"abc"),
             "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
         );
-        let mut r = HashingReader::new(&b"abc"[..]);
-        let mut one = [0u8; 1];
-        r.read_exact(&mut one).unwrap();
-        let d = r.finish().unwrap();
+        let d = digest_of(b"abc");
         assert_eq!(d.bytes, 3);
         assert_eq!(d.sha256, sha256_hex(b"abc"));
     }

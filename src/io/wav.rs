@@ -13,7 +13,7 @@
 
 use super::{ReadOptions, WavSample, WriteFailure, WriteOptions};
 use crate::signal::{default_name, Signals};
-use std::io::{Read, Write};
+use std::io::Write;
 
 fn wav_error(e: hound::Error) -> String {
     match e {
@@ -26,15 +26,15 @@ fn wav_error(e: hound::Error) -> String {
     }
 }
 
-/// Reads a WAV stream into engineering values.
-pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
+/// Reads a WAV file's bytes into engineering values.
+pub fn read(file: &[u8], opts: &ReadOptions) -> Result<Signals, String> {
     let full_scale = opts.full_scale.unwrap_or(1.0);
     if !(full_scale.is_finite() && full_scale > 0.0) {
         return Err(format!(
             "full_scale {full_scale} is not a positive finite number"
         ));
     }
-    let reader = hound::WavReader::new(r).map_err(wav_error)?;
+    let reader = hound::WavReader::new(std::io::Cursor::new(file)).map_err(wav_error)?;
     let spec = reader.spec();
     let ch = spec.channels as usize;
     if ch == 0 {
@@ -61,73 +61,45 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
             ))
         }
     };
-    let mut interleaved: Vec<f64> = Vec::new();
-    if bps == 0 {
-        let k = full_scale / (1u64 << (bits - 1)) as f64;
+    let k = full_scale / (1u64 << (bits - 1)) as f64;
+    let data = if bps == 0 {
+        // 24-bit samples in 3- or 4-byte containers: hound knows which
         let mut reader = reader;
-        interleaved.reserve(total.min(1 << 24));
+        let mut interleaved = Vec::new();
         for (i, s) in reader.samples::<i32>().enumerate() {
             let s = s.map_err(|e| format!("sample frame {}: {}", i / ch, wav_error(e)))?;
             interleaved.push(s as f64 * k);
         }
-    } else {
-        let mut raw = reader.into_inner();
-        let want = (total * bps) as u64;
-        let mut bytes = Vec::new();
-        raw.by_ref()
-            .take(want)
-            .read_to_end(&mut bytes)
-            .map_err(|e| format!("read failed: {}", super::os_message(&e)))?;
-        if (bytes.len() as u64) < want {
-            return Err(format!(
-                "the data chunk declares {want} bytes but the file holds only {} of them (truncated?)",
-                bytes.len()
-            ));
-        }
-        interleaved.reserve_exact(total);
-        if float {
-            interleaved.extend(
-                bytes
-                    .chunks_exact(4)
-                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64),
-            );
-        } else {
-            let k = full_scale / (1u64 << (bits - 1)) as f64;
-            match bps {
-                1 => interleaved.extend(bytes.iter().map(|&b| (b as i32 - 128) as f64 * k)),
-                2 => interleaved.extend(
-                    bytes
-                        .chunks_exact(2)
-                        .map(|b| i16::from_le_bytes([b[0], b[1]]) as f64 * k),
-                ),
-                _ => interleaved.extend(
-                    bytes
-                        .chunks_exact(4)
-                        .map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64 * k),
-                ),
-            }
-        }
-    }
-    // de-interleave into channel-major order
-    let data = if ch == 1 {
-        interleaved
-    } else {
-        let mut data = vec![0.0f64; frames * ch];
+        let mut data = vec![0.0f64; interleaved.len()];
         for (f, frame) in interleaved.chunks_exact(ch).enumerate() {
             for (c, v) in frame.iter().enumerate() {
                 data[c * frames + f] = *v;
             }
         }
         data
+    } else {
+        let start = reader.into_inner().position() as usize;
+        let want = total * bps;
+        let have = file.len().saturating_sub(start);
+        if have < want {
+            return Err(format!(
+                "the data chunk at byte offset {start} declares {want} bytes but the file holds \
+                 only {have} of them (truncated?)"
+            ));
+        }
+        let bytes = &file[start..start + want];
+        // allocated only now that the bytes are known to be there
+        let mut data = vec![0.0f64; frames * ch];
+        match (float, bps) {
+            (true, _) => deinterleave(bytes, ch, &mut data, |b| f32::from_le_bytes(*b) as f64),
+            (false, 1) => deinterleave(bytes, ch, &mut data, |b: &[u8; 1]| {
+                (b[0] as i32 - 128) as f64 * k
+            }),
+            (false, 2) => deinterleave(bytes, ch, &mut data, |b| i16::from_le_bytes(*b) as f64 * k),
+            _ => deinterleave(bytes, ch, &mut data, |b| i32::from_le_bytes(*b) as f64 * k),
+        }
+        data
     };
-    if let Some(p) = data.iter().position(|v| !v.is_finite()) {
-        return Err(format!(
-            "non-finite value {} in channel `{}` at sample {}; every sample must be a finite number",
-            data[p],
-            default_name(p / frames.max(1)),
-            p % frames.max(1)
-        ));
-    }
     Signals::from_channel_major(
         spec.sample_rate as f64,
         (0..ch).map(default_name).collect(),
@@ -135,6 +107,21 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
         data,
     )
     .map_err(super::signal_error)
+}
+
+/// Decodes interleaved little-endian samples of `B` bytes straight into channel-major order.
+fn deinterleave<const B: usize>(
+    bytes: &[u8],
+    ch: usize,
+    data: &mut [f64],
+    decode: impl Fn(&[u8; B]) -> f64,
+) {
+    let frames = data.len() / ch;
+    for (f, frame) in bytes.chunks_exact(ch * B).enumerate() {
+        for (c, b) in frame.chunks_exact(B).enumerate() {
+            data[c * frames + f] = decode(b.try_into().expect("chunks of B bytes"));
+        }
+    }
 }
 
 const GUID_PCM: [u8; 16] = [
@@ -253,7 +240,7 @@ pub fn write(sig: &Signals, w: &mut dyn Write, opts: &WriteOptions) -> Result<()
 
     // interleave in blocks of frames so that the buffer stays small
     let chans: Vec<&[f64]> = sig.iter_channels().collect();
-    let block = (1usize << 16).max(1);
+    let block = 4096usize;
     let mut buf: Vec<u8> = Vec::with_capacity(block * ch * bps);
     let mut i0 = 0;
     while i0 < sig.len() {

@@ -127,10 +127,12 @@ fn excite_random(ctx: &NativeCallContext, s: &Session, o: Map) -> RhaiResultOf<S
                     .collect(),
             )
         }
-        Some(v) => return fail(format!(
+        Some(v) => {
+            return fail(format!(
             "{F}: option `psd` must be \"flat\", \"pink\" or a table [[f_hz, level], ...], not {}",
             type_of(v)
-        )),
+        ))
+        }
     };
     let fade = o.f64_in("fade", 0.0, f64::INFINITY)?.unwrap_or(0.0);
     let given = o.int_in("seed", 0, i64::MAX)?;

@@ -109,6 +109,24 @@ pub fn build_engine(
     (engine, docs)
 }
 
+/// Parameters given with `--set KEY=VALUE`, as a Rhai map (numbers parsed as numbers).
+pub fn params_map(params: &[(String, String)]) -> Map {
+    let mut m = Map::new();
+    for (k, v) in params {
+        let d = if let Ok(i) = v.parse::<i64>() {
+            Dynamic::from(i)
+        } else if let Ok(f) = v.parse::<f64>() {
+            Dynamic::from(f)
+        } else if v == "true" || v == "false" {
+            Dynamic::from(v == "true")
+        } else {
+            Dynamic::from(v.clone())
+        };
+        m.insert(k.as_str().into(), d);
+    }
+    m
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -221,22 +239,4 @@ mod tests {
         let e = engine.run("loop {}").unwrap_err();
         assert!(matches!(*e, EvalAltResult::ErrorTooManyOperations(_)));
     }
-}
-
-/// Parameters given with `--set KEY=VALUE`, as a Rhai map (numbers parsed as numbers).
-pub fn params_map(params: &[(String, String)]) -> Map {
-    let mut m = Map::new();
-    for (k, v) in params {
-        let d = if let Ok(i) = v.parse::<i64>() {
-            Dynamic::from(i)
-        } else if let Ok(f) = v.parse::<f64>() {
-            Dynamic::from(f)
-        } else if v == "true" || v == "false" {
-            Dynamic::from(v == "true")
-        } else {
-            Dynamic::from(v.clone())
-        };
-        m.insert(k.as_str().into(), d);
-    }
-    m
 }
