@@ -9,6 +9,7 @@
 use crate::signal::{default_name, SignalError, Signals};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha20Rng;
+use rustfft::num_complex::Complex;
 use std::f64::consts::PI;
 use std::fmt;
 
@@ -178,7 +179,9 @@ fn validate(spec: &RandomSpec) -> Result<usize, ExciteError> {
 /// Band-limited random drives (see the module header). Channels are named `ch1…`.
 pub fn random(spec: &RandomSpec) -> Result<Signals, ExciteError> {
     let n = validate(spec)?;
-    let mut planner = realfft::RealFftPlanner::<f64>::new();
+    // The scalar planner: SIMD code paths chosen per CPU could round differently, and a seed must
+    // give the same bits everywhere.
+    let mut planner = rustfft::FftPlannerScalar::<f64>::new();
     let ifft = planner.plan_fft_inverse(n);
     let bins = n / 2 + 1;
     let df = spec.fs / n as f64;
@@ -201,19 +204,26 @@ pub fn random(spec: &RandomSpec) -> Result<Signals, ExciteError> {
     }
     let nfade = (spec.fade * spec.fs).round() as usize;
     let mut data = Vec::with_capacity(n * spec.channels);
-    let mut spectrum = ifft.make_input_vec();
-    let mut out = ifft.make_output_vec();
+    let zero = Complex::new(0.0, 0.0);
+    let mut spectrum = vec![zero; n];
+    let mut scratch = vec![zero; ifft.get_inplace_scratch_len()];
+    let mut out = vec![0.0; n];
     for c in 0..spec.channels {
         let mut rng = channel_rng(spec.seed, c);
-        for (k, s) in spectrum.iter_mut().enumerate() {
+        spectrum.fill(zero);
+        // one random phase per line of the half spectrum, mirrored so the record is real
+        for k in 0..bins {
             let phase = 2.0 * PI * unit_f64(&mut rng);
-            *s = realfft::num_complex::Complex::from_polar(amp[k], phase);
-            if amp[k] == 0.0 {
-                *s = realfft::num_complex::Complex::new(0.0, 0.0);
+            if amp[k] != 0.0 {
+                let x = Complex::from_polar(amp[k], phase);
+                spectrum[k] = x;
+                spectrum[(n - k) % n] = x.conj();
             }
         }
-        ifft.process(&mut spectrum, &mut out)
-            .map_err(|e| ExciteError(format!("inverse FFT failed: {e}")))?;
+        ifft.process_with_scratch(&mut spectrum, &mut scratch);
+        for (o, s) in out.iter_mut().zip(&spectrum) {
+            *o = s.re;
+        }
         for i in 0..nfade.min(n / 2) {
             let w = 0.5 * (1.0 - (PI * i as f64 / nfade as f64).cos());
             out[i] *= w;

@@ -205,7 +205,7 @@ pub fn new_run_dir(base: &Path, stem: &str, now: SystemTime) -> Result<PathBuf, 
 }
 
 fn write_text(path: &Path, text: &[u8]) -> Result<FileDigest, RunError> {
-    write_atomic(path, None, text.len(), |w| {
+    write_atomic(path, None, |w| {
         w.write_all(text)?;
         Ok(())
     })

@@ -454,9 +454,22 @@ fn readme_first_campaign_runs() {
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
     let start = readme.find("```rhai\n").expect("a rhai block in README") + 8;
     let len = readme[start..].find("```").unwrap();
+    let example = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/first_campaign.rhai"
+    ))
+    .unwrap();
+    assert_eq!(
+        &readme[start..start + len],
+        example,
+        "README and examples/ agree"
+    );
     let d = tempfile::tempdir().unwrap();
-    write(d.path(), "my_first.rhai", &readme[start..start + len]);
-    let o = reverso(d.path(), &["run", "my_first.rhai", "--set", "gain=0.5"]);
+    write(d.path(), "first_campaign.rhai", &example);
+    let o = reverso(
+        d.path(),
+        &["run", "first_campaign.rhai", "--set", "gain=0.5"],
+    );
     assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
     let run = run_folder(&o, d.path());
     assert!(run.join("response.png").is_file() && run.join("response.csv").is_file());

@@ -210,13 +210,7 @@ pub fn read(path: &Path) -> Result<Signals, IoError> {
 /// Writes `sig` to `path` in the format of its extension, atomically and never over an existing file.
 pub fn write_path(sig: &Signals, path: &Path, opts: &WriteOptions) -> Result<FileDigest, IoError> {
     let format = Format::from_path(path)?;
-    let samples = sig.len() * sig.channels();
-    let hint = match (format, opts.wav_sample) {
-        (Format::Csv, _) => samples * 20 + 64 * (sig.channels() + 1),
-        (Format::Wav, WavSample::Float32) => samples * 4 + 80,
-        (Format::Wav, WavSample::Int(b)) => samples * (b as usize / 8) + 80,
-    };
-    write_atomic(path, Some(format), hint, |w| match format {
+    write_atomic(path, Some(format), |w| match format {
         Format::Csv => csv::write(sig, w, opts),
         Format::Wav => wav::write(sig, w, opts),
     })
@@ -242,14 +236,55 @@ impl From<std::io::Error> for WriteFailure {
     }
 }
 
+/// Size of the chunks a `write_atomic` body's output is written and hashed in.
+const CHUNK: usize = 1 << 20;
+
+/// The sink of a `write_atomic` body: collects output into 1 MiB chunks, writes each to the file and
+/// hands it to the hashing thread, which returns the emptied buffer for reuse.
+struct Pipe {
+    file: File,
+    buf: Vec<u8>,
+    to_hash: std::sync::mpsc::SyncSender<Vec<u8>>,
+    empties: std::sync::mpsc::Receiver<Vec<u8>>,
+}
+
+impl Pipe {
+    fn ship(&mut self) -> std::io::Result<()> {
+        if self.buf.is_empty() {
+            return Ok(());
+        }
+        self.file.write_all(&self.buf)?;
+        let next = self
+            .empties
+            .try_recv()
+            .unwrap_or_else(|_| Vec::with_capacity(CHUNK));
+        let full = std::mem::replace(&mut self.buf, next);
+        // a hashing thread that is gone shows up as a missing digest below
+        let _ = self.to_hash.send(full);
+        Ok(())
+    }
+}
+
+impl Write for Pipe {
+    fn write(&mut self, data: &[u8]) -> std::io::Result<usize> {
+        self.buf.extend_from_slice(data);
+        if self.buf.len() >= CHUNK {
+            self.ship()?;
+        }
+        Ok(data.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.ship()
+    }
+}
+
 /// Writes through `body` into a temporary file beside `path`, then moves it into place without ever
-/// replacing an existing file. The file image is formed in memory, then written and synced to disk
-/// while a second thread computes its SHA-256. On any failure the temporary file is removed and
-/// `path` is untouched.
+/// replacing an existing file. Output is written in 1 MiB chunks while a second thread computes the
+/// SHA-256, and the file is synced to disk before it is placed. On any failure the temporary file
+/// is removed and `path` is untouched.
 pub fn write_atomic(
     path: &Path,
     format: Option<Format>,
-    size_hint: usize,
     body: impl FnOnce(&mut dyn Write) -> Result<(), WriteFailure>,
 ) -> Result<FileDigest, IoError> {
     let err = |m: String| IoError::new(format, path, m);
@@ -259,31 +294,56 @@ pub fn write_atomic(
     if path.file_name().is_none() {
         return Err(err("is not a file name".into()));
     }
-    let mut image: Vec<u8> = Vec::with_capacity(size_hint);
-    body(&mut image).map_err(|e| {
-        err(match e {
+    let tmp = temp_beside(path);
+    let file = File::create(&tmp).map_err(|e| {
+        err(format!(
+            "cannot create a temporary file beside it: {}",
+            os_message(&e)
+        ))
+    })?;
+    let (to_hash, chunks) = std::sync::mpsc::sync_channel::<Vec<u8>>(4);
+    let (give_back, empties) = std::sync::mpsc::channel::<Vec<u8>>();
+    let (result, digest) = std::thread::scope(|s| {
+        let hasher = s.spawn(move || {
+            let mut h = Sha256::new();
+            let mut bytes = 0u64;
+            for mut c in chunks {
+                h.update(&c);
+                bytes += c.len() as u64;
+                c.clear();
+                let _ = give_back.send(c);
+            }
+            FileDigest {
+                sha256: hex(&h.finalize()),
+                bytes,
+            }
+        });
+        let mut pipe = Pipe {
+            file,
+            buf: Vec::with_capacity(CHUNK),
+            to_hash,
+            empties,
+        };
+        let result = body(&mut pipe)
+            .and_then(|_| pipe.flush().map_err(WriteFailure::Os))
+            .and_then(|_| pipe.file.sync_all().map_err(WriteFailure::Os));
+        drop(pipe); // closes the channel: the hasher finishes
+        (result, hasher.join())
+    });
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(err(match e {
             WriteFailure::Data(m) => m,
             WriteFailure::Os(e) => format!("write failed: {}", os_message(&e)),
-        })
-    })?;
-    let tmp = temp_beside(path);
-    let (written, digest) = std::thread::scope(|s| {
-        let hash = s.spawn(|| digest_of(&image));
-        let written = (|| {
-            let mut f = File::create(&tmp)?;
-            f.write_all(&image)?;
-            f.sync_all()
-        })();
-        (written, hash.join())
-    });
-    if let Err(e) = written {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(err(format!(
-            "cannot write (via a temporary file beside it): {}",
-            os_message(&e)
-        )));
+        }));
     }
-    let digest = digest.unwrap_or_else(|_| digest_of(&image));
+    let digest = match digest {
+        Ok(d) => d,
+        Err(_) => {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(err("the hashing thread failed".into()));
+        }
+    };
     place(&tmp, path, format)?;
     Ok(digest)
 }
@@ -349,12 +409,12 @@ mod tests {
     fn atomic_write_never_overwrites() {
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("a.txt");
-        write_atomic(&p, None, 0, |w| {
+        write_atomic(&p, None, |w| {
             w.write_all(b"one")?;
             Ok(())
         })
         .unwrap();
-        let e = write_atomic(&p, None, 0, |w| {
+        let e = write_atomic(&p, None, |w| {
             w.write_all(b"two")?;
             Ok(())
         })
@@ -363,7 +423,7 @@ mod tests {
         assert_eq!(std::fs::read(&p).unwrap(), b"one");
         // a failing body leaves nothing behind
         let q = d.path().join("b.txt");
-        let e = write_atomic(&q, None, 0, |_| Err(WriteFailure::Data("bad".into()))).unwrap_err();
+        let e = write_atomic(&q, None, |_| Err(WriteFailure::Data("bad".into()))).unwrap_err();
         assert_eq!(e.message, "bad");
         assert!(!q.exists());
         assert_eq!(std::fs::read_dir(d.path()).unwrap().count(), 1);
