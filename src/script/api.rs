@@ -246,26 +246,29 @@ pub fn register_checks(api: &mut Api, session: &Rc<Session>) {
         r#"let x = 2 + 2;
 assert(x == 4, "arithmetic works");"#,
     );
-    let s = session.clone();
+    let record = |kind: &'static str| {
+        let s = session.clone();
+        move |ctx: &NativeCallContext, cond: bool, msg: &str| {
+            s.record_check(kind, cond, msg, call_site(ctx, &s.script_name));
+            cond
+        }
+    };
+    let r = record("assert");
     api.global(
         "assert",
         move |ctx: NativeCallContext, cond: bool, msg: &str| -> RhaiResultOf<()> {
-            let at = call_site(&ctx, &s.script_name);
-            s.record_check("assert", cond, msg, at);
-            if cond {
+            if r(&ctx, cond, msg) {
                 Ok(())
             } else {
                 fail(format!("assertion failed: {msg}"))
             }
         },
     );
-    let s = session.clone();
+    let r = record("assert");
     api.global(
         "assert",
         move |ctx: NativeCallContext, cond: bool| -> RhaiResultOf<()> {
-            let at = call_site(&ctx, &s.script_name);
-            s.record_check("assert", cond, "", at);
-            if cond {
+            if r(&ctx, cond, "") {
                 Ok(())
             } else {
                 fail("assertion failed")
@@ -280,19 +283,13 @@ assert(x == 4, "arithmetic works");"#,
         r#"let eta = 0.4;
 if !check(eta < 1.0, "eta below 1 %") { print("look at the report"); }"#,
     );
-    let s = session.clone();
+    let r = record("check");
     api.global(
         "check",
-        move |ctx: NativeCallContext, cond: bool, msg: &str| -> bool {
-            let at = call_site(&ctx, &s.script_name);
-            s.record_check("check", cond, msg, at);
-            cond
-        },
+        move |ctx: NativeCallContext, cond: bool, msg: &str| r(&ctx, cond, msg),
     );
-    let s = session.clone();
-    api.global("check", move |ctx: NativeCallContext, cond: bool| -> bool {
-        let at = call_site(&ctx, &s.script_name);
-        s.record_check("check", cond, "", at);
-        cond
+    let r = record("check");
+    api.global("check", move |ctx: NativeCallContext, cond: bool| {
+        r(&ctx, cond, "")
     });
 }

@@ -2,7 +2,7 @@
 //! (`rig::`) and pictures (`report::`).
 
 use super::api::Api;
-use super::options::{as_f64, type_of, Opts};
+use super::options::{as_f64, rows_of_numbers, type_of, Opts};
 use super::session::Session;
 use super::signals_api::{err, num, strings};
 use super::RhaiResultOf;
@@ -27,35 +27,8 @@ pub struct Model(pub Arc<StateSpace>);
 pub struct RigHandle(pub Rc<RefCell<Box<dyn Rig>>>);
 
 fn matrix(v: &Dynamic, func: &str, what: &str) -> RhaiResultOf<Mat> {
-    let Some(rows) = v.read_lock::<Array>() else {
-        return fail(format!(
-            "{func}: {what} must be an array of rows, not {}",
-            type_of(v)
-        ));
-    };
-    let mut out = Vec::with_capacity(rows.len());
-    for (i, r) in rows.iter().enumerate() {
-        let Some(r) = r.read_lock::<Array>() else {
-            return fail(format!(
-                "{func}: {what}[{i}] must be a row (an array of numbers), not {}",
-                type_of(r)
-            ));
-        };
-        let mut row = Vec::with_capacity(r.len());
-        for (j, x) in r.iter().enumerate() {
-            match as_f64(x) {
-                Some(f) => row.push(f),
-                None => {
-                    return fail(format!(
-                        "{func}: {what}[{i}][{j}] must be a number, not {}",
-                        type_of(x)
-                    ))
-                }
-            }
-        }
-        out.push(row);
-    }
-    err(&format!("{func}: {what}"), Mat::from_rows(&out))
+    let rows = rows_of_numbers(v, func, what)?;
+    err(&format!("{func}: {what}"), Mat::from_rows(&rows))
 }
 
 fn fresh_seed() -> u64 {

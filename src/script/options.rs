@@ -21,6 +21,52 @@ pub fn as_f64(v: &Dynamic) -> Option<f64> {
     }
 }
 
+/// An integer from an INT, or a FLOAT with no fractional part.
+pub fn as_int(v: &Dynamic) -> Option<i64> {
+    if let Ok(i) = v.as_int() {
+        Some(i)
+    } else {
+        v.as_float()
+            .ok()
+            .filter(|f| f.fract() == 0.0 && f.abs() < 9e15)
+            .map(|f| f as i64)
+    }
+}
+
+/// An array of arrays of numbers (rows of a matrix, channels of samples); messages name
+/// `what[i][j]`.
+pub fn rows_of_numbers(v: &Dynamic, func: &str, what: &str) -> RhaiResultOf<Vec<Vec<f64>>> {
+    let Some(rows) = v.read_lock::<rhai::Array>() else {
+        return fail(format!(
+            "{func}: {what} must be an array of arrays of numbers, not {}",
+            type_of(v)
+        ));
+    };
+    let mut out = Vec::with_capacity(rows.len());
+    for (i, r) in rows.iter().enumerate() {
+        let Some(r) = r.read_lock::<rhai::Array>() else {
+            return fail(format!(
+                "{func}: {what}[{i}] must be an array of numbers, not {}",
+                type_of(r)
+            ));
+        };
+        let mut row = Vec::with_capacity(r.len());
+        for (j, x) in r.iter().enumerate() {
+            match as_f64(x) {
+                Some(f) => row.push(f),
+                None => {
+                    return fail(format!(
+                        "{func}: {what}[{i}][{j}] must be a number, not {}",
+                        type_of(x)
+                    ))
+                }
+            }
+        }
+        out.push(row);
+    }
+    Ok(out)
+}
+
 /// The Rhai type name of a value, for messages.
 pub fn type_of(v: &Dynamic) -> &'static str {
     if v.is_int() {
@@ -112,24 +158,14 @@ impl Opts {
     pub fn int_in(&self, key: &str, lo: i64, hi: i64) -> RhaiResultOf<Option<i64>> {
         match self.map.get(key) {
             None => Ok(None),
-            Some(v) => {
-                let i = if let Ok(i) = v.as_int() {
-                    Some(i)
-                } else {
-                    v.as_float()
-                        .ok()
-                        .filter(|f| f.fract() == 0.0 && f.abs() < 9e15)
-                        .map(|f| f as i64)
-                };
-                match i {
-                    Some(i) if i >= lo && i <= hi => Ok(Some(i)),
-                    Some(i) => fail(format!(
-                        "{}: option `{key}` is {i}, outside its range {lo}..={hi}",
-                        self.func
-                    )),
-                    None => self.wrong(key, "an integer", v),
-                }
-            }
+            Some(v) => match as_int(v) {
+                Some(i) if i >= lo && i <= hi => Ok(Some(i)),
+                Some(i) => fail(format!(
+                    "{}: option `{key}` is {i}, outside its range {lo}..={hi}",
+                    self.func
+                )),
+                None => self.wrong(key, "an integer", v),
+            },
         }
     }
 

@@ -2,7 +2,7 @@
 
 use super::api::Api;
 use super::fail;
-use super::options::{as_f64, type_of};
+use super::options::{as_f64, as_int, rows_of_numbers, type_of};
 use super::RhaiResultOf;
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, ImmutableString};
@@ -20,15 +20,7 @@ pub fn num(v: &Dynamic, func: &str, what: &str) -> RhaiResultOf<f64> {
 
 /// A non-negative integer argument (INT, or FLOAT with no fraction).
 pub fn count(v: &Dynamic, func: &str, what: &str) -> RhaiResultOf<usize> {
-    let i = if let Ok(i) = v.as_int() {
-        Some(i)
-    } else {
-        v.as_float()
-            .ok()
-            .filter(|f| f.fract() == 0.0 && f.abs() < 9e15)
-            .map(|f| f as i64)
-    };
-    match i {
+    match as_int(v) {
         Some(i) if i >= 0 => Ok(i as usize),
         Some(i) => fail(format!("{func}: {what} is {i}; it must not be negative")),
         None => fail(format!(
@@ -62,31 +54,11 @@ pub fn err<T, E: std::fmt::Display>(func: &str, r: Result<T, E>) -> RhaiResultOf
     r.or_else(|e| fail(format!("{func}: {e}")))
 }
 
-fn from_rows(fs: &Dynamic, data: &Array, names: Option<&Array>) -> RhaiResultOf<Signals> {
+fn from_rows(fs: &Dynamic, data: Array, names: Option<&Array>) -> RhaiResultOf<Signals> {
     const F: &str = "signals";
     let fs = num(fs, F, "fs")?;
-    let mut chans = Vec::with_capacity(data.len());
-    for (c, row) in data.iter().enumerate() {
-        let Some(row) = row.read_lock::<Array>() else {
-            return fail(format!(
-                "{F}: data[{c}] must be an array of samples (data is one array per channel), not {}",
-                type_of(row)
-            ));
-        };
-        let mut v = Vec::with_capacity(row.len());
-        for (i, x) in row.iter().enumerate() {
-            match as_f64(x) {
-                Some(f) => v.push(f),
-                None => {
-                    return fail(format!(
-                        "{F}: data[{c}][{i}] must be a number, not {}",
-                        type_of(x)
-                    ))
-                }
-            }
-        }
-        chans.push(v);
-    }
+    // data is one array of samples per channel
+    let chans = rows_of_numbers(&Dynamic::from_array(data), F, "data")?;
     let names = match names {
         Some(n) => Some(strings(n, F, "names")?),
         None => None,
@@ -127,10 +99,10 @@ pub fn register(api: &mut Api) {
 assert(s.channels == 2 && s.len == 3, "shape");"#,
     )
     .global("signals", |fs: Dynamic, data: Array| {
-        from_rows(&fs, &data, None)
+        from_rows(&fs, data, None)
     })
     .global("signals", |fs: Dynamic, data: Array, names: Array| {
-        from_rows(&fs, &data, Some(&names))
+        from_rows(&fs, data, Some(&names))
     });
 
     api.doc(
