@@ -83,10 +83,13 @@ enum Command {
     },
     /// Describe a data file: format, channels, fs, length, statistics per channel
     Info {
-        /// A .csv or .wav file
+        /// A .csv, .wav, .rsp, .drv, .tim or .rpc file
         file: PathBuf,
+        /// Also list the file's header records (RPC III)
+        #[arg(long, short)]
+        verbose: bool,
     },
-    /// Convert a data file to another format (by the output's extension); never overwrites
+    /// Convert between CSV, WAV and RPC III (by the output's extension); never overwrites
     Convert {
         /// Input file
         input: PathBuf,
@@ -211,9 +214,9 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Info { file } => {
+        Command::Info { file, verbose } => {
             let info = runner::file_info(&file)?;
-            term.file_info(&info);
+            term.file_info(&info, verbose);
             Ok(ExitCode::SUCCESS)
         }
         Command::Convert { input, output } => {

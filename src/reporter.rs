@@ -34,8 +34,8 @@ impl Terminal {
             o.run_dir.display()
         ));
     }
-    /// `reverso info`.
-    pub fn file_info(&self, i: &FileInfo) {
+    /// `reverso info`; `verbose` adds the header records.
+    pub fn file_info(&self, i: &FileInfo, verbose: bool) {
         self.say(&format!("file      {}", i.path));
         self.say(&format!("format    {}", i.format));
         self.say(&format!("size      {} bytes, sha256 {}", i.bytes, i.sha256));
@@ -66,6 +66,13 @@ impl Terminal {
                 "  {:>3}  {:<w$}  {:<uw$}  {:>13.6e}  {:>13.6e}  {:>13.6e}  {:>13.6e}",
                 k, c.name, c.unit, c.min, c.max, c.mean, c.rms
             ));
+        }
+        if verbose && !i.header.is_empty() {
+            self.say(&format!("header    {} records", i.header.len()));
+            let kw = i.header.iter().map(|(k, _)| k.len()).max().unwrap_or(0);
+            for (k, v) in &i.header {
+                self.say(&format!("  {k:<kw$}  {v}"));
+            }
         }
     }
     /// `reverso api`.

@@ -142,7 +142,7 @@ pub fn utc_timestamp(t: SystemTime) -> String {
     let d = t.duration_since(UNIX_EPOCH).unwrap_or_default();
     let secs = d.as_secs() as i64;
     let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    let (y, m, dd) = civil_from_days(days);
+    let (y, m, dd) = crate::io::civil_from_days(days);
     format!(
         "{y:04}-{m:02}-{dd:02}T{:02}:{:02}:{:02}.{:03}Z",
         rem / 3600,
@@ -150,20 +150,6 @@ pub fn utc_timestamp(t: SystemTime) -> String {
         rem % 60,
         d.subsec_millis()
     )
-}
-
-/// Proleptic Gregorian date of a day count since 1970-01-01 (H. Hinnant's algorithm).
-fn civil_from_days(z: i64) -> (i64, u32, u32) {
-    let z = z + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let y = yoe + era * 400;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
-    (if m <= 2 { y + 1 } else { y }, m, d)
 }
 
 /// A new run folder `<base>/<UTC timestamp>-<stem>` (`-2`, `-3`, … if taken); never an existing one.
@@ -486,6 +472,8 @@ pub struct FileInfo {
     pub duration: f64,
     /// Per channel: name, unit, min, max, mean, rms.
     pub channels: Vec<ChannelInfo>,
+    /// The file's header records in order (RPC III), for `--verbose`.
+    pub header: Vec<(String, String)>,
 }
 
 /// Statistics of one channel.
@@ -529,6 +517,7 @@ pub fn file_info(path: &Path) -> Result<FileInfo, RunError> {
                 rms: rms[i],
             })
             .collect(),
+        header: sig.meta().to_vec(),
     })
 }
 

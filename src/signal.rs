@@ -90,7 +90,16 @@ pub struct Signals {
     len: usize,
     names: Arc<[String]>,
     units: Arc<[String]>,
-    data: Arc<[f64]>,
+    data: Arc<Vec<f64>>,
+    meta: Arc<[(String, String)]>,
+}
+
+/// File metadata carried along with the samples: `(key, value)` records in file order (an RPC III
+/// header, for example). Editing operations keep it; building new channel sets drops it.
+pub type Meta = Arc<[(String, String)]>;
+
+fn no_meta() -> Meta {
+    Arc::from(Vec::new())
 }
 
 /// Default name of channel `i` (0-based): `ch1`, `ch2`, …
@@ -150,7 +159,8 @@ impl Signals {
                 len: 0,
                 names: names.into(),
                 units: units.into(),
-                data: data.into(),
+                data: Arc::new(data),
+                meta: no_meta(),
             });
         }
         if data.len() % channels != 0 {
@@ -173,7 +183,8 @@ impl Signals {
             len,
             names: names.into(),
             units: units.into(),
-            data: data.into(),
+            data: Arc::new(data),
+            meta: no_meta(),
         })
     }
 
@@ -222,7 +233,8 @@ impl Signals {
             len,
             names: (0..channels).map(default_name).collect::<Vec<_>>().into(),
             units: vec![String::new(); channels].into(),
-            data: vec![0.0; channels * len].into(),
+            data: Arc::new(vec![0.0; channels * len]),
+            meta: no_meta(),
         })
     }
 
@@ -315,6 +327,19 @@ impl Signals {
         Signals::from_channel_major(self.fs, self.names.to_vec(), self.units.to_vec(), data)
     }
 
+    /// File metadata records, in file order (empty unless read from a file that has them).
+    pub fn meta(&self) -> &[(String, String)] {
+        &self.meta
+    }
+
+    /// Returns a copy carrying the metadata records `meta`.
+    pub fn with_meta(&self, meta: Vec<(String, String)>) -> Self {
+        Signals {
+            meta: meta.into(),
+            ..self.clone()
+        }
+    }
+
     /// Returns a copy with new channel names.
     pub fn with_names(&self, names: Vec<String>) -> Result<Self, SignalError> {
         if names.len() != self.channels() {
@@ -374,7 +399,7 @@ impl Signals {
         }
         Ok(Signals {
             len: i1 - i0,
-            data: data.into(),
+            data: Arc::new(data),
             ..self.clone()
         })
     }
@@ -401,7 +426,8 @@ impl Signals {
             len: self.len,
             names: names.into(),
             units: units.into(),
-            data: data.into(),
+            data: Arc::new(data),
+            meta: no_meta(),
         })
     }
 
@@ -447,7 +473,8 @@ impl Signals {
             len: self.len,
             names: names.into(),
             units: Arc::from(units),
-            data: data.into(),
+            data: Arc::new(data),
+            meta: no_meta(),
         })
     }
 
@@ -469,7 +496,7 @@ impl Signals {
         }
         Ok(Signals {
             len,
-            data: data.into(),
+            data: Arc::new(data),
             ..self.clone()
         })
     }
@@ -481,7 +508,7 @@ impl Signals {
             data.extend(c.iter().rev());
         }
         Signals {
-            data: data.into(),
+            data: Arc::new(data),
             ..self.clone()
         }
     }

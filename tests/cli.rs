@@ -121,7 +121,8 @@ fn unknown_option_key_names_the_valid_keys_and_the_place() {
     assert_eq!(o.code, 100);
     assert_eq!(
         o.stderr,
-        "error: io::write: unknown option `bitz`; valid: bits, format, full_scale, time\n  \
+        "error: io::write: unknown option `bitz`; valid: bits, format, full_scale, time, \
+         data_type, time_type, pts_per_frame, pts_per_group, int_full_scale\n  \
          --> c.rhai:2:5\n   |\n 2 | io::write(s, \"x.wav\", #{bitz: 16});\n   |     ^\n"
     );
 }
@@ -473,4 +474,71 @@ fn readme_first_campaign_runs() {
     assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
     let run = run_folder(&o, d.path());
     assert!(run.join("response.png").is_file() && run.join("response.csv").is_file());
+}
+
+#[test]
+fn rpc_files_convert_both_ways_and_show_their_header() {
+    let d = tempfile::tempdir().unwrap();
+    let mut csv = String::from("# fs: 64\ntime,front,rear\ns,kN,kN\n");
+    for i in 0..3000 {
+        let t = i as f64 / 64.0;
+        csv.push_str(&format!(
+            "{t},{},{}\n",
+            (t * 3.0).sin(),
+            0.5 * (t * 7.0).cos()
+        ));
+    }
+    write(d.path(), "road.csv", &csv);
+    let o = reverso(d.path(), &["convert", "road.csv", "road.rsp"]);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let o = reverso(d.path(), &["info", "--verbose", "road.rsp"]);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    for needle in [
+        "format    RPC III",
+        "fs        64 Hz",
+        "samples   3000 per channel",
+        "front",
+        "kN",
+    ] {
+        assert!(o.stdout.contains(needle), "`{needle}` in\n{}", o.stdout);
+    }
+    let records: Vec<Vec<&str>> = o
+        .stdout
+        .lines()
+        .map(|l| l.split_whitespace().collect())
+        .collect();
+    for rec in [
+        ["FORMAT", "BINARY_IEEE_LITTLE_END"],
+        ["TIME_TYPE", "RESPONSE"],
+        ["DESC.CHAN_2", "rear"],
+        ["UNITS.CHAN_1", "kN"],
+    ] {
+        assert!(
+            records.iter().any(|r| r[..] == rec[..]),
+            "{rec:?} in\n{}",
+            o.stdout
+        );
+    }
+    let o = reverso(d.path(), &["convert", "road.rsp", "back.csv"]);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let a = reverso::io::read(&d.path().join("road.csv")).unwrap();
+    let b = reverso::io::read(&d.path().join("back.csv")).unwrap();
+    let steps = reverso::io::rpc::quantisation_steps(&a, 32752);
+    for (c, step) in steps.iter().enumerate() {
+        for (x, y) in a.channel(c).iter().zip(b.channel(c)) {
+            assert!((x - y).abs() <= step / 2.0 * (1.0 + 1e-12));
+        }
+    }
+    assert_eq!(b.names(), a.names());
+    // an option of another format is refused, naming both
+    write(
+        d.path(),
+        "c.rhai",
+        "io::write(zeros(10, 1, 10), \"x.drv\", #{bits: 16});\n",
+    );
+    let o = reverso(d.path(), &["run", "c.rhai"]);
+    assert_eq!(
+        o.stderr.lines().next().unwrap(),
+        "error: io::write: option `bits` applies to WAV files, not to RPC III files like `x.drv`"
+    );
 }

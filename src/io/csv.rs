@@ -269,13 +269,7 @@ fn time_fs(t: &[f64], scale: f64, name: &str) -> Result<Option<f64>, String> {
             ));
         }
     }
-    let fs = 1.0 / (mean * scale);
-    let rounded = fs.round();
-    Ok(Some(if ((fs - rounded) / fs).abs() < 1e-9 {
-        rounded
-    } else {
-        fs
-    }))
+    Ok(Some(super::snap_fs(1.0 / (mean * scale))))
 }
 
 fn needs_quotes(s: &str) -> bool {

@@ -2,9 +2,11 @@
 //! format, file and place, SHA-256 digests taken while reading (for run provenance) and atomic,
 //! never-overwriting writes (temporary file, then a no-clobber link or rename).
 //!
-//! Formats: CSV (`csv`) and WAV (`wav`). Each format lives in its own submodule.
+//! Formats: CSV (`csv`), WAV (`wav`) and MTS RPC III (`rpc`: `.rsp`, `.drv`, `.tim`, `.rpc`). Each
+//! format lives in its own submodule.
 
 pub mod csv;
+pub mod rpc;
 pub mod wav;
 
 use crate::signal::{SignalError, Signals};
@@ -21,6 +23,8 @@ pub enum Format {
     Csv,
     /// RIFF/WAVE audio container, integer or float samples.
     Wav,
+    /// MTS RPC III time history.
+    Rpc,
 }
 
 impl Format {
@@ -29,6 +33,7 @@ impl Format {
         match self {
             Format::Csv => "CSV",
             Format::Wav => "WAV",
+            Format::Rpc => "RPC III",
         }
     }
 
@@ -41,11 +46,12 @@ impl Format {
         match ext.as_deref() {
             Some("csv") | Some("txt") => Ok(Format::Csv),
             Some("wav") | Some("wave") => Ok(Format::Wav),
+            Some("rsp") | Some("drv") | Some("tim") | Some("rpc") => Ok(Format::Rpc),
             _ => Err(IoError::new(
                 None,
                 path,
                 format!(
-                    "unknown file extension {}; supported: .csv, .wav",
+                    "unknown file extension {}; supported: .csv, .wav, .rsp, .drv, .tim, .rpc",
                     ext.map_or("(none)".to_string(), |e| format!("`.{e}`"))
                 ),
             )),
@@ -158,6 +164,8 @@ pub struct WriteOptions {
     pub full_scale: Option<f64>,
     /// CSV: write a leading `time` column (default true).
     pub time_column: bool,
+    /// RPC III layout and encoding.
+    pub rpc: rpc::RpcOptions,
 }
 
 impl Default for WriteOptions {
@@ -166,6 +174,7 @@ impl Default for WriteOptions {
             wav_sample: WavSample::Float32,
             full_scale: None,
             time_column: true,
+            rpc: rpc::RpcOptions::default(),
         }
     }
 }
@@ -186,6 +195,7 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<(Signals, FileDigest
         let sig = match format {
             Format::Csv => csv::read(&bytes[..], opts),
             Format::Wav => wav::read(&bytes, opts),
+            Format::Rpc => rpc::read(&bytes, opts),
         };
         (sig, hash.join())
     });
@@ -213,6 +223,12 @@ pub fn write_path(sig: &Signals, path: &Path, opts: &WriteOptions) -> Result<Fil
     write_atomic(path, Some(format), |w| match format {
         Format::Csv => csv::write(sig, w, opts),
         Format::Wav => wav::write(sig, w, opts),
+        Format::Rpc => {
+            let drive = path
+                .extension()
+                .is_some_and(|e| e.eq_ignore_ascii_case("drv"));
+            rpc::write(sig, w, opts, if drive { "DRIVE" } else { "RESPONSE" })
+        }
     })
 }
 
@@ -382,6 +398,40 @@ pub fn temp_beside(path: &Path) -> PathBuf {
     dir.join(format!(".{stem}.{}.tmp{ext}", std::process::id()))
 }
 
+/// A sampling frequency derived from a sample interval, snapped to the nearest integer when it is
+/// within 1e-9 of it (so that `1/0.001` is 1000 Hz, not 999.9999999999999 Hz).
+pub fn snap_fs(fs: f64) -> f64 {
+    let rounded = fs.round();
+    if rounded > 0.0 && ((fs - rounded) / fs).abs() < 1e-9 {
+        rounded
+    } else {
+        fs
+    }
+}
+
+/// Proleptic Gregorian date `(year, month, day)` of a day count since 1970-01-01
+/// (H. Hinnant's `civil_from_days`).
+pub fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let y = yoe + era * 400;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (if m <= 2 { y + 1 } else { y }, m, d)
+}
+
+/// Rounds half away from zero to an integer, without the libm call of `f64::round` (a hot loop
+/// of every integer writer). Agrees with `round` except within 1e-16 of a half, where the error
+/// stays below half a step by less than 1e-15 of a step.
+#[inline]
+pub fn quantise(y: f64) -> i64 {
+    (y + 0.5f64.copysign(y)) as i64
+}
+
 /// Maps a signal construction error while reading into a message.
 pub(crate) fn signal_error(e: SignalError) -> String {
     e.to_string()
@@ -401,7 +451,7 @@ mod tests {
         let e = Format::from_path(Path::new("x.xyz")).unwrap_err();
         assert_eq!(
             e.to_string(),
-            "file `x.xyz`: unknown file extension `.xyz`; supported: .csv, .wav"
+            "file `x.xyz`: unknown file extension `.xyz`; supported: .csv, .wav, .rsp, .drv, .tim, .rpc"
         );
     }
 

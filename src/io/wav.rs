@@ -178,7 +178,7 @@ pub fn write(sig: &Signals, w: &mut dyn Write, opts: &WriteOptions) -> Result<()
     if !float {
         for (c, x) in sig.iter_channels().enumerate() {
             if let Some(i) = x.iter().position(|v| {
-                let q = (v * scale).round();
+                let q = super::quantise(v * scale) as f64;
                 q < lo || q > hi
             }) {
                 return Err(WriteFailure::Data(format!(
@@ -252,7 +252,7 @@ pub fn write(sig: &Signals, w: &mut dyn Write, opts: &WriteOptions) -> Result<()
                 if float {
                     buf.extend_from_slice(&(v as f32).to_le_bytes());
                 } else {
-                    let q = (v * scale).round() as i64;
+                    let q = super::quantise(v * scale);
                     match bps {
                         1 => buf.push((q + 128) as u8),
                         2 => buf.extend_from_slice(&(q as i16).to_le_bytes()),

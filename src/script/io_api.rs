@@ -6,7 +6,8 @@ use super::options::Opts;
 use super::session::Session;
 use super::RhaiResultOf;
 use super::{fail, signals_api::err};
-use crate::io::{read_path, write_path, ReadOptions, WavSample, WriteOptions};
+use crate::io::rpc::{quantisation_steps, RpcData, RpcOptions};
+use crate::io::{read_path, write_path, Format, ReadOptions, WavSample, WriteOptions};
 use crate::signal::Signals;
 use rhai::{ImmutableString, Map};
 use std::rc::Rc;
@@ -25,10 +26,33 @@ fn read(s: &Session, path: &str, opts: Opts) -> RhaiResultOf<Signals> {
     Ok(sig)
 }
 
+/// Which options of `io::write` apply to which format.
+fn applies(key: &str) -> Format {
+    match key {
+        "time" => Format::Csv,
+        "bits" | "format" | "full_scale" => Format::Wav,
+        _ => Format::Rpc,
+    }
+}
+
 fn write(s: &Session, sig: &Signals, path: &str, opts: Opts) -> RhaiResultOf<ImmutableString> {
-    let format = opts.string("format", &["float", "int"])?;
+    let real = match s.resolve_write(path) {
+        Ok(p) => p,
+        Err(m) => return fail(format!("io::write: {m}")),
+    };
+    let format = err("io::write", Format::from_path(&real))?;
+    for key in WRITE_KEYS {
+        if opts.get(key).is_some() && applies(key) != format {
+            return fail(format!(
+                "io::write: option `{key}` applies to {} files, not to {} files like `{path}`",
+                applies(key).name(),
+                format.name()
+            ));
+        }
+    }
+    let wav_format = opts.string("format", &["float", "int"])?;
     let bits = opts.int_in("bits", 8, 32)?;
-    let sample = match (format.as_deref(), bits) {
+    let sample = match (wav_format.as_deref(), bits) {
         (Some("float"), Some(b)) if b != 32 => {
             return fail(format!(
                 "io::write: float WAV samples are 32-bit; drop `bits: {b}` or use format \"int\""
@@ -38,14 +62,31 @@ fn write(s: &Session, sig: &Signals, path: &str, opts: Opts) -> RhaiResultOf<Imm
         (_, Some(b)) => WavSample::Int(b as u16),
         (Some(_), None) => WavSample::Int(16),
     };
+    let defaults = RpcOptions::default();
+    let rpc = RpcOptions {
+        data: match opts.string("data_type", &["int", "float"])?.as_deref() {
+            Some("float") => RpcData::FloatingPoint,
+            _ => RpcData::ShortInteger,
+        },
+        time_type: opts
+            .string("time_type", &[])?
+            .map(|t| t.to_ascii_uppercase()),
+        pts_per_frame: opts
+            .int_in("pts_per_frame", 1, 1 << 20)?
+            .map_or(defaults.pts_per_frame, |v| v as usize),
+        pts_per_group: opts
+            .int_in("pts_per_group", 1, 1 << 24)?
+            .map_or(defaults.pts_per_group, |v| v as usize),
+        int_full_scale: opts
+            .int_in("int_full_scale", 1, 32767)?
+            .unwrap_or(defaults.int_full_scale),
+        date: None,
+    };
     let wo = WriteOptions {
         wav_sample: sample,
         full_scale: opts.positive("full_scale")?,
         time_column: opts.bool("time")?.unwrap_or(true),
-    };
-    let real = match s.resolve_write(path) {
-        Ok(p) => p,
-        Err(m) => return fail(format!("io::write: {m}")),
+        rpc,
     };
     let digest = err("io::write", write_path(sig, &real, &wo))?;
     s.record_write(path, &real, &digest);
@@ -53,13 +94,23 @@ fn write(s: &Session, sig: &Signals, path: &str, opts: Opts) -> RhaiResultOf<Imm
 }
 
 const READ_KEYS: &[&str] = &["fs", "full_scale"];
-const WRITE_KEYS: &[&str] = &["bits", "format", "full_scale", "time"];
+const WRITE_KEYS: &[&str] = &[
+    "bits",
+    "format",
+    "full_scale",
+    "time",
+    "data_type",
+    "time_type",
+    "pts_per_frame",
+    "pts_per_group",
+    "int_full_scale",
+];
 
 pub fn register(api: &mut Api, session: &Rc<Session>) {
     api.doc(
         "function",
         "io::read(path: string [, options: #{fs, full_scale}]) -> Signals",
-        "Reads a CSV or WAV file (format by extension). A relative path is looked up in the \
+        "Reads a CSV, WAV or RPC III (.rsp .drv .tim .rpc) file (format by extension). A relative path is looked up in the \
          campaign's folder, or in the run folder if this run wrote it; files outside the campaign \
          folder and --allow folders are refused. Options: `fs` (Hz) for a CSV with no time column \
          or `# fs:` line; `full_scale`, the engineering value of WAV integer full scale (default 1). \
@@ -78,16 +129,20 @@ assert(s.names == ["x"] && s.fs == 8.0);"#,
     });
     api.doc(
         "function",
-        "io::write(sig: Signals, path: string [, options: #{format, bits, full_scale, time}]) -> string",
-        "Writes `sig` as CSV or WAV (format by extension) into the run folder (relative paths) or \
-         an --allow folder, atomically, never over an existing file; returns the full path. WAV \
-         options: `format` \"float\" (32-bit, default) or \"int\", `bits` 8/16/24/32, `full_scale` \
-         (engineering value of integer full scale, default 1; values beyond it are refused). CSV: \
-         `time: false` leaves out the time column.",
+        "io::write(sig: Signals, path: string [, options: #{format, bits, full_scale, time, data_type, time_type, pts_per_frame, pts_per_group, int_full_scale}]) -> string",
+        "Writes `sig` as CSV, WAV or RPC III (format by extension) into the run folder (relative \
+         paths) or an --allow folder, atomically, never over an existing file; returns the full \
+         path. WAV options: `format` \"float\" (32-bit, default) or \"int\", `bits` 8/16/24/32, \
+         `full_scale` (engineering value of integer full scale, default 1; values beyond it are \
+         refused). CSV: `time: false` leaves out the time column. RPC III: `data_type` \"int\" \
+         (int16 with a per-channel scale, default; see io::quantisation) or \"float\", \
+         `time_type` (default DRIVE for .drv, RESPONSE otherwise), `pts_per_frame` (1024), \
+         `pts_per_group` (2048), `int_full_scale` (32752). An option of another format is an error.",
         r#"let s = signals(1000, [[0.1, -0.2, 0.3]]);
 io::write(s, "drive.wav", #{format: "int", bits: 16, full_scale: 1});
 io::write(s, "drive.csv");
-assert(io::read("drive.wav").len == 3);"#,
+io::write(s, "drive.drv", #{data_type: "float"});
+assert(io::read("drive.wav").len == 3 && io::read("drive.drv").meta["TIME_TYPE"] == "DRIVE");"#,
     );
     let s = session.clone();
     api.module_fn("io", "write", move |sig: Signals, p: &str| {
@@ -97,4 +152,32 @@ assert(io::read("drive.wav").len == 3);"#,
     api.module_fn("io", "write", move |sig: Signals, p: &str, o: Map| {
         write(&s, &sig, p, Opts::new("io::write", o, WRITE_KEYS)?)
     });
+    api.doc(
+        "function",
+        "io::quantisation(sig: Signals [, #{int_full_scale}]) -> [float]",
+        "The int16 quantisation step per channel that an RPC III write with `data_type: \"int\"` \
+         uses (max |x| / INT_FULL_SCALE; written as SCALE.CHAN_n): a round trip is within half a \
+         step of the original.",
+        r#"let s = signals(100, [[0.5, -3.2752, 1.0]]);
+assert(io::quantisation(s)[0] == 0.0001);"#,
+    )
+    .module_fn("io", "quantisation", |sig: Signals| {
+        crate::script::signals_api::floats(quantisation_steps(
+            &sig,
+            crate::io::rpc::DEFAULT_INT_FULL_SCALE,
+        ))
+    })
+    .module_fn(
+        "io",
+        "quantisation",
+        |sig: Signals, o: Map| -> RhaiResultOf<rhai::Array> {
+            let o = Opts::new("io::quantisation", o, &["int_full_scale"])?;
+            let fsc = o
+                .int_in("int_full_scale", 1, 32767)?
+                .unwrap_or(crate::io::rpc::DEFAULT_INT_FULL_SCALE);
+            Ok(crate::script::signals_api::floats(quantisation_steps(
+                &sig, fsc,
+            )))
+        },
+    );
 }

@@ -12,7 +12,7 @@ pub mod stdlib;
 
 mod io_api;
 mod lab_api;
-mod signals_api;
+pub(crate) mod signals_api;
 
 use rhai::{Dynamic, Engine, EvalAltResult, Map, NativeCallContext, Position};
 use session::Session;

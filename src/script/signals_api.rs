@@ -5,7 +5,7 @@ use super::fail;
 use super::options::{as_f64, as_int, rows_of_numbers, type_of};
 use super::RhaiResultOf;
 use crate::signal::Signals;
-use rhai::{Array, Dynamic, ImmutableString};
+use rhai::{Array, Dynamic, ImmutableString, Map};
 
 /// A number argument (INT or FLOAT).
 pub fn num(v: &Dynamic, func: &str, what: &str) -> RhaiResultOf<f64> {
@@ -167,6 +167,52 @@ assert(s.units == ["mm"]);"#,
     )
     .getter("units", |s: &mut Signals| -> Array {
         s.units().iter().map(|n| Dynamic::from(n.clone())).collect()
+    });
+
+    api.doc(
+        "property",
+        "sig.meta -> map",
+        "The file's metadata records (an RPC III header: FORMAT, DELTA_T, DESC.CHAN_1, …) as a map \
+         of strings; empty for data that did not come from such a file.",
+        r#"let s = signals(10, [[1, 2]]).with_meta(#{"TEST.BAY": "3"});
+assert(s.meta["TEST.BAY"] == "3");"#,
+    )
+    .getter("meta", |s: &mut Signals| -> Map {
+        let mut m = Map::new();
+        for (k, v) in s.meta() {
+            m.entry(k.as_str().into()).or_insert_with(|| Dynamic::from(v.clone()));
+        }
+        m
+    });
+    api.doc(
+        "method",
+        "sig.header() -> [[string, string]]",
+        "The metadata records in file order, as [key, value] pairs.",
+        r#"let s = signals(10, [[1]]).with_meta(#{"B": "2", "A": "1"});
+assert(s.header().len() == 2);"#,
+    )
+    .global("header", |s: &mut Signals| -> Array {
+        s.meta()
+            .iter()
+            .map(|(k, v)| {
+                Dynamic::from_array(vec![Dynamic::from(k.clone()), Dynamic::from(v.clone())])
+            })
+            .collect()
+    });
+    api.doc(
+        "method",
+        "sig.with_meta(records: map) -> Signals",
+        "A copy whose metadata records are `records` (values become strings); an RPC III write \
+         keeps every record it does not generate itself.",
+        r#"let s = zeros(10, 1, 4).with_meta(#{"TEST.LAB": "Bay 3", "TEST.RUN": 7});
+assert(s.meta["TEST.RUN"] == "7");"#,
+    )
+    .global("with_meta", |s: &mut Signals, m: Map| {
+        let recs = m
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
+        s.with_meta(recs)
     });
 
     api.doc(
