@@ -10,7 +10,12 @@ fn independent_decode(bytes: &[u8]) -> (HashMap<String, String>, Vec<Vec<f64>>) 
     let field = |b: &[u8]| {
         let end = b.iter().position(|x| *x == 0).unwrap_or(b.len());
         // RPC III text is 8-bit (Latin-1 / Windows-1252)
-        b[..end].iter().map(|&x| x as char).collect::<String>().trim().to_string()
+        b[..end]
+            .iter()
+            .map(|&x| x as char)
+            .collect::<String>()
+            .trim()
+            .to_string()
     };
     let nblocks: usize = field(&bytes[128 + 32..256]).parse().unwrap();
     let nparams: usize = field(&bytes[256 + 32..384]).parse().unwrap();
@@ -22,9 +27,18 @@ fn independent_decode(bytes: &[u8]) -> (HashMap<String, String>, Vec<Vec<f64>>) 
     // every slot after NUM_PARAMS up to the end of the header is zero
     assert!(bytes[nparams * 128..nblocks * 512].iter().all(|b| *b == 0));
     let n = |k: &str| -> usize { h[k].parse().unwrap() };
-    let (ch, ppf, ppg, frames) = (n("CHANNELS"), n("PTS_PER_FRAME"), n("PTS_PER_GROUP"), n("FRAMES"));
+    let (ch, ppf, ppg, frames) = (
+        n("CHANNELS"),
+        n("PTS_PER_FRAME"),
+        n("PTS_PER_GROUP"),
+        n("FRAMES"),
+    );
     let groups = (frames * ppf).div_ceil(ppg);
-    assert_eq!(bytes.len(), nblocks * 512 + groups * ppg * ch * 2, "padded groups");
+    assert_eq!(
+        bytes.len(),
+        nblocks * 512 + groups * ppg * ch * 2,
+        "padded groups"
+    );
     let mut out = vec![Vec::new(); ch];
     let mut at = nblocks * 512;
     for _ in 0..groups {
@@ -47,7 +61,9 @@ fn independent_decode(bytes: &[u8]) -> (HashMap<String, String>, Vec<Vec<f64>>) 
 fn an_independent_reader_gets_the_same_values() {
     let d = tempfile::tempdir().unwrap();
     for (ch, len) in [(1usize, 1024usize), (3, 5000), (24, 4096)] {
-        let data: Vec<f64> = (0..ch * len).map(|k| ((k as f64) * 0.01).sin() * 4.0).collect();
+        let data: Vec<f64> = (0..ch * len)
+            .map(|k| ((k as f64) * 0.01).sin() * 4.0)
+            .collect();
         let s = Signals::from_channel_major(
             200.0,
             (0..ch).map(|c| format!("strain {c}")).collect(),
