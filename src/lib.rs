@@ -4,6 +4,7 @@
 //! terminals; `report` draws PNGs; `script` is the only module that knows Rhai; `runner` runs
 //! campaigns and emits events that only `reporter` prints. See `../shared/DESIGN.md`.
 
+pub mod dsp;
 pub mod excite;
 pub mod io;
 pub mod linalg;

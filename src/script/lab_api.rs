@@ -1,19 +1,18 @@
-//! Script API of the laboratory: excitation (`excite::`), state-space models (`ss`, `c2d`), rigs
-//! (`rig::`) and pictures (`report::`).
+//! Script API of the laboratory: state-space models (`ss`, `c2d`), rigs (`rig::`) and pictures
+//! (`report::`).
 
 use super::api::Api;
-use super::options::{as_f64, rows_of_numbers, type_of, Opts};
+use super::fail;
+use super::options::{rows_of_numbers, type_of, Opts};
 use super::session::Session;
 use super::signals_api::{err, num, strings};
 use super::RhaiResultOf;
-use super::{call_site, fail};
-use crate::excite::{random, Psd, RandomSpec};
 use crate::linalg::Mat;
 use crate::model::StateSpace;
 use crate::report::{time_history, Series};
 use crate::rig::{LinearRig, Rig};
 use crate::signal::Signals;
-use rhai::{Array, Dynamic, Map, NativeCallContext};
+use rhai::{Array, Dynamic, Map};
 use std::cell::RefCell;
 use std::rc::Rc;
 use std::sync::Arc;
@@ -29,99 +28,6 @@ pub struct RigHandle(pub Rc<RefCell<Box<dyn Rig>>>);
 fn matrix(v: &Dynamic, func: &str, what: &str) -> RhaiResultOf<Mat> {
     let rows = rows_of_numbers(v, func, what)?;
     err(&format!("{func}: {what}"), Mat::from_rows(&rows))
-}
-
-fn fresh_seed() -> u64 {
-    let t = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0);
-    // splitmix64 finaliser over time and process id
-    let mut z = t ^ ((std::process::id() as u64) << 32) ^ 0x9e37_79b9_7f4a_7c15;
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    (z ^ (z >> 31)) & ((1u64 << 53) - 1)
-}
-
-const RANDOM_KEYS: &[&str] = &[
-    "channels", "fs", "duration", "band", "rms", "psd", "seed", "fade",
-];
-
-fn excite_random(ctx: &NativeCallContext, s: &Session, o: Map) -> RhaiResultOf<Signals> {
-    const F: &str = "excite::random";
-    let o = Opts::new(F, o, RANDOM_KEYS)?;
-    let channels = o.int_in("channels", 1, 4096)?.unwrap_or(1) as usize;
-    let Some(fs) = o.positive("fs")? else {
-        return fail(format!("{F}: option `fs` (Hz) is required"));
-    };
-    let Some(duration) = o.positive("duration")? else {
-        return fail(format!("{F}: option `duration` (s) is required"));
-    };
-    let band = match o.numbers("band")? {
-        None => (0.0, fs / 2.0),
-        Some(b) if b.len() == 2 => (b[0], b[1]),
-        Some(b) => {
-            return fail(format!(
-                "{F}: option `band` must be [lo, hi] in Hz, not {} numbers",
-                b.len()
-            ))
-        }
-    };
-    let rms = match o.get("rms") {
-        None => vec![1.0],
-        Some(v) if v.is_array() => o.numbers("rms")?.unwrap_or_default(),
-        Some(v) => match as_f64(v) {
-            Some(f) => vec![f],
-            None => {
-                return fail(format!(
-                    "{F}: option `rms` must be a number or one per channel, not {}",
-                    type_of(v)
-                ))
-            }
-        },
-    };
-    let psd = match o.get("psd") {
-        None => Psd::Flat,
-        Some(v) if v.is_string() => match o.string("psd", &["flat", "pink"])?.as_deref() {
-            Some("pink") => Psd::Pink,
-            _ => Psd::Flat,
-        },
-        Some(v) if v.is_array() => {
-            let rows = matrix(v, F, "option `psd`")?;
-            if rows.cols() != 2 {
-                return fail(format!(
-                    "{F}: option `psd` table rows must be [f_hz, level], not {} numbers",
-                    rows.cols()
-                ));
-            }
-            Psd::Table(
-                (0..rows.rows())
-                    .map(|i| (rows.get(i, 0), rows.get(i, 1)))
-                    .collect(),
-            )
-        }
-        Some(v) => {
-            return fail(format!(
-            "{F}: option `psd` must be \"flat\", \"pink\" or a table [[f_hz, level], ...], not {}",
-            type_of(v)
-        ))
-        }
-    };
-    let fade = o.f64_in("fade", 0.0, f64::INFINITY)?.unwrap_or(0.0);
-    let given = o.int_in("seed", 0, i64::MAX)?;
-    let seed = given.map(|g| g as u64).unwrap_or_else(fresh_seed);
-    s.record_seed(F, seed, given.is_some(), call_site(ctx, &s.script_name));
-    let spec = RandomSpec {
-        channels,
-        fs,
-        duration,
-        band,
-        rms,
-        psd,
-        seed,
-        fade,
-    };
-    err(F, random(&spec))
 }
 
 fn plot(s: &Session, sigs: &[Signals], path: &str, o: Opts, func: &str) -> RhaiResultOf<String> {
@@ -186,23 +92,6 @@ pub fn register(api: &mut Api, session: &Rc<Session>) {
         })
         .register_type_with_name::<RigHandle>("Rig")
         .register_fn("to_string", |r: &mut RigHandle| r.0.borrow().describe());
-
-    api.doc(
-        "function",
-        "excite::random(#{channels, fs, duration, band, rms, psd, seed, fade}) -> Signals",
-        "Band-limited Gaussian random drives, mutually uncorrelated, synthesised by one inverse \
-         FFT of the whole record with random phases (resolution 1/duration). `band` [lo, hi] Hz \
-         (zero outside; default 0..fs/2), `rms` one value or one per channel (met exactly, \
-         default 1), `psd` \"flat\" (default), \"pink\" or [[f_hz, level], ...] (log-log), `fade` \
-         cosine fade-in/out in s, `seed` (ChaCha20; absent: a fresh seed, recorded in run.json).",
-        r#"let u = excite::random(#{channels: 2, fs: 256, duration: 8, band: [1, 40], rms: 0.5, seed: 1});
-assert(u.channels == 2 && u.len == 2048);
-assert((u.rms()[1] - 0.5).abs() < 1e-9);"#,
-    );
-    let s = session.clone();
-    api.module_fn("excite", "random", move |ctx: NativeCallContext, o: Map| {
-        excite_random(&ctx, &s, o)
-    });
 
     api.doc(
         "function",

@@ -10,6 +10,8 @@ pub mod resolver;
 pub mod session;
 pub mod stdlib;
 
+mod dsp_api;
+mod excite_api;
 mod io_api;
 mod lab_api;
 pub(crate) mod signals_api;
@@ -103,6 +105,8 @@ pub fn build_engine(
     let mut reg = api::Api::new(&mut engine);
     signals_api::register(&mut reg);
     io_api::register(&mut reg, &session);
+    excite_api::register(&mut reg, &session);
+    dsp_api::register(&mut reg);
     lab_api::register(&mut reg, &session);
     api::register_checks(&mut reg, &session);
     let docs = reg.finish();
@@ -145,6 +149,8 @@ mod tests {
         let mut reg = api::Api::new(&mut engine);
         signals_api::register(&mut reg);
         io_api::register(&mut reg, &s);
+        excite_api::register(&mut reg, &s);
+        dsp_api::register(&mut reg);
         lab_api::register(&mut reg, &s);
         api::register_checks(&mut reg, &s);
         let (docs, names) = reg.finish_with_names();

@@ -1,0 +1,136 @@
+//! Resampling by a rational factor `p/q` with a polyphase anti-alias filter: up by `p`, a
+//! Kaiser-windowed sinc low-pass (β = 5, half length 10·max(p, q) taps of the up-sampled rate, cut
+//! off at the lower of the two Nyquist frequencies), down by `q`; the filter's delay is removed so
+//! that sample 0 stays at time 0 (the scheme of `scipy.signal.resample_poly`).
+
+use std::f64::consts::PI;
+
+/// The fraction `p/q` (in lowest terms, q ≤ 10000) equal to `to/from` within 1e-12 relative.
+pub fn ratio(from: f64, to: f64) -> Result<(usize, usize), String> {
+    if !(from > 0.0 && to > 0.0 && from.is_finite() && to.is_finite()) {
+        return Err(format!("cannot resample from {from} Hz to {to} Hz"));
+    }
+    let r = to / from;
+    // continued fraction convergents
+    let (mut h0, mut h1, mut k0, mut k1) = (0u64, 1u64, 1u64, 0u64);
+    let mut x = r;
+    for _ in 0..64 {
+        let a = x.floor();
+        let (h2, k2) = (a as u64 * h1 + h0, a as u64 * k1 + k0);
+        if k2 > 10_000 {
+            break;
+        }
+        (h0, h1, k0, k1) = (h1, h2, k1, k2);
+        if ((h1 as f64 / k1 as f64) - r).abs() <= 1e-12 * r {
+            return Ok((h1 as usize, k1 as usize));
+        }
+        let frac = x - a;
+        if frac < 1e-15 {
+            break;
+        }
+        x = 1.0 / frac;
+    }
+    Err(format!(
+        "{to} Hz / {from} Hz is not a ratio of integers up to 10000; choose a rate with a simpler \
+         ratio to {from} Hz"
+    ))
+}
+
+fn bessel_i0(x: f64) -> f64 {
+    let (mut sum, mut term, mut k) = (1.0, 1.0, 1.0);
+    while term > 1e-17 * sum {
+        term *= (x / (2.0 * k)).powi(2);
+        sum += term;
+        k += 1.0;
+    }
+    sum
+}
+
+/// The anti-alias filter for `p/q`, gain `p` in its pass band.
+pub fn design(p: usize, q: usize) -> Vec<f64> {
+    let m = p.max(q);
+    let half = 10 * m;
+    let n = 2 * half + 1;
+    let fc = 1.0 / m as f64; // fraction of the up-sampled Nyquist frequency
+    let beta = 5.0;
+    let i0b = bessel_i0(beta);
+    (0..n)
+        .map(|i| {
+            let t = i as f64 - half as f64;
+            let sinc = if t == 0.0 {
+                fc
+            } else {
+                (PI * fc * t).sin() / (PI * t)
+            };
+            let r = t / half as f64;
+            let w = bessel_i0(beta * (1.0 - r * r).max(0.0).sqrt()) / i0b;
+            sinc * w * p as f64
+        })
+        .collect()
+}
+
+/// Resamples one channel by `p/q`; the output has `ceil(len · p / q)` samples.
+pub fn resample(x: &[f64], p: usize, q: usize, h: &[f64]) -> Vec<f64> {
+    let n_out = (x.len() * p).div_ceil(q);
+    let half = (h.len() - 1) / 2;
+    let mut y = Vec::with_capacity(n_out);
+    for m in 0..n_out {
+        // output m sits at up-sampled index m·q; the filter is centred (delay `half` removed)
+        let c = (m * q + half) as isize;
+        let mut acc = 0.0;
+        // up-sampled input indices u = k·p with 0 ≤ c − u ≤ h.len() − 1
+        let u_max = c;
+        let u_min = c - (h.len() as isize - 1);
+        let k_min = if u_min <= 0 {
+            0
+        } else {
+            (u_min as usize).div_ceil(p)
+        };
+        let k_max = ((u_max.max(0) as usize) / p).min(x.len().saturating_sub(1));
+        if x.is_empty() {
+            y.push(0.0);
+            continue;
+        }
+        for (k, xv) in x.iter().enumerate().take(k_max + 1).skip(k_min) {
+            acc += h[(c - (k * p) as isize) as usize] * xv;
+        }
+        y.push(acc);
+    }
+    y
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ratios() {
+        assert_eq!(ratio(1000.0, 512.0).unwrap(), (64, 125));
+        assert_eq!(ratio(256.0, 1024.0).unwrap(), (4, 1));
+        assert_eq!(ratio(44100.0, 48000.0).unwrap(), (160, 147));
+        assert!(ratio(1.0, std::f64::consts::PI).is_err());
+    }
+
+    #[test]
+    fn a_tone_keeps_amplitude_and_frequency() {
+        for (from, to) in [(1000.0, 512.0), (256.0, 1024.0), (48000.0, 44100.0)] {
+            let (p, q) = ratio(from, to).unwrap();
+            let h = design(p, q);
+            let f0 = 0.1 * from.min(to);
+            let x: Vec<f64> = (0..(2.0 * from) as usize)
+                .map(|i| 1.3 * (2.0 * PI * f0 * i as f64 / from).sin())
+                .collect();
+            let y = resample(&x, p, q, &h);
+            assert_eq!(y.len(), (x.len() * p).div_ceil(q));
+            // away from the edges the output is the same sine sampled at the new rate
+            let skip = y.len() / 5;
+            for (m, v) in y.iter().enumerate().skip(skip).take(y.len() - 2 * skip) {
+                let want = 1.3 * (2.0 * PI * f0 * m as f64 / to).sin();
+                assert!(
+                    (v - want).abs() < 2e-3,
+                    "{from}->{to} at {m}: {v} vs {want}"
+                );
+            }
+        }
+    }
+}
