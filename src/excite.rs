@@ -630,6 +630,29 @@ mod tests {
         // samples, B = 58 Hz, T = 16 s); four standard deviations.
         let dof = 2.0 * 58.0 * 16.0;
         assert!(r.abs() < 4.0 / f64::sqrt(dof), "correlation {r}");
+        // full band: 2BT = N, so the bound is the familiar 4/√N, for every pair of 8 channels
+        let w = random(&RandomSpec {
+            channels: 8,
+            band: (0.0, 256.0),
+            ..spec()
+        })
+        .unwrap();
+        let n = w.len() as f64;
+        for i in 0..8 {
+            for j in 0..i {
+                let r: f64 = w
+                    .channel(i)
+                    .iter()
+                    .zip(w.channel(j))
+                    .map(|(p, q)| p * q)
+                    .sum::<f64>()
+                    / (n * 1.5 * 1.5);
+                assert!(
+                    r.abs() < 4.0 / n.sqrt(),
+                    "channels {i},{j}: correlation {r}"
+                );
+            }
+        }
     }
 
     #[test]
