@@ -6,6 +6,7 @@
 
 pub mod dsp;
 pub mod excite;
+pub mod ident;
 pub mod io;
 pub mod linalg;
 pub mod model;

@@ -135,6 +135,77 @@ impl Mat {
     }
 }
 
+/// Lagged cross-products of two column-major blocks of `n` samples:
+/// `R[a][b] = Σ_{t=0}^{n−1−δ} x_a(t) · y_b(t+δ)` for the `cx` columns of `x` and `cy` of `y`, as
+/// one sequential GEMM (deterministic: no thread-dependent reduction order).
+pub fn lagged_products(x: &[f64], cx: usize, y: &[f64], cy: usize, n: usize, delta: usize) -> Mat {
+    let mut out = Mat::zeros(cx, cy);
+    if delta >= n || cx == 0 || cy == 0 {
+        return out;
+    }
+    let m = n - delta;
+    let xm = faer::MatRef::from_column_major_slice(x, n, cx);
+    let ym = faer::MatRef::from_column_major_slice(y, n, cy);
+    let lhs = xm.subrows(0, m).transpose();
+    let rhs = ym.subrows(delta, m);
+    let mut dst = faer::Mat::<f64>::zeros(cx, cy);
+    faer::linalg::matmul::matmul(
+        dst.as_mut(),
+        faer::Accum::Replace,
+        lhs,
+        rhs,
+        1.0,
+        faer::Par::Seq,
+    );
+    for i in 0..cx {
+        for j in 0..cy {
+            out.set(i, j, dst[(i, j)]);
+        }
+    }
+    out
+}
+
+/// Solves `G X = B` for a symmetric positive definite `G` by Cholesky; `None` when `G` is not
+/// numerically positive definite.
+pub fn solve_spd(g: &Mat, b: &Mat) -> Option<Mat> {
+    let gm = faer::MatRef::from_row_major_slice(&g.data, g.rows, g.cols);
+    let bm = faer::MatRef::from_row_major_slice(&b.data, b.rows, b.cols);
+    let llt = gm.llt(faer::Side::Lower).ok()?;
+    use faer::linalg::solvers::Solve;
+    let x = llt.solve(bm);
+    let out = from_faer(x.as_ref());
+    if out.data.iter().all(|v| v.is_finite()) {
+        Some(out)
+    } else {
+        None
+    }
+}
+
+/// Solves `A X = B` for a square `A` by LU with partial pivoting; `None` when `A` is singular.
+pub fn solve_general(a: &Mat, b: &Mat) -> Option<Mat> {
+    let am = faer::MatRef::from_row_major_slice(&a.data, a.rows, a.cols);
+    let bm = faer::MatRef::from_row_major_slice(&b.data, b.rows, b.cols);
+    use faer::linalg::solvers::Solve;
+    let x = am.partial_piv_lu().solve(bm);
+    let out = from_faer(x.as_ref());
+    if out.data.iter().all(|v| v.is_finite()) {
+        Some(out)
+    } else {
+        None
+    }
+}
+
+/// Eigenvalues (ascending) and eigenvectors (columns) of a symmetric matrix.
+pub fn symmetric_eigen(g: &Mat) -> Result<(Vec<f64>, Mat), LinalgError> {
+    let gm = faer::MatRef::from_row_major_slice(&g.data, g.rows, g.cols);
+    let e = gm
+        .self_adjoint_eigen(faer::Side::Lower)
+        .map_err(|_| LinalgError("the symmetric eigendecomposition did not converge".into()))?;
+    let s = e.S();
+    let vals: Vec<f64> = (0..g.rows).map(|i| s[i]).collect();
+    Ok((vals, from_faer(e.U())))
+}
+
 fn from_faer(m: faer::MatRef<'_, f64>) -> Mat {
     let mut out = Mat::zeros(m.nrows(), m.ncols());
     for i in 0..m.nrows() {
@@ -171,6 +242,23 @@ mod tests {
         assert!((r.get(0, 0) - w.cos()).abs() < 1e-14);
         assert!((r.get(1, 0) - w.sin()).abs() < 1e-14);
         assert!(Mat::from_rows(&[vec![1.0], vec![1.0, 2.0]]).is_err());
+        // lagged products against the definition
+        let x = [1.0, 2.0, 3.0, 4.0, 10.0, 20.0, 30.0, 40.0]; // two columns of 4
+        let r = lagged_products(&x, 2, &x, 2, 4, 1);
+        assert_eq!(r.get(0, 1), 1.0 * 20.0 + 2.0 * 30.0 + 3.0 * 40.0);
+        assert_eq!(r.get(1, 0), 10.0 * 2.0 + 20.0 * 3.0 + 30.0 * 4.0);
+        // SPD solve and eigenvalues
+        let g = Mat::from_rows(&[vec![4.0, 1.0], vec![1.0, 3.0]]).unwrap();
+        let b = Mat::from_rows(&[vec![1.0], vec![2.0]]).unwrap();
+        let sol = solve_spd(&g, &b).unwrap();
+        assert!((4.0 * sol.get(0, 0) + sol.get(1, 0) - 1.0).abs() < 1e-14);
+        let (ev, _) = symmetric_eigen(&g).unwrap();
+        assert!((ev[0] + ev[1] - 7.0).abs() < 1e-12 && ev[0] < ev[1]);
+        assert!(solve_spd(
+            &Mat::from_rows(&[vec![1.0, 1.0], vec![1.0, 1.0]]).unwrap(),
+            &b
+        )
+        .is_none());
         assert!(a.mul(&Mat::zeros(3, 1)).is_err());
     }
 }

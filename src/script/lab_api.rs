@@ -7,6 +7,7 @@ use super::options::{rows_of_numbers, type_of, Opts};
 use super::session::Session;
 use super::signals_api::{err, num, strings};
 use super::RhaiResultOf;
+use crate::ident::ArxModel;
 use crate::linalg::Mat;
 use crate::model::StateSpace;
 use crate::report::{time_history, Series};
@@ -17,9 +18,65 @@ use std::cell::RefCell;
 use std::rc::Rc;
 use std::sync::Arc;
 
-/// A discrete state-space model as scripts see it (O(1) clone).
+/// The forms a model can take.
+pub enum ModelForm {
+    /// A discrete state-space model.
+    StateSpace(StateSpace),
+    /// Identified MISO ARX polynomials per output channel.
+    Arx(ArxModel),
+}
+
+/// A model as scripts see it (O(1) clone).
 #[derive(Clone)]
-pub struct Model(pub Arc<StateSpace>);
+pub struct Model(pub Arc<ModelForm>);
+
+impl Model {
+    /// A state-space model.
+    pub fn ss(m: StateSpace) -> Self {
+        Model(Arc::new(ModelForm::StateSpace(m)))
+    }
+    /// An ARX model.
+    pub fn arx(m: ArxModel) -> Self {
+        Model(Arc::new(ModelForm::Arx(m)))
+    }
+    fn inputs(&self) -> usize {
+        match &*self.0 {
+            ModelForm::StateSpace(m) => m.inputs(),
+            ModelForm::Arx(m) => m.n_inputs(),
+        }
+    }
+    fn outputs(&self) -> usize {
+        match &*self.0 {
+            ModelForm::StateSpace(m) => m.outputs(),
+            ModelForm::Arx(m) => m.n_outputs(),
+        }
+    }
+    fn fs(&self) -> f64 {
+        match &*self.0 {
+            ModelForm::StateSpace(m) => m.fs(),
+            ModelForm::Arx(m) => m.fs,
+        }
+    }
+    fn describe(&self) -> String {
+        match &*self.0 {
+            ModelForm::StateSpace(m) => format!(
+                "Model(state space: {} inputs, {} outputs, {} states at {} Hz)",
+                m.inputs(),
+                m.outputs(),
+                m.states(),
+                m.fs()
+            ),
+            ModelForm::Arx(m) => format!(
+                "Model({} ARX: {} → {}, orders {:?} at {} Hz)",
+                m.kind.name(),
+                m.inputs.join(", "),
+                m.outputs.join(", "),
+                m.order,
+                m.fs
+            ),
+        }
+    }
+}
 
 /// A rig as scripts see it: a shared handle, since a rig is stateful.
 #[derive(Clone)]
@@ -81,15 +138,7 @@ fn plot(s: &Session, sigs: &[Signals], path: &str, o: Opts, func: &str) -> RhaiR
 pub fn register(api: &mut Api, session: &Rc<Session>) {
     api.engine()
         .register_type_with_name::<Model>("Model")
-        .register_fn("to_string", |m: &mut Model| {
-            format!(
-                "Model({} inputs, {} outputs, {} states at {} Hz)",
-                m.0.inputs(),
-                m.0.outputs(),
-                m.0.states(),
-                m.0.fs()
-            )
-        })
+        .register_fn("to_string", |m: &mut Model| m.describe())
         .register_type_with_name::<RigHandle>("Rig")
         .register_fn("to_string", |r: &mut RigHandle| r.0.borrow().describe());
 
@@ -112,7 +161,7 @@ assert(m.states == 1 && m.inputs == 1 && m.outputs == 1);"#,
                 matrix(&d, "ss", "d")?,
                 fs,
             );
-            err("ss", m).map(|m| Model(Arc::new(m)))
+            err("ss", m).map(Model::ss)
         },
     );
     api.doc(
@@ -135,7 +184,7 @@ assert(m.states == 2 && m.fs == 200.0);"#,
                 &matrix(&d, "c2d", "d")?,
                 fs,
             );
-            err("c2d", m).map(|m| Model(Arc::new(m)))
+            err("c2d", m).map(Model::ss)
         },
     );
     api.doc(
@@ -144,38 +193,47 @@ assert(m.states == 2 && m.fs == 200.0);"#,
         "Number of model inputs.",
         r#"assert(ss([[0]], [[1, 1]], [[1]], [[0, 0]], 1).inputs == 2);"#,
     )
-    .getter("inputs", |m: &mut Model| m.0.inputs() as i64);
+    .getter("inputs", |m: &mut Model| m.inputs() as i64);
     api.doc(
         "property",
         "model.outputs -> int",
         "Number of model outputs.",
         r#"assert(ss([[0]], [[1]], [[1], [2]], [[0], [0]], 1).outputs == 2);"#,
     )
-    .getter("outputs", |m: &mut Model| m.0.outputs() as i64);
+    .getter("outputs", |m: &mut Model| m.outputs() as i64);
     api.doc(
         "property",
         "model.states -> int",
-        "Number of states.",
+        "Number of states of a state-space model (an identified ARX model has none until it is \
+         combined into state space).",
         r#"assert(ss([[0]], [[1]], [[1]], [[0]], 1).states == 1);"#,
     )
-    .getter("states", |m: &mut Model| m.0.states() as i64);
+    .getter("states", |m: &mut Model| match &*m.0 {
+        ModelForm::StateSpace(s) => Ok(s.states() as i64),
+        ModelForm::Arx(_) => fail(
+            "model.states: an identified ARX model has polynomials, not states; use \
+             model.order or model.polynomials(ch)",
+        ),
+    });
     api.doc(
         "property",
         "model.fs -> float",
         "Sampling frequency in Hz.",
         r#"assert(ss([[0]], [[1]], [[1]], [[0]], 50).fs == 50.0);"#,
     )
-    .getter("fs", |m: &mut Model| m.0.fs());
+    .getter("fs", |m: &mut Model| m.fs());
     api.doc(
         "method",
         "model.simulate(u: Signals) -> Signals",
-        "The model's response to `u` from rest (outputs y1, y2, …).",
+        "The model's response to `u` from rest. For an inverse model `u` is the responses and \
+         the result the drives that produce them (a reversed inverse runs backwards in time).",
         r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 10);
 let y = m.simulate(signals(10, [[1, 0, 0, 0]]));
 assert(y.to_array()[0] == [0.0, 1.0, 0.5, 0.25]);"#,
     )
-    .global("simulate", |m: &mut Model, u: Signals| {
-        err("simulate", m.0.simulate(&u))
+    .global("simulate", |m: &mut Model, u: Signals| match &*m.0 {
+        ModelForm::StateSpace(s) => err("simulate", s.simulate(&u)),
+        ModelForm::Arx(a) => err("simulate", a.simulate(&u)),
     });
 
     api.doc(
@@ -185,8 +243,13 @@ assert(y.to_array()[0] == [0.0, 1.0, 0.5, 0.25]);"#,
         r#"let r = rig::linear(ss([[0.0]], [[1.0]], [[2.0]], [[0.0]], 10));
 assert(r.inputs == 1 && r.outputs == 1);"#,
     )
-    .module_fn("rig", "linear", |m: Model| {
-        RigHandle(Rc::new(RefCell::new(Box::new(LinearRig::new((*m.0).clone())))))
+    .module_fn("rig", "linear", |m: Model| match &*m.0 {
+        ModelForm::StateSpace(s) => Ok(RigHandle(Rc::new(RefCell::new(Box::new(
+            LinearRig::new(s.clone()),
+        ))))),
+        ModelForm::Arx(_) => fail(
+            "rig::linear: needs a state-space model (ss, c2d); an identified ARX model is not a rig",
+        ),
     });
     api.doc(
         "property",

@@ -12,8 +12,9 @@ pub mod stdlib;
 
 mod dsp_api;
 mod excite_api;
+mod ident_api;
 mod io_api;
-mod lab_api;
+pub(crate) mod lab_api;
 pub(crate) mod signals_api;
 
 use rhai::{Dynamic, Engine, EvalAltResult, Map, NativeCallContext, Position};
@@ -108,6 +109,7 @@ pub fn build_engine(
     excite_api::register(&mut reg, &session);
     dsp_api::register(&mut reg);
     lab_api::register(&mut reg, &session);
+    ident_api::register(&mut reg);
     api::register_checks(&mut reg, &session);
     let docs = reg.finish();
     (engine, docs)
@@ -152,6 +154,7 @@ mod tests {
         excite_api::register(&mut reg, &s);
         dsp_api::register(&mut reg);
         lab_api::register(&mut reg, &s);
+        ident_api::register(&mut reg);
         api::register_checks(&mut reg, &s);
         let (docs, names) = reg.finish_with_names();
         assert!(docs.len() >= 40, "{} documented names", docs.len());

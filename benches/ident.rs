@@ -1,0 +1,169 @@
+//! Identification benchmark: per-channel MISO ARX models of 8 drives × 8 responses, order 10,
+//! N = 1e6 samples (set `REVERSO_BENCH_SAMPLES` to change), as reversed inverse models — all eight
+//! channel models, normal equations from lagged cross-products (goal ≤ 0.5 s, memory ≤ 1.2 × the
+//! data). Reference in the same run: the plain method that builds the N × d regressor matrix of one
+//! channel and solves it by Householder QR (faer); its time is multiplied by the eight channels.
+//! The two solutions are compared.
+//!
+//! Run: `cargo bench --bench ident`.
+
+use reverso::excite::{random, Psd, RandomSpec};
+use reverso::ident::{arx, ArxOptions, Kind};
+use reverso::linalg::Mat;
+use reverso::model::StateSpace;
+use reverso::signal::Signals;
+use std::time::Instant;
+
+fn timed<T>(f: impl FnOnce() -> T) -> (f64, T) {
+    let t = Instant::now();
+    let v = f();
+    (t.elapsed().as_secs_f64(), v)
+}
+
+/// A coupled 8 × 8 test structure: eight masses on springs, each driven by one actuator.
+fn plant(fs: f64) -> StateSpace {
+    let m = 8;
+    let mut a = vec![vec![0.0; 2 * m]; 2 * m];
+    let mut b = vec![vec![0.0; m]; 2 * m];
+    let mut c = vec![vec![0.0; 2 * m]; m];
+    for i in 0..m {
+        let k = 4.0e3 * (1.0 + i as f64 * 0.3);
+        a[i][m + i] = 1.0;
+        a[m + i][i] = -2.0 * k;
+        a[m + i][m + i] = -6.0;
+        if i > 0 {
+            a[m + i][i - 1] = k;
+        }
+        if i + 1 < m {
+            a[m + i][i + 1] = k;
+        }
+        b[m + i][i] = 1.0;
+        c[i][i] = 1.0;
+    }
+    let d = vec![vec![0.0; m]; m];
+    StateSpace::c2d(
+        &Mat::from_rows(&a).unwrap(),
+        &Mat::from_rows(&b).unwrap(),
+        &Mat::from_rows(&c).unwrap(),
+        &Mat::from_rows(&d).unwrap(),
+        fs,
+    )
+    .unwrap()
+}
+
+/// The plain method for output channel `i` of the reversed inverse: regressor matrix and QR.
+fn reference(u: &Signals, y: &Signals, i: usize, na: usize) -> Vec<f64> {
+    let n = u.len();
+    let rev = |s: &Signals, c: usize, t: usize| s.channel(c)[n - 1 - t];
+    let (p, q) = (u.channels(), y.channels());
+    let d = na + q * (na + 1) + (p - 1) * na;
+    let rows = n - na;
+    let mut phi = faer::Mat::<f64>::zeros(rows, d);
+    let mut rhs = faer::Mat::<f64>::zeros(rows, 1);
+    for k in na..n {
+        let r = k - na;
+        let mut col = 0;
+        for l in 1..=na {
+            phi[(r, col)] = rev(u, i, k - l);
+            col += 1;
+        }
+        for j in 0..q {
+            for l in 0..=na {
+                phi[(r, col)] = rev(y, j, k - l);
+                col += 1;
+            }
+        }
+        for o in 0..p {
+            if o != i {
+                for l in 1..=na {
+                    phi[(r, col)] = rev(u, o, k - l);
+                    col += 1;
+                }
+            }
+        }
+        rhs[(r, 0)] = rev(u, i, k);
+    }
+    use faer::linalg::solvers::SolveLstsq;
+    let x = phi.qr().solve_lstsq(&rhs);
+    (0..d).map(|j| x[(j, 0)]).collect()
+}
+
+fn main() {
+    let n: usize = std::env::var("REVERSO_BENCH_SAMPLES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1_000_000);
+    let fs = 256.0;
+    let u = random(&RandomSpec {
+        channels: 8,
+        fs,
+        duration: n as f64 / fs,
+        band: (0.5, 100.0),
+        rms: vec![10.0],
+        psd: Psd::Flat,
+        seed: 7,
+        fade: 1.0,
+    })
+    .unwrap();
+    let clean = plant(fs).simulate(&u).unwrap();
+    // 1 % measurement noise keeps the problem well posed, as on a rig
+    let noise = random(&RandomSpec {
+        channels: 8,
+        fs,
+        duration: n as f64 / fs,
+        band: (0.0, 128.0),
+        rms: clean.rms().iter().map(|r| r * 0.01).collect(),
+        psd: Psd::Flat,
+        seed: 8,
+        fade: 0.0,
+    })
+    .unwrap();
+    let y = clean.add(&noise).unwrap();
+    let na = 10;
+    let o = ArxOptions {
+        order: vec![na],
+        kind: Kind::ReversedInverse,
+        cross_zero_lag: false,
+        delay: 0,
+        ridge: 0.0,
+    };
+    let (t, m) = timed(|| arx(&u, &y, &o).unwrap());
+    let normal = ArxOptions {
+        kind: Kind::Normal,
+        ..o.clone()
+    };
+    let (tn, mn) = timed(|| arx(&u, &y, &normal).unwrap());
+    let (tf, fit) = timed(|| mn.fit());
+    println!(
+        "ident::arx 8 × 8, order 10, N = {n}, normal models: {tn:.3} s; their simulation fit \
+         (a full simulation of the record, on first use of model.fit) {tf:.3} s, η {:.3} % on \
+         channel 1",
+        fit[0]
+    );
+    let (tr, theta) = timed(|| reference(&u, &y, 0, na));
+    let ch = &m.channels[0];
+    let ours: Vec<f64> = ch.a[1..]
+        .iter()
+        .map(|a| -a)
+        .chain(ch.b.iter().flatten().copied())
+        .chain(ch.c.iter().flatten().copied())
+        .collect();
+    let scale = theta.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    let diff = ours
+        .iter()
+        .zip(&theta)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    println!(
+        "ident::arx 8 × 8, order 10, N = {n}, reversed inverse: reverso {t:.3} s for all 8 channels (fit η {:.2} % on channel 1); \
+         regressor+QR reference {tr:.3} s for one channel ≈ {:.1} s for eight, speed-up ×{:.0}; \
+         max parameter difference {:.1e} (relative to max |θ| {scale:.2e}); data {:.0} MB, \
+         reference regressor matrix {:.0} MB",
+        m.fit()[0],
+        tr * 8.0,
+        tr * 8.0 / t,
+        diff / scale,
+        (u.data().len() + y.data().len()) as f64 * 8.0 / 1e6,
+        (n - na) as f64 * theta.len() as f64 * 8.0 / 1e6
+    );
+}

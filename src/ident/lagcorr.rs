@@ -1,0 +1,171 @@
+//! Fast normal equations for ARX models whose regressors are lagged copies of a few channels.
+//!
+//! Every entry of ΦᵀΦ and Φᵀy is `Σ_{k=k0}^{k1−1} z_a(k − l_a) · z_b(k − l_b)`: a lagged
+//! cross-product of two channels. The full-record products `R_ab(δ) = Σ_{t=0}^{N−1−δ} z_a(t) z_b(t+δ)`
+//! for δ = 0…span are computed once (one GEMM per δ over the channels, never an N × d regressor
+//! matrix), and each entry is `R` less a few products at the record's edges. Time reversal only
+//! swaps the roles of a and b in `R` (`R̃_ab(δ) = R_ba(δ)`) and changes the edge terms, so one pass
+//! serves normal, forward-inverse and reversed-inverse models alike.
+
+use crate::linalg::{lagged_products, Mat};
+
+/// The lagged products of a set of channels (all of one record, `n` samples each).
+pub struct LagCorr<'a> {
+    chans: Vec<&'a [f64]>,
+    n: usize,
+    /// `r[δ]` is the C × C matrix of `R_ab(δ)`.
+    r: Vec<Mat>,
+}
+
+/// A regressor: channel index and lag (`z(k − lag)`, negative lags look ahead).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Reg {
+    /// Channel.
+    pub ch: usize,
+    /// Lag in samples.
+    pub lag: i64,
+}
+
+impl<'a> LagCorr<'a> {
+    /// Products up to lag difference `span` of the channels in `blocks` (each block a channel-major
+    /// buffer of `n`-sample channels, e.g. the drives and the responses). Lags are split between
+    /// two threads in a fixed way, so results do not depend on the machine.
+    pub fn new(blocks: &[&'a [f64]], n: usize, span: usize) -> Self {
+        let mut chans = Vec::new();
+        for b in blocks {
+            for c in b.chunks_exact(n.max(1)) {
+                chans.push(c);
+            }
+        }
+        let total = chans.len();
+        // one GEMM per (block pair, δ)
+        let one = |d: usize| -> Mat {
+            let mut m = Mat::zeros(total, total);
+            let mut r0 = 0;
+            for bx in blocks {
+                let cx = bx.len() / n.max(1);
+                let mut c0 = 0;
+                for by in blocks {
+                    let cy = by.len() / n.max(1);
+                    let p = lagged_products(bx, cx, by, cy, n, d);
+                    for i in 0..cx {
+                        for j in 0..cy {
+                            m.set(r0 + i, c0 + j, p.get(i, j));
+                        }
+                    }
+                    c0 += cy;
+                }
+                r0 += cx;
+            }
+            m
+        };
+        let deltas: Vec<usize> = (0..=span).collect();
+        let (even, odd): (Vec<usize>, Vec<usize>) = deltas.iter().partition(|d| *d % 2 == 0);
+        let (re, ro) = std::thread::scope(|s| {
+            let h = s.spawn(|| odd.iter().map(|&d| one(d)).collect::<Vec<_>>());
+            let re: Vec<Mat> = even.iter().map(|&d| one(d)).collect();
+            (re, h.join().unwrap_or_default())
+        });
+        let mut r = Vec::with_capacity(span + 1);
+        let (mut ie, mut io) = (re.into_iter(), ro.into_iter());
+        for d in 0..=span {
+            let next = if d % 2 == 0 { ie.next() } else { io.next() };
+            r.push(next.unwrap_or_else(|| Mat::zeros(total, total)));
+        }
+        LagCorr { chans, n, r }
+    }
+
+    /// Number of channels.
+    pub fn channels(&self) -> usize {
+        self.chans.len()
+    }
+
+    fn at(&self, ch: usize, t: usize, reversed: bool) -> f64 {
+        if reversed {
+            self.chans[ch][self.n - 1 - t]
+        } else {
+            self.chans[ch][t]
+        }
+    }
+
+    /// `Σ_{k=k0}^{k1−1} z'_a(k − la) z'_b(k − lb)`, z' the channels in forward or reversed time.
+    pub fn sum(&self, a: Reg, b: Reg, k0: i64, k1: i64, reversed: bool) -> f64 {
+        let (a, b) = if a.lag >= b.lag { (a, b) } else { (b, a) };
+        let delta = (a.lag - b.lag) as usize;
+        // full sum over t = 0..N−1−δ of z'_a(t) z'_b(t+δ)
+        let full = if reversed {
+            self.r[delta].get(b.ch, a.ch)
+        } else {
+            self.r[delta].get(a.ch, b.ch)
+        };
+        let n = self.n as i64;
+        let t_lo = k0 - a.lag; // first t included
+        let t_hi = k1 - a.lag; // one past the last t included
+        let mut s = full;
+        for t in 0..t_lo.max(0) {
+            s -= self.at(a.ch, t as usize, reversed) * self.at(b.ch, t as usize + delta, reversed);
+        }
+        for t in t_hi.max(0)..(n - delta as i64) {
+            s -= self.at(a.ch, t as usize, reversed) * self.at(b.ch, t as usize + delta, reversed);
+        }
+        s
+    }
+
+    /// The Gram matrix of `regs` over `k0..k1`.
+    pub fn gram(&self, regs: &[Reg], k0: i64, k1: i64, reversed: bool) -> Mat {
+        let d = regs.len();
+        let mut g = Mat::zeros(d, d);
+        for i in 0..d {
+            for j in i..d {
+                let v = self.sum(regs[i], regs[j], k0, k1, reversed);
+                g.set(i, j, v);
+                g.set(j, i, v);
+            }
+        }
+        g
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sums_match_the_definition() {
+        let n = 50;
+        let u: Vec<f64> = (0..2 * n)
+            .map(|i| ((i * 7919) % 97) as f64 / 97.0 - 0.5)
+            .collect();
+        let y: Vec<f64> = (0..n)
+            .map(|i| ((i * 104729) % 89) as f64 / 89.0 - 0.5)
+            .collect();
+        let lc = LagCorr::new(&[&u, &y], n, 6);
+        let z = |ch: usize, t: usize, rev: bool| {
+            let t = if rev { n - 1 - t } else { t };
+            if ch < 2 {
+                u[ch * n + t]
+            } else {
+                y[t]
+            }
+        };
+        for rev in [false, true] {
+            for (a, b) in [
+                (Reg { ch: 0, lag: 2 }, Reg { ch: 2, lag: 0 }),
+                (Reg { ch: 1, lag: -1 }, Reg { ch: 0, lag: 3 }),
+                (Reg { ch: 2, lag: 1 }, Reg { ch: 2, lag: 1 }),
+            ] {
+                let (k0, k1) = (3i64, n as i64 - 1);
+                let direct: f64 = (k0..k1)
+                    .map(|k| {
+                        z(a.ch, (k - a.lag) as usize, rev) * z(b.ch, (k - b.lag) as usize, rev)
+                    })
+                    .sum();
+                let fast = lc.sum(a, b, k0, k1, rev);
+                assert!(
+                    (direct - fast).abs() < 1e-12,
+                    "{a:?} {b:?} rev {rev}: {direct} vs {fast}"
+                );
+            }
+        }
+    }
+}

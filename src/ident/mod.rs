@@ -1,0 +1,770 @@
+//! Identification of per-channel multiple-input single-output ARX models (thesis ch. 2–4, 5.7,
+//! 6.2), combined into one coupled MIMO description.
+//!
+//! For model output `w_i` (a response for a normal model, an actuator signal for an inverse one):
+//!
+//! `w_i(k) + Σ_{l=1}^{na} a_l w_i(k−l) = Σ_j Σ_{l=0}^{na} b_{j,l} v_j(k−nk−l) + Σ_{o≠i} Σ_{l=c0}^{na} c_{o,l} w_o(k−l)`
+//!
+//! (eq. 4.3–4.4): every model input `v_j` and every other model output `w_o` enters, the latter
+//! through the "c" parameters. The structure is the thesis' "full order" one (eq. 6.2–6.5): `nb =
+//! na + 1`, `nk = 0` on the inputs, and the c terms from lag `c0 = 1` (App. B, eq. 6.4) or `c0 = 0`
+//! (App. C, eq. 6.5, `cross_zero_lag`); the user chooses only `na` per output channel.
+//!
+//! Kinds (sec. 5.7): `Normal` (w = y, v = u), `ForwardInverse` (w = u, v = y advanced by an equal
+//! delay `d` on every channel), `ReversedInverse` (w = u, v = y, both reversed in time — no delay
+//! estimation is needed). Inverse kinds accept more responses than actuators: the regression simply
+//! includes every response channel.
+//!
+//! Estimation is least squares from normal equations built by `lagcorr` (lagged cross-products,
+//! O(d²) memory, one pass shared by all output channels), with column scaling and a Cholesky
+//! solve; a rank-deficient problem is an error naming the collinear regressors, or is solved with
+//! ridge regularisation on request.
+
+pub mod lagcorr;
+
+use crate::linalg::{solve_spd, symmetric_eigen, Mat};
+use crate::signal::Signals;
+use lagcorr::{LagCorr, Reg};
+use std::fmt;
+
+/// What the model maps (sec. 5.7).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    /// Responses from drives.
+    Normal,
+    /// Drives from responses advanced by the delay (sec. 5.7.1).
+    ForwardInverse,
+    /// Drives from responses, both reversed in time (sec. 5.7.2).
+    ReversedInverse,
+}
+
+impl Kind {
+    /// The script name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::Normal => "normal",
+            Kind::ForwardInverse => "forward_inverse",
+            Kind::ReversedInverse => "reversed_inverse",
+        }
+    }
+}
+
+/// Options of `arx`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArxOptions {
+    /// `na` per model output (one value: the same for all).
+    pub order: Vec<usize>,
+    /// The kind.
+    pub kind: Kind,
+    /// c terms from lag 0 (App. C) instead of lag 1 (App. B).
+    pub cross_zero_lag: bool,
+    /// Input delay `nk` of normal models; the advance `d` of forward-inverse models.
+    pub delay: usize,
+    /// Ridge regularisation relative to the mean diagonal of the scaled normal equations (0: none).
+    pub ridge: f64,
+}
+
+/// An identification failure.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IdentError(pub String);
+
+impl fmt::Display for IdentError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+impl std::error::Error for IdentError {}
+
+/// The polynomials of one model output.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Channel {
+    /// `[1, a_1, …, a_na]`.
+    pub a: Vec<f64>,
+    /// Per model input: `b_{j,0…na}` (lags nk…nk+na).
+    pub b: Vec<Vec<f64>>,
+    /// Per model output: the c terms (lags c0…na); empty for the channel itself.
+    pub c: Vec<Vec<f64>>,
+}
+
+/// An identified MIMO ARX model.
+#[derive(Debug, Clone)]
+pub struct ArxModel {
+    /// The kind.
+    pub kind: Kind,
+    /// Sampling frequency, Hz.
+    pub fs: f64,
+    /// Names of the model inputs (v).
+    pub inputs: Vec<String>,
+    /// Names of the model outputs (w).
+    pub outputs: Vec<String>,
+    /// `na` per output.
+    pub order: Vec<usize>,
+    /// First lag of the c terms (0 or 1).
+    pub c0: usize,
+    /// Input delay (normal) or advance (forward inverse).
+    pub delay: usize,
+    /// Polynomials per output.
+    pub channels: Vec<Channel>,
+    /// The estimation data (drives, responses), shared, for the fit.
+    estimation: (Signals, Signals),
+    /// The simulation fit, computed when first asked for.
+    fit_cache: std::sync::OnceLock<Vec<f64>>,
+}
+
+/// The fit parameter η (eq. 6.7, 6.9, 6.11): `100 · Σ|e| / Σ|ref|` per channel, in percent.
+pub fn eta(reference: &[f64], achieved: &[f64]) -> f64 {
+    let den: f64 = reference.iter().map(|v| v.abs()).sum();
+    let num: f64 = reference
+        .iter()
+        .zip(achieved)
+        .map(|(r, a)| (r - a).abs())
+        .sum();
+    if den > 0.0 {
+        100.0 * num / den
+    } else if num == 0.0 {
+        0.0
+    } else {
+        f64::INFINITY
+    }
+}
+
+fn check_data(u: &Signals, y: &Signals) -> Result<(), IdentError> {
+    if u.fs() != y.fs() || u.len() != y.len() {
+        return Err(IdentError(format!(
+            "drives and responses must have the same fs and length: {} vs {}",
+            u.shape(),
+            y.shape()
+        )));
+    }
+    if u.channels() == 0 || y.channels() == 0 {
+        return Err(IdentError(
+            "identification needs at least one drive and one response channel".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Identifies an ARX model of `kind` from drives `u` and responses `y` (see the module header).
+pub fn arx(u: &Signals, y: &Signals, o: &ArxOptions) -> Result<ArxModel, IdentError> {
+    check_data(u, y)?;
+    let (p, q) = (u.channels(), y.channels());
+    let (w_names, v_names, w_first, v_first) = match o.kind {
+        Kind::Normal => (y.names(), u.names(), p, 0),
+        _ => (u.names(), y.names(), 0, p),
+    };
+    let (nw, nv) = (w_names.len(), v_names.len());
+    let order: Vec<usize> = match o.order.len() {
+        1 => vec![o.order[0]; nw],
+        n if n == nw => o.order.clone(),
+        n => {
+            return Err(IdentError(format!(
+                "{n} orders given for {nw} model outputs; give one order, or one per output"
+            )))
+        }
+    };
+    if let Some(bad) = order.iter().find(|&&na| na > 200) {
+        return Err(IdentError(format!(
+            "order {bad} is beyond 200; is that intended?"
+        )));
+    }
+    let na_max = *order.iter().max().unwrap_or(&0);
+    let c0 = usize::from(!o.cross_zero_lag) as i64;
+    // input lag offset: a delay for normal models, an advance for forward inverse models
+    let v_off: i64 = match o.kind {
+        Kind::Normal => o.delay as i64,
+        Kind::ForwardInverse => -(o.delay as i64),
+        Kind::ReversedInverse => 0,
+    };
+    let reversed = o.kind == Kind::ReversedInverse;
+    let n = u.len() as i64;
+    let max_lag = (na_max as i64 + v_off.max(0)).max(na_max as i64);
+    let min_lag = v_off.min(0);
+    let k0 = max_lag;
+    let k1 = n + min_lag;
+    let d_max = na_max * (nw + nv) + nv + nw;
+    if k1 - k0 < (d_max as i64) * 2 {
+        return Err(IdentError(format!(
+            "{} samples are too few for order {na_max} with {nw} outputs and {nv} inputs ({d_max} \
+             parameters per channel); record more data or lower the order",
+            u.len()
+        )));
+    }
+    let span = (max_lag - min_lag) as usize;
+    let lc = LagCorr::new(&[u.data(), y.data()], u.len(), span);
+    let w_ch = |i: usize| w_first + i;
+    let v_ch = |j: usize| v_first + j;
+    let mut channels = Vec::with_capacity(nw);
+    for i in 0..nw {
+        let na = order[i] as i64;
+        let mut regs = Vec::new();
+        for l in 1..=na {
+            regs.push(Reg {
+                ch: w_ch(i),
+                lag: l,
+            });
+        }
+        for j in 0..nv {
+            for l in 0..=na {
+                regs.push(Reg {
+                    ch: v_ch(j),
+                    lag: l + v_off,
+                });
+            }
+        }
+        for oo in 0..nw {
+            if oo != i {
+                for l in c0..=na {
+                    regs.push(Reg {
+                        ch: w_ch(oo),
+                        lag: l,
+                    });
+                }
+            }
+        }
+        let target = Reg {
+            ch: w_ch(i),
+            lag: 0,
+        };
+        let g = lc.gram(&regs, k0, k1, reversed);
+        let rhs: Vec<f64> = regs
+            .iter()
+            .map(|r| lc.sum(*r, target, k0, k1, reversed))
+            .collect();
+        let theta = solve_scaled(&g, &rhs, o.ridge).map_err(|e| {
+            IdentError(format!(
+                "channel `{}`: {}",
+                w_names[i],
+                describe_collinear(&e, &regs, p, u.names(), y.names())
+            ))
+        })?;
+        let mut it = theta.into_iter();
+        let mut a = vec![1.0];
+        for _ in 1..=na {
+            a.push(-it.next().unwrap_or(0.0));
+        }
+        let b: Vec<Vec<f64>> = (0..nv)
+            .map(|_| (0..=na).map(|_| it.next().unwrap_or(0.0)).collect())
+            .collect();
+        let c: Vec<Vec<f64>> = (0..nw)
+            .map(|oo| {
+                if oo == i {
+                    Vec::new()
+                } else {
+                    (c0..=na).map(|_| it.next().unwrap_or(0.0)).collect()
+                }
+            })
+            .collect();
+        channels.push(Channel { a, b, c });
+    }
+    let model = ArxModel {
+        kind: o.kind,
+        fs: u.fs(),
+        inputs: v_names.to_vec(),
+        outputs: w_names.to_vec(),
+        order,
+        c0: c0 as usize,
+        delay: o.delay,
+        channels,
+        estimation: (u.clone(), y.clone()),
+        fit_cache: std::sync::OnceLock::new(),
+    };
+    let _ = q;
+    Ok(model)
+}
+
+/// Which regressors a rank deficiency involves, from the eigenvector of the smallest eigenvalue.
+fn describe_collinear(
+    e: &SolveError,
+    regs: &[Reg],
+    p: usize,
+    u_names: &[String],
+    y_names: &[String],
+) -> String {
+    match e {
+        SolveError::Singular(v) => {
+            let mut idx: Vec<usize> = (0..v.len()).collect();
+            idx.sort_by(|a, b| v[*b].abs().total_cmp(&v[*a].abs()));
+            let name = |r: &Reg| {
+                let (what, n) = if r.ch < p {
+                    ("drive", &u_names[r.ch])
+                } else {
+                    ("response", &y_names[r.ch - p])
+                };
+                format!("{what} `{n}`(k−{})", r.lag)
+            };
+            let list: Vec<String> = idx
+                .iter()
+                .take_while(|&&i| v[i].abs() > 0.1 * v[idx[0]].abs())
+                .take(6)
+                .map(|&i| name(&regs[i]))
+                .collect();
+            format!(
+                "the normal equations are rank deficient: {} are (nearly) linearly dependent — \
+                 excite every actuator independently, drop a duplicate channel, lower the order, \
+                 or pass #{{ridge: 1e-8}}",
+                list.join(", ")
+            )
+        }
+        SolveError::Other(m) => m.clone(),
+    }
+}
+
+enum SolveError {
+    /// The eigenvector of the smallest eigenvalue of the scaled problem.
+    Singular(Vec<f64>),
+    Other(String),
+}
+
+/// Solves `G θ = r` with column scaling (`D G D`, D = diag(G)^−½), optional ridge, Cholesky.
+fn solve_scaled(g: &Mat, r: &[f64], ridge: f64) -> Result<Vec<f64>, SolveError> {
+    let d = r.len();
+    let scale: Vec<f64> = (0..d)
+        .map(|i| {
+            let v = g.get(i, i);
+            if v > 0.0 {
+                1.0 / v.sqrt()
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    if let Some(i) = scale.iter().position(|s| *s == 0.0) {
+        let mut v = vec![0.0; d];
+        v[i] = 1.0;
+        return Err(SolveError::Singular(v));
+    }
+    let mut gs = Mat::zeros(d, d);
+    for i in 0..d {
+        for j in 0..d {
+            gs.set(i, j, g.get(i, j) * scale[i] * scale[j]);
+        }
+        if ridge > 0.0 {
+            gs.set(i, i, gs.get(i, i) + ridge);
+        }
+    }
+    let rs = Mat::from_rows(
+        &r.iter()
+            .zip(&scale)
+            .map(|(v, s)| vec![v * s])
+            .collect::<Vec<_>>(),
+    )
+    .map_err(|e| SolveError::Other(e.to_string()))?;
+    // condition check on the scaled problem: a singular or near-singular Gram is refused
+    let ok = solve_spd(&gs, &rs);
+    let needs_check = ok.is_none() || d <= 400;
+    if needs_check && ridge == 0.0 {
+        let (vals, vecs) = symmetric_eigen(&gs).map_err(|e| SolveError::Other(e.to_string()))?;
+        let (lo, hi) = (vals[0], vals[d - 1]);
+        if lo.is_nan() || lo <= 1e-12 * hi {
+            return Err(SolveError::Singular(
+                (0..d).map(|i| vecs.get(i, 0)).collect(),
+            ));
+        }
+    }
+    let x = ok.ok_or_else(|| SolveError::Singular(vec![1.0; d]))?;
+    Ok((0..d).map(|i| x.get(i, 0) * scale[i]).collect())
+}
+
+impl ArxModel {
+    /// Simulation fit η per output on the estimation data, in % (eq. 6.7 for normal models, 6.9
+    /// for inverse ones), simulated from the measured first samples; infinite for a model whose
+    /// simulation diverges (an unstable inverse, sec. 7.2). Computed once, when first asked for.
+    pub fn fit(&self) -> Vec<f64> {
+        self.fit_cache
+            .get_or_init(|| {
+                let (u, y) = &self.estimation;
+                let (vin, wref) = match self.kind {
+                    Kind::Normal => (u, y),
+                    _ => (y, u),
+                };
+                match self.simulate_with_start(vin, Some(wref)) {
+                    Ok(sim) => (0..self.n_outputs())
+                        .map(|i| eta(wref.channel(i), sim.channel(i)))
+                        .collect(),
+                    Err(_) => vec![f64::INFINITY; self.n_outputs()],
+                }
+            })
+            .clone()
+    }
+
+    /// Number of model inputs.
+    pub fn n_inputs(&self) -> usize {
+        self.inputs.len()
+    }
+    /// Number of model outputs.
+    pub fn n_outputs(&self) -> usize {
+        self.outputs.len()
+    }
+
+    /// The model's response to `v` (for inverse kinds: the drives for the responses `v`), from
+    /// rest. A reversed-inverse model reverses `v`, runs and reverses the result back.
+    pub fn simulate(&self, v: &Signals) -> Result<Signals, IdentError> {
+        self.simulate_with_start(v, None)
+    }
+
+    /// As `simulate`, but with the first `na` samples of every output taken from `start` (the
+    /// measured outputs), as a fit on estimation data does.
+    pub fn simulate_with_start(
+        &self,
+        v: &Signals,
+        start: Option<&Signals>,
+    ) -> Result<Signals, IdentError> {
+        if v.channels() != self.n_inputs() {
+            return Err(IdentError(format!(
+                "the model has {} inputs ({}) but the signal has {} channels",
+                self.n_inputs(),
+                self.inputs.join(", "),
+                v.channels()
+            )));
+        }
+        if v.fs() != self.fs {
+            return Err(IdentError(format!(
+                "the model runs at {} Hz but the signal is sampled at {} Hz",
+                self.fs,
+                v.fs()
+            )));
+        }
+        let n = v.len();
+        let rev = self.kind == Kind::ReversedInverse;
+        let nw = self.n_outputs();
+        let v_off: i64 = match self.kind {
+            Kind::Normal => self.delay as i64,
+            Kind::ForwardInverse => -(self.delay as i64),
+            Kind::ReversedInverse => 0,
+        };
+        let na_max = *self.order.iter().max().unwrap_or(&0);
+        // the inputs in model time (reversed for a reversed inverse)
+        let vt: Vec<Vec<f64>> = v
+            .iter_channels()
+            .map(|x| {
+                let mut x = x.to_vec();
+                if rev {
+                    x.reverse();
+                }
+                x
+            })
+            .collect();
+        // 1. the input (FIR) part of every output, one vectorisable pass per coefficient
+        let mut f = vec![0.0; nw * n];
+        for (i, ch) in self.channels.iter().enumerate() {
+            let fi = &mut f[i * n..(i + 1) * n];
+            for (j, b) in ch.b.iter().enumerate() {
+                for (l, bl) in b.iter().enumerate() {
+                    let shift = l as i64 + v_off; // f[k] += b·v[k − shift]
+                    let (k_lo, k_hi) = (shift.max(0), (n as i64 + shift.min(0)).min(n as i64));
+                    if k_lo >= k_hi || *bl == 0.0 {
+                        continue;
+                    }
+                    let src = &vt[j][(k_lo - shift) as usize..(k_hi - shift) as usize];
+                    for (d, x) in fi[k_lo as usize..k_hi as usize].iter_mut().zip(src) {
+                        *d += bl * x;
+                    }
+                }
+            }
+        }
+        // 2. the recursion: per lag l, the matrix A_l acting on w(k−l) (own −a_l on the diagonal,
+        //    c terms off it), time-major so that w(k−l) is contiguous
+        let mut lag_mats = vec![vec![0.0; nw * nw]; na_max + 1];
+        for (i, ch) in self.channels.iter().enumerate() {
+            for (m, a) in lag_mats.iter_mut().zip(&ch.a).skip(1) {
+                m[i * nw + i] = -a;
+            }
+            for (oo, c) in ch.c.iter().enumerate() {
+                for (idx, cl) in c.iter().enumerate() {
+                    lag_mats[idx + self.c0][i * nw + oo] = *cl;
+                }
+            }
+        }
+        // zero-lag cross terms couple the outputs at each step: solve (I − C0) w = rhs
+        let minv = if self.c0 == 0 && nw > 1 {
+            let mut m = Mat::identity(nw);
+            for i in 0..nw {
+                for oo in 0..nw {
+                    if oo != i {
+                        m.set(i, oo, -lag_mats[0][i * nw + oo]);
+                    }
+                }
+            }
+            Some(invert(&m)?)
+        } else {
+            None
+        };
+        let mut wt = vec![0.0; nw * n];
+        let start_len = if start.is_some() { na_max.min(n) } else { 0 };
+        if let Some(s) = start {
+            for i in 0..nw {
+                let x = s.channel(i);
+                for t in 0..start_len {
+                    wt[t * nw + i] = if rev { x[n - 1 - t] } else { x[t] };
+                }
+            }
+        }
+        let mut rhs = vec![0.0; nw];
+        for k in start_len..n {
+            for (i, r) in rhs.iter_mut().enumerate() {
+                *r = f[i * n + k];
+            }
+            for (l, am) in lag_mats.iter().enumerate().skip(1) {
+                if k < l {
+                    break;
+                }
+                let past = &wt[(k - l) * nw..(k - l + 1) * nw];
+                for (i, r) in rhs.iter_mut().enumerate() {
+                    let row = &am[i * nw..(i + 1) * nw];
+                    *r += row.iter().zip(past).map(|(a, b)| a * b).sum::<f64>();
+                }
+            }
+            let now = &mut wt[k * nw..(k + 1) * nw];
+            match &minv {
+                Some(m) => {
+                    for (i, x) in now.iter_mut().enumerate() {
+                        *x = (0..nw).map(|oo| m.get(i, oo) * rhs[oo]).sum();
+                    }
+                }
+                None => now.copy_from_slice(&rhs),
+            }
+            if let Some(i) = now.iter().position(|x| !x.is_finite()) {
+                return Err(IdentError(format!(
+                    "the simulation of `{}` diverged at sample {k}: the model is unstable",
+                    self.outputs[i]
+                )));
+            }
+        }
+        let mut w = vec![0.0; nw * n];
+        for k in 0..n {
+            for i in 0..nw {
+                w[i * n + k] = wt[k * nw + i];
+            }
+        }
+        if rev {
+            for i in 0..nw {
+                w[i * n..(i + 1) * n].reverse();
+            }
+        }
+        Signals::from_channel_major(self.fs, self.outputs.clone(), vec![String::new(); nw], w)
+            .map_err(|e| IdentError(e.to_string()))
+    }
+}
+
+fn invert(m: &Mat) -> Result<Mat, IdentError> {
+    let n = m.rows();
+    let x = crate::linalg::solve_general(m, &Mat::identity(n))
+        .ok_or_else(|| IdentError("the zero-lag cross terms make the outputs singular".into()))?;
+    Ok(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::excite::{random, Psd, RandomSpec};
+
+    /// Random drives that start and end at rest (1 s fades), so that simulations from rest in
+    /// either direction of time are exact.
+    fn drive(ch: usize, n: usize, seed: u64) -> Signals {
+        random(&RandomSpec {
+            channels: ch,
+            fs: 100.0,
+            duration: n as f64 / 100.0,
+            band: (0.0, 50.0),
+            rms: vec![1.0],
+            psd: Psd::Flat,
+            seed,
+            fade: 1.0,
+        })
+        .unwrap()
+    }
+
+    fn spec_like(s: &Signals) -> RandomSpec {
+        RandomSpec {
+            channels: s.channels(),
+            fs: s.fs(),
+            duration: s.duration(),
+            band: (0.0, s.fs() / 2.0),
+            rms: vec![1.0],
+            psd: Psd::Flat,
+            seed: 0,
+            fade: 0.0,
+        }
+    }
+
+    /// y(k) − 0.5 y(k−1) + 0.2 y(k−2) = 0.2 u(k) − 0.1 u(k−1) + 0.4 u(k−2) (thesis eq. 7.1–7.2).
+    fn siso(u: &Signals) -> Signals {
+        let x = u.channel(0);
+        let mut y = vec![0.0; x.len()];
+        for k in 0..x.len() {
+            let g = |t: i64, s: &[f64]| if t >= 0 { s[t as usize] } else { 0.0 };
+            let k_ = k as i64;
+            y[k] = 0.5 * g(k_ - 1, &y) - 0.2 * g(k_ - 2, &y)
+                + 0.2 * x[k]
+                + -0.1 * g(k_ - 1, x)
+                + 0.4 * g(k_ - 2, x);
+        }
+        Signals::from_channels(100.0, vec![y], Some(vec!["y".into()])).unwrap()
+    }
+
+    fn opts(kind: Kind, na: usize) -> ArxOptions {
+        ArxOptions {
+            order: vec![na],
+            kind,
+            cross_zero_lag: false,
+            delay: 0,
+            ridge: 0.0,
+        }
+    }
+
+    fn close(a: &[f64], b: &[f64], tol: f64) {
+        assert_eq!(a.len(), b.len(), "{a:?} vs {b:?}");
+        for (x, y) in a.iter().zip(b) {
+            assert!((x - y).abs() < tol, "{a:?} vs {b:?}");
+        }
+    }
+
+    #[test]
+    fn thesis_siso_system_in_all_three_kinds() {
+        // the drive is followed by 2 s of rest, so the response has died away by the record's end
+        // and a reversed-time simulation from rest is exact
+        let rest = Signals::zeros(100.0, 1, 200).unwrap();
+        let u = drive(1, 5000, 1).append(&rest).unwrap();
+        let u = u.with_names(vec!["u".into()]).unwrap();
+        let y = siso(&u);
+        // normal: eq. 7.1–7.2
+        let m = arx(&u, &y, &opts(Kind::Normal, 2)).unwrap();
+        close(&m.channels[0].a, &[1.0, -0.5, 0.2], 1e-9);
+        close(&m.channels[0].b[0], &[0.2, -0.1, 0.4], 1e-9);
+        assert!(m.fit()[0] < 1e-7, "{:?}", m.fit());
+        // forward inverse: eq. 7.3–7.4 (unstable inverse, identified all the same)
+        let f = arx(&u, &y, &opts(Kind::ForwardInverse, 2)).unwrap();
+        close(&f.channels[0].a, &[1.0, -0.5, 2.0], 1e-8);
+        close(&f.channels[0].b[0], &[5.0, -2.5, 1.0], 1e-8);
+        assert!(
+            f.fit()[0].is_infinite(),
+            "an unstable inverse has no finite fit"
+        );
+        // reversed inverse: eq. 7.5–7.6, and it reproduces the input
+        let r = arx(&u, &y, &opts(Kind::ReversedInverse, 2)).unwrap();
+        close(&r.channels[0].a, &[1.0, -0.25, 0.5], 1e-9);
+        close(&r.channels[0].b[0], &[0.5, -1.25, 2.5], 1e-9);
+        assert!(r.fit()[0] < 1e-7, "{:?}", r.fit());
+        let back = r.simulate(&y).unwrap();
+        assert!(eta(u.channel(0), back.channel(0)) < 1e-7);
+    }
+
+    #[test]
+    fn coupled_two_by_two_and_non_square_reversed_inverse() {
+        // a coupled 2-in/2-out system with cross terms, simulated from its ARX equations
+        let u = drive(2, 20000, 2);
+        let n = u.len();
+        let (u1, u2) = (u.channel(0), u.channel(1));
+        let mut y1 = vec![0.0; n];
+        let mut y2 = vec![0.0; n];
+        for k in 2..n {
+            y1[k] = 0.6 * y1[k - 1] - 0.3 * y1[k - 2] + 0.1 * y2[k - 1] - 0.05 * y2[k - 2]
+                + 0.5 * u1[k]
+                + 0.2 * u1[k - 1]
+                + 0.1 * u2[k - 1];
+            y2[k] = 0.4 * y2[k - 1] - 0.1 * y2[k - 2] + 0.2 * y1[k - 1] + 0.3 * u2[k]
+                - 0.1 * u2[k - 2]
+                + 0.05 * u1[k - 1];
+        }
+        let y = Signals::from_channels(100.0, vec![y1, y2], None).unwrap();
+        let m = arx(&u, &y, &opts(Kind::Normal, 2)).unwrap();
+        close(&m.channels[0].a, &[1.0, -0.6, 0.3], 1e-9);
+        close(&m.channels[0].b[0], &[0.5, 0.2, 0.0], 1e-9);
+        close(&m.channels[0].b[1], &[0.0, 0.1, 0.0], 1e-9);
+        close(&m.channels[0].c[1], &[0.1, -0.05], 1e-9);
+        close(&m.channels[1].c[0], &[0.2, 0.0], 1e-9);
+        assert!(m.fit().iter().all(|f| *f < 1e-6), "{:?}", m.fit());
+        // with zero-lag cross terms (App. C, eq. 6.5) noise-free outputs are exact linear
+        // combinations of each other's regressors: the problem is singular, and says so
+        let e = arx(
+            &u,
+            &y,
+            &ArxOptions {
+                cross_zero_lag: true,
+                ..opts(Kind::Normal, 2)
+            },
+        )
+        .unwrap_err();
+        assert!(
+            e.0.contains("rank deficient") && e.0.contains("response `ch2`(k−0)"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn six_responses_of_two_actuators_as_a_reversed_inverse() {
+        // two actuators with maximum-phase dynamics (largest b at the largest lag, as in sec. 7.2),
+        // so that the reversed inverse is stable; six transducers see mixtures of the two
+        let u = drive(2, 20000, 4);
+        let n = u.len();
+        let (u1, u2) = (u.channel(0), u.channel(1));
+        let mut x1 = vec![0.0; n];
+        let mut x2 = vec![0.0; n];
+        for k in 2..n {
+            x1[k] =
+                0.5 * x1[k - 1] - 0.2 * x1[k - 2] + 0.2 * u1[k] - 0.1 * u1[k - 1] + 0.4 * u1[k - 2];
+            x2[k] = 0.3 * x2[k - 1] - 0.1 * x2[k - 2]
+                + 0.1 * u2[k]
+                + 0.05 * u2[k - 1]
+                + 0.3 * u2[k - 2]
+                + 0.05 * u1[k - 2];
+        }
+        let mix = [
+            (1.0, 0.0),
+            (0.0, 1.0),
+            (0.7, 0.3),
+            (-0.4, 0.9),
+            (0.2, -0.6),
+            (1.1, 0.5),
+        ];
+        let six: Vec<Vec<f64>> = mix
+            .iter()
+            .map(|(a, b)| x1.iter().zip(&x2).map(|(p, q)| a * p + b * q).collect())
+            .collect();
+        let y6 = Signals::from_channels(100.0, six, None).unwrap();
+        // noise-free responses of two inputs are linearly related, so the normal equations of
+        // the six-response inverse are singular: every solution reproduces the inputs, and a
+        // tiny ridge picks one (measured, noisy responses need none)
+        let e = arx(&u, &y6, &opts(Kind::ReversedInverse, 2)).unwrap_err();
+        assert!(e.0.contains("rank deficient"), "{e}");
+        let r = arx(
+            &u,
+            &y6,
+            &ArxOptions {
+                ridge: 1e-10,
+                ..opts(Kind::ReversedInverse, 2)
+            },
+        )
+        .unwrap();
+        assert_eq!((r.n_inputs(), r.n_outputs()), (6, 2));
+        let back = r.simulate(&y6).unwrap();
+        for c in 0..2 {
+            assert!(eta(u.channel(c), back.channel(c)) < 0.01, "{:?}", r.fit());
+        }
+    }
+
+    #[test]
+    fn collinear_drives_are_named() {
+        let a = drive(1, 4000, 3);
+        let u = a
+            .stack(&a.with_names(vec!["copy".into()]).unwrap())
+            .unwrap();
+        let y = siso(&a);
+        let e = arx(&u, &y, &opts(Kind::Normal, 2)).unwrap_err();
+        assert!(
+            e.0.contains("rank deficient") && e.0.contains("drive `copy`"),
+            "{e}"
+        );
+        // with ridge regularisation it solves
+        let m = arx(
+            &u,
+            &y,
+            &ArxOptions {
+                ridge: 1e-9,
+                ..opts(Kind::Normal, 2)
+            },
+        )
+        .unwrap();
+        assert!(m.fit()[0] < 1e-3, "{:?}", m.fit());
+    }
+}
