@@ -689,6 +689,26 @@ mod tests {
             e.0.contains("rank deficient") && e.0.contains("response `ch2`(k−0)"),
             "{e}"
         );
+        // with measurement noise the problem is regular again (its parameters are one of many
+        // equivalent parameterisations of the coupled pair, so only the behaviour is compared):
+        // the coupled simulation, solving for both outputs at every step, fits to the noise level
+        let noise = random(&RandomSpec {
+            rms: vec![0.002],
+            seed: 9,
+            ..spec_like(&y)
+        })
+        .unwrap();
+        let noisy = y.add(&noise).unwrap();
+        let z = arx(
+            &u,
+            &noisy,
+            &ArxOptions {
+                cross_zero_lag: true,
+                ..opts(Kind::Normal, 2)
+            },
+        )
+        .unwrap();
+        assert!(z.fit().iter().all(|f| *f < 2.0), "{:?}", z.fit());
     }
 
     #[test]
