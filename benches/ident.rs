@@ -126,6 +126,7 @@ fn main() {
         cross_zero_lag: false,
         delay: 0,
         ridge: 0.0,
+        auto_delay: None,
     };
     let (t, m) = timed(|| arx(&u, &y, &o).unwrap());
     let normal = ArxOptions {

@@ -62,6 +62,9 @@ pub struct ArxOptions {
     pub delay: usize,
     /// Ridge regularisation relative to the mean diagonal of the scaled normal equations (0: none).
     pub ridge: f64,
+    /// Delay estimation for normal models (sec. 6.2.2): leading b terms smaller than this ratio
+    /// of the largest |b| of their input are removed and the model refitted.
+    pub auto_delay: Option<f64>,
 }
 
 /// An identification failure.
@@ -80,10 +83,30 @@ impl std::error::Error for IdentError {}
 pub struct Channel {
     /// `[1, a_1, …, a_na]`.
     pub a: Vec<f64>,
-    /// Per model input: `b_{j,0…na}` (lags nk…nk+na).
+    /// Per model input: the b terms, the first at lag `b_first[j]`.
     pub b: Vec<Vec<f64>>,
+    /// Per model input: the lag of its first b term (its delay nk; negative: an advance).
+    pub b_first: Vec<i64>,
     /// Per model output: the c terms (lags c0…na); empty for the channel itself.
     pub c: Vec<Vec<f64>>,
+    /// Mean squared one-step prediction error on the estimation data.
+    pub loss: f64,
+    /// Number of equations (samples) the estimate used.
+    pub equations: usize,
+    /// Number of estimated parameters.
+    pub params: usize,
+}
+
+impl Channel {
+    /// Akaike's final prediction error `V (1 + d/N) / (1 − d/N)`.
+    pub fn fpe(&self) -> f64 {
+        let (d, n) = (self.params as f64, self.equations as f64);
+        self.loss * (1.0 + d / n) / (1.0 - d / n)
+    }
+    /// Akaike's information criterion `ln V + 2 d / N`.
+    pub fn aic(&self) -> f64 {
+        self.loss.max(f64::MIN_POSITIVE).ln() + 2.0 * self.params as f64 / self.equations as f64
+    }
 }
 
 /// An identified MIMO ARX model.
@@ -146,6 +169,36 @@ fn check_data(u: &Signals, y: &Signals) -> Result<(), IdentError> {
 
 /// Identifies an ARX model of `kind` from drives `u` and responses `y` (see the module header).
 pub fn arx(u: &Signals, y: &Signals, o: &ArxOptions) -> Result<ArxModel, IdentError> {
+    let first = arx_skipping(u, y, o, None)?;
+    let Some(ratio) = o.auto_delay.filter(|_| o.kind == Kind::Normal) else {
+        return Ok(first);
+    };
+    // delay estimation: leading b terms below `ratio` of the input's largest |b| are dropped
+    let skip: Vec<Vec<usize>> = first
+        .channels
+        .iter()
+        .map(|ch| {
+            ch.b.iter()
+                .map(|b| {
+                    let big = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                    let lead = b.iter().take_while(|v| v.abs() < ratio * big).count();
+                    lead.min(b.len().saturating_sub(1))
+                })
+                .collect()
+        })
+        .collect();
+    if skip.iter().flatten().all(|k| *k == 0) {
+        return Ok(first);
+    }
+    arx_skipping(u, y, o, Some(&skip))
+}
+
+fn arx_skipping(
+    u: &Signals,
+    y: &Signals,
+    o: &ArxOptions,
+    skip: Option<&Vec<Vec<usize>>>,
+) -> Result<ArxModel, IdentError> {
     check_data(u, y)?;
     let (p, q) = (u.channels(), y.channels());
     let (w_names, v_names, w_first, v_first) = match o.kind {
@@ -203,8 +256,11 @@ pub fn arx(u: &Signals, y: &Signals, o: &ArxOptions) -> Result<ArxModel, IdentEr
                 lag: l,
             });
         }
-        for j in 0..nv {
-            for l in 0..=na {
+        let skips: Vec<i64> = (0..nv)
+            .map(|j| skip.map_or(0, |s| s[i][j] as i64))
+            .collect();
+        for (j, sk) in skips.iter().enumerate() {
+            for l in *sk..=na {
                 regs.push(Reg {
                     ch: v_ch(j),
                     lag: l + v_off,
@@ -237,14 +293,26 @@ pub fn arx(u: &Signals, y: &Signals, o: &ArxOptions) -> Result<ArxModel, IdentEr
                 describe_collinear(&e, &regs, p, u.names(), y.names())
             ))
         })?;
+        // the loss from the normal equations: (wᵀw − 2θᵀΦᵀw + θᵀGθ) / N, no pass over the data
+        let ww = lc.sum(target, target, k0, k1, reversed);
+        let mut quad = 0.0;
+        for (r, tr) in theta.iter().enumerate() {
+            let gt: f64 = (0..theta.len()).map(|c| g.get(r, c) * theta[c]).sum();
+            quad += tr * (gt - 2.0 * rhs[r]);
+        }
+        let equations = (k1 - k0) as usize;
+        let loss = ((ww + quad) / equations as f64).max(0.0);
+        let params = theta.len();
         let mut it = theta.into_iter();
         let mut a = vec![1.0];
         for _ in 1..=na {
             a.push(-it.next().unwrap_or(0.0));
         }
-        let b: Vec<Vec<f64>> = (0..nv)
-            .map(|_| (0..=na).map(|_| it.next().unwrap_or(0.0)).collect())
+        let b: Vec<Vec<f64>> = skips
+            .iter()
+            .map(|sk| (*sk..=na).map(|_| it.next().unwrap_or(0.0)).collect())
             .collect();
+        let b_first: Vec<i64> = skips.iter().map(|sk| sk + v_off).collect();
         let c: Vec<Vec<f64>> = (0..nw)
             .map(|oo| {
                 if oo == i {
@@ -254,7 +322,15 @@ pub fn arx(u: &Signals, y: &Signals, o: &ArxOptions) -> Result<ArxModel, IdentEr
                 }
             })
             .collect();
-        channels.push(Channel { a, b, c });
+        channels.push(Channel {
+            a,
+            b,
+            b_first,
+            c,
+            loss,
+            equations,
+            params,
+        });
     }
     let model = ArxModel {
         kind: o.kind,
@@ -427,11 +503,6 @@ impl ArxModel {
         let n = v.len();
         let rev = self.kind == Kind::ReversedInverse;
         let nw = self.n_outputs();
-        let v_off: i64 = match self.kind {
-            Kind::Normal => self.delay as i64,
-            Kind::ForwardInverse => -(self.delay as i64),
-            Kind::ReversedInverse => 0,
-        };
         let na_max = *self.order.iter().max().unwrap_or(&0);
         // the inputs in model time (reversed for a reversed inverse)
         let vt: Vec<Vec<f64>> = v
@@ -450,7 +521,7 @@ impl ArxModel {
             let fi = &mut f[i * n..(i + 1) * n];
             for (j, b) in ch.b.iter().enumerate() {
                 for (l, bl) in b.iter().enumerate() {
-                    let shift = l as i64 + v_off; // f[k] += b·v[k − shift]
+                    let shift = ch.b_first[j] + l as i64; // f[k] += b·v[k − shift]
                     let (k_lo, k_hi) = (shift.max(0), (n as i64 + shift.min(0)).min(n as i64));
                     if k_lo >= k_hi || *bl == 0.0 {
                         continue;
@@ -546,6 +617,293 @@ impl ArxModel {
     }
 }
 
+impl ArxModel {
+    /// One-step-ahead prediction errors on the estimation data (measured past outputs and
+    /// inputs), in the original time order.
+    pub fn residuals(&self) -> Result<Signals, IdentError> {
+        let (u, y) = &self.estimation;
+        let (v, w) = match self.kind {
+            Kind::Normal => (u, y),
+            _ => (y, u),
+        };
+        let n = v.len();
+        let rev = self.kind == Kind::ReversedInverse;
+        let series = |s: &Signals| -> Vec<Vec<f64>> {
+            s.iter_channels()
+                .map(|x| {
+                    let mut x = x.to_vec();
+                    if rev {
+                        x.reverse();
+                    }
+                    x
+                })
+                .collect()
+        };
+        let (vt, wt) = (series(v), series(w));
+        let at = |x: &[f64], t: i64| {
+            if t >= 0 && (t as usize) < n {
+                x[t as usize]
+            } else {
+                0.0
+            }
+        };
+        let na_max = *self.order.iter().max().unwrap_or(&0);
+        let k0 = na_max + self.delay;
+        let mut out = Vec::with_capacity(self.n_outputs() * n);
+        for (i, ch) in self.channels.iter().enumerate() {
+            let mut e = vec![0.0; n];
+            for (k, ek) in e.iter_mut().enumerate().skip(k0) {
+                let k_ = k as i64;
+                let mut pred = 0.0;
+                for (l, a) in ch.a.iter().enumerate().skip(1) {
+                    pred -= a * at(&wt[i], k_ - l as i64);
+                }
+                for (j, b) in ch.b.iter().enumerate() {
+                    for (l, bl) in b.iter().enumerate() {
+                        pred += bl * at(&vt[j], k_ - l as i64 - ch.b_first[j]);
+                    }
+                }
+                for (oo, c) in ch.c.iter().enumerate() {
+                    for (idx, cl) in c.iter().enumerate() {
+                        pred += cl * at(&wt[oo], k_ - (idx + self.c0) as i64);
+                    }
+                }
+                *ek = wt[i][k] - pred;
+            }
+            if rev {
+                e.reverse();
+            }
+            out.extend(e);
+        }
+        Signals::from_channel_major(
+            self.fs,
+            self.outputs.clone(),
+            vec![String::new(); self.n_outputs()],
+            out,
+        )
+        .map_err(|e| IdentError(e.to_string()))
+    }
+
+    /// Whiteness and independence tests of the residuals (sec. 6.2.2): normalised
+    /// autocorrelation for lags 1…`lags` and cross-correlation with every model input for lags
+    /// −`lags`…`lags`, against the 99 % bound 2.58/√N.
+    pub fn residual_analysis(&self, lags: usize) -> Result<ResidualReport, IdentError> {
+        let e = self.residuals()?;
+        let (u, y) = &self.estimation;
+        let v = if self.kind == Kind::Normal { u } else { y };
+        let na_max = *self.order.iter().max().unwrap_or(&0);
+        let skip = na_max + self.delay;
+        let n = e.len().saturating_sub(2 * skip);
+        let bound = 2.58 / (n.max(1) as f64).sqrt();
+        let corr = |a: &[f64], b: &[f64], tau: i64| -> f64 {
+            let (a, b) = (&a[skip..a.len() - skip], &b[skip..b.len() - skip]);
+            let m = a.len() as i64;
+            let mut s = 0.0;
+            for t in 0..m {
+                let t2 = t + tau;
+                if t2 >= 0 && t2 < m {
+                    s += a[t as usize] * b[t2 as usize];
+                }
+            }
+            s
+        };
+        let mut report = ResidualReport {
+            bound,
+            auto: Vec::new(),
+            cross: Vec::new(),
+            white: Vec::new(),
+            independent: Vec::new(),
+            lags,
+        };
+        for i in 0..e.channels() {
+            let ei = e.channel(i);
+            let r0 = corr(ei, ei, 0).max(f64::MIN_POSITIVE);
+            let auto: Vec<f64> = (1..=lags as i64).map(|t| corr(ei, ei, t) / r0).collect();
+            let mut cross = Vec::new();
+            for j in 0..v.channels() {
+                let vj = v.channel(j);
+                let s0 = (r0 * corr(vj, vj, 0)).sqrt().max(f64::MIN_POSITIVE);
+                cross.push(
+                    (-(lags as i64)..=lags as i64)
+                        .map(|t| corr(vj, ei, t) / s0)
+                        .collect::<Vec<_>>(),
+                );
+            }
+            report.white.push(auto.iter().all(|r| r.abs() < bound));
+            report
+                .independent
+                .push(cross.iter().flatten().all(|r| r.abs() < bound));
+            report.auto.push(auto);
+            report.cross.push(cross);
+        }
+        Ok(report)
+    }
+}
+
+/// Residual tests of a model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResidualReport {
+    /// The 99 % confidence bound on a normalised correlation, 2.58/√N.
+    pub bound: f64,
+    /// Per output: autocorrelation of the residuals, lags 1…`lags`.
+    pub auto: Vec<Vec<f64>>,
+    /// Per output, per model input: cross-correlation, lags −`lags`…`lags`.
+    pub cross: Vec<Vec<Vec<f64>>>,
+    /// Per output: all autocorrelations inside the bound.
+    pub white: Vec<bool>,
+    /// Per output: all cross-correlations inside the bound.
+    pub independent: Vec<bool>,
+    /// The number of lags.
+    pub lags: usize,
+}
+
+/// One order of an order scan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScanRow {
+    /// The order na (all channels).
+    pub order: usize,
+    /// Validation fit η per channel, % (simulation on the validation part).
+    pub fit: Vec<f64>,
+    /// Mean of `fit`.
+    pub mean_fit: f64,
+    /// The simulation on the validation part stayed finite.
+    pub stable: bool,
+    /// Mean FPE and AIC over the channels (estimation part).
+    pub fpe: f64,
+    /// Mean AIC.
+    pub aic: f64,
+    /// The recommended order.
+    pub recommended: bool,
+    /// Why (on the recommended row) or why not.
+    pub reason: String,
+}
+
+/// Order scan (sec. 6.2.2, 8.6): every order fitted on the first `1 − validation` of the record and
+/// judged by simulation on the rest; the smallest stable order whose mean validation fit is within
+/// 10 % (relative, or 0.1 percentage points) of the best is recommended.
+pub fn scan(
+    u: &Signals,
+    y: &Signals,
+    base: &ArxOptions,
+    orders: &[usize],
+    validation: f64,
+) -> Result<Vec<ScanRow>, IdentError> {
+    check_data(u, y)?;
+    if orders.is_empty() {
+        return Err(IdentError("no orders to scan".into()));
+    }
+    if !(0.05..=0.9).contains(&validation) {
+        return Err(IdentError(format!(
+            "validation fraction {validation} must lie in 0.05…0.9"
+        )));
+    }
+    let n = u.len();
+    let cut = ((1.0 - validation) * n as f64).round() as usize;
+    let split = |s: &Signals| -> Result<(Signals, Signals), IdentError> {
+        Ok((
+            s.slice_samples(0, cut)
+                .map_err(|e| IdentError(e.to_string()))?,
+            s.slice_samples(cut, n)
+                .map_err(|e| IdentError(e.to_string()))?,
+        ))
+    };
+    let ((ue, uv), (ye, yv)) = (split(u)?, split(y)?);
+    let mut rows = Vec::with_capacity(orders.len());
+    for &na in orders {
+        let o = ArxOptions {
+            order: vec![na],
+            ..base.clone()
+        };
+        // an order the data cannot determine (over-parameterised noise-free data) is a row, not
+        // the end of the scan
+        let m = match arx(&ue, &ye, &o) {
+            Ok(m) => m,
+            Err(e) => {
+                rows.push(ScanRow {
+                    order: na,
+                    fit: Vec::new(),
+                    mean_fit: f64::INFINITY,
+                    stable: false,
+                    fpe: f64::INFINITY,
+                    aic: f64::INFINITY,
+                    recommended: false,
+                    reason: format!("not estimable: {e}"),
+                });
+                continue;
+            }
+        };
+        let (vin, wref) = match o.kind {
+            Kind::Normal => (&uv, &yv),
+            _ => (&yv, &uv),
+        };
+        let (fit, stable) = match m.simulate_with_start(vin, Some(wref)) {
+            Ok(sim) => (
+                (0..m.n_outputs())
+                    .map(|i| eta(wref.channel(i), sim.channel(i)))
+                    .collect::<Vec<_>>(),
+                true,
+            ),
+            Err(_) => (vec![f64::INFINITY; m.n_outputs()], false),
+        };
+        let k = m.channels.len() as f64;
+        rows.push(ScanRow {
+            order: na,
+            mean_fit: fit.iter().sum::<f64>() / fit.len() as f64,
+            fit,
+            stable,
+            fpe: m.channels.iter().map(|c| c.fpe()).sum::<f64>() / k,
+            aic: m.channels.iter().map(|c| c.aic()).sum::<f64>() / k,
+            recommended: false,
+            reason: String::new(),
+        });
+    }
+    let best = rows
+        .iter()
+        .filter(|r| r.stable && r.mean_fit.is_finite())
+        .map(|r| (r.mean_fit, r.order))
+        .min_by(|a, b| a.0.total_cmp(&b.0));
+    match best {
+        None => {
+            for r in rows.iter_mut().filter(|r| r.reason.is_empty()) {
+                r.reason = "unstable on the validation data: no order of this kind is usable; try \
+                            another kind (reversed_inverse, normal) or the LQ servo-controller"
+                    .into();
+            }
+        }
+        Some((best_fit, best_order)) => {
+            let limit = (best_fit * 1.1).max(best_fit + 0.1);
+            let pick = rows
+                .iter()
+                .filter(|r| r.stable && r.mean_fit <= limit)
+                .map(|r| r.order)
+                .min()
+                .unwrap_or(best_order);
+            for r in &mut rows {
+                r.recommended = r.order == pick;
+                r.reason = if r.reason.starts_with("not estimable") {
+                    std::mem::take(&mut r.reason)
+                } else if !r.stable {
+                    "unstable: its simulation diverges on the validation data".into()
+                } else if r.recommended {
+                    format!(
+                        "smallest order whose validation fit {:.3} % is within 10 % of the best \
+                         ({best_fit:.3} % at order {best_order})",
+                        r.mean_fit
+                    )
+                } else if r.order < pick {
+                    format!(
+                        "validation fit {:.3} % is more than 10 % worse than the best",
+                        r.mean_fit
+                    )
+                } else {
+                    "no better than the recommended order, with more parameters".into()
+                };
+            }
+        }
+    }
+    Ok(rows)
+}
+
 fn invert(m: &Mat) -> Result<Mat, IdentError> {
     let n = m.rows();
     let x = crate::linalg::solve_general(m, &Mat::identity(n))
@@ -589,6 +947,11 @@ mod tests {
 
     /// y(k) − 0.5 y(k−1) + 0.2 y(k−2) = 0.2 u(k) − 0.1 u(k−1) + 0.4 u(k−2) (thesis eq. 7.1–7.2).
     fn siso(u: &Signals) -> Signals {
+        siso_with(u, &vec![0.0; u.len()])
+    }
+
+    /// The same system with an equation error: A(q) y = B(q) u + e (the ARX noise model).
+    fn siso_with(u: &Signals, e: &[f64]) -> Signals {
         let x = u.channel(0);
         let mut y = vec![0.0; x.len()];
         for k in 0..x.len() {
@@ -597,7 +960,8 @@ mod tests {
             y[k] = 0.5 * g(k_ - 1, &y) - 0.2 * g(k_ - 2, &y)
                 + 0.2 * x[k]
                 + -0.1 * g(k_ - 1, x)
-                + 0.4 * g(k_ - 2, x);
+                + 0.4 * g(k_ - 2, x)
+                + e[k];
         }
         Signals::from_channels(100.0, vec![y], Some(vec!["y".into()])).unwrap()
     }
@@ -609,6 +973,7 @@ mod tests {
             cross_zero_lag: false,
             delay: 0,
             ridge: 0.0,
+            auto_delay: None,
         }
     }
 
@@ -761,6 +1126,79 @@ mod tests {
         for c in 0..2 {
             assert!(eta(u.channel(c), back.channel(c)) < 0.01, "{:?}", r.fit());
         }
+    }
+
+    #[test]
+    fn scan_finds_the_true_order_and_residuals_are_white() {
+        // the thesis' SISO system (order 2) with a white equation error (the ARX noise model)
+        let u = drive(1, 20000, 5);
+        let clean = siso(&u);
+        let noise = random(&RandomSpec {
+            rms: vec![0.01 * clean.rms()[0]],
+            seed: 6,
+            fade: 0.0,
+            ..spec_like(&clean)
+        })
+        .unwrap();
+        let y = siso_with(&u, noise.channel(0));
+        let rows = scan(&u, &y, &opts(Kind::Normal, 1), &[1, 2, 3, 4, 5], 0.3).unwrap();
+        let rec: Vec<usize> = rows
+            .iter()
+            .filter(|r| r.recommended)
+            .map(|r| r.order)
+            .collect();
+        assert_eq!(rec, vec![2], "{rows:#?}");
+        assert!(
+            rows[0].mean_fit > 2.0 * rows[1].mean_fit,
+            "order 1 is clearly worse"
+        );
+        // the true structure leaves residuals that are white and independent of the input
+        let m = arx(&u, &y, &opts(Kind::Normal, 2)).unwrap();
+        let r = m.residual_analysis(20).unwrap();
+        assert!(r.white[0] && r.independent[0], "{r:?}");
+        // FPE: the loss equals the noise variance (to a few per cent)
+        let var = noise.rms()[0].powi(2);
+        assert!((m.channels[0].loss / var - 1.0).abs() < 0.05);
+        // an order-1 model leaves coloured residuals
+        let m1 = arx(&u, &y, &opts(Kind::Normal, 1)).unwrap();
+        assert!(!m1.residual_analysis(20).unwrap().white[0]);
+        // output (measurement) noise instead of an equation error colours the ARX residuals by
+        // A(q): autocorrelation (a1 + a1 a2)/(1 + a1² + a2²) = −0.465 at lag 1 — the reason for
+        // IV4 and ARMAX
+        let yo = clean.add(&noise).unwrap();
+        let mo = arx(&u, &yo, &opts(Kind::Normal, 2)).unwrap();
+        let ro = mo.residual_analysis(5).unwrap();
+        assert!(
+            !ro.white[0] && (ro.auto[0][0] + 0.465).abs() < 0.03,
+            "{:?}",
+            ro.auto[0]
+        );
+    }
+
+    #[test]
+    fn delays_are_estimated_from_small_leading_b_terms() {
+        // y(k) = 0.6 y(k−1) + 0.5 u1(k−2) + 0.3 u2(k−1): delays 2 and 1
+        let u = drive(2, 10000, 11);
+        let n = u.len();
+        let (u1, u2) = (u.channel(0), u.channel(1));
+        let mut y = vec![0.0; n];
+        for k in 2..n {
+            y[k] = 0.6 * y[k - 1] + 0.5 * u1[k - 2] + 0.3 * u2[k - 1];
+        }
+        let y = Signals::from_channels(100.0, vec![y], None).unwrap();
+        let m = arx(
+            &u,
+            &y,
+            &ArxOptions {
+                auto_delay: Some(0.05),
+                ..opts(Kind::Normal, 2)
+            },
+        )
+        .unwrap();
+        assert_eq!(m.channels[0].b_first, vec![2, 1]);
+        close(&m.channels[0].b[0], &[0.5], 1e-9);
+        close(&m.channels[0].b[1], &[0.3, 0.0], 1e-9);
+        assert!(m.fit()[0] < 1e-6);
     }
 
     #[test]

@@ -7,7 +7,7 @@ use super::lab_api::{Model, ModelForm};
 use super::options::{as_int, Opts};
 use super::signals_api::{err, floats};
 use super::RhaiResultOf;
-use crate::ident::{arx, ArxOptions, Kind};
+use crate::ident::{arx, scan, ArxOptions, Kind};
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
 
@@ -16,18 +16,26 @@ const ARX_KEYS: &[&str] = &[
     "kind",
     "method",
     "delays",
+    "delay_ratio",
     "cross_zero_lag",
     "ridge",
 ];
 
-fn arx_options(o: &Opts) -> RhaiResultOf<ArxOptions> {
-    const F: &str = "ident::arx";
-    let order = match o.get("order") {
-        None => {
-            return fail(format!(
-                "{F}: option `order` (na, one or one per output) is required"
-            ))
-        }
+const SCAN_KEYS: &[&str] = &[
+    "orders",
+    "kind",
+    "method",
+    "delays",
+    "delay_ratio",
+    "cross_zero_lag",
+    "ridge",
+    "validation",
+];
+
+fn orders_list(o: &Opts, key: &str) -> RhaiResultOf<Option<Vec<usize>>> {
+    let func = o.func();
+    match o.get(key) {
+        None => Ok(None),
         Some(v) if v.is_array() => {
             let arr = v.clone().into_array().unwrap_or_default();
             let mut out = Vec::with_capacity(arr.len());
@@ -36,14 +44,27 @@ fn arx_options(o: &Opts) -> RhaiResultOf<ArxOptions> {
                     Some(n) if (0..=200).contains(&n) => out.push(n as usize),
                     _ => {
                         return fail(format!(
-                            "{F}: option `order`[{i}] must be an integer in 0..=200"
+                            "{func}: option `{key}`[{i}] must be an integer in 0..=200"
                         ))
                     }
                 }
             }
-            out
+            Ok(Some(out))
         }
-        Some(_) => vec![o.int_in("order", 0, 200)?.unwrap_or(0) as usize],
+        Some(_) => Ok(Some(vec![o.int_in(key, 0, 200)?.unwrap_or(0) as usize])),
+    }
+}
+
+fn arx_options(o: &Opts) -> RhaiResultOf<ArxOptions> {
+    let order = match orders_list(o, "order")? {
+        Some(v) => v,
+        None if o.func() == "ident::scan" => vec![1],
+        None => {
+            return fail(format!(
+                "{}: option `order` (na, one or one per output) is required",
+                o.func()
+            ))
+        }
     };
     let kind = match o
         .string("kind", &["normal", "forward_inverse", "reversed_inverse"])?
@@ -55,12 +76,34 @@ fn arx_options(o: &Opts) -> RhaiResultOf<ArxOptions> {
     };
     // least squares is the estimator available in this release
     o.string("method", &["ls"])?;
+    let (delay, auto_delay) = match o.get("delays") {
+        Some(v) if v.is_string() => {
+            o.string("delays", &["auto"])?;
+            if kind != Kind::Normal {
+                return fail(format!(
+                    "{}: `delays: \"auto\"` estimates the delays of normal models; a reversed \
+                     inverse needs none (sec. 5.4.2) and a forward inverse needs the one delay of \
+                     every channel as a number",
+                    o.func()
+                ));
+            }
+            (0, Some(o.f64_in("delay_ratio", 0.0, 1.0)?.unwrap_or(0.05)))
+        }
+        _ => (o.int_in("delays", 0, 1000)?.unwrap_or(0) as usize, None),
+    };
+    if auto_delay.is_none() && o.get("delay_ratio").is_some() {
+        return fail(format!(
+            "{}: `delay_ratio` goes with `delays: \"auto\"`",
+            o.func()
+        ));
+    }
     Ok(ArxOptions {
         order,
         kind,
         cross_zero_lag: o.bool("cross_zero_lag")?.unwrap_or(false),
-        delay: o.int_in("delays", 0, 1000)?.unwrap_or(0) as usize,
+        delay,
         ridge: o.f64_in("ridge", 0.0, 1.0)?.unwrap_or(0.0),
+        auto_delay,
     })
 }
 
@@ -71,6 +114,41 @@ fn arx_of(m: &Model, what: &str) -> RhaiResultOf<crate::ident::ArxModel> {
             "{what}: this is a state-space model; polynomials and fits belong to models from ident::arx"
         )),
     }
+}
+
+fn residuals(m: &Model, lags: usize) -> RhaiResultOf<Map> {
+    let a = arx_of(m, "model.residuals")?;
+    let r = err("model.residuals", a.residual_analysis(lags))?;
+    let bools = |v: &[bool]| -> Array { v.iter().map(|b| Dynamic::from(*b)).collect() };
+    let nested = |v: &[Vec<f64>]| -> Array {
+        v.iter()
+            .map(|x| Dynamic::from_array(floats(x.clone())))
+            .collect()
+    };
+    let mut out = Map::new();
+    out.insert("bound".into(), Dynamic::from_float(r.bound));
+    out.insert("white".into(), Dynamic::from_array(bools(&r.white)));
+    out.insert(
+        "independent".into(),
+        Dynamic::from_array(bools(&r.independent)),
+    );
+    out.insert("auto".into(), Dynamic::from_array(nested(&r.auto)));
+    out.insert(
+        "cross".into(),
+        Dynamic::from_array(
+            r.cross
+                .iter()
+                .map(|per| Dynamic::from_array(nested(per)))
+                .collect(),
+        ),
+    );
+    let per = |f: &dyn Fn(&crate::ident::Channel) -> f64| -> Dynamic {
+        Dynamic::from_array(floats(a.channels.iter().map(f).collect()))
+    };
+    out.insert("loss".into(), per(&|c| c.loss));
+    out.insert("fpe".into(), per(&|c| c.fpe()));
+    out.insert("aic".into(), per(&|c| c.aic()));
+    Ok(out)
 }
 
 pub fn register(api: &mut Api) {
@@ -84,8 +162,10 @@ pub fn register(api: &mut Api) {
          5.7.2), \"forward_inverse\" (drives from responses advanced by `delays`, sec. 5.7.1) or \
          \"normal\" (responses from drives, `delays` the input delay). Inverse kinds take every \
          response channel, also more than there are drives. `method`: \"ls\" (least squares from \
-         normal equations built without a regressor matrix). A rank-deficient problem is an error \
-         naming the collinear channels; `ridge` (e.g. 1e-8) regularises it instead.",
+         normal equations built without a regressor matrix). `delays: \"auto\"` estimates the \
+         delays of a normal model (sec. 6.2.2): leading b terms below `delay_ratio` (0.05) of \
+         their input's largest are removed and the model refitted. A rank-deficient problem is \
+         an error naming the collinear channels; `ridge` (e.g. 1e-8) regularises it instead.",
         r#"let u = excite::random(#{fs: 100, duration: 60, band: [0, 50], fade: 1, seed: 1});
 let y = c2d([[0, 1], [-400, -4]], [[0], [400]], [[1, 0]], [[0]], 100).simulate(u);
 let m = ident::arx(u, y, #{order: 2, kind: "normal"});
@@ -99,6 +179,70 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
         err("ident::arx", arx(&u, &y, &opts)).map(Model::arx)
     });
 
+    api.doc(
+        "function",
+        "ident::scan(u: Signals, y: Signals, #{orders, kind, validation, ...}) -> [#{order, fit, fit_channels, stable, fpe, aic, recommended, reason}]",
+        "Order scan (sec. 6.2.2, 8.6): every order in `orders` (default 1…10) is fitted on the \
+         first 1 − `validation` of the record (default 0.3 kept for validation) and judged by \
+         simulation on the rest: `fit` is the mean validation η in %, `stable` whether that \
+         simulation stayed finite (for inverse kinds: whether the inverse is usable at all), `fpe` \
+         and `aic` Akaike's criteria on the estimation part. The smallest stable order within 10 % \
+         of the best fit is `recommended`, and `reason` says why. Other options as for ident::arx.",
+        r#"let u = excite::random(#{fs: 100, duration: 60, fade: 1, seed: 5});
+let y = c2d([[0, 1], [-400, -4]], [[0], [400]], [[1, 0]], [[0]], 100).simulate(u);
+let rows = ident::scan(u, y, #{orders: [1, 2, 3, 4], kind: "normal"});
+let best = rows.filter(|r| r.recommended)[0];
+assert(best.order == 2);
+print(best.reason);"#,
+    )
+    .module_fn("ident", "scan", |u: Signals, y: Signals, o: Map| -> RhaiResultOf<Array> {
+        let o = Opts::new("ident::scan", o, SCAN_KEYS)?;
+        let base = arx_options(&o)?;
+        let orders = orders_list(&o, "orders")?.unwrap_or_else(|| (1..=10).collect());
+        let validation = o.f64_in("validation", 0.05, 0.9)?.unwrap_or(0.3);
+        let rows = err("ident::scan", scan(&u, &y, &base, &orders, validation))?;
+        Ok(rows
+            .into_iter()
+            .map(|r| {
+                let big = |f: f64| if f.is_finite() { f } else { f64::MAX };
+                let mut m = Map::new();
+                m.insert("order".into(), Dynamic::from(r.order as i64));
+                m.insert("fit".into(), Dynamic::from_float(big(r.mean_fit)));
+                m.insert(
+                    "fit_channels".into(),
+                    Dynamic::from_array(floats(r.fit.iter().map(|f| big(*f)).collect())),
+                );
+                m.insert("stable".into(), Dynamic::from(r.stable));
+                m.insert("fpe".into(), Dynamic::from_float(r.fpe));
+                m.insert("aic".into(), Dynamic::from_float(r.aic));
+                m.insert("recommended".into(), Dynamic::from(r.recommended));
+                m.insert("reason".into(), Dynamic::from(r.reason));
+                Dynamic::from_map(m)
+            })
+            .collect())
+    });
+    api.doc(
+        "method",
+        "model.residuals([lags: int]) -> #{bound, white, independent, auto, cross, loss, fpe, aic}",
+        "Residual analysis on the estimation data (sec. 6.2.2): per output the normalised \
+         autocorrelation of the one-step prediction errors (lags 1…`lags`, default 25) and their \
+         cross-correlation with every model input (lags −lags…lags), the 99 % bound 2.58/√N, \
+         the verdicts `white` and `independent`, and the loss (mean squared residual), FPE and \
+         AIC.",
+        r#"let u = excite::random(#{fs: 100, duration: 60, fade: 1, seed: 6});
+let y = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 100).simulate(u);
+let r = ident::arx(u, y, #{order: 1, kind: "normal"}).residuals(10);
+assert(r.loss[0] < 1e-9 && r.auto[0].len() == 10 && r.bound > 0.0);"#,
+    )
+    .global("residuals", |m: &mut Model| residuals(m, 25))
+    .global("residuals", |m: &mut Model, lags: i64| {
+        if !(1..=10_000).contains(&lags) {
+            return fail(format!(
+                "model.residuals: lags {lags} must lie in 1..=10000"
+            ));
+        }
+        residuals(m, lags as usize)
+    });
     api.doc(
         "property",
         "model.kind -> string",
@@ -148,10 +292,11 @@ assert(ident::arx(u, u.reversed(), #{order: [2, 3], kind: "normal"}).order == [2
     });
     api.doc(
         "method",
-        "model.polynomials(channel: int) -> #{a, b, c}",
+        "model.polynomials(channel: int) -> #{a, b, c, nk}",
         "The polynomials of output `channel`: `a` = [1, a1, …, a_na], `b` one array per model \
-         input (lags 0…na after the delay), `c` one array per model output (lags from 1, or 0 \
-         with cross_zero_lag; empty for the channel itself).",
+         input whose first term is at lag `nk` of that input (its delay; negative for the \
+         advance of a forward inverse), `c` one array per model output (lags from 1, or 0 with \
+         cross_zero_lag; empty for the channel itself).",
         r#"let u = excite::random(#{fs: 100, duration: 30, fade: 1, seed: 4});
 let y = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 100).simulate(u);
 let p = ident::arx(u, y, #{order: 1, kind: "normal"}).polynomials(0);
@@ -178,6 +323,10 @@ assert((p.a[1] + 0.5).abs() < 1e-9 && (p.b[0][1] - 1.0).abs() < 1e-9);"#,
             out.insert("a".into(), Dynamic::from_array(floats(c.a.clone())));
             out.insert("b".into(), Dynamic::from_array(rows(&c.b)));
             out.insert("c".into(), Dynamic::from_array(rows(&c.c)));
+            out.insert(
+                "nk".into(),
+                Dynamic::from_array(c.b_first.iter().map(|k| Dynamic::from(*k)).collect()),
+            );
             Ok(out)
         },
     );
