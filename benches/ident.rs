@@ -20,9 +20,8 @@ fn timed<T>(f: impl FnOnce() -> T) -> (f64, T) {
     (t.elapsed().as_secs_f64(), v)
 }
 
-/// A coupled 8 × 8 test structure: eight masses on springs, each driven by one actuator.
-fn plant(fs: f64) -> StateSpace {
-    let m = 8;
+/// A coupled m × m test structure: m masses on springs in a chain, each driven by one actuator.
+fn plant(fs: f64, m: usize) -> StateSpace {
     let mut a = vec![vec![0.0; 2 * m]; 2 * m];
     let mut b = vec![vec![0.0; m]; 2 * m];
     let mut c = vec![vec![0.0; 2 * m]; m];
@@ -93,6 +92,16 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(1_000_000);
+    // REVERSO_BENCH_CHANNELS=64 runs the large case (64 × 64, order 10; goal ≤ 30 s), without
+    // the reference, whose regressor matrix alone would take 11 GB
+    let m: usize = std::env::var("REVERSO_BENCH_CHANNELS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(8);
+    if m != 8 {
+        large(n, m);
+        return;
+    }
     let fs = 256.0;
     let u = random(&RandomSpec {
         channels: 8,
@@ -105,7 +114,7 @@ fn main() {
         fade: 1.0,
     })
     .unwrap();
-    let clean = plant(fs).simulate(&u).unwrap();
+    let clean = plant(fs, 8).simulate(&u).unwrap();
     // 1 % measurement noise keeps the problem well posed, as on a rig
     let noise = random(&RandomSpec {
         channels: 8,
@@ -166,5 +175,44 @@ fn main() {
         diff / scale,
         (u.data().len() + y.data().len()) as f64 * 8.0 / 1e6,
         (n - na) as f64 * theta.len() as f64 * 8.0 / 1e6
+    );
+}
+
+fn large(n: usize, m: usize) {
+    let fs = 256.0;
+    let spec = |seed: u64, rms: Vec<f64>, band: (f64, f64), fade: f64| RandomSpec {
+        channels: m,
+        fs,
+        duration: n as f64 / fs,
+        band,
+        rms,
+        psd: Psd::Flat,
+        seed,
+        fade,
+    };
+    let u = random(&spec(7, vec![10.0], (0.5, 100.0), 1.0)).unwrap();
+    let clean = plant(fs, m).simulate(&u).unwrap();
+    let noise = random(&spec(
+        8,
+        clean.rms().iter().map(|r| r * 0.01).collect(),
+        (0.0, 128.0),
+        0.0,
+    ))
+    .unwrap();
+    let y = clean.add(&noise).unwrap();
+    let o = ArxOptions {
+        order: vec![10],
+        kind: Kind::ReversedInverse,
+        cross_zero_lag: false,
+        delay: 0,
+        ridge: 0.0,
+        auto_delay: None,
+    };
+    let (t, model) = timed(|| arx(&u, &y, &o).unwrap());
+    println!(
+        "ident::arx {m} × {m}, order 10, N = {n}, reversed inverse: {t:.2} s for all {m} channels \
+         ({} parameters each; data {:.0} MB)",
+        model.channels[0].params,
+        (u.data().len() + y.data().len()) as f64 * 8.0 / 1e6
     );
 }
