@@ -8,7 +8,7 @@
 //! Run: `cargo bench --bench ident`.
 
 use reverso::excite::{random, Psd, RandomSpec};
-use reverso::ident::{arx, ArxOptions, Kind};
+use reverso::ident::{arx, ArxOptions, Kind, Method};
 use reverso::linalg::Mat;
 use reverso::model::StateSpace;
 use reverso::signal::Signals;
@@ -136,6 +136,7 @@ fn main() {
         delay: 0,
         ridge: 0.0,
         auto_delay: None,
+        method: Method::Ls,
     };
     let (t, m) = timed(|| arx(&u, &y, &o).unwrap());
     let normal = ArxOptions {
@@ -207,6 +208,7 @@ fn large(n: usize, m: usize) {
         delay: 0,
         ridge: 0.0,
         auto_delay: None,
+        method: Method::Ls,
     };
     let (t, model) = timed(|| arx(&u, &y, &o).unwrap());
     println!(

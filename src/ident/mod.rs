@@ -20,6 +20,7 @@
 //! solve; a rank-deficient problem is an error naming the collinear regressors, or is solved with
 //! ridge regularisation on request.
 
+pub mod iv;
 pub mod lagcorr;
 
 use crate::linalg::{solve_spd, symmetric_eigen, Mat};
@@ -65,6 +66,18 @@ pub struct ArxOptions {
     /// Delay estimation for normal models (sec. 6.2.2): leading b terms smaller than this ratio
     /// of the largest |b| of their input are removed and the model refitted.
     pub auto_delay: Option<f64>,
+    /// The estimator.
+    pub method: Method,
+}
+
+/// Parameter estimator (sec. 2.5, 3.7).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Method {
+    /// Least squares from the normal equations.
+    #[default]
+    Ls,
+    /// The four-step instrumental-variable method (consistent under coloured noise).
+    Iv4,
 }
 
 /// An identification failure.
@@ -169,6 +182,14 @@ fn check_data(u: &Signals, y: &Signals) -> Result<(), IdentError> {
 
 /// Identifies an ARX model of `kind` from drives `u` and responses `y` (see the module header).
 pub fn arx(u: &Signals, y: &Signals, o: &ArxOptions) -> Result<ArxModel, IdentError> {
+    let ls = arx_ls(u, y, o)?;
+    match o.method {
+        Method::Ls => Ok(ls),
+        Method::Iv4 => iv::iv4(&ls, u, y),
+    }
+}
+
+fn arx_ls(u: &Signals, y: &Signals, o: &ArxOptions) -> Result<ArxModel, IdentError> {
     let first = arx_skipping(u, y, o, None)?;
     let Some(ratio) = o.auto_delay.filter(|_| o.kind == Kind::Normal) else {
         return Ok(first);
@@ -974,6 +995,7 @@ mod tests {
             delay: 0,
             ridge: 0.0,
             auto_delay: None,
+            method: Method::Ls,
         }
     }
 
@@ -1199,6 +1221,60 @@ mod tests {
         close(&m.channels[0].b[0], &[0.5], 1e-9);
         close(&m.channels[0].b[1], &[0.3, 0.0], 1e-9);
         assert!(m.fit()[0] < 1e-6);
+    }
+
+    /// Coloured (output) noise biases least squares; IV4 is consistent. Monte-Carlo over 12
+    /// seeds: the IV4 mean of every parameter lies within 4 standard errors of the truth, while
+    /// the LS mean of a1 is more than 10 standard errors away.
+    #[test]
+    fn iv4_removes_the_bias_of_least_squares_under_output_noise() {
+        let truth = [-0.5, 0.2, 0.2, -0.1, 0.4]; // a1 a2 b0 b1 b2
+        let (mut ls, mut iv) = (Vec::new(), Vec::new());
+        for seed in 0..12u64 {
+            let u = drive(1, 20000, 100 + seed);
+            let clean = siso(&u);
+            let noise = random(&RandomSpec {
+                rms: vec![0.3 * clean.rms()[0]],
+                seed: 200 + seed,
+                ..spec_like(&clean)
+            })
+            .unwrap();
+            let y = clean.add(&noise).unwrap();
+            let m = arx(&u, &y, &opts(Kind::Normal, 2)).unwrap();
+            let m4 = arx(
+                &u,
+                &y,
+                &ArxOptions {
+                    method: Method::Iv4,
+                    ..opts(Kind::Normal, 2)
+                },
+            )
+            .unwrap();
+            let flat = |m: &ArxModel| {
+                let c = &m.channels[0];
+                vec![c.a[1], c.a[2], c.b[0][0], c.b[0][1], c.b[0][2]]
+            };
+            ls.push(flat(&m));
+            iv.push(flat(&m4));
+        }
+        let stats = |v: &[Vec<f64>], k: usize| {
+            let n = v.len() as f64;
+            let mean = v.iter().map(|x| x[k]).sum::<f64>() / n;
+            let sd = (v.iter().map(|x| (x[k] - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+            (mean, sd / n.sqrt())
+        };
+        for (k, t) in truth.iter().enumerate() {
+            let (m, se) = stats(&iv, k);
+            assert!(
+                (m - t).abs() < 4.0 * se.max(1e-4),
+                "IV4 parameter {k}: {m} ± {se} vs {t}"
+            );
+        }
+        let (m, se) = stats(&ls, 0);
+        assert!(
+            (m - truth[0]).abs() > 10.0 * se,
+            "LS a1 {m} ± {se} should be biased"
+        );
     }
 
     #[test]

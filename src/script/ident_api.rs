@@ -7,7 +7,7 @@ use super::lab_api::{Model, ModelForm};
 use super::options::{as_int, Opts};
 use super::signals_api::{err, floats};
 use super::RhaiResultOf;
-use crate::ident::{arx, scan, ArxOptions, Kind};
+use crate::ident::{arx, scan, ArxOptions, Kind, Method};
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
 
@@ -74,8 +74,10 @@ fn arx_options(o: &Opts) -> RhaiResultOf<ArxOptions> {
         Some("normal") => Kind::Normal,
         _ => Kind::ReversedInverse,
     };
-    // least squares is the estimator available in this release
-    o.string("method", &["ls"])?;
+    let method = match o.string("method", &["ls", "iv4"])?.as_deref() {
+        Some("iv4") => Method::Iv4,
+        _ => Method::Ls,
+    };
     let (delay, auto_delay) = match o.get("delays") {
         Some(v) if v.is_string() => {
             o.string("delays", &["auto"])?;
@@ -104,6 +106,7 @@ fn arx_options(o: &Opts) -> RhaiResultOf<ArxOptions> {
         delay,
         ridge: o.f64_in("ridge", 0.0, 1.0)?.unwrap_or(0.0),
         auto_delay,
+        method,
     })
 }
 
@@ -162,7 +165,8 @@ pub fn register(api: &mut Api) {
          5.7.2), \"forward_inverse\" (drives from responses advanced by `delays`, sec. 5.7.1) or \
          \"normal\" (responses from drives, `delays` the input delay). Inverse kinds take every \
          response channel, also more than there are drives. `method`: \"ls\" (least squares from \
-         normal equations built without a regressor matrix). `delays: \"auto\"` estimates the \
+         normal equations built without a regressor matrix) or \"iv4\" (the four-step \
+         instrumental-variable method, unbiased under coloured noise, sec. 3.7.2). `delays: \"auto\"` estimates the \
          delays of a normal model (sec. 6.2.2): leading b terms below `delay_ratio` (0.05) of \
          their input's largest are removed and the model refitted. A rank-deficient problem is \
          an error naming the collinear channels; `ridge` (e.g. 1e-8) regularises it instead.",
@@ -170,6 +174,8 @@ pub fn register(api: &mut Api) {
 let y = c2d([[0, 1], [-400, -4]], [[0], [400]], [[1, 0]], [[0]], 100).simulate(u);
 let m = ident::arx(u, y, #{order: 2, kind: "normal"});
 assert(m.kind == "normal" && m.fit[0] < 1e-6);
+let iv = ident::arx(u, y + excite::random(#{fs: 100, duration: 60, rms: 0.01, seed: 9}), #{order: 2, kind: "normal", method: "iv4"});
+assert(iv.fit[0] < 5.0);
 let ri = ident::arx(u, y, #{order: 2});
 print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
     )
