@@ -20,6 +20,7 @@
 //! solve; a rank-deficient problem is an error naming the collinear regressors, or is solved with
 //! ridge regularisation on request.
 
+pub mod armax;
 pub mod iv;
 pub mod lagcorr;
 
@@ -78,6 +79,8 @@ pub enum Method {
     Ls,
     /// The four-step instrumental-variable method (consistent under coloured noise).
     Iv4,
+    /// ARMAX by prediction-error minimisation from the IV4 estimate; C is discarded afterwards.
+    Armax,
 }
 
 /// An identification failure.
@@ -186,6 +189,7 @@ pub fn arx(u: &Signals, y: &Signals, o: &ArxOptions) -> Result<ArxModel, IdentEr
     match o.method {
         Method::Ls => Ok(ls),
         Method::Iv4 => iv::iv4(&ls, u, y),
+        Method::Armax => armax::armax(&iv::iv4(&ls, u, y)?),
     }
 }
 
@@ -1223,13 +1227,13 @@ mod tests {
         assert!(m.fit()[0] < 1e-6);
     }
 
-    /// Coloured (output) noise biases least squares; IV4 is consistent. Monte-Carlo over 12
-    /// seeds: the IV4 mean of every parameter lies within 4 standard errors of the truth, while
-    /// the LS mean of a1 is more than 10 standard errors away.
+    /// Coloured (output) noise biases least squares; IV4 and ARMAX are consistent. Monte-Carlo
+    /// over 12 seeds: the IV4 and ARMAX means of every parameter lie within 4 standard errors of
+    /// the truth, while the LS mean of a1 is more than 10 standard errors away.
     #[test]
     fn iv4_removes_the_bias_of_least_squares_under_output_noise() {
         let truth = [-0.5, 0.2, 0.2, -0.1, 0.4]; // a1 a2 b0 b1 b2
-        let (mut ls, mut iv) = (Vec::new(), Vec::new());
+        let (mut ls, mut iv, mut pem) = (Vec::new(), Vec::new(), Vec::new());
         for seed in 0..12u64 {
             let u = drive(1, 20000, 100 + seed);
             let clean = siso(&u);
@@ -1250,12 +1254,31 @@ mod tests {
                 },
             )
             .unwrap();
+            let mx = arx(
+                &u,
+                &y,
+                &ArxOptions {
+                    method: Method::Armax,
+                    ..opts(Kind::Normal, 2)
+                },
+            )
+            .unwrap();
             let flat = |m: &ArxModel| {
                 let c = &m.channels[0];
                 vec![c.a[1], c.a[2], c.b[0][0], c.b[0][1], c.b[0][2]]
             };
+            // the prediction errors of ARMAX are the white output noise itself (C = A), those of
+            // the ARX structure the noise coloured by A: variance 1 + a1² + a2² = 1.29 times more
+            let var = noise.rms()[0].powi(2);
+            assert!(
+                (mx.channels[0].loss / var - 1.0).abs() < 0.05,
+                "{}",
+                mx.channels[0].loss / var
+            );
+            assert!(m4.channels[0].loss / var > 1.2);
             ls.push(flat(&m));
             iv.push(flat(&m4));
+            pem.push(flat(&mx));
         }
         let stats = |v: &[Vec<f64>], k: usize| {
             let n = v.len() as f64;

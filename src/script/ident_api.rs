@@ -74,8 +74,9 @@ fn arx_options(o: &Opts) -> RhaiResultOf<ArxOptions> {
         Some("normal") => Kind::Normal,
         _ => Kind::ReversedInverse,
     };
-    let method = match o.string("method", &["ls", "iv4"])?.as_deref() {
+    let method = match o.string("method", &["ls", "iv4", "armax"])?.as_deref() {
         Some("iv4") => Method::Iv4,
+        Some("armax") => Method::Armax,
         _ => Method::Ls,
     };
     let (delay, auto_delay) = match o.get("delays") {
@@ -166,7 +167,9 @@ pub fn register(api: &mut Api) {
          \"normal\" (responses from drives, `delays` the input delay). Inverse kinds take every \
          response channel, also more than there are drives. `method`: \"ls\" (least squares from \
          normal equations built without a regressor matrix) or \"iv4\" (the four-step \
-         instrumental-variable method, unbiased under coloured noise, sec. 3.7.2). `delays: \"auto\"` estimates the \
+         instrumental-variable method, unbiased under coloured noise, sec. 3.7.2) or \"armax\" \
+         (prediction-error minimisation of an ARMAX model started from IV4, its C polynomial then \
+         discarded, sec. 3.6.5 and 6.2.3). `delays: \"auto\"` estimates the \
          delays of a normal model (sec. 6.2.2): leading b terms below `delay_ratio` (0.05) of \
          their input's largest are removed and the model refitted. A rank-deficient problem is \
          an error naming the collinear channels; `ridge` (e.g. 1e-8) regularises it instead.",
@@ -176,6 +179,8 @@ let m = ident::arx(u, y, #{order: 2, kind: "normal"});
 assert(m.kind == "normal" && m.fit[0] < 1e-6);
 let iv = ident::arx(u, y + excite::random(#{fs: 100, duration: 60, rms: 0.01, seed: 9}), #{order: 2, kind: "normal", method: "iv4"});
 assert(iv.fit[0] < 5.0);
+let pem = ident::arx(u, y + excite::random(#{fs: 100, duration: 60, rms: 0.01, seed: 9}), #{order: 2, kind: "normal", method: "armax"});
+assert(pem.fit[0] < 5.0);
 let ri = ident::arx(u, y, #{order: 2});
 print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
     )
