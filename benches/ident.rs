@@ -137,6 +137,7 @@ fn main() {
         ridge: 0.0,
         auto_delay: None,
         method: Method::Ls,
+        b_structure: None,
     };
     let (t, m) = timed(|| arx(&u, &y, &o).unwrap());
     let normal = ArxOptions {
@@ -209,6 +210,7 @@ fn large(n: usize, m: usize) {
         ridge: 0.0,
         auto_delay: None,
         method: Method::Ls,
+        b_structure: None,
     };
     let (t, model) = timed(|| arx(&u, &y, &o).unwrap());
     println!(

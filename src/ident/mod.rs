@@ -69,6 +69,9 @@ pub struct ArxOptions {
     pub auto_delay: Option<f64>,
     /// The estimator.
     pub method: Method,
+    /// An explicit input structure instead of the full-order one: per output, per model input,
+    /// `(nk, nb)` — the b terms at lags nk…nk+nb−1 (after the kind's delay or advance).
+    pub b_structure: Option<Vec<Vec<(usize, usize)>>>,
 }
 
 /// Parameter estimator (sec. 2.5, 3.7).
@@ -194,12 +197,15 @@ pub fn arx(u: &Signals, y: &Signals, o: &ArxOptions) -> Result<ArxModel, IdentEr
 }
 
 fn arx_ls(u: &Signals, y: &Signals, o: &ArxOptions) -> Result<ArxModel, IdentError> {
+    if let Some(bs) = &o.b_structure {
+        return arx_skipping(u, y, o, Some(bs));
+    }
     let first = arx_skipping(u, y, o, None)?;
     let Some(ratio) = o.auto_delay.filter(|_| o.kind == Kind::Normal) else {
         return Ok(first);
     };
     // delay estimation: leading b terms below `ratio` of the input's largest |b| are dropped
-    let skip: Vec<Vec<usize>> = first
+    let skip: Vec<Vec<(usize, usize)>> = first
         .channels
         .iter()
         .map(|ch| {
@@ -207,12 +213,13 @@ fn arx_ls(u: &Signals, y: &Signals, o: &ArxOptions) -> Result<ArxModel, IdentErr
                 .map(|b| {
                     let big = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
                     let lead = b.iter().take_while(|v| v.abs() < ratio * big).count();
-                    lead.min(b.len().saturating_sub(1))
+                    let lead = lead.min(b.len().saturating_sub(1));
+                    (lead, b.len() - lead)
                 })
                 .collect()
         })
         .collect();
-    if skip.iter().flatten().all(|k| *k == 0) {
+    if skip.iter().flatten().all(|(k, _)| *k == 0) {
         return Ok(first);
     }
     arx_skipping(u, y, o, Some(&skip))
@@ -222,7 +229,7 @@ fn arx_skipping(
     u: &Signals,
     y: &Signals,
     o: &ArxOptions,
-    skip: Option<&Vec<Vec<usize>>>,
+    b_lags: Option<&Vec<Vec<(usize, usize)>>>,
 ) -> Result<ArxModel, IdentError> {
     check_data(u, y)?;
     let (p, q) = (u.channels(), y.channels());
@@ -255,7 +262,39 @@ fn arx_skipping(
     };
     let reversed = o.kind == Kind::ReversedInverse;
     let n = u.len() as i64;
-    let max_lag = (na_max as i64 + v_off.max(0)).max(na_max as i64);
+    if let Some(bl) = b_lags {
+        if bl.len() != nw || bl.iter().any(|r| r.len() != nv) {
+            return Err(IdentError(format!(
+                "the input structure needs one (nk, nb) per model output ({nw}) and model input \
+                 ({nv})"
+            )));
+        }
+        if let Some((i, j)) = (0..nw)
+            .flat_map(|i| (0..nv).map(move |j| (i, j)))
+            .find(|&(i, j)| bl[i][j].1 == 0 || bl[i][j].0 + bl[i][j].1 > 400)
+        {
+            return Err(IdentError(format!(
+                "output `{}`, input `{}`: nb must be at least 1 and nk + nb at most 400",
+                w_names[i], v_names[j]
+            )));
+        }
+    }
+    // (first lag, count) of every (output, input) b polynomial
+    let b_of = |i: usize, j: usize| -> (i64, usize) {
+        match b_lags {
+            Some(bl) => (bl[i][j].0 as i64, bl[i][j].1),
+            None => (0, order[i] + 1),
+        }
+    };
+    let b_reach = (0..nw)
+        .flat_map(|i| (0..nv).map(move |j| (i, j)))
+        .map(|(i, j)| {
+            let (f, c) = b_of(i, j);
+            f + c as i64 - 1
+        })
+        .max()
+        .unwrap_or(0);
+    let max_lag = (b_reach + v_off.max(0)).max(na_max as i64);
     let min_lag = v_off.min(0);
     let k0 = max_lag;
     let k1 = n + min_lag;
@@ -281,14 +320,12 @@ fn arx_skipping(
                 lag: l,
             });
         }
-        let skips: Vec<i64> = (0..nv)
-            .map(|j| skip.map_or(0, |s| s[i][j] as i64))
-            .collect();
-        for (j, sk) in skips.iter().enumerate() {
-            for l in *sk..=na {
+        let shapes: Vec<(i64, usize)> = (0..nv).map(|j| b_of(i, j)).collect();
+        for (j, (first, count)) in shapes.iter().enumerate() {
+            for l in 0..*count as i64 {
                 regs.push(Reg {
                     ch: v_ch(j),
-                    lag: l + v_off,
+                    lag: first + l + v_off,
                 });
             }
         }
@@ -333,11 +370,11 @@ fn arx_skipping(
         for _ in 1..=na {
             a.push(-it.next().unwrap_or(0.0));
         }
-        let b: Vec<Vec<f64>> = skips
+        let b: Vec<Vec<f64>> = shapes
             .iter()
-            .map(|sk| (*sk..=na).map(|_| it.next().unwrap_or(0.0)).collect())
+            .map(|(_, count)| (0..*count).map(|_| it.next().unwrap_or(0.0)).collect())
             .collect();
-        let b_first: Vec<i64> = skips.iter().map(|sk| sk + v_off).collect();
+        let b_first: Vec<i64> = shapes.iter().map(|(first, _)| first + v_off).collect();
         let c: Vec<Vec<f64>> = (0..nw)
             .map(|oo| {
                 if oo == i {
@@ -1000,6 +1037,7 @@ mod tests {
             ridge: 0.0,
             auto_delay: None,
             method: Method::Ls,
+            b_structure: None,
         }
     }
 
@@ -1225,6 +1263,20 @@ mod tests {
         close(&m.channels[0].b[0], &[0.5], 1e-9);
         close(&m.channels[0].b[1], &[0.3, 0.0], 1e-9);
         assert!(m.fit()[0] < 1e-6);
+        // the same structure given explicitly: nk = 2, nb = 1 and nk = 1, nb = 1
+        let e = arx(
+            &u,
+            &y,
+            &ArxOptions {
+                b_structure: Some(vec![vec![(2, 1), (1, 1)]]),
+                ..opts(Kind::Normal, 1)
+            },
+        )
+        .unwrap();
+        close(&e.channels[0].a, &[1.0, -0.6], 1e-9);
+        close(&e.channels[0].b[0], &[0.5], 1e-9);
+        close(&e.channels[0].b[1], &[0.3], 1e-9);
+        assert_eq!(e.channels[0].params, 3);
     }
 
     /// Coloured (output) noise biases least squares; IV4 and ARMAX are consistent. Monte-Carlo

@@ -13,6 +13,8 @@ use rhai::{Array, Dynamic, Map};
 
 const ARX_KEYS: &[&str] = &[
     "order",
+    "nb",
+    "nk",
     "kind",
     "method",
     "delays",
@@ -23,6 +25,8 @@ const ARX_KEYS: &[&str] = &[
 
 const SCAN_KEYS: &[&str] = &[
     "orders",
+    "nb",
+    "nk",
     "kind",
     "method",
     "delays",
@@ -108,7 +112,100 @@ fn arx_options(o: &Opts) -> RhaiResultOf<ArxOptions> {
         ridge: o.f64_in("ridge", 0.0, 1.0)?.unwrap_or(0.0),
         auto_delay,
         method,
+        b_structure: None,
     })
+}
+
+/// An `nb` or `nk` option: one integer for all, or one array per model output of one integer per
+/// model input.
+fn per_pair(o: &Opts, key: &str, nw: usize, nv: usize) -> RhaiResultOf<Option<Vec<Vec<usize>>>> {
+    let func = o.func();
+    let Some(v) = o.get(key) else { return Ok(None) };
+    if let Some(k) = as_int(v) {
+        if !(0..=400).contains(&k) {
+            return fail(format!("{func}: option `{key}` is {k}, outside 0..=400"));
+        }
+        return Ok(Some(vec![vec![k as usize; nv]; nw]));
+    }
+    let rows = v.clone().into_array().map_err(|_| {
+        Box::<rhai::EvalAltResult>::from(format!(
+            "{func}: option `{key}` must be an integer or one array per output"
+        ))
+    })?;
+    if rows.len() != nw {
+        return fail(format!(
+            "{func}: option `{key}` has {} rows; give one per model output ({nw})",
+            rows.len()
+        ));
+    }
+    let mut out = Vec::with_capacity(nw);
+    for (i, r) in rows.iter().enumerate() {
+        let r = r.clone().into_array().unwrap_or_default();
+        if r.len() != nv {
+            return fail(format!(
+                "{func}: option `{key}`[{i}] has {} entries; give one per model input ({nv})",
+                r.len()
+            ));
+        }
+        let mut row = Vec::with_capacity(nv);
+        for (j, x) in r.iter().enumerate() {
+            match as_int(x) {
+                Some(k) if (0..=400).contains(&k) => row.push(k as usize),
+                _ => {
+                    return fail(format!(
+                        "{func}: option `{key}`[{i}][{j}] must be an integer in 0..=400"
+                    ))
+                }
+            }
+        }
+        out.push(row);
+    }
+    Ok(Some(out))
+}
+
+/// Applies explicit `nb` / `nk` options (if any) to `opts` for data `u`, `y`.
+fn with_structure(
+    o: &Opts,
+    mut opts: ArxOptions,
+    u: &Signals,
+    y: &Signals,
+) -> RhaiResultOf<ArxOptions> {
+    let (nw, nv) = match opts.kind {
+        Kind::Normal => (y.channels(), u.channels()),
+        _ => (u.channels(), y.channels()),
+    };
+    let nb = per_pair(o, "nb", nw, nv)?;
+    let nk = per_pair(o, "nk", nw, nv)?;
+    if nb.is_none() && nk.is_none() {
+        return Ok(opts);
+    }
+    if opts.auto_delay.is_some() {
+        return fail(format!(
+            "{}: give `nk` or `delays: \"auto\"`, not both",
+            o.func()
+        ));
+    }
+    let na = |i: usize| {
+        if opts.order.len() == 1 {
+            opts.order[0]
+        } else {
+            opts.order.get(i).copied().unwrap_or(0)
+        }
+    };
+    opts.b_structure = Some(
+        (0..nw)
+            .map(|i| {
+                (0..nv)
+                    .map(|j| {
+                        let k = nk.as_ref().map_or(0, |v| v[i][j]);
+                        let b = nb.as_ref().map_or(na(i) + 1, |v| v[i][j]);
+                        (k, b)
+                    })
+                    .collect()
+            })
+            .collect(),
+    );
+    Ok(opts)
 }
 
 fn arx_of(m: &Model, what: &str) -> RhaiResultOf<crate::ident::ArxModel> {
@@ -158,7 +255,7 @@ fn residuals(m: &Model, lags: usize) -> RhaiResultOf<Map> {
 pub fn register(api: &mut Api) {
     api.doc(
         "function",
-        "ident::arx(u: Signals, y: Signals, #{order, kind, method, delays, cross_zero_lag, ridge}) -> Model",
+        "ident::arx(u: Signals, y: Signals, #{order, nb, nk, kind, method, delays, delay_ratio, cross_zero_lag, ridge}) -> Model",
         "Identifies a multiple-input single-output ARX model per channel (thesis eq. 4.3–4.4) in \
          the \"full order\" structure (eq. 6.2–6.5: nb = na + 1, no input delay, cross-output c \
          terms from lag 1, or lag 0 with `cross_zero_lag`). `order`: na, one for all or one per \
@@ -169,8 +266,9 @@ pub fn register(api: &mut Api) {
          normal equations built without a regressor matrix) or \"iv4\" (the four-step \
          instrumental-variable method, unbiased under coloured noise, sec. 3.7.2) or \"armax\" \
          (prediction-error minimisation of an ARMAX model started from IV4, its C polynomial then \
-         discarded, sec. 3.6.5 and 6.2.3). `delays: \"auto\"` estimates the \
-         delays of a normal model (sec. 6.2.2): leading b terms below `delay_ratio` (0.05) of \
+         discarded, sec. 3.6.5 and 6.2.3). An explicit structure replaces the full-order \
+         one with `nb` (b terms) and `nk` (delays), each an integer or one array per output of one \
+         value per input. `delays: \"auto\"` estimates the delays of a normal model (sec. 6.2.2): leading b terms below `delay_ratio` (0.05) of \
          their input's largest are removed and the model refitted. A rank-deficient problem is \
          an error naming the collinear channels; `ridge` (e.g. 1e-8) regularises it instead.",
         r#"let u = excite::random(#{fs: 100, duration: 60, band: [0, 50], fade: 1, seed: 1});
@@ -186,7 +284,7 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
     )
     .module_fn("ident", "arx", |u: Signals, y: Signals, o: Map| {
         let o = Opts::new("ident::arx", o, ARX_KEYS)?;
-        let opts = arx_options(&o)?;
+        let opts = with_structure(&o, arx_options(&o)?, &u, &y)?;
         err("ident::arx", arx(&u, &y, &opts)).map(Model::arx)
     });
 
@@ -208,7 +306,7 @@ print(best.reason);"#,
     )
     .module_fn("ident", "scan", |u: Signals, y: Signals, o: Map| -> RhaiResultOf<Array> {
         let o = Opts::new("ident::scan", o, SCAN_KEYS)?;
-        let base = arx_options(&o)?;
+        let base = with_structure(&o, arx_options(&o)?, &u, &y)?;
         let orders = orders_list(&o, "orders")?.unwrap_or_else(|| (1..=10).collect());
         let validation = o.f64_in("validation", 0.05, 0.9)?.unwrap_or(0.3);
         let rows = err("ident::scan", scan(&u, &y, &base, &orders, validation))?;
