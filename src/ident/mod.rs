@@ -830,6 +830,8 @@ pub struct ScanRow {
     pub mean_fit: f64,
     /// The simulation on the validation part stayed finite.
     pub stable: bool,
+    /// Mean squared one-step prediction error on the validation part, averaged over channels.
+    pub prediction_error: f64,
     /// Mean FPE and AIC over the channels (estimation part).
     pub fpe: f64,
     /// Mean AIC.
@@ -883,6 +885,7 @@ pub fn scan(
             Err(e) => {
                 rows.push(ScanRow {
                     order: na,
+                    prediction_error: f64::INFINITY,
                     fit: Vec::new(),
                     mean_fit: f64::INFINITY,
                     stable: false,
@@ -908,8 +911,26 @@ pub fn scan(
             Err(_) => (vec![f64::INFINITY; m.n_outputs()], false),
         };
         let k = m.channels.len() as f64;
+        // one-step prediction errors of the same model on the validation data
+        let mut mv = m.clone();
+        mv.estimation = (uv.clone(), yv.clone());
+        mv.fit_cache = std::sync::OnceLock::new();
+        let skip = *mv.order.iter().max().unwrap_or(&0) + mv.delay;
+        let prediction_error = match mv.residuals() {
+            Ok(e) => {
+                let len = e.len().saturating_sub(2 * skip).max(1);
+                e.iter_channels()
+                    .map(|c| {
+                        c[skip..c.len() - skip].iter().map(|v| v * v).sum::<f64>() / len as f64
+                    })
+                    .sum::<f64>()
+                    / k
+            }
+            Err(_) => f64::INFINITY,
+        };
         rows.push(ScanRow {
             order: na,
+            prediction_error,
             mean_fit: fit.iter().sum::<f64>() / fit.len() as f64,
             fit,
             stable,
@@ -1216,6 +1237,13 @@ mod tests {
             rows[0].mean_fit > 2.0 * rows[1].mean_fit,
             "order 1 is clearly worse"
         );
+        // the validation one-step prediction error reaches the noise variance at the true order
+        let var = noise.rms()[0].powi(2);
+        assert!(
+            (rows[1].prediction_error / var - 1.0).abs() < 0.1,
+            "{rows:#?}"
+        );
+        assert!(rows[0].prediction_error > 1.5 * rows[1].prediction_error);
         // the true structure leaves residuals that are white and independent of the input
         let m = arx(&u, &y, &opts(Kind::Normal, 2)).unwrap();
         let r = m.residual_analysis(20).unwrap();

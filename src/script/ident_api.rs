@@ -290,11 +290,12 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
 
     api.doc(
         "function",
-        "ident::scan(u: Signals, y: Signals, #{orders, kind, validation, ...}) -> [#{order, fit, fit_channels, stable, fpe, aic, recommended, reason}]",
+        "ident::scan(u: Signals, y: Signals, #{orders, kind, validation, ...}) -> [#{order, fit, fit_channels, stable, prediction_error, fpe, aic, recommended, reason}]",
         "Order scan (sec. 6.2.2, 8.6): every order in `orders` (default 1…10) is fitted on the \
          first 1 − `validation` of the record (default 0.3 kept for validation) and judged by \
          simulation on the rest: `fit` is the mean validation η in %, `stable` whether that \
-         simulation stayed finite (for inverse kinds: whether the inverse is usable at all), `fpe` \
+         simulation stayed finite (for inverse kinds: whether the inverse is usable at all), \
+         `prediction_error` the mean squared one-step prediction error there, `fpe` \
          and `aic` Akaike's criteria on the estimation part. The smallest stable order within 10 % \
          of the best fit is `recommended`, and `reason` says why. Other options as for ident::arx.",
         r#"let u = excite::random(#{fs: 100, duration: 60, fade: 1, seed: 5});
@@ -322,6 +323,10 @@ print(best.reason);"#,
                     Dynamic::from_array(floats(r.fit.iter().map(|f| big(*f)).collect())),
                 );
                 m.insert("stable".into(), Dynamic::from(r.stable));
+                m.insert(
+                    "prediction_error".into(),
+                    Dynamic::from_float(big(r.prediction_error)),
+                );
                 m.insert("fpe".into(), Dynamic::from_float(r.fpe));
                 m.insert("aic".into(), Dynamic::from_float(r.aic));
                 m.insert("recommended".into(), Dynamic::from(r.recommended));
