@@ -9,7 +9,7 @@
 //! `1/C`-filtered channels and of `e`: the `lagcorr` machinery again, never a regressor matrix.
 
 use super::lagcorr::{LagCorr, Reg};
-use super::{ArxModel, Channel, IdentError, Kind};
+use super::{regs_of, with_theta, ArxModel, Channel, IdentError, Kind};
 use crate::linalg::{solve_spd, Mat};
 
 /// `x / C(q)` with `c = [1, c1, …]`.
@@ -27,41 +27,6 @@ fn inverse_filter(x: &[f64], c: &[f64]) -> Vec<f64> {
     y
 }
 
-/// The structure's regressors of output `i` (own lags, inputs, cross outputs) on model-time
-/// channels numbered `w(o)` and `v(j)`.
-fn regs(
-    m: &ArxModel,
-    i: usize,
-    w: &dyn Fn(usize) -> usize,
-    v: &dyn Fn(usize) -> usize,
-) -> Vec<Reg> {
-    let ch = &m.channels[i];
-    let mut r = Vec::new();
-    for l in 1..ch.a.len() {
-        r.push(Reg {
-            ch: w(i),
-            lag: l as i64,
-        });
-    }
-    for (j, b) in ch.b.iter().enumerate() {
-        for l in 0..b.len() {
-            r.push(Reg {
-                ch: v(j),
-                lag: ch.b_first[j] + l as i64,
-            });
-        }
-    }
-    for (oo, c) in ch.c.iter().enumerate() {
-        for l in 0..c.len() {
-            r.push(Reg {
-                ch: w(oo),
-                lag: (m.c0 + l) as i64,
-            });
-        }
-    }
-    r
-}
-
 fn theta_of(ch: &Channel) -> Vec<f64> {
     ch.a[1..]
         .iter()
@@ -69,33 +34,6 @@ fn theta_of(ch: &Channel) -> Vec<f64> {
         .chain(ch.b.iter().flatten().copied())
         .chain(ch.c.iter().flatten().copied())
         .collect()
-}
-
-fn channel_of(old: &Channel, theta: &[f64]) -> Channel {
-    let mut it = theta.iter().copied();
-    let mut a = vec![1.0];
-    for _ in 1..old.a.len() {
-        a.push(-it.next().unwrap_or(0.0));
-    }
-    let b = old
-        .b
-        .iter()
-        .map(|b| b.iter().map(|_| it.next().unwrap_or(0.0)).collect())
-        .collect();
-    let c = old
-        .c
-        .iter()
-        .map(|c| c.iter().map(|_| it.next().unwrap_or(0.0)).collect())
-        .collect();
-    Channel {
-        a,
-        b,
-        b_first: old.b_first.clone(),
-        c,
-        loss: old.loss,
-        equations: old.equations,
-        params: old.params,
-    }
 }
 
 /// Deterministic residual `w_i − φᵀθ` over the model-time series `z` (all channels).
@@ -144,7 +82,7 @@ pub fn armax(start: &ArxModel) -> Result<ArxModel, IdentError> {
     let mut model = start.clone();
     for i in 0..start.n_outputs() {
         let nc = start.order[i];
-        let r = regs(start, i, &w, &v);
+        let r = regs_of(start, i, &w, &v);
         let lags = r.iter().map(|x| x.lag);
         let max_lag = lags.clone().max().unwrap_or(0).max(nc as i64).max(0);
         let min_lag = lags.min().unwrap_or(0).min(0);
@@ -218,7 +156,7 @@ pub fn armax(start: &ArxModel) -> Result<ArxModel, IdentError> {
             }
         }
         // C is discarded: the deterministic part is the model (sec. 3.6.5)
-        let mut ch = channel_of(&start.channels[i], &theta);
+        let mut ch = with_theta(&start.channels[i], &theta);
         ch.loss = vloss;
         model.channels[i] = ch;
     }

@@ -11,69 +11,9 @@
 //! instruments too: the simulated outputs are simply more channels.
 
 use super::lagcorr::{LagCorr, Reg};
-use super::{ArxModel, Channel, IdentError, Kind};
+use super::{regs_of, with_theta, ArxModel, Channel, IdentError, Kind};
 use crate::linalg::{solve_general, solve_spd, Mat};
 use crate::signal::Signals;
-
-fn regs_of(
-    m: &ArxModel,
-    i: usize,
-    w_ch: &dyn Fn(usize) -> usize,
-    v_ch: &dyn Fn(usize) -> usize,
-) -> Vec<Reg> {
-    let ch = &m.channels[i];
-    let mut regs = Vec::new();
-    for l in 1..ch.a.len() {
-        regs.push(Reg {
-            ch: w_ch(i),
-            lag: l as i64,
-        });
-    }
-    for (j, b) in ch.b.iter().enumerate() {
-        for l in 0..b.len() {
-            regs.push(Reg {
-                ch: v_ch(j),
-                lag: ch.b_first[j] + l as i64,
-            });
-        }
-    }
-    for (oo, c) in ch.c.iter().enumerate() {
-        for l in 0..c.len() {
-            regs.push(Reg {
-                ch: w_ch(oo),
-                lag: (m.c0 + l) as i64,
-            });
-        }
-    }
-    regs
-}
-
-fn with_theta(old: &Channel, theta: &[f64]) -> Channel {
-    let mut it = theta.iter().copied();
-    let mut a = vec![1.0];
-    for _ in 1..old.a.len() {
-        a.push(-it.next().unwrap_or(0.0));
-    }
-    let b = old
-        .b
-        .iter()
-        .map(|b| b.iter().map(|_| it.next().unwrap_or(0.0)).collect())
-        .collect();
-    let c = old
-        .c
-        .iter()
-        .map(|c| c.iter().map(|_| it.next().unwrap_or(0.0)).collect())
-        .collect();
-    Channel {
-        a,
-        b,
-        b_first: old.b_first.clone(),
-        c,
-        loss: old.loss,
-        equations: old.equations,
-        params: old.params,
-    }
-}
 
 /// Filters `x` by the FIR `l` (= [1, l1, …]) in model time (backwards for a reversed inverse).
 fn prefilter(x: &[f64], l: &[f64], reversed: bool) -> Vec<f64> {

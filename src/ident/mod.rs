@@ -987,6 +987,69 @@ pub fn scan(
     Ok(rows)
 }
 
+/// The regressors of output `i` of `m`'s structure (own lags, inputs, cross outputs), on
+/// channels numbered by `w_ch` (model outputs) and `v_ch` (model inputs), in θ order.
+pub(crate) fn regs_of(
+    m: &ArxModel,
+    i: usize,
+    w_ch: &dyn Fn(usize) -> usize,
+    v_ch: &dyn Fn(usize) -> usize,
+) -> Vec<Reg> {
+    let ch = &m.channels[i];
+    let mut regs = Vec::new();
+    for l in 1..ch.a.len() {
+        regs.push(Reg {
+            ch: w_ch(i),
+            lag: l as i64,
+        });
+    }
+    for (j, b) in ch.b.iter().enumerate() {
+        for l in 0..b.len() {
+            regs.push(Reg {
+                ch: v_ch(j),
+                lag: ch.b_first[j] + l as i64,
+            });
+        }
+    }
+    for (oo, c) in ch.c.iter().enumerate() {
+        for l in 0..c.len() {
+            regs.push(Reg {
+                ch: w_ch(oo),
+                lag: (m.c0 + l) as i64,
+            });
+        }
+    }
+    regs
+}
+
+/// The channel `old` with new parameters `theta` (in the order of `regs_of`).
+pub(crate) fn with_theta(old: &Channel, theta: &[f64]) -> Channel {
+    let mut it = theta.iter().copied();
+    let mut a = vec![1.0];
+    for _ in 1..old.a.len() {
+        a.push(-it.next().unwrap_or(0.0));
+    }
+    let b = old
+        .b
+        .iter()
+        .map(|b| b.iter().map(|_| it.next().unwrap_or(0.0)).collect())
+        .collect();
+    let c = old
+        .c
+        .iter()
+        .map(|c| c.iter().map(|_| it.next().unwrap_or(0.0)).collect())
+        .collect();
+    Channel {
+        a,
+        b,
+        b_first: old.b_first.clone(),
+        c,
+        loss: old.loss,
+        equations: old.equations,
+        params: old.params,
+    }
+}
+
 fn invert(m: &Mat) -> Result<Mat, IdentError> {
     let n = m.rows();
     let x = crate::linalg::solve_general(m, &Mat::identity(n))
