@@ -244,9 +244,39 @@ fn scale(nfft: usize, fs: f64, w: Window) -> Vec<f64> {
         .collect()
 }
 
-fn halves(nseg: usize) -> [std::ops::Range<usize>; 2] {
+/// Runs `f` over the two fixed halves of `0..nseg` on two threads, each into its own accumulator of
+/// `len` values starting at `zero`, and returns their sum (the same on any machine).
+fn accumulate_halves<T>(
+    nseg: usize,
+    len: usize,
+    zero: T,
+    f: impl Fn(std::ops::Range<usize>, &mut [T]) + Sync,
+) -> Vec<T>
+where
+    T: Copy + Send + std::ops::AddAssign,
+{
     let mid = nseg / 2;
-    [0..mid, mid..nseg]
+    let f = &f;
+    let (mut first, second) = std::thread::scope(|sc| {
+        let h = sc.spawn(move || {
+            let mut acc = vec![zero; len];
+            f(mid..nseg, &mut acc);
+            acc
+        });
+        let mut acc = vec![zero; len];
+        f(0..mid, &mut acc);
+        (acc, h.join())
+    });
+    // a panicking worker would be a programming error; its half is then recomputed here
+    let second = second.unwrap_or_else(|_| {
+        let mut acc = vec![zero; len];
+        f(mid..nseg, &mut acc);
+        acc
+    });
+    for (a, b) in first.iter_mut().zip(second) {
+        *a += b;
+    }
+    first
 }
 
 /// Welch auto-spectra of every channel.
@@ -254,35 +284,16 @@ pub fn psd(sig: &Signals, o: &WelchOptions) -> Result<Spectrum, String> {
     let (step, nseg) = segments(sig.len(), o)?;
     let nf = o.nfft / 2 + 1;
     let ch = sig.channels();
-    let parts: Vec<Vec<f64>> = std::thread::scope(|sc| {
-        let handles: Vec<_> = halves(nseg)
-            .into_iter()
-            .map(|r| {
-                sc.spawn(move || {
-                    let mut acc = vec![0.0; ch * nf];
-                    for_segments(&[sig], o, step, r, |sp| {
-                        for (c, x) in sp.iter().enumerate() {
-                            for (a, v) in acc[c * nf..(c + 1) * nf].iter_mut().zip(x) {
-                                *a += v.norm_sqr();
-                            }
-                        }
-                    });
-                    acc
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().unwrap_or_default())
-            .collect()
+    let mut values = accumulate_halves(nseg, ch * nf, 0.0, |r, acc| {
+        for_segments(&[sig], o, step, r, |sp| {
+            for (c, x) in sp.iter().enumerate() {
+                for (a, v) in acc[c * nf..(c + 1) * nf].iter_mut().zip(x) {
+                    *a += v.norm_sqr();
+                }
+            }
+        });
     });
     let sc = scale(o.nfft, sig.fs(), o.window);
-    let mut values = vec![0.0; ch * nf];
-    for p in &parts {
-        for (v, a) in values.iter_mut().zip(p) {
-            *v += a;
-        }
-    }
     for c in 0..ch {
         for (k, v) in values[c * nf..(c + 1) * nf].iter_mut().enumerate() {
             *v *= sc[k] / nseg as f64;
@@ -323,42 +334,23 @@ pub fn csd(x: &Signals, y: &Signals, o: &WelchOptions) -> Result<CrossSpectrum, 
     let (step, nseg) = segments(x.len(), o)?;
     let nf = o.nfft / 2 + 1;
     let (nx, ny) = (x.channels(), y.channels());
-    let parts: Vec<Vec<Complex<f64>>> = std::thread::scope(|sc| {
-        let handles: Vec<_> = halves(nseg)
-            .into_iter()
-            .map(|r| {
-                sc.spawn(move || {
-                    let zero = Complex::new(0.0, 0.0);
-                    let mut acc = vec![zero; nx * ny * nf];
-                    let inputs: Vec<&Signals> = if same { vec![x] } else { vec![x, y] };
-                    for_segments(&inputs, o, step, r, |sp| {
-                        let (xs, ys) = if same { (sp, sp) } else { sp.split_at(nx) };
-                        for (i, xi) in xs.iter().enumerate().take(nx) {
-                            let j0 = if same { i } else { 0 };
-                            for (j, yj) in ys.iter().enumerate().take(ny).skip(j0) {
-                                let at = (i * ny + j) * nf;
-                                for ((a, p), q) in acc[at..at + nf].iter_mut().zip(xi).zip(yj) {
-                                    *a += p.conj() * q;
-                                }
-                            }
-                        }
-                    });
-                    acc
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().unwrap_or_default())
-            .collect()
+    let inputs: Vec<&Signals> = if same { vec![x] } else { vec![x, y] };
+    let zero = Complex::new(0.0, 0.0);
+    let mut values = accumulate_halves(nseg, nx * ny * nf, zero, |r, acc| {
+        for_segments(&inputs, o, step, r, |sp| {
+            let (xs, ys) = if same { (sp, sp) } else { sp.split_at(nx) };
+            for (i, xi) in xs.iter().enumerate().take(nx) {
+                let j0 = if same { i } else { 0 };
+                for (j, yj) in ys.iter().enumerate().take(ny).skip(j0) {
+                    let at = (i * ny + j) * nf;
+                    for ((a, p), q) in acc[at..at + nf].iter_mut().zip(xi).zip(yj) {
+                        *a += p.conj() * q;
+                    }
+                }
+            }
+        });
     });
     let sc = scale(o.nfft, x.fs(), o.window);
-    let mut values = vec![Complex::new(0.0, 0.0); nx * ny * nf];
-    for p in &parts {
-        for (v, a) in values.iter_mut().zip(p) {
-            *v += a;
-        }
-    }
     for i in 0..nx {
         for j in 0..ny {
             let at = (i * ny + j) * nf;

@@ -6,8 +6,8 @@ use super::session::Session;
 use super::RhaiResultOf;
 use super::{call_site, fail};
 use rhai::{
-    Engine, EvalAltResult, FnNamespace, FuncRegistration, Module, NativeCallContext, RhaiFunc,
-    RhaiNativeFunc, Shared, Variant,
+    Engine, FnNamespace, FuncRegistration, Module, NativeCallContext, RhaiFunc, RhaiNativeFunc,
+    Shared, Variant,
 };
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -197,11 +197,20 @@ impl<'e> Api<'e> {
 /// Wraps a native function so that an error it returns without a position gets the call site's,
 /// which the error renderer turns into `file:line:col` and a caret.
 fn with_call_site(f: RhaiFunc) -> RhaiFunc {
-    fn stamp(mut e: Box<EvalAltResult>, pos: Option<rhai::Position>) -> Box<EvalAltResult> {
-        if let (true, Some(p)) = (e.position().is_none(), pos) {
-            e.set_position(p);
-        }
-        e
+    type Native =
+        dyn Fn(Option<NativeCallContext>, &mut [&mut rhai::Dynamic]) -> RhaiResultOf<rhai::Dynamic>;
+    fn stamp(func: Shared<Native>) -> Shared<Native> {
+        Shared::new(
+            move |ctx: Option<NativeCallContext>, args: &mut [&mut rhai::Dynamic]| {
+                let pos = ctx.as_ref().map(|c| c.call_position());
+                func(ctx, args).map_err(|mut e| {
+                    if let (true, Some(p)) = (e.position().is_none(), pos) {
+                        e.set_position(p);
+                    }
+                    e
+                })
+            },
+        )
     }
     match f {
         RhaiFunc::Pure {
@@ -210,10 +219,7 @@ fn with_call_site(f: RhaiFunc) -> RhaiFunc {
             is_volatile,
             ..
         } => RhaiFunc::Pure {
-            func: Shared::new(move |ctx: Option<NativeCallContext>, args| {
-                let pos = ctx.as_ref().map(|c| c.call_position());
-                func(ctx, args).map_err(|e| stamp(e, pos))
-            }),
+            func: stamp(func),
             has_context: true,
             is_pure,
             is_volatile,
@@ -224,10 +230,7 @@ fn with_call_site(f: RhaiFunc) -> RhaiFunc {
             is_volatile,
             ..
         } => RhaiFunc::Method {
-            func: Shared::new(move |ctx: Option<NativeCallContext>, args| {
-                let pos = ctx.as_ref().map(|c| c.call_position());
-                func(ctx, args).map_err(|e| stamp(e, pos))
-            }),
+            func: stamp(func),
             has_context: true,
             is_pure,
             is_volatile,
