@@ -7,6 +7,7 @@
 pub mod dsp;
 pub mod excite;
 pub mod ident;
+pub mod invert;
 pub mod io;
 pub mod linalg;
 pub mod model;

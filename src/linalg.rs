@@ -135,6 +135,245 @@ impl Mat {
     }
 }
 
+/// A complex number (eigenvalues, poles and zeros).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cplx {
+    /// Real part.
+    pub re: f64,
+    /// Imaginary part.
+    pub im: f64,
+}
+
+impl Cplx {
+    /// Modulus.
+    pub fn abs(self) -> f64 {
+        self.re.hypot(self.im)
+    }
+}
+
+/// A thin singular value decomposition `A = U diag(s) Vᵀ`, singular values descending.
+pub struct Svd {
+    /// Left singular vectors (rows × k).
+    pub u: Mat,
+    /// Singular values, descending.
+    pub s: Vec<f64>,
+    /// Right singular vectors (cols × k).
+    pub v: Mat,
+}
+
+impl Mat {
+    /// The transpose.
+    pub fn t(&self) -> Mat {
+        let mut out = Mat::zeros(self.cols, self.rows);
+        for i in 0..self.rows {
+            for j in 0..self.cols {
+                out.data[j * self.rows + i] = self.data[i * self.cols + j];
+            }
+        }
+        out
+    }
+
+    /// `self + k · other` (same shape).
+    pub fn add_scaled(&self, other: &Mat, k: f64) -> Result<Mat, LinalgError> {
+        if self.rows != other.rows || self.cols != other.cols {
+            return Err(LinalgError(format!(
+                "cannot add {}×{} and {}×{}",
+                self.rows, self.cols, other.rows, other.cols
+            )));
+        }
+        let mut out = self.clone();
+        for (a, b) in out.data.iter_mut().zip(&other.data) {
+            *a += k * b;
+        }
+        Ok(out)
+    }
+
+    /// `k · self`.
+    pub fn scaled(&self, k: f64) -> Mat {
+        let mut out = self.clone();
+        out.data.iter_mut().for_each(|v| *v *= k);
+        out
+    }
+
+    /// The block of `rows` × `cols` entries from `(r0, c0)`.
+    pub fn block(&self, r0: usize, c0: usize, rows: usize, cols: usize) -> Mat {
+        let mut out = Mat::zeros(rows, cols);
+        for i in 0..rows {
+            out.data[i * cols..(i + 1) * cols]
+                .copy_from_slice(&self.data[(r0 + i) * self.cols + c0..][..cols]);
+        }
+        out
+    }
+
+    /// Writes `b` into `self` from `(r0, c0)`.
+    pub fn set_block(&mut self, r0: usize, c0: usize, b: &Mat) {
+        for i in 0..b.rows {
+            let dst = (r0 + i) * self.cols + c0;
+            self.data[dst..dst + b.cols].copy_from_slice(b.row(i));
+        }
+    }
+
+    /// The largest absolute entry (0 for an empty matrix).
+    pub fn max_abs(&self) -> f64 {
+        self.data.iter().fold(0.0, |m, v| m.max(v.abs()))
+    }
+
+    /// The entries, row-major.
+    pub fn as_slice(&self) -> &[f64] {
+        &self.data
+    }
+
+    /// The eigenvalues of a square matrix (real Schur form, QR iterations), sorted by
+    /// decreasing modulus, then by decreasing imaginary part.
+    pub fn eigenvalues(&self) -> Result<Vec<Cplx>, LinalgError> {
+        if self.rows != self.cols {
+            return Err(LinalgError(format!(
+                "eigenvalues need a square matrix, not {}×{}",
+                self.rows, self.cols
+            )));
+        }
+        if self.rows == 0 {
+            return Ok(Vec::new());
+        }
+        let m = faer::MatRef::from_row_major_slice(&self.data, self.rows, self.cols);
+        let ev = m
+            .eigenvalues()
+            .map_err(|_| LinalgError("the eigenvalue iteration did not converge".into()))?;
+        let mut out: Vec<Cplx> = ev.iter().map(|z| Cplx { re: z.re, im: z.im }).collect();
+        sort_cplx(&mut out);
+        Ok(out)
+    }
+
+    /// The thin singular value decomposition.
+    pub fn svd(&self) -> Result<Svd, LinalgError> {
+        let k = self.rows.min(self.cols);
+        if k == 0 {
+            return Ok(Svd {
+                u: Mat::zeros(self.rows, 0),
+                s: Vec::new(),
+                v: Mat::zeros(self.cols, 0),
+            });
+        }
+        let m = faer::MatRef::from_row_major_slice(&self.data, self.rows, self.cols);
+        let d = m
+            .thin_svd()
+            .map_err(|_| LinalgError("the singular value decomposition did not converge".into()))?;
+        let s: Vec<f64> = (0..k).map(|i| d.S()[i]).collect();
+        let (u, v) = (from_faer(d.U()), from_faer(d.V()));
+        // faer returns them descending; make sure, permuting the vectors with them
+        let mut idx: Vec<usize> = (0..k).collect();
+        idx.sort_by(|&a, &b| s[b].total_cmp(&s[a]));
+        let mut su = Mat::zeros(self.rows, k);
+        let mut sv = Mat::zeros(self.cols, k);
+        for (new, &old) in idx.iter().enumerate() {
+            for i in 0..self.rows {
+                su.set(i, new, u.get(i, old));
+            }
+            for i in 0..self.cols {
+                sv.set(i, new, v.get(i, old));
+            }
+        }
+        Ok(Svd {
+            u: su,
+            s: idx.iter().map(|&i| s[i]).collect(),
+            v: sv,
+        })
+    }
+
+    /// Numerical rank: singular values above `rtol` times the largest.
+    pub fn rank(&self, rtol: f64) -> Result<usize, LinalgError> {
+        let s = self.svd()?.s;
+        let top = s.first().copied().unwrap_or(0.0);
+        Ok(s.iter().filter(|&&v| v > rtol * top && v > 0.0).count())
+    }
+
+    /// The inverse of a square matrix; `None` when its reciprocal condition number (smallest over
+    /// largest singular value) is below `rcond`.
+    pub fn inverse(&self, rcond: f64) -> Result<Option<Mat>, LinalgError> {
+        if self.rows != self.cols {
+            return Err(LinalgError(format!(
+                "only a square matrix has an inverse, not {}×{}",
+                self.rows, self.cols
+            )));
+        }
+        self.pinv_checked(rcond)
+    }
+
+    /// The Moore–Penrose pseudo-inverse of a matrix of full rank (least squares for a tall
+    /// matrix, minimum norm for a wide one); `None` when the rank is not full to `rcond`.
+    pub fn pinv_checked(&self, rcond: f64) -> Result<Option<Mat>, LinalgError> {
+        let d = self.svd()?;
+        let k = d.s.len();
+        let top = d.s.first().copied().unwrap_or(0.0);
+        if k == 0 || d.s[k - 1] <= rcond * top || d.s[k - 1] == 0.0 {
+            return Ok(None);
+        }
+        // V diag(1/s) Uᵀ
+        let mut vs = d.v.clone();
+        for i in 0..vs.rows {
+            for j in 0..k {
+                vs.set(i, j, vs.get(i, j) / d.s[j]);
+            }
+        }
+        Ok(Some(vs.mul(&d.u.t())?))
+    }
+
+    /// Reciprocal condition number (smallest over largest singular value; 0 when singular).
+    pub fn rcond(&self) -> Result<f64, LinalgError> {
+        let s = self.svd()?.s;
+        match (s.first(), s.last()) {
+            (Some(&a), Some(&b)) if a > 0.0 => Ok(b / a),
+            _ => Ok(0.0),
+        }
+    }
+}
+
+/// The finite generalised eigenvalues λ of the square pencil `A − λE` (QZ): those with
+/// `|β| > tol·|α|`, sorted as `eigenvalues` sorts.
+pub fn generalized_eigenvalues(a: &Mat, e: &Mat, tol: f64) -> Result<Vec<Cplx>, LinalgError> {
+    if a.rows != a.cols || e.rows != a.rows || e.cols != a.cols {
+        return Err(LinalgError(format!(
+            "a pencil needs two square matrices of one size, not {}×{} and {}×{}",
+            a.rows, a.cols, e.rows, e.cols
+        )));
+    }
+    if a.rows == 0 {
+        return Ok(Vec::new());
+    }
+    let am = faer::MatRef::from_row_major_slice(&a.data, a.rows, a.cols);
+    let em = faer::MatRef::from_row_major_slice(&e.data, e.rows, e.cols);
+    let g = am
+        .generalized_eigen(em)
+        .map_err(|_| LinalgError("the QZ iteration did not converge".into()))?;
+    let (sa, sb) = (g.S_a(), g.S_b());
+    let mut out = Vec::new();
+    for i in 0..a.rows {
+        let (al, be) = (sa[i], sb[i]);
+        let bm = be.re.hypot(be.im);
+        let am_ = al.re.hypot(al.im);
+        if bm > tol * am_.max(f64::MIN_POSITIVE) {
+            // α / β
+            let d = be.re * be.re + be.im * be.im;
+            out.push(Cplx {
+                re: (al.re * be.re + al.im * be.im) / d,
+                im: (al.im * be.re - al.re * be.im) / d,
+            });
+        }
+    }
+    sort_cplx(&mut out);
+    Ok(out)
+}
+
+/// Sorts by decreasing modulus, then decreasing imaginary part (conjugate pairs: + first).
+pub fn sort_cplx(v: &mut [Cplx]) {
+    v.sort_by(|a, b| {
+        b.abs()
+            .total_cmp(&a.abs())
+            .then(b.im.total_cmp(&a.im))
+            .then(b.re.total_cmp(&a.re))
+    });
+}
+
 /// Lagged cross-products of two column-major blocks of `n` samples:
 /// `R[a][b] = Σ_{t=0}^{n−1−δ} x_a(t) · y_b(t+δ)` for the `cx` columns of `x` and `cy` of `y`, as
 /// one sequential GEMM (deterministic: no thread-dependent reduction order).

@@ -29,27 +29,8 @@ use crate::signal::Signals;
 use lagcorr::{LagCorr, Reg};
 use std::fmt;
 
-/// What the model maps (sec. 5.7).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Kind {
-    /// Responses from drives.
-    Normal,
-    /// Drives from responses advanced by the delay (sec. 5.7.1).
-    ForwardInverse,
-    /// Drives from responses, both reversed in time (sec. 5.7.2).
-    ReversedInverse,
-}
-
-impl Kind {
-    /// The script name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Kind::Normal => "normal",
-            Kind::ForwardInverse => "forward_inverse",
-            Kind::ReversedInverse => "reversed_inverse",
-        }
-    }
-}
+use crate::model::arx::{ArxSet, Equation, Lagged};
+pub use crate::model::Kind;
 
 /// Options of `arx`.
 #[derive(Debug, Clone, PartialEq)]
@@ -547,135 +528,45 @@ impl ArxModel {
         v: &Signals,
         start: Option<&Signals>,
     ) -> Result<Signals, IdentError> {
-        if v.channels() != self.n_inputs() {
-            return Err(IdentError(format!(
-                "the model has {} inputs ({}) but the signal has {} channels",
-                self.n_inputs(),
-                self.inputs.join(", "),
-                v.channels()
-            )));
-        }
-        if v.fs() != self.fs {
-            return Err(IdentError(format!(
-                "the model runs at {} Hz but the signal is sampled at {} Hz",
-                self.fs,
-                v.fs()
-            )));
-        }
-        let n = v.len();
-        let rev = self.kind == Kind::ReversedInverse;
-        let nw = self.n_outputs();
-        let na_max = *self.order.iter().max().unwrap_or(&0);
-        // the inputs in model time (reversed for a reversed inverse)
-        let vt: Vec<Vec<f64>> = v
-            .iter_channels()
-            .map(|x| {
-                let mut x = x.to_vec();
-                if rev {
-                    x.reverse();
-                }
-                x
+        self.equations()
+            .simulate(v, start)
+            .map_err(|e| IdentError(e.to_string()))
+    }
+
+    /// The model as a set of difference equations (for conversion to state space and the
+    /// ARX-level inversions).
+    pub fn equations(&self) -> ArxSet {
+        let eqs = self
+            .channels
+            .iter()
+            .map(|ch| Equation {
+                a: ch.a.clone(),
+                b: ch
+                    .b
+                    .iter()
+                    .zip(&ch.b_first)
+                    .map(|(b, &first)| Lagged {
+                        first,
+                        coef: b.clone(),
+                    })
+                    .collect(),
+                c: ch
+                    .c
+                    .iter()
+                    .map(|c| Lagged {
+                        first: self.c0 as i64,
+                        coef: c.clone(),
+                    })
+                    .collect(),
             })
             .collect();
-        // 1. the input (FIR) part of every output, one vectorisable pass per coefficient
-        let mut f = vec![0.0; nw * n];
-        for (i, ch) in self.channels.iter().enumerate() {
-            let fi = &mut f[i * n..(i + 1) * n];
-            for (j, b) in ch.b.iter().enumerate() {
-                for (l, bl) in b.iter().enumerate() {
-                    let shift = ch.b_first[j] + l as i64; // f[k] += b·v[k − shift]
-                    let (k_lo, k_hi) = (shift.max(0), (n as i64 + shift.min(0)).min(n as i64));
-                    if k_lo >= k_hi || *bl == 0.0 {
-                        continue;
-                    }
-                    let src = &vt[j][(k_lo - shift) as usize..(k_hi - shift) as usize];
-                    for (d, x) in fi[k_lo as usize..k_hi as usize].iter_mut().zip(src) {
-                        *d += bl * x;
-                    }
-                }
-            }
+        ArxSet {
+            kind: self.kind,
+            fs: self.fs,
+            inputs: self.inputs.clone(),
+            outputs: self.outputs.clone(),
+            eqs,
         }
-        // 2. the recursion: per lag l, the matrix A_l acting on w(k−l) (own −a_l on the diagonal,
-        //    c terms off it), time-major so that w(k−l) is contiguous
-        let mut lag_mats = vec![vec![0.0; nw * nw]; na_max + 1];
-        for (i, ch) in self.channels.iter().enumerate() {
-            for (m, a) in lag_mats.iter_mut().zip(&ch.a).skip(1) {
-                m[i * nw + i] = -a;
-            }
-            for (oo, c) in ch.c.iter().enumerate() {
-                for (idx, cl) in c.iter().enumerate() {
-                    lag_mats[idx + self.c0][i * nw + oo] = *cl;
-                }
-            }
-        }
-        // zero-lag cross terms couple the outputs at each step: solve (I − C0) w = rhs
-        let minv = if self.c0 == 0 && nw > 1 {
-            let mut m = Mat::identity(nw);
-            for i in 0..nw {
-                for oo in 0..nw {
-                    if oo != i {
-                        m.set(i, oo, -lag_mats[0][i * nw + oo]);
-                    }
-                }
-            }
-            Some(invert(&m)?)
-        } else {
-            None
-        };
-        let mut wt = vec![0.0; nw * n];
-        let start_len = if start.is_some() { na_max.min(n) } else { 0 };
-        if let Some(s) = start {
-            for i in 0..nw {
-                let x = s.channel(i);
-                for t in 0..start_len {
-                    wt[t * nw + i] = if rev { x[n - 1 - t] } else { x[t] };
-                }
-            }
-        }
-        let mut rhs = vec![0.0; nw];
-        for k in start_len..n {
-            for (i, r) in rhs.iter_mut().enumerate() {
-                *r = f[i * n + k];
-            }
-            for (l, am) in lag_mats.iter().enumerate().skip(1) {
-                if k < l {
-                    break;
-                }
-                let past = &wt[(k - l) * nw..(k - l + 1) * nw];
-                for (i, r) in rhs.iter_mut().enumerate() {
-                    let row = &am[i * nw..(i + 1) * nw];
-                    *r += row.iter().zip(past).map(|(a, b)| a * b).sum::<f64>();
-                }
-            }
-            let now = &mut wt[k * nw..(k + 1) * nw];
-            match &minv {
-                Some(m) => {
-                    for (i, x) in now.iter_mut().enumerate() {
-                        *x = (0..nw).map(|oo| m.get(i, oo) * rhs[oo]).sum();
-                    }
-                }
-                None => now.copy_from_slice(&rhs),
-            }
-            if let Some(i) = now.iter().position(|x| !x.is_finite()) {
-                return Err(IdentError(format!(
-                    "the simulation of `{}` diverged at sample {k}: the model is unstable",
-                    self.outputs[i]
-                )));
-            }
-        }
-        let mut w = vec![0.0; nw * n];
-        for k in 0..n {
-            for i in 0..nw {
-                w[i * n + k] = wt[k * nw + i];
-            }
-        }
-        if rev {
-            for i in 0..nw {
-                w[i * n..(i + 1) * n].reverse();
-            }
-        }
-        Signals::from_channel_major(self.fs, self.outputs.clone(), vec![String::new(); nw], w)
-            .map_err(|e| IdentError(e.to_string()))
     }
 }
 
@@ -1048,13 +939,6 @@ pub(crate) fn with_theta(old: &Channel, theta: &[f64]) -> Channel {
         equations: old.equations,
         params: old.params,
     }
-}
-
-fn invert(m: &Mat) -> Result<Mat, IdentError> {
-    let n = m.rows();
-    let x = crate::linalg::solve_general(m, &Mat::identity(n))
-        .ok_or_else(|| IdentError("the zero-lag cross terms make the outputs singular".into()))?;
-    Ok(x)
 }
 
 #[cfg(test)]

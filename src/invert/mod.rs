@@ -1,0 +1,620 @@
+//! Model inversion (thesis ch. 5, sec. 6.3–6.4.1): from desired responses to the drives that
+//! produce them.
+//!
+//! This module owns the `Inverse` — an inverse model in whichever realisation is fastest to
+//! simulate, with its poles, the formulation it came from and a readable trace of how it was
+//! chosen — and the selection of fig. 5.2 / 6.4 (`auto`): a directly identified reversed inverse
+//! if it is stable; otherwise the normal model combined into state space, inverted to a forward
+//! inverse if its transmission zeros are stable, else to a reversed inverse; otherwise an error
+//! saying that no inverse is stable (the LQ servo-controller of App. D is the remedy).
+//! Submodules: `ss` (state-space inversions, sec. 5.5–5.6), `arx` (difference-equation
+//! inversions, sec. 5.4).
+
+pub mod arx;
+pub mod ss;
+
+use crate::linalg::{Cplx, LinalgError};
+use crate::model::analysis::spectral_radius;
+use crate::model::arx::ArxSet;
+use crate::model::{Kind, ModelError, StateSpace};
+use crate::signal::Signals;
+use std::fmt;
+
+/// Why an inversion failed, or why an inverse cannot be applied.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InvertError(pub String);
+
+impl fmt::Display for InvertError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+impl std::error::Error for InvertError {}
+impl From<ModelError> for InvertError {
+    fn from(e: ModelError) -> Self {
+        InvertError(e.to_string())
+    }
+}
+impl From<LinalgError> for InvertError {
+    fn from(e: LinalgError) -> Self {
+        InvertError(e.to_string())
+    }
+}
+
+/// How the inverse was obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// Converted from a normal model, natural time (sec. 5.4.1, 5.5).
+    ForwardInverse,
+    /// Converted from a normal model, reversed time (sec. 5.4.2, 5.6).
+    ReversedInverse,
+    /// Identified directly as an inverse (sec. 5.7) and used as it is.
+    Direct,
+}
+
+impl Method {
+    /// The script name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::ForwardInverse => "forward_inverse",
+            Method::ReversedInverse => "reversed_inverse",
+            Method::Direct => "direct",
+        }
+    }
+}
+
+/// How the inverse is simulated.
+#[derive(Debug, Clone)]
+pub enum Realisation {
+    /// Difference equations (structured, the fastest for identified models).
+    Arx(ArxSet),
+    /// A dense state-space model.
+    StateSpace(StateSpace),
+}
+
+/// A model to invert: difference equations or state space.
+#[derive(Debug, Clone, Copy)]
+pub enum Source<'a> {
+    /// An identified (or ARX-level inverted) set of difference equations.
+    Arx(&'a ArxSet),
+    /// A state-space model.
+    StateSpace(&'a StateSpace),
+}
+
+impl Source<'_> {
+    fn kind(&self) -> Kind {
+        match self {
+            Source::Arx(a) => a.kind,
+            Source::StateSpace(s) => s.kind(),
+        }
+    }
+    /// The state-space form, with a line for the trace when a conversion was needed.
+    fn state_space(&self) -> Result<(StateSpace, Option<String>), InvertError> {
+        match self {
+            Source::StateSpace(s) => Ok(((*s).clone(), None)),
+            Source::Arx(a) => {
+                let (ss, app) = a.to_state_space()?;
+                let line = format!(
+                    "combined the {} ARX equations ({} → {}) into state space by {}: {} states",
+                    a.kind.name().replace('_', " "),
+                    a.inputs.join(", "),
+                    a.outputs.join(", "),
+                    app.describe(),
+                    ss.states()
+                );
+                Ok((ss, Some(line)))
+            }
+        }
+    }
+    fn describe(&self) -> String {
+        match self {
+            Source::Arx(a) => format!(
+                "{} ARX model ({} → {})",
+                a.kind.name().replace('_', " "),
+                a.inputs.join(", "),
+                a.outputs.join(", ")
+            ),
+            Source::StateSpace(s) => format!(
+                "{} state-space model ({} inputs, {} outputs, {} states)",
+                s.kind().name().replace('_', " "),
+                s.inputs(),
+                s.outputs(),
+                s.states()
+            ),
+        }
+    }
+}
+
+/// An inverse model: desired responses in, drives out.
+#[derive(Debug, Clone)]
+pub struct Inverse {
+    method: Method,
+    formulation: String,
+    realisation: Realisation,
+    ss: StateSpace,
+    poles: Vec<Cplx>,
+    trace: Vec<String>,
+}
+
+/// The reversed-inverse formulations (sec. 5.4.2, 5.6).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ReversedForm {
+    /// Relative-order independent if Φ is invertible, else the ARX-level conversion for
+    /// difference equations, else relative-order dependent.
+    #[default]
+    Auto,
+    /// Eq. 5.49–5.50.
+    Independent,
+    /// Eq. 5.38–5.41.
+    Dependent,
+    /// Sec. 5.4.2 (difference equations only).
+    Arx,
+}
+
+/// Where the forward inverse is formed (sec. 5.4.1 or 5.5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Level {
+    /// State space (eq. 5.22–5.23), the thesis' recommendation (sec. 5.10.1).
+    #[default]
+    StateSpace,
+    /// Difference equations (sec. 5.4.1).
+    Arx,
+}
+
+/// "0.917±1.038i, 0, 0": conjugate pairs folded, at most 8 shown.
+pub fn format_poles(p: &[Cplx]) -> String {
+    let mut parts = Vec::new();
+    let mut skip_conj: Option<Cplx> = None;
+    for z in p {
+        if let Some(c) = skip_conj.take() {
+            if (c.re - z.re).abs() <= 1e-9 * (1.0 + z.abs())
+                && (c.im + z.im).abs() <= 1e-9 * (1.0 + z.abs())
+            {
+                continue;
+            }
+        }
+        let tiny = 1e-9 * (1.0 + z.abs());
+        let re = if z.re.abs() < tiny { 0.0 } else { z.re };
+        if z.im.abs() > tiny {
+            parts.push(format!("{}±{}i", fmt4(re), fmt4(z.im.abs())));
+            skip_conj = Some(*z);
+        } else {
+            parts.push(fmt4(re));
+        }
+    }
+    let n = parts.len();
+    if n > 8 {
+        parts.truncate(8);
+        parts.push(format!("… ({n} in all)"));
+    }
+    if parts.is_empty() {
+        "none".into()
+    } else {
+        parts.join(", ")
+    }
+}
+
+fn fmt4(v: f64) -> String {
+    let s = format!("{v:.4}");
+    let s = s.trim_end_matches('0').trim_end_matches('.').to_string();
+    if s == "-0" {
+        "0".into()
+    } else {
+        s
+    }
+}
+
+fn verdict(p: &[Cplx]) -> String {
+    let r = spectral_radius(p);
+    format!(
+        "poles {} (largest |λ| = {}): {}",
+        format_poles(p),
+        fmt4(r),
+        if r < 1.0 { "stable" } else { "unstable" }
+    )
+}
+
+impl Inverse {
+    fn new(
+        method: Method,
+        formulation: String,
+        realisation: Realisation,
+        ss: StateSpace,
+        mut trace: Vec<String>,
+    ) -> Result<Inverse, InvertError> {
+        let poles = ss.poles()?;
+        trace.push(format!("{formulation}: {}", verdict(&poles)));
+        Ok(Inverse {
+            method,
+            formulation,
+            realisation,
+            ss,
+            poles,
+            trace,
+        })
+    }
+
+    /// How it was obtained.
+    pub fn method(&self) -> Method {
+        self.method
+    }
+    /// The formulation, with its equation numbers.
+    pub fn formulation(&self) -> &str {
+        &self.formulation
+    }
+    /// What was tried and why this was chosen.
+    pub fn trace(&self) -> &[String] {
+        &self.trace
+    }
+    /// The inverse's poles, by decreasing modulus.
+    pub fn poles(&self) -> &[Cplx] {
+        &self.poles
+    }
+    /// True when every pole lies strictly inside the unit circle.
+    pub fn is_stable(&self) -> bool {
+        spectral_radius(&self.poles) < 1.0
+    }
+    /// The inverse in state-space form.
+    pub fn state_space(&self) -> &StateSpace {
+        &self.ss
+    }
+    /// The realisation `apply` simulates.
+    pub fn realisation(&self) -> &Realisation {
+        &self.realisation
+    }
+    /// Names of the responses the inverse reads.
+    pub fn responses(&self) -> &[String] {
+        self.ss.input_names()
+    }
+    /// Names of the drives it produces.
+    pub fn drives(&self) -> &[String] {
+        self.ss.output_names()
+    }
+
+    /// The drives for the `desired` responses (the linear solution, sec. 6.4.1), aligned in time
+    /// with them: a forward inverse's advance and a reversed inverse's reversal are undone. With
+    /// `zero_response` — the rig's response to a zero drive, recorded with the identification
+    /// data — its per-channel mean (the rig's initial condition) is subtracted from the desired
+    /// responses first. A forward inverse reading m samples ahead cannot know the last m drive
+    /// samples from inside the record and treats the responses beyond it as zero; a reversed
+    /// inverse likewise treats them as zero before the start. Fade the desired responses in
+    /// and out (excite fades, `sig.fade`) to make both edges exact.
+    pub fn apply(
+        &self,
+        desired: &Signals,
+        zero_response: Option<&Signals>,
+    ) -> Result<Signals, InvertError> {
+        if !self.is_stable() {
+            return Err(InvertError(format!(
+                "the {} is unstable (largest |pole| = {}); its drives would diverge. Choose a \
+                 stable formulation (invert::auto tries them all)",
+                self.formulation,
+                fmt4(spectral_radius(&self.poles))
+            )));
+        }
+        let want = self.responses();
+        if desired.channels() != want.len() {
+            return Err(InvertError(format!(
+                "the inverse reads {} responses ({}) but the desired signals have {} channels",
+                want.len(),
+                want.join(", "),
+                desired.channels()
+            )));
+        }
+        let input = match zero_response {
+            None => desired.clone(),
+            Some(z) => {
+                if z.channels() != desired.channels() {
+                    return Err(InvertError(format!(
+                        "the zero-drive response has {} channels but the desired responses have \
+                         {}",
+                        z.channels(),
+                        desired.channels()
+                    )));
+                }
+                let means = z.mean();
+                let data: Vec<f64> = desired
+                    .iter_channels()
+                    .zip(&means)
+                    .flat_map(|(x, m)| x.iter().map(move |v| v - m))
+                    .collect();
+                Signals::from_channel_major(
+                    desired.fs(),
+                    desired.names().to_vec(),
+                    desired.units().to_vec(),
+                    data,
+                )
+                .map_err(|e| InvertError(e.to_string()))?
+            }
+        };
+        let drives = match &self.realisation {
+            Realisation::Arx(a) => a.simulate(&input, None)?,
+            Realisation::StateSpace(s) => s.simulate(&input)?,
+        };
+        Ok(drives)
+    }
+}
+
+fn reversed_from_ss(
+    ss: &StateSpace,
+    form: ReversedForm,
+    trace: &mut Vec<String>,
+) -> Result<(StateSpace, String), InvertError> {
+    match form {
+        ReversedForm::Independent => Ok((
+            ss::reversed_independent(ss)?,
+            "reversed inverse, relative-order independent (eq. 5.49–5.50)".into(),
+        )),
+        ReversedForm::Dependent => {
+            let (inv, m) = ss::reversed_dependent(ss)?;
+            Ok((
+                inv,
+                format!("reversed inverse, relative-order dependent (eq. 5.40–5.41), m = {m}"),
+            ))
+        }
+        ReversedForm::Auto | ReversedForm::Arx => {
+            match ss::reversed_independent(ss) {
+                Ok(inv) => {
+                    return Ok((
+                        inv,
+                        "reversed inverse, relative-order independent (eq. 5.49–5.50)".into(),
+                    ))
+                }
+                Err(e) => trace.push(e.0),
+            }
+            let (inv, m) = ss::reversed_dependent(ss)?;
+            Ok((
+                inv,
+                format!("reversed inverse, relative-order dependent (eq. 5.40–5.41), m = {m}"),
+            ))
+        }
+    }
+}
+
+/// The forward inverse of a normal model.
+pub fn forward(src: Source<'_>, level: Level) -> Result<Inverse, InvertError> {
+    forward_traced(src, level, Vec::new())
+}
+
+fn forward_traced(
+    src: Source<'_>,
+    level: Level,
+    mut trace: Vec<String>,
+) -> Result<Inverse, InvertError> {
+    match (level, src) {
+        (Level::Arx, Source::Arx(a)) => {
+            let inv = arx::forward_inverse(a)?;
+            let (ss, app) = inv.to_state_space()?;
+            trace.push(format!(
+                "inverted the difference equations (sec. 5.4.1), combined by {}",
+                app.describe()
+            ));
+            Inverse::new(
+                Method::ForwardInverse,
+                "ARX forward inverse (sec. 5.4.1)".into(),
+                Realisation::Arx(inv),
+                ss,
+                trace,
+            )
+        }
+        (Level::Arx, Source::StateSpace(_)) => Err(InvertError(
+            "the ARX-level forward inverse needs identified difference equations, not a \
+             state-space model"
+                .into(),
+        )),
+        (Level::StateSpace, _) => {
+            let (ss, line) = src.state_space()?;
+            trace.extend(line);
+            let (inv, m) = ss::forward(&ss)?;
+            Inverse::new(
+                Method::ForwardInverse,
+                format!("forward inverse (eq. 5.22–5.23), relative order m = {m}"),
+                Realisation::StateSpace(inv.clone()),
+                inv,
+                trace,
+            )
+        }
+    }
+}
+
+/// The ARX-level reversed inverse (sec. 5.4.2).
+fn arx_level(a: &ArxSet, mut trace: Vec<String>) -> Result<Inverse, InvertError> {
+    let inv = arx::reversed_inverse(a)?;
+    let (ss, app) = inv.to_state_space()?;
+    trace.push(format!(
+        "inverted the difference equations (sec. 5.4.2), combined by {}",
+        app.describe()
+    ));
+    Inverse::new(
+        Method::ReversedInverse,
+        "ARX reversed inverse (sec. 5.4.2)".into(),
+        Realisation::Arx(inv),
+        ss,
+        trace,
+    )
+}
+
+/// The reversed inverse of a normal model.
+pub fn reversed(src: Source<'_>, form: ReversedForm) -> Result<Inverse, InvertError> {
+    reversed_traced(src, form, Vec::new())
+}
+
+fn reversed_traced(
+    src: Source<'_>,
+    form: ReversedForm,
+    mut trace: Vec<String>,
+) -> Result<Inverse, InvertError> {
+    if src.kind() != Kind::Normal {
+        return Err(InvertError(format!(
+            "reversed inverse: the model is already a {} model; use invert::direct",
+            src.kind().name().replace('_', " ")
+        )));
+    }
+    if form == ReversedForm::Arx {
+        return match src {
+            Source::Arx(a) => arx_level(a, trace),
+            Source::StateSpace(_) => Err(InvertError(
+                "the ARX-level reversed inverse needs identified difference equations, not a \
+                 state-space model"
+                    .into(),
+            )),
+        };
+    }
+    let (ss, line) = src.state_space()?;
+    trace.extend(line);
+    reversed_with(src, &ss, form, trace)
+}
+
+/// The reversed inverse of `src`, whose state-space form `ss` is already at hand.
+fn reversed_with(
+    src: Source<'_>,
+    ss: &StateSpace,
+    form: ReversedForm,
+    mut trace: Vec<String>,
+) -> Result<Inverse, InvertError> {
+    let ss = ss.clone();
+    if form == ReversedForm::Auto {
+        if let Source::Arx(a) = src {
+            // Φ singular (pure delays): the ARX-level conversion still works
+            match ss::reversed_independent(&ss) {
+                Ok(inv) => {
+                    return Inverse::new(
+                        Method::ReversedInverse,
+                        "reversed inverse, relative-order independent (eq. 5.49–5.50)".into(),
+                        Realisation::StateSpace(inv.clone()),
+                        inv,
+                        trace,
+                    )
+                }
+                Err(e) => {
+                    trace.push(e.0);
+                    return arx_level(a, trace);
+                }
+            }
+        }
+    }
+    let (inv, formulation) = reversed_from_ss(&ss, form, &mut trace)?;
+    Inverse::new(
+        Method::ReversedInverse,
+        formulation,
+        Realisation::StateSpace(inv.clone()),
+        inv,
+        trace,
+    )
+}
+
+/// A directly identified inverse (sec. 5.7), used as it is.
+pub fn direct(src: Source<'_>) -> Result<Inverse, InvertError> {
+    direct_traced(src, Vec::new())
+}
+
+fn direct_traced(src: Source<'_>, mut trace: Vec<String>) -> Result<Inverse, InvertError> {
+    let kind = src.kind();
+    if !kind.is_inverse() {
+        return Err(InvertError(
+            "invert::direct needs a model identified as an inverse (ident::arx with kind \
+             \"reversed_inverse\" or \"forward_inverse\"); this one is normal — use \
+             invert::forward, invert::reversed or invert::auto"
+                .into(),
+        ));
+    }
+    let (ss, line) = src.state_space()?;
+    trace.extend(line);
+    let realisation = match src {
+        Source::Arx(a) => Realisation::Arx(a.clone()),
+        Source::StateSpace(s) => Realisation::StateSpace(s.clone()),
+    };
+    let formulation = format!(
+        "directly identified {} (sec. {})",
+        kind.name().replace('_', " "),
+        if kind.is_reversed() { "5.7.2" } else { "5.7.1" }
+    );
+    Inverse::new(Method::Direct, formulation, realisation, ss, trace)
+}
+
+/// The selection of fig. 5.2 / 6.4 over `candidates`, in the order given: an inverse-kind model
+/// is used directly if stable; a normal one is combined into state space and inverted — to a
+/// forward inverse if its transmission zeros lie inside the unit circle, otherwise (or if that is
+/// unstable) to a reversed inverse. The first stable inverse wins; its trace tells what was tried.
+/// When none is stable the error carries the whole trace.
+pub fn auto(candidates: &[Source<'_>]) -> Result<Inverse, InvertError> {
+    if candidates.is_empty() {
+        return Err(InvertError("invert::auto needs at least one model".into()));
+    }
+    let mut trace: Vec<String> = Vec::new();
+    for (idx, src) in candidates.iter().enumerate() {
+        trace.push(format!("candidate {}: {}", idx + 1, src.describe()));
+        if src.kind().is_inverse() {
+            match direct_traced(*src, std::mem::take(&mut trace)) {
+                Ok(inv) if inv.is_stable() => return Ok(choose(inv)),
+                Ok(inv) => trace = inv.trace,
+                Err(e) => {
+                    return Err(e);
+                }
+            }
+            continue;
+        }
+        // normal: to state space, then the zeros decide whether the forward inverse is tried
+        let (ss, line) = src.state_space()?;
+        trace.extend(line);
+        let square = ss.inputs() == ss.outputs();
+        let try_forward = if square {
+            match ss.zeros() {
+                Ok(z) => {
+                    let r = spectral_radius(&z);
+                    trace.push(format!(
+                        "transmission zeros {} (largest |z| = {}): {}",
+                        format_poles(&z),
+                        fmt4(r),
+                        if r < 1.0 {
+                            "inside the unit circle, the forward inverse is stable"
+                        } else {
+                            "outside the unit circle, so the forward inverse would be unstable"
+                        }
+                    ));
+                    r < 1.0
+                }
+                Err(e) => {
+                    trace.push(format!("transmission zeros: {e}"));
+                    true
+                }
+            }
+        } else {
+            trace.push(format!(
+                "{} responses, {} drives: the least-squares forward inverse is tried and its \
+                 poles decide",
+                ss.outputs(),
+                ss.inputs()
+            ));
+            true
+        };
+        let ss_src = Source::StateSpace(&ss);
+        if try_forward {
+            match forward_traced(ss_src, Level::StateSpace, std::mem::take(&mut trace)) {
+                Ok(inv) if inv.is_stable() => return Ok(choose(inv)),
+                Ok(inv) => trace = inv.trace,
+                Err(e) => trace.push(e.0),
+            }
+        }
+        let rev = reversed_with(*src, &ss, ReversedForm::Auto, std::mem::take(&mut trace));
+        match rev {
+            Ok(inv) if inv.is_stable() => return Ok(choose(inv)),
+            Ok(inv) => trace = inv.trace,
+            Err(e) => trace.push(e.0),
+        }
+    }
+    Err(InvertError(format!(
+        "no stable inverse: both the forward and the reversed inverse are unstable, so the \
+         drives must come from the LQ servo-controller (App. D).\n  {}",
+        trace.join("\n  ")
+    )))
+}
+
+fn choose(mut inv: Inverse) -> Inverse {
+    let line = format!("chose the {}", inv.formulation);
+    inv.trace.push(line);
+    inv
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,385 @@
+//! The thesis' published values (ch. 7) and round trips.
+
+use super::*;
+use crate::excite::{random, Psd, RandomSpec};
+use crate::linalg::Mat;
+use crate::model::arx::{Equation, Lagged};
+
+fn m(rows: &[&[f64]]) -> Mat {
+    Mat::from_rows(&rows.iter().map(|r| r.to_vec()).collect::<Vec<_>>()).unwrap()
+}
+
+fn close_c(z: &[Cplx], want: &[(f64, f64)], tol: f64) {
+    assert_eq!(z.len(), want.len(), "{z:?} vs {want:?}");
+    for (a, b) in z.iter().zip(want) {
+        assert!(
+            (a.re - b.0).abs() < tol && (a.im - b.1).abs() < tol,
+            "{}\nvs {want:?}",
+            format_poles(z)
+        );
+    }
+}
+
+fn close(a: &[f64], b: &[f64], tol: f64) {
+    assert_eq!(a.len(), b.len(), "{a:?} vs {b:?}");
+    for (x, y) in a.iter().zip(b) {
+        assert!((x - y).abs() < tol, "{a:?} vs {b:?}");
+    }
+}
+
+/// Sec. 7.2: A = [1, −0.5, 0.2], B = [0.2, −0.1, 0.4].
+fn siso() -> ArxSet {
+    ArxSet {
+        kind: Kind::Normal,
+        fs: 100.0,
+        inputs: vec!["u".into()],
+        outputs: vec!["y".into()],
+        eqs: vec![Equation {
+            a: vec![1.0, -0.5, 0.2],
+            b: vec![Lagged {
+                first: 0,
+                coef: vec![0.2, -0.1, 0.4],
+            }],
+            c: vec![Lagged::default()],
+        }],
+    }
+}
+
+/// Sec. 7.3, eq. 7.7–7.8, with Γ(2,1) and Γ(3,2) as given.
+fn two_by_two(g21: f64, g32: f64) -> StateSpace {
+    StateSpace::new(
+        m(&[
+            &[0.0, -0.7, 0.0, -0.20],
+            &[1.0, 1.3, 0.0, 0.10],
+            &[0.0, 0.4, 0.0, -0.05],
+            &[0.0, -0.1, 1.0, 0.30],
+        ]),
+        m(&[&[0.30, 0.1], &[g21, -0.3], &[0.10, g32], &[0.30, -0.6]]),
+        m(&[&[0.0, 1.0, 0.0, 0.0], &[0.0, 0.0, 0.0, 1.0]]),
+        m(&[&[0.0, 0.0], &[0.0, 0.0]]),
+        100.0,
+    )
+    .unwrap()
+}
+
+/// Random drives faded in and out, followed by rest, so that both directions of time start and
+/// end at rest.
+fn drive(ch: usize, n: usize, seed: u64) -> Signals {
+    let u = random(&RandomSpec {
+        channels: ch,
+        fs: 100.0,
+        duration: n as f64 / 100.0,
+        band: (0.0, 30.0),
+        rms: vec![1.0],
+        psd: Psd::Flat,
+        seed,
+        fade: 1.0,
+    })
+    .unwrap();
+    u.append(&Signals::zeros(100.0, ch, 300).unwrap()).unwrap()
+}
+
+fn max_err(a: &Signals, b: &Signals, skip_end: usize) -> f64 {
+    let n = a.len() - skip_end;
+    (0..a.channels())
+        .flat_map(|c| (0..n).map(move |k| (c, k)))
+        .map(|(c, k)| (a.channel(c)[k] - b.channel(c)[k]).abs())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn sec_7_2_arx_level_inverse_parameters() {
+    let fi = arx::forward_inverse(&siso()).unwrap();
+    close(&fi.eqs[0].a, &[1.0, -0.5, 2.0], 1e-12); // eq. 7.3
+    assert_eq!(fi.eqs[0].b[0].first, 0);
+    close(&fi.eqs[0].b[0].coef, &[5.0, -2.5, 1.0], 1e-12); // eq. 7.4
+    let ri = arx::reversed_inverse(&siso()).unwrap();
+    close(&ri.eqs[0].a, &[1.0, -0.25, 0.5], 1e-12); // eq. 7.5
+    assert_eq!(ri.eqs[0].b[0].first, 0);
+    close(&ri.eqs[0].b[0].coef, &[0.5, -1.25, 2.5], 1e-12); // eq. 7.6
+}
+
+#[test]
+fn sec_7_2_poles_and_zeros_of_both_inverses_at_both_levels() {
+    let set = siso();
+    let fwd = forward(Source::Arx(&set), Level::Arx).unwrap();
+    close_c(fwd.poles(), &[(0.25, 1.3919), (0.25, -1.3919)], 1e-4);
+    close_c(
+        &fwd.state_space().zeros().unwrap(),
+        &[(0.25, 0.3708), (0.25, -0.3708)],
+        1e-4,
+    );
+    assert!(!fwd.is_stable());
+    // identical through state space (sec. 5.5)
+    let fwd_ss = forward(Source::Arx(&set), Level::StateSpace).unwrap();
+    close_c(fwd_ss.poles(), &[(0.25, 1.3919), (0.25, -1.3919)], 1e-4);
+    // the reversed inverse: poles 0.125 ± 0.6960i, zeros 1.25 ± 1.8540i (fig. 7.3)
+    for form in [ReversedForm::Arx, ReversedForm::Independent] {
+        let rev = reversed(Source::Arx(&set), form).unwrap();
+        close_c(rev.poles(), &[(0.125, 0.6960), (0.125, -0.6960)], 1e-4);
+        close_c(
+            &rev.state_space().zeros().unwrap(),
+            &[(1.25, 1.8540), (1.25, -1.8540)],
+            1e-4,
+        );
+        assert!(rev.is_stable());
+    }
+    // relative order 0: the dependent form exists as well and has the same poles
+    let dep = reversed(Source::Arx(&set), ReversedForm::Dependent).unwrap();
+    close_c(dep.poles(), &[(0.125, 0.6960), (0.125, -0.6960)], 1e-4);
+    // auto: the forward inverse is refused for its zeros, the reversed chosen
+    let inv = auto(&[Source::Arx(&set)]).unwrap();
+    assert_eq!(inv.method(), Method::ReversedInverse);
+    let trace = inv.trace().join("\n");
+    assert!(trace.contains("outside the unit circle"), "{trace}");
+    assert!(trace.contains("chose the reversed inverse"), "{trace}");
+}
+
+#[test]
+fn sec_7_2_reversed_inverse_reproduces_the_input() {
+    let set = siso();
+    let u = drive(1, 3000, 5).with_names(vec!["u".into()]).unwrap();
+    let y = set.simulate(&u, None).unwrap();
+    for form in [
+        ReversedForm::Arx,
+        ReversedForm::Independent,
+        ReversedForm::Dependent,
+    ] {
+        let inv = reversed(Source::Arx(&set), form).unwrap();
+        let back = inv.apply(&y, None).unwrap();
+        assert_eq!(back.names(), u.names());
+        let e = max_err(&back, &u, 0);
+        assert!(e < 1e-9, "{form:?}: {e}");
+    }
+    // an unstable inverse is refused with the reason
+    let fwd = forward(Source::Arx(&set), Level::Arx).unwrap();
+    let e = fwd.apply(&y, None).unwrap_err().to_string();
+    assert!(e.contains("unstable") && e.contains("1.4"), "{e}");
+}
+
+#[test]
+fn sec_7_3_poles_of_the_inverses_of_the_three_variants() {
+    // (Γ(2,1), Γ(3,2)), eig(Φ_ri), eig(Φ_fi), the method auto picks — eq. 7.10–7.12
+    let cases: [(f64, f64, Vec<(f64, f64)>, Vec<(f64, f64)>, Option<Method>); 3] = [
+        (
+            -0.05,
+            0.8,
+            vec![(0.478, 0.541), (0.478, -0.541), (0.0, 0.0), (0.0, 0.0)],
+            vec![(0.917, 1.038), (0.917, -1.038), (0.0, 0.0), (0.0, 0.0)],
+            Some(Method::ReversedInverse),
+        ),
+        (
+            -0.5,
+            0.8,
+            vec![(1.261, 0.325), (1.261, -0.325), (0.0, 0.0), (0.0, 0.0)],
+            vec![(0.7436, 0.1919), (0.7436, -0.1919), (0.0, 0.0), (0.0, 0.0)],
+            Some(Method::ForwardInverse),
+        ),
+        (
+            -0.05,
+            0.2,
+            vec![(3.0, 0.0), (0.8, 0.0), (0.0, 0.0), (0.0, 0.0)],
+            vec![(1.25, 0.0), (1.0 / 3.0, 0.0), (0.0, 0.0), (0.0, 0.0)],
+            None,
+        ),
+    ];
+    for (g21, g32, ri, fi, pick) in cases {
+        let sys = two_by_two(g21, g32);
+        let rev = reversed(Source::StateSpace(&sys), ReversedForm::Independent).unwrap();
+        close_c(rev.poles(), &ri, 1e-3);
+        let fwd = forward(Source::StateSpace(&sys), Level::StateSpace).unwrap();
+        close_c(fwd.poles(), &fi, 1e-3);
+        // the transmission zeros are the forward inverse's non-zero poles
+        close_c(&sys.zeros().unwrap(), &fi[..2], 1e-3);
+        match (pick, auto(&[Source::StateSpace(&sys)])) {
+            (Some(want), Ok(inv)) => assert_eq!(inv.method(), want, "{:?}", inv.trace()),
+            (None, Err(e)) => {
+                let e = e.to_string();
+                assert!(e.contains("LQ servo-controller"), "{e}");
+                assert!(e.contains("largest |λ| = 3"), "{e}");
+                assert!(e.contains("largest |z| = 1.25"), "{e}");
+            }
+            (want, got) => panic!("wanted {want:?}, got {:?}", got.map(|i| i.trace().to_vec())),
+        }
+    }
+    // eq. 7.9: the normal model's poles
+    close_c(
+        &two_by_two(-0.05, 0.8).poles().unwrap(),
+        &[
+            (0.722, 0.505),
+            (0.722, -0.505),
+            (0.078, 0.377),
+            (0.078, -0.377),
+        ],
+        1e-3,
+    );
+}
+
+#[test]
+fn sec_7_3_stable_inverses_return_the_input() {
+    let u = drive(2, 4000, 11);
+    // stable reversed inverse (variant 1) and stable forward inverse (variant 2)
+    for (g21, method) in [
+        (-0.05, Method::ReversedInverse),
+        (-0.5, Method::ForwardInverse),
+    ] {
+        let sys = two_by_two(g21, 0.8);
+        let y = sys.simulate(&u).unwrap();
+        let inv = auto(&[Source::StateSpace(&sys)]).unwrap();
+        assert_eq!(inv.method(), method);
+        let back = inv.apply(&y, None).unwrap();
+        // the forward inverse reads one sample ahead (relative order 1): its last drive sample
+        // needs a response from beyond the record
+        let e = max_err(&back, &u, 1);
+        assert!(e < 1e-9, "{method:?}: {e}");
+        // an offset recorded with a zero drive is removed first (sec. 6.4.1)
+        let zero =
+            Signals::from_channels(100.0, vec![vec![0.3; 50], vec![-1.5; 50]], None).unwrap();
+        let shifted = y
+            .add(
+                &Signals::from_channels(100.0, vec![vec![0.3; y.len()], vec![-1.5; y.len()]], None)
+                    .unwrap(),
+            )
+            .unwrap();
+        let back = inv.apply(&shifted, Some(&zero)).unwrap();
+        assert!(max_err(&back, &u, 1) < 1e-9);
+    }
+}
+
+#[test]
+fn direct_identification_of_the_reversed_inverse_gives_the_same_poles() {
+    use crate::ident::{arx as identify, ArxOptions, Method as Est};
+    let sys = two_by_two(-0.05, 0.8);
+    let u = drive(2, 6000, 3)
+        .with_names(vec!["u1".into(), "u2".into()])
+        .unwrap();
+    let y = sys.simulate(&u).unwrap();
+    let ri = identify(
+        &u,
+        &y,
+        &ArxOptions {
+            order: vec![2],
+            kind: Kind::ReversedInverse,
+            cross_zero_lag: false,
+            delay: 0,
+            ridge: 0.0,
+            auto_delay: None,
+            method: Est::Ls,
+            b_structure: None,
+        },
+    )
+    .unwrap();
+    let set = ri.equations();
+    let inv = direct(Source::Arx(&set)).unwrap();
+    assert_eq!(inv.method(), Method::Direct);
+    let p = inv.poles();
+    // eq. 7.10: identical pole positions
+    close_c(
+        p,
+        &[(0.478, 0.541), (0.478, -0.541), (0.0, 0.0), (0.0, 0.0)],
+        1e-3,
+    );
+    assert!(inv.is_stable());
+    let back = inv.apply(&y, None).unwrap();
+    assert!(max_err(&back, &u, 0) < 1e-9, "{}", max_err(&back, &u, 0));
+    // auto takes the direct one first
+    let normal = identify(
+        &u,
+        &y,
+        &ArxOptions {
+            order: vec![2],
+            kind: Kind::Normal,
+            cross_zero_lag: false,
+            delay: 0,
+            ridge: 0.0,
+            auto_delay: None,
+            method: Est::Ls,
+            b_structure: None,
+        },
+    )
+    .unwrap();
+    let ns = normal.equations();
+    let inv = auto(&[Source::Arx(&set), Source::Arx(&ns)]).unwrap();
+    assert_eq!(inv.method(), Method::Direct);
+    assert!(inv.trace()[0].starts_with("candidate 1: reversed inverse ARX model"));
+    // and refuses a normal model for direct use
+    assert!(direct(Source::StateSpace(&sys))
+        .unwrap_err()
+        .to_string()
+        .contains("normal"));
+}
+
+#[test]
+fn non_square_systems_get_a_least_squares_forward_inverse() {
+    // three responses of two drives: the 2 × 2 system of variant 2 plus the sum of its outputs
+    let base = two_by_two(-0.5, 0.8);
+    let c = m(&[
+        &[0.0, 1.0, 0.0, 0.0],
+        &[0.0, 0.0, 0.0, 1.0],
+        &[0.0, 1.0, 0.0, 1.0],
+    ]);
+    let sys = StateSpace::new(
+        base.phi().clone(),
+        base.gamma().clone(),
+        c,
+        Mat::zeros(3, 2),
+        100.0,
+    )
+    .unwrap();
+    let u = drive(2, 2000, 4);
+    let y = sys.simulate(&u).unwrap();
+    let inv = auto(&[Source::StateSpace(&sys)]).unwrap();
+    assert_eq!(inv.method(), Method::ForwardInverse);
+    let back = inv.apply(&y, None).unwrap();
+    assert!(max_err(&back, &u, 1) < 1e-9);
+    assert_eq!(inv.responses().len(), 3);
+    assert_eq!(inv.drives().len(), 2);
+}
+
+#[test]
+fn delays_differing_between_channels_are_inverted_at_arx_level() {
+    // y1(k) = 0.5 y1(k−1) + u1(k−2) + 0.3 u2(k−2); y2(k) = −0.2 y2(k−1) + 0.4 u1(k−1) + u2(k−1):
+    // the thesis' forward inverse needs equal delays (sec. 5.4.1); here each channel reads ahead
+    // by its own delay
+    let l = |first: i64, c: &[f64]| Lagged {
+        first,
+        coef: c.to_vec(),
+    };
+    let set = ArxSet {
+        kind: Kind::Normal,
+        fs: 100.0,
+        inputs: vec!["u1".into(), "u2".into()],
+        outputs: vec!["y1".into(), "y2".into()],
+        eqs: vec![
+            Equation {
+                a: vec![1.0, -0.5],
+                b: vec![l(2, &[1.0]), l(2, &[0.3])],
+                c: vec![Lagged::default(), l(1, &[0.0])],
+            },
+            Equation {
+                a: vec![1.0, 0.2],
+                b: vec![l(1, &[0.4]), l(1, &[1.0])],
+                c: vec![l(1, &[0.0]), Lagged::default()],
+            },
+        ],
+    };
+    let u = drive(2, 2000, 8)
+        .with_names(vec!["u1".into(), "u2".into()])
+        .unwrap();
+    let y = set.simulate(&u, None).unwrap();
+    let fwd = forward(Source::Arx(&set), Level::Arx).unwrap();
+    assert!(fwd.is_stable(), "{:?}", fwd.trace());
+    let back = fwd.apply(&y, None).unwrap();
+    assert!(max_err(&back, &u, 2) < 1e-9, "{}", max_err(&back, &u, 2));
+    // the state-space forward inverse must refuse: h_1 has rank 1 (only channel 2 responds)
+    let e = forward(Source::Arx(&set), Level::StateSpace)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("different relative orders"), "{e}");
+    // the reversed inverse at ARX level works with unequal delays too
+    let rev = reversed(Source::Arx(&set), ReversedForm::Arx).unwrap();
+    if rev.is_stable() {
+        let back = rev.apply(&y, None).unwrap();
+        assert!(max_err(&back, &u, 0) < 1e-9);
+    }
+}

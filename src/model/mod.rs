@@ -1,0 +1,419 @@
+//! Discrete-time MIMO models (thesis ch. 4, App. A–C): the state-space form every identified model
+//! is combined into, x(k+1) = Φ x(k) + Γ v(k), w(k) = C x(k) + D v(k) at a sample rate fs, and the
+//! per-channel difference-equation sets it is combined from.
+//!
+//! This module owns the model kinds (normal, forward inverse, reversed inverse — sec. 5.2.2),
+//! construction with shape checks, zero-order-hold discretisation of continuous models (App. A),
+//! and simulation in model time: a reversed kind runs on time-reversed data and returns its result
+//! in natural order, and a model may read its input shifted (`shift`: the forward inverse's
+//! y(k+m), eq. 5.22–5.23). Submodules: `arx` (difference-equation sets and their App. B/C
+//! conversion), `analysis` (poles, transmission zeros, relative order), `kernel` (the simulation
+//! loops).
+
+pub mod analysis;
+pub mod arx;
+pub mod kernel;
+
+use crate::linalg::{LinalgError, Mat};
+use crate::signal::{SignalError, Signals};
+use std::fmt;
+
+/// What a model maps, and in which time direction it runs (sec. 5.2.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    /// Responses from drives.
+    Normal,
+    /// Drives from responses, in natural time (sec. 5.5, 5.7.1).
+    ForwardInverse,
+    /// Drives from responses, both reversed in time (sec. 5.6, 5.7.2).
+    ReversedInverse,
+}
+
+impl Kind {
+    /// The script name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::Normal => "normal",
+            Kind::ForwardInverse => "forward_inverse",
+            Kind::ReversedInverse => "reversed_inverse",
+        }
+    }
+    /// True for the two inverse kinds.
+    pub fn is_inverse(self) -> bool {
+        self != Kind::Normal
+    }
+    /// True when the model runs on time-reversed data.
+    pub fn is_reversed(self) -> bool {
+        self == Kind::ReversedInverse
+    }
+}
+
+/// Why a model could not be built or used.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ModelError {
+    /// Matrix dimensions do not fit together.
+    Shape(String),
+    /// A numerical step failed.
+    Linalg(LinalgError),
+    /// Building the output signals failed.
+    Signal(SignalError),
+}
+
+impl fmt::Display for ModelError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ModelError::Shape(s) => f.write_str(s),
+            ModelError::Linalg(e) => write!(f, "{e}"),
+            ModelError::Signal(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for ModelError {}
+
+impl From<LinalgError> for ModelError {
+    fn from(e: LinalgError) -> Self {
+        ModelError::Linalg(e)
+    }
+}
+impl From<SignalError> for ModelError {
+    fn from(e: SignalError) -> Self {
+        ModelError::Signal(e)
+    }
+}
+
+/// A discrete-time state-space model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StateSpace {
+    phi: Mat,
+    gamma: Mat,
+    c: Mat,
+    d: Mat,
+    fs: f64,
+    kind: Kind,
+    shift: i64,
+    input_names: Vec<String>,
+    output_names: Vec<String>,
+}
+
+fn check_shapes(a: &Mat, b: &Mat, c: &Mat, d: &Mat, what: &str) -> Result<(), ModelError> {
+    let n = a.rows();
+    if a.cols() != n {
+        return Err(ModelError::Shape(format!(
+            "{what} must be square, not {}×{}",
+            a.rows(),
+            a.cols()
+        )));
+    }
+    if b.rows() != n {
+        return Err(ModelError::Shape(format!(
+            "the input matrix has {} rows but the state matrix has {n} states",
+            b.rows()
+        )));
+    }
+    if c.cols() != n {
+        return Err(ModelError::Shape(format!(
+            "the output matrix has {} columns but there are {n} states",
+            c.cols()
+        )));
+    }
+    if d.rows() != c.rows() || d.cols() != b.cols() {
+        return Err(ModelError::Shape(format!(
+            "the feed-through matrix is {}×{} but must be {}×{} (outputs × inputs)",
+            d.rows(),
+            d.cols(),
+            c.rows(),
+            b.cols()
+        )));
+    }
+    Ok(())
+}
+
+fn check_fs(fs: f64) -> Result<(), ModelError> {
+    if fs.is_finite() && fs > 0.0 {
+        Ok(())
+    } else {
+        Err(ModelError::Shape(format!(
+            "sampling frequency {fs} Hz is not a positive finite number"
+        )))
+    }
+}
+
+impl StateSpace {
+    /// A discrete model from its matrices Φ, Γ, C, D at `fs` Hz.
+    pub fn new(phi: Mat, gamma: Mat, c: Mat, d: Mat, fs: f64) -> Result<Self, ModelError> {
+        check_fs(fs)?;
+        check_shapes(&phi, &gamma, &c, &d, "Φ")?;
+        let input_names = (1..=gamma.cols()).map(|i| format!("u{i}")).collect();
+        let output_names = (1..=c.rows()).map(|i| format!("y{i}")).collect();
+        Ok(StateSpace {
+            phi,
+            gamma,
+            c,
+            d,
+            fs,
+            kind: Kind::Normal,
+            shift: 0,
+            input_names,
+            output_names,
+        })
+    }
+
+    /// The same matrices read as a model of `kind` whose input at model step k is v(k + shift)
+    /// (in model time, i.e. after the reversal of a reversed kind).
+    pub fn with_kind(mut self, kind: Kind, shift: i64) -> Self {
+        self.kind = kind;
+        self.shift = shift;
+        self
+    }
+
+    /// Names of the inputs and outputs (counts must match).
+    pub fn with_names(
+        mut self,
+        inputs: Vec<String>,
+        outputs: Vec<String>,
+    ) -> Result<Self, ModelError> {
+        if inputs.len() != self.inputs() || outputs.len() != self.outputs() {
+            return Err(ModelError::Shape(format!(
+                "{} input and {} output names for a model with {} inputs and {} outputs",
+                inputs.len(),
+                outputs.len(),
+                self.inputs(),
+                self.outputs()
+            )));
+        }
+        self.input_names = inputs;
+        self.output_names = outputs;
+        Ok(self)
+    }
+
+    /// The kind.
+    pub fn kind(&self) -> Kind {
+        self.kind
+    }
+    /// Input shift in model time: the model reads v(k + shift) at step k.
+    pub fn shift(&self) -> i64 {
+        self.shift
+    }
+    /// Input names.
+    pub fn input_names(&self) -> &[String] {
+        &self.input_names
+    }
+    /// Output names.
+    pub fn output_names(&self) -> &[String] {
+        &self.output_names
+    }
+
+    /// Zero-order-hold discretisation of ẋ = A x + B u, y = C x + D u at `fs` Hz:
+    /// Φ = e^{AT}, Γ = ∫₀ᵀ e^{As} ds B, both from one exponential of the augmented matrix
+    /// [[A, B], [0, 0]]·T.
+    pub fn c2d(a: &Mat, b: &Mat, c: &Mat, d: &Mat, fs: f64) -> Result<Self, ModelError> {
+        check_fs(fs)?;
+        check_shapes(a, b, c, d, "A")?;
+        let n = a.rows();
+        let m = b.cols();
+        let t = 1.0 / fs;
+        let mut aug = Mat::zeros(n + m, n + m);
+        for i in 0..n {
+            for j in 0..n {
+                aug.set(i, j, a.get(i, j) * t);
+            }
+            for j in 0..m {
+                aug.set(i, n + j, b.get(i, j) * t);
+            }
+        }
+        let e = aug.expm()?;
+        let mut phi = Mat::zeros(n, n);
+        let mut gamma = Mat::zeros(n, m);
+        for i in 0..n {
+            for j in 0..n {
+                phi.set(i, j, e.get(i, j));
+            }
+            for j in 0..m {
+                gamma.set(i, j, e.get(i, n + j));
+            }
+        }
+        StateSpace::new(phi, gamma, c.clone(), d.clone(), fs)
+    }
+
+    /// Number of states.
+    pub fn states(&self) -> usize {
+        self.phi.rows()
+    }
+    /// Number of inputs.
+    pub fn inputs(&self) -> usize {
+        self.gamma.cols()
+    }
+    /// Number of outputs.
+    pub fn outputs(&self) -> usize {
+        self.c.rows()
+    }
+    /// Sampling frequency in Hz.
+    pub fn fs(&self) -> f64 {
+        self.fs
+    }
+    /// Φ.
+    pub fn phi(&self) -> &Mat {
+        &self.phi
+    }
+    /// Γ.
+    pub fn gamma(&self) -> &Mat {
+        &self.gamma
+    }
+    /// C.
+    pub fn c(&self) -> &Mat {
+        &self.c
+    }
+    /// D.
+    pub fn d(&self) -> &Mat {
+        &self.d
+    }
+
+    /// Response to `u` from a zero initial state, outputs named after the model's outputs.
+    pub fn simulate(&self, u: &Signals) -> Result<Signals, ModelError> {
+        self.simulate_from(u, None)
+    }
+
+    /// Response to `u` from the initial state `x0` (zero when `None`) at the first step in model
+    /// time — for a reversed kind the end of the record; for a model reading d samples ahead,
+    /// step −d, so that no input sample is lost. Inputs read from beyond the record are zero.
+    pub fn simulate_from(&self, u: &Signals, x0: Option<&[f64]>) -> Result<Signals, ModelError> {
+        check_input(u, self.inputs(), self.fs)?;
+        if let Some(x) = x0 {
+            if x.len() != self.states() {
+                return Err(ModelError::Shape(format!(
+                    "the initial state has {} entries but the model has {} states",
+                    x.len(),
+                    self.states()
+                )));
+            }
+        }
+        let len = u.len();
+        // a model reading ahead (shift d > 0) starts at step −d, so that the first d input
+        // samples are used; a delayed one (d < 0) reads zeros before the record
+        let lead = self.shift.max(0) as usize;
+        let ext = len + lead;
+        let v = model_time_padded(u, self.kind.is_reversed(), self.shift.min(0), ext);
+        let mut y = kernel::Dense::new(self).run(&v, ext, x0);
+        if lead > 0 {
+            y = y
+                .chunks(ext.max(1))
+                .flat_map(|ch| ch[lead..].iter().copied())
+                .collect();
+        }
+        if let Some(pos) = y.iter().position(|v| !v.is_finite()) {
+            return Err(diverged(
+                &self.output_names,
+                pos,
+                len,
+                self.kind.is_reversed(),
+            ));
+        }
+        if self.kind.is_reversed() {
+            for ch in y.chunks_mut(len.max(1)) {
+                ch.reverse();
+            }
+        }
+        Ok(Signals::from_channel_major(
+            self.fs,
+            self.output_names.clone(),
+            vec![String::new(); self.outputs()],
+            y,
+        )?)
+    }
+}
+
+/// Checks a model input's channel count and rate.
+pub(crate) fn check_input(u: &Signals, inputs: usize, fs: f64) -> Result<(), ModelError> {
+    if u.channels() != inputs {
+        return Err(ModelError::Shape(format!(
+            "the model has {inputs} inputs but the signal has {} channels",
+            u.channels()
+        )));
+    }
+    if u.fs() != fs {
+        return Err(ModelError::Shape(format!(
+            "the model runs at {fs} Hz but the signal is sampled at {} Hz; resample first",
+            u.fs()
+        )));
+    }
+    Ok(())
+}
+
+/// The input channels in model time, channel-major: reversed for a reversed kind, then read at
+/// k + shift (zero outside the record).
+pub(crate) fn model_time(u: &Signals, reversed: bool, shift: i64) -> Vec<f64> {
+    model_time_padded(u, reversed, shift, u.len())
+}
+
+/// As `model_time`, over `len` steps (zeros past the record).
+pub(crate) fn model_time_padded(u: &Signals, reversed: bool, shift: i64, len: usize) -> Vec<f64> {
+    let n = u.len();
+    let mut out = vec![0.0; u.channels() * len];
+    for (c, x) in u.iter_channels().enumerate() {
+        let dst = &mut out[c * len..(c + 1) * len];
+        for (k, d) in dst.iter_mut().enumerate() {
+            let src = k as i64 + shift;
+            if (0..n as i64).contains(&src) {
+                let s = src as usize;
+                *d = if reversed { x[n - 1 - s] } else { x[s] };
+            }
+        }
+    }
+    out
+}
+
+/// The error for a simulation that left the finite numbers.
+pub(crate) fn diverged(names: &[String], pos: usize, len: usize, reversed: bool) -> ModelError {
+    let len = len.max(1);
+    let (ch, k) = (pos / len, pos % len);
+    let sample = if reversed { len - 1 - k } else { k };
+    ModelError::Shape(format!(
+        "the simulation diverged: output `{}` is not finite at sample {sample}{}; the model is \
+         unstable (check model.poles())",
+        names.get(ch).map_or("?", |s| s.as_str()),
+        if reversed {
+            " (counting in natural time; the model runs backwards)"
+        } else {
+            ""
+        }
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn c2d_of_an_integrator_and_a_first_order_lag() {
+        // ẋ = u: Φ = 1, Γ = T
+        let one = Mat::identity(1);
+        let m = StateSpace::c2d(&Mat::zeros(1, 1), &one, &one, &Mat::zeros(1, 1), 10.0).unwrap();
+        assert!((m.gamma().get(0, 0) - 0.1).abs() < 1e-15);
+        // ẋ = −a x + a u: Φ = e^{−aT}, Γ = 1 − e^{−aT}
+        let a = 3.0;
+        let am = Mat::from_rows(&[vec![-a]]).unwrap();
+        let bm = Mat::from_rows(&[vec![a]]).unwrap();
+        let m = StateSpace::c2d(&am, &bm, &one, &Mat::zeros(1, 1), 100.0).unwrap();
+        let e = (-a / 100.0f64).exp();
+        assert!((m.phi().get(0, 0) - e).abs() < 1e-14);
+        assert!((m.gamma().get(0, 0) - (1.0 - e)).abs() < 1e-14);
+        // the step response reaches the closed form at every sample
+        let u = Signals::from_channels(100.0, vec![vec![1.0; 50]], None).unwrap();
+        let y = m.simulate(&u).unwrap();
+        for (k, v) in y.channel(0).iter().enumerate() {
+            assert!((v - (1.0 - e.powi(k as i32))).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn shape_errors() {
+        let one = Mat::identity(1);
+        let e = StateSpace::new(one.clone(), Mat::zeros(2, 1), one.clone(), one.clone(), 1.0)
+            .unwrap_err();
+        assert!(e.to_string().contains("input matrix has 2 rows"));
+        let m = StateSpace::new(one.clone(), one.clone(), one.clone(), one, 1.0).unwrap();
+        let u = Signals::zeros(2.0, 1, 3).unwrap();
+        assert!(m.simulate(&u).unwrap_err().to_string().contains("resample"));
+    }
+}
