@@ -160,7 +160,8 @@ fn sec_7_2_reversed_inverse_reproduces_the_input() {
 #[test]
 fn sec_7_3_poles_of_the_inverses_of_the_three_variants() {
     // (Γ(2,1), Γ(3,2)), eig(Φ_ri), eig(Φ_fi), the method auto picks — eq. 7.10–7.12
-    let cases: [(f64, f64, Vec<(f64, f64)>, Vec<(f64, f64)>, Option<Method>); 3] = [
+    type Case = (f64, f64, Vec<(f64, f64)>, Vec<(f64, f64)>, Option<Method>);
+    let cases: [Case; 3] = [
         (
             -0.05,
             0.8,

@@ -10,6 +10,7 @@
 //! where each b and c polynomial carries its own first lag. b lags may be negative (an advance: a
 //! forward-inverse model reads y(k+d)); c lags start at 0 (zero-lag cross terms, App. C) or later.
 
+use super::kernel::Structured;
 use super::{check_input, diverged, Kind, ModelError, StateSpace};
 use crate::linalg::Mat;
 use crate::signal::Signals;
@@ -176,6 +177,68 @@ impl ArxSet {
             .unwrap_or(0)
     }
 
+    /// The equations packed for the structured simulation kernel (inputs read at lag
+    /// `advance + lag ≥ 0`).
+    fn pack(&self) -> Result<Structured, ModelError> {
+        let (nw, nv) = (self.outputs.len(), self.inputs.len());
+        let adv = self.advance();
+        let lw = self.output_lags();
+        let lv = self
+            .eqs
+            .iter()
+            .flat_map(|e| e.b.iter().filter_map(|b| b.span()).map(|s| s.1 + adv))
+            .max()
+            .unwrap_or(0)
+            .max(0) as usize;
+        let (rw, rv) = (lw * nw, (lv + 1) * nv);
+        let mut cw = vec![0.0; nw * rw];
+        let mut cv = vec![0.0; nw * rv];
+        for (i, e) in self.eqs.iter().enumerate() {
+            for (l, a) in e.a.iter().enumerate().skip(1) {
+                cw[i * rw + (lw - l) * nw + i] = -a;
+            }
+            for (o, c) in e.c.iter().enumerate() {
+                for (l, v) in c.pairs() {
+                    if l >= 1 && v != 0.0 {
+                        cw[i * rw + (lw - l as usize) * nw + o] += v;
+                    }
+                }
+            }
+            for (j, b) in e.b.iter().enumerate() {
+                for (lag, v) in b.pairs() {
+                    let s = lag + adv;
+                    if v != 0.0 && (0..=lv as i64).contains(&s) {
+                        cv[i * rv + (lv - s as usize) * nv + j] += v;
+                    }
+                }
+            }
+        }
+        let minv = match self.a0() {
+            Some(a0) => Some(
+                a0.inverse(1e-13)?
+                    .ok_or_else(|| {
+                        ModelError::Shape(
+                            "the zero-lag cross terms make I − C0 singular: the outputs cannot \
+                             be solved for at each step"
+                                .into(),
+                        )
+                    })?
+                    .as_slice()
+                    .to_vec(),
+            ),
+            None => None,
+        };
+        Ok(Structured {
+            nw,
+            nv,
+            lw,
+            lv,
+            cw,
+            cv,
+            minv,
+        })
+    }
+
     /// The zero-lag coupling `A0 = I − C0` (C0: the lag-0 c terms), or `None` when there are none.
     fn a0(&self) -> Option<Mat> {
         let no = self.outputs.len();
@@ -194,65 +257,28 @@ impl ArxSet {
     }
 
     /// The model's outputs for the inputs `v` (natural time), simulated in the structured form:
-    /// one vectorisable FIR pass per b coefficient, then the output recursion with one small
-    /// matrix per lag. With `start`, the first samples (in model time) of every output are taken
+    /// per step and output, one dot product over the window of past outputs and one over the
+    /// window of inputs (`kernel::Structured`). With `start`, the first samples (in model time) of every output are taken
     /// from it, as a fit on estimation data does.
     pub fn simulate(&self, v: &Signals, start: Option<&Signals>) -> Result<Signals, ModelError> {
         check_input(v, self.inputs.len(), self.fs)?;
         let n = v.len();
         let rev = self.kind.is_reversed();
         let nw = self.outputs.len();
-        let vt = super::model_time(v, rev, 0);
         // with an advance d (b terms at negative lags) the recursion starts at step −d, so that
         // the first d input samples are used; step k is stored at index t = k + d
         let adv = self.advance() as usize;
         let ne = n + adv;
-        // 1. the input (FIR) part of every output
-        let mut f = vec![0.0; nw * ne];
-        for (i, e) in self.eqs.iter().enumerate() {
-            let fi = &mut f[i * ne..(i + 1) * ne];
-            for (j, b) in e.b.iter().enumerate() {
-                let src_all = &vt[j * n..(j + 1) * n];
-                for (lag, bl) in b.pairs() {
-                    // f[t] += b · v[t − adv − lag], for 0 ≤ t − adv − lag < n
-                    let off = adv as i64 + lag;
-                    let (t_lo, t_hi) = (off.max(0), (n as i64 + off).min(ne as i64));
-                    if t_lo >= t_hi || bl == 0.0 {
-                        continue;
-                    }
-                    let src = &src_all[(t_lo - off) as usize..(t_hi - off) as usize];
-                    for (d, x) in fi[t_lo as usize..t_hi as usize].iter_mut().zip(src) {
-                        *d += bl * x;
-                    }
-                }
+        let kern = self.pack()?;
+        let (lw, lv, nv) = (kern.lw, kern.lv, kern.nv);
+        // inputs time-major in model time, lv rows of zero history in front, zeros past the end
+        let mut vb = vec![0.0; (lv + ne) * nv];
+        for (j, x) in v.iter_channels().enumerate() {
+            for t in 0..n {
+                vb[(lv + t) * nv + j] = if rev { x[n - 1 - t] } else { x[t] };
             }
         }
-        // 2. the recursion: per lag l ≥ 1 the matrix acting on w(k−l), time-major
-        let lmax = self.output_lags();
-        let mut lag_mats = vec![vec![0.0; nw * nw]; lmax + 1];
-        for (i, e) in self.eqs.iter().enumerate() {
-            for (m, a) in lag_mats.iter_mut().zip(&e.a).skip(1) {
-                m[i * nw + i] = -a;
-            }
-            for (o, c) in e.c.iter().enumerate() {
-                for (l, cl) in c.pairs() {
-                    if l >= 1 && cl != 0.0 {
-                        lag_mats[l as usize][i * nw + o] += cl;
-                    }
-                }
-            }
-        }
-        let minv = match self.a0() {
-            Some(a0) => Some(a0.inverse(1e-13)?.ok_or_else(|| {
-                ModelError::Shape(
-                    "the zero-lag cross terms make I − C0 singular: the outputs cannot be solved \
-                     for at each step"
-                        .into(),
-                )
-            })?),
-            None => None,
-        };
-        let mut wt = vec![0.0; nw * ne];
+        let mut wt = vec![0.0; (lw + ne) * nw];
         let mut t0 = 0;
         if let Some(s) = start {
             if s.channels() != nw || s.len() != n {
@@ -262,53 +288,31 @@ impl ArxSet {
                     s.len()
                 )));
             }
-            let start_len = lmax.min(n);
+            let start_len = lw.min(n);
             for i in 0..nw {
                 let x = s.channel(i);
                 for k in 0..start_len {
-                    wt[(k + adv) * nw + i] = if rev { x[n - 1 - k] } else { x[k] };
+                    wt[(lw + k + adv) * nw + i] = if rev { x[n - 1 - k] } else { x[k] };
                 }
             }
             t0 = adv + start_len;
         }
-        let mut rhs = vec![0.0; nw];
-        for t in t0..ne {
-            for (i, r) in rhs.iter_mut().enumerate() {
-                *r = f[i * ne + t];
-            }
-            for (l, am) in lag_mats.iter().enumerate().skip(1) {
-                if t < l {
-                    break;
-                }
-                let past = &wt[(t - l) * nw..(t - l + 1) * nw];
-                for (i, r) in rhs.iter_mut().enumerate() {
-                    let row = &am[i * nw..(i + 1) * nw];
-                    *r += row.iter().zip(past).map(|(a, b)| a * b).sum::<f64>();
-                }
-            }
-            let now = &mut wt[t * nw..(t + 1) * nw];
-            match &minv {
-                Some(m) => {
-                    for (i, x) in now.iter_mut().enumerate() {
-                        *x = (0..nw).map(|o| m.get(i, o) * rhs[o]).sum();
-                    }
-                }
-                None => now.copy_from_slice(&rhs),
-            }
-            if let Some(i) = now.iter().position(|x| !x.is_finite()) {
-                return Err(diverged(
-                    &self.outputs,
-                    i * n + t.saturating_sub(adv),
-                    n,
-                    rev,
-                ));
-            }
+        if let Some(t) = kern.run(&vb, &mut wt, ne, t0) {
+            let i = (0..nw)
+                .find(|i| !wt[(lw + t) * nw + i].is_finite())
+                .unwrap_or(0);
+            return Err(diverged(
+                &self.outputs,
+                i * n + t.saturating_sub(adv),
+                n,
+                rev,
+            ));
         }
         let mut w = vec![0.0; nw * n];
         for k in 0..n {
             for i in 0..nw {
                 let kk = if rev { n - 1 - k } else { k };
-                w[i * n + kk] = wt[(k + adv) * nw + i];
+                w[i * n + kk] = wt[(lw + k + adv) * nw + i];
             }
         }
         Ok(Signals::from_channel_major(

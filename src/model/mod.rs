@@ -340,13 +340,8 @@ pub(crate) fn check_input(u: &Signals, inputs: usize, fs: f64) -> Result<(), Mod
     Ok(())
 }
 
-/// The input channels in model time, channel-major: reversed for a reversed kind, then read at
-/// k + shift (zero outside the record).
-pub(crate) fn model_time(u: &Signals, reversed: bool, shift: i64) -> Vec<f64> {
-    model_time_padded(u, reversed, shift, u.len())
-}
-
-/// As `model_time`, over `len` steps (zeros past the record).
+/// The input channels in model time over `len` steps, channel-major: reversed for a reversed
+/// kind, then read at k + shift (zero outside the record).
 pub(crate) fn model_time_padded(u: &Signals, reversed: bool, shift: i64, len: usize) -> Vec<f64> {
     let n = u.len();
     let mut out = vec![0.0; u.channels() * len];

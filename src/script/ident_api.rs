@@ -361,12 +361,12 @@ assert(r.loss[0] < 1e-9 && r.auto[0].len() == 10 && r.bound > 0.0);"#,
         "property",
         "model.kind -> string",
         "\"normal\", \"forward_inverse\" or \"reversed_inverse\" (a state-space model from ss/c2d \
-         is \"normal\").",
+         is \"normal\"; inv.model() has its inverse's kind).",
         r#"assert(ss([[0]], [[1]], [[1]], [[0]], 1).kind == "normal");"#,
     )
     .getter("kind", |m: &mut Model| -> String {
         match &*m.0 {
-            ModelForm::StateSpace(_) => "normal".into(),
+            ModelForm::StateSpace(s) => s.kind().name().into(),
             ModelForm::Arx(a) => a.kind.name().into(),
         }
     });

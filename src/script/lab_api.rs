@@ -204,16 +204,15 @@ assert(m.states == 2 && m.fs == 200.0);"#,
     api.doc(
         "property",
         "model.states -> int",
-        "Number of states of a state-space model (an identified ARX model has none until it is \
-         combined into state space).",
+        "Number of states of a state-space model; for an identified ARX model, of its \
+         combination into state space (App. B / C: per channel, its largest lag).",
         r#"assert(ss([[0]], [[1]], [[1]], [[0]], 1).states == 1);"#,
     )
     .getter("states", |m: &mut Model| match &*m.0 {
         ModelForm::StateSpace(s) => Ok(s.states() as i64),
-        ModelForm::Arx(_) => fail(
-            "model.states: an identified ARX model has polynomials, not states; use \
-             model.order or model.polynomials(ch)",
-        ),
+        ModelForm::Arx(a) => {
+            err("model.states", a.equations().to_state_space()).map(|(s, _)| s.states() as i64)
+        }
     });
     api.doc(
         "property",
@@ -239,17 +238,25 @@ assert(y.to_array()[0] == [0.0, 1.0, 0.5, 0.25]);"#,
     api.doc(
         "function",
         "rig::linear(model: Model) -> Rig",
-        "A virtual rig that plays drives through an exact discrete linear model, from rest each time.",
+        "A virtual rig that plays drives through an exact discrete linear model (a state-space \
+         model, or a normal identified ARX model combined by App. B / C), from rest each time.",
         r#"let r = rig::linear(ss([[0.0]], [[1.0]], [[2.0]], [[0.0]], 10));
 assert(r.inputs == 1 && r.outputs == 1);"#,
     )
-    .module_fn("rig", "linear", |m: Model| match &*m.0 {
-        ModelForm::StateSpace(s) => Ok(RigHandle(Rc::new(RefCell::new(Box::new(
-            LinearRig::new(s.clone()),
-        ))))),
-        ModelForm::Arx(_) => fail(
-            "rig::linear: needs a state-space model (ss, c2d); an identified ARX model is not a rig",
-        ),
+    .module_fn("rig", "linear", |m: Model| {
+        let s = match &*m.0 {
+            ModelForm::StateSpace(s) => s.clone(),
+            ModelForm::Arx(a) => err("rig::linear", a.equations().to_state_space())?.0,
+        };
+        if s.kind().is_inverse() {
+            return fail(format!(
+                "rig::linear: a {} model maps responses to drives; a rig needs a normal model",
+                s.kind().name().replace('_', " ")
+            ));
+        }
+        Ok(RigHandle(Rc::new(RefCell::new(Box::new(LinearRig::new(
+            s,
+        ))))))
     });
     api.doc(
         "property",

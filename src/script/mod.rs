@@ -13,6 +13,7 @@ pub mod stdlib;
 mod dsp_api;
 mod excite_api;
 mod ident_api;
+mod invert_api;
 mod io_api;
 pub(crate) mod lab_api;
 pub(crate) mod signals_api;
@@ -110,6 +111,7 @@ pub fn build_engine(
     dsp_api::register(&mut reg);
     lab_api::register(&mut reg, &session);
     ident_api::register(&mut reg);
+    invert_api::register(&mut reg);
     api::register_checks(&mut reg, &session);
     let docs = reg.finish();
     (engine, docs)
@@ -155,6 +157,8 @@ mod tests {
         dsp_api::register(&mut reg);
         lab_api::register(&mut reg, &s);
         ident_api::register(&mut reg);
+        invert_api::register(&mut reg);
+        invert_api::register(&mut reg);
         api::register_checks(&mut reg, &s);
         let (docs, names) = reg.finish_with_names();
         assert!(docs.len() >= 40, "{} documented names", docs.len());

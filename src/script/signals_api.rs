@@ -367,6 +367,19 @@ assert((a + a - a).to_array() == a.to_array());"#,
     .global("-", |a: &mut Signals, b: Signals| err("-", a.sub(&b)));
     api.doc(
         "operator",
+        "sig + k, sig - k -> Signals",
+        "Every sample offset by the number `k` (a static offset, e.g. a rig's initial condition).",
+        r#"let a = signals(1, [[1, 2]]);
+assert((a + 1).to_array() == [[2.0, 3.0]] && (a - 0.5).to_array() == [[0.5, 1.5]]);"#,
+    )
+    .global("+", |a: &mut Signals, k: f64| err("+", a.offset(k)))
+    .global("+", |a: &mut Signals, k: i64| err("+", a.offset(k as f64)))
+    .global("-", |a: &mut Signals, k: f64| err("-", a.offset(-k)))
+    .global("-", |a: &mut Signals, k: i64| {
+        err("-", a.offset(-(k as f64)))
+    });
+    api.doc(
+        "operator",
         "sig * k, k * sig, sig / k, -sig -> Signals",
         "Every sample scaled by the number `k`.",
         r#"let a = signals(1, [[1, 2]]);

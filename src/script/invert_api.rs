@@ -1,0 +1,422 @@
+//! Script API of model analysis and inversion: `model.poles()`, `model.zeros()`,
+//! `model.relative_order()`, `model.is_stable()`, `model.state_space()`, `model.matrices()`, and
+//! the `invert::` module with its `Inverse` handle.
+
+use super::api::Api;
+use super::fail;
+use super::lab_api::{Model, ModelForm};
+use super::options::{type_of, Opts};
+use super::signals_api::{err, floats};
+use super::RhaiResultOf;
+use crate::invert::{self, Inverse, Level, ReversedForm, Source};
+use crate::linalg::{Cplx, Mat};
+use crate::model::arx::ArxSet;
+use crate::model::StateSpace;
+use crate::signal::Signals;
+use rhai::{Array, Dynamic, Map};
+use std::sync::Arc;
+
+/// An inverse as scripts see it (O(1) clone).
+#[derive(Clone)]
+pub struct InverseHandle(pub Arc<Inverse>);
+
+/// The model's own form for the inversion functions.
+enum Owned {
+    Arx(ArxSet),
+    Ss(StateSpace),
+}
+
+impl Owned {
+    fn of(m: &Model) -> Owned {
+        match &*m.0 {
+            ModelForm::Arx(a) => Owned::Arx(a.equations()),
+            ModelForm::StateSpace(s) => Owned::Ss(s.clone()),
+        }
+    }
+    fn source(&self) -> Source<'_> {
+        match self {
+            Owned::Arx(a) => Source::Arx(a),
+            Owned::Ss(s) => Source::StateSpace(s),
+        }
+    }
+}
+
+/// The state-space form of a model (ARX sets are combined by App. B / C).
+fn state_space(m: &Model, func: &str) -> RhaiResultOf<StateSpace> {
+    match &*m.0 {
+        ModelForm::StateSpace(s) => Ok(s.clone()),
+        ModelForm::Arx(a) => err(func, a.equations().to_state_space()).map(|(s, _)| s),
+    }
+}
+
+fn complex_array(v: &[Cplx]) -> Array {
+    v.iter()
+        .map(|z| {
+            let mut m = Map::new();
+            m.insert("re".into(), Dynamic::from(z.re));
+            m.insert("im".into(), Dynamic::from(z.im));
+            Dynamic::from_map(m)
+        })
+        .collect()
+}
+
+fn mat_array(m: &Mat) -> Dynamic {
+    Dynamic::from_array(
+        m.to_rows()
+            .into_iter()
+            .map(|r| Dynamic::from_array(floats(r)))
+            .collect(),
+    )
+}
+
+fn wrap(func: &str, r: Result<Inverse, invert::InvertError>) -> RhaiResultOf<InverseHandle> {
+    err(func, r).map(|i| InverseHandle(Arc::new(i)))
+}
+
+fn forward(m: &Model, o: Opts) -> RhaiResultOf<InverseHandle> {
+    let level = match o.string("level", &["state_space", "arx"])?.as_deref() {
+        Some("arx") => Level::Arx,
+        _ => Level::StateSpace,
+    };
+    let own = Owned::of(m);
+    wrap("invert::forward", invert::forward(own.source(), level))
+}
+
+fn reversed(m: &Model, o: Opts) -> RhaiResultOf<InverseHandle> {
+    let form = match o
+        .string("form", &["auto", "independent", "dependent", "arx"])?
+        .as_deref()
+    {
+        Some("independent") => ReversedForm::Independent,
+        Some("dependent") => ReversedForm::Dependent,
+        Some("arx") => ReversedForm::Arx,
+        _ => ReversedForm::Auto,
+    };
+    let own = Owned::of(m);
+    wrap("invert::reversed", invert::reversed(own.source(), form))
+}
+
+fn auto(models: &[Model]) -> RhaiResultOf<InverseHandle> {
+    let owned: Vec<Owned> = models.iter().map(Owned::of).collect();
+    let sources: Vec<Source<'_>> = owned.iter().map(|o| o.source()).collect();
+    wrap("invert::auto", invert::auto(&sources))
+}
+
+fn apply(inv: &InverseHandle, desired: &Signals, o: Opts) -> RhaiResultOf<Signals> {
+    let zero = match o.get("zero_response") {
+        None => None,
+        Some(v) => match v.clone().try_cast::<Signals>() {
+            Some(s) => Some(s),
+            None => {
+                return fail(format!(
+                    "inv.apply: option `zero_response` must be Signals (the rig's response to a \
+                     zero drive), not {}",
+                    type_of(v)
+                ))
+            }
+        },
+    };
+    err("inv.apply", inv.0.apply(desired, zero.as_ref()))
+}
+
+pub fn register(api: &mut Api) {
+    api.engine()
+        .register_type_with_name::<InverseHandle>("Inverse")
+        .register_fn("to_string", |i: &mut InverseHandle| {
+            format!(
+                "Inverse({}: {} → {}, {} states, {})",
+                i.0.formulation(),
+                i.0.responses().join(", "),
+                i.0.drives().join(", "),
+                i.0.state_space().states(),
+                if i.0.is_stable() {
+                    "stable"
+                } else {
+                    "unstable"
+                }
+            )
+        });
+
+    api.doc(
+        "method",
+        "model.poles() -> [#{re, im}]",
+        "The poles (eigenvalues of Φ, sec. 5.3.3), largest modulus first. An identified ARX model \
+         is first combined into state space (App. B / C).",
+        r#"let p = ss([[0.5, 1.0], [-0.2, 0.0]], [[0.0], [0.36]], [[1.0, 0.0]], [[0.2]], 100).poles();
+assert((p[0].re - 0.25).abs() < 1e-12 && (p[0].im - 0.3708).abs() < 1e-4);"#,
+    )
+    .global("poles", |m: &mut Model| -> RhaiResultOf<Array> {
+        let s = state_space(m, "model.poles")?;
+        err("model.poles", s.poles()).map(|p| complex_array(&p))
+    });
+    api.doc(
+        "method",
+        "model.zeros() -> [#{re, im}]",
+        "The transmission zeros (finite generalised eigenvalues of the system pencil, by the \
+         Emami-Naeini–Van Dooren deflation; works for non-square models), largest modulus first. \
+         They become the forward inverse's poles.",
+        r#"// thesis sec. 7.2: zeros 0.25 ± 1.3919i
+let z = ss([[0.5, 1.0], [-0.2, 0.0]], [[0.0], [0.36]], [[1.0, 0.0]], [[0.2]], 100).zeros();
+assert(z.len() == 2 && (z[0].im.abs() - 1.3919).abs() < 1e-4);"#,
+    )
+    .global("zeros", |m: &mut Model| -> RhaiResultOf<Array> {
+        let s = state_space(m, "model.zeros")?;
+        err("model.zeros", s.zeros()).map(|p| complex_array(&p))
+    });
+    api.doc(
+        "method",
+        "model.relative_order() -> int",
+        "The relative order m: the index of the first non-zero Markov parameter h_0 = D, \
+         h_i = CΦ^{i−1}Γ (eq. 5.10–5.11) — the delay of the outputs behind the inputs.",
+        r#"assert(ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 10).relative_order() == 1);
+assert(ss([[0.5]], [[1.0]], [[1.0]], [[2.0]], 10).relative_order() == 0);"#,
+    )
+    .global("relative_order", |m: &mut Model| -> RhaiResultOf<i64> {
+        let s = state_space(m, "model.relative_order")?;
+        err("model.relative_order", s.relative_order()).map(|(r, _)| r as i64)
+    });
+    api.doc(
+        "method",
+        "model.is_stable() -> bool",
+        "True when every pole lies strictly inside the unit circle.",
+        r#"assert(ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 10).is_stable());
+assert(!ss([[1.0]], [[1.0]], [[1.0]], [[0.0]], 10).is_stable());"#,
+    )
+    .global("is_stable", |m: &mut Model| -> RhaiResultOf<bool> {
+        let s = state_space(m, "model.is_stable")?;
+        err("model.is_stable", s.is_stable())
+    });
+    api.doc(
+        "method",
+        "model.state_space() -> Model",
+        "The model as one MIMO state-space model of the same kind: an identified ARX model is \
+         combined by App. B (no zero-lag cross terms) or App. C (with them), with as many states \
+         per channel as its largest lag; a state-space model is returned as it is.",
+        r#"let u = excite::random(#{channels: 2, fs: 100, duration: 30, fade: 1, seed: 5});
+let y = ss([[0.5, 0.1], [0.0, 0.3]], [[1, 0], [0, 1]], [[1, 0], [0, 1]], [[0, 0], [0, 0]], 100).simulate(u);
+let m = ident::arx(u, y, #{order: 1, kind: "normal"});
+let s = m.state_space();
+assert(s.states == 2);
+assert((s.simulate(u) - m.simulate(u)).max_abs().reduce(|a, b| if a > b { a } else { b }) < 1e-9);"#,
+    )
+    .global("state_space", |m: &mut Model| -> RhaiResultOf<Model> {
+        state_space(m, "model.state_space").map(Model::ss)
+    });
+    api.doc(
+        "method",
+        "model.matrices() -> #{phi, gamma, c, d, shift}",
+        "The state-space matrices as arrays of rows, and the input shift (a forward inverse \
+         reads its input `shift` samples ahead).",
+        r#"let m = ss([[0.5]], [[1.0]], [[2.0]], [[0.0]], 10).matrices();
+assert(m.c == [[2.0]] && m.shift == 0);"#,
+    )
+    .global("matrices", |m: &mut Model| -> RhaiResultOf<Map> {
+        let s = state_space(m, "model.matrices")?;
+        let mut out = Map::new();
+        out.insert("phi".into(), mat_array(s.phi()));
+        out.insert("gamma".into(), mat_array(s.gamma()));
+        out.insert("c".into(), mat_array(s.c()));
+        out.insert("d".into(), mat_array(s.d()));
+        out.insert("shift".into(), Dynamic::from(s.shift()));
+        Ok(out)
+    });
+    api.doc(
+        "method",
+        "model.simulate(u: Signals, #{x0}) -> Signals",
+        "As model.simulate(u), from the initial state `x0` (an array of numbers, one per state; \
+         for a reversed-inverse model the state at the end of the record).",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 10);
+let y = m.simulate(zeros(10, 1, 3), #{x0: [4]});
+assert(y.to_array()[0] == [4.0, 2.0, 1.0]);"#,
+    )
+    .global("simulate", |m: &mut Model, u: Signals, o: Map| {
+        let o = Opts::new("model.simulate", o, &["x0"])?;
+        let x0 = o.numbers("x0")?;
+        match &*m.0 {
+            ModelForm::StateSpace(s) => err("model.simulate", s.simulate_from(&u, x0.as_deref())),
+            ModelForm::Arx(a) => match x0 {
+                None => err("model.simulate", a.simulate(&u)),
+                Some(_) => fail(
+                    "model.simulate: `x0` is a state; convert the ARX model with \
+                     model.state_space() first",
+                ),
+            },
+        }
+    });
+
+    api.doc(
+        "function",
+        "invert::forward(model: Model [, #{level}]) -> Inverse",
+        "The forward inverse of a normal model: by default in state space (eq. 5.22–5.23, reading \
+         the responses m samples ahead, m the relative order; least squares when there are more \
+         responses than drives); `level: \"arx\"` inverts the difference equations (sec. 5.4.1). \
+         Its poles are the model's transmission zeros, so it is often unstable.",
+        r#"// thesis sec. 7.2: the forward inverse has the poles 0.25 ± 1.3919i — unstable
+let m = ss([[0.5, 1.0], [-0.2, 0.0]], [[0.0], [0.36]], [[1.0, 0.0]], [[0.2]], 100);
+let inv = invert::forward(m);
+assert(inv.method == "forward_inverse" && !inv.is_stable());
+assert((inv.poles()[0].im.abs() - 1.3919).abs() < 1e-4);"#,
+    )
+    .module_fn("invert", "forward", |m: Model| {
+        forward(&m, Opts::empty("invert::forward"))
+    });
+    api.module_fn("invert", "forward", |m: Model, o: Map| {
+        forward(&m, Opts::new("invert::forward", o, &["level"])?)
+    });
+    api.doc(
+        "function",
+        "invert::reversed(model: Model [, #{form}]) -> Inverse",
+        "The reversed inverse of a normal model, which runs backwards in time. `form`: \
+         \"independent\" (relative-order independent, eq. 5.49–5.50, needs Φ invertible), \
+         \"dependent\" (eq. 5.40–5.41; exists for relative order 0), \"arx\" (the difference \
+         equations solved for the latest drive, sec. 5.4.2) or \"auto\" (the default: \
+         independent, else arx for an identified model, else dependent).",
+        r#"// thesis sec. 7.2: the reversed inverse has the poles 0.125 ± 0.6960i — stable
+let m = ss([[0.5, 1.0], [-0.2, 0.0]], [[0.0], [0.36]], [[1.0, 0.0]], [[0.2]], 100);
+let inv = invert::reversed(m, #{form: "independent"});
+assert(inv.is_stable() && (inv.poles()[0].im.abs() - 0.6960).abs() < 1e-4);"#,
+    )
+    .module_fn("invert", "reversed", |m: Model| {
+        reversed(&m, Opts::empty("invert::reversed"))
+    });
+    api.module_fn("invert", "reversed", |m: Model, o: Map| {
+        reversed(&m, Opts::new("invert::reversed", o, &["form"])?)
+    });
+    api.doc(
+        "function",
+        "invert::direct(model: Model) -> Inverse",
+        "A model identified directly as an inverse (ident::arx with kind \"reversed_inverse\" or \
+         \"forward_inverse\", sec. 5.7), used as it is and simulated in its difference-equation \
+         form.",
+        r#"let u = excite::random(#{fs: 100, duration: 30, fade: 1, seed: 6}).append(zeros(100, 1, 200));
+let y = ss([[0.5]], [[1.0]], [[1.0]], [[0.5]], 100).simulate(u);
+let inv = invert::direct(ident::arx(u, y, #{order: 1, kind: "reversed_inverse"}));
+assert(inv.method == "direct" && inv.is_stable());
+assert((inv.apply(y) - u).max_abs()[0] < 1e-9);"#,
+    )
+    .module_fn("invert", "direct", |m: Model| {
+        let own = Owned::of(&m);
+        wrap("invert::direct", invert::direct(own.source()))
+    });
+    api.doc(
+        "function",
+        "invert::auto(models: Model | [Model]) -> Inverse",
+        "The selection of fig. 5.2 / 6.4, over the models in the order given: a directly \
+         identified inverse is used if stable; a normal model is combined into state space and \
+         inverted to a forward inverse if its transmission zeros are stable, otherwise to a \
+         reversed inverse. The first stable inverse wins; `inv.trace` says what was tried and \
+         why. When none is stable the error lists every attempt (the LQ servo-controller of App. \
+         D is then needed).",
+        r#"// thesis sec. 7.3.1: the reversed inverse is stable, the forward one is not
+let phi = [[0, -0.7, 0, -0.2], [1, 1.3, 0, 0.1], [0, 0.4, 0, -0.05], [0, -0.1, 1, 0.3]];
+let gamma = [[0.3, 0.1], [-0.05, -0.3], [0.1, 0.8], [0.3, -0.6]];
+let m = ss(phi, gamma, [[0, 1, 0, 0], [0, 0, 0, 1]], [[0, 0], [0, 0]], 100);
+let inv = invert::auto(m);
+assert(inv.method == "reversed_inverse");
+assert(inv.trace.len() >= 3);"#,
+    )
+    .module_fn("invert", "auto", |m: Model| auto(&[m]));
+    api.module_fn(
+        "invert",
+        "auto",
+        |v: Array| -> RhaiResultOf<InverseHandle> {
+            let mut models = Vec::with_capacity(v.len());
+            for (i, x) in v.iter().enumerate() {
+                match x.clone().try_cast::<Model>() {
+                    Some(m) => models.push(m),
+                    None => {
+                        return fail(format!(
+                            "invert::auto: models[{i}] must be a Model, not {}",
+                            type_of(x)
+                        ))
+                    }
+                }
+            }
+            auto(&models)
+        },
+    );
+
+    api.doc(
+        "property",
+        "inv.method -> string",
+        "\"forward_inverse\", \"reversed_inverse\" (converted from a normal model) or \"direct\".",
+        r#"let inv = invert::forward(ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10));
+assert(inv.method == "forward_inverse");"#,
+    )
+    .getter("method", |i: &mut InverseHandle| {
+        i.0.method().name().to_string()
+    });
+    api.doc(
+        "property",
+        "inv.formulation -> string",
+        "The formulation with its equation numbers, e.g. \"forward inverse (eq. 5.22–5.23), \
+         relative order m = 1\".",
+        r#"let inv = invert::forward(ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 10));
+assert(inv.formulation.contains("m = 1"));"#,
+    )
+    .getter("formulation", |i: &mut InverseHandle| {
+        i.0.formulation().to_string()
+    });
+    api.doc(
+        "property",
+        "inv.trace -> [string]",
+        "What was tried, the deciding poles and zeros, and why this inverse was chosen.",
+        r#"let inv = invert::auto(ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10));
+assert(inv.trace[inv.trace.len() - 1].contains("chose"));"#,
+    )
+    .getter("trace", |i: &mut InverseHandle| -> Array {
+        i.0.trace()
+            .iter()
+            .map(|s| Dynamic::from(s.clone()))
+            .collect()
+    });
+    api.doc(
+        "method",
+        "inv.poles() -> [#{re, im}]",
+        "The inverse's poles, largest modulus first.",
+        r#"let inv = invert::forward(ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10));
+assert((inv.poles()[0].re + 0.5).abs() < 1e-12);   // Φ − ΓD⁻¹C = 0.5 − 1"#,
+    )
+    .global("poles", |i: &mut InverseHandle| complex_array(i.0.poles()));
+    api.doc(
+        "method",
+        "inv.is_stable() -> bool",
+        "True when every pole of the inverse lies strictly inside the unit circle; only a stable \
+         inverse can be applied.",
+        r#"assert(invert::forward(ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10)).is_stable());"#,
+    )
+    .global("is_stable", |i: &mut InverseHandle| i.0.is_stable());
+    api.doc(
+        "method",
+        "inv.model() -> Model",
+        "The inverse as a state-space model (kind forward_inverse or reversed_inverse), e.g. for \
+         model.matrices().",
+        r#"let inv = invert::forward(ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 10));
+assert(inv.model().kind == "forward_inverse" && inv.model().matrices().shift == 1);"#,
+    )
+    .global("model", |i: &mut InverseHandle| {
+        Model::ss(i.0.state_space().clone())
+    });
+    api.doc(
+        "method",
+        "inv.apply(desired: Signals [, #{zero_response}]) -> Signals",
+        "The drives for the desired responses — the linear solution (sec. 6.4.1) — aligned in \
+         time with them. `zero_response`: the rig's response to a zero drive; its per-channel \
+         mean (the rig's initial condition) is taken off the desired responses first. An \
+         unstable inverse is refused.",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 100);
+let u = excite::random(#{fs: 100, duration: 10, fade: 1, seed: 7});
+let y = m.simulate(u);
+let drive = invert::auto(m).apply(y);
+assert((drive - u).slice(0.0, 9.9).max_abs()[0] < 1e-9);
+let offset = zeros(100, 1, 50) + 2.0;
+let again = invert::auto(m).apply(y + 2.0, #{zero_response: offset});
+assert((again - u).slice(0.0, 9.9).max_abs()[0] < 1e-9);"#,
+    )
+    .global("apply", |i: &mut InverseHandle, d: Signals| {
+        apply(i, &d, Opts::empty("inv.apply"))
+    });
+    api.global("apply", |i: &mut InverseHandle, d: Signals, o: Map| {
+        apply(i, &d, Opts::new("inv.apply", o, &["zero_response"])?)
+    });
+}
