@@ -171,8 +171,20 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(2_000_000);
+    // REVERSO_BENCH_ONLY=dense or =structured runs one half (e.g. under a profiler)
+    let only = std::env::var("REVERSO_BENCH_ONLY").unwrap_or_default();
     println!("simulation kernels, {len} samples per run");
-    for (n, io, goal) in [(20usize, 2usize, 1.0e7), (60, 6, 1.9e6)] {
+    let dense_cases: &[(usize, usize, f64)] = if only == "structured" {
+        &[]
+    } else {
+        &[(20, 2, 1.0e7), (60, 6, 1.9e6)]
+    };
+    let structured_cases: &[(usize, usize)] = if only == "dense" {
+        &[]
+    } else {
+        &[(2, 10), (6, 10)]
+    };
+    for &(n, io, goal) in dense_cases {
         let model = random_model(n, io, io, 42 + n as u64);
         let u = input(io, len, 7);
         let _ = model.simulate(&input(io, 1000, 1)).unwrap(); // warm up
@@ -190,7 +202,7 @@ fn main() {
             max_rel(&flat, &yr)
         );
     }
-    for (outputs, na) in [(2usize, 10usize), (6, 10)] {
+    for &(outputs, na) in structured_cases {
         let set = arx_set(outputs, na, 3);
         let (ss, _) = set.to_state_space().unwrap();
         let u = input(outputs, len, 9);

@@ -10,8 +10,8 @@
 //! where each b and c polynomial carries its own first lag. b lags may be negative (an advance: a
 //! forward-inverse model reads y(k+d)); c lags start at 0 (zero-lag cross terms, App. C) or later.
 
-use super::kernel::Structured;
-use super::{check_input, diverged, Kind, ModelError, StateSpace};
+use super::kernel::{Diverged, Feed, Structured};
+use super::{check_input, diverged_at, Kind, ModelError, StateSpace};
 use crate::linalg::Mat;
 use crate::signal::Signals;
 
@@ -190,6 +190,10 @@ impl ArxSet {
             .max()
             .unwrap_or(0)
             .max(0) as usize;
+        // windows padded (with zero coefficients on older lags) to whole vectors of 4 where a
+        // few extra lags do it
+        let lw = (lw..lw + 4).find(|l| (l * nw) % 4 == 0).unwrap_or(lw);
+        let lv = (lv..lv + 4).find(|l| ((l + 1) * nv) % 4 == 0).unwrap_or(lv);
         let (rw, rv) = (lw * nw, (lv + 1) * nv);
         let mut cw = vec![0.0; nw * rw];
         let mut cv = vec![0.0; nw * rv];
@@ -266,20 +270,10 @@ impl ArxSet {
         let rev = self.kind.is_reversed();
         let nw = self.outputs.len();
         // with an advance d (b terms at negative lags) the recursion starts at step −d, so that
-        // the first d input samples are used; step k is stored at index t = k + d
+        // the first d input samples are used
         let adv = self.advance() as usize;
-        let ne = n + adv;
         let kern = self.pack()?;
-        let (lw, lv, nv) = (kern.lw, kern.lv, kern.nv);
-        // inputs time-major in model time, lv rows of zero history in front, zeros past the end
-        let mut vb = vec![0.0; (lv + ne) * nv];
-        for (j, x) in v.iter_channels().enumerate() {
-            for t in 0..n {
-                vb[(lv + t) * nv + j] = if rev { x[n - 1 - t] } else { x[t] };
-            }
-        }
-        let mut wt = vec![0.0; (lw + ne) * nw];
-        let mut t0 = 0;
+        let mut first = Vec::new();
         if let Some(s) = start {
             if s.channels() != nw || s.len() != n {
                 return Err(ModelError::Shape(format!(
@@ -288,33 +282,25 @@ impl ArxSet {
                     s.len()
                 )));
             }
-            let start_len = lw.min(n);
+            let start_len = self.output_lags().min(n);
+            first = vec![0.0; start_len * nw];
             for i in 0..nw {
                 let x = s.channel(i);
                 for k in 0..start_len {
-                    wt[(lw + k + adv) * nw + i] = if rev { x[n - 1 - k] } else { x[k] };
+                    first[k * nw + i] = if rev { x[n - 1 - k] } else { x[k] };
                 }
             }
-            t0 = adv + start_len;
         }
-        if let Some(t) = kern.run(&vb, &mut wt, ne, t0) {
-            let i = (0..nw)
-                .find(|i| !wt[(lw + t) * nw + i].is_finite())
-                .unwrap_or(0);
-            return Err(diverged(
-                &self.outputs,
-                i * n + t.saturating_sub(adv),
-                n,
-                rev,
-            ));
-        }
-        let mut w = vec![0.0; nw * n];
-        for k in 0..n {
-            for i in 0..nw {
-                let kk = if rev { n - 1 - k } else { k };
-                w[i * n + kk] = wt[(lw + k + adv) * nw + i];
-            }
-        }
+        let channels: Vec<&[f64]> = v.iter_channels().collect();
+        let feed = Feed {
+            channels: &channels,
+            len: n,
+            reversed: rev,
+            shift: adv as i64,
+        };
+        let w = kern
+            .run(&feed, adv, &first)
+            .map_err(|Diverged(k)| diverged_at(&self.outputs, k, n, rev))?;
         Ok(Signals::from_channel_major(
             self.fs,
             self.outputs.clone(),

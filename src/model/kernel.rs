@@ -1,7 +1,7 @@
 //! The dense state-space simulation loop.
 //!
 //! Each step computes `[x(k+1); y(k)] = M [x(k); v(k)]` with `M = [[Φ, Γ], [C, D]]` stored column
-//! by column, as a sum of scaled columns: blocks of up to 16 rows keep their accumulators in
+//! by column, as a sum of scaled columns: blocks of rows keep their accumulators in
 //! vector registers while the columns stream past, with no horizontal reduction, so the compiler
 //! vectorises the loop and the order of the additions — hence every bit of the result — is the
 //! same whatever the vector width. On x86-64 copies compiled for AVX-512F and AVX2 (without FMA,
@@ -9,9 +9,81 @@
 
 use super::StateSpace;
 
-/// Rows per register block: the accumulators of one block stay in vector registers while the
-/// columns stream past.
-const BLOCK: usize = 16;
+/// Rows per register block, per instruction set: the accumulators of one block stay in vector
+/// registers while the columns stream past — enough of them (eight vectors) that the additions
+/// are not waiting on each other, few enough not to spill.
+const BLOCK_AVX512: usize = 64;
+const BLOCK_AVX2: usize = 32;
+const BLOCK_PORTABLE: usize = 16;
+
+/// How a kernel reads its inputs: model step k reads sample `k + shift` of every channel (zero
+/// outside the record), counted from the end of the record when `reversed`.
+#[derive(Clone, Copy)]
+pub struct Feed<'a> {
+    /// The input channels, natural order.
+    pub channels: &'a [&'a [f64]],
+    /// Samples per channel.
+    pub len: usize,
+    /// Run on the time-reversed record.
+    pub reversed: bool,
+    /// Input shift in model time.
+    pub shift: i64,
+}
+
+impl Feed<'_> {
+    /// Input `j` at model step `k`.
+    #[inline(always)]
+    fn at(&self, j: usize, k: i64) -> f64 {
+        let s = k + self.shift;
+        if s < 0 || s >= self.len as i64 {
+            return 0.0;
+        }
+        let s = s as usize;
+        let ch = self.channels[j];
+        if self.reversed {
+            ch[self.len - 1 - s]
+        } else {
+            ch[s]
+        }
+    }
+    /// Writes steps `k0…k0+len` of every input time-major into `dst` (row u = step k0 + u).
+    #[inline(always)]
+    fn fill(&self, k0: i64, len: usize, dst: &mut [f64]) {
+        let nv = self.channels.len();
+        let s0 = k0 + self.shift;
+        if s0 >= 0 && s0 as usize + len <= self.len {
+            let s0 = s0 as usize;
+            for (j, ch) in self.channels.iter().enumerate() {
+                if self.reversed {
+                    let src = &ch[self.len - s0 - len..self.len - s0];
+                    for (u, x) in src.iter().rev().enumerate() {
+                        dst[u * nv + j] = *x;
+                    }
+                } else {
+                    for (u, x) in ch[s0..s0 + len].iter().enumerate() {
+                        dst[u * nv + j] = *x;
+                    }
+                }
+            }
+        } else {
+            for u in 0..len {
+                for j in 0..nv {
+                    dst[u * nv + j] = self.at(j, k0 + u as i64);
+                }
+            }
+        }
+    }
+
+    /// Where model step k ≥ 0 lands in natural order.
+    #[inline(always)]
+    fn place(&self, k: usize) -> usize {
+        if self.reversed {
+            self.len - 1 - k
+        } else {
+            k
+        }
+    }
+}
 
 /// A model packed for simulation.
 pub struct Dense {
@@ -49,63 +121,80 @@ impl Dense {
         }
     }
 
-    /// Runs over `len` samples of the channel-major inputs `v`, from `x0` (zero when `None`);
-    /// returns the outputs channel-major.
-    pub fn run(&self, v: &[f64], len: usize, x0: Option<&[f64]>) -> Vec<f64> {
+    /// Runs from model step −`lead` (from the state `x0`, zero when `None`) to the end of the
+    /// record; returns the outputs of steps 0… channel-major in natural order.
+    pub fn run(&self, feed: &Feed<'_>, lead: usize, x0: Option<&[f64]>) -> Vec<f64> {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
                 // SAFETY: the CPU supports AVX-512F, checked just above.
-                return unsafe { self.run_avx512(v, len, x0) };
+                return unsafe { self.run_avx512(feed, lead, x0) };
             }
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU supports AVX2, checked just above.
-                return unsafe { self.run_avx2(v, len, x0) };
+                return unsafe { self.run_avx2(feed, lead, x0) };
             }
         }
-        self.run_portable(v, len, x0)
+        self.run_portable(feed, lead, x0)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    unsafe fn run_avx512(&self, v: &[f64], len: usize, x0: Option<&[f64]>) -> Vec<f64> {
-        self.run_inline(v, len, x0)
+    unsafe fn run_avx512(&self, feed: &Feed<'_>, lead: usize, x0: Option<&[f64]>) -> Vec<f64> {
+        self.run_inline::<BLOCK_AVX512>(feed, lead, x0)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn run_avx2(&self, v: &[f64], len: usize, x0: Option<&[f64]>) -> Vec<f64> {
-        self.run_inline(v, len, x0)
+    unsafe fn run_avx2(&self, feed: &Feed<'_>, lead: usize, x0: Option<&[f64]>) -> Vec<f64> {
+        self.run_inline::<BLOCK_AVX2>(feed, lead, x0)
     }
 
-    fn run_portable(&self, v: &[f64], len: usize, x0: Option<&[f64]>) -> Vec<f64> {
-        self.run_inline(v, len, x0)
+    fn run_portable(&self, feed: &Feed<'_>, lead: usize, x0: Option<&[f64]>) -> Vec<f64> {
+        self.run_inline::<BLOCK_PORTABLE>(feed, lead, x0)
     }
 
     #[inline(always)]
-    fn run_inline(&self, v: &[f64], len: usize, x0: Option<&[f64]>) -> Vec<f64> {
+    fn run_inline<const B: usize>(
+        &self,
+        feed: &Feed<'_>,
+        lead: usize,
+        x0: Option<&[f64]>,
+    ) -> Vec<f64> {
         let (n, r, p, rows) = (self.n, self.inputs, self.outputs, self.rows);
+        let len = feed.len;
         let mut z = vec![0.0; n + r];
         if let Some(x) = x0 {
             z[..n].copy_from_slice(x);
         }
         let mut out = vec![0.0; rows];
         let mut y = vec![0.0; p * len];
-        for k in 0..len {
+        for t in 0..len + lead {
+            let k = t as i64 - lead as i64;
             for j in 0..r {
-                z[n + j] = v[j * len + k];
+                z[n + j] = feed.at(j, k);
             }
             let mut r0 = 0;
             while r0 < rows {
-                match rows - r0 {
-                    8 => block::<8>(&self.m, rows, r0, &z, &mut out),
-                    _ => block::<BLOCK>(&self.m, rows, r0, &z, &mut out),
+                let (m, z, o) = (&self.m, &z, &mut out);
+                match (rows - r0).min(B) {
+                    8 => block::<8>(m, rows, r0, z, o),
+                    16 => block::<16>(m, rows, r0, z, o),
+                    24 => block::<24>(m, rows, r0, z, o),
+                    32 => block::<32>(m, rows, r0, z, o),
+                    40 => block::<40>(m, rows, r0, z, o),
+                    48 => block::<48>(m, rows, r0, z, o),
+                    56 => block::<56>(m, rows, r0, z, o),
+                    _ => block::<B>(m, rows, r0, z, o),
                 }
-                r0 += BLOCK;
+                r0 += B;
             }
             z[..n].copy_from_slice(&out[..n]);
-            for i in 0..p {
-                y[i * len + k] = out[n + i];
+            if k >= 0 {
+                let at = feed.place(k as usize);
+                for i in 0..p {
+                    y[i * len + at] = out[n + i];
+                }
             }
         }
         y
@@ -148,57 +237,95 @@ pub struct Structured {
     pub minv: Option<Vec<f64>>,
 }
 
+/// Where a structured simulation left the finite numbers: the model step.
+pub struct Diverged(pub usize);
+
 impl Structured {
-    /// Runs `steps` steps over the time-major inputs `v` (`(lv + steps) × nv`: `lv` rows of zero
-    /// history, then step t at row `lv + t`) into the
-    /// time-major outputs `w` (`(lw + steps) × nw`; the first `lw` rows are the zero history, and
-    /// rows `lw + t` for `t < t0` are kept as given). Returns the first step whose outputs are
-    /// not finite.
-    pub fn run(&self, v: &[f64], w: &mut [f64], steps: usize, t0: usize) -> Option<usize> {
+    /// Runs from model step −`lead` to the end of the record, the outputs before step −lead
+    /// zero; `start` gives the outputs of model steps 0…`start.len()/nw` (time-major rows), kept
+    /// instead of computed. Returns the outputs of steps 0… channel-major in natural order.
+    pub fn run(&self, feed: &Feed<'_>, lead: usize, start: &[f64]) -> Result<Vec<f64>, Diverged> {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU supports AVX2, checked just above.
-                return unsafe { self.run_avx2(v, w, steps, t0) };
+                return unsafe { self.run_avx2(feed, lead, start) };
             }
         }
-        self.run_inline(v, w, steps, t0)
+        self.run_inline::<false>(feed, lead, start)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn run_avx2(&self, v: &[f64], w: &mut [f64], steps: usize, t0: usize) -> Option<usize> {
-        self.run_inline(v, w, steps, t0)
+    unsafe fn run_avx2(
+        &self,
+        feed: &Feed<'_>,
+        lead: usize,
+        start: &[f64],
+    ) -> Result<Vec<f64>, Diverged> {
+        self.run_inline::<true>(feed, lead, start)
     }
 
+    /// `AVX`: use the AVX2 dot product (only from `run_avx2`).
     #[inline(always)]
-    fn run_inline(&self, v: &[f64], w: &mut [f64], steps: usize, t0: usize) -> Option<usize> {
+    fn run_inline<const AVX: bool>(
+        &self,
+        feed: &Feed<'_>,
+        lead: usize,
+        start: &[f64],
+    ) -> Result<Vec<f64>, Diverged> {
+        let dot = |a: &[f64], b: &[f64]| -> f64 {
+            #[cfg(target_arch = "x86_64")]
+            {
+                if AVX {
+                    // SAFETY: AVX is true only inside `run_avx2`, entered after the CPU was found
+                    // to support AVX2.
+                    return unsafe { dot_avx2(a, b) };
+                }
+            }
+            dot(a, b)
+        };
         let (nw, nv, lw, lv) = (self.nw, self.nv, self.lw, self.lv);
         let (rw, rv) = (lw * nw, (lv + 1) * nv);
-        let vb = &v[..(lv + steps) * nv];
-        // blocks of steps: first the input part of every step of the block (independent steps,
-        // so the processor overlaps them), then the output recursion
+        let n = feed.len;
+        let steps = n + lead;
+        let start_steps = start.len() / nw.max(1);
+        // blocks of steps, with time-major windows: `vb` holds lv rows of input history then the
+        // block, `wb` lw rows of output history then the block. First the input part of every
+        // step of the block (independent steps, which the processor overlaps), then the output
+        // recursion, then the block is scattered into the result and its tail kept as history.
         const BLK: usize = 256;
+        let mut vb = vec![0.0; (lv + BLK) * nv];
+        let mut wb = vec![0.0; (lw + BLK) * nw];
         let mut fir = vec![0.0; BLK * nw];
         let mut rhs = vec![0.0; nw];
-        let mut b0 = t0;
+        let mut out = vec![0.0; nw * n];
+        let mut b0 = 0;
         while b0 < steps {
             let b1 = (b0 + BLK).min(steps);
-            for t in b0..b1 {
-                let vwin = &vb[t * nv..t * nv + rv];
-                let f = &mut fir[(t - b0) * nw..(t - b0 + 1) * nw];
+            let len = b1 - b0;
+            feed.fill(b0 as i64 - lead as i64, len, &mut vb[lv * nv..]);
+            for u in 0..len {
+                let vwin = &vb[u * nv..u * nv + rv];
+                let f = &mut fir[u * nw..(u + 1) * nw];
                 for (i, x) in f.iter_mut().enumerate() {
                     *x = dot(&self.cv[i * rv..(i + 1) * rv], vwin);
                 }
             }
-            for t in b0..b1 {
-                let f = &fir[(t - b0) * nw..(t - b0 + 1) * nw];
-                let (past, rest) = w.split_at_mut((lw + t) * nw);
-                let wwin = &past[t * nw..];
+            for u in 0..len {
+                let (past, rest) = wb.split_at_mut((lw + u) * nw);
+                let now = &mut rest[..nw];
+                let k = (b0 + u) as i64 - lead as i64;
+                if k >= 0 && (k as usize) < start_steps {
+                    let k = k as usize;
+                    now.copy_from_slice(&start[k * nw..(k + 1) * nw]);
+                    continue;
+                }
+                let wwin = &past[u * nw..];
+                let f = &fir[u * nw..(u + 1) * nw];
                 for (i, r) in rhs.iter_mut().enumerate() {
                     *r = f[i] + dot(&self.cw[i * rw..(i + 1) * rw], wwin);
                 }
-                let now = &mut rest[..nw];
                 match &self.minv {
                     Some(m) => {
                         for (i, x) in now.iter_mut().enumerate() {
@@ -209,14 +336,56 @@ impl Structured {
                 }
             }
             // a non-finite value propagates; report the first step that has one
-            let block = &w[(lw + b0) * nw..(lw + b1) * nw];
+            let block = &wb[lw * nw..(lw + len) * nw];
             if let Some(pos) = block.iter().position(|x| !x.is_finite()) {
-                return Some(b0 + pos / nw.max(1));
+                return Err(Diverged((b0 + pos / nw.max(1)).saturating_sub(lead)));
             }
+            for u in 0..len {
+                let k = (b0 + u) as i64 - lead as i64;
+                if k >= 0 {
+                    let at = feed.place(k as usize);
+                    for i in 0..nw {
+                        out[i * n + at] = wb[(lw + u) * nw + i];
+                    }
+                }
+            }
+            vb.copy_within(len * nv..(len + lv) * nv, 0);
+            wb.copy_within(len * nw..(len + lw) * nw, 0);
             b0 = b1;
         }
-        None
+        Ok(out)
     }
+}
+
+/// `dot` with AVX2 registers: the same four partial sums, multiplied and added separately (no
+/// FMA), hence the same bits.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn dot_avx2(a: &[f64], b: &[f64]) -> f64 {
+    use std::arch::x86_64::{
+        _mm256_add_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_setzero_pd, _mm256_storeu_pd,
+    };
+    let b = &b[..a.len()];
+    let n4 = a.len() / 4 * 4;
+    let mut lanes = [0.0f64; 4];
+    // SAFETY: every load reads 4 elements from index i + 4 ≤ n4 ≤ len of both slices; the
+    // caller guarantees AVX2.
+    unsafe {
+        let mut acc = _mm256_setzero_pd();
+        let mut i = 0;
+        while i < n4 {
+            let x = _mm256_loadu_pd(a.as_ptr().add(i));
+            let y = _mm256_loadu_pd(b.as_ptr().add(i));
+            acc = _mm256_add_pd(acc, _mm256_mul_pd(x, y));
+            i += 4;
+        }
+        _mm256_storeu_pd(lanes.as_mut_ptr(), acc);
+    }
+    let mut tail = 0.0;
+    for (x, y) in a[n4..].iter().zip(&b[n4..]) {
+        tail += x * y;
+    }
+    (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]) + tail
 }
 
 /// A dot product with four fixed partial sums.
@@ -266,11 +435,58 @@ mod tests {
         let v: Vec<f64> = (0..2 * 500)
             .map(|i| ((i * 37) % 101) as f64 - 50.0)
             .collect();
-        let a = d.run(&v, 500, None);
-        let b = d.run_portable(&v, 500, None);
-        assert_eq!(a, b);
-        // and the definition, by hand at step 0 and 1
+        let chans: Vec<&[f64]> = v.chunks(500).collect();
+        for (reversed, shift) in [(false, 0), (true, 0), (false, 2), (true, -1)] {
+            let feed = Feed {
+                channels: &chans,
+                len: 500,
+                reversed,
+                shift,
+            };
+            let lead = shift.max(0) as usize;
+            let a = d.run(&feed, lead, None);
+            let b = d.run_portable(&feed, lead, None);
+            assert_eq!(a, b);
+        }
+        // and the definition, by hand at step 0
+        let feed = Feed {
+            channels: &chans,
+            len: 500,
+            reversed: false,
+            shift: 0,
+        };
+        let a = d.run(&feed, 0, None);
         let y0: f64 = (0..2).map(|j| m.d().get(1, j) * v[j * 500]).sum();
         assert_eq!(a[500], y0);
+    }
+
+    #[test]
+    fn the_structured_vector_loop_and_the_portable_loop_agree_bit_for_bit() {
+        // two outputs, order 3, zero-lag coupling, three inputs with lags 0…4
+        let k = Structured {
+            nw: 2,
+            nv: 3,
+            lw: 3,
+            lv: 4,
+            cw: (0..12).map(|i| 0.05 * ((i * 7) % 5) as f64 - 0.1).collect(),
+            cv: (0..30).map(|i| 0.1 * ((i * 3) % 7) as f64 - 0.3).collect(),
+            minv: Some(vec![1.0, 0.2, -0.1, 1.0]),
+        };
+        let v: Vec<f64> = (0..3 * 1000)
+            .map(|i| ((i * 53) % 97) as f64 / 97.0 - 0.5)
+            .collect();
+        let chans: Vec<&[f64]> = v.chunks(1000).collect();
+        let feed = Feed {
+            channels: &chans,
+            len: 1000,
+            reversed: true,
+            shift: 1,
+        };
+        let a = k.run(&feed, 1, &[0.5, -0.5]).unwrap_or_default();
+        let b = k
+            .run_inline::<false>(&feed, 1, &[0.5, -0.5])
+            .unwrap_or_default();
+        assert_eq!(a.len(), 2000);
+        assert_eq!(a, b);
     }
 }

@@ -292,27 +292,16 @@ impl StateSpace {
         // a model reading ahead (shift d > 0) starts at step −d, so that the first d input
         // samples are used; a delayed one (d < 0) reads zeros before the record
         let lead = self.shift.max(0) as usize;
-        let ext = len + lead;
-        let v = model_time_padded(u, self.kind.is_reversed(), self.shift.min(0), ext);
-        let mut y = kernel::Dense::new(self).run(&v, ext, x0);
-        if lead > 0 {
-            y = y
-                .chunks(ext.max(1))
-                .flat_map(|ch| ch[lead..].iter().copied())
-                .collect();
-        }
+        let channels: Vec<&[f64]> = u.iter_channels().collect();
+        let feed = kernel::Feed {
+            channels: &channels,
+            len,
+            reversed: self.kind.is_reversed(),
+            shift: self.shift,
+        };
+        let y = kernel::Dense::new(self).run(&feed, lead, x0);
         if let Some(pos) = y.iter().position(|v| !v.is_finite()) {
-            return Err(diverged(
-                &self.output_names,
-                pos,
-                len,
-                self.kind.is_reversed(),
-            ));
-        }
-        if self.kind.is_reversed() {
-            for ch in y.chunks_mut(len.max(1)) {
-                ch.reverse();
-            }
+            return Err(diverged(&self.output_names, pos, len));
         }
         Ok(Signals::from_channel_major(
             self.fs,
@@ -340,35 +329,32 @@ pub(crate) fn check_input(u: &Signals, inputs: usize, fs: f64) -> Result<(), Mod
     Ok(())
 }
 
-/// The input channels in model time over `len` steps, channel-major: reversed for a reversed
-/// kind, then read at k + shift (zero outside the record).
-pub(crate) fn model_time_padded(u: &Signals, reversed: bool, shift: i64, len: usize) -> Vec<f64> {
-    let n = u.len();
-    let mut out = vec![0.0; u.channels() * len];
-    for (c, x) in u.iter_channels().enumerate() {
-        let dst = &mut out[c * len..(c + 1) * len];
-        for (k, d) in dst.iter_mut().enumerate() {
-            let src = k as i64 + shift;
-            if (0..n as i64).contains(&src) {
-                let s = src as usize;
-                *d = if reversed { x[n - 1 - s] } else { x[s] };
-            }
-        }
-    }
-    out
-}
-
-/// The error for a simulation that left the finite numbers.
-pub(crate) fn diverged(names: &[String], pos: usize, len: usize, reversed: bool) -> ModelError {
+/// The error for a simulation that left the finite numbers; `pos` indexes the channel-major
+/// natural-order outputs.
+pub(crate) fn diverged(names: &[String], pos: usize, len: usize) -> ModelError {
     let len = len.max(1);
     let (ch, k) = (pos / len, pos % len);
-    let sample = if reversed { len - 1 - k } else { k };
     ModelError::Shape(format!(
-        "the simulation diverged: output `{}` is not finite at sample {sample}{}; the model is \
+        "the simulation diverged: output `{}` is not finite at sample {k}; the model is \
          unstable (check model.poles())",
         names.get(ch).map_or("?", |s| s.as_str()),
+    ))
+}
+
+/// As `diverged`, for the first non-finite model step `k` (all outputs), counted in natural
+/// time.
+pub(crate) fn diverged_at(names: &[String], k: usize, len: usize, reversed: bool) -> ModelError {
+    let sample = if reversed {
+        len.saturating_sub(1 + k)
+    } else {
+        k
+    };
+    ModelError::Shape(format!(
+        "the simulation diverged: the outputs ({}) are not finite from sample {sample}{}; the \
+         model is unstable (check model.poles())",
+        names.join(", "),
         if reversed {
-            " (counting in natural time; the model runs backwards)"
+            " backwards (the model runs in reversed time)"
         } else {
             ""
         }
