@@ -441,6 +441,55 @@ fn api_lists_every_name_with_signature_and_summary() {
 }
 
 #[test]
+fn inversion_errors_say_what_and_where() {
+    let d = tempfile::tempdir().unwrap();
+    // sec. 7.2: the forward inverse is unstable and is refused when applied
+    write(
+        d.path(),
+        "c.rhai",
+        "let m = ss([[0.5, 1.0], [-0.2, 0.0]], [[0.0], [0.36]], [[1.0, 0.0]], [[0.2]], 100);\n\
+         let inv = invert::forward(m);\n\
+         let d = inv.apply(zeros(100, 1, 10));\n",
+    );
+    let o = reverso(d.path(), &["run", "c.rhai"]);
+    assert_eq!(o.code, 100);
+    let first = o.stderr.lines().next().unwrap();
+    assert_eq!(
+        first,
+        "error: inv.apply: the forward inverse (eq. 5.22–5.23), relative order m = 0 is unstable \
+         (largest |pole| = 1.4142); its drives would diverge. Choose a stable formulation \
+         (invert::auto tries them all)"
+    );
+    assert!(o.stderr.contains("  --> c.rhai:3:13\n"), "{}", o.stderr);
+    // wrong channel count
+    write(
+        d.path(),
+        "w.rhai",
+        "let inv = invert::auto(ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10));\n\
+         inv.apply(zeros(10, 2, 5));\n",
+    );
+    let o = reverso(d.path(), &["run", "w.rhai"]);
+    assert_eq!(o.code, 100);
+    assert!(
+        o.stderr.starts_with(
+            "error: inv.apply: the inverse reads 1 response (y1) but the desired signals have 2 \
+             channels; select the responses the model was identified on, in its order"
+        ),
+        "{}",
+        o.stderr
+    );
+    // a bad option names the valid ones
+    write(
+        d.path(),
+        "o.rhai",
+        "invert::reversed(ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10), #{from: \"arx\"});\n",
+    );
+    let o = reverso(d.path(), &["run", "o.rhai"]);
+    assert!(o.stderr.contains("unknown option `from`"), "{}", o.stderr);
+    assert!(o.stderr.contains("form"), "{}", o.stderr);
+}
+
+#[test]
 fn usage_errors_exit_2() {
     let d = tempfile::tempdir().unwrap();
     let o = reverso(d.path(), &["frobnicate"]);
@@ -474,6 +523,34 @@ fn readme_first_campaign_runs() {
     assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
     let run = run_folder(&o, d.path());
     assert!(run.join("response.png").is_file() && run.join("response.csv").is_file());
+}
+
+/// Every rhai block of the README is an example file (in order: first_campaign, inversion) that
+/// runs and passes.
+#[test]
+fn readme_examples_are_the_example_files_and_run() {
+    let readme =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
+    let blocks: Vec<&str> = readme
+        .split("```rhai\n")
+        .skip(1)
+        .map(|b| &b[..b.find("```").unwrap()])
+        .collect();
+    let files = ["first_campaign.rhai", "inversion.rhai"];
+    assert_eq!(
+        blocks.len(),
+        files.len(),
+        "one example file per README rhai block"
+    );
+    let d = tempfile::tempdir().unwrap();
+    for (block, file) in blocks.iter().zip(files) {
+        let path = format!("{}/examples/{file}", env!("CARGO_MANIFEST_DIR"));
+        let example = std::fs::read_to_string(path).unwrap();
+        assert_eq!(*block, example, "README and examples/{file} agree");
+        write(d.path(), file, &example);
+        let o = reverso(d.path(), &["run", file]);
+        assert_eq!(o.code, 0, "{file}: {}{}", o.stdout, o.stderr);
+    }
 }
 
 #[test]

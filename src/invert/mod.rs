@@ -295,8 +295,10 @@ impl Inverse {
         let want = self.responses();
         if desired.channels() != want.len() {
             return Err(InvertError(format!(
-                "the inverse reads {} responses ({}) but the desired signals have {} channels",
+                "the inverse reads {} response{} ({}) but the desired signals have {} channels; \
+                 select the responses the model was identified on, in its order",
                 want.len(),
+                if want.len() == 1 { "" } else { "s" },
                 want.join(", "),
                 desired.channels()
             )));

@@ -63,8 +63,18 @@ impl StateSpace {
             c: self.c().clone(),
             d: self.d().clone(),
         };
+        let (p, m) = (self.outputs(), self.inputs());
         let r = reduce(s)?;
         let r = reduce(r.dual())?.dual();
+        if r.d.rows() == r.d.cols() && r.d.rows() < p.min(m) {
+            return Err(ModelError::Shape(format!(
+                "the model's transfer matrix has normal rank {} < min(outputs, inputs) = {}: some \
+                 combination of responses cannot be influenced by the drives (or some combination \
+                 of drives has no effect), so its zeros are not isolated and it has no inverse",
+                r.d.rows(),
+                p.min(m)
+            )));
+        }
         if r.d.rows() != r.d.cols() {
             return Err(ModelError::Shape(format!(
                 "the system's normal rank is deficient (its transfer matrix has rank below \

@@ -282,7 +282,7 @@ impl StateSpace {
         if let Some(x) = x0 {
             if x.len() != self.states() {
                 return Err(ModelError::Shape(format!(
-                    "the initial state has {} entries but the model has {} states",
+                    "the initial state has {} entries but the model's state vector has {}",
                     x.len(),
                     self.states()
                 )));
