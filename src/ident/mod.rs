@@ -942,13 +942,13 @@ pub(crate) fn with_theta(old: &Channel, theta: &[f64]) -> Channel {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::excite::{random, Psd, RandomSpec};
 
     /// Random drives that start and end at rest (1 s fades), so that simulations from rest in
     /// either direction of time are exact.
-    fn drive(ch: usize, n: usize, seed: u64) -> Signals {
+    pub(crate) fn drive(ch: usize, n: usize, seed: u64) -> Signals {
         random(&RandomSpec {
             channels: ch,
             fs: 100.0,
@@ -996,7 +996,7 @@ mod tests {
         Signals::from_channels(100.0, vec![y], Some(vec!["y".into()])).unwrap()
     }
 
-    fn opts(kind: Kind, na: usize) -> ArxOptions {
+    pub(crate) fn opts(kind: Kind, na: usize) -> ArxOptions {
         ArxOptions {
             order: vec![na],
             kind,

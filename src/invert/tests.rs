@@ -1,7 +1,6 @@
 //! The thesis' published values (ch. 7) and round trips.
 
 use super::*;
-use crate::excite::{random, Psd, RandomSpec};
 use crate::linalg::Mat;
 use crate::model::arx::{Equation, Lagged};
 
@@ -65,18 +64,9 @@ fn two_by_two(g21: f64, g32: f64) -> StateSpace {
 /// Random drives faded in and out, followed by rest, so that both directions of time start and
 /// end at rest.
 fn drive(ch: usize, n: usize, seed: u64) -> Signals {
-    let u = random(&RandomSpec {
-        channels: ch,
-        fs: 100.0,
-        duration: n as f64 / 100.0,
-        band: (0.0, 30.0),
-        rms: vec![1.0],
-        psd: Psd::Flat,
-        seed,
-        fade: 1.0,
-    })
-    .unwrap();
-    u.append(&Signals::zeros(100.0, ch, 300).unwrap()).unwrap()
+    crate::ident::tests::drive(ch, n, seed)
+        .append(&Signals::zeros(100.0, ch, 300).unwrap())
+        .unwrap()
 }
 
 fn max_err(a: &Signals, b: &Signals, skip_end: usize) -> f64 {
@@ -249,27 +239,14 @@ fn sec_7_3_stable_inverses_return_the_input() {
 
 #[test]
 fn direct_identification_of_the_reversed_inverse_gives_the_same_poles() {
-    use crate::ident::{arx as identify, ArxOptions, Method as Est};
+    use crate::ident::arx as identify;
+    use crate::ident::tests::opts;
     let sys = two_by_two(-0.05, 0.8);
     let u = drive(2, 6000, 3)
         .with_names(vec!["u1".into(), "u2".into()])
         .unwrap();
     let y = sys.simulate(&u).unwrap();
-    let ri = identify(
-        &u,
-        &y,
-        &ArxOptions {
-            order: vec![2],
-            kind: Kind::ReversedInverse,
-            cross_zero_lag: false,
-            delay: 0,
-            ridge: 0.0,
-            auto_delay: None,
-            method: Est::Ls,
-            b_structure: None,
-        },
-    )
-    .unwrap();
+    let ri = identify(&u, &y, &opts(Kind::ReversedInverse, 2)).unwrap();
     let set = ri.equations();
     let inv = direct(Source::Arx(&set)).unwrap();
     assert_eq!(inv.method(), Method::Direct);
@@ -284,21 +261,7 @@ fn direct_identification_of_the_reversed_inverse_gives_the_same_poles() {
     let back = inv.apply(&y, None).unwrap();
     assert!(max_err(&back, &u, 0) < 1e-9, "{}", max_err(&back, &u, 0));
     // auto takes the direct one first
-    let normal = identify(
-        &u,
-        &y,
-        &ArxOptions {
-            order: vec![2],
-            kind: Kind::Normal,
-            cross_zero_lag: false,
-            delay: 0,
-            ridge: 0.0,
-            auto_delay: None,
-            method: Est::Ls,
-            b_structure: None,
-        },
-    )
-    .unwrap();
+    let normal = identify(&u, &y, &opts(Kind::Normal, 2)).unwrap();
     let ns = normal.equations();
     let inv = auto(&[Source::Arx(&set), Source::Arx(&ns)]).unwrap();
     assert_eq!(inv.method(), Method::Direct);
