@@ -16,4 +16,5 @@ pub mod reporter;
 pub mod rig;
 pub mod runner;
 pub mod script;
+pub mod servo;
 pub mod signal;

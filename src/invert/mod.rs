@@ -5,12 +5,12 @@
 //! simulate, with its poles, the formulation it came from and a readable trace of how it was
 //! chosen — and the selection of fig. 5.2 / 6.4 (`auto`): a directly identified reversed inverse
 //! if it is stable; otherwise the normal model combined into state space, inverted to a forward
-//! inverse if its transmission zeros are stable, else to a reversed inverse; otherwise an error
-//! saying that no inverse is stable (the LQ servo-controller of App. D is the remedy).
-//! Submodules: `ss` (state-space inversions, sec. 5.5–5.6), `arx` (difference-equation
-//! inversions, sec. 5.4).
+//! inverse if its transmission zeros are stable, else to a reversed inverse; otherwise the LQ
+//! servo-controller of App. D. Submodules: `ss` (state-space inversions, sec. 5.5–5.6), `arx`
+//! (difference-equation inversions, sec. 5.4), `lq` (the servo route, sec. 5.8).
 
 pub mod arx;
+pub mod lq;
 pub mod ss;
 
 use crate::linalg::{Cplx, LinalgError};
@@ -50,6 +50,8 @@ pub enum Method {
     ReversedInverse,
     /// Identified directly as an inverse (sec. 5.7) and used as it is.
     Direct,
+    /// The model in closed loop with the LQ optimal servo-controller (sec. 5.8, App. D).
+    LqServo,
 }
 
 impl Method {
@@ -59,6 +61,7 @@ impl Method {
             Method::ForwardInverse => "forward_inverse",
             Method::ReversedInverse => "reversed_inverse",
             Method::Direct => "direct",
+            Method::LqServo => "lq_servo",
         }
     }
 }
@@ -70,6 +73,8 @@ pub enum Realisation {
     Arx(ArxSet),
     /// A dense state-space model.
     StateSpace(StateSpace),
+    /// The LQ servo route: closed loop, delay compensation and corrections.
+    Servo(Box<lq::LqServo>),
 }
 
 /// A model to invert: difference equations or state space.
@@ -332,6 +337,7 @@ impl Inverse {
         let drives = match &self.realisation {
             Realisation::Arx(a) => a.simulate(&input, None)?,
             Realisation::StateSpace(s) => s.simulate(&input)?,
+            Realisation::Servo(s) => s.drives(&input)?.0,
         };
         Ok(drives)
     }
@@ -538,7 +544,8 @@ fn direct_traced(src: Source<'_>, mut trace: Vec<String>) -> Result<Inverse, Inv
 /// is used directly if stable; a normal one is combined into state space and inverted — to a
 /// forward inverse if its transmission zeros lie inside the unit circle, otherwise (or if that is
 /// unstable) to a reversed inverse. The first stable inverse wins; its trace tells what was tried.
-/// When none is stable the error carries the whole trace.
+/// When none is stable, the LQ servo-controller (default options) is designed around the last
+/// normal candidate; if that fails too, the error carries the whole trace.
 pub fn auto(candidates: &[Source<'_>]) -> Result<Inverse, InvertError> {
     if candidates.is_empty() {
         return Err(InvertError("invert::auto needs at least one model".into()));
@@ -605,9 +612,20 @@ pub fn auto(candidates: &[Source<'_>]) -> Result<Inverse, InvertError> {
             Err(e) => trace.push(e.0),
         }
     }
+    // fig. 6.4's last resort: the LQ servo-controller around the last normal model
+    if let Some(src) = candidates.iter().rev().find(|c| !c.kind().is_inverse()) {
+        trace.push(
+            "no stable inverse: both the forward and the reversed inverse are unstable, so the \
+             drives come from the LQ servo-controller (App. D)"
+                .into(),
+        );
+        match lq::lq_traced(*src, &lq::LqOptions::default(), std::mem::take(&mut trace)) {
+            Ok(inv) => return Ok(choose(inv)),
+            Err(e) => trace.push(e.0),
+        }
+    }
     Err(InvertError(format!(
-        "no stable inverse: both the forward and the reversed inverse are unstable, so the \
-         drives must come from the LQ servo-controller (App. D).\n  {}",
+        "no stable inverse, and no LQ servo-controller could be designed:\n  {}",
         trace.join("\n  ")
     )))
 }
@@ -619,4 +637,4 @@ fn choose(mut inv: Inverse) -> Inverse {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

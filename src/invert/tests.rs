@@ -2,6 +2,7 @@
 
 use super::*;
 use crate::linalg::Mat;
+use crate::model::analysis::spectral_radius;
 use crate::model::arx::{Equation, Lagged};
 
 fn m(rows: &[&[f64]]) -> Mat {
@@ -150,28 +151,28 @@ fn sec_7_2_reversed_inverse_reproduces_the_input() {
 #[test]
 fn sec_7_3_poles_of_the_inverses_of_the_three_variants() {
     // (Γ(2,1), Γ(3,2)), eig(Φ_ri), eig(Φ_fi), the method auto picks — eq. 7.10–7.12
-    type Case = (f64, f64, Vec<(f64, f64)>, Vec<(f64, f64)>, Option<Method>);
+    type Case = (f64, f64, Vec<(f64, f64)>, Vec<(f64, f64)>, Method);
     let cases: [Case; 3] = [
         (
             -0.05,
             0.8,
             vec![(0.478, 0.541), (0.478, -0.541), (0.0, 0.0), (0.0, 0.0)],
             vec![(0.917, 1.038), (0.917, -1.038), (0.0, 0.0), (0.0, 0.0)],
-            Some(Method::ReversedInverse),
+            Method::ReversedInverse,
         ),
         (
             -0.5,
             0.8,
             vec![(1.261, 0.325), (1.261, -0.325), (0.0, 0.0), (0.0, 0.0)],
             vec![(0.7436, 0.1919), (0.7436, -0.1919), (0.0, 0.0), (0.0, 0.0)],
-            Some(Method::ForwardInverse),
+            Method::ForwardInverse,
         ),
         (
             -0.05,
             0.2,
             vec![(3.0, 0.0), (0.8, 0.0), (0.0, 0.0), (0.0, 0.0)],
             vec![(1.25, 0.0), (1.0 / 3.0, 0.0), (0.0, 0.0), (0.0, 0.0)],
-            None,
+            Method::LqServo,
         ),
     ];
     for (g21, g32, ri, fi, pick) in cases {
@@ -182,15 +183,14 @@ fn sec_7_3_poles_of_the_inverses_of_the_three_variants() {
         close_c(fwd.poles(), &fi, 1e-3);
         // the transmission zeros are the forward inverse's non-zero poles
         close_c(&sys.zeros().unwrap(), &fi[..2], 1e-3);
-        match (pick, auto(&[Source::StateSpace(&sys)])) {
-            (Some(want), Ok(inv)) => assert_eq!(inv.method(), want, "{:?}", inv.trace()),
-            (None, Err(e)) => {
-                let e = e.to_string();
-                assert!(e.contains("LQ servo-controller"), "{e}");
-                assert!(e.contains("largest |λ| = 3"), "{e}");
-                assert!(e.contains("largest |z| = 1.25"), "{e}");
-            }
-            (want, got) => panic!("wanted {want:?}, got {:?}", got.map(|i| i.trace().to_vec())),
+        let inv = auto(&[Source::StateSpace(&sys)]).unwrap();
+        assert_eq!(inv.method(), pick, "{:?}", inv.trace());
+        if pick == Method::LqServo {
+            // sec. 7.3.3: both inverses unstable, with the deciding poles and zeros traced
+            let trace = inv.trace().join("\n");
+            assert!(trace.contains("largest |λ| = 3)"), "{trace}");
+            assert!(trace.contains("largest |z| = 1.25"), "{trace}");
+            assert!(trace.contains("no stable inverse"), "{trace}");
         }
     }
     // eq. 7.9: the normal model's poles
@@ -345,5 +345,118 @@ fn delays_differing_between_channels_are_inverted_at_arx_level() {
     if rev.is_stable() {
         let back = rev.apply(&y, None).unwrap();
         assert!(max_err(&back, &u, 0) < 1e-9);
+    }
+}
+
+/// Sec. 7.4–7.5: the two-mass spring–damper of eq. 7.13–7.15 (M, C, K of eq. 7.14) at `fs`,
+/// with the direct transmission D of eq. 7.17.
+pub(crate) fn two_mass(fs: f64) -> StateSpace {
+    let (m1, m2) = (1.0, 2.0);
+    let (c1c2, c2, c2c3) = (25.0, 10.0, 60.0);
+    let (k1k2, k2, k2k3) = (1100.0, 300.0, 400.0);
+    let a = m(&[
+        &[0.0, 1.0, 0.0, 0.0],
+        &[-k1k2 / m1, -c1c2 / m1, k2 / m1, c2 / m1],
+        &[0.0, 0.0, 0.0, 1.0],
+        &[k2 / m2, c2 / m2, -k2k3 / m2, -c2c3 / m2],
+    ]);
+    let b = m(&[&[0.0, 0.0], &[1.0, 0.0], &[0.0, 0.0], &[0.0, 1.0]]);
+    let c = m(&[&[1000.0, 0.0, 0.0, 0.0], &[0.0, 0.0, 1000.0, 0.0]]);
+    let d = m(&[&[0.1, 0.2], &[0.3, 0.4]]);
+    StateSpace::c2d(&a, &b, &c, &d, fs).unwrap()
+}
+
+/// Forces like those of sec. 7.4.3: 0.1–6 Hz on channel 1, 0.05–2 Hz on channel 2, faded.
+pub(crate) fn forces(fs: f64, duration: f64) -> Signals {
+    let one = |band: (f64, f64), seed: u64| {
+        crate::excite::random(&crate::excite::RandomSpec {
+            channels: 1,
+            fs,
+            duration,
+            band,
+            rms: vec![10.0],
+            psd: crate::excite::Psd::Flat,
+            seed,
+            fade: 2.0,
+        })
+        .unwrap()
+    };
+    let second = one((0.05, 2.0), 717)
+        .with_names(vec!["ch2".into()])
+        .unwrap();
+    one((0.1, 6.0), 716).stack(&second).unwrap()
+}
+
+#[test]
+fn sec_7_5_lq_servo_when_both_inverses_are_unstable() {
+    let fs = 100.0;
+    let sys = two_mass(fs);
+    // eq. 7.18: both inverses unstable (published at the thesis' own sample rate: 7.680 and
+    // −1.828; here at 100 Hz)
+    let fi = forward(Source::StateSpace(&sys), Level::StateSpace).unwrap();
+    let ri = reversed(Source::StateSpace(&sys), ReversedForm::Independent).unwrap();
+    assert!(!fi.is_stable() && !ri.is_stable());
+    assert!(spectral_radius(fi.poles()) > 2.0 && spectral_radius(ri.poles()) > 2.0);
+    // invert::auto falls back to the servo-controller and says why
+    let auto_inv = auto(&[Source::StateSpace(&sys)]).unwrap();
+    assert_eq!(auto_inv.method(), Method::LqServo);
+    let trace = auto_inv.trace().join("\n");
+    assert!(trace.contains("no stable inverse"), "{trace}");
+    assert!(trace.contains("relative residual"), "{trace}");
+    // table 7.2: η after the LQ drives and two corrections, against the model
+    let desired = sys.simulate(&forces(fs, 60.0)).unwrap();
+    let o = lq::LqOptions {
+        reference: Some(desired.clone()),
+        ..Default::default()
+    };
+    let inv = lq::lq(Source::StateSpace(&sys), &o).unwrap();
+    let Realisation::Servo(servo) = inv.realisation() else {
+        panic!("not a servo route")
+    };
+    let (drive, history) = servo.drives(&desired).unwrap();
+    assert_eq!(history.len(), 3);
+    for (stage, etas) in history.iter().enumerate() {
+        eprintln!("stage {stage}: η {etas:?}");
+    }
+    assert!(history[0].iter().all(|&e| e > 3.0), "{history:?}");
+    assert!(history[2].iter().all(|&e| e <= 1.5), "{history:?}");
+    assert!(history[1][0] < history[0][0] && history[2][0] < history[1][0]);
+    // apply gives the same drives
+    let again = inv.apply(&desired, None).unwrap();
+    assert_eq!(again.channel(0), drive.channel(0));
+    // the delay estimate does not depend on the record length (sec. 5.8.4)
+    let delays: Vec<Vec<usize>> = [30.0, 60.0, 120.0]
+        .iter()
+        .map(|&d| {
+            let r = sys.simulate(&forces(fs, d)).unwrap();
+            let o = lq::LqOptions {
+                reference: Some(r),
+                ..Default::default()
+            };
+            match lq::lq(Source::StateSpace(&sys), &o).unwrap().realisation() {
+                Realisation::Servo(s) => s.delays().to_vec(),
+                _ => unreachable!(),
+            }
+        })
+        .collect();
+    assert!(delays.iter().all(|d| d == &delays[0]), "{delays:?}");
+    assert!(
+        delays[0].iter().all(|&d| (1..=5).contains(&d)),
+        "{delays:?}"
+    );
+    // a target stops the corrections early
+    let o = lq::LqOptions {
+        reference: Some(desired.clone()),
+        corrections: 10,
+        target: Some(2.0),
+        ..Default::default()
+    };
+    let inv = lq::lq(Source::StateSpace(&sys), &o).unwrap();
+    if let Realisation::Servo(s) = inv.realisation() {
+        let (_, h) = s.drives(&desired).unwrap();
+        assert!(
+            h.len() < 11 && h.last().unwrap().iter().all(|&e| e <= 2.0),
+            "{h:?}"
+        );
     }
 }

@@ -8,7 +8,7 @@ use super::lab_api::{Model, ModelForm};
 use super::options::{type_of, Opts};
 use super::signals_api::{err, floats};
 use super::RhaiResultOf;
-use crate::invert::{self, Inverse, Level, ReversedForm, Source};
+use crate::invert::{self, Inverse, Level, Realisation, ReversedForm, Source};
 use crate::linalg::{Cplx, Mat};
 use crate::model::arx::ArxSet;
 use crate::model::StateSpace;
@@ -94,6 +94,79 @@ fn reversed(m: &Model, o: Opts) -> RhaiResultOf<InverseHandle> {
     };
     let own = Owned::of(m);
     wrap("invert::reversed", invert::reversed(own.source(), form))
+}
+
+fn matrix_opt(o: &Opts, key: &str) -> RhaiResultOf<Option<Mat>> {
+    match o.get(key) {
+        None => Ok(None),
+        Some(v) if v.is_array() => {
+            let rows = super::options::rows_of_numbers(v, o.func(), &format!("option `{key}`"))?;
+            err(o.func(), Mat::from_rows(&rows)).map(Some)
+        }
+        Some(_) => Ok(None),
+    }
+}
+
+fn lq(m: &Model, o: Opts) -> RhaiResultOf<InverseHandle> {
+    // `q`, `r`: a matrix, or (r only) a number — the dimensionless effort weight
+    let mut lo = invert::lq::LqOptions {
+        q: matrix_opt(&o, "q")?,
+        r: matrix_opt(&o, "r")?,
+        ..Default::default()
+    };
+    if lo.r.is_none() {
+        if let Some(e) = o.positive("r")? {
+            lo.effort = e;
+        }
+    }
+    if o.get("q").is_some() && lo.q.is_none() {
+        return fail("invert::lq: option `q` must be a matrix (an array of n rows of n numbers)");
+    }
+    if let Some(d) = o.int_in("max_delay", 0, 10_000)? {
+        lo.max_delay = d as usize;
+    }
+    if let Some(v) = o.get("delays") {
+        let d: Vec<usize> = match super::options::as_int(v) {
+            Some(k) if k >= 0 => vec![k as usize; m_outputs(m)],
+            _ => match o.numbers("delays")? {
+                Some(v) if v.iter().all(|x| *x >= 0.0 && x.fract() == 0.0) => {
+                    v.iter().map(|x| *x as usize).collect()
+                }
+                _ => {
+                    return fail(
+                        "invert::lq: option `delays` must be a whole number of samples or one \
+                         per response channel",
+                    )
+                }
+            },
+        };
+        lo.delays = Some(d);
+    }
+    if let Some(v) = o.get("reference") {
+        match v.clone().try_cast::<Signals>() {
+            Some(s) => lo.reference = Some(s),
+            None => {
+                return fail(format!(
+                    "invert::lq: option `reference` must be Signals (the desired responses), \
+                     not {}",
+                    type_of(v)
+                ))
+            }
+        }
+    }
+    if let Some(c) = o.int_in("corrections", 0, 1000)? {
+        lo.corrections = c as usize;
+    }
+    lo.target = o.positive("target")?;
+    let own = Owned::of(m);
+    wrap("invert::lq", invert::lq::lq(own.source(), &lo))
+}
+
+fn m_outputs(m: &Model) -> usize {
+    match &*m.0 {
+        ModelForm::Arx(a) => a.n_outputs(),
+        ModelForm::StateSpace(s) => s.outputs(),
+    }
 }
 
 fn auto(models: &[Model]) -> RhaiResultOf<InverseHandle> {
@@ -305,8 +378,8 @@ assert((inv.apply(y) - u).max_abs()[0] < 1e-9);"#,
          identified inverse is used if stable; a normal model is combined into state space and \
          inverted to a forward inverse if its transmission zeros are stable, otherwise to a \
          reversed inverse. The first stable inverse wins; `inv.trace` says what was tried and \
-         why. When none is stable the error lists every attempt (the LQ servo-controller of App. \
-         D is then needed).",
+         why. When none is stable it falls back to the LQ servo-controller of App. D \
+         (invert::lq with its defaults, around the last normal model).",
         r#"// thesis sec. 7.3.1: the reversed inverse is stable, the forward one is not
 let phi = [[0, -0.7, 0, -0.2], [1, 1.3, 0, 0.1], [0, 0.4, 0, -0.05], [0, -0.1, 1, 0.3]];
 let gamma = [[0.3, 0.1], [-0.05, -0.3], [0.1, 0.8], [0.3, -0.6]];
@@ -337,9 +410,130 @@ assert(inv.trace.len() >= 3);"#,
     );
 
     api.doc(
+        "function",
+        "invert::lq(model: Model [, #{r, q, max_delay, delays, reference, corrections, target}]) -> Inverse",
+        "The LQ optimal servo-controller route (sec. 5.8, App. D) for a normal model with as many \
+         drives as responses: the model in closed loop with an integrating LQ servo, the desired \
+         responses as reference, advanced by the loop's delay, and the drives corrected on the \
+         model. `r`: the dimensionless drive-effort weight (default 1; smaller tracks harder with \
+         larger drives) or an m×m matrix; `q`: an n×n state weight (default CᵀC); `max_delay` \
+         (samples, default 20) or `delays` (one number, or one per channel); `reference`: the \
+         signals to estimate the delays on (give the desired responses; default a seeded white \
+         probe); `corrections` (default 2) and `target` (stop once η ≤ target %). A correction \
+         that would not lower the model's error is halved, and the corrections stop when even \
+         1/8 of it does not help.",
+        r#"// thesis sec. 7.3.3: both inverses are unstable
+let phi = [[0, -0.7, 0, -0.2], [1, 1.3, 0, 0.1], [0, 0.4, 0, -0.05], [0, -0.1, 1, 0.3]];
+let gamma = [[0.3, 0.1], [-0.05, -0.3], [0.1, 0.2], [0.3, -0.6]];
+let m = ss(phi, gamma, [[0, 1, 0, 0], [0, 0, 0, 1]], [[0, 0], [0, 0]], 100);
+let inv = invert::lq(m, #{corrections: 3});
+assert(inv.method == "lq_servo" && inv.is_stable());
+let s = inv.servo();
+assert(s.riccati_residual < 1e-10 && s.delays.len() == 2);"#,
+    )
+    .module_fn("invert", "lq", |m: Model| lq(&m, Opts::empty("invert::lq")));
+    api.module_fn("invert", "lq", |m: Model, o: Map| {
+        let o = Opts::new(
+            "invert::lq",
+            o,
+            &[
+                "r",
+                "q",
+                "max_delay",
+                "delays",
+                "reference",
+                "corrections",
+                "target",
+            ],
+        )?;
+        lq(&m, o)
+    });
+    api.doc(
+        "method",
+        "inv.servo() -> #{delays, delay_sse, k1, k2, k_hat, p, riccati_residual, riccati_steps}",
+        "The design of an LQ servo inverse: the loop delay per channel and the sum of squared \
+         errors for every delay tried (fig. 7.15), the gains K1, K2 (eq. D.53) and K̂ (D.38), the \
+         Riccati solution P of D.52 with its relative residual and doubling steps.",
+        r#"let inv = invert::lq(ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 10), #{max_delay: 5});
+let s = inv.servo();
+assert(s.delay_sse[0].len() == 6 && s.k1.len() == 1);"#,
+    )
+    .global("servo", |i: &mut InverseHandle| -> RhaiResultOf<Map> {
+        let Realisation::Servo(s) = i.0.realisation() else {
+            return fail(format!(
+                "inv.servo: this is a {} inverse, not the LQ servo route",
+                i.0.method().name()
+            ));
+        };
+        let d = s.design();
+        let mut out = Map::new();
+        out.insert(
+            "delays".into(),
+            Dynamic::from_array(
+                s.delays()
+                    .iter()
+                    .map(|v| Dynamic::from(*v as i64))
+                    .collect(),
+            ),
+        );
+        out.insert(
+            "delay_sse".into(),
+            Dynamic::from_array(
+                s.delay_curves()
+                    .iter()
+                    .map(|c| Dynamic::from_array(floats(c.clone())))
+                    .collect(),
+            ),
+        );
+        out.insert("k1".into(), mat_array(&d.k1));
+        out.insert("k2".into(), mat_array(&d.k2));
+        out.insert("k_hat".into(), mat_array(&d.k_hat));
+        out.insert("p".into(), mat_array(&d.riccati.p));
+        out.insert("riccati_residual".into(), Dynamic::from(d.riccati.residual));
+        out.insert(
+            "riccati_steps".into(),
+            Dynamic::from(d.riccati.iterations as i64),
+        );
+        Ok(out)
+    });
+    api.doc(
+        "method",
+        "inv.servo_drives(desired: Signals) -> #{drives, eta}",
+        "The LQ servo route's drives for `desired` with η (%) per channel of the model's \
+         response after the LQ drives and after every accepted correction (table 7.2).",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 100);
+let y = m.simulate(excite::random(#{fs: 100, duration: 10, band: [0, 10], fade: 1, seed: 8}));
+let out = invert::lq(m, #{reference: y}).servo_drives(y);
+assert(out.eta.len() >= 2 && out.eta[out.eta.len() - 1][0] < out.eta[0][0]);"#,
+    )
+    .global(
+        "servo_drives",
+        |i: &mut InverseHandle, d: Signals| -> RhaiResultOf<Map> {
+            let Realisation::Servo(s) = i.0.realisation() else {
+                return fail(format!(
+                    "inv.servo_drives: this is a {} inverse, not the LQ servo route",
+                    i.0.method().name()
+                ));
+            };
+            let (u, h) = err("inv.servo_drives", s.drives(&d))?;
+            let mut out = Map::new();
+            out.insert("drives".into(), Dynamic::from(u));
+            out.insert(
+                "eta".into(),
+                Dynamic::from_array(
+                    h.into_iter()
+                        .map(|e| Dynamic::from_array(floats(e)))
+                        .collect(),
+                ),
+            );
+            Ok(out)
+        },
+    );
+    api.doc(
         "property",
         "inv.method -> string",
-        "\"forward_inverse\", \"reversed_inverse\" (converted from a normal model) or \"direct\".",
+        "\"forward_inverse\", \"reversed_inverse\" (converted from a normal model), \"direct\" or \
+         \"lq_servo\".",
         r#"let inv = invert::forward(ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10));
 assert(inv.method == "forward_inverse");"#,
     )
