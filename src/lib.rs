@@ -9,6 +9,7 @@ pub mod excite;
 pub mod ident;
 pub mod invert;
 pub mod io;
+pub mod iterate;
 pub mod linalg;
 pub mod model;
 pub mod report;

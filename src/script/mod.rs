@@ -15,6 +15,7 @@ mod excite_api;
 mod ident_api;
 mod invert_api;
 mod io_api;
+mod iterate_api;
 pub(crate) mod lab_api;
 pub(crate) mod signals_api;
 
@@ -112,6 +113,7 @@ pub fn build_engine(
     lab_api::register(&mut reg, &session);
     ident_api::register(&mut reg);
     invert_api::register(&mut reg);
+    iterate_api::register(&mut reg, &session);
     api::register_checks(&mut reg, &session);
     let docs = reg.finish();
     (engine, docs)
@@ -158,6 +160,7 @@ mod tests {
         lab_api::register(&mut reg, &s);
         ident_api::register(&mut reg);
         invert_api::register(&mut reg);
+        iterate_api::register(&mut reg, &s);
         invert_api::register(&mut reg);
         api::register_checks(&mut reg, &s);
         let (docs, names) = reg.finish_with_names();

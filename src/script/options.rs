@@ -226,6 +226,17 @@ impl Opts {
         }
     }
 
+    /// A number (one value for every channel) or an array of numbers (one per channel).
+    pub fn one_or_many(&self, key: &str) -> RhaiResultOf<Option<Vec<f64>>> {
+        match self.map.get(key) {
+            Some(v) if !v.is_array() => match as_f64(v) {
+                Some(f) if f.is_finite() => Ok(Some(vec![f])),
+                _ => self.wrong(key, "a number or an array of numbers", v),
+            },
+            _ => self.numbers(key),
+        }
+    }
+
     /// The function name, for messages.
     pub fn func(&self) -> &'static str {
         self.func

@@ -1,0 +1,48 @@
+// Thesis sec. 7.4: the two-channel spring–mass–damper. A normal ARX model is identified on the
+// system of eq. 7.14, inverted (its transmission zeros are stable: a forward inverse), and the
+// drives are iterated on the "test rig" of eq. 7.16 until its responses match the desired ones
+// (table 7.1: 26.4 / 17.0 % for the linear solution, 0.5 / 0.3 % after three iterations).
+
+let fs = 50;
+let mck_model = #{mass: [1, 2], damping: [[25, -10], [-10, 60]],
+                  stiffness: [[1100, -300], [-300, 400]], fs: fs, scale: 1000};
+let mck_rig = #{mass: [1.1, 1.9], damping: [[27, -12], [-12, 52]],
+                stiffness: [[1000, -250], [-250, 370]], fs: fs, scale: 1000};
+
+// identification on the model (sec. 7.4.1): random forces, normal ARX of order 2 per channel
+let system = rig::mck(mck_model);
+let u = excite::random(#{channels: 2, fs: fs, duration: 120, band: [0.2, 20], rms: 10, fade: 2, seed: 741});
+let model = ident::arx(u, system.play(u), #{order: 2, kind: "normal"});
+let inv = invert::auto(model);
+for line in inv.trace { print(line); }
+assert(inv.method == "forward_inverse", "sec. 7.4.2: stable transmission zeros, a forward inverse");
+
+// desired responses from the test rig (sec. 7.4.3): forces of 0.1–6 Hz and 0.05–2 Hz
+let bench = rig::mck(mck_rig);
+let f1 = excite::random(#{fs: fs, duration: 60, band: [0.1, 6], rms: 10, fade: 2, seed: 743});
+let f2 = excite::random(#{fs: fs, duration: 60, band: [0.05, 2], rms: 10, fade: 2, seed: 744});
+let desired = bench.play(f1.stack(f2.with_names(["ch2"])));
+
+// a drive limit well above what is needed, checked before every play
+let h = iterate(bench, inv, desired, #{max_iter: 3, target: 0.0,
+                                       limits: #{peak: 200, rate: 5000}});
+let eta = h.eta();
+for i in 0..h.iterations { print(`iteration ${i}: η ${eta[i]} %`); }
+for c in 0..2 {
+    for i in 1..h.iterations {
+        assert(eta[i][c] < eta[i - 1][c], `η falls at every iteration on channel ${c + 1}`);
+    }
+    assert(eta[3][c] < 0.5, `η < 0.5 % on channel ${c + 1} after three iterations (table 7.1)`);
+}
+report::overlay([desired, h.response(0), h.response(h.best)], "desired_vs_achieved.png",
+                #{title: "Sec. 7.4: desired and achieved responses",
+                  labels: ["desired", "linear solution", `iteration ${h.best}`]});
+
+// an over-limit drive is refused before it reaches the rig
+let refused = false;
+try {
+    iterate(bench, inv, desired, #{limits: #{peak: 5}, files: "none"});
+} catch (e) {
+    refused = `${e}`.contains("was not played");
+}
+assert(refused, "a drive beyond its peak limit is never played");

@@ -1,0 +1,614 @@
+//! The drive iteration loop (thesis sec. 1.4.5, 6.4.1–6.4.3, 10.2): the linear solution is played,
+//! the response error goes back through the inverse, and the drive is corrected until the rig's
+//! response matches the desired one.
+//!
+//! This module owns the loop and its safeguards: the rig's response to a zero drive is measured
+//! first and compensated (sec. 6.4.1); every drive is checked against the drive limits before it
+//! is played and every response against the response limits after; corrections are scaled per
+//! channel (the "scaled corrections" of sec. 10.2) and band-limited to the band of the desired
+//! responses, so that errors where the model is poor cannot grow; when η grows the loop returns
+//! to the best drive, halves the gain and retries, a bounded number of times. The history keeps
+//! every drive and response; its result is the best drive.
+
+use crate::dsp::{butterworth, psd, Band, WelchOptions};
+use crate::ident::eta;
+use crate::invert::Inverse;
+use crate::rig::limits::Limits;
+use crate::rig::Rig;
+use crate::signal::Signals;
+use std::fmt;
+
+/// Why the loop stopped with an error.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IterateError(pub String);
+
+impl fmt::Display for IterateError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+impl std::error::Error for IterateError {}
+
+/// The band corrections are limited to.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum CorrectionBand {
+    /// No filter.
+    None,
+    /// From the desired responses' PSD: the band holding all but 0.2 % of their power, widened
+    /// by an octave below and half an octave above.
+    #[default]
+    Auto,
+    /// Explicit cut-offs, Hz.
+    Given(f64, f64),
+}
+
+/// Options of `iterate`.
+#[derive(Debug, Clone)]
+pub struct IterateOptions {
+    /// Corrections after the linear solution.
+    pub max_iter: usize,
+    /// Correction gain, one value or one per drive channel.
+    pub gain: Vec<f64>,
+    /// Stop when η (%) ≤ target on every channel.
+    pub target: f64,
+    /// The correction filter.
+    pub band: CorrectionBand,
+    /// Drive limits, checked before every play.
+    pub limits: Limits,
+    /// Response limits, checked after every play.
+    pub response_limits: Limits,
+    /// Measure the rig's response to a zero drive first and compensate it (sec. 6.4.1).
+    pub zero_drive: bool,
+    /// How often the divergence guard may halve the gain.
+    pub retries: usize,
+}
+
+impl Default for IterateOptions {
+    fn default() -> Self {
+        IterateOptions {
+            max_iter: 5,
+            gain: vec![1.0],
+            target: 1.0,
+            band: CorrectionBand::Auto,
+            limits: Limits::default(),
+            response_limits: Limits::default(),
+            zero_drive: true,
+            retries: 3,
+        }
+    }
+}
+
+/// One played drive.
+#[derive(Debug, Clone)]
+pub struct Iteration {
+    /// The drive as played (after any clipping).
+    pub drive: Signals,
+    /// The rig's response.
+    pub response: Signals,
+    /// η per channel, % (eq. 6.11).
+    pub eta: Vec<f64>,
+    /// RMS of the response error per channel.
+    pub rms_error: Vec<f64>,
+    /// The gain per channel of the correction that produced this drive (empty for the linear
+    /// solution).
+    pub gain: Vec<f64>,
+}
+
+/// Everything the loop did.
+#[derive(Debug, Clone)]
+pub struct History {
+    /// Every played drive, iteration 0 the linear solution.
+    pub iterations: Vec<Iteration>,
+    /// The iteration with the smallest largest-η.
+    pub best: usize,
+    /// Limit changes, divergence guard actions, the stop reason.
+    pub events: Vec<String>,
+    /// The rig's response to a zero drive.
+    pub zero_response: Option<Signals>,
+    /// The correction band used, Hz.
+    pub band: Option<(f64, f64)>,
+}
+
+impl History {
+    /// The best drive.
+    pub fn result(&self) -> &Signals {
+        &self.iterations[self.best].drive
+    }
+}
+
+fn worst(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |a, b| a.max(*b))
+}
+
+/// The band of `desired` per `CorrectionBand::Auto`.
+pub fn auto_band(desired: &Signals) -> Option<(f64, f64)> {
+    let n = desired.len();
+    let mut nfft = 4096usize;
+    while nfft > 64 && nfft * 2 > n {
+        nfft /= 2;
+    }
+    if nfft * 2 > n {
+        return None;
+    }
+    let s = psd(
+        desired,
+        &WelchOptions {
+            nfft,
+            ..Default::default()
+        },
+    )
+    .ok()?;
+    let nf = s.f.len();
+    let total: Vec<f64> = (0..nf)
+        .map(|k| (0..desired.channels()).map(|c| s.values[c * nf + k]).sum())
+        .collect();
+    let sum: f64 = total.iter().sum();
+    if sum <= 0.0 {
+        return None;
+    }
+    let mut acc = 0.0;
+    let (mut lo, mut hi) = (0.0, s.f[nf - 1]);
+    let mut found_lo = false;
+    for (k, v) in total.iter().enumerate() {
+        acc += v;
+        if !found_lo && acc >= 0.001 * sum {
+            lo = s.f[k];
+            found_lo = true;
+        }
+        if acc >= 0.999 * sum {
+            hi = s.f[k];
+            break;
+        }
+    }
+    let fs = desired.fs();
+    Some((0.5 * lo, (1.5 * hi).min(0.45 * fs)))
+}
+
+fn band_limit(x: &Signals, band: Option<(f64, f64)>) -> Result<Signals, IterateError> {
+    let Some((lo, hi)) = band else {
+        return Ok(x.clone());
+    };
+    let fs = x.fs();
+    let b = if lo > 0.0 && hi < 0.45 * fs {
+        Band::Pass(lo, hi)
+    } else if hi < 0.45 * fs {
+        Band::Low(hi)
+    } else if lo > 0.0 {
+        Band::High(lo)
+    } else {
+        return Ok(x.clone());
+    };
+    butterworth(x, b, 4).map_err(|e| IterateError(format!("the correction filter: {e}")))
+}
+
+/// Runs the loop: iteration 0 plays the linear solution `inv.apply(desired)`, then each
+/// correction plays `drive + gain · filter(inv.apply(desired − response))` until every channel's
+/// η ≤ target or `max_iter` corrections. `on_play` sees every iteration as soon as it is played
+/// (to write its files); an error from it stops the loop.
+pub fn iterate(
+    rig: &mut dyn Rig,
+    inv: &Inverse,
+    desired: &Signals,
+    o: &IterateOptions,
+    on_play: &mut dyn FnMut(usize, &Iteration) -> Result<(), String>,
+) -> Result<History, IterateError> {
+    let ch_out = desired.channels();
+    if ch_out != rig.outputs() || desired.fs() != rig.fs() {
+        return Err(IterateError(format!(
+            "the desired responses are {ch_out} channels at {} Hz but the rig measures {} at {} \
+             Hz",
+            desired.fs(),
+            rig.outputs(),
+            rig.fs()
+        )));
+    }
+    let m = rig.inputs();
+    let gain0: Vec<f64> = match o.gain.len() {
+        1 => vec![o.gain[0]; m],
+        k if k == m => o.gain.clone(),
+        k => {
+            return Err(IterateError(format!(
+                "{k} gains for {m} drive channels; give one, or one per drive channel"
+            )))
+        }
+    };
+    if gain0
+        .iter()
+        .any(|g| !(g.is_finite() && *g > 0.0 && *g <= 2.0))
+    {
+        return Err(IterateError(
+            "every correction gain must lie in (0, 2]".into(),
+        ));
+    }
+    let mut events = Vec::new();
+    let band = match o.band {
+        CorrectionBand::None => None,
+        CorrectionBand::Given(lo, hi) => Some((lo, hi)),
+        CorrectionBand::Auto => {
+            let b = auto_band(desired);
+            if b.is_none() {
+                events.push(
+                    "the record is too short to derive a correction band; corrections are not \
+                     filtered"
+                        .into(),
+                );
+            }
+            b
+        }
+    };
+    let mut play =
+        |drive: &Signals, events: &mut Vec<String>| -> Result<(Signals, Signals), IterateError> {
+            let (d, ev) = o.limits.check_drive(drive).map_err(|e| IterateError(e.0))?;
+            events.extend(ev);
+            let r = rig
+                .play(&d)
+                .map_err(|e| IterateError(format!("the rig: {e}")))?;
+            o.response_limits
+                .check_response(&r)
+                .map_err(|e| IterateError(e.0))?;
+            Ok((d, r))
+        };
+    let zero_response = if o.zero_drive {
+        let z = Signals::zeros(desired.fs(), m, desired.len())
+            .map_err(|e| IterateError(e.to_string()))?;
+        let (_, r) = play(&z, &mut events)?;
+        Some(r)
+    } else {
+        None
+    };
+    let score = |r: &Signals| -> (Vec<f64>, Vec<f64>) {
+        let mut etas = Vec::with_capacity(ch_out);
+        let mut rms = Vec::with_capacity(ch_out);
+        for i in 0..ch_out {
+            let (d, y) = (desired.channel(i), r.channel(i));
+            etas.push(eta(d, y));
+            let s: f64 = d.iter().zip(y).map(|(a, b)| (a - b).powi(2)).sum();
+            rms.push((s / d.len().max(1) as f64).sqrt());
+        }
+        (etas, rms)
+    };
+    let inv_err = |e: crate::invert::InvertError| IterateError(format!("the inverse: {e}"));
+    let drive0 = inv
+        .apply(desired, zero_response.as_ref())
+        .map_err(inv_err)?;
+    let (d, r) = play(&drive0, &mut events)?;
+    let (eta0, rms0) = score(&r);
+    let first = Iteration {
+        drive: d,
+        response: r,
+        eta: eta0,
+        rms_error: rms0,
+        gain: Vec::new(),
+    };
+    on_play(0, &first).map_err(IterateError)?;
+    let mut iterations = vec![first];
+    let mut best = 0;
+    let mut gain = gain0;
+    let mut retries = 0;
+    // the iteration the next correction starts from
+    let mut base = 0;
+    while iterations.len() <= o.max_iter {
+        let cur = &iterations[base];
+        if worst(&cur.eta) <= o.target {
+            events.push(format!("target η ≤ {} % met at iteration {base}", o.target));
+            break;
+        }
+        let err = desired
+            .sub(&cur.response)
+            .map_err(|e| IterateError(e.to_string()))?;
+        let corr = band_limit(&inv.apply(&err, None).map_err(inv_err)?, band)?;
+        let data: Vec<f64> = cur
+            .drive
+            .iter_channels()
+            .zip(corr.iter_channels())
+            .zip(&gain)
+            .flat_map(|((d, c), g)| d.iter().zip(c).map(move |(a, b)| a + g * b))
+            .collect();
+        let next = Signals::from_channel_major(
+            cur.drive.fs(),
+            cur.drive.names().to_vec(),
+            cur.drive.units().to_vec(),
+            data,
+        )
+        .map_err(|e| IterateError(e.to_string()))?;
+        let (d, r) = play(&next, &mut events)?;
+        let (etas, rms) = score(&r);
+        let it = Iteration {
+            drive: d,
+            response: r,
+            eta: etas,
+            rms_error: rms,
+            gain: gain.clone(),
+        };
+        let k = iterations.len();
+        on_play(k, &it).map_err(IterateError)?;
+        let grew = worst(&it.eta) > worst(&iterations[best].eta);
+        iterations.push(it);
+        if grew {
+            if retries >= o.retries {
+                events.push(format!(
+                    "η grew at iteration {k} and the gain has been halved {retries} times; \
+                     stopping with iteration {best}'s drive"
+                ));
+                break;
+            }
+            retries += 1;
+            gain.iter_mut().for_each(|g| *g *= 0.5);
+            events.push(format!(
+                "η grew at iteration {k} (largest {:.3} % against {:.3} % at iteration {best}): \
+                 back to iteration {best}'s drive, gain halved to {:?}",
+                worst(&iterations[k].eta),
+                worst(&iterations[best].eta),
+                gain
+            ));
+            base = best;
+        } else {
+            best = k;
+            base = k;
+        }
+    }
+    if iterations.len() > o.max_iter && worst(&iterations[best].eta) > o.target {
+        events.push(format!(
+            "stopped after {} corrections with the largest η {:.3} % above the target {} %",
+            o.max_iter,
+            worst(&iterations[best].eta),
+            o.target
+        ));
+    }
+    Ok(History {
+        iterations,
+        best,
+        events,
+        zero_response,
+        band,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::excite::{random, Psd, RandomSpec};
+    use crate::ident::{arx, tests::opts, Kind};
+    use crate::invert::{auto, Source};
+    use crate::linalg::Mat;
+    use crate::model::StateSpace;
+    use crate::rig::limits::Policy;
+    use crate::rig::{mck, LinearRig, Quantity, RigError};
+
+    fn m(rows: &[&[f64]]) -> Mat {
+        Mat::from_rows(&rows.iter().map(|r| r.to_vec()).collect::<Vec<_>>()).unwrap()
+    }
+
+    fn forces(fs: f64, duration: f64, bands: [(f64, f64); 2], seed: u64) -> Signals {
+        let one = |band, seed, name: &str| {
+            random(&RandomSpec {
+                channels: 1,
+                fs,
+                duration,
+                band,
+                rms: vec![10.0],
+                psd: Psd::Flat,
+                seed,
+                fade: 2.0,
+            })
+            .unwrap()
+            .with_names(vec![name.into()])
+            .unwrap()
+        };
+        one(bands[0], seed, "f1")
+            .stack(&one(bands[1], seed + 1, "f2"))
+            .unwrap()
+    }
+
+    /// The m-c-k systems of eq. 7.14 (the model) and 7.16 (the "test rig"), displacements in mm.
+    fn mck_pair(fs: f64) -> (StateSpace, StateSpace) {
+        let model = mck(
+            &m(&[&[1.0, 0.0], &[0.0, 2.0]]),
+            &m(&[&[25.0, -10.0], &[-10.0, 60.0]]),
+            &m(&[&[1100.0, -300.0], &[-300.0, 400.0]]),
+            &[0, 1],
+            Quantity::Displacement,
+            1000.0,
+            fs,
+        )
+        .unwrap();
+        let rig = mck(
+            &m(&[&[1.1, 0.0], &[0.0, 1.9]]),
+            &m(&[&[27.0, -12.0], &[-12.0, 52.0]]),
+            &m(&[&[1000.0, -250.0], &[-250.0, 370.0]]),
+            &[0, 1],
+            Quantity::Displacement,
+            1000.0,
+            fs,
+        )
+        .unwrap();
+        (model, rig)
+    }
+
+    fn run(rig: &mut dyn Rig, inv: &Inverse, desired: &Signals, o: &IterateOptions) -> History {
+        iterate(rig, inv, desired, o, &mut |_, _| Ok(())).unwrap()
+    }
+
+    #[test]
+    fn an_exact_model_needs_no_iteration() {
+        let (model, _) = mck_pair(50.0);
+        let desired = model
+            .simulate(&forces(50.0, 40.0, [(0.1, 6.0), (0.05, 2.0)], 3))
+            .unwrap();
+        let inv = auto(&[Source::StateSpace(&model)]).unwrap();
+        let mut rig = LinearRig::new(model.clone());
+        let h = run(&mut rig, &inv, &desired, &IterateOptions::default());
+        assert!(
+            worst(&h.iterations[0].eta) < 1e-6,
+            "{:?}",
+            h.iterations[0].eta
+        );
+        assert_eq!(h.iterations.len(), 1, "{:?}", h.events);
+        assert!(h.events.iter().any(|e| e.contains("met at iteration 0")));
+    }
+
+    #[test]
+    fn sec_7_4_the_m_c_k_pair_converges_monotonically() {
+        let fs = 50.0;
+        let (model, rig_model) = mck_pair(fs);
+        // identification on the model (sec. 7.4.1), normal ARX of order 2 per channel
+        let u = forces(fs, 120.0, [(0.2, 20.0), (0.2, 20.0)], 11)
+            .with_names(vec!["u1".into(), "u2".into()])
+            .unwrap();
+        let y = model.simulate(&u).unwrap();
+        let ident = arx(&u, &y, &opts(Kind::Normal, 2)).unwrap();
+        let set = ident.equations();
+        let inv = auto(&[Source::Arx(&set)]).unwrap();
+        assert_eq!(
+            inv.method(),
+            crate::invert::Method::ForwardInverse,
+            "{:?}",
+            inv.trace()
+        );
+        // desired responses from the "test rig" (sec. 7.4.3)
+        let mut rig = LinearRig::new(rig_model);
+        let desired = rig
+            .play(&forces(fs, 60.0, [(0.1, 6.0), (0.05, 2.0)], 21))
+            .unwrap();
+        let o = IterateOptions {
+            max_iter: 3,
+            target: 0.0,
+            ..Default::default()
+        };
+        let h = run(&mut rig, &inv, &desired, &o);
+        let etas: Vec<f64> = h.iterations.iter().map(|i| worst(&i.eta)).collect();
+        eprintln!(
+            "η per iteration {:?}",
+            h.iterations
+                .iter()
+                .map(|i| i.eta.clone())
+                .collect::<Vec<_>>()
+        );
+        assert!(etas.windows(2).all(|w| w[1] < w[0]), "{etas:?}");
+        assert!(etas[0] > 5.0, "{etas:?}");
+        assert!(*etas.last().unwrap() < 0.5, "{etas:?}");
+        assert_eq!(h.best, 3);
+        assert_eq!(h.result().channel(0), h.iterations[3].drive.channel(0));
+    }
+
+    /// A rig that records every drive it is asked to play.
+    struct Recorder {
+        inner: LinearRig,
+        played: Vec<Signals>,
+    }
+    impl Rig for Recorder {
+        fn describe(&self) -> String {
+            "recorder".into()
+        }
+        fn inputs(&self) -> usize {
+            self.inner.inputs()
+        }
+        fn outputs(&self) -> usize {
+            self.inner.outputs()
+        }
+        fn fs(&self) -> f64 {
+            self.inner.fs()
+        }
+        fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
+            self.played.push(drive.clone());
+            self.inner.play(drive)
+        }
+    }
+
+    #[test]
+    fn an_over_limit_drive_is_never_played() {
+        let (model, _) = mck_pair(50.0);
+        let desired = model
+            .simulate(&forces(50.0, 20.0, [(0.1, 6.0), (0.05, 2.0)], 3))
+            .unwrap();
+        let inv = auto(&[Source::StateSpace(&model)]).unwrap();
+        let mut rec = Recorder {
+            inner: LinearRig::new(model.clone()),
+            played: Vec::new(),
+        };
+        let limit = 5.0; // N, well below the drives the desired responses need
+        let o = IterateOptions {
+            limits: Limits {
+                peak: Some(vec![limit]),
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let e = iterate(&mut rec, &inv, &desired, &o, &mut |_, _| Ok(())).unwrap_err();
+        assert!(
+            e.0.contains("peak limit of 5") && e.0.contains("not played"),
+            "{e}"
+        );
+        assert_eq!(rec.played.len(), 1, "only the zero drive was played");
+        assert!(rec
+            .played
+            .iter()
+            .all(|d| d.max_abs().iter().all(|v| *v <= limit)));
+        // under "clip" the drives are clipped, played, and the events say so
+        let o = IterateOptions {
+            limits: Limits {
+                peak: Some(vec![limit]),
+                policy: Policy::Clip,
+                ..Default::default()
+            },
+            max_iter: 1,
+            ..Default::default()
+        };
+        let h = iterate(&mut rec, &inv, &desired, &o, &mut |_, _| Ok(())).unwrap();
+        assert!(rec
+            .played
+            .iter()
+            .all(|d| d.max_abs().iter().all(|v| *v <= limit)));
+        assert!(
+            h.events.iter().any(|e| e.contains("clipped")),
+            "{:?}",
+            h.events
+        );
+        // a response limit stops the loop
+        let o = IterateOptions {
+            response_limits: Limits {
+                peak: Some(vec![1e-3]),
+                ..Default::default()
+            },
+            zero_drive: false,
+            ..Default::default()
+        };
+        let e = iterate(&mut rec, &inv, &desired, &o, &mut |_, _| Ok(())).unwrap_err();
+        assert!(e.0.contains("stopping"), "{e}");
+    }
+
+    #[test]
+    fn a_growing_error_returns_to_the_best_drive_with_half_the_gain() {
+        // a model with twice the rig's gain and the wrong sign of a coupling: corrections with
+        // gain 2 overshoot
+        let (model, rig_model) = mck_pair(50.0);
+        let desired = rig_model
+            .simulate(&forces(50.0, 20.0, [(0.1, 6.0), (0.05, 2.0)], 5))
+            .unwrap();
+        let weak = StateSpace::new(
+            model.phi().clone(),
+            model.gamma().scaled(0.45),
+            model.c().clone(),
+            model.d().clone(),
+            50.0,
+        )
+        .unwrap();
+        let inv = auto(&[Source::StateSpace(&weak)]).unwrap();
+        let mut rig = LinearRig::new(rig_model);
+        let o = IterateOptions {
+            gain: vec![2.0],
+            max_iter: 8,
+            target: 0.0,
+            ..Default::default()
+        };
+        let h = run(&mut rig, &inv, &desired, &o);
+        assert!(
+            h.events.iter().any(|e| e.contains("gain halved")),
+            "{:?}",
+            h.events
+        );
+        let best = worst(&h.iterations[h.best].eta);
+        assert!(h.iterations.iter().all(|i| worst(&i.eta) >= best));
+        assert!(best < worst(&h.iterations[0].eta));
+    }
+}

@@ -1,0 +1,412 @@
+//! Script API of rigs and the drive iteration: `rig::mck`, the transducer options of
+//! `rig::linear`, `iterate(rig, inv, desired, #{..})` and its `History`.
+
+use super::api::Api;
+use super::fail;
+use super::invert_api::InverseHandle;
+use super::lab_api::{Model, ModelForm, RigHandle};
+use super::options::{rows_of_numbers, type_of, Opts};
+use super::session::Session;
+use super::signals_api::{err, floats};
+use super::RhaiResultOf;
+use crate::iterate::{iterate, CorrectionBand, History, IterateOptions};
+use crate::linalg::Mat;
+use crate::rig::limits::{Limits, Policy};
+use crate::rig::{mck, LinearRig, Quantity, Transducers};
+use crate::signal::Signals;
+use rhai::{Array, Dynamic, Map};
+use std::cell::RefCell;
+use std::rc::Rc;
+use std::sync::Arc;
+
+/// An iteration history as scripts see it (O(1) clone).
+#[derive(Clone)]
+pub struct HistoryHandle(pub Arc<History>);
+
+const TRANSDUCER_KEYS: [&str; 3] = ["noise", "quantisation", "seed"];
+
+fn transducers(o: &Opts, session: &Session, at: &str) -> RhaiResultOf<Transducers> {
+    let seed = o.int_in("seed", 0, i64::MAX)?.unwrap_or(0) as u64;
+    let t = Transducers {
+        noise: o.one_or_many("noise")?.unwrap_or_default(),
+        quantisation: o.one_or_many("quantisation")?.unwrap_or_default(),
+        seed,
+    };
+    if t.noise.iter().any(|v| *v > 0.0) {
+        session.record_seed(o.func(), seed, o.get("seed").is_some(), at.to_string());
+    }
+    Ok(t)
+}
+
+fn matrix_of(o: &Opts, key: &str) -> RhaiResultOf<Mat> {
+    let Some(v) = o.get(key) else {
+        return fail(format!("{}: option `{key}` is required", o.func()));
+    };
+    // a number or an array of numbers is a diagonal
+    if let Some(x) = super::options::as_f64(v) {
+        return Ok(Mat::identity(1).scaled(x));
+    }
+    if let Some(a) = v.read_lock::<Array>() {
+        if a.iter().all(|x| super::options::as_f64(x).is_some()) {
+            let d: Vec<f64> = a.iter().filter_map(super::options::as_f64).collect();
+            let mut m = Mat::zeros(d.len(), d.len());
+            for (i, x) in d.iter().enumerate() {
+                m.set(i, i, *x);
+            }
+            return Ok(m);
+        }
+    }
+    let rows = rows_of_numbers(v, o.func(), &format!("option `{key}`"))?;
+    err(o.func(), Mat::from_rows(&rows))
+}
+
+fn limits(v: Option<&Dynamic>, func: &str, what: &str) -> RhaiResultOf<Limits> {
+    let Some(v) = v else {
+        return Ok(Limits::default());
+    };
+    let Some(map) = v.read_lock::<Map>().map(|m| m.clone()) else {
+        return fail(format!(
+            "{func}: option `{what}` must be a map #{{peak, rms, rate, policy}}, not {}",
+            type_of(v)
+        ));
+    };
+    let keys: &[&str] = if what == "limits" {
+        &["peak", "rms", "rate", "policy"]
+    } else {
+        &["peak", "rms"]
+    };
+    let o = Opts::new(
+        if what == "limits" {
+            "iterate: limits"
+        } else {
+            "iterate: response_limits"
+        },
+        map,
+        keys,
+    )?;
+    let policy = match o.string("policy", &["abort", "clip"])?.as_deref() {
+        Some("clip") => Policy::Clip,
+        _ => Policy::Abort,
+    };
+    let l = Limits {
+        peak: o.one_or_many("peak")?,
+        rms: o.one_or_many("rms")?,
+        rate: o.one_or_many("rate")?,
+        policy,
+    };
+    for (k, v) in [("peak", &l.peak), ("rms", &l.rms), ("rate", &l.rate)] {
+        if v.as_ref().is_some_and(|v| v.iter().any(|x| !(*x > 0.0))) {
+            return fail(format!("{func}: {what}.{k} must be positive"));
+        }
+    }
+    Ok(l)
+}
+
+const ITERATE_KEYS: &[&str] = &[
+    "max_iter",
+    "gain",
+    "target",
+    "band",
+    "limits",
+    "response_limits",
+    "zero_drive",
+    "retries",
+    "files",
+];
+
+fn run_iterate(
+    s: &Session,
+    rig: &RigHandle,
+    inv: &InverseHandle,
+    desired: &Signals,
+    o: Opts,
+) -> RhaiResultOf<HistoryHandle> {
+    let func = "iterate";
+    let band = match o.get("band") {
+        None => CorrectionBand::Auto,
+        Some(v) if v.is_string() => match o.string("band", &["auto", "none"])?.as_deref() {
+            Some("none") => CorrectionBand::None,
+            _ => CorrectionBand::Auto,
+        },
+        Some(_) => match o.numbers("band")?.as_deref() {
+            Some([lo, hi]) if *lo >= 0.0 && hi > lo => CorrectionBand::Given(*lo, *hi),
+            _ => {
+                return fail(
+                    "iterate: option `band` must be [lo, hi] in Hz (0 ≤ lo < hi), \"auto\" or \
+                     \"none\"",
+                )
+            }
+        },
+    };
+    let io = IterateOptions {
+        max_iter: o.int_in("max_iter", 0, 1000)?.unwrap_or(5) as usize,
+        gain: o.one_or_many("gain")?.unwrap_or_else(|| vec![1.0]),
+        target: o.f64_in("target", 0.0, 1000.0)?.unwrap_or(1.0),
+        band,
+        limits: limits(o.get("limits"), func, "limits")?,
+        response_limits: limits(o.get("response_limits"), func, "response_limits")?,
+        zero_drive: o.bool("zero_drive")?.unwrap_or(true),
+        retries: o.int_in("retries", 0, 100)?.unwrap_or(3) as usize,
+    };
+    let files = o.string("files", &["csv", "wav", "rpc", "none"])?;
+    let ext = match files.as_deref() {
+        None | Some("csv") => Some("csv"),
+        Some("wav") => Some("wav"),
+        Some("rpc") => Some("rpc"),
+        _ => None,
+    };
+    let mut write = |k: usize, it: &crate::iterate::Iteration| -> Result<(), String> {
+        let Some(ext) = ext else { return Ok(()) };
+        for (what, sig) in [("drive", &it.drive), ("response", &it.response)] {
+            let name = format!("iter_{k:02}_{what}.{ext}");
+            let real = s.resolve_write(&name)?;
+            let digest = crate::io::write(sig, &real).map_err(|e| e.to_string())?;
+            s.record_write(&name, &real, &digest);
+        }
+        Ok(())
+    };
+    let mut r = rig.0.borrow_mut();
+    let h = err(func, iterate(r.as_mut(), &inv.0, desired, &io, &mut write))?;
+    Ok(HistoryHandle(Arc::new(h)))
+}
+
+fn index(h: &HistoryHandle, i: i64, what: &str) -> RhaiResultOf<usize> {
+    let n = h.0.iterations.len();
+    if i < 0 || i as usize >= n {
+        return fail(format!(
+            "history.{what}: iteration {i} does not exist; there are {n} (0 = the linear \
+             solution … {})",
+            n - 1
+        ));
+    }
+    Ok(i as usize)
+}
+
+fn nested(v: impl Iterator<Item = Vec<f64>>) -> Array {
+    v.map(|x| Dynamic::from_array(floats(x))).collect()
+}
+
+pub fn register(api: &mut Api, session: &Rc<Session>) {
+    api.engine()
+        .register_type_with_name::<HistoryHandle>("History")
+        .register_fn("to_string", |h: &mut HistoryHandle| {
+            format!(
+                "History({} plays, best iteration {}, largest η {:.3} %)",
+                h.0.iterations.len(),
+                h.0.best,
+                h.0.iterations[h.0.best]
+                    .eta
+                    .iter()
+                    .fold(0.0f64, |a, b| a.max(*b))
+            )
+        });
+
+    api.doc(
+        "function",
+        "rig::linear(model: Model, #{noise, quantisation, seed}) -> Rig",
+        "A virtual linear rig measured through transducers: Gaussian `noise` (RMS, one value or \
+         one per response channel, drawn afresh at every play from `seed`) and ADC \
+         `quantisation` (the step, one value or one per channel).",
+        r#"let r = rig::linear(ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 10), #{noise: 0.01, quantisation: 0.001, seed: 4});
+let y = r.play(zeros(10, 1, 100));
+assert(y.rms()[0] > 0.005 && y.rms()[0] < 0.02);"#,
+    );
+    let s = session.clone();
+    api.module_fn("rig", "linear", move |m: Model, o: Map| {
+        let o = Opts::new("rig::linear", o, &TRANSDUCER_KEYS)?;
+        let model = match &*m.0 {
+            ModelForm::StateSpace(x) => x.clone(),
+            ModelForm::Arx(a) => err("rig::linear", a.equations().to_state_space())?.0,
+        };
+        if model.kind().is_inverse() {
+            return fail("rig::linear: a rig needs a normal model, not an inverse");
+        }
+        let t = transducers(&o, &s, "rig::linear")?;
+        let rig = err("rig::linear", LinearRig::new(model).with_transducers(t))?;
+        Ok(RigHandle(Rc::new(RefCell::new(Box::new(rig)))))
+    });
+
+    api.doc(
+        "function",
+        "rig::mck(#{mass, damping, stiffness, fs, output, scale, forced, noise, quantisation, seed}) -> Rig",
+        "A virtual n-DOF mass–spring–damper rig, M z̈ + C ż + K z = forces (eq. 7.13), \
+         discretised exactly (zero-order hold) at `fs`. `mass`, `damping`, `stiffness`: n×n \
+         matrices (or an array of diagonal values); `forced`: the degrees of freedom driven by \
+         force inputs (default all, numbered from 0); `output`: \"displacement\" (default), \
+         \"velocity\" or \"acceleration\" at every degree of freedom, times `scale` (e.g. 1000 \
+         for mm); transducer options as rig::linear.",
+        r#"// the two-mass system of thesis eq. 7.14, displacements in mm
+let r = rig::mck(#{mass: [1, 2], damping: [[25, -10], [-10, 60]],
+                   stiffness: [[1100, -300], [-300, 400]], fs: 50, scale: 1000});
+assert(r.inputs == 2 && r.outputs == 2);
+let y = r.play(zeros(50, 2, 10) + 1.0);
+assert(y.max_abs()[0] > 0.0);"#,
+    );
+    let s = session.clone();
+    api.module_fn("rig", "mck", move |o: Map| {
+        let mut keys = vec![
+            "mass",
+            "damping",
+            "stiffness",
+            "fs",
+            "output",
+            "scale",
+            "forced",
+        ];
+        keys.extend(TRANSDUCER_KEYS);
+        let o = Opts::new("rig::mck", o, &keys)?;
+        let (mm, c, k) = (
+            matrix_of(&o, "mass")?,
+            matrix_of(&o, "damping")?,
+            matrix_of(&o, "stiffness")?,
+        );
+        let Some(fs) = o.positive("fs")? else {
+            return fail("rig::mck: option `fs` (Hz) is required");
+        };
+        let quantity = match o
+            .string("output", &["displacement", "velocity", "acceleration"])?
+            .as_deref()
+        {
+            Some("velocity") => Quantity::Velocity,
+            Some("acceleration") => Quantity::Acceleration,
+            _ => Quantity::Displacement,
+        };
+        let scale = o.positive("scale")?.unwrap_or(1.0);
+        let n = mm.rows();
+        let forced: Vec<usize> = match o.numbers("forced")? {
+            None => (0..n).collect(),
+            Some(v) => {
+                if v.iter().any(|x| *x < 0.0 || x.fract() != 0.0) {
+                    return fail("rig::mck: option `forced` must list degrees of freedom 0, 1, …");
+                }
+                v.iter().map(|x| *x as usize).collect()
+            }
+        };
+        let model = err("rig::mck", mck(&mm, &c, &k, &forced, quantity, scale, fs))?;
+        let t = transducers(&o, &s, "rig::mck")?;
+        let rig = err("rig::mck", LinearRig::new(model).with_transducers(t))?;
+        Ok(RigHandle(Rc::new(RefCell::new(Box::new(rig)))))
+    });
+
+    api.doc(
+        "function",
+        "iterate(rig: Rig, inv: Inverse, desired: Signals [, #{max_iter, gain, target, band, limits, response_limits, zero_drive, retries, files}]) -> History",
+        "The drive iteration (sec. 6.4): the rig's response to a zero drive is measured first and \
+         compensated (`zero_drive`, default true); iteration 0 plays the linear solution; each \
+         correction plays drive + gain · inv.apply(desired − response), band-limited (`band`: \
+         [lo, hi] Hz, \"auto\" — the band of the desired responses' PSD, the default — or \
+         \"none\"); `gain` one value or one per drive (default 1); stops when every channel's η ≤ \
+         `target` % (default 1) or after `max_iter` corrections (default 5). `limits` #{peak, \
+         rms, rate, policy: \"abort\"|\"clip\"} are checked on every drive before it is played — \
+         under \"abort\" an over-limit drive is never played; `response_limits` #{peak, rms} after \
+         every play. If η grows the loop returns to the best drive and halves the gain, at most \
+         `retries` times (default 3). Every drive and response is written into the run folder \
+         (`files`: \"csv\" default, \"wav\", \"rpc\" or \"none\").",
+        r#"let plant = ss([[0.5]], [[1.0]], [[1.0]], [[0.5]], 100);
+let r = rig::linear(ss([[0.55]], [[1.1]], [[1.0]], [[0.45]], 100));   // the rig differs a little
+let desired = plant.simulate(excite::random(#{fs: 100, duration: 20, band: [0, 20], fade: 1, seed: 9}));
+let h = iterate(r, invert::auto(plant), desired, #{max_iter: 6, target: 0.1, files: "none"});
+assert(h.eta()[h.best][0] < 0.1 && h.iterations >= 2);"#,
+    );
+    let s = session.clone();
+    api.global(
+        "iterate",
+        move |r: RigHandle, inv: InverseHandle, d: Signals, o: Map| {
+            let o = Opts::new("iterate", o, ITERATE_KEYS)?;
+            run_iterate(&s, &r, &inv, &d, o)
+        },
+    );
+    let s = session.clone();
+    api.global(
+        "iterate",
+        move |r: RigHandle, inv: InverseHandle, d: Signals| {
+            run_iterate(&s, &r, &inv, &d, Opts::empty("iterate"))
+        },
+    );
+
+    api.doc(
+        "property",
+        "history.iterations -> int",
+        "How many drives were played (the linear solution counts; the zero drive does not).",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
+let h = iterate(rig::linear(m), invert::auto(m), m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1})), #{files: "none"});
+assert(h.iterations == 1);"#,
+    )
+    .getter("iterations", |h: &mut HistoryHandle| {
+        h.0.iterations.len() as i64
+    });
+    api.doc(
+        "property",
+        "history.best -> int",
+        "The iteration whose largest η is smallest (its drive is history.result()).",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
+let h = iterate(rig::linear(m), invert::auto(m), m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1})), #{files: "none"});
+assert(h.best == 0);"#,
+    )
+    .getter("best", |h: &mut HistoryHandle| h.0.best as i64);
+    api.doc(
+        "property",
+        "history.events -> [string]",
+        "What happened besides plain corrections: limit clipping, divergence guard actions, why \
+         the loop stopped.",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
+let h = iterate(rig::linear(m), invert::auto(m), m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1})), #{files: "none"});
+assert(h.events[0].contains("target"));"#,
+    )
+    .getter("events", |h: &mut HistoryHandle| -> Array {
+        h.0.events.iter().map(|e| Dynamic::from(e.clone())).collect()
+    });
+    api.doc(
+        "method",
+        "history.eta() -> [[float]]",
+        "η (%) per iteration (0 = the linear solution), per response channel (eq. 6.11).",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
+let h = iterate(rig::linear(m), invert::auto(m), m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1})), #{files: "none"});
+assert(h.eta()[0][0] < 1e-9);"#,
+    )
+    .global("eta", |h: &mut HistoryHandle| {
+        nested(h.0.iterations.iter().map(|i| i.eta.clone()))
+    });
+    api.doc(
+        "method",
+        "history.rms_error() -> [[float]]",
+        "RMS of the response error per iteration, per response channel, in the response units.",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
+let h = iterate(rig::linear(m), invert::auto(m), m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1})), #{files: "none"});
+assert(h.rms_error()[0][0] < 1e-9);"#,
+    )
+    .global("rms_error", |h: &mut HistoryHandle| {
+        nested(h.0.iterations.iter().map(|i| i.rms_error.clone()))
+    });
+    api.doc(
+        "method",
+        "history.drive(i: int) -> Signals",
+        "The drive played at iteration `i` (after any clipping).",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
+let h = iterate(rig::linear(m), invert::auto(m), m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1})), #{files: "none"});
+assert(h.drive(0).len == 200);"#,
+    )
+    .global("drive", |h: &mut HistoryHandle, i: i64| {
+        index(h, i, "drive").map(|k| h.0.iterations[k].drive.clone())
+    });
+    api.doc(
+        "method",
+        "history.response(i: int) -> Signals",
+        "The rig's response at iteration `i`.",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
+let h = iterate(rig::linear(m), invert::auto(m), m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1})), #{files: "none"});
+assert(h.response(0).channels == 1);"#,
+    )
+    .global("response", |h: &mut HistoryHandle, i: i64| {
+        index(h, i, "response").map(|k| h.0.iterations[k].response.clone())
+    });
+    api.doc(
+        "method",
+        "history.result() -> Signals",
+        "The best drive (history.drive(history.best)).",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
+let h = iterate(rig::linear(m), invert::auto(m), m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1})), #{files: "none"});
+assert(h.result().len == h.drive(h.best).len);"#,
+    )
+    .global("result", |h: &mut HistoryHandle| h.0.result().clone());
+}
