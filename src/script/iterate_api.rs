@@ -95,7 +95,7 @@ fn limits(v: Option<&Dynamic>, func: &str, what: &str) -> RhaiResultOf<Limits> {
         policy,
     };
     for (k, v) in [("peak", &l.peak), ("rms", &l.rms), ("rate", &l.rate)] {
-        if v.as_ref().is_some_and(|v| v.iter().any(|x| !(*x > 0.0))) {
+        if v.as_ref().is_some_and(|v| v.iter().any(|x| x.is_nan() || *x <= 0.0)) {
             return fail(format!("{func}: {what}.{k} must be positive"));
         }
     }
