@@ -46,3 +46,13 @@ try {
     refused = `${e}`.contains("was not played");
 }
 assert(refused, "a drive beyond its peak limit is never played");
+
+// with re-identification on the latest drive and response (sec. 1.4.6, 6.4.4)
+let hr = iterate(bench, inv, desired, #{max_iter: 3, target: 0.0, files: "none",
+                                        reidentify: #{order: 2, kind: "normal"}});
+let er = hr.eta();
+for i in 0..hr.iterations { print(`with re-identification, iteration ${i}: η ${er[i]} %`); }
+for e in hr.events { print(`    ${e}`); }
+for c in 0..2 {
+    assert(er[hr.iterations - 1][c] < 0.05, `η < 0.05 % on channel ${c + 1} with re-identification`);
+}

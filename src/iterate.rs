@@ -11,8 +11,8 @@
 //! every drive and response; its result is the best drive.
 
 use crate::dsp::{butterworth, psd, Band, WelchOptions};
-use crate::ident::eta;
-use crate::invert::Inverse;
+use crate::ident::{arx, eta, ArxOptions};
+use crate::invert::{auto, Inverse, Source};
 use crate::rig::limits::Limits;
 use crate::rig::Rig;
 use crate::signal::Signals;
@@ -61,6 +61,10 @@ pub struct IterateOptions {
     pub zero_drive: bool,
     /// How often the divergence guard may halve the gain.
     pub retries: usize,
+    /// Re-identify the model on the latest drive and response before each correction (sec.
+    /// 1.4.6, 6.4.4), with these options; the new inverse is kept only if it is stable and
+    /// reproduces the latest drive from the latest response better than the current one.
+    pub reidentify: Option<ArxOptions>,
 }
 
 impl Default for IterateOptions {
@@ -74,6 +78,7 @@ impl Default for IterateOptions {
             response_limits: Limits::default(),
             zero_drive: true,
             retries: 3,
+            reidentify: None,
         }
     }
 }
@@ -181,6 +186,92 @@ fn band_limit(x: &Signals, band: Option<(f64, f64)>) -> Result<Signals, IterateE
     butterworth(x, b, 4).map_err(|e| IterateError(format!("the correction filter: {e}")))
 }
 
+/// How well `inv` reproduces `drive` from `response` (η %, the largest over drive channels, eq.
+/// 6.9): the measure by which a re-identified inverse must beat the current one.
+fn inverse_fit(inv: &Inverse, drive: &Signals, response: &Signals) -> f64 {
+    match inv.apply(response, None) {
+        Ok(est) => (0..drive.channels())
+            .map(|i| eta(drive.channel(i), est.channel(i)))
+            .fold(0.0, f64::max),
+        Err(_) => f64::INFINITY,
+    }
+}
+
+/// The model re-identified on the latest pair, if its inverse is stable and fits better.
+fn reidentified(
+    o: &ArxOptions,
+    current: &Inverse,
+    drive: &Signals,
+    response: &Signals,
+    k: usize,
+    zero: Option<&Signals>,
+) -> (Option<Inverse>, String) {
+    // the rig's static offset is not dynamics: identify on the response about it
+    let response = match zero {
+        Some(z) => {
+            let means = z.mean();
+            let data: Vec<f64> = response
+                .iter_channels()
+                .zip(&means)
+                .flat_map(|(x, m)| x.iter().map(move |v| v - m))
+                .collect();
+            match Signals::from_channel_major(
+                response.fs(),
+                response.names().to_vec(),
+                response.units().to_vec(),
+                data,
+            ) {
+                Ok(r) => r,
+                Err(e) => return (None, format!("re-identification at iteration {k}: {e}")),
+            }
+        }
+        None => response.clone(),
+    };
+    let model = match arx(drive, &response, o) {
+        Ok(m) => m,
+        Err(e) => {
+            return (
+                None,
+                format!("re-identification at iteration {k} failed ({e}); the model stays"),
+            )
+        }
+    };
+    let set = model.equations();
+    let inv = match auto(&[Source::Arx(&set)]) {
+        Ok(i) if i.is_stable() && i.method() != crate::invert::Method::LqServo => i,
+        Ok(_) | Err(_) => {
+            return (
+                None,
+                format!(
+                    "re-identification at iteration {k}: no stable inverse of the new model; \
+                     the model stays"
+                ),
+            )
+        }
+    };
+    let (old, new) = (
+        inverse_fit(current, drive, &response),
+        inverse_fit(&inv, drive, &response),
+    );
+    if new < old {
+        (
+            Some(inv),
+            format!(
+                "re-identified at iteration {k}: the new inverse reproduces the latest drive to \
+                 η {new:.4} % (the one it replaces: {old:.4} %)"
+            ),
+        )
+    } else {
+        (
+            None,
+            format!(
+                "re-identification at iteration {k} fits the latest data no better (η {new:.4} % \
+                 against {old:.4} %); the model stays"
+            ),
+        )
+    }
+}
+
 /// Runs the loop: iteration 0 plays the linear solution `inv.apply(desired)`, then each
 /// correction plays `drive + gain · filter(inv.apply(desired − response))` until every channel's
 /// η ≤ target or `max_iter` corrections. `on_play` sees every iteration as soon as it is played
@@ -282,6 +373,7 @@ pub fn iterate(
     };
     on_play(0, &first).map_err(IterateError)?;
     let mut iterations = vec![first];
+    let mut current = inv.clone();
     let mut best = 0;
     let mut gain = gain0;
     let mut retries = 0;
@@ -293,10 +385,26 @@ pub fn iterate(
             events.push(format!("target η ≤ {} % met at iteration {base}", o.target));
             break;
         }
+        if let Some(ro) = &o.reidentify {
+            let last = iterations.last().expect("the linear solution was played");
+            let (new, line) = reidentified(
+                ro,
+                &current,
+                &last.drive,
+                &last.response,
+                iterations.len() - 1,
+                zero_response.as_ref(),
+            );
+            events.push(line);
+            if let Some(n) = new {
+                current = n;
+            }
+        }
+        let cur = &iterations[base];
         let err = desired
             .sub(&cur.response)
             .map_err(|e| IterateError(e.to_string()))?;
-        let corr = band_limit(&inv.apply(&err, None).map_err(inv_err)?, band)?;
+        let corr = band_limit(&current.apply(&err, None).map_err(inv_err)?, band)?;
         let data: Vec<f64> = cur
             .drive
             .iter_channels()
@@ -489,6 +597,40 @@ mod tests {
         assert!(*etas.last().unwrap() < 0.5, "{etas:?}");
         assert_eq!(h.best, 3);
         assert_eq!(h.result().channel(0), h.iterations[3].drive.channel(0));
+    }
+
+    #[test]
+    fn sec_7_4_with_reidentification() {
+        let fs = 50.0;
+        let (model, rig_model) = mck_pair(fs);
+        let u = forces(fs, 120.0, [(0.2, 20.0), (0.2, 20.0)], 11)
+            .with_names(vec!["u1".into(), "u2".into()])
+            .unwrap();
+        let y = model.simulate(&u).unwrap();
+        let set = arx(&u, &y, &opts(Kind::Normal, 2)).unwrap().equations();
+        let inv = auto(&[Source::Arx(&set)]).unwrap();
+        let mut rig = LinearRig::new(rig_model);
+        let desired = rig
+            .play(&forces(fs, 60.0, [(0.1, 6.0), (0.05, 2.0)], 21))
+            .unwrap();
+        let o = IterateOptions {
+            max_iter: 3,
+            target: 0.0,
+            reidentify: Some(opts(Kind::Normal, 2)),
+            ..Default::default()
+        };
+        let h = run(&mut rig, &inv, &desired, &o);
+        let etas: Vec<f64> = h.iterations.iter().map(|i| worst(&i.eta)).collect();
+        eprintln!("with re-identification: η {etas:?}");
+        assert!(etas.windows(2).all(|w| w[1] < w[0]), "{etas:?}");
+        assert!(*etas.last().unwrap() < 0.05, "{etas:?} {:?}", h.events);
+        assert!(
+            h.events
+                .iter()
+                .any(|e| e.starts_with("re-identified at iteration 0")),
+            "{:?}",
+            h.events
+        );
     }
 
     /// A rig that records every drive it is asked to play.

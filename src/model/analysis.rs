@@ -37,7 +37,9 @@ impl StateSpace {
     }
 
     /// The relative order m = min{i : h_i ≠ 0} (eq. 5.11) and h_m. "≠ 0" is judged relative to
-    /// the largest of h_0 … h_n; a model whose Markov parameters all vanish is an error.
+    /// the largest of h_0 … h_n: below 1e-9 of it counts as zero, so that the rounding-level
+    /// direct terms an identification leaves (b_0 ≈ 1e-11 of the other terms) do not turn a
+    /// delay of one sample into none. A model whose Markov parameters all vanish is an error.
     pub fn relative_order(&self) -> Result<(usize, Mat), ModelError> {
         let h = self.markov(self.states() + 1)?;
         let top = h.iter().map(|m| m.max_abs()).fold(0.0, f64::max);
@@ -48,10 +50,7 @@ impl StateSpace {
                     .into(),
             ));
         }
-        let m = h
-            .iter()
-            .position(|x| x.max_abs() > 1e-12 * top)
-            .unwrap_or(0);
+        let m = h.iter().position(|x| x.max_abs() > 1e-9 * top).unwrap_or(0);
         Ok((m, h[m].clone()))
     }
 

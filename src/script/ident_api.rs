@@ -59,7 +59,7 @@ fn orders_list(o: &Opts, key: &str) -> RhaiResultOf<Option<Vec<usize>>> {
     }
 }
 
-fn arx_options(o: &Opts) -> RhaiResultOf<ArxOptions> {
+pub(super) fn arx_options(o: &Opts) -> RhaiResultOf<ArxOptions> {
     let order = match orders_list(o, "order")? {
         Some(v) => v,
         None if o.func() == "ident::scan" => vec![1],

@@ -95,7 +95,9 @@ fn limits(v: Option<&Dynamic>, func: &str, what: &str) -> RhaiResultOf<Limits> {
         policy,
     };
     for (k, v) in [("peak", &l.peak), ("rms", &l.rms), ("rate", &l.rate)] {
-        if v.as_ref().is_some_and(|v| v.iter().any(|x| x.is_nan() || *x <= 0.0)) {
+        if v.as_ref()
+            .is_some_and(|v| v.iter().any(|x| x.is_nan() || *x <= 0.0))
+        {
             return fail(format!("{func}: {what}.{k} must be positive"));
         }
     }
@@ -112,6 +114,7 @@ const ITERATE_KEYS: &[&str] = &[
     "zero_drive",
     "retries",
     "files",
+    "reidentify",
 ];
 
 fn run_iterate(
@@ -147,6 +150,33 @@ fn run_iterate(
         response_limits: limits(o.get("response_limits"), func, "response_limits")?,
         zero_drive: o.bool("zero_drive")?.unwrap_or(true),
         retries: o.int_in("retries", 0, 100)?.unwrap_or(3) as usize,
+        reidentify: match o.get("reidentify") {
+            None => None,
+            Some(v) => match v.read_lock::<Map>().map(|m| m.clone()) {
+                Some(m) => {
+                    let ro = Opts::new(
+                        "iterate: reidentify",
+                        m,
+                        &[
+                            "order",
+                            "kind",
+                            "method",
+                            "delays",
+                            "cross_zero_lag",
+                            "ridge",
+                        ],
+                    )?;
+                    Some(super::ident_api::arx_options(&ro)?)
+                }
+                None => {
+                    return fail(format!(
+                        "iterate: option `reidentify` must be the identification options \
+                         #{{order, kind, ...}} (as for ident::arx), not {}",
+                        type_of(v)
+                    ))
+                }
+            },
+        },
     };
     let files = o.string("files", &["csv", "wav", "rpc", "none"])?;
     let ext = match files.as_deref() {
@@ -290,7 +320,7 @@ assert(y.max_abs()[0] > 0.0);"#,
 
     api.doc(
         "function",
-        "iterate(rig: Rig, inv: Inverse, desired: Signals [, #{max_iter, gain, target, band, limits, response_limits, zero_drive, retries, files}]) -> History",
+        "iterate(rig: Rig, inv: Inverse, desired: Signals [, #{max_iter, gain, target, band, limits, response_limits, zero_drive, retries, reidentify, files}]) -> History",
         "The drive iteration (sec. 6.4): the rig's response to a zero drive is measured first and \
          compensated (`zero_drive`, default true); iteration 0 plays the linear solution; each \
          correction plays drive + gain · inv.apply(desired − response), band-limited (`band`: \
@@ -300,8 +330,11 @@ assert(y.max_abs()[0] > 0.0);"#,
          rms, rate, policy: \"abort\"|\"clip\"} are checked on every drive before it is played — \
          under \"abort\" an over-limit drive is never played; `response_limits` #{peak, rms} after \
          every play. If η grows the loop returns to the best drive and halves the gain, at most \
-         `retries` times (default 3). Every drive and response is written into the run folder \
-         (`files`: \"csv\" default, \"wav\", \"rpc\" or \"none\").",
+         `retries` times (default 3). `reidentify`: identification options as for ident::arx \
+         (#{order, kind, ...}); before each correction the model is re-identified on the latest \
+         drive and response (sec. 6.4.4) and its inverse kept only if stable and better at \
+         reproducing the latest drive (else an event says why not). Every drive and response is \
+         written into the run folder (`files`: \"csv\" default, \"wav\", \"rpc\" or \"none\").",
         r#"let plant = ss([[0.5]], [[1.0]], [[1.0]], [[0.5]], 100);
 let r = rig::linear(ss([[0.55]], [[1.1]], [[1.0]], [[0.45]], 100));   // the rig differs a little
 let desired = plant.simulate(excite::random(#{fs: 100, duration: 20, band: [0, 20], fade: 1, seed: 9}));
