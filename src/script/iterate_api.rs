@@ -200,6 +200,69 @@ fn run_iterate(
     Ok(HistoryHandle(Arc::new(h)))
 }
 
+fn folder(s: &Session, o: &Opts, key: &str) -> RhaiResultOf<std::path::PathBuf> {
+    let Some(given) = o.string(key, &[])? else {
+        return fail(format!("rig::files: option `{key}` (a folder) is required"));
+    };
+    let p = match s.resolve_read(&given) {
+        Ok(p) => p,
+        Err(m) => {
+            return fail(format!(
+                "rig::files: {key} `{given}`: {m}; create the folder inside the campaign folder, \
+                 or grant it with --allow DIR"
+            ))
+        }
+    };
+    if !p.is_dir() {
+        return fail(format!("rig::files: {key} `{given}` is not a folder"));
+    }
+    Ok(p)
+}
+
+fn files_rig(s: &Session, o: Opts) -> RhaiResultOf<RigHandle> {
+    let outbox = folder(s, &o, "outbox")?;
+    let inbox = folder(s, &o, "inbox")?;
+    let inputs: Vec<String> = match o.get("inputs") {
+        Some(v) if v.is_array() => {
+            let a = v.clone().into_array().unwrap_or_default();
+            super::signals_api::strings(&a, "rig::files", "option `inputs`")?
+        }
+        _ => match o.int_in("inputs", 1, 1024)? {
+            Some(n) => (1..=n).map(|i| format!("drive{i}")).collect(),
+            None => return fail("rig::files: option `inputs` (names, or how many) is required"),
+        },
+    };
+    let Some(outputs) = o.int_in("outputs", 1, 1024)? else {
+        return fail("rig::files: option `outputs` (how many responses) is required");
+    };
+    let Some(fs) = o.positive("fs")? else {
+        return fail("rig::files: option `fs` (Hz) is required");
+    };
+    let format = match o.string("format", &["rpc", "csv", "wav"])?.as_deref() {
+        Some("csv") => crate::rig::files::Exchange::Csv,
+        Some("wav") => crate::rig::files::Exchange::Wav,
+        _ => crate::rig::files::Exchange::Rpc,
+    };
+    let secs = |key: &str, default: f64| -> RhaiResultOf<std::time::Duration> {
+        Ok(std::time::Duration::from_secs_f64(
+            o.f64_in(key, 0.0, 86_400.0)?.unwrap_or(default),
+        ))
+    };
+    let rig = crate::rig::files::FilesRig {
+        outbox,
+        inbox,
+        format,
+        timeout: secs("timeout", 600.0)?,
+        poll: secs("poll", 0.5)?,
+        inputs,
+        outputs: outputs as usize,
+        fs,
+        next: 0,
+        events: Vec::new(),
+    };
+    Ok(RigHandle(Rc::new(RefCell::new(Box::new(rig)))))
+}
+
 fn index(h: &HistoryHandle, i: i64, what: &str) -> RhaiResultOf<usize> {
     let n = h.0.iterations.len();
     if i < 0 || i as usize >= n {
@@ -316,6 +379,33 @@ assert(y.max_abs()[0] > 0.0);"#,
         let t = transducers(&o, &s, "rig::mck")?;
         let rig = err("rig::mck", LinearRig::new(model).with_transducers(t))?;
         Ok(RigHandle(Rc::new(RefCell::new(Box::new(rig)))))
+    });
+
+    api.doc(
+        "function",
+        "rig::files(#{outbox, inbox, inputs, outputs, fs, format, timeout, poll}) -> Rig",
+        "A rig behind a file exchange, as a lab controller plays drive files: each play writes \
+         `drive_NNN.drv` (RPC III, the default `format`; or `.csv`, `.wav`) into the `outbox` \
+         folder, waits up to `timeout` s (default 600), looking every `poll` s (default 0.5), for \
+         `response_NNN.rsp` in the `inbox` folder, checks its channels, length and rate and \
+         reads it. `inputs`: the drive names or their number; `outputs`: the number of \
+         responses; `fs` in Hz. Both folders must exist inside the campaign folder or a folder \
+         granted with --allow. A response already present is used without replaying (a resumed \
+         run), after checking that the outbox holds the same drive.",
+        r#"// a controller that is not running: the play times out with a clear error
+let r = rig::files(#{outbox: ".", inbox: ".", inputs: 1, outputs: 1, fs: 100, format: "csv", timeout: 0.05, poll: 0.01});
+assert(r.inputs == 1);"#,
+    );
+    let s = session.clone();
+    api.module_fn("rig", "files", move |o: Map| {
+        let o = Opts::new(
+            "rig::files",
+            o,
+            &[
+                "outbox", "inbox", "inputs", "outputs", "fs", "format", "timeout", "poll",
+            ],
+        )?;
+        files_rig(&s, o)
     });
 
     api.doc(

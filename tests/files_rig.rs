@@ -1,0 +1,127 @@
+//! `rig::files` end to end: a campaign plays drives through a file exchange while a "controller"
+//! thread answers them, then resumes from the responses already there, and refuses an exchange
+//! folder holding a different drive.
+
+use std::path::Path;
+use std::process::Command;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+fn reverso(dir: &Path, script: &str) -> (i32, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_reverso"))
+        .args(["run", script])
+        .current_dir(dir)
+        .output()
+        .expect("the reverso binary runs");
+    (
+        o.status.code().unwrap_or(-1),
+        format!(
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        ),
+    )
+}
+
+/// Answers every `drive_NNN.csv` in `out` with `response_NNN.csv` = 2 × drive in `inn`.
+fn controller(out: std::path::PathBuf, inn: std::path::PathBuf, stop: Arc<AtomicBool>) -> usize {
+    let mut answered = 0;
+    let start = Instant::now();
+    while !stop.load(Ordering::SeqCst) && start.elapsed() < Duration::from_secs(60) {
+        for k in 0..10 {
+            let d = out.join(format!("drive_{k:03}.csv"));
+            let r = inn.join(format!("response_{k:03}.csv"));
+            if d.exists() && !r.exists() {
+                let drive = reverso::io::read(&d).unwrap();
+                let resp = drive
+                    .scale(2.0)
+                    .unwrap()
+                    .with_names(vec!["resp".into()])
+                    .unwrap();
+                reverso::io::write(&resp, &r).unwrap();
+                answered += 1;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    answered
+}
+
+const CAMPAIGN: &str = r#"
+let r = rig::files(#{outbox: "out", inbox: "in", inputs: ["force"], outputs: 1, fs: 100,
+                     format: "csv", timeout: 30, poll: 0.02});
+let d = excite::random(#{fs: 100, duration: 2, seed: params.seed});
+let y = r.play(d);
+assert((y - d * 2).max_abs()[0] < 1e-12, "the controller's answer comes back");
+let y2 = r.play(d * 0.5);
+assert((y2 - d).max_abs()[0] < 1e-12, "a second play is a second exchange");
+"#;
+
+#[test]
+fn drives_go_out_responses_come_back_and_a_run_resumes() {
+    let d = tempfile::tempdir().unwrap();
+    std::fs::create_dir(d.path().join("out")).unwrap();
+    std::fs::create_dir(d.path().join("in")).unwrap();
+    std::fs::write(
+        d.path().join("c.rhai"),
+        CAMPAIGN.replace("params.seed", "1"),
+    )
+    .unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let (o, i, s) = (d.path().join("out"), d.path().join("in"), stop.clone());
+    let ctl = std::thread::spawn(move || controller(o, i, s));
+    let (code, text) = reverso(d.path(), "c.rhai");
+    stop.store(true, Ordering::SeqCst);
+    assert_eq!(ctl.join().unwrap(), 2);
+    assert_eq!(code, 0, "{text}");
+    // resumed without a controller: the responses are there
+    let (code, text) = reverso(d.path(), "c.rhai");
+    assert_eq!(code, 0, "{text}");
+    // a different drive with the old exchange files still there is refused, nothing overwritten
+    std::fs::write(
+        d.path().join("c2.rhai"),
+        CAMPAIGN.replace("params.seed", "2"),
+    )
+    .unwrap();
+    let before = std::fs::read(d.path().join("out/drive_000.csv")).unwrap();
+    let (code, text) = reverso(d.path(), "c2.rhai");
+    assert_eq!(code, 100, "{text}");
+    assert!(text.contains("is not the drive asked for now"), "{text}");
+    assert_eq!(
+        std::fs::read(d.path().join("out/drive_000.csv")).unwrap(),
+        before
+    );
+}
+
+#[test]
+fn a_silent_controller_times_out_with_the_file_it_waited_for() {
+    let d = tempfile::tempdir().unwrap();
+    std::fs::create_dir(d.path().join("out")).unwrap();
+    std::fs::create_dir(d.path().join("in")).unwrap();
+    std::fs::write(
+        d.path().join("c.rhai"),
+        CAMPAIGN
+            .replace("params.seed", "1")
+            .replace("timeout: 30", "timeout: 0.2"),
+    )
+    .unwrap();
+    let (code, text) = reverso(d.path(), "c.rhai");
+    assert_eq!(code, 100, "{text}");
+    assert!(
+        text.contains("no response") && text.contains("response_000.csv"),
+        "{text}"
+    );
+    // a missing folder says how to fix it
+    std::fs::write(
+        d.path().join("m.rhai"),
+        "rig::files(#{outbox: \"nowhere\", inbox: \"in\", inputs: 1, outputs: 1, fs: 10});\n",
+    )
+    .unwrap();
+    let (code, text) = reverso(d.path(), "m.rhai");
+    assert_eq!(code, 100, "{text}");
+    assert!(
+        text.contains("outbox `nowhere`") && text.contains("--allow"),
+        "{text}"
+    );
+}
