@@ -37,6 +37,9 @@ struct Sandbox {
     /// Another folder the campaign may read and write (repeatable)
     #[arg(long, value_name = "DIR")]
     allow: Vec<PathBuf>,
+    /// A program the campaign may run, e.g. a controller's command-line player (repeatable)
+    #[arg(long = "allow-exec", value_name = "PATH")]
+    allow_exec: Vec<PathBuf>,
     /// Script operation limit (stops runaway loops)
     #[arg(long, value_name = "N", default_value_t = Limits::default().max_operations)]
     max_operations: u64,
@@ -146,6 +149,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
                 source: Source::File(script),
                 out_base: sandbox.out,
                 allow: sandbox.allow,
+                allow_exec: sandbox.allow_exec,
                 params: set,
                 limits: limits(sandbox.max_operations),
                 echo: !quiet,
@@ -174,6 +178,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
                 source: Source::File(PathBuf::new()),
                 out_base: sandbox.out,
                 allow: sandbox.allow,
+                allow_exec: sandbox.allow_exec,
                 params: Vec::new(),
                 limits: limits(sandbox.max_operations),
                 echo: verbose,
@@ -236,6 +241,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
                 },
                 out_base: out,
                 allow: Vec::new(),
+                allow_exec: Vec::new(),
                 params: Vec::new(),
                 limits: Limits::default(),
                 echo: true,

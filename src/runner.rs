@@ -65,6 +65,8 @@ pub struct RunConfig {
     pub out_base: PathBuf,
     /// Extra folders the campaign may read and write.
     pub allow: Vec<PathBuf>,
+    /// Programs the campaign may run (`rig::command`).
+    pub allow_exec: Vec<PathBuf>,
     /// `--set KEY=VALUE` parameters.
     pub params: Vec<(String, String)>,
     /// Sandbox limits.
@@ -279,6 +281,7 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
         )
         .map_err(RunError)?,
     );
+    session.allow_exec(&cfg.allow_exec).map_err(RunError)?;
     let sources: SourceMap = Default::default();
     sources.borrow_mut().insert(name.clone(), text.clone());
     let (engine, _docs) = build_engine(session.clone(), &cfg.limits, sources.clone());

@@ -125,3 +125,57 @@ fn a_silent_controller_times_out_with_the_file_it_waited_for() {
         "{text}"
     );
 }
+
+fn reverso_args(dir: &Path, args: &[&str]) -> (i32, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_reverso"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("the reverso binary runs");
+    (
+        o.status.code().unwrap_or(-1),
+        format!(
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        ),
+    )
+}
+
+/// `rig::command` with `reverso convert {drive} {response}` as the "co-simulation": the response
+/// is the drive itself.
+#[test]
+fn a_granted_program_plays_and_an_ungranted_one_is_refused() {
+    let exe = env!("CARGO_BIN_EXE_reverso");
+    let d = tempfile::tempdir().unwrap();
+    let campaign = format!(
+        r#"
+let r = rig::command(#{{program: "{exe}", args: ["convert", "{{drive}}", "{{response}}"],
+                       inputs: ["force"], outputs: 1, fs: 100, timeout: 30}});
+let d = excite::random(#{{fs: 100, duration: 2, seed: 3}});
+let y = r.play(d);
+assert((y - d).max_abs()[0] == 0.0, "the program's response comes back");
+let y2 = r.play(d * 2);
+assert((y2 - d * 2).max_abs()[0] == 0.0, "every play runs it again");
+"#
+    );
+    std::fs::write(d.path().join("c.rhai"), &campaign).unwrap();
+    let (code, text) = reverso_args(d.path(), &["run", "c.rhai", "--allow-exec", exe]);
+    assert_eq!(code, 0, "{text}");
+    // not granted
+    let (code, text) = reverso_args(d.path(), &["run", "c.rhai"]);
+    assert_eq!(code, 100, "{text}");
+    assert!(
+        text.contains("is not allowed") && text.contains("--allow-exec"),
+        "{text}"
+    );
+    // a failing program: its exit status and last words are in the error
+    let failing = campaign.replace("{response}", "/nonexistent-folder/r.csv");
+    std::fs::write(d.path().join("f.rhai"), failing).unwrap();
+    let (code, text) = reverso_args(d.path(), &["run", "f.rhai", "--allow-exec", exe]);
+    assert_eq!(code, 100, "{text}");
+    assert!(
+        text.contains("failed for play 0") && text.contains("last words"),
+        "{text}"
+    );
+}

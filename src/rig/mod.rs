@@ -3,6 +3,7 @@
 //! state-space model (with optional transducer noise and ADC quantisation), the n-DOF
 //! mass–spring–damper rig built from M, C, K, and the safety limits (`limits`).
 
+pub mod command;
 pub mod files;
 pub mod limits;
 

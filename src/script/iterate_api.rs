@@ -222,27 +222,8 @@ fn folder(s: &Session, o: &Opts, key: &str) -> RhaiResultOf<std::path::PathBuf> 
 fn files_rig(s: &Session, o: Opts) -> RhaiResultOf<RigHandle> {
     let outbox = folder(s, &o, "outbox")?;
     let inbox = folder(s, &o, "inbox")?;
-    let inputs: Vec<String> = match o.get("inputs") {
-        Some(v) if v.is_array() => {
-            let a = v.clone().into_array().unwrap_or_default();
-            super::signals_api::strings(&a, "rig::files", "option `inputs`")?
-        }
-        _ => match o.int_in("inputs", 1, 1024)? {
-            Some(n) => (1..=n).map(|i| format!("drive{i}")).collect(),
-            None => return fail("rig::files: option `inputs` (names, or how many) is required"),
-        },
-    };
-    let Some(outputs) = o.int_in("outputs", 1, 1024)? else {
-        return fail("rig::files: option `outputs` (how many responses) is required");
-    };
-    let Some(fs) = o.positive("fs")? else {
-        return fail("rig::files: option `fs` (Hz) is required");
-    };
-    let format = match o.string("format", &["rpc", "csv", "wav"])?.as_deref() {
-        Some("csv") => crate::rig::files::Exchange::Csv,
-        Some("wav") => crate::rig::files::Exchange::Wav,
-        _ => crate::rig::files::Exchange::Rpc,
-    };
+    let (inputs, outputs, fs) = io_shape(&o, "rig::files")?;
+    let format = exchange(&o, crate::rig::files::Exchange::Rpc)?;
     let secs = |key: &str, default: f64| -> RhaiResultOf<std::time::Duration> {
         Ok(std::time::Duration::from_secs_f64(
             o.f64_in(key, 0.0, 86_400.0)?.unwrap_or(default),
@@ -255,10 +236,86 @@ fn files_rig(s: &Session, o: Opts) -> RhaiResultOf<RigHandle> {
         timeout: secs("timeout", 600.0)?,
         poll: secs("poll", 0.5)?,
         inputs,
-        outputs: outputs as usize,
+        outputs,
         fs,
         next: 0,
         events: Vec::new(),
+    };
+    Ok(RigHandle(Rc::new(RefCell::new(Box::new(rig)))))
+}
+
+fn io_shape(o: &Opts, func: &str) -> RhaiResultOf<(Vec<String>, usize, f64)> {
+    let inputs: Vec<String> = match o.get("inputs") {
+        Some(v) if v.is_array() => {
+            let a = v.clone().into_array().unwrap_or_default();
+            super::signals_api::strings(&a, func, "option `inputs`")?
+        }
+        _ => match o.int_in("inputs", 1, 1024)? {
+            Some(n) => (1..=n).map(|i| format!("drive{i}")).collect(),
+            None => {
+                return fail(format!(
+                    "{func}: option `inputs` (names, or how many) is required"
+                ))
+            }
+        },
+    };
+    let Some(outputs) = o.int_in("outputs", 1, 1024)? else {
+        return fail(format!(
+            "{func}: option `outputs` (how many responses) is required"
+        ));
+    };
+    let Some(fs) = o.positive("fs")? else {
+        return fail(format!("{func}: option `fs` (Hz) is required"));
+    };
+    Ok((inputs, outputs as usize, fs))
+}
+
+fn exchange(
+    o: &Opts,
+    default: crate::rig::files::Exchange,
+) -> RhaiResultOf<crate::rig::files::Exchange> {
+    Ok(
+        match o.string("format", &["rpc", "csv", "wav"])?.as_deref() {
+            Some("csv") => crate::rig::files::Exchange::Csv,
+            Some("wav") => crate::rig::files::Exchange::Wav,
+            Some("rpc") => crate::rig::files::Exchange::Rpc,
+            _ => default,
+        },
+    )
+}
+
+fn command_rig(s: &Rc<Session>, o: Opts) -> RhaiResultOf<RigHandle> {
+    let func = "rig::command";
+    let Some(program) = o.string("program", &[])? else {
+        return fail("rig::command: option `program` is required");
+    };
+    let program = match s.resolve_exec(&program) {
+        Ok(p) => p,
+        Err(m) => return fail(format!("{func}: {m}")),
+    };
+    let args = match o.get("args") {
+        None => Vec::new(),
+        Some(v) => match v.read_lock::<Array>() {
+            Some(a) => super::signals_api::strings(&a, func, "option `args`")?,
+            None => return fail("rig::command: option `args` must be an array of strings"),
+        },
+    };
+    let (inputs, outputs, fs) = io_shape(&o, func)?;
+    let format = exchange(&o, crate::rig::files::Exchange::Csv)?;
+    let timeout =
+        std::time::Duration::from_secs_f64(o.f64_in("timeout", 0.0, 86_400.0)?.unwrap_or(600.0));
+    let log_session = s.clone();
+    let rig = crate::rig::command::CommandRig {
+        program,
+        args,
+        dir: s.run_dir().to_path_buf(),
+        format,
+        inputs,
+        outputs,
+        fs,
+        timeout,
+        next: 0,
+        log: Box::new(move |line| log_session.output("stderr", line)),
     };
     Ok(RigHandle(Rc::new(RefCell::new(Box::new(rig)))))
 }
@@ -406,6 +463,37 @@ assert(r.inputs == 1);"#,
             ],
         )?;
         files_rig(&s, o)
+    });
+
+    api.doc(
+        "function",
+        "rig::command(#{program, args, inputs, outputs, fs, format, timeout}) -> Rig",
+        "A rig that is an external program (a co-simulation, a controller's command-line \
+         player): each play writes the drive into the run folder as `rig_drive_NNN.<ext>`, runs \
+         `program` with `args` — `{drive}`, `{response}` and `{iteration}` replaced by the file \
+         paths and the play number — and reads the response file it wrote. `format`: \"csv\" \
+         (default), \"wav\" or \"rpc\"; `timeout` in s (default 600). The program's standard \
+         error goes to the run log; a non-zero exit, a timeout or a missing or invalid response \
+         is an error. Only programs granted with `--allow-exec PATH` may run.",
+        r#"// without --allow-exec the program is refused, with the way to grant it
+let refused = false;
+try {
+    rig::command(#{program: "sh", args: ["-c", "cp {drive} {response}"], inputs: 1, outputs: 1, fs: 100});
+} catch (e) {
+    refused = `${e}`.contains("--allow-exec") || `${e}`.contains("not found");
+}
+assert(refused);"#,
+    );
+    let s = session.clone();
+    api.module_fn("rig", "command", move |o: Map| {
+        let o = Opts::new(
+            "rig::command",
+            o,
+            &[
+                "program", "args", "inputs", "outputs", "fs", "format", "timeout",
+            ],
+        )?;
+        command_rig(&s, o)
     });
 
     api.doc(

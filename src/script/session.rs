@@ -81,6 +81,8 @@ pub struct Session {
     /// Provenance records.
     pub records: RefCell<Records>,
     echo: Box<dyn Fn(&OutputLine)>,
+    /// Programs granted with --allow-exec (canonical).
+    exec: RefCell<Vec<PathBuf>>,
 }
 
 fn canonical_dir(p: &Path, what: &str) -> Result<PathBuf, String> {
@@ -135,7 +137,57 @@ impl Session {
             written: RefCell::new(BTreeMap::new()),
             records: RefCell::new(Records::default()),
             echo,
+            exec: RefCell::new(Vec::new()),
         })
+    }
+
+    /// Grants the programs given with --allow-exec.
+    pub fn allow_exec(&self, programs: &[PathBuf]) -> Result<(), String> {
+        let mut v = self.exec.borrow_mut();
+        for p in programs {
+            let c = p.canonicalize().map_err(|e| {
+                format!(
+                    "--allow-exec `{}`: {}",
+                    p.display(),
+                    crate::io::os_message(&e)
+                )
+            })?;
+            v.push(c);
+        }
+        Ok(())
+    }
+
+    /// The program a campaign asks to run, if it was granted: a name without a folder is looked
+    /// up on PATH; the canonical path must be one given with --allow-exec.
+    pub fn resolve_exec(&self, given: &str) -> Result<PathBuf, String> {
+        let p = Path::new(given);
+        let found = if p.components().count() > 1 || p.is_absolute() {
+            let q = if p.is_relative() {
+                self.root.join(p)
+            } else {
+                p.to_path_buf()
+            };
+            q.canonicalize().ok()
+        } else {
+            std::env::var_os("PATH").and_then(|paths| {
+                std::env::split_paths(&paths)
+                    .map(|d| d.join(p))
+                    .find(|c| c.is_file())
+                    .and_then(|c| c.canonicalize().ok())
+            })
+        };
+        let Some(c) = found else {
+            return Err(format!("program `{given}` was not found"));
+        };
+        if self.exec.borrow().iter().any(|a| a == &c) {
+            Ok(c)
+        } else {
+            Err(format!(
+                "running `{given}` is not allowed: external programs run only when granted; \
+                 grant it with --allow-exec {}",
+                c.display()
+            ))
+        }
     }
 
     /// The campaign root (canonical).
