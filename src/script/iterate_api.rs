@@ -591,6 +591,34 @@ assert(h.rms_error()[0][0] < 1e-9);"#,
     });
     api.doc(
         "method",
+        "history.gain() -> [[float]]",
+        "The correction gain per iteration, per drive channel (empty for the linear solution; \
+         halved by the divergence guard).",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
+let r = rig::linear(ss([[0.5]], [[1.2]], [[1.0]], [[0.9]], 10));
+let h = iterate(r, invert::auto(m), m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1})), #{gain: 0.8, files: "none"});
+assert(h.gain()[0].len() == 0 && h.gain()[1] == [0.8]);"#,
+    )
+    .global("gain", |h: &mut HistoryHandle| {
+        nested(h.0.iterations.iter().map(|i| i.gain.clone()))
+    });
+    api.doc(
+        "method",
+        "history.zero_response() -> Signals",
+        "The rig's response to a zero drive, measured before the linear solution (sec. 6.4.1); \
+         an error when the iteration ran with `zero_drive: false`.",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
+let h = iterate(rig::linear(m), invert::auto(m), m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1})), #{files: "none"});
+assert(h.zero_response().max_abs()[0] == 0.0);"#,
+    )
+    .global("zero_response", |h: &mut HistoryHandle| -> RhaiResultOf<Signals> {
+        match &h.0.zero_response {
+            Some(z) => Ok(z.clone()),
+            None => fail("history.zero_response: the iteration ran with `zero_drive: false`"),
+        }
+    });
+    api.doc(
+        "method",
         "history.drive(i: int) -> Signals",
         "The drive played at iteration `i` (after any clipping).",
         r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
