@@ -191,8 +191,12 @@ impl ArxSet {
             .unwrap_or(0)
             .max(0) as usize;
         // windows padded (with zero coefficients on older lags) to whole vectors of 4 where a
-        // few extra lags do it
-        let lw = (lw..lw + 4).find(|l| (l * nw) % 4 == 0).unwrap_or(lw);
+        // few extra lags do it (for the outputs: lags 2…lw, the lag-1 terms being summed apart)
+        let lw = if lw == 0 {
+            0
+        } else {
+            (lw..lw + 4).find(|l| ((l - 1) * nw) % 4 == 0).unwrap_or(lw)
+        };
         let lv = (lv..lv + 4).find(|l| ((l + 1) * nv) % 4 == 0).unwrap_or(lv);
         let (rw, rv) = (lw * nw, (lv + 1) * nv);
         let mut cw = vec![0.0; nw * rw];

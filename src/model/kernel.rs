@@ -321,10 +321,16 @@ impl Structured {
                     now.copy_from_slice(&start[k * nw..(k + 1) * nw]);
                     continue;
                 }
-                let wwin = &past[u * nw..];
+                // the older lags (2…lw) do not wait for the last step, so the processor works on
+                // them ahead; only the lag-1 terms are on the step-to-step critical path
+                let wwin = &past[u * nw..u * nw + rw];
+                let (old, last) = wwin.split_at(rw - nw.min(rw));
                 let f = &fir[u * nw..(u + 1) * nw];
                 for (i, r) in rhs.iter_mut().enumerate() {
-                    *r = f[i] + dot(&self.cw[i * rw..(i + 1) * rw], wwin);
+                    let c = &self.cw[i * rw..(i + 1) * rw];
+                    let (c_old, c_last) = c.split_at(old.len());
+                    let recent: f64 = c_last.iter().zip(last).map(|(a, b)| a * b).sum();
+                    *r = (f[i] + dot(c_old, old)) + recent;
                 }
                 match &self.minv {
                     Some(m) => {
