@@ -75,6 +75,16 @@ fn drives_go_out_responses_come_back_and_a_run_resumes() {
     stop.store(true, Ordering::SeqCst);
     assert_eq!(ctl.join().unwrap(), 2);
     assert_eq!(code, 0, "{text}");
+    // the exchange files are in the run's provenance record
+    let folder = text
+        .lines()
+        .find_map(|l| l.split("run folder: ").nth(1))
+        .expect("a run folder line");
+    let json = std::fs::read_to_string(d.path().join(folder.trim()).join("run.json")).unwrap();
+    assert!(
+        json.contains("drive_001.csv") && json.contains("response_001.csv"),
+        "{json}"
+    );
     // resumed without a controller: the responses are there
     let (code, text) = reverso(d.path(), "c.rhai");
     assert_eq!(code, 0, "{text}");

@@ -5,7 +5,7 @@
 //! outbox is the one asked for).
 
 use super::{Rig, RigError};
-use crate::io::{read, write_path, WriteOptions};
+use crate::io::{read, read_path, write_path, FileDigest, ReadOptions, WriteOptions};
 use crate::signal::Signals;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -31,8 +31,10 @@ impl Exchange {
     }
 }
 
+/// Receives every exchange file: its path, whether it was written (else read), and its digest.
+pub type Recorder = Box<dyn Fn(&std::path::Path, bool, &FileDigest)>;
+
 /// The file-exchange rig.
-#[derive(Debug, Clone)]
 pub struct FilesRig {
     /// Where drives are written.
     pub outbox: PathBuf,
@@ -54,6 +56,8 @@ pub struct FilesRig {
     pub next: usize,
     /// What happened besides plain plays (resumed responses).
     pub events: Vec<String>,
+    /// Told of every drive written and response read (provenance).
+    pub record: Recorder,
 }
 
 impl FilesRig {
@@ -171,7 +175,9 @@ impl Rig for FilesRig {
                 )));
             }
             if rpath.exists() {
-                let r = read(&rpath).map_err(|e| RigError(e.to_string()))?;
+                let (r, digest) = read_path(&rpath, &ReadOptions::default())
+                    .map_err(|e| RigError(e.to_string()))?;
+                (self.record)(&rpath, false, &digest);
                 self.check_response(&r, &drive, &rpath)?;
                 self.events.push(format!(
                     "`{}` was already there: used without replaying",
@@ -180,8 +186,9 @@ impl Rig for FilesRig {
                 return Self::trimmed(r, drive.len());
             }
         } else {
-            write_path(&drive, &dpath, &WriteOptions::default())
+            let digest = write_path(&drive, &dpath, &WriteOptions::default())
                 .map_err(|e| RigError(e.to_string()))?;
+            (self.record)(&dpath, true, &digest);
         }
         let start = Instant::now();
         let mut last_size = None;
@@ -190,7 +197,9 @@ impl Rig for FilesRig {
                 let size = meta.len();
                 // read once the file has stopped growing for one poll
                 if last_size == Some(size) && size > 0 {
-                    let r = read(&rpath).map_err(|e| RigError(e.to_string()))?;
+                    let (r, digest) = read_path(&rpath, &ReadOptions::default())
+                        .map_err(|e| RigError(e.to_string()))?;
+                    (self.record)(&rpath, false, &digest);
                     self.check_response(&r, &drive, &rpath)?;
                     return Self::trimmed(r, drive.len());
                 }

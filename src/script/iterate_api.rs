@@ -219,7 +219,7 @@ fn folder(s: &Session, o: &Opts, key: &str) -> RhaiResultOf<std::path::PathBuf> 
     Ok(p)
 }
 
-fn files_rig(s: &Session, o: Opts) -> RhaiResultOf<RigHandle> {
+fn files_rig(s: &Rc<Session>, o: Opts) -> RhaiResultOf<RigHandle> {
     let outbox = folder(s, &o, "outbox")?;
     let inbox = folder(s, &o, "inbox")?;
     let (inputs, outputs, fs) = io_shape(&o, "rig::files")?;
@@ -240,6 +240,17 @@ fn files_rig(s: &Session, o: Opts) -> RhaiResultOf<RigHandle> {
         fs,
         next: 0,
         events: Vec::new(),
+        record: {
+            let s = s.clone();
+            Box::new(move |path, written, digest| {
+                let given = path.display().to_string();
+                if written {
+                    s.record_write(&given, path, digest)
+                } else {
+                    s.record_read(&given, path, digest)
+                }
+            })
+        },
     };
     Ok(RigHandle(Rc::new(RefCell::new(Box::new(rig)))))
 }
