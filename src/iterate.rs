@@ -209,18 +209,8 @@ fn reidentified(
     // the rig's static offset is not dynamics: identify on the response about it
     let response = match zero {
         Some(z) => {
-            let means = z.mean();
-            let data: Vec<f64> = response
-                .iter_channels()
-                .zip(&means)
-                .flat_map(|(x, m)| x.iter().map(move |v| v - m))
-                .collect();
-            match Signals::from_channel_major(
-                response.fs(),
-                response.names().to_vec(),
-                response.units().to_vec(),
-                data,
-            ) {
+            let offsets: Vec<f64> = z.mean().iter().map(|m| -m).collect();
+            match response.offset_channels(&offsets) {
                 Ok(r) => r,
                 Err(e) => return (None, format!("re-identification at iteration {k}: {e}")),
             }
@@ -555,29 +545,33 @@ mod tests {
         assert!(h.events.iter().any(|e| e.contains("met at iteration 0")));
     }
 
-    #[test]
-    fn sec_7_4_the_m_c_k_pair_converges_monotonically() {
+    /// Sec. 7.4: the inverse of a normal ARX model of order 2 identified on the model (sec.
+    /// 7.4.1), the "test rig" and its desired responses (sec. 7.4.3), at 50 Hz.
+    fn sec_7_4_setup() -> (Inverse, LinearRig, Signals) {
         let fs = 50.0;
         let (model, rig_model) = mck_pair(fs);
-        // identification on the model (sec. 7.4.1), normal ARX of order 2 per channel
         let u = forces(fs, 120.0, [(0.2, 20.0), (0.2, 20.0)], 11)
             .with_names(vec!["u1".into(), "u2".into()])
             .unwrap();
         let y = model.simulate(&u).unwrap();
-        let ident = arx(&u, &y, &opts(Kind::Normal, 2)).unwrap();
-        let set = ident.equations();
+        let set = arx(&u, &y, &opts(Kind::Normal, 2)).unwrap().equations();
         let inv = auto(&[Source::Arx(&set)]).unwrap();
+        let mut rig = LinearRig::new(rig_model);
+        let desired = rig
+            .play(&forces(fs, 60.0, [(0.1, 6.0), (0.05, 2.0)], 21))
+            .unwrap();
+        (inv, rig, desired)
+    }
+
+    #[test]
+    fn sec_7_4_the_m_c_k_pair_converges_monotonically() {
+        let (inv, mut rig, desired) = sec_7_4_setup();
         assert_eq!(
             inv.method(),
             crate::invert::Method::ForwardInverse,
             "{:?}",
             inv.trace()
         );
-        // desired responses from the "test rig" (sec. 7.4.3)
-        let mut rig = LinearRig::new(rig_model);
-        let desired = rig
-            .play(&forces(fs, 60.0, [(0.1, 6.0), (0.05, 2.0)], 21))
-            .unwrap();
         let o = IterateOptions {
             max_iter: 3,
             target: 0.0,
@@ -601,18 +595,7 @@ mod tests {
 
     #[test]
     fn sec_7_4_with_reidentification() {
-        let fs = 50.0;
-        let (model, rig_model) = mck_pair(fs);
-        let u = forces(fs, 120.0, [(0.2, 20.0), (0.2, 20.0)], 11)
-            .with_names(vec!["u1".into(), "u2".into()])
-            .unwrap();
-        let y = model.simulate(&u).unwrap();
-        let set = arx(&u, &y, &opts(Kind::Normal, 2)).unwrap().equations();
-        let inv = auto(&[Source::Arx(&set)]).unwrap();
-        let mut rig = LinearRig::new(rig_model);
-        let desired = rig
-            .play(&forces(fs, 60.0, [(0.1, 6.0), (0.05, 2.0)], 21))
-            .unwrap();
+        let (inv, mut rig, desired) = sec_7_4_setup();
         let o = IterateOptions {
             max_iter: 3,
             target: 0.0,

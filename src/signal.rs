@@ -531,6 +531,28 @@ impl Signals {
         self.with_data(self.data.iter().map(|v| v + k).collect())
     }
 
+    /// Channel c plus `k[c]` (one offset per channel).
+    pub fn offset_channels(&self, k: &[f64]) -> Result<Self, SignalError> {
+        if k.len() != self.channels() {
+            return Err(SignalError::Invalid(format!(
+                "{} offsets for {} channels",
+                k.len(),
+                self.channels()
+            )));
+        }
+        if let Some(v) = k.iter().find(|v| !v.is_finite()) {
+            return Err(SignalError::Invalid(format!("offset {v} is not finite")));
+        }
+        let n = self.len.max(1);
+        self.with_data(
+            self.data
+                .iter()
+                .enumerate()
+                .map(|(i, v)| v + k[i / n])
+                .collect(),
+        )
+    }
+
     fn zip_with(
         &self,
         other: &Signals,

@@ -9,19 +9,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 fn reverso(dir: &Path, script: &str) -> (i32, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_reverso"))
-        .args(["run", script])
-        .current_dir(dir)
-        .output()
-        .expect("the reverso binary runs");
-    (
-        o.status.code().unwrap_or(-1),
-        format!(
-            "{}{}",
-            String::from_utf8_lossy(&o.stdout),
-            String::from_utf8_lossy(&o.stderr)
-        ),
-    )
+    reverso_args(dir, &["run", script])
 }
 
 /// Answers every `drive_NNN.csv` in `out` with `response_NNN.csv` = 2 × drive in `inn`.

@@ -59,19 +59,8 @@ pub fn armax(start: &ArxModel) -> Result<ArxModel, IdentError> {
     let (u, y) = (&start.estimation.0, &start.estimation.1);
     let rev = start.kind == Kind::ReversedInverse;
     let (p, q) = (u.channels(), y.channels());
-    let series = |s: &crate::signal::Signals| -> Vec<Vec<f64>> {
-        s.iter_channels()
-            .map(|x| {
-                let mut x = x.to_vec();
-                if rev {
-                    x.reverse();
-                }
-                x
-            })
-            .collect()
-    };
-    let mut z = series(u);
-    z.extend(series(y));
+    let mut z = super::in_model_time(u, rev);
+    z.extend(super::in_model_time(y, rev));
     let n = u.len();
     let (w_first, v_first) = match start.kind {
         Kind::Normal => (p, 0),

@@ -134,6 +134,19 @@ pub struct ArxModel {
     fit_cache: std::sync::OnceLock<Vec<f64>>,
 }
 
+/// Every channel of `s` as a vector in model time (reversed for a reversed-inverse model).
+pub(crate) fn in_model_time(s: &Signals, reversed: bool) -> Vec<Vec<f64>> {
+    s.iter_channels()
+        .map(|x| {
+            let mut x = x.to_vec();
+            if reversed {
+                x.reverse();
+            }
+            x
+        })
+        .collect()
+}
+
 /// The fit parameter η (eq. 6.7, 6.9, 6.11): `100 · Σ|e| / Σ|ref|` per channel, in percent.
 pub fn eta(reference: &[f64], achieved: &[f64]) -> f64 {
     let den: f64 = reference.iter().map(|v| v.abs()).sum();
@@ -581,18 +594,7 @@ impl ArxModel {
         };
         let n = v.len();
         let rev = self.kind == Kind::ReversedInverse;
-        let series = |s: &Signals| -> Vec<Vec<f64>> {
-            s.iter_channels()
-                .map(|x| {
-                    let mut x = x.to_vec();
-                    if rev {
-                        x.reverse();
-                    }
-                    x
-                })
-                .collect()
-        };
-        let (vt, wt) = (series(v), series(w));
+        let (vt, wt) = (in_model_time(v, rev), in_model_time(w, rev));
         let at = |x: &[f64], t: i64| {
             if t >= 0 && (t as usize) < n {
                 x[t as usize]

@@ -319,19 +319,10 @@ impl Inverse {
                         desired.channels()
                     )));
                 }
-                let means = z.mean();
-                let data: Vec<f64> = desired
-                    .iter_channels()
-                    .zip(&means)
-                    .flat_map(|(x, m)| x.iter().map(move |v| v - m))
-                    .collect();
-                Signals::from_channel_major(
-                    desired.fs(),
-                    desired.names().to_vec(),
-                    desired.units().to_vec(),
-                    data,
-                )
-                .map_err(|e| InvertError(e.to_string()))?
+                let offsets: Vec<f64> = z.mean().iter().map(|m| -m).collect();
+                desired
+                    .offset_channels(&offsets)
+                    .map_err(|e| InvertError(e.to_string()))?
             }
         };
         let drives = match &self.realisation {

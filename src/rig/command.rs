@@ -4,7 +4,7 @@
 //! program's standard error goes to a log callback (the run log); a non-zero exit, a timeout, or a
 //! missing or invalid response is an error that says which.
 
-use super::files::Exchange;
+use super::files::{named_drive, trimmed, Exchange};
 use super::{Rig, RigError};
 use crate::io::{read, write_path, WriteOptions};
 use crate::signal::Signals;
@@ -57,27 +57,12 @@ impl Rig for CommandRig {
         self.fs
     }
     fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
-        if drive.channels() != self.inputs.len() || drive.fs() != self.fs {
-            return Err(RigError(format!(
-                "the rig takes {} drives at {} Hz, not {} channels at {} Hz",
-                self.inputs.len(),
-                self.fs,
-                drive.channels(),
-                drive.fs()
-            )));
-        }
+        let drive = named_drive(drive, &self.inputs, self.fs)?;
         let k = self.next;
         self.next += 1;
-        let ext = match self.format {
-            Exchange::Rpc => ("drv", "rsp"),
-            Exchange::Csv => ("csv", "csv"),
-            Exchange::Wav => ("wav", "wav"),
-        };
+        let ext = self.format.extensions();
         let dpath = self.dir.join(format!("rig_drive_{k:03}.{}", ext.0));
         let rpath = self.dir.join(format!("rig_response_{k:03}.{}", ext.1));
-        let drive = drive
-            .with_names(self.inputs.clone())
-            .map_err(|e| RigError(e.to_string()))?;
         write_path(&drive, &dpath, &WriteOptions::default())
             .map_err(|e| RigError(e.to_string()))?;
         let args: Vec<String> = self
@@ -164,11 +149,6 @@ impl Rig for CommandRig {
                 self.fs
             )));
         }
-        if r.len() > drive.len() {
-            return r
-                .slice_samples(0, drive.len())
-                .map_err(|e| RigError(e.to_string()));
-        }
-        Ok(r)
+        trimmed(r, drive.len())
     }
 }

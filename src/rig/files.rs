@@ -22,7 +22,8 @@ pub enum Exchange {
 }
 
 impl Exchange {
-    fn extensions(self) -> (&'static str, &'static str) {
+    /// The drive and response file extensions.
+    pub(super) fn extensions(self) -> (&'static str, &'static str) {
         match self {
             Exchange::Rpc => ("drv", "rsp"),
             Exchange::Csv => ("csv", "csv"),
@@ -121,13 +122,33 @@ impl FilesRig {
             .all(|(a, b)| a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol));
         Ok(same)
     }
+}
 
-    fn trimmed(r: Signals, n: usize) -> Result<Signals, RigError> {
-        if r.len() == n {
-            return Ok(r);
-        }
-        r.slice_samples(0, n).map_err(|e| RigError(e.to_string()))
+/// `drive` checked against a rig taking the drives `inputs` at `fs` Hz, and renamed to them.
+pub(super) fn named_drive(
+    drive: &Signals,
+    inputs: &[String],
+    fs: f64,
+) -> Result<Signals, RigError> {
+    if drive.channels() != inputs.len() || drive.fs() != fs {
+        return Err(RigError(format!(
+            "the rig takes {} drives at {fs} Hz, not {} channels at {} Hz",
+            inputs.len(),
+            drive.channels(),
+            drive.fs()
+        )));
     }
+    drive
+        .with_names(inputs.to_vec())
+        .map_err(|e| RigError(e.to_string()))
+}
+
+/// A response cut to the drive's `n` samples (controllers may record a few more).
+pub(super) fn trimmed(r: Signals, n: usize) -> Result<Signals, RigError> {
+    if r.len() == n {
+        return Ok(r);
+    }
+    r.slice_samples(0, n).map_err(|e| RigError(e.to_string()))
 }
 
 impl Rig for FilesRig {
@@ -151,21 +172,10 @@ impl Rig for FilesRig {
         self.fs
     }
     fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
-        if drive.channels() != self.inputs.len() || drive.fs() != self.fs {
-            return Err(RigError(format!(
-                "the rig takes {} drives at {} Hz, not {} channels at {} Hz",
-                self.inputs.len(),
-                self.fs,
-                drive.channels(),
-                drive.fs()
-            )));
-        }
+        let drive = named_drive(drive, &self.inputs, self.fs)?;
         let k = self.next;
         self.next += 1;
         let (dpath, rpath) = self.paths(k);
-        let drive = drive
-            .with_names(self.inputs.clone())
-            .map_err(|e| RigError(e.to_string()))?;
         if dpath.exists() {
             if !self.same_drive(&dpath, &drive)? {
                 return Err(RigError(format!(
@@ -183,7 +193,7 @@ impl Rig for FilesRig {
                     "`{}` was already there: used without replaying",
                     rpath.display()
                 ));
-                return Self::trimmed(r, drive.len());
+                return trimmed(r, drive.len());
             }
         } else {
             let digest = write_path(&drive, &dpath, &WriteOptions::default())
@@ -201,7 +211,7 @@ impl Rig for FilesRig {
                         .map_err(|e| RigError(e.to_string()))?;
                     (self.record)(&rpath, false, &digest);
                     self.check_response(&r, &drive, &rpath)?;
-                    return Self::trimmed(r, drive.len());
+                    return trimmed(r, drive.len());
                 }
                 last_size = Some(size);
             }

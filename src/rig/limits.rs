@@ -71,6 +71,9 @@ impl Limits {
     /// "clip") and the events; under "abort" the first violation is an error naming the channel,
     /// the sample and the limit.
     pub fn check_drive(&self, drive: &Signals) -> Result<(Signals, Vec<String>), LimitError> {
+        if self.is_empty() {
+            return Ok((drive.clone(), Vec::new()));
+        }
         let ch = drive.channels();
         let peak = per_channel(&self.peak, ch, "peak")?;
         let rmsl = per_channel(&self.rms, ch, "RMS")?;

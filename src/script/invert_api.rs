@@ -100,8 +100,7 @@ fn matrix_opt(o: &Opts, key: &str) -> RhaiResultOf<Option<Mat>> {
     match o.get(key) {
         None => Ok(None),
         Some(v) if v.is_array() => {
-            let rows = super::options::rows_of_numbers(v, o.func(), &format!("option `{key}`"))?;
-            err(o.func(), Mat::from_rows(&rows)).map(Some)
+            super::lab_api::matrix(v, o.func(), &format!("option `{key}`")).map(Some)
         }
         Some(_) => Ok(None),
     }
@@ -127,7 +126,7 @@ fn lq(m: &Model, o: Opts) -> RhaiResultOf<InverseHandle> {
     }
     if let Some(v) = o.get("delays") {
         let d: Vec<usize> = match super::options::as_int(v) {
-            Some(k) if k >= 0 => vec![k as usize; m_outputs(m)],
+            Some(k) if k >= 0 => vec![k as usize; m.outputs()],
             _ => match o.numbers("delays")? {
                 Some(v) if v.iter().all(|x| *x >= 0.0 && x.fract() == 0.0) => {
                     v.iter().map(|x| *x as usize).collect()
@@ -160,13 +159,6 @@ fn lq(m: &Model, o: Opts) -> RhaiResultOf<InverseHandle> {
     lo.target = o.positive("target")?;
     let own = Owned::of(m);
     wrap("invert::lq", invert::lq::lq(own.source(), &lo))
-}
-
-fn m_outputs(m: &Model) -> usize {
-    match &*m.0 {
-        ModelForm::Arx(a) => a.n_outputs(),
-        ModelForm::StateSpace(s) => s.outputs(),
-    }
 }
 
 fn auto(models: &[Model]) -> RhaiResultOf<InverseHandle> {

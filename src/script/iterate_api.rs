@@ -5,7 +5,7 @@ use super::api::Api;
 use super::fail;
 use super::invert_api::InverseHandle;
 use super::lab_api::{Model, ModelForm, RigHandle};
-use super::options::{rows_of_numbers, type_of, Opts};
+use super::options::{type_of, Opts};
 use super::session::Session;
 use super::signals_api::{err, floats};
 use super::RhaiResultOf;
@@ -56,8 +56,7 @@ fn matrix_of(o: &Opts, key: &str) -> RhaiResultOf<Mat> {
             return Ok(m);
         }
     }
-    let rows = rows_of_numbers(v, o.func(), &format!("option `{key}`"))?;
-    err(o.func(), Mat::from_rows(&rows))
+    super::lab_api::matrix(v, o.func(), &format!("option `{key}`"))
 }
 
 fn limits(v: Option<&Dynamic>, func: &str, what: &str) -> RhaiResultOf<Limits> {

@@ -45,7 +45,8 @@ impl Model {
             ModelForm::Arx(m) => m.n_inputs(),
         }
     }
-    fn outputs(&self) -> usize {
+    /// Number of model outputs.
+    pub(super) fn outputs(&self) -> usize {
         match &*self.0 {
             ModelForm::StateSpace(m) => m.outputs(),
             ModelForm::Arx(m) => m.n_outputs(),
@@ -82,7 +83,8 @@ impl Model {
 #[derive(Clone)]
 pub struct RigHandle(pub Rc<RefCell<Box<dyn Rig>>>);
 
-fn matrix(v: &Dynamic, func: &str, what: &str) -> RhaiResultOf<Mat> {
+/// A matrix given as an array of rows.
+pub(super) fn matrix(v: &Dynamic, func: &str, what: &str) -> RhaiResultOf<Mat> {
     let rows = rows_of_numbers(v, func, what)?;
     err(&format!("{func}: {what}"), Mat::from_rows(&rows))
 }
