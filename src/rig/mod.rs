@@ -5,7 +5,9 @@
 
 pub mod command;
 pub mod files;
+pub mod hydraulic;
 pub mod limits;
+pub mod presets;
 
 use crate::excite::{channel_rng, unit_f64};
 use crate::linalg::Mat;
@@ -63,6 +65,22 @@ impl Transducers {
         }
     }
 
+    /// Checks the values against `outputs` response channels.
+    pub fn check(&self, outputs: usize) -> Result<(), RigError> {
+        for (what, v) in [("noise", &self.noise), ("quantisation", &self.quantisation)] {
+            if v.len() > 1 && v.len() != outputs {
+                return Err(RigError(format!(
+                    "{} {what} values for {outputs} response channels; give one, or one per channel",
+                    v.len()
+                )));
+            }
+            if v.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
+                return Err(RigError(format!("{what} must be finite and not negative")));
+            }
+        }
+        Ok(())
+    }
+
     /// The measured response: noise added, then quantised.
     fn measure(&self, y: Signals, play: u64) -> Result<Signals, RigError> {
         if self.noise.iter().all(|v| *v == 0.0) && self.quantisation.iter().all(|v| *v == 0.0) {
@@ -112,18 +130,7 @@ impl LinearRig {
     }
     /// The same rig measured through `t`.
     pub fn with_transducers(mut self, t: Transducers) -> Result<Self, RigError> {
-        for (what, v) in [("noise", &t.noise), ("quantisation", &t.quantisation)] {
-            if v.len() > 1 && v.len() != self.model.outputs() {
-                return Err(RigError(format!(
-                    "{} {what} values for {} response channels; give one, or one per channel",
-                    v.len(),
-                    self.model.outputs()
-                )));
-            }
-            if v.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
-                return Err(RigError(format!("{what} must be finite and not negative")));
-            }
-        }
+        t.check(self.model.outputs())?;
         self.transducers = t;
         Ok(self)
     }

@@ -11,8 +11,9 @@ use super::signals_api::{err, floats};
 use super::RhaiResultOf;
 use crate::iterate::{iterate, CorrectionBand, History, IterateOptions};
 use crate::linalg::Mat;
+use crate::rig::hydraulic::HydraulicRig;
 use crate::rig::limits::{Limits, Policy};
-use crate::rig::{mck, LinearRig, Quantity, Transducers};
+use crate::rig::{mck, LinearRig, Quantity, Rig, Transducers};
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
 use std::cell::RefCell;
@@ -448,6 +449,8 @@ assert(y.max_abs()[0] > 0.0);"#,
         Ok(RigHandle(Rc::new(RefCell::new(Box::new(rig)))))
     });
 
+    register_presets(api, session);
+
     api.doc(
         "function",
         "rig::files(#{outbox, inbox, inputs, outputs, fs, format, timeout, poll}) -> Rig",
@@ -658,4 +661,132 @@ let h = iterate(rig::linear(m), invert::auto(m), m.simulate(excite::random(#{fs:
 assert(h.result().len == h.drive(h.best).len);"#,
     )
     .global("result", |h: &mut HistoryHandle| h.0.result().clone());
+}
+
+const PRESET_KEYS: [&str; 6] = [
+    "noise",
+    "quantisation",
+    "seed",
+    "offsets",
+    "nonlinearity",
+    "oversample",
+];
+
+/// One of the servo-hydraulic presets, with the script's options applied.
+fn preset_rig(
+    func: &'static str,
+    build: fn() -> Result<HydraulicRig, crate::rig::RigError>,
+    o: Map,
+    session: &Session,
+) -> RhaiResultOf<RigHandle> {
+    let o = Opts::new(func, o, &PRESET_KEYS)?;
+    let mut rig = err(func, build())?;
+    if let Some(k) = o.int_in("oversample", 8, 1024)? {
+        rig = err(func, rig.with_oversample(k as usize))?;
+    }
+    if let Some(f) = o.f64_in("nonlinearity", 0.0, 10.0)? {
+        rig = err(func, rig.with_nonlinearity(f))?;
+    }
+    if let Some(v) = o.one_or_many("offsets")? {
+        let v = if v.len() == 1 {
+            vec![v[0]; rig.outputs()]
+        } else {
+            v
+        };
+        rig = err(func, rig.with_offsets(&v))?;
+    }
+    let t = transducers(&o, session, func)?;
+    let rig = err(func, rig.with_transducers(t))?;
+    Ok(RigHandle(Rc::new(RefCell::new(Box::new(rig)))))
+}
+
+macro_rules! preset_options {
+    () => {
+        " Options: `noise` and `quantisation` (response units; one value or \
+     one per channel) with `seed`, as rig::linear; `offsets`, the transducers' zero offsets; \
+     `nonlinearity`, a factor on every nonlinear term (0: the linear part, 1: the preset, \
+     default); `oversample`, integration steps per sample (at least the preset's, which \
+     resolves its fastest dynamics). The model: PID + ΔP displacement loop, 2nd-order valve, \
+     turbulent orifice, oil column, piston with end stops, 1:2 bell cranks with their angle \
+     nonlinearity, progressive rubber mounts with amplitude-dependent damping; RK4 at \
+     oversample × fs, a 4-pole anti-alias filter at 0.4 fs, then sampling at fs. Drives are \
+     displacement commands in mm."
+    };
+}
+
+fn register_presets(api: &mut Api, session: &Rc<Session>) {
+    type Build = fn() -> Result<HydraulicRig, crate::rig::RigError>;
+    let presets: [(&'static str, &'static str, &'static str, &'static str, &'static str, Build); 4] = [
+        (
+            "spring_tester",
+            "rig::spring_tester",
+            "rig::spring_tester([#{noise, quantisation, seed, offsets, nonlinearity, oversample}]) -> Rig",
+            concat!(
+                "Case study 1 (sec. 8.2) as a virtual rig: the high-speed spring tester at 256 Hz — \
+             one 15 kN actuator, a 250 Hz valve, a 1:6.2 crank, a guided shaft on five \
+             progressive valve springs; the response is the spring displacement (mm) on an \
+             external LVDT.",
+                preset_options!()
+            ),
+            r#"let r = rig::spring_tester();
+assert(r.inputs == 1 && r.outputs == 1 && r.fs == 256.0);
+let y = r.play(excite::random(#{fs: 256, duration: 2, band: [1, 60], rms: 1, seed: 1}));
+assert(y.rms()[0] > 2.0);"#,
+            crate::rig::presets::spring_tester,
+        ),
+        (
+            "suspension3",
+            "rig::suspension3",
+            "rig::suspension3([#{noise, quantisation, seed, offsets, nonlinearity, oversample}]) -> Rig",
+            concat!(
+                "Case study 2 (sec. 8.3) as a virtual rig at 64 Hz: two 40 kN actuators turning the \
+             wishbones through 1:2 bell cranks and rubber bushings against the torsion bars, a \
+             25 kN actuator shaking the gearbox on its isolator and two load cells; responses \
+             strain_left, strain_right (µε) and gearbox_load (kN).",
+                preset_options!()
+            ),
+            r#"let r = rig::suspension3(#{noise: 0.5, seed: 3, offsets: [2.0, -1.0, 0.05]});
+assert(r.inputs == 3 && r.outputs == 3);
+let y = r.play(zeros(64, 3, 64));
+assert(y.mean()[0] > 1.8 && y.mean()[0] < 2.2);"#,
+            crate::rig::presets::suspension3,
+        ),
+        (
+            "vehicle4",
+            "rig::vehicle4",
+            "rig::vehicle4([#{noise, quantisation, seed, offsets, nonlinearity, oversample}]) -> Rig",
+            concat!(
+                "Case study 3 (sec. 8.4) as a virtual rig at 64 Hz: two wheel actuators on the \
+             semi-trailing arms and two boot-load actuators on the longitudinal beams of a body \
+             on its test stand; responses arm_disp_left, arm_disp_right (mm, arm to body) and \
+             beam_strain_left, beam_strain_right (µε), strongly cross-coupled.",
+                preset_options!()
+            ),
+            r#"let r = rig::vehicle4(#{nonlinearity: 0});
+assert(r.inputs == 4 && r.outputs == 4);"#,
+            crate::rig::presets::vehicle4,
+        ),
+        (
+            "chassis5",
+            "rig::chassis5",
+            "rig::chassis5([#{noise, quantisation, seed, offsets, nonlinearity, oversample}]) -> Rig",
+            concat!(
+                "Case study 4 (sec. 8.5) as a virtual rig at 64 Hz: a pick-up chassis front with two \
+             spindle actuators through bell cranks, two cab-mount actuators and an engine \
+             actuator on rubber mounts; responses torsion_left, torsion_right, rail_left, \
+             rail_right and engine_bracket (µε).",
+                preset_options!()
+            ),
+            r#"let r = rig::chassis5(#{oversample: 40});
+assert(r.inputs == 5 && r.outputs == 5);"#,
+            crate::rig::presets::chassis5,
+        ),
+    ];
+    for (name, func, sig, doc, example, build) in presets {
+        api.doc("function", sig, doc, example);
+        let s = session.clone();
+        api.module_fn("rig", name, move || preset_rig(func, build, Map::new(), &s));
+        let s = session.clone();
+        api.module_fn("rig", name, move |o: Map| preset_rig(func, build, o, &s));
+    }
 }

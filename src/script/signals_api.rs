@@ -45,6 +45,24 @@ pub fn strings(a: &Array, func: &str, what: &str) -> RhaiResultOf<Vec<String>> {
 }
 
 /// Per-channel values as a Rhai array of FLOAT.
+/// Numbers, one per channel, for an operator.
+fn per_channel(a: &Array, func: &str) -> RhaiResultOf<Vec<f64>> {
+    a.iter()
+        .enumerate()
+        .map(|(i, v)| {
+            as_f64(v).map_or_else(
+                || {
+                    fail(format!(
+                        "{func}: element {i} of the offsets is {}, not a number",
+                        type_of(v)
+                    ))
+                },
+                Ok,
+            )
+        })
+        .collect()
+}
+
 pub fn floats(v: Vec<f64>) -> Array {
     v.into_iter().map(Dynamic::from_float).collect()
 }
@@ -367,11 +385,23 @@ assert((a + a - a).to_array() == a.to_array());"#,
     .global("-", |a: &mut Signals, b: Signals| err("-", a.sub(&b)));
     api.doc(
         "operator",
-        "sig + k, sig - k -> Signals",
-        "Every sample offset by the number `k` (a static offset, e.g. a rig's initial condition).",
+        "sig + k, sig - k, sig + [k1, k2, ..], sig - [k1, k2, ..] -> Signals",
+        "Every sample offset by the number `k` (a static offset, e.g. a rig's initial condition; \
+         a step of height 1: `zeros(fs, 1, n) + 1`), or each channel by its own value (a \
+         transducer's zero offset).",
         r#"let a = signals(1, [[1, 2]]);
-assert((a + 1).to_array() == [[2.0, 3.0]] && (a - 0.5).to_array() == [[0.5, 1.5]]);"#,
+assert((a + 1).to_array() == [[2.0, 3.0]] && (a - 0.5).to_array() == [[0.5, 1.5]]);
+let b = signals(1, [[1, 2], [10, 20]]) - [1, 10];
+assert(b.to_array() == [[0.0, 1.0], [0.0, 10.0]]);"#,
     )
+    .global("+", |a: &mut Signals, k: Array| {
+        let k = per_channel(&k, "+")?;
+        err("+", a.offset_channels(&k))
+    })
+    .global("-", |a: &mut Signals, k: Array| {
+        let k: Vec<f64> = per_channel(&k, "-")?.iter().map(|v| -v).collect();
+        err("-", a.offset_channels(&k))
+    })
     .global("+", |a: &mut Signals, k: f64| err("+", a.offset(k)))
     .global("+", |a: &mut Signals, k: i64| err("+", a.offset(k as f64)))
     .global("-", |a: &mut Signals, k: f64| err("-", a.offset(-k)))
@@ -402,17 +432,4 @@ assert((2 * a / 4).to_array() == [[0.5, 1.0]] && (-a).max() == [-1.0]);"#,
         err("/", a.scale(1.0 / k as f64))
     })
     .global("-", |a: &mut Signals| err("-", a.scale(-1.0)));
-    api.doc(
-        "operator",
-        "sig + k, sig - k -> Signals",
-        "Every sample offset by the number `k` (a step of height 1: `zeros(fs, 1, n) + 1`).",
-        r#"let step = zeros(10, 1, 3) + 1;
-assert(step.to_array() == [[1.0, 1.0, 1.0]] && (step - 0.5).mean() == [0.5]);"#,
-    )
-    .global("+", |a: &mut Signals, k: f64| err("+", a.offset(k)))
-    .global("+", |a: &mut Signals, k: i64| err("+", a.offset(k as f64)))
-    .global("-", |a: &mut Signals, k: f64| err("-", a.offset(-k)))
-    .global("-", |a: &mut Signals, k: i64| {
-        err("-", a.offset(-(k as f64)))
-    });
 }
