@@ -200,7 +200,7 @@ pub fn suspension3() -> Result<HydraulicRig, RigError> {
 /// longitudinal beam on its coil spring and shock absorber and pivots in a progressive rubber
 /// bushing on the body; two 10 kN actuators press the boot load onto the longitudinal beams
 /// (40 kg) through rubber pads; the beams bend against the body shell (350 kg), which sits on the
-/// test stand, and are tied by the rear panel — so the strains see every actuator. Responses:
+/// test stand (30 MN/m), and are tied by the rear panel — so the strains see every actuator. Responses:
 /// the two arm-to-body relative displacements (mm) and the two beam bending strains (µε).
 pub fn vehicle4() -> Result<HydraulicRig, RigError> {
     let wheel = |n: &str| actuator(n, 25.0, 38.0, 80.0, 12.0, 75.0, 450.0);
@@ -242,7 +242,7 @@ pub fn vehicle4() -> Result<HydraulicRig, RigError> {
             spring("beam_bending_left", bl, body, 1.5e6, 300.0),
             spring("beam_bending_right", br, body, 1.5e6, 300.0),
             spring("rear_panel", bl, br, 4e5, 200.0),
-            spring("test_stand", body, Node::Ground, 8e6, 6000.0),
+            spring("test_stand", body, Node::Ground, 3e7, 3e4),
         ],
         vec![
             response(
@@ -272,7 +272,7 @@ pub fn vehicle4() -> Result<HydraulicRig, RigError> {
 /// bars against the front frame rails (60 kg each, tied by a cross member); two 10 kN actuators
 /// load the frame rails through the rubber cab mounts; a 15 kN actuator shakes the engine
 /// (180 kg) on its progressive rubber mounts, whose brackets bolt to both rails; the rails bend
-/// against the rear frame (90 kg) held by the test stand. Responses: the two torsion-bar shear
+/// against the rear frame (90 kg) held by the test stand (30 MN/m). Responses: the two torsion-bar shear
 /// strains, the two rail bending strains behind the wheels and the engine-bracket strain (µε).
 pub fn chassis5() -> Result<HydraulicRig, RigError> {
     let mut wl = actuator("spindle_left", 40.0, 38.0, 80.0, 18.0, 75.0, 450.0);
@@ -334,7 +334,7 @@ pub fn chassis5() -> Result<HydraulicRig, RigError> {
             spring("cross_member", rl, rr, 5e5, 300.0),
             spring("rail_bending_left", rl, rear, 2e6, 400.0),
             spring("rail_bending_right", rr, rear, 2e6, 400.0),
-            spring("test_stand", rear, Node::Ground, 8e6, 5000.0),
+            spring("test_stand", rear, Node::Ground, 3e7, 2e4),
         ],
         vec![
             response("torsion_left", "µε", vec![(Term::Force(2), 0.2)]),
@@ -423,23 +423,24 @@ mod tests {
     }
 
     #[test]
-    fn chassis5_and_spring_tester_converge_vehicle4_with_a_low_order() {
-        let mut c5 = chassis5().unwrap();
-        let etas = campaign(&mut c5, vec![8]);
-        assert!(
-            worst(&etas[0]) > 3.0 && worst(etas.last().unwrap()) < 3.0,
-            "{etas:?}"
-        );
-        let mut st = spring_tester().unwrap();
-        let etas = campaign(&mut st, vec![8]);
-        assert!(
-            worst(&etas[0]) > 3.0 && worst(etas.last().unwrap()) < 3.0,
-            "{etas:?}"
-        );
-        // vehicle4's higher-order reversed inverses have unstable eigenvalues (as the thesis
-        // found for normal models, sec. 8.6); a 4th order one is stable and good enough
+    fn the_other_case_studies_converge_with_the_thesis_orders() {
+        // sec. 8.4.2: 6th order on each wheel, 9th on each strain channel, 30 states
         let mut v4 = vehicle4().unwrap();
-        let etas = campaign(&mut v4, vec![4]);
+        let etas = campaign(&mut v4, vec![6, 6, 9, 9]);
+        assert!(
+            worst(&etas[0]) > 3.0 && worst(etas.last().unwrap()) < 3.0,
+            "{etas:?}"
+        );
+        // sec. 8.5.2: 34 states over five channels
+        let mut c5 = chassis5().unwrap();
+        let etas = campaign(&mut c5, vec![6, 6, 7, 7, 8]);
+        assert!(
+            worst(&etas[0]) > 3.0 && worst(etas.last().unwrap()) < 3.0,
+            "{etas:?}"
+        );
+        // sec. 8.2.3 used a 19th order model on 4 s at 256 Hz; 64 s allow a lower one
+        let mut st = spring_tester().unwrap();
+        let etas = campaign(&mut st, vec![12]);
         assert!(
             worst(&etas[0]) > 3.0 && worst(etas.last().unwrap()) < 3.0,
             "{etas:?}"
