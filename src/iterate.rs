@@ -301,6 +301,13 @@ pub fn iterate(
             "every correction gain must lie in (0, 2]".into(),
         ));
     }
+    if o.reidentify.is_some() && inv.method() == crate::invert::Method::Frf {
+        return Err(IterateError(
+            "reidentify fits time-domain models; the FRF inverse is kept as measured (measure a \
+             new FRF with invert::frf on the latest drive and response instead)"
+                .into(),
+        ));
+    }
     let mut events = Vec::new();
     let band = match o.band {
         CorrectionBand::None => None,

@@ -6,6 +6,7 @@
 
 pub mod dsp;
 pub mod excite;
+pub mod fdomain;
 pub mod ident;
 pub mod invert;
 pub mod io;

@@ -445,6 +445,85 @@ pub fn symmetric_eigen(g: &Mat) -> Result<(Vec<f64>, Mat), LinalgError> {
     Ok((vals, from_faer(e.U())))
 }
 
+/// A complex number as the FFT and faer crates share it (num-complex).
+pub type C64 = faer::c64;
+
+/// The regularised pseudo-inverse of the row-major complex `rows × cols` matrix `a`, by its SVD
+/// A = U Σ Vᴴ: A⁺ = V Σ⁺ Uᴴ with σ⁺ = 1/σ for σ > `rcond`·σ_max (0 otherwise) when `lambda` is
+/// 0, or the Tikhonov filter σ⁺ = σ / (σ² + (λ·σ_max)²) when `lambda` > 0 (then `rcond` still
+/// drops what lies below it). Returns A⁺ (row-major `cols × rows`) and the singular values,
+/// descending.
+pub fn complex_pinv(
+    a: &[C64],
+    rows: usize,
+    cols: usize,
+    rcond: f64,
+    lambda: f64,
+) -> Result<(Vec<C64>, Vec<f64>), LinalgError> {
+    let k = rows.min(cols);
+    let zero = C64::new(0.0, 0.0);
+    if k == 0 {
+        return Ok((vec![zero; rows * cols], Vec::new()));
+    }
+    if a.len() != rows * cols {
+        return Err(LinalgError(format!(
+            "{} values for a {rows}×{cols} matrix",
+            a.len()
+        )));
+    }
+    let m = faer::MatRef::from_row_major_slice(a, rows, cols);
+    let d = m
+        .thin_svd()
+        .map_err(|_| LinalgError("the singular value decomposition did not converge".into()))?;
+    let s: Vec<f64> = (0..k).map(|i| d.S()[i].re).collect();
+    let smax = s.iter().fold(0.0f64, |x, y| x.max(*y));
+    let (u, v) = (d.U(), d.V());
+    let mut out = vec![zero; cols * rows];
+    for (c, &sc) in s.iter().enumerate() {
+        if sc.is_nan() || sc <= rcond * smax || sc == 0.0 {
+            continue;
+        }
+        let f = if lambda > 0.0 {
+            sc / (sc * sc + (lambda * smax).powi(2))
+        } else {
+            1.0 / sc
+        };
+        for i in 0..cols {
+            let vi = v[(i, c)] * f;
+            for j in 0..rows {
+                out[i * rows + j] += vi * u[(j, c)].conj();
+            }
+        }
+    }
+    let mut sorted = s;
+    sorted.sort_by(|x, y| y.total_cmp(x));
+    Ok((out, sorted))
+}
+
+/// The eigenvector of the smallest eigenvalue of a Hermitian row-major `n × n` matrix, with that
+/// eigenvalue.
+pub fn hermitian_min_eigen(a: &[C64], n: usize) -> Result<(f64, Vec<C64>), LinalgError> {
+    if n == 0 || a.len() != n * n {
+        return Err(LinalgError(format!(
+            "{} values for a {n}×{n} matrix",
+            a.len()
+        )));
+    }
+    let m = faer::MatRef::from_row_major_slice(a, n, n);
+    let e = m
+        .self_adjoint_eigen(faer::Side::Lower)
+        .map_err(|_| LinalgError("the Hermitian eigendecomposition did not converge".into()))?;
+    let vals: Vec<f64> = (0..n).map(|i| e.S()[i].re).collect();
+    let (mut at, mut best) = (0, f64::INFINITY);
+    for (i, v) in vals.iter().enumerate() {
+        if *v < best {
+            (at, best) = (i, *v);
+        }
+    }
+    let u = e.U();
+    Ok((best, (0..n).map(|i| u[(i, at)]).collect()))
+}
+
 fn from_faer(m: faer::MatRef<'_, f64>) -> Mat {
     let mut out = Mat::zeros(m.nrows(), m.ncols());
     for i in 0..m.nrows() {

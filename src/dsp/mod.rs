@@ -7,7 +7,9 @@ pub mod spectrum;
 
 use crate::signal::Signals;
 pub use filter::{Band, Filter};
-pub use spectrum::{csd, psd, CrossSpectrum, Detrend, Spectrum, WelchOptions, Window};
+pub use spectrum::{
+    csd, psd, spectral_matrix, window, CrossSpectrum, Detrend, Spectrum, WelchOptions, Window,
+};
 
 fn map_channels(sig: &Signals, f: impl Fn(&[f64]) -> Vec<f64>) -> Result<Signals, String> {
     let mut data = Vec::with_capacity(sig.data().len());

@@ -377,6 +377,73 @@ pub fn csd(x: &Signals, y: &Signals, o: &WelchOptions) -> Result<CrossSpectrum, 
     })
 }
 
+/// The full spectral matrix of every channel of `sigs` together (same fs and length): with `z`
+/// the channels of all of them in order, `S_ab = E[conj(Z_a) Z_b]` (density scaling as `csd`),
+/// stored `values[(a · n + b) · nf + k]`. Each channel is transformed once per segment; only
+/// `a ≤ b` is accumulated (in blocks of lines that stay in cache) and the rest filled by
+/// `S_ba = conj(S_ab)`. This is the one pass FRF estimation needs: inputs and outputs stacked.
+pub fn spectral_matrix(sigs: &[&Signals], o: &WelchOptions) -> Result<CrossSpectrum, String> {
+    let Some(first) = sigs.first() else {
+        return Err("a spectral matrix needs at least one record".into());
+    };
+    for s in sigs {
+        if s.fs() != first.fs() || s.len() != first.len() {
+            return Err(format!(
+                "a spectral matrix needs records of the same fs and length: {} vs {}",
+                first.shape(),
+                s.shape()
+            ));
+        }
+    }
+    let (step, nseg) = segments(first.len(), o)?;
+    let nf = o.nfft / 2 + 1;
+    let n: usize = sigs.iter().map(|s| s.channels()).sum();
+    let pairs: Vec<(usize, usize)> = (0..n).flat_map(|a| (a..n).map(move |b| (a, b))).collect();
+    const BLOCK: usize = 64;
+    let zero = Complex::new(0.0, 0.0);
+    // accumulator laid out block by block: for lines [k0, k0 + BLOCK), pair p at (p · BLOCK)
+    let nblocks = nf.div_ceil(BLOCK);
+    let per_block = pairs.len() * BLOCK;
+    let acc = accumulate_halves(nseg, nblocks * per_block, zero, |r, acc| {
+        for_segments(sigs, o, step, r, |sp| {
+            for blk in 0..nblocks {
+                let k0 = blk * BLOCK;
+                let k1 = (k0 + BLOCK).min(nf);
+                let a_blk = &mut acc[blk * per_block..(blk + 1) * per_block];
+                for (pi, &(a, b)) in pairs.iter().enumerate() {
+                    let dst = &mut a_blk[pi * BLOCK..pi * BLOCK + (k1 - k0)];
+                    for ((d, p), q) in dst.iter_mut().zip(&sp[a][k0..k1]).zip(&sp[b][k0..k1]) {
+                        *d += p.conj() * q;
+                    }
+                }
+            }
+        });
+    });
+    let sc = scale(o.nfft, first.fs(), o.window);
+    let mut values = vec![zero; n * n * nf];
+    for blk in 0..nblocks {
+        let k0 = blk * BLOCK;
+        let k1 = (k0 + BLOCK).min(nf);
+        for (pi, &(a, b)) in pairs.iter().enumerate() {
+            for k in k0..k1 {
+                let v = acc[blk * per_block + pi * BLOCK + (k - k0)] * (sc[k] / nseg as f64);
+                values[(a * n + b) * nf + k] = v;
+                values[(b * n + a) * nf + k] = v.conj();
+            }
+        }
+    }
+    let names: Vec<String> = sigs.iter().flat_map(|s| s.names().to_vec()).collect();
+    Ok(CrossSpectrum {
+        f: (0..nf)
+            .map(|k| k as f64 * first.fs() / o.nfft as f64)
+            .collect(),
+        rows: names.clone(),
+        cols: names,
+        values,
+        segments: nseg,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -394,6 +461,34 @@ mod tests {
             fade: 0.0,
         })
         .unwrap()
+    }
+
+    #[test]
+    fn the_spectral_matrix_is_every_cross_spectrum_at_once() {
+        let x = noise(2, 1 << 14, 21);
+        let y = noise(3, 1 << 14, 22);
+        let o = WelchOptions {
+            nfft: 256,
+            ..WelchOptions::default()
+        };
+        let s = spectral_matrix(&[&x, &y], &o).unwrap();
+        assert_eq!(s.rows.len(), 5);
+        let c = csd(&x, &y, &o).unwrap();
+        let xx = csd(&x, &x, &o).unwrap();
+        let scale = xx.pair(0, 0)[10].norm();
+        for i in 0..2 {
+            for j in 0..3 {
+                for (a, b) in s.pair(i, 2 + j).iter().zip(c.pair(i, j)) {
+                    assert!((a - b).norm() <= 1e-12 * scale, "{a} {b}");
+                }
+                for (a, b) in s.pair(2 + j, i).iter().zip(c.pair(i, j)) {
+                    assert!((a - b.conj()).norm() <= 1e-12 * scale);
+                }
+            }
+            for (a, b) in s.pair(i, i).iter().zip(xx.pair(i, i)) {
+                assert!((a - b).norm() <= 1e-12 * scale && a.im == 0.0);
+            }
+        }
     }
 
     #[test]

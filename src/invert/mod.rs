@@ -13,6 +13,7 @@ pub mod arx;
 pub mod lq;
 pub mod ss;
 
+use crate::fdomain::{DriveMode, FrfInverse};
 use crate::linalg::{Cplx, LinalgError};
 use crate::model::analysis::spectral_radius;
 use crate::model::arx::ArxSet;
@@ -52,6 +53,8 @@ pub enum Method {
     Direct,
     /// The model in closed loop with the LQ optimal servo-controller (sec. 5.8, App. D).
     LqServo,
+    /// The frequency-domain baseline: the FRF matrix inverted line by line (sec. 1.2, ch. 9).
+    Frf,
 }
 
 impl Method {
@@ -62,6 +65,7 @@ impl Method {
             Method::ReversedInverse => "reversed_inverse",
             Method::Direct => "direct",
             Method::LqServo => "lq_servo",
+            Method::Frf => "frf",
         }
     }
 }
@@ -75,6 +79,8 @@ pub enum Realisation {
     StateSpace(StateSpace),
     /// The LQ servo route: closed loop, delay compensation and corrections.
     Servo(Box<lq::LqServo>),
+    /// The inverted FRF matrix (shared: it can be large).
+    Frf(std::sync::Arc<FrfInverse>),
 }
 
 /// A model to invert: difference equations or state space.
@@ -136,7 +142,9 @@ pub struct Inverse {
     method: Method,
     formulation: String,
     realisation: Realisation,
-    ss: StateSpace,
+    ss: Option<StateSpace>,
+    responses: Vec<String>,
+    drives: Vec<String>,
     poles: Vec<Cplx>,
     trace: Vec<String>,
 }
@@ -233,10 +241,57 @@ impl Inverse {
             method,
             formulation,
             realisation,
-            ss,
+            responses: ss.input_names().to_vec(),
+            drives: ss.output_names().to_vec(),
+            ss: Some(ss),
             poles,
             trace,
         })
+    }
+
+    /// The frequency-domain inverse of `inv` (no poles: it is applied by transforms).
+    pub fn from_frf(inv: FrfInverse, mut trace: Vec<String>) -> Inverse {
+        let f = &inv.frf;
+        let o = &inv.options;
+        let mode = match o.mode {
+            DriveMode::Frames => "frames of nfft, 50 % overlap-add".to_string(),
+            DriveMode::Whole { taper } => format!("whole record, {taper} s tapers"),
+        };
+        let reg = if o.lambda > 0.0 {
+            format!("Tikhonov λ = {} σ_max", o.lambda)
+        } else {
+            format!("SVD truncation below {} σ_max", o.rcond)
+        };
+        let formulation = format!(
+            "FRF inverse ({}, nfft {}, Δf {} Hz, {} segments; {reg}; {mode})",
+            f.estimator.name().to_uppercase(),
+            f.nfft,
+            f.df(),
+            f.segments
+        );
+        let used = inv.used.iter().filter(|u| **u).count();
+        let worst = inv
+            .condition
+            .iter()
+            .zip(&inv.used)
+            .filter(|(_, u)| **u)
+            .map(|(c, _)| *c)
+            .fold(0.0f64, f64::max);
+        trace.push(format!(
+            "{formulation}: {used} of {} lines used, largest condition number {}",
+            f.lines(),
+            fmt4(worst)
+        ));
+        Inverse {
+            method: Method::Frf,
+            formulation,
+            responses: f.outputs.clone(),
+            drives: f.inputs.clone(),
+            realisation: Realisation::Frf(std::sync::Arc::new(inv)),
+            ss: None,
+            poles: Vec::new(),
+            trace,
+        }
     }
 
     /// How it was obtained.
@@ -259,9 +314,9 @@ impl Inverse {
     pub fn is_stable(&self) -> bool {
         spectral_radius(&self.poles) < 1.0
     }
-    /// The inverse in state-space form.
-    pub fn state_space(&self) -> &StateSpace {
-        &self.ss
+    /// The inverse in state-space form (none for the FRF inverse).
+    pub fn state_space(&self) -> Option<&StateSpace> {
+        self.ss.as_ref()
     }
     /// The realisation `apply` simulates.
     pub fn realisation(&self) -> &Realisation {
@@ -269,11 +324,11 @@ impl Inverse {
     }
     /// Names of the responses the inverse reads.
     pub fn responses(&self) -> &[String] {
-        self.ss.input_names()
+        &self.responses
     }
     /// Names of the drives it produces.
     pub fn drives(&self) -> &[String] {
-        self.ss.output_names()
+        &self.drives
     }
 
     /// The drives for the `desired` responses (the linear solution, sec. 6.4.1), aligned in time
@@ -329,6 +384,7 @@ impl Inverse {
             Realisation::Arx(a) => a.simulate(&input, None)?,
             Realisation::StateSpace(s) => s.simulate(&input)?,
             Realisation::Servo(s) => s.drives(&input)?.0,
+            Realisation::Frf(f) => f.drives(&input).map_err(|e| InvertError(e.0))?,
         };
         Ok(drives)
     }

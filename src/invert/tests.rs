@@ -96,7 +96,7 @@ fn sec_7_2_poles_and_zeros_of_both_inverses_at_both_levels() {
     let fwd = forward(Source::Arx(&set), Level::Arx).unwrap();
     close_c(fwd.poles(), &[(0.25, 1.3919), (0.25, -1.3919)], 1e-4);
     close_c(
-        &fwd.state_space().zeros().unwrap(),
+        &fwd.state_space().unwrap().zeros().unwrap(),
         &[(0.25, 0.3708), (0.25, -0.3708)],
         1e-4,
     );
@@ -109,7 +109,7 @@ fn sec_7_2_poles_and_zeros_of_both_inverses_at_both_levels() {
         let rev = reversed(Source::Arx(&set), form).unwrap();
         close_c(rev.poles(), &[(0.125, 0.6960), (0.125, -0.6960)], 1e-4);
         close_c(
-            &rev.state_space().zeros().unwrap(),
+            &rev.state_space().unwrap().zeros().unwrap(),
             &[(1.25, 1.8540), (1.25, -1.8540)],
             1e-4,
         );

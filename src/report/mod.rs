@@ -212,6 +212,125 @@ pub fn time_history(series: &[Series<'_>], title: &str, path: &Path) -> Result<(
     Ok(())
 }
 
+/// One panel of a frequency plot: curves over frequency, on a log or linear y axis.
+pub struct FreqPanel {
+    /// Y axis label.
+    pub ylabel: String,
+    /// Logarithmic y axis (magnitudes); linear otherwise (coherence).
+    pub log: bool,
+    /// Labelled curves of (f, value).
+    pub curves: Vec<(String, Vec<(f64, f64)>)>,
+}
+
+fn draw_curves<'a, DB: DrawingBackend + 'a, Y: Ranged<ValueType = f64>>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, Y>>,
+    p: &FreqPanel,
+) -> Result<(), ReportError> {
+    for (k, (label, pts)) in p.curves.iter().enumerate() {
+        let colour = COLOURS[k % COLOURS.len()];
+        let drawn = chart
+            .draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))
+            .map_err(|e| ReportError(format!("drawing failed: {e}")))?;
+        drawn.label(label.as_str()).legend(move |(x, y)| {
+            PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
+        });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FAMILY, 14))
+        .draw()
+        .map_err(|e| ReportError(format!("drawing failed: {e}")))?;
+    Ok(())
+}
+
+/// A plot over frequency, one panel under the other (FRF magnitudes, coherences). At least
+/// 1400 × 800 px; never replaces an existing file.
+pub fn frequency_plot(panels: &[FreqPanel], title: &str, path: &Path) -> Result<(), ReportError> {
+    if panels.is_empty() || panels.iter().all(|p| p.curves.is_empty()) {
+        return Err(ReportError("nothing to plot: no curves given".into()));
+    }
+    if path.exists() {
+        return Err(ReportError(format!(
+            "`{}` {}",
+            path.display(),
+            crate::io::EXISTS
+        )));
+    }
+    register_font();
+    let width = 1400u32;
+    let height = (80 + 300 * panels.len() as u32).max(800);
+    let tmp = temp_beside(path);
+    {
+        let root = BitMapBackend::new(&tmp, (width, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(draw_err)?;
+        let root = root
+            .titled(title, (FAMILY, 28).into_font())
+            .map_err(draw_err)?;
+        let areas = root.split_evenly((panels.len(), 1));
+        for (p, area) in panels.iter().zip(&areas) {
+            let pts = p.curves.iter().flat_map(|c| c.1.iter());
+            let (mut f0, mut f1, mut lo, mut hi) = (
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+            );
+            for (f, v) in pts {
+                f0 = f0.min(*f);
+                f1 = f1.max(*f);
+                if v.is_finite() && (!p.log || *v > 0.0) {
+                    lo = lo.min(*v);
+                    hi = hi.max(*v);
+                }
+            }
+            if !(f0.is_finite() && f1 > f0) {
+                (f0, f1) = (0.0, 1.0);
+            }
+            if !(lo.is_finite() && hi > lo) {
+                (lo, hi) = if p.log { (1e-3, 1.0) } else { (0.0, 1.0) };
+            }
+            let mut b = ChartBuilder::on(area);
+            b.margin(12).x_label_area_size(48).y_label_area_size(80);
+            if p.log {
+                let (lo, hi) = (lo / 1.5, hi * 1.5);
+                let mut chart = b
+                    .build_cartesian_2d(f0..f1, (lo..hi).log_scale())
+                    .map_err(draw_err)?;
+                chart
+                    .configure_mesh()
+                    .x_desc("frequency [Hz]")
+                    .y_desc(p.ylabel.as_str())
+                    .label_style((FAMILY, 15))
+                    .axis_desc_style((FAMILY, 17))
+                    .light_line_style(RGBColor(235, 235, 235))
+                    .draw()
+                    .map_err(draw_err)?;
+                draw_curves(&mut chart, p)?;
+            } else {
+                let pad = (hi - lo) * 0.05;
+                let mut chart = b
+                    .build_cartesian_2d(f0..f1, (lo - pad)..(hi + pad))
+                    .map_err(draw_err)?;
+                chart
+                    .configure_mesh()
+                    .x_desc("frequency [Hz]")
+                    .y_desc(p.ylabel.as_str())
+                    .label_style((FAMILY, 15))
+                    .axis_desc_style((FAMILY, 17))
+                    .light_line_style(RGBColor(235, 235, 235))
+                    .draw()
+                    .map_err(draw_err)?;
+                draw_curves(&mut chart, p)?;
+            }
+        }
+        root.present().map_err(draw_err)?;
+    }
+    place(&tmp, path, None)?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

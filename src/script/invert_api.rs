@@ -189,11 +189,15 @@ pub fn register(api: &mut Api) {
         .register_type_with_name::<InverseHandle>("Inverse")
         .register_fn("to_string", |i: &mut InverseHandle| {
             format!(
-                "Inverse({}: {} → {}, {} states, {})",
+                "Inverse({}: {} → {}, {}, {})",
                 i.0.formulation(),
                 i.0.responses().join(", "),
                 i.0.drives().join(", "),
-                i.0.state_space().states(),
+                i.0.state_space()
+                    .map_or("no states".to_string(), |s| format!(
+                        "{} states",
+                        s.states()
+                    )),
                 if i.0.is_stable() {
                     "stable"
                 } else {
@@ -580,8 +584,12 @@ assert((inv.poles()[0].re + 0.5).abs() < 1e-12);   // Φ − ΓD⁻¹C = 0.5 −
         r#"let inv = invert::forward(ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 10));
 assert(inv.model().kind == "forward_inverse" && inv.model().matrices().shift == 1);"#,
     )
-    .global("model", |i: &mut InverseHandle| {
-        Model::ss(i.0.state_space().clone())
+    .global("model", |i: &mut InverseHandle| match i.0.state_space() {
+        Some(s) => Ok(Model::ss(s.clone())),
+        None => fail(
+            "inv.model: the FRF inverse has no state-space model; use inv.frf() for its \
+             frequency response",
+        ),
     });
     api.doc(
         "method",

@@ -109,13 +109,7 @@ fn plot(s: &Session, sigs: &[Signals], path: &str, o: Opts, func: &str) -> RhaiR
             sigs.len()
         ));
     }
-    let real = match s.resolve_write(path) {
-        Ok(p) => p,
-        Err(m) => return fail(format!("{func}: {m}")),
-    };
-    if real.extension().and_then(|e| e.to_str()) != Some("png") {
-        return fail(format!("{func}: `{path}` must end in .png"));
-    }
+    let real = png_path(s, path, func)?;
     let series: Vec<Series> = sigs
         .iter()
         .zip(&labels)
@@ -125,16 +119,33 @@ fn plot(s: &Session, sigs: &[Signals], path: &str, o: Opts, func: &str) -> RhaiR
         })
         .collect();
     err(func, time_history(&series, &title, &real))?;
-    let bytes = std::fs::read(&real).unwrap_or_default();
+    Ok(record_png(s, path, &real))
+}
+
+/// Where a script's PNG goes: inside the run folder (or a granted one), ending in .png.
+pub(super) fn png_path(s: &Session, path: &str, func: &str) -> RhaiResultOf<std::path::PathBuf> {
+    let real = match s.resolve_write(path) {
+        Ok(p) => p,
+        Err(m) => return fail(format!("{func}: {m}")),
+    };
+    if real.extension().and_then(|e| e.to_str()) != Some("png") {
+        return fail(format!("{func}: `{path}` must end in .png"));
+    }
+    Ok(real)
+}
+
+/// Records a drawn PNG in the run's manifest; returns its path.
+pub(super) fn record_png(s: &Session, path: &str, real: &std::path::Path) -> String {
+    let bytes = std::fs::read(real).unwrap_or_default();
     s.record_write(
         path,
-        &real,
+        real,
         &crate::io::FileDigest {
             sha256: crate::io::sha256_hex(&bytes),
             bytes: bytes.len() as u64,
         },
     );
-    Ok(real.display().to_string())
+    real.display().to_string()
 }
 
 pub fn register(api: &mut Api, session: &Rc<Session>) {

@@ -12,6 +12,7 @@ pub mod stdlib;
 
 mod dsp_api;
 mod excite_api;
+mod fdomain_api;
 mod ident_api;
 mod invert_api;
 mod io_api;
@@ -113,6 +114,7 @@ pub fn build_engine(
     lab_api::register(&mut reg, &session);
     ident_api::register(&mut reg);
     invert_api::register(&mut reg);
+    fdomain_api::register(&mut reg, &session);
     iterate_api::register(&mut reg, &session);
     api::register_checks(&mut reg, &session);
     let docs = reg.finish();
@@ -161,7 +163,7 @@ mod tests {
         ident_api::register(&mut reg);
         invert_api::register(&mut reg);
         iterate_api::register(&mut reg, &s);
-        invert_api::register(&mut reg);
+        fdomain_api::register(&mut reg, &s);
         api::register_checks(&mut reg, &s);
         let (docs, names) = reg.finish_with_names();
         assert!(docs.len() >= 40, "{} documented names", docs.len());

@@ -1,0 +1,303 @@
+//! The frequency-domain inverse (RPC / ITFC style, thesis sec. 1.2, ch. 9): the FRF matrix
+//! inverted line by line — a pseudo-inverse with SVD truncation (`rcond`) or Tikhonov
+//! regularisation (`lambda`, relative to the largest singular value); least squares when there
+//! are more responses than drives — and drives computed from desired responses either frame by
+//! frame (windowed, 50 % overlap-add: the RPC way) or over the whole record at once (tapered and
+//! zero padded, the inverse interpolated between the FRF's lines). Either way the frequency
+//! resolution is fs / nfft: the property chapter 9 shows to be the method's weakness.
+
+use super::{FdomainError, Frf};
+use crate::dsp::{window, Window};
+use crate::linalg::{complex_pinv, C64};
+use crate::signal::Signals;
+use realfft::RealFftPlanner;
+
+/// How drives are computed from desired responses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum DriveMode {
+    /// Periodic-Hann frames of nfft samples, 50 % overlap-add.
+    Frames,
+    /// The whole record at once: `taper` s cosine tapers at both ends, zero padding to a power
+    /// of two of at least length + nfft.
+    Whole {
+        /// Taper length at each end, s.
+        taper: f64,
+    },
+}
+
+/// Options of the inversion.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InverseOptions {
+    /// Singular values below `rcond` × the largest are dropped.
+    pub rcond: f64,
+    /// Tikhonov parameter relative to the largest singular value (0: none).
+    pub lambda: f64,
+    /// Lines outside `[lo, hi]` Hz give no drive (default: from the first line above DC to
+    /// Nyquist).
+    pub band: Option<(f64, f64)>,
+    /// Lines whose multiple coherence is below this on any response give no drive (0: all
+    /// lines are used).
+    pub min_coherence: f64,
+    /// Frames or whole record.
+    pub mode: DriveMode,
+}
+
+impl Default for InverseOptions {
+    fn default() -> Self {
+        InverseOptions {
+            rcond: 1e-3,
+            lambda: 0.0,
+            band: None,
+            min_coherence: 0.0,
+            mode: DriveMode::Frames,
+        }
+    }
+}
+
+/// The inverted FRF: per line, the m × p matrix from responses to drives.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrfInverse {
+    /// The FRF it inverts.
+    pub frf: Frf,
+    /// H⁺ per line, row-major m × p: `hinv[(k · m + d) · p + c]`; zero outside the band.
+    pub hinv: Vec<C64>,
+    /// How it was made.
+    pub options: InverseOptions,
+    /// Lines used (inside the band and coherent enough).
+    pub used: Vec<bool>,
+    /// Condition number σ_max / σ_min of H per line.
+    pub condition: Vec<f64>,
+}
+
+impl FrfInverse {
+    /// Inverts `frf` line by line.
+    pub fn new(frf: Frf, o: &InverseOptions) -> Result<FrfInverse, FdomainError> {
+        if !(o.rcond.is_finite() && (0.0..1.0).contains(&o.rcond)) {
+            return Err(FdomainError(format!(
+                "rcond {} must lie in [0, 1)",
+                o.rcond
+            )));
+        }
+        if !(o.lambda.is_finite() && o.lambda >= 0.0) {
+            return Err(FdomainError(format!(
+                "lambda {} must be finite and not negative",
+                o.lambda
+            )));
+        }
+        if !(0.0..=1.0).contains(&o.min_coherence) {
+            return Err(FdomainError(format!(
+                "min_coherence {} must lie in [0, 1]",
+                o.min_coherence
+            )));
+        }
+        let nyq = frf.fs / 2.0;
+        let (lo, hi) = o.band.unwrap_or((frf.df(), nyq));
+        if !(lo >= 0.0 && hi > lo && hi <= nyq) {
+            return Err(FdomainError(format!(
+                "band [{lo}, {hi}] Hz must satisfy 0 ≤ lo < hi ≤ {nyq} Hz (the Nyquist frequency)"
+            )));
+        }
+        if let DriveMode::Whole { taper } = o.mode {
+            if !(taper.is_finite() && taper >= 0.0) {
+                return Err(FdomainError(format!(
+                    "taper {taper} s must not be negative"
+                )));
+            }
+        }
+        let (m, p) = (frf.inputs(), frf.outputs());
+        if p < m {
+            return Err(FdomainError(format!(
+                "{p} responses cannot determine {m} drives; every drive needs at least one \
+                 response (more responses than drives are solved by least squares)"
+            )));
+        }
+        let coh = if o.min_coherence > 0.0 {
+            Some(frf.multiple_coherence()?)
+        } else {
+            None
+        };
+        let nf = frf.lines();
+        let mut hinv = vec![C64::new(0.0, 0.0); nf * m * p];
+        let mut used = vec![false; nf];
+        let mut condition = vec![f64::INFINITY; nf];
+        for k in 0..nf {
+            let (pinv, s) = complex_pinv(frf.line(k), p, m, o.rcond, o.lambda)
+                .map_err(|e| FdomainError(e.0))?;
+            let smin = s.last().copied().unwrap_or(0.0);
+            if smin > 0.0 {
+                condition[k] = s[0] / smin;
+            }
+            let f = frf.f[k];
+            let coherent = coh
+                .as_ref()
+                .is_none_or(|c| c[k * p..(k + 1) * p].iter().all(|g| *g >= o.min_coherence));
+            if f >= lo - 1e-9 * frf.df() && f <= hi + 1e-9 * frf.df() && coherent {
+                used[k] = true;
+                hinv[k * m * p..(k + 1) * m * p].copy_from_slice(&pinv);
+            }
+        }
+        Ok(FrfInverse {
+            frf,
+            hinv,
+            options: o.clone(),
+            used,
+            condition,
+        })
+    }
+
+    /// Number of drives.
+    pub fn drives_count(&self) -> usize {
+        self.frf.inputs()
+    }
+    /// Number of responses read.
+    pub fn responses_count(&self) -> usize {
+        self.frf.outputs()
+    }
+
+    /// The drives for `desired` (p channels at the FRF's fs), same length.
+    pub fn drives(&self, desired: &Signals) -> Result<Signals, FdomainError> {
+        let (m, p) = (self.frf.inputs(), self.frf.outputs());
+        if desired.channels() != p {
+            return Err(FdomainError(format!(
+                "the FRF inverse reads {p} responses but the desired signals have {} channels",
+                desired.channels()
+            )));
+        }
+        if (desired.fs() - self.frf.fs).abs() > 1e-9 * self.frf.fs {
+            return Err(FdomainError(format!(
+                "the desired responses are at {} Hz but the FRF was measured at {} Hz",
+                desired.fs(),
+                self.frf.fs
+            )));
+        }
+        let data = match self.options.mode {
+            DriveMode::Frames => self.frames(desired),
+            DriveMode::Whole { taper } => self.whole(desired, taper),
+        };
+        Signals::from_channel_major(
+            desired.fs(),
+            self.frf.inputs.clone(),
+            vec![String::new(); m],
+            data,
+        )
+        .map_err(|e| FdomainError(e.to_string()))
+    }
+
+    /// Overlap-add over periodic-Hann frames at 50 % (Σ w = 1).
+    fn frames(&self, desired: &Signals) -> Vec<f64> {
+        let (m, p) = (self.frf.inputs(), self.frf.outputs());
+        let nfft = self.frf.nfft;
+        let nf = nfft / 2 + 1;
+        let n = desired.len();
+        let hop = nfft / 2;
+        let w = window(Window::Hann, nfft);
+        let mut planner = RealFftPlanner::<f64>::new();
+        let fwd = planner.plan_fft_forward(nfft);
+        let inv = planner.plan_fft_inverse(nfft);
+        let zero = C64::new(0.0, 0.0);
+        let mut spec = vec![vec![zero; nf]; p];
+        let mut out_spec = vec![zero; nf];
+        let mut seg = vec![0.0; nfft];
+        let mut scratch = vec![zero; fwd.get_scratch_len().max(inv.get_scratch_len())];
+        let mut out = vec![0.0; m * n];
+        let chans: Vec<&[f64]> = desired.iter_channels().collect();
+        let scale = 1.0 / nfft as f64;
+        // frames start half a frame before the record so every sample is covered twice
+        let mut start = -(hop as isize);
+        while start < n as isize {
+            for (c, x) in chans.iter().enumerate() {
+                for (i, v) in seg.iter_mut().enumerate() {
+                    let t = start + i as isize;
+                    *v = if t >= 0 && (t as usize) < n {
+                        x[t as usize] * w[i]
+                    } else {
+                        0.0
+                    };
+                }
+                // lengths are consistent by construction
+                let _ = fwd.process_with_scratch(&mut seg, &mut spec[c], &mut scratch);
+            }
+            for d in 0..m {
+                for k in 0..nf {
+                    out_spec[k] = if self.used[k] {
+                        let row = &self.hinv[(k * m + d) * p..(k * m + d + 1) * p];
+                        row.iter().zip(&spec).map(|(h, s)| h * s[k]).sum()
+                    } else {
+                        zero
+                    };
+                }
+                // a real signal's DC and Nyquist lines are real
+                out_spec[0].im = 0.0;
+                if nfft % 2 == 0 {
+                    out_spec[nf - 1].im = 0.0;
+                }
+                let _ = inv.process_with_scratch(&mut out_spec, &mut seg, &mut scratch);
+                let o = &mut out[d * n..(d + 1) * n];
+                for (i, v) in seg.iter().enumerate() {
+                    let t = start + i as isize;
+                    if t >= 0 && (t as usize) < n {
+                        o[t as usize] += v * scale;
+                    }
+                }
+            }
+            start += hop as isize;
+        }
+        out
+    }
+
+    /// One transform of the whole record, tapered and zero padded; H⁺ interpolated linearly
+    /// between the FRF's lines.
+    fn whole(&self, desired: &Signals, taper: f64) -> Vec<f64> {
+        let (m, p) = (self.frf.inputs(), self.frf.outputs());
+        let n = desired.len();
+        let len = (n + self.frf.nfft).next_power_of_two();
+        let nf = len / 2 + 1;
+        let nt = ((taper * desired.fs()).round() as usize).min(n / 2);
+        let mut planner = RealFftPlanner::<f64>::new();
+        let fwd = planner.plan_fft_forward(len);
+        let inv = planner.plan_fft_inverse(len);
+        let zero = C64::new(0.0, 0.0);
+        let mut scratch = vec![zero; fwd.get_scratch_len().max(inv.get_scratch_len())];
+        let mut buf = vec![0.0; len];
+        let mut spec = vec![vec![zero; nf]; p];
+        for (c, x) in desired.iter_channels().enumerate() {
+            buf[..n].copy_from_slice(x);
+            buf[n..].iter_mut().for_each(|v| *v = 0.0);
+            for i in 0..nt {
+                let g = 0.5 - 0.5 * (std::f64::consts::PI * (i as f64 + 0.5) / nt as f64).cos();
+                buf[i] *= g;
+                buf[n - 1 - i] *= g;
+            }
+            let _ = fwd.process_with_scratch(&mut buf, &mut spec[c], &mut scratch);
+        }
+        let ratio = self.frf.nfft as f64 / len as f64;
+        let lines = self.frf.lines();
+        let mut out = vec![0.0; m * n];
+        let mut out_spec = vec![zero; nf];
+        for d in 0..m {
+            for (q, os) in out_spec.iter_mut().enumerate() {
+                let x = q as f64 * ratio;
+                let k0 = (x.floor() as usize).min(lines - 1);
+                let k1 = (k0 + 1).min(lines - 1);
+                // no drive where either neighbouring line is outside the band
+                if !(self.used[k0] && self.used[k1]) {
+                    *os = zero;
+                    continue;
+                }
+                let t = x - k0 as f64;
+                let r0 = &self.hinv[(k0 * m + d) * p..(k0 * m + d + 1) * p];
+                let r1 = &self.hinv[(k1 * m + d) * p..(k1 * m + d + 1) * p];
+                *os = (0..p)
+                    .map(|c| (r0[c] * (1.0 - t) + r1[c] * t) * spec[c][q])
+                    .sum();
+            }
+            out_spec[0].im = 0.0;
+            out_spec[nf - 1].im = 0.0;
+            let _ = inv.process_with_scratch(&mut out_spec, &mut buf, &mut scratch);
+            for (o, v) in out[d * n..(d + 1) * n].iter_mut().zip(&buf) {
+                *o = v / len as f64;
+            }
+        }
+        out
+    }
+}
