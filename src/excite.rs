@@ -589,6 +589,96 @@ pub fn burst(spec: &BurstSpec) -> Result<Signals, ExciteError> {
     named(r.fs, r.channels, data)
 }
 
+/// Shape of one pulse of `pulse`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PulseShape {
+    /// (1 − cos)/2 over the width: smooth start and end (continuous slope).
+    Haversine,
+    /// sin(π t / width): a sharp start and end.
+    HalfSine,
+    /// Linear up, linear down.
+    Triangle,
+}
+
+/// Parameters of `pulse`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PulseSpec {
+    /// Sampling frequency, Hz.
+    pub fs: f64,
+    /// Record length, s.
+    pub duration: f64,
+    /// Start of the first pulse, s.
+    pub start: f64,
+    /// Width of each pulse, s.
+    pub width: f64,
+    /// Peak value.
+    pub amplitude: f64,
+    /// Number of pulses.
+    pub count: usize,
+    /// Start-to-start spacing of the pulses, s (at least the width).
+    pub period: f64,
+    /// Shape.
+    pub shape: PulseShape,
+}
+
+/// A train of `count` impulsive pulses on one channel (an impact, a jack-hammer cycle, a pothole:
+/// the short desired responses of sec. 8.2 and 9.2), zero elsewhere.
+pub fn pulse(spec: &PulseSpec) -> Result<Signals, ExciteError> {
+    let fs = spec.fs;
+    if !(fs.is_finite() && fs > 0.0) {
+        return Err(ExciteError(format!("fs {fs} Hz must be positive")));
+    }
+    let n = (spec.duration * fs).round();
+    if !(1.0..=1e10).contains(&n) {
+        return Err(ExciteError(format!(
+            "duration {} s gives no samples at {fs} Hz",
+            spec.duration
+        )));
+    }
+    if !(spec.width.is_finite() && spec.width * fs >= 2.0) {
+        return Err(ExciteError(format!(
+            "width {} s must span at least two samples ({} s at {fs} Hz)",
+            spec.width,
+            2.0 / fs
+        )));
+    }
+    if spec.count == 0
+        || spec.period.is_nan()
+        || spec.period < spec.width
+        || !spec.amplitude.is_finite()
+    {
+        return Err(ExciteError(format!(
+            "{} pulses every {} s of {} s width and amplitude {}: give at least one pulse, a \
+             period no shorter than the width and a finite amplitude",
+            spec.count, spec.period, spec.width, spec.amplitude
+        )));
+    }
+    let end = spec.start + spec.period * (spec.count - 1) as f64 + spec.width;
+    if spec.start.is_nan() || spec.start < 0.0 || end > spec.duration + 1e-9 {
+        return Err(ExciteError(format!(
+            "the pulses run from {} s to {end} s, outside the record of {} s",
+            spec.start, spec.duration
+        )));
+    }
+    let n = n as usize;
+    let mut x = vec![0.0; n];
+    for p in 0..spec.count {
+        let t0 = spec.start + p as f64 * spec.period;
+        let i0 = (t0 * fs).ceil() as usize;
+        let i1 = (((t0 + spec.width) * fs).floor() as usize).min(n - 1);
+        for (i, v) in x.iter_mut().enumerate().take(i1 + 1).skip(i0) {
+            let u = ((i as f64 / fs - t0) / spec.width).clamp(0.0, 1.0);
+            *v = spec.amplitude
+                * match spec.shape {
+                    PulseShape::Haversine => 0.5 * (1.0 - (2.0 * PI * u).cos()),
+                    PulseShape::HalfSine => (PI * u).sin(),
+                    PulseShape::Triangle => 1.0 - (2.0 * u - 1.0).abs(),
+                };
+        }
+    }
+    named(fs, 1, x)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -254,6 +254,15 @@ fn regularisation_and_bad_requests() {
     }
     assert!(strictly > frf.lines() / 2, "{strictly}");
     assert!(plain.condition[10].is_finite() && plain.condition[10] >= 1.0);
+    // a record shorter than one frame, and one of a few frames, are both covered
+    for n in [37, 1234] {
+        let d = noise(2, 40.0, (1.0, 30.0), 1.0, 8)
+            .slice_samples(0, n)
+            .unwrap();
+        let got = plain.drives(&s.simulate(&d).unwrap()).unwrap();
+        assert_eq!(got.len(), n);
+        assert!(got.data().iter().all(|v| v.is_finite()));
+    }
     // the DC line gives no drive by default; a band leaves out the rest too
     assert!(!plain.used[0] && plain.used[1]);
     let banded = FrfInverse::new(

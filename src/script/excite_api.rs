@@ -1,5 +1,5 @@
 //! Script API of excitation: `excite::random`, `excite::sweep`, `excite::multisine`,
-//! `excite::burst`. Seeds not given are drawn fresh and recorded in run.json.
+//! `excite::burst`, `excite::pulse`. Seeds not given are drawn fresh and recorded in run.json.
 
 use super::api::Api;
 use super::options::{as_f64, rows_of_numbers, type_of, Opts};
@@ -8,8 +8,8 @@ use super::signals_api::err;
 use super::RhaiResultOf;
 use super::{call_site, fail};
 use crate::excite::{
-    burst, multisine, random, sweep, BurstSpec, MultisineSpec, Psd, RandomSpec, SweepKind,
-    SweepSpec,
+    burst, multisine, pulse, random, sweep, BurstSpec, MultisineSpec, Psd, PulseShape, PulseSpec,
+    RandomSpec, SweepKind, SweepSpec,
 };
 use crate::signal::Signals;
 use rhai::{Map, NativeCallContext};
@@ -242,5 +242,54 @@ assert(b.slice(2.1, 2.4).max_abs()[0] == 0.0);"#,
             off: required(&o, "off", "s")?,
         };
         err(F, burst(&spec))
+    });
+    api.doc(
+        "function",
+        "excite::pulse(#{fs, duration, start, width, amplitude, count, period, shape}) -> Signals",
+        "A train of impulsive pulses on one channel, zero elsewhere — the short desired \
+         responses of impact tests (sec. 8.2, 9.2): `count` (default 1) pulses of `width` s and \
+         peak `amplitude` (default 1), the first at `start` s (default 0), `period` s apart \
+         (default the width); `shape` \"haversine\" (default, smooth), \"half_sine\" or \
+         \"triangle\".",
+        r#"let p = excite::pulse(#{fs: 256, duration: 8, start: 1, width: 0.05, amplitude: 10});
+assert(p.len == 2048 && (p.max()[0] - 10.0).abs() < 0.5 && p.slice(2, 8).max_abs()[0] == 0.0);
+let train = excite::pulse(#{fs: 256, duration: 8, start: 1, width: 0.05, count: 20, period: 0.25, shape: "half_sine"});
+assert(train.slice(5.7, 5.85).max()[0] > 0.9 && train.slice(5.85, 8).max_abs()[0] == 0.0);"#,
+    );
+    api.module_fn("excite", "pulse", |o: Map| {
+        const F: &str = "excite::pulse";
+        let o = Opts::new(
+            F,
+            o,
+            &[
+                "fs",
+                "duration",
+                "start",
+                "width",
+                "amplitude",
+                "count",
+                "period",
+                "shape",
+            ],
+        )?;
+        let width = required(&o, "width", "s")?;
+        let spec = PulseSpec {
+            fs: required(&o, "fs", "Hz")?,
+            duration: required(&o, "duration", "s")?,
+            start: o.f64_in("start", 0.0, f64::MAX)?.unwrap_or(0.0),
+            width,
+            amplitude: o.f64_in("amplitude", f64::MIN, f64::MAX)?.unwrap_or(1.0),
+            count: o.int_in("count", 1, 1_000_000)?.unwrap_or(1) as usize,
+            period: o.positive("period")?.unwrap_or(width),
+            shape: match o
+                .string("shape", &["haversine", "half_sine", "triangle"])?
+                .as_deref()
+            {
+                Some("half_sine") => PulseShape::HalfSine,
+                Some("triangle") => PulseShape::Triangle,
+                _ => PulseShape::Haversine,
+            },
+        };
+        err(F, pulse(&spec))
     });
 }
