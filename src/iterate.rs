@@ -11,8 +11,9 @@
 //! every drive and response; its result is the best drive.
 
 use crate::dsp::{butterworth, psd, Band, WelchOptions};
-use crate::ident::{arx, eta, ArxOptions};
+use crate::ident::{arx, ArxOptions};
 use crate::invert::{auto, Inverse, Source};
+use crate::metrics::eta;
 use crate::rig::limits::Limits;
 use crate::rig::Rig;
 use crate::signal::Signals;

@@ -12,6 +12,7 @@ pub mod invert;
 pub mod io;
 pub mod iterate;
 pub mod linalg;
+pub mod metrics;
 pub mod model;
 pub mod report;
 pub mod reporter;

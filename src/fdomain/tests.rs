@@ -217,7 +217,7 @@ fn the_inverse_returns_the_drives_in_both_modes_and_by_least_squares() {
         let got = inv.drives(&desired).unwrap();
         assert_eq!(got.names(), u.names());
         for c in 0..2 {
-            let eta = crate::ident::eta(d.channel(c), got.channel(c));
+            let eta = crate::metrics::eta(d.channel(c), got.channel(c));
             assert!(eta < 0.6, "{mode:?} channel {c}: η {eta} %");
         }
     }

@@ -147,22 +147,8 @@ pub(crate) fn in_model_time(s: &Signals, reversed: bool) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// The fit parameter η (eq. 6.7, 6.9, 6.11): `100 · Σ|e| / Σ|ref|` per channel, in percent.
-pub fn eta(reference: &[f64], achieved: &[f64]) -> f64 {
-    let den: f64 = reference.iter().map(|v| v.abs()).sum();
-    let num: f64 = reference
-        .iter()
-        .zip(achieved)
-        .map(|(r, a)| (r - a).abs())
-        .sum();
-    if den > 0.0 {
-        100.0 * num / den
-    } else if num == 0.0 {
-        0.0
-    } else {
-        f64::INFINITY
-    }
-}
+/// The fit parameter η (eq. 6.7, 6.9, 6.11); it lives in `metrics`.
+pub use crate::metrics::eta;
 
 fn check_data(u: &Signals, y: &Signals) -> Result<(), IdentError> {
     if u.fs() != y.fs() || u.len() != y.len() {

@@ -6,8 +6,8 @@
 
 use super::{Inverse, InvertError, Method, Realisation, Source};
 use crate::excite::{random, Psd, RandomSpec};
-use crate::ident::eta;
 use crate::linalg::Mat;
+use crate::metrics::eta;
 use crate::model::StateSpace;
 use crate::servo::{design, estimate_delays, Design, Weights};
 use crate::signal::Signals;

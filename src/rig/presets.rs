@@ -464,7 +464,7 @@ mod tests {
             lin.clone().play(&u2).unwrap(),
         );
         let half: Vec<f64> = y2.channel(2).iter().map(|v| v / 2.0).collect();
-        let dev = crate::ident::eta(y1.channel(2), &half);
+        let dev = crate::metrics::eta(y1.channel(2), &half);
         assert!(dev > 3.0, "{dev}");
         // with the nonlinearity switched off the same doubling is linear within 1 %
         let flat = suspension3().unwrap().with_nonlinearity(0.0).unwrap();
@@ -474,7 +474,7 @@ mod tests {
             flat.clone().play(&u1.scale(2.0).unwrap()).unwrap(),
         );
         let half: Vec<f64> = y2.channel(2).iter().map(|v| v / 2.0).collect();
-        let dev = crate::ident::eta(y1.channel(2), &half);
+        let dev = crate::metrics::eta(y1.channel(2), &half);
         assert!(dev < 1.0, "{dev}");
     }
 

@@ -18,6 +18,7 @@ mod invert_api;
 mod io_api;
 mod iterate_api;
 pub(crate) mod lab_api;
+mod metrics_api;
 pub(crate) mod signals_api;
 
 use rhai::{Dynamic, Engine, EvalAltResult, Map, NativeCallContext, Position};
@@ -115,6 +116,7 @@ pub fn build_engine(
     ident_api::register(&mut reg);
     invert_api::register(&mut reg);
     fdomain_api::register(&mut reg, &session);
+    metrics_api::register(&mut reg);
     iterate_api::register(&mut reg, &session);
     api::register_checks(&mut reg, &session);
     let docs = reg.finish();
@@ -164,6 +166,7 @@ mod tests {
         invert_api::register(&mut reg);
         iterate_api::register(&mut reg, &s);
         fdomain_api::register(&mut reg, &s);
+        metrics_api::register(&mut reg);
         api::register_checks(&mut reg, &s);
         let (docs, names) = reg.finish_with_names();
         assert!(docs.len() >= 40, "{} documented names", docs.len());
