@@ -41,3 +41,8 @@ for c in 0..3 {
 report::overlay([desired, h.response(0), h.response(h.best)], "suspension3.png",
                 #{title: "Sec. 8.3: desired and achieved responses",
                   labels: ["desired", "linear solution", `iteration ${h.best}`]});
+
+// the campaign report: pictures and report.md
+let md = report::write(h, "report", #{inverse: inv, model: model, identification: [u, y],
+                                      title: "Sec. 8.3: suspension rig"});
+print(`report: ${md}`);

@@ -113,6 +113,8 @@ pub struct History {
     pub zero_response: Option<Signals>,
     /// The correction band used, Hz.
     pub band: Option<(f64, f64)>,
+    /// The desired responses the drives were iterated towards.
+    pub desired: Signals,
 }
 
 impl History {
@@ -467,6 +469,7 @@ pub fn iterate(
         events,
         zero_response,
         band,
+        desired: desired.clone(),
     })
 }
 

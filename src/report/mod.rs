@@ -2,6 +2,8 @@
 //! consistent style, with the bundled DejaVu Sans font (no system fonts needed). Files are drawn
 //! under a temporary name and moved into place without replacing anything.
 
+pub mod summary;
+
 use crate::io::{place, temp_beside, IoError};
 use crate::signal::Signals;
 use plotters::prelude::*;
@@ -234,6 +236,12 @@ fn draw_curves<'a, DB: DrawingBackend + 'a, Y: Ranged<ValueType = f64>>(
         drawn.label(label.as_str()).legend(move |(x, y)| {
             PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
         });
+        // few points (iterations): mark each one
+        if pts.len() <= 40 {
+            chart
+                .draw_series(pts.iter().map(|p| Circle::new(*p, 4, colour.filled())))
+                .map_err(|e| ReportError(format!("drawing failed: {e}")))?;
+        }
     }
     chart
         .configure_series_labels()
@@ -248,6 +256,17 @@ fn draw_curves<'a, DB: DrawingBackend + 'a, Y: Ranged<ValueType = f64>>(
 /// A plot over frequency, one panel under the other (FRF magnitudes, coherences). At least
 /// 1400 × 800 px; never replaces an existing file.
 pub fn frequency_plot(panels: &[FreqPanel], title: &str, path: &Path) -> Result<(), ReportError> {
+    curves(panels, title, "frequency [Hz]", path)
+}
+
+/// Curves over any x (`xlabel`), one panel under the other. At least 1400 × 800 px; never
+/// replaces an existing file.
+pub fn curves(
+    panels: &[FreqPanel],
+    title: &str,
+    xlabel: &str,
+    path: &Path,
+) -> Result<(), ReportError> {
     if panels.is_empty() || panels.iter().all(|p| p.curves.is_empty()) {
         return Err(ReportError("nothing to plot: no curves given".into()));
     }
@@ -300,7 +319,7 @@ pub fn frequency_plot(panels: &[FreqPanel], title: &str, path: &Path) -> Result<
                     .map_err(draw_err)?;
                 chart
                     .configure_mesh()
-                    .x_desc("frequency [Hz]")
+                    .x_desc(xlabel)
                     .y_desc(p.ylabel.as_str())
                     .label_style((FAMILY, 15))
                     .axis_desc_style((FAMILY, 17))
@@ -315,7 +334,7 @@ pub fn frequency_plot(panels: &[FreqPanel], title: &str, path: &Path) -> Result<
                     .map_err(draw_err)?;
                 chart
                     .configure_mesh()
-                    .x_desc("frequency [Hz]")
+                    .x_desc(xlabel)
                     .y_desc(p.ylabel.as_str())
                     .label_style((FAMILY, 15))
                     .axis_desc_style((FAMILY, 17))
@@ -324,6 +343,208 @@ pub fn frequency_plot(panels: &[FreqPanel], title: &str, path: &Path) -> Result<
                     .map_err(draw_err)?;
                 draw_curves(&mut chart, p)?;
             }
+        }
+        root.present().map_err(draw_err)?;
+    }
+    place(&tmp, path, None)?;
+    Ok(())
+}
+
+/// One model's poles and zeros for a pole–zero map.
+pub struct PoleZero<'a> {
+    /// Panel title.
+    pub label: &'a str,
+    /// Poles (drawn ×).
+    pub poles: &'a [crate::linalg::Cplx],
+    /// Zeros (drawn ○).
+    pub zeros: &'a [crate::linalg::Cplx],
+}
+
+/// Pole–zero maps side by side, each with the unit circle (stability boundary of discrete
+/// models, sec. 5.3.3). At least 1400 × 800 px; never replaces an existing file.
+pub fn pole_zero(maps: &[PoleZero<'_>], title: &str, path: &Path) -> Result<(), ReportError> {
+    if maps.is_empty() {
+        return Err(ReportError("nothing to plot: no models given".into()));
+    }
+    if path.exists() {
+        return Err(ReportError(format!(
+            "`{}` {}",
+            path.display(),
+            crate::io::EXISTS
+        )));
+    }
+    register_font();
+    let tmp = temp_beside(path);
+    {
+        let width = (700 * maps.len() as u32).max(1400);
+        let root = BitMapBackend::new(&tmp, (width, 800)).into_drawing_area();
+        root.fill(&WHITE).map_err(draw_err)?;
+        let root = root
+            .titled(title, (FAMILY, 28).into_font())
+            .map_err(draw_err)?;
+        let areas = root.split_evenly((1, maps.len()));
+        for (m, area) in maps.iter().zip(&areas) {
+            let r = m
+                .poles
+                .iter()
+                .chain(m.zeros)
+                .map(|z| z.re.abs().max(z.im.abs()))
+                .filter(|v| v.is_finite())
+                .fold(1.0f64, f64::max)
+                .min(3.0)
+                * 1.15;
+            let inside = |z: &&crate::linalg::Cplx| z.re.abs() <= r && z.im.abs() <= r;
+            let beyond = |v: &[crate::linalg::Cplx]| v.iter().filter(|z| !inside(z)).count();
+            let note = |v: &[crate::linalg::Cplx], what: &str| match beyond(v) {
+                0 => format!("{} {what}", v.len()),
+                k => format!("{} {what} ({k} beyond the view)", v.len()),
+            };
+            let mut chart = ChartBuilder::on(area)
+                .caption(m.label, (FAMILY, 20))
+                .margin(16)
+                .x_label_area_size(44)
+                .y_label_area_size(60)
+                .build_cartesian_2d(-r..r, -r..r)
+                .map_err(draw_err)?;
+            chart
+                .configure_mesh()
+                .x_desc("real")
+                .y_desc("imaginary")
+                .label_style((FAMILY, 15))
+                .axis_desc_style((FAMILY, 17))
+                .light_line_style(RGBColor(235, 235, 235))
+                .draw()
+                .map_err(draw_err)?;
+            let circle: Vec<(f64, f64)> = (0..=360)
+                .map(|i| {
+                    let t = (i as f64).to_radians();
+                    (t.cos(), t.sin())
+                })
+                .collect();
+            chart
+                .draw_series(LineSeries::new(circle, BLACK.stroke_width(1)))
+                .map_err(draw_err)?
+                .label("unit circle")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], BLACK));
+            let (pc, zc) = (COLOURS[1], COLOURS[0]);
+            chart
+                .draw_series(
+                    m.poles
+                        .iter()
+                        .filter(inside)
+                        .map(|z| Cross::new((z.re, z.im), 7, pc.stroke_width(2))),
+                )
+                .map_err(draw_err)?
+                .label(note(m.poles, "poles"))
+                .legend(move |(x, y)| Cross::new((x + 12, y), 6, pc.stroke_width(2)));
+            chart
+                .draw_series(
+                    m.zeros
+                        .iter()
+                        .filter(inside)
+                        .map(|z| Circle::new((z.re, z.im), 6, zc.stroke_width(2))),
+                )
+                .map_err(draw_err)?
+                .label(note(m.zeros, "zeros"))
+                .legend(move |(x, y)| Circle::new((x + 12, y), 5, zc.stroke_width(2)));
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font((FAMILY, 14))
+                .draw()
+                .map_err(draw_err)?;
+        }
+        root.present().map_err(draw_err)?;
+    }
+    place(&tmp, path, None)?;
+    Ok(())
+}
+
+/// A bar chart of one value per label with a dashed reference level (e.g. damage ratio 1). At
+/// least 1400 × 800 px; never replaces an existing file.
+pub fn bars(
+    labels: &[String],
+    values: &[f64],
+    reference: Option<f64>,
+    title: &str,
+    ylabel: &str,
+    path: &Path,
+) -> Result<(), ReportError> {
+    if labels.is_empty() || labels.len() != values.len() {
+        return Err(ReportError(format!(
+            "{} labels for {} values",
+            labels.len(),
+            values.len()
+        )));
+    }
+    if path.exists() {
+        return Err(ReportError(format!(
+            "`{}` {}",
+            path.display(),
+            crate::io::EXISTS
+        )));
+    }
+    register_font();
+    let finite = |v: f64| if v.is_finite() { v } else { 0.0 };
+    let top = values
+        .iter()
+        .map(|v| finite(*v))
+        .chain(reference)
+        .fold(0.0f64, f64::max)
+        .max(1e-12)
+        * 1.15;
+    let tmp = temp_beside(path);
+    {
+        let root = BitMapBackend::new(&tmp, (1400, 800)).into_drawing_area();
+        root.fill(&WHITE).map_err(draw_err)?;
+        let root = root
+            .titled(title, (FAMILY, 28).into_font())
+            .map_err(draw_err)?;
+        let n = labels.len();
+        let mut chart = ChartBuilder::on(&root)
+            .margin(20)
+            .x_label_area_size(60)
+            .y_label_area_size(80)
+            .build_cartesian_2d((0..n.saturating_sub(1)).into_segmented(), 0.0..top)
+            .map_err(draw_err)?;
+        let names = labels.to_vec();
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(n + 1)
+            .x_label_formatter(&move |x| match x {
+                SegmentValue::CenterOf(i) => names.get(*i).cloned().unwrap_or_default(),
+                _ => String::new(),
+            })
+            .y_desc(ylabel)
+            .label_style((FAMILY, 15))
+            .axis_desc_style((FAMILY, 17))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(draw_err)?;
+        chart
+            .draw_series(values.iter().enumerate().map(|(i, v)| {
+                let mut r = Rectangle::new(
+                    [
+                        (SegmentValue::Exact(i), 0.0),
+                        (SegmentValue::Exact(i + 1), finite(*v)),
+                    ],
+                    COLOURS[0].filled(),
+                );
+                r.set_margin(0, 0, 30, 30);
+                r
+            }))
+            .map_err(draw_err)?;
+        if let Some(r) = reference {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(SegmentValue::Exact(0), r), (SegmentValue::Exact(n), r)],
+                    8,
+                    6,
+                    COLOURS[1].stroke_width(2),
+                ))
+                .map_err(draw_err)?;
         }
         root.present().map_err(draw_err)?;
     }

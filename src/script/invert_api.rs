@@ -42,7 +42,7 @@ impl Owned {
 }
 
 /// The state-space form of a model (ARX sets are combined by App. B / C).
-fn state_space(m: &Model, func: &str) -> RhaiResultOf<StateSpace> {
+pub(super) fn state_space(m: &Model, func: &str) -> RhaiResultOf<StateSpace> {
     match &*m.0 {
         ModelForm::StateSpace(s) => Ok(s.clone()),
         ModelForm::Arx(a) => err(func, a.equations().to_state_space()).map(|(s, _)| s),

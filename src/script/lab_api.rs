@@ -58,7 +58,7 @@ impl Model {
             ModelForm::Arx(m) => m.fs,
         }
     }
-    fn describe(&self) -> String {
+    pub(super) fn describe(&self) -> String {
         match &*self.0 {
             ModelForm::StateSpace(m) => format!(
                 "Model(state space: {} inputs, {} outputs, {} states at {} Hz)",

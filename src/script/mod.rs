@@ -19,6 +19,7 @@ mod io_api;
 mod iterate_api;
 pub(crate) mod lab_api;
 mod metrics_api;
+mod report_api;
 pub(crate) mod signals_api;
 
 use rhai::{Dynamic, Engine, EvalAltResult, Map, NativeCallContext, Position};
@@ -118,6 +119,7 @@ pub fn build_engine(
     fdomain_api::register(&mut reg, &session);
     metrics_api::register(&mut reg);
     iterate_api::register(&mut reg, &session);
+    report_api::register(&mut reg, &session);
     api::register_checks(&mut reg, &session);
     let docs = reg.finish();
     (engine, docs)
@@ -167,6 +169,7 @@ mod tests {
         iterate_api::register(&mut reg, &s);
         fdomain_api::register(&mut reg, &s);
         metrics_api::register(&mut reg);
+        report_api::register(&mut reg, &s);
         api::register_checks(&mut reg, &s);
         let (docs, names) = reg.finish_with_names();
         assert!(docs.len() >= 40, "{} documented names", docs.len());

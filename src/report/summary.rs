@@ -1,0 +1,530 @@
+//! The campaign report: every picture a durability engineer looks at after a drive iteration,
+//! and a `report.md` that tabulates η per channel per iteration, the accuracy and damage metrics
+//! of the best iteration, the model and the inversion choice with its trace, and links every
+//! picture. Nothing already in the folder is replaced.
+
+use super::{bars, curves, pole_zero, time_history, FreqPanel, PoleZero, ReportError, Series};
+use crate::dsp::{psd, Detrend, WelchOptions, Window};
+use crate::invert::Inverse;
+use crate::iterate::History;
+use crate::linalg::Cplx;
+use crate::metrics;
+use crate::signal::Signals;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The identified model as the report shows it.
+pub struct ModelSummary {
+    /// One line: kind, channels, orders, states.
+    pub description: String,
+    /// Its poles.
+    pub poles: Vec<Cplx>,
+    /// Its transmission zeros.
+    pub zeros: Vec<Cplx>,
+}
+
+/// What goes into a report.
+pub struct ReportInput<'a> {
+    /// Title of the pictures and the page.
+    pub title: &'a str,
+    /// The iteration.
+    pub history: &'a History,
+    /// The inverse that drove it.
+    pub inverse: Option<&'a Inverse>,
+    /// The model it was made from.
+    pub model: Option<ModelSummary>,
+    /// The identification drives and responses.
+    pub identification: Option<(&'a Signals, &'a Signals)>,
+    /// Basquin exponent of the damage ratios.
+    pub b: f64,
+}
+
+/// The files written.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Written {
+    /// Every PNG, in the order report.md shows them.
+    pub pictures: Vec<PathBuf>,
+    /// report.md.
+    pub markdown: PathBuf,
+}
+
+fn sub(a: &Signals, b: &Signals) -> Result<Signals, ReportError> {
+    a.sub(b).map_err(|e| ReportError(e.to_string()))
+}
+
+/// The sample of the largest error relative to each channel's desired RMS.
+fn largest_error(desired: &Signals, err: &Signals) -> usize {
+    let mut best = (0usize, -1.0f64);
+    for (d, e) in desired.iter_channels().zip(err.iter_channels()) {
+        let rms = (d.iter().map(|v| v * v).sum::<f64>() / d.len().max(1) as f64)
+            .sqrt()
+            .max(1e-300);
+        for (i, v) in e.iter().enumerate() {
+            if v.abs() / rms > best.1 {
+                best = (i, v.abs() / rms);
+            }
+        }
+    }
+    best.0
+}
+
+fn fmt(v: f64) -> String {
+    if !v.is_finite() {
+        return "∞".into();
+    }
+    let a = v.abs();
+    if a != 0.0 && !(1e-3..1e5).contains(&a) {
+        format!("{v:.3e}")
+    } else {
+        format!("{v:.3}")
+    }
+}
+
+/// Draws every picture into `dir` (which must exist) and writes `dir/report.md`.
+pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError> {
+    if !dir.is_dir() {
+        return Err(ReportError(format!(
+            "the report folder `{}` does not exist; create it first",
+            dir.display()
+        )));
+    }
+    let md_path = dir.join("report.md");
+    if md_path.exists() {
+        return Err(ReportError(format!(
+            "`{}` {}",
+            md_path.display(),
+            crate::io::EXISTS
+        )));
+    }
+    let h = input.history;
+    let desired = &h.desired;
+    let best = &h.iterations[h.best];
+    let achieved = &best.response;
+    let error = sub(achieved, desired)?;
+    let mut pictures: Vec<(String, PathBuf)> = Vec::new();
+    let title = input.title;
+
+    // desired vs achieved with the error, whole record
+    let p = dir.join("desired_vs_achieved.png");
+    let best_label = format!("achieved (iteration {})", h.best);
+    time_history(
+        &[
+            Series {
+                label: "desired",
+                signals: desired,
+            },
+            Series {
+                label: &best_label,
+                signals: achieved,
+            },
+            Series {
+                label: "error",
+                signals: &error,
+            },
+        ],
+        &format!("{title}: desired and achieved responses"),
+        &p,
+    )?;
+    pictures.push(("Desired and achieved responses, with the error".into(), p));
+
+    // a zoom around the largest error
+    let at = largest_error(desired, &error);
+    let half = ((desired.fs() * 1.0).round() as usize).clamp(32, desired.len().max(1));
+    let (i0, i1) = (at.saturating_sub(half), (at + half).min(desired.len()));
+    if i1 > i0 + 1 {
+        let cut = |s: &Signals| {
+            s.slice_samples(i0, i1)
+                .map_err(|e| ReportError(e.to_string()))
+        };
+        let (d, a, e) = (cut(desired)?, cut(achieved)?, cut(&error)?);
+        let p = dir.join("largest_error_zoom.png");
+        time_history(
+            &[
+                Series {
+                    label: "desired",
+                    signals: &d,
+                },
+                Series {
+                    label: &best_label,
+                    signals: &a,
+                },
+                Series {
+                    label: "error",
+                    signals: &e,
+                },
+            ],
+            &format!(
+                "{title}: around the largest error, {:.3} s",
+                at as f64 / desired.fs()
+            ),
+            &p,
+        )?;
+        pictures.push((
+            format!(
+                "Zoom around the largest error ({:.3} s … {:.3} s; the time axis starts at the \
+                 zoom)",
+                i0 as f64 / desired.fs(),
+                i1 as f64 / desired.fs()
+            ),
+            p,
+        ));
+    }
+
+    // convergence
+    let p = dir.join("convergence.png");
+    let iters = h.iterations.len();
+    curves(
+        &[FreqPanel {
+            ylabel: "η [%]".into(),
+            log: true,
+            curves: desired
+                .names()
+                .iter()
+                .enumerate()
+                .map(|(c, n)| {
+                    (
+                        n.clone(),
+                        h.iterations
+                            .iter()
+                            .enumerate()
+                            .map(|(i, it)| (i as f64, it.eta[c].max(1e-9)))
+                            .collect(),
+                    )
+                })
+                .collect(),
+        }],
+        &format!("{title}: convergence"),
+        "iteration",
+        &p,
+    )?;
+    pictures.push(("η per channel against iteration (log scale)".into(), p));
+
+    // PSD overlay
+    let mut nfft = 1024usize;
+    while nfft > 16 && nfft > desired.len() {
+        nfft /= 2;
+    }
+    if desired.len() >= nfft {
+        let o = WelchOptions {
+            nfft,
+            overlap: 0.5,
+            window: Window::Hann,
+            detrend: Detrend::Mean,
+        };
+        let (pd, pa) = (
+            psd(desired, &o).map_err(ReportError)?,
+            psd(achieved, &o).map_err(ReportError)?,
+        );
+        let panels: Vec<FreqPanel> = (0..desired.channels())
+            .map(|c| FreqPanel {
+                ylabel: format!("PSD {}", pd.units[c]),
+                log: true,
+                curves: [("desired", &pd), (best_label.as_str(), &pa)]
+                    .iter()
+                    .map(|(l, s)| {
+                        (
+                            format!("{} {l}", desired.names()[c]),
+                            s.f.iter()
+                                .zip(s.channel(c))
+                                .skip(1)
+                                .map(|(f, v)| (*f, *v))
+                                .filter(|(_, v)| *v > 0.0)
+                                .collect(),
+                        )
+                    })
+                    .collect(),
+            })
+            .collect();
+        let p = dir.join("psd.png");
+        curves(
+            &panels,
+            &format!("{title}: power spectral densities"),
+            "frequency [Hz]",
+            &p,
+        )?;
+        pictures.push(("PSD of desired and achieved responses".into(), p));
+    }
+
+    // pole–zero maps
+    let mut maps = Vec::new();
+    if let Some(m) = &input.model {
+        maps.push(PoleZero {
+            label: "model",
+            poles: &m.poles,
+            zeros: &m.zeros,
+        });
+    }
+    if let Some(inv) = input.inverse {
+        if !inv.poles().is_empty() {
+            maps.push(PoleZero {
+                label: "inverse",
+                poles: inv.poles(),
+                zeros: &[],
+            });
+        }
+    }
+    if !maps.is_empty() {
+        let p = dir.join("poles.png");
+        pole_zero(&maps, &format!("{title}: poles and zeros"), &p)?;
+        pictures.push(("Poles (×) and zeros (○) with the unit circle".into(), p));
+    }
+
+    // model fit: actual and predicted drives of the identification data
+    if let (Some(inv), Some((u, y))) = (input.inverse, input.identification) {
+        if let Ok(pred) = inv.apply(y, h.zero_response.as_ref()) {
+            if pred.channels() == u.channels() && pred.len() == u.len() {
+                let p = dir.join("model_fit.png");
+                let fit = metrics::eta_per_channel(u, &pred).unwrap_or_default();
+                time_history(
+                    &[
+                        Series {
+                            label: "actual drive",
+                            signals: u,
+                        },
+                        Series {
+                            label: "predicted by the inverse",
+                            signals: &pred,
+                        },
+                    ],
+                    &format!(
+                        "{title}: model fit, η_u {}",
+                        fit.iter()
+                            .map(|v| format!("{v:.2} %"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                    &p,
+                )?;
+                pictures.push((
+                    "Model fit: actual and predicted identification drives (as fig. 8.5)".into(),
+                    p,
+                ));
+            }
+        }
+    }
+
+    // damage ratios
+    let mut ratios = Vec::with_capacity(desired.channels());
+    for (d, a) in desired.iter_channels().zip(achieved.iter_channels()) {
+        ratios.push(metrics::damage_ratio(d, a, input.b).map_err(|e| ReportError(e.0))?);
+    }
+    let p = dir.join("damage_ratio.png");
+    bars(
+        desired.names(),
+        &ratios,
+        Some(1.0),
+        &format!("{title}: damage ratio achieved / desired (b = {})", input.b),
+        "damage ratio",
+        &p,
+    )?;
+    pictures.push((format!("Damage ratios, Basquin b = {}", input.b), p));
+
+    // identification data
+    if let Some((u, y)) = input.identification {
+        for (s, name, what) in [
+            (u, "identification_drives.png", "drives"),
+            (y, "identification_responses.png", "responses"),
+        ] {
+            let p = dir.join(name);
+            time_history(
+                &[Series {
+                    label: what,
+                    signals: s,
+                }],
+                &format!("{title}: identification {what}"),
+                &p,
+            )?;
+            pictures.push((format!("Identification {what}"), p));
+        }
+    }
+
+    // report.md
+    let mut md = String::new();
+    let _ = writeln!(md, "# {title}\n");
+    let _ = writeln!(
+        md,
+        "{} plays (iteration 0 is the linear solution); the best is iteration {}.\n",
+        iters, h.best
+    );
+    let _ = writeln!(md, "## η per channel per iteration (%)\n");
+    let _ = writeln!(md, "| iteration | {} |", desired.names().join(" | "));
+    let _ = writeln!(md, "|---|{}", "---|".repeat(desired.channels()));
+    for (i, it) in h.iterations.iter().enumerate() {
+        let mark = if i == h.best { " (best)" } else { "" };
+        let _ = writeln!(
+            md,
+            "| {i}{mark} | {} |",
+            it.eta
+                .iter()
+                .map(|v| fmt(*v))
+                .collect::<Vec<_>>()
+                .join(" | ")
+        );
+    }
+    let rms = metrics::rms_error(desired, achieved).unwrap_or_default();
+    let peak = metrics::peak_error(desired, achieved).unwrap_or_default();
+    let corr = metrics::correlation(desired, achieved).unwrap_or_default();
+    let _ = writeln!(md, "\n## The best iteration\n");
+    let _ = writeln!(
+        md,
+        "| channel | η % | RMS error % | peak error % | correlation | damage ratio (b = {}) |",
+        input.b
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|");
+    for (c, n) in desired.names().iter().enumerate() {
+        let _ = writeln!(
+            md,
+            "| {n} | {} | {} | {} | {} | {} |",
+            fmt(best.eta[c]),
+            fmt(rms.get(c).copied().unwrap_or(f64::NAN)),
+            fmt(peak.get(c).copied().unwrap_or(f64::NAN)),
+            fmt(corr.get(c).copied().unwrap_or(f64::NAN)),
+            fmt(ratios[c])
+        );
+    }
+    if let Some(m) = &input.model {
+        let _ = writeln!(md, "\n## Model\n\n{}\n", m.description);
+    }
+    if let Some(inv) = input.inverse {
+        let _ = writeln!(md, "\n## Inversion\n\n{}\n", inv.formulation());
+        for line in inv.trace() {
+            let _ = writeln!(md, "- {line}");
+        }
+    }
+    if !h.events.is_empty() {
+        let _ = writeln!(md, "\n## Events\n");
+        for e in &h.events {
+            let _ = writeln!(md, "- {e}");
+        }
+    }
+    let _ = writeln!(md, "\n## Pictures\n");
+    for (caption, p) in &pictures {
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        let _ = writeln!(md, "### {caption}\n\n![{caption}]({name})\n");
+    }
+    let tmp = crate::io::temp_beside(&md_path);
+    std::fs::write(&tmp, md).map_err(|e| ReportError(format!("{}: {e}", tmp.display())))?;
+    crate::io::place(&tmp, &md_path, None)?;
+    Ok(Written {
+        pictures: pictures.into_iter().map(|(_, p)| p).collect(),
+        markdown: md_path,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::excite::{random, Psd, RandomSpec};
+    use crate::invert::{forward, Level, Source};
+    use crate::iterate::{iterate, IterateOptions};
+    use crate::linalg::Mat;
+    use crate::model::StateSpace;
+    use crate::rig::LinearRig;
+
+    /// Decodes a PNG: its size and the variance of its grey levels.
+    fn decode(p: &Path) -> (u32, u32, f64) {
+        let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(p).unwrap()));
+        let mut r = dec.read_info().unwrap();
+        let mut buf = vec![0; r.output_buffer_size()];
+        let info = r.next_frame(&mut buf).unwrap();
+        let px = info.color_type.samples();
+        let data = &buf[..info.buffer_size()];
+        let grey: Vec<f64> = data
+            .chunks(px)
+            .map(|c| c.iter().take(3).map(|v| *v as f64).sum::<f64>() / 3.0)
+            .collect();
+        let mean = grey.iter().sum::<f64>() / grey.len() as f64;
+        let var = grey.iter().map(|g| (g - mean).powi(2)).sum::<f64>() / grey.len() as f64;
+        (info.width, info.height, var)
+    }
+
+    #[test]
+    fn every_picture_decodes_is_large_enough_not_blank_and_linked() {
+        let m = |r: &[&[f64]]| {
+            Mat::from_rows(&r.iter().map(|x| x.to_vec()).collect::<Vec<_>>()).unwrap()
+        };
+        let sys = StateSpace::new(
+            m(&[&[0.5, 0.2], &[-0.1, 0.3]]),
+            m(&[&[1.0, 0.0], &[0.0, 1.0]]),
+            m(&[&[1.0, 0.0], &[0.0, 1.0]]),
+            m(&[&[1.0, 0.1], &[0.0, 1.0]]),
+            100.0,
+        )
+        .unwrap();
+        let u = random(&RandomSpec {
+            channels: 2,
+            fs: 100.0,
+            duration: 30.0,
+            band: (0.5, 30.0),
+            rms: vec![1.0],
+            psd: Psd::Flat,
+            seed: 3,
+            fade: 1.0,
+        })
+        .unwrap();
+        let y = sys.simulate(&u).unwrap();
+        let inv = forward(Source::StateSpace(&sys), Level::StateSpace).unwrap();
+        // a rig 5 % off the model, so that there is something to iterate
+        let mut rig_sys = StateSpace::new(
+            m(&[&[0.5, 0.2], &[-0.1, 0.3]]),
+            m(&[&[1.05, 0.0], &[0.0, 1.0]]),
+            m(&[&[1.0, 0.0], &[0.0, 1.0]]),
+            m(&[&[1.05, 0.1], &[0.0, 1.0]]),
+            100.0,
+        )
+        .unwrap();
+        rig_sys = rig_sys
+            .with_names(sys.input_names().to_vec(), sys.output_names().to_vec())
+            .unwrap();
+        let mut rig = LinearRig::new(rig_sys);
+        let o = IterateOptions {
+            max_iter: 2,
+            target: 0.0,
+            ..Default::default()
+        };
+        let h = iterate(&mut rig, &inv, &y, &o, &mut |_, _| Ok(())).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let input = ReportInput {
+            title: "test campaign",
+            history: &h,
+            inverse: Some(&inv),
+            model: Some(ModelSummary {
+                description: "state space, 2 states".into(),
+                poles: sys.poles().unwrap(),
+                zeros: sys.zeros().unwrap(),
+            }),
+            identification: Some((&u, &y)),
+            b: 5.0,
+        };
+        let w = write(&input, dir.path()).unwrap();
+        assert_eq!(w.pictures.len(), 9, "{:?}", w.pictures);
+        let md = std::fs::read_to_string(&w.markdown).unwrap();
+        for p in &w.pictures {
+            let (wd, ht, var) = decode(p);
+            assert!(wd >= 1200 && ht >= 800, "{}: {wd}×{ht}", p.display());
+            assert!(
+                var > 50.0,
+                "{} looks blank: grey variance {var}",
+                p.display()
+            );
+            let name = p.file_name().unwrap().to_str().unwrap();
+            assert!(
+                md.contains(&format!("]({name})")),
+                "report.md does not link {name}"
+            );
+        }
+        // every PNG in the folder is linked, and report.md has the η table of every iteration
+        for e in std::fs::read_dir(dir.path()).unwrap() {
+            let name = e.unwrap().file_name().into_string().unwrap();
+            if name.ends_with(".png") {
+                assert!(md.contains(&format!("]({name})")), "{name} is not linked");
+            }
+        }
+        assert!(md.contains("| 0 |") && md.contains("| 2") && md.contains("damage ratio"));
+        // nothing is replaced
+        assert!(write(&input, dir.path())
+            .unwrap_err()
+            .0
+            .contains("already exists"));
+    }
+}
