@@ -98,6 +98,28 @@ impl Terminal {
 }
 
 impl Reporter for Terminal {
+    /// A progress bar on stderr, redrawn in place; nothing when stderr is not a terminal (logs,
+    /// pipes and CI stay clean).
+    fn progress(&self, what: &str, done: usize, total: usize) {
+        use std::io::{IsTerminal, Write};
+        let mut err = std::io::stderr();
+        if !err.is_terminal() || total == 0 {
+            return;
+        }
+        let width = 30;
+        let filled = (done.min(total) * width) / total;
+        let _ = write!(
+            err,
+            "\r{what} [{}{}] {done}/{total}",
+            "#".repeat(filled),
+            " ".repeat(width - filled)
+        );
+        if done >= total {
+            let _ = writeln!(err);
+        }
+        let _ = err.flush();
+    }
+
     fn output(&self, _campaign: &str, line: &OutputLine) {
         if line.kind == "debug" {
             eprintln!("{}", line.text);

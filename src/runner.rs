@@ -27,6 +27,8 @@ pub trait Reporter {
     fn test_result(&self, index: usize, total: usize, outcome: &Outcome);
     /// All campaigns of a `test` run finished.
     fn test_summary(&self, outcomes: &[Outcome]);
+    /// Long work advanced: `done` of `total` steps of `what` (iterations, plays).
+    fn progress(&self, _what: &str, _done: usize, _total: usize) {}
 }
 
 /// A failure of the runner itself (not of the campaign): unreadable script, unwritable run folder.
@@ -282,6 +284,12 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
         .map_err(RunError)?,
     );
     session.allow_exec(&cfg.allow_exec).map_err(RunError)?;
+    if echo {
+        let r = reporter.clone();
+        session.set_progress(Box::new(move |what, done, total| {
+            r.progress(what, done, total)
+        }));
+    }
     let sources: SourceMap = Default::default();
     sources.borrow_mut().insert(name.clone(), text.clone());
     let (engine, _docs) = build_engine(session.clone(), &cfg.limits, sources.clone());

@@ -619,3 +619,25 @@ fn rpc_files_convert_both_ways_and_show_their_header() {
         "error: io::write: option `bits` applies to WAV files, not to RPC III files like `x.drv`"
     );
 }
+
+#[test]
+fn progress_bars_stay_off_a_stderr_that_is_not_a_terminal() {
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "it.rhai",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[2.0]], 100);
+let u = excite::random(#{fs: 100, duration: 10, fade: 1, seed: 1});
+let h = iterate(rig::linear(m), invert::forward(m), m.simulate(u), #{max_iter: 3, target: 0, files: "none"});
+let rows = ident::scan(u, m.simulate(u), #{orders: [1, 2], kind: "normal"});
+print(`done ${h.iterations}`);"#,
+    );
+    let o = reverso(d.path(), &["run", "it.rhai"]);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    assert!(o.stdout.contains("done "), "{}", o.stdout);
+    assert!(
+        !o.stderr.contains("iterate [") && !o.stderr.contains('\r'),
+        "progress drawn on a pipe: {:?}",
+        o.stderr
+    );
+}

@@ -731,6 +731,18 @@ pub fn scan(
     orders: &[usize],
     validation: f64,
 ) -> Result<Vec<ScanRow>, IdentError> {
+    scan_with_progress(u, y, base, orders, validation, &mut |_, _| {})
+}
+
+/// `scan`, telling `progress(done, total)` after every order.
+pub fn scan_with_progress(
+    u: &Signals,
+    y: &Signals,
+    base: &ArxOptions,
+    orders: &[usize],
+    validation: f64,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Vec<ScanRow>, IdentError> {
     check_data(u, y)?;
     if orders.is_empty() {
         return Err(IdentError("no orders to scan".into()));
@@ -752,7 +764,8 @@ pub fn scan(
     };
     let ((ue, uv), (ye, yv)) = (split(u)?, split(y)?);
     let mut rows = Vec::with_capacity(orders.len());
-    for &na in orders {
+    for (done, &na) in orders.iter().enumerate() {
+        progress(done, orders.len());
         let o = ArxOptions {
             order: vec![na],
             ..base.clone()
@@ -863,6 +876,7 @@ pub fn scan(
             }
         }
     }
+    progress(orders.len(), orders.len());
     Ok(rows)
 }
 

@@ -7,7 +7,7 @@ use super::lab_api::{Model, ModelForm};
 use super::options::{as_int, Opts};
 use super::signals_api::{err, floats};
 use super::RhaiResultOf;
-use crate::ident::{arx, scan, ArxOptions, Kind, Method};
+use crate::ident::{arx, scan_with_progress, ArxOptions, Kind, Method};
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
 
@@ -252,7 +252,8 @@ fn residuals(m: &Model, lags: usize) -> RhaiResultOf<Map> {
     Ok(out)
 }
 
-pub fn register(api: &mut Api) {
+pub fn register(api: &mut Api, session: &std::rc::Rc<super::session::Session>) {
+    let progress_to = session.clone();
     api.doc(
         "function",
         "ident::arx(u: Signals, y: Signals, #{order, nb, nk, kind, method, delays, delay_ratio, cross_zero_lag, ridge}) -> Model",
@@ -305,12 +306,17 @@ let best = rows.filter(|r| r.recommended)[0];
 assert(best.order == 2);
 print(best.reason);"#,
     )
-    .module_fn("ident", "scan", |u: Signals, y: Signals, o: Map| -> RhaiResultOf<Array> {
+    .module_fn("ident", "scan", move |u: Signals, y: Signals, o: Map| -> RhaiResultOf<Array> {
         let o = Opts::new("ident::scan", o, SCAN_KEYS)?;
         let base = with_structure(&o, arx_options(&o)?, &u, &y)?;
         let orders = orders_list(&o, "orders")?.unwrap_or_else(|| (1..=10).collect());
         let validation = o.f64_in("validation", 0.05, 0.9)?.unwrap_or(0.3);
-        let rows = err("ident::scan", scan(&u, &y, &base, &orders, validation))?;
+        let rows = err(
+            "ident::scan",
+            scan_with_progress(&u, &y, &base, &orders, validation, &mut |d, t| {
+                progress_to.progress("ident::scan", d, t)
+            }),
+        )?;
         Ok(rows
             .into_iter()
             .map(|r| {

@@ -185,7 +185,9 @@ fn run_iterate(
         Some("rpc") => Some("rpc"),
         _ => None,
     };
+    let plays = io.max_iter + 1;
     let mut write = |k: usize, it: &crate::iterate::Iteration| -> Result<(), String> {
+        s.progress("iterate", k + 1, plays);
         let Some(ext) = ext else { return Ok(()) };
         for (what, sig) in [("drive", &it.drive), ("response", &it.response)] {
             let name = format!("iter_{k:02}_{what}.{ext}");

@@ -114,7 +114,7 @@ pub fn build_engine(
     excite_api::register(&mut reg, &session);
     dsp_api::register(&mut reg);
     lab_api::register(&mut reg, &session);
-    ident_api::register(&mut reg);
+    ident_api::register(&mut reg, &session);
     invert_api::register(&mut reg);
     fdomain_api::register(&mut reg, &session);
     metrics_api::register(&mut reg);
@@ -164,7 +164,7 @@ mod tests {
         excite_api::register(&mut reg, &s);
         dsp_api::register(&mut reg);
         lab_api::register(&mut reg, &s);
-        ident_api::register(&mut reg);
+        ident_api::register(&mut reg, &s);
         invert_api::register(&mut reg);
         iterate_api::register(&mut reg, &s);
         fdomain_api::register(&mut reg, &s);

@@ -83,7 +83,13 @@ pub struct Session {
     echo: Box<dyn Fn(&OutputLine)>,
     /// Programs granted with --allow-exec (canonical).
     exec: RefCell<Vec<PathBuf>>,
+    /// Where progress of long work goes.
+    progress_sink: ProgressSink,
 }
+
+/// Receives `(what, done, total)`.
+pub type ProgressFn = Box<dyn Fn(&str, usize, usize)>;
+type ProgressSink = RefCell<Option<ProgressFn>>;
 
 fn canonical_dir(p: &Path, what: &str) -> Result<PathBuf, String> {
     let c = p
@@ -138,6 +144,7 @@ impl Session {
             records: RefCell::new(Records::default()),
             echo,
             exec: RefCell::new(Vec::new()),
+            progress_sink: RefCell::new(None),
         })
     }
 
@@ -365,6 +372,18 @@ impl Session {
         };
         (self.echo)(&line);
         self.records.borrow_mut().output.push(line);
+    }
+
+    /// Where progress of long work goes (the reporter's progress bar); none by default.
+    pub fn set_progress(&self, f: ProgressFn) {
+        *self.progress_sink.borrow_mut() = Some(f);
+    }
+
+    /// Long work advanced: `done` of `total` steps of `what`.
+    pub fn progress(&self, what: &str, done: usize, total: usize) {
+        if let Some(f) = &*self.progress_sink.borrow() {
+            f(what, done, total);
+        }
     }
 
     /// Number of failed checks so far.
