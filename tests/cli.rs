@@ -402,7 +402,12 @@ fn demo_writes_a_run_folder_with_plots() {
     let run = run_folder(&o, d.path());
     assert!(run.starts_with(d.path().canonicalize().unwrap().join("demo_runs")));
     assert!(run.join("run.json").is_file());
-    let pngs: Vec<PathBuf> = std::fs::read_dir(&run)
+    // the standard campaign's report: pictures and report.md linking them
+    let report = run.join("report");
+    let md = std::fs::read_to_string(report.join("report.md")).unwrap();
+    assert!(md.contains("η per channel per iteration") && md.contains("](convergence.png)"));
+    assert!(o.stdout.contains("accepted") && o.stdout.contains("thesis, linear"));
+    let pngs: Vec<PathBuf> = std::fs::read_dir(&report)
         .unwrap()
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|e| e == "png"))

@@ -114,6 +114,7 @@ const ITERATE_KEYS: &[&str] = &[
     "zero_drive",
     "retries",
     "files",
+    "folder",
     "reidentify",
 ];
 
@@ -185,12 +186,16 @@ fn run_iterate(
         Some("rpc") => Some("rpc"),
         _ => None,
     };
+    let folder = o.string("folder", &[])?;
     let plays = io.max_iter + 1;
     let mut write = |k: usize, it: &crate::iterate::Iteration| -> Result<(), String> {
         s.progress("iterate", k + 1, plays);
         let Some(ext) = ext else { return Ok(()) };
         for (what, sig) in [("drive", &it.drive), ("response", &it.response)] {
-            let name = format!("iter_{k:02}_{what}.{ext}");
+            let name = match &folder {
+                Some(f) => format!("{f}/iter_{k:02}_{what}.{ext}"),
+                None => format!("iter_{k:02}_{what}.{ext}"),
+            };
             let real = s.resolve_write(&name)?;
             let digest = crate::io::write(sig, &real).map_err(|e| e.to_string())?;
             s.record_write(&name, &real, &digest);
@@ -513,7 +518,7 @@ assert(refused);"#,
 
     api.doc(
         "function",
-        "iterate(rig: Rig, inv: Inverse, desired: Signals [, #{max_iter, gain, target, band, limits, response_limits, zero_drive, retries, reidentify, files}]) -> History",
+        "iterate(rig: Rig, inv: Inverse, desired: Signals [, #{max_iter, gain, target, band, limits, response_limits, zero_drive, retries, reidentify, files, folder}]) -> History",
         "The drive iteration (sec. 6.4): the rig's response to a zero drive is measured first and \
          compensated (`zero_drive`, default true); iteration 0 plays the linear solution; each \
          correction plays drive + gain · inv.apply(desired − response), band-limited (`band`: \
@@ -527,7 +532,8 @@ assert(refused);"#,
          (#{order, kind, ...}); before each correction the model is re-identified on the latest \
          drive and response (sec. 6.4.4) and its inverse kept only if stable and better at \
          reproducing the latest drive (else an event says why not). Every drive and response is \
-         written into the run folder (`files`: \"csv\" default, \"wav\", \"rpc\" or \"none\").",
+         written into the run folder, or its sub-folder `folder` (`files`: \"csv\" default, \"wav\", \
+         \"rpc\" or \"none\").",
         r#"let plant = ss([[0.5]], [[1.0]], [[1.0]], [[0.5]], 100);
 let r = rig::linear(ss([[0.55]], [[1.1]], [[1.0]], [[0.45]], 100));   // the rig differs a little
 let desired = plant.simulate(excite::random(#{fs: 100, duration: 20, band: [0, 20], fade: 1, seed: 9}));
@@ -632,6 +638,16 @@ assert(h.zero_response().max_abs()[0] == 0.0);"#,
             None => fail("history.zero_response: the iteration ran with `zero_drive: false`"),
         }
     });
+    api.doc(
+        "method",
+        "history.desired() -> Signals",
+        "The desired responses the drives were iterated towards.",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
+let d = m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1}));
+let h = iterate(rig::linear(m), invert::auto(m), d, #{files: "none"});
+assert(h.desired().max_abs() == d.max_abs());"#,
+    )
+    .global("desired", |h: &mut HistoryHandle| h.0.desired.clone());
     api.doc(
         "method",
         "history.drive(i: int) -> Signals",

@@ -2,7 +2,11 @@
 //! imported as `import "reverso/<name>" as x;`.
 
 /// `(name, source)` of every embedded module.
-pub const MODULES: &[(&str, &str)] = &[("checks", include_str!("../../stdlib/checks.rhai"))];
+pub const MODULES: &[(&str, &str)] = &[
+    ("checks", include_str!("../../stdlib/checks.rhai")),
+    ("policies", include_str!("../../stdlib/policies.rhai")),
+    ("campaign", include_str!("../../stdlib/campaign.rhai")),
+];
 
 /// The source of `reverso/<name>`.
 pub fn get(name: &str) -> Option<&'static str> {

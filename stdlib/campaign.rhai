@@ -1,0 +1,115 @@
+//! reverso/campaign — the standard procedure of a drive-iteration campaign (thesis ch. 6):
+//! excite → identify with an order scan → invert (fig. 5.2) → iterate → accept → report.
+//!
+//!     import "reverso/campaign" as campaign;
+//!     let r = campaign::run(rig::suspension3(), desired, #{});
+//!     print(r.summary);
+//!
+//! Every step is a policy the script can replace in the settings map: `excite: |rig, s| ...`
+//! (→ drives), `identify: |u, y, s| ...` (→ Model), `inversion`: a policy of reverso/policies by
+//! name ("prefer_reversed", the default; "fig_5_2"; "frequency_domain") or `|model, u, y| ...`
+//! (→ Inverse), `acceptance`: criteria for policies::accept (default #{eta: the iteration's
+//! target}; e.g. #{eta: 3, damage: [0.8, 1.25]}) or `|history| ...` (→ #{passed, lines}).
+//! The other settings: `duration` (s, 64), `rms` (drive RMS, 1.0), `band` ([lo, hi] Hz; default
+//! 0.3 Hz … 0.4 fs), `seed` (1), `fade` (s, 1), `orders` (the scan, [2, 4, 6, 8, 10, 12]), `kind`
+//! ("reversed_inverse", the case studies' choice, or "normal"), `iteration` (the options of
+//! `iterate`, #{max_iter: 5, target: 3.0}), `report` (folder, "report"; "" for none), `b` (damage
+//! exponent, 5), `title`, `folder` (sub-folder of the run for the iteration files and the
+//! report, "" for the run folder itself: give each campaign of a script its own).
+
+import "reverso/policies" as policies;
+
+/// The default settings.
+fn defaults() {
+    #{
+        duration: 64.0,
+        rms: 1.0,
+        band: (),
+        seed: 1,
+        fade: 1.0,
+        orders: [2, 4, 6, 8, 10, 12],
+        kind: "reversed_inverse",
+        iteration: #{max_iter: 5, target: 3.0},
+        report: "report",
+        b: 5.0,
+        title: "Campaign",
+        folder: "",
+        excite: (),
+        identify: (),
+        inversion: "prefer_reversed",
+        acceptance: (),
+    }
+}
+
+/// `given` over `defaults()`; an unknown key is an error naming the valid ones.
+fn settings(given) {
+    let s = defaults();
+    for k in given.keys() {
+        if !(k in s) {
+            let valid = s.keys();
+            valid.sort();
+            throw `campaign: unknown setting "${k}"; the settings are ${valid}`;
+        }
+        s[k] = given[k];
+    }
+    s
+}
+
+/// The default excitation: flat random drives on every actuator at once.
+fn default_excite(rig, s) {
+    let band = if s.band == () { [0.3, 0.4 * rig.fs] } else { s.band };
+    excite::random(#{channels: rig.inputs, fs: rig.fs, duration: s.duration, band: band,
+                     rms: s.rms, fade: s.fade, seed: s.seed})
+}
+
+/// The default identification: an order scan (sec. 6.2) on the data, then the recommended order
+/// fitted on all of it.
+fn default_identify(u, y, s) {
+    let rows = ident::scan(u, y, #{orders: s.orders, kind: s.kind});
+    let best = rows.filter(|r| r.recommended);
+    let order = if best.is_empty() { s.orders[s.orders.len() - 1] } else { best[0].order };
+    ident::arx(u, y, #{order: order, kind: s.kind})
+}
+
+/// Runs the standard procedure on `rig` towards the `desired` responses. Returns #{drives,
+/// responses, model, inverse, history, accepted, verdict, report, summary}.
+fn run(rig, desired, given) {
+    let s = settings(given);
+    let u = if s.excite == () { default_excite(rig, s) } else { s.excite.call(rig, s) };
+    // the transducers' zero offsets are no part of the dynamics
+    let y = rig.play(u).detrend("mean");
+    let model = if s.identify == () { default_identify(u, y, s) } else { s.identify.call(u, y, s) };
+    let inv = if type_of(s.inversion) == "string" {
+        policies::inversion(s.inversion, model, u, y)
+    } else {
+        s.inversion.call(model, u, y)
+    };
+    let opts = s.iteration;
+    if !("files" in opts) { opts.files = "csv"; }
+    if s.folder != "" && !("folder" in opts) { opts.folder = s.folder; }
+    let h = iterate(rig, inv, desired, opts);
+    let target = if "target" in s.iteration { s.iteration.target } else { 3.0 };
+    let verdict = if s.acceptance == () {
+        policies::accept(h, #{eta: target})
+    } else if type_of(s.acceptance) == "map" {
+        policies::accept(h, s.acceptance)
+    } else {
+        s.acceptance.call(h)
+    };
+    let report = if s.report == "" {
+        ""
+    } else {
+        let dir = if s.folder == "" { s.report } else { `${s.folder}/${s.report}` };
+        report::write(h, dir, #{inverse: inv, model: model, identification: [u, y],
+                                     b: s.b, title: s.title})
+    };
+    let eta = h.eta();
+    let lines = [`${s.title}: ${rig}`, `model: ${model}`, `inversion: ${inv.formulation}`];
+    for i in 0..h.iterations {
+        lines.push(`iteration ${i}: η ${eta[i]} %`);
+    }
+    lines += verdict.lines;
+    lines.push(if verdict.passed { "accepted" } else { "NOT accepted" });
+    #{drives: u, responses: y, model: model, inverse: inv, history: h, accepted: verdict.passed,
+      verdict: verdict.lines, report: report, summary: lines}
+}
