@@ -212,10 +212,11 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
         }
         Command::Api { full, json } => {
             let docs = runner::api_docs()?;
+            let stdlib = reverso::script::stdlib::docs();
             if json {
                 term.say(&serde_json::to_string_pretty(&docs).context("encoding the API")?);
             } else {
-                term.api(&docs, full);
+                term.api(&docs, &stdlib, full);
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -4,6 +4,7 @@
 
 use crate::runner::{FileInfo, Outcome, Reporter};
 use crate::script::session::OutputLine;
+use crate::script::stdlib::StdlibDoc;
 use crate::script::ApiDoc;
 
 /// Prints to stdout (results) and stderr (diagnostics).
@@ -76,7 +77,7 @@ impl Terminal {
         }
     }
     /// `reverso api`.
-    pub fn api(&self, docs: &[ApiDoc], full: bool) {
+    pub fn api(&self, docs: &[ApiDoc], stdlib: &[StdlibDoc], full: bool) {
         for d in docs {
             let first = d.doc.split(". ").next().unwrap_or(d.doc);
             if full {
@@ -89,6 +90,20 @@ impl Terminal {
                 self.say(&format!(
                     "{:<10} {}\n           {}",
                     d.kind,
+                    d.signature,
+                    first.trim_end_matches('.')
+                ));
+            }
+        }
+        self.say("\nstandard library (import \"reverso/<module>\" as <module>;)");
+        for d in stdlib {
+            if full {
+                self.say(&format!("{}  [{}]\n    {}\n", d.signature, d.module, d.doc));
+            } else {
+                let first = d.doc.split(". ").next().unwrap_or(&d.doc);
+                self.say(&format!(
+                    "{:<10} {}\n           {}",
+                    "stdlib",
                     d.signature,
                     first.trim_end_matches('.')
                 ));

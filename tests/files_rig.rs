@@ -177,3 +177,50 @@ assert((y2 - d * 2).max_abs()[0] == 0.0, "every play runs it again");
         "{text}"
     );
 }
+
+/// The example controller (examples/mock_controller.rs), built by `cargo test` beside the tests.
+fn mock_controller() -> Option<std::path::PathBuf> {
+    let exe = std::env::current_exe().ok()?;
+    let dir = exe.parent()?.parent()?.join("examples");
+    let p = dir.join(format!("mock_controller{}", std::env::consts::EXE_SUFFIX));
+    p.is_file().then_some(p)
+}
+
+/// The mock controller watching an outbox plays suspension3 for `rig::files`, and in `once` mode
+/// serves as the external simulator of `rig::command`: both give the virtual rig's own response.
+#[test]
+fn the_example_controller_plays_suspension3_through_files_and_as_a_command() {
+    let Some(ctl) = mock_controller() else {
+        panic!("examples/mock_controller was not built beside the tests");
+    };
+    let d = tempfile::tempdir().unwrap();
+    std::fs::create_dir(d.path().join("out")).unwrap();
+    std::fs::create_dir(d.path().join("in")).unwrap();
+    let mut child = Command::new(&ctl)
+        .args(["watch", "out", "in", "suspension3", "60"])
+        .current_dir(d.path())
+        .spawn()
+        .unwrap();
+    let exe = ctl.to_str().unwrap();
+    let campaign = format!(
+        r#"
+let direct = rig::suspension3();
+let d = excite::random(#{{channels: 3, fs: 64, duration: 8, band: [0.3, 19], rms: 1, fade: 1, seed: 4}});
+let want = direct.play(d);
+let lab = rig::files(#{{outbox: "out", inbox: "in", inputs: 3, outputs: 3, fs: 64, timeout: 30, poll: 0.05}});
+let got = lab.play(d);
+assert((got - want).max_abs().reduce(|a, b| if a > b {{ a }} else {{ b }}) < 0.01, "the controller plays the rig");
+let sim = rig::command(#{{program: "{exe}", args: ["once", "{{drive}}", "{{response}}", "suspension3"],
+                         inputs: 3, outputs: 3, fs: 64, timeout: 30, format: "rpc"}});
+let got2 = sim.play(d);
+assert((got2 - want).max_abs().reduce(|a, b| if a > b {{ a }} else {{ b }}) < 0.01, "the simulator plays the rig");
+"#
+    );
+    std::fs::write(d.path().join("c.rhai"), &campaign).unwrap();
+    let (code, text) = reverso_args(d.path(), &["run", "c.rhai", "--allow-exec", exe]);
+    std::fs::write(d.path().join("out").join("stop"), b"").unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(code, 0, "{text}");
+    assert!(status.success());
+    assert!(d.path().join("in").join("response_000.rsp").is_file());
+}

@@ -13,6 +13,44 @@ pub fn get(name: &str) -> Option<&'static str> {
     MODULES.iter().find(|(n, _)| *n == name).map(|(_, s)| *s)
 }
 
+/// One documented function of an embedded module.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct StdlibDoc {
+    /// `reverso/<module>`.
+    pub module: String,
+    /// `module::name(args)`.
+    pub signature: String,
+    /// Its `///` comment.
+    pub doc: String,
+}
+
+/// Every `///`-documented function of every embedded module, in file order.
+pub fn docs() -> Vec<StdlibDoc> {
+    let mut out = Vec::new();
+    for (name, src) in MODULES {
+        let mut doc: Vec<&str> = Vec::new();
+        for line in src.lines() {
+            let t = line.trim_start();
+            if let Some(d) = t.strip_prefix("///") {
+                doc.push(d.trim());
+            } else if let Some(rest) = t.strip_prefix("fn ") {
+                if !doc.is_empty() && !line.starts_with(' ') {
+                    let sig = rest.split('{').next().unwrap_or(rest).trim();
+                    out.push(StdlibDoc {
+                        module: format!("reverso/{name}"),
+                        signature: format!("{name}::{sig}"),
+                        doc: doc.join(" "),
+                    });
+                }
+                doc.clear();
+            } else {
+                doc.clear();
+            }
+        }
+    }
+    out
+}
+
 /// The display name of an embedded module's source, used in error locations.
 pub fn source_name(name: &str) -> String {
     format!("stdlib/{name}.rhai")
@@ -20,6 +58,25 @@ pub fn source_name(name: &str) -> String {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_standard_procedure_and_its_policies_are_documented() {
+        let d = super::docs();
+        let has = |sig: &str| {
+            d.iter()
+                .any(|x| x.signature.starts_with(sig) && !x.doc.is_empty())
+        };
+        for sig in [
+            "campaign::run(rig, desired, given)",
+            "policies::fig_5_2(",
+            "policies::prefer_reversed(",
+            "policies::frequency_domain(",
+            "policies::accept(h, criteria)",
+            "checks::near(",
+        ] {
+            assert!(has(sig), "{sig} is not documented: {d:?}");
+        }
+    }
+
     #[test]
     fn every_stdlib_file_is_embedded() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("stdlib");

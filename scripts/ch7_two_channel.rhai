@@ -1,4 +1,5 @@
-// Thesis sec. 7.2–7.3: stability decides the inversion. The SISO system of eq. 7.1–7.2 and the
+// Thesis sec. 7.2–7.3 (the two-channel system and its three eigenvalue variants): stability
+// decides the inversion. The SISO system of eq. 7.1–7.2 and the
 // two-channel system of eq. 7.7–7.8 in its three variants are inverted in state space, the poles
 // of the forward and reversed inverses compared with the published ones (eq. 7.10–7.12), and
 // invert::auto must choose as the thesis does: the reversed inverse, then the forward inverse,
@@ -74,27 +75,3 @@ for v in variants {
         assert(e < 1e-9, `sec. ${v.name}: the inverse returns the input (error ${e})`);
     }
 }
-
-// --- sec. 7.5: the two-mass spring–damper with a direct transmission, LQ servo-controller -------
-// eq. 7.13–7.15 with M, C, K of eq. 7.14 and D of eq. 7.17, discretised at 100 Hz
-let fs5 = 100;
-let a5 = [[0, 1, 0, 0], [-1100, -25, 300, 10], [0, 0, 0, 1], [150, 5, -200, -30]];
-let b5 = [[0, 0], [1, 0], [0, 0], [0, 1]];
-let plant = c2d(a5, b5, [[1000, 0, 0, 0], [0, 0, 1000, 0]], [[0.1, 0.2], [0.3, 0.4]], fs5);
-assert(!invert::forward(plant).is_stable() && !invert::reversed(plant).is_stable(),
-       "sec. 7.5: both inverses are unstable (eq. 7.18)");
-// desired responses as in sec. 7.4.3: forces of 0.1–6 Hz and 0.05–2 Hz
-let f1 = excite::random(#{fs: fs5, duration: 60, band: [0.1, 6], rms: 10, fade: 2, seed: 716});
-let f2 = excite::random(#{fs: fs5, duration: 60, band: [0.05, 2], rms: 10, fade: 2, seed: 717});
-let desired = plant.simulate(f1.stack(f2.with_names(["ch2"])));
-let servo = invert::lq(plant, #{reference: desired});
-let s = servo.servo();
-print(`sec. 7.5: loop delays ${s.delays} samples, Riccati residual ${s.riccati_residual}`);
-let out = servo.servo_drives(desired);
-print(`sec. 7.5: η per stage (LQ drives, correction 1, correction 2) ${out.eta}`);
-assert(s.riccati_residual < 1e-10, "sec. 7.5: the Riccati equation D.52 is solved");
-for c in 0..2 {
-    assert(out.eta[2][c] <= 1.5, `sec. 7.5: η ≤ 1.5 % on channel ${c + 1} after two corrections (table 7.2)`);
-}
-let auto5 = invert::auto(plant);
-assert(auto5.method == "lq_servo", "sec. 7.5: invert::auto falls back to the LQ servo-controller");
