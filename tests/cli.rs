@@ -530,8 +530,8 @@ fn readme_first_campaign_runs() {
     assert!(run.join("response.png").is_file() && run.join("response.csv").is_file());
 }
 
-/// Every rhai block of the README is an example file (in order: first_campaign, inversion) that
-/// runs and passes.
+/// Every rhai block of the README is an example file (in order: first_campaign, standard_campaign,
+/// inversion) that runs and passes.
 #[test]
 fn readme_examples_are_the_example_files_and_run() {
     let readme =
@@ -541,7 +541,11 @@ fn readme_examples_are_the_example_files_and_run() {
         .skip(1)
         .map(|b| &b[..b.find("```").unwrap()])
         .collect();
-    let files = ["first_campaign.rhai", "inversion.rhai"];
+    let files = [
+        "first_campaign.rhai",
+        "standard_campaign.rhai",
+        "inversion.rhai",
+    ];
     assert_eq!(
         blocks.len(),
         files.len(),

@@ -223,4 +223,16 @@ assert((got2 - want).max_abs().reduce(|a, b| if a > b {{ a }} else {{ b }}) < 0.
     assert_eq!(code, 0, "{text}");
     assert!(status.success());
     assert!(d.path().join("in").join("response_000.rsp").is_file());
+    // examples/external_simulator.rhai, as its header says to run it
+    let example = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/external_simulator.rhai"
+    );
+    let set = format!("program={exe}");
+    let (code, text) = reverso_args(
+        d.path(),
+        &["run", example, "--allow-exec", exe, "--set", &set],
+    );
+    assert_eq!(code, 0, "{text}");
+    assert!(text.contains("η per iteration"), "{text}");
 }
