@@ -19,6 +19,7 @@ let s = servo.servo();
 print(`sec. 7.5: loop delays ${s.delays} samples, Riccati residual ${s.riccati_residual}`);
 let out = servo.servo_drives(desired);
 print(`sec. 7.5: η per stage (LQ drives, correction 1, correction 2) ${out.eta}`);
+print(`table 7.2: thesis ≤ 1.5 % per channel after two corrections; reverso ${out.eta[2]}`);
 assert(s.riccati_residual < 1e-10, "sec. 7.5: the Riccati equation D.52 is solved");
 for c in 0..2 {
     assert(out.eta[2][c] <= 1.5, `sec. 7.5: η ≤ 1.5 % on channel ${c + 1} after two corrections (table 7.2)`);

@@ -28,6 +28,8 @@ let h = iterate(bench, inv, desired, #{max_iter: 3, target: 0.0,
                                        limits: #{peak: 200, rate: 5000}});
 let eta = h.eta();
 for i in 0..h.iterations { print(`iteration ${i}: η ${eta[i]} %`); }
+print(`table 7.1: linear solution thesis 26.4 / 17.0 %, reverso ${eta[0]}`);
+print(`table 7.1: after three iterations thesis 0.5 / 0.3 %, reverso ${eta[3]}`);
 for c in 0..2 {
     for i in 1..h.iterations {
         assert(eta[i][c] < eta[i - 1][c], `η falls at every iteration on channel ${c + 1}`);

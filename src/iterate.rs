@@ -66,6 +66,8 @@ pub struct IterateOptions {
     /// 1.4.6, 6.4.4), with these options; the new inverse is kept only if it is stable and
     /// reproduces the latest drive from the latest response better than the current one.
     pub reidentify: Option<ArxOptions>,
+    /// Re-identify before every `reidentify_every`-th correction only (1: before each).
+    pub reidentify_every: usize,
 }
 
 impl Default for IterateOptions {
@@ -80,6 +82,7 @@ impl Default for IterateOptions {
             zero_drive: true,
             retries: 3,
             reidentify: None,
+            reidentify_every: 1,
         }
     }
 }
@@ -385,7 +388,9 @@ pub fn iterate(
             events.push(format!("target η ≤ {} % met at iteration {base}", o.target));
             break;
         }
-        if let Some(ro) = &o.reidentify {
+        let correction = iterations.len() - 1;
+        let due = correction % o.reidentify_every.max(1) == 0;
+        if let (Some(ro), true) = (&o.reidentify, due) {
             let last = iterations.last().expect("the linear solution was played");
             let (new, line) = reidentified(
                 ro,
@@ -624,6 +629,30 @@ mod tests {
                 .any(|e| e.starts_with("re-identified at iteration 0")),
             "{:?}",
             h.events
+        );
+    }
+
+    #[test]
+    fn reidentification_every_second_correction() {
+        let (inv, mut rig, desired) = sec_7_4_setup();
+        let o = IterateOptions {
+            max_iter: 4,
+            target: 0.0,
+            reidentify: Some(opts(Kind::Normal, 2)),
+            reidentify_every: 2,
+            ..Default::default()
+        };
+        let h = run(&mut rig, &inv, &desired, &o);
+        let at: Vec<&String> = h
+            .events
+            .iter()
+            .filter(|e| e.contains("re-identif"))
+            .collect();
+        // before corrections 0 and 2 only (the correction starting from iteration 0 and 2)
+        assert_eq!(at.len(), 2, "{:?}", h.events);
+        assert!(
+            at[0].contains("iteration 0") && at[1].contains("iteration 2"),
+            "{at:?}"
         );
     }
 

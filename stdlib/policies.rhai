@@ -2,7 +2,7 @@
 //!
 //!     import "reverso/policies" as policies;
 //!     let inv = policies::fig_5_2(model, u, y);                 // inversion choice
-//!     let opts = policies::reidentify(#{order: 8, kind: "reversed_inverse"}, 5, 1.0);
+//!     let opts = policies::reidentify(#{order: 8, kind: "reversed_inverse"}, 2, 5, 1.0);
 //!     let verdict = policies::accept(history, #{eta: 3.0, damage: [0.8, 1.25]});
 //!
 //! Inversion policies take `(model, u, y)` — the identified model and its identification data —
@@ -59,11 +59,11 @@ fn adaptive_gain(gain, retries, max_iter, target) {
     #{gain: gain, retries: retries, max_iter: max_iter, target: target}
 }
 
-/// Re-identify the inverse on the latest drive and response before every correction (sec.
-/// 1.4.6, 6.4.4) with the identification options `ident` (as for ident::arx); a new model is kept
-/// only when its inverse is stable and it fits the latest data better.
-fn reidentify(ident, max_iter, target) {
-    #{reidentify: ident, max_iter: max_iter, target: target}
+/// Re-identify the inverse on the latest drive and response before every `every`-th correction
+/// (sec. 1.4.6, 6.4.4) with the identification options `ident` (as for ident::arx); a new model
+/// is kept only when its inverse is stable and it fits the latest data better.
+fn reidentify(ident, every, max_iter, target) {
+    #{reidentify: ident, reidentify_every: every, max_iter: max_iter, target: target}
 }
 
 /// Judges the best iteration of `h` against `criteria`: `eta` (largest η per channel, %),

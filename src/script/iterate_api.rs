@@ -116,6 +116,7 @@ const ITERATE_KEYS: &[&str] = &[
     "files",
     "folder",
     "reidentify",
+    "reidentify_every",
 ];
 
 fn run_iterate(
@@ -151,6 +152,7 @@ fn run_iterate(
         response_limits: limits(o.get("response_limits"), func, "response_limits")?,
         zero_drive: o.bool("zero_drive")?.unwrap_or(true),
         retries: o.int_in("retries", 0, 100)?.unwrap_or(3) as usize,
+        reidentify_every: o.int_in("reidentify_every", 1, 1000)?.unwrap_or(1) as usize,
         reidentify: match o.get("reidentify") {
             None => None,
             Some(v) => match v.read_lock::<Map>().map(|m| m.clone()) {
@@ -518,7 +520,7 @@ assert(refused);"#,
 
     api.doc(
         "function",
-        "iterate(rig: Rig, inv: Inverse, desired: Signals [, #{max_iter, gain, target, band, limits, response_limits, zero_drive, retries, reidentify, files, folder}]) -> History",
+        "iterate(rig: Rig, inv: Inverse, desired: Signals [, #{max_iter, gain, target, band, limits, response_limits, zero_drive, retries, reidentify, reidentify_every, files, folder}]) -> History",
         "The drive iteration (sec. 6.4): the rig's response to a zero drive is measured first and \
          compensated (`zero_drive`, default true); iteration 0 plays the linear solution; each \
          correction plays drive + gain · inv.apply(desired − response), band-limited (`band`: \
@@ -530,8 +532,9 @@ assert(refused);"#,
          every play. If η grows the loop returns to the best drive and halves the gain, at most \
          `retries` times (default 3). `reidentify`: identification options as for ident::arx \
          (#{order, kind, ...}); before each correction the model is re-identified on the latest \
-         drive and response (sec. 6.4.4) and its inverse kept only if stable and better at \
-         reproducing the latest drive (else an event says why not). Every drive and response is \
+         drive and response (sec. 6.4.4) — before every `reidentify_every`-th correction (default \
+         1: each) — and its inverse kept only if stable and better at reproducing the latest \
+         drive (else an event says why not). Every drive and response is \
          written into the run folder, or its sub-folder `folder` (`files`: \"csv\" default, \"wav\", \
          \"rpc\" or \"none\").",
         r#"let plant = ss([[0.5]], [[1.0]], [[1.0]], [[0.5]], 100);
