@@ -30,13 +30,7 @@ pub fn eta(reference: &[f64], achieved: &[f64]) -> f64 {
         .zip(achieved)
         .map(|(r, a)| (r - a).abs())
         .sum();
-    if den > 0.0 {
-        100.0 * num / den
-    } else if num == 0.0 {
-        0.0
-    } else {
-        f64::INFINITY
-    }
+    ratio_pct(num, den)
 }
 
 /// Checks that `desired` and `achieved` can be compared channel by channel.

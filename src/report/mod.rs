@@ -40,6 +40,18 @@ impl From<IoError> for ReportError {
     }
 }
 
+/// Recorded data and earlier pictures are never replaced.
+fn refuse_existing(path: &Path) -> Result<(), ReportError> {
+    if path.exists() {
+        return Err(ReportError(format!(
+            "`{}` {}",
+            path.display(),
+            crate::io::EXISTS
+        )));
+    }
+    Ok(())
+}
+
 fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
@@ -120,13 +132,7 @@ pub fn time_history(series: &[Series<'_>], title: &str, path: &Path) -> Result<(
             )));
         }
     }
-    if path.exists() {
-        return Err(ReportError(format!(
-            "`{}` {}",
-            path.display(),
-            crate::io::EXISTS
-        )));
-    }
+    refuse_existing(path)?;
     register_font();
     let width = 1400u32;
     let panel = 260u32;
@@ -270,13 +276,7 @@ pub fn curves(
     if panels.is_empty() || panels.iter().all(|p| p.curves.is_empty()) {
         return Err(ReportError("nothing to plot: no curves given".into()));
     }
-    if path.exists() {
-        return Err(ReportError(format!(
-            "`{}` {}",
-            path.display(),
-            crate::io::EXISTS
-        )));
-    }
+    refuse_existing(path)?;
     register_font();
     let width = 1400u32;
     let height = (80 + 300 * panels.len() as u32).max(800);
@@ -366,13 +366,7 @@ pub fn pole_zero(maps: &[PoleZero<'_>], title: &str, path: &Path) -> Result<(), 
     if maps.is_empty() {
         return Err(ReportError("nothing to plot: no models given".into()));
     }
-    if path.exists() {
-        return Err(ReportError(format!(
-            "`{}` {}",
-            path.display(),
-            crate::io::EXISTS
-        )));
-    }
+    refuse_existing(path)?;
     register_font();
     let tmp = temp_beside(path);
     {
@@ -478,13 +472,7 @@ pub fn bars(
             values.len()
         )));
     }
-    if path.exists() {
-        return Err(ReportError(format!(
-            "`{}` {}",
-            path.display(),
-            crate::io::EXISTS
-        )));
-    }
+    refuse_existing(path)?;
     register_font();
     let finite = |v: f64| if v.is_finite() { v } else { 0.0 };
     let top = values

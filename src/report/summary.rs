@@ -89,13 +89,7 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
         )));
     }
     let md_path = dir.join("report.md");
-    if md_path.exists() {
-        return Err(ReportError(format!(
-            "`{}` {}",
-            md_path.display(),
-            crate::io::EXISTS
-        )));
-    }
+    super::refuse_existing(&md_path)?;
     let h = input.history;
     let desired = &h.desired;
     let best = &h.iterations[h.best];
