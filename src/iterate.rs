@@ -633,6 +633,41 @@ mod tests {
     }
 
     #[test]
+    fn norm_optimal_ilc_converges_monotonically_on_a_mismatched_rig() {
+        let fs = 50.0;
+        let (model, rig_model) = mck_pair(fs);
+        let opt = crate::invert::optimal::OptimalInverse::new(
+            &model,
+            &crate::invert::optimal::OptimalOptions {
+                lambda: 1e-4,
+                tol: 1e-9,
+                max_cg: 3000,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let inv = Inverse::from_optimal(opt, Vec::new());
+        let mut rig = LinearRig::new(rig_model);
+        let desired = rig
+            .play(&forces(fs, 60.0, [(0.1, 6.0), (0.05, 2.0)], 21))
+            .unwrap();
+        let o = IterateOptions {
+            max_iter: 4,
+            target: 0.0,
+            band: CorrectionBand::None,
+            ..Default::default()
+        };
+        let h = run(&mut rig, &inv, &desired, &o);
+        let etas: Vec<Vec<f64>> = h.iterations.iter().map(|i| i.eta.clone()).collect();
+        for c in 0..2 {
+            for w in etas.windows(2) {
+                assert!(w[1][c] < w[0][c], "channel {c}: {etas:?}");
+            }
+        }
+        assert!(worst(&etas[4]) < 0.5, "{etas:?}");
+    }
+
+    #[test]
     fn reidentification_every_second_correction() {
         let (inv, mut rig, desired) = sec_7_4_setup();
         let o = IterateOptions {

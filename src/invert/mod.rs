@@ -11,6 +11,7 @@
 
 pub mod arx;
 pub mod lq;
+pub mod optimal;
 pub mod ss;
 
 use crate::fdomain::{DriveMode, FrfInverse};
@@ -55,6 +56,8 @@ pub enum Method {
     LqServo,
     /// The frequency-domain baseline: the FRF matrix inverted line by line (sec. 1.2, ch. 9).
     Frf,
+    /// The regularised least-squares drive over the whole record (norm-optimal ILC in iterate).
+    Optimal,
 }
 
 impl Method {
@@ -66,6 +69,7 @@ impl Method {
             Method::Direct => "direct",
             Method::LqServo => "lq_servo",
             Method::Frf => "frf",
+            Method::Optimal => "optimal",
         }
     }
 }
@@ -81,6 +85,8 @@ pub enum Realisation {
     Servo(Box<lq::LqServo>),
     /// The inverted FRF matrix (shared: it can be large).
     Frf(std::sync::Arc<FrfInverse>),
+    /// The optimisation over the record.
+    Optimal(std::sync::Arc<optimal::OptimalInverse>),
 }
 
 /// A model to invert: difference equations or state space.
@@ -249,6 +255,36 @@ impl Inverse {
         })
     }
 
+    /// The optimal inverse `inv` (no poles: every drive is an optimisation over the record).
+    pub fn from_optimal(inv: optimal::OptimalInverse, mut trace: Vec<String>) -> Inverse {
+        let o = &inv.options;
+        let formulation = format!(
+            "optimal drive: min ‖W(y_d − G u)‖² + λ‖u‖² + μ‖Δu‖² (λ = {}, μ = {} × the largest \
+             eigenvalue of GᵀW²G; {}; CG / projected gradient to {})",
+            o.lambda,
+            o.mu,
+            if o.bounds.is_empty() {
+                "no drive bounds".to_string()
+            } else {
+                format!("bounds {:?}", o.bounds)
+            },
+            o.tol
+        );
+        trace.push(format!(
+            "{formulation}: needs no stable inverse; the model only has to be stable"
+        ));
+        Inverse {
+            method: Method::Optimal,
+            formulation,
+            responses: inv.responses().to_vec(),
+            drives: inv.drives().to_vec(),
+            realisation: Realisation::Optimal(std::sync::Arc::new(inv)),
+            ss: None,
+            poles: Vec::new(),
+            trace,
+        }
+    }
+
     /// The frequency-domain inverse of `inv` (no poles: it is applied by transforms).
     pub fn from_frf(inv: FrfInverse, mut trace: Vec<String>) -> Inverse {
         let f = &inv.frf;
@@ -385,6 +421,7 @@ impl Inverse {
             Realisation::StateSpace(s) => s.simulate(&input)?,
             Realisation::Servo(s) => s.drives(&input)?.0,
             Realisation::Frf(f) => f.drives(&input).map_err(|e| InvertError(e.0))?,
+            Realisation::Optimal(o) => o.drives_for(&input)?.0,
         };
         Ok(drives)
     }

@@ -445,6 +445,73 @@ assert(s.riccati_residual < 1e-10 && s.delays.len() == 2);"#,
         lq(&m, o)
     });
     api.doc(
+        "function",
+        "invert::optimal(model: Model [, #{lambda, mu, weights, bounds, tol, max_cg}]) -> Inverse",
+        "The drive over the whole record minimising ‖W(y_d − G u)‖² + λ‖u‖² + μ‖Δu‖² with G the \
+         stable normal `model` (beyond the thesis: no stable inverse needed — non-minimum-phase, \
+         D ≠ 0, more responses than drives). `lambda` (default 1e-6) and `mu` (0) relative to \
+         the largest eigenvalue of GᵀW²G; `weights` W per response; `bounds` [lo, hi] for every \
+         drive or one pair per drive; solved matrix-free by conjugate gradients (projected \
+         gradient with bounds) to `tol` (1e-6) in at most `max_cg` (1000) iterations, G·v a \
+         simulation and Gᵀe the time-reversed adjoint. In iterate() it is norm-optimal ILC.",
+        r#"// sec. 7.5: both classical inverses are unstable
+let plant = c2d([[0, 1, 0, 0], [-1100, -25, 300, 10], [0, 0, 0, 1], [150, 5, -200, -30]],
+                [[0, 0], [1, 0], [0, 0], [0, 1]], [[1000, 0, 0, 0], [0, 0, 1000, 0]],
+                [[0.1, 0.2], [0.3, 0.4]], 100);
+let f = excite::random(#{channels: 2, fs: 100, duration: 20, band: [0.1, 5], rms: 10, fade: 2, seed: 5});
+let desired = plant.simulate(f);
+let inv = invert::optimal(plant, #{lambda: 1e-10, tol: 1e-8, max_cg: 2000});
+assert(inv.method == "optimal");
+let y = plant.simulate(inv.apply(desired));
+assert(metrics::eta(desired, y)[0] < 1.0 && metrics::eta(desired, y)[1] < 1.0);
+let capped = invert::optimal(plant, #{bounds: [-5, 5]}).apply(desired);
+assert(capped.max_abs()[0] <= 5.0 && capped.max_abs()[1] <= 5.0);"#,
+    );
+    let optimal = |m: Model, o: Map| -> RhaiResultOf<InverseHandle> {
+        const F: &str = "invert::optimal";
+        let o = Opts::new(
+            F,
+            o,
+            &["lambda", "mu", "weights", "bounds", "tol", "max_cg"],
+        )?;
+        let s = state_space(&m, F)?;
+        let d = invert::optimal::OptimalOptions::default();
+        let bounds = match o.get("bounds") {
+            None => Vec::new(),
+            Some(v) => {
+                let rows = super::options::rows_of_numbers(v, F, "option `bounds`")
+                    .or_else(|_| o.numbers("bounds").map(|x| vec![x.unwrap_or_default()]))?;
+                let mut b = Vec::with_capacity(rows.len());
+                for r in rows {
+                    if r.len() != 2 {
+                        return fail(format!(
+                            "{F}: option `bounds` must be [lo, hi] or one [lo, hi] per drive"
+                        ));
+                    }
+                    b.push((r[0], r[1]));
+                }
+                b
+            }
+        };
+        let oo = invert::optimal::OptimalOptions {
+            lambda: o.f64_in("lambda", 0.0, 1e6)?.unwrap_or(d.lambda),
+            mu: o.f64_in("mu", 0.0, 1e6)?.unwrap_or(d.mu),
+            weights: o.one_or_many("weights")?.unwrap_or(d.weights),
+            bounds,
+            tol: o.f64_in("tol", 1e-15, 0.5)?.unwrap_or(d.tol),
+            max_cg: o
+                .int_in("max_cg", 1, 10_000_000)?
+                .map_or(d.max_cg, |v| v as usize),
+        };
+        let inv = err(F, invert::optimal::OptimalInverse::new(&s, &oo))?;
+        Ok(InverseHandle(Arc::new(Inverse::from_optimal(
+            inv,
+            Vec::new(),
+        ))))
+    };
+    api.module_fn("invert", "optimal", move |m: Model| optimal(m, Map::new()));
+    api.module_fn("invert", "optimal", optimal);
+    api.doc(
         "method",
         "inv.servo() -> #{delays, delay_sse, k1, k2, k_hat, p, riccati_residual, riccati_steps}",
         "The design of an LQ servo inverse: the loop delay per channel and the sum of squared \

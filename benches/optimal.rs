@@ -1,0 +1,185 @@
+//! The optimal (regularised least-squares) drive over a long record, against a plain reference in
+//! the same run, ratio printed (goal ≤ 2 s):
+//!
+//! the 2 × 2, 4-state two-mass system of thesis sec. 7.5 (both classical inverses unstable),
+//! N = 1e5 samples, λ = 1e-6, solved to a relative residual of 1e-6. Reverso applies G and Gᵀ as
+//! a forward simulation and a time-reversed adjoint simulation (O(N·n²) per product). Reference:
+//! the same conjugate gradients with G and Gᵀ applied as convolutions with the model's Markov
+//! parameters, truncated where they have decayed to 1e-12 of the largest (the textbook lifted
+//! system, O(N·L) per product).
+//!
+//! Set `REVERSO_BENCH_SAMPLES` to change the record length. Run: `cargo bench --bench optimal`.
+
+#![allow(clippy::needless_range_loop)]
+
+use reverso::excite::{random, Psd, RandomSpec};
+use reverso::invert::optimal::{OptimalInverse, OptimalOptions};
+use reverso::linalg::Mat;
+use reverso::model::StateSpace;
+use std::time::Instant;
+
+fn plant(fs: f64) -> StateSpace {
+    let m =
+        |r: &[&[f64]]| Mat::from_rows(&r.iter().map(|x| x.to_vec()).collect::<Vec<_>>()).unwrap();
+    let a = m(&[
+        &[0.0, 1.0, 0.0, 0.0],
+        &[-1100.0, -25.0, 300.0, 10.0],
+        &[0.0, 0.0, 0.0, 1.0],
+        &[150.0, 5.0, -200.0, -30.0],
+    ]);
+    let b = m(&[&[0.0, 0.0], &[1.0, 0.0], &[0.0, 0.0], &[0.0, 1.0]]);
+    let c = m(&[&[1000.0, 0.0, 0.0, 0.0], &[0.0, 0.0, 1000.0, 0.0]]);
+    let d = m(&[&[0.1, 0.2], &[0.3, 0.4]]);
+    StateSpace::c2d(&a, &b, &c, &d, fs).unwrap()
+}
+
+/// Markov parameters h_0 = D, h_k = C Φ^{k−1} Γ (each 2 × 2, row-major) until they decay.
+fn markov(s: &StateSpace) -> Vec<[f64; 4]> {
+    let n = s.states();
+    let mut out = vec![[
+        s.d().get(0, 0),
+        s.d().get(0, 1),
+        s.d().get(1, 0),
+        s.d().get(1, 1),
+    ]];
+    // x_j = Φ^{k−1} Γ column j
+    let mut x: Vec<Vec<f64>> = (0..2)
+        .map(|j| (0..n).map(|i| s.gamma().get(i, j)).collect())
+        .collect();
+    let mut peak = 0.0f64;
+    loop {
+        let mut h = [0.0; 4];
+        for i in 0..2 {
+            for j in 0..2 {
+                h[i * 2 + j] = (0..n).map(|k| s.c().get(i, k) * x[j][k]).sum();
+            }
+        }
+        let mag = h.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        peak = peak.max(mag);
+        out.push(h);
+        if (mag < 1e-12 * peak && out.len() > 10) || out.len() > 200_000 {
+            return out;
+        }
+        for j in 0..2 {
+            x[j] = (0..n)
+                .map(|i| (0..n).map(|k| s.phi().get(i, k) * x[j][k]).sum())
+                .collect();
+        }
+    }
+}
+
+fn reference(h: &[[f64; 4]], y: &[f64], len: usize, lambda: f64, tol: f64) -> (Vec<f64>, usize) {
+    let g = |u: &[f64]| -> Vec<f64> {
+        let mut out = vec![0.0; 2 * len];
+        for t in 0..len {
+            for (k, hk) in h.iter().enumerate().take(t + 1) {
+                for i in 0..2 {
+                    out[i * len + t] += hk[i * 2] * u[t - k] + hk[i * 2 + 1] * u[len + t - k];
+                }
+            }
+        }
+        out
+    };
+    let gt = |e: &[f64]| -> Vec<f64> {
+        let mut out = vec![0.0; 2 * len];
+        for t in 0..len {
+            for (k, hk) in h.iter().enumerate() {
+                if t + k >= len {
+                    break;
+                }
+                for j in 0..2 {
+                    out[j * len + t] += hk[j] * e[t + k] + hk[2 + j] * e[len + t + k];
+                }
+            }
+        }
+        out
+    };
+    let a = |v: &[f64]| -> Vec<f64> {
+        let mut r = gt(&g(v));
+        r.iter_mut().zip(v).for_each(|(x, y)| *x += lambda * y);
+        r
+    };
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let b = gt(y);
+    let bn = dot(&b, &b).sqrt();
+    let mut u = vec![0.0; 2 * len];
+    let mut r = b.clone();
+    let mut p = r.clone();
+    let mut rr = dot(&r, &r);
+    let mut it = 0;
+    while rr.sqrt() > tol * bn && it < 5000 {
+        let ap = a(&p);
+        let alpha = rr / dot(&p, &ap);
+        for k in 0..u.len() {
+            u[k] += alpha * p[k];
+            r[k] -= alpha * ap[k];
+        }
+        let rr2 = dot(&r, &r);
+        for k in 0..p.len() {
+            p[k] = r[k] + rr2 / rr * p[k];
+        }
+        rr = rr2;
+        it += 1;
+    }
+    (u, it)
+}
+
+fn main() {
+    let n: usize = std::env::var("REVERSO_BENCH_SAMPLES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(100_000);
+    let fs = 100.0;
+    let s = plant(fs);
+    let f = random(&RandomSpec {
+        channels: 2,
+        fs,
+        duration: n as f64 / fs,
+        band: (0.1, 10.0),
+        rms: vec![10.0],
+        psd: Psd::Flat,
+        seed: 5,
+        fade: 2.0,
+    })
+    .unwrap();
+    let desired = s.simulate(&f).unwrap();
+    let o = OptimalOptions {
+        lambda: 1e-6,
+        tol: 1e-6,
+        max_cg: 5000,
+        ..Default::default()
+    };
+    let t = Instant::now();
+    let inv = OptimalInverse::new(&s, &o).unwrap();
+    let (u, solve) = inv.solve(desired.data(), n).unwrap();
+    let ours = t.elapsed().as_secs_f64();
+    println!(
+        "optimal: 2 × 2, 4 states, N = {n}: reverso {ours:.3} s ({} CG iterations, residual {:.1e}); goal ≤ 2 s: {}",
+        solve.iterations,
+        solve.residual,
+        if ours <= 2.0 { "met" } else { "NOT met" }
+    );
+    let h = markov(&s);
+    // the reference on a tenth of the record (it is O(N·L) per product), scaled up linearly
+    let short = (n / 10).max(1000).min(n);
+    let head: Vec<f64> = (0..2)
+        .flat_map(|i| desired.channel(i)[..short].to_vec())
+        .collect();
+    let t = Instant::now();
+    let (ur, it) = reference(&h, &head, short, o.lambda * inv.scale, o.tol);
+    let tr = t.elapsed().as_secs_f64() * n as f64 / short as f64;
+    let (us, _) = inv.solve(&head, short).unwrap();
+    let diff = ur
+        .iter()
+        .zip(&us)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f64, f64::max);
+    let scale = us.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    println!(
+        "  reference (Markov convolution, L = {}): {tr:.1} s for N = {n} (measured on {short}, {it} iterations): ×{:.0}; drives agree to {:.1e} of the peak",
+        h.len(),
+        tr / ours,
+        diff / scale
+    );
+    assert_eq!(u.len(), 2 * n);
+}
