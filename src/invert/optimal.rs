@@ -29,7 +29,8 @@ pub struct OptimalOptions {
     pub lambda: f64,
     /// μ relative to the same (drive smoothness, on the first difference).
     pub mu: f64,
-    /// W per response channel (one value: all).
+    /// W per response channel (one value: all); empty: 1 / RMS of each channel of the signal
+    /// being inverted, so that every response counts alike whatever its unit.
     pub weights: Vec<f64>,
     /// Drive bounds (lo, hi) per drive (one pair: all); none when empty.
     pub bounds: Vec<(f64, f64)>,
@@ -44,7 +45,7 @@ impl Default for OptimalOptions {
         OptimalOptions {
             lambda: 1e-6,
             mu: 0.0,
-            weights: vec![1.0],
+            weights: Vec::new(),
             bounds: Vec::new(),
             tol: 1e-6,
             max_cg: 1000,
@@ -131,6 +132,7 @@ impl OptimalInverse {
             )));
         }
         let w: Vec<f64> = match o.weights.len() {
+            0 => vec![1.0; p],
             1 => vec![o.weights[0]; p],
             k if k == p => o.weights.clone(),
             k => {
@@ -177,7 +179,7 @@ impl OptimalInverse {
             w2: w.iter().map(|v| v * v).collect(),
             scale: 1.0,
         };
-        inv.scale = inv.largest_eigenvalue(256);
+        inv.scale = inv.largest_eigenvalue(&inv.w2, 256);
         Ok(inv)
     }
 
@@ -253,21 +255,18 @@ impl OptimalInverse {
     }
 
     /// Gᵀ W² G v.
-    fn gram(&self, v: &[f64], len: usize) -> Vec<f64> {
+    fn gram(&self, w2: &[f64], v: &[f64], len: usize) -> Vec<f64> {
         let mut y = self.forward(v, len);
-        for (i, w) in self.w2.iter().enumerate() {
+        for (i, w) in w2.iter().enumerate() {
             y[i * len..(i + 1) * len].iter_mut().for_each(|x| *x *= w);
         }
         self.adjoint(&y, len)
     }
 
-    /// (Gᵀ W² G + λI + μΔᵀΔ) v, λ and μ scaled.
-    fn apply_a(&self, v: &[f64], len: usize) -> Vec<f64> {
-        let mut a = self.gram(v, len);
-        let (lam, mu) = (
-            self.options.lambda * self.scale,
-            self.options.mu * self.scale,
-        );
+    /// (Gᵀ W² G + λI + μΔᵀΔ) v, λ and μ scaled by `scale`.
+    fn apply_a(&self, w2: &[f64], scale: f64, v: &[f64], len: usize) -> Vec<f64> {
+        let mut a = self.gram(w2, v, len);
+        let (lam, mu) = (self.options.lambda * scale, self.options.mu * scale);
         for j in 0..self.m {
             let (vj, aj) = (&v[j * len..(j + 1) * len], &mut a[j * len..(j + 1) * len]);
             for t in 0..len {
@@ -288,7 +287,7 @@ impl OptimalInverse {
     }
 
     /// The largest eigenvalue of Gᵀ W² G by power iteration on a record of `len` samples.
-    fn largest_eigenvalue(&self, len: usize) -> f64 {
+    fn largest_eigenvalue(&self, w2: &[f64], len: usize) -> f64 {
         let mut v: Vec<f64> = (0..self.m * len)
             .map(|i| 1.0 + ((i * 7919) % 13) as f64 / 13.0)
             .collect();
@@ -299,7 +298,7 @@ impl OptimalInverse {
                 return 1.0;
             }
             v.iter_mut().for_each(|x| *x /= nv);
-            let a = self.gram(&v, len);
+            let a = self.gram(w2, &v, len);
             lam = dot(&v, &a);
             v = a;
         }
@@ -308,6 +307,33 @@ impl OptimalInverse {
         } else {
             1.0
         }
+    }
+
+    /// W² and the eigenvalue scale for inverting `desired`: the fixed weights, or 1 / RMS per
+    /// channel when none were given.
+    fn weights_for(&self, desired: &[f64], len: usize) -> (Vec<f64>, f64) {
+        if !self.options.weights.is_empty() || len == 0 {
+            return (self.w2.clone(), self.scale);
+        }
+        let w2: Vec<f64> = (0..self.p)
+            .map(|i| {
+                let ms = desired[i * len..(i + 1) * len]
+                    .iter()
+                    .map(|v| v * v)
+                    .sum::<f64>()
+                    / len as f64;
+                if ms > 0.0 {
+                    1.0 / ms
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        if w2.iter().all(|w| *w == 0.0) {
+            return (self.w2.clone(), self.scale);
+        }
+        let scale = self.largest_eigenvalue(&w2, 256);
+        (w2, scale)
     }
 
     fn bounds_of(&self, j: usize) -> Option<(f64, f64)> {
@@ -330,8 +356,10 @@ impl OptimalInverse {
 
     /// The optimal drive for `desired` (channel-major p × len), and how the solve went.
     pub fn solve(&self, desired: &[f64], len: usize) -> Result<(Vec<f64>, Solve), InvertError> {
+        let (w2, scale) = self.weights_for(desired, len);
+        let (w2, scale) = (&w2[..], scale);
         let mut wd = desired.to_vec();
-        for (i, w) in self.w2.iter().enumerate() {
+        for (i, w) in w2.iter().enumerate() {
             wd[i * len..(i + 1) * len].iter_mut().for_each(|x| *x *= w);
         }
         let b = self.adjoint(&wd, len);
@@ -353,7 +381,7 @@ impl OptimalInverse {
         let mut it = 0;
         let tol = self.options.tol;
         while it < self.options.max_cg && rr.sqrt() > tol * bn {
-            let aq = self.apply_a(&q, len);
+            let aq = self.apply_a(w2, scale, &q, len);
             let qaq = dot(&q, &aq);
             if qaq.is_nan() || qaq <= 0.0 {
                 break;
@@ -383,7 +411,7 @@ impl OptimalInverse {
         // spectral projected gradient on ½uᵀAu − bᵀu over the box, from the clipped solution
         self.project(&mut u, len);
         let grad = |u: &[f64]| -> Vec<f64> {
-            let mut g = self.apply_a(u, len);
+            let mut g = self.apply_a(w2, scale, u, len);
             g.iter_mut().zip(&b).for_each(|(x, y)| *x -= y);
             g
         };
@@ -397,7 +425,7 @@ impl OptimalInverse {
                 .sqrt()
         };
         let mut g = grad(&u);
-        let mut step = 1.0 / self.scale.max(1e-300);
+        let mut step = 1.0 / scale.max(1e-300);
         let mut pit = 0;
         let mut res = pg_norm(&u, &g) / bn;
         while pit < self.options.max_cg && res > tol {
@@ -592,7 +620,7 @@ mod tests {
         for j in 0..nu {
             let mut e = vec![0.0; nu];
             e[j] = 1.0;
-            for (i, v) in inv.apply_a(&e, len).iter().enumerate() {
+            for (i, v) in inv.apply_a(&inv.w2, inv.scale, &e, len).iter().enumerate() {
                 a.set(i, j, *v);
             }
         }
@@ -634,6 +662,7 @@ mod tests {
         let bound = 0.6 * peak;
         let o = OptimalOptions {
             lambda: 1e-8,
+            weights: vec![1.0],
             bounds: vec![(-bound, bound)],
             tol: 1e-7,
             max_cg: 20000,
@@ -655,7 +684,7 @@ mod tests {
         let b = inv.adjoint(&wd, len);
         let bn = dot(&b, &b).sqrt();
         let g: Vec<f64> = inv
-            .apply_a(&u, len)
+            .apply_a(&inv.w2, inv.scale, &u, len)
             .iter()
             .zip(&b)
             .map(|(a, b)| a - b)

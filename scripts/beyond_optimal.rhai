@@ -1,0 +1,47 @@
+// Beyond the thesis (issue 12): the optimal drive over the whole record — min ‖W(y_d − G u)‖² +
+// λ‖u‖² + μ‖Δu‖² by matrix-free conjugate gradients — against the thesis' methods:
+//   1. sec. 7.5, where both classical inverses are unstable: the LQ servo-controller (App. D)
+//      against the optimal drive, each then iterated (the optimal one as norm-optimal ILC);
+//   2. the virtual suspension rig: the directly identified reversed inverse (sec. 8.3) against
+//      the optimal drive on an identified normal model.
+// η per iteration is printed for each.
+
+// 1. sec. 7.5
+let plant = c2d([[0, 1, 0, 0], [-1100, -25, 300, 10], [0, 0, 0, 1], [150, 5, -200, -30]],
+                [[0, 0], [1, 0], [0, 0], [0, 1]], [[1000, 0, 0, 0], [0, 0, 1000, 0]],
+                [[0.1, 0.2], [0.3, 0.4]], 100);
+assert(!invert::forward(plant).is_stable() && !invert::reversed(plant).is_stable(),
+       "sec. 7.5: no stable classical inverse");
+let bench = rig::linear(plant);
+let f1 = excite::random(#{fs: 100, duration: 60, band: [0.1, 6], rms: 10, fade: 2, seed: 716});
+let f2 = excite::random(#{fs: 100, duration: 60, band: [0.05, 2], rms: 10, fade: 2, seed: 717});
+let desired = plant.simulate(f1.stack(f2.with_names(["ch2"])));
+let results = #{};
+for inv in [invert::lq(plant, #{reference: desired}),
+            invert::optimal(plant, #{lambda: 1e-8, tol: 1e-8, max_cg: 3000})] {
+    let h = iterate(bench, inv, desired, #{max_iter: 3, target: 0, files: "none"});
+    print(`sec. 7.5, ${inv.method}: η per iteration ${h.eta()}`);
+    results[inv.method] = h.eta();
+}
+let worst = |e| e.reduce(|a, b| if a > b { a } else { b });
+assert(worst.call(results.optimal[0]) < 0.01 * worst.call(results.lq_servo[0]),
+       "sec. 7.5: the optimal linear solution is far closer than the LQ servo's");
+
+// 2. the virtual suspension rig
+let s3 = rig::suspension3();
+let u = excite::random(#{channels: 3, fs: 64, duration: 64, band: [0.3, 25.6], rms: 1.0, fade: 1,
+                         seed: 831});
+let y = s3.play(u);
+let normal = ident::arx(u, y, #{order: 8, kind: "normal"});
+print(`suspension3: the normal model is stable (${normal.is_stable()}); invert::auto would choose ${invert::auto(normal).method}`);
+let road = excite::random(#{channels: 3, fs: 64, duration: 32, band: [0.3, 19], rms: 1.0, fade: 1,
+                            seed: 832});
+let d3 = s3.play(road);
+let final = #{};
+for inv in [invert::direct(ident::arx(u, y, #{order: [9, 9, 14], kind: "reversed_inverse"})),
+            invert::optimal(normal, #{lambda: 1e-4, mu: 1e-4})] {
+    let h = iterate(s3, inv, d3, #{max_iter: 3, target: 0, files: "none"});
+    print(`suspension3, ${inv.method}: η per iteration ${h.eta()}`);
+    final[inv.method] = h.eta()[h.best];
+}
+assert(worst.call(final.optimal) < 3.0 && worst.call(final.direct) < 3.0, "both reach 3 %");
