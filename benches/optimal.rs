@@ -145,6 +145,8 @@ fn main() {
     let desired = s.simulate(&f).unwrap();
     let o = OptimalOptions {
         lambda: 1e-6,
+        // unit weights, as the reference uses
+        weights: vec![1.0],
         tol: 1e-6,
         max_cg: 5000,
         ..Default::default()
