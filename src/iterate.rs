@@ -233,6 +233,48 @@ fn reidentified(
         }
     };
     let set = model.equations();
+    // an optimal inverse stays optimal: the new normal model with the same options
+    if let crate::invert::Realisation::Optimal(cur) = current.realisation() {
+        let made = set
+            .to_state_space()
+            .map_err(|e| e.to_string())
+            .and_then(|(ss, _)| {
+                crate::invert::optimal::OptimalInverse::new(&ss, &cur.options).map_err(|e| e.0)
+            });
+        return match made {
+            Ok(opt) => {
+                let inv = Inverse::from_optimal(opt, Vec::new());
+                let (old, new) = (
+                    inverse_fit(current, drive, &response),
+                    inverse_fit(&inv, drive, &response),
+                );
+                if new < old {
+                    (
+                        Some(inv),
+                        format!(
+                            "re-identified at iteration {k}: the new optimal inverse reproduces \
+                             the latest drive to η {new:.4} % (the one it replaces: {old:.4} %)"
+                        ),
+                    )
+                } else {
+                    (
+                        None,
+                        format!(
+                            "re-identification at iteration {k} fits the latest data no better \
+                             (η {new:.4} % against {old:.4} %); the model stays"
+                        ),
+                    )
+                }
+            }
+            Err(e) => (
+                None,
+                format!(
+                    "re-identification at iteration {k}: the new model cannot drive the optimal \
+                     inversion ({e}); the model stays"
+                ),
+            ),
+        };
+    }
     let inv = match auto(&[Source::Arx(&set)]) {
         Ok(i) if i.is_stable() && i.method() != crate::invert::Method::LqServo => i,
         Ok(_) | Err(_) => {
@@ -665,6 +707,42 @@ mod tests {
             }
         }
         assert!(worst(&etas[4]) < 0.5, "{etas:?}");
+    }
+
+    #[test]
+    fn norm_optimal_ilc_keeps_the_optimal_route_when_it_reidentifies() {
+        let fs = 50.0;
+        let (model, rig_model) = mck_pair(fs);
+        let opt = crate::invert::optimal::OptimalInverse::new(
+            &model,
+            &crate::invert::optimal::OptimalOptions {
+                lambda: 1e-4,
+                tol: 1e-9,
+                max_cg: 3000,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let inv = Inverse::from_optimal(opt, Vec::new());
+        let mut rig = LinearRig::new(rig_model);
+        let desired = rig
+            .play(&forces(fs, 60.0, [(0.1, 6.0), (0.05, 2.0)], 21))
+            .unwrap();
+        let o = IterateOptions {
+            max_iter: 3,
+            target: 0.0,
+            band: CorrectionBand::None,
+            reidentify: Some(opts(Kind::Normal, 2)),
+            ..Default::default()
+        };
+        let h = run(&mut rig, &inv, &desired, &o);
+        assert!(
+            h.events.iter().any(|e| e.contains("new optimal inverse")),
+            "{:?}",
+            h.events
+        );
+        let etas: Vec<f64> = h.iterations.iter().map(|i| worst(&i.eta)).collect();
+        assert!(*etas.last().unwrap() < 0.05, "{etas:?}");
     }
 
     #[test]
