@@ -233,58 +233,38 @@ fn reidentified(
         }
     };
     let set = model.equations();
-    // an optimal inverse stays optimal: the new normal model with the same options
-    if let crate::invert::Realisation::Optimal(cur) = current.realisation() {
+    let inv = if let crate::invert::Realisation::Optimal(cur) = current.realisation() {
+        // an optimal inverse stays optimal: the new normal model with the same options
         let made = set
             .to_state_space()
             .map_err(|e| e.to_string())
             .and_then(|(ss, _)| {
                 crate::invert::optimal::OptimalInverse::new(&ss, &cur.options).map_err(|e| e.0)
             });
-        return match made {
-            Ok(opt) => {
-                let inv = Inverse::from_optimal(opt, Vec::new());
-                let (old, new) = (
-                    inverse_fit(current, drive, &response),
-                    inverse_fit(&inv, drive, &response),
-                );
-                if new < old {
-                    (
-                        Some(inv),
-                        format!(
-                            "re-identified at iteration {k}: the new optimal inverse reproduces \
-                             the latest drive to η {new:.4} % (the one it replaces: {old:.4} %)"
-                        ),
-                    )
-                } else {
-                    (
-                        None,
-                        format!(
-                            "re-identification at iteration {k} fits the latest data no better \
-                             (η {new:.4} % against {old:.4} %); the model stays"
-                        ),
-                    )
-                }
+        match made {
+            Ok(opt) => Inverse::from_optimal(opt, Vec::new()),
+            Err(e) => {
+                return (
+                    None,
+                    format!(
+                        "re-identification at iteration {k}: the new model cannot drive the \
+                         optimal inversion ({e}); the model stays"
+                    ),
+                )
             }
-            Err(e) => (
-                None,
-                format!(
-                    "re-identification at iteration {k}: the new model cannot drive the optimal \
-                     inversion ({e}); the model stays"
-                ),
-            ),
-        };
-    }
-    let inv = match auto(&[Source::Arx(&set)]) {
-        Ok(i) if i.is_stable() && i.method() != crate::invert::Method::LqServo => i,
-        Ok(_) | Err(_) => {
-            return (
-                None,
-                format!(
-                    "re-identification at iteration {k}: no stable inverse of the new model; \
-                     the model stays"
-                ),
-            )
+        }
+    } else {
+        match auto(&[Source::Arx(&set)]) {
+            Ok(i) if i.is_stable() && i.method() != crate::invert::Method::LqServo => i,
+            Ok(_) | Err(_) => {
+                return (
+                    None,
+                    format!(
+                        "re-identification at iteration {k}: no stable inverse of the new \
+                         model; the model stays"
+                    ),
+                )
+            }
         }
     };
     let (old, new) = (
@@ -292,11 +272,16 @@ fn reidentified(
         inverse_fit(&inv, drive, &response),
     );
     if new < old {
+        let what = if inv.method() == crate::invert::Method::Optimal {
+            "optimal inverse"
+        } else {
+            "inverse"
+        };
         (
             Some(inv),
             format!(
-                "re-identified at iteration {k}: the new inverse reproduces the latest drive to \
-                 η {new:.4} % (the one it replaces: {old:.4} %)"
+                "re-identified at iteration {k}: the new {what} reproduces the latest drive to η \
+                 {new:.4} % (the one it replaces: {old:.4} %)"
             ),
         )
     } else {
