@@ -15,7 +15,7 @@
 
 use realfft::RealFftPlanner;
 use reverso::dsp::{window, Detrend, WelchOptions, Window};
-use reverso::excite::{random, Psd, RandomSpec};
+use reverso::excite::{random, RandomSpec};
 use reverso::fdomain::{Estimator, Frf, FrfInverse, FrfOptions, InverseOptions};
 use reverso::linalg::{complex_pinv, Mat, C64};
 use reverso::model::StateSpace;
@@ -152,16 +152,7 @@ fn main() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(1_000_000);
     let fs = 1024.0;
-    let spec = |seed| RandomSpec {
-        channels: 8,
-        fs,
-        duration: n as f64 / fs,
-        band: (1.0, 400.0),
-        rms: vec![1.0],
-        psd: Psd::Flat,
-        seed,
-        fade: 1.0,
-    };
+    let spec = |seed| RandomSpec::flat(8, fs, n as f64 / fs, (1.0, 400.0), 1.0, seed, 1.0);
     let sys = plant(fs);
     let u = random(&spec(1)).unwrap();
     let y = sys.simulate(&u).unwrap();

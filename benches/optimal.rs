@@ -12,7 +12,7 @@
 
 #![allow(clippy::needless_range_loop)]
 
-use reverso::excite::{random, Psd, RandomSpec};
+use reverso::excite::{random, RandomSpec};
 use reverso::invert::optimal::{OptimalInverse, OptimalOptions};
 use reverso::linalg::Mat;
 use reverso::model::StateSpace;
@@ -131,16 +131,15 @@ fn main() {
         .unwrap_or(100_000);
     let fs = 100.0;
     let s = plant(fs);
-    let f = random(&RandomSpec {
-        channels: 2,
+    let f = random(&RandomSpec::flat(
+        2,
         fs,
-        duration: n as f64 / fs,
-        band: (0.1, 10.0),
-        rms: vec![10.0],
-        psd: Psd::Flat,
-        seed: 5,
-        fade: 2.0,
-    })
+        n as f64 / fs,
+        (0.1, 10.0),
+        10.0,
+        5,
+        2.0,
+    ))
     .unwrap();
     let desired = s.simulate(&f).unwrap();
     let o = OptimalOptions {

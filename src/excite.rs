@@ -45,6 +45,31 @@ pub struct RandomSpec {
     pub fade: f64,
 }
 
+impl RandomSpec {
+    /// A flat-spectrum spec: `channels` channels at `fs` Hz for `duration` s, band `(lo, hi)`
+    /// Hz, `rms` on every channel, faded in and out over `fade` s.
+    pub fn flat(
+        channels: usize,
+        fs: f64,
+        duration: f64,
+        band: (f64, f64),
+        rms: f64,
+        seed: u64,
+        fade: f64,
+    ) -> Self {
+        RandomSpec {
+            channels,
+            fs,
+            duration,
+            band,
+            rms: vec![rms],
+            psd: Psd::Flat,
+            seed,
+            fade,
+        }
+    }
+}
+
 /// Invalid excitation parameters.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExciteError(pub String);

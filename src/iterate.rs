@@ -659,8 +659,8 @@ mod tests {
         );
     }
 
-    #[test]
-    fn norm_optimal_ilc_converges_monotonically_on_a_mismatched_rig() {
+    /// Sec. 7.4's m-c-k pair with the optimal inverse of the model (norm-optimal ILC).
+    fn optimal_setup() -> (Inverse, LinearRig, Signals) {
         let fs = 50.0;
         let (model, rig_model) = mck_pair(fs);
         let opt = crate::invert::optimal::OptimalInverse::new(
@@ -678,6 +678,12 @@ mod tests {
         let desired = rig
             .play(&forces(fs, 60.0, [(0.1, 6.0), (0.05, 2.0)], 21))
             .unwrap();
+        (inv, rig, desired)
+    }
+
+    #[test]
+    fn norm_optimal_ilc_converges_monotonically_on_a_mismatched_rig() {
+        let (inv, mut rig, desired) = optimal_setup();
         let o = IterateOptions {
             max_iter: 4,
             target: 0.0,
@@ -696,23 +702,7 @@ mod tests {
 
     #[test]
     fn norm_optimal_ilc_keeps_the_optimal_route_when_it_reidentifies() {
-        let fs = 50.0;
-        let (model, rig_model) = mck_pair(fs);
-        let opt = crate::invert::optimal::OptimalInverse::new(
-            &model,
-            &crate::invert::optimal::OptimalOptions {
-                lambda: 1e-4,
-                tol: 1e-9,
-                max_cg: 3000,
-                ..Default::default()
-            },
-        )
-        .unwrap();
-        let inv = Inverse::from_optimal(opt, Vec::new());
-        let mut rig = LinearRig::new(rig_model);
-        let desired = rig
-            .play(&forces(fs, 60.0, [(0.1, 6.0), (0.05, 2.0)], 21))
-            .unwrap();
+        let (inv, mut rig, desired) = optimal_setup();
         let o = IterateOptions {
             max_iter: 3,
             target: 0.0,

@@ -2,7 +2,7 @@
 
 use super::*;
 use crate::dsp::WelchOptions;
-use crate::excite::{random, Psd, RandomSpec};
+use crate::excite::{random, RandomSpec};
 use crate::linalg::{complex_pinv, Mat, C64};
 use crate::model::StateSpace;
 use crate::signal::Signals;
@@ -62,17 +62,7 @@ fn exact(s: &StateSpace, f: f64) -> Vec<C64> {
 }
 
 fn noise(ch: usize, dur: f64, band: (f64, f64), rms: f64, seed: u64) -> Signals {
-    random(&RandomSpec {
-        channels: ch,
-        fs: 100.0,
-        duration: dur,
-        band,
-        rms: vec![rms],
-        psd: Psd::Flat,
-        seed,
-        fade: 1.0,
-    })
-    .unwrap()
+    random(&RandomSpec::flat(ch, 100.0, dur, band, rms, seed, 1.0)).unwrap()
 }
 
 fn opts(nfft: usize, e: Estimator) -> FrfOptions {

@@ -415,32 +415,43 @@ impl OptimalInverse {
             g.iter_mut().zip(&b).for_each(|(x, y)| *x -= y);
             g
         };
+        // ‖P(u − g) − u‖, the projected gradient, without a temporary
         let pg_norm = |u: &[f64], g: &[f64]| -> f64 {
-            let mut t: Vec<f64> = u.iter().zip(g).map(|(a, b)| a - b).collect();
-            self.project(&mut t, len);
-            t.iter()
-                .zip(u)
-                .map(|(a, b)| (a - b).powi(2))
-                .sum::<f64>()
-                .sqrt()
+            let mut sum = 0.0;
+            for j in 0..self.m {
+                let (lo, hi) = self
+                    .bounds_of(j)
+                    .unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+                for k in j * len..(j + 1) * len {
+                    sum += ((u[k] - g[k]).clamp(lo, hi) - u[k]).powi(2);
+                }
+            }
+            sum.sqrt()
         };
         let mut g = grad(&u);
         let mut step = 1.0 / scale.max(1e-300);
         let mut pit = 0;
         let mut res = pg_norm(&u, &g) / bn;
+        let mut un = vec![0.0; u.len()];
         while pit < self.options.max_cg && res > tol {
-            let mut un: Vec<f64> = u.iter().zip(&g).map(|(a, b)| a - step * b).collect();
+            for ((x, a), b) in un.iter_mut().zip(&u).zip(&g) {
+                *x = a - step * b;
+            }
             self.project(&mut un, len);
             let gn = grad(&un);
-            let s: Vec<f64> = un.iter().zip(&u).map(|(a, b)| a - b).collect();
-            let yv: Vec<f64> = gn.iter().zip(&g).map(|(a, b)| a - b).collect();
-            let sy = dot(&s, &yv);
+            // Barzilai–Borwein: s = u_new − u, y = g_new − g, step = sᵀs / sᵀy
+            let (mut ss, mut sy) = (0.0, 0.0);
+            for k in 0..u.len() {
+                let (sk, yk) = (un[k] - u[k], gn[k] - g[k]);
+                ss += sk * sk;
+                sy += sk * yk;
+            }
             step = if sy > 0.0 {
-                dot(&s, &s) / sy
+                ss / sy
             } else {
-                1.0 / self.scale.max(1e-300)
+                1.0 / scale.max(1e-300)
             };
-            u = un;
+            std::mem::swap(&mut u, &mut un);
             g = gn;
             res = pg_norm(&u, &g) / bn;
             pit += 1;

@@ -1,7 +1,7 @@
 //! Published values (ASTM E1049-85) and identities.
 
 use super::*;
-use crate::excite::{random, Psd, RandomSpec};
+use crate::excite::{random, RandomSpec};
 
 fn sig(x: Vec<f64>) -> Signals {
     Signals::from_channels(100.0, vec![x], None).unwrap()
@@ -70,17 +70,7 @@ fn periods_of_a_sine_are_cycles_of_twice_the_amplitude() {
 
 #[test]
 fn damage_ratios_are_one_for_the_same_signal_and_scale_with_the_exponent() {
-    let u = random(&RandomSpec {
-        channels: 1,
-        fs: 256.0,
-        duration: 60.0,
-        band: (0.5, 40.0),
-        rms: vec![1.0],
-        psd: Psd::Flat,
-        seed: 12,
-        fade: 1.0,
-    })
-    .unwrap();
+    let u = random(&RandomSpec::flat(1, 256.0, 60.0, (0.5, 40.0), 1.0, 12, 1.0)).unwrap();
     let x = u.channel(0);
     let scaled: Vec<f64> = x.iter().map(|v| 1.1 * v).collect();
     for b in [3.0, 5.0, 8.0] {

@@ -205,13 +205,7 @@ pub fn time_history(series: &[Series<'_>], title: &str, path: &Path) -> Result<(
                 }
             }
             if series.len() > 1 {
-                chart
-                    .configure_series_labels()
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .label_font((FAMILY, 15))
-                    .draw()
-                    .map_err(draw_err)?;
+                legend_box(&mut chart, 15)?;
             }
         }
         root.present().map_err(draw_err)?;
@@ -230,10 +224,25 @@ pub struct FreqPanel {
     pub curves: Vec<(String, Vec<(f64, f64)>)>,
 }
 
-fn draw_curves<'a, DB: DrawingBackend + 'a, Y: Ranged<ValueType = f64>>(
+/// The panel's grid and axis labels, its curves, and its legend.
+fn draw_curves<
+    'a,
+    DB: DrawingBackend + 'a,
+    Y: Ranged<ValueType = f64> + plotters::coord::ranged1d::ValueFormatter<f64>,
+>(
     chart: &mut ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, Y>>,
     p: &FreqPanel,
+    xlabel: &str,
 ) -> Result<(), ReportError> {
+    chart
+        .configure_mesh()
+        .x_desc(xlabel)
+        .y_desc(p.ylabel.as_str())
+        .label_style((FAMILY, 15))
+        .axis_desc_style((FAMILY, 17))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(|e| ReportError(format!("drawing failed: {e}")))?;
     for (k, (label, pts)) in p.curves.iter().enumerate() {
         let colour = COLOURS[k % COLOURS.len()];
         let drawn = chart
@@ -249,14 +258,21 @@ fn draw_curves<'a, DB: DrawingBackend + 'a, Y: Ranged<ValueType = f64>>(
                 .map_err(|e| ReportError(format!("drawing failed: {e}")))?;
         }
     }
+    legend_box(chart, 14)
+}
+
+/// The legend of every labelled series, in the report's one style.
+fn legend_box<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    size: u32,
+) -> Result<(), ReportError> {
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
-        .label_font((FAMILY, 14))
+        .label_font((FAMILY, size))
         .draw()
-        .map_err(|e| ReportError(format!("drawing failed: {e}")))?;
-    Ok(())
+        .map_err(|e| ReportError(format!("drawing failed: {e}")))
 }
 
 /// A plot over frequency, one panel under the other (FRF magnitudes, coherences). At least
@@ -317,31 +333,13 @@ pub fn curves(
                 let mut chart = b
                     .build_cartesian_2d(f0..f1, (lo..hi).log_scale())
                     .map_err(draw_err)?;
-                chart
-                    .configure_mesh()
-                    .x_desc(xlabel)
-                    .y_desc(p.ylabel.as_str())
-                    .label_style((FAMILY, 15))
-                    .axis_desc_style((FAMILY, 17))
-                    .light_line_style(RGBColor(235, 235, 235))
-                    .draw()
-                    .map_err(draw_err)?;
-                draw_curves(&mut chart, p)?;
+                draw_curves(&mut chart, p, xlabel)?;
             } else {
                 let pad = (hi - lo) * 0.05;
                 let mut chart = b
                     .build_cartesian_2d(f0..f1, (lo - pad)..(hi + pad))
                     .map_err(draw_err)?;
-                chart
-                    .configure_mesh()
-                    .x_desc(xlabel)
-                    .y_desc(p.ylabel.as_str())
-                    .label_style((FAMILY, 15))
-                    .axis_desc_style((FAMILY, 17))
-                    .light_line_style(RGBColor(235, 235, 235))
-                    .draw()
-                    .map_err(draw_err)?;
-                draw_curves(&mut chart, p)?;
+                draw_curves(&mut chart, p, xlabel)?;
             }
         }
         root.present().map_err(draw_err)?;
@@ -441,13 +439,7 @@ pub fn pole_zero(maps: &[PoleZero<'_>], title: &str, path: &Path) -> Result<(), 
                 .map_err(draw_err)?
                 .label(note(m.zeros, "zeros"))
                 .legend(move |(x, y)| Circle::new((x + 12, y), 5, zc.stroke_width(2)));
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font((FAMILY, 14))
-                .draw()
-                .map_err(draw_err)?;
+            legend_box(&mut chart, 14)?;
         }
         root.present().map_err(draw_err)?;
     }

@@ -408,7 +408,7 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::excite::{random, Psd, RandomSpec};
+    use crate::excite::{random, RandomSpec};
     use crate::invert::{forward, Level, Source};
     use crate::iterate::{iterate, IterateOptions};
     use crate::linalg::Mat;
@@ -445,17 +445,7 @@ mod tests {
             100.0,
         )
         .unwrap();
-        let u = random(&RandomSpec {
-            channels: 2,
-            fs: 100.0,
-            duration: 30.0,
-            band: (0.5, 30.0),
-            rms: vec![1.0],
-            psd: Psd::Flat,
-            seed: 3,
-            fade: 1.0,
-        })
-        .unwrap();
+        let u = random(&RandomSpec::flat(2, 100.0, 30.0, (0.5, 30.0), 1.0, 3, 1.0)).unwrap();
         let y = sys.simulate(&u).unwrap();
         let inv = forward(Source::StateSpace(&sys), Level::StateSpace).unwrap();
         // a rig 5 % off the model, so that there is something to iterate

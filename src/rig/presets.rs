@@ -362,7 +362,7 @@ pub fn preset(name: &str) -> Result<HydraulicRig, RigError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::excite::{random, Psd, RandomSpec};
+    use crate::excite::{random, RandomSpec};
     use crate::ident::{arx, tests::opts, Kind};
     use crate::invert::{direct, Method, Source};
     use crate::iterate::{iterate, IterateOptions};
@@ -371,16 +371,15 @@ mod tests {
 
     /// Random drives, flat from 0.3 Hz to `hi`, `rms` mm on every actuator.
     fn drives(rig: &HydraulicRig, dur: f64, hi: f64, rms: f64, seed: u64) -> Signals {
-        random(&RandomSpec {
-            channels: rig.inputs(),
-            fs: rig.fs(),
-            duration: dur,
-            band: (0.3, hi),
-            rms: vec![rms],
-            psd: Psd::Flat,
+        random(&RandomSpec::flat(
+            rig.inputs(),
+            rig.fs(),
+            dur,
+            (0.3, hi),
+            rms,
             seed,
-            fade: 1.0,
-        })
+            1.0,
+        ))
         .unwrap()
     }
 

@@ -32,7 +32,7 @@ fn detrend_kind(s: &str, func: &str) -> RhaiResultOf<Detrend> {
     }
 }
 
-fn welch_options(o: &Opts) -> RhaiResultOf<WelchOptions> {
+pub(super) fn welch_options(o: &Opts) -> RhaiResultOf<WelchOptions> {
     let d = WelchOptions::default();
     Ok(WelchOptions {
         nfft: o.int_in("nfft", 8, 1 << 24)?.map_or(d.nfft, |v| v as usize),

@@ -2,7 +2,7 @@
 //! `Frf` handle (coherences, singular values, magnitudes as spectra; `frf.at(f)`; `frf.plot`).
 
 use super::api::Api;
-use super::dsp_api::SpectrumHandle;
+use super::dsp_api::{welch_options, SpectrumHandle};
 use super::fail;
 use super::invert_api::InverseHandle;
 use super::lab_api::{png_path, record_png};
@@ -10,7 +10,7 @@ use super::options::Opts;
 use super::session::Session;
 use super::signals_api::err;
 use super::RhaiResultOf;
-use crate::dsp::{Detrend, Spectrum, WelchOptions, Window};
+use crate::dsp::Spectrum;
 use crate::fdomain::{DriveMode, Estimator, Frf, FrfInverse, FrfOptions, InverseOptions};
 use crate::invert::{Inverse, Realisation};
 use crate::report::{frequency_plot, FreqPanel};
@@ -40,21 +40,7 @@ const FRF_KEYS: [&str; 11] = [
 fn frf_inverse(u: &Signals, y: &Signals, o: Map) -> RhaiResultOf<Inverse> {
     let func = "invert::frf";
     let o = Opts::new(func, o, &FRF_KEYS)?;
-    let d = WelchOptions::default();
-    let welch = WelchOptions {
-        nfft: o.int_in("nfft", 8, 1 << 22)?.map_or(d.nfft, |v| v as usize),
-        overlap: o.f64_in("overlap", 0.0, 0.95)?.unwrap_or(d.overlap),
-        window: match o.string("window", &["hann", "flattop", "rect"])?.as_deref() {
-            Some("flattop") => Window::FlatTop,
-            Some("rect") => Window::Rect,
-            _ => Window::Hann,
-        },
-        detrend: match o.string("detrend", &["none", "mean", "linear"])?.as_deref() {
-            Some("none") => Detrend::None,
-            Some("linear") => Detrend::Linear,
-            _ => Detrend::Mean,
-        },
-    };
+    let welch = welch_options(&o)?;
     let estimator = match o.string("estimator", &["h1", "h2", "hv"])?.as_deref() {
         Some("h2") => Estimator::H2,
         Some("hv") => Estimator::Hv,
