@@ -7,17 +7,33 @@ use crate::script::session::OutputLine;
 use crate::script::stdlib::StdlibDoc;
 use crate::script::ApiDoc;
 
+/// Writes a line to stdout; a closed pipe (`reverso api | head`) is not an error worth a panic.
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($t)*);
+    }};
+}
+
+/// Writes a line to stderr, ignoring a closed stream.
+macro_rules! errln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
 /// Prints to stdout (results) and stderr (diagnostics).
 pub struct Terminal;
 
 impl Terminal {
     /// A line of normal output.
     pub fn say(&self, text: &str) {
-        println!("{text}");
+        outln!("{text}");
     }
     /// A diagnostic on stderr.
     pub fn warn(&self, text: &str) {
-        eprintln!("{}", text.trim_end());
+        errln!("{}", text.trim_end());
     }
     /// The outcome of `reverso run` / `reverso demo`.
     pub fn run_outcome(&self, o: &Outcome) {
@@ -137,14 +153,14 @@ impl Reporter for Terminal {
 
     fn output(&self, _campaign: &str, line: &OutputLine) {
         if line.kind == "debug" {
-            eprintln!("{}", line.text);
+            errln!("{}", line.text);
         } else {
-            println!("{}", line.text);
+            outln!("{}", line.text);
         }
     }
 
     fn test_result(&self, index: usize, total: usize, o: &Outcome) {
-        println!(
+        outln!(
             "    {} [{:>7.3}s] ({index}/{total}) {}",
             if o.passed { "PASS" } else { "FAIL" },
             o.seconds,
@@ -155,21 +171,21 @@ impl Reporter for Terminal {
     fn test_summary(&self, outcomes: &[Outcome]) {
         let failed: Vec<&Outcome> = outcomes.iter().filter(|o| !o.passed).collect();
         if !failed.is_empty() {
-            println!("\nfailures:");
+            outln!("\nfailures:");
             for o in &failed {
-                println!("\n--- {} (run folder {})", o.script, o.run_dir.display());
+                outln!("\n--- {} (run folder {})", o.script, o.run_dir.display());
                 if let Some(e) = &o.error {
                     for l in e.lines() {
-                        println!("    {l}");
+                        outln!("    {l}");
                     }
                 }
                 for f in &o.failures {
-                    println!("    {f}");
+                    outln!("    {f}");
                 }
             }
-            println!();
+            outln!();
         }
-        println!(
+        outln!(
             "{} passed, {} failed",
             outcomes.len() - failed.len(),
             failed.len()
