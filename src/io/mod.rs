@@ -182,14 +182,36 @@ impl Default for WriteOptions {
 /// Reads a file, choosing the format by extension; returns the signals and the digest of the file.
 /// The file is read once; its SHA-256 is computed on a second thread while the samples are decoded.
 pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<(Signals, FileDigest), IoError> {
+    read_path_with_progress(path, opts, &mut |_, _| {})
+}
+
+/// `read_path`, telling `progress(bytes read, file size)` every 8 MiB while the file is read.
+pub fn read_path_with_progress(
+    path: &Path,
+    opts: &ReadOptions,
+    progress: &mut dyn FnMut(u64, u64),
+) -> Result<(Signals, FileDigest), IoError> {
+    use std::io::Read;
     let format = Format::from_path(path)?;
-    let bytes = std::fs::read(path).map_err(|e| {
+    let cannot = |e: std::io::Error| {
         IoError::new(
             Some(format),
             path,
             format!("cannot read: {}", os_message(&e)),
         )
-    })?;
+    };
+    let mut file = std::fs::File::open(path).map_err(cannot)?;
+    let size = file.metadata().map_err(cannot)?.len();
+    let mut bytes = Vec::with_capacity(size as usize);
+    let mut chunk = vec![0u8; 8 << 20];
+    loop {
+        let got = file.read(&mut chunk).map_err(cannot)?;
+        if got == 0 {
+            break;
+        }
+        bytes.extend_from_slice(&chunk[..got]);
+        progress(bytes.len() as u64, size.max(bytes.len() as u64));
+    }
     let (sig, digest) = std::thread::scope(|s| {
         let hash = s.spawn(|| digest_of(&bytes));
         let sig = match format {
@@ -477,6 +499,31 @@ mod tests {
         assert_eq!(e.message, "bad");
         assert!(!q.exists());
         assert_eq!(std::fs::read_dir(d.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn long_files_report_their_progress_as_they_are_read() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("long.rsp");
+        // 4 channels × 1.5e6 float samples: about 23 MiB in RPC III
+        let sig = Signals::from_channels(
+            1000.0,
+            (0..4)
+                .map(|c| (0..1_500_000).map(|i| ((i + c) % 977) as f64).collect())
+                .collect(),
+            None,
+        )
+        .unwrap();
+        write(&sig, &p).unwrap();
+        let size = std::fs::metadata(&p).unwrap().len();
+        let mut steps = Vec::new();
+        let (back, _) =
+            read_path_with_progress(&p, &ReadOptions::default(), &mut |a, b| steps.push((a, b)))
+                .unwrap();
+        assert_eq!(back.len(), sig.len());
+        assert!(steps.len() >= 2, "{steps:?}");
+        assert!(steps.windows(2).all(|w| w[1].0 > w[0].0));
+        assert_eq!(*steps.last().unwrap(), (size, size));
     }
 
     #[test]

@@ -7,7 +7,9 @@ use super::session::Session;
 use super::RhaiResultOf;
 use super::{fail, signals_api::err};
 use crate::io::rpc::{quantisation_steps, RpcData, RpcOptions};
-use crate::io::{read_path, write_path, Format, ReadOptions, WavSample, WriteOptions};
+use crate::io::{
+    read_path_with_progress, write_path, Format, ReadOptions, WavSample, WriteOptions,
+};
 use crate::signal::Signals;
 use rhai::{ImmutableString, Map};
 use std::rc::Rc;
@@ -21,7 +23,16 @@ fn read(s: &Session, path: &str, opts: Opts) -> RhaiResultOf<Signals> {
         Ok(p) => p,
         Err(m) => return fail(format!("io::read: {m}")),
     };
-    let (sig, digest) = err("io::read", read_path(&real, &ro))?;
+    // a progress bar for long files: one step per 8 MiB read, in MiB
+    let what = format!("io::read {path} (MiB)");
+    let (sig, digest) = err(
+        "io::read",
+        read_path_with_progress(&real, &ro, &mut |done, total| {
+            if total > 16 << 20 {
+                s.progress(&what, (done >> 20) as usize, (total >> 20).max(1) as usize);
+            }
+        }),
+    )?;
     s.record_read(path, &real, &digest);
     Ok(sig)
 }
