@@ -8,6 +8,9 @@
 //! parameters, truncated where they have decayed to 1e-12 of the largest (the textbook lifted
 //! system, O(N·L) per product).
 //!
+//! Also timed in the same run: plain CG (the circulant preconditioner off), and the solve at ten
+//! times the record length.
+//!
 //! Set `REVERSO_BENCH_SAMPLES` to change the record length. Run: `cargo bench --bench optimal`.
 
 #![allow(clippy::needless_range_loop)]
@@ -159,6 +162,56 @@ fn main() {
         solve.iterations,
         solve.residual,
         if ours <= 2.0 { "met" } else { "NOT met" }
+    );
+    // plain CG (no preconditioner) on the same record: the gain of the circulant preconditioner
+    let plain = OptimalInverse::new(
+        &s,
+        &OptimalOptions {
+            precondition: false,
+            ..o.clone()
+        },
+    )
+    .unwrap();
+    let t = Instant::now();
+    let (up, sp) = plain.solve(desired.data(), n).unwrap();
+    let tp = t.elapsed().as_secs_f64();
+    // both stop at the same relative residual; what they are judged on is the objective
+    let lam = o.lambda * inv.scale;
+    let cost = |u: &[f64]| -> f64 {
+        let y = inv.forward(u, n);
+        let e: f64 = y
+            .iter()
+            .zip(desired.data())
+            .map(|(a, b)| (a - b).powi(2))
+            .sum();
+        e + lam * u.iter().map(|v| v * v).sum::<f64>()
+    };
+    let (j, jp) = (cost(&u), cost(&up));
+    println!(
+        "  plain CG (no preconditioner): {tp:.3} s ({} iterations): ×{:.1}; objective J {j:.6e} (preconditioned) against {jp:.6e} (plain)",
+        sp.iterations,
+        tp / ours
+    );
+    // a long record: ten times the samples
+    let long = 10 * n;
+    let fl = random(&RandomSpec::flat(
+        2,
+        fs,
+        long as f64 / fs,
+        (0.1, 10.0),
+        10.0,
+        6,
+        2.0,
+    ))
+    .unwrap();
+    let dl = s.simulate(&fl).unwrap();
+    let t = Instant::now();
+    let (_, sl) = inv.solve(dl.data(), long).unwrap();
+    println!(
+        "  N = {long}: reverso {:.3} s ({} iterations, residual {:.1e})",
+        t.elapsed().as_secs_f64(),
+        sl.iterations,
+        sl.residual
     );
     let h = markov(&s);
     // the reference on a tenth of the record (it is O(N·L) per product), scaled up linearly

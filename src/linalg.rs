@@ -500,6 +500,42 @@ pub fn complex_pinv(
     Ok((out, sorted))
 }
 
+/// Inverts the Hermitian positive definite row-major `n × n` matrix `a` in place (Gauss–Jordan
+/// without pivoting, which positive definiteness makes safe); false, with `a` undefined, when a
+/// pivot is not positive. For the many small per-line systems of the spectral preconditioners.
+pub fn hermitian_pd_invert(a: &mut [C64], n: usize) -> bool {
+    if a.len() != n * n {
+        return false;
+    }
+    for k in 0..n {
+        let piv = a[k * n + k].re;
+        if !(piv > 0.0 && piv.is_finite()) {
+            return false;
+        }
+        let inv = 1.0 / piv;
+        // row k scaled, then eliminated from every other row; column k becomes the inverse's
+        for j in 0..n {
+            a[k * n + j] *= inv;
+        }
+        a[k * n + k] = C64::new(inv, 0.0);
+        for i in 0..n {
+            if i == k {
+                continue;
+            }
+            let f = a[i * n + k];
+            if f == C64::new(0.0, 0.0) {
+                continue;
+            }
+            for j in 0..n {
+                let akj = a[k * n + j];
+                a[i * n + j] -= f * akj;
+            }
+            a[i * n + k] = -f * inv;
+        }
+    }
+    true
+}
+
 /// The eigenvector of the smallest eigenvalue of a Hermitian row-major `n × n` matrix, with that
 /// eigenvalue.
 pub fn hermitian_min_eigen(a: &[C64], n: usize) -> Result<(f64, Vec<C64>), LinalgError> {

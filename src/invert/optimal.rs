@@ -19,8 +19,10 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::InvertError;
+use crate::linalg::{hermitian_pd_invert, C64};
 use crate::model::StateSpace;
 use crate::signal::Signals;
+use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
 
 /// Options of the optimal inversion.
 #[derive(Debug, Clone, PartialEq)]
@@ -38,6 +40,9 @@ pub struct OptimalOptions {
     pub tol: f64,
     /// Most CG (or projected-gradient) iterations.
     pub max_cg: usize,
+    /// Precondition the conjugate gradients with the circulant approximation of the normal
+    /// equations (see `Circulant`); false gives plain CG (the reference).
+    pub precondition: bool,
 }
 
 impl Default for OptimalOptions {
@@ -49,6 +54,7 @@ impl Default for OptimalOptions {
             bounds: Vec::new(),
             tol: 1e-6,
             max_cg: 1000,
+            precondition: true,
         }
     }
 }
@@ -94,6 +100,87 @@ fn flat(m: &crate::linalg::Mat) -> Vec<f64> {
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// The circulant preconditioner of the normal equations (T. Chan / Strang type, beyond the
+/// thesis): away from the record's ends GᵀW²G + λI + μΔᵀΔ is block Toeplitz with the symbol
+/// S(ω) = H(ω)ᴴ W² H(ω) + λ + μ|1 − e^{−jω}|² (H the model's frequency response), so its
+/// inverse on an L-point circulant grid (L ≥ N, a smooth FFT length) leaves CG only the ends
+/// and the regularisation's ill-conditioning to resolve: the iterations no longer grow as λ
+/// shrinks or as the record gets longer. Applied as z = Eᵀ F⁻¹ S⁻¹ F E r (E: zero padding to
+/// L), which is symmetric positive definite, as PCG requires.
+struct Circulant {
+    len: usize,
+    l: usize,
+    m: usize,
+    /// S(ω_q)⁻¹, m × m row-major per line q = 0..=L/2.
+    inv: Vec<C64>,
+    fwd: std::sync::Arc<dyn RealToComplex<f64>>,
+    bwd: std::sync::Arc<dyn ComplexToReal<f64>>,
+    buf: Vec<f64>,
+    spec: Vec<Vec<C64>>,
+    scratch: Vec<C64>,
+}
+
+impl Circulant {
+    /// z = M⁻¹ r for a channel-major m × len vector.
+    fn apply(&mut self, r: &[f64]) -> Vec<f64> {
+        let (len, l, m) = (self.len, self.l, self.m);
+        for j in 0..m {
+            self.buf[..len].copy_from_slice(&r[j * len..(j + 1) * len]);
+            self.buf[len..].iter_mut().for_each(|v| *v = 0.0);
+            let _ =
+                self.fwd
+                    .process_with_scratch(&mut self.buf, &mut self.spec[j], &mut self.scratch);
+        }
+        let lines = l / 2 + 1;
+        let zero = C64::new(0.0, 0.0);
+        let mut col = vec![zero; m];
+        for q in 0..lines {
+            let s = &self.inv[q * m * m..(q + 1) * m * m];
+            for (a, c) in col.iter_mut().enumerate() {
+                *c = (0..m).map(|b| s[a * m + b] * self.spec[b][q]).sum();
+            }
+            for (a, c) in col.iter().enumerate() {
+                self.spec[a][q] = *c;
+            }
+        }
+        let mut z = vec![0.0; m * len];
+        let norm = 1.0 / l as f64;
+        for j in 0..m {
+            // the DC and Nyquist lines of a real signal's spectrum are real
+            self.spec[j][0].im = 0.0;
+            if l % 2 == 0 {
+                self.spec[j][lines - 1].im = 0.0;
+            }
+            let _ =
+                self.bwd
+                    .process_with_scratch(&mut self.spec[j], &mut self.buf, &mut self.scratch);
+            for (o, v) in z[j * len..(j + 1) * len].iter_mut().zip(&self.buf[..len]) {
+                *o = v * norm;
+            }
+        }
+        z
+    }
+}
+
+/// The smallest 2^a·3^b·5^c ≥ n (an FFT length rustfft transforms fastest).
+fn smooth_length(n: usize) -> usize {
+    let mut best = n.max(2).next_power_of_two();
+    let mut p5 = 1usize;
+    while p5 < best {
+        let mut p35 = p5;
+        while p35 < best {
+            let mut v = p35;
+            while v < n.max(2) {
+                v *= 2;
+            }
+            best = best.min(v);
+            p35 *= 3;
+        }
+        p5 *= 5;
+    }
+    best
 }
 
 impl OptimalInverse {
@@ -374,28 +461,43 @@ impl OptimalInverse {
                 },
             ));
         }
-        // conjugate gradients on A u = b
+        // conjugate gradients on A u = b, preconditioned by the circulant symbol's inverse
+        let mut pre = if self.options.precondition {
+            Some(self.circulant(w2, scale, len))
+        } else {
+            None
+        };
         let mut r = b.clone();
-        let mut q = r.clone();
+        let mut z = match pre.as_mut() {
+            Some(c) => c.apply(&r),
+            None => r.clone(),
+        };
+        let mut q = z.clone();
+        let mut rz = dot(&r, &z);
         let mut rr = dot(&r, &r);
         let mut it = 0;
         let tol = self.options.tol;
         while it < self.options.max_cg && rr.sqrt() > tol * bn {
             let aq = self.apply_a(w2, scale, &q, len);
             let qaq = dot(&q, &aq);
-            if qaq.is_nan() || qaq <= 0.0 {
+            if qaq.is_nan() || qaq <= 0.0 || rz <= 0.0 {
                 break;
             }
-            let alpha = rr / qaq;
+            let alpha = rz / qaq;
             for k in 0..u.len() {
                 u[k] += alpha * q[k];
                 r[k] -= alpha * aq[k];
             }
-            let rr2 = dot(&r, &r);
-            let beta = rr2 / rr;
-            rr = rr2;
+            rr = dot(&r, &r);
+            match pre.as_mut() {
+                Some(c) => z = c.apply(&r),
+                None => z.copy_from_slice(&r),
+            }
+            let rz2 = dot(&r, &z);
+            let beta = rz2 / rz;
+            rz = rz2;
             for k in 0..q.len() {
-                q[k] = r[k] + beta * q[k];
+                q[k] = z[k] + beta * q[k];
             }
             it += 1;
         }
@@ -463,6 +565,113 @@ impl OptimalInverse {
                 residual: res,
             },
         ))
+    }
+
+    /// The impulse response h_0 = D, h_k = C Φ^{k−1} Γ, p × m × k (index (i·m + j)·k + t), up
+    /// to `cap` samples or until the state has decayed to 1e-13 of its peak.
+    fn impulse_response(&self, cap: usize) -> (Vec<f64>, usize) {
+        let (n, m, p) = (self.n, self.m, self.p);
+        let mut cols: Vec<Vec<f64>> = Vec::with_capacity(m);
+        let mut k = 1;
+        for j in 0..m {
+            let mut x: Vec<f64> = (0..n).map(|i| self.gamma[i * m + j]).collect();
+            let mut xn = vec![0.0; n];
+            let mut h = vec![0.0; p * cap];
+            for i in 0..p {
+                h[i * cap] = self.d[i * m + j];
+            }
+            let mut peak = 0.0f64;
+            let mut t = 1;
+            while t < cap {
+                for i in 0..p {
+                    h[i * cap + t] = dot(&self.c[i * n..(i + 1) * n], &x);
+                }
+                for i in 0..n {
+                    xn[i] = dot(&self.phi[i * n..(i + 1) * n], &x);
+                }
+                std::mem::swap(&mut x, &mut xn);
+                t += 1;
+                let size = x.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+                peak = peak.max(size);
+                if size <= 1e-13 * peak || peak == 0.0 {
+                    break;
+                }
+            }
+            k = k.max(t);
+            cols.push(h);
+        }
+        let mut out = vec![0.0; p * m * k];
+        for (j, h) in cols.iter().enumerate() {
+            for i in 0..p {
+                out[(i * m + j) * k..(i * m + j + 1) * k].copy_from_slice(&h[i * cap..i * cap + k]);
+            }
+        }
+        (out, k)
+    }
+
+    /// The circulant preconditioner for records of `len` samples with weights `w2`.
+    fn circulant(&self, w2: &[f64], scale: f64, len: usize) -> Circulant {
+        let l = smooth_length(len);
+        let m = self.m;
+        let (h, k) = self.impulse_response(l);
+        let lines = l / 2 + 1;
+        let mut planner = RealFftPlanner::<f64>::new();
+        let fwd = planner.plan_fft_forward(l);
+        let bwd = planner.plan_fft_inverse(l);
+        let zero = C64::new(0.0, 0.0);
+        let mut sym = vec![zero; lines * m * m];
+        let mut buf = vec![0.0; l];
+        let mut spec = vec![vec![zero; lines]; m];
+        let mut scratch = fwd.make_scratch_vec();
+        for (i, &wi) in w2.iter().enumerate() {
+            if wi == 0.0 {
+                continue;
+            }
+            for (j, sj) in spec.iter_mut().enumerate() {
+                buf.iter_mut().for_each(|v| *v = 0.0);
+                buf[..k].copy_from_slice(&h[(i * m + j) * k..(i * m + j + 1) * k]);
+                // lengths match the plan by construction
+                let _ = fwd.process_with_scratch(&mut buf, sj, &mut scratch);
+            }
+            for q in 0..lines {
+                let s = &mut sym[q * m * m..(q + 1) * m * m];
+                for a in 0..m {
+                    let ha = spec[a][q].conj() * wi;
+                    for b in 0..m {
+                        s[a * m + b] += ha * spec[b][q];
+                    }
+                }
+            }
+        }
+        let (lam, mu) = (self.options.lambda * scale, self.options.mu * scale);
+        // a floor keeps the symbol invertible where H vanishes and nothing regularises
+        let floor = 1e-12 * scale;
+        for q in 0..lines {
+            let w = 2.0 * std::f64::consts::PI * q as f64 / l as f64;
+            let diag = lam + mu * (2.0 - 2.0 * w.cos()) + floor;
+            let s = &mut sym[q * m * m..(q + 1) * m * m];
+            for a in 0..m {
+                s[a * m + a] += C64::new(diag, 0.0);
+            }
+            if !hermitian_pd_invert(s, m) {
+                // numerically indefinite line: leave it unpreconditioned (scaled identity)
+                s.iter_mut().for_each(|v| *v = zero);
+                for a in 0..m {
+                    s[a * m + a] = C64::new(1.0 / scale.max(1e-300), 0.0);
+                }
+            }
+        }
+        Circulant {
+            len,
+            l,
+            m,
+            inv: sym,
+            fwd,
+            bwd,
+            buf,
+            spec,
+            scratch,
+        }
     }
 
     /// The optimal drives for `desired` as Signals.
@@ -652,6 +861,84 @@ mod tests {
             for j in 0..i {
                 assert!((a.get(i, j) - a.get(j, i)).abs() < 1e-9 * a.max_abs());
             }
+        }
+    }
+
+    #[test]
+    fn the_circulant_preconditioner_cuts_the_iterations_not_the_accuracy() {
+        // sec. 7.5's two-mass system, λ = 1e-8: plain CG needs hundreds of iterations, because
+        // κ(A) ≈ 1/λ; the circulant symbol's inverse leaves only the record's ends to resolve
+        let fs = 100.0;
+        let s = two_mass(fs);
+        let desired = s.simulate(&forces(fs, 60.0)).unwrap();
+        let o = OptimalOptions {
+            lambda: 1e-8,
+            tol: 1e-10,
+            max_cg: 20000,
+            ..Default::default()
+        };
+        let pcg = OptimalInverse::new(&s, &o).unwrap();
+        let plain = OptimalInverse::new(
+            &s,
+            &OptimalOptions {
+                precondition: false,
+                ..o.clone()
+            },
+        )
+        .unwrap();
+        let len = desired.len();
+        let (u1, s1) = pcg.solve(desired.data(), len).unwrap();
+        let (u2, s2) = plain.solve(desired.data(), len).unwrap();
+        assert!(
+            s1.residual <= 1e-10 && s2.residual <= 1e-10,
+            "{s1:?} {s2:?}"
+        );
+        assert!(
+            10 * s1.iterations < s2.iterations,
+            "preconditioned {} against plain {} iterations",
+            s1.iterations,
+            s2.iterations
+        );
+        // the same minimiser: J(u) − J(u*) = rᵀA⁻¹r ≤ ‖r‖² / λ for a residual r = b − A u, so
+        // the two objectives differ by no more than their residuals allow
+        let (w2, scale) = pcg.weights_for(desired.data(), len);
+        let mut wd = desired.data().to_vec();
+        for (i, w) in w2.iter().enumerate() {
+            wd[i * len..(i + 1) * len].iter_mut().for_each(|x| *x *= w);
+        }
+        let b = pcg.adjoint(&wd, len);
+        let bb = dot(&b, &b);
+        let gap = (s1.residual.powi(2) + s2.residual.powi(2)) * bb / (o.lambda * scale);
+        let cost = |u: &[f64]| -> f64 {
+            let y = pcg.forward(u, len);
+            let mut e = 0.0;
+            for (i, w) in w2.iter().enumerate() {
+                for t in 0..len {
+                    e += w * (y[i * len + t] - desired.data()[i * len + t]).powi(2);
+                }
+            }
+            e + o.lambda * scale * dot(u, u)
+        };
+        let (j1, j2) = (cost(&u1), cost(&u2));
+        assert!((j1 - j2).abs() <= gap, "J {j1} against {j2}, bound {gap}");
+        assert!(gap < 1e-3 * j1, "the bound {gap} is loose against J {j1}");
+    }
+
+    #[test]
+    fn smooth_fft_lengths() {
+        assert_eq!(smooth_length(1), 2);
+        assert_eq!(smooth_length(100_000), 100_000);
+        assert_eq!(smooth_length(1_000_001), 1_012_500);
+        assert_eq!(smooth_length(97), 100);
+        for n in [7usize, 1000, 4097, 65_537, 123_457] {
+            let l = smooth_length(n);
+            let mut r = l;
+            for p in [2, 3, 5] {
+                while r % p == 0 {
+                    r /= p;
+                }
+            }
+            assert!(l >= n && r == 1 && l < 2 * n, "{n} → {l}");
         }
     }
 

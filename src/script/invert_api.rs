@@ -446,14 +446,16 @@ assert(s.riccati_residual < 1e-10 && s.delays.len() == 2);"#,
     });
     api.doc(
         "function",
-        "invert::optimal(model: Model [, #{lambda, mu, weights, bounds, tol, max_cg}]) -> Inverse",
+        "invert::optimal(model: Model [, #{lambda, mu, weights, bounds, tol, max_cg, precondition}]) -> Inverse",
         "The drive over the whole record minimising ‖W(y_d − G u)‖² + λ‖u‖² + μ‖Δu‖² with G the \
          stable normal `model` (beyond the thesis: no stable inverse needed — non-minimum-phase, \
          D ≠ 0, more responses than drives). `lambda` (default 1e-6) and `mu` (0) relative to \
          the largest eigenvalue of GᵀW²G; `weights` W per response; `bounds` [lo, hi] for every \
          drive or one pair per drive; solved matrix-free by conjugate gradients (projected \
          gradient with bounds) to `tol` (1e-6) in at most `max_cg` (1000) iterations, G·v a \
-         simulation and Gᵀe the time-reversed adjoint. In iterate() it is norm-optimal ILC.",
+         simulation and Gᵀe the time-reversed adjoint. The CG is preconditioned by the inverse \
+         of the normal equations' circulant symbol HᴴW²H + λ + μ|1 − e^(−jω)|² \
+         (`precondition: false` gives plain CG). In iterate() it is norm-optimal ILC.",
         r#"// sec. 7.5: both classical inverses are unstable
 let plant = c2d([[0, 1, 0, 0], [-1100, -25, 300, 10], [0, 0, 0, 1], [150, 5, -200, -30]],
                 [[0, 0], [1, 0], [0, 0], [0, 1]], [[1000, 0, 0, 0], [0, 0, 1000, 0]],
@@ -472,7 +474,15 @@ assert(capped.max_abs()[0] <= 5.0 && capped.max_abs()[1] <= 5.0);"#,
         let o = Opts::new(
             F,
             o,
-            &["lambda", "mu", "weights", "bounds", "tol", "max_cg"],
+            &[
+                "lambda",
+                "mu",
+                "weights",
+                "bounds",
+                "tol",
+                "max_cg",
+                "precondition",
+            ],
         )?;
         let s = state_space(&m, F)?;
         let d = invert::optimal::OptimalOptions::default();
@@ -502,6 +512,7 @@ assert(capped.max_abs()[0] <= 5.0 && capped.max_abs()[1] <= 5.0);"#,
             max_cg: o
                 .int_in("max_cg", 1, 10_000_000)?
                 .map_or(d.max_cg, |v| v as usize),
+            precondition: o.bool("precondition")?.unwrap_or(d.precondition),
         };
         let inv = err(F, invert::optimal::OptimalInverse::new(&s, &oo))?;
         Ok(InverseHandle(Arc::new(Inverse::from_optimal(
