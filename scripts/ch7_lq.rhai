@@ -24,5 +24,10 @@ assert(s.riccati_residual < 1e-10, "sec. 7.5: the Riccati equation D.52 is solve
 for c in 0..2 {
     assert(out.eta[2][c] <= 1.5, `sec. 7.5: η ≤ 1.5 % on channel ${c + 1} after two corrections (table 7.2)`);
 }
-let auto5 = invert::auto(plant);
-assert(auto5.method == "lq_servo", "sec. 7.5: invert::auto falls back to the LQ servo-controller");
+// the thesis' fig. 6.4 falls back to the servo-controller; reverso's auto measures it against
+// the optimal drive on the desired responses and keeps the better (see scripts/beyond_optimal)
+let thesis = invert::auto(plant, #{fallback: "lq", reference: desired});
+assert(thesis.method == "lq_servo", "sec. 7.5: with the thesis' fallback, auto gives the LQ servo-controller");
+let auto5 = invert::auto(plant, #{reference: desired});
+for line in auto5.trace { if line.contains("measured") || line.contains("largest η") { print(`    ${line}`); } }
+assert(auto5.method == "optimal", "sec. 7.5: measured on the desired responses, the optimal drive beats the servo");

@@ -46,7 +46,7 @@ fn two_by_two(g21, g32, fs) {
 let variants = [
     #{name: "7.3.1", g21: -0.05, g32: 0.8, ri: 0.7221, fi: 1.3850, pick: "reversed_inverse"},
     #{name: "7.3.2", g21: -0.5, g32: 0.8, ri: 1.3022, fi: 0.7680, pick: "forward_inverse"},
-    #{name: "7.3.3", g21: -0.05, g32: 0.2, ri: 3.0, fi: 1.25, pick: "lq_servo"},
+    #{name: "7.3.3", g21: -0.05, g32: 0.2, ri: 3.0, fi: 1.25, pick: "optimal"},
 ];
 let u2 = excite::random(#{channels: 2, fs: fs, duration: 40, fade: 1, seed: 74})
     .append(zeros(fs, 2, 300));
@@ -62,13 +62,17 @@ for v in variants {
     assert(inv.method == v.pick, `sec. ${v.name}: auto chooses the ${v.pick}`);
     let y = m.simulate(u2);
     let back = inv.apply(y);
-    if v.pick == "lq_servo" {
+    if v.pick == "optimal" {
         // no stable inverse exists: one transmission zero lies outside the unit circle (1.25)
-        // and one inside with its reciprocal outside (0.333 → 3). The servo is designed and its
-        // loop is stable, but with a non-minimum-phase zero it tracks poorly (η well above
-        // 10 %); sec. 7.5 below is the thesis' servo case
-        assert(inv.is_stable() && inv.servo().riccati_residual < 1e-10,
-               `sec. ${v.name}: the servo loop is stable and its Riccati equation solved`);
+        // and one inside with its reciprocal outside (0.333 → 3). The thesis falls back to the
+        // LQ servo, which tracks poorly with a non-minimum-phase zero (η well above 10 %, in
+        // the trace); measured against it, the optimal drive over the record wins
+        let servo = invert::auto(m, #{fallback: "lq"});
+        assert(servo.method == "lq_servo" && servo.is_stable() && servo.servo().riccati_residual < 1e-10,
+               `sec. ${v.name}: the thesis' servo loop is stable and its Riccati equation solved`);
+        let e = metrics::eta(y, m.simulate(back));
+        print(`sec. ${v.name}: the optimal drives reproduce the responses to η ${e} %`);
+        assert(e[0] < 0.1 && e[1] < 0.1, `sec. ${v.name}: the optimal drives reproduce the responses`);
     } else {
         // a forward inverse reads one sample ahead: its last drive sample lies beyond the record
         let e = util::max_diff(back.slice(0.0, back.duration - 0.02), u2.slice(0.0, u2.duration - 0.02));

@@ -9,15 +9,15 @@
 //! and return an Inverse. Iteration policies return the options map of `iterate`. Acceptance
 //! judges the best iteration of a history against criteria and returns #{passed, lines}.
 
-/// Thesis fig. 5.2 / 6.4: reversed inverse, forward inverse, direct inverse, LQ servo — the first
-/// stable one, with its trace.
+/// Thesis fig. 5.2 / 6.4 as published: reversed inverse, forward inverse, direct inverse, LQ
+/// servo — the first stable one, with its trace.
 fn fig_5_2(model, u, y) {
-    invert::auto(model)
+    invert::auto(model, #{fallback: "lq"})
 }
 
 /// Prefer the reversed inverse (the thesis' case studies, sec. 8.6): the directly identified
 /// reversed inverse if the model is one, else the converted reversed inverse when it is stable,
-/// else fig. 5.2.
+/// else invert::auto, whose fallback measures the LQ servo against the optimal drive.
 fn prefer_reversed(model, u, y) {
     if model.kind == "reversed_inverse" {
         let inv = invert::direct(model);

@@ -6,7 +6,8 @@
 //! chosen — and the selection of fig. 5.2 / 6.4 (`auto`): a directly identified reversed inverse
 //! if it is stable; otherwise the normal model combined into state space, inverted to a forward
 //! inverse if its transmission zeros are stable, else to a reversed inverse; otherwise the LQ
-//! servo-controller of App. D. Submodules: `ss` (state-space inversions, sec. 5.5–5.6), `arx`
+//! servo-controller of App. D and the optimal inverse (beyond the thesis), measured against
+//! each other on a test record. Submodules: `ss` (state-space inversions, sec. 5.5–5.6), `arx`
 //! (difference-equation inversions, sec. 5.4), `lq` (the servo route, sec. 5.8).
 
 pub mod arx;
@@ -261,14 +262,14 @@ impl Inverse {
         let formulation = format!(
             "optimal drive: min ‖W(y_d − G u)‖² + λ‖u‖² + μ‖Δu‖² (λ = {}, μ = {} × the largest \
              eigenvalue of GᵀW²G; {}; CG / projected gradient to {})",
-            o.lambda,
-            o.mu,
+            fmt_sig(o.lambda),
+            fmt_sig(o.mu),
             if o.bounds.is_empty() {
                 "no drive bounds".to_string()
             } else {
                 format!("bounds {:?}", o.bounds)
             },
-            o.tol
+            fmt_sig(o.tol)
         );
         trace.push(format!(
             "{formulation}: needs no stable inverse; the model only has to be stable"
@@ -624,13 +625,58 @@ fn direct_traced(src: Source<'_>, mut trace: Vec<String>) -> Result<Inverse, Inv
     Inverse::new(Method::Direct, formulation, realisation, ss, trace)
 }
 
+/// What `auto` does when no classical inverse is stable (fig. 6.4's last box, widened).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Fallback {
+    /// Build both the LQ servo route (App. D) and the optimal inverse, apply each to a test
+    /// record against the model, and keep the one with the smaller largest η (default).
+    #[default]
+    Measure,
+    /// The LQ servo-controller only, as in the thesis.
+    Lq,
+    /// The optimal inverse only.
+    Optimal,
+}
+
+impl Fallback {
+    /// The script name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Fallback::Measure => "measure",
+            Fallback::Lq => "lq",
+            Fallback::Optimal => "optimal",
+        }
+    }
+}
+
+/// Options of `auto_with`.
+#[derive(Debug, Clone, Default)]
+pub struct AutoOptions {
+    /// What to do when no classical inverse is stable.
+    pub fallback: Fallback,
+    /// The desired responses: the record the fallbacks are measured on (and the LQ loop delays
+    /// estimated on); a test record the model generates from seeded flat random drives when
+    /// `None`.
+    pub reference: Option<Signals>,
+}
+
 /// The selection of fig. 5.2 / 6.4 over `candidates`, in the order given: an inverse-kind model
 /// is used directly if stable; a normal one is combined into state space and inverted — to a
 /// forward inverse if its transmission zeros lie inside the unit circle, otherwise (or if that is
 /// unstable) to a reversed inverse. The first stable inverse wins; its trace tells what was tried.
-/// When none is stable, the LQ servo-controller (default options) is designed around the last
-/// normal candidate; if that fails too, the error carries the whole trace.
+/// When none is stable, see `auto_with`'s default fallback: the LQ servo-controller and the
+/// optimal inverse around the last normal candidate, measured against each other.
 pub fn auto(candidates: &[Source<'_>]) -> Result<Inverse, InvertError> {
+    auto_with(candidates, &AutoOptions::default())
+}
+
+/// `auto` with options. When no candidate has a stable inverse, the fallback works on the last
+/// normal candidate: the thesis' LQ servo-controller (App. D, default options), the optimal
+/// inverse (`optimal`, default options), or — by default — both, each applied to the reference
+/// (or a model-generated test record) and its drive simulated through the model; the smaller
+/// largest η (eq. 6.11) wins and the trace gives both measurements. If neither can be built the
+/// error carries the whole trace.
+pub fn auto_with(candidates: &[Source<'_>], o: &AutoOptions) -> Result<Inverse, InvertError> {
     if candidates.is_empty() {
         return Err(InvertError("invert::auto needs at least one model".into()));
     }
@@ -696,22 +742,174 @@ pub fn auto(candidates: &[Source<'_>]) -> Result<Inverse, InvertError> {
             Err(e) => trace.push(e.0),
         }
     }
-    // fig. 6.4's last resort: the LQ servo-controller around the last normal model
-    if let Some(src) = candidates.iter().rev().find(|c| !c.kind().is_inverse()) {
-        trace.push(
-            "no stable inverse: both the forward and the reversed inverse are unstable, so the \
-             drives come from the LQ servo-controller (App. D)"
-                .into(),
-        );
-        match lq::lq_traced(*src, &lq::LqOptions::default(), std::mem::take(&mut trace)) {
-            Ok(inv) => return Ok(choose(inv)),
-            Err(e) => trace.push(e.0),
+    let Some(src) = candidates.iter().rev().find(|c| !c.kind().is_inverse()) else {
+        return Err(InvertError(format!(
+            "no stable inverse, and no normal model to fall back on (the LQ servo-controller \
+             and the optimal inverse need one):\n  {}",
+            trace.join("\n  ")
+        )));
+    };
+    fallback(*src, o, trace)
+}
+
+/// Fig. 6.4's last resort, around the normal model `src`.
+fn fallback(
+    src: Source<'_>,
+    o: &AutoOptions,
+    mut trace: Vec<String>,
+) -> Result<Inverse, InvertError> {
+    trace.push(format!(
+        "no stable inverse: both the forward and the reversed inverse are unstable; fallback \
+         \"{}\"",
+        o.fallback.name()
+    ));
+    let lq = if o.fallback == Fallback::Optimal {
+        None
+    } else {
+        let lo = lq::LqOptions {
+            reference: o.reference.clone(),
+            ..Default::default()
+        };
+        match lq::lq_traced(src, &lo, Vec::new()) {
+            Ok(inv) => Some(inv),
+            Err(e) => {
+                trace.push(format!(
+                    "the LQ servo-controller could not be designed: {e}"
+                ));
+                None
+            }
         }
+    };
+    let (ss, _) = src.state_space()?;
+    let opt = if o.fallback == Fallback::Lq {
+        None
+    } else {
+        match optimal::OptimalInverse::new(&ss, &optimal::OptimalOptions::default()) {
+            Ok(inv) => Some(Inverse::from_optimal(inv, Vec::new())),
+            Err(e) => {
+                trace.push(format!("the optimal inverse could not be built: {e}"));
+                None
+            }
+        }
+    };
+    let with_trace = |inv: Inverse, mut head: Vec<String>| -> Inverse {
+        head.extend(inv.trace.iter().cloned());
+        choose(Inverse { trace: head, ..inv })
+    };
+    match (lq, opt) {
+        (Some(l), Some(p)) => {
+            let (test, what) = match &o.reference {
+                Some(r) => (
+                    r.clone(),
+                    "the reference (the desired responses)".to_string(),
+                ),
+                None => test_record(&ss)?,
+            };
+            let ml = measure(&ss, &l, &test);
+            let mp = measure(&ss, &p, &test);
+            let show = |name: &str, m: &Result<(Vec<f64>, Vec<f64>), InvertError>| match m {
+                Ok((e, r)) => format!(
+                    "{name} η {} %, drive RMS {}",
+                    list(e, fmt_sig),
+                    list(r, fmt_sig)
+                ),
+                Err(e) => format!("{name} failed: {e}"),
+            };
+            trace.push(format!(
+                "measured on {what}, {} samples, the drives simulated through the model: {}; {}",
+                test.len(),
+                show("LQ servo", &ml),
+                show("optimal", &mp)
+            ));
+            let worst = |m: &Result<(Vec<f64>, Vec<f64>), InvertError>| match m {
+                Ok((e, _)) => e.iter().fold(0.0f64, |a, b| a.max(*b)),
+                Err(_) => f64::INFINITY,
+            };
+            let (wl, wp) = (worst(&ml), worst(&mp));
+            if wp <= wl {
+                trace.push(format!(
+                    "the optimal drive's largest η is {} % against {} % for the LQ servo: the \
+                     optimisation sees the whole record at once and anticipates, where the \
+                     servo can only react through its loop delay",
+                    fmt_sig(wp),
+                    fmt_sig(wl)
+                ));
+                Ok(with_trace(p, trace))
+            } else {
+                trace.push(format!(
+                    "the LQ servo's largest η is {} % against {} % for the optimal drive (whose \
+                     regularisation λ costs more here than the servo's delay): the servo is kept",
+                    fmt_sig(wl),
+                    fmt_sig(wp)
+                ));
+                Ok(with_trace(l, trace))
+            }
+        }
+        (Some(l), None) => Ok(with_trace(l, trace)),
+        (None, Some(p)) => Ok(with_trace(p, trace)),
+        (None, None) => Err(InvertError(format!(
+            "no stable inverse, and no fallback could be built:\n  {}",
+            trace.join("\n  ")
+        ))),
     }
-    Err(InvertError(format!(
-        "no stable inverse, and no LQ servo-controller could be designed:\n  {}",
-        trace.join("\n  ")
-    )))
+}
+
+/// 4096 samples of seeded flat random drives (0.5–25 % of fs, unit RMS, faded) through the
+/// model: the test record the fallbacks are measured on when no reference is given.
+fn test_record(ss: &StateSpace) -> Result<(Signals, String), InvertError> {
+    let fs = ss.fs();
+    let n = 4096.0;
+    let spec = crate::excite::RandomSpec::flat(
+        ss.inputs(),
+        fs,
+        n / fs,
+        (0.005 * fs, 0.25 * fs),
+        1.0,
+        1,
+        0.05 * n / fs,
+    );
+    let u = crate::excite::random(&spec).map_err(|e| InvertError(e.to_string()))?;
+    let y = ss.simulate(&u)?;
+    Ok((
+        y,
+        "a test record (the model's response to seeded flat random drives, 0.5–25 % of fs)"
+            .to_string(),
+    ))
+}
+
+/// η per channel (eq. 6.11) of the model's response to `inv`'s drives for `test`, against `test`,
+/// and the drives' RMS per channel.
+fn measure(
+    ss: &StateSpace,
+    inv: &Inverse,
+    test: &Signals,
+) -> Result<(Vec<f64>, Vec<f64>), InvertError> {
+    let u = inv.apply(test, None)?;
+    let y = ss.simulate(&u)?;
+    let etas = (0..test.channels())
+        .map(|c| crate::metrics::eta(test.channel(c), y.channel(c)))
+        .collect();
+    let rms = u
+        .iter_channels()
+        .map(|c| (c.iter().map(|v| v * v).sum::<f64>() / c.len().max(1) as f64).sqrt())
+        .collect();
+    Ok((etas, rms))
+}
+
+fn list(v: &[f64], f: fn(f64) -> String) -> String {
+    v.iter().map(|x| f(*x)).collect::<Vec<_>>().join("/")
+}
+
+/// Three significant digits, in exponent form below 0.01.
+fn fmt_sig(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        format!("{v}")
+    } else if v.abs() < 0.01 {
+        format!("{v:.2e}")
+    } else {
+        let digits = (2 - v.abs().log10().floor() as i32).max(0) as usize;
+        format!("{v:.digits$}")
+    }
 }
 
 fn choose(mut inv: Inverse) -> Inverse {

@@ -172,7 +172,7 @@ fn sec_7_3_poles_of_the_inverses_of_the_three_variants() {
             0.2,
             vec![(3.0, 0.0), (0.8, 0.0), (0.0, 0.0), (0.0, 0.0)],
             vec![(1.25, 0.0), (1.0 / 3.0, 0.0), (0.0, 0.0), (0.0, 0.0)],
-            Method::LqServo,
+            Method::Optimal,
         ),
     ];
     for (g21, g32, ri, fi, pick) in cases {
@@ -185,12 +185,20 @@ fn sec_7_3_poles_of_the_inverses_of_the_three_variants() {
         close_c(&sys.zeros().unwrap(), &fi[..2], 1e-3);
         let inv = auto(&[Source::StateSpace(&sys)]).unwrap();
         assert_eq!(inv.method(), pick, "{:?}", inv.trace());
-        if pick == Method::LqServo {
-            // sec. 7.3.3: both inverses unstable, with the deciding poles and zeros traced
+        if pick == Method::Optimal {
+            // sec. 7.3.3: both inverses unstable, with the deciding poles and zeros traced; the
+            // thesis' LQ servo (measured too) tracks this non-minimum-phase pair poorly
             let trace = inv.trace().join("\n");
             assert!(trace.contains("largest |λ| = 3)"), "{trace}");
             assert!(trace.contains("largest |z| = 1.25"), "{trace}");
             assert!(trace.contains("no stable inverse"), "{trace}");
+            assert!(trace.contains("LQ servo η"), "{trace}");
+            let thesis = AutoOptions {
+                fallback: Fallback::Lq,
+                ..Default::default()
+            };
+            let lq = auto_with(&[Source::StateSpace(&sys)], &thesis).unwrap();
+            assert_eq!(lq.method(), Method::LqServo);
         }
     }
     // eq. 7.9: the normal model's poles
@@ -397,14 +405,57 @@ fn sec_7_5_lq_servo_when_both_inverses_are_unstable() {
     let ri = reversed(Source::StateSpace(&sys), ReversedForm::Independent).unwrap();
     assert!(!fi.is_stable() && !ri.is_stable());
     assert!(spectral_radius(fi.poles()) > 2.0 && spectral_radius(ri.poles()) > 2.0);
-    // invert::auto falls back to the servo-controller and says why
-    let auto_inv = auto(&[Source::StateSpace(&sys)]).unwrap();
+    // with the thesis' fallback, invert::auto gives the servo-controller and says why
+    let desired = sys.simulate(&forces(fs, 60.0)).unwrap();
+    let thesis = AutoOptions {
+        fallback: Fallback::Lq,
+        ..Default::default()
+    };
+    let auto_inv = auto_with(&[Source::StateSpace(&sys)], &thesis).unwrap();
     assert_eq!(auto_inv.method(), Method::LqServo);
     let trace = auto_inv.trace().join("\n");
     assert!(trace.contains("no stable inverse"), "{trace}");
     assert!(trace.contains("relative residual"), "{trace}");
+    // by default both fallbacks are measured on the desired responses: the optimal drive,
+    // which sees the whole record, reproduces them far better than the servo (table 7.2's
+    // 0.9/0.7 % before corrections against < 0.01 %)
+    let measured = auto_with(
+        &[Source::StateSpace(&sys)],
+        &AutoOptions {
+            reference: Some(desired.clone()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(measured.method(), Method::Optimal);
+    let trace = measured.trace().join("\n");
+    assert!(
+        trace.contains("measured on the reference") && trace.contains("LQ servo η"),
+        "{trace}"
+    );
+    let y = sys
+        .simulate(&measured.apply(&desired, None).unwrap())
+        .unwrap();
+    for c in 0..2 {
+        assert!(crate::metrics::eta(desired.channel(c), y.channel(c)) < 0.01);
+    }
+    // with no reference, a model-generated test record decides the same way
+    assert_eq!(
+        auto(&[Source::StateSpace(&sys)]).unwrap().method(),
+        Method::Optimal
+    );
+    // and "optimal" skips the servo design altogether
+    let only = auto_with(
+        &[Source::StateSpace(&sys)],
+        &AutoOptions {
+            fallback: Fallback::Optimal,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(only.method(), Method::Optimal);
+    assert!(!only.trace().join("\n").contains("Riccati"));
     // table 7.2: η after the LQ drives and two corrections, against the model
-    let desired = sys.simulate(&forces(fs, 60.0)).unwrap();
     let o = lq::LqOptions {
         reference: Some(desired.clone()),
         ..Default::default()

@@ -161,10 +161,47 @@ fn lq(m: &Model, o: Opts) -> RhaiResultOf<InverseHandle> {
     wrap("invert::lq", invert::lq::lq(own.source(), &lo))
 }
 
-fn auto(models: &[Model]) -> RhaiResultOf<InverseHandle> {
+fn auto(models: &[Model], o: Map) -> RhaiResultOf<InverseHandle> {
+    const F: &str = "invert::auto";
+    let o = Opts::new(F, o, &["fallback", "reference"])?;
+    let mut ao = invert::AutoOptions::default();
+    if let Some(f) = o.string("fallback", &["measure", "lq", "optimal"])? {
+        ao.fallback = match f.as_str() {
+            "lq" => invert::Fallback::Lq,
+            "optimal" => invert::Fallback::Optimal,
+            _ => invert::Fallback::Measure,
+        };
+    }
+    if let Some(v) = o.get("reference") {
+        match v.clone().try_cast::<Signals>() {
+            Some(s) => ao.reference = Some(s),
+            None => {
+                return fail(format!(
+                    "{F}: option `reference` must be Signals (the desired responses), not {}",
+                    type_of(v)
+                ))
+            }
+        }
+    }
     let owned: Vec<Owned> = models.iter().map(Owned::of).collect();
     let sources: Vec<Source<'_>> = owned.iter().map(|o| o.source()).collect();
-    wrap("invert::auto", invert::auto(&sources))
+    wrap(F, invert::auto_with(&sources, &ao))
+}
+
+fn models_of(v: &Array) -> RhaiResultOf<Vec<Model>> {
+    let mut models = Vec::with_capacity(v.len());
+    for (i, x) in v.iter().enumerate() {
+        match x.clone().try_cast::<Model>() {
+            Some(m) => models.push(m),
+            None => {
+                return fail(format!(
+                    "invert::auto: models[{i}] must be a Model, not {}",
+                    type_of(x)
+                ))
+            }
+        }
+    }
+    Ok(models)
 }
 
 fn apply(inv: &InverseHandle, desired: &Signals, o: Opts) -> RhaiResultOf<Signals> {
@@ -369,41 +406,38 @@ assert((inv.apply(y) - u).max_abs()[0] < 1e-9);"#,
     });
     api.doc(
         "function",
-        "invert::auto(models: Model | [Model]) -> Inverse",
+        "invert::auto(models: Model | [Model] [, #{fallback, reference}]) -> Inverse",
         "The selection of fig. 5.2 / 6.4, over the models in the order given: a directly \
          identified inverse is used if stable; a normal model is combined into state space and \
          inverted to a forward inverse if its transmission zeros are stable, otherwise to a \
          reversed inverse. The first stable inverse wins; `inv.trace` says what was tried and \
-         why. When none is stable it falls back to the LQ servo-controller of App. D \
-         (invert::lq with its defaults, around the last normal model).",
+         why. When none is stable it falls back, around the last normal model, to the LQ \
+         servo-controller of App. D and the optimal inverse (both with their defaults): \
+         `fallback: \"measure\"` (default) applies each to `reference` (the desired responses; \
+         default a test record the model makes from seeded flat random drives), simulates the \
+         drives through the model and keeps the one with the smaller largest η, the trace giving \
+         both; `\"lq\"` is the thesis' route, `\"optimal\"` the optimisation only.",
         r#"// thesis sec. 7.3.1: the reversed inverse is stable, the forward one is not
 let phi = [[0, -0.7, 0, -0.2], [1, 1.3, 0, 0.1], [0, 0.4, 0, -0.05], [0, -0.1, 1, 0.3]];
 let gamma = [[0.3, 0.1], [-0.05, -0.3], [0.1, 0.8], [0.3, -0.6]];
 let m = ss(phi, gamma, [[0, 1, 0, 0], [0, 0, 0, 1]], [[0, 0], [0, 0]], 100);
 let inv = invert::auto(m);
 assert(inv.method == "reversed_inverse");
-assert(inv.trace.len() >= 3);"#,
+assert(inv.trace.len() >= 3);
+// sec. 7.3.3: neither inverse is stable; the fallbacks are measured against each other
+let nmp = ss(phi, [[0.3, 0.1], [-0.05, -0.3], [0.1, 0.2], [0.3, -0.6]],
+             [[0, 1, 0, 0], [0, 0, 0, 1]], [[0, 0], [0, 0]], 100);
+assert(invert::auto(nmp).method == "optimal");
+assert(invert::auto(nmp, #{fallback: "lq"}).method == "lq_servo");"#,
     )
-    .module_fn("invert", "auto", |m: Model| auto(&[m]));
-    api.module_fn(
-        "invert",
-        "auto",
-        |v: Array| -> RhaiResultOf<InverseHandle> {
-            let mut models = Vec::with_capacity(v.len());
-            for (i, x) in v.iter().enumerate() {
-                match x.clone().try_cast::<Model>() {
-                    Some(m) => models.push(m),
-                    None => {
-                        return fail(format!(
-                            "invert::auto: models[{i}] must be a Model, not {}",
-                            type_of(x)
-                        ))
-                    }
-                }
-            }
-            auto(&models)
-        },
-    );
+    .module_fn("invert", "auto", |m: Model| auto(&[m], Map::new()));
+    api.module_fn("invert", "auto", |m: Model, o: Map| auto(&[m], o));
+    api.module_fn("invert", "auto", |v: Array| {
+        auto(&models_of(&v)?, Map::new())
+    });
+    api.module_fn("invert", "auto", |v: Array, o: Map| {
+        auto(&models_of(&v)?, o)
+    });
 
     api.doc(
         "function",
