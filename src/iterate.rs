@@ -68,6 +68,12 @@ pub struct IterateOptions {
     pub reidentify: Option<ArxOptions>,
     /// Re-identify before every `reidentify_every`-th correction only (1: before each).
     pub reidentify_every: usize,
+    /// The robustness filter Q of ILC: every corrected drive becomes Q(u_k + γ·F(Δu_k)), Q a
+    /// zero-phase 4th-order Butterworth filter (−3.01 dB at its edges, no delay). Where the
+    /// model is wrong — a phase error beyond 60° makes |1 − G_rig L| exceed 1 — the plain loop
+    /// grows the error there every iteration; with |Q| < 1 / |1 − G_rig L| it cannot, at the
+    /// price of not learning what lies outside Q's band (e_∞ ≠ 0 there). None: no Q.
+    pub q_filter: Option<Band>,
 }
 
 impl Default for IterateOptions {
@@ -83,6 +89,7 @@ impl Default for IterateOptions {
             retries: 3,
             reidentify: None,
             reidentify_every: 1,
+            q_filter: None,
         }
     }
 }
@@ -296,7 +303,8 @@ fn reidentified(
 }
 
 /// Runs the loop: iteration 0 plays the linear solution `inv.apply(desired)`, then each
-/// correction plays `drive + gain · filter(inv.apply(desired − response))` until every channel's
+/// correction plays `Q(drive + gain · filter(inv.apply(desired − response)))` (Q only with
+/// `q_filter`) until every channel's
 /// η ≤ target or `max_iter` corrections. `on_play` sees every iteration as soon as it is played
 /// (to write its files); an error from it stops the loop.
 pub fn iterate(
@@ -357,6 +365,32 @@ pub fn iterate(
             b
         }
     };
+    if let Some(q) = o.q_filter {
+        let fs = desired.fs();
+        let (lo, hi) = match q {
+            Band::Low(f) => (None, Some(f)),
+            Band::High(f) => (Some(f), None),
+            Band::Pass(lo, hi) => (Some(lo), Some(hi)),
+        };
+        let bad = |f: Option<f64>| f.is_some_and(|f| !(f.is_finite() && f > 0.0 && f < fs / 2.0));
+        if bad(lo) || bad(hi) || matches!(q, Band::Pass(lo, hi) if lo >= hi) {
+            return Err(IterateError(format!(
+                "the robustness filter q_filter {q:?} needs edges between 0 and the Nyquist \
+                 frequency {} Hz (and lo < hi); give a low-pass cut-off above the desired \
+                 responses' band",
+                fs / 2.0
+            )));
+        }
+        events.push(format!(
+            "robustness filter Q ({}): every corrected drive is Q(u + γ·Δu), zero-phase \
+             Butterworth of order 4",
+            match q {
+                Band::Low(f) => format!("low-pass {f} Hz"),
+                Band::High(f) => format!("high-pass {f} Hz"),
+                Band::Pass(lo, hi) => format!("band-pass {lo}–{hi} Hz"),
+            }
+        ));
+    }
     let mut play =
         |drive: &Signals, events: &mut Vec<String>| -> Result<(Signals, Signals), IterateError> {
             let (d, ev) = o.limits.check_drive(drive).map_err(|e| IterateError(e.0))?;
@@ -444,13 +478,17 @@ pub fn iterate(
             .zip(&gain)
             .flat_map(|((d, c), g)| d.iter().zip(c).map(move |(a, b)| a + g * b))
             .collect();
-        let next = Signals::from_channel_major(
+        let mut next = Signals::from_channel_major(
             cur.drive.fs(),
             cur.drive.names().to_vec(),
             cur.drive.units().to_vec(),
             data,
         )
         .map_err(|e| IterateError(e.to_string()))?;
+        if let Some(q) = o.q_filter {
+            next = butterworth(&next, q, 4)
+                .map_err(|e| IterateError(format!("the robustness filter Q: {e}")))?;
+        }
         let (d, r) = play(&next, &mut events)?;
         let (etas, rms) = score(&r);
         let it = Iteration {
@@ -679,6 +717,131 @@ mod tests {
             .play(&forces(fs, 60.0, [(0.1, 6.0), (0.05, 2.0)], 21))
             .unwrap();
         (inv, rig, desired)
+    }
+
+    /// `model` with an unmodelled actuator resonance on every drive: the bilinear transform of
+    /// ω₀² / (s² + 2ζω₀s + ω₀²) at `f0` Hz, unit gain at DC, in series before the model.
+    fn with_resonance(model: &StateSpace, f0: f64, zeta: f64) -> StateSpace {
+        let (n, mi, p) = (model.states(), model.inputs(), model.outputs());
+        let fs = model.fs();
+        // pre-warped bilinear biquad b(z)/a(z), a0 = 1
+        let w = 2.0 * fs * (std::f64::consts::PI * f0 / fs).tan();
+        let k = 2.0 * fs;
+        let a0 = k * k + 2.0 * zeta * w * k + w * w;
+        let b = [w * w / a0, 2.0 * w * w / a0, w * w / a0];
+        let a = [
+            (2.0 * w * w - 2.0 * k * k) / a0,
+            (k * k - 2.0 * zeta * w * k + w * w) / a0,
+        ];
+        // the biquad in direct form II transposed: v = b0 u + s1; s1' = b1 u − a1 v + s2;
+        // s2' = b2 u − a2 v, i.e. states s (2 per drive), output v = s1 + b0 u
+        let na = n + 2 * mi;
+        let mut phi = Mat::zeros(na, na);
+        let mut gamma = Mat::zeros(na, mi);
+        let mut c = Mat::zeros(p, na);
+        let mut d = Mat::zeros(p, mi);
+        for j in 0..mi {
+            let (s1, s2) = (n + 2 * j, n + 2 * j + 1);
+            phi.set(s1, s1, -a[0]);
+            phi.set(s1, s2, 1.0);
+            phi.set(s2, s1, -a[1]);
+            gamma.set(s1, j, b[1] - a[0] * b[0]);
+            gamma.set(s2, j, b[2] - a[1] * b[0]);
+            // the model sees v_j = s1 + b0 u_j
+            for i in 0..n {
+                phi.set(i, s1, model.gamma().get(i, j));
+                gamma.set(i, j, model.gamma().get(i, j) * b[0]);
+            }
+            for i in 0..p {
+                c.set(i, s1, model.d().get(i, j));
+                d.set(i, j, model.d().get(i, j) * b[0]);
+            }
+        }
+        for i in 0..n {
+            for j in 0..n {
+                phi.set(i, j, model.phi().get(i, j));
+            }
+        }
+        for i in 0..p {
+            for j in 0..n {
+                c.set(i, j, model.c().get(i, j));
+            }
+        }
+        StateSpace::new(phi, gamma, c, d, fs).unwrap()
+    }
+
+    #[test]
+    fn a_robustness_filter_keeps_norm_optimal_ilc_from_learning_where_the_model_is_wrong() {
+        // the rig is the model behind an unmodelled actuator resonance at 15 Hz (ζ = 0.05):
+        // below 8 Hz rig and model agree to a few degrees, but near 15 Hz |1 − G_rig L| ≈ 10 and
+        // the plain norm-optimal loop multiplies the (small) error there every iteration; Q, a
+        // zero-phase low-pass at 8 Hz above the desired band, keeps |Q (1 − G_rig L)| < 1
+        let fs = 50.0;
+        let (model, _) = mck_pair(fs);
+        let mut rig = LinearRig::new(with_resonance(&model, 15.0, 0.05));
+        let opt = crate::invert::optimal::OptimalInverse::new(
+            &model,
+            &crate::invert::optimal::OptimalOptions {
+                lambda: 1e-6,
+                tol: 1e-9,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let inv = Inverse::from_optimal(opt, Vec::new());
+        // desired: the service load up to 6 Hz, plus 1 % broadband content to 20 Hz
+        let broad = forces(fs, 60.0, [(0.1, 20.0), (0.1, 20.0)], 24)
+            .scale(0.01)
+            .unwrap();
+        let f = forces(fs, 60.0, [(0.1, 6.0), (0.05, 2.0)], 23)
+            .add(&broad)
+            .unwrap();
+        let desired = model.simulate(&f).unwrap();
+        let plain = IterateOptions {
+            max_iter: 10,
+            target: 0.0,
+            band: CorrectionBand::None,
+            retries: 0,
+            ..Default::default()
+        };
+        let h = run(&mut rig, &inv, &desired, &plain);
+        let etas: Vec<f64> = h.iterations.iter().map(|i| worst(&i.eta)).collect();
+        eprintln!("without Q: η {etas:?}");
+        assert!(
+            h.events.iter().any(|e| e.contains("η grew")),
+            "{etas:?} {:?}",
+            h.events
+        );
+        // the plain loop diverges: the error near 15 Hz multiplies until it dominates
+        assert!(etas[etas.len() - 1] > 2.0 * etas[1], "{etas:?}");
+        let q = Band::Low(8.0);
+        let with_q = IterateOptions {
+            q_filter: Some(q),
+            ..plain
+        };
+        let hq = run(&mut rig, &inv, &desired, &with_q);
+        let etas_q: Vec<f64> = hq.iterations.iter().map(|i| worst(&i.eta)).collect();
+        eprintln!("with Q: η {etas_q:?}");
+        assert!(hq.events.iter().any(|e| e.contains("robustness filter Q")));
+        // it converges where it learns and then settles: no iteration exceeds the best before
+        // it by more than 5 % (a plateau where the loop stops, not growth)
+        assert!(etas_q[1] < etas_q[0] && etas_q[2] < etas_q[1], "{etas_q:?}");
+        for k in 1..etas_q.len() {
+            let best = etas_q[..k].iter().fold(f64::INFINITY, |a, b| a.min(*b));
+            assert!(etas_q[k] <= 1.05 * best, "iteration {k}: {etas_q:?}");
+        }
+        // what Q does not pass is not learned: the error floor is the desired content above it,
+        // η(desired, Q desired), which the loop reaches
+        let qd = crate::dsp::butterworth(&desired, q, 4).unwrap();
+        let floor = (0..2)
+            .map(|c| eta(desired.channel(c), qd.channel(c)))
+            .fold(0.0, f64::max);
+        let best = worst(&hq.iterations[hq.best].eta);
+        eprintln!("floor {floor}, best {best}");
+        assert!(
+            best < 1.5 * floor && best > 0.5 * floor,
+            "best {best} against floor {floor}"
+        );
     }
 
     #[test]

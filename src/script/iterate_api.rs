@@ -117,6 +117,7 @@ const ITERATE_KEYS: &[&str] = &[
     "folder",
     "reidentify",
     "reidentify_every",
+    "q_filter",
 ];
 
 fn run_iterate(
@@ -143,7 +144,19 @@ fn run_iterate(
             }
         },
     };
+    let q_filter = match o.one_or_many("q_filter")?.as_deref() {
+        None => None,
+        Some([hi]) => Some(crate::dsp::Band::Low(*hi)),
+        Some([lo, hi]) if *lo == 0.0 => Some(crate::dsp::Band::Low(*hi)),
+        Some([lo, hi]) => Some(crate::dsp::Band::Pass(*lo, *hi)),
+        Some(_) => {
+            return fail(
+                "iterate: option `q_filter` must be a low-pass cut-off in Hz or [lo, hi] in Hz",
+            )
+        }
+    };
     let io = IterateOptions {
+        q_filter,
         max_iter: o.int_in("max_iter", 0, 1000)?.unwrap_or(5) as usize,
         gain: o.one_or_many("gain")?.unwrap_or_else(|| vec![1.0]),
         target: o.f64_in("target", 0.0, 1000.0)?.unwrap_or(1.0),
@@ -520,7 +533,7 @@ assert(refused);"#,
 
     api.doc(
         "function",
-        "iterate(rig: Rig, inv: Inverse, desired: Signals [, #{max_iter, gain, target, band, limits, response_limits, zero_drive, retries, reidentify, reidentify_every, files, folder}]) -> History",
+        "iterate(rig: Rig, inv: Inverse, desired: Signals [, #{max_iter, gain, target, band, limits, response_limits, zero_drive, retries, reidentify, reidentify_every, q_filter, files, folder}]) -> History",
         "The drive iteration (sec. 6.4): the rig's response to a zero drive is measured first and \
          compensated (`zero_drive`, default true); iteration 0 plays the linear solution; each \
          correction plays drive + gain · inv.apply(desired − response), band-limited (`band`: \
@@ -534,14 +547,20 @@ assert(refused);"#,
          (#{order, kind, ...}); before each correction the model is re-identified on the latest \
          drive and response (sec. 6.4.4) — before every `reidentify_every`-th correction (default \
          1: each) — and its inverse kept only if stable and better at reproducing the latest \
-         drive (else an event says why not). Every drive and response is \
+         drive (else an event says why not). `q_filter`: the robustness filter Q of ILC, a \
+         low-pass cut-off in Hz or [lo, hi] — every corrected drive becomes Q(drive + \
+         correction), zero-phase, so that a band where the model's phase is wrong cannot grow \
+         (what lies outside Q is then not learned). Every drive and response is \
          written into the run folder, or its sub-folder `folder` (`files`: \"csv\" default, \"wav\", \
          \"rpc\" or \"none\").",
         r#"let plant = ss([[0.5]], [[1.0]], [[1.0]], [[0.5]], 100);
 let r = rig::linear(ss([[0.55]], [[1.1]], [[1.0]], [[0.45]], 100));   // the rig differs a little
 let desired = plant.simulate(excite::random(#{fs: 100, duration: 20, band: [0, 20], fade: 1, seed: 9}));
 let h = iterate(r, invert::auto(plant), desired, #{max_iter: 6, target: 0.1, files: "none"});
-assert(h.eta()[h.best][0] < 0.1 && h.iterations >= 2);"#,
+assert(h.eta()[h.best][0] < 0.1 && h.iterations >= 2);
+// norm-optimal ILC with a robustness filter above the desired band
+let q = iterate(r, invert::optimal(plant), desired, #{q_filter: 30, target: 0.1, files: "none"});
+assert(q.eta()[q.best][0] < 0.5);"#,
     );
     let s = session.clone();
     api.global(
