@@ -3,7 +3,10 @@
 //   1. sec. 7.5, where both classical inverses are unstable: the LQ servo-controller (App. D)
 //      against the optimal drive, each then iterated (the optimal one as norm-optimal ILC);
 //   2. the virtual suspension rig: the directly identified reversed inverse (sec. 8.3) against
-//      the optimal drive on an identified normal model.
+//      the optimal drive on an identified normal model;
+//   3. the same with the ILC robustness filter Q.
+// Where no classical inverse is stable, invert::auto measures the LQ servo against the optimal
+// drive on the desired responses and says which won and by how much.
 // η per iteration is printed for each.
 
 // 1. sec. 7.5
@@ -26,6 +29,10 @@ for inv in [invert::lq(plant, #{reference: desired}),
 let worst = |e| e.reduce(|a, b| if a > b { a } else { b });
 assert(worst.call(results.optimal[0]) < 0.01 * worst.call(results.lq_servo[0]),
        "sec. 7.5: the optimal linear solution is far closer than the LQ servo's");
+// invert::auto makes the same comparison itself when no classical inverse is stable
+let chosen = invert::auto(plant, #{reference: desired});
+for line in chosen.trace { if line.contains("measured") || line.contains("largest η") { print(`  auto: ${line}`); } }
+assert(chosen.method == "optimal", "sec. 7.5: invert::auto measures the optimal drive as the better");
 
 // 2. the virtual suspension rig
 let s3 = rig::suspension3();
@@ -33,10 +40,13 @@ let u = excite::random(#{channels: 3, fs: 64, duration: 64, band: [0.3, 25.6], r
                          seed: 831});
 let y = s3.play(u);
 let normal = ident::arx(u, y, #{order: 8, kind: "normal"});
-print(`suspension3: the normal model is stable (${normal.is_stable()}); invert::auto would choose ${invert::auto(normal).method}`);
 let road = excite::random(#{channels: 3, fs: 64, duration: 32, band: [0.3, 19], rms: 1.0, fade: 1,
                             seed: 832});
 let d3 = s3.play(road);
+// the normal model is mixed-phase (sec. 8.6): no classical inverse of it is stable
+let auto3 = invert::auto(normal, #{reference: d3});
+print(`suspension3: the normal model is stable (${normal.is_stable()}); invert::auto chooses ${auto3.method}`);
+for line in auto3.trace { if line.contains("measured") || line.contains("largest η") { print(`  auto: ${line}`); } }
 let final = #{};
 for inv in [invert::direct(ident::arx(u, y, #{order: [9, 9, 14], kind: "reversed_inverse"})),
             invert::optimal(normal, #{lambda: 1e-4, mu: 1e-4})] {
@@ -45,3 +55,12 @@ for inv in [invert::direct(ident::arx(u, y, #{order: [9, 9, 14], kind: "reversed
     final[inv.method] = h.eta()[h.best];
 }
 assert(worst.call(final.optimal) < 3.0 && worst.call(final.direct) < 3.0, "both reach 3 %");
+
+// 3. norm-optimal ILC with a robustness filter Q (zero-phase low-pass at 22 Hz, above the road's
+// 19 Hz): what the model gets wrong above it cannot be learned, nor grow
+let hq = iterate(s3, invert::optimal(normal, #{lambda: 1e-4, mu: 1e-4}), d3,
+                 #{max_iter: 3, target: 0, files: "none", q_filter: 22});
+print(`suspension3, optimal with Q at 22 Hz: η per iteration ${hq.eta()}`);
+// the price of Q: a plateau (about 0.7 % here) — the road content near and above Q's edge, and
+// the rig's harmonics there, are no longer learned; the gain is that nothing there can grow
+assert(worst.call(hq.eta()[hq.best]) < 3.0, "with Q it reaches 3 % too");
