@@ -8,8 +8,9 @@
 //! parameters, truncated where they have decayed to 1e-12 of the largest (the textbook lifted
 //! system, O(N·L) per product).
 //!
-//! Also timed in the same run: plain CG (the circulant preconditioner off), and the solve at ten
-//! times the record length.
+//! Also timed in the same run: plain CG (the circulant preconditioner off); the solve with drive
+//! bounds (70 % of the free drive's peak) against a spectral projected gradient reference; and
+//! the solve at ten times the record length.
 //!
 //! Set `REVERSO_BENCH_SAMPLES` to change the record length. Run: `cargo bench --bench optimal`.
 
@@ -127,6 +128,60 @@ fn reference(h: &[[f64; 4]], y: &[f64], len: usize, lambda: f64, tol: f64) -> (V
     (u, it)
 }
 
+/// The reference for the bounded solve: spectral projected gradient (Barzilai–Borwein steps,
+/// projection on the box) on ½uᵀAu − bᵀu from the clipped unbounded solution, A = GᵀG + λI
+/// applied by the same simulations, stopped on the same projected-gradient norm.
+fn spg(
+    inv: &OptimalInverse,
+    y: &[f64],
+    u0: &[f64],
+    len: usize,
+    lam: f64,
+    bound: f64,
+    tol: f64,
+) -> (Vec<f64>, usize) {
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let b = inv.adjoint(y, len);
+    let bn = dot(&b, &b).sqrt();
+    let grad = |u: &[f64]| -> Vec<f64> {
+        let mut g = inv.adjoint(&inv.forward(u, len), len);
+        for k in 0..g.len() {
+            g[k] += lam * u[k] - b[k];
+        }
+        g
+    };
+    let pg = |u: &[f64], g: &[f64]| -> f64 {
+        u.iter()
+            .zip(g)
+            .map(|(a, b)| ((a - b).clamp(-bound, bound) - a).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let mut u: Vec<f64> = u0.iter().map(|v| v.clamp(-bound, bound)).collect();
+    let mut g = grad(&u);
+    let mut step = 1.0 / inv.scale;
+    let mut it = 0;
+    while pg(&u, &g) > tol * bn && it < 100_000 {
+        let un: Vec<f64> = u
+            .iter()
+            .zip(&g)
+            .map(|(a, b)| (a - step * b).clamp(-bound, bound))
+            .collect();
+        let gn = grad(&un);
+        let (mut ss, mut sy) = (0.0, 0.0);
+        for k in 0..u.len() {
+            let (sk, yk) = (un[k] - u[k], gn[k] - g[k]);
+            ss += sk * sk;
+            sy += sk * yk;
+        }
+        step = if sy > 0.0 { ss / sy } else { 1.0 / inv.scale };
+        u = un;
+        g = gn;
+        it += 1;
+    }
+    (u, it)
+}
+
 fn main() {
     let n: usize = std::env::var("REVERSO_BENCH_SAMPLES")
         .ok()
@@ -191,6 +246,30 @@ fn main() {
         "  plain CG (no preconditioner): {tp:.3} s ({} iterations): ×{:.1}; objective J {j:.6e} (preconditioned) against {jp:.6e} (plain)",
         sp.iterations,
         tp / ours
+    );
+    // drive limits at 70 % of the free drive's peak
+    let bound = 0.7 * u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let bounded = OptimalInverse::new(
+        &s,
+        &OptimalOptions {
+            bounds: vec![(-bound, bound)],
+            max_cg: 100_000,
+            ..o.clone()
+        },
+    )
+    .unwrap();
+    let t = Instant::now();
+    let (ub, sb) = bounded.solve(desired.data(), n).unwrap();
+    let tb = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let (us, its) = spg(&inv, desired.data(), &u, n, lam, bound, o.tol);
+    let ts = t.elapsed().as_secs_f64() + ours;
+    let (jb, js) = (cost(&ub), cost(&us));
+    println!(
+        "  bounded (|u| ≤ {bound:.1}, 70 % of the free peak): reverso {tb:.3} s ({} products, projected gradient {:.1e}); reference SPG from the same start {ts:.3} s ({its} iterations): ×{:.1}; J {jb:.6e} against {js:.6e}",
+        sb.iterations,
+        sb.residual,
+        ts / tb
     );
     // a long record: ten times the samples
     let long = 10 * n;

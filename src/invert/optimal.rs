@@ -8,8 +8,9 @@
 //! Matrix-free: G·v is a forward simulation and Gᵀ·e the adjoint — the transposed system run
 //! backwards in time (the thesis' reversal idea, used for the gradient) — so memory is O(N).
 //! Unbounded: conjugate gradients on the normal equations (Gᵀ W² G + λI + μΔᵀΔ) u = Gᵀ W² y_d.
-//! Bounded: spectral projected gradient (Barzilai–Borwein steps, projection on the box) from the
-//! clipped CG solution, stopped on the projected-gradient norm (the KKT conditions).
+//! Bounded: an active-set method (preconditioned CG on the free face, projected backtracking
+//! search; Moré–Toraldo's GPCG in outline) from the clipped CG solution, stopped on the
+//! projected-gradient norm (the KKT conditions).
 //! In `iterate` the same solve of the response error gives the correction of norm-optimal
 //! iterative learning control: Δu = argmin ‖e_k − G Δu‖²_W + λ‖Δu‖² + μ‖ΔΔu‖², for which
 //! ‖e_{k+1}‖_W ≤ ‖e_k‖_W on a rig equal to the model whenever λ > 0 or μ > 0 (the error map
@@ -510,61 +511,167 @@ impl OptimalInverse {
                 },
             ));
         }
-        // spectral projected gradient on ½uᵀAu − bᵀu over the box, from the clipped solution
+        // the box: an active-set method from the clipped unbounded solution
         self.project(&mut u, len);
-        let grad = |u: &[f64]| -> Vec<f64> {
-            let mut g = self.apply_a(w2, scale, u, len);
-            g.iter_mut().zip(&b).for_each(|(x, y)| *x -= y);
-            g
-        };
-        // ‖P(u − g) − u‖, the projected gradient, without a temporary
-        let pg_norm = |u: &[f64], g: &[f64]| -> f64 {
-            let mut sum = 0.0;
-            for j in 0..self.m {
-                let (lo, hi) = self
-                    .bounds_of(j)
-                    .unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
-                for k in j * len..(j + 1) * len {
-                    sum += ((u[k] - g[k]).clamp(lo, hi) - u[k]).powi(2);
-                }
-            }
-            sum.sqrt()
-        };
-        let mut g = grad(&u);
-        let mut step = 1.0 / scale.max(1e-300);
-        let mut pit = 0;
-        let mut res = pg_norm(&u, &g) / bn;
-        let mut un = vec![0.0; u.len()];
-        while pit < self.options.max_cg && res > tol {
-            for ((x, a), b) in un.iter_mut().zip(&u).zip(&g) {
-                *x = a - step * b;
-            }
-            self.project(&mut un, len);
-            let gn = grad(&un);
-            // Barzilai–Borwein: s = u_new − u, y = g_new − g, step = sᵀs / sᵀy
-            let (mut ss, mut sy) = (0.0, 0.0);
-            for k in 0..u.len() {
-                let (sk, yk) = (un[k] - u[k], gn[k] - g[k]);
-                ss += sk * sk;
-                sy += sk * yk;
-            }
-            step = if sy > 0.0 {
-                ss / sy
-            } else {
-                1.0 / scale.max(1e-300)
-            };
-            std::mem::swap(&mut u, &mut un);
-            g = gn;
-            res = pg_norm(&u, &g) / bn;
-            pit += 1;
-        }
+        let (u, used, res) = self.bounded(w2, scale, &b, bn, u, pre.as_mut(), len);
         Ok((
             u,
             Solve {
-                iterations: it + pit,
+                iterations: it + used,
                 residual: res,
             },
         ))
+    }
+
+    /// The lower and upper bound of every sample of drive `j`.
+    fn box_of(&self, j: usize) -> (f64, f64) {
+        self.bounds_of(j)
+            .unwrap_or((f64::NEG_INFINITY, f64::INFINITY))
+    }
+
+    /// min q(u) = ½uᵀAu − bᵀu over the box, from the feasible `u`, in the outline of Moré and
+    /// Toraldo's GPCG: each outer step fixes the samples held at a bound by a gradient pushing
+    /// against it (the binding set), takes an inexact Newton step on the remaining face by
+    /// preconditioned CG (the circulant preconditioner masked to the face, still SPD there), and
+    /// projects it back onto the box with a backtracking (Armijo) search; where that search
+    /// fails, a projected-gradient step of length 1/L (L ≥ ‖A‖) guarantees descent. Stops when
+    /// the projected gradient ‖P(u − g) − u‖ ≤ tol·‖b‖ — the KKT conditions — or after
+    /// `max_cg` products with A. Returns u, the products used and the relative projected
+    /// gradient.
+    #[allow(clippy::too_many_arguments)]
+    fn bounded(
+        &self,
+        w2: &[f64],
+        scale: f64,
+        b: &[f64],
+        bn: f64,
+        mut u: Vec<f64>,
+        mut pre: Option<&mut Circulant>,
+        len: usize,
+    ) -> (Vec<f64>, usize, f64) {
+        let total = u.len();
+        let tol = self.options.tol;
+        let budget = self.options.max_cg;
+        let boxes: Vec<(f64, f64)> = (0..self.m).map(|j| self.box_of(j)).collect();
+        let at = |k: usize| boxes[k / len];
+        let pg_norm = |u: &[f64], g: &[f64]| -> f64 {
+            let mut sum = 0.0;
+            for k in 0..total {
+                let (lo, hi) = at(k);
+                sum += ((u[k] - g[k]).clamp(lo, hi) - u[k]).powi(2);
+            }
+            sum.sqrt()
+        };
+        let q = |u: &[f64], au: &[f64]| 0.5 * dot(u, au) - dot(b, u);
+        let grad = |au: &[f64]| -> Vec<f64> { au.iter().zip(b).map(|(a, y)| a - y).collect() };
+        let mut au = self.apply_a(w2, scale, &u, len);
+        let mut used = 1;
+        let mut g = grad(&au);
+        let mut res = pg_norm(&u, &g) / bn;
+        // a Lipschitz bound of ∇q: the largest eigenvalue of A
+        let lip = scale * (1.0 + self.options.lambda + 4.0 * self.options.mu);
+        let mut free = vec![false; total];
+        while used < budget && res > tol {
+            for k in 0..total {
+                let (lo, hi) = at(k);
+                free[k] = !((u[k] <= lo && g[k] > 0.0) || (u[k] >= hi && g[k] < 0.0));
+            }
+            let mask = |v: &mut [f64]| {
+                v.iter_mut()
+                    .zip(&free)
+                    .filter(|(_, f)| !**f)
+                    .for_each(|(x, _)| *x = 0.0)
+            };
+            // inexact Newton step on the face: A_FF d_F = −g_F by PCG
+            let mut r: Vec<f64> = g.iter().map(|x| -x).collect();
+            mask(&mut r);
+            let r0 = dot(&r, &r).sqrt();
+            let inner_tol = (0.1 * r0).max(0.5 * tol * bn);
+            let mut d = vec![0.0; total];
+            let mut z = match pre.as_deref_mut() {
+                Some(c) => c.apply(&r),
+                None => r.clone(),
+            };
+            mask(&mut z);
+            let mut p = z.clone();
+            let mut rz = dot(&r, &z);
+            for _ in 0..50 {
+                if used >= budget || rz <= 0.0 {
+                    break;
+                }
+                let mut ap = self.apply_a(w2, scale, &p, len);
+                used += 1;
+                mask(&mut ap);
+                let pap = dot(&p, &ap);
+                if pap.is_nan() || pap <= 0.0 {
+                    break;
+                }
+                let alpha = rz / pap;
+                for k in 0..total {
+                    d[k] += alpha * p[k];
+                    r[k] -= alpha * ap[k];
+                }
+                if dot(&r, &r).sqrt() <= inner_tol {
+                    break;
+                }
+                z = match pre.as_deref_mut() {
+                    Some(c) => c.apply(&r),
+                    None => r.clone(),
+                };
+                mask(&mut z);
+                let rz2 = dot(&r, &z);
+                let beta = rz2 / rz;
+                rz = rz2;
+                for k in 0..total {
+                    p[k] = z[k] + beta * p[k];
+                }
+            }
+            // projected search along d
+            let q0 = q(&u, &au);
+            let mut step = 1.0;
+            let mut accepted = false;
+            let mut ut = vec![0.0; total];
+            for _ in 0..12 {
+                if used >= budget {
+                    break;
+                }
+                for k in 0..total {
+                    let (lo, hi) = at(k);
+                    ut[k] = (u[k] + step * d[k]).clamp(lo, hi);
+                }
+                let aut = self.apply_a(w2, scale, &ut, len);
+                used += 1;
+                let descent: f64 = (0..total).map(|k| g[k] * (ut[k] - u[k])).sum();
+                if descent < 0.0 && q(&ut, &aut) <= q0 + 1e-4 * descent {
+                    std::mem::swap(&mut u, &mut ut);
+                    au = aut;
+                    accepted = true;
+                    break;
+                }
+                step *= 0.5;
+            }
+            if !accepted {
+                if used >= budget {
+                    break;
+                }
+                // the projected-gradient step 1/L always descends
+                for k in 0..total {
+                    let (lo, hi) = at(k);
+                    ut[k] = (u[k] - g[k] / lip).clamp(lo, hi);
+                }
+                let aut = self.apply_a(w2, scale, &ut, len);
+                used += 1;
+                if q(&ut, &aut) >= q0 {
+                    // no progress is possible in floating point
+                    break;
+                }
+                std::mem::swap(&mut u, &mut ut);
+                au = aut;
+            }
+            g = grad(&au);
+            res = pg_norm(&u, &g) / bn;
+        }
+        (u, used, res)
     }
 
     /// The impulse response h_0 = D, h_k = C Φ^{k−1} Γ, p × m × k (index (i·m + j)·k + t), up
