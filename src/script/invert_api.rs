@@ -638,10 +638,40 @@ assert(out.eta.len() >= 2 && out.eta[out.eta.len() - 1][0] < out.eta[0][0]);"#,
         },
     );
     api.doc(
+        "method",
+        "inv.optimal_drives(desired: Signals) -> #{drives, iterations, residual}",
+        "The optimal inverse's drives for `desired` with how the solve went: the products with \
+         GᵀW²G used (CG iterations, or the active-set method's products with bounds) and the \
+         relative residual ‖b − A u‖ / ‖b‖ (with bounds: the relative projected gradient, the \
+         KKT measure) it stopped at.",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 100);
+let y = m.simulate(excite::random(#{fs: 100, duration: 10, band: [0, 10], fade: 1, seed: 8}));
+let out = invert::optimal(m, #{tol: 1e-8}).optimal_drives(y);
+assert(out.residual <= 1e-8 && out.iterations < 50);
+assert(metrics::eta(y, m.simulate(out.drives))[0] < 0.1);"#,
+    )
+    .global(
+        "optimal_drives",
+        |i: &mut InverseHandle, d: Signals| -> RhaiResultOf<Map> {
+            let Realisation::Optimal(o) = i.0.realisation() else {
+                return fail(format!(
+                    "inv.optimal_drives: this is a {} inverse, not the optimal one",
+                    i.0.method().name()
+                ));
+            };
+            let (u, solve) = err("inv.optimal_drives", o.drives_for(&d))?;
+            let mut out = Map::new();
+            out.insert("drives".into(), Dynamic::from(u));
+            out.insert("iterations".into(), Dynamic::from(solve.iterations as i64));
+            out.insert("residual".into(), Dynamic::from(solve.residual));
+            Ok(out)
+        },
+    );
+    api.doc(
         "property",
         "inv.method -> string",
-        "\"forward_inverse\", \"reversed_inverse\" (converted from a normal model), \"direct\" or \
-         \"lq_servo\".",
+        "\"forward_inverse\", \"reversed_inverse\" (converted from a normal model), \"direct\", \
+         \"lq_servo\", \"frf\" or \"optimal\".",
         r#"let inv = invert::forward(ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10));
 assert(inv.method == "forward_inverse");"#,
     )
