@@ -678,20 +678,18 @@ impl OptimalInverse {
     /// to `cap` samples or until the state has decayed to 1e-13 of its peak.
     fn impulse_response(&self, cap: usize) -> (Vec<f64>, usize) {
         let (n, m, p) = (self.n, self.m, self.p);
+        // per input, the outputs' samples as they come (t-major), until the state has decayed
         let mut cols: Vec<Vec<f64>> = Vec::with_capacity(m);
         let mut k = 1;
         for j in 0..m {
             let mut x: Vec<f64> = (0..n).map(|i| self.gamma[i * m + j]).collect();
             let mut xn = vec![0.0; n];
-            let mut h = vec![0.0; p * cap];
-            for i in 0..p {
-                h[i * cap] = self.d[i * m + j];
-            }
+            let mut h: Vec<f64> = (0..p).map(|i| self.d[i * m + j]).collect();
             let mut peak = 0.0f64;
             let mut t = 1;
             while t < cap {
                 for i in 0..p {
-                    h[i * cap + t] = dot(&self.c[i * n..(i + 1) * n], &x);
+                    h.push(dot(&self.c[i * n..(i + 1) * n], &x));
                 }
                 for i in 0..n {
                     xn[i] = dot(&self.phi[i * n..(i + 1) * n], &x);
@@ -709,8 +707,10 @@ impl OptimalInverse {
         }
         let mut out = vec![0.0; p * m * k];
         for (j, h) in cols.iter().enumerate() {
-            for i in 0..p {
-                out[(i * m + j) * k..(i * m + j + 1) * k].copy_from_slice(&h[i * cap..i * cap + k]);
+            for (t, row) in h.chunks(p).enumerate() {
+                for (i, v) in row.iter().enumerate() {
+                    out[(i * m + j) * k + t] = *v;
+                }
             }
         }
         (out, k)
