@@ -304,7 +304,8 @@ fn reidentified(
 
 /// Runs the loop: iteration 0 plays the linear solution `inv.apply(desired)`, then each
 /// correction plays `Q(drive + gain · filter(inv.apply(desired − response)))` (Q only with
-/// `q_filter`) until every channel's
+/// `q_filter`; an optimal inverse with bounds solves its correction in the box less the drive
+/// it corrects, so that drive + correction keeps within them) until every channel's
 /// η ≤ target or `max_iter` corrections. `on_play` sees every iteration as soon as it is played
 /// (to write its files); an error from it stops the loop.
 pub fn iterate(
@@ -470,7 +471,14 @@ pub fn iterate(
         let err = desired
             .sub(&cur.response)
             .map_err(|e| IterateError(e.to_string()))?;
-        let corr = band_limit(&current.apply(&err, None).map_err(inv_err)?, band)?;
+        let raw = match current.realisation() {
+            // norm-optimal ILC under drive bounds: the correction keeps drive + Δu within them
+            crate::invert::Realisation::Optimal(o) if !o.options.bounds.is_empty() => {
+                o.correction_for(&err, &cur.drive).map_err(inv_err)?.0
+            }
+            _ => current.apply(&err, None).map_err(inv_err)?,
+        };
+        let corr = band_limit(&raw, band)?;
         let data: Vec<f64> = cur
             .drive
             .iter_channels()
@@ -861,6 +869,52 @@ mod tests {
             }
         }
         assert!(worst(&etas[4]) < 0.5, "{etas:?}");
+    }
+
+    #[test]
+    fn norm_optimal_ilc_keeps_every_corrected_drive_within_its_bounds() {
+        let (free, mut rig, desired) = optimal_setup();
+        let u0 = free.apply(&desired, None).unwrap();
+        let peak = u0.data().iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let bound = 0.8 * peak;
+        let (model, _) = mck_pair(50.0);
+        let opt = crate::invert::optimal::OptimalInverse::new(
+            &model,
+            &crate::invert::optimal::OptimalOptions {
+                lambda: 1e-4,
+                bounds: vec![(-bound, bound)],
+                tol: 1e-8,
+                max_cg: 20000,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let inv = Inverse::from_optimal(opt, Vec::new());
+        let o = IterateOptions {
+            max_iter: 4,
+            target: 0.0,
+            band: CorrectionBand::None,
+            ..Default::default()
+        };
+        let h = run(&mut rig, &inv, &desired, &o);
+        let etas: Vec<f64> = h.iterations.iter().map(|i| worst(&i.eta)).collect();
+        eprintln!("bounded ILC: η {etas:?}");
+        let mut active = 0;
+        for (k, it) in h.iterations.iter().enumerate() {
+            for v in it.drive.data() {
+                // the correction is solved in the box less the drive it corrects
+                assert!(
+                    v.abs() <= bound * (1.0 + 1e-9),
+                    "iteration {k}: {v} beyond {bound}"
+                );
+                if (v.abs() - bound).abs() <= 1e-9 * bound {
+                    active += 1;
+                }
+            }
+        }
+        assert!(active > 0, "the bounds were meant to bind");
+        assert!(etas.windows(2).all(|w| w[1] <= w[0]), "{etas:?}");
+        assert!(etas[4] < 0.5 * etas[0], "{etas:?}");
     }
 
     #[test]

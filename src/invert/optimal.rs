@@ -432,18 +432,42 @@ impl OptimalInverse {
         }
     }
 
-    fn project(&self, u: &mut [f64], len: usize) {
+    /// Clips `u` into the box; with `shift` (a base drive), into the box less the base, so
+    /// that base + u respects the bounds.
+    fn project(&self, u: &mut [f64], len: usize, shift: Option<&[f64]>) {
         for j in 0..self.m {
             if let Some((lo, hi)) = self.bounds_of(j) {
-                u[j * len..(j + 1) * len]
-                    .iter_mut()
-                    .for_each(|v| *v = v.clamp(lo, hi));
+                for k in j * len..(j + 1) * len {
+                    let s = shift.map_or(0.0, |b| b[k]);
+                    u[k] = u[k].clamp(lo - s, hi - s);
+                }
             }
         }
     }
 
     /// The optimal drive for `desired` (channel-major p × len), and how the solve went.
     pub fn solve(&self, desired: &[f64], len: usize) -> Result<(Vec<f64>, Solve), InvertError> {
+        self.solve_within(desired, len, None)
+    }
+
+    /// `solve` with the bounds shifted by `base` (channel-major m × len): the drive Δu for which
+    /// base + Δu respects them — norm-optimal ILC's correction of the drive `base` under drive
+    /// limits.
+    pub fn solve_within(
+        &self,
+        desired: &[f64],
+        len: usize,
+        base: Option<&[f64]>,
+    ) -> Result<(Vec<f64>, Solve), InvertError> {
+        if let Some(b) = base {
+            if b.len() != self.m * len {
+                return Err(InvertError(format!(
+                    "the base drive has {} values, not {} drives × {len} samples",
+                    b.len(),
+                    self.m
+                )));
+            }
+        }
         let (w2, scale) = self.weights_for(desired, len);
         let (w2, scale) = (&w2[..], scale);
         let mut wd = desired.to_vec();
@@ -512,8 +536,8 @@ impl OptimalInverse {
             ));
         }
         // the box: an active-set method from the clipped unbounded solution
-        self.project(&mut u, len);
-        let (u, used, res) = self.bounded(w2, scale, &b, bn, u, pre.as_mut(), len);
+        self.project(&mut u, len, base);
+        let (u, used, res) = self.bounded(w2, scale, &b, bn, u, pre.as_mut(), len, base);
         Ok((
             u,
             Solve {
@@ -548,12 +572,19 @@ impl OptimalInverse {
         mut u: Vec<f64>,
         mut pre: Option<&mut Circulant>,
         len: usize,
+        shift: Option<&[f64]>,
     ) -> (Vec<f64>, usize, f64) {
         let total = u.len();
         let tol = self.options.tol;
         let budget = self.options.max_cg;
         let boxes: Vec<(f64, f64)> = (0..self.m).map(|j| self.box_of(j)).collect();
-        let at = |k: usize| boxes[k / len];
+        let at = |k: usize| {
+            let (lo, hi) = boxes[k / len];
+            match shift {
+                Some(b) => (lo - b[k], hi - b[k]),
+                None => (lo, hi),
+            }
+        };
         let pg_norm = |u: &[f64], g: &[f64]| -> f64 {
             let mut sum = 0.0;
             for k in 0..total {
@@ -783,6 +814,34 @@ impl OptimalInverse {
 
     /// The optimal drives for `desired` as Signals.
     pub fn drives_for(&self, desired: &Signals) -> Result<(Signals, Solve), InvertError> {
+        self.drives_within(desired, None)
+    }
+
+    /// The correction of the drive `base` for the response error `error` under the bounds:
+    /// base + Δu stays within them (norm-optimal ILC with drive limits).
+    pub fn correction_for(
+        &self,
+        error: &Signals,
+        base: &Signals,
+    ) -> Result<(Signals, Solve), InvertError> {
+        if base.channels() != self.m || base.len() != error.len() {
+            return Err(InvertError(format!(
+                "the drive to correct has {} channels of {} samples; the optimal inverse makes {} \
+                 drives and the error has {} samples",
+                base.channels(),
+                base.len(),
+                self.m,
+                error.len()
+            )));
+        }
+        self.drives_within(error, Some(base.data()))
+    }
+
+    fn drives_within(
+        &self,
+        desired: &Signals,
+        base: Option<&[f64]>,
+    ) -> Result<(Signals, Solve), InvertError> {
         if desired.channels() != self.p {
             return Err(InvertError(format!(
                 "the optimal inverse reads {} responses but the desired signals have {} channels",
@@ -797,7 +856,7 @@ impl OptimalInverse {
                 self.fs
             )));
         }
-        let (u, s) = self.solve(desired.data(), desired.len())?;
+        let (u, s) = self.solve_within(desired.data(), desired.len(), base)?;
         let sig = Signals::from_channel_major(
             desired.fs(),
             self.drives.clone(),

@@ -489,7 +489,8 @@ assert(s.riccati_residual < 1e-10 && s.delays.len() == 2);"#,
          gradient with bounds) to `tol` (1e-6) in at most `max_cg` (1000) iterations, G·v a \
          simulation and Gᵀe the time-reversed adjoint. The CG is preconditioned by the inverse \
          of the normal equations' circulant symbol HᴴW²H + λ + μ|1 − e^(−jω)|² \
-         (`precondition: false` gives plain CG). In iterate() it is norm-optimal ILC.",
+         (`precondition: false` gives plain CG). In iterate() it is norm-optimal ILC; with \
+         `bounds`, each correction is solved so that the corrected drive keeps within them.",
         r#"// sec. 7.5: both classical inverses are unstable
 let plant = c2d([[0, 1, 0, 0], [-1100, -25, 300, 10], [0, 0, 0, 1], [150, 5, -200, -30]],
                 [[0, 0], [1, 0], [0, 0], [0, 1]], [[1000, 0, 0, 0], [0, 0, 1000, 0]],
