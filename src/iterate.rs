@@ -439,6 +439,34 @@ pub fn iterate(
     on_play(0, &first).map_err(IterateError)?;
     let mut iterations = vec![first];
     let mut current = inv.clone();
+    if let crate::invert::Realisation::Optimal(o) = inv.realisation() {
+        // norm-optimal ILC decreases one fixed norm ‖e‖_W: weights from the desired responses
+        // (1 / RMS per channel) for every correction, not from each error anew
+        if o.options.weights.is_empty() {
+            let w: Vec<f64> = desired
+                .iter_channels()
+                .map(|c| {
+                    let ms = c.iter().map(|v| v * v).sum::<f64>() / c.len().max(1) as f64;
+                    if ms > 0.0 {
+                        1.0 / ms.sqrt()
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            if w.iter().any(|v| *v > 0.0) {
+                current = inv.with_optimal_weights(w.clone()).map_err(inv_err)?;
+                events.push(format!(
+                    "norm-optimal ILC: response weights fixed at 1 / RMS of the desired responses \
+                     ({}) for every correction",
+                    w.iter()
+                        .map(|v| format!("{v:.4e}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ));
+            }
+        }
+    }
     let mut best = 0;
     let mut gain = gain0;
     let mut retries = 0;

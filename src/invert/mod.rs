@@ -286,6 +286,28 @@ impl Inverse {
         }
     }
 
+    /// This optimal inverse with fixed response weights (see `OptimalInverse::with_weights`);
+    /// an error for any other method.
+    pub fn with_optimal_weights(&self, weights: Vec<f64>) -> Result<Inverse, InvertError> {
+        let Realisation::Optimal(o) = &self.realisation else {
+            return Err(InvertError(format!(
+                "response weights belong to the optimal inverse, not the {}",
+                self.method.name()
+            )));
+        };
+        let fixed = o.with_weights(weights)?;
+        let mut trace = self.trace.clone();
+        trace.push(format!(
+            "response weights fixed at {:?}",
+            fixed.options.weights
+        ));
+        Ok(Inverse {
+            realisation: Realisation::Optimal(std::sync::Arc::new(fixed)),
+            trace,
+            ..self.clone()
+        })
+    }
+
     /// The frequency-domain inverse of `inv` (no poles: it is applied by transforms).
     pub fn from_frf(inv: FrfInverse, mut trace: Vec<String>) -> Inverse {
         let f = &inv.frf;

@@ -271,6 +271,30 @@ impl OptimalInverse {
         Ok(inv)
     }
 
+    /// The same inverse with fixed response weights `weights` (one per response, or one for all).
+    pub fn with_weights(&self, weights: Vec<f64>) -> Result<OptimalInverse, InvertError> {
+        let w: Vec<f64> = match weights.len() {
+            1 => vec![weights[0]; self.p],
+            k if k == self.p => weights.clone(),
+            k => {
+                return Err(InvertError(format!(
+                    "{k} weights for {} responses; give one, or one per response",
+                    self.p
+                )))
+            }
+        };
+        if w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) || w.iter().all(|v| *v == 0.0) {
+            return Err(InvertError(
+                "response weights must be finite, not negative, and not all zero".into(),
+            ));
+        }
+        let mut inv = self.clone();
+        inv.options.weights = weights;
+        inv.w2 = w.iter().map(|v| v * v).collect();
+        inv.scale = inv.largest_eigenvalue(&inv.w2, 256);
+        Ok(inv)
+    }
+
     /// Names of the drives it produces.
     pub fn drives(&self) -> &[String] {
         &self.drives
