@@ -897,6 +897,14 @@ mod tests {
             }
         }
         assert!(worst(&etas[4]) < 0.5, "{etas:?}");
+        // one norm for every correction: W from the desired responses, fixed
+        assert!(
+            h.events
+                .iter()
+                .any(|e| e.starts_with("norm-optimal ILC: response weights fixed")),
+            "{:?}",
+            h.events
+        );
     }
 
     #[test]
