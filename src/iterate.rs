@@ -525,6 +525,36 @@ pub fn iterate(
             next = butterworth(&next, q, 4)
                 .map_err(|e| IterateError(format!("the robustness filter Q: {e}")))?;
         }
+        if let crate::invert::Realisation::Optimal(opt) = current.realisation() {
+            // the filters may carry a bounded drive past its bounds: back into them
+            let n = next.len();
+            let mut data = next.data().to_vec();
+            let mut clipped = 0usize;
+            for j in 0..next.channels() {
+                if let Some((lo, hi)) = opt.bounds_of(j) {
+                    for v in &mut data[j * n..(j + 1) * n] {
+                        if *v < lo || *v > hi {
+                            *v = v.clamp(lo, hi);
+                            clipped += 1;
+                        }
+                    }
+                }
+            }
+            if clipped > 0 {
+                events.push(format!(
+                    "correction {}: {clipped} drive samples beyond the optimal inverse's bounds \
+                     after the correction filters, clipped back to them",
+                    iterations.len()
+                ));
+                next = Signals::from_channel_major(
+                    next.fs(),
+                    next.names().to_vec(),
+                    next.units().to_vec(),
+                    data,
+                )
+                .map_err(|e| IterateError(e.to_string()))?;
+            }
+        }
         let (d, r) = play(&next, &mut events)?;
         let (etas, rms) = score(&r);
         let it = Iteration {

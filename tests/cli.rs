@@ -531,7 +531,7 @@ fn readme_first_campaign_runs() {
 }
 
 /// Every rhai block of the README is an example file (in order: first_campaign, standard_campaign,
-/// inversion) that runs and passes.
+/// inversion, optimal_ilc) that runs and passes.
 #[test]
 fn readme_examples_are_the_example_files_and_run() {
     let readme =
@@ -545,6 +545,7 @@ fn readme_examples_are_the_example_files_and_run() {
         "first_campaign.rhai",
         "standard_campaign.rhai",
         "inversion.rhai",
+        "optimal_ilc.rhai",
     ];
     assert_eq!(
         blocks.len(),

@@ -448,7 +448,8 @@ impl OptimalInverse {
         (w2, scale)
     }
 
-    fn bounds_of(&self, j: usize) -> Option<(f64, f64)> {
+    /// The bounds of drive `j`, if any.
+    pub fn bounds_of(&self, j: usize) -> Option<(f64, f64)> {
         match self.options.bounds.len() {
             0 => None,
             1 => Some(self.options.bounds[0]),
