@@ -500,9 +500,34 @@ pub fn iterate(
             .sub(&cur.response)
             .map_err(|e| IterateError(e.to_string()))?;
         let raw = match current.realisation() {
-            // norm-optimal ILC under drive bounds: the correction keeps drive + Δu within them
-            crate::invert::Realisation::Optimal(o) if !o.options.bounds.is_empty() => {
-                o.correction_for(&err, &cur.drive).map_err(inv_err)?.0
+            crate::invert::Realisation::Optimal(o) => {
+                // norm-optimal ILC; under drive bounds the correction keeps drive + Δu within
+                let (d, solve) = if o.options.bounds.is_empty() {
+                    o.drives_for(&err)
+                } else {
+                    o.correction_for(&err, &cur.drive)
+                }
+                .map_err(inv_err)?;
+                events.push(format!(
+                    "correction {}: the optimal solve took {} products, relative {} {:.1e}{}",
+                    iterations.len(),
+                    solve.iterations,
+                    if o.options.bounds.is_empty() {
+                        "residual"
+                    } else {
+                        "projected gradient"
+                    },
+                    solve.residual,
+                    if solve.residual > o.options.tol {
+                        format!(
+                            " — above tol {:e}: max_cg {} was reached (raise it, or lambda)",
+                            o.options.tol, o.options.max_cg
+                        )
+                    } else {
+                        String::new()
+                    }
+                ));
+                d
             }
             _ => current.apply(&err, None).map_err(inv_err)?,
         };
