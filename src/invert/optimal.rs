@@ -7,14 +7,19 @@
 //! responses than drives (the least-squares "global simulation") are all solved the same way.
 //! Matrix-free: G·v is a forward simulation and Gᵀ·e the adjoint — the transposed system run
 //! backwards in time (the thesis' reversal idea, used for the gradient) — so memory is O(N).
-//! Unbounded: conjugate gradients on the normal equations (Gᵀ W² G + λI + μΔᵀΔ) u = Gᵀ W² y_d.
+//! Unbounded: conjugate gradients on the normal equations (Gᵀ W² G + λI + μΔᵀΔ) u = Gᵀ W² y_d,
+//! preconditioned by the inverse of their circulant symbol H(ω)ᴴW²H(ω) + λ + μ|1 − e^{−jω}|²
+//! (`Circulant`): the iterations no longer grow with 1/λ or the record length (7 instead of 261
+//! at N = 1e5, λ = 1e-6 in `benches/optimal.rs`).
 //! Bounded: an active-set method (preconditioned CG on the free face, projected backtracking
 //! search; Moré–Toraldo's GPCG in outline) from the clipped CG solution, stopped on the
 //! projected-gradient norm (the KKT conditions).
 //! In `iterate` the same solve of the response error gives the correction of norm-optimal
 //! iterative learning control: Δu = argmin ‖e_k − G Δu‖²_W + λ‖Δu‖² + μ‖ΔΔu‖², for which
 //! ‖e_{k+1}‖_W ≤ ‖e_k‖_W on a rig equal to the model whenever λ > 0 or μ > 0 (the error map
-//! I − G (GᵀW²G + R)⁻¹ GᵀW² has W-norm below one).
+//! I − G (GᵀW²G + R)⁻¹ GᵀW² has W-norm below one). There `iterate` fixes W at 1 / RMS of the
+//! desired responses, so that every correction decreases the same norm, and with bounds solves
+//! each correction in the box less the drive it corrects.
 
 // The small dense products are written index by index: row i of Φ, column j of Γ.
 #![allow(clippy::needless_range_loop)]
