@@ -182,6 +182,14 @@ pub fn auto_band(desired: &Signals) -> Option<(f64, f64)> {
     Some((0.5 * lo, (1.5 * hi).min(0.45 * fs)))
 }
 
+fn describe_band(b: Band) -> String {
+    match b {
+        Band::Low(f) => format!("low-pass {f} Hz"),
+        Band::High(f) => format!("high-pass {f} Hz"),
+        Band::Pass(lo, hi) => format!("band-pass {lo}–{hi} Hz"),
+    }
+}
+
 fn band_limit(x: &Signals, band: Option<(f64, f64)>) -> Result<Signals, IterateError> {
     let Some((lo, hi)) = band else {
         return Ok(x.clone());
@@ -376,20 +384,17 @@ pub fn iterate(
         let bad = |f: Option<f64>| f.is_some_and(|f| !(f.is_finite() && f > 0.0 && f < fs / 2.0));
         if bad(lo) || bad(hi) || matches!(q, Band::Pass(lo, hi) if lo >= hi) {
             return Err(IterateError(format!(
-                "the robustness filter q_filter {q:?} needs edges between 0 and the Nyquist \
+                "the robustness filter q_filter ({}) needs edges between 0 and the Nyquist \
                  frequency {} Hz (and lo < hi); give a low-pass cut-off above the desired \
                  responses' band",
+                describe_band(q),
                 fs / 2.0
             )));
         }
         events.push(format!(
             "robustness filter Q ({}): every corrected drive is Q(u + γ·Δu), zero-phase \
              Butterworth of order 4",
-            match q {
-                Band::Low(f) => format!("low-pass {f} Hz"),
-                Band::High(f) => format!("high-pass {f} Hz"),
-                Band::Pass(lo, hi) => format!("band-pass {lo}–{hi} Hz"),
-            }
+            describe_band(q)
         ));
     }
     let mut play =
@@ -908,12 +913,24 @@ mod tests {
         let q = Band::Low(8.0);
         let with_q = IterateOptions {
             q_filter: Some(q),
-            ..plain
+            ..plain.clone()
         };
         let hq = run(&mut rig, &inv, &desired, &with_q);
         let etas_q: Vec<f64> = hq.iterations.iter().map(|i| worst(&i.eta)).collect();
         eprintln!("with Q: η {etas_q:?}");
         assert!(hq.events.iter().any(|e| e.contains("robustness filter Q")));
+        // a Q beyond the Nyquist frequency is refused before anything is played
+        let bad = IterateOptions {
+            q_filter: Some(Band::Low(30.0)),
+            ..plain
+        };
+        let e = iterate(&mut rig, &inv, &desired, &bad, &mut |_, _| Ok(()))
+            .unwrap_err()
+            .0;
+        assert!(
+            e.contains("low-pass 30 Hz") && e.contains("Nyquist frequency 25 Hz"),
+            "{e}"
+        );
         // it converges where it learns and then settles: no iteration exceeds the best before
         // it by more than 5 % (a plateau where the loop stops, not growth)
         assert!(etas_q[1] < etas_q[0] && etas_q[2] < etas_q[1], "{etas_q:?}");

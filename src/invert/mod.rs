@@ -803,6 +803,18 @@ fn fallback(
         }
     };
     let (ss, _) = src.state_space()?;
+    if let Some(r) = &o.reference {
+        if r.channels() != ss.outputs() || (r.fs() - ss.fs()).abs() > 1e-9 * ss.fs() {
+            return Err(InvertError(format!(
+                "the reference has {} channels at {} Hz but the model has {} responses at {} Hz; \
+                 give the desired responses the model was identified for",
+                r.channels(),
+                r.fs(),
+                ss.outputs(),
+                ss.fs()
+            )));
+        }
+    }
     let opt = if o.fallback == Fallback::Lq {
         None
     } else {

@@ -455,6 +455,17 @@ fn sec_7_5_lq_servo_when_both_inverses_are_unstable() {
     .unwrap();
     assert_eq!(only.method(), Method::Optimal);
     assert!(!only.trace().join("\n").contains("Riccati"));
+    // a reference that is not the model's responses is refused, saying what it should be
+    let e = auto_with(
+        &[Source::StateSpace(&sys)],
+        &AutoOptions {
+            reference: Some(desired.select(&[0]).unwrap()),
+            ..Default::default()
+        },
+    )
+    .unwrap_err()
+    .0;
+    assert!(e.contains("1 channels") && e.contains("2 responses"), "{e}");
     // table 7.2: η after the LQ drives and two corrections, against the model
     let o = lq::LqOptions {
         reference: Some(desired.clone()),
