@@ -64,3 +64,11 @@ print(`suspension3, optimal with Q at 22 Hz: η per iteration ${hq.eta()}`);
 // the price of Q: a plateau (about 0.7 % here) — the road content near and above Q's edge, and
 // the rig's harmonics there, are no longer learned; the gain is that nothing there can grow
 assert(worst.call(hq.eta()[hq.best]) < 3.0, "with Q it reaches 3 % too");
+
+// 4. the standard campaign with the norm-optimal policy: excitation, order scan, a normal model
+// of the scanned orders, optimal drives and ILC
+import "reverso/campaign" as campaign;
+let c = campaign::run(s3, d3, #{inversion: "norm_optimal", kind: "normal", duration: 64,
+                                iteration: #{max_iter: 3, target: 1.0}, report: "", title: "norm-optimal"});
+print(`campaign, norm_optimal: ${c.inverse.method}; η per iteration ${c.history.eta()}`);
+assert(c.inverse.method == "optimal" && c.accepted, "the standard campaign runs norm-optimal ILC");

@@ -7,7 +7,8 @@
 //!
 //! Every step is a policy the script can replace in the settings map: `excite: |rig, s| ...`
 //! (→ drives), `identify: |u, y, s| ...` (→ Model), `inversion`: a policy of reverso/policies by
-//! name ("prefer_reversed", the default; "fig_5_2"; "frequency_domain") or `|model, u, y| ...`
+//! name ("prefer_reversed", the default; "fig_5_2"; "frequency_domain"; "norm_optimal") or
+//! `|model, u, y| ...`
 //! (→ Inverse), `acceptance`: criteria for policies::accept (default #{eta: the iteration's
 //! target}; e.g. #{eta: 3, damage: [0.8, 1.25]}) or `|history| ...` (→ #{passed, lines}).
 //! The other settings: `duration` (s, 64), `rms` (drive RMS, 1.0), `band` ([lo, hi] Hz; default

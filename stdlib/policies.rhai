@@ -38,13 +38,27 @@ fn frequency_domain(model, u, y) {
     invert::frf(u, y, #{nfft: nfft, min_coherence: 0.5})
 }
 
-/// The inversion policy called `name`: "fig_5_2", "prefer_reversed" or "frequency_domain".
+/// Beyond the thesis: the optimal drive over the record (invert::optimal, default options; in
+/// iterate norm-optimal ILC). It needs a normal model: an inverse-kind model is re-identified as
+/// a normal one of the same orders on the same data.
+fn norm_optimal(model, u, y) {
+    let normal = if model.kind == "normal" {
+        model
+    } else {
+        ident::arx(u, y, #{order: model.order, kind: "normal"})
+    };
+    invert::optimal(normal)
+}
+
+/// The inversion policy called `name`: "fig_5_2", "prefer_reversed", "frequency_domain" or
+/// "norm_optimal".
 fn inversion(name, model, u, y) {
     switch name {
         "fig_5_2" => fig_5_2(model, u, y),
         "prefer_reversed" => prefer_reversed(model, u, y),
         "frequency_domain" => frequency_domain(model, u, y),
-        _ => throw `policies::inversion: no policy "${name}"; the policies are fig_5_2, prefer_reversed, frequency_domain`
+        "norm_optimal" => norm_optimal(model, u, y),
+        _ => throw `policies::inversion: no policy "${name}"; the policies are fig_5_2, prefer_reversed, frequency_domain, norm_optimal`
     }
 }
 

@@ -70,6 +70,7 @@ mod tests {
             "policies::fig_5_2(",
             "policies::prefer_reversed(",
             "policies::frequency_domain(",
+            "policies::norm_optimal(",
             "policies::accept(h, criteria)",
             "checks::near(",
         ] {
