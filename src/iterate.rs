@@ -449,15 +449,9 @@ pub fn iterate(
         // (1 / RMS per channel) for every correction, not from each error anew
         if o.options.weights.is_empty() {
             let w: Vec<f64> = desired
-                .iter_channels()
-                .map(|c| {
-                    let ms = c.iter().map(|v| v * v).sum::<f64>() / c.len().max(1) as f64;
-                    if ms > 0.0 {
-                        1.0 / ms.sqrt()
-                    } else {
-                        0.0
-                    }
-                })
+                .rms()
+                .iter()
+                .map(|r| if *r > 0.0 { 1.0 / r } else { 0.0 })
                 .collect();
             if w.iter().any(|v| *v > 0.0) {
                 current = inv.with_optimal_weights(w.clone()).map_err(inv_err)?;
@@ -557,32 +551,14 @@ pub fn iterate(
         }
         if let crate::invert::Realisation::Optimal(opt) = current.realisation() {
             // the filters may carry a bounded drive past its bounds: back into them
-            let n = next.len();
-            let mut data = next.data().to_vec();
-            let mut clipped = 0usize;
-            for j in 0..next.channels() {
-                if let Some((lo, hi)) = opt.bounds_of(j) {
-                    for v in &mut data[j * n..(j + 1) * n] {
-                        if *v < lo || *v > hi {
-                            *v = v.clamp(lo, hi);
-                            clipped += 1;
-                        }
-                    }
-                }
-            }
-            if clipped > 0 {
+            let (clipped, moved) = opt.clip(&next).map_err(inv_err)?;
+            if moved > 0 {
                 events.push(format!(
-                    "correction {}: {clipped} drive samples beyond the optimal inverse's bounds \
+                    "correction {}: {moved} drive samples beyond the optimal inverse's bounds \
                      after the correction filters, clipped back to them",
                     iterations.len()
                 ));
-                next = Signals::from_channel_major(
-                    next.fs(),
-                    next.names().to_vec(),
-                    next.units().to_vec(),
-                    data,
-                )
-                .map_err(|e| IterateError(e.to_string()))?;
+                next = clipped;
             }
         }
         let (d, r) = play(&next, &mut events)?;

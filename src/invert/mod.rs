@@ -703,6 +703,8 @@ pub fn auto_with(candidates: &[Source<'_>], o: &AutoOptions) -> Result<Inverse, 
         return Err(InvertError("invert::auto needs at least one model".into()));
     }
     let mut trace: Vec<String> = Vec::new();
+    // the state-space form of the last normal candidate: what the fallback works on
+    let mut last_normal: Option<StateSpace> = None;
     for (idx, src) in candidates.iter().enumerate() {
         trace.push(format!("candidate {}: {}", idx + 1, src.describe()));
         if src.kind().is_inverse() {
@@ -763,20 +765,21 @@ pub fn auto_with(candidates: &[Source<'_>], o: &AutoOptions) -> Result<Inverse, 
             Ok(inv) => trace = inv.trace,
             Err(e) => trace.push(e.0),
         }
+        last_normal = Some(ss);
     }
-    let Some(src) = candidates.iter().rev().find(|c| !c.kind().is_inverse()) else {
+    let Some(ss) = last_normal else {
         return Err(InvertError(format!(
             "no stable inverse, and no normal model to fall back on (the LQ servo-controller \
              and the optimal inverse need one):\n  {}",
             trace.join("\n  ")
         )));
     };
-    fallback(*src, o, trace)
+    fallback(&ss, o, trace)
 }
 
-/// Fig. 6.4's last resort, around the normal model `src`.
+/// Fig. 6.4's last resort, around the normal model `ss` (the last normal candidate).
 fn fallback(
-    src: Source<'_>,
+    ss: &StateSpace,
     o: &AutoOptions,
     mut trace: Vec<String>,
 ) -> Result<Inverse, InvertError> {
@@ -792,7 +795,7 @@ fn fallback(
             reference: o.reference.clone(),
             ..Default::default()
         };
-        match lq::lq_traced(src, &lo, Vec::new()) {
+        match lq::lq_traced(Source::StateSpace(ss), &lo, Vec::new()) {
             Ok(inv) => Some(inv),
             Err(e) => {
                 trace.push(format!(
@@ -802,7 +805,6 @@ fn fallback(
             }
         }
     };
-    let (ss, _) = src.state_space()?;
     if let Some(r) = &o.reference {
         if r.channels() != ss.outputs() || (r.fs() - ss.fs()).abs() > 1e-9 * ss.fs() {
             return Err(InvertError(format!(
@@ -818,7 +820,7 @@ fn fallback(
     let opt = if o.fallback == Fallback::Lq {
         None
     } else {
-        match optimal::OptimalInverse::new(&ss, &optimal::OptimalOptions::default()) {
+        match optimal::OptimalInverse::new(ss, &optimal::OptimalOptions::default()) {
             Ok(inv) => Some(Inverse::from_optimal(inv, Vec::new())),
             Err(e) => {
                 trace.push(format!("the optimal inverse could not be built: {e}"));
@@ -837,10 +839,10 @@ fn fallback(
                     r.clone(),
                     "the reference (the desired responses)".to_string(),
                 ),
-                None => test_record(&ss)?,
+                None => test_record(ss)?,
             };
-            let ml = measure(&ss, &l, &test);
-            let mp = measure(&ss, &p, &test);
+            let ml = measure(ss, &l, &test);
+            let mp = measure(ss, &p, &test);
             let show = |name: &str, m: &Result<(Vec<f64>, Vec<f64>), InvertError>| match m {
                 Ok((e, r)) => format!(
                     "{name} η {} %, drive RMS {}",
@@ -923,11 +925,7 @@ fn measure(
     let etas = (0..test.channels())
         .map(|c| crate::metrics::eta(test.channel(c), y.channel(c)))
         .collect();
-    let rms = u
-        .iter_channels()
-        .map(|c| (c.iter().map(|v| v * v).sum::<f64>() / c.len().max(1) as f64).sqrt())
-        .collect();
-    Ok((etas, rms))
+    Ok((etas, u.rms()))
 }
 
 fn list(v: &[f64], f: fn(f64) -> String) -> String {

@@ -126,11 +126,13 @@ struct Circulant {
     buf: Vec<f64>,
     spec: Vec<Vec<C64>>,
     scratch: Vec<C64>,
+    /// One line's product, m values.
+    col: Vec<C64>,
 }
 
 impl Circulant {
     /// z = M⁻¹ r for a channel-major m × len vector.
-    fn apply(&mut self, r: &[f64]) -> Vec<f64> {
+    fn apply_into(&mut self, r: &[f64], z: &mut [f64]) {
         let (len, l, m) = (self.len, self.l, self.m);
         for j in 0..m {
             self.buf[..len].copy_from_slice(&r[j * len..(j + 1) * len]);
@@ -140,18 +142,16 @@ impl Circulant {
                     .process_with_scratch(&mut self.buf, &mut self.spec[j], &mut self.scratch);
         }
         let lines = l / 2 + 1;
-        let zero = C64::new(0.0, 0.0);
-        let mut col = vec![zero; m];
         for q in 0..lines {
             let s = &self.inv[q * m * m..(q + 1) * m * m];
+            let col = &mut self.col;
             for (a, c) in col.iter_mut().enumerate() {
                 *c = (0..m).map(|b| s[a * m + b] * self.spec[b][q]).sum();
             }
-            for (a, c) in col.iter().enumerate() {
+            for (a, c) in self.col.iter().enumerate() {
                 self.spec[a][q] = *c;
             }
         }
-        let mut z = vec![0.0; m * len];
         let norm = 1.0 / l as f64;
         for j in 0..m {
             // the DC and Nyquist lines of a real signal's spectrum are real
@@ -166,7 +166,14 @@ impl Circulant {
                 *o = v * norm;
             }
         }
-        z
+    }
+}
+
+/// z = M⁻¹ r with the preconditioner, or z = r without one.
+fn precondition(pre: Option<&mut Circulant>, r: &[f64], z: &mut [f64]) {
+    match pre {
+        Some(c) => c.apply_into(r, z),
+        None => z.copy_from_slice(r),
     }
 }
 
@@ -464,15 +471,39 @@ impl OptimalInverse {
 
     /// Clips `u` into the box; with `shift` (a base drive), into the box less the base, so
     /// that base + u respects the bounds.
-    fn project(&self, u: &mut [f64], len: usize, shift: Option<&[f64]>) {
+    /// Returns how many samples it moved.
+    fn project(&self, u: &mut [f64], len: usize, shift: Option<&[f64]>) -> usize {
+        let mut moved = 0;
         for j in 0..self.m {
             if let Some((lo, hi)) = self.bounds_of(j) {
                 for k in j * len..(j + 1) * len {
                     let s = shift.map_or(0.0, |b| b[k]);
-                    u[k] = u[k].clamp(lo - s, hi - s);
+                    let c = u[k].clamp(lo - s, hi - s);
+                    if c != u[k] {
+                        moved += 1;
+                        u[k] = c;
+                    }
                 }
             }
         }
+        moved
+    }
+
+    /// `drive` clipped into the bounds, with the number of samples that were beyond them.
+    pub fn clip(&self, drive: &Signals) -> Result<(Signals, usize), InvertError> {
+        let mut data = drive.data().to_vec();
+        let moved = self.project(&mut data, drive.len(), None);
+        if moved == 0 {
+            return Ok((drive.clone(), 0));
+        }
+        let sig = Signals::from_channel_major(
+            drive.fs(),
+            drive.names().to_vec(),
+            drive.units().to_vec(),
+            data,
+        )
+        .map_err(|e| InvertError(e.to_string()))?;
+        Ok((sig, moved))
     }
 
     /// The optimal drive for `desired` (channel-major p × len), and how the solve went.
@@ -523,10 +554,8 @@ impl OptimalInverse {
             None
         };
         let mut r = b.clone();
-        let mut z = match pre.as_mut() {
-            Some(c) => c.apply(&r),
-            None => r.clone(),
-        };
+        let mut z = vec![0.0; r.len()];
+        precondition(pre.as_mut(), &r, &mut z);
         let mut q = z.clone();
         let mut rz = dot(&r, &z);
         let mut rr = dot(&r, &r);
@@ -544,10 +573,7 @@ impl OptimalInverse {
                 r[k] -= alpha * aq[k];
             }
             rr = dot(&r, &r);
-            match pre.as_mut() {
-                Some(c) => z = c.apply(&r),
-                None => z.copy_from_slice(&r),
-            }
+            precondition(pre.as_mut(), &r, &mut z);
             let rz2 = dot(&r, &z);
             let beta = rz2 / rz;
             rz = rz2;
@@ -566,7 +592,7 @@ impl OptimalInverse {
             ));
         }
         // the box: an active-set method from the clipped unbounded solution
-        self.project(&mut u, len, base);
+        let _ = self.project(&mut u, len, base);
         let (u, used, res) = self.bounded(w2, scale, &b, bn, u, pre.as_mut(), len, base);
         Ok((
             u,
@@ -632,6 +658,8 @@ impl OptimalInverse {
         // a Lipschitz bound of ∇q: the largest eigenvalue of A
         let lip = scale * (1.0 + self.options.lambda + 4.0 * self.options.mu);
         let mut free = vec![false; total];
+        let mut ut = vec![0.0; total];
+        let mut z = vec![0.0; total];
         while used < budget && res > tol {
             for k in 0..total {
                 let (lo, hi) = at(k);
@@ -649,10 +677,7 @@ impl OptimalInverse {
             let r0 = dot(&r, &r).sqrt();
             let inner_tol = (0.1 * r0).max(0.5 * tol * bn);
             let mut d = vec![0.0; total];
-            let mut z = match pre.as_deref_mut() {
-                Some(c) => c.apply(&r),
-                None => r.clone(),
-            };
+            precondition(pre.as_deref_mut(), &r, &mut z);
             mask(&mut z);
             let mut p = z.clone();
             let mut rz = dot(&r, &z);
@@ -675,10 +700,7 @@ impl OptimalInverse {
                 if dot(&r, &r).sqrt() <= inner_tol {
                     break;
                 }
-                z = match pre.as_deref_mut() {
-                    Some(c) => c.apply(&r),
-                    None => r.clone(),
-                };
+                precondition(pre.as_deref_mut(), &r, &mut z);
                 mask(&mut z);
                 let rz2 = dot(&r, &z);
                 let beta = rz2 / rz;
@@ -691,7 +713,6 @@ impl OptimalInverse {
             let q0 = q(&u, &au);
             let mut step = 1.0;
             let mut accepted = false;
-            let mut ut = vec![0.0; total];
             for _ in 0..12 {
                 if used >= budget {
                     break;
@@ -839,6 +860,7 @@ impl OptimalInverse {
             buf,
             spec,
             scratch,
+            col: vec![zero; m],
         }
     }
 
