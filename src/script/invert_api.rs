@@ -502,7 +502,11 @@ assert(inv.method == "optimal");
 let y = plant.simulate(inv.apply(desired));
 assert(metrics::eta(desired, y)[0] < 1.0 && metrics::eta(desired, y)[1] < 1.0);
 let capped = invert::optimal(plant, #{bounds: [-5, 5]}).apply(desired);
-assert(capped.max_abs()[0] <= 5.0 && capped.max_abs()[1] <= 5.0);"#,
+assert(capped.max_abs()[0] <= 5.0 && capped.max_abs()[1] <= 5.0);
+// plain CG reaches the same residual, in many more iterations
+let plain = invert::optimal(plant, #{precondition: false, max_cg: 5000}).optimal_drives(desired);
+let fast = invert::optimal(plant).optimal_drives(desired);
+assert(fast.iterations < plain.iterations && plain.residual <= 1e-6);"#,
     );
     let optimal = |m: Model, o: Map| -> RhaiResultOf<InverseHandle> {
         const F: &str = "invert::optimal";
