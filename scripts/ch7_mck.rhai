@@ -40,14 +40,11 @@ report::overlay([desired, h.response(0), h.response(h.best)], "desired_vs_achiev
                 #{title: "Sec. 7.4: desired and achieved responses",
                   labels: ["desired", "linear solution", `iteration ${h.best}`]});
 
-// an over-limit drive is refused before it reaches the rig
-let refused = false;
-try {
-    iterate(bench, inv, desired, #{limits: #{peak: 5}, files: "none"});
-} catch (e) {
-    refused = `${e}`.contains("was not played");
-}
-assert(refused, "a drive beyond its peak limit is never played");
+// an over-limit drive is refused before it reaches the rig; the loop ends with its history
+let hl = iterate(bench.with_limits(#{drive: #{peak: 5}}), inv, desired, #{files: "none"});
+print(`with a 5 N drive limit: ${hl.stopped}`);
+assert(hl.stopped.contains("was not played") && hl.iterations == 0,
+       "a drive beyond its peak limit is never played");
 
 // with re-identification on the latest drive and response (sec. 1.4.6, 6.4.4)
 let hr = iterate(bench, inv, desired, #{max_iter: 3, target: 0.0, files: "none",

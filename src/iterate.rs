@@ -14,7 +14,7 @@ use crate::dsp::{butterworth, psd, Band, WelchOptions};
 use crate::ident::{arx, ArxOptions};
 use crate::invert::{auto, Inverse, Source};
 use crate::metrics::eta;
-use crate::rig::limits::Limits;
+use crate::rig::limits::{as_played, Limits, RigLimits};
 use crate::rig::Rig;
 use crate::signal::Signals;
 use std::fmt;
@@ -125,12 +125,15 @@ pub struct History {
     pub band: Option<(f64, f64)>,
     /// The desired responses the drives were iterated towards.
     pub desired: Signals,
+    /// Why a limit ended the loop (the play, channel, sample and limit); None when it ran to
+    /// its target or its iteration count.
+    pub stopped: Option<String>,
 }
 
 impl History {
-    /// The best drive.
-    pub fn result(&self) -> &Signals {
-        &self.iterations[self.best].drive
+    /// The best drive; None when a limit stopped the loop before any drive was played.
+    pub fn result(&self) -> Option<&Signals> {
+        self.iterations.get(self.best).map(|i| &i.drive)
     }
 }
 
@@ -310,29 +313,104 @@ fn reidentified(
     }
 }
 
-/// Runs the loop: iteration 0 plays the linear solution `inv.apply(desired)`, then each
-/// correction plays `Q(drive + gain · filter(inv.apply(desired − response)))` (Q only with
-/// `q_filter`; an optimal inverse with bounds solves its correction in the box less the drive
-/// it corrects, so that drive + correction keeps within them) until every channel's
-/// η ≤ target or `max_iter` corrections. `on_play` sees every iteration as soon as it is played
-/// (to write its files); an error from it stops the loop.
-pub fn iterate(
-    rig: &mut dyn Rig,
-    inv: &Inverse,
-    desired: &Signals,
-    o: &IterateOptions,
-    on_play: &mut dyn FnMut(usize, &Iteration) -> Result<(), String>,
-) -> Result<History, IterateError> {
-    let ch_out = desired.channels();
-    if ch_out != rig.outputs() || desired.fs() != rig.fs() {
+/// True for a name a tool gives when it knows none (`ch3`, `y2`, `drive1`, `response4`, `u1`).
+fn generic_name(n: &str) -> bool {
+    let stem = n.trim_end_matches(|c: char| c.is_ascii_digit());
+    stem.len() < n.len() && ["ch", "y", "u", "drive", "response", "channel"].contains(&stem)
+}
+
+/// The desired responses checked against the rig's response channels: count, rate and names
+/// (where both sides name their channels), with the fix in the message.
+pub fn check_desired(rig: &dyn Rig, desired: &Signals) -> Result<(), IterateError> {
+    let out = rig.output_channels();
+    if desired.fs() != rig.fs() {
         return Err(IterateError(format!(
-            "the desired responses are {ch_out} channels at {} Hz but the rig measures {} at {} \
-             Hz",
+            "the desired responses are sampled at {} Hz but the rig runs at {} Hz; resample them \
+             first: `desired.resample({})` (nothing was played)",
             desired.fs(),
-            rig.outputs(),
+            rig.fs(),
             rig.fs()
         )));
     }
+    if desired.channels() != rig.outputs() {
+        return Err(IterateError(format!(
+            "the desired responses have {} channels ({}) but the rig measures {} ({}); select \
+             the rig's channels from them, e.g. `desired.select([{}])` (nothing was played)",
+            desired.channels(),
+            desired.names().join(", "),
+            rig.outputs(),
+            out.names.join(", "),
+            out.names
+                .iter()
+                .map(|n| format!("\"{n}\""))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
+    let specific = |v: &[String]| v.iter().all(|n| !generic_name(n));
+    if desired.names() != out.names.as_slice() && specific(desired.names()) && specific(&out.names)
+    {
+        let quoted = |v: &[String]| {
+            v.iter()
+                .map(|n| format!("\"{n}\""))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let mut a = desired.names().to_vec();
+        let mut b = out.names.clone();
+        a.sort();
+        b.sort();
+        return Err(IterateError(if a == b {
+            format!(
+                "the desired responses are in the order {} but the rig measures {}; reorder \
+                 them: `desired.select([{}])` (nothing was played)",
+                desired.names().join(", "),
+                out.names.join(", "),
+                quoted(&out.names)
+            )
+        } else {
+            format!(
+                "the desired responses are named {} but the rig measures {}; if they are the \
+                 same transducers, name them as the rig does: `desired.with_names([{}])` \
+                 (nothing was played)",
+                desired.names().join(", "),
+                out.names.join(", "),
+                quoted(&out.names)
+            )
+        }));
+    }
+    Ok(())
+}
+
+/// Everything `iterate` can know before its first play, checked: the desired responses against
+/// the rig, the gains, the options, the robustness filter, the limits against the rig's channels
+/// and the desired responses against the response limits (the rig's and the loop's). Returns the
+/// per-channel gains.
+pub fn preflight(
+    rig: &dyn Rig,
+    inv: &Inverse,
+    desired: &Signals,
+    o: &IterateOptions,
+) -> Result<Vec<f64>, IterateError> {
+    let gains = preflight_rig(rig, desired, o)?;
+    if o.reidentify.is_some() && inv.method() == crate::invert::Method::Frf {
+        return Err(IterateError(
+            "reidentify fits time-domain models; the FRF inverse is kept as measured (measure a \
+             new FRF with invert::frf on the latest drive and response instead)"
+                .into(),
+        ));
+    }
+    Ok(gains)
+}
+
+/// The checks of `preflight` that need no inverse (a campaign runs them before it excites the
+/// rig): desired responses against the rig, gains, robustness filter, limits.
+pub fn preflight_rig(
+    rig: &dyn Rig,
+    desired: &Signals,
+    o: &IterateOptions,
+) -> Result<Vec<f64>, IterateError> {
+    check_desired(rig, desired)?;
     let m = rig.inputs();
     let gain0: Vec<f64> = match o.gain.len() {
         1 => vec![o.gain[0]; m],
@@ -351,29 +429,6 @@ pub fn iterate(
             "every correction gain must lie in (0, 2]".into(),
         ));
     }
-    if o.reidentify.is_some() && inv.method() == crate::invert::Method::Frf {
-        return Err(IterateError(
-            "reidentify fits time-domain models; the FRF inverse is kept as measured (measure a \
-             new FRF with invert::frf on the latest drive and response instead)"
-                .into(),
-        ));
-    }
-    let mut events = Vec::new();
-    let band = match o.band {
-        CorrectionBand::None => None,
-        CorrectionBand::Given(lo, hi) => Some((lo, hi)),
-        CorrectionBand::Auto => {
-            let b = auto_band(desired);
-            if b.is_none() {
-                events.push(
-                    "the record is too short to derive a correction band; corrections are not \
-                     filtered"
-                        .into(),
-                );
-            }
-            b
-        }
-    };
     if let Some(q) = o.q_filter {
         let fs = desired.fs();
         let (lo, hi) = match q {
@@ -391,62 +446,231 @@ pub fn iterate(
                 fs / 2.0
             )));
         }
-        events.push(format!(
-            "robustness filter Q ({}): every corrected drive is Q(u + γ·Δu), zero-phase \
-             Butterworth of order 4",
-            describe_band(q)
-        ));
     }
-    let mut play =
-        |drive: &Signals, events: &mut Vec<String>| -> Result<(Signals, Signals), IterateError> {
-            let (d, ev) = o.limits.check_drive(drive).map_err(|e| IterateError(e.0))?;
-            events.extend(ev);
-            let r = rig
-                .play(&d)
-                .map_err(|e| IterateError(format!("the rig: {e}")))?;
-            o.response_limits
-                .check_response(&r)
-                .map_err(|e| IterateError(e.0))?;
-            Ok((d, r))
-        };
-    let zero_response = if o.zero_drive {
-        let z = Signals::zeros(desired.fs(), m, desired.len())
-            .map_err(|e| IterateError(e.to_string()))?;
-        let (_, r) = play(&z, &mut events)?;
-        Some(r)
-    } else {
-        None
+    let own = RigLimits {
+        drive: o.limits.clone(),
+        response: o.response_limits.clone(),
     };
-    let score = |r: &Signals| -> (Vec<f64>, Vec<f64>) {
+    own.check(&rig.input_channels(), &rig.output_channels())
+        .map_err(|e| IterateError(format!("iterate's limits: {}", e.0)))?;
+    own.check_desired(desired).map_err(|e| IterateError(e.0))?;
+    if let Some(l) = rig.limits() {
+        l.check_desired(desired).map_err(|e| IterateError(e.0))?;
+    }
+    Ok(gain0)
+}
+
+/// The outcome of one guarded play.
+enum Play {
+    /// Played: the drive as it reached the rig, the response, and why the loop must stop
+    /// (a response beyond its limits), if it must.
+    Done(Signals, Signals, Option<String>),
+    /// A drive limit under "abort": nothing was played.
+    Refused(String),
+}
+
+/// The loop's state between its steps.
+struct Loop<'a> {
+    rig: &'a mut dyn Rig,
+    o: &'a IterateOptions,
+    desired: &'a Signals,
+    events: Vec<String>,
+    iterations: Vec<Iteration>,
+    stopped: Option<String>,
+}
+
+impl Loop<'_> {
+    /// Step "play": `drive` checked against the loop's limits, then the rig's (the stricter
+    /// wins), played, and its response checked against both response limits. `what` names the
+    /// play in events ("the zero drive", "iteration 3").
+    fn play(&mut self, drive: &Signals, what: &str) -> Result<Play, IterateError> {
+        let (d, ev) = match self.o.limits.check_drive(drive) {
+            Ok(x) => x,
+            Err(e) => return Ok(Play::Refused(format!("{what}: {}", e.0))),
+        };
+        self.events
+            .extend(ev.into_iter().map(|e| format!("{what}: {e}")));
+        let (d, ev) = match as_played(self.rig, &d) {
+            Ok(x) => x,
+            Err(e) if e.limit => return Ok(Play::Refused(format!("{what}: {e}"))),
+            Err(e) => return Err(IterateError(format!("{what}: the rig: {e}"))),
+        };
+        self.events
+            .extend(ev.into_iter().map(|e| format!("{what}: {e}")));
+        let played = self.rig.play(&d);
+        let ev = self.rig.take_events();
+        self.events
+            .extend(ev.into_iter().map(|e| format!("{what}: {e}")));
+        let r = match played {
+            Ok(r) => r,
+            Err(e) if e.limit => {
+                // the rig's response limit: played, but no response is handed back
+                return Ok(Play::Refused(format!("{what}: {e}")));
+            }
+            Err(e) => return Err(IterateError(format!("{what}: the rig: {e}"))),
+        };
+        let stop = self
+            .o
+            .response_limits
+            .check_response(&r)
+            .err()
+            .map(|e| format!("{what}: {}", e.0));
+        Ok(Play::Done(d, r, stop))
+    }
+
+    /// Step "measure": η (eq. 6.11) and the RMS error per response channel.
+    fn measure(&self, r: &Signals) -> (Vec<f64>, Vec<f64>) {
+        let ch_out = self.desired.channels();
         let mut etas = Vec::with_capacity(ch_out);
         let mut rms = Vec::with_capacity(ch_out);
         for i in 0..ch_out {
-            let (d, y) = (desired.channel(i), r.channel(i));
+            let (d, y) = (self.desired.channel(i), r.channel(i));
             etas.push(eta(d, y));
             let s: f64 = d.iter().zip(y).map(|(a, b)| (a - b).powi(2)).sum();
             rms.push((s / d.len().max(1) as f64).sqrt());
         }
         (etas, rms)
-    };
+    }
+
+    /// Steps "play", "measure" and "record" of one iteration: false when the loop must stop
+    /// (a limit; the reason is in `stopped` and the events).
+    fn iteration(
+        &mut self,
+        drive: &Signals,
+        gain: Vec<f64>,
+        on_play: &mut dyn FnMut(usize, &Iteration) -> Result<(), String>,
+    ) -> Result<bool, IterateError> {
+        let k = self.iterations.len();
+        let what = if k == 0 {
+            "iteration 0 (the linear solution)".to_string()
+        } else {
+            format!("iteration {k}")
+        };
+        match self.play(drive, &what)? {
+            Play::Refused(why) => {
+                self.stop(why);
+                Ok(false)
+            }
+            Play::Done(d, r, stop) => {
+                let (etas, rms) = self.measure(&r);
+                let it = Iteration {
+                    drive: d,
+                    response: r,
+                    eta: etas,
+                    rms_error: rms,
+                    gain,
+                };
+                on_play(k, &it).map_err(IterateError)?;
+                self.iterations.push(it);
+                match stop {
+                    Some(why) => {
+                        self.stop(why);
+                        Ok(false)
+                    }
+                    None => Ok(true),
+                }
+            }
+        }
+    }
+
+    /// Ends the loop for a limit: the event names the play, the channel, the sample and the limit.
+    fn stop(&mut self, why: String) {
+        self.events.push(format!("stopped by a limit at {why}"));
+        self.stopped = Some(why);
+    }
+}
+
+/// Step "correct": the next drive, `Q(drive + gain · F(Δu))` where Δu is the inverse applied to
+/// the response error of `cur` (norm-optimal ILC for an optimal inverse: under drive bounds the
+/// correction is solved in the box less the drive it corrects), F the correction band filter and
+/// Q the robustness filter; an optimal inverse's bounds then clip the result back into the box.
+#[allow(clippy::too_many_arguments)]
+fn correct(
+    current: &Inverse,
+    desired: &Signals,
+    cur: &Iteration,
+    gain: &[f64],
+    band: Option<(f64, f64)>,
+    o: &IterateOptions,
+    k: usize,
+    events: &mut Vec<String>,
+) -> Result<Signals, IterateError> {
     let inv_err = |e: crate::invert::InvertError| IterateError(format!("the inverse: {e}"));
-    let drive0 = inv
-        .apply(desired, zero_response.as_ref())
-        .map_err(inv_err)?;
-    let (d, r) = play(&drive0, &mut events)?;
-    let (eta0, rms0) = score(&r);
-    let first = Iteration {
-        drive: d,
-        response: r,
-        eta: eta0,
-        rms_error: rms0,
-        gain: Vec::new(),
+    let err = desired
+        .sub(&cur.response)
+        .map_err(|e| IterateError(e.to_string()))?;
+    let raw = match current.realisation() {
+        crate::invert::Realisation::Optimal(opt) => {
+            let (d, solve) = if opt.options.bounds.is_empty() {
+                opt.drives_for(&err)
+            } else {
+                opt.correction_for(&err, &cur.drive)
+            }
+            .map_err(inv_err)?;
+            events.push(format!(
+                "correction {k}: the optimal solve took {} products, relative {} {:.1e}{}",
+                solve.iterations,
+                if opt.options.bounds.is_empty() {
+                    "residual"
+                } else {
+                    "projected gradient"
+                },
+                solve.residual,
+                if solve.residual > opt.options.tol {
+                    format!(
+                        " — above tol {:e}: max_cg {} was reached (raise it, or lambda)",
+                        opt.options.tol, opt.options.max_cg
+                    )
+                } else {
+                    String::new()
+                }
+            ));
+            d
+        }
+        _ => current.apply(&err, None).map_err(inv_err)?,
     };
-    on_play(0, &first).map_err(IterateError)?;
-    let mut iterations = vec![first];
-    let mut current = inv.clone();
+    let corr = band_limit(&raw, band)?;
+    let data: Vec<f64> = cur
+        .drive
+        .iter_channels()
+        .zip(corr.iter_channels())
+        .zip(gain)
+        .flat_map(|((d, c), g)| d.iter().zip(c).map(move |(a, b)| a + g * b))
+        .collect();
+    let mut next = Signals::from_channel_major(
+        cur.drive.fs(),
+        cur.drive.names().to_vec(),
+        cur.drive.units().to_vec(),
+        data,
+    )
+    .map_err(|e| IterateError(e.to_string()))?;
+    if let Some(q) = o.q_filter {
+        next = butterworth(&next, q, 4)
+            .map_err(|e| IterateError(format!("the robustness filter Q: {e}")))?;
+    }
+    if let crate::invert::Realisation::Optimal(opt) = current.realisation() {
+        // the filters may carry a bounded drive past its bounds: back into them
+        let (clipped, moved) = opt.clip(&next).map_err(inv_err)?;
+        if moved > 0 {
+            events.push(format!(
+                "correction {k}: {moved} drive samples beyond the optimal inverse's bounds after \
+                 the correction filters, clipped back to them"
+            ));
+            next = clipped;
+        }
+    }
+    Ok(next)
+}
+
+/// Norm-optimal ILC decreases one fixed norm ‖e‖_W: without explicit weights, an optimal
+/// inverse gets 1 / RMS of the desired responses per channel for every correction (not weights
+/// from each error anew).
+fn fixed_weights(
+    inv: &Inverse,
+    desired: &Signals,
+    events: &mut Vec<String>,
+) -> Result<Inverse, IterateError> {
     if let crate::invert::Realisation::Optimal(o) = inv.realisation() {
-        // norm-optimal ILC decreases one fixed norm ‖e‖_W: weights from the desired responses
-        // (1 / RMS per channel) for every correction, not from each error anew
         if o.options.weights.is_empty() {
             let w: Vec<f64> = desired
                 .rms()
@@ -454,7 +678,9 @@ pub fn iterate(
                 .map(|r| if *r > 0.0 { 1.0 / r } else { 0.0 })
                 .collect();
             if w.iter().any(|v| *v > 0.0) {
-                current = inv.with_optimal_weights(w.clone()).map_err(inv_err)?;
+                let fixed = inv
+                    .with_optimal_weights(w.clone())
+                    .map_err(|e| IterateError(format!("the inverse: {e}")))?;
                 events.push(format!(
                     "norm-optimal ILC: response weights fixed at 1 / RMS of the desired responses \
                      ({}) for every correction",
@@ -463,120 +689,133 @@ pub fn iterate(
                         .collect::<Vec<_>>()
                         .join(", ")
                 ));
+                return Ok(fixed);
             }
         }
     }
+    Ok(inv.clone())
+}
+
+/// Runs the loop: iteration 0 plays the linear solution `inv.apply(desired)`, then each
+/// correction plays `Q(drive + gain · filter(inv.apply(desired − response)))` (Q only with
+/// `q_filter`; an optimal inverse with bounds solves its correction in the box less the drive
+/// it corrects, so that drive + correction keeps within them) until every channel's
+/// η ≤ target or `max_iter` corrections. `on_play` sees every iteration as soon as it is played
+/// (to write its files); an error from it stops the loop.
+///
+/// The steps, in order: check (`preflight`: everything knowable before the first play), play
+/// (every drive through the loop's limits and the rig's; a violation ends the loop and the
+/// history is returned with `stopped` saying why), measure (η, eq. 6.11), correct, guard (η grew:
+/// back to the best drive, gain halved), re-identify (sec. 6.4.4) and record (`on_play`).
+pub fn iterate(
+    rig: &mut dyn Rig,
+    inv: &Inverse,
+    desired: &Signals,
+    o: &IterateOptions,
+    on_play: &mut dyn FnMut(usize, &Iteration) -> Result<(), String>,
+) -> Result<History, IterateError> {
+    let gain0 = preflight(rig, inv, desired, o)?;
+    let m = rig.inputs();
+    let mut events = Vec::new();
+    let band = match o.band {
+        CorrectionBand::None => None,
+        CorrectionBand::Given(lo, hi) => Some((lo, hi)),
+        CorrectionBand::Auto => {
+            let b = auto_band(desired);
+            if b.is_none() {
+                events.push(
+                    "the record is too short to derive a correction band; corrections are not \
+                     filtered"
+                        .into(),
+                );
+            }
+            b
+        }
+    };
+    if let Some(q) = o.q_filter {
+        events.push(format!(
+            "robustness filter Q ({}): every corrected drive is Q(u + γ·Δu), zero-phase \
+             Butterworth of order 4",
+            describe_band(q)
+        ));
+    }
+    let mut lp = Loop {
+        rig,
+        o,
+        desired,
+        events,
+        iterations: Vec::new(),
+        stopped: None,
+    };
+    let zero_response = if o.zero_drive {
+        let z = Signals::zeros(desired.fs(), m, desired.len())
+            .map_err(|e| IterateError(e.to_string()))?;
+        match lp.play(&z, "the zero drive")? {
+            Play::Done(_, r, None) => Some(r),
+            Play::Done(_, _, Some(why)) | Play::Refused(why) => {
+                lp.stop(why);
+                return Ok(lp.finish(0, None, band));
+            }
+        }
+    } else {
+        None
+    };
+    let inv_err = |e: crate::invert::InvertError| IterateError(format!("the inverse: {e}"));
+    let drive0 = inv
+        .apply(desired, zero_response.as_ref())
+        .map_err(inv_err)?;
+    if !lp.iteration(&drive0, Vec::new(), on_play)? {
+        return Ok(lp.finish(0, zero_response, band));
+    }
+    let mut current = fixed_weights(inv, desired, &mut lp.events)?;
     let mut best = 0;
     let mut gain = gain0;
     let mut retries = 0;
     // the iteration the next correction starts from
     let mut base = 0;
-    while iterations.len() <= o.max_iter {
-        let cur = &iterations[base];
-        if worst(&cur.eta) <= o.target {
-            events.push(format!("target η ≤ {} % met at iteration {base}", o.target));
+    while lp.iterations.len() <= o.max_iter {
+        if worst(&lp.iterations[base].eta) <= o.target {
+            lp.events
+                .push(format!("target η ≤ {} % met at iteration {base}", o.target));
             break;
         }
-        let correction = iterations.len() - 1;
-        let due = correction % o.reidentify_every.max(1) == 0;
-        if let (Some(ro), true) = (&o.reidentify, due) {
-            let last = iterations.last().expect("the linear solution was played");
+        let k = lp.iterations.len();
+        // step "re-identify"
+        if let (Some(ro), true) = (&o.reidentify, (k - 1) % o.reidentify_every.max(1) == 0) {
+            let last = lp
+                .iterations
+                .last()
+                .expect("the linear solution was played");
             let (new, line) = reidentified(
                 ro,
                 &current,
                 &last.drive,
                 &last.response,
-                iterations.len() - 1,
+                k - 1,
                 zero_response.as_ref(),
             );
-            events.push(line);
+            lp.events.push(line);
             if let Some(n) = new {
                 current = n;
             }
         }
-        let cur = &iterations[base];
-        let err = desired
-            .sub(&cur.response)
-            .map_err(|e| IterateError(e.to_string()))?;
-        let raw = match current.realisation() {
-            crate::invert::Realisation::Optimal(o) => {
-                // norm-optimal ILC; under drive bounds the correction keeps drive + Δu within
-                let (d, solve) = if o.options.bounds.is_empty() {
-                    o.drives_for(&err)
-                } else {
-                    o.correction_for(&err, &cur.drive)
-                }
-                .map_err(inv_err)?;
-                events.push(format!(
-                    "correction {}: the optimal solve took {} products, relative {} {:.1e}{}",
-                    iterations.len(),
-                    solve.iterations,
-                    if o.options.bounds.is_empty() {
-                        "residual"
-                    } else {
-                        "projected gradient"
-                    },
-                    solve.residual,
-                    if solve.residual > o.options.tol {
-                        format!(
-                            " — above tol {:e}: max_cg {} was reached (raise it, or lambda)",
-                            o.options.tol, o.options.max_cg
-                        )
-                    } else {
-                        String::new()
-                    }
-                ));
-                d
-            }
-            _ => current.apply(&err, None).map_err(inv_err)?,
-        };
-        let corr = band_limit(&raw, band)?;
-        let data: Vec<f64> = cur
-            .drive
-            .iter_channels()
-            .zip(corr.iter_channels())
-            .zip(&gain)
-            .flat_map(|((d, c), g)| d.iter().zip(c).map(move |(a, b)| a + g * b))
-            .collect();
-        let mut next = Signals::from_channel_major(
-            cur.drive.fs(),
-            cur.drive.names().to_vec(),
-            cur.drive.units().to_vec(),
-            data,
-        )
-        .map_err(|e| IterateError(e.to_string()))?;
-        if let Some(q) = o.q_filter {
-            next = butterworth(&next, q, 4)
-                .map_err(|e| IterateError(format!("the robustness filter Q: {e}")))?;
+        let next = correct(
+            &current,
+            desired,
+            &lp.iterations[base],
+            &gain,
+            band,
+            o,
+            k,
+            &mut lp.events,
+        )?;
+        if !lp.iteration(&next, gain.clone(), on_play)? {
+            break;
         }
-        if let crate::invert::Realisation::Optimal(opt) = current.realisation() {
-            // the filters may carry a bounded drive past its bounds: back into them
-            let (clipped, moved) = opt.clip(&next).map_err(inv_err)?;
-            if moved > 0 {
-                events.push(format!(
-                    "correction {}: {moved} drive samples beyond the optimal inverse's bounds \
-                     after the correction filters, clipped back to them",
-                    iterations.len()
-                ));
-                next = clipped;
-            }
-        }
-        let (d, r) = play(&next, &mut events)?;
-        let (etas, rms) = score(&r);
-        let it = Iteration {
-            drive: d,
-            response: r,
-            eta: etas,
-            rms_error: rms,
-            gain: gain.clone(),
-        };
-        let k = iterations.len();
-        on_play(k, &it).map_err(IterateError)?;
-        let grew = worst(&it.eta) > worst(&iterations[best].eta);
-        iterations.push(it);
-        if grew {
+        // step "guard"
+        if worst(&lp.iterations[k].eta) > worst(&lp.iterations[best].eta) {
             if retries >= o.retries {
-                events.push(format!(
+                lp.events.push(format!(
                     "η grew at iteration {k} and the gain has been halved {retries} times; \
                      stopping with iteration {best}'s drive"
                 ));
@@ -584,11 +823,11 @@ pub fn iterate(
             }
             retries += 1;
             gain.iter_mut().for_each(|g| *g *= 0.5);
-            events.push(format!(
+            lp.events.push(format!(
                 "η grew at iteration {k} (largest {:.3} % against {:.3} % at iteration {best}): \
                  back to iteration {best}'s drive, gain halved to {:?}",
-                worst(&iterations[k].eta),
-                worst(&iterations[best].eta),
+                worst(&lp.iterations[k].eta),
+                worst(&lp.iterations[best].eta),
                 gain
             ));
             base = best;
@@ -597,22 +836,47 @@ pub fn iterate(
             base = k;
         }
     }
-    if iterations.len() > o.max_iter && worst(&iterations[best].eta) > o.target {
-        events.push(format!(
+    if lp.stopped.is_none()
+        && lp.iterations.len() > o.max_iter
+        && worst(&lp.iterations[best].eta) > o.target
+    {
+        lp.events.push(format!(
             "stopped after {} corrections with the largest η {:.3} % above the target {} %",
             o.max_iter,
-            worst(&iterations[best].eta),
+            worst(&lp.iterations[best].eta),
             o.target
         ));
     }
-    Ok(History {
-        iterations,
-        best,
-        events,
-        zero_response,
-        band,
-        desired: desired.clone(),
-    })
+    Ok(lp.finish(best, zero_response, band))
+}
+
+impl Loop<'_> {
+    fn finish(
+        self,
+        best: usize,
+        zero_response: Option<Signals>,
+        band: Option<(f64, f64)>,
+    ) -> History {
+        // the best of what was played (a limit may have ended the loop early)
+        let best = if best < self.iterations.len() {
+            best
+        } else {
+            (0..self.iterations.len())
+                .min_by(|a, b| {
+                    worst(&self.iterations[*a].eta).total_cmp(&worst(&self.iterations[*b].eta))
+                })
+                .unwrap_or(0)
+        };
+        History {
+            iterations: self.iterations,
+            best,
+            events: self.events,
+            zero_response,
+            band,
+            desired: self.desired.clone(),
+            stopped: self.stopped,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -743,7 +1007,10 @@ mod tests {
         assert!(etas[0] > 5.0, "{etas:?}");
         assert!(*etas.last().unwrap() < 0.5, "{etas:?}");
         assert_eq!(h.best, 3);
-        assert_eq!(h.result().channel(0), h.iterations[3].drive.channel(0));
+        assert_eq!(
+            h.result().unwrap().channel(0),
+            h.iterations[3].drive.channel(0)
+        );
     }
 
     #[test]
@@ -1088,11 +1355,17 @@ mod tests {
             },
             ..Default::default()
         };
-        let e = iterate(&mut rec, &inv, &desired, &o, &mut |_, _| Ok(())).unwrap_err();
+        let h = iterate(&mut rec, &inv, &desired, &o, &mut |_, _| Ok(())).unwrap();
+        let why = h.stopped.clone().unwrap();
         assert!(
-            e.0.contains("peak limit of 5") && e.0.contains("not played"),
-            "{e}"
+            why.starts_with("iteration 0 (the linear solution): drive `f")
+                && why.contains("peak limit of 5")
+                && why.contains("not played")
+                && why.contains("at sample"),
+            "{why}"
         );
+        assert!(h.iterations.is_empty() && h.result().is_none());
+        assert!(h.events.last().unwrap().contains("stopped by a limit"));
         assert_eq!(rec.played.len(), 1, "only the zero drive was played");
         assert!(rec
             .played
@@ -1127,8 +1400,37 @@ mod tests {
             zero_drive: false,
             ..Default::default()
         };
+        // desired responses beyond a response limit are found before the first play
+        let before = rec.played.len();
         let e = iterate(&mut rec, &inv, &desired, &o, &mut |_, _| Ok(())).unwrap_err();
-        assert!(e.0.contains("stopping"), "{e}");
+        assert!(
+            e.0.contains("the desired response `z1` reaches") && e.0.contains("nothing was played"),
+            "{e}"
+        );
+        assert_eq!(rec.played.len(), before);
+        // a response limit the desired responses keep to, but the mismatched rig's response to
+        // the linear solution does not: played, recorded, and the loop stops there
+        let (_, rig_model) = mck_pair(50.0);
+        let mut rec = Recorder {
+            inner: LinearRig::new(rig_model),
+            played: Vec::new(),
+        };
+        let o = IterateOptions {
+            response_limits: Limits {
+                peak: Some(desired.max_abs().iter().map(|p| p * 1.001).collect()),
+                ..Default::default()
+            },
+            zero_drive: false,
+            ..Default::default()
+        };
+        let h = iterate(&mut rec, &inv, &desired, &o, &mut |_, _| Ok(())).unwrap();
+        let why = h.stopped.clone().unwrap();
+        assert!(
+            why.contains("stopping") && why.starts_with("iteration 0"),
+            "{why}"
+        );
+        assert_eq!(h.iterations.len(), 1);
+        assert_eq!(rec.played.len(), 1);
     }
 
     #[test]

@@ -16,7 +16,11 @@
 //! ("reversed_inverse", the case studies' choice, or "normal"), `iteration` (the options of
 //! `iterate`, #{max_iter: 5, target: 3.0}), `report` (folder, "report"; "" for none), `b` (damage
 //! exponent, 5), `title`, `folder` (sub-folder of the run for the iteration files and the
-//! report, "" for the run folder itself: give each campaign of a script its own).
+//! report, "" for the run folder itself; a second campaign of the script that asks for a taken
+//! folder gets a numbered one of its own, named after its title).
+//!
+//! The rig's limits (rig.with_limits) guard every play, the excitation included; under "clip"
+//! the identification uses the drive as it was played.
 
 import "reverso/policies" as policies;
 
@@ -72,11 +76,50 @@ fn default_identify(u, y, s) {
     ident::arx(u, y, #{order: order, kind: s.kind})
 }
 
+/// `title` as a folder name: lower case, runs of other characters as one `_`.
+fn folder_name(title) {
+    let out = "";
+    let gap = false;
+    for ch in title.to_lower().chars() {
+        if (ch >= 'a' && ch <= 'z') || (ch >= '0' && ch <= '9') {
+            if gap && out != "" { out += "_"; }
+            out += ch;
+            gap = false;
+        } else {
+            gap = true;
+        }
+    }
+    if out == "" { "campaign" } else { out }
+}
+
 /// Runs the standard procedure on `rig` towards the `desired` responses. Returns #{drives,
-/// responses, model, inverse, history, accepted, verdict, report, summary}.
+/// responses, model, inverse, history, accepted, verdict, report, summary, folder}.
+///
+/// Before the first play it checks what can be known: the settings, the desired responses
+/// against the rig (rate, channels, names), the iteration options, the limits, and its output
+/// folder — its own, never one another campaign or iteration of the script has taken (`folder`
+/// if free, else a numbered one named after the title).
 fn run(rig, desired, given) {
     let s = settings(given);
+    let opts = s.iteration;
+    if !("files" in opts) { opts.files = "csv"; }
+    let folder = if "folder" in opts {
+        opts.folder
+    } else {
+        io::claim_folder(s.folder, folder_name(s.title))
+    };
+    opts.folder = folder;
+    preflight(rig, desired, opts);
+    let report_dir = if s.report == "" {
+        ""
+    } else if folder == "" {
+        io::claim_folder(s.report, s.report)
+    } else {
+        `${folder}/${s.report}`
+    };
     let u = if s.excite == () { default_excite(rig, s) } else { s.excite.call(rig, s) };
+    // the drive exactly as it reaches the actuators (named, and clipped under a "clip" policy)
+    let u = rig.within_limits(u);
     // the transducers' zero offsets are no part of the dynamics
     let y = rig.play(u).detrend("mean");
     let model = if s.identify == () { default_identify(u, y, s) } else { s.identify.call(u, y, s) };
@@ -85,9 +128,6 @@ fn run(rig, desired, given) {
     } else {
         s.inversion.call(model, u, y)
     };
-    let opts = s.iteration;
-    if !("files" in opts) { opts.files = "csv"; }
-    if s.folder != "" && !("folder" in opts) { opts.folder = s.folder; }
     let h = iterate(rig, inv, desired, opts);
     let target = if "target" in s.iteration { s.iteration.target } else { 3.0 };
     let verdict = if s.acceptance == () {
@@ -97,12 +137,11 @@ fn run(rig, desired, given) {
     } else {
         s.acceptance.call(h)
     };
-    let report = if s.report == "" {
+    let report = if report_dir == "" || h.iterations == 0 {
         ""
     } else {
-        let dir = if s.folder == "" { s.report } else { `${s.folder}/${s.report}` };
-        report::write(h, dir, #{inverse: inv, model: model, identification: [u, y],
-                                     b: s.b, title: s.title})
+        report::write(h, report_dir, #{inverse: inv, model: model, identification: [u, y],
+                                       b: s.b, title: s.title})
     };
     let eta = h.eta();
     let lines = [`${s.title}: ${rig}`, `model: ${model}`, `inversion: ${inv.formulation}`];
@@ -112,5 +151,5 @@ fn run(rig, desired, given) {
     lines += verdict.lines;
     lines.push(if verdict.passed { "accepted" } else { "NOT accepted" });
     #{drives: u, responses: y, model: model, inverse: inv, history: h, accepted: verdict.passed,
-      verdict: verdict.lines, report: report, summary: lines}
+      verdict: verdict.lines, report: report, summary: lines, folder: folder}
 }

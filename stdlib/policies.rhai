@@ -90,9 +90,16 @@ fn accept(h, criteria) {
             throw `policies::accept: unknown criterion "${k}"; the criteria are ${valid}`;
         }
     }
+    if h.iterations == 0 {
+        return #{passed: false, lines: [`no drive was played: ${h.stopped}`]};
+    }
     let best = h.best;
     let lines = [];
     let passed = true;
+    if h.stopped != "" {
+        passed = false;
+        lines.push(`stopped by a limit at ${h.stopped}`);
+    }
     let names = h.desired().names;
     if "eta" in criteria {
         let eta = h.eta()[best];

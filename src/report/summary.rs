@@ -92,7 +92,14 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
     super::refuse_existing(&md_path)?;
     let h = input.history;
     let desired = &h.desired;
-    let best = &h.iterations[h.best];
+    let Some(best) = h.iterations.get(h.best) else {
+        return Err(ReportError(format!(
+            "no drive was played, so there is nothing to report ({})",
+            h.stopped
+                .as_deref()
+                .unwrap_or("the iteration stopped before its first play")
+        )));
+    };
     let achieved = &best.response;
     let error = sub(achieved, desired)?;
     let mut pictures: Vec<(String, PathBuf)> = Vec::new();
@@ -340,6 +347,9 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
         "{} plays (iteration 0 is the linear solution); the best is iteration {}.\n",
         iters, h.best
     );
+    if let Some(why) = &h.stopped {
+        let _ = writeln!(md, "**Stopped by a limit** at {why}.\n");
+    }
     let _ = writeln!(md, "## η per channel per iteration (%)\n");
     let _ = writeln!(md, "| iteration | {} |", desired.names().join(" | "));
     let _ = writeln!(md, "|---|{}", "---|".repeat(desired.channels()));

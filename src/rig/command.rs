@@ -64,7 +64,7 @@ impl Rig for CommandRig {
         let dpath = self.dir.join(format!("rig_drive_{k:03}.{}", ext.0));
         let rpath = self.dir.join(format!("rig_response_{k:03}.{}", ext.1));
         write_path(&drive, &dpath, &WriteOptions::default())
-            .map_err(|e| RigError(e.to_string()))?;
+            .map_err(|e| RigError::new(e.to_string()))?;
         let args: Vec<String> = self
             .args
             .iter()
@@ -82,7 +82,7 @@ impl Rig for CommandRig {
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
-            .map_err(|e| RigError(format!("cannot start `{name}`: {e}")))?;
+            .map_err(|e| RigError::new(format!("cannot start `{name}`: {e}")))?;
         let mut stderr = child.stderr.take();
         let reader = std::thread::spawn(move || {
             let mut s = String::new();
@@ -98,14 +98,14 @@ impl Rig for CommandRig {
                 Ok(None) if start.elapsed() > self.timeout => {
                     let _ = child.kill();
                     let _ = child.wait();
-                    return Err(RigError(format!(
+                    return Err(RigError::new(format!(
                         "`{name}` did not finish within {:.1} s for play {k} and was stopped; \
                          raise `timeout` if a play takes longer",
                         self.timeout.as_secs_f64()
                     )));
                 }
                 Ok(None) => std::thread::sleep(Duration::from_millis(5)),
-                Err(e) => return Err(RigError(format!("waiting for `{name}`: {e}"))),
+                Err(e) => return Err(RigError::new(format!("waiting for `{name}`: {e}"))),
             }
         };
         let err_text = reader.join().unwrap_or_default();
@@ -114,7 +114,7 @@ impl Rig for CommandRig {
         }
         if !status.success() {
             let tail: Vec<&str> = err_text.lines().rev().take(5).collect();
-            return Err(RigError(format!(
+            return Err(RigError::new(format!(
                 "`{name}` failed for play {k} ({status}){}",
                 if tail.is_empty() {
                     String::new()
@@ -127,17 +127,18 @@ impl Rig for CommandRig {
             )));
         }
         if !rpath.exists() {
-            return Err(RigError(format!(
+            return Err(RigError::new(format!(
                 "`{name}` finished but wrote no response `{}`; its arguments were {args:?}",
                 rpath.display()
             )));
         }
-        let r = read(&rpath).map_err(|e| RigError(format!("the response of `{name}`: {e}")))?;
+        let r =
+            read(&rpath).map_err(|e| RigError::new(format!("the response of `{name}`: {e}")))?;
         if r.channels() != self.outputs
             || r.len() < drive.len()
             || (r.fs() - self.fs).abs() > 1e-9 * self.fs
         {
-            return Err(RigError(format!(
+            return Err(RigError::new(format!(
                 "the response `{}` of `{name}` has {} channels of {} samples at {} Hz; expected \
                  {} channels of {} samples at {} Hz",
                 rpath.display(),

@@ -77,7 +77,7 @@ impl FilesRig {
         path: &std::path::Path,
     ) -> Result<(), RigError> {
         let bad = |what: String| {
-            RigError(format!(
+            RigError::new(format!(
                 "the response `{}` {what}; the controller must answer drive {} with {} channels \
                  of {} samples at {} Hz",
                 path.display(),
@@ -111,7 +111,7 @@ impl FilesRig {
     }
 
     fn same_drive(&self, path: &std::path::Path, drive: &Signals) -> Result<bool, RigError> {
-        let old = read(path).map_err(|e| RigError(e.to_string()))?;
+        let old = read(path).map_err(|e| RigError::new(e.to_string()))?;
         if old.channels() != drive.channels() || old.len() < drive.len() {
             return Ok(false);
         }
@@ -131,7 +131,7 @@ pub(super) fn named_drive(
     fs: f64,
 ) -> Result<Signals, RigError> {
     if drive.channels() != inputs.len() || drive.fs() != fs {
-        return Err(RigError(format!(
+        return Err(RigError::new(format!(
             "the rig takes {} drives at {fs} Hz, not {} channels at {} Hz",
             inputs.len(),
             drive.channels(),
@@ -140,7 +140,7 @@ pub(super) fn named_drive(
     }
     drive
         .with_names(inputs.to_vec())
-        .map_err(|e| RigError(e.to_string()))
+        .map_err(|e| RigError::new(e.to_string()))
 }
 
 /// A response cut to the drive's `n` samples (controllers may record a few more).
@@ -148,7 +148,8 @@ pub(super) fn trimmed(r: Signals, n: usize) -> Result<Signals, RigError> {
     if r.len() == n {
         return Ok(r);
     }
-    r.slice_samples(0, n).map_err(|e| RigError(e.to_string()))
+    r.slice_samples(0, n)
+        .map_err(|e| RigError::new(e.to_string()))
 }
 
 impl Rig for FilesRig {
@@ -178,7 +179,7 @@ impl Rig for FilesRig {
         let (dpath, rpath) = self.paths(k);
         if dpath.exists() {
             if !self.same_drive(&dpath, &drive)? {
-                return Err(RigError(format!(
+                return Err(RigError::new(format!(
                     "the outbox already holds `{}` and it is not the drive asked for now; move \
                      the old exchange files away (nothing was overwritten)",
                     dpath.display()
@@ -186,7 +187,7 @@ impl Rig for FilesRig {
             }
             if rpath.exists() {
                 let (r, digest) = read_path(&rpath, &ReadOptions::default())
-                    .map_err(|e| RigError(e.to_string()))?;
+                    .map_err(|e| RigError::new(e.to_string()))?;
                 (self.record)(&rpath, false, &digest);
                 self.check_response(&r, &drive, &rpath)?;
                 self.events.push(format!(
@@ -197,7 +198,7 @@ impl Rig for FilesRig {
             }
         } else {
             let digest = write_path(&drive, &dpath, &WriteOptions::default())
-                .map_err(|e| RigError(e.to_string()))?;
+                .map_err(|e| RigError::new(e.to_string()))?;
             (self.record)(&dpath, true, &digest);
         }
         let start = Instant::now();
@@ -208,7 +209,7 @@ impl Rig for FilesRig {
                 // read once the file has stopped growing for one poll
                 if last_size == Some(size) && size > 0 {
                     let (r, digest) = read_path(&rpath, &ReadOptions::default())
-                        .map_err(|e| RigError(e.to_string()))?;
+                        .map_err(|e| RigError::new(e.to_string()))?;
                     (self.record)(&rpath, false, &digest);
                     self.check_response(&r, &drive, &rpath)?;
                     return trimmed(r, drive.len());
@@ -216,7 +217,7 @@ impl Rig for FilesRig {
                 last_size = Some(size);
             }
             if start.elapsed() > self.timeout {
-                return Err(RigError(format!(
+                return Err(RigError::new(format!(
                     "no response `{}` after {:.1} s; is the controller watching `{}`? (raise \
                      `timeout` if a play takes longer)",
                     rpath.display(),

@@ -189,7 +189,7 @@ pub struct HydraulicRig {
 const ACT: usize = 6;
 
 fn bad(name: &str, what: String) -> RigError {
-    RigError(format!("{name}: {what}"))
+    RigError::new(format!("{name}: {what}"))
 }
 
 impl HydraulicRig {
@@ -534,6 +534,28 @@ struct Work {
 }
 
 impl Rig for HydraulicRig {
+    fn input_channels(&self) -> super::Channels {
+        let unit = if (self.drive_unit - 1e-3).abs() < 1e-15 {
+            "mm"
+        } else if self.drive_unit == 1.0 {
+            "m"
+        } else {
+            ""
+        };
+        super::Channels::named(
+            self.actuators.iter().map(|a| a.name.clone()).collect(),
+            unit,
+        )
+    }
+    fn output_channels(&self) -> super::Channels {
+        super::Channels {
+            names: self.response_names(),
+            units: self.responses.iter().map(|r| r.unit.clone()).collect(),
+        }
+    }
+    fn skip_play(&mut self) {
+        self.plays += 1;
+    }
     fn describe(&self) -> String {
         format!(
             "{}: nonlinear servo-hydraulic rig, {} actuators ({}), {} responses ({}) at {} Hz, \
@@ -706,16 +728,24 @@ mod tests {
 
     #[test]
     fn a_too_coarse_integration_and_bad_indices_are_refused() {
-        let e = suspension3().unwrap().with_oversample(8).unwrap_err().0;
+        let e = suspension3()
+            .unwrap()
+            .with_oversample(8)
+            .unwrap_err()
+            .message;
         assert!(e.contains("use oversample ≥"), "{e}");
         let mut r = suspension3().unwrap();
         r.elements[0].to = Node::Mass(9);
-        assert!(r.validate().unwrap_err().0.contains("bushing_left"));
+        assert!(r.validate().unwrap_err().message.contains("bushing_left"));
         let mut r = suspension3().unwrap();
         r.actuators[1].area = 0.0;
-        let e = r.validate().unwrap_err().0;
+        let e = r.validate().unwrap_err().message;
         assert!(e.contains("wishbone_right") && e.contains("area"), "{e}");
-        let e = suspension3().unwrap().with_offsets(&[1.0]).unwrap_err().0;
+        let e = suspension3()
+            .unwrap()
+            .with_offsets(&[1.0])
+            .unwrap_err()
+            .message;
         assert!(e.contains("one finite value per channel"), "{e}");
     }
 
@@ -731,7 +761,7 @@ mod tests {
         let mut cmd = vec![vec![0.0; 128]; 3];
         cmd[2] = vec![100.0; 128];
         let big = Signals::from_channels(64.0, cmd, None).unwrap();
-        let e = soft.play(&big).unwrap_err().0;
+        let e = soft.play(&big).unwrap_err().message;
         assert!(e.contains("gearbox reached its end stop (±50 mm)"), "{e}");
         let y = suspension3().unwrap().play(&big).unwrap();
         let peak = y.max_abs()[2];

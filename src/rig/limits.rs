@@ -3,7 +3,12 @@
 //! peak and an RMS, checked after every play. Under the "abort" policy a drive that violates a
 //! limit is refused and never reaches the rig; under "clip" it is slew-rate limited, clamped and
 //! scaled to the limits, and every change is reported as an event.
+//!
+//! `Guarded` puts limits on a rig itself, so that every play — excitation, zero drive, iteration,
+//! anything a script plays — is checked; `as_played` gives the drive exactly as a rig's limits
+//! would let it be played, so that a caller can record what really reached the actuators.
 
+use super::{Channels, Rig, RigError, SharedRig};
 use crate::signal::Signals;
 use std::fmt;
 
@@ -57,6 +62,32 @@ fn per_channel(
     }
 }
 
+/// `v` with five significant digits, without trailing zeros (limit messages).
+pub fn sig5(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let mag = v.abs().log10().floor() as i32;
+    if !(-4..6).contains(&mag) {
+        return format!("{v:.4e}");
+    }
+    let decimals = (4 - mag).max(0) as usize;
+    let t = format!("{v:.decimals$}");
+    if t.contains('.') {
+        t.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        t
+    }
+}
+
+fn with_unit(v: f64, unit: &str) -> String {
+    if unit.is_empty() {
+        sig5(v)
+    } else {
+        format!("{} {unit}", sig5(v))
+    }
+}
+
 fn rms(x: &[f64]) -> f64 {
     (x.iter().map(|v| v * v).sum::<f64>() / x.len().max(1) as f64).sqrt()
 }
@@ -83,6 +114,12 @@ impl Limits {
         let mut data = Vec::with_capacity(ch * drive.len());
         for (c, x) in drive.iter_channels().enumerate() {
             let name = &drive.names()[c];
+            let unit = drive.units()[c].as_str();
+            let per_s = if unit.is_empty() {
+                "units/s".to_string()
+            } else {
+                format!("{unit}/s")
+            };
             let mut y = x.to_vec();
             if let Some(r) = &rate {
                 let step = r[c] / fs;
@@ -95,12 +132,12 @@ impl Limits {
                     match self.policy {
                         Policy::Abort => {
                             return Err(LimitError(format!(
-                                "drive `{name}` changes at {} units/s at sample {} (t = {:.4} s), \
-                                 beyond its rate limit of {} units/s; the drive was not played",
-                                worst.1 * fs,
+                                "drive `{name}` changes at {} {per_s} at sample {} (t = {:.4} s), \
+                                 beyond its rate limit of {} {per_s}; the drive was not played",
+                                sig5(worst.1 * fs),
                                 worst.0,
                                 worst.0 as f64 / fs,
-                                r[c]
+                                sig5(r[c])
                             )))
                         }
                         Policy::Clip => {
@@ -113,8 +150,8 @@ impl Limits {
                                 }
                             }
                             events.push(format!(
-                                "drive `{name}`: {n} samples slew-rate limited to {} units/s",
-                                r[c]
+                                "drive `{name}`: {n} samples slew-rate limited to {} {per_s}",
+                                sig5(r[c])
                             ));
                         }
                     }
@@ -127,16 +164,18 @@ impl Limits {
                             return Err(LimitError(format!(
                                 "drive `{name}` reaches {} at sample {k} (t = {:.4} s), beyond its \
                                  peak limit of {}; the drive was not played",
-                                y[k],
+                                with_unit(y[k], unit),
                                 k as f64 / fs,
-                                p[c]
+                                with_unit(p[c], unit)
                             )))
                         }
                         Policy::Clip => {
                             let n = y.iter().filter(|v| v.abs() > p[c]).count();
                             y.iter_mut().for_each(|v| *v = v.clamp(-p[c], p[c]));
-                            events
-                                .push(format!("drive `{name}`: {n} samples clipped to ±{}", p[c]));
+                            events.push(format!(
+                                "drive `{name}`: {n} samples clipped to ±{}",
+                                with_unit(p[c], unit)
+                            ));
                         }
                     }
                 }
@@ -147,9 +186,10 @@ impl Limits {
                     match self.policy {
                         Policy::Abort => {
                             return Err(LimitError(format!(
-                                "drive `{name}` has RMS {now}, beyond its RMS limit of {}; the \
+                                "drive `{name}` has RMS {}, beyond its RMS limit of {}; the \
                                  drive was not played",
-                                r[c]
+                                with_unit(now, unit),
+                                with_unit(r[c], unit)
                             )))
                         }
                         Policy::Clip => {
@@ -157,7 +197,7 @@ impl Limits {
                             y.iter_mut().for_each(|v| *v *= k);
                             events.push(format!(
                                 "drive `{name}`: scaled by {k:.4} to its RMS limit of {}",
-                                r[c]
+                                with_unit(r[c], unit)
                             ));
                         }
                     }
@@ -179,14 +219,15 @@ impl Limits {
         let rmsl = per_channel(&self.rms, ch, "RMS")?;
         for (c, x) in response.iter_channels().enumerate() {
             let name = &response.names()[c];
+            let unit = response.units()[c].as_str();
             if let Some(p) = &peak {
                 if let Some(k) = x.iter().position(|v| v.abs() > p[c]) {
                     return Err(LimitError(format!(
                         "response `{name}` reached {} at sample {k} (t = {:.4} s), beyond its peak \
                          limit of {}; stopping",
-                        x[k],
+                        with_unit(x[k], unit),
                         k as f64 / response.fs(),
-                        p[c]
+                        with_unit(p[c], unit)
                     )));
                 }
             }
@@ -194,13 +235,249 @@ impl Limits {
                 let now = rms(x);
                 if now > r[c] {
                     return Err(LimitError(format!(
-                        "response `{name}` has RMS {now}, beyond its RMS limit of {}; stopping",
-                        r[c]
+                        "response `{name}` has RMS {}, beyond its RMS limit of {}; stopping",
+                        with_unit(now, unit),
+                        with_unit(r[c], unit)
                     )));
                 }
             }
         }
         Ok(())
+    }
+}
+
+/// The limits a rig carries: on every drive before it is played, on every response after.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RigLimits {
+    /// Peak, RMS and rate per drive channel, and the policy.
+    pub drive: Limits,
+    /// Peak and RMS per response channel (always abort).
+    pub response: Limits,
+}
+
+impl RigLimits {
+    /// True when no limit is set.
+    pub fn is_empty(&self) -> bool {
+        self.drive.is_empty() && self.response.is_empty()
+    }
+
+    /// Checks the limits against the rig's channels (one value, or one per channel; positive).
+    pub fn check(&self, inputs: &Channels, outputs: &Channels) -> Result<(), LimitError> {
+        for (l, ch, what) in [
+            (&self.drive, inputs, "drive"),
+            (&self.response, outputs, "response"),
+        ] {
+            for (key, v) in [("peak", &l.peak), ("rms", &l.rms), ("rate", &l.rate)] {
+                let Some(v) = v else { continue };
+                per_channel(&Some(v.clone()), ch.len(), &format!("{what} {key}"))?;
+                if let Some(bad) = v.iter().position(|x| x.is_nan() || *x <= 0.0) {
+                    return Err(LimitError(format!(
+                        "the {what} {key} limit of `{}` is {}; limits must be positive (leave a \
+                         channel out to set no limit on it)",
+                        ch.names.get(bad).map_or("every channel", |n| n.as_str()),
+                        v[bad]
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks that desired responses can be reached within the response limits: a desired peak
+    /// or RMS beyond its limit would stop the iteration at the play that reproduces it.
+    pub fn check_desired(&self, desired: &Signals) -> Result<(), LimitError> {
+        let l = &self.response;
+        let ch = desired.channels();
+        let peak = per_channel(&l.peak, ch, "response peak")?;
+        let rmsl = per_channel(&l.rms, ch, "response RMS")?;
+        for (c, x) in desired.iter_channels().enumerate() {
+            let name = &desired.names()[c];
+            let unit = desired.units()[c].as_str();
+            if let Some(p) = &peak {
+                if let Some(k) = x.iter().position(|v| v.abs() > p[c]) {
+                    return Err(LimitError(format!(
+                        "the desired response `{name}` reaches {} at sample {k} (t = {:.4} s), \
+                         beyond the rig's response peak limit of {}: the iteration would stop at \
+                         the play that reproduces it; raise the limit or scale the desired \
+                         responses (nothing was played)",
+                        with_unit(x[k], unit),
+                        k as f64 / desired.fs(),
+                        with_unit(p[c], unit)
+                    )));
+                }
+            }
+            if let Some(r) = &rmsl {
+                let now = rms(x);
+                if now > r[c] {
+                    return Err(LimitError(format!(
+                        "the desired response `{name}` has RMS {}, beyond the rig's response RMS \
+                         limit of {}; raise the limit or scale the desired responses (nothing was \
+                         played)",
+                        with_unit(now, unit),
+                        with_unit(r[c], unit)
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// One line per channel with a limit, for the run log and the report.
+    pub fn describe(&self, inputs: &Channels, outputs: &Channels) -> Vec<String> {
+        let mut out = Vec::new();
+        for (l, ch, what) in [
+            (&self.drive, inputs, "drive"),
+            (&self.response, outputs, "response"),
+        ] {
+            for c in 0..ch.len() {
+                let unit = ch.units.get(c).map_or("", |u| u.as_str());
+                let mut parts = Vec::new();
+                let at = |v: &Option<Vec<f64>>| -> Option<f64> {
+                    v.as_ref()
+                        .map(|v| {
+                            if v.len() == 1 {
+                                v[0]
+                            } else {
+                                v.get(c).copied().unwrap_or(f64::INFINITY)
+                            }
+                        })
+                        .filter(|x| x.is_finite())
+                };
+                if let Some(p) = at(&l.peak) {
+                    parts.push(format!("peak ±{}", with_unit(p, unit)));
+                }
+                if let Some(r) = at(&l.rms) {
+                    parts.push(format!("RMS {}", with_unit(r, unit)));
+                }
+                if let Some(r) = at(&l.rate) {
+                    parts.push(format!(
+                        "rate {} {}/s",
+                        sig5(r),
+                        if unit.is_empty() { "units" } else { unit }
+                    ));
+                }
+                if !parts.is_empty() {
+                    out.push(format!("{what} `{}`: {}", ch.names[c], parts.join(", ")));
+                }
+            }
+        }
+        if !self.drive.is_empty() {
+            out.push(format!(
+                "drive policy: {}",
+                match self.drive.policy {
+                    Policy::Abort => "abort (an over-limit drive is never played)",
+                    Policy::Clip => "clip (over-limit drives are brought within and played)",
+                }
+            ));
+        }
+        out
+    }
+}
+
+/// The drive exactly as `rig` would play it: named after its actuators (their units where the
+/// drive has none) and brought within its drive limits under "clip"; under "abort" a violation
+/// is an error (`RigError::limit`) and nothing may be played. Returns the events of clipping.
+pub fn as_played(rig: &dyn Rig, drive: &Signals) -> Result<(Signals, Vec<String>), RigError> {
+    if drive.channels() != rig.inputs() || drive.fs() != rig.fs() {
+        return Err(RigError::new(format!(
+            "the rig takes {} drives ({}) at {} Hz, not {} channels at {} Hz{}",
+            rig.inputs(),
+            rig.input_channels().names.join(", "),
+            rig.fs(),
+            drive.channels(),
+            drive.fs(),
+            if drive.fs() != rig.fs() && drive.channels() == rig.inputs() {
+                format!("; resample it first: `.resample({})`", rig.fs())
+            } else {
+                String::new()
+            }
+        )));
+    }
+    let named = rig.input_channels().apply(drive)?;
+    match rig.limits() {
+        None => Ok((named, Vec::new())),
+        Some(l) => l
+            .drive
+            .check_drive(&named)
+            .map_err(|e| RigError::limit(e.0)),
+    }
+}
+
+/// A rig with limits: every drive is checked (and under "clip" brought within) before it is
+/// played, every response after.
+pub struct Guarded {
+    inner: SharedRig,
+    limits: RigLimits,
+    events: Vec<String>,
+}
+
+impl Guarded {
+    /// `inner` behind `limits`, checked against its channels. A rig that has limits already is
+    /// refused: all limits are given at once, so that one set is in force.
+    pub fn new(inner: SharedRig, limits: RigLimits) -> Result<Self, RigError> {
+        {
+            let r = inner.borrow();
+            if let Some(old) = r.limits() {
+                return Err(RigError::new(format!(
+                    "this rig has limits already ({}); give every limit in one with_limits call \
+                     on the rig without limits",
+                    old.describe(&r.input_channels(), &r.output_channels())
+                        .join("; ")
+                )));
+            }
+            limits
+                .check(&r.input_channels(), &r.output_channels())
+                .map_err(|e| RigError::new(e.0))?;
+        }
+        Ok(Guarded {
+            inner,
+            limits,
+            events: Vec::new(),
+        })
+    }
+}
+
+impl Rig for Guarded {
+    fn describe(&self) -> String {
+        let r = self.inner.borrow();
+        format!("{}, with limits", r.describe())
+    }
+    fn inputs(&self) -> usize {
+        self.inner.borrow().inputs()
+    }
+    fn outputs(&self) -> usize {
+        self.inner.borrow().outputs()
+    }
+    fn fs(&self) -> f64 {
+        self.inner.borrow().fs()
+    }
+    fn input_channels(&self) -> Channels {
+        self.inner.borrow().input_channels()
+    }
+    fn output_channels(&self) -> Channels {
+        self.inner.borrow().output_channels()
+    }
+    fn limits(&self) -> Option<&RigLimits> {
+        Some(&self.limits)
+    }
+    fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
+        let (d, ev) = as_played(self, drive)?;
+        self.events.extend(ev);
+        let r = self.inner.borrow_mut().play(&d)?;
+        let r = self.output_channels().apply(&r).unwrap_or(r);
+        self.limits
+            .response
+            .check_response(&r)
+            .map_err(|e| RigError::limit(e.0))?;
+        Ok(r)
+    }
+    fn take_events(&mut self) -> Vec<String> {
+        let mut v = std::mem::take(&mut self.events);
+        v.extend(self.inner.borrow_mut().take_events());
+        v
+    }
+    fn skip_play(&mut self) {
+        self.inner.borrow_mut().skip_play();
     }
 }
 

@@ -13,21 +13,49 @@ use crate::excite::{channel_rng, unit_f64};
 use crate::linalg::Mat;
 use crate::model::{ModelError, StateSpace};
 use crate::signal::Signals;
+use std::cell::RefCell;
 use std::fmt;
+use std::rc::Rc;
 
-/// A failure while playing a drive.
+/// A rig shared by everything that plays on it (a rig is one physical thing: its play count,
+/// exchange files and noise are one sequence, whatever handle plays).
+pub type SharedRig = Rc<RefCell<Box<dyn Rig>>>;
+
+/// A failure while playing a drive: the rig failed, or a limit stopped the play.
 #[derive(Debug, Clone, PartialEq)]
-pub struct RigError(pub String);
+pub struct RigError {
+    /// What went wrong, and how to fix it.
+    pub message: String,
+    /// True when a safety limit refused the drive (never played) or stopped at the response.
+    pub limit: bool,
+}
+
+impl RigError {
+    /// A failure of the rig.
+    pub fn new(message: impl Into<String>) -> Self {
+        RigError {
+            message: message.into(),
+            limit: false,
+        }
+    }
+    /// A limit violation.
+    pub fn limit(message: impl Into<String>) -> Self {
+        RigError {
+            message: message.into(),
+            limit: true,
+        }
+    }
+}
 
 impl fmt::Display for RigError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
+        f.write_str(&self.message)
     }
 }
 impl std::error::Error for RigError {}
 impl From<ModelError> for RigError {
     fn from(e: ModelError) -> Self {
-        RigError(e.to_string())
+        RigError::new(e.to_string())
     }
 }
 
@@ -43,6 +71,93 @@ pub trait Rig {
     fn fs(&self) -> f64;
     /// Plays `drive` and returns the response (same length and fs).
     fn play(&mut self, drive: &Signals) -> Result<Signals, RigError>;
+    /// The drive channels (actuators): names and units. Default `drive1…`, no unit.
+    fn input_channels(&self) -> Channels {
+        Channels::numbered("drive", self.inputs())
+    }
+    /// The response channels (transducers): names and units. Default `ch1…`, no unit.
+    fn output_channels(&self) -> Channels {
+        Channels::numbered("ch", self.outputs())
+    }
+    /// The safety limits every play is checked against (`limits::Guarded`); none by default.
+    fn limits(&self) -> Option<&limits::RigLimits> {
+        None
+    }
+    /// What happened at the last plays besides the plain play (clipped drives, responses found
+    /// already there); taken, so each is reported once.
+    fn take_events(&mut self) -> Vec<String> {
+        Vec::new()
+    }
+    /// Counts a play as done without playing it (a resumed run whose response is recorded):
+    /// play numbers, exchange file names and transducer noise of later plays stay as in the
+    /// uninterrupted run.
+    fn skip_play(&mut self) {}
+}
+
+/// Names and units of a rig's channels.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Channels {
+    /// Channel names.
+    pub names: Vec<String>,
+    /// Engineering units ("" where unknown).
+    pub units: Vec<String>,
+}
+
+impl Channels {
+    /// `prefix1`, `prefix2`, … without units.
+    pub fn numbered(prefix: &str, n: usize) -> Self {
+        Channels {
+            names: (1..=n).map(|i| format!("{prefix}{i}")).collect(),
+            units: vec![String::new(); n],
+        }
+    }
+    /// Names with one unit for all.
+    pub fn named(names: Vec<String>, unit: &str) -> Self {
+        let units = vec![unit.to_string(); names.len()];
+        Channels { names, units }
+    }
+    /// Number of channels.
+    pub fn len(&self) -> usize {
+        self.names.len()
+    }
+    /// True when there are none.
+    pub fn is_empty(&self) -> bool {
+        self.names.is_empty()
+    }
+    /// `name [unit]` of channel `c` (just the name without a unit).
+    pub fn label(&self, c: usize) -> String {
+        match (self.names.get(c), self.units.get(c)) {
+            (Some(n), Some(u)) if !u.is_empty() => format!("{n} [{u}]"),
+            (Some(n), _) => n.clone(),
+            _ => format!("channel {}", c + 1),
+        }
+    }
+    /// `sig` with these names, and these units where it has none.
+    pub fn apply(&self, sig: &Signals) -> Result<Signals, RigError> {
+        if sig.channels() != self.len() {
+            return Err(RigError::new(format!(
+                "{} channels given for the rig's {} ({})",
+                sig.channels(),
+                self.len(),
+                self.names.join(", ")
+            )));
+        }
+        let units: Vec<String> = sig
+            .units()
+            .iter()
+            .zip(&self.units)
+            .map(|(have, rig)| {
+                if have.is_empty() {
+                    rig.clone()
+                } else {
+                    have.clone()
+                }
+            })
+            .collect();
+        sig.with_names(self.names.clone())
+            .and_then(|s| s.with_units(units))
+            .map_err(|e| RigError::new(e.to_string()))
+    }
 }
 
 /// Transducer imperfections of a virtual rig.
@@ -69,13 +184,15 @@ impl Transducers {
     pub fn check(&self, outputs: usize) -> Result<(), RigError> {
         for (what, v) in [("noise", &self.noise), ("quantisation", &self.quantisation)] {
             if v.len() > 1 && v.len() != outputs {
-                return Err(RigError(format!(
+                return Err(RigError::new(format!(
                     "{} {what} values for {outputs} response channels; give one, or one per channel",
                     v.len()
                 )));
             }
             if v.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
-                return Err(RigError(format!("{what} must be finite and not negative")));
+                return Err(RigError::new(format!(
+                    "{what} must be finite and not negative"
+                )));
             }
         }
         Ok(())
@@ -106,7 +223,7 @@ impl Transducers {
             }
         }
         Signals::from_channel_major(y.fs(), y.names().to_vec(), y.units().to_vec(), data)
-            .map_err(|e| RigError(e.to_string()))
+            .map_err(|e| RigError::new(e.to_string()))
     }
 }
 
@@ -167,7 +284,7 @@ pub fn mck(
     let n = m.rows();
     for (what, x) in [("mass", m), ("damping", c), ("stiffness", k)] {
         if x.rows() != n || x.cols() != n {
-            return Err(RigError(format!(
+            return Err(RigError::new(format!(
                 "the {what} matrix is {}×{} but the mass matrix is {n}×{n}",
                 x.rows(),
                 x.cols()
@@ -175,35 +292,35 @@ pub fn mck(
         }
     }
     if n == 0 {
-        return Err(RigError(
-            "an m-c-k rig needs at least one degree of freedom".into(),
+        return Err(RigError::new(
+            "an m-c-k rig needs at least one degree of freedom",
         ));
     }
     if let Some(&bad) = forced.iter().find(|&&i| i >= n) {
-        return Err(RigError(format!(
+        return Err(RigError::new(format!(
             "force at degree of freedom {bad}, but there are only {n} (0…{})",
             n - 1
         )));
     }
     let minv = m
         .inverse(1e-12)
-        .map_err(|e| RigError(e.to_string()))?
+        .map_err(|e| RigError::new(e.to_string()))?
         .ok_or_else(|| {
-            RigError("the mass matrix is singular; every degree of freedom needs mass".into())
+            RigError::new("the mass matrix is singular; every degree of freedom needs mass")
         })?;
     let mk = minv
         .mul(k)
-        .map_err(|e| RigError(e.to_string()))?
+        .map_err(|e| RigError::new(e.to_string()))?
         .scaled(-1.0);
     let mc = minv
         .mul(c)
-        .map_err(|e| RigError(e.to_string()))?
+        .map_err(|e| RigError::new(e.to_string()))?
         .scaled(-1.0);
     let mut s = Mat::zeros(n, forced.len());
     for (j, &i) in forced.iter().enumerate() {
         s.set(i, j, 1.0);
     }
-    let ms = minv.mul(&s).map_err(|e| RigError(e.to_string()))?;
+    let ms = minv.mul(&s).map_err(|e| RigError::new(e.to_string()))?;
     let mut a = Mat::zeros(2 * n, 2 * n);
     a.set_block(0, n, &Mat::identity(n));
     a.set_block(n, 0, &mk);
@@ -260,5 +377,14 @@ impl Rig for LinearRig {
         let y = self.model.simulate(drive)?;
         self.plays += 1;
         self.transducers.measure(y, self.plays)
+    }
+    fn input_channels(&self) -> Channels {
+        Channels::named(self.model.input_names().to_vec(), "")
+    }
+    fn output_channels(&self) -> Channels {
+        Channels::named(self.model.output_names().to_vec(), "")
+    }
+    fn skip_play(&mut self) {
+        self.plays += 1;
     }
 }

@@ -353,7 +353,7 @@ pub fn preset(name: &str) -> Result<HydraulicRig, RigError> {
         "suspension3" => suspension3(),
         "vehicle4" => vehicle4(),
         "chassis5" => chassis5(),
-        _ => Err(RigError(format!(
+        _ => Err(RigError::new(format!(
             "no rig preset `{name}`; the presets are spring_tester, suspension3, vehicle4, chassis5"
         ))),
     }
@@ -492,7 +492,7 @@ mod tests {
                 .all(|(x, y)| x == y));
             assert!(a.rms().iter().all(|r| *r > 0.0 && r.is_finite()), "{name}");
         }
-        let e = preset("bench").unwrap_err().0;
+        let e = preset("bench").unwrap_err().message;
         assert!(e.contains("spring_tester, suspension3"), "{e}");
     }
 }

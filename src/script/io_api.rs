@@ -165,6 +165,29 @@ assert(io::read("drive.wav").len == 3 && io::read("drive.drv").meta["TIME_TYPE"]
     });
     api.doc(
         "function",
+        "io::claim_folder(preferred: string, stem: string) -> string",
+        "A sub-folder of the run folder for one iteration's or campaign's files that nothing \
+         else in this run has taken: `preferred` (\"\" is the run folder itself) when it is \
+         free, else `<stem>_2`, `<stem>_3`, … (`<preferred>_2` when `preferred` is not \"\"). A \
+         folder that exists already is not free. Claim before the first play, so that no output \
+         can collide after one.",
+        r#"assert(io::claim_folder("", "campaign") == "");
+assert(io::claim_folder("", "campaign") == "campaign_2");
+assert(io::claim_folder("road", "x") == "road" && io::claim_folder("road", "x") == "road_2");"#,
+    );
+    let s = session.clone();
+    api.module_fn(
+        "io",
+        "claim_folder",
+        move |preferred: &str, stem: &str| -> RhaiResultOf<String> {
+            match s.claim_folder(preferred, stem) {
+                Ok(f) => Ok(f),
+                Err(m) => crate::script::fail(format!("io::claim_folder: {m}")),
+            }
+        },
+    );
+    api.doc(
+        "function",
         "io::quantisation(sig: Signals [, #{int_full_scale}]) -> [float]",
         "The int16 quantisation step per channel that an RPC III write with `data_type: \"int\"` \
          uses (max |x| / INT_FULL_SCALE; written as SCALE.CHAN_n): a round trip is within half a \

@@ -120,13 +120,8 @@ const ITERATE_KEYS: &[&str] = &[
     "q_filter",
 ];
 
-fn run_iterate(
-    s: &Session,
-    rig: &RigHandle,
-    inv: &InverseHandle,
-    desired: &Signals,
-    o: Opts,
-) -> RhaiResultOf<HistoryHandle> {
+/// The options of `iterate` from its map.
+fn iterate_options(o: &Opts) -> RhaiResultOf<IterateOptions> {
     let func = "iterate";
     let band = match o.get("band") {
         None => CorrectionBand::Auto,
@@ -155,7 +150,9 @@ fn run_iterate(
             )
         }
     };
-    let io = IterateOptions {
+    o.string("files", &["csv", "wav", "rpc", "none"])?;
+    o.string("folder", &[])?;
+    Ok(IterateOptions {
         q_filter,
         max_iter: o.int_in("max_iter", 0, 1000)?.unwrap_or(5) as usize,
         gain: o.one_or_many("gain")?.unwrap_or_else(|| vec![1.0]),
@@ -193,33 +190,121 @@ fn run_iterate(
                 }
             },
         },
+    })
+}
+
+/// The file extension of the iteration files (None: no files).
+fn file_ext(o: &Opts) -> RhaiResultOf<Option<&'static str>> {
+    Ok(
+        match o
+            .string("files", &["csv", "wav", "rpc", "none"])?
+            .as_deref()
+        {
+            None | Some("csv") => Some("csv"),
+            Some("wav") => Some("wav"),
+            Some("rpc") => Some("rpc"),
+            _ => None,
+        },
+    )
+}
+
+/// The iteration files' names in `folder`, checked before the first play: none may exist (a
+/// collision found after a play would cost that play).
+fn iteration_files(
+    s: &Session,
+    folder: &str,
+    ext: Option<&str>,
+    plays: usize,
+) -> RhaiResultOf<Vec<[String; 2]>> {
+    let Some(ext) = ext else {
+        return Ok(Vec::new());
     };
-    let files = o.string("files", &["csv", "wav", "rpc", "none"])?;
-    let ext = match files.as_deref() {
-        None | Some("csv") => Some("csv"),
-        Some("wav") => Some("wav"),
-        Some("rpc") => Some("rpc"),
-        _ => None,
+    let mut out = Vec::with_capacity(plays);
+    for k in 0..plays {
+        let names = ["drive", "response"].map(|what| {
+            if folder.is_empty() {
+                format!("iter_{k:02}_{what}.{ext}")
+            } else {
+                format!("{folder}/iter_{k:02}_{what}.{ext}")
+            }
+        });
+        for n in &names {
+            let real = match s.resolve_write(n) {
+                Ok(p) => p,
+                Err(m) => return fail(format!("iterate: {m} (nothing was played)")),
+            };
+            if real.exists() {
+                return fail(format!(
+                    "iterate: `{n}` exists already in the run folder; give this iteration its own \
+                     `folder` (nothing was played)"
+                ));
+            }
+        }
+        out.push(names);
+    }
+    Ok(out)
+}
+
+fn run_iterate(
+    s: &Session,
+    rig: &RigHandle,
+    inv: &InverseHandle,
+    desired: &Signals,
+    o: Opts,
+) -> RhaiResultOf<HistoryHandle> {
+    let func = "iterate";
+    let io = iterate_options(&o)?;
+    let ext = file_ext(&o)?;
+    {
+        let r = rig.0.borrow();
+        err(func, crate::iterate::preflight(&**r, &inv.0, desired, &io))?;
+    }
+    let folder = match o.string("folder", &[])? {
+        Some(f) => {
+            err(func, s.take_folder(&f))?;
+            f
+        }
+        None if ext.is_some() => err(func, s.claim_folder("", "iterate"))?,
+        None => String::new(),
     };
-    let folder = o.string("folder", &[])?;
     let plays = io.max_iter + 1;
+    let names = iteration_files(s, &folder, ext, plays)?;
     let mut write = |k: usize, it: &crate::iterate::Iteration| -> Result<(), String> {
         s.progress("iterate", k + 1, plays);
-        let Some(ext) = ext else { return Ok(()) };
-        for (what, sig) in [("drive", &it.drive), ("response", &it.response)] {
-            let name = match &folder {
-                Some(f) => format!("{f}/iter_{k:02}_{what}.{ext}"),
-                None => format!("iter_{k:02}_{what}.{ext}"),
-            };
-            let real = s.resolve_write(&name)?;
+        let Some(pair) = names.get(k) else {
+            return Ok(());
+        };
+        for (name, sig) in pair.iter().zip([&it.drive, &it.response]) {
+            let real = s.resolve_write(name)?;
             let digest = crate::io::write(sig, &real).map_err(|e| e.to_string())?;
-            s.record_write(&name, &real, &digest);
+            s.record_write(name, &real, &digest);
         }
         Ok(())
     };
     let mut r = rig.0.borrow_mut();
     let h = err(func, iterate(r.as_mut(), &inv.0, desired, &io, &mut write))?;
+    drop(r);
+    if !folder.is_empty() && ext.is_some() {
+        s.output("iterate", &format!("iteration files in `{folder}/`"));
+    }
+    if let Some(why) = &h.stopped {
+        s.output("iterate", &format!("stopped by a limit at {why}"));
+    }
     Ok(HistoryHandle(Arc::new(h)))
+}
+
+fn run_preflight(s: &Session, rig: &RigHandle, desired: &Signals, o: Opts) -> RhaiResultOf<()> {
+    let io = iterate_options(&o)?;
+    let ext = file_ext(&o)?;
+    let r = rig.0.borrow();
+    err(
+        "preflight",
+        crate::iterate::preflight_rig(&**r, desired, &io),
+    )?;
+    if let Some(f) = o.string("folder", &[])? {
+        iteration_files(s, &f, ext, io.max_iter + 1)?;
+    }
+    Ok(())
 }
 
 fn folder(s: &Session, o: &Opts, key: &str) -> RhaiResultOf<std::path::PathBuf> {
@@ -373,15 +458,20 @@ pub fn register(api: &mut Api, session: &Rc<Session>) {
     api.engine()
         .register_type_with_name::<HistoryHandle>("History")
         .register_fn("to_string", |h: &mut HistoryHandle| {
-            format!(
-                "History({} plays, best iteration {}, largest η {:.3} %)",
-                h.0.iterations.len(),
-                h.0.best,
-                h.0.iterations[h.0.best]
-                    .eta
-                    .iter()
-                    .fold(0.0f64, |a, b| a.max(*b))
-            )
+            match h.0.iterations.get(h.0.best) {
+                Some(b) => format!(
+                    "History({} plays, best iteration {}, largest η {:.3} %{})",
+                    h.0.iterations.len(),
+                    h.0.best,
+                    b.eta.iter().fold(0.0f64, |a, b| a.max(*b)),
+                    if h.0.stopped.is_some() {
+                        ", stopped by a limit"
+                    } else {
+                        ""
+                    }
+                ),
+                None => "History(no drive played: stopped by a limit)".to_string(),
+            }
         });
 
     api.doc(
@@ -579,6 +669,53 @@ assert(q.eta()[q.best][0] < 0.5);"#,
     );
 
     api.doc(
+        "function",
+        "preflight(rig: Rig, desired: Signals [, #{iterate options}])",
+        "Everything an iteration towards `desired` on `rig` can know before its first play, \
+         checked without playing: sampling rate, channel count and names of the desired \
+         responses against the rig's (the message gives the fix, e.g. `.resample(64)`), the \
+         options of iterate, the limits against the rig's channels, the desired responses \
+         against the response limits, and the iteration files of `folder`. campaign::run calls \
+         it before it excites the rig.",
+        r#"let r = rig::suspension3();
+let d = zeros(64, 3, 640).with_names(r.output_names);
+preflight(r, d, #{max_iter: 3});
+let e = "";
+try { preflight(r, zeros(250, 3, 2500).with_names(r.output_names)); } catch (x) { e = x; }
+assert(e.contains("resample(64)"));"#,
+    );
+    let s = session.clone();
+    api.global(
+        "preflight",
+        move |r: RigHandle, d: Signals, o: Map| -> RhaiResultOf<()> {
+            let o = Opts::new("iterate", o, ITERATE_KEYS)?;
+            run_preflight(&s, &r, &d, o)
+        },
+    );
+    let s = session.clone();
+    api.global(
+        "preflight",
+        move |r: RigHandle, d: Signals| -> RhaiResultOf<()> {
+            run_preflight(&s, &r, &d, Opts::empty("iterate"))
+        },
+    );
+
+    api.doc(
+        "property",
+        "history.stopped -> string",
+        "Why a limit ended the iteration — the play, channel, sample and limit — or \"\" when it \
+         ran to its target or its iteration count. The history holds every play before it, so \
+         the report can still be drawn.",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
+let d = m.simulate(excite::random(#{fs: 10, duration: 20, rms: 1, seed: 1}));
+let h = iterate(rig::linear(m).with_limits(#{drive: #{peak: 0.5}}), invert::auto(m), d, #{files: "none"});
+assert(h.stopped.contains("peak limit of 0.5") && h.iterations == 0);"#,
+    )
+    .getter("stopped", |h: &mut HistoryHandle| {
+        h.0.stopped.clone().unwrap_or_default()
+    });
+
+    api.doc(
         "property",
         "history.iterations -> int",
         "How many drives were played (the linear solution counts; the zero drive does not).",
@@ -700,7 +837,15 @@ assert(h.response(0).channels == 1);"#,
 let h = iterate(rig::linear(m), invert::auto(m), m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1})), #{files: "none"});
 assert(h.result().len == h.drive(h.best).len);"#,
     )
-    .global("result", |h: &mut HistoryHandle| h.0.result().clone());
+    .global("result", |h: &mut HistoryHandle| -> RhaiResultOf<Signals> {
+        match h.0.result() {
+            Some(d) => Ok(d.clone()),
+            None => fail(format!(
+                "history.result: no drive was played ({})",
+                h.0.stopped.as_deref().unwrap_or("the loop stopped before its first play")
+            )),
+        }
+    });
 }
 
 const PRESET_KEYS: [&str; 6] = [

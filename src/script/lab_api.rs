@@ -11,7 +11,7 @@ use crate::ident::ArxModel;
 use crate::linalg::Mat;
 use crate::model::StateSpace;
 use crate::report::{time_history, Series};
-use crate::rig::{LinearRig, Rig};
+use crate::rig::LinearRig;
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
 use std::cell::RefCell;
@@ -81,7 +81,7 @@ impl Model {
 
 /// A rig as scripts see it: a shared handle, since a rig is stateful.
 #[derive(Clone)]
-pub struct RigHandle(pub Rc<RefCell<Box<dyn Rig>>>);
+pub struct RigHandle(pub crate::rig::SharedRig);
 
 /// A matrix given as an array of rows.
 pub(super) fn matrix(v: &Dynamic, func: &str, what: &str) -> RhaiResultOf<Mat> {
@@ -292,18 +292,21 @@ assert(r.inputs == 1 && r.outputs == 1);"#,
         r#"assert(rig::linear(ss([[0]], [[1]], [[1]], [[0]], 64)).fs == 64.0);"#,
     )
     .getter("fs", |r: &mut RigHandle| r.0.borrow().fs());
+    let s = session.clone();
     api.doc(
         "method",
         "rig.play(drive: Signals) -> Signals",
-        "Plays `drive` on the rig and returns the measured response.",
+        "Plays `drive` on the rig and returns the measured response. The drive is named after \
+         the rig's actuators and checked by the rig's limits (rig.with_limits): under \
+         \"abort\" a drive beyond a limit is an error and is never played; under \"clip\" what \
+         the limits changed is printed.",
         r#"// an integrator with gain 2: x(k+1) = x(k) + u(k), y = 2 x
 let r = rig::linear(ss([[1.0]], [[1.0]], [[2.0]], [[0.0]], 10));
 let y = r.play(signals(10, [[1, 1, 1]]));
 assert(y.to_array()[0] == [0.0, 2.0, 4.0]);"#,
     )
-    .global("play", |r: &mut RigHandle, drive: Signals| {
-        let out = r.0.borrow_mut().play(&drive);
-        err("rig.play", out)
+    .global("play", move |r: &mut RigHandle, drive: Signals| {
+        super::limits_api::play(r, &drive, &|line| s.output("rig", line))
     });
 
     api.doc(

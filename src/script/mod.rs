@@ -18,6 +18,7 @@ mod invert_api;
 mod io_api;
 mod iterate_api;
 pub(crate) mod lab_api;
+mod limits_api;
 mod metrics_api;
 mod report_api;
 pub(crate) mod signals_api;
@@ -114,6 +115,7 @@ pub fn build_engine(
     excite_api::register(&mut reg, &session);
     dsp_api::register(&mut reg);
     lab_api::register(&mut reg, &session);
+    limits_api::register(&mut reg);
     ident_api::register(&mut reg, &session);
     invert_api::register(&mut reg);
     fdomain_api::register(&mut reg, &session);
@@ -164,6 +166,7 @@ mod tests {
         excite_api::register(&mut reg, &s);
         dsp_api::register(&mut reg);
         lab_api::register(&mut reg, &s);
+        limits_api::register(&mut reg);
         ident_api::register(&mut reg, &s);
         invert_api::register(&mut reg);
         iterate_api::register(&mut reg, &s);

@@ -85,6 +85,8 @@ pub struct Session {
     exec: RefCell<Vec<PathBuf>>,
     /// Where progress of long work goes.
     progress_sink: ProgressSink,
+    /// Sub-folders of the run folder taken by an iteration or a campaign ("" the run folder).
+    claimed: RefCell<Vec<String>>,
 }
 
 /// Receives `(what, done, total)`.
@@ -145,6 +147,7 @@ impl Session {
             echo,
             exec: RefCell::new(Vec::new()),
             progress_sink: RefCell::new(None),
+            claimed: RefCell::new(Vec::new()),
         })
     }
 
@@ -384,6 +387,59 @@ impl Session {
         if let Some(f) = &*self.progress_sink.borrow() {
             f(what, done, total);
         }
+    }
+
+    /// A sub-folder of the run folder for one iteration's or campaign's files that no other part
+    /// of this run has taken: `preferred` ("" is the run folder itself) if it is free, else
+    /// `<stem>_2`, `<stem>_3`, … (a name that already exists in the run folder is not free,
+    /// except the run folder itself the first time). The folder is taken from then on.
+    pub fn claim_folder(&self, preferred: &str, stem: &str) -> Result<String, String> {
+        let preferred = normalise_relative(Path::new(preferred))
+            .ok_or_else(|| {
+                format!("folder `{preferred}` must be a relative path inside the run folder")
+            })?
+            .to_string_lossy()
+            .to_string();
+        let mut claimed = self.claimed.borrow_mut();
+        let free = |name: &str, claimed: &[String]| {
+            !claimed.iter().any(|c| c == name)
+                && (name.is_empty() || !self.run_dir.join(name).exists())
+        };
+        let stem = if stem.is_empty() { "run" } else { stem };
+        let mut pick = preferred.clone();
+        let mut k = 1;
+        while !free(&pick, &claimed) {
+            k += 1;
+            let base = if preferred.is_empty() {
+                stem
+            } else {
+                preferred.as_str()
+            };
+            pick = format!("{base}_{k}");
+            if k > 10_000 {
+                return Err(format!(
+                    "no free folder name for `{base}` in the run folder"
+                ));
+            }
+        }
+        claimed.push(pick.clone());
+        Ok(pick)
+    }
+
+    /// Takes `folder` for an iteration or a campaign that names it (a second taker of the same
+    /// folder would collide with the first's files).
+    pub fn take_folder(&self, folder: &str) -> Result<(), String> {
+        let name = normalise_relative(Path::new(folder))
+            .ok_or_else(|| {
+                format!("folder `{folder}` must be a relative path inside the run folder")
+            })?
+            .to_string_lossy()
+            .to_string();
+        let mut claimed = self.claimed.borrow_mut();
+        if !claimed.contains(&name) {
+            claimed.push(name);
+        }
+        Ok(())
     }
 
     /// Number of failed checks so far.
