@@ -60,6 +60,25 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Continue an interrupted run in its own folder: its copy of the script, with its recorded
+    /// parameters, grants and seeds; every play whose drive is bit-identical to a recorded one is
+    /// answered from the journal without touching the rig, the first new play goes to the rig
+    Resume {
+        /// The run folder (runs/<UTC time>-<name>)
+        run_dir: PathBuf,
+        /// Another folder the campaign may read and write, besides those it was granted
+        #[arg(long, value_name = "DIR")]
+        allow: Vec<PathBuf>,
+        /// Another program the campaign may run, besides those it was granted
+        #[arg(long = "allow-exec", value_name = "PATH")]
+        allow_exec: Vec<PathBuf>,
+        /// Script operation limit (stops runaway loops)
+        #[arg(long, value_name = "N", default_value_t = Limits::default().max_operations)]
+        max_operations: u64,
+        /// Do not echo the campaign's print output (it is still in output.log)
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Run every *.rhai campaign under the paths as a test (files starting with `_` are modules)
     Test {
         /// Files or folders (default: scripts)
@@ -152,6 +171,33 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
                 allow_exec: sandbox.allow_exec,
                 params: set,
                 limits: limits(sandbox.max_operations),
+                echo: !quiet,
+            };
+            let o = runner::run_campaign(&cfg, term.clone())?;
+            term.run_outcome(&o);
+            Ok(outcome_code(o.passed))
+        }
+        Command::Resume {
+            run_dir,
+            allow,
+            allow_exec,
+            max_operations,
+            quiet,
+        } => {
+            if !run_dir.is_dir() {
+                term.warn(&format!(
+                    "error: run folder `{}`: no such folder",
+                    run_dir.display()
+                ));
+                return Ok(ExitCode::from(2));
+            }
+            let cfg = RunConfig {
+                source: Source::Resume(run_dir),
+                out_base: PathBuf::from("runs"),
+                allow,
+                allow_exec,
+                params: Vec::new(),
+                limits: limits(max_operations),
                 echo: !quiet,
             };
             let o = runner::run_campaign(&cfg, term.clone())?;

@@ -5,6 +5,7 @@
 //! `Reporter`.
 
 use crate::io::{os_message, write_atomic, FileDigest};
+
 use crate::script::errors::{render, ScriptError};
 use crate::script::resolver::SourceMap;
 use crate::script::session::{OutputLine, Records, Session};
@@ -47,6 +48,9 @@ impl std::error::Error for RunError {}
 pub enum Source {
     /// A script file.
     File(PathBuf),
+    /// The run folder of an interrupted run, resumed with its own copy of the script, its
+    /// parameters, grants and seeds; recorded plays are answered from its journal.
+    Resume(PathBuf),
     /// A script embedded in the binary (the demo): display name and text; its root is `root`.
     Embedded {
         /// File name shown in messages and used for the copy in the run folder.
@@ -107,10 +111,23 @@ struct RunRecord<'a> {
     version: &'static str,
     script: ScriptRecord<'a>,
     run_dir: String,
+    /// The campaign root (where relative reads resolve).
+    root: String,
+    /// The folders and programs granted (`--allow`, `--allow-exec`), for `reverso resume`.
+    allow: Vec<String>,
+    allow_exec: Vec<String>,
+    /// SOURCE_DATE_EPOCH in force (RPC DATE records), for `reverso resume`.
+    source_date_epoch: Option<String>,
+    /// 1 for a run, 2… for its resumptions.
+    attempt: u32,
+    /// Plays this attempt answered from the journal, and plays in the journal at its end.
+    replayed: usize,
+    plays: usize,
     params: serde_json::Map<String, serde_json::Value>,
     started: String,
     finished: String,
     seconds: f64,
+    /// "running" from the first moment; "passed" or "failed" at the end.
     outcome: &'static str,
     error: Option<ErrorRecord<'a>>,
     limits: LimitsRecord,
@@ -120,6 +137,8 @@ struct RunRecord<'a> {
 
 #[derive(Serialize)]
 struct ScriptRecord<'a> {
+    /// The file name of the script's copy in the run folder.
+    copy: &'a str,
     path: &'a str,
     sha256: &'a str,
     bytes: u64,
@@ -202,6 +221,105 @@ fn write_text(path: &Path, text: &[u8]) -> Result<FileDigest, RunError> {
     .map_err(|e| RunError(e.to_string()))
 }
 
+/// Replaces `path` atomically: the new content is written beside it under a name no glob for
+/// the file matches (`.name.part`), synced, and renamed over it, so that a reader sees the old
+/// file or the new one, never a part.
+pub fn replace_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
+    use std::io::Write;
+    let tmp = crate::io::temp_beside(path);
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    };
+    write().map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        RunError(format!(
+            "cannot write `{}`: {}",
+            path.display(),
+            os_message(&e)
+        ))
+    })
+}
+
+/// What `reverso resume` reads back from an interrupted run's `run.json`.
+#[derive(serde::Deserialize)]
+struct RecordedRun {
+    script: RecordedScript,
+    root: String,
+    #[serde(default)]
+    allow: Vec<String>,
+    #[serde(default)]
+    allow_exec: Vec<String>,
+    #[serde(default)]
+    source_date_epoch: Option<String>,
+    #[serde(default)]
+    attempt: u32,
+    #[serde(default)]
+    params: serde_json::Map<String, serde_json::Value>,
+}
+
+#[derive(serde::Deserialize)]
+struct RecordedScript {
+    path: String,
+    copy: String,
+    sha256: String,
+}
+
+/// The files of an interrupted attempt that are not the run's record (script copy, journal,
+/// recorded plays, run.json, output.log, the rig's exchange files, earlier attempts) are moved
+/// into `attempt_N/`, so that the resumed run writes its own without replacing anything.
+fn set_attempt_aside(dir: &Path, copy: &str, attempt: u32) -> Result<Option<PathBuf>, RunError> {
+    let keep = |name: &str| {
+        name == copy
+            || name == crate::rig::journal::JOURNAL
+            || name == "plays"
+            || name == "run.json"
+            || name == "output.log"
+            || name.starts_with("rig_drive_")
+            || name.starts_with("rig_response_")
+            || name.starts_with(".rig_play_")
+            || name.starts_with("attempt_")
+    };
+    let entries = std::fs::read_dir(dir).map_err(|e| {
+        RunError(format!(
+            "cannot list the run folder `{}`: {}",
+            dir.display(),
+            os_message(&e)
+        ))
+    })?;
+    let mut moved = None;
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        if keep(&name) {
+            continue;
+        }
+        if name.starts_with('.') && name.ends_with(".part") {
+            // a temporary file of the killed attempt: never a complete file
+            let _ = std::fs::remove_file(e.path());
+            continue;
+        }
+        let aside = dir.join(format!("attempt_{attempt}"));
+        std::fs::create_dir_all(&aside).map_err(|er| {
+            RunError(format!(
+                "cannot create `{}`: {}",
+                aside.display(),
+                os_message(&er)
+            ))
+        })?;
+        std::fs::rename(e.path(), aside.join(&name)).map_err(|er| {
+            RunError(format!(
+                "cannot set `{}` aside: {}",
+                e.path().display(),
+                os_message(&er)
+            ))
+        })?;
+        moved = Some(aside);
+    }
+    Ok(moved)
+}
+
 fn json_params(params: &[(String, String)]) -> serde_json::Map<String, serde_json::Value> {
     let map = params_map(params);
     let mut out = serde_json::Map::new();
@@ -251,11 +369,53 @@ fn load(source: &Source) -> Result<(String, String, PathBuf, String), RunError> 
         Source::Embedded { name, text, root } => {
             Ok((name.clone(), text.clone(), root.clone(), name.clone()))
         }
+        Source::Resume(dir) => {
+            let r = recorded_run(dir)?;
+            let copy = dir.join(&r.script.copy);
+            let text = std::fs::read_to_string(&copy).map_err(|e| {
+                RunError(format!(
+                    "cannot read the run's copy of its campaign `{}`: {}",
+                    copy.display(),
+                    os_message(&e)
+                ))
+            })?;
+            if crate::io::sha256_hex(text.as_bytes()) != r.script.sha256 {
+                return Err(RunError(format!(
+                    "`{}` is not the campaign the run started with (its SHA-256 differs from \
+                     run.json's); a changed campaign is a new run: `reverso run`",
+                    copy.display()
+                )));
+            }
+            Ok((r.script.path, text, PathBuf::from(r.root), r.script.copy))
+        }
     }
+}
+
+fn recorded_run(dir: &Path) -> Result<RecordedRun, RunError> {
+    let p = dir.join("run.json");
+    let text = std::fs::read(&p).map_err(|e| {
+        RunError(format!(
+            "`{}` is not a run folder: cannot read its run.json ({}); resume takes the folder a \
+             run wrote",
+            dir.display(),
+            os_message(&e)
+        ))
+    })?;
+    serde_json::from_slice(&text).map_err(|e| {
+        RunError(format!(
+            "`{}`: not a run record reverso can resume ({e})",
+            p.display()
+        ))
+    })
 }
 
 /// Runs one campaign. A campaign that fails is an `Outcome` with `passed: false`; `Err` means the
 /// runner itself could not do its job.
+///
+/// From its first moment the run folder holds the script's copy, a `run.json` whose outcome is
+/// "running", the play journal, and `output.log`, which grows line by line as the campaign
+/// prints; each is valid after a kill at any point (run.json is replaced atomically, the journal
+/// and the log are appended to). `Source::Resume` continues an interrupted run in its own folder.
 pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outcome, RunError> {
     let (name, text, root, fname) = load(&cfg.source)?;
     let stem = Path::new(&fname)
@@ -264,18 +424,137 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
         .unwrap_or_else(|| "campaign".into());
     let started = SystemTime::now();
     let clock = Instant::now();
-    let run_dir = new_run_dir(&cfg.out_base, &stem, started)?;
-    let script_digest = write_text(&run_dir.join(&fname), text.as_bytes())?;
+    let mut allow = cfg.allow.clone();
+    let mut allow_exec = cfg.allow_exec.clone();
+    let mut params = cfg.params.clone();
+    let mut attempt = 1;
+    let (run_dir, script_digest) = match &cfg.source {
+        Source::Resume(dir) => {
+            let r = recorded_run(dir)?;
+            attempt = r.attempt.max(1) + 1;
+            allow.extend(r.allow.iter().map(PathBuf::from));
+            allow_exec.extend(r.allow_exec.iter().map(PathBuf::from));
+            if params.is_empty() {
+                params = r
+                    .params
+                    .iter()
+                    .map(|(k, v)| {
+                        let v = match v {
+                            serde_json::Value::String(s) => s.clone(),
+                            other => other.to_string(),
+                        };
+                        (k.clone(), v)
+                    })
+                    .collect();
+            }
+            if let Some(e) = &r.source_date_epoch {
+                std::env::set_var("SOURCE_DATE_EPOCH", e);
+            }
+            set_attempt_aside(dir, &fname, attempt - 1)?;
+            (dir.clone(), crate::io::digest_of(text.as_bytes()))
+        }
+        _ => {
+            let d = new_run_dir(&cfg.out_base, &stem, started)?;
+            let digest = write_text(&d.join(&fname), text.as_bytes())?;
+            (d, digest)
+        }
+    };
+    let journal = crate::rig::journal::Journal::open(&run_dir).map_err(|e| RunError(e.0))?;
+    let journal = Rc::new(std::cell::RefCell::new(journal));
+    let allow_text: Vec<String> = allow.iter().map(|p| p.display().to_string()).collect();
+    let exec_text: Vec<String> = allow_exec.iter().map(|p| p.display().to_string()).collect();
+    let epoch = std::env::var("SOURCE_DATE_EPOCH").ok();
+    let root_text = root
+        .canonicalize()
+        .unwrap_or_else(|_| root.clone())
+        .display()
+        .to_string();
+    let limits_record = LimitsRecord {
+        max_operations: cfg.limits.max_operations,
+        max_call_levels: cfg.limits.max_call_levels,
+        max_string_size: cfg.limits.max_string_size,
+        max_array_size: cfg.limits.max_array_size,
+        max_map_size: cfg.limits.max_map_size,
+    };
+    let record_json = |outcome: &'static str,
+                       error: Option<&ScriptError>,
+                       records: &Records,
+                       finished: SystemTime,
+                       seconds: f64|
+     -> Result<String, RunError> {
+        let j = journal.borrow();
+        let record = RunRecord {
+            tool: "reverso",
+            version: VERSION,
+            script: ScriptRecord {
+                copy: &fname,
+                path: &name,
+                sha256: &script_digest.sha256,
+                bytes: script_digest.bytes,
+            },
+            run_dir: run_dir.display().to_string(),
+            root: root_text.clone(),
+            allow: allow_text.clone(),
+            allow_exec: exec_text.clone(),
+            source_date_epoch: epoch.clone(),
+            attempt,
+            replayed: j.replayed(),
+            plays: j.recorded_plays().max(j.plays()),
+            params: json_params(&params),
+            started: utc_timestamp(started),
+            finished: utc_timestamp(finished),
+            seconds,
+            outcome,
+            error: error.map(|e| ErrorRecord {
+                message: &e.message,
+                location: e.location.as_deref(),
+                rendered: &e.rendered,
+            }),
+            limits: LimitsRecord { ..limits_record },
+            records,
+        };
+        serde_json::to_string_pretty(&record)
+            .map_err(|e| RunError(format!("cannot encode run.json: {e}")))
+    };
+    let run_json = run_dir.join("run.json");
+    replace_atomic(
+        &run_json,
+        record_json("running", None, &Records::default(), started, 0.0)?.as_bytes(),
+    )?;
+    let log_path = run_dir.join("output.log");
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .map_err(|e| {
+            RunError(format!(
+                "cannot open `{}`: {}",
+                log_path.display(),
+                os_message(&e)
+            ))
+        })?;
+    let log = Rc::new(std::cell::RefCell::new(log));
+    if attempt > 1 {
+        use std::io::Write;
+        let _ = writeln!(
+            log.borrow_mut(),
+            "--- resumed (attempt {attempt}): {} recorded plays are answered from the journal ---",
+            journal.borrow().recorded_plays()
+        );
+    }
     let echo_reporter = reporter.clone();
     let echo_name = name.clone();
     let echo = cfg.echo;
+    let echo_log = log.clone();
     let session = Rc::new(
         Session::new(
             name.clone(),
             &root,
-            &cfg.allow,
+            &allow,
             &run_dir,
             Box::new(move |line| {
+                use std::io::Write;
+                let _ = writeln!(echo_log.borrow_mut(), "{}", line.text);
                 if echo {
                     echo_reporter.output(&echo_name, line)
                 }
@@ -283,7 +562,8 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
         )
         .map_err(RunError)?,
     );
-    session.allow_exec(&cfg.allow_exec).map_err(RunError)?;
+    session.allow_exec(&allow_exec).map_err(RunError)?;
+    session.set_journal(journal.clone());
     if echo {
         let r = reporter.clone();
         session.set_progress(Box::new(move |what, done, total| {
@@ -294,7 +574,7 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
     sources.borrow_mut().insert(name.clone(), text.clone());
     let (engine, _docs) = build_engine(session.clone(), &cfg.limits, sources.clone());
     let mut scope = Scope::new();
-    scope.push_constant("params", Dynamic::from_map(params_map(&cfg.params)));
+    scope.push_constant("params", Dynamic::from_map(params_map(&params)));
     let result = engine
         .compile_with_scope(&scope, &text)
         .map_err(|e| Box::new(e.into()))
@@ -323,46 +603,19 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
         })
         .collect();
     let passed = error.is_none() && failed_checks.is_empty();
-    let record = RunRecord {
-        tool: "reverso",
-        version: VERSION,
-        script: ScriptRecord {
-            path: &name,
-            sha256: &script_digest.sha256,
-            bytes: script_digest.bytes,
-        },
-        run_dir: run_dir.display().to_string(),
-        params: json_params(&cfg.params),
-        started: utc_timestamp(started),
-        finished: utc_timestamp(finished),
-        seconds,
-        outcome: if passed { "passed" } else { "failed" },
-        error: error.as_ref().map(|e| ErrorRecord {
-            message: &e.message,
-            location: e.location.as_deref(),
-            rendered: &e.rendered,
-        }),
-        limits: LimitsRecord {
-            max_operations: cfg.limits.max_operations,
-            max_call_levels: cfg.limits.max_call_levels,
-            max_string_size: cfg.limits.max_string_size,
-            max_array_size: cfg.limits.max_array_size,
-            max_map_size: cfg.limits.max_map_size,
-        },
-        records: &records,
-    };
-    let json = serde_json::to_string_pretty(&record)
-        .map_err(|e| RunError(format!("cannot encode run.json: {e}")))?;
-    let mut log = String::new();
-    for l in &records.output {
-        log.push_str(&l.text);
-        log.push('\n');
-    }
     if let Some(e) = &error {
-        log.push_str(&e.rendered);
+        use std::io::Write;
+        let _ = write!(log.borrow_mut(), "{}", e.rendered);
     }
-    write_text(&run_dir.join("output.log"), log.as_bytes())?;
-    write_text(&run_dir.join("run.json"), json.as_bytes())?;
+    let _ = log.borrow_mut().sync_all();
+    let json = record_json(
+        if passed { "passed" } else { "failed" },
+        error.as_ref(),
+        &records,
+        finished,
+        seconds,
+    )?;
+    replace_atomic(&run_json, json.as_bytes())?;
     Ok(Outcome {
         script: name,
         passed,
@@ -374,6 +627,11 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
         seconds,
         output: records.output,
     })
+}
+
+/// True for a folder a run wrote (it has a run.json or a play journal), finished or crashed.
+pub fn is_run_folder(p: &Path) -> bool {
+    p.join("run.json").exists() || p.join(crate::rig::journal::JOURNAL).exists()
 }
 
 /// Every `*.rhai` campaign under `paths` (files given directly are taken as they are; in folders,
@@ -394,8 +652,9 @@ pub fn discover(paths: &[PathBuf]) -> Result<Vec<PathBuf>, RunError> {
             let name = p.file_name().map(|n| n.to_string_lossy().to_string());
             let hidden = name.as_deref().is_some_and(|n| n.starts_with('.'));
             if p.is_dir() {
-                // run folders hold copies of campaigns; they are records, not tests
-                if !hidden && !p.join("run.json").exists() {
+                // run folders hold copies of campaigns; they are records, not tests (a crashed
+                // run has its journal or run.json from its first moment)
+                if !hidden && !is_run_folder(&p) {
                     walk(&p, out)?;
                 }
             } else if p.extension().is_some_and(|e| e == "rhai")
@@ -423,6 +682,14 @@ pub fn discover(paths: &[PathBuf]) -> Result<Vec<PathBuf>, RunError> {
     Ok(out)
 }
 
+/// The SOURCE_DATE_EPOCH `reverso test` gives a campaign: a time from its SHA-256, within
+/// 2000-01-01 … 2033-05-18 (so that RPC DATE records are plausible dates).
+pub fn epoch_of(script: &[u8]) -> u64 {
+    let h = crate::io::sha256_hex(script);
+    let v = u64::from_str_radix(&h[..12], 16).unwrap_or(0);
+    946_684_800 + v % 1_050_000_000
+}
+
 /// Runs every campaign found under `paths`; each gets its own run folder under `base.out_base`.
 pub fn run_tests(
     paths: &[PathBuf],
@@ -432,7 +699,14 @@ pub fn run_tests(
     let files = discover(paths)?;
     let total = files.len();
     let mut outcomes = Vec::with_capacity(total);
+    let given_epoch = std::env::var_os("SOURCE_DATE_EPOCH");
     for (i, f) in files.into_iter().enumerate() {
+        if given_epoch.is_none() {
+            // same script, same bytes: the DATE of RPC files from the script's hash
+            if let Ok(text) = std::fs::read(&f) {
+                std::env::set_var("SOURCE_DATE_EPOCH", epoch_of(&text).to_string());
+            }
+        }
         let cfg = RunConfig {
             source: Source::File(f),
             ..base.clone()
@@ -440,6 +714,9 @@ pub fn run_tests(
         let o = run_campaign(&cfg, reporter.clone())?;
         reporter.test_result(i + 1, total, &o);
         outcomes.push(o);
+    }
+    if given_epoch.is_none() {
+        std::env::remove_var("SOURCE_DATE_EPOCH");
     }
     if total > 0 {
         reporter.test_summary(&outcomes);

@@ -107,7 +107,9 @@ fn a_silent_controller_times_out_with_the_file_it_waited_for() {
     let (code, text) = reverso(d.path(), "c.rhai");
     assert_eq!(code, 100, "{text}");
     assert!(
-        text.contains("no response") && text.contains("response_000.csv"),
+        text.contains("no complete response")
+            && text.contains("response_000.csv")
+            && text.contains("it does not exist"),
         "{text}"
     );
     // a missing folder says how to fix it

@@ -402,9 +402,65 @@ pub fn place(tmp: &Path, path: &Path, format: Option<Format>) -> Result<(), IoEr
     placed
 }
 
-/// A temporary name beside `path` for an atomic write, keeping the extension (some encoders choose
-/// the format by it).
+/// A temporary name beside `path` for an atomic write: `.<name>.<pid>.part`, hidden and ending
+/// in `.part`, so that no controller watching for `*.drv` (or any data extension) can take a
+/// half-written file; the pid tells whose it is (`remove_stale_parts`).
 pub fn temp_beside(path: &Path) -> PathBuf {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let name = path
+        .file_name()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_default();
+    dir.join(format!(".{name}.{}.part", std::process::id()))
+}
+
+/// Removes the temporary files (`.<name>.<pid>.part`) that a process no longer running left in
+/// `dir` when it was killed mid-write; returns how many. Files of live processes are left alone.
+pub fn remove_stale_parts(dir: &Path) -> usize {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    let mut n = 0;
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        let Some(stem) = name.strip_suffix(".part").filter(|_| name.starts_with('.')) else {
+            continue;
+        };
+        let pid = stem.rsplit('.').next().and_then(|p| p.parse::<u32>().ok());
+        let alive = match pid {
+            Some(p) if p == std::process::id() => true,
+            Some(p) => process_alive(p),
+            None => true,
+        };
+        if !alive && std::fs::remove_file(e.path()).is_ok() {
+            n += 1;
+        }
+    }
+    n
+}
+
+/// Whether process `pid` runs (Linux: /proc; elsewhere assumed, so nothing is removed).
+pub fn process_alive(pid: u32) -> bool {
+    let stat = Path::new("/proc").join(pid.to_string()).join("stat");
+    if !Path::new("/proc/self").exists() {
+        return true;
+    }
+    match std::fs::read_to_string(stat) {
+        // a zombie has ended: only its exit status is left
+        Ok(s) => !s
+            .rsplit(')')
+            .next()
+            .is_some_and(|rest| rest.trim_start().starts_with('Z')),
+        Err(_) => false,
+    }
+}
+
+/// A temporary name beside `path` that keeps its extension, for encoders that choose the format
+/// by it (the PNG plots): `.<stem>.<pid>.part.<ext>`.
+pub fn temp_beside_keeping_extension(path: &Path) -> PathBuf {
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
@@ -417,7 +473,7 @@ pub fn temp_beside(path: &Path) -> PathBuf {
         .extension()
         .map(|e| format!(".{}", e.to_string_lossy()))
         .unwrap_or_default();
-    dir.join(format!(".{stem}.{}.tmp{ext}", std::process::id()))
+    dir.join(format!(".{stem}.{}.part{ext}", std::process::id()))
 }
 
 /// A sampling frequency derived from a sample interval, snapped to the nearest integer when it is

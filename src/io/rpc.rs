@@ -498,15 +498,23 @@ fn num(v: f64) -> String {
     s
 }
 
-/// `dd-Mon-yyyy hh:mm:ss` (UTC) of now, the form RPC tools write in `DATE`.
+/// `dd-Mon-yyyy hh:mm:ss` (UTC) of now — or of `SOURCE_DATE_EPOCH` (seconds since 1970) when
+/// that is set, so that the same script gives the same bytes — the form RPC tools write in
+/// `DATE`.
 pub fn rpc_date_now() -> String {
     const MON: [&str; 12] = [
         "Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec",
     ];
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs() as i64)
-        .unwrap_or(0);
+    // the reproducible-builds convention: a given SOURCE_DATE_EPOCH is the date of every file
+    let secs = std::env::var("SOURCE_DATE_EPOCH")
+        .ok()
+        .and_then(|v| v.trim().parse::<i64>().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_secs() as i64)
+                .unwrap_or(0)
+        });
     let (y, m, d) = super::civil_from_days(secs.div_euclid(86_400));
     let r = secs.rem_euclid(86_400);
     format!(

@@ -4,7 +4,7 @@
 
 pub mod summary;
 
-use crate::io::{place, temp_beside, IoError};
+use crate::io::{place, temp_beside_keeping_extension as temp_beside, IoError};
 use crate::signal::Signals;
 use plotters::prelude::*;
 use std::fmt;

@@ -2,15 +2,23 @@
 //! each play writes the drive to a file, runs the program with `{drive}`, `{response}` and
 //! `{iteration}` substituted into its arguments, and reads the response file it wrote. The
 //! program's standard error goes to a log callback (the run log); a non-zero exit, a timeout, or a
-//! missing or invalid response is an error that says which.
+//! missing, incomplete or invalid response is an error that says which.
+//!
+//! The program runs in a process group of its own; on a timeout, or when reverso is stopped by
+//! SIGINT or SIGTERM during a play, the whole group is ended (the program and every child it
+//! started), so nothing keeps driving the rig after reverso has let go. When a run was killed
+//! during a play, the program may still finish it: a resumed run finds that play's drive file
+//! (`rig_drive_NNN`) and the program's process group (`.rig_play_NNN.pid`), waits for the group
+//! to end, and takes the response the program wrote, so that a crash does not cost the play.
 
-use super::files::{named_drive, trimmed, Exchange};
-use super::{Rig, RigError};
-use crate::io::{read, write_path, WriteOptions};
+use super::files::{complete_response, named_drive, Exchange};
+use super::{Channels, Rig, RigError};
+use crate::io::{process_alive, write_path, WriteOptions};
 use crate::signal::Signals;
 use std::io::Read;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicI32, Ordering};
 use std::time::{Duration, Instant};
 
 /// The external-program rig.
@@ -23,10 +31,10 @@ pub struct CommandRig {
     pub dir: PathBuf,
     /// The file format.
     pub format: Exchange,
-    /// Drive channel names.
-    pub inputs: Vec<String>,
-    /// Response channel count.
-    pub outputs: usize,
+    /// Drive channels (names, units).
+    pub inputs: Channels,
+    /// Response channels (names, units).
+    pub outputs: Channels,
     /// Sampling frequency, Hz.
     pub fs: f64,
     /// Longest a play may take.
@@ -35,6 +43,158 @@ pub struct CommandRig {
     pub next: usize,
     /// Receives the program's standard error, line by line.
     pub log: Box<dyn Fn(&str)>,
+    /// What happened besides plain plays (a killed run's play taken over).
+    pub events: Vec<String>,
+}
+
+/// The process group of the program playing now (0: none), for the signal handler.
+static PLAYING: AtomicI32 = AtomicI32::new(0);
+
+/// Ends process group `pgid`: SIGTERM, then SIGKILL to what is left after `grace`.
+pub fn end_group(pgid: i32, grace: Duration) {
+    if pgid <= 0 {
+        return;
+    }
+    #[cfg(unix)]
+    unsafe {
+        // SAFETY: kill(2) with a negative pid signals the process group; no memory is touched.
+        libc::kill(-pgid, libc::SIGTERM);
+    }
+    let start = Instant::now();
+    while group_alive(pgid) && start.elapsed() < grace {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    #[cfg(unix)]
+    unsafe {
+        // SAFETY: as above.
+        libc::kill(-pgid, libc::SIGKILL);
+    }
+}
+
+/// Whether any process of group `pgid` is left (zombies do not count).
+pub fn group_alive(pgid: i32) -> bool {
+    #[cfg(unix)]
+    {
+        // SAFETY: signal 0 only checks that the group exists.
+        let exists = unsafe { libc::kill(-pgid, 0) } == 0;
+        if !exists {
+            return false;
+        }
+        // a group of zombies only: ended (Linux tells through /proc)
+        let Ok(rd) = std::fs::read_dir("/proc") else {
+            return true;
+        };
+        for e in rd.flatten() {
+            let Some(pid) = e.file_name().to_str().and_then(|p| p.parse::<u32>().ok()) else {
+                continue;
+            };
+            let Ok(stat) = std::fs::read_to_string(e.path().join("stat")) else {
+                continue;
+            };
+            // fields after the command: state ppid pgrp
+            let rest: Vec<&str> = stat
+                .rsplit_once(')')
+                .map_or("", |(_, r)| r)
+                .split_whitespace()
+                .collect();
+            if rest.len() > 2 && rest[2].parse::<i32>().ok() == Some(pgid) && process_alive(pid) {
+                return true;
+            }
+        }
+        false
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = pgid;
+        false
+    }
+}
+
+#[cfg(unix)]
+extern "C" fn on_signal(sig: libc::c_int) {
+    let g = PLAYING.load(Ordering::SeqCst);
+    // SAFETY: kill, signal and raise are async-signal-safe.
+    unsafe {
+        if g > 0 {
+            libc::kill(-g, libc::SIGTERM);
+        }
+        libc::signal(sig, libc::SIG_DFL);
+        libc::raise(sig);
+    }
+}
+
+fn install_signal_handlers() {
+    #[cfg(unix)]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| unsafe {
+            // SAFETY: the handler only calls async-signal-safe functions.
+            let h = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
+            libc::signal(libc::SIGINT, h);
+            libc::signal(libc::SIGTERM, h);
+        });
+    }
+}
+
+impl CommandRig {
+    fn paths(&self, k: usize) -> (PathBuf, PathBuf, PathBuf) {
+        let ext = self.format.extensions();
+        (
+            self.dir.join(format!("rig_drive_{k:03}.{}", ext.0)),
+            self.dir.join(format!("rig_response_{k:03}.{}", ext.1)),
+            self.dir.join(format!(".rig_play_{k:03}.pid")),
+        )
+    }
+
+    /// A play a killed run left unfinished: its drive is there and is this drive. Waits for the
+    /// program's group to end and returns its response when it wrote a complete one; otherwise
+    /// the leftovers are removed and the play is played.
+    fn take_over(&mut self, k: usize, drive: &Signals) -> Result<Option<Signals>, RigError> {
+        let (dpath, rpath, pidfile) = self.paths(k);
+        if !dpath.exists() {
+            return Ok(None);
+        }
+        let same = crate::io::read(&dpath)
+            .map(|d| d.data() == drive.data() || self.format != Exchange::Csv)
+            .unwrap_or(false);
+        if !same {
+            return Err(RigError::new(format!(
+                "`{}` is left from an earlier attempt and is not the drive asked for now; the \
+                 script or its inputs changed — start a new run (nothing was played)",
+                dpath.display()
+            )));
+        }
+        if let Some(pgid) = std::fs::read_to_string(&pidfile)
+            .ok()
+            .and_then(|t| t.trim().parse::<i32>().ok())
+        {
+            let start = Instant::now();
+            while group_alive(pgid) {
+                if start.elapsed() > self.timeout {
+                    end_group(pgid, Duration::from_secs(2));
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+        let taken = complete_response(&rpath, self.format, &self.outputs, drive.len(), self.fs);
+        let _ = std::fs::remove_file(&pidfile);
+        match taken {
+            Ok((r, _)) => {
+                self.events.push(format!(
+                    "play {k} was under way when the earlier attempt was killed; the program \
+                     finished it and its response `{}` is used (not played again)",
+                    rpath.display()
+                ));
+                Ok(Some(r))
+            }
+            Err(_) => {
+                let _ = std::fs::remove_file(&rpath);
+                let _ = std::fs::remove_file(&dpath);
+                Ok(None)
+            }
+        }
+    }
 }
 
 impl Rig for CommandRig {
@@ -43,7 +203,7 @@ impl Rig for CommandRig {
             "program rig: `{}` ({} → {} channels at {} Hz)",
             self.program.display(),
             self.inputs.len(),
-            self.outputs,
+            self.outputs.len(),
             self.fs
         )
     }
@@ -51,18 +211,31 @@ impl Rig for CommandRig {
         self.inputs.len()
     }
     fn outputs(&self) -> usize {
-        self.outputs
+        self.outputs.len()
     }
     fn fs(&self) -> f64 {
         self.fs
+    }
+    fn input_channels(&self) -> Channels {
+        self.inputs.clone()
+    }
+    fn output_channels(&self) -> Channels {
+        self.outputs.clone()
+    }
+    fn take_events(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.events)
+    }
+    fn skip_play(&mut self) {
+        self.next += 1;
     }
     fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
         let drive = named_drive(drive, &self.inputs, self.fs)?;
         let k = self.next;
         self.next += 1;
-        let ext = self.format.extensions();
-        let dpath = self.dir.join(format!("rig_drive_{k:03}.{}", ext.0));
-        let rpath = self.dir.join(format!("rig_response_{k:03}.{}", ext.1));
+        if let Some(r) = self.take_over(k, &drive)? {
+            return Ok(r);
+        }
+        let (dpath, rpath, pidfile) = self.paths(k);
         write_path(&drive, &dpath, &WriteOptions::default())
             .map_err(|e| RigError::new(e.to_string()))?;
         let args: Vec<String> = self
@@ -75,14 +248,24 @@ impl Rig for CommandRig {
             })
             .collect();
         let name = self.program.display().to_string();
-        let mut child = Command::new(&self.program)
-            .args(&args)
+        install_signal_handlers();
+        let mut cmd = Command::new(&self.program);
+        cmd.args(&args)
             .current_dir(&self.dir)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
-            .stderr(Stdio::piped())
+            .stderr(Stdio::piped());
+        #[cfg(unix)]
+        {
+            use std::os::unix::process::CommandExt;
+            cmd.process_group(0);
+        }
+        let mut child = cmd
             .spawn()
             .map_err(|e| RigError::new(format!("cannot start `{name}`: {e}")))?;
+        let pgid = child.id() as i32;
+        PLAYING.store(pgid, Ordering::SeqCst);
+        let _ = std::fs::write(&pidfile, pgid.to_string());
         let mut stderr = child.stderr.take();
         let reader = std::thread::spawn(move || {
             let mut s = String::new();
@@ -96,18 +279,30 @@ impl Rig for CommandRig {
             match child.try_wait() {
                 Ok(Some(st)) => break st,
                 Ok(None) if start.elapsed() > self.timeout => {
-                    let _ = child.kill();
+                    end_group(pgid, Duration::from_secs(2));
                     let _ = child.wait();
+                    PLAYING.store(0, Ordering::SeqCst);
+                    let _ = std::fs::remove_file(&pidfile);
                     return Err(RigError::new(format!(
-                        "`{name}` did not finish within {:.1} s for play {k} and was stopped; \
-                         raise `timeout` if a play takes longer",
+                        "`{name}` did not finish within {:.1} s for play {k}; it was stopped with \
+                         every process it had started; raise `timeout` if a play takes longer",
                         self.timeout.as_secs_f64()
                     )));
                 }
                 Ok(None) => std::thread::sleep(Duration::from_millis(5)),
-                Err(e) => return Err(RigError::new(format!("waiting for `{name}`: {e}"))),
+                Err(e) => {
+                    end_group(pgid, Duration::from_secs(2));
+                    PLAYING.store(0, Ordering::SeqCst);
+                    return Err(RigError::new(format!("waiting for `{name}`: {e}")));
+                }
             }
         };
+        // what the program left running must not outlive its play
+        if group_alive(pgid) {
+            end_group(pgid, Duration::from_secs(2));
+        }
+        PLAYING.store(0, Ordering::SeqCst);
+        let _ = std::fs::remove_file(&pidfile);
         let err_text = reader.join().unwrap_or_default();
         for line in err_text.lines() {
             (self.log)(line);
@@ -132,24 +327,67 @@ impl Rig for CommandRig {
                 rpath.display()
             )));
         }
-        let r =
-            read(&rpath).map_err(|e| RigError::new(format!("the response of `{name}`: {e}")))?;
-        if r.channels() != self.outputs
-            || r.len() < drive.len()
-            || (r.fs() - self.fs).abs() > 1e-9 * self.fs
-        {
-            return Err(RigError::new(format!(
-                "the response `{}` of `{name}` has {} channels of {} samples at {} Hz; expected \
-                 {} channels of {} samples at {} Hz",
-                rpath.display(),
-                r.channels(),
-                r.len(),
-                r.fs(),
-                self.outputs,
-                drive.len(),
-                self.fs
-            )));
+        complete_response(&rpath, self.format, &self.outputs, drive.len(), self.fs)
+            .map(|(r, _)| r)
+            .map_err(|why| {
+                RigError::new(format!(
+                    "the response `{}` of `{name}` is not complete: {why}; the program must \
+                     answer with {} channels of {} samples at {} Hz",
+                    rpath.display(),
+                    self.outputs.len(),
+                    drive.len(),
+                    self.fs
+                ))
+            })
+    }
+}
+
+#[cfg(all(test, unix))]
+mod tests {
+    use super::*;
+
+    /// A program that starts a child and never finishes: on the timeout both are gone.
+    #[test]
+    fn a_timed_out_programs_children_are_gone() {
+        let d = tempfile::tempdir().unwrap();
+        let script = d.path().join("hang.sh");
+        let child_pid = d.path().join("child.pid");
+        std::fs::write(
+            &script,
+            format!(
+                "#!/bin/sh\nsleep 300 &\necho $! > {}\nsleep 300\n",
+                child_pid.display()
+            ),
+        )
+        .unwrap();
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+        let mut rig = CommandRig {
+            program: script,
+            args: vec!["{drive}".into(), "{response}".into()],
+            dir: d.path().to_path_buf(),
+            format: Exchange::Csv,
+            inputs: Channels::numbered("drive", 1),
+            outputs: Channels::numbered("ch", 1),
+            fs: 10.0,
+            timeout: Duration::from_millis(700),
+            next: 0,
+            log: Box::new(|_| {}),
+            events: Vec::new(),
+        };
+        let drive = Signals::from_channels(10.0, vec![vec![0.0; 5]], None).unwrap();
+        let e = rig.play(&drive).unwrap_err();
+        assert!(e.message.contains("did not finish within 0.7 s"), "{e}");
+        let pid: u32 = std::fs::read_to_string(&child_pid)
+            .unwrap()
+            .trim()
+            .parse()
+            .unwrap();
+        let start = Instant::now();
+        while process_alive(pid) && start.elapsed() < Duration::from_secs(5) {
+            std::thread::sleep(Duration::from_millis(20));
         }
-        trimmed(r, drive.len())
+        assert!(!process_alive(pid), "the program's child {pid} still runs");
+        assert!(!d.path().join(".rig_play_000.pid").exists());
     }
 }

@@ -3,7 +3,17 @@
 //! checks its channels, length and rate, and reads it. A run can be resumed: a response already
 //! present for an iteration is used without replaying (after checking that the drive in the
 //! outbox is the one asked for).
+//!
+//! The exchange convention a controller can trust: a drive appears under its final name only
+//! when it is complete (it is written as `.drive_NNN.<ext>.<pid>.part` and renamed; no glob for
+//! `*.<ext>` matches that, and parts a killed run left are removed when the next rig starts). A
+//! response is taken only when it is complete: the file has stopped changing for two polls (a
+//! controller that writes it under another name and renames it is never caught mid-write),
+//! parses fully (a CSV ends with its line break, so a number cut short cannot pass), and holds
+//! exactly the response channels and the drive's sample count at the rig's rate; otherwise the
+//! rig keeps waiting, and the timeout's error names the file and what was missing.
 
+use super::Channels;
 use super::{Rig, RigError};
 use crate::io::{read, read_path, write_path, FileDigest, ReadOptions, WriteOptions};
 use crate::signal::Signals;
@@ -47,10 +57,10 @@ pub struct FilesRig {
     pub timeout: Duration,
     /// How often to look.
     pub poll: Duration,
-    /// Drive channel names.
-    pub inputs: Vec<String>,
-    /// Response channel count.
-    pub outputs: usize,
+    /// Drive channels (names, units).
+    pub inputs: Channels,
+    /// Response channels (names, units; a response file without names of its own is named so).
+    pub outputs: Channels,
     /// Sampling frequency, Hz.
     pub fs: f64,
     /// The next play's number.
@@ -68,36 +78,6 @@ impl FilesRig {
             self.outbox.join(format!("drive_{k:03}.{d}")),
             self.inbox.join(format!("response_{k:03}.{r}")),
         )
-    }
-
-    fn check_response(
-        &self,
-        r: &Signals,
-        drive: &Signals,
-        path: &std::path::Path,
-    ) -> Result<(), RigError> {
-        let bad = |what: String| {
-            RigError::new(format!(
-                "the response `{}` {what}; the controller must answer drive {} with {} channels \
-                 of {} samples at {} Hz",
-                path.display(),
-                path.file_name()
-                    .map_or(String::new(), |n| n.to_string_lossy().into_owned()),
-                self.outputs,
-                drive.len(),
-                self.fs
-            ))
-        };
-        if r.channels() != self.outputs {
-            return Err(bad(format!("has {} channels", r.channels())));
-        }
-        if r.len() < drive.len() {
-            return Err(bad(format!("has {} samples", r.len())));
-        }
-        if (r.fs() - self.fs).abs() > 1e-9 * self.fs {
-            return Err(bad(format!("is sampled at {} Hz", r.fs())));
-        }
-        Ok(())
     }
 
     /// The drive as the file format stores it (int16 RPC quantises): the tolerance for
@@ -124,32 +104,72 @@ impl FilesRig {
     }
 }
 
-/// `drive` checked against a rig taking the drives `inputs` at `fs` Hz, and renamed to them.
+/// `drive` checked against a rig taking the drives `inputs` at `fs` Hz, and named after them.
 pub(super) fn named_drive(
     drive: &Signals,
-    inputs: &[String],
+    inputs: &Channels,
     fs: f64,
 ) -> Result<Signals, RigError> {
     if drive.channels() != inputs.len() || drive.fs() != fs {
         return Err(RigError::new(format!(
-            "the rig takes {} drives at {fs} Hz, not {} channels at {} Hz",
+            "the rig takes {} drives ({}) at {fs} Hz, not {} channels at {} Hz",
             inputs.len(),
+            inputs.names.join(", "),
             drive.channels(),
             drive.fs()
         )));
     }
-    drive
-        .with_names(inputs.to_vec())
-        .map_err(|e| RigError::new(e.to_string()))
+    inputs.apply(drive)
 }
 
-/// A response cut to the drive's `n` samples (controllers may record a few more).
-pub(super) fn trimmed(r: Signals, n: usize) -> Result<Signals, RigError> {
-    if r.len() == n {
-        return Ok(r);
+/// The response file at `path` if it is complete: it parses fully (a CSV ends with its line
+/// break), and has `outputs` channels of exactly `samples` samples at `fs`. `Err` says what is
+/// missing (the caller may wait for more).
+pub(super) fn complete_response(
+    path: &std::path::Path,
+    format: Exchange,
+    outputs: &Channels,
+    samples: usize,
+    fs: f64,
+) -> Result<(Signals, FileDigest), String> {
+    if format == Exchange::Csv {
+        let bytes = std::fs::read(path).map_err(|e| crate::io::os_message(&e))?;
+        if bytes.last() != Some(&b'\n') {
+            return Err(format!(
+                "it ends without a line break after byte {} (still being written?)",
+                bytes.len()
+            ));
+        }
     }
-    r.slice_samples(0, n)
-        .map_err(|e| RigError::new(e.to_string()))
+    let (r, digest) = read_path(path, &ReadOptions::default()).map_err(|e| e.to_string())?;
+    if r.channels() != outputs.len() {
+        return Err(format!(
+            "it has {} channels, not the rig's {} responses",
+            r.channels(),
+            outputs.len()
+        ));
+    }
+    if r.len() != samples {
+        return Err(format!(
+            "it has {} samples, not the drive's {samples}",
+            r.len()
+        ));
+    }
+    if (r.fs() - fs).abs() > 1e-9 * fs {
+        return Err(format!("it is sampled at {} Hz, not at {fs} Hz", r.fs()));
+    }
+    // the rig's names where the file has none of its own
+    let r = if r
+        .names()
+        .iter()
+        .enumerate()
+        .all(|(i, n)| *n == crate::signal::default_name(i))
+    {
+        outputs.apply(&r).unwrap_or(r)
+    } else {
+        r
+    };
+    Ok((r, digest))
 }
 
 impl Rig for FilesRig {
@@ -159,7 +179,7 @@ impl Rig for FilesRig {
             self.outbox.display(),
             self.inbox.display(),
             self.inputs.len(),
-            self.outputs,
+            self.outputs.len(),
             self.fs
         )
     }
@@ -167,10 +187,22 @@ impl Rig for FilesRig {
         self.inputs.len()
     }
     fn outputs(&self) -> usize {
-        self.outputs
+        self.outputs.len()
     }
     fn fs(&self) -> f64 {
         self.fs
+    }
+    fn input_channels(&self) -> Channels {
+        self.inputs.clone()
+    }
+    fn output_channels(&self) -> Channels {
+        self.outputs.clone()
+    }
+    fn take_events(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.events)
+    }
+    fn skip_play(&mut self) {
+        self.next += 1;
     }
     fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
         let drive = named_drive(drive, &self.inputs, self.fs)?;
@@ -186,15 +218,16 @@ impl Rig for FilesRig {
                 )));
             }
             if rpath.exists() {
-                let (r, digest) = read_path(&rpath, &ReadOptions::default())
-                    .map_err(|e| RigError::new(e.to_string()))?;
-                (self.record)(&rpath, false, &digest);
-                self.check_response(&r, &drive, &rpath)?;
-                self.events.push(format!(
-                    "`{}` was already there: used without replaying",
-                    rpath.display()
-                ));
-                return trimmed(r, drive.len());
+                if let Ok((r, digest)) =
+                    complete_response(&rpath, self.format, &self.outputs, drive.len(), self.fs)
+                {
+                    (self.record)(&rpath, false, &digest);
+                    self.events.push(format!(
+                        "`{}` was already there: used without replaying",
+                        rpath.display()
+                    ));
+                    return Ok(r);
+                }
             }
         } else {
             let digest = write_path(&drive, &dpath, &WriteOptions::default())
@@ -202,26 +235,47 @@ impl Rig for FilesRig {
             (self.record)(&dpath, true, &digest);
         }
         let start = Instant::now();
-        let mut last_size = None;
+        // (size, modification time) and how many polls in a row it has been the same
+        let mut seen: Option<(u64, Option<std::time::SystemTime>)> = None;
+        let mut steady = 0;
+        let mut missing = "it does not exist".to_string();
         loop {
             if let Ok(meta) = std::fs::metadata(&rpath) {
-                let size = meta.len();
-                // read once the file has stopped growing for one poll
-                if last_size == Some(size) && size > 0 {
-                    let (r, digest) = read_path(&rpath, &ReadOptions::default())
-                        .map_err(|e| RigError::new(e.to_string()))?;
-                    (self.record)(&rpath, false, &digest);
-                    self.check_response(&r, &drive, &rpath)?;
-                    return trimmed(r, drive.len());
+                let now = (meta.len(), meta.modified().ok());
+                if seen == Some(now) {
+                    steady += 1;
+                } else {
+                    steady = 0;
+                    seen = Some(now);
                 }
-                last_size = Some(size);
+                missing = format!("it was still changing ({} bytes)", now.0);
+                if steady >= 2 && now.0 > 0 {
+                    match complete_response(
+                        &rpath,
+                        self.format,
+                        &self.outputs,
+                        drive.len(),
+                        self.fs,
+                    ) {
+                        Ok((r, digest)) => {
+                            (self.record)(&rpath, false, &digest);
+                            return Ok(r);
+                        }
+                        Err(why) => missing = why,
+                    }
+                }
             }
             if start.elapsed() > self.timeout {
                 return Err(RigError::new(format!(
-                    "no response `{}` after {:.1} s; is the controller watching `{}`? (raise \
-                     `timeout` if a play takes longer)",
+                    "no complete response `{}` after {:.1} s ({missing}); the controller must \
+                     answer `{}` with {} channels of {} samples at {} Hz — is it watching `{}`? \
+                     (raise `timeout` if a play takes longer)",
                     rpath.display(),
                     self.timeout.as_secs_f64(),
+                    dpath.display(),
+                    self.outputs.len(),
+                    drive.len(),
+                    self.fs,
                     self.outbox.display()
                 )));
             }

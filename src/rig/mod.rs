@@ -6,6 +6,7 @@
 pub mod command;
 pub mod files;
 pub mod hydraulic;
+pub mod journal;
 pub mod limits;
 pub mod presets;
 

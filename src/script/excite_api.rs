@@ -89,7 +89,13 @@ fn psd(o: &Opts) -> RhaiResultOf<Psd> {
 
 fn seed(ctx: &NativeCallContext, s: &Session, o: &Opts) -> RhaiResultOf<u64> {
     let given = o.int_in("seed", 0, i64::MAX)?;
-    let seed = given.map(|g| g as u64).unwrap_or_else(fresh_seed);
+    let seed = match given {
+        Some(g) => g as u64,
+        None => match s.fresh_seed(o.func(), fresh_seed) {
+            Ok(x) => x,
+            Err(m) => return crate::script::fail(format!("{}: {m}", o.func())),
+        },
+    };
     s.record_seed(
         o.func(),
         seed,

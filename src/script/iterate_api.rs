@@ -13,10 +13,9 @@ use crate::iterate::{iterate, CorrectionBand, History, IterateOptions};
 use crate::linalg::Mat;
 use crate::rig::hydraulic::HydraulicRig;
 use crate::rig::limits::{Limits, Policy};
-use crate::rig::{mck, LinearRig, Quantity, Rig, Transducers};
+use crate::rig::{mck, Channels, LinearRig, Quantity, Rig, Transducers};
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
-use std::cell::RefCell;
 use std::rc::Rc;
 use std::sync::Arc;
 
@@ -336,6 +335,16 @@ fn files_rig(s: &Rc<Session>, o: Opts) -> RhaiResultOf<RigHandle> {
             o.f64_in(key, 0.0, 86_400.0)?.unwrap_or(default),
         ))
     };
+    // parts of drives a killed run left half-written: never a drive
+    let stale = crate::io::remove_stale_parts(&outbox);
+    if stale > 0 {
+        s.output(
+            "rig::files",
+            &format!(
+                "removed {stale} half-written temporary files a killed run left in the outbox"
+            ),
+        );
+    }
     let rig = crate::rig::files::FilesRig {
         outbox,
         inbox,
@@ -359,33 +368,70 @@ fn files_rig(s: &Rc<Session>, o: Opts) -> RhaiResultOf<RigHandle> {
             })
         },
     };
-    Ok(RigHandle(Rc::new(RefCell::new(Box::new(rig)))))
+    Ok(RigHandle(s.new_rig(Box::new(rig))))
 }
 
-fn io_shape(o: &Opts, func: &str) -> RhaiResultOf<(Vec<String>, usize, f64)> {
-    let inputs: Vec<String> = match o.get("inputs") {
-        Some(v) if v.is_array() => {
-            let a = v.clone().into_array().unwrap_or_default();
-            super::signals_api::strings(&a, func, "option `inputs`")?
-        }
-        _ => match o.int_in("inputs", 1, 1024)? {
-            Some(n) => (1..=n).map(|i| format!("drive{i}")).collect(),
-            None => {
-                return fail(format!(
-                    "{func}: option `inputs` (names, or how many) is required"
-                ))
-            }
-        },
+/// Channels given as how many (`prefix1…`) or as names: "name", "name [unit]" or #{name, unit}.
+fn channels_of(o: &Opts, key: &str, prefix: &str, func: &str) -> RhaiResultOf<Option<Channels>> {
+    let Some(v) = o.get(key) else {
+        return Ok(None);
     };
-    let Some(outputs) = o.int_in("outputs", 1, 1024)? else {
+    if !v.is_array() {
+        return Ok(o
+            .int_in(key, 1, 1024)?
+            .map(|n| Channels::numbered(prefix, n as usize)));
+    }
+    let a = v.clone().into_array().unwrap_or_default();
+    let mut ch = Channels::default();
+    for (i, x) in a.iter().enumerate() {
+        let (name, unit) = if let Some(m) = x.read_lock::<Map>() {
+            let m = Opts::new("rig: channel", m.clone(), &["name", "unit"])?;
+            let Some(n) = m.string("name", &[])? else {
+                return fail(format!("{func}: option `{key}`[{i}] needs a `name`"));
+            };
+            (n, m.string("unit", &[])?.unwrap_or_default())
+        } else if let Ok(t) = x.clone().into_string() {
+            match t.trim().strip_suffix(']').and_then(|t| t.rsplit_once('[')) {
+                Some((n, u)) => (n.trim().to_string(), u.trim().to_string()),
+                None => (t.trim().to_string(), String::new()),
+            }
+        } else {
+            return fail(format!(
+                "{func}: option `{key}`[{i}] must be a name (\"left [mm]\") or #{{name, unit}}, \
+                 not {}",
+                type_of(x)
+            ));
+        };
+        if name.is_empty() || ch.names.contains(&name) {
+            return fail(format!(
+                "{func}: option `{key}`[{i}]: channel names must be given and distinct"
+            ));
+        }
+        ch.names.push(name);
+        ch.units.push(unit);
+    }
+    if ch.is_empty() {
+        return fail(format!("{func}: option `{key}` names no channel"));
+    }
+    Ok(Some(ch))
+}
+
+fn io_shape(o: &Opts, func: &str) -> RhaiResultOf<(Channels, Channels, f64)> {
+    let Some(inputs) = channels_of(o, "inputs", "drive", func)? else {
         return fail(format!(
-            "{func}: option `outputs` (how many responses) is required"
+            "{func}: option `inputs` (how many, or the actuators' names with units: \
+             [\"left [mm]\", ...]) is required"
+        ));
+    };
+    let Some(outputs) = channels_of(o, "outputs", "ch", func)? else {
+        return fail(format!(
+            "{func}: option `outputs` (how many responses, or their names with units) is required"
         ));
     };
     let Some(fs) = o.positive("fs")? else {
         return fail(format!("{func}: option `fs` (Hz) is required"));
     };
-    Ok((inputs, outputs as usize, fs))
+    Ok((inputs, outputs, fs))
 }
 
 fn exchange(
@@ -434,8 +480,9 @@ fn command_rig(s: &Rc<Session>, o: Opts) -> RhaiResultOf<RigHandle> {
         timeout,
         next: 0,
         log: Box::new(move |line| log_session.output("stderr", line)),
+        events: Vec::new(),
     };
-    Ok(RigHandle(Rc::new(RefCell::new(Box::new(rig)))))
+    Ok(RigHandle(s.new_rig(Box::new(rig))))
 }
 
 fn index(h: &HistoryHandle, i: i64, what: &str) -> RhaiResultOf<usize> {
@@ -496,7 +543,7 @@ assert(y.rms()[0] > 0.005 && y.rms()[0] < 0.02);"#,
         }
         let t = transducers(&o, &s, "rig::linear")?;
         let rig = err("rig::linear", LinearRig::new(model).with_transducers(t))?;
-        Ok(RigHandle(Rc::new(RefCell::new(Box::new(rig)))))
+        Ok(RigHandle(s.new_rig(Box::new(rig))))
     });
 
     api.doc(
@@ -558,7 +605,7 @@ assert(y.max_abs()[0] > 0.0);"#,
         let model = err("rig::mck", mck(&mm, &c, &k, &forced, quantity, scale, fs))?;
         let t = transducers(&o, &s, "rig::mck")?;
         let rig = err("rig::mck", LinearRig::new(model).with_transducers(t))?;
-        Ok(RigHandle(Rc::new(RefCell::new(Box::new(rig)))))
+        Ok(RigHandle(s.new_rig(Box::new(rig))))
     });
 
     register_presets(api, session);
@@ -882,7 +929,7 @@ fn preset_rig(
     }
     let t = transducers(&o, session, func)?;
     let rig = err(func, rig.with_transducers(t))?;
-    Ok(RigHandle(Rc::new(RefCell::new(Box::new(rig)))))
+    Ok(RigHandle(session.new_rig(Box::new(rig))))
 }
 
 macro_rules! preset_options {

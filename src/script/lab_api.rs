@@ -14,7 +14,6 @@ use crate::report::{time_history, Series};
 use crate::rig::LinearRig;
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
-use std::cell::RefCell;
 use std::rc::Rc;
 use std::sync::Arc;
 
@@ -248,6 +247,7 @@ assert(y.to_array()[0] == [0.0, 1.0, 0.5, 0.25]);"#,
         ModelForm::Arx(a) => err("simulate", a.simulate(&u)),
     });
 
+    let session_l = session.clone();
     api.doc(
         "function",
         "rig::linear(model: Model) -> Rig",
@@ -256,7 +256,7 @@ assert(y.to_array()[0] == [0.0, 1.0, 0.5, 0.25]);"#,
         r#"let r = rig::linear(ss([[0.0]], [[1.0]], [[2.0]], [[0.0]], 10));
 assert(r.inputs == 1 && r.outputs == 1);"#,
     )
-    .module_fn("rig", "linear", |m: Model| {
+    .module_fn("rig", "linear", move |m: Model| {
         let s = match &*m.0 {
             ModelForm::StateSpace(s) => s.clone(),
             ModelForm::Arx(a) => err("rig::linear", a.equations().to_state_space())?.0,
@@ -267,9 +267,7 @@ assert(r.inputs == 1 && r.outputs == 1);"#,
                 s.kind().name().replace('_', " ")
             ));
         }
-        Ok(RigHandle(Rc::new(RefCell::new(Box::new(LinearRig::new(
-            s,
-        ))))))
+        Ok(RigHandle(session_l.new_rig(Box::new(LinearRig::new(s)))))
     });
     api.doc(
         "property",

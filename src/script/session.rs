@@ -2,10 +2,13 @@
 //! run folder, and the provenance records (files read and written with their SHA-256, seeds, every
 //! assert/check, the captured output) that the runner turns into `run.json`.
 
+use crate::rig::journal::{Journal, Journaled};
+use crate::rig::{Rig, SharedRig};
 use serde::Serialize;
 use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::path::{Component, Path, PathBuf};
+use std::rc::Rc;
 
 /// A file read or written by the campaign.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -87,6 +90,8 @@ pub struct Session {
     progress_sink: ProgressSink,
     /// Sub-folders of the run folder taken by an iteration or a campaign ("" the run folder).
     claimed: RefCell<Vec<String>>,
+    /// The run's play journal (none outside a run: `reverso api` examples, `check`).
+    journal: RefCell<Option<Rc<RefCell<Journal>>>>,
 }
 
 /// Receives `(what, done, total)`.
@@ -148,6 +153,7 @@ impl Session {
             exec: RefCell::new(Vec::new()),
             progress_sink: RefCell::new(None),
             claimed: RefCell::new(Vec::new()),
+            journal: RefCell::new(None),
         })
     }
 
@@ -222,6 +228,29 @@ impl Session {
         canonical.starts_with(&self.root)
             || canonical.starts_with(&self.run_dir)
             || self.allowed.iter().any(|a| canonical.starts_with(a))
+    }
+
+    /// Where a write may go, whatever the path's spelling (`canonical` is canonical): inside the
+    /// run folder, or inside an --allow folder but not inside a run folder there (another run's
+    /// records are never written).
+    fn writable(&self, canonical: &Path) -> bool {
+        if canonical.starts_with(&self.run_dir) {
+            return true;
+        }
+        let Some(base) = self.allowed.iter().find(|a| canonical.starts_with(a)) else {
+            return false;
+        };
+        let mut p = Some(canonical);
+        while let Some(dir) = p {
+            if dir.join("run.json").exists() || dir.join(crate::rig::journal::JOURNAL).exists() {
+                return false;
+            }
+            if dir == base.as_path() {
+                break;
+            }
+            p = dir.parent();
+        }
+        true
     }
 
     fn escape_error(&self, given: &str) -> String {
@@ -313,8 +342,18 @@ impl Session {
                 self.escape_error(given)
             }
         })?;
-        if !self.inside(&parent_c) {
-            return Err(self.escape_error(given));
+        if !self.writable(&parent_c) {
+            return Err(format!(
+                "`{given}` is outside the folders this campaign may write: its run folder `{}`{} \
+                 (earlier run folders and the campaign folder are records and inputs, never \
+                 written); write into the run folder with a relative path, or grant a folder with \
+                 --allow DIR",
+                self.run_dir.display(),
+                self.allowed
+                    .iter()
+                    .map(|a| format!(", `{}`", a.display()))
+                    .collect::<String>()
+            ));
         }
         let name = target
             .file_name()
@@ -442,6 +481,33 @@ impl Session {
         Ok(())
     }
 
+    /// Journals every play of this run's rigs (and every fresh seed) in `journal`.
+    pub fn set_journal(&self, journal: Rc<RefCell<Journal>>) {
+        *self.journal.borrow_mut() = Some(journal);
+    }
+
+    /// The run's journal, if it has one.
+    pub fn journal(&self) -> Option<Rc<RefCell<Journal>>> {
+        self.journal.borrow().clone()
+    }
+
+    /// A rig made by the script, its plays journaled when the run has a journal.
+    pub fn new_rig(&self, rig: Box<dyn Rig>) -> SharedRig {
+        let base: SharedRig = Rc::new(RefCell::new(rig));
+        match self.journal() {
+            Some(j) => Rc::new(RefCell::new(Box::new(Journaled::new(base, j)))),
+            None => base,
+        }
+    }
+
+    /// A seed drawn fresh for `what`: on a resumed run the one the interrupted run drew.
+    pub fn fresh_seed(&self, what: &str, draw: impl FnOnce() -> u64) -> Result<u64, String> {
+        match self.journal() {
+            Some(j) => j.borrow_mut().seed(what, draw).map_err(|e| e.0),
+            None => Ok(draw()),
+        }
+    }
+
     /// Number of failed checks so far.
     pub fn failed_checks(&self) -> usize {
         self.records
@@ -503,6 +569,33 @@ mod tests {
             .resolve_write("/tmp/a.csv")
             .unwrap_err()
             .contains("outside"));
+        // the campaign folder and other run folders, however spelled, are not written
+        let root_abs = root.canonicalize().unwrap().join("x.csv");
+        let e = s
+            .resolve_write(&root_abs.display().to_string())
+            .unwrap_err();
+        assert!(e.contains("may write"), "{e}");
+        let spelled = format!("{}/../c/x.csv", run.display());
+        assert!(s.resolve_write(&spelled).is_err());
+        let granted = d.path().join("granted");
+        let old_run = granted.join("runs/old");
+        std::fs::create_dir_all(&old_run).unwrap();
+        std::fs::write(old_run.join("run.json"), "{}").unwrap();
+        let s = Session::new(
+            "t.rhai".into(),
+            &root,
+            std::slice::from_ref(&granted),
+            &run,
+            Box::new(|_| {}),
+        )
+        .unwrap();
+        assert!(s
+            .resolve_write(&granted.join("ok.csv").display().to_string())
+            .is_ok());
+        let e = s
+            .resolve_write(&old_run.join("x.csv").display().to_string())
+            .unwrap_err();
+        assert!(e.contains("earlier run folders"), "{e}");
         // a file this run wrote is what a relative read finds
         std::fs::write(&w, "x").unwrap();
         s.record_write(

@@ -1,0 +1,487 @@
+//! The play journal of a run: every play on every rig of a campaign, recorded as it happens, so
+//! that a run killed at any moment can be resumed without replaying the rig.
+//!
+//! `journal.jsonl` in the run folder is append-only, one JSON object a line, each line written
+//! whole and synced before the play returns: `{"event":"seed",…}` for every seed drawn fresh,
+//! `{"event":"play","n":…,"rig":…,"drive":…,"drive_sha256":…,"response":…,"response_sha256":…}`
+//! for every completed play. A line cut by a crash (no newline at its end) is ignored. The drive
+//! and response of play n are kept bit-exact in `plays/play_NNN_drive.sig` and
+//! `plays/play_NNN_response.sig`: the line `REVERSO-SIGNALS 1`, one JSON line {fs, samples,
+//! names, units}, then the samples as little-endian f64, channel after channel. Both are written
+//! atomically before the journal line, so a line never names a missing or half-written file.
+//!
+//! `Journaled` wraps a rig: on a resumed run, a play whose drive is bit-identical to the
+//! recorded one at the same position returns the recorded response without touching the rig
+//! (the rig counts it as played, `Rig::skip_play`); a drive that differs is an error (the script
+//! or its inputs changed); the first play past the record goes to the rig and is journaled.
+
+use super::{Channels, Rig, RigError, SharedRig};
+use crate::io::{hex, write_atomic, FileDigest, WriteFailure};
+use crate::signal::Signals;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::cell::RefCell;
+use std::collections::VecDeque;
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+
+/// The journal's file name in the run folder.
+pub const JOURNAL: &str = "journal.jsonl";
+const MAGIC: &str = "REVERSO-SIGNALS 1\n";
+
+/// One line of the journal.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum Entry {
+    /// A seed drawn fresh (not given by the script): a resumed run draws the same.
+    Seed {
+        /// What drew it.
+        what: String,
+        /// The seed.
+        seed: u64,
+    },
+    /// A completed play.
+    Play {
+        /// Its position among all plays of the run, from 0.
+        n: usize,
+        /// The rig's description.
+        rig: String,
+        /// The drive's file, relative to the run folder.
+        drive: String,
+        /// SHA-256 of the drive's file.
+        drive_sha256: String,
+        /// The response's file, relative to the run folder.
+        response: String,
+        /// SHA-256 of the response's file.
+        response_sha256: String,
+    },
+}
+
+/// A journal error: what, where, and what to do.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JournalError(pub String);
+
+impl std::fmt::Display for JournalError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+impl std::error::Error for JournalError {}
+
+/// The exact bytes of `sig` in the journal's format.
+pub fn encode(sig: &Signals) -> Vec<u8> {
+    #[derive(Serialize)]
+    struct Header<'a> {
+        fs: f64,
+        samples: usize,
+        names: &'a [String],
+        units: &'a [String],
+    }
+    let header = serde_json::to_string(&Header {
+        fs: sig.fs(),
+        samples: sig.len(),
+        names: sig.names(),
+        units: sig.units(),
+    })
+    .unwrap_or_default();
+    let mut out = Vec::with_capacity(MAGIC.len() + header.len() + 1 + sig.data().len() * 8);
+    out.extend_from_slice(MAGIC.as_bytes());
+    out.extend_from_slice(header.as_bytes());
+    out.push(b'\n');
+    for v in sig.data() {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out
+}
+
+/// `encode`'s bytes back into signals; `path` names the file in errors.
+pub fn decode(bytes: &[u8], path: &Path) -> Result<Signals, JournalError> {
+    #[derive(Deserialize)]
+    struct Header {
+        fs: f64,
+        samples: usize,
+        names: Vec<String>,
+        units: Vec<String>,
+    }
+    let bad = |what: String| JournalError(format!("`{}`: {what}", path.display()));
+    if !bytes.starts_with(MAGIC.as_bytes()) {
+        return Err(bad(
+            "is not a journal signal file (no REVERSO-SIGNALS 1 line)".into(),
+        ));
+    }
+    let rest = &bytes[MAGIC.len()..];
+    let Some(nl) = rest.iter().position(|b| *b == b'\n') else {
+        return Err(bad("its header line is cut".into()));
+    };
+    let h: Header = serde_json::from_slice(&rest[..nl]).map_err(|e| {
+        bad(format!(
+            "its header at byte {} is not valid: {e}",
+            MAGIC.len()
+        ))
+    })?;
+    let body = &rest[nl + 1..];
+    let want = h
+        .names
+        .len()
+        .checked_mul(h.samples)
+        .and_then(|n| n.checked_mul(8));
+    if want != Some(body.len()) || h.units.len() != h.names.len() {
+        return Err(bad(format!(
+            "holds {} bytes of samples after byte {}, not the {} channels × {} samples its header \
+             declares",
+            body.len(),
+            MAGIC.len() + nl + 1,
+            h.names.len(),
+            h.samples
+        )));
+    }
+    let data: Vec<f64> = body
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+        .collect();
+    Signals::from_channel_major(h.fs, h.names, h.units, data).map_err(|e| bad(e.to_string()))
+}
+
+fn sha(bytes: &[u8]) -> String {
+    hex(&Sha256::digest(bytes))
+}
+
+/// The journal of one run folder.
+pub struct Journal {
+    dir: PathBuf,
+    file: File,
+    recorded: Vec<Entry>,
+    seeds: VecDeque<(String, u64)>,
+    next: usize,
+    replayed: usize,
+}
+
+impl Journal {
+    /// Opens (or creates) the journal of the run folder `dir`; the entries already there are the
+    /// record a resumed run replays.
+    pub fn open(dir: &Path) -> Result<Journal, JournalError> {
+        let path = dir.join(JOURNAL);
+        let mut recorded = Vec::new();
+        let mut seeds = VecDeque::new();
+        if let Ok(text) = std::fs::read(&path) {
+            let mut offset = 0;
+            for line in text.split_inclusive(|b| *b == b'\n') {
+                if line.last() != Some(&b'\n') {
+                    break; // cut by a crash: the play it would record is not recorded
+                }
+                let entry: Entry =
+                    serde_json::from_slice(&line[..line.len() - 1]).map_err(|e| {
+                        JournalError(format!(
+                        "`{}` at byte {offset}: not a journal line ({e}); the journal was edited \
+                         or damaged — start a new run",
+                        path.display()
+                    ))
+                    })?;
+                match &entry {
+                    Entry::Seed { what, seed } => seeds.push_back((what.clone(), *seed)),
+                    Entry::Play { .. } => recorded.push(entry.clone()),
+                }
+                offset += line.len();
+            }
+            // drop a cut last line, so that new lines start on a line of their own
+            if offset < text.len() {
+                let f = OpenOptions::new()
+                    .write(true)
+                    .open(&path)
+                    .map_err(|e| JournalError(format!("`{}`: {e}", path.display())))?;
+                f.set_len(offset as u64)
+                    .map_err(|e| JournalError(format!("`{}`: {e}", path.display())))?;
+            }
+        }
+        let file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(|e| {
+                JournalError(format!(
+                    "cannot open the journal `{}`: {}",
+                    path.display(),
+                    crate::io::os_message(&e)
+                ))
+            })?;
+        Ok(Journal {
+            dir: dir.to_path_buf(),
+            file,
+            recorded,
+            seeds,
+            next: 0,
+            replayed: 0,
+        })
+    }
+
+    fn append(&mut self, e: &Entry) -> Result<(), JournalError> {
+        let mut line = serde_json::to_vec(e).map_err(|e| JournalError(e.to_string()))?;
+        line.push(b'\n');
+        self.file
+            .write_all(&line)
+            .and_then(|_| self.file.sync_data())
+            .map_err(|e| {
+                JournalError(format!(
+                    "cannot append to the journal in `{}`: {}",
+                    self.dir.display(),
+                    crate::io::os_message(&e)
+                ))
+            })
+    }
+
+    /// Plays recorded by an earlier attempt of this run.
+    pub fn recorded_plays(&self) -> usize {
+        self.recorded.len()
+    }
+
+    /// Plays done so far in this attempt, recorded or played.
+    pub fn plays(&self) -> usize {
+        self.next
+    }
+
+    /// Plays answered from the record so far.
+    pub fn replayed(&self) -> usize {
+        self.replayed
+    }
+
+    /// A fresh seed for `what`: the recorded one on a resumed run (in order), else `draw()`
+    /// journaled.
+    pub fn seed(&mut self, what: &str, draw: impl FnOnce() -> u64) -> Result<u64, JournalError> {
+        if let Some((w, s)) = self.seeds.pop_front() {
+            if w == what {
+                return Ok(s);
+            }
+            return Err(JournalError(format!(
+                "the interrupted run drew its next fresh seed for `{w}`, this run asks one for \
+                 `{what}`: the script changed since; start a new run"
+            )));
+        }
+        let s = draw();
+        self.append(&Entry::Seed {
+            what: what.to_string(),
+            seed: s,
+        })?;
+        Ok(s)
+    }
+
+    fn write_file(&self, rel: &str, bytes: &[u8]) -> Result<FileDigest, JournalError> {
+        let path = self.dir.join(rel);
+        if let Some(p) = path.parent() {
+            std::fs::create_dir_all(p)
+                .map_err(|e| JournalError(format!("`{}`: {e}", p.display())))?;
+        }
+        if path.exists() {
+            // left by an attempt that was killed before its journal line: the same play again
+            let _ = std::fs::remove_file(&path);
+        }
+        write_atomic(&path, None, |w| {
+            w.write_all(bytes).map_err(WriteFailure::Os)
+        })
+        .map_err(|e| JournalError(e.to_string()))
+    }
+
+    /// Play `rig` (journaled) or answer from the record.
+    fn play(&mut self, rig: &mut dyn Rig, drive: &Signals) -> Result<Signals, RigError> {
+        let n = self.next;
+        let bytes = encode(drive);
+        let digest = sha(&bytes);
+        if let Some(Entry::Play {
+            drive_sha256,
+            response,
+            response_sha256,
+            ..
+        }) = self.recorded.get(n)
+        {
+            if *drive_sha256 != digest {
+                return Err(RigError::new(format!(
+                    "resume: play {n} asks for a drive that differs from the one the interrupted \
+                     run played at that position (journal `{}`); the script or its inputs changed \
+                     since — start a new run with `reverso run`",
+                    self.dir.join(JOURNAL).display()
+                )));
+            }
+            let path = self.dir.join(response);
+            let raw = std::fs::read(&path).map_err(|e| {
+                RigError::new(format!(
+                    "resume: the recorded response of play {n} `{}`: {}",
+                    path.display(),
+                    crate::io::os_message(&e)
+                ))
+            })?;
+            if sha(&raw) != *response_sha256 {
+                return Err(RigError::new(format!(
+                    "resume: the recorded response of play {n} `{}` does not have the SHA-256 the \
+                     journal recorded; it was changed after the play — start a new run",
+                    path.display()
+                )));
+            }
+            let r = decode(&raw, &path).map_err(|e| RigError::new(e.0))?;
+            rig.skip_play();
+            self.next += 1;
+            self.replayed += 1;
+            return Ok(r);
+        }
+        let drive_rel = format!("plays/play_{n:03}_drive.sig");
+        let response_rel = format!("plays/play_{n:03}_response.sig");
+        let dd = self
+            .write_file(&drive_rel, &bytes)
+            .map_err(|e| RigError::new(e.0))?;
+        let r = rig.play(drive)?;
+        let rb = encode(&r);
+        let rd = self
+            .write_file(&response_rel, &rb)
+            .map_err(|e| RigError::new(e.0))?;
+        self.append(&Entry::Play {
+            n,
+            rig: rig.describe(),
+            drive: drive_rel,
+            drive_sha256: dd.sha256,
+            response: response_rel,
+            response_sha256: rd.sha256,
+        })
+        .map_err(|e| RigError::new(e.0))?;
+        self.next += 1;
+        Ok(r)
+    }
+}
+
+/// A rig whose plays go through the run's journal.
+pub struct Journaled {
+    inner: SharedRig,
+    journal: Rc<RefCell<Journal>>,
+}
+
+impl Journaled {
+    /// `inner`, journaled in `journal`.
+    pub fn new(inner: SharedRig, journal: Rc<RefCell<Journal>>) -> Self {
+        Journaled { inner, journal }
+    }
+}
+
+impl Rig for Journaled {
+    fn describe(&self) -> String {
+        self.inner.borrow().describe()
+    }
+    fn inputs(&self) -> usize {
+        self.inner.borrow().inputs()
+    }
+    fn outputs(&self) -> usize {
+        self.inner.borrow().outputs()
+    }
+    fn fs(&self) -> f64 {
+        self.inner.borrow().fs()
+    }
+    fn input_channels(&self) -> Channels {
+        self.inner.borrow().input_channels()
+    }
+    fn output_channels(&self) -> Channels {
+        self.inner.borrow().output_channels()
+    }
+    fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
+        let mut rig = self.inner.borrow_mut();
+        self.journal.borrow_mut().play(&mut **rig, drive)
+    }
+    fn take_events(&mut self) -> Vec<String> {
+        self.inner.borrow_mut().take_events()
+    }
+    fn skip_play(&mut self) {
+        self.inner.borrow_mut().skip_play();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rig::LinearRig;
+
+    fn rig() -> SharedRig {
+        let m = crate::model::StateSpace::new(
+            crate::linalg::Mat::from_rows(&[vec![0.5]]).unwrap(),
+            crate::linalg::Mat::from_rows(&[vec![1.0]]).unwrap(),
+            crate::linalg::Mat::from_rows(&[vec![1.0]]).unwrap(),
+            crate::linalg::Mat::from_rows(&[vec![0.0]]).unwrap(),
+            10.0,
+        )
+        .unwrap();
+        let t = crate::rig::Transducers {
+            noise: vec![0.1],
+            quantisation: vec![],
+            seed: 3,
+        };
+        Rc::new(RefCell::new(Box::new(
+            LinearRig::new(m).with_transducers(t).unwrap(),
+        )))
+    }
+
+    #[test]
+    fn signal_files_round_trip_bit_exact_and_refuse_damage() {
+        let s = Signals::from_channels(
+            250.0,
+            vec![vec![0.1, -1e-300, f64::MAX], vec![1.0 / 3.0, 0.0, -0.0]],
+            Some(vec!["a".into(), "b".into()]),
+        )
+        .unwrap()
+        .with_units(vec!["mm".into(), "".into()])
+        .unwrap();
+        let b = encode(&s);
+        let back = decode(&b, Path::new("x.sig")).unwrap();
+        assert_eq!(encode(&back), b);
+        assert_eq!(back.names(), s.names());
+        let e = decode(&b[..b.len() - 3], Path::new("x.sig")).unwrap_err();
+        assert!(e.0.contains("not the 2 channels × 3 samples"), "{e}");
+    }
+
+    #[test]
+    fn a_resumed_run_answers_recorded_plays_and_plays_the_rest() {
+        let d = tempfile::tempdir().unwrap();
+        let drive =
+            |k: f64| Signals::from_channels(10.0, vec![vec![k, 1.0, 0.0, -k]], None).unwrap();
+        // the uninterrupted run: three plays
+        let full: Vec<Signals> = {
+            let r = rig();
+            (0..3)
+                .map(|k| r.borrow_mut().play(&drive(k as f64)).unwrap())
+                .collect()
+        };
+        // first attempt: two plays, then "killed" (a cut line is left behind)
+        {
+            let j = Rc::new(RefCell::new(Journal::open(d.path()).unwrap()));
+            let s = j.borrow_mut().seed("excite::random", || 42).unwrap();
+            assert_eq!(s, 42);
+            let mut r = Journaled::new(rig(), j.clone());
+            for (k, want) in full.iter().take(2).enumerate() {
+                assert_eq!(r.play(&drive(k as f64)).unwrap().data(), want.data());
+            }
+        }
+        let mut f = OpenOptions::new()
+            .append(true)
+            .open(d.path().join(JOURNAL))
+            .unwrap();
+        f.write_all(b"{\"event\":\"play\",\"n\":2,").unwrap();
+        drop(f);
+        // the resumed attempt: same seed, the two recorded plays answered, the third played
+        let inner = rig();
+        let j = Rc::new(RefCell::new(Journal::open(d.path()).unwrap()));
+        assert_eq!(j.borrow().recorded_plays(), 2);
+        assert_eq!(j.borrow_mut().seed("excite::random", || 7).unwrap(), 42);
+        let mut r = Journaled::new(inner.clone(), j.clone());
+        for (k, want) in full.iter().enumerate() {
+            let y = r.play(&drive(k as f64)).unwrap();
+            assert_eq!(y.data(), want.data(), "play {k}");
+        }
+        assert_eq!(j.borrow().replayed(), 2);
+        let lines = std::fs::read_to_string(d.path().join(JOURNAL)).unwrap();
+        assert_eq!(lines.lines().count(), 4, "{lines}");
+        // a third attempt whose script changed: the first differing drive is an error
+        let j = Rc::new(RefCell::new(Journal::open(d.path()).unwrap()));
+        let mut r = Journaled::new(rig(), j);
+        r.play(&drive(0.0)).unwrap();
+        let e = r.play(&drive(5.0)).unwrap_err();
+        assert!(
+            e.message.contains("play 1 asks for a drive that differs"),
+            "{e}"
+        );
+    }
+}
