@@ -2,7 +2,7 @@
 //!
 //! Core numerics (`signal`, `io`, `excite`, `model`, `rig`, `linalg`) know nothing of scripts or
 //! terminals; `report` draws PNGs; `script` is the only module that knows Rhai; `runner` runs
-//! campaigns and emits events that only `reporter` prints. See `../shared/DESIGN.md`.
+//! campaigns and emits events that only `reporter` prints.
 
 pub mod dsp;
 pub mod excite;
@@ -19,5 +19,4 @@ pub mod reporter;
 pub mod rig;
 pub mod runner;
 pub mod script;
-pub mod servo;
 pub mod signal;

@@ -1,15 +1,15 @@
 //! Drives from the LQ optimal servo-controller (thesis sec. 5.8, 6.3.3, 7.5): the model is run in
-//! closed loop with the servo of App. D (`crate::servo`), the reference being the desired
+//! closed loop with the servo of App. D (`invert::servo`), the reference being the desired
 //! responses advanced by the loop's delay (sec. 5.8.4), and the extracted drives are corrected
 //! iteratively on the model (sec. 5.8.3): the model's response error is fed through the same
 //! loop and the result added to the drives.
 
+use super::servo::{design, estimate_delays, Design, Weights};
 use super::{Inverse, InvertError, Method, Realisation, Source};
 use crate::excite::{random, Psd, RandomSpec};
 use crate::linalg::Mat;
 use crate::metrics::eta;
 use crate::model::StateSpace;
-use crate::servo::{design, estimate_delays, Design, Weights};
 use crate::signal::Signals;
 
 /// Options of the LQ route.

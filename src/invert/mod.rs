@@ -13,6 +13,7 @@
 pub mod arx;
 pub mod lq;
 pub mod optimal;
+pub mod servo;
 pub mod ss;
 
 use crate::fdomain::{DriveMode, FrfInverse};

@@ -616,14 +616,22 @@ assert(y.max_abs()[0] > 0.0);"#,
         "A rig behind a file exchange, as a lab controller plays drive files: each play writes \
          `drive_NNN.drv` (RPC III, the default `format`; or `.csv`, `.wav`) into the `outbox` \
          folder, waits up to `timeout` s (default 600), looking every `poll` s (default 0.5), for \
-         `response_NNN.rsp` in the `inbox` folder, checks its channels, length and rate and \
-         reads it. `inputs`: the drive names or their number; `outputs`: the number of \
-         responses; `fs` in Hz. Both folders must exist inside the campaign folder or a folder \
-         granted with --allow. A response already present is used without replaying (a resumed \
-         run), after checking that the outbox holds the same drive.",
-        r#"// a controller that is not running: the play times out with a clear error
-let r = rig::files(#{outbox: ".", inbox: ".", inputs: 1, outputs: 1, fs: 100, format: "csv", timeout: 0.05, poll: 0.01});
-assert(r.inputs == 1);"#,
+         `response_NNN.rsp` in the `inbox` folder and takes it only when it is complete: \
+         unchanged for two polls, fully parsed (a CSV ends with its line break) and exactly the \
+         response channels and the drive's sample count at `fs` (controllers should write it \
+         under another name and rename it into place). Drives appear under their final name \
+         only when complete (written as `.drive_NNN.drv.<pid>.part`, then linked into place). \
+         `inputs` and `outputs`: how many, or the channels' names with units (\"left [mm]\" or \
+         #{name, unit}); `fs` in Hz. Both folders must exist inside the campaign folder or a \
+         folder granted with --allow. A response already present is used without replaying (a \
+         resumed run), after checking that the outbox holds the same drive.",
+        r#"let r = rig::files(#{outbox: ".", inbox: ".", inputs: ["left [mm]", #{name: "right", unit: "mm"}],
+                     outputs: ["strain [µε]"], fs: 100, format: "csv", timeout: 0.05, poll: 0.01});
+assert(r.inputs == 2 && r.input_units == ["mm", "mm"] && r.output_names == ["strain"]);
+// a controller that is not running: the play times out, naming the file it waited for
+let e = "";
+try { r.play(zeros(100, 2, 10)); } catch (x) { e = x; }
+assert(e.contains("no complete response") && e.contains("response_000.csv"));"#,
     );
     let s = session.clone();
     api.module_fn("rig", "files", move |o: Map| {
@@ -644,9 +652,12 @@ assert(r.inputs == 1);"#,
          player): each play writes the drive into the run folder as `rig_drive_NNN.<ext>`, runs \
          `program` with `args` — `{drive}`, `{response}` and `{iteration}` replaced by the file \
          paths and the play number — and reads the response file it wrote. `format`: \"csv\" \
-         (default), \"wav\" or \"rpc\"; `timeout` in s (default 600). The program's standard \
-         error goes to the run log; a non-zero exit, a timeout or a missing or invalid response \
-         is an error. Only programs granted with `--allow-exec PATH` may run.",
+         (default), \"wav\" or \"rpc\"; `timeout` in s (default 600); `inputs` and `outputs` \
+         as for rig::files. The program runs in a process group of its own: on a timeout (or \
+         when reverso is stopped by SIGINT or SIGTERM during a play) the whole group is ended, \
+         every child it started included. Its standard error goes to the run log; a non-zero \
+         exit, a timeout or a missing, incomplete or invalid response is an error. Only programs \
+         granted with `--allow-exec PATH` may run.",
         r#"// without --allow-exec the program is refused, with the way to grant it
 let refused = false;
 try {
@@ -679,7 +690,11 @@ assert(refused);"#,
          `target` % (default 1) or after `max_iter` corrections (default 5). `limits` #{peak, \
          rms, rate, policy: \"abort\"|\"clip\"} are checked on every drive before it is played — \
          under \"abort\" an over-limit drive is never played; `response_limits` #{peak, rms} after \
-         every play. If η grows the loop returns to the best drive and halves the gain, at most \
+         every play; the rig's own limits (rig.with_limits) apply as well, the stricter wins. A \
+         limit ends the loop and the history comes back with every play before it \
+         (history.stopped says which play, channel, sample and limit). Everything knowable \
+         before the first play is checked first (see preflight); without `folder`, a second \
+         iterate of the script writes into its own `iterate_2/`. If η grows the loop returns to the best drive and halves the gain, at most \
          `retries` times (default 3). `reidentify`: identification options as for ident::arx \
          (#{order, kind, ...}); before each correction the model is re-identified on the latest \
          drive and response (sec. 6.4.4) — before every `reidentify_every`-th correction (default \
