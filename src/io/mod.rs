@@ -406,15 +406,19 @@ pub fn place(tmp: &Path, path: &Path, format: Option<Format>) -> Result<(), IoEr
 /// in `.part`, so that no controller watching for `*.drv` (or any data extension) can take a
 /// half-written file; the pid tells whose it is (`remove_stale_parts`).
 pub fn temp_beside(path: &Path) -> PathBuf {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
     let name = path
         .file_name()
         .map(|s| s.to_string_lossy().to_string())
         .unwrap_or_default();
-    dir.join(format!(".{name}.{}.part", std::process::id()))
+    folder_of(path).join(format!(".{name}.{}.part", std::process::id()))
+}
+
+/// The folder `path` is in ("." for a bare file name).
+fn folder_of(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
 }
 
 /// Removes the temporary files (`.<name>.<pid>.part`) that a process no longer running left in
@@ -461,10 +465,7 @@ pub fn process_alive(pid: u32) -> bool {
 /// A temporary name beside `path` that keeps its extension, for encoders that choose the format
 /// by it (the PNG plots): `.<stem>.<pid>.part.<ext>`.
 pub fn temp_beside_keeping_extension(path: &Path) -> PathBuf {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
+    let dir = folder_of(path);
     let stem = path
         .file_stem()
         .map(|s| s.to_string_lossy().to_string())
