@@ -584,17 +584,16 @@ impl Loop<'_> {
 /// the response error of `cur` (norm-optimal ILC for an optimal inverse: under drive bounds the
 /// correction is solved in the box less the drive it corrects), F the correction band filter and
 /// Q the robustness filter; an optimal inverse's bounds then clip the result back into the box.
-#[allow(clippy::too_many_arguments)]
 fn correct(
+    lp: &mut Loop<'_>,
     current: &Inverse,
-    desired: &Signals,
-    cur: &Iteration,
+    base: usize,
     gain: &[f64],
     band: Option<(f64, f64)>,
-    o: &IterateOptions,
-    k: usize,
-    events: &mut Vec<String>,
 ) -> Result<Signals, IterateError> {
+    let (desired, o, k) = (lp.desired, lp.o, lp.iterations.len());
+    let cur = &lp.iterations[base];
+    let events = &mut lp.events;
     let inv_err = |e: crate::invert::InvertError| IterateError(format!("the inverse: {e}"));
     let err = desired
         .sub(&cur.response)
@@ -799,16 +798,7 @@ pub fn iterate(
                 current = n;
             }
         }
-        let next = correct(
-            &current,
-            desired,
-            &lp.iterations[base],
-            &gain,
-            band,
-            o,
-            k,
-            &mut lp.events,
-        )?;
+        let next = correct(&mut lp, &current, base, &gain, band)?;
         if !lp.iteration(&next, gain.clone(), on_play)? {
             break;
         }

@@ -148,6 +148,22 @@ fn outcome_code(passed: bool) -> ExitCode {
     }
 }
 
+/// Runs one campaign (or resumes one) and reports its outcome.
+fn run_one(term: &Rc<Terminal>, cfg: &RunConfig) -> Result<ExitCode> {
+    let o = runner::run_campaign(cfg, term.clone())?;
+    term.run_outcome(&o);
+    Ok(outcome_code(o.passed))
+}
+
+/// A path given on the command line that is not there: exit code 2.
+fn usage_error(term: &Terminal, what: &str, path: &std::path::Path, kind: &str) -> ExitCode {
+    term.warn(&format!(
+        "error: {what} `{}`: no such {kind}",
+        path.display()
+    ));
+    ExitCode::from(2)
+}
+
 fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
@@ -158,11 +174,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             quiet,
         } => {
             if !script.is_file() {
-                term.warn(&format!(
-                    "error: campaign `{}`: no such file",
-                    script.display()
-                ));
-                return Ok(ExitCode::from(2));
+                return Ok(usage_error(&term, "campaign", &script, "file"));
             }
             let cfg = RunConfig {
                 source: Source::File(script),
@@ -173,9 +185,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
                 limits: limits(sandbox.max_operations),
                 echo: !quiet,
             };
-            let o = runner::run_campaign(&cfg, term.clone())?;
-            term.run_outcome(&o);
-            Ok(outcome_code(o.passed))
+            run_one(&term, &cfg)
         }
         Command::Resume {
             run_dir,
@@ -185,11 +195,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             quiet,
         } => {
             if !run_dir.is_dir() {
-                term.warn(&format!(
-                    "error: run folder `{}`: no such folder",
-                    run_dir.display()
-                ));
-                return Ok(ExitCode::from(2));
+                return Ok(usage_error(&term, "run folder", &run_dir, "folder"));
             }
             let cfg = RunConfig {
                 source: Source::Resume(run_dir),
@@ -200,9 +206,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
                 limits: limits(max_operations),
                 echo: !quiet,
             };
-            let o = runner::run_campaign(&cfg, term.clone())?;
-            term.run_outcome(&o);
-            Ok(outcome_code(o.passed))
+            run_one(&term, &cfg)
         }
         Command::Test {
             paths,

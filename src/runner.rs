@@ -631,7 +631,7 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
 
 /// True for a folder a run wrote (it has a run.json or a play journal), finished or crashed.
 pub fn is_run_folder(p: &Path) -> bool {
-    p.join("run.json").exists() || p.join(crate::rig::journal::JOURNAL).exists()
+    crate::rig::journal::is_run_folder(p)
 }
 
 /// Every `*.rhai` campaign under `paths` (files given directly are taken as they are; in folders,

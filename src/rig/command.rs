@@ -198,6 +198,7 @@ impl CommandRig {
 }
 
 impl Rig for CommandRig {
+    super::exchange_accessors!();
     fn describe(&self) -> String {
         format!(
             "program rig: `{}` ({} → {} channels at {} Hz)",
@@ -206,27 +207,6 @@ impl Rig for CommandRig {
             self.outputs.len(),
             self.fs
         )
-    }
-    fn inputs(&self) -> usize {
-        self.inputs.len()
-    }
-    fn outputs(&self) -> usize {
-        self.outputs.len()
-    }
-    fn fs(&self) -> f64 {
-        self.fs
-    }
-    fn input_channels(&self) -> Channels {
-        self.inputs.clone()
-    }
-    fn output_channels(&self) -> Channels {
-        self.outputs.clone()
-    }
-    fn take_events(&mut self) -> Vec<String> {
-        std::mem::take(&mut self.events)
-    }
-    fn skip_play(&mut self) {
-        self.next += 1;
     }
     fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
         let drive = named_drive(drive, &self.inputs, self.fs)?;

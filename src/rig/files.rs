@@ -133,11 +133,21 @@ pub(super) fn complete_response(
     fs: f64,
 ) -> Result<(Signals, FileDigest), String> {
     if format == Exchange::Csv {
-        let bytes = std::fs::read(path).map_err(|e| crate::io::os_message(&e))?;
-        if bytes.last() != Some(&b'\n') {
+        // only the last byte: the file is read once, below
+        use std::io::{Read, Seek, SeekFrom};
+        let last = std::fs::File::open(path).and_then(|mut f| {
+            let len = f.seek(SeekFrom::End(0))?;
+            let mut b = [0u8];
+            if len > 0 {
+                f.seek(SeekFrom::End(-1))?;
+                f.read_exact(&mut b)?;
+            }
+            Ok((len, b[0]))
+        });
+        let (len, last) = last.map_err(|e| crate::io::os_message(&e))?;
+        if last != b'\n' {
             return Err(format!(
-                "it ends without a line break after byte {} (still being written?)",
-                bytes.len()
+                "it ends without a line break after byte {len} (still being written?)"
             ));
         }
     }
@@ -173,6 +183,7 @@ pub(super) fn complete_response(
 }
 
 impl Rig for FilesRig {
+    super::exchange_accessors!();
     fn describe(&self) -> String {
         format!(
             "file-exchange rig: drives to `{}`, responses from `{}` ({} → {} channels at {} Hz)",
@@ -182,27 +193,6 @@ impl Rig for FilesRig {
             self.outputs.len(),
             self.fs
         )
-    }
-    fn inputs(&self) -> usize {
-        self.inputs.len()
-    }
-    fn outputs(&self) -> usize {
-        self.outputs.len()
-    }
-    fn fs(&self) -> f64 {
-        self.fs
-    }
-    fn input_channels(&self) -> Channels {
-        self.inputs.clone()
-    }
-    fn output_channels(&self) -> Channels {
-        self.outputs.clone()
-    }
-    fn take_events(&mut self) -> Vec<String> {
-        std::mem::take(&mut self.events)
-    }
-    fn skip_play(&mut self) {
-        self.next += 1;
     }
     fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
         let drive = named_drive(drive, &self.inputs, self.fs)?;

@@ -15,7 +15,7 @@
 //! (the rig counts it as played, `Rig::skip_play`); a drive that differs is an error (the script
 //! or its inputs changed); the first play past the record goes to the rig and is journaled.
 
-use super::{Channels, Rig, RigError, SharedRig};
+use super::{Rig, RigError, SharedRig};
 use crate::io::{hex, write_atomic, FileDigest, WriteFailure};
 use crate::signal::Signals;
 use serde::{Deserialize, Serialize};
@@ -70,8 +70,9 @@ impl std::fmt::Display for JournalError {
 }
 impl std::error::Error for JournalError {}
 
-/// The exact bytes of `sig` in the journal's format.
-pub fn encode(sig: &Signals) -> Vec<u8> {
+/// Writes `sig` in the journal's format to `w`, a block of samples at a time (no copy of the
+/// whole record is made).
+pub fn encode_into(sig: &Signals, w: &mut dyn Write) -> std::io::Result<()> {
     #[derive(Serialize)]
     struct Header<'a> {
         fs: f64,
@@ -85,15 +86,49 @@ pub fn encode(sig: &Signals) -> Vec<u8> {
         names: sig.names(),
         units: sig.units(),
     })
-    .unwrap_or_default();
-    let mut out = Vec::with_capacity(MAGIC.len() + header.len() + 1 + sig.data().len() * 8);
-    out.extend_from_slice(MAGIC.as_bytes());
-    out.extend_from_slice(header.as_bytes());
-    out.push(b'\n');
-    for v in sig.data() {
-        out.extend_from_slice(&v.to_le_bytes());
+    .map_err(std::io::Error::other)?;
+    w.write_all(MAGIC.as_bytes())?;
+    w.write_all(header.as_bytes())?;
+    w.write_all(b"\n")?;
+    let mut block = Vec::with_capacity(8 * 8192);
+    for chunk in sig.data().chunks(8192) {
+        block.clear();
+        for v in chunk {
+            block.extend_from_slice(&v.to_le_bytes());
+        }
+        w.write_all(&block)?;
     }
+    Ok(())
+}
+
+/// True for a folder a run wrote (it has a run.json or a play journal), finished or crashed:
+/// a record, never a campaign folder to run or write into.
+pub fn is_run_folder(dir: &Path) -> bool {
+    dir.join("run.json").exists() || dir.join(JOURNAL).exists()
+}
+
+/// The exact bytes of `sig` in the journal's format.
+pub fn encode(sig: &Signals) -> Vec<u8> {
+    let mut out = Vec::with_capacity(256 + sig.data().len() * 8);
+    let _ = encode_into(sig, &mut out);
     out
+}
+
+/// SHA-256 of `sig`'s journal bytes, without making them.
+fn signal_sha(sig: &Signals) -> String {
+    struct Hasher(Sha256);
+    impl Write for Hasher {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            self.0.update(b);
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    let mut h = Hasher(Sha256::new());
+    let _ = encode_into(sig, &mut h);
+    hex(&h.0.finalize())
 }
 
 /// `encode`'s bytes back into signals; `path` names the file in errors.
@@ -266,7 +301,7 @@ impl Journal {
         Ok(s)
     }
 
-    fn write_file(&self, rel: &str, bytes: &[u8]) -> Result<FileDigest, JournalError> {
+    fn write_file(&self, rel: &str, sig: &Signals) -> Result<FileDigest, JournalError> {
         let path = self.dir.join(rel);
         if let Some(p) = path.parent() {
             std::fs::create_dir_all(p)
@@ -277,7 +312,7 @@ impl Journal {
             let _ = std::fs::remove_file(&path);
         }
         write_atomic(&path, None, |w| {
-            w.write_all(bytes).map_err(WriteFailure::Os)
+            encode_into(sig, w).map_err(WriteFailure::Os)
         })
         .map_err(|e| JournalError(e.to_string()))
     }
@@ -285,8 +320,6 @@ impl Journal {
     /// Play `rig` (journaled) or answer from the record.
     fn play(&mut self, rig: &mut dyn Rig, drive: &Signals) -> Result<Signals, RigError> {
         let n = self.next;
-        let bytes = encode(drive);
-        let digest = sha(&bytes);
         if let Some(Entry::Play {
             drive_sha256,
             response,
@@ -294,7 +327,7 @@ impl Journal {
             ..
         }) = self.recorded.get(n)
         {
-            if *drive_sha256 != digest {
+            if *drive_sha256 != signal_sha(drive) {
                 return Err(RigError::new(format!(
                     "resume: play {n} asks for a drive that differs from the one the interrupted \
                      run played at that position (journal `{}`); the script or its inputs changed \
@@ -326,12 +359,11 @@ impl Journal {
         let drive_rel = format!("plays/play_{n:03}_drive.sig");
         let response_rel = format!("plays/play_{n:03}_response.sig");
         let dd = self
-            .write_file(&drive_rel, &bytes)
+            .write_file(&drive_rel, drive)
             .map_err(|e| RigError::new(e.0))?;
         let r = rig.play(drive)?;
-        let rb = encode(&r);
         let rd = self
-            .write_file(&response_rel, &rb)
+            .write_file(&response_rel, &r)
             .map_err(|e| RigError::new(e.0))?;
         self.append(&Entry::Play {
             n,
@@ -361,23 +393,9 @@ impl Journaled {
 }
 
 impl Rig for Journaled {
+    super::delegate_to_inner!();
     fn describe(&self) -> String {
         self.inner.borrow().describe()
-    }
-    fn inputs(&self) -> usize {
-        self.inner.borrow().inputs()
-    }
-    fn outputs(&self) -> usize {
-        self.inner.borrow().outputs()
-    }
-    fn fs(&self) -> f64 {
-        self.inner.borrow().fs()
-    }
-    fn input_channels(&self) -> Channels {
-        self.inner.borrow().input_channels()
-    }
-    fn output_channels(&self) -> Channels {
-        self.inner.borrow().output_channels()
     }
     fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
         let mut rig = self.inner.borrow_mut();
@@ -385,9 +403,6 @@ impl Rig for Journaled {
     }
     fn take_events(&mut self) -> Vec<String> {
         self.inner.borrow_mut().take_events()
-    }
-    fn skip_play(&mut self) {
-        self.inner.borrow_mut().skip_play();
     }
 }
 

@@ -214,36 +214,70 @@ impl Limits {
     /// Checks a response after a play: peak and RMS limits (the policy does not apply — a
     /// response beyond its limits always stops).
     pub fn check_response(&self, response: &Signals) -> Result<(), LimitError> {
-        let ch = response.channels();
-        let peak = per_channel(&self.peak, ch, "peak")?;
-        let rmsl = per_channel(&self.rms, ch, "RMS")?;
-        for (c, x) in response.iter_channels().enumerate() {
-            let name = &response.names()[c];
-            let unit = response.units()[c].as_str();
+        match self.first_excess(response, "")? {
+            None => Ok(()),
+            Some(Excess::Peak {
+                name,
+                at,
+                value,
+                limit,
+            }) => Err(LimitError(format!(
+                "response `{name}` reached {value} at {at}, beyond its peak limit of {limit}; \
+                 stopping"
+            ))),
+            Some(Excess::Rms { name, value, limit }) => Err(LimitError(format!(
+                "response `{name}` has RMS {value}, beyond its RMS limit of {limit}; stopping"
+            ))),
+        }
+    }
+
+    /// The first channel of `sig` beyond its peak or RMS limit (peaks first, channel by
+    /// channel), with values in the channel's unit; `label` names the limits in a count error.
+    fn first_excess(&self, sig: &Signals, label: &str) -> Result<Option<Excess>, LimitError> {
+        let ch = sig.channels();
+        let peak = per_channel(&self.peak, ch, &format!("{label}peak"))?;
+        let rmsl = per_channel(&self.rms, ch, &format!("{label}RMS"))?;
+        for (c, x) in sig.iter_channels().enumerate() {
+            let name = sig.names()[c].clone();
+            let unit = sig.units()[c].as_str();
             if let Some(p) = &peak {
                 if let Some(k) = x.iter().position(|v| v.abs() > p[c]) {
-                    return Err(LimitError(format!(
-                        "response `{name}` reached {} at sample {k} (t = {:.4} s), beyond its peak \
-                         limit of {}; stopping",
-                        with_unit(x[k], unit),
-                        k as f64 / response.fs(),
-                        with_unit(p[c], unit)
-                    )));
+                    return Ok(Some(Excess::Peak {
+                        name,
+                        at: format!("sample {k} (t = {:.4} s)", k as f64 / sig.fs()),
+                        value: with_unit(x[k], unit),
+                        limit: with_unit(p[c], unit),
+                    }));
                 }
             }
             if let Some(r) = &rmsl {
                 let now = rms(x);
                 if now > r[c] {
-                    return Err(LimitError(format!(
-                        "response `{name}` has RMS {}, beyond its RMS limit of {}; stopping",
-                        with_unit(now, unit),
-                        with_unit(r[c], unit)
-                    )));
+                    return Ok(Some(Excess::Rms {
+                        name,
+                        value: with_unit(now, unit),
+                        limit: with_unit(r[c], unit),
+                    }));
                 }
             }
         }
-        Ok(())
+        Ok(None)
     }
+}
+
+/// A channel beyond its peak or RMS limit, values formatted in its unit.
+enum Excess {
+    Peak {
+        name: String,
+        at: String,
+        value: String,
+        limit: String,
+    },
+    Rms {
+        name: String,
+        value: String,
+        limit: String,
+    },
 }
 
 /// The limits a rig carries: on every drive before it is played, on every response after.
@@ -286,40 +320,25 @@ impl RigLimits {
     /// Checks that desired responses can be reached within the response limits: a desired peak
     /// or RMS beyond its limit would stop the iteration at the play that reproduces it.
     pub fn check_desired(&self, desired: &Signals) -> Result<(), LimitError> {
-        let l = &self.response;
-        let ch = desired.channels();
-        let peak = per_channel(&l.peak, ch, "response peak")?;
-        let rmsl = per_channel(&l.rms, ch, "response RMS")?;
-        for (c, x) in desired.iter_channels().enumerate() {
-            let name = &desired.names()[c];
-            let unit = desired.units()[c].as_str();
-            if let Some(p) = &peak {
-                if let Some(k) = x.iter().position(|v| v.abs() > p[c]) {
-                    return Err(LimitError(format!(
-                        "the desired response `{name}` reaches {} at sample {k} (t = {:.4} s), \
-                         beyond the rig's response peak limit of {}: the iteration would stop at \
-                         the play that reproduces it; raise the limit or scale the desired \
-                         responses (nothing was played)",
-                        with_unit(x[k], unit),
-                        k as f64 / desired.fs(),
-                        with_unit(p[c], unit)
-                    )));
-                }
-            }
-            if let Some(r) = &rmsl {
-                let now = rms(x);
-                if now > r[c] {
-                    return Err(LimitError(format!(
-                        "the desired response `{name}` has RMS {}, beyond the rig's response RMS \
-                         limit of {}; raise the limit or scale the desired responses (nothing was \
-                         played)",
-                        with_unit(now, unit),
-                        with_unit(r[c], unit)
-                    )));
-                }
-            }
+        match self.response.first_excess(desired, "response ")? {
+            None => Ok(()),
+            Some(Excess::Peak {
+                name,
+                at,
+                value,
+                limit,
+            }) => Err(LimitError(format!(
+                "the desired response `{name}` reaches {value} at {at}, beyond the rig's \
+                 response peak limit of {limit}: the iteration would stop at the play that \
+                 reproduces it; raise the limit or scale the desired responses (nothing was \
+                 played)"
+            ))),
+            Some(Excess::Rms { name, value, limit }) => Err(LimitError(format!(
+                "the desired response `{name}` has RMS {value}, beyond the rig's response RMS \
+                 limit of {limit}; raise the limit or scale the desired responses (nothing was \
+                 played)"
+            ))),
         }
-        Ok(())
     }
 
     /// One line per channel with a limit, for the run log and the report.
@@ -438,24 +457,10 @@ impl Guarded {
 }
 
 impl Rig for Guarded {
+    super::delegate_to_inner!();
     fn describe(&self) -> String {
         let r = self.inner.borrow();
         format!("{}, with limits", r.describe())
-    }
-    fn inputs(&self) -> usize {
-        self.inner.borrow().inputs()
-    }
-    fn outputs(&self) -> usize {
-        self.inner.borrow().outputs()
-    }
-    fn fs(&self) -> f64 {
-        self.inner.borrow().fs()
-    }
-    fn input_channels(&self) -> Channels {
-        self.inner.borrow().input_channels()
-    }
-    fn output_channels(&self) -> Channels {
-        self.inner.borrow().output_channels()
     }
     fn limits(&self) -> Option<&RigLimits> {
         Some(&self.limits)
@@ -464,7 +469,6 @@ impl Rig for Guarded {
         let (d, ev) = as_played(self, drive)?;
         self.events.extend(ev);
         let r = self.inner.borrow_mut().play(&d)?;
-        let r = self.output_channels().apply(&r).unwrap_or(r);
         self.limits
             .response
             .check_response(&r)
@@ -475,9 +479,6 @@ impl Rig for Guarded {
         let mut v = std::mem::take(&mut self.events);
         v.extend(self.inner.borrow_mut().take_events());
         v
-    }
-    fn skip_play(&mut self) {
-        self.inner.borrow_mut().skip_play();
     }
 }
 

@@ -95,6 +95,61 @@ pub trait Rig {
     fn skip_play(&mut self) {}
 }
 
+/// The `Rig` methods of a wrapper that hands its channels and counts to the rig it wraps
+/// (`inner: SharedRig`): inputs, outputs, fs, channels and skip_play.
+macro_rules! delegate_to_inner {
+    () => {
+        fn inputs(&self) -> usize {
+            self.inner.borrow().inputs()
+        }
+        fn outputs(&self) -> usize {
+            self.inner.borrow().outputs()
+        }
+        fn fs(&self) -> f64 {
+            self.inner.borrow().fs()
+        }
+        fn input_channels(&self) -> $crate::rig::Channels {
+            self.inner.borrow().input_channels()
+        }
+        fn output_channels(&self) -> $crate::rig::Channels {
+            self.inner.borrow().output_channels()
+        }
+        fn skip_play(&mut self) {
+            self.inner.borrow_mut().skip_play();
+        }
+    };
+}
+pub(crate) use delegate_to_inner;
+
+/// The `Rig` methods of an exchange rig (`inputs`, `outputs: Channels`, `fs`, `events`, and
+/// `next`, the next play's number): counts, channels, events and skip_play.
+macro_rules! exchange_accessors {
+    () => {
+        fn inputs(&self) -> usize {
+            self.inputs.len()
+        }
+        fn outputs(&self) -> usize {
+            self.outputs.len()
+        }
+        fn fs(&self) -> f64 {
+            self.fs
+        }
+        fn input_channels(&self) -> $crate::rig::Channels {
+            self.inputs.clone()
+        }
+        fn output_channels(&self) -> $crate::rig::Channels {
+            self.outputs.clone()
+        }
+        fn take_events(&mut self) -> Vec<String> {
+            std::mem::take(&mut self.events)
+        }
+        fn skip_play(&mut self) {
+            self.next += 1;
+        }
+    };
+}
+pub(crate) use exchange_accessors;
+
 /// Names and units of a rig's channels.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Channels {

@@ -126,6 +126,13 @@ fn normalise_relative(p: &Path) -> Option<PathBuf> {
     Some(out)
 }
 
+/// A folder given for an iteration's or a campaign's files, as the key it is claimed under.
+fn folder_key(folder: &str) -> Result<String, String> {
+    normalise_relative(Path::new(folder))
+        .map(|p| p.to_string_lossy().to_string())
+        .ok_or_else(|| format!("folder `{folder}` must be a relative path inside the run folder"))
+}
+
 impl Session {
     /// A session for a campaign whose root folder is `root`, writing into `run_dir`, with extra
     /// readable/writable folders `allowed`; `echo` sees every output line as it happens.
@@ -242,7 +249,7 @@ impl Session {
         };
         let mut p = Some(canonical);
         while let Some(dir) = p {
-            if dir.join("run.json").exists() || dir.join(crate::rig::journal::JOURNAL).exists() {
+            if crate::rig::journal::is_run_folder(dir) {
                 return false;
             }
             if dir == base.as_path() {
@@ -433,12 +440,7 @@ impl Session {
     /// `<stem>_2`, `<stem>_3`, … (a name that already exists in the run folder is not free,
     /// except the run folder itself the first time). The folder is taken from then on.
     pub fn claim_folder(&self, preferred: &str, stem: &str) -> Result<String, String> {
-        let preferred = normalise_relative(Path::new(preferred))
-            .ok_or_else(|| {
-                format!("folder `{preferred}` must be a relative path inside the run folder")
-            })?
-            .to_string_lossy()
-            .to_string();
+        let preferred = folder_key(preferred)?;
         let mut claimed = self.claimed.borrow_mut();
         let free = |name: &str, claimed: &[String]| {
             !claimed.iter().any(|c| c == name)
@@ -468,12 +470,7 @@ impl Session {
     /// Takes `folder` for an iteration or a campaign that names it (a second taker of the same
     /// folder would collide with the first's files).
     pub fn take_folder(&self, folder: &str) -> Result<(), String> {
-        let name = normalise_relative(Path::new(folder))
-            .ok_or_else(|| {
-                format!("folder `{folder}` must be a relative path inside the run folder")
-            })?
-            .to_string_lossy()
-            .to_string();
+        let name = folder_key(folder)?;
         let mut claimed = self.claimed.borrow_mut();
         if !claimed.contains(&name) {
             claimed.push(name);
