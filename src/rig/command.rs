@@ -11,7 +11,7 @@
 //! (`rig_drive_NNN`) and the program's process group (`.rig_play_NNN.pid`), waits for the group
 //! to end, and takes the response the program wrote, so that a crash does not cost the play.
 
-use super::files::{complete_response, named_drive, Exchange};
+use super::files::{complete_response, named_drive, same_drive, Exchange};
 use super::{Channels, Rig, RigError};
 use crate::io::{process_alive, write_path, WriteOptions};
 use crate::signal::Signals;
@@ -154,10 +154,7 @@ impl CommandRig {
         if !dpath.exists() {
             return Ok(None);
         }
-        let same = crate::io::read(&dpath)
-            .map(|d| d.data() == drive.data() || self.format != Exchange::Csv)
-            .unwrap_or(false);
-        if !same {
+        if !same_drive(self.format, &dpath, drive).unwrap_or(false) {
             return Err(RigError::new(format!(
                 "`{}` is left from an earlier attempt and is not the drive asked for now; the \
                  script or its inputs changed — start a new run (nothing was played)",
@@ -369,5 +366,52 @@ mod tests {
         }
         assert!(!process_alive(pid), "the program's child {pid} still runs");
         assert!(!d.path().join(".rig_play_000.pid").exists());
+    }
+
+    /// A quantised drive left by a killed attempt is compared within its format's resolution:
+    /// the same drive is taken over (here: played, since no response was left), another is
+    /// refused before anything is played.
+    #[test]
+    fn a_left_rpc_drive_is_compared_within_its_quantisation() {
+        let d = tempfile::tempdir().unwrap();
+        let log = d.path().join("ran");
+        let script = d.path().join("copy.sh");
+        std::fs::write(
+            &script,
+            format!("#!/bin/sh\ntouch {}\ncp \"$1\" \"$2\"\n", log.display()),
+        )
+        .unwrap();
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+        let rig = |dir: &std::path::Path| CommandRig {
+            program: script.clone(),
+            args: vec!["{drive}".into(), "{response}".into()],
+            dir: dir.to_path_buf(),
+            format: Exchange::Rpc,
+            inputs: Channels::numbered("drive", 1),
+            outputs: Channels::numbered("drive", 1),
+            fs: 64.0,
+            timeout: Duration::from_secs(20),
+            next: 0,
+            log: Box::new(|_| {}),
+            events: Vec::new(),
+        };
+        let x: Vec<f64> = (0..256).map(|k| (k as f64 * 0.1).sin() * 3.0).collect();
+        let drive = Signals::from_channels(64.0, vec![x], None).unwrap();
+        let left = d.path().join("rig_drive_000.drv");
+        write_path(&drive.scale(1.01).unwrap(), &left, &WriteOptions::default()).unwrap();
+        let e = rig(d.path()).play(&drive).unwrap_err();
+        assert!(e.message.contains("left from an earlier attempt"), "{e}");
+        assert!(!log.exists(), "the program ran");
+        std::fs::remove_file(&left).unwrap();
+        write_path(&drive, &left, &WriteOptions::default()).unwrap();
+        let y = rig(d.path()).play(&drive).unwrap();
+        assert!(log.exists());
+        let step = 3.0 / 32752.0;
+        assert!(y
+            .channel(0)
+            .iter()
+            .zip(drive.channel(0))
+            .all(|(a, b)| (a - b).abs() <= step));
     }
 }

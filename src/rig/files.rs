@@ -79,29 +79,31 @@ impl FilesRig {
             self.inbox.join(format!("response_{k:03}.{r}")),
         )
     }
+}
 
-    /// The drive as the file format stores it (int16 RPC quantises): the tolerance for
-    /// comparing a drive found in the outbox with the one asked for.
-    fn tolerance(&self, drive: &Signals) -> f64 {
-        match self.format {
-            Exchange::Rpc => drive.max_abs().iter().fold(0.0f64, |a, b| a.max(*b)) / 32752.0,
-            Exchange::Wav => drive.max_abs().iter().fold(0.0f64, |a, b| a.max(*b)) * 1e-6,
-            Exchange::Csv => 0.0,
-        }
+/// Whether the drive file at `path` holds `drive` as the format stores it (int16 RPC quantises
+/// to max |x| / 32752, float32 WAV to about 1e-6 of full scale, CSV is exact): how a drive found
+/// in an outbox, or left by a killed attempt, is compared with the one asked for.
+pub(super) fn same_drive(
+    format: Exchange,
+    path: &std::path::Path,
+    drive: &Signals,
+) -> Result<bool, RigError> {
+    let old = read(path).map_err(|e| RigError::new(e.to_string()))?;
+    if old.channels() != drive.channels() || old.len() < drive.len() {
+        return Ok(false);
     }
-
-    fn same_drive(&self, path: &std::path::Path, drive: &Signals) -> Result<bool, RigError> {
-        let old = read(path).map_err(|e| RigError::new(e.to_string()))?;
-        if old.channels() != drive.channels() || old.len() < drive.len() {
-            return Ok(false);
-        }
-        let tol = self.tolerance(drive);
-        let same = old
-            .iter_channels()
-            .zip(drive.iter_channels())
-            .all(|(a, b)| a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol));
-        Ok(same)
-    }
+    let peak = drive.max_abs().iter().fold(0.0f64, |a, b| a.max(*b));
+    let tol = match format {
+        Exchange::Rpc => peak / 32752.0,
+        Exchange::Wav => peak * 1e-6,
+        Exchange::Csv => 0.0,
+    };
+    let same = old
+        .iter_channels()
+        .zip(drive.iter_channels())
+        .all(|(a, b)| a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol));
+    Ok(same)
 }
 
 /// `drive` checked against a rig taking the drives `inputs` at `fs` Hz, and named after them.
@@ -200,7 +202,7 @@ impl Rig for FilesRig {
         self.next += 1;
         let (dpath, rpath) = self.paths(k);
         if dpath.exists() {
-            if !self.same_drive(&dpath, &drive)? {
+            if !same_drive(self.format, &dpath, &drive)? {
                 return Err(RigError::new(format!(
                     "the outbox already holds `{}` and it is not the drive asked for now; move \
                      the old exchange files away (nothing was overwritten)",
