@@ -23,7 +23,7 @@ use sha2::{Digest, Sha256};
 use std::cell::RefCell;
 use std::collections::VecDeque;
 use std::fs::{File, OpenOptions};
-use std::io::Write;
+use std::io::{BufRead, Read, Write};
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 
@@ -133,6 +133,34 @@ fn signal_sha(sig: &Signals) -> String {
 
 /// `encode`'s bytes back into signals; `path` names the file in errors.
 pub fn decode(bytes: &[u8], path: &Path) -> Result<Signals, JournalError> {
+    let mut r = bytes;
+    decode_from(&mut r, bytes.len() as u64, path).map(|(s, _)| s)
+}
+
+/// Reads a journal signal file: the signals and the file's SHA-256, streamed (the file is
+/// never held whole beside the samples; its size is checked against the header before the
+/// samples are allocated).
+pub fn read_signal_file(path: &Path) -> Result<(Signals, String), JournalError> {
+    let f = File::open(path).map_err(|e| {
+        JournalError(format!(
+            "`{}`: {}",
+            path.display(),
+            crate::io::os_message(&e)
+        ))
+    })?;
+    let len = f
+        .metadata()
+        .map_err(|e| JournalError(format!("`{}`: {e}", path.display())))?
+        .len();
+    let mut r = std::io::BufReader::with_capacity(1 << 16, f);
+    decode_from(&mut r, len, path)
+}
+
+fn decode_from<R: std::io::BufRead>(
+    r: &mut R,
+    len: u64,
+    path: &Path,
+) -> Result<(Signals, String), JournalError> {
     #[derive(Deserialize)]
     struct Header {
         fs: f64,
@@ -141,46 +169,66 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Signals, JournalError> {
         units: Vec<String>,
     }
     let bad = |what: String| JournalError(format!("`{}`: {what}", path.display()));
-    if !bytes.starts_with(MAGIC.as_bytes()) {
+    let io = |e: std::io::Error| bad(format!("read failed: {}", crate::io::os_message(&e)));
+    let mut hash = Sha256::new();
+    let mut magic = Vec::new();
+    r.by_ref()
+        .take(MAGIC.len() as u64)
+        .read_to_end(&mut magic)
+        .map_err(io)?;
+    if magic != MAGIC.as_bytes() {
         return Err(bad(
             "is not a journal signal file (no REVERSO-SIGNALS 1 line)".into(),
         ));
     }
-    let rest = &bytes[MAGIC.len()..];
-    let Some(nl) = rest.iter().position(|b| *b == b'\n') else {
+    hash.update(&magic);
+    let mut line = Vec::new();
+    r.by_ref()
+        .take(1 << 24)
+        .read_until(b'\n', &mut line)
+        .map_err(io)?;
+    if line.last() != Some(&b'\n') {
         return Err(bad("its header line is cut".into()));
-    };
-    let h: Header = serde_json::from_slice(&rest[..nl]).map_err(|e| {
+    }
+    hash.update(&line);
+    let h: Header = serde_json::from_slice(&line[..line.len() - 1]).map_err(|e| {
         bad(format!(
             "its header at byte {} is not valid: {e}",
             MAGIC.len()
         ))
     })?;
-    let body = &rest[nl + 1..];
+    let start = (MAGIC.len() + line.len()) as u64;
+    let body = len.saturating_sub(start);
     let want = h
         .names
         .len()
         .checked_mul(h.samples)
         .and_then(|n| n.checked_mul(8));
-    if want != Some(body.len()) || h.units.len() != h.names.len() {
+    if want.map(|w| w as u64) != Some(body) || h.units.len() != h.names.len() {
         return Err(bad(format!(
-            "holds {} bytes of samples after byte {}, not the {} channels × {} samples its header \
-             declares",
-            body.len(),
-            MAGIC.len() + nl + 1,
+            "holds {body} bytes of samples after byte {start}, not the {} channels × {} samples \
+             its header declares",
             h.names.len(),
             h.samples
         )));
     }
-    let data: Vec<f64> = body
-        .chunks_exact(8)
-        .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
-        .collect();
-    Signals::from_channel_major(h.fs, h.names, h.units, data).map_err(|e| bad(e.to_string()))
-}
-
-fn sha(bytes: &[u8]) -> String {
-    hex(&Sha256::digest(bytes))
+    let mut data: Vec<f64> = Vec::with_capacity(body as usize / 8);
+    let mut block = vec![0u8; 8 * 8192];
+    let mut left = body as usize;
+    while left > 0 {
+        let k = left.min(block.len());
+        r.read_exact(&mut block[..k]).map_err(io)?;
+        hash.update(&block[..k]);
+        data.extend(
+            block[..k]
+                .chunks_exact(8)
+                .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))),
+        );
+        left -= k;
+    }
+    let sig = Signals::from_channel_major(h.fs, h.names, h.units, data)
+        .map_err(|e| bad(e.to_string()))?;
+    Ok((sig, hex(&hash.finalize())))
 }
 
 /// The journal of one run folder.
@@ -336,21 +384,19 @@ impl Journal {
                 )));
             }
             let path = self.dir.join(response);
-            let raw = std::fs::read(&path).map_err(|e| {
+            let (r, got) = read_signal_file(&path).map_err(|e| {
                 RigError::new(format!(
-                    "resume: the recorded response of play {n} `{}`: {}",
-                    path.display(),
-                    crate::io::os_message(&e)
+                    "resume: the recorded response of play {n}: {}",
+                    e.0
                 ))
             })?;
-            if sha(&raw) != *response_sha256 {
+            if got != *response_sha256 {
                 return Err(RigError::new(format!(
                     "resume: the recorded response of play {n} `{}` does not have the SHA-256 the \
                      journal recorded; it was changed after the play — start a new run",
                     path.display()
                 )));
             }
-            let r = decode(&raw, &path).map_err(|e| RigError::new(e.0))?;
             rig.skip_play();
             self.next += 1;
             self.replayed += 1;
