@@ -41,7 +41,8 @@ report::overlay([desired, h.response(0), h.response(h.best)], "desired_vs_achiev
                   labels: ["desired", "linear solution", `iteration ${h.best}`]});
 
 // an over-limit drive is refused before it reaches the rig; the loop ends with its history
-let hl = iterate(bench.with_limits(#{drive: #{peak: 5}}), inv, desired, #{files: "none"});
+// (a second bench of the same rig: limits stay on a rig once given)
+let hl = iterate(rig::mck(mck_rig).with_limits(#{drive: #{peak: 5}}), inv, desired, #{files: "none"});
 print(`with a 5 N drive limit: ${hl.stopped}`);
 assert(hl.stopped.contains("was not played") && hl.iterations == 0,
        "a drive beyond its peak limit is never played");

@@ -422,6 +422,45 @@ pub fn as_played(rig: &dyn Rig, drive: &Signals) -> Result<(Signals, Vec<String>
     }
 }
 
+/// Puts `limits` on the rig behind `rig` itself: every handle that shares it plays through them
+/// from then on (none is left that could play unguarded). On an error the rig is as it was.
+pub fn guard(rig: &SharedRig, limits: RigLimits) -> Result<(), RigError> {
+    let old = std::mem::replace(&mut *rig.borrow_mut(), Box::new(Unplayable));
+    let inner: SharedRig = std::rc::Rc::new(std::cell::RefCell::new(old));
+    match Guarded::new(inner.clone(), limits) {
+        Ok(g) => {
+            *rig.borrow_mut() = Box::new(g);
+            Ok(())
+        }
+        Err(e) => {
+            let back = std::mem::replace(&mut *inner.borrow_mut(), Box::new(Unplayable));
+            *rig.borrow_mut() = back;
+            Err(e)
+        }
+    }
+}
+
+/// Stands in for a rig while `guard` wraps it (never played).
+struct Unplayable;
+
+impl Rig for Unplayable {
+    fn describe(&self) -> String {
+        "a rig being given its limits".into()
+    }
+    fn inputs(&self) -> usize {
+        0
+    }
+    fn outputs(&self) -> usize {
+        0
+    }
+    fn fs(&self) -> f64 {
+        1.0
+    }
+    fn play(&mut self, _: &Signals) -> Result<Signals, RigError> {
+        Err(RigError::new("a rig being given its limits cannot play"))
+    }
+}
+
 /// A rig with limits: every drive is checked (and under "clip" brought within) before it is
 /// played, every response after.
 pub struct Guarded {
@@ -539,5 +578,37 @@ mod tests {
         }
         .check_drive(&ok)
         .is_err());
+    }
+
+    #[test]
+    fn guard_puts_limits_on_the_shared_rig_once() {
+        let m = crate::model::StateSpace::new(
+            crate::linalg::Mat::from_rows(&[vec![0.5]]).unwrap(),
+            crate::linalg::Mat::from_rows(&[vec![1.0]]).unwrap(),
+            crate::linalg::Mat::from_rows(&[vec![1.0]]).unwrap(),
+            crate::linalg::Mat::from_rows(&[vec![0.0]]).unwrap(),
+            100.0,
+        )
+        .unwrap();
+        let rig: SharedRig = std::rc::Rc::new(std::cell::RefCell::new(Box::new(
+            crate::rig::LinearRig::new(m),
+        )));
+        let other = rig.clone();
+        let limits = |p: f64| RigLimits {
+            drive: Limits {
+                peak: Some(vec![p]),
+                ..Default::default()
+            },
+            response: Limits::default(),
+        };
+        guard(&rig, limits(1.0)).unwrap();
+        // every handle plays through the limits
+        let e = other.borrow_mut().play(&sig(vec![0.0, 1.5])).unwrap_err();
+        assert!(e.limit && e.message.contains("peak limit of 1"), "{e}");
+        // a second set is refused and the first stays in force
+        let e = guard(&rig, limits(10.0)).unwrap_err();
+        assert!(e.message.contains("has limits already"), "{e}");
+        assert!(other.borrow_mut().play(&sig(vec![0.0, 1.5])).is_err());
+        assert!(other.borrow_mut().play(&sig(vec![0.0, 0.5])).is_ok());
     }
 }
