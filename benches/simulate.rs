@@ -1,4 +1,4 @@
-//! Simulation-kernel benchmarks (issue 6), each against a plain reference in the same run, ratio
+//! Simulation-kernel benchmarks, each against a plain reference in the same run, ratio
 //! printed:
 //!
 //! 1. Dense random stable models, n = 20 states, 2 inputs, 2 outputs (goal ≥ 1.0e7 samples/s), and

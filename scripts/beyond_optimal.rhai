@@ -1,4 +1,4 @@
-// Beyond the thesis (issue 12): the optimal drive over the whole record — min ‖W(y_d − G u)‖² +
+// Beyond the thesis: the optimal drive over the whole record — min ‖W(y_d − G u)‖² +
 // λ‖u‖² + μ‖Δu‖² by matrix-free conjugate gradients — against the thesis' methods:
 //   1. sec. 7.5, where both classical inverses are unstable: the LQ servo-controller (App. D)
 //      against the optimal drive, each then iterated (the optimal one as norm-optimal ILC);
@@ -61,9 +61,12 @@ assert(worst.call(final.optimal) < 3.0 && worst.call(final.direct) < 3.0, "both 
 let hq = iterate(s3, invert::optimal(normal, #{lambda: 1e-4, mu: 1e-4}), d3,
                  #{max_iter: 3, target: 0, files: "none", q_filter: 22});
 print(`suspension3, optimal with Q at 22 Hz: η per iteration ${hq.eta()}`);
-// the price of Q: a plateau (about 0.7 % here) — the road content near and above Q's edge, and
-// the rig's harmonics there, are no longer learned; the gain is that nothing there can grow
-assert(worst.call(hq.eta()[hq.best]) < 3.0, "with Q it reaches 3 % too");
+// the price of Q: a plateau (0.7 % on the wheels, 1.0 % on the gearbox here, against 0.4 % without
+// Q) — the road content near and above Q's edge, and the rig's harmonics there, are no longer
+// learned; the gain is that nothing there can grow
+let plateau = worst.call(hq.eta()[hq.best]);
+assert(plateau > 0.5 && plateau < 1.5, `with Q the error settles near 1 %, not ${plateau} %`);
+assert(plateau > worst.call(final.optimal), "Q costs accuracy: without it the error goes lower");
 
 // 4. the standard campaign with the norm-optimal policy: excitation, order scan, a normal model
 // of the scanned orders, optimal drives and ILC

@@ -7,7 +7,7 @@
 //! on every machine and release and channels are mutually independent.
 
 use crate::signal::{default_name, SignalError, Signals};
-use rand::{Rng, SeedableRng};
+use rand_chacha::rand_core::{Rng, SeedableRng};
 use rand_chacha::ChaCha20Rng;
 use rustfft::num_complex::Complex;
 use std::f64::consts::PI;
@@ -215,7 +215,7 @@ impl RealInverse {
     /// A transform for records of `n` samples.
     pub fn new(n: usize) -> Self {
         let mut planner = rustfft::FftPlannerScalar::<f64>::new();
-        if n % 2 == 0 {
+        if n.is_multiple_of(2) {
             let m = n / 2;
             RealInverse {
                 n,
@@ -237,7 +237,7 @@ impl RealInverse {
     pub fn process(&self, half: &[Complex<f64>], out: &mut [f64]) {
         let n = self.n;
         let zero = Complex::new(0.0, 0.0);
-        if n % 2 == 0 {
+        if n.is_multiple_of(2) {
             let m = n / 2;
             let mut z: Vec<Complex<f64>> = (0..m)
                 .map(|k| {

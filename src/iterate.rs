@@ -780,7 +780,10 @@ pub fn iterate(
         }
         let k = lp.iterations.len();
         // step "re-identify"
-        if let (Some(ro), true) = (&o.reidentify, (k - 1) % o.reidentify_every.max(1) == 0) {
+        if let (Some(ro), true) = (
+            &o.reidentify,
+            (k - 1).is_multiple_of(o.reidentify_every.max(1)),
+        ) {
             let last = lp
                 .iterations
                 .last()
@@ -1425,8 +1428,9 @@ mod tests {
 
     #[test]
     fn a_growing_error_returns_to_the_best_drive_with_half_the_gain() {
-        // a model with twice the rig's gain and the wrong sign of a coupling: corrections with
-        // gain 2 overshoot
+        // a model with 0.45 of the rig's input gain: its inverse asks for about 2.2 times the
+        // drive that is needed, so that corrections with gain 2 overshoot about 4.4-fold and the
+        // error grows at the first correction
         let (model, rig_model) = mck_pair(50.0);
         let desired = rig_model
             .simulate(&forces(50.0, 20.0, [(0.1, 6.0), (0.05, 2.0)], 5))
@@ -1453,6 +1457,8 @@ mod tests {
             "{:?}",
             h.events
         );
+        // the first correction made the error grow (the overshoot the model was built for)
+        assert!(worst(&h.iterations[1].eta) > worst(&h.iterations[0].eta));
         let best = worst(&h.iterations[h.best].eta);
         assert!(h.iterations.iter().all(|i| worst(&i.eta) >= best));
         assert!(best < worst(&h.iterations[0].eta));

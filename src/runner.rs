@@ -222,19 +222,17 @@ fn write_text(path: &Path, text: &[u8]) -> Result<FileDigest, RunError> {
 }
 
 /// Replaces `path` atomically: the new content is written beside it under a name no glob for
-/// the file matches (`.name.part`), synced, and renamed over it, so that a reader sees the old
-/// file or the new one, never a part.
+/// the file matches (`.name.<random>.<pid>.part`), synced, and renamed over it, so that a reader
+/// sees the old file or the new one, never a part.
 pub fn replace_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
     use std::io::Write;
-    let tmp = crate::io::temp_beside(path);
     let write = || -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
+        let mut f = crate::io::temp_beside(path, false)?;
         f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
+        f.as_file().sync_all()?;
+        crate::io::replace_with(f.into_temp_path(), path)
     };
     write().map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
         RunError(format!(
             "cannot write `{}`: {}",
             path.display(),

@@ -14,14 +14,20 @@ use std::sync::Arc;
 pub enum SignalError {
     /// A sample is NaN or infinite.
     NonFinite {
+        /// The channel's name.
         channel: String,
+        /// The sample's index, from 0.
         index: usize,
+        /// The sample.
         value: f64,
     },
     /// Channels of different lengths were given.
     Ragged {
+        /// The channel whose length differs.
         channel: String,
+        /// Its length.
         len: usize,
+        /// The length of the first channel.
         expected: usize,
     },
     /// The sampling frequency is not a positive finite number.
@@ -29,11 +35,19 @@ pub enum SignalError {
     /// Two channels share a name.
     DuplicateName(String),
     /// A channel name or index does not exist.
-    NoChannel { what: String, available: String },
+    NoChannel {
+        /// The name or index asked for.
+        what: String,
+        /// The channels there are.
+        available: String,
+    },
     /// Two operands have different shapes.
     Shape {
+        /// The operation.
         op: &'static str,
+        /// The left operand's shape.
         left: String,
+        /// The right operand's shape.
         right: String,
     },
     /// Something else about the arguments is wrong; the text says what.
@@ -163,7 +177,7 @@ impl Signals {
                 meta: no_meta(),
             });
         }
-        if data.len() % channels != 0 {
+        if !data.len().is_multiple_of(channels) {
             return Err(SignalError::Invalid(format!(
                 "{} samples cannot be split evenly into {} channels",
                 data.len(),

@@ -18,6 +18,12 @@ fn every_campaign_in_scripts_passes() {
     assert!(o.status.success(), "{stdout}{stderr}");
     let last = stdout.lines().last().unwrap_or_default();
     assert!(last.ends_with(" passed, 0 failed"), "{stdout}");
-    let passed: usize = last.split(' ').next().unwrap().parse().unwrap();
-    assert!(passed >= 4, "{stdout}");
+    // every campaign in scripts/ ran (files starting with `_` are modules they import)
+    let scripts = std::fs::read_dir(std::path::Path::new(root).join("scripts"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| n.ends_with(".rhai") && !n.starts_with('_'))
+        .count();
+    assert!(scripts >= 16, "scripts/ holds {scripts} campaigns");
+    assert_eq!(last, format!("{scripts} passed, 0 failed"), "{stdout}");
 }

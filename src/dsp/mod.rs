@@ -80,7 +80,7 @@ pub fn band_rms(sig: &Signals, lo: f64, hi: f64) -> Result<Vec<f64>, String> {
             if f < lo || f > hi {
                 continue;
             }
-            let twice = !(k == 0 || (n % 2 == 0 && k == n / 2));
+            let twice = !(k == 0 || (n.is_multiple_of(2) && k == n / 2));
             ms += x.norm_sqr() * if twice { 2.0 } else { 1.0 };
         }
         out.push((ms / (n as f64 * n as f64)).sqrt());

@@ -234,7 +234,7 @@ fn scale(nfft: usize, fs: f64, w: Window) -> Vec<f64> {
     let nf = nfft / 2 + 1;
     (0..nf)
         .map(|k| {
-            let c = if k == 0 || (nfft % 2 == 0 && k == nf - 1) {
+            let c = if k == 0 || (nfft.is_multiple_of(2) && k == nf - 1) {
                 1.0
             } else {
                 2.0

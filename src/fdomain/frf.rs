@@ -148,15 +148,15 @@ impl Frf {
         let n = self.inputs() + self.outputs();
         self.s[(k * n + a) * n + b]
     }
-    /// G_xx[a][b] = E[X_a conj(X_b)].
+    /// `G_xx[a][b] = E[X_a conj(X_b)]`.
     fn gxx(&self, k: usize, a: usize, b: usize) -> C64 {
         self.sv(k, b, a)
     }
-    /// G_yx[j][i] = E[Y_j conj(X_i)].
+    /// `G_yx[j][i] = E[Y_j conj(X_i)]`.
     fn gyx(&self, k: usize, j: usize, i: usize) -> C64 {
         self.sv(k, i, self.inputs() + j)
     }
-    /// G_yy[j][l] = E[Y_j conj(Y_l)].
+    /// `G_yy[j][l] = E[Y_j conj(Y_l)]`.
     fn gyy(&self, k: usize, j: usize, l: usize) -> C64 {
         let m = self.inputs();
         self.sv(k, m + l, m + j)

@@ -277,7 +277,7 @@ impl FrfInverse {
             for (d, os) in out_spec.iter_mut().enumerate() {
                 // a real signal's DC and Nyquist lines are real
                 os[0].im = 0.0;
-                if nfft % 2 == 0 {
+                if nfft.is_multiple_of(2) {
                     os[nf - 1].im = 0.0;
                 }
                 let _ = inv.process_with_scratch(os, &mut seg, &mut scratch);

@@ -1315,12 +1315,14 @@ pub(crate) mod tests {
             let sd = (v.iter().map(|x| (x[k] - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
             (mean, sd / n.sqrt())
         };
-        for (k, t) in truth.iter().enumerate() {
-            let (m, se) = stats(&iv, k);
-            assert!(
-                (m - t).abs() < 4.0 * se.max(1e-4),
-                "IV4 parameter {k}: {m} ± {se} vs {t}"
-            );
+        for (name, estimates) in [("IV4", &iv), ("ARMAX", &pem)] {
+            for (k, t) in truth.iter().enumerate() {
+                let (m, se) = stats(estimates, k);
+                assert!(
+                    (m - t).abs() < 4.0 * se.max(1e-4),
+                    "{name} parameter {k}: {m} ± {se} vs {t}"
+                );
+            }
         }
         let (m, se) = stats(&ls, 0);
         assert!(

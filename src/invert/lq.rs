@@ -35,6 +35,9 @@ pub struct LqOptions {
     pub target: Option<f64>,
 }
 
+/// The largest loop delay, in samples, that is searched (`max_delay`) or accepted (`delays`).
+pub const MAX_DELAY: usize = 10_000;
+
 impl Default for LqOptions {
     fn default() -> Self {
         LqOptions {
@@ -82,7 +85,7 @@ impl LqServo {
         let data: Vec<f64> = r
             .iter_channels()
             .zip(&self.delays)
-            .flat_map(|(x, &d)| (0..n).map(move |k| if k + d < n { x[k + d] } else { 0.0 }))
+            .flat_map(|(x, &d)| (0..n).map(move |k| if d < n - k { x[k + d] } else { 0.0 }))
             .collect();
         let adv = Signals::from_channel_major(r.fs(), r.names().to_vec(), r.units().to_vec(), data)
             .map_err(|e| InvertError(e.to_string()))?;
@@ -189,6 +192,12 @@ pub(super) fn lq_traced(
          relative residual {:.1e}",
         d.riccati.iterations, d.riccati.residual
     ));
+    if o.max_delay > MAX_DELAY {
+        return Err(InvertError(format!(
+            "max_delay is {} samples; at most {MAX_DELAY} are searched",
+            o.max_delay
+        )));
+    }
     let (delays, curves) = match &o.delays {
         Some(v) => {
             if v.len() != plant.outputs() {
@@ -196,6 +205,14 @@ pub(super) fn lq_traced(
                     "{} delays given for {} response channels",
                     v.len(),
                     plant.outputs()
+                )));
+            }
+            if let Some((i, d)) = v.iter().enumerate().find(|(_, &d)| d > MAX_DELAY) {
+                return Err(InvertError(format!(
+                    "the loop delay of response channel {} is {d} samples; at most {MAX_DELAY} \
+                     are searched or accepted (a delay is a few samples of the plant's relative \
+                     order)",
+                    i + 1
                 )));
             }
             (v.clone(), Vec::new())

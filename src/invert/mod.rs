@@ -465,7 +465,7 @@ fn reversed_from_ss(
             let (inv, m) = ss::reversed_dependent(ss)?;
             Ok((
                 inv,
-                format!("reversed inverse, relative-order dependent (eq. 5.40–5.41), m = {m}"),
+                format!("reversed inverse, relative-order dependent (eq. 5.38–5.41), m = {m}"),
             ))
         }
         ReversedForm::Auto | ReversedForm::Arx => {
@@ -481,7 +481,7 @@ fn reversed_from_ss(
             let (inv, m) = ss::reversed_dependent(ss)?;
             Ok((
                 inv,
-                format!("reversed inverse, relative-order dependent (eq. 5.40–5.41), m = {m}"),
+                format!("reversed inverse, relative-order dependent (eq. 5.38–5.41), m = {m}"),
             ))
         }
     }

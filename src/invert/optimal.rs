@@ -1152,7 +1152,7 @@ mod tests {
             let l = smooth_length(n);
             let mut r = l;
             for p in [2, 3, 5] {
-                while r % p == 0 {
+                while r.is_multiple_of(p) {
                     r /= p;
                 }
             }

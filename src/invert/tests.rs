@@ -350,10 +350,9 @@ fn delays_differing_between_channels_are_inverted_at_arx_level() {
     assert!(e.contains("different relative orders"), "{e}");
     // the reversed inverse at ARX level works with unequal delays too
     let rev = reversed(Source::Arx(&set), ReversedForm::Arx).unwrap();
-    if rev.is_stable() {
-        let back = rev.apply(&y, None).unwrap();
-        assert!(max_err(&back, &u, 0) < 1e-9);
-    }
+    assert!(rev.is_stable(), "{:?}", rev.trace());
+    let back = rev.apply(&y, None).unwrap();
+    assert!(max_err(&back, &u, 0) < 1e-9, "{}", max_err(&back, &u, 0));
 }
 
 /// Sec. 7.4–7.5: the two-mass spring–damper of eq. 7.13–7.15 (M, C, K of eq. 7.14) at `fs`,
@@ -514,11 +513,23 @@ fn sec_7_5_lq_servo_when_both_inverses_are_unstable() {
         ..Default::default()
     };
     let inv = lq::lq(Source::StateSpace(&sys), &o).unwrap();
-    if let Realisation::Servo(s) = inv.realisation() {
-        let (_, h) = s.drives(&desired).unwrap();
-        assert!(
-            h.len() < 11 && h.last().unwrap().iter().all(|&e| e <= 2.0),
-            "{h:?}"
-        );
+    let Realisation::Servo(s) = inv.realisation() else {
+        panic!("the LQ inverse is realised as a servo-controller")
+    };
+    // delays are capped: a huge one is refused with the limit, not cast or overflowed
+    for delays in [vec![usize::MAX, 1], vec![1, lq::MAX_DELAY + 1]] {
+        let o = lq::LqOptions {
+            delays: Some(delays),
+            ..Default::default()
+        };
+        let e = lq::lq(Source::StateSpace(&sys), &o)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("at most 10000 are searched or accepted"), "{e}");
     }
+    let (_, h) = s.drives(&desired).unwrap();
+    assert!(
+        h.len() < 11 && h.last().unwrap().iter().all(|&e| e <= 2.0),
+        "{h:?}"
+    );
 }

@@ -15,6 +15,7 @@ use std::fmt;
 use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use tempfile::{NamedTempFile, TempPath};
 
 /// A file format Reverso reads and writes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -329,16 +330,13 @@ pub fn write_atomic(
     if path.exists() {
         return Err(err(EXISTS.into()));
     }
-    if path.file_name().is_none() {
-        return Err(err("is not a file name".into()));
-    }
-    let tmp = temp_beside(path);
-    let file = File::create(&tmp).map_err(|e| {
+    let tmp = temp_beside(path, false).map_err(|e| {
         err(format!(
             "cannot create a temporary file beside it: {}",
             os_message(&e)
         ))
     })?;
+    let (file, tmp) = tmp.into_parts();
     let (to_hash, chunks) = std::sync::mpsc::sync_channel::<Vec<u8>>(4);
     let (give_back, empties) = std::sync::mpsc::channel::<Vec<u8>>();
     let (result, digest) = std::thread::scope(|s| {
@@ -368,49 +366,62 @@ pub fn write_atomic(
         drop(pipe); // closes the channel: the hasher finishes
         (result, hasher.join())
     });
+    // on every early return below, dropping `tmp` removes the temporary file
     if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
         return Err(err(match e {
             WriteFailure::Data(m) => m,
             WriteFailure::Os(e) => format!("write failed: {}", os_message(&e)),
         }));
     }
-    let digest = match digest {
-        Ok(d) => d,
-        Err(_) => {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(err("the hashing thread failed".into()));
-        }
-    };
-    place(&tmp, path, format)?;
+    let digest = digest.map_err(|_| err("the hashing thread failed".into()))?;
+    place(tmp, path, format)?;
     Ok(digest)
 }
 
-/// Moves a finished temporary file to `path` without ever replacing an existing file (a hard link
-/// fails when the target exists; where links are not supported, an existence check and a rename).
-/// The temporary file is gone afterwards, whether or not this succeeds.
-pub fn place(tmp: &Path, path: &Path, format: Option<Format>) -> Result<(), IoError> {
+/// Moves a finished temporary file to `path` without ever replacing an existing file
+/// (`tempfile`'s `persist_noclobber`: one atomic no-replace rename or link, no check-then-rename
+/// race). The temporary file is gone afterwards, whether or not this succeeds.
+pub fn place(tmp: TempPath, path: &Path, format: Option<Format>) -> Result<(), IoError> {
     let err = |m: String| IoError::new(format, path, m);
-    let placed = match std::fs::hard_link(tmp, path) {
-        Ok(()) => Ok(()),
-        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Err(err(EXISTS.into())),
-        Err(_) if path.exists() => Err(err(EXISTS.into())),
-        Err(_) => std::fs::rename(tmp, path)
-            .map_err(|e| err(format!("cannot move into place: {}", os_message(&e)))),
-    };
-    let _ = std::fs::remove_file(tmp);
-    placed
+    tmp.persist_noclobber(path).map_err(|e| {
+        if e.error.kind() == std::io::ErrorKind::AlreadyExists || path.exists() {
+            err(EXISTS.into())
+        } else {
+            err(format!("cannot move into place: {}", os_message(&e.error)))
+        }
+    })
 }
 
-/// A temporary name beside `path` for an atomic write: `.<name>.<pid>.part`, hidden and ending
-/// in `.part`, so that no controller watching for `*.drv` (or any data extension) can take a
-/// half-written file; the pid tells whose it is (`remove_stale_parts`).
-pub fn temp_beside(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|s| s.to_string_lossy().to_string())
-        .unwrap_or_default();
-    folder_of(path).join(format!(".{name}.{}.part", std::process::id()))
+/// Replaces `path` atomically with a finished temporary file (one rename over it), so that a
+/// reader sees the old file or the new one, never a part. For Reverso's own state files
+/// (run.json), never for recorded data, which `place` refuses to overwrite.
+pub fn replace_with(tmp: TempPath, path: &Path) -> std::io::Result<()> {
+    tmp.persist(path).map_err(|e| e.error)
+}
+
+/// A new temporary file beside `path` for an atomic write, named
+/// `.<name>.<random>.<pid>.part` — hidden and ending in `.part`, so that no controller watching for
+/// `*.drv` (or any data extension) can take a half-written file; the pid tells whose it is
+/// (`remove_stale_parts`). With `keep_extension` the name ends in `.part.<ext>` instead, for
+/// encoders that choose the format by the extension (the PNG plots). The file is created
+/// exclusively (no two writers share one) and is removed when dropped unless it was placed.
+pub fn temp_beside(path: &Path, keep_extension: bool) -> std::io::Result<NamedTempFile> {
+    let (name, ext) = match (keep_extension, path.extension()) {
+        (true, Some(ext)) => (path.file_stem(), format!(".{}", ext.to_string_lossy())),
+        _ => (path.file_name(), String::new()),
+    };
+    let name = name.map(|s| s.to_string_lossy().to_string());
+    let Some(name) = name.filter(|n| !n.is_empty()) else {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("`{}` is not a file name", path.display()),
+        ));
+    };
+    tempfile::Builder::new()
+        .prefix(&format!(".{name}."))
+        .suffix(&format!(".{}.part{ext}", std::process::id()))
+        .rand_bytes(6)
+        .tempfile_in(folder_of(path))
 }
 
 /// The folder `path` is in ("." for a bare file name).
@@ -421,7 +432,7 @@ fn folder_of(path: &Path) -> PathBuf {
     }
 }
 
-/// Removes the temporary files (`.<name>.<pid>.part`) that a process no longer running left in
+/// Removes the temporary files (`.<name>.<random>.<pid>.part`) that a process no longer running left in
 /// `dir` when it was killed mid-write; returns how many. Files of live processes are left alone.
 pub fn remove_stale_parts(dir: &Path) -> usize {
     let Ok(rd) = std::fs::read_dir(dir) else {
@@ -430,7 +441,13 @@ pub fn remove_stale_parts(dir: &Path) -> usize {
     let mut n = 0;
     for e in rd.flatten() {
         let name = e.file_name().to_string_lossy().to_string();
-        let Some(stem) = name.strip_suffix(".part").filter(|_| name.starts_with('.')) else {
+        // `.<name>.<random>.<pid>.part` or `.<stem>.<random>.<pid>.part.<ext>`
+        let Some(stem) = name
+            .rsplit_once(".part")
+            .filter(|(_, ext)| ext.is_empty() || (ext.starts_with('.') && !ext[1..].contains('.')))
+            .map(|(stem, _)| stem)
+            .filter(|_| name.starts_with('.'))
+        else {
             continue;
         };
         let pid = stem.rsplit('.').next().and_then(|p| p.parse::<u32>().ok());
@@ -460,21 +477,6 @@ pub fn process_alive(pid: u32) -> bool {
             .is_some_and(|rest| rest.trim_start().starts_with('Z')),
         Err(_) => false,
     }
-}
-
-/// A temporary name beside `path` that keeps its extension, for encoders that choose the format
-/// by it (the PNG plots): `.<stem>.<pid>.part.<ext>`.
-pub fn temp_beside_keeping_extension(path: &Path) -> PathBuf {
-    let dir = folder_of(path);
-    let stem = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().to_string())
-        .unwrap_or_default();
-    let ext = path
-        .extension()
-        .map(|e| format!(".{}", e.to_string_lossy()))
-        .unwrap_or_default();
-    dir.join(format!(".{stem}.{}.part{ext}", std::process::id()))
 }
 
 /// A sampling frequency derived from a sample interval, snapped to the nearest integer when it is

@@ -282,7 +282,7 @@ pub fn read(file: &[u8], _opts: &ReadOptions) -> Result<Signals, String> {
     let channels = h.req_int("CHANNELS", 1, 65_535)? as usize;
     let ppf = h.req_int("PTS_PER_FRAME", 1, 1 << 24)? as usize;
     let ppg = h.req_int("PTS_PER_GROUP", 1, 1 << 26)? as usize;
-    if ppg % ppf != 0 {
+    if !ppg.is_multiple_of(ppf) {
         return Err(format!(
             "PTS_PER_GROUP {ppg} is not a whole number of frames of PTS_PER_FRAME {ppf}"
         ));
@@ -540,7 +540,10 @@ pub fn write(
             "an RPC III file needs at least one channel".into(),
         ));
     }
-    if o.pts_per_frame == 0 || o.pts_per_group == 0 || o.pts_per_group % o.pts_per_frame != 0 {
+    if o.pts_per_frame == 0
+        || o.pts_per_group == 0
+        || !o.pts_per_group.is_multiple_of(o.pts_per_frame)
+    {
         return Err(WriteFailure::Data(format!(
             "pts_per_group {} must be a positive multiple of pts_per_frame {}",
             o.pts_per_group, o.pts_per_frame

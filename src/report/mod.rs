@@ -4,7 +4,7 @@
 
 pub mod summary;
 
-use crate::io::{place, temp_beside_keeping_extension as temp_beside, IoError};
+use crate::io::{place, IoError};
 use crate::signal::Signals;
 use plotters::prelude::*;
 use std::fmt;
@@ -41,6 +41,20 @@ impl From<IoError> for ReportError {
 }
 
 /// Recorded data and earlier pictures are never replaced.
+/// The temporary PNG a picture is drawn into before `place` moves it to `path` (removed if drawing
+/// fails).
+fn png_beside(path: &Path) -> Result<tempfile::TempPath, ReportError> {
+    crate::io::temp_beside(path, true)
+        .map(|f| f.into_temp_path())
+        .map_err(|e| {
+            ReportError(format!(
+                "`{}`: cannot create a temporary file beside it: {}",
+                path.display(),
+                crate::io::os_message(&e)
+            ))
+        })
+}
+
 fn refuse_existing(path: &Path) -> Result<(), ReportError> {
     if path.exists() {
         return Err(ReportError(format!(
@@ -137,7 +151,7 @@ pub fn time_history(series: &[Series<'_>], title: &str, path: &Path) -> Result<(
     let width = 1400u32;
     let panel = 260u32;
     let height = (80 + panel * ch as u32).max(800);
-    let tmp = temp_beside(path);
+    let tmp = png_beside(path)?;
     {
         let root = BitMapBackend::new(&tmp, (width, height)).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err)?;
@@ -210,7 +224,7 @@ pub fn time_history(series: &[Series<'_>], title: &str, path: &Path) -> Result<(
         }
         root.present().map_err(draw_err)?;
     }
-    place(&tmp, path, None)?;
+    place(tmp, path, None)?;
     Ok(())
 }
 
@@ -296,7 +310,7 @@ pub fn curves(
     register_font();
     let width = 1400u32;
     let height = (80 + 300 * panels.len() as u32).max(800);
-    let tmp = temp_beside(path);
+    let tmp = png_beside(path)?;
     {
         let root = BitMapBackend::new(&tmp, (width, height)).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err)?;
@@ -344,7 +358,7 @@ pub fn curves(
         }
         root.present().map_err(draw_err)?;
     }
-    place(&tmp, path, None)?;
+    place(tmp, path, None)?;
     Ok(())
 }
 
@@ -366,7 +380,7 @@ pub fn pole_zero(maps: &[PoleZero<'_>], title: &str, path: &Path) -> Result<(), 
     }
     refuse_existing(path)?;
     register_font();
-    let tmp = temp_beside(path);
+    let tmp = png_beside(path)?;
     {
         let width = (700 * maps.len() as u32).max(1400);
         let root = BitMapBackend::new(&tmp, (width, 800)).into_drawing_area();
@@ -443,7 +457,7 @@ pub fn pole_zero(maps: &[PoleZero<'_>], title: &str, path: &Path) -> Result<(), 
         }
         root.present().map_err(draw_err)?;
     }
-    place(&tmp, path, None)?;
+    place(tmp, path, None)?;
     Ok(())
 }
 
@@ -474,7 +488,7 @@ pub fn bars(
         .fold(0.0f64, f64::max)
         .max(1e-12)
         * 1.15;
-    let tmp = temp_beside(path);
+    let tmp = png_beside(path)?;
     {
         let root = BitMapBackend::new(&tmp, (1400, 800)).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err)?;
@@ -528,13 +542,30 @@ pub fn bars(
         }
         root.present().map_err(draw_err)?;
     }
-    place(&tmp, path, None)?;
+    place(tmp, path, None)?;
     Ok(())
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
+
+    /// Decodes a PNG: its size and the variance of its grey levels.
+    pub(crate) fn decode(p: &Path) -> (u32, u32, f64) {
+        let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(p).unwrap()));
+        let mut r = dec.read_info().unwrap();
+        let mut buf = vec![0; r.output_buffer_size()];
+        let info = r.next_frame(&mut buf).unwrap();
+        let px = info.color_type.samples();
+        let data = &buf[..info.buffer_size()];
+        let grey: Vec<f64> = data
+            .chunks(px)
+            .map(|c| c.iter().take(3).map(|v| *v as f64).sum::<f64>() / 3.0)
+            .collect();
+        let mean = grey.iter().sum::<f64>() / grey.len() as f64;
+        let var = grey.iter().map(|g| (g - mean).powi(2)).sum::<f64>() / grey.len() as f64;
+        (info.width, info.height, var)
+    }
 
     #[test]
     fn envelope_keeps_extremes() {
@@ -576,16 +607,11 @@ mod tests {
             &p,
         )
         .unwrap();
-        let bytes = std::fs::read(&p).unwrap();
-        assert_eq!(&bytes[1..4], b"PNG");
-        // width and height from the IHDR chunk
-        let w = u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);
-        let h = u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]]);
+        let (w, h, var) = decode(&p);
         assert_eq!((w, h), (1400, 800));
-        assert!(
-            bytes.len() > 20_000,
-            "a plot with text and lines compresses to more than this"
-        );
+        // white paper with black text and coloured lines: a blank picture has variance 0, one
+        // with only a frame and axis text well under 50
+        assert!(var > 50.0, "the plot looks blank: grey variance {var}");
         // no second write over it
         assert!(time_history(
             &[Series {

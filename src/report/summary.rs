@@ -406,9 +406,7 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
         let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
         let _ = writeln!(md, "### {caption}\n\n![{caption}]({name})\n");
     }
-    let tmp = crate::io::temp_beside(&md_path);
-    std::fs::write(&tmp, md).map_err(|e| ReportError(format!("{}: {e}", tmp.display())))?;
-    crate::io::place(&tmp, &md_path, None)?;
+    crate::io::write_atomic(&md_path, None, |w| Ok(w.write_all(md.as_bytes())?))?;
     Ok(Written {
         pictures: pictures.into_iter().map(|(_, p)| p).collect(),
         markdown: md_path,
@@ -423,24 +421,8 @@ mod tests {
     use crate::iterate::{iterate, IterateOptions};
     use crate::linalg::Mat;
     use crate::model::StateSpace;
+    use crate::report::tests::decode;
     use crate::rig::LinearRig;
-
-    /// Decodes a PNG: its size and the variance of its grey levels.
-    fn decode(p: &Path) -> (u32, u32, f64) {
-        let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(p).unwrap()));
-        let mut r = dec.read_info().unwrap();
-        let mut buf = vec![0; r.output_buffer_size()];
-        let info = r.next_frame(&mut buf).unwrap();
-        let px = info.color_type.samples();
-        let data = &buf[..info.buffer_size()];
-        let grey: Vec<f64> = data
-            .chunks(px)
-            .map(|c| c.iter().take(3).map(|v| *v as f64).sum::<f64>() / 3.0)
-            .collect();
-        let mean = grey.iter().sum::<f64>() / grey.len() as f64;
-        let var = grey.iter().map(|g| (g - mean).powi(2)).sum::<f64>() / grey.len() as f64;
-        (info.width, info.height, var)
-    }
 
     #[test]
     fn every_picture_decodes_is_large_enough_not_blank_and_linked() {

@@ -121,21 +121,21 @@ fn lq(m: &Model, o: Opts) -> RhaiResultOf<InverseHandle> {
     if o.get("q").is_some() && lo.q.is_none() {
         return fail("invert::lq: option `q` must be a matrix (an array of n rows of n numbers)");
     }
-    if let Some(d) = o.int_in("max_delay", 0, 10_000)? {
+    let max = crate::invert::lq::MAX_DELAY;
+    if let Some(d) = o.int_in("max_delay", 0, max as i64)? {
         lo.max_delay = d as usize;
     }
     if let Some(v) = o.get("delays") {
+        let whole = |x: f64| (0.0..=max as f64).contains(&x) && x.fract() == 0.0;
         let d: Vec<usize> = match super::options::as_int(v) {
-            Some(k) if k >= 0 => vec![k as usize; m.outputs()],
+            Some(k) if (0..=max as i64).contains(&k) => vec![k as usize; m.outputs()],
             _ => match o.numbers("delays")? {
-                Some(v) if v.iter().all(|x| *x >= 0.0 && x.fract() == 0.0) => {
-                    v.iter().map(|x| *x as usize).collect()
-                }
+                Some(v) if v.iter().all(|x| whole(*x)) => v.iter().map(|x| *x as usize).collect(),
                 _ => {
-                    return fail(
-                        "invert::lq: option `delays` must be a whole number of samples or one \
-                         per response channel",
-                    )
+                    return fail(format!(
+                        "invert::lq: option `delays` must be a whole number of samples from 0 to \
+                         {max}, or one such number per response channel"
+                    ))
                 }
             },
         };
@@ -374,7 +374,7 @@ assert((inv.poles()[0].im.abs() - 1.3919).abs() < 1e-4);"#,
         "invert::reversed(model: Model [, #{form}]) -> Inverse",
         "The reversed inverse of a normal model, which runs backwards in time. `form`: \
          \"independent\" (relative-order independent, eq. 5.49–5.50, needs Φ invertible), \
-         \"dependent\" (eq. 5.40–5.41; exists for relative order 0), \"arx\" (the difference \
+         \"dependent\" (eq. 5.38–5.41; exists for relative order 0), \"arx\" (the difference \
          equations solved for the latest drive, sec. 5.4.2) or \"auto\" (the default: \
          independent, else arx for an identified model, else dependent).",
         r#"// thesis sec. 7.2: the reversed inverse has the poles 0.125 ± 0.6960i — stable
