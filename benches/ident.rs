@@ -8,7 +8,7 @@
 //! Run: `cargo bench --bench ident`.
 
 use reverso::excite::{random, Psd, RandomSpec};
-use reverso::ident::{arx, ArxOptions, Kind, Method};
+use reverso::ident::{arx, ArxOptions, Kind};
 use reverso::linalg::Mat;
 use reverso::model::StateSpace;
 use reverso::signal::Signals;
@@ -129,16 +129,7 @@ fn main() {
     .unwrap();
     let y = clean.add(&noise).unwrap();
     let na = 10;
-    let o = ArxOptions {
-        order: vec![na],
-        kind: Kind::ReversedInverse,
-        cross_zero_lag: false,
-        delay: 0,
-        ridge: 0.0,
-        auto_delay: None,
-        method: Method::Ls,
-        b_structure: None,
-    };
+    let o = ArxOptions::least_squares(Kind::ReversedInverse, vec![na]);
     let (t, m) = timed(|| arx(&u, &y, &o).unwrap());
     let normal = ArxOptions {
         kind: Kind::Normal,
@@ -202,16 +193,7 @@ fn large(n: usize, m: usize) {
     ))
     .unwrap();
     let y = clean.add(&noise).unwrap();
-    let o = ArxOptions {
-        order: vec![10],
-        kind: Kind::ReversedInverse,
-        cross_zero_lag: false,
-        delay: 0,
-        ridge: 0.0,
-        auto_delay: None,
-        method: Method::Ls,
-        b_structure: None,
-    };
+    let o = ArxOptions::least_squares(Kind::ReversedInverse, vec![10]);
     let (t, model) = timed(|| arx(&u, &y, &o).unwrap());
     println!(
         "ident::arx {m} × {m}, order 10, N = {n}, reversed inverse: {t:.2} s for all {m} channels \

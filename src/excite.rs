@@ -158,13 +158,7 @@ fn validate(spec: &RandomSpec) -> Result<usize, ExciteError> {
             "band [{lo}, {hi}] Hz is not valid; need 0 ≤ lo < hi ≤ fs/2 = {nyq}"
         )));
     }
-    if spec.rms.len() != 1 && spec.rms.len() != spec.channels {
-        return Err(ExciteError(format!(
-            "{} rms values for {} channels; give one, or one per channel",
-            spec.rms.len(),
-            spec.channels
-        )));
-    }
+    rms_per_channel(&spec.rms, spec.channels)?;
     if let Some(r) = spec.rms.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
         return Err(ExciteError(format!("rms {r} is not positive")));
     }
@@ -326,12 +320,9 @@ fn scale_to_rms(x: &mut [f64], target: f64) {
     }
 }
 
-fn rms_of(spec_rms: &[f64], c: usize) -> f64 {
-    if spec_rms.len() == 1 {
-        spec_rms[0]
-    } else {
-        spec_rms[c]
-    }
+/// The RMS of every channel (one value for all, or one per channel).
+fn rms_per_channel(rms: &[f64], channels: usize) -> Result<Vec<f64>, ExciteError> {
+    crate::signal::per_channel(rms, channels, "rms values", "channel").map_err(ExciteError)
 }
 
 fn named(fs: f64, channels: usize, data: Vec<f64>) -> Result<Signals, ExciteError> {
@@ -367,6 +358,7 @@ pub fn random(spec: &RandomSpec) -> Result<Signals, ExciteError> {
     }
     let nfade = (spec.fade * spec.fs).round() as usize;
     let ifft = RealInverse::new(n);
+    let rms = rms_per_channel(&spec.rms, spec.channels)?;
     let data = per_channel(spec.channels, n, |c, out| {
         let mut rng = channel_rng(spec.seed, c);
         // one random phase per line of the half spectrum, drawn in order for every line
@@ -383,7 +375,7 @@ pub fn random(spec: &RandomSpec) -> Result<Signals, ExciteError> {
             .collect();
         ifft.process(&half, out);
         fade_in_out(out, nfade);
-        scale_to_rms(out, rms_of(&spec.rms, c));
+        scale_to_rms(out, rms[c]);
         Ok(())
     })?;
     named(spec.fs, spec.channels, data)
@@ -523,6 +515,7 @@ pub fn multisine(spec: &MultisineSpec) -> Result<Signals, ExciteError> {
             .collect();
         let count = lines.len().max(1) as f64;
         let ifft = RealInverse::new(n);
+        let rms = rms_per_channel(&spec.rms, spec.channels)?;
         let data = per_channel(spec.channels, n, |c, out| {
             let mut half = vec![Complex::new(0.0, 0.0); bins];
             for (i, &k) in lines.iter().enumerate() {
@@ -533,7 +526,7 @@ pub fn multisine(spec: &MultisineSpec) -> Result<Signals, ExciteError> {
                 half[k] = Complex::from_polar(spec.psd.level(k as f64 * df).max(0.0).sqrt(), phase);
             }
             ifft.process(&half, out);
-            scale_to_rms(out, rms_of(&spec.rms, c));
+            scale_to_rms(out, rms[c]);
             Ok(())
         })?;
         named(spec.fs, spec.channels, data)?
@@ -602,11 +595,12 @@ pub fn burst(spec: &BurstSpec) -> Result<Signals, ExciteError> {
         .collect();
     let active = gate.iter().filter(|g| **g > 0.0).count().max(1);
     let mut data = Vec::with_capacity(n * r.channels);
+    let rms = rms_per_channel(&r.rms, r.channels)?;
     for (c, x) in base.iter_channels().enumerate() {
         let mut y: Vec<f64> = x.iter().zip(&gate).map(|(v, g)| v * g).collect();
         let ms = y.iter().map(|v| v * v).sum::<f64>() / active as f64;
         if ms > 0.0 {
-            let k = rms_of(&r.rms, c) / ms.sqrt();
+            let k = rms[c] / ms.sqrt();
             y.iter_mut().for_each(|v| *v *= k);
         }
         data.extend(y);

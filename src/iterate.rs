@@ -16,7 +16,7 @@ use crate::invert::{auto, Inverse, Source};
 use crate::metrics::eta;
 use crate::rig::limits::{as_played, Limits, RigLimits};
 use crate::rig::Rig;
-use crate::signal::Signals;
+use crate::signal::{per_channel, Signals};
 use std::fmt;
 
 /// Why the loop stopped with an error.
@@ -412,15 +412,7 @@ pub fn preflight_rig(
 ) -> Result<Vec<f64>, IterateError> {
     check_desired(rig, desired)?;
     let m = rig.inputs();
-    let gain0: Vec<f64> = match o.gain.len() {
-        1 => vec![o.gain[0]; m],
-        k if k == m => o.gain.clone(),
-        k => {
-            return Err(IterateError(format!(
-                "{k} gains for {m} drive channels; give one, or one per drive channel"
-            )))
-        }
-    };
+    let gain0 = per_channel(&o.gain, m, "gains", "drive channel").map_err(IterateError)?;
     if gain0
         .iter()
         .any(|g| !(g.is_finite() && *g > 0.0 && *g <= 2.0))

@@ -6,11 +6,9 @@
 
 use crate::io::{os_message, write_atomic, FileDigest};
 
-use crate::script::errors::{render, ScriptError};
-use crate::script::resolver::SourceMap;
+use crate::script::errors::ScriptError;
 use crate::script::session::{OutputLine, Records, Session};
-use crate::script::{build_engine, params_map, ApiDoc, Limits};
-use rhai::{Dynamic, Scope};
+use crate::script::{ApiDoc, Limits, Param};
 use serde::Serialize;
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -319,21 +317,18 @@ fn set_attempt_aside(dir: &Path, copy: &str, attempt: u32) -> Result<Option<Path
 }
 
 fn json_params(params: &[(String, String)]) -> serde_json::Map<String, serde_json::Value> {
-    let map = params_map(params);
-    let mut out = serde_json::Map::new();
-    for (k, v) in map {
-        let j = if let Ok(i) = v.as_int() {
-            serde_json::Value::from(i)
-        } else if let Ok(f) = v.as_float() {
-            serde_json::Value::from(f)
-        } else if let Ok(b) = v.as_bool() {
-            serde_json::Value::from(b)
-        } else {
-            serde_json::Value::from(v.to_string())
-        };
-        out.insert(k.to_string(), j);
-    }
-    out
+    params
+        .iter()
+        .map(|(k, v)| {
+            let j = match Param::parse(v) {
+                Param::Int(i) => serde_json::Value::from(i),
+                Param::Float(f) => serde_json::Value::from(f),
+                Param::Bool(b) => serde_json::Value::from(b),
+                Param::Text(t) => serde_json::Value::from(t),
+            };
+            (k.clone(), j)
+        })
+        .collect()
 }
 
 /// Reads and checks a campaign's text: (display name, text, root folder, file name).
@@ -568,22 +563,8 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
             r.progress(what, done, total)
         }));
     }
-    let sources: SourceMap = Default::default();
-    sources.borrow_mut().insert(name.clone(), text.clone());
-    let (engine, _docs) = build_engine(session.clone(), &cfg.limits, sources.clone());
-    let mut scope = Scope::new();
-    scope.push_constant("params", Dynamic::from_map(params_map(&params)));
-    let result = engine
-        .compile_with_scope(&scope, &text)
-        .map_err(|e| Box::new(e.into()))
-        .and_then(|mut ast| {
-            ast.set_source(name.as_str());
-            engine.run_ast_with_scope(&mut scope, &ast)
-        });
-    let error: Option<ScriptError> = result
-        .err()
-        .map(|e| render(&e, &name, &sources, cfg.limits.max_operations));
-    drop(engine);
+    let error: Option<ScriptError> =
+        crate::script::run_campaign(session.clone(), &cfg.limits, &name, &text, &params).err();
     let finished = SystemTime::now();
     let seconds = clock.elapsed().as_secs_f64();
     let records = session.records.borrow().clone();
@@ -728,15 +709,7 @@ pub fn check_script(path: &Path, limits: &Limits) -> Result<Result<(), ScriptErr
     let tmp = std::env::temp_dir();
     let session =
         Rc::new(Session::new(name.clone(), &root, &[], &tmp, Box::new(|_| {})).map_err(RunError)?);
-    let sources: SourceMap = Default::default();
-    sources.borrow_mut().insert(name.clone(), text.clone());
-    let (engine, _) = build_engine(session, limits, sources.clone());
-    let mut scope = Scope::new();
-    scope.push_constant("params", Dynamic::from_map(rhai::Map::new()));
-    Ok(match engine.compile_with_scope(&scope, &text) {
-        Ok(_) => Ok(()),
-        Err(e) => Err(render(&e.into(), &name, &sources, limits.max_operations)),
-    })
+    Ok(crate::script::check_campaign(session, limits, &name, &text))
 }
 
 /// What `reverso info` shows of a file.
@@ -820,8 +793,7 @@ pub fn api_docs() -> Result<Vec<ApiDoc>, RunError> {
     let tmp = std::env::temp_dir();
     let session =
         Rc::new(Session::new("api".into(), &tmp, &[], &tmp, Box::new(|_| {})).map_err(RunError)?);
-    let (_, docs) = build_engine(session, &Limits::default(), Default::default());
-    Ok(docs)
+    Ok(crate::script::api_docs(session))
 }
 
 #[cfg(test)]

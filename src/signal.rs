@@ -116,6 +116,26 @@ fn no_meta() -> Meta {
     Arc::from(Vec::new())
 }
 
+/// "One value for all channels, or one per channel": the `channels` values that `v` stands for.
+/// `what` names the values ("gains", "peak limits") and `channel` what they are per ("drive
+/// channel", "response"); any other count is refused with "3 gains for 2 drive channels; give
+/// one, or one per drive channel". An empty `v` is refused too: callers with a default give it
+/// before asking.
+pub fn per_channel<T: Clone>(
+    v: &[T],
+    channels: usize,
+    what: &str,
+    channel: &str,
+) -> Result<Vec<T>, String> {
+    match v.len() {
+        1 => Ok(vec![v[0].clone(); channels]),
+        k if k == channels => Ok(v.to_vec()),
+        k => Err(format!(
+            "{k} {what} for {channels} {channel}s; give one, or one per {channel}"
+        )),
+    }
+}
+
 /// Default name of channel `i` (0-based): `ch1`, `ch2`, …
 pub fn default_name(i: usize) -> String {
     format!("ch{}", i + 1)

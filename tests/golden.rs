@@ -15,7 +15,7 @@
 //! and copy the printed hashes.
 
 use reverso::excite::{multisine, random, MultisineSpec, Psd, RandomSpec};
-use reverso::ident::{arx, ArxOptions, Kind, Method};
+use reverso::ident::{arx, ArxOptions, Kind};
 use reverso::invert::{auto, Source};
 use reverso::iterate::{iterate, IterateOptions};
 use reverso::rig::{presets, Rig};
@@ -104,16 +104,7 @@ fn chain() -> Vec<(&'static str, String)> {
     let model = arx(
         &u,
         &y,
-        &ArxOptions {
-            order: vec![9, 9, 14],
-            kind: Kind::ReversedInverse,
-            cross_zero_lag: false,
-            delay: 0,
-            ridge: 0.0,
-            auto_delay: None,
-            method: Method::Ls,
-            b_structure: None,
-        },
+        &ArxOptions::least_squares(Kind::ReversedInverse, vec![9, 9, 14]),
     )
     .unwrap();
     let set = model.equations();

@@ -55,6 +55,24 @@ pub struct ArxOptions {
     pub b_structure: Option<Vec<Vec<(usize, usize)>>>,
 }
 
+impl ArxOptions {
+    /// The thesis' "full order" structure (sec. 6.2.3) of `kind` with `order` (`na` per model
+    /// output, one value: the same for all), fitted by least squares: no delay, ridge or delay
+    /// estimation, c terms from lag 1.
+    pub fn least_squares(kind: Kind, order: Vec<usize>) -> ArxOptions {
+        ArxOptions {
+            order,
+            kind,
+            cross_zero_lag: false,
+            delay: 0,
+            ridge: 0.0,
+            auto_delay: None,
+            method: Method::Ls,
+            b_structure: None,
+        }
+    }
+}
+
 /// Parameter estimator (sec. 2.5, 3.7).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Method {
@@ -999,16 +1017,7 @@ pub(crate) mod tests {
     }
 
     pub(crate) fn opts(kind: Kind, na: usize) -> ArxOptions {
-        ArxOptions {
-            order: vec![na],
-            kind,
-            cross_zero_lag: false,
-            delay: 0,
-            ridge: 0.0,
-            auto_delay: None,
-            method: Method::Ls,
-            b_structure: None,
-        }
+        ArxOptions::least_squares(kind, vec![na])
     }
 
     fn close(a: &[f64], b: &[f64], tol: f64) {

@@ -27,6 +27,7 @@
 use super::InvertError;
 use crate::linalg::{hermitian_pd_invert, C64};
 use crate::model::StateSpace;
+use crate::signal::per_channel;
 use crate::signal::Signals;
 use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
 
@@ -231,15 +232,10 @@ impl OptimalInverse {
                 o.tol, o.max_cg
             )));
         }
-        let w: Vec<f64> = match o.weights.len() {
-            0 => vec![1.0; p],
-            1 => vec![o.weights[0]; p],
-            k if k == p => o.weights.clone(),
-            k => {
-                return Err(InvertError(format!(
-                    "{k} weights for {p} responses; give one, or one per response"
-                )))
-            }
+        let w: Vec<f64> = if o.weights.is_empty() {
+            vec![1.0; p]
+        } else {
+            per_channel(&o.weights, p, "weights", "response").map_err(InvertError)?
         };
         if w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) || w.iter().all(|v| *v == 0.0) {
             return Err(InvertError(
@@ -285,16 +281,7 @@ impl OptimalInverse {
 
     /// The same inverse with fixed response weights `weights` (one per response, or one for all).
     pub fn with_weights(&self, weights: Vec<f64>) -> Result<OptimalInverse, InvertError> {
-        let w: Vec<f64> = match weights.len() {
-            1 => vec![weights[0]; self.p],
-            k if k == self.p => weights.clone(),
-            k => {
-                return Err(InvertError(format!(
-                    "{k} weights for {} responses; give one, or one per response",
-                    self.p
-                )))
-            }
-        };
+        let w = per_channel(&weights, self.p, "weights", "response").map_err(InvertError)?;
         if w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) || w.iter().all(|v| *v == 0.0) {
             return Err(InvertError(
                 "response weights must be finite, not negative, and not all zero".into(),

@@ -51,15 +51,10 @@ fn per_channel(
     ch: usize,
     what: &str,
 ) -> Result<Option<Vec<f64>>, LimitError> {
-    match v {
-        None => Ok(None),
-        Some(v) if v.len() == 1 => Ok(Some(vec![v[0]; ch])),
-        Some(v) if v.len() == ch => Ok(Some(v.clone())),
-        Some(v) => Err(LimitError(format!(
-            "{} {what} limits given for {ch} channels; give one value, or one per channel",
-            v.len()
-        ))),
-    }
+    v.as_ref()
+        .map(|v| crate::signal::per_channel(v, ch, &format!("{what} limits"), "channel"))
+        .transpose()
+        .map_err(LimitError)
 }
 
 /// `v` with five significant digits, without trailing zeros (limit messages).
@@ -348,27 +343,24 @@ impl RigLimits {
             (&self.drive, inputs, "drive"),
             (&self.response, outputs, "response"),
         ] {
+            // limits of another channel count than the rig's are refused by `check`; here
+            // they show as none
+            let (peak, rms, rate) = (
+                per_channel(&l.peak, ch.len(), "").ok().flatten(),
+                per_channel(&l.rms, ch.len(), "").ok().flatten(),
+                per_channel(&l.rate, ch.len(), "").ok().flatten(),
+            );
             for c in 0..ch.len() {
                 let unit = ch.units.get(c).map_or("", |u| u.as_str());
                 let mut parts = Vec::new();
-                let at = |v: &Option<Vec<f64>>| -> Option<f64> {
-                    v.as_ref()
-                        .map(|v| {
-                            if v.len() == 1 {
-                                v[0]
-                            } else {
-                                v.get(c).copied().unwrap_or(f64::INFINITY)
-                            }
-                        })
-                        .filter(|x| x.is_finite())
-                };
-                if let Some(p) = at(&l.peak) {
+                let at = |v: &Option<Vec<f64>>| v.as_ref().map(|v| v[c]).filter(|x| x.is_finite());
+                if let Some(p) = at(&peak) {
                     parts.push(format!("peak ±{}", with_unit(p, unit)));
                 }
-                if let Some(r) = at(&l.rms) {
+                if let Some(r) = at(&rms) {
                     parts.push(format!("RMS {}", with_unit(r, unit)));
                 }
-                if let Some(r) = at(&l.rate) {
+                if let Some(r) = at(&rate) {
                     parts.push(format!(
                         "rate {} {}/s",
                         sig5(r),

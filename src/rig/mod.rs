@@ -228,23 +228,18 @@ pub struct Transducers {
 }
 
 impl Transducers {
-    fn value(v: &[f64], c: usize) -> f64 {
-        match v.len() {
-            0 => 0.0,
-            1 => v[0],
-            _ => v.get(c).copied().unwrap_or(0.0),
+    /// The per-channel values of `v` for `outputs` channels (zeros when `v` is empty).
+    fn values(v: &[f64], outputs: usize, what: &str) -> Result<Vec<f64>, RigError> {
+        if v.is_empty() {
+            return Ok(vec![0.0; outputs]);
         }
+        crate::signal::per_channel(v, outputs, what, "response channel").map_err(RigError::new)
     }
 
     /// Checks the values against `outputs` response channels.
     pub fn check(&self, outputs: usize) -> Result<(), RigError> {
         for (what, v) in [("noise", &self.noise), ("quantisation", &self.quantisation)] {
-            if v.len() > 1 && v.len() != outputs {
-                return Err(RigError::new(format!(
-                    "{} {what} values for {outputs} response channels; give one, or one per channel",
-                    v.len()
-                )));
-            }
+            Self::values(v, outputs, &format!("{what} values"))?;
             if v.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
                 return Err(RigError::new(format!(
                     "{what} must be finite and not negative"
@@ -259,10 +254,11 @@ impl Transducers {
         if self.noise.iter().all(|v| *v == 0.0) && self.quantisation.iter().all(|v| *v == 0.0) {
             return Ok(y);
         }
+        let noise = Self::values(&self.noise, y.channels(), "noise values")?;
+        let quantisation = Self::values(&self.quantisation, y.channels(), "quantisation values")?;
         let mut data = Vec::with_capacity(y.channels() * y.len());
         for (c, x) in y.iter_channels().enumerate() {
-            let sigma = Self::value(&self.noise, c);
-            let q = Self::value(&self.quantisation, c);
+            let (sigma, q) = (noise[c], quantisation[c]);
             let mut rng = channel_rng(self.seed.wrapping_add(play.wrapping_mul(0x9e37_79b9)), c);
             for v in x {
                 let mut m = *v;

@@ -23,7 +23,8 @@ mod metrics_api;
 mod report_api;
 pub(crate) mod signals_api;
 
-use rhai::{Dynamic, Engine, EvalAltResult, Map, NativeCallContext, Position};
+use errors::ScriptError;
+use rhai::{Dynamic, Engine, EvalAltResult, Map, NativeCallContext, Position, Scope};
 use session::Session;
 use std::rc::Rc;
 
@@ -127,18 +128,102 @@ pub fn build_engine(
     (engine, docs)
 }
 
+/// Compiles and runs campaign `name` (its `text`) in `session`'s sandbox, with `params` as the
+/// script's constant `params` map. The engine is gone when this returns, so the session's records
+/// are complete. `Err` is the rendered script error (`file:line:col`, source line, call chain).
+pub fn run_campaign(
+    session: Rc<Session>,
+    limits: &Limits,
+    name: &str,
+    text: &str,
+    params: &[(String, String)],
+) -> Result<(), ScriptError> {
+    let sources: resolver::SourceMap = Default::default();
+    sources
+        .borrow_mut()
+        .insert(name.to_string(), text.to_string());
+    let (engine, _docs) = build_engine(session, limits, sources.clone());
+    let mut scope = Scope::new();
+    scope.push_constant("params", Dynamic::from_map(params_map(params)));
+    engine
+        .compile_with_scope(&scope, text)
+        .map_err(|e| Box::new(e.into()))
+        .and_then(|mut ast| {
+            ast.set_source(name);
+            engine.run_ast_with_scope(&mut scope, &ast)
+        })
+        .map(|_| ())
+        .map_err(|e| errors::render(&e, name, &sources, limits.max_operations))
+}
+
+/// Compiles campaign `name` (its `text`) without running it; `Err` is the rendered error.
+pub fn check_campaign(
+    session: Rc<Session>,
+    limits: &Limits,
+    name: &str,
+    text: &str,
+) -> Result<(), ScriptError> {
+    let sources: resolver::SourceMap = Default::default();
+    sources
+        .borrow_mut()
+        .insert(name.to_string(), text.to_string());
+    let (engine, _) = build_engine(session, limits, sources.clone());
+    let mut scope = Scope::new();
+    scope.push_constant("params", Dynamic::from_map(Map::new()));
+    match engine.compile_with_scope(&scope, text) {
+        Ok(_) => Ok(()),
+        Err(e) => Err(errors::render(
+            &e.into(),
+            name,
+            &sources,
+            limits.max_operations,
+        )),
+    }
+}
+
+/// The documentation of every script-facing function (what `reverso api` shows).
+pub fn api_docs(session: Rc<Session>) -> Vec<ApiDoc> {
+    build_engine(session, &Limits::default(), Default::default()).1
+}
+
+/// A value given with `--set KEY=VALUE`: numbers parse as numbers, `true`/`false` as booleans,
+/// anything else is text.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Param {
+    /// A whole number.
+    Int(i64),
+    /// Any other number.
+    Float(f64),
+    /// `true` or `false`.
+    Bool(bool),
+    /// Anything else.
+    Text(String),
+}
+
+impl Param {
+    /// Parses one `--set` value.
+    pub fn parse(v: &str) -> Param {
+        if let Ok(i) = v.parse::<i64>() {
+            Param::Int(i)
+        } else if let Ok(f) = v.parse::<f64>() {
+            Param::Float(f)
+        } else if v == "true" || v == "false" {
+            Param::Bool(v == "true")
+        } else {
+            Param::Text(v.to_string())
+        }
+    }
+}
+
 /// Parameters given with `--set KEY=VALUE`, as a Rhai map (numbers parsed as numbers).
 pub fn params_map(params: &[(String, String)]) -> Map {
     let mut m = Map::new();
     for (k, v) in params {
-        let d = if let Ok(i) = v.parse::<i64>() {
-            Dynamic::from(i)
-        } else if let Ok(f) = v.parse::<f64>() {
-            Dynamic::from(f)
-        } else if v == "true" || v == "false" {
-            Dynamic::from(v == "true")
-        } else {
-            Dynamic::from(v.clone())
+        let d = match Param::parse(v) {
+            Param::Int(i) => Dynamic::from(i),
+            Param::Float(f) => Dynamic::from(f),
+            Param::Bool(b) => Dynamic::from(b),
+            Param::Text(t) => Dynamic::from(t),
         };
         m.insert(k.as_str().into(), d);
     }
