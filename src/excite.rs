@@ -6,12 +6,11 @@
 //! uniform variates are formed from raw 64-bit words by a fixed rule, so a seed gives the same bits
 //! on every machine and release and channels are mutually independent.
 
-use crate::signal::{default_name, SignalError, Signals};
+use crate::signal::{default_name, Signals};
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use rand_chacha::ChaCha20Rng;
 use rustfft::num_complex::Complex;
 use std::f64::consts::PI;
-use std::fmt;
 
 /// Spectral shape of a random drive.
 #[derive(Debug, Clone, PartialEq)]
@@ -71,19 +70,14 @@ impl RandomSpec {
 }
 
 /// Invalid excitation parameters.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ExciteError(pub String);
-
-impl fmt::Display for ExciteError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-impl std::error::Error for ExciteError {}
-impl From<SignalError> for ExciteError {
-    fn from(e: SignalError) -> Self {
-        ExciteError(e.to_string())
-    }
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ExciteError {
+    /// What was wrong and, where it can be said, how to fix it.
+    #[error("{0}")]
+    Invalid(String),
+    /// Building or combining signals failed.
+    #[error(transparent)]
+    Signal(#[from] crate::signal::SignalError),
 }
 
 /// Uniform variate in [0, 1) from the top 53 bits of a 64-bit word (a fixed, documented rule).
@@ -134,49 +128,52 @@ impl Psd {
 
 fn validate(spec: &RandomSpec) -> Result<usize, ExciteError> {
     if spec.channels == 0 {
-        return Err(ExciteError("channels must be at least 1".into()));
+        return Err(ExciteError::Invalid("channels must be at least 1".into()));
     }
     if !(spec.fs.is_finite() && spec.fs > 0.0) {
-        return Err(ExciteError(format!("fs {} Hz is not positive", spec.fs)));
+        return Err(ExciteError::Invalid(format!(
+            "fs {} Hz is not positive",
+            spec.fs
+        )));
     }
     if !(spec.duration.is_finite() && spec.duration > 0.0) {
-        return Err(ExciteError(format!(
+        return Err(ExciteError::Invalid(format!(
             "duration {} s is not positive",
             spec.duration
         )));
     }
     let n = (spec.duration * spec.fs).round();
     if !(4.0..=1e9).contains(&n) {
-        return Err(ExciteError(format!(
+        return Err(ExciteError::Invalid(format!(
             "duration × fs gives {n} samples; need between 4 and 1e9"
         )));
     }
     let (lo, hi) = spec.band;
     let nyq = spec.fs / 2.0;
     if !(lo >= 0.0 && hi > lo && hi <= nyq) {
-        return Err(ExciteError(format!(
+        return Err(ExciteError::Invalid(format!(
             "band [{lo}, {hi}] Hz is not valid; need 0 ≤ lo < hi ≤ fs/2 = {nyq}"
         )));
     }
     rms_per_channel(&spec.rms, spec.channels)?;
     if let Some(r) = spec.rms.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
-        return Err(ExciteError(format!("rms {r} is not positive")));
+        return Err(ExciteError::Invalid(format!("rms {r} is not positive")));
     }
     if !(spec.fade >= 0.0 && 2.0 * spec.fade < spec.duration) {
-        return Err(ExciteError(format!(
+        return Err(ExciteError::Invalid(format!(
             "fade {} s must be ≥ 0 and shorter than half the duration ({} s)",
             spec.fade, spec.duration
         )));
     }
     if let Psd::Table(t) = &spec.psd {
         if t.len() < 2 {
-            return Err(ExciteError(
+            return Err(ExciteError::Invalid(
                 "a psd table needs at least two [f_hz, level] rows".into(),
             ));
         }
         for (i, w) in t.windows(2).enumerate() {
             if w[1].0 < w[0].0 {
-                return Err(ExciteError(format!(
+                return Err(ExciteError::Invalid(format!(
                     "psd table row {} ({} Hz) comes before a lower frequency; sort by frequency",
                     i, w[0].0
                 )));
@@ -186,7 +183,7 @@ fn validate(spec: &RandomSpec) -> Result<usize, ExciteError> {
             .iter()
             .find(|r| !(r.0 >= 0.0 && r.1 >= 0.0 && r.1.is_finite()))
         {
-            return Err(ExciteError(format!(
+            return Err(ExciteError::Invalid(format!(
                 "psd table row [{}, {}] must have f ≥ 0 and a level ≥ 0",
                 r.0, r.1
             )));
@@ -299,7 +296,7 @@ fn per_channel(
         (a, h.join())
     });
     a?;
-    b.map_err(|_| ExciteError("a synthesis thread failed".into()))??;
+    b.map_err(|_| ExciteError::Invalid("a synthesis thread failed".into()))??;
     Ok(data)
 }
 
@@ -322,7 +319,7 @@ fn scale_to_rms(x: &mut [f64], target: f64) {
 
 /// The RMS of every channel (one value for all, or one per channel).
 fn rms_per_channel(rms: &[f64], channels: usize) -> Result<Vec<f64>, ExciteError> {
-    crate::signal::per_channel(rms, channels, "rms values", "channel").map_err(ExciteError)
+    crate::signal::per_channel(rms, channels, "rms values", "channel").map_err(ExciteError::Invalid)
 }
 
 fn named(fs: f64, channels: usize, data: Vec<f64>) -> Result<Signals, ExciteError> {
@@ -351,7 +348,7 @@ pub fn random(spec: &RandomSpec) -> Result<Signals, ExciteError> {
         })
         .collect();
     if amp.iter().all(|a| *a == 0.0) {
-        return Err(ExciteError(format!(
+        return Err(ExciteError::Invalid(format!(
             "no spectral line of the {df} Hz grid falls in the band with a non-zero level; \
              widen the band or lengthen the record"
         )));
@@ -416,26 +413,26 @@ pub struct SweepSpec {
 pub fn sweep(spec: &SweepSpec) -> Result<Signals, ExciteError> {
     let nyq = spec.fs / 2.0;
     if spec.channels == 0 || !(spec.fs > 0.0 && spec.duration > 0.0) {
-        return Err(ExciteError(
+        return Err(ExciteError::Invalid(
             "a sweep needs channels ≥ 1, fs > 0 and duration > 0".into(),
         ));
     }
     for (name, f) in [("f0", spec.f0), ("f1", spec.f1)] {
         if !(f > 0.0 && f < nyq) {
-            return Err(ExciteError(format!(
+            return Err(ExciteError::Invalid(format!(
                 "{name} {f} Hz must lie between 0 and the Nyquist frequency {nyq} Hz"
             )));
         }
     }
     if !(spec.amplitude.is_finite() && spec.amplitude > 0.0) {
-        return Err(ExciteError(format!(
+        return Err(ExciteError::Invalid(format!(
             "amplitude {} is not positive",
             spec.amplitude
         )));
     }
     let n = (spec.duration * spec.fs).round() as usize;
     if !(2.0 * spec.fade < spec.duration && spec.fade >= 0.0) {
-        return Err(ExciteError(format!(
+        return Err(ExciteError::Invalid(format!(
             "fade {} s must be ≥ 0 and shorter than half the duration",
             spec.fade
         )));
@@ -491,7 +488,7 @@ pub struct MultisineSpec {
 /// period is identical and leakage-free for an analysis over whole periods.
 pub fn multisine(spec: &MultisineSpec) -> Result<Signals, ExciteError> {
     if spec.periods == 0 {
-        return Err(ExciteError("periods must be at least 1".into()));
+        return Err(ExciteError::Invalid("periods must be at least 1".into()));
     }
     let one = RandomSpec {
         channels: spec.channels,
@@ -558,13 +555,13 @@ pub struct BurstSpec {
 pub fn burst(spec: &BurstSpec) -> Result<Signals, ExciteError> {
     let r = &spec.random;
     if !(spec.on > 0.0 && spec.off > 0.0 && spec.on.is_finite() && spec.off.is_finite()) {
-        return Err(ExciteError(format!(
+        return Err(ExciteError::Invalid(format!(
             "burst on {} s and off {} s must both be positive",
             spec.on, spec.off
         )));
     }
     if 2.0 * r.fade >= spec.on {
-        return Err(ExciteError(format!(
+        return Err(ExciteError::Invalid(format!(
             "fade {} s must be shorter than half a burst ({} s)",
             r.fade, spec.on
         )));
@@ -645,17 +642,17 @@ pub struct PulseSpec {
 pub fn pulse(spec: &PulseSpec) -> Result<Signals, ExciteError> {
     let fs = spec.fs;
     if !(fs.is_finite() && fs > 0.0) {
-        return Err(ExciteError(format!("fs {fs} Hz must be positive")));
+        return Err(ExciteError::Invalid(format!("fs {fs} Hz must be positive")));
     }
     let n = (spec.duration * fs).round();
     if !(1.0..=1e10).contains(&n) {
-        return Err(ExciteError(format!(
+        return Err(ExciteError::Invalid(format!(
             "duration {} s gives no samples at {fs} Hz",
             spec.duration
         )));
     }
     if !(spec.width.is_finite() && spec.width * fs >= 2.0) {
-        return Err(ExciteError(format!(
+        return Err(ExciteError::Invalid(format!(
             "width {} s must span at least two samples ({} s at {fs} Hz)",
             spec.width,
             2.0 / fs
@@ -666,7 +663,7 @@ pub fn pulse(spec: &PulseSpec) -> Result<Signals, ExciteError> {
         || spec.period < spec.width
         || !spec.amplitude.is_finite()
     {
-        return Err(ExciteError(format!(
+        return Err(ExciteError::Invalid(format!(
             "{} pulses every {} s of {} s width and amplitude {}: give at least one pulse, a \
              period no shorter than the width and a finite amplitude",
             spec.count, spec.period, spec.width, spec.amplitude
@@ -674,7 +671,7 @@ pub fn pulse(spec: &PulseSpec) -> Result<Signals, ExciteError> {
     }
     let end = spec.start + spec.period * (spec.count - 1) as f64 + spec.width;
     if spec.start.is_nan() || spec.start < 0.0 || end > spec.duration + 1e-9 {
-        return Err(ExciteError(format!(
+        return Err(ExciteError::Invalid(format!(
             "the pulses run from {} s to {end} s, outside the record of {} s",
             spec.start, spec.duration
         )));

@@ -17,18 +17,17 @@ use crate::metrics::eta;
 use crate::rig::limits::{as_played, Limits, RigLimits};
 use crate::rig::Rig;
 use crate::signal::{per_channel, Signals};
-use std::fmt;
 
 /// Why the loop stopped with an error.
-#[derive(Debug, Clone, PartialEq)]
-pub struct IterateError(pub String);
-
-impl fmt::Display for IterateError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum IterateError {
+    /// What was wrong and, where it can be said, how to fix it.
+    #[error("{0}")]
+    Invalid(String),
+    /// The limits cannot be used with these channels, or the desired responses break them.
+    #[error(transparent)]
+    Limit(#[from] crate::rig::limits::LimitError),
 }
-impl std::error::Error for IterateError {}
 
 /// The band corrections are limited to.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -207,7 +206,7 @@ fn band_limit(x: &Signals, band: Option<(f64, f64)>) -> Result<Signals, IterateE
     } else {
         return Ok(x.clone());
     };
-    butterworth(x, b, 4).map_err(|e| IterateError(format!("the correction filter: {e}")))
+    butterworth(x, b, 4).map_err(|e| IterateError::Invalid(format!("the correction filter: {e}")))
 }
 
 /// How well `inv` reproduces `drive` from `response` (η %, the largest over drive channels, eq.
@@ -257,7 +256,8 @@ fn reidentified(
             .to_state_space()
             .map_err(|e| e.to_string())
             .and_then(|(ss, _)| {
-                crate::invert::optimal::OptimalInverse::new(&ss, &cur.options).map_err(|e| e.0)
+                crate::invert::optimal::OptimalInverse::new(&ss, &cur.options)
+                    .map_err(|e| e.to_string())
             });
         match made {
             Ok(opt) => Inverse::from_optimal(opt, Vec::new()),
@@ -324,7 +324,7 @@ fn generic_name(n: &str) -> bool {
 pub fn check_desired(rig: &dyn Rig, desired: &Signals) -> Result<(), IterateError> {
     let out = rig.output_channels();
     if desired.fs() != rig.fs() {
-        return Err(IterateError(format!(
+        return Err(IterateError::Invalid(format!(
             "the desired responses are sampled at {} Hz but the rig runs at {} Hz; resample them \
              first: `desired.resample({})` (nothing was played)",
             desired.fs(),
@@ -333,7 +333,7 @@ pub fn check_desired(rig: &dyn Rig, desired: &Signals) -> Result<(), IterateErro
         )));
     }
     if desired.channels() != rig.outputs() {
-        return Err(IterateError(format!(
+        return Err(IterateError::Invalid(format!(
             "the desired responses have {} channels ({}) but the rig measures {} ({}); select \
              the rig's channels from them, e.g. `desired.select([{}])` (nothing was played)",
             desired.channels(),
@@ -360,7 +360,7 @@ pub fn check_desired(rig: &dyn Rig, desired: &Signals) -> Result<(), IterateErro
         let mut b = out.names.clone();
         a.sort();
         b.sort();
-        return Err(IterateError(if a == b {
+        return Err(IterateError::Invalid(if a == b {
             format!(
                 "the desired responses are in the order {} but the rig measures {}; reorder \
                  them: `desired.select([{}])` (nothing was played)",
@@ -394,7 +394,7 @@ pub fn preflight(
 ) -> Result<Vec<f64>, IterateError> {
     let gains = preflight_rig(rig, desired, o)?;
     if o.reidentify.is_some() && inv.method() == crate::invert::Method::Frf {
-        return Err(IterateError(
+        return Err(IterateError::Invalid(
             "reidentify fits time-domain models; the FRF inverse is kept as measured (measure a \
              new FRF with invert::frf on the latest drive and response instead)"
                 .into(),
@@ -412,12 +412,12 @@ pub fn preflight_rig(
 ) -> Result<Vec<f64>, IterateError> {
     check_desired(rig, desired)?;
     let m = rig.inputs();
-    let gain0 = per_channel(&o.gain, m, "gains", "drive channel").map_err(IterateError)?;
+    let gain0 = per_channel(&o.gain, m, "gains", "drive channel").map_err(IterateError::Invalid)?;
     if gain0
         .iter()
         .any(|g| !(g.is_finite() && *g > 0.0 && *g <= 2.0))
     {
-        return Err(IterateError(
+        return Err(IterateError::Invalid(
             "every correction gain must lie in (0, 2]".into(),
         ));
     }
@@ -430,7 +430,7 @@ pub fn preflight_rig(
         };
         let bad = |f: Option<f64>| f.is_some_and(|f| !(f.is_finite() && f > 0.0 && f < fs / 2.0));
         if bad(lo) || bad(hi) || matches!(q, Band::Pass(lo, hi) if lo >= hi) {
-            return Err(IterateError(format!(
+            return Err(IterateError::Invalid(format!(
                 "the robustness filter q_filter ({}) needs edges between 0 and the Nyquist \
                  frequency {} Hz (and lo < hi); give a low-pass cut-off above the desired \
                  responses' band",
@@ -444,10 +444,10 @@ pub fn preflight_rig(
         response: o.response_limits.clone(),
     };
     own.check(&rig.input_channels(), &rig.output_channels())
-        .map_err(|e| IterateError(format!("iterate's limits: {}", e.0)))?;
-    own.check_desired(desired).map_err(|e| IterateError(e.0))?;
+        .map_err(|e| IterateError::Invalid(format!("iterate's limits: {e}")))?;
+    own.check_desired(desired)?;
     if let Some(l) = rig.limits() {
-        l.check_desired(desired).map_err(|e| IterateError(e.0))?;
+        l.check_desired(desired)?;
     }
     Ok(gain0)
 }
@@ -478,14 +478,14 @@ impl Loop<'_> {
     fn play(&mut self, drive: &Signals, what: &str) -> Result<Play, IterateError> {
         let (d, ev) = match self.o.limits.check_drive(drive) {
             Ok(x) => x,
-            Err(e) => return Ok(Play::Refused(format!("{what}: {}", e.0))),
+            Err(e) => return Ok(Play::Refused(format!("{what}: {e}"))),
         };
         self.events
             .extend(ev.into_iter().map(|e| format!("{what}: {e}")));
         let (d, ev) = match as_played(self.rig, &d) {
             Ok(x) => x,
             Err(e) if e.limit => return Ok(Play::Refused(format!("{what}: {e}"))),
-            Err(e) => return Err(IterateError(format!("{what}: the rig: {e}"))),
+            Err(e) => return Err(IterateError::Invalid(format!("{what}: the rig: {e}"))),
         };
         self.events
             .extend(ev.into_iter().map(|e| format!("{what}: {e}")));
@@ -499,14 +499,14 @@ impl Loop<'_> {
                 // the rig's response limit: played, but no response is handed back
                 return Ok(Play::Refused(format!("{what}: {e}")));
             }
-            Err(e) => return Err(IterateError(format!("{what}: the rig: {e}"))),
+            Err(e) => return Err(IterateError::Invalid(format!("{what}: the rig: {e}"))),
         };
         let stop = self
             .o
             .response_limits
             .check_response(&r)
             .err()
-            .map(|e| format!("{what}: {}", e.0));
+            .map(|e| format!("{what}: {e}"));
         Ok(Play::Done(d, r, stop))
     }
 
@@ -552,7 +552,7 @@ impl Loop<'_> {
                     rms_error: rms,
                     gain,
                 };
-                on_play(k, &it).map_err(IterateError)?;
+                on_play(k, &it).map_err(IterateError::Invalid)?;
                 self.iterations.push(it);
                 match stop {
                     Some(why) => {
@@ -586,10 +586,11 @@ fn correct(
     let (desired, o, k) = (lp.desired, lp.o, lp.iterations.len());
     let cur = &lp.iterations[base];
     let events = &mut lp.events;
-    let inv_err = |e: crate::invert::InvertError| IterateError(format!("the inverse: {e}"));
+    let inv_err =
+        |e: crate::invert::InvertError| IterateError::Invalid(format!("the inverse: {e}"));
     let err = desired
         .sub(&cur.response)
-        .map_err(|e| IterateError(e.to_string()))?;
+        .map_err(|e| IterateError::Invalid(e.to_string()))?;
     let raw = match current.realisation() {
         crate::invert::Realisation::Optimal(opt) => {
             let (d, solve) = if opt.options.bounds.is_empty() {
@@ -634,10 +635,10 @@ fn correct(
         cur.drive.units().to_vec(),
         data,
     )
-    .map_err(|e| IterateError(e.to_string()))?;
+    .map_err(|e| IterateError::Invalid(e.to_string()))?;
     if let Some(q) = o.q_filter {
         next = butterworth(&next, q, 4)
-            .map_err(|e| IterateError(format!("the robustness filter Q: {e}")))?;
+            .map_err(|e| IterateError::Invalid(format!("the robustness filter Q: {e}")))?;
     }
     if let crate::invert::Realisation::Optimal(opt) = current.realisation() {
         // the filters may carry a bounded drive past its bounds: back into them
@@ -671,7 +672,7 @@ fn fixed_weights(
             if w.iter().any(|v| *v > 0.0) {
                 let fixed = inv
                     .with_optimal_weights(w.clone())
-                    .map_err(|e| IterateError(format!("the inverse: {e}")))?;
+                    .map_err(|e| IterateError::Invalid(format!("the inverse: {e}")))?;
                 events.push(format!(
                     "norm-optimal ILC: response weights fixed at 1 / RMS of the desired responses \
                      ({}) for every correction",
@@ -740,7 +741,7 @@ pub fn iterate(
     };
     let zero_response = if o.zero_drive {
         let z = Signals::zeros(desired.fs(), m, desired.len())
-            .map_err(|e| IterateError(e.to_string()))?;
+            .map_err(|e| IterateError::Invalid(e.to_string()))?;
         match lp.play(&z, "the zero drive")? {
             Play::Done(_, r, None) => Some(r),
             Play::Done(_, _, Some(why)) | Play::Refused(why) => {
@@ -751,7 +752,8 @@ pub fn iterate(
     } else {
         None
     };
-    let inv_err = |e: crate::invert::InvertError| IterateError(format!("the inverse: {e}"));
+    let inv_err =
+        |e: crate::invert::InvertError| IterateError::Invalid(format!("the inverse: {e}"));
     let drive0 = inv
         .apply(desired, zero_response.as_ref())
         .map_err(inv_err)?;
@@ -1154,7 +1156,7 @@ mod tests {
         };
         let e = iterate(&mut rig, &inv, &desired, &bad, &mut |_, _| Ok(()))
             .unwrap_err()
-            .0;
+            .to_string();
         assert!(
             e.contains("low-pass 30 Hz") && e.contains("Nyquist frequency 25 Hz"),
             "{e}"
@@ -1389,7 +1391,8 @@ mod tests {
         let before = rec.played.len();
         let e = iterate(&mut rec, &inv, &desired, &o, &mut |_, _| Ok(())).unwrap_err();
         assert!(
-            e.0.contains("the desired response `z1` reaches") && e.0.contains("nothing was played"),
+            e.to_string().contains("the desired response `z1` reaches")
+                && e.to_string().contains("nothing was played"),
             "{e}"
         );
         assert_eq!(rec.played.len(), before);

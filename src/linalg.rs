@@ -13,16 +13,18 @@ pub struct Mat {
 }
 
 /// A shape or numerical failure in a matrix operation.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LinalgError(pub String);
-
-impl fmt::Display for LinalgError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LinalgError {
+    /// What was wrong and, where it can be said, how to fix it.
+    #[error("{0}")]
+    Invalid(String),
+    /// An iterative factorisation (eigenvalues, SVD, QZ) did not converge.
+    #[error("the {step} did not converge")]
+    NotConverged {
+        /// The factorisation ("singular value decomposition").
+        step: &'static str,
+    },
 }
-
-impl std::error::Error for LinalgError {}
 
 impl Mat {
     /// `rows × cols` zeros.
@@ -50,13 +52,13 @@ impl Mat {
         let mut data = Vec::with_capacity(r * c);
         for (i, row) in rows.iter().enumerate() {
             if row.len() != c {
-                return Err(LinalgError(format!(
+                return Err(LinalgError::Invalid(format!(
                     "row {i} has {} entries but row 0 has {c}; a matrix must be rectangular",
                     row.len()
                 )));
             }
             if let Some(j) = row.iter().position(|v| !v.is_finite()) {
-                return Err(LinalgError(format!(
+                return Err(LinalgError::Invalid(format!(
                     "entry ({i}, {j}) is {}, not a finite number",
                     row[j]
                 )));
@@ -98,7 +100,7 @@ impl Mat {
     /// Matrix product `self · other`.
     pub fn mul(&self, other: &Mat) -> Result<Mat, LinalgError> {
         if self.cols != other.rows {
-            return Err(LinalgError(format!(
+            return Err(LinalgError::Invalid(format!(
                 "cannot multiply {}×{} by {}×{}",
                 self.rows, self.cols, other.rows, other.cols
             )));
@@ -112,7 +114,7 @@ impl Mat {
     /// The matrix exponential `e^A` (Padé approximation with scaling and squaring).
     pub fn expm(&self) -> Result<Mat, LinalgError> {
         if self.rows != self.cols {
-            return Err(LinalgError(format!(
+            return Err(LinalgError::Invalid(format!(
                 "the matrix exponential needs a square matrix, not {}×{}",
                 self.rows, self.cols
             )));
@@ -126,7 +128,7 @@ impl Mat {
             }
         }
         if out.data.iter().any(|v| !v.is_finite()) {
-            return Err(LinalgError(
+            return Err(LinalgError::Invalid(
                 "the matrix exponential overflowed; is the system extremely fast for this fs?"
                     .into(),
             ));
@@ -176,7 +178,7 @@ impl Mat {
     /// `self + k · other` (same shape).
     pub fn add_scaled(&self, other: &Mat, k: f64) -> Result<Mat, LinalgError> {
         if self.rows != other.rows || self.cols != other.cols {
-            return Err(LinalgError(format!(
+            return Err(LinalgError::Invalid(format!(
                 "cannot add {}×{} and {}×{}",
                 self.rows, self.cols, other.rows, other.cols
             )));
@@ -227,7 +229,7 @@ impl Mat {
     /// decreasing modulus, then by decreasing imaginary part.
     pub fn eigenvalues(&self) -> Result<Vec<Cplx>, LinalgError> {
         if self.rows != self.cols {
-            return Err(LinalgError(format!(
+            return Err(LinalgError::Invalid(format!(
                 "eigenvalues need a square matrix, not {}×{}",
                 self.rows, self.cols
             )));
@@ -236,9 +238,9 @@ impl Mat {
             return Ok(Vec::new());
         }
         let m = faer::MatRef::from_row_major_slice(&self.data, self.rows, self.cols);
-        let ev = m
-            .eigenvalues()
-            .map_err(|_| LinalgError("the eigenvalue iteration did not converge".into()))?;
+        let ev = m.eigenvalues().map_err(|_| LinalgError::NotConverged {
+            step: "eigenvalue iteration",
+        })?;
         let mut out: Vec<Cplx> = ev.iter().map(|z| Cplx { re: z.re, im: z.im }).collect();
         sort_cplx(&mut out);
         Ok(out)
@@ -255,9 +257,9 @@ impl Mat {
             });
         }
         let m = faer::MatRef::from_row_major_slice(&self.data, self.rows, self.cols);
-        let d = m
-            .thin_svd()
-            .map_err(|_| LinalgError("the singular value decomposition did not converge".into()))?;
+        let d = m.thin_svd().map_err(|_| LinalgError::NotConverged {
+            step: "singular value decomposition",
+        })?;
         let s: Vec<f64> = (0..k).map(|i| d.S()[i]).collect();
         let (u, v) = (from_faer(d.U()), from_faer(d.V()));
         // faer returns them descending; make sure, permuting the vectors with them
@@ -291,7 +293,7 @@ impl Mat {
     /// largest singular value) is below `rcond`.
     pub fn inverse(&self, rcond: f64) -> Result<Option<Mat>, LinalgError> {
         if self.rows != self.cols {
-            return Err(LinalgError(format!(
+            return Err(LinalgError::Invalid(format!(
                 "only a square matrix has an inverse, not {}×{}",
                 self.rows, self.cols
             )));
@@ -332,7 +334,7 @@ impl Mat {
 /// `|β| > tol·|α|`, sorted as `eigenvalues` sorts.
 pub fn generalized_eigenvalues(a: &Mat, e: &Mat, tol: f64) -> Result<Vec<Cplx>, LinalgError> {
     if a.rows != a.cols || e.rows != a.rows || e.cols != a.cols {
-        return Err(LinalgError(format!(
+        return Err(LinalgError::Invalid(format!(
             "a pencil needs two square matrices of one size, not {}×{} and {}×{}",
             a.rows, a.cols, e.rows, e.cols
         )));
@@ -344,7 +346,9 @@ pub fn generalized_eigenvalues(a: &Mat, e: &Mat, tol: f64) -> Result<Vec<Cplx>, 
     let em = faer::MatRef::from_row_major_slice(&e.data, e.rows, e.cols);
     let g = am
         .generalized_eigen(em)
-        .map_err(|_| LinalgError("the QZ iteration did not converge".into()))?;
+        .map_err(|_| LinalgError::NotConverged {
+            step: "QZ iteration",
+        })?;
     let (sa, sb) = (g.S_a(), g.S_b());
     let mut out = Vec::new();
     for i in 0..a.rows {
@@ -439,7 +443,9 @@ pub fn symmetric_eigen(g: &Mat) -> Result<(Vec<f64>, Mat), LinalgError> {
     let gm = faer::MatRef::from_row_major_slice(&g.data, g.rows, g.cols);
     let e = gm
         .self_adjoint_eigen(faer::Side::Lower)
-        .map_err(|_| LinalgError("the symmetric eigendecomposition did not converge".into()))?;
+        .map_err(|_| LinalgError::NotConverged {
+            step: "symmetric eigendecomposition",
+        })?;
     let s = e.S();
     let vals: Vec<f64> = (0..g.rows).map(|i| s[i]).collect();
     Ok((vals, from_faer(e.U())))
@@ -466,15 +472,15 @@ pub fn complex_pinv(
         return Ok((vec![zero; rows * cols], Vec::new()));
     }
     if a.len() != rows * cols {
-        return Err(LinalgError(format!(
+        return Err(LinalgError::Invalid(format!(
             "{} values for a {rows}×{cols} matrix",
             a.len()
         )));
     }
     let m = faer::MatRef::from_row_major_slice(a, rows, cols);
-    let d = m
-        .thin_svd()
-        .map_err(|_| LinalgError("the singular value decomposition did not converge".into()))?;
+    let d = m.thin_svd().map_err(|_| LinalgError::NotConverged {
+        step: "singular value decomposition",
+    })?;
     let s: Vec<f64> = (0..k).map(|i| d.S()[i].re).collect();
     let smax = s.iter().fold(0.0f64, |x, y| x.max(*y));
     let (u, v) = (d.U(), d.V());
@@ -540,7 +546,7 @@ pub fn hermitian_pd_invert(a: &mut [C64], n: usize) -> bool {
 /// eigenvalue.
 pub fn hermitian_min_eigen(a: &[C64], n: usize) -> Result<(f64, Vec<C64>), LinalgError> {
     if n == 0 || a.len() != n * n {
-        return Err(LinalgError(format!(
+        return Err(LinalgError::Invalid(format!(
             "{} values for a {n}×{n} matrix",
             a.len()
         )));
@@ -548,7 +554,9 @@ pub fn hermitian_min_eigen(a: &[C64], n: usize) -> Result<(f64, Vec<C64>), Linal
     let m = faer::MatRef::from_row_major_slice(a, n, n);
     let e = m
         .self_adjoint_eigen(faer::Side::Lower)
-        .map_err(|_| LinalgError("the Hermitian eigendecomposition did not converge".into()))?;
+        .map_err(|_| LinalgError::NotConverged {
+            step: "Hermitian eigendecomposition",
+        })?;
     let vals: Vec<f64> = (0..n).map(|i| e.S()[i].re).collect();
     let (mut at, mut best) = (0, f64::INFINITY);
     for (i, v) in vals.iter().enumerate() {

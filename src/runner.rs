@@ -10,7 +10,6 @@ use crate::script::errors::ScriptError;
 use crate::script::session::{OutputLine, Records, Session};
 use crate::script::{ApiDoc, Limits, Param};
 use serde::Serialize;
-use std::fmt;
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
@@ -31,15 +30,15 @@ pub trait Reporter {
 }
 
 /// A failure of the runner itself (not of the campaign): unreadable script, unwritable run folder.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RunError(pub String);
-
-impl fmt::Display for RunError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RunError {
+    /// What was wrong and, where it can be said, how to fix it.
+    #[error("{0}")]
+    Invalid(String),
+    /// The run's play journal could not be opened or read.
+    #[error(transparent)]
+    Journal(#[from] crate::rig::journal::JournalError),
 }
-impl std::error::Error for RunError {}
 
 /// Where a campaign's text comes from.
 #[derive(Debug, Clone)]
@@ -176,7 +175,7 @@ pub fn utc_timestamp(t: SystemTime) -> String {
 /// A new run folder `<base>/<UTC timestamp>-<stem>` (`-2`, `-3`, … if taken); never an existing one.
 pub fn new_run_dir(base: &Path, stem: &str, now: SystemTime) -> Result<PathBuf, RunError> {
     std::fs::create_dir_all(base).map_err(|e| {
-        RunError(format!(
+        RunError::Invalid(format!(
             "cannot create the runs folder `{}`: {}",
             base.display(),
             os_message(&e)
@@ -197,7 +196,7 @@ pub fn new_run_dir(base: &Path, stem: &str, now: SystemTime) -> Result<PathBuf, 
             Ok(()) => return Ok(p),
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
             Err(e) => {
-                return Err(RunError(format!(
+                return Err(RunError::Invalid(format!(
                     "cannot create run folder `{}`: {}",
                     p.display(),
                     os_message(&e)
@@ -205,7 +204,7 @@ pub fn new_run_dir(base: &Path, stem: &str, now: SystemTime) -> Result<PathBuf, 
             }
         }
     }
-    Err(RunError(format!(
+    Err(RunError::Invalid(format!(
         "no free run folder name under `{}`",
         base.display()
     )))
@@ -216,7 +215,7 @@ fn write_text(path: &Path, text: &[u8]) -> Result<FileDigest, RunError> {
         w.write_all(text)?;
         Ok(())
     })
-    .map_err(|e| RunError(e.to_string()))
+    .map_err(|e| RunError::Invalid(e.to_string()))
 }
 
 /// Replaces `path` atomically: the new content is written beside it under a name no glob for
@@ -231,7 +230,7 @@ pub fn replace_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
         crate::io::replace_with(f.into_temp_path(), path)
     };
     write().map_err(|e| {
-        RunError(format!(
+        RunError::Invalid(format!(
             "cannot write `{}`: {}",
             path.display(),
             os_message(&e)
@@ -279,7 +278,7 @@ fn set_attempt_aside(dir: &Path, copy: &str, attempt: u32) -> Result<Option<Path
             || name.starts_with("attempt_")
     };
     let entries = std::fs::read_dir(dir).map_err(|e| {
-        RunError(format!(
+        RunError::Invalid(format!(
             "cannot list the run folder `{}`: {}",
             dir.display(),
             os_message(&e)
@@ -298,14 +297,14 @@ fn set_attempt_aside(dir: &Path, copy: &str, attempt: u32) -> Result<Option<Path
         }
         let aside = dir.join(format!("attempt_{attempt}"));
         std::fs::create_dir_all(&aside).map_err(|er| {
-            RunError(format!(
+            RunError::Invalid(format!(
                 "cannot create `{}`: {}",
                 aside.display(),
                 os_message(&er)
             ))
         })?;
         std::fs::rename(e.path(), aside.join(&name)).map_err(|er| {
-            RunError(format!(
+            RunError::Invalid(format!(
                 "cannot set `{}` aside: {}",
                 e.path().display(),
                 os_message(&er)
@@ -336,14 +335,14 @@ fn load(source: &Source) -> Result<(String, String, PathBuf, String), RunError> 
     match source {
         Source::File(p) => {
             let bytes = std::fs::read(p).map_err(|e| {
-                RunError(format!(
+                RunError::Invalid(format!(
                     "cannot read campaign `{}`: {}",
                     p.display(),
                     os_message(&e)
                 ))
             })?;
             let text = String::from_utf8(bytes).map_err(|e| {
-                RunError(format!(
+                RunError::Invalid(format!(
                     "campaign `{}` is not UTF-8 text (byte offset {})",
                     p.display(),
                     e.utf8_error().valid_up_to()
@@ -366,14 +365,14 @@ fn load(source: &Source) -> Result<(String, String, PathBuf, String), RunError> 
             let r = recorded_run(dir)?;
             let copy = dir.join(&r.script.copy);
             let text = std::fs::read_to_string(&copy).map_err(|e| {
-                RunError(format!(
+                RunError::Invalid(format!(
                     "cannot read the run's copy of its campaign `{}`: {}",
                     copy.display(),
                     os_message(&e)
                 ))
             })?;
             if crate::io::sha256_hex(text.as_bytes()) != r.script.sha256 {
-                return Err(RunError(format!(
+                return Err(RunError::Invalid(format!(
                     "`{}` is not the campaign the run started with (its SHA-256 differs from \
                      run.json's); a changed campaign is a new run: `reverso run`",
                     copy.display()
@@ -387,7 +386,7 @@ fn load(source: &Source) -> Result<(String, String, PathBuf, String), RunError> 
 fn recorded_run(dir: &Path) -> Result<RecordedRun, RunError> {
     let p = dir.join("run.json");
     let text = std::fs::read(&p).map_err(|e| {
-        RunError(format!(
+        RunError::Invalid(format!(
             "`{}` is not a run folder: cannot read its run.json ({}); resume takes the folder a \
              run wrote",
             dir.display(),
@@ -395,7 +394,7 @@ fn recorded_run(dir: &Path) -> Result<RecordedRun, RunError> {
         ))
     })?;
     serde_json::from_slice(&text).map_err(|e| {
-        RunError(format!(
+        RunError::Invalid(format!(
             "`{}`: not a run record reverso can resume ({e})",
             p.display()
         ))
@@ -452,7 +451,7 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
             (d, digest)
         }
     };
-    let journal = crate::rig::journal::Journal::open(&run_dir).map_err(|e| RunError(e.0))?;
+    let journal = crate::rig::journal::Journal::open(&run_dir)?;
     let journal = Rc::new(std::cell::RefCell::new(journal));
     let allow_text: Vec<String> = allow.iter().map(|p| p.display().to_string()).collect();
     let exec_text: Vec<String> = allow_exec.iter().map(|p| p.display().to_string()).collect();
@@ -507,7 +506,7 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
             records,
         };
         serde_json::to_string_pretty(&record)
-            .map_err(|e| RunError(format!("cannot encode run.json: {e}")))
+            .map_err(|e| RunError::Invalid(format!("cannot encode run.json: {e}")))
     };
     let run_json = run_dir.join("run.json");
     replace_atomic(
@@ -520,7 +519,7 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
         .append(true)
         .open(&log_path)
         .map_err(|e| {
-            RunError(format!(
+            RunError::Invalid(format!(
                 "cannot open `{}`: {}",
                 log_path.display(),
                 os_message(&e)
@@ -553,9 +552,9 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
                 }
             }),
         )
-        .map_err(RunError)?,
+        .map_err(RunError::Invalid)?,
     );
-    session.allow_exec(&allow_exec).map_err(RunError)?;
+    session.allow_exec(&allow_exec).map_err(RunError::Invalid)?;
     session.set_journal(journal.clone());
     if echo {
         let r = reporter.clone();
@@ -619,7 +618,7 @@ pub fn discover(paths: &[PathBuf]) -> Result<Vec<PathBuf>, RunError> {
     let mut out = Vec::new();
     fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), RunError> {
         let rd = std::fs::read_dir(dir).map_err(|e| {
-            RunError(format!(
+            RunError::Invalid(format!(
                 "cannot list `{}`: {}",
                 dir.display(),
                 os_message(&e)
@@ -651,7 +650,7 @@ pub fn discover(paths: &[PathBuf]) -> Result<Vec<PathBuf>, RunError> {
         } else if p.is_file() {
             out.push(p.clone());
         } else {
-            return Err(RunError(format!(
+            return Err(RunError::Invalid(format!(
                 "`{}`: no such file or folder",
                 p.display()
             )));
@@ -707,8 +706,10 @@ pub fn run_tests(
 pub fn check_script(path: &Path, limits: &Limits) -> Result<Result<(), ScriptError>, RunError> {
     let (name, text, root, _) = load(&Source::File(path.to_path_buf()))?;
     let tmp = std::env::temp_dir();
-    let session =
-        Rc::new(Session::new(name.clone(), &root, &[], &tmp, Box::new(|_| {})).map_err(RunError)?);
+    let session = Rc::new(
+        Session::new(name.clone(), &root, &[], &tmp, Box::new(|_| {}))
+            .map_err(RunError::Invalid)?,
+    );
     Ok(crate::script::check_campaign(session, limits, &name, &text))
 }
 
@@ -754,9 +755,10 @@ pub struct ChannelInfo {
 
 /// Reads a file and describes it.
 pub fn file_info(path: &Path) -> Result<FileInfo, RunError> {
-    let format = crate::io::Format::from_path(path).map_err(|e| RunError(e.to_string()))?;
+    let format =
+        crate::io::Format::from_path(path).map_err(|e| RunError::Invalid(e.to_string()))?;
     let (sig, digest) = crate::io::read_path(path, &crate::io::ReadOptions::default())
-        .map_err(|e| RunError(e.to_string()))?;
+        .map_err(|e| RunError::Invalid(e.to_string()))?;
     let (min, max, mean, rms) = (sig.min(), sig.max(), sig.mean(), sig.rms());
     Ok(FileInfo {
         path: path.display().to_string(),
@@ -782,17 +784,18 @@ pub fn file_info(path: &Path) -> Result<FileInfo, RunError> {
 
 /// Converts a file to another format (chosen by the output's extension); never overwrites.
 pub fn convert(input: &Path, output: &Path) -> Result<crate::signal::Signals, RunError> {
-    let sig = crate::io::read(input).map_err(|e| RunError(e.to_string()))?;
+    let sig = crate::io::read(input).map_err(|e| RunError::Invalid(e.to_string()))?;
     crate::io::write_path(&sig, output, &crate::io::WriteOptions::default())
-        .map_err(|e| RunError(e.to_string()))?;
+        .map_err(|e| RunError::Invalid(e.to_string()))?;
     Ok(sig)
 }
 
 /// The documentation of the whole script API.
 pub fn api_docs() -> Result<Vec<ApiDoc>, RunError> {
     let tmp = std::env::temp_dir();
-    let session =
-        Rc::new(Session::new("api".into(), &tmp, &[], &tmp, Box::new(|_| {})).map_err(RunError)?);
+    let session = Rc::new(
+        Session::new("api".into(), &tmp, &[], &tmp, Box::new(|_| {})).map_err(RunError::Invalid)?,
+    );
     Ok(crate::script::api_docs(session))
 }
 

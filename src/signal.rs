@@ -683,6 +683,24 @@ impl fmt::Display for Signals {
 mod tests {
     use super::*;
 
+    #[test]
+    fn one_value_or_one_per_channel() {
+        assert_eq!(per_channel(&[2.0], 3, "gains", "drive channel"), Ok(vec![2.0; 3]));
+        assert_eq!(
+            per_channel(&[1.0, 2.0], 2, "gains", "drive channel"),
+            Ok(vec![1.0, 2.0])
+        );
+        for bad in [&[][..], &[1.0, 2.0][..]] {
+            assert_eq!(
+                per_channel(bad, 3, "gains", "drive channel"),
+                Err(format!(
+                    "{} gains for 3 drive channels; give one, or one per drive channel",
+                    bad.len()
+                ))
+            );
+        }
+    }
+
     fn two() -> Signals {
         Signals::from_channels(
             10.0,

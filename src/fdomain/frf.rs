@@ -75,24 +75,24 @@ impl Frf {
     pub fn estimate(u: &Signals, y: &Signals, o: &FrfOptions) -> Result<Frf, FdomainError> {
         let (m, p) = (u.channels(), y.channels());
         if m == 0 || p == 0 {
-            return Err(FdomainError(
+            return Err(FdomainError::Invalid(
                 "an FRF needs at least one drive and one response channel".into(),
             ));
         }
         if u.fs() != y.fs() || u.len() != y.len() {
-            return Err(FdomainError(format!(
+            return Err(FdomainError::Invalid(format!(
                 "drives and responses must have the same fs and length: {} vs {}",
                 u.shape(),
                 y.shape()
             )));
         }
         if o.estimator == Estimator::H2 && p != m {
-            return Err(FdomainError(format!(
+            return Err(FdomainError::Invalid(format!(
                 "H2 needs as many responses as drives ({p} responses, {m} drives); use \
                  estimator \"h1\" or \"hv\" for a non-square FRF"
             )));
         }
-        let cs = spectral_matrix(&[u, y], &o.welch).map_err(FdomainError)?;
+        let cs = spectral_matrix(&[u, y], &o.welch).map_err(FdomainError::Invalid)?;
         let n = m + p;
         let nf = cs.f.len();
         // per line, from the pair-major layout to line-major n × n blocks
@@ -165,9 +165,7 @@ impl Frf {
     fn gxx_pinv(&self, k: usize) -> Result<Vec<C64>, FdomainError> {
         let m = self.inputs();
         let g: Vec<C64> = (0..m * m).map(|x| self.gxx(k, x / m, x % m)).collect();
-        Ok(complex_pinv(&g, m, m, 1e-12, 0.0)
-            .map_err(|e| FdomainError(e.0))?
-            .0)
+        Ok(complex_pinv(&g, m, m, 1e-12, 0.0)?.0)
     }
 
     fn line_estimate(&self, k: usize) -> Result<Vec<C64>, FdomainError> {
@@ -188,9 +186,7 @@ impl Frf {
                 let gxy: Vec<C64> = (0..m * p)
                     .map(|x| self.gyx(k, x % p, x / p).conj())
                     .collect();
-                let gi = complex_pinv(&gxy, m, p, 1e-12, 0.0)
-                    .map_err(|e| FdomainError(e.0))?
-                    .0;
+                let gi = complex_pinv(&gxy, m, p, 1e-12, 0.0)?.0;
                 for j in 0..p {
                     for i in 0..m {
                         h[j * m + i] = (0..p).map(|l| self.gyy(k, j, l) * gi[l * m + i]).sum();
@@ -209,7 +205,7 @@ impl Frf {
                         g[m * n + a] = self.gyx(k, j, a);
                     }
                     g[m * n + m] = self.gyy(k, j, j);
-                    let (_, v) = hermitian_min_eigen(&g, n).map_err(|e| FdomainError(e.0))?;
+                    let (_, v) = hermitian_min_eigen(&g, n)?;
                     if v[m].norm() > 0.0 {
                         for i in 0..m {
                             h[j * m + i] = -(v[i] / v[m]).conj();
@@ -279,9 +275,7 @@ impl Frf {
                     let nr = r.len();
                     let grr: Vec<C64> = (0..nr * nr).map(|x| g(r[x / nr], r[x % nr])).collect();
                     let gi = if nr > 0 {
-                        complex_pinv(&grr, nr, nr, 1e-12, 0.0)
-                            .map_err(|e| FdomainError(e.0))?
-                            .0
+                        complex_pinv(&grr, nr, nr, 1e-12, 0.0)?.0
                     } else {
                         Vec::new()
                     };
@@ -311,8 +305,7 @@ impl Frf {
         let (m, p) = (self.inputs(), self.outputs());
         let mut out = Vec::with_capacity(self.lines() * p.min(m));
         for k in 0..self.lines() {
-            let (_, s) =
-                complex_pinv(self.line(k), p, m, 0.0, 0.0).map_err(|e| FdomainError(e.0))?;
+            let (_, s) = complex_pinv(self.line(k), p, m, 0.0, 0.0)?;
             out.extend(s);
         }
         Ok(out)
@@ -322,7 +315,7 @@ impl Frf {
     pub fn at(&self, f: f64) -> Result<Vec<C64>, FdomainError> {
         let nyq = self.fs / 2.0;
         if !(f.is_finite() && (0.0..=nyq).contains(&f)) {
-            return Err(FdomainError(format!(
+            return Err(FdomainError::Invalid(format!(
                 "frequency {f} Hz lies outside 0 … {nyq} Hz (the Nyquist frequency)"
             )));
         }

@@ -73,19 +73,19 @@ impl FrfInverse {
     /// Inverts `frf` line by line.
     pub fn new(frf: Frf, o: &InverseOptions) -> Result<FrfInverse, FdomainError> {
         if !(o.rcond.is_finite() && (0.0..1.0).contains(&o.rcond)) {
-            return Err(FdomainError(format!(
+            return Err(FdomainError::Invalid(format!(
                 "rcond {} must lie in [0, 1)",
                 o.rcond
             )));
         }
         if !(o.lambda.is_finite() && o.lambda >= 0.0) {
-            return Err(FdomainError(format!(
+            return Err(FdomainError::Invalid(format!(
                 "lambda {} must be finite and not negative",
                 o.lambda
             )));
         }
         if !(0.0..=1.0).contains(&o.min_coherence) {
-            return Err(FdomainError(format!(
+            return Err(FdomainError::Invalid(format!(
                 "min_coherence {} must lie in [0, 1]",
                 o.min_coherence
             )));
@@ -93,20 +93,20 @@ impl FrfInverse {
         let nyq = frf.fs / 2.0;
         let (lo, hi) = o.band.unwrap_or((frf.df(), nyq));
         if !(lo >= 0.0 && hi > lo && hi <= nyq) {
-            return Err(FdomainError(format!(
+            return Err(FdomainError::Invalid(format!(
                 "band [{lo}, {hi}] Hz must satisfy 0 ≤ lo < hi ≤ {nyq} Hz (the Nyquist frequency)"
             )));
         }
         if let DriveMode::Whole { taper } = o.mode {
             if !(taper.is_finite() && taper >= 0.0) {
-                return Err(FdomainError(format!(
+                return Err(FdomainError::Invalid(format!(
                     "taper {taper} s must not be negative"
                 )));
             }
         }
         let (m, p) = (frf.inputs(), frf.outputs());
         if p < m {
-            return Err(FdomainError(format!(
+            return Err(FdomainError::Invalid(format!(
                 "{p} responses cannot determine {m} drives; every drive needs at least one \
                  response (more responses than drives are solved by least squares)"
             )));
@@ -121,8 +121,7 @@ impl FrfInverse {
         let mut used = vec![false; nf];
         let mut condition = vec![f64::INFINITY; nf];
         for k in 0..nf {
-            let (pinv, s) = complex_pinv(frf.line(k), p, m, o.rcond, o.lambda)
-                .map_err(|e| FdomainError(e.0))?;
+            let (pinv, s) = complex_pinv(frf.line(k), p, m, o.rcond, o.lambda)?;
             let smin = s.last().copied().unwrap_or(0.0);
             if smin > 0.0 {
                 condition[k] = s[0] / smin;
@@ -158,13 +157,13 @@ impl FrfInverse {
     pub fn drives(&self, desired: &Signals) -> Result<Signals, FdomainError> {
         let (m, p) = (self.frf.inputs(), self.frf.outputs());
         if desired.channels() != p {
-            return Err(FdomainError(format!(
+            return Err(FdomainError::Invalid(format!(
                 "the FRF inverse reads {p} responses but the desired signals have {} channels",
                 desired.channels()
             )));
         }
         if (desired.fs() - self.frf.fs).abs() > 1e-9 * self.frf.fs {
-            return Err(FdomainError(format!(
+            return Err(FdomainError::Invalid(format!(
                 "the desired responses are at {} Hz but the FRF was measured at {} Hz",
                 desired.fs(),
                 self.frf.fs
@@ -180,7 +179,7 @@ impl FrfInverse {
             vec![String::new(); m],
             data,
         )
-        .map_err(|e| FdomainError(e.to_string()))
+        .map_err(|e| FdomainError::Invalid(e.to_string()))
     }
 
     /// Overlap-add over periodic-Hann frames at 50 % (Σ w = 1). The frames are shared between

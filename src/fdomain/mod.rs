@@ -9,18 +9,19 @@ pub mod inverse;
 pub use frf::{Estimator, Frf, FrfOptions};
 pub use inverse::{DriveMode, FrfInverse, InverseOptions};
 
-use std::fmt;
-
 /// A failure of FRF estimation, inversion or drive computation.
-#[derive(Debug, Clone, PartialEq)]
-pub struct FdomainError(pub String);
-
-impl fmt::Display for FdomainError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FdomainError {
+    /// What was wrong and, where it can be said, how to fix it.
+    #[error("{0}")]
+    Invalid(String),
+    /// A linear-algebra step failed.
+    #[error(transparent)]
+    Linalg(#[from] crate::linalg::LinalgError),
+    /// Building or combining signals failed.
+    #[error(transparent)]
+    Signal(#[from] crate::signal::SignalError),
 }
-impl std::error::Error for FdomainError {}
 
 #[cfg(test)]
 mod tests;

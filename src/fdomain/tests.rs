@@ -267,13 +267,13 @@ fn regularisation_and_bad_requests() {
     // errors
     let e = Frf::estimate(&u, &y, &opts(500, Estimator::H2))
         .unwrap_err()
-        .0;
+        .to_string();
     assert!(e.contains("non-square"), "{e}");
     let y1 = Signals::from_channels(100.0, vec![y.channel(0).to_vec()], None).unwrap();
     let f1 = Frf::estimate(&u, &y1, &opts(500, Estimator::H1)).unwrap();
     let e = FrfInverse::new(f1, &InverseOptions::default())
         .unwrap_err()
-        .0;
+        .to_string();
     assert!(e.contains("cannot determine 2 drives"), "{e}");
     let e = FrfInverse::new(
         frf.clone(),
@@ -283,15 +283,15 @@ fn regularisation_and_bad_requests() {
         },
     )
     .unwrap_err()
-    .0;
+    .to_string();
     assert!(e.contains("Nyquist"), "{e}");
     let e = Frf::estimate(&u, &y, &opts(1 << 20, Estimator::H1))
         .unwrap_err()
-        .0;
+        .to_string();
     assert!(e.contains("smaller nfft"), "{e}");
     let e = plain
         .drives(&Signals::zeros(100.0, 2, 100).unwrap())
         .unwrap_err()
-        .0;
+        .to_string();
     assert!(e.contains("reads 3 responses"), "{e}");
 }

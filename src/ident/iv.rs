@@ -74,7 +74,7 @@ fn iv_step(
         _ => (y, 0, p),
     };
     let x = model.simulate(v).map_err(|e| {
-        IdentError(format!(
+        IdentError::Invalid(format!(
             "IV4: the least-squares model cannot give instruments: {e}"
         ))
     })?;
@@ -119,7 +119,7 @@ fn iv_step(
                 solve_iv(&lc, model, i, &all_regs[i], &w_ch, &x_ch, k0, k1, reversed)?
             }
             (None, None) => {
-                return Err(IdentError(
+                return Err(IdentError::Invalid(
                     "IV4: internal: no data for the instruments".into(),
                 ))
             }
@@ -189,9 +189,9 @@ fn solve_iv(
             .map(|(v, s)| vec![v * s])
             .collect::<Vec<_>>(),
     )
-    .map_err(|e| IdentError(e.to_string()))?;
+    .map_err(|e| IdentError::Invalid(e.to_string()))?;
     let z = solve_general(&ms, &r).ok_or_else(|| {
-        IdentError(format!(
+        IdentError::Invalid(format!(
             "IV4: the instrument equations of `{}` are singular; use method \"ls\"",
             model.outputs[i]
         ))

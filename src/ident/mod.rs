@@ -27,7 +27,6 @@ pub mod lagcorr;
 use crate::linalg::{solve_spd, symmetric_eigen, Mat};
 use crate::signal::Signals;
 use lagcorr::{LagCorr, Reg};
-use std::fmt;
 
 use crate::model::arx::{ArxSet, Equation, Lagged};
 pub use crate::model::Kind;
@@ -86,15 +85,35 @@ pub enum Method {
 }
 
 /// An identification failure.
-#[derive(Debug, Clone, PartialEq)]
-pub struct IdentError(pub String);
-
-impl fmt::Display for IdentError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum IdentError {
+    /// What was wrong and, where it can be said, how to fix it.
+    #[error("{0}")]
+    Invalid(String),
+    /// The normal equations of a channel are (nearly) singular: the data cannot tell the
+    /// effects of some regressors apart.
+    #[error(
+        "channel `{channel}`: the normal equations are rank deficient: {} are (nearly) linearly \
+         dependent — excite every actuator independently, drop a duplicate channel, lower the \
+         order, or pass #{{ridge: 1e-8}}",
+        dependent.join(", ")
+    )]
+    RankDeficient {
+        /// The model output (response channel) whose equations are singular.
+        channel: String,
+        /// The regressors most involved, largest first ("drive `u1`(k−0)", "response `y2`(k−1)").
+        dependent: Vec<String>,
+    },
+    /// Building or combining signals failed.
+    #[error(transparent)]
+    Signal(#[from] crate::signal::SignalError),
+    /// A linear-algebra step failed.
+    #[error(transparent)]
+    Linalg(#[from] crate::linalg::LinalgError),
+    /// A model could not be built or used.
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
 }
-impl std::error::Error for IdentError {}
 
 /// The polynomials of one model output.
 #[derive(Debug, Clone, PartialEq)]
@@ -170,14 +189,14 @@ pub use crate::metrics::eta;
 
 fn check_data(u: &Signals, y: &Signals) -> Result<(), IdentError> {
     if u.fs() != y.fs() || u.len() != y.len() {
-        return Err(IdentError(format!(
+        return Err(IdentError::Invalid(format!(
             "drives and responses must have the same fs and length: {} vs {}",
             u.shape(),
             y.shape()
         )));
     }
     if u.channels() == 0 || y.channels() == 0 {
-        return Err(IdentError(
+        return Err(IdentError::Invalid(
             "identification needs at least one drive and one response channel".into(),
         ));
     }
@@ -240,13 +259,13 @@ fn arx_skipping(
         1 => vec![o.order[0]; nw],
         n if n == nw => o.order.clone(),
         n => {
-            return Err(IdentError(format!(
+            return Err(IdentError::Invalid(format!(
                 "{n} orders given for {nw} model outputs; give one order, or one per output"
             )))
         }
     };
     if let Some(bad) = order.iter().find(|&&na| na > 200) {
-        return Err(IdentError(format!(
+        return Err(IdentError::Invalid(format!(
             "order {bad} is beyond 200; is that intended?"
         )));
     }
@@ -262,7 +281,7 @@ fn arx_skipping(
     let n = u.len() as i64;
     if let Some(bl) = b_lags {
         if bl.len() != nw || bl.iter().any(|r| r.len() != nv) {
-            return Err(IdentError(format!(
+            return Err(IdentError::Invalid(format!(
                 "the input structure needs one (nk, nb) per model output ({nw}) and model input \
                  ({nv})"
             )));
@@ -271,7 +290,7 @@ fn arx_skipping(
             .flat_map(|i| (0..nv).map(move |j| (i, j)))
             .find(|&(i, j)| bl[i][j].1 == 0 || bl[i][j].0 + bl[i][j].1 > 400)
         {
-            return Err(IdentError(format!(
+            return Err(IdentError::Invalid(format!(
                 "output `{}`, input `{}`: nb must be at least 1 and nk + nb at most 400",
                 w_names[i], v_names[j]
             )));
@@ -298,7 +317,7 @@ fn arx_skipping(
     let k1 = n + min_lag;
     let d_max = na_max * (nw + nv) + nv + nw;
     if k1 - k0 < (d_max as i64) * 2 {
-        return Err(IdentError(format!(
+        return Err(IdentError::Invalid(format!(
             "{} samples are too few for order {na_max} with {nw} outputs and {nv} inputs ({d_max} \
              parameters per channel); record more data or lower the order",
             u.len()
@@ -346,13 +365,8 @@ fn arx_skipping(
             .iter()
             .map(|r| lc.sum(*r, target, k0, k1, reversed))
             .collect();
-        let theta = solve_scaled(&g, &rhs, o.ridge).map_err(|e| {
-            IdentError(format!(
-                "channel `{}`: {}",
-                w_names[i],
-                describe_collinear(&e, &regs, p, u.names(), y.names())
-            ))
-        })?;
+        let theta = solve_scaled(&g, &rhs, o.ridge)
+            .map_err(|e| solve_failure(&e, &w_names[i], &regs, p, u.names(), y.names()))?;
         // the loss from the normal equations: (wᵀw − 2θᵀΦᵀw + θᵀGθ) / N, no pass over the data
         let ww = lc.sum(target, target, k0, k1, reversed);
         let mut quad = 0.0;
@@ -408,14 +422,16 @@ fn arx_skipping(
     Ok(model)
 }
 
-/// Which regressors a rank deficiency involves, from the eigenvector of the smallest eigenvalue.
-fn describe_collinear(
+/// The identification error of a failed solve of channel `channel`: for a rank deficiency,
+/// which regressors are involved, from the eigenvector of the smallest eigenvalue.
+fn solve_failure(
     e: &SolveError,
+    channel: &str,
     regs: &[Reg],
     p: usize,
     u_names: &[String],
     y_names: &[String],
-) -> String {
+) -> IdentError {
     match e {
         SolveError::Singular(v) => {
             let mut idx: Vec<usize> = (0..v.len()).collect();
@@ -428,20 +444,18 @@ fn describe_collinear(
                 };
                 format!("{what} `{n}`(k−{})", r.lag)
             };
-            let list: Vec<String> = idx
+            let dependent: Vec<String> = idx
                 .iter()
                 .take_while(|&&i| v[i].abs() > 0.1 * v[idx[0]].abs())
                 .take(6)
                 .map(|&i| name(&regs[i]))
                 .collect();
-            format!(
-                "the normal equations are rank deficient: {} are (nearly) linearly dependent — \
-                 excite every actuator independently, drop a duplicate channel, lower the order, \
-                 or pass #{{ridge: 1e-8}}",
-                list.join(", ")
-            )
+            IdentError::RankDeficient {
+                channel: channel.to_string(),
+                dependent,
+            }
         }
-        SolveError::Other(m) => m.clone(),
+        SolveError::Other(m) => IdentError::Invalid(format!("channel `{channel}`: {m}")),
     }
 }
 
@@ -547,7 +561,7 @@ impl ArxModel {
     ) -> Result<Signals, IdentError> {
         self.equations()
             .simulate(v, start)
-            .map_err(|e| IdentError(e.to_string()))
+            .map_err(|e| IdentError::Invalid(e.to_string()))
     }
 
     /// The model as a set of difference equations (for conversion to state space and the
@@ -640,7 +654,7 @@ impl ArxModel {
             vec![String::new(); self.n_outputs()],
             out,
         )
-        .map_err(|e| IdentError(e.to_string()))
+        .map_err(|e| IdentError::Invalid(e.to_string()))
     }
 
     /// Whiteness and independence tests of the residuals (sec. 6.2.2): normalised
@@ -763,10 +777,10 @@ pub fn scan_with_progress(
 ) -> Result<Vec<ScanRow>, IdentError> {
     check_data(u, y)?;
     if orders.is_empty() {
-        return Err(IdentError("no orders to scan".into()));
+        return Err(IdentError::Invalid("no orders to scan".into()));
     }
     if !(0.05..=0.9).contains(&validation) {
-        return Err(IdentError(format!(
+        return Err(IdentError::Invalid(format!(
             "validation fraction {validation} must lie in 0.05…0.9"
         )));
     }
@@ -775,9 +789,9 @@ pub fn scan_with_progress(
     let split = |s: &Signals| -> Result<(Signals, Signals), IdentError> {
         Ok((
             s.slice_samples(0, cut)
-                .map_err(|e| IdentError(e.to_string()))?,
+                .map_err(|e| IdentError::Invalid(e.to_string()))?,
             s.slice_samples(cut, n)
-                .map_err(|e| IdentError(e.to_string()))?,
+                .map_err(|e| IdentError::Invalid(e.to_string()))?,
         ))
     };
     let ((ue, uv), (ye, yv)) = (split(u)?, split(y)?);
@@ -1093,10 +1107,10 @@ pub(crate) mod tests {
             },
         )
         .unwrap_err();
-        assert!(
-            e.0.contains("rank deficient") && e.0.contains("response `ch2`(k−0)"),
-            "{e}"
-        );
+        let IdentError::RankDeficient { dependent, .. } = &e else {
+            panic!("{e:?}")
+        };
+        assert!(dependent.iter().any(|d| d == "response `ch2`(k−0)"), "{e}");
         // with measurement noise the problem is regular again (its parameters are one of many
         // equivalent parameterisations of the coupled pair, so only the behaviour is compared):
         // the coupled simulation, solving for both outputs at every step, fits to the noise level
@@ -1154,7 +1168,7 @@ pub(crate) mod tests {
         // the six-response inverse are singular: every solution reproduces the inputs, and a
         // tiny ridge picks one (measured, noisy responses need none)
         let e = arx(&u, &y6, &opts(Kind::ReversedInverse, 2)).unwrap_err();
-        assert!(e.0.contains("rank deficient"), "{e}");
+        assert!(matches!(e, IdentError::RankDeficient { .. }), "{e}");
         let r = arx(
             &u,
             &y6,
@@ -1348,10 +1362,27 @@ pub(crate) mod tests {
             .unwrap();
         let y = siso(&a);
         let e = arx(&u, &y, &opts(Kind::Normal, 2)).unwrap_err();
+        // the duplicated drive and its original, and nothing else, are named (in the order of
+        // the null vector's entries, which a threefold null space leaves to round-off)
+        let IdentError::RankDeficient { channel, dependent } = &e else {
+            panic!("{e:?}")
+        };
+        assert_eq!(channel, "y");
         assert!(
-            e.0.contains("rank deficient") && e.0.contains("drive `copy`"),
+            dependent.iter().any(|d| d.starts_with("drive `copy`"))
+                && dependent.iter().any(|d| d.starts_with("drive `ch1`"))
+                && dependent
+                    .iter()
+                    .all(|d| d.starts_with("drive `copy`") || d.starts_with("drive `ch1`")),
             "{e}"
         );
+        assert!(e
+            .to_string()
+            .starts_with("channel `y`: the normal equations are rank deficient: drive `"));
+        assert!(e.to_string().ends_with(
+            " are (nearly) linearly dependent — excite every actuator independently, drop a \
+             duplicate channel, lower the order, or pass #{ridge: 1e-8}"
+        ));
         // with ridge regularisation it solves
         let m = arx(
             &u,

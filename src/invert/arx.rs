@@ -18,13 +18,13 @@ use crate::model::Kind;
 fn check(set: &ArxSet, what: &str) -> Result<(), InvertError> {
     set.validate()?;
     if set.kind != Kind::Normal {
-        return Err(InvertError(format!(
+        return Err(InvertError::Invalid(format!(
             "{what}: the set is already a {} model",
             set.kind.name().replace('_', " ")
         )));
     }
     if set.inputs.len() != set.outputs.len() {
-        return Err(InvertError(format!(
+        return Err(InvertError::Invalid(format!(
             "{what}: ARX-level inversion pairs response i with drive i and needs as many \
              responses as drives, not {} and {}; convert to state space first (its inverses \
              accept non-square models)",
@@ -40,7 +40,7 @@ fn solve(set: &ArxSet, i: usize, forward: bool, what: &str) -> Result<Equation, 
     let e = &set.eqs[i];
     let (yi, ui) = (&set.outputs[i], &set.inputs[i]);
     let Some((lo, hi)) = e.b[i].span() else {
-        return Err(InvertError(format!(
+        return Err(InvertError::Invalid(format!(
             "{what}: in the equation of `{yi}` the drive `{ui}` does not enter, so it cannot be \
              solved for"
         )));
@@ -55,7 +55,7 @@ fn solve(set: &ArxSet, i: usize, forward: bool, what: &str) -> Result<Equation, 
         }
         if let Some((blo, bhi)) = b.span() {
             if (forward && blo < pivot) || (!forward && bhi > pivot) {
-                return Err(InvertError(format!(
+                return Err(InvertError::Invalid(format!(
                     "{what}: in the equation of `{yi}` the drive `{}` enters at lag {} but `{ui}` \
                      only from lag {pivot}{}; the inverse would need future drives. Use the \
                      state-space inversion instead",

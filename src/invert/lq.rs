@@ -88,7 +88,7 @@ impl LqServo {
             .flat_map(|(x, &d)| (0..n).map(move |k| if d < n - k { x[k + d] } else { 0.0 }))
             .collect();
         let adv = Signals::from_channel_major(r.fs(), r.names().to_vec(), r.units().to_vec(), data)
-            .map_err(|e| InvertError(e.to_string()))?;
+            .map_err(|e| InvertError::Invalid(e.to_string()))?;
         Ok(self.design.closed.simulate(&adv)?)
     }
 
@@ -110,7 +110,7 @@ impl LqServo {
                 .map(|i| eta(desired.channel(i), y.channel(i)))
                 .collect()
         };
-        let err = |e: crate::signal::SignalError| InvertError(e.to_string());
+        let err = |e: crate::signal::SignalError| InvertError::Invalid(e.to_string());
         let mut u = self.drives_once(desired)?;
         let mut y = self.plant.simulate(&u)?;
         let mut e = desired.sub(&y).map_err(err)?;
@@ -156,7 +156,7 @@ fn probe(plant: &StateSpace) -> Result<Signals, InvertError> {
         seed: 0x5e7f0,
         fade: 0.0,
     })
-    .map_err(|e| InvertError(format!("the delay probe: {e}")))
+    .map_err(|e| InvertError::Invalid(format!("the delay probe: {e}")))
 }
 
 /// The LQ servo route for a normal model (sec. 5.8): design, delay estimate, and an `Inverse`
@@ -173,27 +173,28 @@ pub(super) fn lq_traced(
     let (plant, line) = src.state_space()?;
     trace.extend(line);
     if plant.kind().is_inverse() {
-        return Err(InvertError(
+        return Err(InvertError::Invalid(
             "invert::lq designs the servo-controller around a normal model of the rig, not an \
              inverse"
                 .into(),
         ));
     }
-    let mut w = Weights::scaled(&plant, o.effort).map_err(|e| InvertError(e.0))?;
+    let mut w = Weights::scaled(&plant, o.effort)?;
     if let Some(q) = &o.q {
         w.q = q.clone();
     }
     if let Some(r) = &o.r {
         w.r = r.clone();
     }
-    let d = design(&plant, &w).map_err(|e| InvertError(format!("LQ servo-controller: {}", e.0)))?;
+    let d = design(&plant, &w)
+        .map_err(|e| InvertError::Invalid(format!("LQ servo-controller: {e}")))?;
     trace.push(format!(
         "LQ servo-controller (App. D): Riccati equation D.52 solved by doubling in {} steps, \
          relative residual {:.1e}",
         d.riccati.iterations, d.riccati.residual
     ));
     if o.max_delay > MAX_DELAY {
-        return Err(InvertError(format!(
+        return Err(InvertError::Invalid(format!(
             "max_delay is {} samples; at most {MAX_DELAY} are searched",
             o.max_delay
         )));
@@ -201,14 +202,14 @@ pub(super) fn lq_traced(
     let (delays, curves) = match &o.delays {
         Some(v) => {
             if v.len() != plant.outputs() {
-                return Err(InvertError(format!(
+                return Err(InvertError::Invalid(format!(
                     "{} delays given for {} response channels",
                     v.len(),
                     plant.outputs()
                 )));
             }
             if let Some((i, d)) = v.iter().enumerate().find(|(_, &d)| d > MAX_DELAY) {
-                return Err(InvertError(format!(
+                return Err(InvertError::Invalid(format!(
                     "the loop delay of response channel {} is {d} samples; at most {MAX_DELAY} \
                      are searched or accepted (a delay is a few samples of the plant's relative \
                      order)",
@@ -223,7 +224,7 @@ pub(super) fn lq_traced(
                 None => probe(&plant)?,
             };
             if r.channels() != plant.outputs() || r.fs() != plant.fs() {
-                return Err(InvertError(format!(
+                return Err(InvertError::Invalid(format!(
                     "the delay reference must have the model's {} responses at {} Hz, not {} \
                      channels at {} Hz",
                     plant.outputs(),
@@ -232,7 +233,7 @@ pub(super) fn lq_traced(
                     r.fs()
                 )));
             }
-            estimate_delays(&d.tracking, &r, o.max_delay).map_err(|e| InvertError(e.0))?
+            estimate_delays(&d.tracking, &r, o.max_delay)?
         }
     };
     trace.push(format!(

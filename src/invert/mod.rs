@@ -17,32 +17,48 @@ pub mod servo;
 pub mod ss;
 
 use crate::fdomain::{DriveMode, FrfInverse};
-use crate::linalg::{Cplx, LinalgError};
+use crate::linalg::Cplx;
 use crate::model::analysis::spectral_radius;
 use crate::model::arx::ArxSet;
-use crate::model::{Kind, ModelError, StateSpace};
+use crate::model::{Kind, StateSpace};
 use crate::signal::Signals;
-use std::fmt;
 
 /// Why an inversion failed, or why an inverse cannot be applied.
-#[derive(Debug, Clone, PartialEq)]
-pub struct InvertError(pub String);
-
-impl fmt::Display for InvertError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-impl std::error::Error for InvertError {}
-impl From<ModelError> for InvertError {
-    fn from(e: ModelError) -> Self {
-        InvertError(e.to_string())
-    }
-}
-impl From<LinalgError> for InvertError {
-    fn from(e: LinalgError) -> Self {
-        InvertError(e.to_string())
-    }
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InvertError {
+    /// What was wrong and, where it can be said, how to fix it.
+    #[error("{0}")]
+    Invalid(String),
+    /// The inverse has a pole on or outside the unit circle: its drives would diverge.
+    #[error(
+        "the {formulation} is unstable (largest |pole| = {}); its drives would diverge. Choose a \
+         stable formulation (invert::auto tries them all)",
+        fmt4(*largest_pole)
+    )]
+    Unstable {
+        /// The formulation ("forward inverse, state space (eq. 5.22–5.23)").
+        formulation: String,
+        /// The largest pole magnitude.
+        largest_pole: f64,
+    },
+    /// A model could not be built or used.
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
+    /// A linear-algebra step failed.
+    #[error(transparent)]
+    Linalg(#[from] crate::linalg::LinalgError),
+    /// The LQ servo-controller could not be designed or run.
+    #[error(transparent)]
+    Servo(#[from] crate::invert::servo::ServoError),
+    /// The frequency-domain method failed.
+    #[error(transparent)]
+    Fdomain(#[from] crate::fdomain::FdomainError),
+    /// Building or combining signals failed.
+    #[error(transparent)]
+    Signal(#[from] crate::signal::SignalError),
+    /// An excitation signal could not be generated.
+    #[error(transparent)]
+    Excite(#[from] crate::excite::ExciteError),
 }
 
 /// How the inverse was obtained.
@@ -291,7 +307,7 @@ impl Inverse {
     /// an error for any other method.
     pub fn with_optimal_weights(&self, weights: Vec<f64>) -> Result<Inverse, InvertError> {
         let Realisation::Optimal(o) = &self.realisation else {
-            return Err(InvertError(format!(
+            return Err(InvertError::Invalid(format!(
                 "response weights belong to the optimal inverse, not the {}",
                 self.method.name()
             )));
@@ -405,16 +421,14 @@ impl Inverse {
         zero_response: Option<&Signals>,
     ) -> Result<Signals, InvertError> {
         if !self.is_stable() {
-            return Err(InvertError(format!(
-                "the {} is unstable (largest |pole| = {}); its drives would diverge. Choose a \
-                 stable formulation (invert::auto tries them all)",
-                self.formulation,
-                fmt4(spectral_radius(&self.poles))
-            )));
+            return Err(InvertError::Unstable {
+                formulation: self.formulation.clone(),
+                largest_pole: spectral_radius(&self.poles),
+            });
         }
         let want = self.responses();
         if desired.channels() != want.len() {
-            return Err(InvertError(format!(
+            return Err(InvertError::Invalid(format!(
                 "the inverse reads {} response{} ({}) but the desired signals have {} channels; \
                  select the responses the model was identified on, in its order",
                 want.len(),
@@ -427,7 +441,7 @@ impl Inverse {
             None => desired.clone(),
             Some(z) => {
                 if z.channels() != desired.channels() {
-                    return Err(InvertError(format!(
+                    return Err(InvertError::Invalid(format!(
                         "the zero-drive response has {} channels but the desired responses have \
                          {}",
                         z.channels(),
@@ -437,14 +451,14 @@ impl Inverse {
                 let offsets: Vec<f64> = z.mean().iter().map(|m| -m).collect();
                 desired
                     .offset_channels(&offsets)
-                    .map_err(|e| InvertError(e.to_string()))?
+                    .map_err(|e| InvertError::Invalid(e.to_string()))?
             }
         };
         let drives = match &self.realisation {
             Realisation::Arx(a) => a.simulate(&input, None)?,
             Realisation::StateSpace(s) => s.simulate(&input)?,
             Realisation::Servo(s) => s.drives(&input)?.0,
-            Realisation::Frf(f) => f.drives(&input).map_err(|e| InvertError(e.0))?,
+            Realisation::Frf(f) => f.drives(&input)?,
             Realisation::Optimal(o) => o.drives_for(&input)?.0,
         };
         Ok(drives)
@@ -476,7 +490,7 @@ fn reversed_from_ss(
                         "reversed inverse, relative-order independent (eq. 5.49–5.50)".into(),
                     ))
                 }
-                Err(e) => trace.push(e.0),
+                Err(e) => trace.push(e.to_string()),
             }
             let (inv, m) = ss::reversed_dependent(ss)?;
             Ok((
@@ -513,7 +527,7 @@ fn forward_traced(
                 trace,
             )
         }
-        (Level::Arx, Source::StateSpace(_)) => Err(InvertError(
+        (Level::Arx, Source::StateSpace(_)) => Err(InvertError::Invalid(
             "the ARX-level forward inverse needs identified difference equations, not a \
              state-space model"
                 .into(),
@@ -561,7 +575,7 @@ fn reversed_traced(
     mut trace: Vec<String>,
 ) -> Result<Inverse, InvertError> {
     if src.kind() != Kind::Normal {
-        return Err(InvertError(format!(
+        return Err(InvertError::Invalid(format!(
             "reversed inverse: the model is already a {} model; use invert::direct",
             src.kind().name().replace('_', " ")
         )));
@@ -569,7 +583,7 @@ fn reversed_traced(
     if form == ReversedForm::Arx {
         return match src {
             Source::Arx(a) => arx_level(a, trace),
-            Source::StateSpace(_) => Err(InvertError(
+            Source::StateSpace(_) => Err(InvertError::Invalid(
                 "the ARX-level reversed inverse needs identified difference equations, not a \
                  state-space model"
                     .into(),
@@ -603,7 +617,7 @@ fn reversed_with(
                     )
                 }
                 Err(e) => {
-                    trace.push(e.0);
+                    trace.push(e.to_string());
                     return arx_level(a, trace);
                 }
             }
@@ -627,7 +641,7 @@ pub fn direct(src: Source<'_>) -> Result<Inverse, InvertError> {
 fn direct_traced(src: Source<'_>, mut trace: Vec<String>) -> Result<Inverse, InvertError> {
     let kind = src.kind();
     if !kind.is_inverse() {
-        return Err(InvertError(
+        return Err(InvertError::Invalid(
             "invert::direct needs a model identified as an inverse (ident::arx with kind \
              \"reversed_inverse\" or \"forward_inverse\"); this one is normal — use \
              invert::forward, invert::reversed or invert::auto"
@@ -701,7 +715,9 @@ pub fn auto(candidates: &[Source<'_>]) -> Result<Inverse, InvertError> {
 /// error carries the whole trace.
 pub fn auto_with(candidates: &[Source<'_>], o: &AutoOptions) -> Result<Inverse, InvertError> {
     if candidates.is_empty() {
-        return Err(InvertError("invert::auto needs at least one model".into()));
+        return Err(InvertError::Invalid(
+            "invert::auto needs at least one model".into(),
+        ));
     }
     let mut trace: Vec<String> = Vec::new();
     // the state-space form of the last normal candidate: what the fallback works on
@@ -757,19 +773,19 @@ pub fn auto_with(candidates: &[Source<'_>], o: &AutoOptions) -> Result<Inverse, 
             match forward_traced(ss_src, Level::StateSpace, std::mem::take(&mut trace)) {
                 Ok(inv) if inv.is_stable() => return Ok(choose(inv)),
                 Ok(inv) => trace = inv.trace,
-                Err(e) => trace.push(e.0),
+                Err(e) => trace.push(e.to_string()),
             }
         }
         let rev = reversed_with(*src, &ss, ReversedForm::Auto, std::mem::take(&mut trace));
         match rev {
             Ok(inv) if inv.is_stable() => return Ok(choose(inv)),
             Ok(inv) => trace = inv.trace,
-            Err(e) => trace.push(e.0),
+            Err(e) => trace.push(e.to_string()),
         }
         last_normal = Some(ss);
     }
     let Some(ss) = last_normal else {
-        return Err(InvertError(format!(
+        return Err(InvertError::Invalid(format!(
             "no stable inverse, and no normal model to fall back on (the LQ servo-controller \
              and the optimal inverse need one):\n  {}",
             trace.join("\n  ")
@@ -808,7 +824,7 @@ fn fallback(
     };
     if let Some(r) = &o.reference {
         if r.channels() != ss.outputs() || (r.fs() - ss.fs()).abs() > 1e-9 * ss.fs() {
-            return Err(InvertError(format!(
+            return Err(InvertError::Invalid(format!(
                 "the reference has {} channels at {} Hz but the model has {} responses at {} Hz; \
                  give the desired responses the model was identified for",
                 r.channels(),
@@ -884,7 +900,7 @@ fn fallback(
         }
         (Some(l), None) => Ok(with_trace(l, trace)),
         (None, Some(p)) => Ok(with_trace(p, trace)),
-        (None, None) => Err(InvertError(format!(
+        (None, None) => Err(InvertError::Invalid(format!(
             "no stable inverse, and no fallback could be built:\n  {}",
             trace.join("\n  ")
         ))),
@@ -905,7 +921,7 @@ fn test_record(ss: &StateSpace) -> Result<(Signals, String), InvertError> {
         1,
         0.05 * n / fs,
     );
-    let u = crate::excite::random(&spec).map_err(|e| InvertError(e.to_string()))?;
+    let u = crate::excite::random(&spec).map_err(|e| InvertError::Invalid(e.to_string()))?;
     let y = ss.simulate(&u)?;
     Ok((
         y,

@@ -201,14 +201,14 @@ impl OptimalInverse {
     /// Prepares the inversion of the stable normal model `model` over records at its fs.
     pub fn new(model: &StateSpace, o: &OptimalOptions) -> Result<OptimalInverse, InvertError> {
         if model.kind().is_inverse() {
-            return Err(InvertError(
+            return Err(InvertError::Invalid(
                 "the optimal inversion needs a normal model (responses from drives), not an \
                  inverse model"
                     .into(),
             ));
         }
         if !model.is_stable()? {
-            return Err(InvertError(
+            return Err(InvertError::Invalid(
                 "the optimal inversion simulates the model over the record; an unstable normal \
                  model cannot be simulated — identify a stable one"
                     .into(),
@@ -219,7 +219,7 @@ impl OptimalInverse {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err(InvertError(format!(
+                Err(InvertError::Invalid(format!(
                     "{what} {v} must be finite and not negative"
                 )))
             }
@@ -227,7 +227,7 @@ impl OptimalInverse {
         check("lambda", o.lambda)?;
         check("mu", o.mu)?;
         if !(o.tol > 0.0 && o.tol < 1.0) || o.max_cg == 0 {
-            return Err(InvertError(format!(
+            return Err(InvertError::Invalid(format!(
                 "tol {} must lie in (0, 1) and max_cg {} be positive",
                 o.tol, o.max_cg
             )));
@@ -235,10 +235,10 @@ impl OptimalInverse {
         let w: Vec<f64> = if o.weights.is_empty() {
             vec![1.0; p]
         } else {
-            per_channel(&o.weights, p, "weights", "response").map_err(InvertError)?
+            per_channel(&o.weights, p, "weights", "response").map_err(InvertError::Invalid)?
         };
         if w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) || w.iter().all(|v| *v == 0.0) {
-            return Err(InvertError(
+            return Err(InvertError::Invalid(
                 "response weights must be finite, not negative, and not all zero".into(),
             ));
         }
@@ -246,7 +246,7 @@ impl OptimalInverse {
             0 | 1 => {}
             k if k == m => {}
             k => {
-                return Err(InvertError(format!(
+                return Err(InvertError::Invalid(format!(
                     "{k} bounds for {m} drives; give one [lo, hi], or one per drive"
                 )))
             }
@@ -255,7 +255,7 @@ impl OptimalInverse {
             .iter()
             .any(|(lo, hi)| lo.is_nan() || hi.is_nan() || lo > hi)
         {
-            return Err(InvertError(format!(
+            return Err(InvertError::Invalid(format!(
                 "every bound needs lo ≤ hi: {:?}",
                 o.bounds
             )));
@@ -281,9 +281,10 @@ impl OptimalInverse {
 
     /// The same inverse with fixed response weights `weights` (one per response, or one for all).
     pub fn with_weights(&self, weights: Vec<f64>) -> Result<OptimalInverse, InvertError> {
-        let w = per_channel(&weights, self.p, "weights", "response").map_err(InvertError)?;
+        let w =
+            per_channel(&weights, self.p, "weights", "response").map_err(InvertError::Invalid)?;
         if w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) || w.iter().all(|v| *v == 0.0) {
-            return Err(InvertError(
+            return Err(InvertError::Invalid(
                 "response weights must be finite, not negative, and not all zero".into(),
             ));
         }
@@ -489,7 +490,7 @@ impl OptimalInverse {
             drive.units().to_vec(),
             data,
         )
-        .map_err(|e| InvertError(e.to_string()))?;
+        .map_err(|e| InvertError::Invalid(e.to_string()))?;
         Ok((sig, moved))
     }
 
@@ -509,7 +510,7 @@ impl OptimalInverse {
     ) -> Result<(Vec<f64>, Solve), InvertError> {
         if let Some(b) = base {
             if b.len() != self.m * len {
-                return Err(InvertError(format!(
+                return Err(InvertError::Invalid(format!(
                     "the base drive has {} values, not {} drives × {len} samples",
                     b.len(),
                     self.m
@@ -864,7 +865,7 @@ impl OptimalInverse {
         base: &Signals,
     ) -> Result<(Signals, Solve), InvertError> {
         if base.channels() != self.m || base.len() != error.len() {
-            return Err(InvertError(format!(
+            return Err(InvertError::Invalid(format!(
                 "the drive to correct has {} channels of {} samples; the optimal inverse makes {} \
                  drives and the error has {} samples",
                 base.channels(),
@@ -882,14 +883,14 @@ impl OptimalInverse {
         base: Option<&[f64]>,
     ) -> Result<(Signals, Solve), InvertError> {
         if desired.channels() != self.p {
-            return Err(InvertError(format!(
+            return Err(InvertError::Invalid(format!(
                 "the optimal inverse reads {} responses but the desired signals have {} channels",
                 self.p,
                 desired.channels()
             )));
         }
         if (desired.fs() - self.fs).abs() > 1e-9 * self.fs {
-            return Err(InvertError(format!(
+            return Err(InvertError::Invalid(format!(
                 "the desired responses are at {} Hz but the model at {} Hz",
                 desired.fs(),
                 self.fs
@@ -902,7 +903,7 @@ impl OptimalInverse {
             vec![String::new(); self.m],
             u,
         )
-        .map_err(|e| InvertError(e.to_string()))?;
+        .map_err(|e| InvertError::Invalid(e.to_string()))?;
         Ok((sig, s))
     }
 }
@@ -1228,7 +1229,7 @@ mod tests {
             },
         )
         .unwrap_err()
-        .0;
+        .to_string();
         assert!(e.contains("2 weights for 6 responses"), "{e}");
         let e = OptimalInverse::new(
             &s,
@@ -1238,7 +1239,7 @@ mod tests {
             },
         )
         .unwrap_err()
-        .0;
+        .to_string();
         assert!(e.contains("lo ≤ hi"), "{e}");
         let e = OptimalInverse::new(
             &s,
@@ -1248,7 +1249,7 @@ mod tests {
             },
         )
         .unwrap_err()
-        .0;
+        .to_string();
         assert!(e.contains("lambda"), "{e}");
     }
 }

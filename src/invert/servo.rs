@@ -6,30 +6,25 @@
 //! of D.53), the closed loop of eq. D.11 as a state-space model from the reference to the drives,
 //! and the estimate of the loop's delay (sec. 5.8.4).
 
-use crate::linalg::{solve_general, Cplx, LinalgError, Mat};
-use crate::model::{Kind, ModelError, StateSpace};
+use crate::linalg::{solve_general, Cplx, Mat};
+use crate::model::{Kind, StateSpace};
 use crate::signal::Signals;
-use std::fmt;
 
 /// Why a servo design failed.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ServoError(pub String);
-
-impl fmt::Display for ServoError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-impl std::error::Error for ServoError {}
-impl From<LinalgError> for ServoError {
-    fn from(e: LinalgError) -> Self {
-        ServoError(e.to_string())
-    }
-}
-impl From<ModelError> for ServoError {
-    fn from(e: ModelError) -> Self {
-        ServoError(e.to_string())
-    }
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ServoError {
+    /// What was wrong and, where it can be said, how to fix it.
+    #[error("{0}")]
+    Invalid(String),
+    /// A linear-algebra step failed.
+    #[error(transparent)]
+    Linalg(#[from] crate::linalg::LinalgError),
+    /// A model could not be built or used.
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
+    /// Building or combining signals failed.
+    #[error(transparent)]
+    Signal(#[from] crate::signal::SignalError),
 }
 
 /// The stabilising solution of a discrete algebraic Riccati equation.
@@ -53,7 +48,7 @@ fn sym(m: &Mat) -> Mat {
 
 fn inv(m: &Mat, what: &str) -> Result<Mat, ServoError> {
     solve_general(m, &Mat::identity(m.rows()))
-        .ok_or_else(|| ServoError(format!("{what} is singular")))
+        .ok_or_else(|| ServoError::Invalid(format!("{what} is singular")))
 }
 
 /// The residual matrix of eq. D.52 at `p`.
@@ -67,7 +62,7 @@ pub fn riccati_residual(
     let pg = p.mul(gamma)?;
     let s = r.add_scaled(&gamma.t().mul(&pg)?, 1.0)?;
     let k = solve_general(&s, &pg.t().mul(phi)?)
-        .ok_or_else(|| ServoError("R + ΓᵀPΓ is singular".into()))?;
+        .ok_or_else(|| ServoError::Invalid("R + ΓᵀPΓ is singular".into()))?;
     let ptp = phi.t().mul(p)?.mul(phi)?;
     let corr = phi.t().mul(&pg)?.mul(&k)?;
     Ok(q.add_scaled(&ptp, 1.0)?
@@ -131,7 +126,7 @@ fn modes(v: &[Cplx]) -> String {
 pub fn dare(phi: &Mat, gamma: &Mat, q: &Mat, r: &Mat) -> Result<Riccati, ServoError> {
     let (n, m) = (phi.rows(), gamma.cols());
     if phi.cols() != n || gamma.rows() != n || q.rows() != n || q.cols() != n {
-        return Err(ServoError(format!(
+        return Err(ServoError::Invalid(format!(
             "the Riccati equation needs Φ n×n, Γ n×m and Q n×n; got Φ {}×{}, Γ {}×{}, Q {}×{}",
             phi.rows(),
             phi.cols(),
@@ -142,7 +137,7 @@ pub fn dare(phi: &Mat, gamma: &Mat, q: &Mat, r: &Mat) -> Result<Riccati, ServoEr
         )));
     }
     if r.rows() != m || r.cols() != m {
-        return Err(ServoError(format!(
+        return Err(ServoError::Invalid(format!(
             "R must be {m}×{m} (one row and column per input), not {}×{}",
             r.rows(),
             r.cols()
@@ -151,7 +146,7 @@ pub fn dare(phi: &Mat, gamma: &Mat, q: &Mat, r: &Mat) -> Result<Riccati, ServoEr
     let (qs, rs) = (sym(q), sym(r));
     let (rev, _) = crate::linalg::symmetric_eigen(&rs)?;
     if rev.first().is_none_or(|&v| v <= 0.0) {
-        return Err(ServoError(
+        return Err(ServoError::Invalid(
             "R must be positive definite (every drive must cost something)".into(),
         ));
     }
@@ -161,13 +156,13 @@ pub fn dare(phi: &Mat, gamma: &Mat, q: &Mat, r: &Mat) -> Result<Riccati, ServoEr
         .first()
         .is_some_and(|&v| v < -1e-12 * qmax.max(f64::MIN_POSITIVE))
     {
-        return Err(ServoError(
+        return Err(ServoError::Invalid(
             "Q must be positive semi-definite (no state may earn a reward)".into(),
         ));
     }
     let unreachable = pbh_failures(phi, gamma, true)?;
     if !unreachable.is_empty() {
-        return Err(ServoError(format!(
+        return Err(ServoError::Invalid(format!(
             "the model is not stabilisable: its mode(s) {} on or outside the unit circle cannot be \
              moved by the drives, so no feedback stabilises it",
             modes(&unreachable)
@@ -175,7 +170,7 @@ pub fn dare(phi: &Mat, gamma: &Mat, q: &Mat, r: &Mat) -> Result<Riccati, ServoEr
     }
     let unseen = pbh_failures(phi, &qs, false)?;
     if !unseen.is_empty() {
-        return Err(ServoError(format!(
+        return Err(ServoError::Invalid(format!(
             "the weights do not see the mode(s) {} on or outside the unit circle (not \
              detectable): weight the states or outputs that move with them in Q",
             modes(&unseen)
@@ -207,7 +202,7 @@ pub fn dare(phi: &Mat, gamma: &Mat, q: &Mat, r: &Mat) -> Result<Riccati, ServoEr
         }
     }
     if !h.as_slice().iter().all(|v| v.is_finite()) {
-        return Err(ServoError(
+        return Err(ServoError::Invalid(
             "the doubling iteration diverged; the Riccati equation has no stabilising solution \
              for these weights"
                 .into(),
@@ -274,12 +269,12 @@ impl Weights {
 pub fn design(plant: &StateSpace, weights: &Weights) -> Result<Design, ServoError> {
     let (n, m, p) = (plant.states(), plant.inputs(), plant.outputs());
     if plant.kind() != Kind::Normal || plant.shift() != 0 {
-        return Err(ServoError(
+        return Err(ServoError::Invalid(
             "the servo-controller is designed for a normal (causal) model of the rig".into(),
         ));
     }
     if p != m {
-        return Err(ServoError(format!(
+        return Err(ServoError::Invalid(format!(
             "the servo-controller integrates the error of every response and needs as many \
              drives as responses (App. D), not {m} drives for {p} responses; select {m} \
              responses"
@@ -296,7 +291,8 @@ pub fn design(plant: &StateSpace, weights: &Weights) -> Result<Design, ServoErro
     let mut rhs = Mat::zeros(m, n + m);
     rhs.set_block(0, 0, &p12.t().mul(phi)?);
     rhs.set_block(0, n, &p12.t().mul(gamma)?);
-    let k_hat = solve_general(&s, &rhs).ok_or_else(|| ServoError("R + P22 is singular".into()))?;
+    let k_hat =
+        solve_general(&s, &rhs).ok_or_else(|| ServoError::Invalid("R + P22 is singular".into()))?;
     // step 6: [K2 K1] = (K̂ + [0 I]) {[[Φ − I, Γ], [CΦ, CΓ]] − [0; D K̂]}⁻¹ (D.53)
     let mut big = Mat::zeros(n + m, n + m);
     big.set_block(0, 0, &phi.add_scaled(&Mat::identity(n), -1.0)?);
@@ -314,7 +310,7 @@ pub fn design(plant: &StateSpace, weights: &Weights) -> Result<Design, ServoErro
         lhs.set(i, n + i, lhs.get(i, n + i) + 1.0);
     }
     let bigt_inv = solve_general(&big.t(), &lhs.t()).ok_or_else(|| {
-        ServoError(
+        ServoError::Invalid(
             "eq. D.53 is singular: the plant has a transmission zero at z = 1 (a response that \
              cannot be held at a constant by any constant drive), so an integrating servo cannot \
              track it"
@@ -327,7 +323,8 @@ pub fn design(plant: &StateSpace, weights: &Weights) -> Result<Design, ServoErro
     // step 7: the closed loop of D.11, [x; u](k+1) = [[Φ, Γ], [L, M]] [x; u](k) + [0; N] r(k+1),
     // with [L M] = −K̂ (D.23) and N = (I + K1 D)⁻¹ K1 (D.10)
     let ik1d = Mat::identity(m).add_scaled(&k1.mul(d)?, 1.0)?;
-    let nn = solve_general(&ik1d, &k1).ok_or_else(|| ServoError("I + K1 D is singular".into()))?;
+    let nn = solve_general(&ik1d, &k1)
+        .ok_or_else(|| ServoError::Invalid("I + K1 D is singular".into()))?;
     let mut acl = Mat::zeros(n + m, n + m);
     acl.set_block(0, 0, phi);
     acl.set_block(0, n, gamma);

@@ -15,14 +15,14 @@ pub const RCOND: f64 = 1e-11;
 
 fn check_normal(m: &StateSpace, what: &str) -> Result<(), InvertError> {
     if m.kind() != Kind::Normal {
-        return Err(InvertError(format!(
+        return Err(InvertError::Invalid(format!(
             "{what}: the model is already a {} model; invert a normal model, or use \
              invert::direct for a directly identified inverse",
             m.kind().name().replace('_', " ")
         )));
     }
     if m.shift() != 0 {
-        return Err(InvertError(format!(
+        return Err(InvertError::Invalid(format!(
             "{what}: the normal model reads its input {} samples ahead; only causal normal models \
              can be inverted",
             m.shift()
@@ -34,7 +34,7 @@ fn check_normal(m: &StateSpace, what: &str) -> Result<(), InvertError> {
 /// `(h_m)⁺` with a readable failure.
 fn inverse_of_hm(h: &Mat, m: usize, what: &str) -> Result<Mat, InvertError> {
     h.pinv_checked(RCOND)?.ok_or_else(|| {
-        InvertError(format!(
+        InvertError::Invalid(format!(
             "{what}: h_{m} = {} has rank below min(outputs, inputs) = {}: the channels have \
              different relative orders (delays). Identify with equal delays on every channel, or \
              use the relative-order independent reversed inverse or a direct inverse",
@@ -104,7 +104,7 @@ pub fn reversed_dependent(model: &StateSpace) -> Result<(StateSpace, usize), Inv
     check_normal(model, what)?;
     let (m, [mm, g, h, j]) = forward_parts(model, what)?;
     let minv = mm.inverse(RCOND)?.ok_or_else(|| {
-        InvertError(format!(
+        InvertError::Invalid(format!(
             "{what}: M = Φ − Γh_m⁻¹CΦ^m is singular (relative order {m}{}), so the forward \
              inverse cannot be run backwards; use the relative-order independent reversed \
              inverse (eq. 5.49–5.50)",
@@ -139,7 +139,7 @@ pub fn reversed_independent(model: &StateSpace) -> Result<StateSpace, InvertErro
     let what = "relative-order independent reversed inverse";
     check_normal(model, what)?;
     let phinv = model.phi().inverse(RCOND)?.ok_or_else(|| {
-        InvertError(format!(
+        InvertError::Invalid(format!(
             "{what}: Φ is singular (the model has poles at the origin, e.g. from pure delays), \
              and eq. 5.48 needs Φ⁻¹; use the ARX-level reversed inverse (sec. 5.4.2) or a \
              directly identified reversed inverse"
@@ -148,7 +148,7 @@ pub fn reversed_independent(model: &StateSpace) -> Result<StateSpace, InvertErro
     let c_phinv = model.c().mul(&phinv)?;
     let e = model.d().add_scaled(&c_phinv.mul(model.gamma())?, -1.0)?;
     let einv = e.pinv_checked(RCOND)?.ok_or_else(|| {
-        InvertError(format!(
+        InvertError::Invalid(format!(
             "{what}: D − CΦ⁻¹Γ has rank below min(outputs, inputs) = {}; the drives cannot be \
              solved for",
             e.rows().min(e.cols())

@@ -144,8 +144,12 @@ fn sec_7_2_reversed_inverse_reproduces_the_input() {
     }
     // an unstable inverse is refused with the reason
     let fwd = forward(Source::Arx(&set), Level::Arx).unwrap();
-    let e = fwd.apply(&y, None).unwrap_err().to_string();
-    assert!(e.contains("unstable") && e.contains("1.4"), "{e}");
+    let e = fwd.apply(&y, None).unwrap_err();
+    let InvertError::Unstable { largest_pole, .. } = e else {
+        panic!("{e:?}")
+    };
+    // the zeros of B = 0.2 − 0.1 q⁻¹ + 0.4 q⁻²: |z|² = 0.4 / 0.2 = 2, so |z| = √2
+    assert!((largest_pole - 2f64.sqrt()).abs() < 1e-9, "{largest_pole}");
 }
 
 #[test]
@@ -463,7 +467,7 @@ fn sec_7_5_lq_servo_when_both_inverses_are_unstable() {
         },
     )
     .unwrap_err()
-    .0;
+    .to_string();
     assert!(e.contains("1 channels") && e.contains("2 responses"), "{e}");
     // table 7.2: η after the LQ drives and two corrections, against the model
     let o = lq::LqOptions {

@@ -102,7 +102,7 @@ pub fn damage(cycles: &[Cycle], b: f64) -> f64 {
 /// exponent `b`.
 pub fn damage_ratio(desired: &[f64], achieved: &[f64], b: f64) -> Result<f64, MetricsError> {
     if !(b.is_finite() && b > 0.0) {
-        return Err(MetricsError(format!(
+        return Err(MetricsError::Invalid(format!(
             "the Basquin exponent b = {b} must be positive (3 for welds, 5 a common default, \
              up to 12 for notched parts)"
         )));
@@ -133,7 +133,7 @@ pub struct RangeMean {
 /// (from 0) and means.
 pub fn range_mean_matrix(cycles: &[Cycle], bins: usize) -> Result<RangeMean, MetricsError> {
     if bins == 0 || bins > 10_000 {
-        return Err(MetricsError(format!(
+        return Err(MetricsError::Invalid(format!(
             "{bins} bins: use between 1 and 10000"
         )));
     }

@@ -9,18 +9,14 @@ pub use fatigue::{damage, damage_ratio, rainflow, range_mean_matrix, Cycle, Rang
 
 use crate::dsp::{psd, WelchOptions};
 use crate::signal::Signals;
-use std::fmt;
 
 /// Inputs a metric cannot compare.
-#[derive(Debug, Clone, PartialEq)]
-pub struct MetricsError(pub String);
-
-impl fmt::Display for MetricsError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MetricsError {
+    /// What was wrong and, where it can be said, how to fix it.
+    #[error("{0}")]
+    Invalid(String),
 }
-impl std::error::Error for MetricsError {}
 
 /// The fit parameter η (eq. 6.7, 6.9, 6.11): `100 · Σ|e| / Σ|ref|`, in percent.
 pub fn eta(reference: &[f64], achieved: &[f64]) -> f64 {
@@ -39,7 +35,7 @@ pub fn comparable(desired: &Signals, achieved: &Signals) -> Result<(), MetricsEr
         || desired.len() != achieved.len()
         || desired.fs() != achieved.fs()
     {
-        return Err(MetricsError(format!(
+        return Err(MetricsError::Invalid(format!(
             "desired {} and achieved {} differ in channels, length or fs; compare records of \
              the same shape (slice or select them first)",
             desired.shape(),
@@ -120,17 +116,17 @@ pub fn psd_error(
     comparable(desired, achieved)?;
     let (lo, hi) = band;
     if !(lo >= 0.0 && hi > lo) {
-        return Err(MetricsError(format!(
+        return Err(MetricsError::Invalid(format!(
             "band [{lo}, {hi}] Hz must satisfy 0 ≤ lo < hi"
         )));
     }
-    let pd = psd(desired, o).map_err(MetricsError)?;
-    let pa = psd(achieved, o).map_err(MetricsError)?;
+    let pd = psd(desired, o).map_err(MetricsError::Invalid)?;
+    let pa = psd(achieved, o).map_err(MetricsError::Invalid)?;
     let lines: Vec<usize> = (0..pd.f.len())
         .filter(|&k| pd.f[k] >= lo && pd.f[k] <= hi)
         .collect();
     if lines.is_empty() {
-        return Err(MetricsError(format!(
+        return Err(MetricsError::Invalid(format!(
             "no spectral line lies in [{lo}, {hi}] Hz (lines every {} Hz up to {} Hz)",
             desired.fs() / o.nfft as f64,
             desired.fs() / 2.0

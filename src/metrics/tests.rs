@@ -78,7 +78,10 @@ fn damage_ratios_are_one_for_the_same_signal_and_scale_with_the_exponent() {
         let r = damage_ratio(x, &scaled, b).unwrap();
         assert!((r - 1.1f64.powf(b)).abs() < 1e-9 * r, "b {b}: {r}");
     }
-    assert!(damage_ratio(x, x, 0.0).unwrap_err().0.contains("positive"));
+    assert!(damage_ratio(x, x, 0.0)
+        .unwrap_err()
+        .to_string()
+        .contains("positive"));
     // the range–mean matrix holds every count
     let c = rainflow(x);
     let m = range_mean_matrix(&c, 16).unwrap();
@@ -110,5 +113,8 @@ fn metrics_of_known_errors() {
     let lc = level_crossings(&d, &[0.5, 2.0]);
     assert_eq!(lc, vec![vec![8, 0]]);
     let short = sig(vec![0.0; 10]);
-    assert!(rms_error(&d, &short).unwrap_err().0.contains("same shape"));
+    assert!(rms_error(&d, &short)
+        .unwrap_err()
+        .to_string()
+        .contains("same shape"));
 }

@@ -16,7 +16,6 @@ pub mod kernel;
 
 use crate::linalg::{LinalgError, Mat};
 use crate::signal::{SignalError, Signals};
-use std::fmt;
 
 /// What a model maps, and in which time direction it runs (sec. 5.2.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -49,37 +48,17 @@ impl Kind {
 }
 
 /// Why a model could not be built or used.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ModelError {
     /// Matrix dimensions do not fit together.
+    #[error("{0}")]
     Shape(String),
     /// A numerical step failed.
-    Linalg(LinalgError),
+    #[error(transparent)]
+    Linalg(#[from] LinalgError),
     /// Building the output signals failed.
-    Signal(SignalError),
-}
-
-impl fmt::Display for ModelError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            ModelError::Shape(s) => f.write_str(s),
-            ModelError::Linalg(e) => write!(f, "{e}"),
-            ModelError::Signal(e) => write!(f, "{e}"),
-        }
-    }
-}
-
-impl std::error::Error for ModelError {}
-
-impl From<LinalgError> for ModelError {
-    fn from(e: LinalgError) -> Self {
-        ModelError::Linalg(e)
-    }
-}
-impl From<SignalError> for ModelError {
-    fn from(e: SignalError) -> Self {
-        ModelError::Signal(e)
-    }
+    #[error(transparent)]
+    Signal(#[from] SignalError),
 }
 
 /// A discrete-time state-space model.

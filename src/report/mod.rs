@@ -4,10 +4,9 @@
 
 pub mod summary;
 
-use crate::io::{place, IoError};
+use crate::io::place;
 use crate::signal::Signals;
 use plotters::prelude::*;
-use std::fmt;
 use std::path::Path;
 use std::sync::Once;
 
@@ -25,19 +24,17 @@ const COLOURS: [RGBColor; 6] = [
 ];
 
 /// A drawing failure.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ReportError(pub String);
-
-impl fmt::Display for ReportError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-impl std::error::Error for ReportError {}
-impl From<IoError> for ReportError {
-    fn from(e: IoError) -> Self {
-        ReportError(e.to_string())
-    }
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ReportError {
+    /// What was wrong and, where it can be said, how to fix it.
+    #[error("{0}")]
+    Invalid(String),
+    /// A file could not be read or written.
+    #[error(transparent)]
+    Io(#[from] crate::io::IoError),
+    /// A metric could not be computed.
+    #[error(transparent)]
+    Metrics(#[from] crate::metrics::MetricsError),
 }
 
 /// Recorded data and earlier pictures are never replaced.
@@ -47,7 +44,7 @@ fn png_beside(path: &Path) -> Result<tempfile::TempPath, ReportError> {
     crate::io::temp_beside(path, true)
         .map(|f| f.into_temp_path())
         .map_err(|e| {
-            ReportError(format!(
+            ReportError::Invalid(format!(
                 "`{}`: cannot create a temporary file beside it: {}",
                 path.display(),
                 crate::io::os_message(&e)
@@ -57,7 +54,7 @@ fn png_beside(path: &Path) -> Result<tempfile::TempPath, ReportError> {
 
 fn refuse_existing(path: &Path) -> Result<(), ReportError> {
     if path.exists() {
-        return Err(ReportError(format!(
+        return Err(ReportError::Invalid(format!(
             "`{}` {}",
             path.display(),
             crate::io::EXISTS
@@ -121,7 +118,7 @@ pub fn envelope(x: &[f64], fs: f64, buckets: usize) -> Vec<(f64, f64)> {
 }
 
 fn draw_err<E: std::error::Error>(e: E) -> ReportError {
-    ReportError(format!("drawing failed: {e}"))
+    ReportError::Invalid(format!("drawing failed: {e}"))
 }
 
 /// Time histories, one panel per channel, the series overlaid (e.g. desired and achieved), with the
@@ -129,16 +126,16 @@ fn draw_err<E: std::error::Error>(e: E) -> ReportError {
 pub fn time_history(series: &[Series<'_>], title: &str, path: &Path) -> Result<(), ReportError> {
     let first = series
         .first()
-        .ok_or_else(|| ReportError("nothing to plot: no series given".into()))?;
+        .ok_or_else(|| ReportError::Invalid("nothing to plot: no series given".into()))?;
     let ch = first.signals.channels();
     if ch == 0 {
-        return Err(ReportError(
+        return Err(ReportError::Invalid(
             "nothing to plot: the signals have no channels".into(),
         ));
     }
     for s in series {
         if s.signals.channels() != ch {
-            return Err(ReportError(format!(
+            return Err(ReportError::Invalid(format!(
                 "series `{}` has {} channels but `{}` has {ch}; overlaid series need the same channels",
                 s.label,
                 s.signals.channels(),
@@ -256,12 +253,12 @@ fn draw_curves<
         .axis_desc_style((FAMILY, 17))
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
-        .map_err(|e| ReportError(format!("drawing failed: {e}")))?;
+        .map_err(|e| ReportError::Invalid(format!("drawing failed: {e}")))?;
     for (k, (label, pts)) in p.curves.iter().enumerate() {
         let colour = COLOURS[k % COLOURS.len()];
         let drawn = chart
             .draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))
-            .map_err(|e| ReportError(format!("drawing failed: {e}")))?;
+            .map_err(|e| ReportError::Invalid(format!("drawing failed: {e}")))?;
         drawn.label(label.as_str()).legend(move |(x, y)| {
             PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
         });
@@ -269,7 +266,7 @@ fn draw_curves<
         if pts.len() <= 40 {
             chart
                 .draw_series(pts.iter().map(|p| Circle::new(*p, 4, colour.filled())))
-                .map_err(|e| ReportError(format!("drawing failed: {e}")))?;
+                .map_err(|e| ReportError::Invalid(format!("drawing failed: {e}")))?;
         }
     }
     legend_box(chart, 14)
@@ -286,7 +283,7 @@ fn legend_box<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
         .border_style(BLACK)
         .label_font((FAMILY, size))
         .draw()
-        .map_err(|e| ReportError(format!("drawing failed: {e}")))
+        .map_err(|e| ReportError::Invalid(format!("drawing failed: {e}")))
 }
 
 /// A plot over frequency, one panel under the other (FRF magnitudes, coherences). At least
@@ -304,7 +301,9 @@ pub fn curves(
     path: &Path,
 ) -> Result<(), ReportError> {
     if panels.is_empty() || panels.iter().all(|p| p.curves.is_empty()) {
-        return Err(ReportError("nothing to plot: no curves given".into()));
+        return Err(ReportError::Invalid(
+            "nothing to plot: no curves given".into(),
+        ));
     }
     refuse_existing(path)?;
     register_font();
@@ -376,7 +375,9 @@ pub struct PoleZero<'a> {
 /// models, sec. 5.3.3). At least 1400 × 800 px; never replaces an existing file.
 pub fn pole_zero(maps: &[PoleZero<'_>], title: &str, path: &Path) -> Result<(), ReportError> {
     if maps.is_empty() {
-        return Err(ReportError("nothing to plot: no models given".into()));
+        return Err(ReportError::Invalid(
+            "nothing to plot: no models given".into(),
+        ));
     }
     refuse_existing(path)?;
     register_font();
@@ -472,7 +473,7 @@ pub fn bars(
     path: &Path,
 ) -> Result<(), ReportError> {
     if labels.is_empty() || labels.len() != values.len() {
-        return Err(ReportError(format!(
+        return Err(ReportError::Invalid(format!(
             "{} labels for {} values",
             labels.len(),
             values.len()

@@ -49,7 +49,7 @@ pub struct Written {
 }
 
 fn sub(a: &Signals, b: &Signals) -> Result<Signals, ReportError> {
-    a.sub(b).map_err(|e| ReportError(e.to_string()))
+    a.sub(b).map_err(|e| ReportError::Invalid(e.to_string()))
 }
 
 /// The sample of the largest error relative to each channel's desired RMS.
@@ -83,7 +83,7 @@ fn fmt(v: f64) -> String {
 /// Draws every picture into `dir` (which must exist) and writes `dir/report.md`.
 pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError> {
     if !dir.is_dir() {
-        return Err(ReportError(format!(
+        return Err(ReportError::Invalid(format!(
             "the report folder `{}` does not exist; create it first",
             dir.display()
         )));
@@ -93,7 +93,7 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
     let h = input.history;
     let desired = &h.desired;
     let Some(best) = h.iterations.get(h.best) else {
-        return Err(ReportError(format!(
+        return Err(ReportError::Invalid(format!(
             "no drive was played, so there is nothing to report ({})",
             h.stopped
                 .as_deref()
@@ -135,7 +135,7 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
     if i1 > i0 + 1 {
         let cut = |s: &Signals| {
             s.slice_samples(i0, i1)
-                .map_err(|e| ReportError(e.to_string()))
+                .map_err(|e| ReportError::Invalid(e.to_string()))
         };
         let (d, a, e) = (cut(desired)?, cut(achieved)?, cut(&error)?);
         let p = dir.join("largest_error_zoom.png");
@@ -213,8 +213,8 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
             detrend: Detrend::Mean,
         };
         let (pd, pa) = (
-            psd(desired, &o).map_err(ReportError)?,
-            psd(achieved, &o).map_err(ReportError)?,
+            psd(desired, &o).map_err(ReportError::Invalid)?,
+            psd(achieved, &o).map_err(ReportError::Invalid)?,
         );
         let panels: Vec<FreqPanel> = (0..desired.channels())
             .map(|c| FreqPanel {
@@ -307,7 +307,7 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
     // damage ratios
     let mut ratios = Vec::with_capacity(desired.channels());
     for (d, a) in desired.iter_channels().zip(achieved.iter_channels()) {
-        ratios.push(metrics::damage_ratio(d, a, input.b).map_err(|e| ReportError(e.0))?);
+        ratios.push(metrics::damage_ratio(d, a, input.b)?);
     }
     let p = dir.join("damage_ratio.png");
     bars(
@@ -500,7 +500,7 @@ mod tests {
         // nothing is replaced
         assert!(write(&input, dir.path())
             .unwrap_err()
-            .0
+            .to_string()
             .contains("already exists"));
     }
 }

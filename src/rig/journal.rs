@@ -60,15 +60,12 @@ pub enum Entry {
 }
 
 /// A journal error: what, where, and what to do.
-#[derive(Debug, Clone, PartialEq)]
-pub struct JournalError(pub String);
-
-impl std::fmt::Display for JournalError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum JournalError {
+    /// What was wrong and, where it can be said, how to fix it.
+    #[error("{0}")]
+    Invalid(String),
 }
-impl std::error::Error for JournalError {}
 
 /// Writes `sig` in the journal's format to `w`, a block of samples at a time (no copy of the
 /// whole record is made).
@@ -142,7 +139,7 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Signals, JournalError> {
 /// samples are allocated).
 pub fn read_signal_file(path: &Path) -> Result<(Signals, String), JournalError> {
     let f = File::open(path).map_err(|e| {
-        JournalError(format!(
+        JournalError::Invalid(format!(
             "`{}`: {}",
             path.display(),
             crate::io::os_message(&e)
@@ -150,7 +147,7 @@ pub fn read_signal_file(path: &Path) -> Result<(Signals, String), JournalError> 
     })?;
     let len = f
         .metadata()
-        .map_err(|e| JournalError(format!("`{}`: {e}", path.display())))?
+        .map_err(|e| JournalError::Invalid(format!("`{}`: {e}", path.display())))?
         .len();
     let mut r = std::io::BufReader::with_capacity(1 << 16, f);
     decode_from(&mut r, len, path)
@@ -168,7 +165,7 @@ fn decode_from<R: std::io::BufRead>(
         names: Vec<String>,
         units: Vec<String>,
     }
-    let bad = |what: String| JournalError(format!("`{}`: {what}", path.display()));
+    let bad = |what: String| JournalError::Invalid(format!("`{}`: {what}", path.display()));
     let io = |e: std::io::Error| bad(format!("read failed: {}", crate::io::os_message(&e)));
     let mut hash = Sha256::new();
     let mut magic = Vec::new();
@@ -256,7 +253,7 @@ impl Journal {
                 }
                 let entry: Entry =
                     serde_json::from_slice(&line[..line.len() - 1]).map_err(|e| {
-                        JournalError(format!(
+                        JournalError::Invalid(format!(
                         "`{}` at byte {offset}: not a journal line ({e}); the journal was edited \
                          or damaged — start a new run",
                         path.display()
@@ -273,9 +270,9 @@ impl Journal {
                 let f = OpenOptions::new()
                     .write(true)
                     .open(&path)
-                    .map_err(|e| JournalError(format!("`{}`: {e}", path.display())))?;
+                    .map_err(|e| JournalError::Invalid(format!("`{}`: {e}", path.display())))?;
                 f.set_len(offset as u64)
-                    .map_err(|e| JournalError(format!("`{}`: {e}", path.display())))?;
+                    .map_err(|e| JournalError::Invalid(format!("`{}`: {e}", path.display())))?;
             }
         }
         let file = OpenOptions::new()
@@ -283,7 +280,7 @@ impl Journal {
             .append(true)
             .open(&path)
             .map_err(|e| {
-                JournalError(format!(
+                JournalError::Invalid(format!(
                     "cannot open the journal `{}`: {}",
                     path.display(),
                     crate::io::os_message(&e)
@@ -300,13 +297,13 @@ impl Journal {
     }
 
     fn append(&mut self, e: &Entry) -> Result<(), JournalError> {
-        let mut line = serde_json::to_vec(e).map_err(|e| JournalError(e.to_string()))?;
+        let mut line = serde_json::to_vec(e).map_err(|e| JournalError::Invalid(e.to_string()))?;
         line.push(b'\n');
         self.file
             .write_all(&line)
             .and_then(|_| self.file.sync_data())
             .map_err(|e| {
-                JournalError(format!(
+                JournalError::Invalid(format!(
                     "cannot append to the journal in `{}`: {}",
                     self.dir.display(),
                     crate::io::os_message(&e)
@@ -336,7 +333,7 @@ impl Journal {
             if w == what {
                 return Ok(s);
             }
-            return Err(JournalError(format!(
+            return Err(JournalError::Invalid(format!(
                 "the interrupted run drew its next fresh seed for `{w}`, this run asks one for \
                  `{what}`: the script changed since; start a new run"
             )));
@@ -353,7 +350,7 @@ impl Journal {
         let path = self.dir.join(rel);
         if let Some(p) = path.parent() {
             std::fs::create_dir_all(p)
-                .map_err(|e| JournalError(format!("`{}`: {e}", p.display())))?;
+                .map_err(|e| JournalError::Invalid(format!("`{}`: {e}", p.display())))?;
         }
         if path.exists() {
             // left by an attempt that was killed before its journal line: the same play again
@@ -362,7 +359,7 @@ impl Journal {
         write_atomic(&path, None, |w| {
             encode_into(sig, w).map_err(WriteFailure::Os)
         })
-        .map_err(|e| JournalError(e.to_string()))
+        .map_err(|e| JournalError::Invalid(e.to_string()))
     }
 
     /// Play `rig` (journaled) or answer from the record.
@@ -385,10 +382,7 @@ impl Journal {
             }
             let path = self.dir.join(response);
             let (r, got) = read_signal_file(&path).map_err(|e| {
-                RigError::new(format!(
-                    "resume: the recorded response of play {n}: {}",
-                    e.0
-                ))
+                RigError::new(format!("resume: the recorded response of play {n}: {e}"))
             })?;
             if got != *response_sha256 {
                 return Err(RigError::new(format!(
@@ -406,11 +400,11 @@ impl Journal {
         let response_rel = format!("plays/play_{n:03}_response.sig");
         let dd = self
             .write_file(&drive_rel, drive)
-            .map_err(|e| RigError::new(e.0))?;
+            .map_err(|e| RigError::new(e.to_string()))?;
         let r = rig.play(drive)?;
         let rd = self
             .write_file(&response_rel, &r)
-            .map_err(|e| RigError::new(e.0))?;
+            .map_err(|e| RigError::new(e.to_string()))?;
         self.append(&Entry::Play {
             n,
             rig: rig.describe(),
@@ -419,7 +413,7 @@ impl Journal {
             response: response_rel,
             response_sha256: rd.sha256,
         })
-        .map_err(|e| RigError::new(e.0))?;
+        .map_err(|e| RigError::new(e.to_string()))?;
         self.next += 1;
         Ok(r)
     }
@@ -491,7 +485,10 @@ mod tests {
         assert_eq!(encode(&back), b);
         assert_eq!(back.names(), s.names());
         let e = decode(&b[..b.len() - 3], Path::new("x.sig")).unwrap_err();
-        assert!(e.0.contains("not the 2 channels × 3 samples"), "{e}");
+        assert!(
+            e.to_string().contains("not the 2 channels × 3 samples"),
+            "{e}"
+        );
     }
 
     #[test]

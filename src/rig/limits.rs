@@ -10,7 +10,6 @@
 
 use super::{Channels, Rig, RigError, SharedRig};
 use crate::signal::Signals;
-use std::fmt;
 
 /// What to do with a drive beyond a limit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -23,15 +22,12 @@ pub enum Policy {
 }
 
 /// A limit was exceeded.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LimitError(pub String);
-
-impl fmt::Display for LimitError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LimitError {
+    /// What was wrong and, where it can be said, how to fix it.
+    #[error("{0}")]
+    Invalid(String),
 }
-impl std::error::Error for LimitError {}
 
 /// Limits per channel (one value applies to every channel).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -54,7 +50,7 @@ fn per_channel(
     v.as_ref()
         .map(|v| crate::signal::per_channel(v, ch, &format!("{what} limits"), "channel"))
         .transpose()
-        .map_err(LimitError)
+        .map_err(LimitError::Invalid)
 }
 
 /// `v` with five significant digits, without trailing zeros (limit messages).
@@ -126,7 +122,7 @@ impl Limits {
                 if worst.1 > step * (1.0 + 1e-12) {
                     match self.policy {
                         Policy::Abort => {
-                            return Err(LimitError(format!(
+                            return Err(LimitError::Invalid(format!(
                                 "drive `{name}` changes at {} {per_s} at sample {} (t = {:.4} s), \
                                  beyond its rate limit of {} {per_s}; the drive was not played",
                                 sig5(worst.1 * fs),
@@ -156,7 +152,7 @@ impl Limits {
                 if let Some(k) = y.iter().position(|v| v.abs() > p[c]) {
                     match self.policy {
                         Policy::Abort => {
-                            return Err(LimitError(format!(
+                            return Err(LimitError::Invalid(format!(
                                 "drive `{name}` reaches {} at sample {k} (t = {:.4} s), beyond its \
                                  peak limit of {}; the drive was not played",
                                 with_unit(y[k], unit),
@@ -180,7 +176,7 @@ impl Limits {
                 if now > r[c] {
                     match self.policy {
                         Policy::Abort => {
-                            return Err(LimitError(format!(
+                            return Err(LimitError::Invalid(format!(
                                 "drive `{name}` has RMS {}, beyond its RMS limit of {}; the \
                                  drive was not played",
                                 with_unit(now, unit),
@@ -202,7 +198,7 @@ impl Limits {
         }
         let out =
             Signals::from_channel_major(fs, drive.names().to_vec(), drive.units().to_vec(), data)
-                .map_err(|e| LimitError(e.to_string()))?;
+                .map_err(|e| LimitError::Invalid(e.to_string()))?;
         Ok((out, events))
     }
 
@@ -216,11 +212,11 @@ impl Limits {
                 at,
                 value,
                 limit,
-            }) => Err(LimitError(format!(
+            }) => Err(LimitError::Invalid(format!(
                 "response `{name}` reached {value} at {at}, beyond its peak limit of {limit}; \
                  stopping"
             ))),
-            Some(Excess::Rms { name, value, limit }) => Err(LimitError(format!(
+            Some(Excess::Rms { name, value, limit }) => Err(LimitError::Invalid(format!(
                 "response `{name}` has RMS {value}, beyond its RMS limit of {limit}; stopping"
             ))),
         }
@@ -300,7 +296,7 @@ impl RigLimits {
                 let Some(v) = v else { continue };
                 per_channel(&Some(v.clone()), ch.len(), &format!("{what} {key}"))?;
                 if let Some(bad) = v.iter().position(|x| x.is_nan() || *x <= 0.0) {
-                    return Err(LimitError(format!(
+                    return Err(LimitError::Invalid(format!(
                         "the {what} {key} limit of `{}` is {}; limits must be positive (leave a \
                          channel out to set no limit on it)",
                         ch.names.get(bad).map_or("every channel", |n| n.as_str()),
@@ -322,13 +318,13 @@ impl RigLimits {
                 at,
                 value,
                 limit,
-            }) => Err(LimitError(format!(
+            }) => Err(LimitError::Invalid(format!(
                 "the desired response `{name}` reaches {value} at {at}, beyond the rig's \
                  response peak limit of {limit}: the iteration would stop at the play that \
                  reproduces it; raise the limit or scale the desired responses (nothing was \
                  played)"
             ))),
-            Some(Excess::Rms { name, value, limit }) => Err(LimitError(format!(
+            Some(Excess::Rms { name, value, limit }) => Err(LimitError::Invalid(format!(
                 "the desired response `{name}` has RMS {value}, beyond the rig's response RMS \
                  limit of {limit}; raise the limit or scale the desired responses (nothing was \
                  played)"
@@ -410,7 +406,7 @@ pub fn as_played(rig: &dyn Rig, drive: &Signals) -> Result<(Signals, Vec<String>
         Some(l) => l
             .drive
             .check_drive(&named)
-            .map_err(|e| RigError::limit(e.0)),
+            .map_err(|e| RigError::limit(e.to_string())),
     }
 }
 
@@ -477,7 +473,7 @@ impl Guarded {
             }
             limits
                 .check(&r.input_channels(), &r.output_channels())
-                .map_err(|e| RigError::new(e.0))?;
+                .map_err(|e| RigError::new(e.to_string()))?;
         }
         Ok(Guarded {
             inner,
@@ -503,7 +499,7 @@ impl Rig for Guarded {
         self.limits
             .response
             .check_response(&r)
-            .map_err(|e| RigError::limit(e.0))?;
+            .map_err(|e| RigError::limit(e.to_string()))?;
         Ok(r)
     }
     fn take_events(&mut self) -> Vec<String> {
@@ -562,7 +558,7 @@ mod tests {
         assert!(resp
             .check_response(&sig(vec![0.0, 1.5]))
             .unwrap_err()
-            .0
+            .to_string()
             .contains("stopping"));
         assert!(Limits {
             peak: Some(vec![1.0, 2.0, 3.0]),

@@ -500,7 +500,7 @@ impl Session {
     /// A seed drawn fresh for `what`: on a resumed run the one the interrupted run drew.
     pub fn fresh_seed(&self, what: &str, draw: impl FnOnce() -> u64) -> Result<u64, String> {
         match self.journal() {
-            Some(j) => j.borrow_mut().seed(what, draw).map_err(|e| e.0),
+            Some(j) => j.borrow_mut().seed(what, draw).map_err(|e| e.to_string()),
             None => Ok(draw()),
         }
     }
