@@ -685,7 +685,10 @@ mod tests {
 
     #[test]
     fn one_value_or_one_per_channel() {
-        assert_eq!(per_channel(&[2.0], 3, "gains", "drive channel"), Ok(vec![2.0; 3]));
+        assert_eq!(
+            per_channel(&[2.0], 3, "gains", "drive channel"),
+            Ok(vec![2.0; 3])
+        );
         assert_eq!(
             per_channel(&[1.0, 2.0], 2, "gains", "drive channel"),
             Ok(vec![1.0, 2.0])

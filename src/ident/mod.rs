@@ -255,15 +255,8 @@ fn arx_skipping(
         _ => (u.names(), y.names(), 0, p),
     };
     let (nw, nv) = (w_names.len(), v_names.len());
-    let order: Vec<usize> = match o.order.len() {
-        1 => vec![o.order[0]; nw],
-        n if n == nw => o.order.clone(),
-        n => {
-            return Err(IdentError::Invalid(format!(
-                "{n} orders given for {nw} model outputs; give one order, or one per output"
-            )))
-        }
-    };
+    let order = crate::signal::per_channel(&o.order, nw, "orders", "model output")
+        .map_err(IdentError::Invalid)?;
     if let Some(bad) = order.iter().find(|&&na| na > 200) {
         return Err(IdentError::Invalid(format!(
             "order {bad} is beyond 200; is that intended?"
@@ -296,17 +289,20 @@ fn arx_skipping(
             )));
         }
     }
-    // (first lag, count) of every (output, input) b polynomial
-    let b_of = |i: usize, j: usize| -> (i64, usize) {
-        match b_lags {
-            Some(bl) => (bl[i][j].0 as i64, bl[i][j].1),
-            None => (0, order[i] + 1),
-        }
+    let layout = Layout {
+        nw,
+        nv,
+        w_first,
+        v_first,
+        c0,
+        v_off,
+        order: &order,
+        b_lags,
     };
     let b_reach = (0..nw)
         .flat_map(|i| (0..nv).map(move |j| (i, j)))
         .map(|(i, j)| {
-            let (f, c) = b_of(i, j);
+            let (f, c) = layout.b_of(i, j);
             f + c as i64 - 1
         })
         .max()
@@ -325,39 +321,11 @@ fn arx_skipping(
     }
     let span = (max_lag - min_lag) as usize;
     let lc = LagCorr::new(&[u.data(), y.data()], u.len(), span);
-    let w_ch = |i: usize| w_first + i;
-    let v_ch = |j: usize| v_first + j;
     let mut channels = Vec::with_capacity(nw);
-    for i in 0..nw {
-        let na = order[i] as i64;
-        let mut regs = Vec::new();
-        for l in 1..=na {
-            regs.push(Reg {
-                ch: w_ch(i),
-                lag: l,
-            });
-        }
-        let shapes: Vec<(i64, usize)> = (0..nv).map(|j| b_of(i, j)).collect();
-        for (j, (first, count)) in shapes.iter().enumerate() {
-            for l in 0..*count as i64 {
-                regs.push(Reg {
-                    ch: v_ch(j),
-                    lag: first + l + v_off,
-                });
-            }
-        }
-        for oo in 0..nw {
-            if oo != i {
-                for l in c0..=na {
-                    regs.push(Reg {
-                        ch: w_ch(oo),
-                        lag: l,
-                    });
-                }
-            }
-        }
+    for (i, name) in w_names.iter().enumerate() {
+        let (regs, shapes) = layout.regressors(i);
         let target = Reg {
-            ch: w_ch(i),
+            ch: w_first + i,
             lag: 0,
         };
         let g = lc.gram(&regs, k0, k1, reversed);
@@ -366,7 +334,7 @@ fn arx_skipping(
             .map(|r| lc.sum(*r, target, k0, k1, reversed))
             .collect();
         let theta = solve_scaled(&g, &rhs, o.ridge)
-            .map_err(|e| solve_failure(&e, &w_names[i], &regs, p, u.names(), y.names()))?;
+            .map_err(|e| solve_failure(&e, name, &regs, p, u.names(), y.names()))?;
         // the loss from the normal equations: (wᵀw − 2θᵀΦᵀw + θᵀGθ) / N, no pass over the data
         let ww = lc.sum(target, target, k0, k1, reversed);
         let mut quad = 0.0;
@@ -376,35 +344,7 @@ fn arx_skipping(
         }
         let equations = (k1 - k0) as usize;
         let loss = ((ww + quad) / equations as f64).max(0.0);
-        let params = theta.len();
-        let mut it = theta.into_iter();
-        let mut a = vec![1.0];
-        for _ in 1..=na {
-            a.push(-it.next().unwrap_or(0.0));
-        }
-        let b: Vec<Vec<f64>> = shapes
-            .iter()
-            .map(|(_, count)| (0..*count).map(|_| it.next().unwrap_or(0.0)).collect())
-            .collect();
-        let b_first: Vec<i64> = shapes.iter().map(|(first, _)| first + v_off).collect();
-        let c: Vec<Vec<f64>> = (0..nw)
-            .map(|oo| {
-                if oo == i {
-                    Vec::new()
-                } else {
-                    (c0..=na).map(|_| it.next().unwrap_or(0.0)).collect()
-                }
-            })
-            .collect();
-        channels.push(Channel {
-            a,
-            b,
-            b_first,
-            c,
-            loss,
-            equations,
-            params,
-        });
+        channels.push(layout.channel(i, theta, &shapes, loss, equations));
     }
     let model = ArxModel {
         kind: o.kind,
@@ -420,6 +360,112 @@ fn arx_skipping(
     };
     let _ = q;
     Ok(model)
+}
+
+/// The regressor layout of one identification: per model output, its own past (a), every model
+/// input's b polynomial (after the kind's delay or advance) and the other outputs' terms (c, from
+/// lag 0 or 1) — the "full order" structure of sec. 6.2.3, or an explicit b structure.
+struct Layout<'a> {
+    /// Model outputs and inputs.
+    nw: usize,
+    nv: usize,
+    /// Their first channel among the lag-correlation inputs (u's channels, then y's).
+    w_first: usize,
+    v_first: usize,
+    /// First lag of the c terms.
+    c0: i64,
+    /// Input lag offset: a delay for normal models, an advance for forward-inverse models.
+    v_off: i64,
+    /// `na` per model output.
+    order: &'a [usize],
+    /// `(nk, nb)` per model output and input, instead of the full order.
+    b_lags: Option<&'a Vec<Vec<(usize, usize)>>>,
+}
+
+impl Layout<'_> {
+    /// (first lag, count) of the b polynomial of output `i`, input `j`.
+    fn b_of(&self, i: usize, j: usize) -> (i64, usize) {
+        match self.b_lags {
+            Some(bl) => (bl[i][j].0 as i64, bl[i][j].1),
+            None => (0, self.order[i] + 1),
+        }
+    }
+
+    /// The regressors of output `i` in parameter order (a, then b per input, then c per other
+    /// output), and the (first lag, count) of its b polynomials.
+    fn regressors(&self, i: usize) -> (Vec<Reg>, Vec<(i64, usize)>) {
+        let na = self.order[i] as i64;
+        let mut regs = Vec::new();
+        for l in 1..=na {
+            regs.push(Reg {
+                ch: self.w_first + i,
+                lag: l,
+            });
+        }
+        let shapes: Vec<(i64, usize)> = (0..self.nv).map(|j| self.b_of(i, j)).collect();
+        for (j, (first, count)) in shapes.iter().enumerate() {
+            for l in 0..*count as i64 {
+                regs.push(Reg {
+                    ch: self.v_first + j,
+                    lag: first + l + self.v_off,
+                });
+            }
+        }
+        for oo in 0..self.nw {
+            if oo != i {
+                for l in self.c0..=na {
+                    regs.push(Reg {
+                        ch: self.w_first + oo,
+                        lag: l,
+                    });
+                }
+            }
+        }
+        (regs, shapes)
+    }
+
+    /// Output `i`'s equation from its estimated parameters `theta` (in `regressors` order).
+    fn channel(
+        &self,
+        i: usize,
+        theta: Vec<f64>,
+        shapes: &[(i64, usize)],
+        loss: f64,
+        equations: usize,
+    ) -> Channel {
+        let na = self.order[i];
+        let params = theta.len();
+        let mut it = theta.into_iter();
+        let mut a = vec![1.0];
+        for _ in 1..=na {
+            a.push(-it.next().unwrap_or(0.0));
+        }
+        let b: Vec<Vec<f64>> = shapes
+            .iter()
+            .map(|(_, count)| (0..*count).map(|_| it.next().unwrap_or(0.0)).collect())
+            .collect();
+        let b_first: Vec<i64> = shapes.iter().map(|(first, _)| first + self.v_off).collect();
+        let c: Vec<Vec<f64>> = (0..self.nw)
+            .map(|oo| {
+                if oo == i {
+                    Vec::new()
+                } else {
+                    (self.c0..=na as i64)
+                        .map(|_| it.next().unwrap_or(0.0))
+                        .collect()
+                }
+            })
+            .collect();
+        Channel {
+            a,
+            b,
+            b_first,
+            c,
+            loss,
+            equations,
+            params,
+        }
+    }
 }
 
 /// The identification error of a failed solve of channel `channel`: for a rank deficiency,

@@ -55,8 +55,44 @@ fn parse_fs_comment(text: &str) -> Option<Result<f64, String>> {
 /// Reads CSV text. Errors name the line, the channel and the sample.
 pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
     let mut br = BufReader::with_capacity(1 << 16, r);
-    let mut line_no = 0usize;
+    let (header_text, header_line, fs_comment) = preamble(&mut br)?;
+    let mut rdr = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .comment(Some(b'#'))
+        .from_reader(std::io::Cursor::new(header_text).chain(br));
+    let mut rec = csv::ByteRecord::new();
+    if !rdr
+        .read_byte_record(&mut rec)
+        .map_err(|e| csv_error(e, header_line))?
+    {
+        return Err("no header row".into());
+    }
+    let (mut names, time_col) = header(&rec, header_line)?;
+    let ncol = names.len();
+    let nchan = ncol - usize::from(time_col.is_some());
+    let (cols, mut units) = rows(&mut rdr, &names, header_line)?;
+    let len = cols.first().map_or(0, |c| c.len());
+    let fs = sampling_frequency(opts.fs, fs_comment, time_col, &cols, &names)?;
+    let mut data = Vec::with_capacity(nchan * len);
+    let mut ch_names = Vec::with_capacity(nchan);
+    let mut ch_units = Vec::with_capacity(nchan);
+    for (c, col) in cols.into_iter().enumerate() {
+        if time_col.is_some_and(|(tc, _)| tc == c) {
+            continue;
+        }
+        data.extend_from_slice(&col);
+        ch_names.push(std::mem::take(&mut names[c]));
+        ch_units.push(std::mem::take(&mut units[c]));
+    }
+    Signals::from_channel_major(fs, ch_names, ch_units, data).map_err(super::signal_error)
+}
+
+/// The lines before the header row — blank lines and `#` comments, of which `# fs: <Hz>` gives
+/// the sampling frequency — and the header row itself: (its bytes, its line number, the fs).
+fn preamble<R: Read>(br: &mut BufReader<R>) -> Result<(Vec<u8>, usize, Option<f64>), String> {
     let mut raw = Vec::new();
+    let mut line_no = 0usize;
     let mut fs_comment = None;
     let header_text;
     loop {
@@ -87,27 +123,23 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
         header_text = raw.clone();
         break;
     }
-    let header_line = line_no;
-    let mut rdr = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .flexible(true)
-        .comment(Some(b'#'))
-        .from_reader(std::io::Cursor::new(header_text).chain(br));
-    let line_of = |rec: &csv::ByteRecord| {
-        rec.position()
-            .map_or(0, |p| p.line() as usize + header_line - 1)
-    };
-    let mut rec = csv::ByteRecord::new();
-    let csv_err = |e: csv::Error| {
-        let at = e
-            .position()
-            .map(|p| format!(" at line {}", p.line() as usize + header_line - 1))
-            .unwrap_or_default();
-        format!("malformed CSV{at}: {e}")
-    };
-    if !rdr.read_byte_record(&mut rec).map_err(csv_err)? {
-        return Err("no header row".into());
-    }
+    Ok((header_text, line_no, fs_comment))
+}
+
+/// "malformed CSV at line N: …" (line numbers counted from the top of the file).
+fn csv_error(e: csv::Error, header_line: usize) -> String {
+    let at = e
+        .position()
+        .map(|p| format!(" at line {}", p.line() as usize + header_line - 1))
+        .unwrap_or_default();
+    format!("malformed CSV{at}: {e}")
+}
+
+/// A time column: its index and the factor from its unit to seconds.
+type TimeColumn = Option<(usize, f64)>;
+
+/// The channel names of the header row, and the time column if there is one.
+fn header(rec: &csv::ByteRecord, header_line: usize) -> Result<(Vec<String>, TimeColumn), String> {
     let mut names = Vec::with_capacity(rec.len());
     for (i, f) in rec.iter().enumerate() {
         let s = std::str::from_utf8(f)
@@ -138,12 +170,31 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
             ));
         }
     }
+    Ok((names, time_col))
+}
+
+/// The data rows: one column of samples per header name, and the units of an optional units row
+/// (the first row, if none of its fields is a number).
+type Columns = (Vec<Vec<f64>>, Vec<String>);
+
+fn rows<R: Read>(
+    rdr: &mut csv::Reader<R>,
+    names: &[String],
+    header_line: usize,
+) -> Result<Columns, String> {
     let ncol = names.len();
-    let nchan = ncol - usize::from(time_col.is_some());
+    let mut rec = csv::ByteRecord::new();
+    let line_of = |rec: &csv::ByteRecord| {
+        rec.position()
+            .map_or(0, |p| p.line() as usize + header_line - 1)
+    };
     let mut cols: Vec<Vec<f64>> = vec![Vec::new(); ncol];
     let mut units: Vec<String> = vec![String::new(); ncol];
     let mut first = true;
-    while rdr.read_byte_record(&mut rec).map_err(csv_err)? {
+    while rdr
+        .read_byte_record(&mut rec)
+        .map_err(|e| csv_error(e, header_line))?
+    {
         let line = line_of(&rec);
         if rec.len() == 1 && rec.get(0).is_some_and(|f| f.trim_ascii().is_empty()) {
             continue; // blank line
@@ -195,8 +246,19 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
             cols[c].push(v);
         }
     }
-    let len = cols.first().map_or(0, |c| c.len());
-    let fs = match (opts.fs, fs_comment, time_col) {
+    Ok((cols, units))
+}
+
+/// The sampling frequency: the `fs` option, else the `# fs:` line and the time column (which
+/// must agree when both are given).
+fn sampling_frequency(
+    given: Option<f64>,
+    fs_comment: Option<f64>,
+    time_col: TimeColumn,
+    cols: &[Vec<f64>],
+    names: &[String],
+) -> Result<f64, String> {
+    Ok(match (given, fs_comment, time_col) {
         (Some(fs), _, _) => fs,
         (None, fs_c, Some((tc, k))) => {
             let t = &cols[tc];
@@ -229,19 +291,7 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
                     .into(),
             )
         }
-    };
-    let mut data = Vec::with_capacity(nchan * len);
-    let mut ch_names = Vec::with_capacity(nchan);
-    let mut ch_units = Vec::with_capacity(nchan);
-    for (c, col) in cols.into_iter().enumerate() {
-        if time_col.is_some_and(|(tc, _)| tc == c) {
-            continue;
-        }
-        data.extend_from_slice(&col);
-        ch_names.push(std::mem::take(&mut names[c]));
-        ch_units.push(std::mem::take(&mut units[c]));
-    }
-    Signals::from_channel_major(fs, ch_names, ch_units, data).map_err(super::signal_error)
+    })
 }
 
 /// Sampling frequency from a time column (`scale` converts its unit to seconds), after checking

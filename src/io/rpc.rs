@@ -196,6 +196,23 @@ pub fn read(file: &[u8], _opts: &ReadOptions) -> Result<Signals, String> {
         ));
     };
     let file = &file[..];
+    let (h, nblocks) = header(file)?;
+    let l = Layout::of(&h, nblocks, file.len())?;
+    let (scales, names, units) = channel_labels(&h, l.channels, l.data)?;
+    let out = decode(file, &l, &scales);
+    let fs = super::snap_fs(1.0 / l.dt);
+    let mut meta: Vec<(String, String)> = h.recs.into_iter().map(|r| (r.key, r.value)).collect();
+    if swapped {
+        meta.push(("REVERSO.BYTE_SWAPPED".into(), "1".into()));
+    }
+    Signals::from_channel_major(fs, names, units, out)
+        .map(|s| s.with_meta(meta))
+        .map_err(super::signal_error)
+}
+
+/// The header records of `file` (in native byte order) and its number of header blocks, after
+/// checking that it begins FORMAT, NUM_HEADER_BLOCKS, NUM_PARAMS.
+fn header(file: &[u8]) -> Result<(Header, usize), String> {
     let rec_at = |i: usize| -> Rec {
         let o = i * RECORD;
         Rec {
@@ -236,108 +253,153 @@ pub fn read(file: &[u8], _opts: &ReadOptions) -> Result<Signals, String> {
             recs.push(r);
         }
     }
-    let h = Header { recs };
-    let format = h.required("FORMAT")?.value.to_ascii_uppercase();
-    let big = match format.as_str() {
-        "BINARY" | "BINARY_IEEE_LITTLE_END" => false,
-        "BINARY_IEEE_BIG_END" => true,
-        "ASCII" => {
-            return Err(
-                "FORMAT ASCII RPC III files are not supported; convert them to \
-                        BINARY_IEEE_LITTLE_END with the tool that wrote them"
-                    .into(),
-            )
+    Ok((Header { recs }, nblocks))
+}
+
+/// Where the samples are and how they are stored, from the header (every count checked against
+/// the file's size before anything is allocated).
+struct Layout {
+    big: bool,
+    data: RpcData,
+    bps: usize,
+    channels: usize,
+    ppf: usize,
+    ppg: usize,
+    fpg: usize,
+    groups: usize,
+    last_frames: usize,
+    pad_last: bool,
+    data_start: usize,
+    /// Samples per channel kept.
+    len: usize,
+    dt: f64,
+}
+
+impl Layout {
+    fn of(h: &Header, nblocks: usize, file_len: usize) -> Result<Layout, String> {
+        let format = h.required("FORMAT")?.value.to_ascii_uppercase();
+        let big = match format.as_str() {
+            "BINARY" | "BINARY_IEEE_LITTLE_END" => false,
+            "BINARY_IEEE_BIG_END" => true,
+            "ASCII" => {
+                return Err(
+                    "FORMAT ASCII RPC III files are not supported; convert them to \
+                            BINARY_IEEE_LITTLE_END with the tool that wrote them"
+                        .into(),
+                )
+            }
+            other => {
+                return Err(format!(
+                    "FORMAT `{other}` (byte offset 0) is not an RPC III format; expected BINARY, \
+                     BINARY_IEEE_LITTLE_END or BINARY_IEEE_BIG_END"
+                ))
+            }
+        };
+        if let Some(ft) = h.find("FILE_TYPE") {
+            if !ft.value.eq_ignore_ascii_case("TIME_HISTORY") {
+                return Err(format!(
+                    "FILE_TYPE is `{}` (byte offset {}); only TIME_HISTORY files hold time histories",
+                    ft.value, ft.offset
+                ));
+            }
         }
-        other => {
+        let data = match h.find("DATA_TYPE").map(|r| r.value.to_ascii_uppercase()) {
+            None => RpcData::ShortInteger,
+            Some(v) if v == "SHORT_INTEGER" => RpcData::ShortInteger,
+            Some(v) if v == "FLOATING_POINT" => RpcData::FloatingPoint,
+            Some(v) => {
+                let r = h.find("DATA_TYPE").map_or(0, |r| r.offset);
+                return Err(format!(
+                    "DATA_TYPE `{v}` (byte offset {r}) is not supported; expected SHORT_INTEGER or \
+                     FLOATING_POINT"
+                ));
+            }
+        };
+        let bps = match data {
+            RpcData::ShortInteger => 2usize,
+            RpcData::FloatingPoint => 4,
+        };
+        let channels = h.req_int("CHANNELS", 1, 65_535)? as usize;
+        let ppf = h.req_int("PTS_PER_FRAME", 1, 1 << 24)? as usize;
+        let ppg = h.req_int("PTS_PER_GROUP", 1, 1 << 26)? as usize;
+        if !ppg.is_multiple_of(ppf) {
             return Err(format!(
-                "FORMAT `{other}` (byte offset 0) is not an RPC III format; expected BINARY, \
-                 BINARY_IEEE_LITTLE_END or BINARY_IEEE_BIG_END"
-            ))
-        }
-    };
-    if let Some(ft) = h.find("FILE_TYPE") {
-        if !ft.value.eq_ignore_ascii_case("TIME_HISTORY") {
-            return Err(format!(
-                "FILE_TYPE is `{}` (byte offset {}); only TIME_HISTORY files hold time histories",
-                ft.value, ft.offset
+                "PTS_PER_GROUP {ppg} is not a whole number of frames of PTS_PER_FRAME {ppf}"
             ));
         }
-    }
-    let data = match h.find("DATA_TYPE").map(|r| r.value.to_ascii_uppercase()) {
-        None => RpcData::ShortInteger,
-        Some(v) if v == "SHORT_INTEGER" => RpcData::ShortInteger,
-        Some(v) if v == "FLOATING_POINT" => RpcData::FloatingPoint,
-        Some(v) => {
-            let r = h.find("DATA_TYPE").map_or(0, |r| r.offset);
+        let data_start = nblocks * BLOCK;
+        let avail = file_len.saturating_sub(data_start);
+        // FRAMES may not exceed what the file could hold even if it were one channel of packed data
+        let frames_cap = (avail / (bps * ppf).max(1)) as i64;
+        let frames_rec = h.required("FRAMES")?;
+        let frames = Header::int(frames_rec, 0, i64::MAX)? as usize;
+        if frames as i64 > frames_cap {
             return Err(format!(
-                "DATA_TYPE `{v}` (byte offset {r}) is not supported; expected SHORT_INTEGER or \
-                 FLOATING_POINT"
+                "FRAMES {frames} (byte offset {}) × PTS_PER_FRAME {ppf} points cannot fit in the {avail} \
+                 data bytes after byte offset {data_start} (truncated file, or wrong FRAMES)",
+                frames_rec.offset
             ));
         }
-    };
-    let bps = match data {
-        RpcData::ShortInteger => 2usize,
-        RpcData::FloatingPoint => 4,
-    };
-    let channels = h.req_int("CHANNELS", 1, 65_535)? as usize;
-    let ppf = h.req_int("PTS_PER_FRAME", 1, 1 << 24)? as usize;
-    let ppg = h.req_int("PTS_PER_GROUP", 1, 1 << 26)? as usize;
-    if !ppg.is_multiple_of(ppf) {
-        return Err(format!(
-            "PTS_PER_GROUP {ppg} is not a whole number of frames of PTS_PER_FRAME {ppf}"
-        ));
+        let half = h.opt_int("HALF_FRAMES", 0, 0, 1)? as usize;
+        let dt = Header::float(h.required("DELTA_T")?)?;
+        if dt <= 0.0 {
+            return Err(format!("DELTA_T {dt} s is not positive"));
+        }
+        let fpg = ppg / ppf;
+        let groups = frames.div_ceil(fpg);
+        let padded = groups
+            .checked_mul(ppg)
+            .and_then(|x| x.checked_mul(channels))
+            .and_then(|x| x.checked_mul(bps))
+            .ok_or("CHANNELS × FRAMES × PTS_PER_FRAME overflows")?;
+        // Some writers do not pad the last group: accept exactly that layout too.
+        let last_frames = frames - groups.saturating_sub(1) * fpg;
+        let unpadded = if groups == 0 {
+            0
+        } else {
+            padded - (fpg - last_frames) * ppf * channels * bps
+        };
+        let pad_last = if avail >= padded {
+            true
+        } else if groups > 0 && avail >= unpadded {
+            false
+        } else {
+            return Err(format!(
+                "the data section from byte offset {data_start} holds {avail} bytes but CHANNELS \
+                 {channels} × FRAMES {frames} × PTS_PER_FRAME {ppf} of {bps}-byte samples need \
+                 {padded} (truncated file, or CHANNELS/FRAMES inconsistent with the file size)"
+            ));
+        };
+        let mut len = frames * ppf;
+        if half == 1 {
+            len = len.saturating_sub(ppf / 2);
+        }
+        if let Some(r) = h.find("REVERSO.SAMPLES") {
+            let n = Header::int(r, 0, len as i64)? as usize;
+            len = n;
+        }
+        Ok(Layout {
+            big,
+            data,
+            bps,
+            channels,
+            ppf,
+            ppg,
+            fpg,
+            groups,
+            last_frames,
+            pad_last,
+            data_start,
+            len,
+            dt,
+        })
     }
-    let data_start = nblocks * BLOCK;
-    let avail = file.len().saturating_sub(data_start);
-    // FRAMES may not exceed what the file could hold even if it were one channel of packed data
-    let frames_cap = (avail / (bps * ppf).max(1)) as i64;
-    let frames_rec = h.required("FRAMES")?;
-    let frames = Header::int(frames_rec, 0, i64::MAX)? as usize;
-    if frames as i64 > frames_cap {
-        return Err(format!(
-            "FRAMES {frames} (byte offset {}) × PTS_PER_FRAME {ppf} points cannot fit in the {avail} \
-             data bytes after byte offset {data_start} (truncated file, or wrong FRAMES)",
-            frames_rec.offset
-        ));
-    }
-    let half = h.opt_int("HALF_FRAMES", 0, 0, 1)? as usize;
-    let dt = Header::float(h.required("DELTA_T")?)?;
-    if dt <= 0.0 {
-        return Err(format!("DELTA_T {dt} s is not positive"));
-    }
-    let fpg = ppg / ppf;
-    let groups = frames.div_ceil(fpg);
-    let padded = groups
-        .checked_mul(ppg)
-        .and_then(|x| x.checked_mul(channels))
-        .and_then(|x| x.checked_mul(bps))
-        .ok_or("CHANNELS × FRAMES × PTS_PER_FRAME overflows")?;
-    // Some writers do not pad the last group: accept exactly that layout too.
-    let last_frames = frames - groups.saturating_sub(1) * fpg;
-    let unpadded = if groups == 0 {
-        0
-    } else {
-        padded - (fpg - last_frames) * ppf * channels * bps
-    };
-    let pad_last = if avail >= padded {
-        true
-    } else if groups > 0 && avail >= unpadded {
-        false
-    } else {
-        return Err(format!(
-            "the data section from byte offset {data_start} holds {avail} bytes but CHANNELS \
-             {channels} × FRAMES {frames} × PTS_PER_FRAME {ppf} of {bps}-byte samples need \
-             {padded} (truncated file, or CHANNELS/FRAMES inconsistent with the file size)"
-        ));
-    };
-    let mut len = frames * ppf;
-    if half == 1 {
-        len = len.saturating_sub(ppf / 2);
-    }
-    if let Some(r) = h.find("REVERSO.SAMPLES") {
-        let n = Header::int(r, 0, len as i64)? as usize;
-        len = n;
-    }
+}
+
+/// Per channel: the integer scale (1 for floats), a unique name and the unit.
+type Labels = (Vec<f64>, Vec<String>, Vec<String>);
+
+fn channel_labels(h: &Header, channels: usize, data: RpcData) -> Result<Labels, String> {
     let mut scales = Vec::with_capacity(channels);
     let mut names = Vec::with_capacity(channels);
     let mut units = Vec::with_capacity(channels);
@@ -365,6 +427,26 @@ pub fn read(file: &[u8], _opts: &ReadOptions) -> Result<Signals, String> {
                 .unwrap_or_default(),
         );
     }
+    Ok((scales, names, units))
+}
+
+/// The samples, channel-major, group by group (the last group padded or not, as found).
+fn decode(file: &[u8], l: &Layout, scales: &[f64]) -> Vec<f64> {
+    let Layout {
+        big,
+        data,
+        bps,
+        channels,
+        ppf,
+        ppg,
+        fpg,
+        groups,
+        last_frames,
+        pad_last,
+        data_start,
+        len,
+        ..
+    } = *l;
     let mut out = vec![0.0f64; channels * len];
     let group_bytes = |frames_in: usize| frames_in * ppf * channels * bps;
     let mut at = data_start;
@@ -406,14 +488,7 @@ pub fn read(file: &[u8], _opts: &ReadOptions) -> Result<Signals, String> {
         }
         at += group_bytes(frames_in);
     }
-    let fs = super::snap_fs(1.0 / dt);
-    let mut meta: Vec<(String, String)> = h.recs.into_iter().map(|r| (r.key, r.value)).collect();
-    if swapped {
-        meta.push(("REVERSO.BYTE_SWAPPED".into(), "1".into()));
-    }
-    Signals::from_channel_major(fs, names, units, out)
-        .map(|s| s.with_meta(meta))
-        .map_err(super::signal_error)
+    out
 }
 
 /// Keys the writer always produces itself; a signal's metadata records with these keys (or

@@ -91,7 +91,6 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
     let md_path = dir.join("report.md");
     super::refuse_existing(&md_path)?;
     let h = input.history;
-    let desired = &h.desired;
     let Some(best) = h.iterations.get(h.best) else {
         return Err(ReportError::Invalid(format!(
             "no drive was played, so there is nothing to report ({})",
@@ -100,246 +99,365 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
                 .unwrap_or("the iteration stopped before its first play")
         )));
     };
-    let achieved = &best.response;
-    let error = sub(achieved, desired)?;
-    let mut pictures: Vec<(String, PathBuf)> = Vec::new();
-    let title = input.title;
+    let mut p = Pictures {
+        input,
+        dir,
+        achieved: &best.response,
+        error: sub(&best.response, &h.desired)?,
+        best_label: format!("achieved (iteration {})", h.best),
+        list: Vec::new(),
+    };
+    p.overlay()?;
+    p.zoom()?;
+    p.convergence()?;
+    p.psd()?;
+    p.poles()?;
+    p.model_fit()?;
+    let ratios = p.damage()?;
+    p.identification()?;
+    let md = markdown(input, best, &ratios, &p.list);
+    crate::io::write_atomic(&md_path, None, |w| Ok(w.write_all(md.as_bytes())?))?;
+    Ok(Written {
+        pictures: p.list.into_iter().map(|(_, p)| p).collect(),
+        markdown: md_path,
+    })
+}
 
-    // desired vs achieved with the error, whole record
-    let p = dir.join("desired_vs_achieved.png");
-    let best_label = format!("achieved (iteration {})", h.best);
-    time_history(
-        &[
-            Series {
-                label: "desired",
-                signals: desired,
-            },
-            Series {
-                label: &best_label,
-                signals: achieved,
-            },
-            Series {
-                label: "error",
-                signals: &error,
-            },
-        ],
-        &format!("{title}: desired and achieved responses"),
-        &p,
-    )?;
-    pictures.push(("Desired and achieved responses, with the error".into(), p));
+/// The pictures of one report, one function each, drawn into `dir` and listed with their
+/// captions in `list`.
+struct Pictures<'a> {
+    input: &'a ReportInput<'a>,
+    dir: &'a Path,
+    /// The best iteration's response.
+    achieved: &'a Signals,
+    /// achieved − desired.
+    error: Signals,
+    best_label: String,
+    list: Vec<(String, PathBuf)>,
+}
 
-    // a zoom around the largest error
-    let at = largest_error(desired, &error);
-    let half = ((desired.fs() * 1.0).round() as usize).clamp(32, desired.len().max(1));
-    let (i0, i1) = (at.saturating_sub(half), (at + half).min(desired.len()));
-    if i1 > i0 + 1 {
-        let cut = |s: &Signals| {
-            s.slice_samples(i0, i1)
-                .map_err(|e| ReportError::Invalid(e.to_string()))
-        };
-        let (d, a, e) = (cut(desired)?, cut(achieved)?, cut(&error)?);
-        let p = dir.join("largest_error_zoom.png");
+impl Pictures<'_> {
+    /// The whole record: desired and achieved responses with the error.
+    fn overlay(&mut self) -> Result<(), ReportError> {
+        let input = self.input;
+        let h = input.history;
+        let desired = &h.desired;
+        let title = input.title;
+        let dir = self.dir;
+        let achieved = self.achieved;
+        let error = &self.error;
+        let best_label = self.best_label.as_str();
+        let pictures = &mut self.list;
+        let p = dir.join("desired_vs_achieved.png");
         time_history(
             &[
                 Series {
                     label: "desired",
-                    signals: &d,
+                    signals: desired,
                 },
                 Series {
-                    label: &best_label,
-                    signals: &a,
+                    label: best_label,
+                    signals: achieved,
                 },
                 Series {
                     label: "error",
-                    signals: &e,
+                    signals: error,
                 },
             ],
-            &format!(
-                "{title}: around the largest error, {:.3} s",
-                at as f64 / desired.fs()
-            ),
+            &format!("{title}: desired and achieved responses"),
             &p,
         )?;
-        pictures.push((
-            format!(
-                "Zoom around the largest error ({:.3} s … {:.3} s; the time axis starts at the \
-                 zoom)",
-                i0 as f64 / desired.fs(),
-                i1 as f64 / desired.fs()
-            ),
-            p,
-        ));
+        pictures.push(("Desired and achieved responses, with the error".into(), p));
+        Ok(())
     }
 
-    // convergence
-    let p = dir.join("convergence.png");
-    let iters = h.iterations.len();
-    curves(
-        &[FreqPanel {
-            ylabel: "η [%]".into(),
-            log: true,
-            curves: desired
-                .names()
-                .iter()
-                .enumerate()
-                .map(|(c, n)| {
-                    (
-                        n.clone(),
-                        h.iterations
-                            .iter()
-                            .enumerate()
-                            .map(|(i, it)| (i as f64, it.eta[c].max(1e-9)))
-                            .collect(),
-                    )
-                })
-                .collect(),
-        }],
-        &format!("{title}: convergence"),
-        "iteration",
-        &p,
-    )?;
-    pictures.push(("η per channel against iteration (log scale)".into(), p));
-
-    // PSD overlay
-    let mut nfft = 1024usize;
-    while nfft > 16 && nfft > desired.len() {
-        nfft /= 2;
+    /// A zoom around the largest error (one second each side).
+    fn zoom(&mut self) -> Result<(), ReportError> {
+        let input = self.input;
+        let h = input.history;
+        let desired = &h.desired;
+        let title = input.title;
+        let dir = self.dir;
+        let achieved = self.achieved;
+        let error = &self.error;
+        let best_label = self.best_label.as_str();
+        let pictures = &mut self.list;
+        let at = largest_error(desired, error);
+        let half = ((desired.fs() * 1.0).round() as usize).clamp(32, desired.len().max(1));
+        let (i0, i1) = (at.saturating_sub(half), (at + half).min(desired.len()));
+        if i1 > i0 + 1 {
+            let cut = |s: &Signals| {
+                s.slice_samples(i0, i1)
+                    .map_err(|e| ReportError::Invalid(e.to_string()))
+            };
+            let (d, a, e) = (cut(desired)?, cut(achieved)?, cut(error)?);
+            let p = dir.join("largest_error_zoom.png");
+            time_history(
+                &[
+                    Series {
+                        label: "desired",
+                        signals: &d,
+                    },
+                    Series {
+                        label: best_label,
+                        signals: &a,
+                    },
+                    Series {
+                        label: "error",
+                        signals: &e,
+                    },
+                ],
+                &format!(
+                    "{title}: around the largest error, {:.3} s",
+                    at as f64 / desired.fs()
+                ),
+                &p,
+            )?;
+            pictures.push((
+                format!(
+                    "Zoom around the largest error ({:.3} s … {:.3} s; the time axis starts at the \
+                     zoom)",
+                    i0 as f64 / desired.fs(),
+                    i1 as f64 / desired.fs()
+                ),
+                p,
+            ));
+        }
+        Ok(())
     }
-    if desired.len() >= nfft {
-        let o = WelchOptions {
-            nfft,
-            overlap: 0.5,
-            window: Window::Hann,
-            detrend: Detrend::Mean,
-        };
-        let (pd, pa) = (
-            psd(desired, &o).map_err(ReportError::Invalid)?,
-            psd(achieved, &o).map_err(ReportError::Invalid)?,
-        );
-        let panels: Vec<FreqPanel> = (0..desired.channels())
-            .map(|c| FreqPanel {
-                ylabel: format!("PSD {}", pd.units[c]),
+
+    /// η per channel against iteration.
+    fn convergence(&mut self) -> Result<(), ReportError> {
+        let input = self.input;
+        let h = input.history;
+        let desired = &h.desired;
+        let title = input.title;
+        let dir = self.dir;
+        let pictures = &mut self.list;
+        let p = dir.join("convergence.png");
+        curves(
+            &[FreqPanel {
+                ylabel: "η [%]".into(),
                 log: true,
-                curves: [("desired", &pd), (best_label.as_str(), &pa)]
+                curves: desired
+                    .names()
                     .iter()
-                    .map(|(l, s)| {
+                    .enumerate()
+                    .map(|(c, n)| {
                         (
-                            format!("{} {l}", desired.names()[c]),
-                            s.f.iter()
-                                .zip(s.channel(c))
-                                .skip(1)
-                                .map(|(f, v)| (*f, *v))
-                                .filter(|(_, v)| *v > 0.0)
+                            n.clone(),
+                            h.iterations
+                                .iter()
+                                .enumerate()
+                                .map(|(i, it)| (i as f64, it.eta[c].max(1e-9)))
                                 .collect(),
                         )
                     })
                     .collect(),
-            })
-            .collect();
-        let p = dir.join("psd.png");
-        curves(
-            &panels,
-            &format!("{title}: power spectral densities"),
-            "frequency [Hz]",
+            }],
+            &format!("{title}: convergence"),
+            "iteration",
             &p,
         )?;
-        pictures.push(("PSD of desired and achieved responses".into(), p));
+        pictures.push(("η per channel against iteration (log scale)".into(), p));
+        Ok(())
     }
 
-    // pole–zero maps
-    let mut maps = Vec::new();
-    if let Some(m) = &input.model {
-        maps.push(PoleZero {
-            label: "model",
-            poles: &m.poles,
-            zeros: &m.zeros,
-        });
-    }
-    if let Some(inv) = input.inverse {
-        if !inv.poles().is_empty() {
-            maps.push(PoleZero {
-                label: "inverse",
-                poles: inv.poles(),
-                zeros: &[],
-            });
+    /// The PSDs of desired and achieved responses (Welch, Hann, up to 1024 lines).
+    fn psd(&mut self) -> Result<(), ReportError> {
+        let input = self.input;
+        let h = input.history;
+        let desired = &h.desired;
+        let title = input.title;
+        let dir = self.dir;
+        let achieved = self.achieved;
+        let best_label = self.best_label.as_str();
+        let pictures = &mut self.list;
+        let mut nfft = 1024usize;
+        while nfft > 16 && nfft > desired.len() {
+            nfft /= 2;
         }
-    }
-    if !maps.is_empty() {
-        let p = dir.join("poles.png");
-        pole_zero(&maps, &format!("{title}: poles and zeros"), &p)?;
-        pictures.push(("Poles (×) and zeros (○) with the unit circle".into(), p));
-    }
-
-    // model fit: actual and predicted drives of the identification data
-    if let (Some(inv), Some((u, y))) = (input.inverse, input.identification) {
-        if let Ok(pred) = inv.apply(y, h.zero_response.as_ref()) {
-            if pred.channels() == u.channels() && pred.len() == u.len() {
-                let p = dir.join("model_fit.png");
-                let fit = metrics::eta_per_channel(u, &pred).unwrap_or_default();
-                time_history(
-                    &[
-                        Series {
-                            label: "actual drive",
-                            signals: u,
-                        },
-                        Series {
-                            label: "predicted by the inverse",
-                            signals: &pred,
-                        },
-                    ],
-                    &format!(
-                        "{title}: model fit, η_u {}",
-                        fit.iter()
-                            .map(|v| format!("{v:.2} %"))
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ),
-                    &p,
-                )?;
-                pictures.push((
-                    "Model fit: actual and predicted identification drives (as fig. 8.5)".into(),
-                    p,
-                ));
-            }
-        }
-    }
-
-    // damage ratios
-    let mut ratios = Vec::with_capacity(desired.channels());
-    for (d, a) in desired.iter_channels().zip(achieved.iter_channels()) {
-        ratios.push(metrics::damage_ratio(d, a, input.b)?);
-    }
-    let p = dir.join("damage_ratio.png");
-    bars(
-        desired.names(),
-        &ratios,
-        Some(1.0),
-        &format!("{title}: damage ratio achieved / desired (b = {})", input.b),
-        "damage ratio",
-        &p,
-    )?;
-    pictures.push((format!("Damage ratios, Basquin b = {}", input.b), p));
-
-    // identification data
-    if let Some((u, y)) = input.identification {
-        for (s, name, what) in [
-            (u, "identification_drives.png", "drives"),
-            (y, "identification_responses.png", "responses"),
-        ] {
-            let p = dir.join(name);
-            time_history(
-                &[Series {
-                    label: what,
-                    signals: s,
-                }],
-                &format!("{title}: identification {what}"),
+        if desired.len() >= nfft {
+            let o = WelchOptions {
+                nfft,
+                overlap: 0.5,
+                window: Window::Hann,
+                detrend: Detrend::Mean,
+            };
+            let (pd, pa) = (
+                psd(desired, &o).map_err(ReportError::Invalid)?,
+                psd(achieved, &o).map_err(ReportError::Invalid)?,
+            );
+            let panels: Vec<FreqPanel> = (0..desired.channels())
+                .map(|c| FreqPanel {
+                    ylabel: format!("PSD {}", pd.units[c]),
+                    log: true,
+                    curves: [("desired", &pd), (best_label, &pa)]
+                        .iter()
+                        .map(|(l, s)| {
+                            (
+                                format!("{} {l}", desired.names()[c]),
+                                s.f.iter()
+                                    .zip(s.channel(c))
+                                    .skip(1)
+                                    .map(|(f, v)| (*f, *v))
+                                    .filter(|(_, v)| *v > 0.0)
+                                    .collect(),
+                            )
+                        })
+                        .collect(),
+                })
+                .collect();
+            let p = dir.join("psd.png");
+            curves(
+                &panels,
+                &format!("{title}: power spectral densities"),
+                "frequency [Hz]",
                 &p,
             )?;
-            pictures.push((format!("Identification {what}"), p));
+            pictures.push(("PSD of desired and achieved responses".into(), p));
         }
+        Ok(())
     }
 
-    // report.md
+    /// The pole–zero maps of the model and the inverse.
+    fn poles(&mut self) -> Result<(), ReportError> {
+        let input = self.input;
+        let title = input.title;
+        let dir = self.dir;
+        let pictures = &mut self.list;
+        let mut maps = Vec::new();
+        if let Some(m) = &input.model {
+            maps.push(PoleZero {
+                label: "model",
+                poles: &m.poles,
+                zeros: &m.zeros,
+            });
+        }
+        if let Some(inv) = input.inverse {
+            if !inv.poles().is_empty() {
+                maps.push(PoleZero {
+                    label: "inverse",
+                    poles: inv.poles(),
+                    zeros: &[],
+                });
+            }
+        }
+        if !maps.is_empty() {
+            let p = dir.join("poles.png");
+            pole_zero(&maps, &format!("{title}: poles and zeros"), &p)?;
+            pictures.push(("Poles (×) and zeros (○) with the unit circle".into(), p));
+        }
+        Ok(())
+    }
+
+    /// The model fit: actual and predicted drives of the identification data (as fig. 8.5).
+    fn model_fit(&mut self) -> Result<(), ReportError> {
+        let input = self.input;
+        let h = input.history;
+        let title = input.title;
+        let dir = self.dir;
+        let pictures = &mut self.list;
+        if let (Some(inv), Some((u, y))) = (input.inverse, input.identification) {
+            if let Ok(pred) = inv.apply(y, h.zero_response.as_ref()) {
+                if pred.channels() == u.channels() && pred.len() == u.len() {
+                    let p = dir.join("model_fit.png");
+                    let fit = metrics::eta_per_channel(u, &pred).unwrap_or_default();
+                    time_history(
+                        &[
+                            Series {
+                                label: "actual drive",
+                                signals: u,
+                            },
+                            Series {
+                                label: "predicted by the inverse",
+                                signals: &pred,
+                            },
+                        ],
+                        &format!(
+                            "{title}: model fit, η_u {}",
+                            fit.iter()
+                                .map(|v| format!("{v:.2} %"))
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ),
+                        &p,
+                    )?;
+                    pictures.push((
+                        "Model fit: actual and predicted identification drives (as fig. 8.5)"
+                            .into(),
+                        p,
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The damage ratios achieved / desired per channel (Basquin exponent b); returns them.
+    fn damage(&mut self) -> Result<Vec<f64>, ReportError> {
+        let input = self.input;
+        let h = input.history;
+        let desired = &h.desired;
+        let title = input.title;
+        let dir = self.dir;
+        let achieved = self.achieved;
+        let pictures = &mut self.list;
+        let mut ratios = Vec::with_capacity(desired.channels());
+        for (d, a) in desired.iter_channels().zip(achieved.iter_channels()) {
+            ratios.push(metrics::damage_ratio(d, a, input.b)?);
+        }
+        let p = dir.join("damage_ratio.png");
+        bars(
+            desired.names(),
+            &ratios,
+            Some(1.0),
+            &format!("{title}: damage ratio achieved / desired (b = {})", input.b),
+            "damage ratio",
+            &p,
+        )?;
+        pictures.push((format!("Damage ratios, Basquin b = {}", input.b), p));
+        Ok(ratios)
+    }
+
+    /// The identification drives and responses.
+    fn identification(&mut self) -> Result<(), ReportError> {
+        let input = self.input;
+        let title = input.title;
+        let dir = self.dir;
+        let pictures = &mut self.list;
+        if let Some((u, y)) = input.identification {
+            for (s, name, what) in [
+                (u, "identification_drives.png", "drives"),
+                (y, "identification_responses.png", "responses"),
+            ] {
+                let p = dir.join(name);
+                time_history(
+                    &[Series {
+                        label: what,
+                        signals: s,
+                    }],
+                    &format!("{title}: identification {what}"),
+                    &p,
+                )?;
+                pictures.push((format!("Identification {what}"), p));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// report.md: the η table of every iteration, the best iteration's metrics, the model, the
+/// inversion's trace, the events and the pictures with their captions.
+fn markdown(
+    input: &ReportInput<'_>,
+    best: &crate::iterate::Iteration,
+    ratios: &[f64],
+    pictures: &[(String, PathBuf)],
+) -> String {
+    let h = input.history;
+    let (desired, achieved, title) = (&h.desired, &best.response, input.title);
+    let iters = h.iterations.len();
     let mut md = String::new();
     let _ = writeln!(md, "# {title}\n");
     let _ = writeln!(
@@ -402,15 +520,11 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
         }
     }
     let _ = writeln!(md, "\n## Pictures\n");
-    for (caption, p) in &pictures {
+    for (caption, p) in pictures {
         let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
         let _ = writeln!(md, "### {caption}\n\n![{caption}]({name})\n");
     }
-    crate::io::write_atomic(&md_path, None, |w| Ok(w.write_all(md.as_bytes())?))?;
-    Ok(Written {
-        pictures: pictures.into_iter().map(|(_, p)| p).collect(),
-        markdown: md_path,
-    })
+    md
 }
 
 #[cfg(test)]

@@ -242,7 +242,16 @@ pub fn register(api: &mut Api) {
                 }
             )
         });
+    register_model_analysis(api);
+    register_inversions(api);
+    register_lq_and_optimal(api);
+    register_route_details(api);
+    register_inverse_properties(api);
+}
 
+/// The model analysis methods (sec. 5.3): poles, zeros, relative order, stability, the
+/// state-space form and its matrices, simulation from a state.
+fn register_model_analysis(api: &mut Api) {
     api.doc(
         "method",
         "model.poles() -> [#{re, im}]",
@@ -349,7 +358,11 @@ assert(y.to_array()[0] == [4.0, 2.0, 1.0]);"#,
             },
         }
     });
+}
 
+/// The inversions of ch. 5: forward, reversed, direct, and the automatic selection of
+/// fig. 5.2 / 6.4.
+fn register_inversions(api: &mut Api) {
     api.doc(
         "function",
         "invert::forward(model: Model [, #{level}]) -> Inverse",
@@ -438,7 +451,11 @@ assert(invert::auto(nmp, #{fallback: "lq"}).method == "lq_servo");"#,
     api.module_fn("invert", "auto", |v: Array, o: Map| {
         auto(&models_of(&v)?, o)
     });
+}
 
+/// The routes for models no classical inverse suits: the LQ servo-controller (sec. 5.8,
+/// App. D) and the optimal drive over the whole record.
+fn register_lq_and_optimal(api: &mut Api) {
     api.doc(
         "function",
         "invert::lq(model: Model [, #{r, q, max_delay, delays, reference, corrections, target}]) -> Inverse",
@@ -561,6 +578,11 @@ assert(fast.iterations < plain.iterations && plain.residual <= 1e-6);"#,
     };
     api.module_fn("invert", "optimal", move |m: Model| optimal(m, Map::new()));
     api.module_fn("invert", "optimal", optimal);
+}
+
+/// What the LQ and optimal routes can tell beyond their drives: the servo design, the
+/// drives with η per stage, the optimal solve.
+fn register_route_details(api: &mut Api) {
     api.doc(
         "method",
         "inv.servo() -> #{delays, delay_sse, k1, k2, k_hat, p, riccati_residual, riccati_steps}",
@@ -672,6 +694,10 @@ assert(metrics::eta(y, m.simulate(out.drives))[0] < 0.1);"#,
             Ok(out)
         },
     );
+}
+
+/// What every inverse says of itself, and applying it (the linear solution, sec. 6.4.1).
+fn register_inverse_properties(api: &mut Api) {
     api.doc(
         "property",
         "inv.method -> string",
