@@ -1,6 +1,10 @@
-//! The one adapter over the dense linear-algebra crates (faer for factorisations, nalgebra for the
-//! matrix exponential and small fixed-size work), so that a version bump of either touches this
-//! file only. The currency is `Mat`, a plain row-major `f64` matrix.
+//! The one adapter over the dense linear-algebra crates, so that a version bump of either touches
+//! this file only. The currency is `Mat`, a plain row-major `f64` matrix.
+//!
+//! faer does every factorisation and product. nalgebra does one thing: the matrix exponential of
+//! `Mat::expm` (the zero-order-hold discretisation of the virtual rigs' continuous models), which
+//! faer does not offer. The virtual rigs' geometry (the bell crank of `rig::hydraulic`) is a
+//! handful of scalar trigonometric relations, not matrix work, so nothing else calls for it.
 
 use std::fmt;
 

@@ -408,7 +408,13 @@ fn demo_writes_a_run_folder_with_plots() {
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|e| e == "png"))
         .collect();
-    assert!(pngs.len() >= 2, "{pngs:?}");
+    // every picture of the standard report (overlay, zoom, convergence, PSD, poles, model fit,
+    // damage, identification drives and responses), each linked from report.md
+    assert_eq!(pngs.len(), 9, "{pngs:?}");
+    for p in &pngs {
+        let name = p.file_name().unwrap().to_str().unwrap();
+        assert!(md.contains(&format!("]({name})")), "report.md does not link {name}");
+    }
     for p in pngs {
         // it decodes, is a readable size, and is no blank page: the share of pixels that are
         // not white paper (text, axes, curves) is well above what a frame alone would give

@@ -136,18 +136,47 @@ struct Pictures<'a> {
     list: Vec<(String, PathBuf)>,
 }
 
+/// Everything a picture is drawn from, borrowed at once (and the list it adds itself to).
+struct Parts<'p> {
+    input: &'p ReportInput<'p>,
+    h: &'p History,
+    desired: &'p Signals,
+    title: &'p str,
+    dir: &'p Path,
+    achieved: &'p Signals,
+    error: &'p Signals,
+    best_label: &'p str,
+    pictures: &'p mut Vec<(String, PathBuf)>,
+}
+
 impl Pictures<'_> {
+    fn parts(&mut self) -> Parts<'_> {
+        let input = self.input;
+        Parts {
+            input,
+            h: input.history,
+            desired: &input.history.desired,
+            title: input.title,
+            dir: self.dir,
+            achieved: self.achieved,
+            error: &self.error,
+            best_label: &self.best_label,
+            pictures: &mut self.list,
+        }
+    }
+
     /// The whole record: desired and achieved responses with the error.
     fn overlay(&mut self) -> Result<(), ReportError> {
-        let input = self.input;
-        let h = input.history;
-        let desired = &h.desired;
-        let title = input.title;
-        let dir = self.dir;
-        let achieved = self.achieved;
-        let error = &self.error;
-        let best_label = self.best_label.as_str();
-        let pictures = &mut self.list;
+        let Parts {
+            desired,
+            title,
+            dir,
+            achieved,
+            error,
+            best_label,
+            pictures,
+            ..
+        } = self.parts();
         let p = dir.join("desired_vs_achieved.png");
         time_history(
             &[
@@ -173,15 +202,16 @@ impl Pictures<'_> {
 
     /// A zoom around the largest error (one second each side).
     fn zoom(&mut self) -> Result<(), ReportError> {
-        let input = self.input;
-        let h = input.history;
-        let desired = &h.desired;
-        let title = input.title;
-        let dir = self.dir;
-        let achieved = self.achieved;
-        let error = &self.error;
-        let best_label = self.best_label.as_str();
-        let pictures = &mut self.list;
+        let Parts {
+            desired,
+            title,
+            dir,
+            achieved,
+            error,
+            best_label,
+            pictures,
+            ..
+        } = self.parts();
         let at = largest_error(desired, error);
         let half = ((desired.fs() * 1.0).round() as usize).clamp(32, desired.len().max(1));
         let (i0, i1) = (at.saturating_sub(half), (at + half).min(desired.len()));
@@ -228,12 +258,14 @@ impl Pictures<'_> {
 
     /// η per channel against iteration.
     fn convergence(&mut self) -> Result<(), ReportError> {
-        let input = self.input;
-        let h = input.history;
-        let desired = &h.desired;
-        let title = input.title;
-        let dir = self.dir;
-        let pictures = &mut self.list;
+        let Parts {
+            h,
+            desired,
+            title,
+            dir,
+            pictures,
+            ..
+        } = self.parts();
         let p = dir.join("convergence.png");
         curves(
             &[FreqPanel {
@@ -265,14 +297,15 @@ impl Pictures<'_> {
 
     /// The PSDs of desired and achieved responses (Welch, Hann, up to 1024 lines).
     fn psd(&mut self) -> Result<(), ReportError> {
-        let input = self.input;
-        let h = input.history;
-        let desired = &h.desired;
-        let title = input.title;
-        let dir = self.dir;
-        let achieved = self.achieved;
-        let best_label = self.best_label.as_str();
-        let pictures = &mut self.list;
+        let Parts {
+            desired,
+            title,
+            dir,
+            achieved,
+            best_label,
+            pictures,
+            ..
+        } = self.parts();
         let mut nfft = 1024usize;
         while nfft > 16 && nfft > desired.len() {
             nfft /= 2;
@@ -322,10 +355,13 @@ impl Pictures<'_> {
 
     /// The pole–zero maps of the model and the inverse.
     fn poles(&mut self) -> Result<(), ReportError> {
-        let input = self.input;
-        let title = input.title;
-        let dir = self.dir;
-        let pictures = &mut self.list;
+        let Parts {
+            input,
+            title,
+            dir,
+            pictures,
+            ..
+        } = self.parts();
         let mut maps = Vec::new();
         if let Some(m) = &input.model {
             maps.push(PoleZero {
@@ -353,11 +389,14 @@ impl Pictures<'_> {
 
     /// The model fit: actual and predicted drives of the identification data (as fig. 8.5).
     fn model_fit(&mut self) -> Result<(), ReportError> {
-        let input = self.input;
-        let h = input.history;
-        let title = input.title;
-        let dir = self.dir;
-        let pictures = &mut self.list;
+        let Parts {
+            input,
+            h,
+            title,
+            dir,
+            pictures,
+            ..
+        } = self.parts();
         if let (Some(inv), Some((u, y))) = (input.inverse, input.identification) {
             if let Ok(pred) = inv.apply(y, h.zero_response.as_ref()) {
                 if pred.channels() == u.channels() && pred.len() == u.len() {
@@ -396,13 +435,15 @@ impl Pictures<'_> {
 
     /// The damage ratios achieved / desired per channel (Basquin exponent b); returns them.
     fn damage(&mut self) -> Result<Vec<f64>, ReportError> {
-        let input = self.input;
-        let h = input.history;
-        let desired = &h.desired;
-        let title = input.title;
-        let dir = self.dir;
-        let achieved = self.achieved;
-        let pictures = &mut self.list;
+        let Parts {
+            input,
+            desired,
+            title,
+            dir,
+            achieved,
+            pictures,
+            ..
+        } = self.parts();
         let mut ratios = Vec::with_capacity(desired.channels());
         for (d, a) in desired.iter_channels().zip(achieved.iter_channels()) {
             ratios.push(metrics::damage_ratio(d, a, input.b)?);
@@ -422,10 +463,13 @@ impl Pictures<'_> {
 
     /// The identification drives and responses.
     fn identification(&mut self) -> Result<(), ReportError> {
-        let input = self.input;
-        let title = input.title;
-        let dir = self.dir;
-        let pictures = &mut self.list;
+        let Parts {
+            input,
+            title,
+            dir,
+            pictures,
+            ..
+        } = self.parts();
         if let Some((u, y)) = input.identification {
             for (s, name, what) in [
                 (u, "identification_drives.png", "drives"),
