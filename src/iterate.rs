@@ -27,6 +27,15 @@ pub enum IterateError {
     /// The limits cannot be used with these channels, or the desired responses break them.
     #[error(transparent)]
     Limit(#[from] crate::rig::limits::LimitError),
+    /// Building or combining signals failed.
+    #[error(transparent)]
+    Signal(#[from] crate::signal::SignalError),
+    /// Re-identification failed.
+    #[error(transparent)]
+    Ident(#[from] crate::ident::IdentError),
+    /// The inverse could not be formed or applied.
+    #[error(transparent)]
+    Invert(#[from] crate::invert::InvertError),
 }
 
 /// The band corrections are limited to.
@@ -588,9 +597,7 @@ fn correct(
     let events = &mut lp.events;
     let inv_err =
         |e: crate::invert::InvertError| IterateError::Invalid(format!("the inverse: {e}"));
-    let err = desired
-        .sub(&cur.response)
-        .map_err(|e| IterateError::Invalid(e.to_string()))?;
+    let err = desired.sub(&cur.response).map_err(IterateError::from)?;
     let raw = match current.realisation() {
         crate::invert::Realisation::Optimal(opt) => {
             let (d, solve) = if opt.options.bounds.is_empty() {
@@ -635,7 +642,7 @@ fn correct(
         cur.drive.units().to_vec(),
         data,
     )
-    .map_err(|e| IterateError::Invalid(e.to_string()))?;
+    .map_err(IterateError::from)?;
     if let Some(q) = o.q_filter {
         next = butterworth(&next, q, 4)
             .map_err(|e| IterateError::Invalid(format!("the robustness filter Q: {e}")))?;
@@ -740,8 +747,7 @@ pub fn iterate(
         stopped: None,
     };
     let zero_response = if o.zero_drive {
-        let z = Signals::zeros(desired.fs(), m, desired.len())
-            .map_err(|e| IterateError::Invalid(e.to_string()))?;
+        let z = Signals::zeros(desired.fs(), m, desired.len()).map_err(IterateError::from)?;
         match lp.play(&z, "the zero drive")? {
             Play::Done(_, r, None) => Some(r),
             Play::Done(_, _, Some(why)) | Play::Refused(why) => {

@@ -38,6 +38,9 @@ pub enum RunError {
     /// The run's play journal could not be opened or read.
     #[error(transparent)]
     Journal(#[from] crate::rig::journal::JournalError),
+    /// A file could not be read or written.
+    #[error(transparent)]
+    Io(#[from] crate::io::IoError),
 }
 
 /// Where a campaign's text comes from.
@@ -215,7 +218,7 @@ fn write_text(path: &Path, text: &[u8]) -> Result<FileDigest, RunError> {
         w.write_all(text)?;
         Ok(())
     })
-    .map_err(|e| RunError::Invalid(e.to_string()))
+    .map_err(RunError::from)
 }
 
 /// Replaces `path` atomically: the new content is written beside it under a name no glob for
@@ -755,10 +758,9 @@ pub struct ChannelInfo {
 
 /// Reads a file and describes it.
 pub fn file_info(path: &Path) -> Result<FileInfo, RunError> {
-    let format =
-        crate::io::Format::from_path(path).map_err(|e| RunError::Invalid(e.to_string()))?;
-    let (sig, digest) = crate::io::read_path(path, &crate::io::ReadOptions::default())
-        .map_err(|e| RunError::Invalid(e.to_string()))?;
+    let format = crate::io::Format::from_path(path).map_err(RunError::from)?;
+    let (sig, digest) =
+        crate::io::read_path(path, &crate::io::ReadOptions::default()).map_err(RunError::from)?;
     let (min, max, mean, rms) = (sig.min(), sig.max(), sig.mean(), sig.rms());
     Ok(FileInfo {
         path: path.display().to_string(),
@@ -784,9 +786,9 @@ pub fn file_info(path: &Path) -> Result<FileInfo, RunError> {
 
 /// Converts a file to another format (chosen by the output's extension); never overwrites.
 pub fn convert(input: &Path, output: &Path) -> Result<crate::signal::Signals, RunError> {
-    let sig = crate::io::read(input).map_err(|e| RunError::Invalid(e.to_string()))?;
+    let sig = crate::io::read(input).map_err(RunError::from)?;
     crate::io::write_path(&sig, output, &crate::io::WriteOptions::default())
-        .map_err(|e| RunError::Invalid(e.to_string()))?;
+        .map_err(RunError::from)?;
     Ok(sig)
 }
 

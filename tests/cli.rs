@@ -413,7 +413,10 @@ fn demo_writes_a_run_folder_with_plots() {
     assert_eq!(pngs.len(), 9, "{pngs:?}");
     for p in &pngs {
         let name = p.file_name().unwrap().to_str().unwrap();
-        assert!(md.contains(&format!("]({name})")), "report.md does not link {name}");
+        assert!(
+            md.contains(&format!("]({name})")),
+            "report.md does not link {name}"
+        );
     }
     for p in pngs {
         // it decodes, is a readable size, and is no blank page: the share of pixels that are

@@ -179,7 +179,7 @@ impl FrfInverse {
             vec![String::new(); m],
             data,
         )
-        .map_err(|e| FdomainError::Invalid(e.to_string()))
+        .map_err(FdomainError::from)
     }
 
     /// Overlap-add over periodic-Hann frames at 50 % (Σ w = 1). The frames are shared between

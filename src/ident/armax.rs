@@ -116,7 +116,7 @@ pub fn armax(start: &ArxModel) -> Result<ArxModel, IdentError> {
                     gd.set(k, k, g.get(k, k) * (1.0 + lambda));
                 }
                 let rhs = Mat::from_rows(&grad.iter().map(|x| vec![*x]).collect::<Vec<_>>())
-                    .map_err(|e| IdentError::Invalid(e.to_string()))?;
+                    .map_err(IdentError::from)?;
                 let Some(step) = solve_spd(&gd, &rhs) else {
                     lambda *= 10.0;
                     continue;

@@ -189,7 +189,7 @@ fn solve_iv(
             .map(|(v, s)| vec![v * s])
             .collect::<Vec<_>>(),
     )
-    .map_err(|e| IdentError::Invalid(e.to_string()))?;
+    .map_err(IdentError::from)?;
     let z = solve_general(&ms, &r).ok_or_else(|| {
         IdentError::Invalid(format!(
             "IV4: the instrument equations of `{}` are singular; use method \"ls\"",

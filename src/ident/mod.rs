@@ -607,7 +607,7 @@ impl ArxModel {
     ) -> Result<Signals, IdentError> {
         self.equations()
             .simulate(v, start)
-            .map_err(|e| IdentError::Invalid(e.to_string()))
+            .map_err(IdentError::from)
     }
 
     /// The model as a set of difference equations (for conversion to state space and the
@@ -700,7 +700,7 @@ impl ArxModel {
             vec![String::new(); self.n_outputs()],
             out,
         )
-        .map_err(|e| IdentError::Invalid(e.to_string()))
+        .map_err(IdentError::from)
     }
 
     /// Whiteness and independence tests of the residuals (sec. 6.2.2): normalised
@@ -834,10 +834,8 @@ pub fn scan_with_progress(
     let cut = ((1.0 - validation) * n as f64).round() as usize;
     let split = |s: &Signals| -> Result<(Signals, Signals), IdentError> {
         Ok((
-            s.slice_samples(0, cut)
-                .map_err(|e| IdentError::Invalid(e.to_string()))?,
-            s.slice_samples(cut, n)
-                .map_err(|e| IdentError::Invalid(e.to_string()))?,
+            s.slice_samples(0, cut).map_err(IdentError::from)?,
+            s.slice_samples(cut, n).map_err(IdentError::from)?,
         ))
     };
     let ((ue, uv), (ye, yv)) = (split(u)?, split(y)?);

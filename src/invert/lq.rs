@@ -88,7 +88,7 @@ impl LqServo {
             .flat_map(|(x, &d)| (0..n).map(move |k| if d < n - k { x[k + d] } else { 0.0 }))
             .collect();
         let adv = Signals::from_channel_major(r.fs(), r.names().to_vec(), r.units().to_vec(), data)
-            .map_err(|e| InvertError::Invalid(e.to_string()))?;
+            .map_err(InvertError::from)?;
         Ok(self.design.closed.simulate(&adv)?)
     }
 

@@ -451,7 +451,7 @@ impl Inverse {
                 let offsets: Vec<f64> = z.mean().iter().map(|m| -m).collect();
                 desired
                     .offset_channels(&offsets)
-                    .map_err(|e| InvertError::Invalid(e.to_string()))?
+                    .map_err(InvertError::from)?
             }
         };
         let drives = match &self.realisation {
@@ -921,7 +921,7 @@ fn test_record(ss: &StateSpace) -> Result<(Signals, String), InvertError> {
         1,
         0.05 * n / fs,
     );
-    let u = crate::excite::random(&spec).map_err(|e| InvertError::Invalid(e.to_string()))?;
+    let u = crate::excite::random(&spec).map_err(InvertError::from)?;
     let y = ss.simulate(&u)?;
     Ok((
         y,

@@ -490,7 +490,7 @@ impl OptimalInverse {
             drive.units().to_vec(),
             data,
         )
-        .map_err(|e| InvertError::Invalid(e.to_string()))?;
+        .map_err(InvertError::from)?;
         Ok((sig, moved))
     }
 
@@ -903,7 +903,7 @@ impl OptimalInverse {
             vec![String::new(); self.m],
             u,
         )
-        .map_err(|e| InvertError::Invalid(e.to_string()))?;
+        .map_err(InvertError::from)?;
         Ok((sig, s))
     }
 }

@@ -35,6 +35,9 @@ pub enum ReportError {
     /// A metric could not be computed.
     #[error(transparent)]
     Metrics(#[from] crate::metrics::MetricsError),
+    /// Building or combining signals failed.
+    #[error(transparent)]
+    Signal(#[from] crate::signal::SignalError),
 }
 
 /// Recorded data and earlier pictures are never replaced.

@@ -49,7 +49,7 @@ pub struct Written {
 }
 
 fn sub(a: &Signals, b: &Signals) -> Result<Signals, ReportError> {
-    a.sub(b).map_err(|e| ReportError::Invalid(e.to_string()))
+    a.sub(b).map_err(ReportError::from)
 }
 
 /// The sample of the largest error relative to each channel's desired RMS.
@@ -216,10 +216,7 @@ impl Pictures<'_> {
         let half = ((desired.fs() * 1.0).round() as usize).clamp(32, desired.len().max(1));
         let (i0, i1) = (at.saturating_sub(half), (at + half).min(desired.len()));
         if i1 > i0 + 1 {
-            let cut = |s: &Signals| {
-                s.slice_samples(i0, i1)
-                    .map_err(|e| ReportError::Invalid(e.to_string()))
-            };
+            let cut = |s: &Signals| s.slice_samples(i0, i1).map_err(ReportError::from);
             let (d, a, e) = (cut(desired)?, cut(achieved)?, cut(error)?);
             let p = dir.join("largest_error_zoom.png");
             time_history(

@@ -65,6 +65,9 @@ pub enum JournalError {
     /// What was wrong and, where it can be said, how to fix it.
     #[error("{0}")]
     Invalid(String),
+    /// A signal file could not be written.
+    #[error(transparent)]
+    Io(#[from] crate::io::IoError),
 }
 
 /// Writes `sig` in the journal's format to `w`, a block of samples at a time (no copy of the
@@ -359,7 +362,7 @@ impl Journal {
         write_atomic(&path, None, |w| {
             encode_into(sig, w).map_err(WriteFailure::Os)
         })
-        .map_err(|e| JournalError::Invalid(e.to_string()))
+        .map_err(JournalError::from)
     }
 
     /// Play `rig` (journaled) or answer from the record.

@@ -27,6 +27,9 @@ pub enum LimitError {
     /// What was wrong and, where it can be said, how to fix it.
     #[error("{0}")]
     Invalid(String),
+    /// Building or combining signals failed.
+    #[error(transparent)]
+    Signal(#[from] crate::signal::SignalError),
 }
 
 /// Limits per channel (one value applies to every channel).
@@ -198,7 +201,7 @@ impl Limits {
         }
         let out =
             Signals::from_channel_major(fs, drive.names().to_vec(), drive.units().to_vec(), data)
-                .map_err(|e| LimitError::Invalid(e.to_string()))?;
+                .map_err(LimitError::from)?;
         Ok((out, events))
     }
 
