@@ -1396,6 +1396,7 @@ mod tests {
         // desired responses beyond a response limit are found before the first play
         let before = rec.played.len();
         let e = iterate(&mut rec, &inv, &desired, &o, &mut |_, _| Ok(())).unwrap_err();
+        assert!(matches!(e, IterateError::Limit(_)), "{e:?}");
         assert!(
             e.to_string().contains("the desired response `z1` reaches")
                 && e.to_string().contains("nothing was played"),

@@ -561,6 +561,50 @@ mod tests {
     }
 
     #[test]
+    fn temporary_files_are_hidden_unique_removed_on_drop_and_cleaned_when_stale() {
+        let d = tempfile::tempdir().unwrap();
+        let target = d.path().join("drive.drv");
+        let pid = std::process::id();
+        // two writers of one target never share a temporary file
+        let a = temp_beside(&target, false).unwrap();
+        let b = temp_beside(&target, false).unwrap();
+        assert_ne!(a.path(), b.path());
+        let name = a.path().file_name().unwrap().to_str().unwrap().to_string();
+        assert!(
+            name.starts_with(".drive.drv.") && name.ends_with(&format!(".{pid}.part")),
+            "{name}"
+        );
+        let png = temp_beside(&d.path().join("plot.png"), true).unwrap();
+        let pname = png
+            .path()
+            .file_name()
+            .unwrap()
+            .to_str()
+            .unwrap()
+            .to_string();
+        assert!(pname.ends_with(&format!(".{pid}.part.png")), "{pname}");
+        drop(b);
+        assert_eq!(std::fs::read_dir(d.path()).unwrap().count(), 2);
+        // parts of a process that is gone (pid beyond Linux's pid_max) are removed; ours, and
+        // hidden files that are not parts, stay
+        let dead = 999_999_999u32;
+        for n in [
+            format!(".drive.drv.Ab12Cd.{dead}.part"),
+            format!(".plot.Xy34Zw.{dead}.part.png"),
+            ".notes.part".to_string(),
+            ".notes.part.tar.gz".to_string(),
+        ] {
+            std::fs::write(d.path().join(n), b"x").unwrap();
+        }
+        if Path::new("/proc/self").exists() {
+            assert_eq!(remove_stale_parts(d.path()), 2);
+        }
+        assert!(a.path().exists() && png.path().exists());
+        assert!(d.path().join(".notes.part").exists());
+        assert!(d.path().join(".notes.part.tar.gz").exists());
+    }
+
+    #[test]
     fn long_files_report_their_progress_as_they_are_read() {
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("long.rsp");

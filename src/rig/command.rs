@@ -11,7 +11,7 @@
 //! (`rig_drive_NNN`) and the program's process group (`.rig_play_NNN.pid`), waits for the group
 //! to end, and takes the response the program wrote, so that a crash does not cost the play.
 
-use super::files::{complete_response, named_drive, same_drive, Exchange};
+use super::files::{complete_response, next_play, same_drive, shape, Exchange};
 use super::{Channels, Rig, RigError};
 use crate::io::{process_alive, write_path, WriteOptions};
 use crate::signal::Signals;
@@ -198,17 +198,13 @@ impl Rig for CommandRig {
     super::exchange_accessors!();
     fn describe(&self) -> String {
         format!(
-            "program rig: `{}` ({} → {} channels at {} Hz)",
+            "program rig: `{}` {}",
             self.program.display(),
-            self.inputs.len(),
-            self.outputs.len(),
-            self.fs
+            shape(&self.inputs, &self.outputs, self.fs)
         )
     }
     fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
-        let drive = named_drive(drive, &self.inputs, self.fs)?;
-        let k = self.next;
-        self.next += 1;
+        let (drive, k) = next_play(drive, &self.inputs, self.fs, &mut self.next)?;
         if let Some(r) = self.take_over(k, &drive)? {
             return Ok(r);
         }

@@ -107,11 +107,26 @@ pub(super) fn same_drive(
 }
 
 /// `drive` checked against a rig taking the drives `inputs` at `fs` Hz, and named after them.
-pub(super) fn named_drive(
+/// The opening of every exchange rig's play: the drive checked against the rig's channels and
+/// rate and given its names, and the play's number (the counter moves on).
+pub(super) fn next_play(
     drive: &Signals,
     inputs: &Channels,
     fs: f64,
-) -> Result<Signals, RigError> {
+    next: &mut usize,
+) -> Result<(Signals, usize), RigError> {
+    let drive = named_drive(drive, inputs, fs)?;
+    let k = *next;
+    *next += 1;
+    Ok((drive, k))
+}
+
+/// "(2 → 3 channels at 256 Hz)", the end of an exchange rig's description.
+pub(super) fn shape(inputs: &Channels, outputs: &Channels, fs: f64) -> String {
+    format!("({} → {} channels at {fs} Hz)", inputs.len(), outputs.len())
+}
+
+fn named_drive(drive: &Signals, inputs: &Channels, fs: f64) -> Result<Signals, RigError> {
     if drive.channels() != inputs.len() || drive.fs() != fs {
         return Err(RigError::new(format!(
             "the rig takes {} drives ({}) at {fs} Hz, not {} channels at {} Hz",
@@ -188,18 +203,14 @@ impl Rig for FilesRig {
     super::exchange_accessors!();
     fn describe(&self) -> String {
         format!(
-            "file-exchange rig: drives to `{}`, responses from `{}` ({} → {} channels at {} Hz)",
+            "file-exchange rig: drives to `{}`, responses from `{}` {}",
             self.outbox.display(),
             self.inbox.display(),
-            self.inputs.len(),
-            self.outputs.len(),
-            self.fs
+            shape(&self.inputs, &self.outputs, self.fs)
         )
     }
     fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
-        let drive = named_drive(drive, &self.inputs, self.fs)?;
-        let k = self.next;
-        self.next += 1;
+        let (drive, k) = next_play(drive, &self.inputs, self.fs, &mut self.next)?;
         let (dpath, rpath) = self.paths(k);
         if dpath.exists() {
             if !same_drive(self.format, &dpath, &drive)? {
