@@ -7,6 +7,9 @@
 //! 2. Structured simulation of identified models (difference equations: 2 outputs of order 10, and
 //!    6 outputs of order 10) against the dense loop of their own state-space form (20 and 60
 //!    states); goal: structured ≥ 2× dense.
+//! 3. `rig::linear` of an identified model at 16 × 16, order 10 (160 states): the rig playing its
+//!    difference equations (`LinearRig::from_arx`) against the same rig playing their state-space
+//!    form (`LinearRig::new`), on a tenth of the record; goal ≥ 3×.
 //!
 //! Set `REVERSO_BENCH_SAMPLES` to change the record length. Run: `cargo bench --bench simulate`.
 
@@ -16,6 +19,7 @@
 use reverso::linalg::Mat;
 use reverso::model::arx::{ArxSet, Equation, Lagged};
 use reverso::model::{Kind, StateSpace};
+use reverso::rig::{LinearRig, Rig};
 use reverso::signal::Signals;
 use std::time::Instant;
 
@@ -200,6 +204,32 @@ fn main() {
             len as f64 / t_ref,
             t_ref / t_fast,
             max_rel(&flat, &yr)
+        );
+    }
+    if only != "dense" {
+        let (outputs, na) = (16, 10);
+        let set = arx_set(outputs, na, 5);
+        let (ss, _) = set.to_state_space().unwrap();
+        let mut structured = LinearRig::from_arx(set).unwrap();
+        let mut dense = LinearRig::new(ss);
+        let n = len / 10;
+        let u = input(outputs, n, 11);
+        let (t_arx, ya) = timed(|| structured.play(&u).unwrap());
+        let (t_ss, ys) = timed(|| dense.play(&u).unwrap());
+        let fa: Vec<f64> = ya.iter_channels().flat_map(|c| c.iter().copied()).collect();
+        let fs: Vec<f64> = ys.iter_channels().flat_map(|c| c.iter().copied()).collect();
+        println!(
+            "rig::linear, {outputs} × {outputs} of order {na} ({} states), {n} samples: played as \
+             difference equations {t_arx:.3} s, as its state-space form {t_ss:.3} s → ×{:.2} \
+             (goal ≥ 3: {}); max rel. difference {:.1e}",
+            dense.model().states(),
+            t_ss / t_arx,
+            if t_ss / t_arx >= 3.0 {
+                "met"
+            } else {
+                "NOT met"
+            },
+            max_rel(&fa, &fs)
         );
     }
     for &(outputs, na) in structured_cases {

@@ -285,6 +285,18 @@ impl Structured {
             }
             dot(a, b)
         };
+        // four dots against one vector at once: the same bits as four `dot`s, with four
+        // independent accumulator chains for the processor to overlap
+        let dot4 = |a: [&[f64]; 4], b: &[f64]| -> [f64; 4] {
+            #[cfg(target_arch = "x86_64")]
+            {
+                if AVX {
+                    // SAFETY: as for `dot`.
+                    return unsafe { dot4_avx2(a, b) };
+                }
+            }
+            a.map(|a| dot(a, b))
+        };
         let (nw, nv, lw, lv) = (self.nw, self.nv, self.lw, self.lv);
         let (rw, rv) = (lw * nw, (lv + 1) * nv);
         let n = feed.len;
@@ -308,8 +320,15 @@ impl Structured {
             for u in 0..len {
                 let vwin = &vb[u * nv..u * nv + rv];
                 let f = &mut fir[u * nw..(u + 1) * nw];
-                for (i, x) in f.iter_mut().enumerate() {
-                    *x = dot(&self.cv[i * rv..(i + 1) * rv], vwin);
+                let row = |i: usize| &self.cv[i * rv..(i + 1) * rv];
+                let mut i = 0;
+                while i + 4 <= nw {
+                    f[i..i + 4]
+                        .copy_from_slice(&dot4([row(i), row(i + 1), row(i + 2), row(i + 3)], vwin));
+                    i += 4;
+                }
+                for (i, x) in f.iter_mut().enumerate().skip(i) {
+                    *x = dot(row(i), vwin);
                 }
             }
             for u in 0..len {
@@ -326,11 +345,21 @@ impl Structured {
                 let wwin = &past[u * nw..u * nw + rw];
                 let (old, last) = wwin.split_at(rw - nw.min(rw));
                 let f = &fir[u * nw..(u + 1) * nw];
+                let c_old = |i: usize| &self.cw[i * rw..i * rw + old.len()];
+                let mut olds = [0.0; 4];
                 for (i, r) in rhs.iter_mut().enumerate() {
-                    let c = &self.cw[i * rw..(i + 1) * rw];
-                    let (c_old, c_last) = c.split_at(old.len());
+                    if i % 4 == 0 {
+                        if i + 4 <= nw {
+                            olds = dot4([c_old(i), c_old(i + 1), c_old(i + 2), c_old(i + 3)], old);
+                        } else {
+                            for (q, o) in olds.iter_mut().enumerate().take(nw - i) {
+                                *o = dot(c_old(i + q), old);
+                            }
+                        }
+                    }
+                    let c_last = &self.cw[i * rw + old.len()..(i + 1) * rw];
                     let recent: f64 = c_last.iter().zip(last).map(|(a, b)| a * b).sum();
-                    *r = (f[i] + dot(c_old, old)) + recent;
+                    *r = (f[i] + olds[i % 4]) + recent;
                 }
                 match &self.minv {
                     Some(m) => {
@@ -392,6 +421,49 @@ unsafe fn dot_avx2(a: &[f64], b: &[f64]) -> f64 {
         tail += x * y;
     }
     (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]) + tail
+}
+
+/// Four `dot_avx2`s of `a[k]` with one `b`, each with its own accumulator: bit for bit the same
+/// as four calls, with four times the work in flight.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn dot4_avx2(a: [&[f64]; 4], b: &[f64]) -> [f64; 4] {
+    use std::arch::x86_64::{
+        _mm256_add_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_setzero_pd, _mm256_storeu_pd,
+    };
+    let n = a[0].len();
+    if a.iter().any(|x| x.len() != n) || b.len() < n {
+        return a.map(|x| unsafe { dot_avx2(x, b) });
+    }
+    let n4 = n / 4 * 4;
+    let mut lanes = [[0.0f64; 4]; 4];
+    // SAFETY: every load reads 4 elements from index i + 4 ≤ n4 ≤ n, the length of every `a[k]`
+    // and at most that of `b`; the caller guarantees AVX2.
+    unsafe {
+        let mut acc = [_mm256_setzero_pd(); 4];
+        let mut i = 0;
+        while i < n4 {
+            let y = _mm256_loadu_pd(b.as_ptr().add(i));
+            for k in 0..4 {
+                let x = _mm256_loadu_pd(a[k].as_ptr().add(i));
+                acc[k] = _mm256_add_pd(acc[k], _mm256_mul_pd(x, y));
+            }
+            i += 4;
+        }
+        for k in 0..4 {
+            _mm256_storeu_pd(lanes[k].as_mut_ptr(), acc[k]);
+        }
+    }
+    let mut out = [0.0; 4];
+    for k in 0..4 {
+        let mut tail = 0.0;
+        for (x, y) in a[k][n4..].iter().zip(&b[n4..n]) {
+            tail += x * y;
+        }
+        let l = lanes[k];
+        out[k] = (l[0] + l[1]) + (l[2] + l[3]) + tail;
+    }
+    out
 }
 
 /// A dot product with four fixed partial sums.
@@ -493,6 +565,25 @@ mod tests {
             .run_inline::<false>(&feed, 1, &[0.5, -0.5])
             .unwrap_or_default();
         assert_eq!(a.len(), 2000);
+        assert_eq!(a, b);
+        // six outputs: the four-at-once dots (outputs 1–4) and the single ones (5–6)
+        let k = Structured {
+            nw: 6,
+            nv: 3,
+            lw: 3,
+            lv: 4,
+            cw: (0..6 * 18)
+                .map(|i| 0.02 * ((i * 7) % 5) as f64 - 0.04)
+                .collect(),
+            cv: (0..6 * 15)
+                .map(|i| 0.1 * ((i * 3) % 7) as f64 - 0.3)
+                .collect(),
+            minv: None,
+        };
+        let a = k.run(&feed, 1, &[]).unwrap_or_default();
+        let b = k.run_inline::<false>(&feed, 1, &[]).unwrap_or_default();
+        assert_eq!(a.len(), 6000);
+        assert!(a.iter().any(|x| *x != 0.0));
         assert_eq!(a, b);
     }
 }

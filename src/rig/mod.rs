@@ -12,6 +12,7 @@ pub mod presets;
 
 use crate::excite::{channel_rng, unit_f64};
 use crate::linalg::Mat;
+use crate::model::arx::ArxSet;
 use crate::model::{ModelError, StateSpace};
 use crate::signal::Signals;
 use std::cell::RefCell;
@@ -284,6 +285,9 @@ impl Transducers {
 #[derive(Debug, Clone)]
 pub struct LinearRig {
     model: StateSpace,
+    /// The difference equations the state-space form was combined from, when there are some:
+    /// plays run them (cost ∝ parameters × N) instead of the dense state recursion (∝ states² × N).
+    arx: Option<ArxSet>,
     transducers: Transducers,
     plays: u64,
 }
@@ -293,9 +297,31 @@ impl LinearRig {
     pub fn new(model: StateSpace) -> Self {
         LinearRig {
             model,
+            arx: None,
             transducers: Transducers::default(),
             plays: 0,
         }
+    }
+
+    /// A rig playing a normal set of difference equations (an identified MISO ARX model, sec.
+    /// 4.2) exactly. Its state-space form (App. B / C) is what `model` shows; the plays run the
+    /// equations themselves, which gives the same responses (to round-off) at a cost proportional
+    /// to the parameters rather than to the square of the states — 64 channels of order 10 are
+    /// 640 states.
+    pub fn from_arx(set: ArxSet) -> Result<Self, RigError> {
+        if set.kind != crate::model::Kind::Normal {
+            return Err(RigError::new(format!(
+                "a {} model maps responses to drives; a rig needs a normal model",
+                set.kind.name().replace('_', " ")
+            )));
+        }
+        let (model, _) = set.to_state_space()?;
+        Ok(LinearRig {
+            model,
+            arx: Some(set),
+            transducers: Transducers::default(),
+            plays: 0,
+        })
     }
     /// The same rig measured through `t`.
     pub fn with_transducers(mut self, t: Transducers) -> Result<Self, RigError> {
@@ -404,11 +430,16 @@ pub fn mck(
 impl Rig for LinearRig {
     fn describe(&self) -> String {
         format!(
-            "linear rig: {} inputs, {} outputs, {} states at {} Hz{}",
+            "linear rig: {} inputs, {} outputs, {} states at {} Hz{}{}",
             self.model.inputs(),
             self.model.outputs(),
             self.model.states(),
             self.model.fs(),
+            if self.arx.is_some() {
+                ", played as difference equations"
+            } else {
+                ""
+            },
             if self.transducers.noise.iter().any(|v| *v > 0.0) {
                 ", with transducer noise"
             } else {
@@ -426,7 +457,10 @@ impl Rig for LinearRig {
         self.model.fs()
     }
     fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
-        let y = self.model.simulate(drive)?;
+        let y = match &self.arx {
+            Some(set) => set.simulate(drive, None)?,
+            None => self.model.simulate(drive)?,
+        };
         self.plays += 1;
         self.transducers.measure(y, self.plays)
     }
@@ -438,5 +472,88 @@ impl Rig for LinearRig {
     }
     fn skip_play(&mut self) {
         self.plays += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::arx::{Equation, Lagged};
+    use crate::model::Kind;
+
+    /// Two coupled outputs of order 2 (sec. 7.3's structure: b at lags 0–2, c at lags 1–2).
+    fn coupled() -> ArxSet {
+        let eq = |a1: f64, b: [f64; 3], c: [f64; 2], own: usize| Equation {
+            a: vec![1.0, a1, 0.2],
+            b: vec![
+                Lagged {
+                    first: 0,
+                    coef: b.to_vec(),
+                },
+                Lagged {
+                    first: 0,
+                    coef: b.iter().map(|v| 0.3 * v).collect(),
+                },
+            ],
+            c: (0..2)
+                .map(|o| {
+                    if o == own {
+                        Lagged::default()
+                    } else {
+                        Lagged {
+                            first: 1,
+                            coef: c.to_vec(),
+                        }
+                    }
+                })
+                .collect(),
+        };
+        ArxSet {
+            kind: Kind::Normal,
+            fs: 100.0,
+            inputs: vec!["u1".into(), "u2".into()],
+            outputs: vec!["y1".into(), "y2".into()],
+            eqs: vec![
+                eq(-0.5, [0.2, -0.1, 0.4], [0.05, -0.02], 0),
+                eq(-0.3, [0.1, 0.3, -0.2], [-0.04, 0.01], 1),
+            ],
+        }
+    }
+
+    #[test]
+    fn a_rig_of_difference_equations_plays_as_its_state_space_form() {
+        let set = coupled();
+        let (ss, _) = set.to_state_space().unwrap();
+        let mut structured = LinearRig::from_arx(set).unwrap();
+        let mut dense = LinearRig::new(ss);
+        assert!(structured
+            .describe()
+            .ends_with("played as difference equations"));
+        let u = crate::excite::random(&crate::excite::RandomSpec::flat(
+            2,
+            100.0,
+            20.0,
+            (0.5, 30.0),
+            1.0,
+            3,
+            1.0,
+        ))
+        .unwrap()
+        .with_names(vec!["u1".into(), "u2".into()])
+        .unwrap();
+        let (a, b) = (structured.play(&u).unwrap(), dense.play(&u).unwrap());
+        assert_eq!(a.names(), b.names());
+        // two exact realisations of one system: they differ by round-off only
+        let scale = b.max_abs().iter().fold(0.0f64, |m, v| m.max(*v));
+        for c in 0..2 {
+            for (x, y) in a.channel(c).iter().zip(b.channel(c)) {
+                assert!((x - y).abs() <= 1e-10 * scale, "{x} vs {y}");
+            }
+        }
+        // an inverse is refused
+        let mut inv = coupled();
+        inv.kind = Kind::ReversedInverse;
+        let e = LinearRig::from_arx(inv).unwrap_err();
+        assert!(e.message.contains("a rig needs a normal model"), "{e}");
     }
 }

@@ -4,7 +4,7 @@
 use super::api::Api;
 use super::fail;
 use super::invert_api::InverseHandle;
-use super::lab_api::{Model, ModelForm, RigHandle};
+use super::lab_api::{Model, RigHandle};
 use super::options::{type_of, Opts};
 use super::session::Session;
 use super::signals_api::{err, floats};
@@ -532,19 +532,17 @@ let y = r.play(zeros(10, 1, 100));
 assert(y.rms()[0] > 0.005 && y.rms()[0] < 0.02);"#,
     );
     let s = session.clone();
-    api.module_fn("rig", "linear", move |m: Model, o: Map| {
-        let o = Opts::new("rig::linear", o, &TRANSDUCER_KEYS)?;
-        let model = match &*m.0 {
-            ModelForm::StateSpace(x) => x.clone(),
-            ModelForm::Arx(a) => err("rig::linear", a.equations().to_state_space())?.0,
-        };
-        if model.kind().is_inverse() {
-            return fail("rig::linear: a rig needs a normal model, not an inverse");
-        }
-        let t = transducers(&o, &s, "rig::linear")?;
-        let rig = err("rig::linear", LinearRig::new(model).with_transducers(t))?;
-        Ok(RigHandle(s.new_rig(Box::new(rig))))
-    });
+    api.module_fn(
+        "rig",
+        "linear",
+        move |m: Model, o: Map| -> RhaiResultOf<RigHandle> {
+            let o = Opts::new("rig::linear", o, &TRANSDUCER_KEYS)?;
+            let rig = super::lab_api::linear_rig(&m)?;
+            let t = transducers(&o, &s, "rig::linear")?;
+            let rig = err("rig::linear", rig.with_transducers(t))?;
+            Ok(RigHandle(s.new_rig(Box::new(rig))))
+        },
+    );
 
     api.doc(
         "function",
