@@ -5,10 +5,14 @@
 //! channel and solves it by Householder QR (faer); its time is multiplied by the eight channels.
 //! The two solutions are compared.
 //!
+//! Then the normal models at orders 2…12, as `ident::scan` identifies them (`arx_orders`: one
+//! pass of lagged products for every order) against `arx` at each order (one pass per order);
+//! the models are compared bit for bit.
+//!
 //! Run: `cargo bench --bench ident`.
 
 use reverso::excite::{random, Psd, RandomSpec};
-use reverso::ident::{arx, ArxOptions, Kind};
+use reverso::ident::{arx, arx_orders, ArxOptions, Kind};
 use reverso::linalg::Mat;
 use reverso::model::StateSpace;
 use reverso::signal::Signals;
@@ -168,6 +172,32 @@ fn main() {
         diff / scale,
         (u.data().len() + y.data().len()) as f64 * 8.0 / 1e6,
         (n - na) as f64 * theta.len() as f64 * 8.0 / 1e6
+    );
+    // the orders of a scan: one pass of products for all of them, against one per order
+    let orders: Vec<usize> = (2..=12).collect();
+    let (ts, shared) = timed(|| arx_orders(&u, &y, &normal, &orders));
+    let (tp, alone) = timed(|| {
+        orders
+            .iter()
+            .map(|&na| {
+                let o = ArxOptions {
+                    order: vec![na],
+                    ..normal.clone()
+                };
+                arx(&u, &y, &o)
+            })
+            .collect::<Vec<_>>()
+    });
+    let same = shared.iter().zip(&alone).all(|(a, b)| match (a, b) {
+        (Ok(a), Ok(b)) => a.channels == b.channels,
+        (Err(_), Err(_)) => true,
+        _ => false,
+    });
+    println!(
+        "ident::arx_orders 8 × 8, orders 2…12 (as ident::scan), N = {n}: one pass of lagged \
+         products {ts:.3} s; one pass per order {tp:.3} s → ×{:.2}; models identical to the bit: {}",
+        tp / ts,
+        if same { "yes" } else { "NO" }
     );
 }
 

@@ -80,6 +80,16 @@ impl<'a> LagCorr<'a> {
         self.chans.len()
     }
 
+    /// Samples per channel.
+    pub fn samples(&self) -> usize {
+        self.n
+    }
+
+    /// The largest lag difference the products cover.
+    pub fn span(&self) -> usize {
+        self.r.len().saturating_sub(1)
+    }
+
     fn at(&self, ch: usize, t: usize, reversed: bool) -> f64 {
         if reversed {
             self.chans[ch][self.n - 1 - t]

@@ -205,7 +205,20 @@ fn check_data(u: &Signals, y: &Signals) -> Result<(), IdentError> {
 
 /// Identifies an ARX model of `kind` from drives `u` and responses `y` (see the module header).
 pub fn arx(u: &Signals, y: &Signals, o: &ArxOptions) -> Result<ArxModel, IdentError> {
-    let ls = arx_ls(u, y, o)?;
+    arx_with(u, y, o, None)
+}
+
+/// As `arx`, with the lagged products of `u` and `y` already computed (`shared`, e.g. for every
+/// order of a scan): used when they cover the lags this model needs, computed afresh otherwise.
+/// The products of one lag difference do not depend on how many are computed, so the model is
+/// the same to the bit either way.
+fn arx_with(
+    u: &Signals,
+    y: &Signals,
+    o: &ArxOptions,
+    shared: Option<&LagCorr<'_>>,
+) -> Result<ArxModel, IdentError> {
+    let ls = arx_ls(u, y, o, shared)?;
     match o.method {
         Method::Ls => Ok(ls),
         Method::Iv4 => iv::iv4(&ls, u, y),
@@ -213,11 +226,16 @@ pub fn arx(u: &Signals, y: &Signals, o: &ArxOptions) -> Result<ArxModel, IdentEr
     }
 }
 
-fn arx_ls(u: &Signals, y: &Signals, o: &ArxOptions) -> Result<ArxModel, IdentError> {
+fn arx_ls(
+    u: &Signals,
+    y: &Signals,
+    o: &ArxOptions,
+    shared: Option<&LagCorr<'_>>,
+) -> Result<ArxModel, IdentError> {
     if let Some(bs) = &o.b_structure {
-        return arx_skipping(u, y, o, Some(bs));
+        return arx_skipping(u, y, o, Some(bs), shared);
     }
-    let first = arx_skipping(u, y, o, None)?;
+    let first = arx_skipping(u, y, o, None, shared)?;
     let Some(ratio) = o.auto_delay.filter(|_| o.kind == Kind::Normal) else {
         return Ok(first);
     };
@@ -239,7 +257,7 @@ fn arx_ls(u: &Signals, y: &Signals, o: &ArxOptions) -> Result<ArxModel, IdentErr
     if skip.iter().flatten().all(|(k, _)| *k == 0) {
         return Ok(first);
     }
-    arx_skipping(u, y, o, Some(&skip))
+    arx_skipping(u, y, o, Some(&skip), shared)
 }
 
 fn arx_skipping(
@@ -247,6 +265,7 @@ fn arx_skipping(
     y: &Signals,
     o: &ArxOptions,
     b_lags: Option<&Vec<Vec<(usize, usize)>>>,
+    shared: Option<&LagCorr<'_>>,
 ) -> Result<ArxModel, IdentError> {
     check_data(u, y)?;
     let (p, q) = (u.channels(), y.channels());
@@ -320,7 +339,16 @@ fn arx_skipping(
         )));
     }
     let span = (max_lag - min_lag) as usize;
-    let lc = LagCorr::new(&[u.data(), y.data()], u.len(), span);
+    let own;
+    let lc = match shared
+        .filter(|l| l.span() >= span && l.samples() == u.len() && l.channels() == p + q)
+    {
+        Some(l) => l,
+        None => {
+            own = LagCorr::new(&[u.data(), y.data()], u.len(), span);
+            &own
+        }
+    };
     let mut channels = Vec::with_capacity(nw);
     for (i, name) in w_names.iter().enumerate() {
         let (regs, shapes) = layout.regressors(i);
@@ -812,6 +840,31 @@ pub fn scan(
     scan_with_progress(u, y, base, orders, validation, &mut |_, _| {})
 }
 
+/// The models of `base` at each of `orders` (one `na` for every output), identified from one
+/// pass of lagged products over `u` and `y` — the largest order's, with the delay or advance —
+/// instead of one pass per order; the same models, to the bit, as `arx` at each order. An order
+/// the data cannot determine gives its error in its place.
+pub fn arx_orders(
+    u: &Signals,
+    y: &Signals,
+    base: &ArxOptions,
+    orders: &[usize],
+) -> Vec<Result<ArxModel, IdentError>> {
+    let reach = (orders.iter().max().copied().unwrap_or(0) + base.delay).min(u.len() / 2);
+    let shared = (u.len() == y.len() && !u.is_empty())
+        .then(|| LagCorr::new(&[u.data(), y.data()], u.len(), reach));
+    orders
+        .iter()
+        .map(|&na| {
+            let o = ArxOptions {
+                order: vec![na],
+                ..base.clone()
+            };
+            arx_with(u, y, &o, shared.as_ref())
+        })
+        .collect()
+}
+
 /// `scan`, telling `progress(done, total)` after every order.
 pub fn scan_with_progress(
     u: &Signals,
@@ -840,6 +893,7 @@ pub fn scan_with_progress(
     };
     let ((ue, uv), (ye, yv)) = (split(u)?, split(y)?);
     let mut rows = Vec::with_capacity(orders.len());
+    let mut models = arx_orders(&ue, &ye, base, orders).into_iter();
     for (done, &na) in orders.iter().enumerate() {
         progress(done, orders.len());
         let o = ArxOptions {
@@ -848,7 +902,10 @@ pub fn scan_with_progress(
         };
         // an order the data cannot determine (over-parameterised noise-free data) is a row, not
         // the end of the scan
-        let m = match arx(&ue, &ye, &o) {
+        let m = match models
+            .next()
+            .unwrap_or_else(|| Err(IdentError::Invalid("no model".into())))
+        {
             Ok(m) => m,
             Err(e) => {
                 rows.push(ScanRow {
@@ -1395,6 +1452,44 @@ pub(crate) mod tests {
         assert!(
             (m - truth[0]).abs() > 10.0 * se,
             "LS a1 {m} ± {se} should be biased"
+        );
+    }
+
+    #[test]
+    fn one_pass_of_lagged_products_serves_every_order_to_the_bit() {
+        // two drives, two coupled first-order responses with a little noise (so that every
+        // order is estimable)
+        let u = drive(2, 3000, 5);
+        let (u1, u2) = (u.channel(0), u.channel(1));
+        let mut y1 = vec![0.0; u.len()];
+        let mut y2 = vec![0.0; u.len()];
+        for k in 2..u.len() {
+            y1[k] = 0.5 * y1[k - 1] + 0.3 * u1[k] + 0.1 * u2[k - 1];
+            y2[k] = 0.2 * y2[k - 1] - 0.4 * u2[k] + 0.2 * u1[k - 2];
+        }
+        let clean = Signals::from_channels(100.0, vec![y1, y2], None).unwrap();
+        let noise = random(&RandomSpec {
+            rms: vec![0.01],
+            seed: 9,
+            ..spec_like(&clean)
+        })
+        .unwrap();
+        let y = clean.add(&noise).unwrap();
+        let lc = LagCorr::new(&[u.data(), y.data()], u.len(), 12);
+        for kind in [Kind::Normal, Kind::ReversedInverse] {
+            for na in [1, 4, 10] {
+                let o = opts(kind, na);
+                let alone = arx(&u, &y, &o).unwrap();
+                let shared = arx_with(&u, &y, &o, Some(&lc)).unwrap();
+                assert_eq!(alone.channels, shared.channels, "{kind:?} order {na}");
+            }
+        }
+        // products that do not reach far enough are not used: the model is computed as alone
+        let short = LagCorr::new(&[u.data(), y.data()], u.len(), 2);
+        let o = opts(Kind::Normal, 6);
+        assert_eq!(
+            arx(&u, &y, &o).unwrap().channels,
+            arx_with(&u, &y, &o, Some(&short)).unwrap().channels
         );
     }
 
