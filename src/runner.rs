@@ -160,6 +160,54 @@ struct LimitsRecord {
     max_map_size: usize,
 }
 
+/// Which progress reports become lines of output.log: the first of a task, every further tenth,
+/// one at least every 10 s while it runs, and the last.
+#[derive(Debug, Default)]
+pub struct ProgressLog {
+    task: Option<(String, usize)>,
+    tenth: usize,
+    at: Option<std::time::Instant>,
+}
+
+impl ProgressLog {
+    /// The line to log for `done` of `total` steps of `what` at `now`, if one is due:
+    /// "ident::scan: 4/11 (36 %)".
+    pub fn line(
+        &mut self,
+        what: &str,
+        done: usize,
+        total: usize,
+        now: std::time::Instant,
+    ) -> Option<String> {
+        if total == 0 {
+            return None;
+        }
+        let tenth = done.min(total) * 10 / total;
+        let last = self.task.as_ref();
+        let repeat = last.is_some_and(|(w, d)| w == what && *d == done);
+        let same = last.is_some_and(|(w, d)| w == what && *d <= done);
+        let stale = self
+            .at
+            .is_none_or(|t| now.duration_since(t) >= std::time::Duration::from_secs(10));
+        // the same report again says something only after a while
+        let due = if repeat {
+            stale
+        } else {
+            !same || tenth > self.tenth || done >= total || stale
+        };
+        self.task = Some((what.to_string(), done));
+        if !due {
+            return None;
+        }
+        self.tenth = tenth;
+        self.at = Some(now);
+        Some(format!(
+            "{what}: {done}/{total} ({} %)",
+            done.min(total) * 100 / total
+        ))
+    }
+}
+
 /// `YYYY-MM-DDTHH:MM:SS.mmmZ` for a time since the Unix epoch.
 pub fn utc_timestamp(t: SystemTime) -> String {
     let d = t.duration_since(UNIX_EPOCH).unwrap_or_default();
@@ -559,12 +607,27 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
     );
     session.allow_exec(&allow_exec).map_err(RunError::Invalid)?;
     session.set_journal(journal.clone());
-    if echo {
-        let r = reporter.clone();
-        session.set_progress(Box::new(move |what, done, total| {
-            r.progress(what, done, total)
-        }));
-    }
+    // progress reaches output.log as plain timestamped lines whatever the terminal (a logged
+    // overnight run shows how far it got), and the terminal's bars unless --quiet
+    let r = reporter.clone();
+    let progress_log = log.clone();
+    let throttle = std::cell::RefCell::new(ProgressLog::default());
+    session.set_progress(Box::new(move |what, done, total| {
+        if echo {
+            r.progress(what, done, total);
+        }
+        if let Some(line) = throttle
+            .borrow_mut()
+            .line(what, done, total, std::time::Instant::now())
+        {
+            use std::io::Write;
+            let _ = writeln!(
+                progress_log.borrow_mut(),
+                "[{}] {line}",
+                utc_timestamp(SystemTime::now())
+            );
+        }
+    }));
     let error: Option<ScriptError> =
         crate::script::run_campaign(session.clone(), &cfg.limits, &name, &text, &params).err();
     let finished = SystemTime::now();
@@ -804,6 +867,31 @@ pub fn api_docs() -> Result<Vec<ApiDoc>, RunError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn progress_reaches_the_log_at_every_tenth_every_ten_seconds_and_at_the_end() {
+        let mut p = ProgressLog::default();
+        let t0 = std::time::Instant::now();
+        let lines: Vec<String> = (0..=200)
+            .filter_map(|d| p.line("ident::scan", d, 200, t0))
+            .collect();
+        assert_eq!(lines.len(), 11, "{lines:?}");
+        assert_eq!(lines[0], "ident::scan: 0/200 (0 %)");
+        assert_eq!(lines[10], "ident::scan: 200/200 (100 %)");
+        // the end repeated says nothing new
+        assert_eq!(p.line("ident::scan", 200, 200, t0), None);
+        // a slow task: a line every 10 s even within one tenth
+        let mut p = ProgressLog::default();
+        let s = std::time::Duration::from_secs(1);
+        assert!(p.line("iterate", 0, 1000, t0).is_some());
+        assert!(p.line("iterate", 1, 1000, t0 + 5 * s).is_none());
+        assert_eq!(
+            p.line("iterate", 2, 1000, t0 + 11 * s).as_deref(),
+            Some("iterate: 2/1000 (0 %)")
+        );
+        // a new task is announced at once
+        assert!(p.line("write", 0, 10, t0 + 12 * s).is_some());
+    }
 
     #[test]
     fn timestamps() {

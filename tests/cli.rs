@@ -403,6 +403,19 @@ fn demo_writes_a_run_folder_with_plots() {
     let md = std::fs::read_to_string(report.join("report.md")).unwrap();
     assert!(md.contains("η per channel per iteration") && md.contains("](convergence.png)"));
     assert!(o.stdout.contains("accepted") && o.stdout.contains("thesis, linear"));
+    // stderr is no terminal here, so progress went to output.log only, as timestamped lines
+    let log = std::fs::read_to_string(run.join("output.log")).unwrap();
+    let scan: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains("] ident::scan: "))
+        .collect();
+    assert!(
+        scan.first()
+            .is_some_and(|l| l.starts_with("[20") && l.ends_with("(0 %)"))
+            && scan.last().is_some_and(|l| l.ends_with("(100 %)")),
+        "{log}"
+    );
+    assert!(log.lines().any(|l| l.contains("] iterate: ")), "{log}");
     let pngs: Vec<PathBuf> = std::fs::read_dir(&report)
         .unwrap()
         .map(|e| e.unwrap().path())

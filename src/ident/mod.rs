@@ -850,9 +850,7 @@ pub fn arx_orders(
     base: &ArxOptions,
     orders: &[usize],
 ) -> Vec<Result<ArxModel, IdentError>> {
-    let reach = (orders.iter().max().copied().unwrap_or(0) + base.delay).min(u.len() / 2);
-    let shared = (u.len() == y.len() && !u.is_empty())
-        .then(|| LagCorr::new(&[u.data(), y.data()], u.len(), reach));
+    let shared = shared_products(u, y, base, orders);
     orders
         .iter()
         .map(|&na| {
@@ -863,6 +861,19 @@ pub fn arx_orders(
             arx_with(u, y, &o, shared.as_ref())
         })
         .collect()
+}
+
+/// The lagged products that serve every order of `orders`: the largest order's lags, with the
+/// delay or advance (an explicit b structure that reaches further gets its own).
+fn shared_products<'a>(
+    u: &'a Signals,
+    y: &'a Signals,
+    base: &ArxOptions,
+    orders: &[usize],
+) -> Option<LagCorr<'a>> {
+    let reach = (orders.iter().max().copied().unwrap_or(0) + base.delay).min(u.len() / 2);
+    (u.len() == y.len() && !u.is_empty())
+        .then(|| LagCorr::new(&[u.data(), y.data()], u.len(), reach))
 }
 
 /// `scan`, telling `progress(done, total)` after every order.
@@ -893,7 +904,8 @@ pub fn scan_with_progress(
     };
     let ((ue, uv), (ye, yv)) = (split(u)?, split(y)?);
     let mut rows = Vec::with_capacity(orders.len());
-    let mut models = arx_orders(&ue, &ye, base, orders).into_iter();
+    // one pass of lagged products for every order (`arx_orders`)
+    let shared = shared_products(&ue, &ye, base, orders);
     for (done, &na) in orders.iter().enumerate() {
         progress(done, orders.len());
         let o = ArxOptions {
@@ -902,10 +914,7 @@ pub fn scan_with_progress(
         };
         // an order the data cannot determine (over-parameterised noise-free data) is a row, not
         // the end of the scan
-        let m = match models
-            .next()
-            .unwrap_or_else(|| Err(IdentError::Invalid("no model".into())))
-        {
+        let m = match arx_with(&ue, &ye, &o, shared.as_ref()) {
             Ok(m) => m,
             Err(e) => {
                 rows.push(ScanRow {
