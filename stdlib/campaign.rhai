@@ -102,7 +102,6 @@ fn folder_name(title) {
 fn run(rig, desired, given) {
     let s = settings(given);
     let opts = s.iteration;
-    if !("files" in opts) { opts.files = "csv"; }
     let folder = if "folder" in opts {
         opts.folder
     } else {

@@ -183,8 +183,8 @@ assert(a.iterations == 1 && b.iterations == 1);
     let (code, text) = reverso_args(d.path(), &["run", "two.rhai"]);
     assert_eq!(code, 0, "{text}");
     let run = run_dirs(d.path()).pop().unwrap();
-    assert!(run.join("iter_00_drive.csv").is_file());
-    assert!(run.join("iterate_2").join("iter_00_drive.csv").is_file());
+    assert!(run.join("iter_00_drive.rpc").is_file());
+    assert!(run.join("iterate_2").join("iter_00_drive.rpc").is_file());
 }
 
 /// The lines of the log and of every attempt's output that tell the result.
@@ -206,7 +206,19 @@ fn results(run: &Path) -> (Vec<String>, Vec<(String, Vec<u8>)>) {
     for e in std::fs::read_dir(run).unwrap().flatten() {
         let n = e.file_name().to_string_lossy().to_string();
         if n.starts_with("iter_") {
-            files.push((n, std::fs::read(e.path()).unwrap()));
+            // what the file holds — names, units and every sample's bits; its header's DATE is
+            // the time the file was written, which a resumed run rewrites
+            let (sig, _) =
+                reverso::io::read_path(&e.path(), &reverso::io::ReadOptions::default()).unwrap();
+            let mut held = Vec::new();
+            for (c, name) in sig.names().iter().enumerate() {
+                held.extend_from_slice(name.as_bytes());
+                held.extend_from_slice(sig.units()[c].as_bytes());
+                for v in sig.channel(c) {
+                    held.extend_from_slice(&v.to_le_bytes());
+                }
+            }
+            files.push((n, held));
         }
     }
     files.sort();

@@ -192,19 +192,30 @@ fn iterate_options(o: &Opts) -> RhaiResultOf<IterateOptions> {
     })
 }
 
-/// The file extension of the iteration files (None: no files).
+/// The file extension of the iteration files (None: no files). The default is RPC III with
+/// 32-bit float samples: the format lab TWR software opens, with every channel's name and unit,
+/// 4 bytes a sample (a CSV line costs about 13 and is several times slower to write); the
+/// bit-exact f64 record of every play is the run's journal.
 fn file_ext(o: &Opts) -> RhaiResultOf<Option<&'static str>> {
     Ok(
         match o
             .string("files", &["csv", "wav", "rpc", "none"])?
             .as_deref()
         {
-            None | Some("csv") => Some("csv"),
+            Some("csv") => Some("csv"),
             Some("wav") => Some("wav"),
-            Some("rpc") => Some("rpc"),
+            None | Some("rpc") => Some("rpc"),
             _ => None,
         },
     )
+}
+
+/// How the iteration files are written: RPC III as 32-bit floats (no integer scaling to lose
+/// resolution), WAV as 32-bit floats, CSV in shortest round-trip form.
+fn iteration_write_options() -> crate::io::WriteOptions {
+    let mut o = crate::io::WriteOptions::default();
+    o.rpc.data = crate::io::rpc::RpcData::FloatingPoint;
+    o
 }
 
 /// The iteration files' names in `folder`, checked before the first play: none may exist (a
@@ -275,7 +286,8 @@ fn run_iterate(
         };
         for (name, sig) in pair.iter().zip([&it.drive, &it.response]) {
             let real = s.resolve_write(name)?;
-            let digest = crate::io::write(sig, &real).map_err(|e| e.to_string())?;
+            let digest = crate::io::write_path(sig, &real, &iteration_write_options())
+                .map_err(|e| e.to_string())?;
             s.record_write(name, &real, &digest);
         }
         Ok(())
@@ -701,8 +713,10 @@ assert(refused);"#,
          low-pass cut-off in Hz or [lo, hi] — every corrected drive becomes Q(drive + \
          correction), zero-phase, so that a band where the model's phase is wrong cannot grow \
          (what lies outside Q is then not learned). Every drive and response is \
-         written into the run folder, or its sub-folder `folder` (`files`: \"csv\" default, \"wav\", \
-         \"rpc\" or \"none\").",
+         written into the run folder, or its sub-folder `folder`, as `iter_NN_drive` and \
+         `iter_NN_response` (`files`: \"rpc\" default — RPC III, 32-bit float, with names and \
+         units —, \"wav\" (32-bit float), \"csv\" or \"none\"; the bit-exact record of every \
+         play is the run's journal).",
         r#"let plant = ss([[0.5]], [[1.0]], [[1.0]], [[0.5]], 100);
 let r = rig::linear(ss([[0.55]], [[1.1]], [[1.0]], [[0.45]], 100));   // the rig differs a little
 let desired = plant.simulate(excite::random(#{fs: 100, duration: 20, band: [0, 20], fade: 1, seed: 9}));
