@@ -194,7 +194,7 @@ fn iterate_options(o: &Opts) -> RhaiResultOf<IterateOptions> {
 
 /// The file extension of the iteration files (None: no files). The default is RPC III with
 /// 32-bit float samples: the format lab TWR software opens, with every channel's name and unit,
-/// 4 bytes a sample (a CSV line costs about 13 and is several times slower to write); the
+/// 4 bytes a sample (CSV takes about 20, measured on 16 channels of random drives); the
 /// bit-exact f64 record of every play is the run's journal.
 fn file_ext(o: &Opts) -> RhaiResultOf<Option<&'static str>> {
     Ok(
