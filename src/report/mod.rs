@@ -239,6 +239,20 @@ pub struct FreqPanel {
 }
 
 /// The panel's grid and axis labels, its curves, and its legend.
+/// An axis tick at three significant digits: "150", "0.01", "1.5e-6" (plain from 1e-3 to 1e5,
+/// scientific beyond), never the float noise of a log axis ("9.999999999e-5").
+fn tick(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let rounded: f64 = format!("{v:.2e}").parse().unwrap_or(v);
+    if (1e-3..1e5).contains(&rounded.abs()) {
+        format!("{rounded}")
+    } else {
+        format!("{rounded:e}")
+    }
+}
+
 fn draw_curves<
     'a,
     DB: DrawingBackend + 'a,
@@ -248,10 +262,28 @@ fn draw_curves<
     p: &FreqPanel,
     xlabel: &str,
 ) -> Result<(), ReportError> {
+    // iterations are whole numbers: one tick each, no fractions between them
+    let whole = xlabel == "iteration";
+    let span = p
+        .curves
+        .iter()
+        .flat_map(|(_, pts)| pts.iter().map(|q| q.0))
+        .fold(0.0f64, f64::max);
     chart
         .configure_mesh()
         .x_desc(xlabel)
+        .x_labels(if whole { span as usize + 1 } else { 10 })
+        .x_label_formatter(&|v| {
+            if !whole {
+                tick(*v)
+            } else if v.fract() == 0.0 {
+                format!("{v:.0}")
+            } else {
+                String::new()
+            }
+        })
         .y_desc(p.ylabel.as_str())
+        .y_label_formatter(&|v| tick(*v))
         .label_style((FAMILY, 15))
         .axis_desc_style((FAMILY, 17))
         .light_line_style(RGBColor(235, 235, 235))
@@ -569,6 +601,17 @@ pub(crate) mod tests {
         let mean = grey.iter().sum::<f64>() / grey.len() as f64;
         let var = grey.iter().map(|g| (g - mean).powi(2)).sum::<f64>() / grey.len() as f64;
         (info.width, info.height, var)
+    }
+
+    #[test]
+    fn ticks_read_at_three_significant_digits() {
+        assert_eq!(tick(9.999999999e-5), "1e-4");
+        assert_eq!(tick(1.5e-6), "1.5e-6");
+        assert_eq!(tick(0.01), "0.01");
+        assert_eq!(tick(150.0), "150");
+        assert_eq!(tick(-0.5), "-0.5");
+        assert_eq!(tick(123456.0), "1.23e5");
+        assert_eq!(tick(0.0), "0");
     }
 
     #[test]
