@@ -364,23 +364,18 @@ fn signals_of(v: &Array) -> RhaiResultOf<Vec<Signals>> {
 /// The virtual rig of `rig::linear`: a state-space model as it is, an identified ARX model as
 /// its difference equations (the structured form: parameters × N per play, not states² × N).
 pub(crate) fn linear_rig(m: &Model) -> RhaiResultOf<LinearRig> {
-    let rig = match &*m.0 {
-        ModelForm::StateSpace(s) if s.kind().is_inverse() => {
-            return fail(format!(
-                "rig::linear: a {} model maps responses to drives; a rig needs a normal model",
-                s.kind().name().replace('_', " ")
-            ))
-        }
-        ModelForm::StateSpace(s) => LinearRig::new(s.clone()),
-        ModelForm::Arx(a) => {
-            if a.kind.is_inverse() {
-                return fail(format!(
-                    "rig::linear: a {} model maps responses to drives; a rig needs a normal model",
-                    a.kind.name().replace('_', " ")
-                ));
-            }
-            err("rig::linear", LinearRig::from_arx(a.equations()))?
-        }
+    let kind = match &*m.0 {
+        ModelForm::StateSpace(s) => s.kind(),
+        ModelForm::Arx(a) => a.kind,
     };
-    Ok(rig)
+    if kind.is_inverse() {
+        return fail(format!(
+            "rig::linear: a {} model maps responses to drives; a rig needs a normal model",
+            kind.name().replace('_', " ")
+        ));
+    }
+    Ok(match &*m.0 {
+        ModelForm::StateSpace(s) => LinearRig::new(s.clone()),
+        ModelForm::Arx(a) => err("rig::linear", LinearRig::from_arx(a.equations()))?,
+    })
 }
