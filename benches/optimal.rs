@@ -12,7 +12,16 @@
 //! bounds (70 % of the free drive's peak) against a spectral projected gradient reference; and
 //! the solve at ten times the record length.
 //!
-//! Set `REVERSO_BENCH_SAMPLES` to change the record length. Run: `cargo bench --bench optimal`.
+//! Lab width (the solve at lab size): a rig-like 6 × 6 set of difference
+//! equations of order 10 (60 states), N = 1e6 (`REVERSO_BENCH_WIDE_SAMPLES`), λ = 1e-6: the solve
+//! with G and Gᵀ run as the difference equations (`OptimalInverse::from_arx`) against the same
+//! solve in the model's state-space form (`OptimalInverse::new`, the products the solve used
+//! before), each with its peak resident memory over the record's size; then the iteration count
+//! of the difference-equation solve at 2, 6 and 16 drives (N = 1e5), which should not grow with
+//! the number of drives.
+//!
+//! Set `REVERSO_BENCH_SAMPLES` to change the record length (`REVERSO_BENCH_WIDE_SAMPLES=0` skips
+//! the lab-width part, `REVERSO_BENCH_ONLY=wide` runs it alone). Run: `cargo bench --bench optimal`.
 
 #![allow(clippy::needless_range_loop)]
 
@@ -21,6 +30,10 @@ use reverso::invert::optimal::{OptimalInverse, OptimalOptions};
 use reverso::linalg::Mat;
 use reverso::model::StateSpace;
 use std::time::Instant;
+
+mod common;
+use common::{peak_rss, reset_peak, rig_like_set, rss, Lcg};
+use reverso::signal::Signals;
 
 fn plant(fs: f64) -> StateSpace {
     let m =
@@ -182,7 +195,96 @@ fn spg(
     (u, it)
 }
 
+/// A random drive, `m` channels of `len` samples, simulated through `set`: a desired response
+/// the model can reproduce.
+fn desired_of(set: &reverso::model::arx::ArxSet, len: usize, seed: u64) -> Signals {
+    let mut g = Lcg(seed);
+    let data: Vec<Vec<f64>> = (0..set.inputs.len())
+        .map(|_| (0..len).map(|_| g.next()).collect())
+        .collect();
+    let u = Signals::from_channels(set.fs, data, Some(set.inputs.clone())).unwrap();
+    set.simulate(&u, None).unwrap()
+}
+
+/// The lab-width part: the two forms at 6 × 6, N = `n`, and the iterations against the width.
+fn wide(n: usize) {
+    let o = OptimalOptions {
+        lambda: 1e-6,
+        tol: 1e-6,
+        max_cg: 5000,
+        ..Default::default()
+    };
+    let set = rig_like_set(6, 10, 3);
+    let (ss, _) = set.to_state_space().unwrap();
+    let desired = desired_of(&set, n, 5);
+    let record = (desired.data().len() * 8) as f64;
+    let run = |what: &str, inv: OptimalInverse| -> (f64, Vec<f64>) {
+        drop(inv.solve(&desired.data()[..6 * 2000], 2000).unwrap()); // warm up
+        reset_peak();
+        let before = rss() as f64;
+        let t = Instant::now();
+        let (u, solve) = inv.solve(desired.data(), n).unwrap();
+        let secs = t.elapsed().as_secs_f64();
+        let peak = peak_rss() as f64;
+        println!(
+            "  {what}: {secs:.2} s, {} CG iterations (residual {:.1e}), peak RSS {:.2} × the \
+             record, {:.2} × the record above what was resident before the solve",
+            solve.iterations,
+            solve.residual,
+            peak / record,
+            (peak - before).max(0.0) / record
+        );
+        (secs, u)
+    };
+    println!(
+        "lab width: 6 × 6, order 10 (60 states), N = {n}, record {:.0} MB",
+        record / 1e6
+    );
+    let (t_arx, u_arx) = run(
+        "difference equations",
+        OptimalInverse::from_arx(&set, &o).unwrap(),
+    );
+    let (t_ss, u_ss) = run(
+        "state-space form    ",
+        OptimalInverse::new(&ss, &o).unwrap(),
+    );
+    let size = u_ss.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let gap = u_arx
+        .iter()
+        .zip(&u_ss)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f64, f64::max);
+    println!(
+        "  difference equations ×{:.2} the state-space form; drives agree to {:.1e} of the peak; \
+         goal: ≥ 10 × the solve before (106–112 s measured at this size)",
+        t_ss / t_arx,
+        gap / size
+    );
+    for m in [2, 6, 16] {
+        let set = rig_like_set(m, 10, 3 + m as u64);
+        let len = 100_000;
+        let d = desired_of(&set, len, 7);
+        let inv = OptimalInverse::from_arx(&set, &o).unwrap();
+        let t = Instant::now();
+        let (_, s) = inv.solve(d.data(), len).unwrap();
+        println!(
+            "  {m:>2} × {m:<2} order 10, N = {len}: {} CG iterations, {:.2} s",
+            s.iterations,
+            t.elapsed().as_secs_f64()
+        );
+    }
+}
+
 fn main() {
+    let wide_n = std::env::var("REVERSO_BENCH_WIDE_SAMPLES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1_000_000);
+    // REVERSO_BENCH_ONLY=wide runs the lab-width part alone
+    if std::env::var("REVERSO_BENCH_ONLY").is_ok_and(|v| v == "wide") {
+        wide(wide_n);
+        return;
+    }
     let n: usize = std::env::var("REVERSO_BENCH_SAMPLES")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -315,4 +417,7 @@ fn main() {
         diff / scale
     );
     assert_eq!(u.len(), 2 * n);
+    if wide_n > 0 {
+        wide(wide_n);
+    }
 }

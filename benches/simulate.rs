@@ -16,34 +16,18 @@
 // The reference is deliberately written the plain, index-by-index way.
 #![allow(clippy::needless_range_loop)]
 
-use reverso::linalg::Mat;
-use reverso::model::arx::{ArxSet, Equation, Lagged};
-use reverso::model::{Kind, StateSpace};
+use reverso::model::StateSpace;
 use reverso::rig::{LinearRig, Rig};
 use reverso::signal::Signals;
 use std::time::Instant;
+
+mod common;
+use common::{arx_set, Lcg};
 
 fn timed<T>(f: impl FnOnce() -> T) -> (f64, T) {
     let t = Instant::now();
     let v = f();
     (t.elapsed().as_secs_f64(), v)
-}
-
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-    }
-    fn mat(&mut self, r: usize, c: usize, k: f64) -> Mat {
-        let rows: Vec<Vec<f64>> = (0..r)
-            .map(|_| (0..c).map(|_| k * self.next()).collect())
-            .collect();
-        Mat::from_rows(&rows).unwrap()
-    }
 }
 
 /// A random model with spectral radius about 0.9.
@@ -110,55 +94,6 @@ fn input(channels: usize, len: usize, seed: u64) -> Signals {
         .map(|_| (0..len).map(|_| g.next()).collect())
         .collect();
     Signals::from_channels(1000.0, data, None).unwrap()
-}
-
-/// A stable identified-looking set: `outputs` equations of order `na`, full-order b terms, c terms
-/// from lag 1.
-fn arx_set(outputs: usize, na: usize, seed: u64) -> ArxSet {
-    let mut g = Lcg(seed);
-    let eqs = (0..outputs)
-        .map(|i| {
-            // a: product of stable first/second-order factors, via poles at radius 0.8
-            let mut a = vec![1.0];
-            for k in 0..na {
-                let r = 0.5 + 0.4 * ((k + i) % 3) as f64 / 3.0;
-                let mut next = vec![0.0; a.len() + 1];
-                for (l, v) in a.iter().enumerate() {
-                    next[l] += v;
-                    next[l + 1] -= r * v * if k % 2 == 0 { 1.0 } else { -1.0 };
-                }
-                a = next;
-            }
-            Equation {
-                a,
-                b: (0..outputs)
-                    .map(|_| Lagged {
-                        first: 0,
-                        coef: (0..=na).map(|_| 0.2 * g.next()).collect(),
-                    })
-                    .collect(),
-                c: (0..outputs)
-                    .map(|o| {
-                        if o == i {
-                            Lagged::default()
-                        } else {
-                            Lagged {
-                                first: 1,
-                                coef: (0..na).map(|_| 0.002 * g.next()).collect(),
-                            }
-                        }
-                    })
-                    .collect(),
-            }
-        })
-        .collect();
-    ArxSet {
-        kind: Kind::Normal,
-        fs: 1000.0,
-        inputs: (1..=outputs).map(|i| format!("u{i}")).collect(),
-        outputs: (1..=outputs).map(|i| format!("y{i}")).collect(),
-        eqs,
-    }
 }
 
 fn max_rel(a: &[f64], b: &[f64]) -> f64 {

@@ -261,13 +261,8 @@ fn reidentified(
     let set = model.equations();
     let inv = if let crate::invert::Realisation::Optimal(cur) = current.realisation() {
         // an optimal inverse stays optimal: the new normal model with the same options
-        let made = set
-            .to_state_space()
-            .map_err(|e| e.to_string())
-            .and_then(|(ss, _)| {
-                crate::invert::optimal::OptimalInverse::new(&ss, &cur.options)
-                    .map_err(|e| e.to_string())
-            });
+        let made = crate::invert::optimal::OptimalInverse::from_arx(&set, &cur.options)
+            .map_err(|e| e.to_string());
         match made {
             Ok(opt) => Inverse::from_optimal(opt, Vec::new()),
             Err(e) => {

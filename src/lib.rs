@@ -19,7 +19,8 @@
 //! - `iterate` — the drive iteration loop with its safeguards;
 //! - `rig` — virtual and external rigs, limits, the play journal;
 //! - `metrics` — η and the other accuracy and fatigue measures;
-//! - `linalg` — the one adapter over faer and nalgebra.
+//! - `linalg` — the one adapter over faer and nalgebra;
+//! - `progress` — how long work tells how far it got, without printing.
 //!
 //! Above them: `report` draws the PNG reports; `script` is the only module that knows Rhai;
 //! `runner` runs campaigns in their run folders and emits events that only `reporter` prints.
@@ -36,6 +37,7 @@ pub mod iterate;
 pub mod linalg;
 pub mod metrics;
 pub mod model;
+pub mod progress;
 pub mod report;
 pub mod reporter;
 pub mod rig;

@@ -510,6 +510,27 @@ pub fn complex_pinv(
     Ok((out, sorted))
 }
 
+/// Solves the complex `A X = B` (`A` row-major `n × n`, `B` row-major `n × cols`) by LU with
+/// partial pivoting; returns X row-major, `None` when `A` is singular.
+pub fn complex_solve(a: &[C64], n: usize, b: &[C64], cols: usize) -> Option<Vec<C64>> {
+    if a.len() != n * n || b.len() != n * cols {
+        return None;
+    }
+    let am = faer::MatRef::from_row_major_slice(a, n, n);
+    let bm = faer::MatRef::from_row_major_slice(b, n, cols);
+    use faer::linalg::solvers::Solve;
+    let x = am.partial_piv_lu().solve(bm);
+    let mut out = Vec::with_capacity(n * cols);
+    for i in 0..n {
+        for j in 0..cols {
+            out.push(x[(i, j)]);
+        }
+    }
+    out.iter()
+        .all(|v| v.re.is_finite() && v.im.is_finite())
+        .then_some(out)
+}
+
 /// Inverts the Hermitian positive definite row-major `n × n` matrix `a` in place (Gauss–Jordan
 /// without pivoting, which positive definiteness makes safe); false, with `a` undefined, when a
 /// pivot is not positive. For the many small per-line systems of the spectral preconditioners.

@@ -721,7 +721,7 @@ pub fn auto_with(candidates: &[Source<'_>], o: &AutoOptions) -> Result<Inverse, 
     }
     let mut trace: Vec<String> = Vec::new();
     // the state-space form of the last normal candidate: what the fallback works on
-    let mut last_normal: Option<StateSpace> = None;
+    let mut last_normal: Option<(StateSpace, Option<&ArxSet>)> = None;
     for (idx, src) in candidates.iter().enumerate() {
         trace.push(format!("candidate {}: {}", idx + 1, src.describe()));
         if src.kind().is_inverse() {
@@ -782,21 +782,27 @@ pub fn auto_with(candidates: &[Source<'_>], o: &AutoOptions) -> Result<Inverse, 
             Ok(inv) => trace = inv.trace,
             Err(e) => trace.push(e.to_string()),
         }
-        last_normal = Some(ss);
+        let set = match src {
+            Source::Arx(a) => Some(*a),
+            Source::StateSpace(_) => None,
+        };
+        last_normal = Some((ss, set));
     }
-    let Some(ss) = last_normal else {
+    let Some((ss, set)) = last_normal else {
         return Err(InvertError::Invalid(format!(
             "no stable inverse, and no normal model to fall back on (the LQ servo-controller \
              and the optimal inverse need one):\n  {}",
             trace.join("\n  ")
         )));
     };
-    fallback(&ss, o, trace)
+    fallback(&ss, set, o, trace)
 }
 
-/// Fig. 6.4's last resort, around the normal model `ss` (the last normal candidate).
+/// Fig. 6.4's last resort, around the normal model `ss` (the last normal candidate; `set`, its
+/// difference equations when it was given as such, for the optimal inverse's products).
 fn fallback(
     ss: &StateSpace,
+    set: Option<&ArxSet>,
     o: &AutoOptions,
     mut trace: Vec<String>,
 ) -> Result<Inverse, InvertError> {
@@ -837,7 +843,12 @@ fn fallback(
     let opt = if o.fallback == Fallback::Lq {
         None
     } else {
-        match optimal::OptimalInverse::new(ss, &optimal::OptimalOptions::default()) {
+        let d = optimal::OptimalOptions::default();
+        let made = match set {
+            Some(a) => optimal::OptimalInverse::from_arx(a, &d),
+            None => optimal::OptimalInverse::new(ss, &d),
+        };
+        match made {
             Ok(inv) => Some(Inverse::from_optimal(inv, Vec::new())),
             Err(e) => {
                 trace.push(format!("the optimal inverse could not be built: {e}"));

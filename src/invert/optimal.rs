@@ -25,11 +25,14 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::InvertError;
-use crate::linalg::{hermitian_pd_invert, C64};
-use crate::model::StateSpace;
+use crate::linalg::{complex_solve, hermitian_pd_invert, Mat, C64};
+use crate::model::arx::ArxSet;
+use crate::model::kernel::{Dense, Diverged, Feed, Structured};
+use crate::model::{analysis::spectral_radius, StateSpace};
 use crate::signal::per_channel;
 use crate::signal::Signals;
 use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
+use std::sync::Arc;
 
 /// Options of the optimal inversion.
 #[derive(Debug, Clone, PartialEq)]
@@ -66,14 +69,50 @@ impl Default for OptimalOptions {
     }
 }
 
+/// How G v and its adjoint Gᵀ e are computed.
+enum Products {
+    /// The state-space form: G by the dense kernel; Gᵀ by the dense kernel of the dual system
+    /// (Φᵀ, Cᵀ, Γᵀ, Dᵀ) on the time-reversed error — λ_k = Φᵀλ_{k+1} + Cᵀe_k,
+    /// (Gᵀe)_k = Dᵀe_k + Γᵀλ_{k+1} — (states + responses)(states + drives) per sample. The
+    /// matrices are kept (row-major) for the impulse response.
+    Dense {
+        fwd: Dense,
+        adj: Dense,
+        phi: Vec<f64>,
+        gamma: Vec<f64>,
+        c: Vec<f64>,
+        d: Vec<f64>,
+        n: usize,
+    },
+    /// The difference equations the model was identified as: G by the structured kernel, Gᵀ by
+    /// its adjoint pair (`Structured::adjoint`, the transposed equations run backwards in time);
+    /// cost ∝ the number of coefficients per sample, not states².
+    Arx {
+        fwd: Structured,
+        state: Structured,
+        input: Structured,
+    },
+}
+
+impl std::fmt::Debug for Products {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Products::Dense { n, .. } => write!(f, "Dense {{ states: {n} }}"),
+            Products::Arx { fwd, .. } => write!(
+                f,
+                "Arx {{ outputs: {}, inputs: {}, output lags: {}, input lags: {} }}",
+                fwd.nw, fwd.nv, fwd.lw, fwd.lv
+            ),
+        }
+    }
+}
+
 /// The optimal inverse of a normal model.
 #[derive(Debug, Clone)]
 pub struct OptimalInverse {
-    phi: Vec<f64>,
-    gamma: Vec<f64>,
-    c: Vec<f64>,
-    d: Vec<f64>,
-    n: usize,
+    products: Arc<Products>,
+    /// The largest pole magnitude: how finely the preconditioner's symbol must be sampled.
+    radius: f64,
     m: usize,
     p: usize,
     fs: f64,
@@ -84,6 +123,9 @@ pub struct OptimalInverse {
     w2: Vec<f64>,
     /// λ and μ in absolute terms (after scaling by the largest eigenvalue of GᵀW²G).
     pub scale: f64,
+    /// The preconditioner's number of coarse lines K, when forced (tests); chosen per record
+    /// otherwise.
+    coarse: Option<usize>,
 }
 
 /// What one solve did.
@@ -95,7 +137,7 @@ pub struct Solve {
     pub residual: f64,
 }
 
-fn flat(m: &crate::linalg::Mat) -> Vec<f64> {
+fn flat(m: &Mat) -> Vec<f64> {
     let mut v = Vec::with_capacity(m.rows() * m.cols());
     for i in 0..m.rows() {
         for j in 0..m.cols() {
@@ -109,72 +151,167 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
+/// A complex buffer seen as its real and imaginary parts, interleaved: the solve's one scratch
+/// buffer holds a simulated response (reals) at one moment and the drives' spectra at another.
+fn reals(v: &mut [C64]) -> &mut [f64] {
+    // SAFETY: C64 is num-complex's `Complex<f64>`, `#[repr(C)]` with fields `re, im`: two f64
+    // with the alignment of f64 and no padding, so `len` complex values are `2·len` f64 in the
+    // same memory; the borrow of `v` is carried over to the result.
+    unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr().cast::<f64>(), v.len() * 2) }
+}
+
+/// The channels of a channel-major buffer.
+fn channels(v: &[f64], len: usize) -> Vec<&[f64]> {
+    if len == 0 {
+        Vec::new()
+    } else {
+        v.chunks(len).collect()
+    }
+}
+
+/// The structured kernel `k` run from rest on the channel-major `input` (`len` samples per
+/// channel, time-reversed when `reversed`) into `out`.
+fn run_structured(
+    k: &Structured,
+    input: &[f64],
+    len: usize,
+    reversed: bool,
+    out: &mut [f64],
+) -> Result<(), InvertError> {
+    let ch = channels(input, len);
+    let feed = Feed {
+        channels: &ch,
+        len,
+        reversed,
+        shift: 0,
+    };
+    k.run_into(&feed, 0, &[], out)
+        .map_err(|Diverged(k)| OptimalInverse::diverged(k))
+}
+
 /// The circulant preconditioner of the normal equations (T. Chan / Strang type, beyond the
 /// thesis): away from the record's ends GᵀW²G + λI + μΔᵀΔ is block Toeplitz with the symbol
 /// S(ω) = H(ω)ᴴ W² H(ω) + λ + μ|1 − e^{−jω}|² (H the model's frequency response), so its
 /// inverse on an L-point circulant grid (L ≥ N, a smooth FFT length) leaves CG only the ends
 /// and the regularisation's ill-conditioning to resolve: the iterations no longer grow as λ
-/// shrinks or as the record gets longer. Applied as z = Eᵀ F⁻¹ S⁻¹ F E r (E: zero padding to
-/// L), which is symmetric positive definite, as PCG requires.
+/// shrinks, as the record gets longer or as drives are added (the m × m symbol couples them
+/// all). Applied as z = Eᵀ F⁻¹ P F E r (E: zero padding to L), which is symmetric positive
+/// definite, as PCG requires.
+///
+/// Memory: S⁻¹ is Hermitian, so each line keeps its upper triangle only (m(m+1)/2 values), and
+/// it is kept on a coarse grid of K + 1 lines (frequencies k/2K) — fine enough to resolve the
+/// sharpest resonance (spacing a sixteenth of 1 − the largest pole magnitude, the resonance's
+/// half-width in rad/sample) and at most a quarter of the drives' size (or 16 MiB) — then interpolated
+/// linearly onto the L/2 + 1 lines of the record: a convex combination of positive definite
+/// matrices, so P stays positive definite. When K reaches L/2 it is the exact circulant.
 struct Circulant {
     len: usize,
     l: usize,
     m: usize,
-    /// S(ω_q)⁻¹, m × m row-major per line q = 0..=L/2.
+    /// Coarse lines k = 0…K at frequency k/2K.
+    k: usize,
+    /// S(ω_k)⁻¹, upper triangle row by row per coarse line.
     inv: Vec<C64>,
-    fwd: std::sync::Arc<dyn RealToComplex<f64>>,
-    bwd: std::sync::Arc<dyn ComplexToReal<f64>>,
+    fwd: Arc<dyn RealToComplex<f64>>,
+    bwd: Arc<dyn ComplexToReal<f64>>,
     buf: Vec<f64>,
-    spec: Vec<Vec<C64>>,
     scratch: Vec<C64>,
-    /// One line's product, m values.
+    /// One line's product, m values, and the second neighbour's.
     col: Vec<C64>,
+    col2: Vec<C64>,
+    /// Per drive, 1/√d_t for the last samples t = len − 1, len − 2, … (nearest the end first):
+    /// d_t = diag(A)_t / diag(C), how much less the drive's last samples reach the responses
+    /// before the record ends than the circulant assumes.
+    ends: Vec<Vec<f64>>,
+}
+
+/// Index of (a, b), a ≤ b, in an upper triangle stored row by row.
+#[inline(always)]
+fn upper(m: usize, a: usize, b: usize) -> usize {
+    a * m - a * (a + 1) / 2 + b
+}
+
+/// y = S x for a Hermitian S stored as its upper triangle.
+#[inline(always)]
+fn hermitian_mul(s: &[C64], m: usize, x: &[C64], y: &mut [C64]) {
+    y.iter_mut().for_each(|v| *v = C64::new(0.0, 0.0));
+    for a in 0..m {
+        let row = &s[upper(m, a, a)..upper(m, a, a) + (m - a)];
+        let mut acc = row[0] * x[a];
+        for (o, sab) in row.iter().enumerate().skip(1) {
+            let b = a + o;
+            acc += *sab * x[b];
+            y[b] += sab.conj() * x[a];
+        }
+        y[a] += acc;
+    }
 }
 
 impl Circulant {
-    /// z = M⁻¹ r for a channel-major m × len vector.
-    fn apply_into(&mut self, r: &[f64], z: &mut [f64]) {
-        let (len, l, m) = (self.len, self.l, self.m);
+    /// z = P r for a channel-major m × len vector; `spec` holds the m spectra (m·(L/2+1)).
+    fn apply_into(&mut self, r: &[f64], z: &mut [f64], spec: &mut [C64]) {
+        let (len, l, m, k) = (self.len, self.l, self.m, self.k);
+        let lines = l / 2 + 1;
+        let tri = m * (m + 1) / 2;
+        let spec = &mut spec[..m * lines];
         for j in 0..m {
             self.buf[..len].copy_from_slice(&r[j * len..(j + 1) * len]);
+            for (t, f) in self.ends[j].iter().enumerate().take(len) {
+                self.buf[len - 1 - t] *= f;
+            }
             self.buf[len..].iter_mut().for_each(|v| *v = 0.0);
-            let _ =
-                self.fwd
-                    .process_with_scratch(&mut self.buf, &mut self.spec[j], &mut self.scratch);
+            let _ = self.fwd.process_with_scratch(
+                &mut self.buf,
+                &mut spec[j * lines..(j + 1) * lines],
+                &mut self.scratch,
+            );
         }
-        let lines = l / 2 + 1;
+        let mut x = vec![C64::new(0.0, 0.0); m];
         for q in 0..lines {
-            let s = &self.inv[q * m * m..(q + 1) * m * m];
-            let col = &mut self.col;
-            for (a, c) in col.iter_mut().enumerate() {
-                *c = (0..m).map(|b| s[a * m + b] * self.spec[b][q]).sum();
+            for (b, v) in x.iter_mut().enumerate() {
+                *v = spec[b * lines + q];
+            }
+            // the coarse neighbours of line q and the weight of the upper one
+            let t = (q * 2 * k) as f64 / l as f64;
+            let c0 = (t.floor() as usize).min(k);
+            let f = if c0 == k { 0.0 } else { t - c0 as f64 };
+            hermitian_mul(&self.inv[c0 * tri..(c0 + 1) * tri], m, &x, &mut self.col);
+            if f > 0.0 {
+                let c1 = c0 + 1;
+                hermitian_mul(&self.inv[c1 * tri..(c1 + 1) * tri], m, &x, &mut self.col2);
+                for (a, v) in self.col.iter_mut().enumerate() {
+                    *v = *v * (1.0 - f) + self.col2[a] * f;
+                }
             }
             for (a, c) in self.col.iter().enumerate() {
-                self.spec[a][q] = *c;
+                spec[a * lines + q] = *c;
             }
         }
         let norm = 1.0 / l as f64;
         for j in 0..m {
+            let sj = &mut spec[j * lines..(j + 1) * lines];
             // the DC and Nyquist lines of a real signal's spectrum are real
-            self.spec[j][0].im = 0.0;
-            if l % 2 == 0 {
-                self.spec[j][lines - 1].im = 0.0;
-            }
-            let _ =
-                self.bwd
-                    .process_with_scratch(&mut self.spec[j], &mut self.buf, &mut self.scratch);
-            for (o, v) in z[j * len..(j + 1) * len].iter_mut().zip(&self.buf[..len]) {
+            sj[0].im = 0.0;
+            sj[lines - 1].im = 0.0;
+            let _ = self
+                .bwd
+                .process_with_scratch(sj, &mut self.buf, &mut self.scratch);
+            let zj = &mut z[j * len..(j + 1) * len];
+            for (o, v) in zj.iter_mut().zip(&self.buf[..len]) {
                 *o = v * norm;
+            }
+            for (t, f) in self.ends[j].iter().enumerate().take(len) {
+                zj[len - 1 - t] *= f;
             }
         }
     }
 }
 
-/// z = M⁻¹ r with the preconditioner, or z = r without one.
-fn precondition(pre: Option<&mut Circulant>, r: &[f64], z: &mut [f64]) {
+/// z = P r with the preconditioner, or z = r without one.
+fn precondition(pre: Option<&mut Circulant>, r: &[f64], z: &mut [f64], spec: &mut [C64]) {
     match pre {
-        Some(c) => c.apply_into(r, z),
-        None => z.copy_from_slice(r),
+        Some(c) => c.apply_into(r, z, spec),
+        None => z[..r.len()].copy_from_slice(r),
     }
 }
 
@@ -197,9 +334,77 @@ fn smooth_length(n: usize) -> usize {
     best
 }
 
+/// The smallest even smooth length ≥ n.
+fn even_smooth_length(n: usize) -> usize {
+    2 * smooth_length(n.div_ceil(2).max(1))
+}
+
+/// The solve's working memory beyond its iterates: `w` (A·v, or P·r) and the scratch buffer
+/// that holds a simulated response or the drives' spectra.
+struct Work {
+    w: Vec<f64>,
+    scratch: Vec<C64>,
+}
+
 impl OptimalInverse {
-    /// Prepares the inversion of the stable normal model `model` over records at its fs.
+    /// Prepares the inversion of the stable normal model `model` over records at its fs, with
+    /// G and Gᵀ applied in its state-space form.
     pub fn new(model: &StateSpace, o: &OptimalOptions) -> Result<OptimalInverse, InvertError> {
+        let radius = Self::stable_normal(model)?;
+        let transposed = StateSpace::new(
+            model.phi().t(),
+            model.c().t(),
+            model.gamma().t(),
+            model.d().t(),
+            model.fs(),
+        )?;
+        let products = Products::Dense {
+            fwd: Dense::new(model),
+            adj: Dense::new(&transposed),
+            phi: flat(model.phi()),
+            gamma: flat(model.gamma()),
+            c: flat(model.c()),
+            d: flat(model.d()),
+            n: model.states(),
+        };
+        Self::build(
+            products,
+            radius,
+            model.fs(),
+            model.input_names().to_vec(),
+            model.output_names().to_vec(),
+            o,
+        )
+    }
+
+    /// Prepares the inversion of the stable normal difference-equation set `set` (as
+    /// identification produces it), with G and Gᵀ applied in that form: per sample, as many
+    /// multiplications as the set has coefficients — at 64 × 64, order 10, a fifth of the
+    /// state-space form's (640 states). The state-space form is built only for the poles.
+    pub fn from_arx(set: &ArxSet, o: &OptimalOptions) -> Result<OptimalInverse, InvertError> {
+        if set.kind.is_inverse() || set.advance() != 0 {
+            return Err(InvertError::Invalid(
+                "the optimal inversion needs a normal model (responses from drives), not an \
+                 inverse model"
+                    .into(),
+            ));
+        }
+        let (ss, _) = set.to_state_space()?;
+        let radius = Self::stable_normal(&ss)?;
+        let fwd = set.kernel()?;
+        let (state, input) = fwd.adjoint();
+        Self::build(
+            Products::Arx { fwd, state, input },
+            radius,
+            set.fs,
+            set.inputs.clone(),
+            set.outputs.clone(),
+            o,
+        )
+    }
+
+    /// The largest pole magnitude of a normal, stable model.
+    fn stable_normal(model: &StateSpace) -> Result<f64, InvertError> {
         if model.kind().is_inverse() {
             return Err(InvertError::Invalid(
                 "the optimal inversion needs a normal model (responses from drives), not an \
@@ -207,14 +412,26 @@ impl OptimalInverse {
                     .into(),
             ));
         }
-        if !model.is_stable()? {
-            return Err(InvertError::Invalid(
+        let radius = spectral_radius(&model.poles()?);
+        if radius.is_nan() || radius >= 1.0 {
+            return Err(InvertError::Invalid(format!(
                 "the optimal inversion simulates the model over the record; an unstable normal \
-                 model cannot be simulated — identify a stable one"
-                    .into(),
-            ));
+                 model (largest pole magnitude {radius:.6}) cannot be simulated — identify a \
+                 stable one"
+            )));
         }
-        let (m, p) = (model.inputs(), model.outputs());
+        Ok(radius)
+    }
+
+    fn build(
+        products: Products,
+        radius: f64,
+        fs: f64,
+        drives: Vec<String>,
+        responses: Vec<String>,
+        o: &OptimalOptions,
+    ) -> Result<OptimalInverse, InvertError> {
+        let (m, p) = (drives.len(), responses.len());
         let check = |what: &str, v: f64| -> Result<(), InvertError> {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
@@ -261,22 +478,26 @@ impl OptimalInverse {
             )));
         }
         let mut inv = OptimalInverse {
-            phi: flat(model.phi()),
-            gamma: flat(model.gamma()),
-            c: flat(model.c()),
-            d: flat(model.d()),
-            n: model.states(),
+            products: Arc::new(products),
+            radius,
             m,
             p,
-            fs: model.fs(),
-            drives: model.input_names().to_vec(),
-            responses: model.output_names().to_vec(),
+            fs,
+            drives,
+            responses,
             options: o.clone(),
             w2: w.iter().map(|v| v * v).collect(),
             scale: 1.0,
+            coarse: None,
         };
-        inv.scale = inv.largest_eigenvalue(&inv.w2, 256);
+        inv.scale = inv.largest_eigenvalue(&inv.w2, 256)?;
         Ok(inv)
+    }
+
+    /// True when G and Gᵀ run the difference equations (`from_arx`), false for the state-space
+    /// form.
+    pub fn is_structured(&self) -> bool {
+        matches!(*self.products, Products::Arx { .. })
     }
 
     /// The same inverse with fixed response weights `weights` (one per response, or one for all).
@@ -291,7 +512,7 @@ impl OptimalInverse {
         let mut inv = self.clone();
         inv.options.weights = weights;
         inv.w2 = w.iter().map(|v| v * v).collect();
-        inv.scale = inv.largest_eigenvalue(&inv.w2, 256);
+        inv.scale = inv.largest_eigenvalue(&inv.w2, 256)?;
         Ok(inv)
     }
 
@@ -306,78 +527,139 @@ impl OptimalInverse {
 
     /// y = G u over `len` samples (channel-major), from rest.
     pub fn forward(&self, u: &[f64], len: usize) -> Vec<f64> {
-        let (n, m, p) = (self.n, self.m, self.p);
-        let mut x = vec![0.0; n];
-        let mut xn = vec![0.0; n];
-        let mut y = vec![0.0; p * len];
-        let mut ut = vec![0.0; m];
-        for t in 0..len {
-            for (j, v) in ut.iter_mut().enumerate() {
-                *v = u[j * len + t];
-            }
-            for i in 0..p {
-                let mut s = dot(&self.c[i * n..(i + 1) * n], &x);
-                s += dot(&self.d[i * m..(i + 1) * m], &ut);
-                y[i * len + t] = s;
-            }
-            for i in 0..n {
-                xn[i] = dot(&self.phi[i * n..(i + 1) * n], &x)
-                    + dot(&self.gamma[i * m..(i + 1) * m], &ut);
-            }
-            std::mem::swap(&mut x, &mut xn);
-        }
+        let mut y = vec![0.0; self.p * len];
+        // a stable model from rest on finite drives stays finite; NaN in, NaN out
+        let _ = self.forward_into(u, len, &mut y);
         y
     }
 
-    /// Gᵀ e: the adjoint, the transposed system run backwards in time (λ_k = Φᵀλ_{k+1} + Cᵀe_k,
-    /// (Gᵀe)_k = Dᵀe_k + Γᵀλ_{k+1}).
+    /// Gᵀ e: the adjoint, the transposed system run backwards in time (state space:
+    /// λ_k = Φᵀλ_{k+1} + Cᵀe_k, (Gᵀe)_k = Dᵀe_k + Γᵀλ_{k+1}; difference equations: see
+    /// `Structured::adjoint`).
     pub fn adjoint(&self, e: &[f64], len: usize) -> Vec<f64> {
-        let (n, m, p) = (self.n, self.m, self.p);
-        let mut lam = vec![0.0; n];
-        let mut ln = vec![0.0; n];
-        let mut out = vec![0.0; m * len];
-        let mut et = vec![0.0; p];
-        for t in (0..len).rev() {
-            for (i, v) in et.iter_mut().enumerate() {
-                *v = e[i * len + t];
-            }
-            for j in 0..m {
-                let mut s = 0.0;
-                for i in 0..p {
-                    s += self.d[i * m + j] * et[i];
-                }
-                for i in 0..n {
-                    s += self.gamma[i * m + j] * lam[i];
-                }
-                out[j * len + t] = s;
-            }
-            for k in 0..n {
-                let mut s = 0.0;
-                for i in 0..n {
-                    s += self.phi[i * n + k] * lam[i];
-                }
-                for i in 0..p {
-                    s += self.c[i * n + k] * et[i];
-                }
-                ln[k] = s;
-            }
-            std::mem::swap(&mut lam, &mut ln);
-        }
+        let size = self.m.max(self.p) * len;
+        let mut out = vec![0.0; size];
+        let mut scratch = vec![C64::new(0.0, 0.0); size.div_ceil(2)];
+        reals(&mut scratch)[..self.p * len].copy_from_slice(&e[..self.p * len]);
+        let _ = self.adjoint_of_scratch(len, &mut out, &mut scratch);
+        out.truncate(self.m * len);
         out
     }
 
-    /// Gᵀ W² G v.
-    fn gram(&self, w2: &[f64], v: &[f64], len: usize) -> Vec<f64> {
-        let mut y = self.forward(v, len);
-        for (i, w) in w2.iter().enumerate() {
-            y[i * len..(i + 1) * len].iter_mut().for_each(|x| *x *= w);
+    /// y (p × len) = G u.
+    fn forward_into(&self, u: &[f64], len: usize, y: &mut [f64]) -> Result<(), InvertError> {
+        match &*self.products {
+            Products::Dense { fwd, .. } => {
+                let ch = channels(&u[..self.m * len], len);
+                let feed = Feed {
+                    channels: &ch,
+                    len,
+                    reversed: false,
+                    shift: 0,
+                };
+                fwd.run_into(&feed, 0, None, y);
+                Ok(())
+            }
+            Products::Arx { fwd, .. } => run_structured(fwd, &u[..self.m * len], len, false, y),
         }
-        self.adjoint(&y, len)
     }
 
-    /// (Gᵀ W² G + λI + μΔᵀΔ) v, λ and μ scaled by `scale`.
-    fn apply_a(&self, w2: &[f64], scale: f64, v: &[f64], len: usize) -> Vec<f64> {
-        let mut a = self.gram(w2, v, len);
+    fn diverged(k: usize) -> InvertError {
+        InvertError::Invalid(format!(
+            "the model's simulation left the finite numbers at sample {k}: the drives or the \
+             desired responses hold values that are not finite, or are beyond ±1e300"
+        ))
+    }
+
+    /// `out[..m·len]` = Gᵀ e with e = `scratch` (as reals, the first p·len); `out` holds
+    /// max(m, p)·len values, and both buffers are overwritten.
+    fn adjoint_of_scratch(
+        &self,
+        len: usize,
+        out: &mut [f64],
+        scratch: &mut [C64],
+    ) -> Result<(), InvertError> {
+        let (m, p) = (self.m, self.p);
+        let y = reals(scratch);
+        match &*self.products {
+            Products::Dense { adj, .. } => {
+                let ch = channels(&y[..p * len], len);
+                let feed = Feed {
+                    channels: &ch,
+                    len,
+                    reversed: true,
+                    shift: 0,
+                };
+                adj.run_into(&feed, 0, None, &mut out[..m * len]);
+            }
+            Products::Arx { state, input, .. } => {
+                // z = 𝒜^{-T} e into `out`, then ℬ^T z into the scratch and back
+                run_structured(state, &y[..p * len], len, true, &mut out[..p * len])?;
+                run_structured(input, &out[..p * len], len, true, &mut y[..m * len])?;
+                out[..m * len].copy_from_slice(&y[..m * len]);
+            }
+        }
+        Ok(())
+    }
+
+    /// Working memory for records of `len` samples: `w` of max(m, p)·len values and a scratch
+    /// buffer for a response or, with the preconditioner of fine length `l`, the m spectra.
+    fn work(&self, len: usize, l: Option<usize>) -> Work {
+        let size = self.m.max(self.p) * len;
+        let spectra = l.map_or(0, |l| self.m * (l / 2 + 1));
+        Work {
+            w: vec![0.0; size],
+            scratch: vec![C64::new(0.0, 0.0); spectra.max(size.div_ceil(2))],
+        }
+    }
+
+    /// `work.w[..m·len]` = Gᵀ W² y_d, the right-hand side of the normal equations.
+    fn normal_rhs(
+        &self,
+        desired: &[f64],
+        w2: &[f64],
+        len: usize,
+        work: &mut Work,
+    ) -> Result<(), InvertError> {
+        {
+            let y = &mut reals(&mut work.scratch)[..self.p * len];
+            y.copy_from_slice(desired);
+            for (i, w) in w2.iter().enumerate() {
+                y[i * len..(i + 1) * len].iter_mut().for_each(|x| *x *= w);
+            }
+        }
+        self.adjoint_of_scratch(len, &mut work.w, &mut work.scratch)
+    }
+
+    /// `work.w[..m·len]` = Gᵀ W² G v.
+    fn gram_into(
+        &self,
+        w2: &[f64],
+        v: &[f64],
+        len: usize,
+        work: &mut Work,
+    ) -> Result<(), InvertError> {
+        {
+            let y = &mut reals(&mut work.scratch)[..self.p * len];
+            self.forward_into(v, len, y)?;
+            for (i, w) in w2.iter().enumerate() {
+                y[i * len..(i + 1) * len].iter_mut().for_each(|x| *x *= w);
+            }
+        }
+        self.adjoint_of_scratch(len, &mut work.w, &mut work.scratch)
+    }
+
+    /// `work.w[..m·len]` = (Gᵀ W² G + λI + μΔᵀΔ) v, λ and μ scaled by `scale`.
+    fn apply_a_into(
+        &self,
+        w2: &[f64],
+        scale: f64,
+        v: &[f64],
+        len: usize,
+        work: &mut Work,
+    ) -> Result<(), InvertError> {
+        self.gram_into(w2, v, len, work)?;
+        let a = &mut work.w;
         let (lam, mu) = (self.options.lambda * scale, self.options.mu * scale);
         for j in 0..self.m {
             let (vj, aj) = (&v[j * len..(j + 1) * len], &mut a[j * len..(j + 1) * len]);
@@ -395,37 +677,48 @@ impl OptimalInverse {
                 aj[t] += s;
             }
         }
-        a
+        Ok(())
+    }
+
+    /// `apply_a_into`, as a new vector (for the bounded method, which keeps several).
+    fn apply_a(
+        &self,
+        w2: &[f64],
+        scale: f64,
+        v: &[f64],
+        len: usize,
+        work: &mut Work,
+    ) -> Result<Vec<f64>, InvertError> {
+        self.apply_a_into(w2, scale, v, len, work)?;
+        Ok(work.w[..self.m * len].to_vec())
     }
 
     /// The largest eigenvalue of Gᵀ W² G by power iteration on a record of `len` samples.
-    fn largest_eigenvalue(&self, w2: &[f64], len: usize) -> f64 {
+    fn largest_eigenvalue(&self, w2: &[f64], len: usize) -> Result<f64, InvertError> {
         let mut v: Vec<f64> = (0..self.m * len)
             .map(|i| 1.0 + ((i * 7919) % 13) as f64 / 13.0)
             .collect();
+        let mut work = self.work(len, None);
         let mut lam = 0.0;
         for _ in 0..30 {
             let nv = dot(&v, &v).sqrt();
             if nv == 0.0 {
-                return 1.0;
+                return Ok(1.0);
             }
             v.iter_mut().for_each(|x| *x /= nv);
-            let a = self.gram(w2, &v, len);
-            lam = dot(&v, &a);
-            v = a;
+            self.gram_into(w2, &v, len, &mut work)?;
+            let a = &work.w[..self.m * len];
+            lam = dot(&v, a);
+            v.copy_from_slice(a);
         }
-        if lam > 0.0 {
-            lam
-        } else {
-            1.0
-        }
+        Ok(if lam > 0.0 { lam } else { 1.0 })
     }
 
     /// W² and the eigenvalue scale for inverting `desired`: the fixed weights, or 1 / RMS per
     /// channel when none were given.
-    fn weights_for(&self, desired: &[f64], len: usize) -> (Vec<f64>, f64) {
+    fn weights_for(&self, desired: &[f64], len: usize) -> Result<(Vec<f64>, f64), InvertError> {
         if !self.options.weights.is_empty() || len == 0 {
-            return (self.w2.clone(), self.scale);
+            return Ok((self.w2.clone(), self.scale));
         }
         let w2: Vec<f64> = (0..self.p)
             .map(|i| {
@@ -442,10 +735,10 @@ impl OptimalInverse {
             })
             .collect();
         if w2.iter().all(|w| *w == 0.0) {
-            return (self.w2.clone(), self.scale);
+            return Ok((self.w2.clone(), self.scale));
         }
-        let scale = self.largest_eigenvalue(&w2, 256);
-        (w2, scale)
+        let scale = self.largest_eigenvalue(&w2, 256)?;
+        Ok((w2, scale))
     }
 
     /// The bounds of drive `j`, if any.
@@ -502,31 +795,50 @@ impl OptimalInverse {
     /// `solve` with the bounds shifted by `base` (channel-major m × len): the drive Δu for which
     /// base + Δu respects them — norm-optimal ILC's correction of the drive `base` under drive
     /// limits.
+    ///
+    /// Memory (unbounded): besides `desired`, the drive, the residual and the search direction
+    /// (m × len each), one product buffer (max(m, p) × len) and one scratch buffer that holds a
+    /// simulated response or the m drive spectra (≈ one record); the preconditioner's symbol is
+    /// capped at a quarter of the drives' size. Progress goes to `crate::progress` as
+    /// "invert::optimal", in per cent of the digits of `tol` gained.
     pub fn solve_within(
         &self,
         desired: &[f64],
         len: usize,
         base: Option<&[f64]>,
     ) -> Result<(Vec<f64>, Solve), InvertError> {
+        let (m, p) = (self.m, self.p);
         if let Some(b) = base {
-            if b.len() != self.m * len {
+            if b.len() != m * len {
                 return Err(InvertError::Invalid(format!(
-                    "the base drive has {} values, not {} drives × {len} samples",
+                    "the base drive has {} values, not {m} drives × {len} samples",
                     b.len(),
-                    self.m
                 )));
             }
         }
-        let (w2, scale) = self.weights_for(desired, len);
-        let (w2, scale) = (&w2[..], scale);
-        let mut wd = desired.to_vec();
-        for (i, w) in w2.iter().enumerate() {
-            wd[i * len..(i + 1) * len].iter_mut().for_each(|x| *x *= w);
+        if desired.len() != p * len {
+            return Err(InvertError::Invalid(format!(
+                "the desired responses have {} values, not {p} responses × {len} samples",
+                desired.len()
+            )));
         }
-        let b = self.adjoint(&wd, len);
-        let bn = dot(&b, &b).sqrt();
-        let mut u = vec![0.0; self.m * len];
-        if bn == 0.0 {
+        let (w2, scale) = self.weights_for(desired, len)?;
+        let (w2, scale) = (&w2[..], scale);
+        let mut pre = if self.options.precondition && len > 0 {
+            Some(self.circulant(w2, scale, len, self.coarse)?)
+        } else {
+            None
+        };
+        let mut work = self.work(len, pre.as_ref().map(|c| c.l));
+        // b = Gᵀ W² y_d, into the residual
+        self.normal_rhs(desired, w2, len, &mut work)?;
+        let mut r = work.w[..m * len].to_vec();
+        let bn = dot(&r, &r).sqrt();
+        let mut u = vec![0.0; m * len];
+        if bn == 0.0 || !bn.is_finite() {
+            if !bn.is_finite() {
+                return Err(Self::diverged(0));
+            }
             return Ok((
                 u,
                 Solve {
@@ -535,23 +847,29 @@ impl OptimalInverse {
                 },
             ));
         }
-        // conjugate gradients on A u = b, preconditioned by the circulant symbol's inverse
-        let mut pre = if self.options.precondition {
-            Some(self.circulant(w2, scale, len))
-        } else {
-            None
-        };
-        let mut r = b.clone();
-        let mut z = vec![0.0; r.len()];
-        precondition(pre.as_mut(), &r, &mut z);
-        let mut q = z.clone();
-        let mut rz = dot(&r, &z);
-        let mut rr = dot(&r, &r);
-        let mut it = 0;
+        // conjugate gradients on A u = b, preconditioned by the circulant symbol's inverse;
+        // `work.w` holds z = P r, then A q, then z again
         let tol = self.options.tol;
+        let told = |rr: f64, best: &mut usize| {
+            // per cent of the digits from 1 down to tol
+            let gained = ((rr.sqrt() / bn).max(1e-300).ln() / tol.ln()).clamp(0.0, 1.0);
+            let pc = (100.0 * gained).floor() as usize;
+            if pc > *best {
+                *best = pc;
+            }
+            crate::progress::tell("invert::optimal", *best, 100);
+        };
+        let mut shown = 0;
+        precondition(pre.as_mut(), &r, &mut work.w, &mut work.scratch);
+        let mut q = work.w[..m * len].to_vec();
+        let mut rz = dot(&r, &q);
+        let mut rr = dot(&r, &r);
+        told(rr, &mut shown);
+        let mut it = 0;
         while it < self.options.max_cg && rr.sqrt() > tol * bn {
-            let aq = self.apply_a(w2, scale, &q, len);
-            let qaq = dot(&q, &aq);
+            self.apply_a_into(w2, scale, &q, len, &mut work)?;
+            let aq = &work.w[..m * len];
+            let qaq = dot(&q, aq);
             if qaq.is_nan() || qaq <= 0.0 || rz <= 0.0 {
                 break;
             }
@@ -561,16 +879,20 @@ impl OptimalInverse {
                 r[k] -= alpha * aq[k];
             }
             rr = dot(&r, &r);
-            precondition(pre.as_mut(), &r, &mut z);
-            let rz2 = dot(&r, &z);
+            precondition(pre.as_mut(), &r, &mut work.w, &mut work.scratch);
+            let z = &work.w[..m * len];
+            let rz2 = dot(&r, z);
             let beta = rz2 / rz;
             rz = rz2;
             for k in 0..q.len() {
                 q[k] = z[k] + beta * q[k];
             }
             it += 1;
+            told(rr, &mut shown);
         }
+        drop(q);
         if self.options.bounds.is_empty() {
+            crate::progress::tell("invert::optimal", 100, 100);
             return Ok((
                 u,
                 Solve {
@@ -579,9 +901,14 @@ impl OptimalInverse {
                 },
             ));
         }
-        // the box: an active-set method from the clipped unbounded solution
+        // the box: an active-set method from the clipped unbounded solution, with b = Gᵀ W² y_d
+        // again (the residual was spent on the unbounded solve)
         let _ = self.project(&mut u, len, base);
-        let (u, used, res) = self.bounded(w2, scale, &b, bn, u, pre.as_mut(), len, base);
+        self.normal_rhs(desired, w2, len, &mut work)?;
+        let b = work.w[..m * len].to_vec();
+        drop(r);
+        let (u, used, res) = self.bounded(w2, scale, &b, bn, u, pre.as_mut(), len, base, work)?;
+        crate::progress::tell("invert::optimal", 100, 100);
         Ok((
             u,
             Solve {
@@ -617,7 +944,8 @@ impl OptimalInverse {
         mut pre: Option<&mut Circulant>,
         len: usize,
         shift: Option<&[f64]>,
-    ) -> (Vec<f64>, usize, f64) {
+        mut work: Work,
+    ) -> Result<(Vec<f64>, usize, f64), InvertError> {
         let total = u.len();
         let tol = self.options.tol;
         let budget = self.options.max_cg;
@@ -639,7 +967,7 @@ impl OptimalInverse {
         };
         let q = |u: &[f64], au: &[f64]| 0.5 * dot(u, au) - dot(b, u);
         let grad = |au: &[f64]| -> Vec<f64> { au.iter().zip(b).map(|(a, y)| a - y).collect() };
-        let mut au = self.apply_a(w2, scale, &u, len);
+        let mut au = self.apply_a(w2, scale, &u, len, &mut work)?;
         let mut used = 1;
         let mut g = grad(&au);
         let mut res = pg_norm(&u, &g) / bn;
@@ -665,7 +993,7 @@ impl OptimalInverse {
             let r0 = dot(&r, &r).sqrt();
             let inner_tol = (0.1 * r0).max(0.5 * tol * bn);
             let mut d = vec![0.0; total];
-            precondition(pre.as_deref_mut(), &r, &mut z);
+            precondition(pre.as_deref_mut(), &r, &mut z, &mut work.scratch);
             mask(&mut z);
             let mut p = z.clone();
             let mut rz = dot(&r, &z);
@@ -673,7 +1001,7 @@ impl OptimalInverse {
                 if used >= budget || rz <= 0.0 {
                     break;
                 }
-                let mut ap = self.apply_a(w2, scale, &p, len);
+                let mut ap = self.apply_a(w2, scale, &p, len, &mut work)?;
                 used += 1;
                 mask(&mut ap);
                 let pap = dot(&p, &ap);
@@ -688,7 +1016,7 @@ impl OptimalInverse {
                 if dot(&r, &r).sqrt() <= inner_tol {
                     break;
                 }
-                precondition(pre.as_deref_mut(), &r, &mut z);
+                precondition(pre.as_deref_mut(), &r, &mut z, &mut work.scratch);
                 mask(&mut z);
                 let rz2 = dot(&r, &z);
                 let beta = rz2 / rz;
@@ -709,7 +1037,7 @@ impl OptimalInverse {
                     let (lo, hi) = at(k);
                     ut[k] = (u[k] + step * d[k]).clamp(lo, hi);
                 }
-                let aut = self.apply_a(w2, scale, &ut, len);
+                let aut = self.apply_a(w2, scale, &ut, len, &mut work)?;
                 used += 1;
                 let descent: f64 = (0..total).map(|k| g[k] * (ut[k] - u[k])).sum();
                 if descent < 0.0 && q(&ut, &aut) <= q0 + 1e-4 * descent {
@@ -729,7 +1057,7 @@ impl OptimalInverse {
                     let (lo, hi) = at(k);
                     ut[k] = (u[k] - g[k] / lip).clamp(lo, hi);
                 }
-                let aut = self.apply_a(w2, scale, &ut, len);
+                let aut = self.apply_a(w2, scale, &ut, len, &mut work)?;
                 used += 1;
                 if q(&ut, &aut) >= q0 {
                     // no progress is possible in floating point
@@ -741,115 +1069,351 @@ impl OptimalInverse {
             g = grad(&au);
             res = pg_norm(&u, &g) / bn;
         }
-        (u, used, res)
+        Ok((u, used, res))
     }
 
-    /// The impulse response h_0 = D, h_k = C Φ^{k−1} Γ, p × m × k (index (i·m + j)·k + t), up
-    /// to `cap` samples or until the state has decayed to 1e-13 of its peak.
-    fn impulse_response(&self, cap: usize) -> (Vec<f64>, usize) {
-        let (n, m, p) = (self.n, self.m, self.p);
-        // per input, the outputs' samples as they come (t-major), until the state has decayed
-        let mut cols: Vec<Vec<f64>> = Vec::with_capacity(m);
-        let mut k = 1;
-        for j in 0..m {
-            let mut x: Vec<f64> = (0..n).map(|i| self.gamma[i * m + j]).collect();
-            let mut xn = vec![0.0; n];
-            let mut h: Vec<f64> = (0..p).map(|i| self.d[i * m + j]).collect();
-            let mut peak = 0.0f64;
-            let mut t = 1;
-            while t < cap {
-                for i in 0..p {
-                    h.push(dot(&self.c[i * n..(i + 1) * n], &x));
-                }
-                for i in 0..n {
-                    xn[i] = dot(&self.phi[i * n..(i + 1) * n], &x);
-                }
-                std::mem::swap(&mut x, &mut xn);
-                t += 1;
-                let size = x.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-                peak = peak.max(size);
-                if size <= 1e-13 * peak || peak == 0.0 {
-                    break;
-                }
-            }
-            k = k.max(t);
-            cols.push(h);
-        }
-        let mut out = vec![0.0; p * m * k];
-        for (j, h) in cols.iter().enumerate() {
-            for (t, row) in h.chunks(p).enumerate() {
-                for (i, v) in row.iter().enumerate() {
-                    out[(i * m + j) * k + t] = *v;
-                }
-            }
-        }
-        (out, k)
-    }
-
-    /// The circulant preconditioner for records of `len` samples with weights `w2`.
-    fn circulant(&self, w2: &[f64], scale: f64, len: usize) -> Circulant {
-        let l = smooth_length(len);
-        let m = self.m;
-        let (h, k) = self.impulse_response(l);
-        let lines = l / 2 + 1;
-        let mut planner = RealFftPlanner::<f64>::new();
-        let fwd = planner.plan_fft_forward(l);
-        let bwd = planner.plan_fft_inverse(l);
+    /// The frequency response H(ω_k), ω_k = πk/K for k = 0…K, p × m row-major per line (for the
+    /// preconditioner's symbol). Difference equations: H = A(ω)⁻¹ B(ω) with
+    /// A(ω) = A0 − Σ_l M_l e^{−jωl} and B(ω) = Σ_s B_s e^{−jωs}, exact. State space: the FFT of
+    /// the impulse response h_0 = D, h_k = C Φ^{k−1} Γ (run until the state has decayed to
+    /// 1e-13 of its peak, at most `cap` samples) folded onto 2K samples — the exact DTFT at
+    /// those frequencies of the response so far.
+    /// Each line goes to `each(line, H)` in turn.
+    fn frequency_response(
+        &self,
+        k: usize,
+        cap: usize,
+        each: &mut dyn FnMut(usize, &[C64]),
+    ) -> Result<(), InvertError> {
+        let (m, p) = (self.m, self.p);
         let zero = C64::new(0.0, 0.0);
-        let mut sym = vec![zero; lines * m * m];
-        let mut buf = vec![0.0; l];
-        let mut spec = vec![vec![zero; lines]; m];
-        let mut scratch = fwd.make_scratch_vec();
-        for (i, &wi) in w2.iter().enumerate() {
-            if wi == 0.0 {
-                continue;
+        match &*self.products {
+            Products::Arx { fwd, .. } => {
+                let (ms, bs, minv) = fwd.blocks();
+                let a0: Vec<f64> = match minv {
+                    Some(mi) => {
+                        let mi =
+                            Mat::from_rows(&mi.chunks(p).map(|r| r.to_vec()).collect::<Vec<_>>())
+                                .map_err(InvertError::from)?;
+                        mi.inverse(1e-13)?
+                            .ok_or_else(|| {
+                                InvertError::Invalid(
+                                    "the zero-lag coupling of the outputs is singular".into(),
+                                )
+                            })?
+                            .as_slice()
+                            .to_vec()
+                    }
+                    None => (0..p * p)
+                        .map(|i| if i / p == i % p { 1.0 } else { 0.0 })
+                        .collect(),
+                };
+                let mut a = vec![zero; p * p];
+                let mut bw = vec![zero; p * m];
+                for line in 0..=k {
+                    let w = std::f64::consts::PI * line as f64 / k as f64;
+                    for (x, v) in a.iter_mut().zip(&a0) {
+                        *x = C64::new(*v, 0.0);
+                    }
+                    for (l, ml) in ms.iter().enumerate() {
+                        let e = C64::new(0.0, -w * (l + 1) as f64).exp();
+                        for (x, v) in a.iter_mut().zip(ml) {
+                            *x -= e * *v;
+                        }
+                    }
+                    bw.iter_mut().for_each(|x| *x = zero);
+                    for (s, bsl) in bs.iter().enumerate() {
+                        let e = C64::new(0.0, -w * s as f64).exp();
+                        for (x, v) in bw.iter_mut().zip(bsl) {
+                            *x += e * *v;
+                        }
+                    }
+                    let h = complex_solve(&a, p, &bw, m).ok_or_else(|| {
+                        InvertError::Invalid(format!(
+                            "the model's frequency response is singular at {:.4} × the Nyquist \
+                             frequency (a pole on the unit circle)",
+                            line as f64 / k as f64
+                        ))
+                    })?;
+                    each(line, &h);
+                }
             }
-            for (j, sj) in spec.iter_mut().enumerate() {
-                buf.iter_mut().for_each(|v| *v = 0.0);
-                buf[..k].copy_from_slice(&h[(i * m + j) * k..(i * m + j + 1) * k]);
-                // lengths match the plan by construction
-                let _ = fwd.process_with_scratch(&mut buf, sj, &mut scratch);
-            }
-            for q in 0..lines {
-                let s = &mut sym[q * m * m..(q + 1) * m * m];
-                for a in 0..m {
-                    let ha = spec[a][q].conj() * wi;
-                    for b in 0..m {
-                        s[a * m + b] += ha * spec[b][q];
+            Products::Dense {
+                phi,
+                gamma,
+                c,
+                d,
+                n,
+                ..
+            } => {
+                let n = *n;
+                let l = 2 * k;
+                let mut out = vec![zero; (k + 1) * p * m];
+                let mut planner = RealFftPlanner::<f64>::new();
+                let fft = planner.plan_fft_forward(l);
+                let mut scratch = fft.make_scratch_vec();
+                let mut folded = vec![0.0; p * l];
+                let mut spec = vec![zero; k + 1];
+                for j in 0..m {
+                    // per input, the outputs' samples as they come, folded modulo 2K
+                    folded.iter_mut().for_each(|v| *v = 0.0);
+                    let mut x: Vec<f64> = (0..n).map(|i| gamma[i * m + j]).collect();
+                    let mut xn = vec![0.0; n];
+                    for i in 0..p {
+                        folded[i * l] += d[i * m + j];
+                    }
+                    let mut peak = 0.0f64;
+                    let mut t = 1;
+                    while t < cap {
+                        for i in 0..p {
+                            folded[i * l + t % l] += dot(&c[i * n..(i + 1) * n], &x);
+                        }
+                        for i in 0..n {
+                            xn[i] = dot(&phi[i * n..(i + 1) * n], &x);
+                        }
+                        std::mem::swap(&mut x, &mut xn);
+                        t += 1;
+                        let size = x.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+                        peak = peak.max(size);
+                        if size <= 1e-13 * peak || peak == 0.0 {
+                            break;
+                        }
+                    }
+                    for i in 0..p {
+                        // lengths match the plan by construction
+                        let _ = fft.process_with_scratch(
+                            &mut folded[i * l..(i + 1) * l],
+                            &mut spec,
+                            &mut scratch,
+                        );
+                        for (line, v) in spec.iter().enumerate() {
+                            out[line * p * m + i * m + j] = *v;
+                        }
                     }
                 }
+                for (line, h) in out.chunks(p * m).enumerate() {
+                    each(line, h);
+                }
             }
         }
+        Ok(())
+    }
+
+    /// S(ω_k)⁻¹ on the K + 1 lines ω_k = πk/K, packed (upper triangles), with the weights `w2`.
+    fn inverse_symbol(
+        &self,
+        w2: &[f64],
+        scale: f64,
+        k: usize,
+        cap: usize,
+    ) -> Result<Vec<C64>, InvertError> {
+        let m = self.m;
+        let tri = m * (m + 1) / 2;
+        let zero = C64::new(0.0, 0.0);
         let (lam, mu) = (self.options.lambda * scale, self.options.mu * scale);
         // a floor keeps the symbol invertible where H vanishes and nothing regularises
         let floor = 1e-12 * scale;
-        for q in 0..lines {
-            let w = 2.0 * std::f64::consts::PI * q as f64 / l as f64;
-            let diag = lam + mu * (2.0 - 2.0 * w.cos()) + floor;
-            let s = &mut sym[q * m * m..(q + 1) * m * m];
-            for a in 0..m {
-                s[a * m + a] += C64::new(diag, 0.0);
-            }
-            if !hermitian_pd_invert(s, m) {
-                // numerically indefinite line: leave it unpreconditioned (scaled identity)
-                s.iter_mut().for_each(|v| *v = zero);
+        let mut inv = vec![zero; (k + 1) * tri];
+        let mut s = vec![zero; m * m];
+        self.frequency_response(k, cap, &mut |line, hl| {
+            s.iter_mut().for_each(|v| *v = zero);
+            for (i, &wi) in w2.iter().enumerate() {
+                if wi == 0.0 {
+                    continue;
+                }
+                let hi = &hl[i * m..(i + 1) * m];
                 for a in 0..m {
-                    s[a * m + a] = C64::new(1.0 / scale.max(1e-300), 0.0);
+                    let ha = hi[a].conj() * wi;
+                    for b in a..m {
+                        s[a * m + b] += ha * hi[b];
+                    }
                 }
             }
-        }
-        Circulant {
+            let w = std::f64::consts::PI * line as f64 / k as f64;
+            let diag = lam + mu * (2.0 - 2.0 * w.cos()) + floor;
+            for a in 0..m {
+                s[a * m + a] += C64::new(diag, 0.0);
+                for b in 0..a {
+                    s[a * m + b] = s[b * m + a].conj();
+                }
+            }
+            let packed = &mut inv[line * tri..(line + 1) * tri];
+            if hermitian_pd_invert(&mut s, m) {
+                for a in 0..m {
+                    for b in a..m {
+                        packed[upper(m, a, b)] = s[a * m + b];
+                    }
+                }
+            } else {
+                // numerically indefinite line: leave it unpreconditioned (scaled identity)
+                for a in 0..m {
+                    packed[upper(m, a, a)] = C64::new(1.0 / scale.max(1e-300), 0.0);
+                }
+            }
+        })?;
+        Ok(inv)
+    }
+
+    /// The circulant preconditioner for records of `len` samples with weights `w2`; `coarse`
+    /// forces the number K of coarse lines (tests).
+    ///
+    /// The grid starts where the sharpest resonance asks (spacing π/K a sixteenth of 1 − the
+    /// largest pole magnitude, at least 64 lines) and is halved while linear interpolation of
+    /// S⁻¹ onto the new midpoints misses them by more than 20 % (Frobenius norm; interpolation
+    /// error falls with the square of the spacing, so the kept grid is within about 5 %): S⁻¹
+    /// is sharpest at the transmission zeros near the unit circle, which the poles do not show.
+    /// It stops at the record's own grid (the exact circulant) or where the packed symbol would
+    /// pass a quarter of the drives' size (or 16 MiB).
+    fn circulant(
+        &self,
+        w2: &[f64],
+        scale: f64,
+        len: usize,
+        coarse: Option<usize>,
+    ) -> Result<Circulant, InvertError> {
+        let l = even_smooth_length(len);
+        let m = self.m;
+        let tri = m * (m + 1) / 2;
+        let budget = ((m * len * 8 / 4).max(16 << 20) / (tri * 16)).max(64);
+        let (k, inv) = match coarse {
+            Some(k) => {
+                let k = k.clamp(1, l / 2);
+                (k, self.inverse_symbol(w2, scale, k, l)?)
+            }
+            None => {
+                let needed =
+                    (16.0 * std::f64::consts::PI / (1.0 - self.radius).max(1e-9)).ceil() as usize;
+                let mut k = needed.max(64).min(budget).min(l / 2);
+                let mut inv = self.inverse_symbol(w2, scale, k, l)?;
+                while k < l / 2 {
+                    let k2 = 2 * k;
+                    if k2 > l / 2 {
+                        if l / 2 <= budget {
+                            k = l / 2;
+                            inv = self.inverse_symbol(w2, scale, k, l)?;
+                        }
+                        break;
+                    }
+                    if k2 > budget {
+                        break;
+                    }
+                    let finer = self.inverse_symbol(w2, scale, k2, l)?;
+                    let line = |c: usize| &finer[c * tri..(c + 1) * tri];
+                    let mut worst = 0.0f64;
+                    for c in (1..k2).step_by(2) {
+                        let (lo, mid, hi) = (line(c - 1), line(c), line(c + 1));
+                        let (mut e, mut size) = (0.0, 0.0);
+                        for q in 0..tri {
+                            e += (mid[q] - (lo[q] + hi[q]) * 0.5).norm_sqr();
+                            size += mid[q].norm_sqr();
+                        }
+                        if size > 0.0 {
+                            worst = worst.max((e / size).sqrt());
+                        }
+                    }
+                    k = k2;
+                    inv = finer;
+                    if worst <= 0.2 {
+                        break;
+                    }
+                }
+                (k, inv)
+            }
+        };
+        let zero = C64::new(0.0, 0.0);
+        let mut planner = RealFftPlanner::<f64>::new();
+        let fwd = planner.plan_fft_forward(l);
+        let bwd = planner.plan_fft_inverse(l);
+        let scratch = fwd
+            .make_scratch_vec()
+            .into_iter()
+            .chain(bwd.make_scratch_vec())
+            .collect();
+        Ok(Circulant {
             len,
             l,
             m,
-            inv: sym,
+            k,
+            inv,
             fwd,
             bwd,
-            buf,
-            spec,
+            buf: vec![0.0; l],
             scratch,
             col: vec![zero; m],
+            col2: vec![zero; m],
+            ends: self.end_scaling(w2, scale, len)?,
+        })
+    }
+
+    /// The end correction of the circulant preconditioner, P = D^{−1/2} C⁻¹ D^{−1/2} with D the
+    /// ratio of the normal equations' diagonal to the circulant's: the last samples of a drive
+    /// reach the responses only until the record ends, so diag(GᵀW²G) there is the partial
+    /// impulse energy Σ_i w_i Σ_{k<N−t} h_ij(k)², where the circulant has the whole. Without it,
+    /// those samples are the preconditioned system's smallest eigenvalues, the more of them the
+    /// more drives. Per drive, from its impulse response until 1e-6 of the energy is left.
+    ///
+    /// The correction is diagonal, so it is made only where the end blocks are: where the
+    /// last sample's Gram matrix DᵀW²D + λI (the drives' reach through the feed-through alone)
+    /// has no off-diagonal coherence |g_ab|/√(g_aa g_bb) above 0.5. Strongly coupled ends (two
+    /// drives on one mass) keep the plain circulant, which a diagonal scaling would distort.
+    fn end_scaling(
+        &self,
+        w2: &[f64],
+        scale: f64,
+        len: usize,
+    ) -> Result<Vec<Vec<f64>>, InvertError> {
+        let (m, p) = (self.m, self.p);
+        let (lam, mu) = (self.options.lambda * scale, self.options.mu * scale);
+        // long enough for the slowest pole to decay to 1e-4 (1e-8 of the energy)
+        let decay = (1e-4f64.ln() / self.radius.max(1e-3).ln()).ceil() as usize;
+        let t = (decay + 16).clamp(16, 20_000).min(len);
+        let mut ends = Vec::with_capacity(m);
+        let mut u = vec![0.0; m * t];
+        let mut y = vec![0.0; p * t];
+        // h(0) = D, column by column
+        let mut d0 = vec![0.0; p * m];
+        for j in 0..m {
+            u.iter_mut().for_each(|v| *v = 0.0);
+            u[j * t] = 1.0;
+            self.forward_into(&u, t, &mut y)?;
+            for i in 0..p {
+                d0[i * m + j] = y[i * t];
+            }
+            // cumulative energy over the first τ samples, τ = 1…t
+            let mut cum = vec![0.0; t];
+            let mut acc = 0.0;
+            for (k, c) in cum.iter_mut().enumerate() {
+                acc += (0..p).map(|i| w2[i] * y[i * t + k].powi(2)).sum::<f64>();
+                *c = acc;
+            }
+            let full = acc + lam + 2.0 * mu;
+            let mut f = Vec::new();
+            for (tau, c) in cum.iter().enumerate() {
+                // the last sample has one neighbour for Δ, the others two
+                let d = (c + lam + if tau == 0 { mu } else { 2.0 * mu }) / full;
+                if d >= 1.0 - 1e-6 {
+                    break;
+                }
+                f.push(1.0 / d.max(1e-12).sqrt());
+            }
+            ends.push(f);
         }
+        let g = |a: usize, b: usize| -> f64 {
+            (0..p)
+                .map(|i| w2[i] * d0[i * m + a] * d0[i * m + b])
+                .sum::<f64>()
+                + if a == b { lam + mu } else { 0.0 }
+        };
+        let coupled = (0..m).any(|a| {
+            (0..a).any(|b| {
+                let n = (g(a, a) * g(b, b)).sqrt();
+                n > 0.0 && g(a, b).abs() > 0.5 * n
+            })
+        });
+        if coupled {
+            ends.iter_mut().for_each(|e| e.clear());
+        }
+        Ok(ends)
     }
 
     /// The optimal drives for `desired` as Signals.
@@ -962,6 +1526,198 @@ mod tests {
         .unwrap()
     }
 
+    /// Three responses from two drives as difference equations: own lags 1–2, drives at lags
+    /// 0–2, the other responses at lags 1–2 and (with `zero_lag`) at lag 0 (App. C).
+    fn equations(zero_lag: bool) -> ArxSet {
+        use crate::model::arx::{Equation, Lagged};
+        use crate::model::Kind;
+        let lag = |first: i64, coef: &[f64]| Lagged {
+            first,
+            coef: coef.to_vec(),
+        };
+        let eq = |i: usize| {
+            let f = i as f64;
+            Equation {
+                a: vec![1.0, -0.9 + 0.1 * f, 0.3 - 0.05 * f],
+                b: vec![
+                    lag(0, &[0.5 - 0.1 * f, 0.2, -0.1]),
+                    lag(0, &[0.1 * f, -0.3, 0.15]),
+                ],
+                c: (0..3)
+                    .map(|o| {
+                        if o == i {
+                            Lagged::default()
+                        } else if zero_lag {
+                            lag(0, &[0.1 * (o as f64 - f), 0.05, -0.02])
+                        } else {
+                            lag(1, &[0.05 * (o as f64 - f), -0.02])
+                        }
+                    })
+                    .collect(),
+            }
+        };
+        ArxSet {
+            kind: Kind::Normal,
+            fs: 100.0,
+            inputs: vec!["f1".into(), "f2".into()],
+            outputs: vec!["a1".into(), "a2".into(), "a3".into()],
+            eqs: (0..3).map(eq).collect(),
+        }
+    }
+
+    #[test]
+    fn the_difference_equations_give_the_state_space_products_and_an_exact_adjoint() {
+        let len = 700;
+        let u = lcg(11, 2 * len);
+        let e = lcg(12, 3 * len);
+        for zero_lag in [false, true] {
+            let set = equations(zero_lag);
+            let (ss, _) = set.to_state_space().unwrap();
+            let o = OptimalOptions::default();
+            let dense = OptimalInverse::new(&ss, &o).unwrap();
+            let arx = OptimalInverse::from_arx(&set, &o).unwrap();
+            assert!(arx.is_structured() && !dense.is_structured());
+            let (gu, gu_d) = (arx.forward(&u, len), dense.forward(&u, len));
+            let (gte, gte_d) = (arx.adjoint(&e, len), dense.adjoint(&e, len));
+            let size = |v: &[f64]| v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+            let gap = |a: &[f64], b: &[f64]| {
+                a.iter()
+                    .zip(b)
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0f64, f64::max)
+            };
+            // the two realisations of one G agree to rounding (each step a few dozen products)
+            assert!(gap(&gu, &gu_d) <= 1e-12 * size(&gu), "{zero_lag}: G u");
+            assert!(gap(&gte, &gte_d) <= 1e-12 * size(&gte), "{zero_lag}: Gᵀ e");
+            // ⟨G u, e⟩ = ⟨u, Gᵀ e⟩: the transposed equations run backwards are the adjoint
+            let (a, b) = (dot(&gu, &e), dot(&u, &gte));
+            assert!((a - b).abs() <= 1e-12 * a.abs().max(b.abs()), "{a} vs {b}");
+            // and the forward product is the set's own simulation
+            let sig = Signals::from_channel_major(
+                100.0,
+                set.inputs.clone(),
+                vec![String::new(); 2],
+                u.clone(),
+            )
+            .unwrap();
+            let y = set.simulate(&sig, None).unwrap();
+            assert_eq!(y.data(), &gu[..], "{zero_lag}");
+            // the same minimiser whichever form applies G
+            let desired = lcg(13, 3 * len);
+            let (x1, s1) = arx.solve(&desired, len).unwrap();
+            let (x2, s2) = dense.solve(&desired, len).unwrap();
+            assert!(s1.residual <= 1e-6 && s2.residual <= 1e-6);
+            assert!(gap(&x1, &x2) <= 1e-4 * size(&x2), "{}", gap(&x1, &x2));
+        }
+    }
+
+    #[test]
+    fn a_coarse_symbol_still_preconditions_and_the_solve_tells_its_progress() {
+        // the lightly damped two-mass system: sharp resonances, the hardest symbol to sample
+        let s = two_mass(100.0);
+        let len = 4000;
+        // λ = 1e-6 bounds the condition number by 1e6, so a relative residual of 1e-10 bounds
+        // the difference of two solutions by about 1e-4 of their size
+        let o = OptimalOptions {
+            lambda: 1e-6,
+            tol: 1e-10,
+            ..Default::default()
+        };
+        let inv = OptimalInverse::new(&s, &o).unwrap();
+        let desired = lcg(21, 2 * len);
+        let (w2, scale) = inv.weights_for(&desired, len).unwrap();
+        let exact = inv.circulant(&w2, scale, len, Some(usize::MAX)).unwrap();
+        let chosen = inv.circulant(&w2, scale, len, None).unwrap();
+        let coarse = inv.circulant(&w2, scale, len, Some(40)).unwrap();
+        assert_eq!(exact.k, exact.l / 2);
+        // the sharpest resonance (largest pole 0.93) asks for a sixteenth of its half-width
+        assert!(chosen.k >= 600 && chosen.k < exact.k, "{}", chosen.k);
+        assert!(coarse.k >= 40 && coarse.k < 64, "{}", coarse.k);
+        // the chosen grid preconditions nearly as well as the exact circulant (at most half as
+        // many iterations again); even a grid that undersamples the resonances converges
+        let with = |k: usize| {
+            let mut i = inv.clone();
+            i.coarse = Some(k);
+            i.solve(&desired, len).unwrap()
+        };
+        let (x_exact, s_exact) = with(usize::MAX);
+        let (x_chosen, s_chosen) = inv.solve(&desired, len).unwrap();
+        let (x_coarse, s_coarse) = with(40);
+        assert!(
+            2 * s_chosen.iterations <= 3 * s_exact.iterations,
+            "chosen grid {} iterations, exact {}",
+            s_chosen.iterations,
+            s_exact.iterations
+        );
+        assert!(s_coarse.residual <= 1e-10 && s_chosen.residual <= 1e-10);
+        let size = x_exact.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+        for x in [&x_chosen, &x_coarse] {
+            let gap = x
+                .iter()
+                .zip(&x_exact)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(gap <= 1e-3 * size, "{gap} against {size}");
+        }
+        // P is symmetric positive definite on the coarse grid too: rᵀ P r > 0, sᵀ P r = rᵀ P s
+        let (r1, r2) = (lcg(22, 2 * len), lcg(23, 2 * len));
+        let mut c = coarse;
+        let mut spec = vec![C64::new(0.0, 0.0); 2 * (c.l / 2 + 1)];
+        let (mut z1, mut z2) = (vec![0.0; 2 * len], vec![0.0; 2 * len]);
+        c.apply_into(&r1, &mut z1, &mut spec);
+        c.apply_into(&r2, &mut z2, &mut spec);
+        assert!(dot(&r1, &z1) > 0.0 && dot(&r2, &z2) > 0.0);
+        let (a, b) = (dot(&r2, &z1), dot(&r1, &z2));
+        assert!((a - b).abs() <= 1e-10 * a.abs().max(b.abs()), "{a} vs {b}");
+        // the progress reaches the sink, ends at 100 % and never goes back
+        let seen = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
+        let to = seen.clone();
+        let guard = crate::progress::install(std::rc::Rc::new(move |w: &str, d, t| {
+            to.borrow_mut().push((w.to_string(), d, t))
+        }));
+        let (_, solve) = inv.solve(&desired, len).unwrap();
+        drop(guard);
+        let seen = seen.borrow();
+        assert!(seen.len() >= solve.iterations, "{seen:?}");
+        assert!(seen
+            .iter()
+            .all(|(w, _, t)| w == "invert::optimal" && *t == 100));
+        assert!(seen.windows(2).all(|p| p[0].1 <= p[1].1));
+        assert_eq!(seen.last().map(|x| x.1), Some(100));
+    }
+
+    #[test]
+    fn the_end_correction_is_made_where_the_end_blocks_are_diagonal() {
+        // two drives on one mass: D couples them (coherence 0.99), the correction is left out
+        let s = two_mass(100.0);
+        let inv = OptimalInverse::new(&s, &OptimalOptions::default()).unwrap();
+        let ends = inv.end_scaling(&inv.w2, inv.scale, 3000).unwrap();
+        assert!(ends.iter().all(|e| e.is_empty()));
+        // each drive on its own response: the last samples reach less than the circulant
+        // assumes, so 1/√d > 1 there, falling to 1 as the impulse energy is all in
+        let mut set = equations(false);
+        for (i, e) in set.eqs.iter_mut().enumerate() {
+            for (j, b) in e.b.iter_mut().enumerate() {
+                b.coef = if i == j {
+                    vec![1.0, 0.5, 0.25]
+                } else {
+                    vec![0.0; 3]
+                };
+            }
+        }
+        set.eqs.truncate(2);
+        set.outputs.truncate(2);
+        for e in set.eqs.iter_mut() {
+            e.c.truncate(2);
+        }
+        let inv = OptimalInverse::from_arx(&set, &OptimalOptions::default()).unwrap();
+        let ends = inv.end_scaling(&inv.w2, inv.scale, 3000).unwrap();
+        for e in &ends {
+            assert!(e.len() > 5, "{e:?}");
+            assert!(e[0] > 1.1 && e.windows(2).all(|w| w[0] >= w[1] && w[1] >= 1.0));
+        }
+    }
+
     #[test]
     fn the_adjoint_is_exact() {
         let s = tall();
@@ -1043,10 +1799,12 @@ mod tests {
         // the dense operator: columns of A are A applied to unit vectors; b = GᵀW²y_d
         let nu = 2 * len;
         let mut a = Mat::zeros(nu, nu);
+        let mut work = inv.work(len, None);
         for j in 0..nu {
             let mut e = vec![0.0; nu];
             e[j] = 1.0;
-            for (i, v) in inv.apply_a(&inv.w2, inv.scale, &e, len).iter().enumerate() {
+            let col = inv.apply_a(&inv.w2, inv.scale, &e, len, &mut work).unwrap();
+            for (i, v) in col.iter().enumerate() {
                 a.set(i, j, *v);
             }
         }
@@ -1107,7 +1865,7 @@ mod tests {
         );
         // the same minimiser: J(u) − J(u*) = rᵀA⁻¹r ≤ ‖r‖² / λ for a residual r = b − A u, so
         // the two objectives differ by no more than their residuals allow
-        let (w2, scale) = pcg.weights_for(desired.data(), len);
+        let (w2, scale) = pcg.weights_for(desired.data(), len).unwrap();
         let mut wd = desired.data().to_vec();
         for (i, w) in w2.iter().enumerate() {
             wd[i * len..(i + 1) * len].iter_mut().for_each(|x| *x *= w);
@@ -1187,8 +1945,10 @@ mod tests {
         }
         let b = inv.adjoint(&wd, len);
         let bn = dot(&b, &b).sqrt();
+        let mut work = inv.work(len, None);
         let g: Vec<f64> = inv
-            .apply_a(&inv.w2, inv.scale, &u, len)
+            .apply_a(&inv.w2, inv.scale, &u, len, &mut work)
+            .unwrap()
             .iter()
             .zip(&b)
             .map(|(a, b)| a - b)

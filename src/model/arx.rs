@@ -179,7 +179,7 @@ impl ArxSet {
 
     /// The equations packed for the structured simulation kernel (inputs read at lag
     /// `advance + lag ≥ 0`).
-    fn pack(&self) -> Result<Structured, ModelError> {
+    pub fn kernel(&self) -> Result<Structured, ModelError> {
         let (nw, nv) = (self.outputs.len(), self.inputs.len());
         let adv = self.advance();
         let lw = self.output_lags();
@@ -276,7 +276,7 @@ impl ArxSet {
         // with an advance d (b terms at negative lags) the recursion starts at step −d, so that
         // the first d input samples are used
         let adv = self.advance() as usize;
-        let kern = self.pack()?;
+        let kern = self.kernel()?;
         let mut first = Vec::new();
         if let Some(s) = start {
             if s.channels() != nw || s.len() != n {

@@ -1,8 +1,9 @@
-//! The dense state-space simulation loop.
+//! The simulation loops: the dense state-space form and the structured (difference-equation)
+//! form, with the structured form's adjoint (the transposed equations run backwards in time).
 //!
-//! Each step computes `[x(k+1); y(k)] = M [x(k); v(k)]` with `M = [[Φ, Γ], [C, D]]` stored column
-//! by column, as a sum of scaled columns: blocks of rows keep their accumulators in
-//! vector registers while the columns stream past, with no horizontal reduction, so the compiler
+//! The dense loop: each step computes `[x(k+1); y(k)] = M [x(k); v(k)]` with
+//! `M = [[Φ, Γ], [C, D]]` stored column by column, as a sum of scaled columns: blocks of rows keep
+//! their accumulators in vector registers while the columns stream past, with no horizontal reduction, so the compiler
 //! vectorises the loop and the order of the additions — hence every bit of the result — is the
 //! same whatever the vector width. On x86-64 copies compiled for AVX-512F and AVX2 (without FMA,
 //! which would change the rounding) are chosen at run time.
@@ -86,6 +87,7 @@ impl Feed<'_> {
 }
 
 /// A model packed for simulation.
+#[derive(Clone)]
 pub struct Dense {
     /// `M`, column-major, each column padded with zeros to `rows` (a multiple of 8) entries.
     m: Vec<f64>,
@@ -124,34 +126,41 @@ impl Dense {
     /// Runs from model step −`lead` (from the state `x0`, zero when `None`) to the end of the
     /// record; returns the outputs of steps 0… channel-major in natural order.
     pub fn run(&self, feed: &Feed<'_>, lead: usize, x0: Option<&[f64]>) -> Vec<f64> {
+        let mut y = vec![0.0; self.outputs * feed.len];
+        self.run_into(feed, lead, x0, &mut y);
+        y
+    }
+
+    /// `run` into `y` (outputs × record length values, channel-major).
+    pub fn run_into(&self, feed: &Feed<'_>, lead: usize, x0: Option<&[f64]>, y: &mut [f64]) {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
                 // SAFETY: the CPU supports AVX-512F, checked just above.
-                return unsafe { self.run_avx512(feed, lead, x0) };
+                return unsafe { self.run_avx512(feed, lead, x0, y) };
             }
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU supports AVX2, checked just above.
-                return unsafe { self.run_avx2(feed, lead, x0) };
+                return unsafe { self.run_avx2(feed, lead, x0, y) };
             }
         }
-        self.run_portable(feed, lead, x0)
+        self.run_portable(feed, lead, x0, y)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    unsafe fn run_avx512(&self, feed: &Feed<'_>, lead: usize, x0: Option<&[f64]>) -> Vec<f64> {
-        self.run_inline::<BLOCK_AVX512>(feed, lead, x0)
+    unsafe fn run_avx512(&self, feed: &Feed<'_>, lead: usize, x0: Option<&[f64]>, y: &mut [f64]) {
+        self.run_inline::<BLOCK_AVX512>(feed, lead, x0, y)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn run_avx2(&self, feed: &Feed<'_>, lead: usize, x0: Option<&[f64]>) -> Vec<f64> {
-        self.run_inline::<BLOCK_AVX2>(feed, lead, x0)
+    unsafe fn run_avx2(&self, feed: &Feed<'_>, lead: usize, x0: Option<&[f64]>, y: &mut [f64]) {
+        self.run_inline::<BLOCK_AVX2>(feed, lead, x0, y)
     }
 
-    fn run_portable(&self, feed: &Feed<'_>, lead: usize, x0: Option<&[f64]>) -> Vec<f64> {
-        self.run_inline::<BLOCK_PORTABLE>(feed, lead, x0)
+    fn run_portable(&self, feed: &Feed<'_>, lead: usize, x0: Option<&[f64]>, y: &mut [f64]) {
+        self.run_inline::<BLOCK_PORTABLE>(feed, lead, x0, y)
     }
 
     #[inline(always)]
@@ -160,15 +169,16 @@ impl Dense {
         feed: &Feed<'_>,
         lead: usize,
         x0: Option<&[f64]>,
-    ) -> Vec<f64> {
+        y: &mut [f64],
+    ) {
         let (n, r, p, rows) = (self.n, self.inputs, self.outputs, self.rows);
         let len = feed.len;
+        let y = &mut y[..p * len];
         let mut z = vec![0.0; n + r];
         if let Some(x) = x0 {
             z[..n].copy_from_slice(x);
         }
         let mut out = vec![0.0; rows];
-        let mut y = vec![0.0; p * len];
         for t in 0..len + lead {
             let k = t as i64 - lead as i64;
             for j in 0..r {
@@ -197,7 +207,6 @@ impl Dense {
                 }
             }
         }
-        y
     }
 }
 
@@ -220,6 +229,7 @@ fn block<const B: usize>(m: &[f64], rows: usize, r0: usize, z: &[f64], out: &mut
 /// of past outputs (lags 1…`lw`) and one over the window of inputs (lags 0…`lv`, after the
 /// advance), both windows contiguous in time-major buffers, so that each step is two dot products
 /// per output (with four fixed partial sums: vectorised, and the same bits on every machine).
+#[derive(Clone)]
 pub struct Structured {
     /// Outputs, inputs.
     pub nw: usize,
@@ -237,6 +247,9 @@ pub struct Structured {
     pub minv: Option<Vec<f64>>,
 }
 
+/// `M_l` (l = 1…lw), `B_s` (s = 0…lv), both row-major, and `A0⁻¹` (`None`: the identity).
+pub type Blocks<'a> = (Vec<Vec<f64>>, Vec<Vec<f64>>, Option<&'a [f64]>);
+
 /// Where a structured simulation left the finite numbers: the model step.
 pub struct Diverged(pub usize);
 
@@ -245,14 +258,27 @@ impl Structured {
     /// zero; `start` gives the outputs of model steps 0…`start.len()/nw` (time-major rows), kept
     /// instead of computed. Returns the outputs of steps 0… channel-major in natural order.
     pub fn run(&self, feed: &Feed<'_>, lead: usize, start: &[f64]) -> Result<Vec<f64>, Diverged> {
+        let mut out = vec![0.0; self.nw * feed.len];
+        self.run_into(feed, lead, start, &mut out)?;
+        Ok(out)
+    }
+
+    /// `run` into `out` (outputs × record length values, channel-major).
+    pub fn run_into(
+        &self,
+        feed: &Feed<'_>,
+        lead: usize,
+        start: &[f64],
+        out: &mut [f64],
+    ) -> Result<(), Diverged> {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU supports AVX2, checked just above.
-                return unsafe { self.run_avx2(feed, lead, start) };
+                return unsafe { self.run_avx2(feed, lead, start, out) };
             }
         }
-        self.run_inline::<false>(feed, lead, start)
+        self.run_inline::<false>(feed, lead, start, out)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -262,8 +288,104 @@ impl Structured {
         feed: &Feed<'_>,
         lead: usize,
         start: &[f64],
-    ) -> Result<Vec<f64>, Diverged> {
-        self.run_inline::<true>(feed, lead, start)
+        out: &mut [f64],
+    ) -> Result<(), Diverged> {
+        self.run_inline::<true>(feed, lead, start, out)
+    }
+
+    /// The transposed difference equations, for the adjoint G^T e of the simulation from rest
+    /// (G = 𝒜⁻¹ℬ with (𝒜w)(k) = A0 w(k) − Σ_l M_l w(k−l), (ℬv)(k) = Σ_s B_s v(k−s)):
+    /// G^T = ℬ^T 𝒜^{−T}, where z = 𝒜^{−T} e is z(k) = A0^{−T} (e(k) + Σ_l M_l^T z(k+l)) and
+    /// (ℬ^T z)(k) = Σ_s B_s^T z(k+s) — both difference equations again once time runs backwards.
+    /// Returns the two kernels, to be run in that order on time-reversed feeds (`Feed::reversed`):
+    /// the first maps e (outputs) to z, the second z to the result (one value per input).
+    pub fn adjoint(&self) -> (Structured, Structured) {
+        let (nw, nv, lw, lv) = (self.nw, self.nv, self.lw, self.lv);
+        let (rw, rv) = (lw * nw, (lv + 1) * nv);
+        // the recursion: M_l^T in place of M_l, A0^{-T} for A0^{-1}, the input e at lag 0
+        let mut cw = vec![0.0; nw * rw];
+        for i in 0..nw {
+            for o in 0..nw {
+                for l in 1..=lw {
+                    cw[i * rw + (lw - l) * nw + o] = self.cw[o * rw + (lw - l) * nw + i];
+                }
+            }
+        }
+        let l1 = (0..4).find(|l| ((l + 1) * nw) % 4 == 0).unwrap_or(0);
+        let r1 = (l1 + 1) * nw;
+        let mut cv = vec![0.0; nw * r1];
+        for i in 0..nw {
+            cv[i * r1 + l1 * nw + i] = 1.0;
+        }
+        let minv = self.minv.as_ref().map(|m| {
+            let mut t = vec![0.0; nw * nw];
+            for i in 0..nw {
+                for j in 0..nw {
+                    t[j * nw + i] = m[i * nw + j];
+                }
+            }
+            t
+        });
+        let state = Structured {
+            nw,
+            nv: nw,
+            lw,
+            lv: l1,
+            cw,
+            cv,
+            minv,
+        };
+        // the input part: B_s^T, a moving average of z with no recursion
+        let l2 = (lv..lv + 4).find(|l| ((l + 1) * nw) % 4 == 0).unwrap_or(lv);
+        let r2 = (l2 + 1) * nw;
+        let mut cv = vec![0.0; nv * r2];
+        for j in 0..nv {
+            for i in 0..nw {
+                for s in 0..=lv {
+                    cv[j * r2 + (l2 - s) * nw + i] = self.cv[i * rv + (lv - s) * nv + j];
+                }
+            }
+        }
+        let input = Structured {
+            nw: nv,
+            nv: nw,
+            lw: 0,
+            lv: l2,
+            cw: Vec::new(),
+            cv,
+            minv: None,
+        };
+        (state, input)
+    }
+
+    /// The coefficient blocks as matrices: `M_l` (nw × nw, l = 1…lw), `B_s` (nw × nv,
+    /// s = 0…lv), both row-major, and `A0⁻¹` (row-major, `None`: the identity).
+    pub fn blocks(&self) -> Blocks<'_> {
+        let (nw, nv, lw, lv) = (self.nw, self.nv, self.lw, self.lv);
+        let (rw, rv) = (lw * nw, (lv + 1) * nv);
+        let m = (1..=lw)
+            .map(|l| {
+                let mut b = vec![0.0; nw * nw];
+                for i in 0..nw {
+                    for o in 0..nw {
+                        b[i * nw + o] = self.cw[i * rw + (lw - l) * nw + o];
+                    }
+                }
+                b
+            })
+            .collect();
+        let b = (0..=lv)
+            .map(|s| {
+                let mut b = vec![0.0; nw * nv];
+                for i in 0..nw {
+                    for j in 0..nv {
+                        b[i * nv + j] = self.cv[i * rv + (lv - s) * nv + j];
+                    }
+                }
+                b
+            })
+            .collect();
+        (m, b, self.minv.as_deref())
     }
 
     /// `AVX`: use the AVX2 dot product (only from `run_avx2`).
@@ -273,7 +395,8 @@ impl Structured {
         feed: &Feed<'_>,
         lead: usize,
         start: &[f64],
-    ) -> Result<Vec<f64>, Diverged> {
+        out: &mut [f64],
+    ) -> Result<(), Diverged> {
         let dot = |a: &[f64], b: &[f64]| -> f64 {
             #[cfg(target_arch = "x86_64")]
             {
@@ -311,7 +434,7 @@ impl Structured {
         let mut wb = vec![0.0; (lw + BLK) * nw];
         let mut fir = vec![0.0; BLK * nw];
         let mut rhs = vec![0.0; nw];
-        let mut out = vec![0.0; nw * n];
+        let out = &mut out[..nw * n];
         let mut b0 = 0;
         while b0 < steps {
             let b1 = (b0 + BLK).min(steps);
@@ -388,7 +511,7 @@ impl Structured {
             wb.copy_within(len * nw..(len + lw) * nw, 0);
             b0 = b1;
         }
-        Ok(out)
+        Ok(())
     }
 }
 
@@ -523,7 +646,8 @@ mod tests {
             };
             let lead = shift.max(0) as usize;
             let a = d.run(&feed, lead, None);
-            let b = d.run_portable(&feed, lead, None);
+            let mut b = vec![0.0; 3 * 500];
+            d.run_portable(&feed, lead, None, &mut b);
             assert_eq!(a, b);
         }
         // and the definition, by hand at step 0
@@ -561,9 +685,8 @@ mod tests {
             shift: 1,
         };
         let a = k.run(&feed, 1, &[0.5, -0.5]).unwrap_or_default();
-        let b = k
-            .run_inline::<false>(&feed, 1, &[0.5, -0.5])
-            .unwrap_or_default();
+        let mut b = vec![0.0; 2000];
+        let _ = k.run_inline::<false>(&feed, 1, &[0.5, -0.5], &mut b);
         assert_eq!(a.len(), 2000);
         assert_eq!(a, b);
         // six outputs: the four-at-once dots (outputs 1–4) and the single ones (5–6)
@@ -581,7 +704,8 @@ mod tests {
             minv: None,
         };
         let a = k.run(&feed, 1, &[]).unwrap_or_default();
-        let b = k.run_inline::<false>(&feed, 1, &[]).unwrap_or_default();
+        let mut b = vec![0.0; 6000];
+        let _ = k.run_inline::<false>(&feed, 1, &[], &mut b);
         assert_eq!(a.len(), 6000);
         assert!(a.iter().any(|x| *x != 0.0));
         assert_eq!(a, b);

@@ -504,10 +504,15 @@ assert(s.riccati_residual < 1e-10 && s.delays.len() == 2);"#,
          the largest eigenvalue of GᵀW²G; `weights` W per response; `bounds` [lo, hi] for every \
          drive or one pair per drive; solved matrix-free by conjugate gradients (projected \
          gradient with bounds) to `tol` (1e-6) in at most `max_cg` (1000) iterations, G·v a \
-         simulation and Gᵀe the time-reversed adjoint. The CG is preconditioned by the inverse \
-         of the normal equations' circulant symbol HᴴW²H + λ + μ|1 − e^(−jω)|² \
-         (`precondition: false` gives plain CG). In iterate() it is norm-optimal ILC; with \
-         `bounds`, each correction is solved so that the corrected drive keeps within them.",
+         simulation and Gᵀe the time-reversed adjoint — for an identified model in its own \
+         difference equations (cost ∝ its coefficients per sample, not states²). The CG is \
+         preconditioned by the inverse of the normal equations' circulant symbol \
+         HᴴW²H + λ + μ|1 − e^(−jω)|², kept Hermitian-packed on a grid refined until it \
+         interpolates to 5 % (at most a quarter of the drives' size), with the record's last \
+         samples rescaled by their share of the impulse energy (`precondition: false` gives \
+         plain CG). Memory: the desired responses and about five records more. Progress per \
+         iteration as `invert::optimal`. In iterate() it is norm-optimal ILC; with `bounds`, \
+         each correction is solved so that the corrected drive keeps within them.",
         r#"// sec. 7.5: both classical inverses are unstable
 let plant = c2d([[0, 1, 0, 0], [-1100, -25, 300, 10], [0, 0, 0, 1], [150, 5, -200, -30]],
                 [[0, 0], [1, 0], [0, 0], [0, 1]], [[1000, 0, 0, 0], [0, 0, 1000, 0]],
@@ -540,7 +545,6 @@ assert(fast.iterations < plain.iterations && plain.residual <= 1e-6);"#,
                 "precondition",
             ],
         )?;
-        let s = state_space(&m, F)?;
         let d = invert::optimal::OptimalOptions::default();
         let bounds = match o.get("bounds") {
             None => Vec::new(),
@@ -570,7 +574,14 @@ assert(fast.iterations < plain.iterations && plain.residual <= 1e-6);"#,
                 .map_or(d.max_cg, |v| v as usize),
             precondition: o.bool("precondition")?.unwrap_or(d.precondition),
         };
-        let inv = err(F, invert::optimal::OptimalInverse::new(&s, &oo))?;
+        // an identified model keeps its difference equations: G and Gᵀ run in that form
+        let inv = match &*m.0 {
+            ModelForm::Arx(a) => err(
+                F,
+                invert::optimal::OptimalInverse::from_arx(&a.equations(), &oo),
+            )?,
+            ModelForm::StateSpace(s) => err(F, invert::optimal::OptimalInverse::new(s, &oo))?,
+        };
         Ok(InverseHandle(Arc::new(Inverse::from_optimal(
             inv,
             Vec::new(),

@@ -142,6 +142,11 @@ pub fn run_campaign(
     sources
         .borrow_mut()
         .insert(name.to_string(), text.to_string());
+    // the core's progress (the optimal solve, …) goes where the session's goes
+    let to = session.clone();
+    let _progress = crate::progress::install(Rc::new(move |what: &str, done, total| {
+        to.progress(what, done, total)
+    }));
     let (engine, _docs) = build_engine(session, limits, sources.clone());
     let mut scope = Scope::new();
     scope.push_constant("params", Dynamic::from_map(params_map(params)));
