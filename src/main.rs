@@ -271,7 +271,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Info { file, verbose } => {
-            let info = runner::file_info(&file)?;
+            let info = runner::file_info(&file, &*term)?;
             term.file_info(&info, verbose);
             Ok(ExitCode::SUCCESS)
         }
@@ -279,7 +279,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             if input == output {
                 bail!("input and output are the same file");
             }
-            let sig = runner::convert(&input, &output)?;
+            let sig = runner::convert(&input, &output, term.clone())?;
             term.say(&format!("wrote {} ({})", output.display(), sig.shape()));
             Ok(ExitCode::SUCCESS)
         }

@@ -819,11 +819,22 @@ pub struct ChannelInfo {
     pub rms: f64,
 }
 
-/// Reads a file and describes it.
-pub fn file_info(path: &Path) -> Result<FileInfo, RunError> {
+/// Reads `path` with its progress (MiB read) going to `reporter`.
+fn read_reported(
+    path: &Path,
+    reporter: &dyn Reporter,
+) -> Result<(crate::signal::Signals, crate::io::FileDigest), RunError> {
+    let what = format!("reading {} (MiB)", path.display());
+    crate::io::read_path_with_progress(path, &crate::io::ReadOptions::default(), &mut |d, t| {
+        reporter.progress(&what, (d >> 20) as usize, ((t >> 20) as usize).max(1))
+    })
+    .map_err(RunError::from)
+}
+
+/// Reads a file and describes it; the reading's progress goes to `reporter`.
+pub fn file_info(path: &Path, reporter: &dyn Reporter) -> Result<FileInfo, RunError> {
     let format = crate::io::Format::from_path(path).map_err(RunError::from)?;
-    let (sig, digest) =
-        crate::io::read_path(path, &crate::io::ReadOptions::default()).map_err(RunError::from)?;
+    let (sig, digest) = read_reported(path, reporter)?;
     let (min, max, mean, rms) = (sig.min(), sig.max(), sig.mean(), sig.rms());
     Ok(FileInfo {
         path: path.display().to_string(),
@@ -847,9 +858,18 @@ pub fn file_info(path: &Path) -> Result<FileInfo, RunError> {
     })
 }
 
-/// Converts a file to another format (chosen by the output's extension); never overwrites.
-pub fn convert(input: &Path, output: &Path) -> Result<crate::signal::Signals, RunError> {
-    let sig = crate::io::read(input).map_err(RunError::from)?;
+/// Converts a file to another format (chosen by the output's extension); never overwrites. The
+/// reading's and the writing's progress go to `reporter`.
+pub fn convert(
+    input: &Path,
+    output: &Path,
+    reporter: Rc<dyn Reporter>,
+) -> Result<crate::signal::Signals, RunError> {
+    let (sig, _) = read_reported(input, &*reporter)?;
+    let to = reporter.clone();
+    let _progress = crate::progress::install(Rc::new(move |what: &str, done, total| {
+        to.progress(what, done, total)
+    }));
     crate::io::write_path(&sig, output, &crate::io::WriteOptions::default())
         .map_err(RunError::from)?;
     Ok(sig)

@@ -387,7 +387,12 @@ pub fn write(sig: &Signals, w: &mut dyn Write, opts: &WriteOptions) -> Result<()
     }
     w.write_all(line.as_bytes())?;
     let chans: Vec<&[f64]> = sig.iter_channels().collect();
-    for i in 0..sig.len() {
+    // a long text file takes seconds (about 10 M values a second): progress per 64 Ki rows
+    let (len, told) = (sig.len(), sig.len() * (chans.len() + 1) >= LONG_WRITE);
+    for i in 0..len {
+        if told && i % PROGRESS_ROWS == 0 {
+            crate::progress::tell("CSV write (rows)", i, len);
+        }
         line.clear();
         if opts.time_column {
             push_f64(&mut line, i as f64 / sig.fs());
@@ -401,8 +406,16 @@ pub fn write(sig: &Signals, w: &mut dyn Write, opts: &WriteOptions) -> Result<()
         line.push('\n');
         w.write_all(line.as_bytes())?;
     }
+    if told {
+        crate::progress::tell("CSV write (rows)", len, len);
+    }
     Ok(())
 }
+
+/// Values from which a CSV write tells its progress.
+const LONG_WRITE: usize = 4_000_000;
+/// Rows between two progress reports of a long CSV write.
+const PROGRESS_ROWS: usize = 1 << 16;
 
 #[cfg(test)]
 mod tests {
@@ -410,6 +423,26 @@ mod tests {
 
     fn rd(text: &str) -> Result<Signals, String> {
         read(text.as_bytes(), &ReadOptions::default())
+    }
+
+    #[test]
+    fn long_writes_tell_their_progress_and_short_ones_do_not() {
+        let seen = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
+        let to = seen.clone();
+        let _g = crate::progress::install(std::rc::Rc::new(move |w: &str, d, t| {
+            to.borrow_mut().push((w.to_string(), d, t))
+        }));
+        let short = Signals::from_channels(10.0, vec![vec![1.0; 100]], None).unwrap();
+        write(&short, &mut std::io::sink(), &WriteOptions::default()).unwrap();
+        assert!(seen.borrow().is_empty());
+        // 2 channels and the time column: 4e6 values from 1 333 334 rows
+        let rows = 1_333_334;
+        let long = Signals::from_channels(10.0, vec![vec![0.5; rows]; 2], None).unwrap();
+        write(&long, &mut std::io::sink(), &WriteOptions::default()).unwrap();
+        let seen = seen.borrow();
+        assert_eq!(seen.len(), rows.div_ceil(PROGRESS_ROWS) + 1);
+        assert_eq!(seen[0], ("CSV write (rows)".to_string(), 0, rows));
+        assert_eq!(seen.last().map(|x| (x.1, x.2)), Some((rows, rows)));
     }
 
     #[test]
