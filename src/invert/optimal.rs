@@ -216,7 +216,8 @@ struct Circulant {
     bwd: Arc<dyn ComplexToReal<f64>>,
     buf: Vec<f64>,
     scratch: Vec<C64>,
-    /// One line's product, m values, and the second neighbour's.
+    /// One line of the m spectra, its product, and the second neighbour's product.
+    x: Vec<C64>,
     col: Vec<C64>,
     col2: Vec<C64>,
     /// Per drive, 1/√d_t for the last samples t = len − 1, len − 2, … (nearest the end first):
@@ -266,19 +267,28 @@ impl Circulant {
                 &mut self.scratch,
             );
         }
-        let mut x = vec![C64::new(0.0, 0.0); m];
         for q in 0..lines {
-            for (b, v) in x.iter_mut().enumerate() {
+            for (b, v) in self.x.iter_mut().enumerate() {
                 *v = spec[b * lines + q];
             }
             // the coarse neighbours of line q and the weight of the upper one
             let t = (q * 2 * k) as f64 / l as f64;
             let c0 = (t.floor() as usize).min(k);
             let f = if c0 == k { 0.0 } else { t - c0 as f64 };
-            hermitian_mul(&self.inv[c0 * tri..(c0 + 1) * tri], m, &x, &mut self.col);
+            hermitian_mul(
+                &self.inv[c0 * tri..(c0 + 1) * tri],
+                m,
+                &self.x,
+                &mut self.col,
+            );
             if f > 0.0 {
                 let c1 = c0 + 1;
-                hermitian_mul(&self.inv[c1 * tri..(c1 + 1) * tri], m, &x, &mut self.col2);
+                hermitian_mul(
+                    &self.inv[c1 * tri..(c1 + 1) * tri],
+                    m,
+                    &self.x,
+                    &mut self.col2,
+                );
                 for (a, v) in self.col.iter_mut().enumerate() {
                     *v = *v * (1.0 - f) + self.col2[a] * f;
                 }
@@ -621,12 +631,15 @@ impl OptimalInverse {
         len: usize,
         work: &mut Work,
     ) -> Result<(), InvertError> {
-        {
-            let y = &mut reals(&mut work.scratch)[..self.p * len];
-            y.copy_from_slice(desired);
-            for (i, w) in w2.iter().enumerate() {
-                y[i * len..(i + 1) * len].iter_mut().for_each(|x| *x *= w);
-            }
+        reals(&mut work.scratch)[..self.p * len].copy_from_slice(desired);
+        self.weighted_adjoint(w2, len, work)
+    }
+
+    /// `work.w[..m·len]` = Gᵀ W² y with y the first p·len reals of the scratch buffer.
+    fn weighted_adjoint(&self, w2: &[f64], len: usize, work: &mut Work) -> Result<(), InvertError> {
+        let y = &mut reals(&mut work.scratch)[..self.p * len];
+        for (i, w) in w2.iter().enumerate() {
+            y[i * len..(i + 1) * len].iter_mut().for_each(|x| *x *= w);
         }
         self.adjoint_of_scratch(len, &mut work.w, &mut work.scratch)
     }
@@ -639,14 +652,8 @@ impl OptimalInverse {
         len: usize,
         work: &mut Work,
     ) -> Result<(), InvertError> {
-        {
-            let y = &mut reals(&mut work.scratch)[..self.p * len];
-            self.forward_into(v, len, y)?;
-            for (i, w) in w2.iter().enumerate() {
-                y[i * len..(i + 1) * len].iter_mut().for_each(|x| *x *= w);
-            }
-        }
-        self.adjoint_of_scratch(len, &mut work.w, &mut work.scratch)
+        self.forward_into(v, len, &mut reals(&mut work.scratch)[..self.p * len])?;
+        self.weighted_adjoint(w2, len, work)
     }
 
     /// `work.w[..m·len]` = (Gᵀ W² G + λI + μΔᵀΔ) v, λ and μ scaled by `scale`.
@@ -1339,6 +1346,7 @@ impl OptimalInverse {
             bwd,
             buf: vec![0.0; l],
             scratch,
+            x: vec![zero; m],
             col: vec![zero; m],
             col2: vec![zero; m],
             ends: self.end_scaling(w2, scale, len)?,
