@@ -10,6 +10,10 @@
 //! during a play, the program may still finish it: a resumed run finds that play's drive file
 //! (`rig_drive_NNN`) and the program's process group (`.rig_play_NNN.pid`), waits for the group
 //! to end, and takes the response the program wrote, so that a crash does not cost the play.
+//! Every program is started with `REVERSO_PLAY=<its response file>` in its environment, which
+//! its children inherit: a run killed in the instant between starting the program and writing
+//! the group file still leaves the program findable (through `/proc`), so the resumed run waits
+//! for it instead of playing the same drive a second time beside it.
 
 use super::files::{complete_response, next_play, same_drive, shape, Exchange};
 use super::{Channels, Rig, RigError};
@@ -110,6 +114,49 @@ pub fn group_alive(pgid: i32) -> bool {
     }
 }
 
+/// The response file as the play's marker names it: canonical, so that a run resumed through
+/// another spelling of its folder finds the programs the killed attempt started.
+fn marked_path(response: &std::path::Path) -> PathBuf {
+    match (response.parent(), response.file_name()) {
+        (Some(dir), Some(name)) => std::fs::canonicalize(dir)
+            .map(|d| d.join(name))
+            .unwrap_or_else(|_| response.to_path_buf()),
+        _ => response.to_path_buf(),
+    }
+}
+
+/// The environment entry that marks the processes of play `response` (see the module header).
+fn play_marker(response: &std::path::Path) -> Vec<u8> {
+    let mut m = PLAY_ENV.as_bytes().to_vec();
+    m.push(b'=');
+    m.extend_from_slice(marked_path(response).as_os_str().as_encoded_bytes());
+    m
+}
+
+/// The environment variable that names a play's response file in its program's environment.
+const PLAY_ENV: &str = "REVERSO_PLAY";
+
+/// The live processes (not zombies) whose environment holds `marker` exactly, as one
+/// `NAME=value` entry. Linux tells through `/proc/<pid>/environ`; elsewhere none are found.
+fn marked_processes(marker: &[u8]) -> Vec<u32> {
+    let Ok(rd) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    let mut found = Vec::new();
+    for e in rd.flatten() {
+        let Some(pid) = e.file_name().to_str().and_then(|p| p.parse::<u32>().ok()) else {
+            continue;
+        };
+        let Ok(env) = std::fs::read(e.path().join("environ")) else {
+            continue;
+        };
+        if env.split(|&b| b == 0).any(|entry| entry == marker) && process_alive(pid) {
+            found.push(pid);
+        }
+    }
+    found
+}
+
 #[cfg(unix)]
 extern "C" fn on_signal(sig: libc::c_int) {
     let g = PLAYING.load(Ordering::SeqCst);
@@ -161,18 +208,33 @@ impl CommandRig {
                 dpath.display()
             )));
         }
-        if let Some(pgid) = std::fs::read_to_string(&pidfile)
+        // the program of that play, and whatever it started, may still be writing the response:
+        // its group when the group file was written, its marked processes in any case
+        let pgid = std::fs::read_to_string(&pidfile)
             .ok()
-            .and_then(|t| t.trim().parse::<i32>().ok())
-        {
-            let start = Instant::now();
-            while group_alive(pgid) {
-                if start.elapsed() > self.timeout {
-                    end_group(pgid, Duration::from_secs(2));
-                    break;
-                }
-                std::thread::sleep(Duration::from_millis(20));
+            .and_then(|t| t.trim().parse::<i32>().ok());
+        let marker = play_marker(&rpath);
+        let start = Instant::now();
+        loop {
+            let group = pgid.is_some_and(group_alive);
+            let marked = marked_processes(&marker);
+            if !group && marked.is_empty() {
+                break;
             }
+            if start.elapsed() > self.timeout {
+                if let Some(g) = pgid {
+                    end_group(g, Duration::from_secs(2));
+                }
+                for pid in marked {
+                    #[cfg(unix)]
+                    unsafe {
+                        // SAFETY: kill(2) on one process; no memory is touched.
+                        libc::kill(pid as i32, libc::SIGKILL);
+                    }
+                }
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(20));
         }
         let taken = complete_response(&rpath, self.format, &self.outputs, drive.len(), self.fs);
         let _ = std::fs::remove_file(&pidfile);
@@ -224,6 +286,7 @@ impl Rig for CommandRig {
         install_signal_handlers();
         let mut cmd = Command::new(&self.program);
         cmd.args(&args)
+            .env(PLAY_ENV, marked_path(&rpath))
             .current_dir(&self.dir)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -409,5 +472,67 @@ mod tests {
             .iter()
             .zip(drive.channel(0))
             .all(|(a, b)| (a - b).abs() <= step));
+    }
+
+    /// A run killed between starting the program and writing its group file: the program runs
+    /// on, unknown to the group file. The resumed play finds it by its marker, waits for it and
+    /// takes its response; the program is not started a second time.
+    #[test]
+    fn a_program_started_just_before_the_kill_is_waited_for_not_played_again() {
+        let d = tempfile::tempdir().unwrap();
+        let log = d.path().join("runs.log");
+        let script = d.path().join("slow_copy.sh");
+        std::fs::write(
+            &script,
+            format!(
+                "#!/bin/sh\necho run >> {}\nsleep 0.6\ncp \"$1\" \"$2.part\"\nmv \"$2.part\" \"$2\"\n",
+                log.display()
+            ),
+        )
+        .unwrap();
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+        let mut rig = CommandRig {
+            program: script.clone(),
+            args: vec!["{drive}".into(), "{response}".into()],
+            dir: d.path().to_path_buf(),
+            format: Exchange::Csv,
+            inputs: Channels::numbered("ch", 1),
+            outputs: Channels::numbered("ch", 1),
+            fs: 16.0,
+            timeout: Duration::from_secs(20),
+            next: 0,
+            log: Box::new(|_| {}),
+            events: Vec::new(),
+        };
+        let x: Vec<f64> = (0..64).map(|k| (k as f64 * 0.3).sin()).collect();
+        let drive = Signals::from_channels(16.0, vec![x], None).unwrap();
+        let (dpath, rpath, pidfile) = rig.paths(0);
+        write_path(&drive, &dpath, &WriteOptions::default()).unwrap();
+        // the killed attempt's program: started, marked, and no group file written
+        let mut orphan = Command::new(&script)
+            .args([&dpath, &rpath])
+            .env(PLAY_ENV, marked_path(&rpath))
+            .spawn()
+            .unwrap();
+        while !log.exists() {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert!(!pidfile.exists());
+        let y = rig.play(&drive).unwrap();
+        let _ = orphan.wait();
+        let runs = std::fs::read_to_string(&log).unwrap();
+        assert_eq!(runs.lines().count(), 1, "the program ran again: {runs}");
+        assert!(
+            rig.events[0].contains("not played again"),
+            "{:?}",
+            rig.events
+        );
+        assert_eq!(y.len(), 64);
+        assert!(y
+            .channel(0)
+            .iter()
+            .zip(drive.channel(0))
+            .all(|(a, b)| (a - b).abs() < 1e-9));
     }
 }
