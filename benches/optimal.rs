@@ -16,7 +16,9 @@
 //! equations of order 10 (60 states), N = 1e6 (`REVERSO_BENCH_WIDE_SAMPLES`), λ = 1e-6: the solve
 //! with G and Gᵀ run as the difference equations (`OptimalInverse::from_arx`) against the same
 //! solve in the model's state-space form (`OptimalInverse::new`, the products the solve used
-//! before), each with its peak resident memory over the record's size; then the iteration count
+//! before), each with its peak resident memory over the record's size, and the circulant solve
+//! (`max_cg` 0: the preconditioner's solution, no CG) with its distance from the CG drive away
+//! from the record's ends; then the iteration count
 //! of the difference-equation solve at 2, 6 and 16 drives (N = 1e5), which should not grow with
 //! the number of drives.
 //!
@@ -259,6 +261,28 @@ fn wide(n: usize) {
          goal: ≥ 10 × the solve before (106–112 s measured at this size)",
         t_ss / t_arx,
         gap / size
+    );
+    // the circulant solve (max_cg 0): one adjoint pass and the preconditioner, no CG
+    let circ = OptimalOptions { max_cg: 0, ..o.clone() };
+    let (t_circ, u_circ) = run(
+        "circulant solve     ",
+        OptimalInverse::from_arx(&set, &circ).unwrap(),
+    );
+    // agreement with the CG drive between the first and last 5 % of the record
+    let (lo, hi) = (n / 20, n - n / 20);
+    let (mut e, mut size) = (0.0, 0.0);
+    for j in 0..6 {
+        for t in lo..hi {
+            e += (u_circ[j * n + t] - u_arx[j * n + t]).powi(2);
+            size += u_arx[j * n + t].powi(2);
+        }
+    }
+    println!(
+        "  circulant solve ×{:.1} the CG solve, ×{:.0} the solve before (106 s); its drive \
+         differs from CG's by {:.1e} (relative RMS) between the record's first and last 5 %",
+        t_arx / t_circ,
+        106.0 / t_circ,
+        (e / size).sqrt()
     );
     for m in [2, 6, 16] {
         let set = rig_like_set(m, 10, 3 + m as u64);

@@ -36,6 +36,15 @@ for c in 0..2 {
     }
     assert(eta[3][c] < 0.5, `η < 0.5 % on channel ${c + 1} after three iterations (table 7.1)`);
 }
+// only the latest play stays in memory; the others come back from the run's journal, bit-exact,
+// and agree with the iteration files (RPC III, 32-bit float) to the float's resolution
+for i in 0..h.iterations {
+    for w in [[h.drive(i), io::read(`iter_0${i}_drive.rpc`)], [h.response(i), io::read(`iter_0${i}_response.rpc`)]] {
+        let e = (w[0] - w[1]).max_abs();
+        let m = w[0].max_abs();
+        for c in 0..e.len() { assert(e[c] <= 1e-7 * m[c], `iteration ${i} reads back as it was played`); }
+    }
+}
 report::overlay([desired, h.response(0), h.response(h.best)], "desired_vs_achieved.png",
                 #{title: "Sec. 7.4: desired and achieved responses",
                   labels: ["desired", "linear solution", `iteration ${h.best}`]});

@@ -9,6 +9,14 @@
 //! responses, so that errors where the model is poor cannot grow; when η grows the loop returns
 //! to the best drive, halves the gain and retries, a bounded number of times. The history keeps
 //! every drive and response; its result is the best drive.
+//!
+//! Memory is bounded whatever the iteration count: the record step (`on_play`) may say where a
+//! play's drive and response can be read back bit-exact (a campaign's journal), and then only the
+//! latest play stays in memory besides the desired responses and the zero-drive response — every
+//! other iteration is a file, read back when a correction returns to it (the guard) or the script
+//! asks for it (`History::drive`). The best drive is in memory again when the loop ends.
+
+use std::path::PathBuf;
 
 use crate::dsp::{butterworth, psd, Band, WelchOptions};
 use crate::ident::{arx, ArxOptions};
@@ -102,13 +110,53 @@ impl Default for IterateOptions {
     }
 }
 
+/// A played drive or response: in memory, or in a file that holds it bit-exact, read back when
+/// it is asked for.
+#[derive(Debug, Clone)]
+pub enum Kept {
+    /// In memory.
+    Held(Signals),
+    /// In a file: a journal signal file (`.sig`) or any file `io::read_path` reads exactly.
+    Filed(PathBuf),
+}
+
+impl Kept {
+    /// The signals, from memory or read back from the file.
+    pub fn load(&self) -> Result<Signals, IterateError> {
+        match self {
+            Kept::Held(s) => Ok(s.clone()),
+            Kept::Filed(p) if p.extension().is_some_and(|e| e == "sig") => {
+                crate::rig::journal::read_signal_file(p)
+                    .map(|(s, _)| s)
+                    .map_err(|e| IterateError::Invalid(format!("reading a play back: {e}")))
+            }
+            Kept::Filed(p) => crate::io::read_path(p, &crate::io::ReadOptions::default())
+                .map(|(s, _)| s)
+                .map_err(|e| IterateError::Invalid(format!("reading a play back: {e}"))),
+        }
+    }
+
+    /// The signals when they are in memory.
+    pub fn held(&self) -> Option<&Signals> {
+        match self {
+            Kept::Held(s) => Some(s),
+            Kept::Filed(_) => None,
+        }
+    }
+}
+
+/// What the record step says of a play: where its drive and response can be read back
+/// bit-exact (then the loop lets them go from memory when it no longer needs them), or None
+/// (they stay in memory).
+pub type Readback = Option<[PathBuf; 2]>;
+
 /// One played drive.
 #[derive(Debug, Clone)]
 pub struct Iteration {
     /// The drive as played (after any clipping).
-    pub drive: Signals,
+    pub drive: Kept,
     /// The rig's response.
-    pub response: Signals,
+    pub response: Kept,
     /// η per channel, % (eq. 6.11).
     pub eta: Vec<f64>,
     /// RMS of the response error per channel.
@@ -141,7 +189,33 @@ pub struct History {
 impl History {
     /// The best drive; None when a limit stopped the loop before any drive was played.
     pub fn result(&self) -> Option<&Signals> {
-        self.iterations.get(self.best).map(|i| &i.drive)
+        self.iterations.get(self.best).and_then(|i| i.drive.held())
+    }
+
+    /// The rig's response to the best drive; None when nothing was played.
+    pub fn best_response(&self) -> Option<&Signals> {
+        self.iterations
+            .get(self.best)
+            .and_then(|i| i.response.held())
+    }
+
+    /// The drive of iteration `k` (read back from its file when it is not in memory).
+    pub fn drive(&self, k: usize) -> Result<Signals, IterateError> {
+        self.nth(k)?.drive.load()
+    }
+
+    /// The response of iteration `k` (read back from its file when it is not in memory).
+    pub fn response(&self, k: usize) -> Result<Signals, IterateError> {
+        self.nth(k)?.response.load()
+    }
+
+    fn nth(&self, k: usize) -> Result<&Iteration, IterateError> {
+        self.iterations.get(k).ok_or_else(|| {
+            IterateError::Invalid(format!(
+                "iteration {k} does not exist; there are {}",
+                self.iterations.len()
+            ))
+        })
     }
 }
 
@@ -472,6 +546,8 @@ struct Loop<'a> {
     desired: &'a Signals,
     events: Vec<String>,
     iterations: Vec<Iteration>,
+    /// Where each iteration can be read back (None: it stays in memory).
+    files: Vec<Readback>,
     stopped: Option<String>,
 }
 
@@ -534,7 +610,7 @@ impl Loop<'_> {
         &mut self,
         drive: &Signals,
         gain: Vec<f64>,
-        on_play: &mut dyn FnMut(usize, &Iteration) -> Result<(), String>,
+        on_play: &mut OnPlay<'_>,
     ) -> Result<bool, IterateError> {
         let k = self.iterations.len();
         let what = if k == 0 {
@@ -549,15 +625,16 @@ impl Loop<'_> {
             }
             Play::Done(d, r, stop) => {
                 let (etas, rms) = self.measure(&r);
-                let it = Iteration {
-                    drive: d,
-                    response: r,
+                let files = on_play(k, &d, &r).map_err(IterateError::Invalid)?;
+                self.iterations.push(Iteration {
+                    drive: Kept::Held(d),
+                    response: Kept::Held(r),
                     eta: etas,
                     rms_error: rms,
                     gain,
-                };
-                on_play(k, &it).map_err(IterateError::Invalid)?;
-                self.iterations.push(it);
+                });
+                self.files.push(files);
+                self.spill(k);
                 match stop {
                     Some(why) => {
                         self.stop(why);
@@ -566,6 +643,46 @@ impl Loop<'_> {
                     None => Ok(true),
                 }
             }
+        }
+    }
+
+    /// Lets every play but `keep` go from memory when it can be read back.
+    fn spill(&mut self, keep: usize) {
+        for (k, (it, f)) in self.iterations.iter_mut().zip(&self.files).enumerate() {
+            if let (true, Some([d, r])) = (k != keep, f) {
+                it.drive = Kept::Filed(d.clone());
+                it.response = Kept::Filed(r.clone());
+            }
+        }
+    }
+
+    /// Lets iteration `k`'s response go from memory when it can be read back.
+    fn release_response(&mut self, k: usize) {
+        if let (Some(it), Some(Some([_, r]))) = (self.iterations.get_mut(k), self.files.get(k)) {
+            it.response = Kept::Filed(r.clone());
+        }
+    }
+
+    /// Iteration `k` with its drive and response in memory (read back if they were let go).
+    fn hold(&mut self, k: usize) -> Result<(), IterateError> {
+        let it = &mut self.iterations[k];
+        if it.drive.held().is_none() {
+            it.drive = Kept::Held(it.drive.load()?);
+        }
+        if it.response.held().is_none() {
+            it.response = Kept::Held(it.response.load()?);
+        }
+        Ok(())
+    }
+
+    /// The drive and response of iteration `k`, which `hold` put in memory.
+    fn pair(&self, k: usize) -> Result<(&Signals, &Signals), IterateError> {
+        let it = &self.iterations[k];
+        match (it.drive.held(), it.response.held()) {
+            (Some(d), Some(r)) => Ok((d, r)),
+            _ => Err(IterateError::Invalid(format!(
+                "iteration {k} is not in memory (the loop reads it back before it uses it)"
+            ))),
         }
     }
 
@@ -588,53 +705,64 @@ fn correct(
     band: Option<(f64, f64)>,
 ) -> Result<Signals, IterateError> {
     let (desired, o, k) = (lp.desired, lp.o, lp.iterations.len());
-    let cur = &lp.iterations[base];
-    let events = &mut lp.events;
+    lp.hold(base)?;
+    let (cur_drive, cur_response) = lp.pair(base)?;
+    let (cur_drive, cur_response) = (cur_drive.clone(), cur_response.clone());
     let inv_err =
         |e: crate::invert::InvertError| IterateError::Invalid(format!("the inverse: {e}"));
-    let err = desired.sub(&cur.response).map_err(IterateError::from)?;
+    let err = desired.sub(&cur_response).map_err(IterateError::from)?;
+    // the response is spent: out of memory for the solve when it can be read back
+    drop(cur_response);
+    lp.release_response(base);
+    let events = &mut lp.events;
     let raw = match current.realisation() {
         crate::invert::Realisation::Optimal(opt) => {
             let (d, solve) = if opt.options.bounds.is_empty() {
                 opt.drives_for(&err)
             } else {
-                opt.correction_for(&err, &cur.drive)
+                opt.correction_for(&err, &cur_drive)
             }
             .map_err(inv_err)?;
-            events.push(format!(
-                "correction {k}: the optimal solve took {} products, relative {} {:.1e}{}",
-                solve.iterations,
-                if opt.options.bounds.is_empty() {
-                    "residual"
-                } else {
-                    "projected gradient"
-                },
-                solve.residual,
-                if solve.residual > opt.options.tol {
-                    format!(
-                        " — above tol {:e}: max_cg {} was reached (raise it, or lambda)",
-                        opt.options.tol, opt.options.max_cg
-                    )
-                } else {
-                    String::new()
-                }
-            ));
+            events.push(if opt.options.max_cg == 0 {
+                format!("correction {k}: the circulant solve (max_cg 0: no CG iterations)")
+            } else {
+                format!(
+                    "correction {k}: the optimal solve took {} products, relative {} {:.1e}{}",
+                    solve.iterations,
+                    if opt.options.bounds.is_empty() {
+                        "residual"
+                    } else {
+                        "projected gradient"
+                    },
+                    solve.residual,
+                    if solve.residual > opt.options.tol {
+                        format!(
+                            " — above tol {:e}: max_cg {} was reached (raise it, or lambda)",
+                            opt.options.tol, opt.options.max_cg
+                        )
+                    } else {
+                        String::new()
+                    }
+                )
+            });
             d
         }
         _ => current.apply(&err, None).map_err(inv_err)?,
     };
     let corr = band_limit(&raw, band)?;
-    let data: Vec<f64> = cur
-        .drive
+    drop(raw);
+    drop(err);
+    let data: Vec<f64> = cur_drive
         .iter_channels()
         .zip(corr.iter_channels())
         .zip(gain)
         .flat_map(|((d, c), g)| d.iter().zip(c).map(move |(a, b)| a + g * b))
         .collect();
+    drop(corr);
     let mut next = Signals::from_channel_major(
-        cur.drive.fs(),
-        cur.drive.names().to_vec(),
-        cur.drive.units().to_vec(),
+        cur_drive.fs(),
+        cur_drive.names().to_vec(),
+        cur_drive.units().to_vec(),
         data,
     )
     .map_err(IterateError::from)?;
@@ -690,12 +818,19 @@ fn fixed_weights(
     Ok(inv.clone())
 }
 
+/// The record step: sees play `k`'s drive (as played) and response as soon as they are in (to
+/// write its files) and says where they can be read back; an error stops the loop.
+pub type OnPlay<'a> = dyn FnMut(usize, &Signals, &Signals) -> Result<Readback, String> + 'a;
+
 /// Runs the loop: iteration 0 plays the linear solution `inv.apply(desired)`, then each
 /// correction plays `Q(drive + gain · filter(inv.apply(desired − response)))` (Q only with
 /// `q_filter`; an optimal inverse with bounds solves its correction in the box less the drive
 /// it corrects, so that drive + correction keeps within them) until every channel's
 /// η ≤ target or `max_iter` corrections. `on_play` sees every iteration as soon as it is played
-/// (to write its files); an error from it stops the loop.
+/// (to write its files) and says where it can be read back; an error from it stops the loop.
+/// Plays it can read back leave memory as soon as the loop has gone past them (see the module
+/// header): the loop holds the desired responses, the zero-drive response, the latest play and
+/// the correction's workspace, whatever the iteration count.
 ///
 /// The steps, in order: check (`preflight`: everything knowable before the first play), play
 /// (every drive through the loop's limits and the rig's; a violation ends the loop and the
@@ -706,7 +841,7 @@ pub fn iterate(
     inv: &Inverse,
     desired: &Signals,
     o: &IterateOptions,
-    on_play: &mut dyn FnMut(usize, &Iteration) -> Result<(), String>,
+    on_play: &mut OnPlay<'_>,
 ) -> Result<History, IterateError> {
     let gain0 = preflight(rig, inv, desired, o)?;
     let m = rig.inputs();
@@ -739,6 +874,7 @@ pub fn iterate(
         desired,
         events,
         iterations: Vec::new(),
+        files: Vec::new(),
         stopped: None,
     };
     let zero_response = if o.zero_drive {
@@ -747,7 +883,7 @@ pub fn iterate(
             Play::Done(_, r, None) => Some(r),
             Play::Done(_, _, Some(why)) | Play::Refused(why) => {
                 lp.stop(why);
-                return Ok(lp.finish(0, None, band));
+                return lp.finish(0, None, band);
             }
         }
     } else {
@@ -759,8 +895,9 @@ pub fn iterate(
         .apply(desired, zero_response.as_ref())
         .map_err(inv_err)?;
     if !lp.iteration(&drive0, Vec::new(), on_play)? {
-        return Ok(lp.finish(0, zero_response, band));
+        return lp.finish(0, zero_response, band);
     }
+    drop(drive0);
     let mut current = fixed_weights(inv, desired, &mut lp.events)?;
     let mut best = 0;
     let mut gain = gain0;
@@ -779,23 +916,18 @@ pub fn iterate(
             &o.reidentify,
             (k - 1).is_multiple_of(o.reidentify_every.max(1)),
         ) {
-            let last = lp
-                .iterations
-                .last()
-                .expect("the linear solution was played");
-            let (new, line) = reidentified(
-                ro,
-                &current,
-                &last.drive,
-                &last.response,
-                k - 1,
-                zero_response.as_ref(),
-            );
+            lp.hold(k - 1)?;
+            let (drive, response) = lp.pair(k - 1)?;
+            let (new, line) =
+                reidentified(ro, &current, drive, response, k - 1, zero_response.as_ref());
             lp.events.push(line);
             if let Some(n) = new {
                 current = n;
             }
         }
+        // only the play the correction starts from stays in memory (the guard may have gone
+        // back to an earlier one: the latest then leaves, so memory stays flat)
+        lp.spill(base);
         let next = correct(&mut lp, &current, base, &gain, band)?;
         if !lp.iteration(&next, gain.clone(), on_play)? {
             break;
@@ -835,16 +967,16 @@ pub fn iterate(
             o.target
         ));
     }
-    Ok(lp.finish(best, zero_response, band))
+    lp.finish(best, zero_response, band)
 }
 
 impl Loop<'_> {
     fn finish(
-        self,
+        mut self,
         best: usize,
         zero_response: Option<Signals>,
         band: Option<(f64, f64)>,
-    ) -> History {
+    ) -> Result<History, IterateError> {
         // the best of what was played (a limit may have ended the loop early)
         let best = if best < self.iterations.len() {
             best
@@ -855,7 +987,12 @@ impl Loop<'_> {
                 })
                 .unwrap_or(0)
         };
-        History {
+        // the result in memory: the best play, read back if it was let go
+        if best < self.iterations.len() {
+            self.spill(best);
+            self.hold(best)?;
+        }
+        Ok(History {
             iterations: self.iterations,
             best,
             events: self.events,
@@ -863,7 +1000,7 @@ impl Loop<'_> {
             band,
             desired: self.desired.clone(),
             stopped: self.stopped,
-        }
+        })
     }
 }
 
@@ -929,7 +1066,7 @@ mod tests {
     }
 
     fn run(rig: &mut dyn Rig, inv: &Inverse, desired: &Signals, o: &IterateOptions) -> History {
-        iterate(rig, inv, desired, o, &mut |_, _| Ok(())).unwrap()
+        iterate(rig, inv, desired, o, &mut |_, _, _| Ok(None)).unwrap()
     }
 
     #[test]
@@ -997,7 +1134,7 @@ mod tests {
         assert_eq!(h.best, 3);
         assert_eq!(
             h.result().unwrap().channel(0),
-            h.iterations[3].drive.channel(0)
+            h.drive(3).unwrap().channel(0)
         );
     }
 
@@ -1155,7 +1292,7 @@ mod tests {
             q_filter: Some(Band::Low(30.0)),
             ..plain
         };
-        let e = iterate(&mut rig, &inv, &desired, &bad, &mut |_, _| Ok(()))
+        let e = iterate(&mut rig, &inv, &desired, &bad, &mut |_, _, _| Ok(None))
             .unwrap_err()
             .to_string();
         assert!(
@@ -1239,8 +1376,8 @@ mod tests {
         let etas: Vec<f64> = h.iterations.iter().map(|i| worst(&i.eta)).collect();
         eprintln!("bounded ILC: η {etas:?}");
         let mut active = 0;
-        for (k, it) in h.iterations.iter().enumerate() {
-            for v in it.drive.data() {
+        for k in 0..h.iterations.len() {
+            for v in h.drive(k).unwrap().data() {
                 // the correction is solved in the box less the drive it corrects
                 assert!(
                     v.abs() <= bound * (1.0 + 1e-9),
@@ -1343,7 +1480,7 @@ mod tests {
             },
             ..Default::default()
         };
-        let h = iterate(&mut rec, &inv, &desired, &o, &mut |_, _| Ok(())).unwrap();
+        let h = iterate(&mut rec, &inv, &desired, &o, &mut |_, _, _| Ok(None)).unwrap();
         let why = h.stopped.clone().unwrap();
         assert!(
             why.starts_with("iteration 0 (the linear solution): drive `f")
@@ -1369,7 +1506,7 @@ mod tests {
             max_iter: 1,
             ..Default::default()
         };
-        let h = iterate(&mut rec, &inv, &desired, &o, &mut |_, _| Ok(())).unwrap();
+        let h = iterate(&mut rec, &inv, &desired, &o, &mut |_, _, _| Ok(None)).unwrap();
         assert!(rec
             .played
             .iter()
@@ -1390,7 +1527,7 @@ mod tests {
         };
         // desired responses beyond a response limit are found before the first play
         let before = rec.played.len();
-        let e = iterate(&mut rec, &inv, &desired, &o, &mut |_, _| Ok(())).unwrap_err();
+        let e = iterate(&mut rec, &inv, &desired, &o, &mut |_, _, _| Ok(None)).unwrap_err();
         assert!(matches!(e, IterateError::Limit(_)), "{e:?}");
         assert!(
             e.to_string().contains("the desired response `z1` reaches")
@@ -1413,7 +1550,7 @@ mod tests {
             zero_drive: false,
             ..Default::default()
         };
-        let h = iterate(&mut rec, &inv, &desired, &o, &mut |_, _| Ok(())).unwrap();
+        let h = iterate(&mut rec, &inv, &desired, &o, &mut |_, _, _| Ok(None)).unwrap();
         let why = h.stopped.clone().unwrap();
         assert!(
             why.contains("stopping") && why.starts_with("iteration 0"),
@@ -1459,5 +1596,111 @@ mod tests {
         let best = worst(&h.iterations[h.best].eta);
         assert!(h.iterations.iter().all(|i| worst(&i.eta) >= best));
         assert!(best < worst(&h.iterations[0].eta));
+    }
+
+    /// With every play readable from a file, the loop keeps only the latest in memory, returns
+    /// to a best drive it had let go (the guard) by reading it back, re-identifies on a pair
+    /// it reads back, and ends with the same history, to the bit, as when everything stays in
+    /// memory: the result and its response held, every other iteration a file.
+    #[test]
+    fn plays_read_back_from_their_files_give_the_same_history_to_the_bit() {
+        let (model, rig_model) = mck_pair(50.0);
+        let desired = rig_model
+            .simulate(&forces(50.0, 20.0, [(0.1, 6.0), (0.05, 2.0)], 5))
+            .unwrap();
+        let weak = StateSpace::new(
+            model.phi().clone(),
+            model.gamma().scaled(0.45),
+            model.c().clone(),
+            model.d().clone(),
+            50.0,
+        )
+        .unwrap();
+        let inv = auto(&[Source::StateSpace(&weak)]).unwrap();
+        let guarded = IterateOptions {
+            gain: vec![2.0],
+            max_iter: 6,
+            target: 0.0,
+            ..Default::default()
+        };
+        let reidentifying = IterateOptions {
+            reidentify: Some(opts(Kind::Normal, 2)),
+            reidentify_every: 2,
+            gain: vec![0.8],
+            ..guarded.clone()
+        };
+        for (o, event) in [
+            (guarded, "gain halved"),
+            (reidentifying, "re-identified at"),
+        ] {
+            same_history_from_files(&inv, &rig_model, &desired, &o, event);
+        }
+    }
+
+    fn same_history_from_files(
+        inv: &Inverse,
+        rig_model: &StateSpace,
+        desired: &Signals,
+        o: &IterateOptions,
+        event: &str,
+    ) {
+        let held = run(&mut LinearRig::new(rig_model.clone()), inv, desired, o);
+        let d = tempfile::tempdir().unwrap();
+        let mut seen = Vec::new();
+        let filed = iterate(
+            &mut LinearRig::new(rig_model.clone()),
+            inv,
+            desired,
+            o,
+            &mut |k, drive, response| {
+                let files = [
+                    d.path().join(format!("play_{k}_drive.sig")),
+                    d.path().join(format!("play_{k}_response.sig")),
+                ];
+                for (f, sig) in files.iter().zip([drive, response]) {
+                    std::fs::write(f, crate::rig::journal::encode(sig)).unwrap();
+                }
+                seen.push(drive.clone());
+                Ok(Some(files))
+            },
+        )
+        .unwrap();
+        assert!(
+            held.events.iter().any(|e| e.contains(event)),
+            "{:?}",
+            held.events
+        );
+        assert_eq!(filed.events, held.events);
+        assert_eq!(filed.best, held.best);
+        assert_eq!(filed.iterations.len(), held.iterations.len());
+        for (k, (a, b)) in filed.iterations.iter().zip(&held.iterations).enumerate() {
+            assert_eq!(a.eta, b.eta, "iteration {k}");
+            assert_eq!(a.drive.held().is_some(), k == filed.best, "iteration {k}");
+            assert_eq!(
+                a.response.held().is_some(),
+                k == filed.best,
+                "iteration {k}"
+            );
+            assert!(b.drive.held().is_some());
+            assert_eq!(
+                filed.drive(k).unwrap().data(),
+                held.drive(k).unwrap().data()
+            );
+            assert_eq!(filed.drive(k).unwrap().data(), seen[k].data());
+            assert_eq!(
+                filed.response(k).unwrap().data(),
+                held.response(k).unwrap().data()
+            );
+        }
+        assert_eq!(
+            filed.result().unwrap().data(),
+            held.result().unwrap().data()
+        );
+        assert!(filed.best_response().is_some());
+        assert!(filed
+            .drive(99)
+            .unwrap_err()
+            .to_string()
+            .contains("there are"));
     }
 }

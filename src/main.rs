@@ -305,6 +305,14 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
 }
 
 fn main() -> ExitCode {
+    // glibc raises its mmap threshold after every large free, up to 32 MiB, so that at lab size
+    // (channels of 15 MB) freed records stay in the heap and the process keeps their memory;
+    // fixed at 1 MiB, every buffer that size and more is mapped and unmapped whole
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    unsafe {
+        // SAFETY: mallopt only sets an allocator parameter, before any thread is started.
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 20);
+    }
     let term = Rc::new(Terminal);
     match real_main(term.clone()) {
         Ok(code) => code,

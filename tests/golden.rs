@@ -143,7 +143,7 @@ fn chain() -> Vec<(&'static str, String)> {
             target: 0.0,
             ..Default::default()
         },
-        &mut |_, _| Ok(()),
+        &mut |_, _, _| Ok(None),
     )
     .unwrap();
     out.push((

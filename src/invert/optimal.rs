@@ -32,7 +32,7 @@ use crate::model::{analysis::spectral_radius, StateSpace};
 use crate::signal::per_channel;
 use crate::signal::Signals;
 use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 /// Options of the optimal inversion.
 #[derive(Debug, Clone, PartialEq)]
@@ -48,7 +48,11 @@ pub struct OptimalOptions {
     pub bounds: Vec<(f64, f64)>,
     /// Relative residual (unbounded) or projected-gradient norm (bounded) to stop at.
     pub tol: f64,
-    /// Most CG (or projected-gradient) iterations.
+    /// Most CG (or projected-gradient) iterations. 0: none — the circulant solve, u = S⁻¹Gᵀ W² y_d
+    /// with S the preconditioner's symbol (the frequency-domain optimal drive, exact but for
+    /// the record's first and last impulse-response lengths): one adjoint product and the
+    /// drives' FFTs, the way to a correction at lab size, where norm-optimal ILC's next
+    /// iteration takes out what the ends leave. Needs the preconditioner and no drive bounds.
     pub max_cg: usize,
     /// Precondition the conjugate gradients with the circulant approximation of the normal
     /// equations (see `Circulant`); false gives plain CG (the reference).
@@ -126,6 +130,32 @@ pub struct OptimalInverse {
     /// The preconditioner's number of coarse lines K, when forced (tests); chosen per record
     /// otherwise.
     coarse: Option<usize>,
+    /// The latest solve's preconditioner symbol, shared by the inverse's copies.
+    symbols: Arc<SymbolCache>,
+}
+
+/// The preconditioner's symbol of the latest solve, kept for the next solve of the same length
+/// with the same weights and regularisation: norm-optimal ILC solves every correction with one
+/// fixed W (and iteration 0 with the same, 1 / RMS of the desired responses), so the symbol —
+/// at 64 drives a few million complex values, the larger part of a lab-size solve's time — is
+/// computed once per campaign instead of once per correction.
+#[derive(Default)]
+struct SymbolCache(Mutex<Option<Symbol>>);
+
+impl std::fmt::Debug for SymbolCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("SymbolCache")
+    }
+}
+
+/// One computed symbol and what it was computed for.
+struct Symbol {
+    /// W², λ and μ (absolute), the record length, the forced K, and whether it is padded.
+    key: (Vec<u64>, u64, u64, usize, Option<usize>, bool),
+    k: usize,
+    l: usize,
+    inv: Arc<Vec<C64>>,
+    ends: Arc<Vec<Vec<f64>>>,
 }
 
 /// What one solve did.
@@ -133,7 +163,8 @@ pub struct OptimalInverse {
 pub struct Solve {
     /// Iterations used.
     pub iterations: usize,
-    /// Relative residual (unbounded) or relative projected-gradient norm (bounded).
+    /// Relative residual (unbounded) or relative projected-gradient norm (bounded); NaN for
+    /// the circulant solve (`max_cg` 0), which computes none (it would cost two products).
     pub residual: f64,
 }
 
@@ -211,7 +242,7 @@ struct Circulant {
     /// Coarse lines k = 0…K at frequency k/2K.
     k: usize,
     /// S(ω_k)⁻¹, upper triangle row by row per coarse line.
-    inv: Vec<C64>,
+    inv: Arc<Vec<C64>>,
     fwd: Arc<dyn RealToComplex<f64>>,
     bwd: Arc<dyn ComplexToReal<f64>>,
     buf: Vec<f64>,
@@ -223,7 +254,7 @@ struct Circulant {
     /// Per drive, 1/√d_t for the last samples t = len − 1, len − 2, … (nearest the end first):
     /// d_t = diag(A)_t / diag(C), how much less the drive's last samples reach the responses
     /// before the record ends than the circulant assumes.
-    ends: Vec<Vec<f64>>,
+    ends: Arc<Vec<Vec<f64>>>,
 }
 
 /// Index of (a, b), a ≤ b, in an upper triangle stored row by row.
@@ -453,10 +484,21 @@ impl OptimalInverse {
         };
         check("lambda", o.lambda)?;
         check("mu", o.mu)?;
-        if !(o.tol > 0.0 && o.tol < 1.0) || o.max_cg == 0 {
+        if !(o.tol > 0.0 && o.tol < 1.0) {
             return Err(InvertError::Invalid(format!(
-                "tol {} must lie in (0, 1) and max_cg {} be positive",
-                o.tol, o.max_cg
+                "tol {} must lie in (0, 1)",
+                o.tol
+            )));
+        }
+        if o.max_cg == 0 && (!o.precondition || !o.bounds.is_empty()) {
+            return Err(InvertError::Invalid(format!(
+                "max_cg 0 (the circulant solve) needs the preconditioner and no drive bounds{}; \
+                 give max_cg ≥ 1",
+                if o.precondition {
+                    " (the bounds need projected-gradient iterations)"
+                } else {
+                    " (precondition is false)"
+                }
             )));
         }
         let w: Vec<f64> = if o.weights.is_empty() {
@@ -499,6 +541,7 @@ impl OptimalInverse {
             w2: w.iter().map(|v| v * v).collect(),
             scale: 1.0,
             coarse: None,
+            symbols: Arc::default(),
         };
         inv.scale = inv.largest_eigenvalue(&inv.w2, 256)?;
         Ok(inv)
@@ -868,6 +911,20 @@ impl OptimalInverse {
         };
         let mut shown = 0;
         precondition(pre.as_mut(), &r, &mut work.w, &mut work.scratch);
+        if self.options.max_cg == 0 {
+            // the circulant solve: S⁻¹ b
+            drop((r, u, pre));
+            let mut u = work.w;
+            u.truncate(m * len);
+            crate::progress::tell("invert::optimal", 100, 100);
+            return Ok((
+                u,
+                Solve {
+                    iterations: 0,
+                    residual: f64::NAN,
+                },
+            ));
+        }
         let mut q = work.w[..m * len].to_vec();
         let mut rz = dot(&r, &q);
         let mut rr = dot(&r, &r);
@@ -1278,6 +1335,72 @@ impl OptimalInverse {
         len: usize,
         coarse: Option<usize>,
     ) -> Result<Circulant, InvertError> {
+        let key = (
+            w2.iter().map(|v| v.to_bits()).collect::<Vec<u64>>(),
+            (self.options.lambda * scale).to_bits(),
+            (self.options.mu * scale).to_bits(),
+            len,
+            coarse,
+            self.options.max_cg == 0,
+        );
+        let cached = self.symbols.0.lock().ok().and_then(|c| {
+            c.as_ref()
+                .filter(|s| s.key == key)
+                .map(|s| (s.k, s.l, s.inv.clone(), s.ends.clone()))
+        });
+        let (k, l, inv, ends) = match cached {
+            Some(c) => c,
+            None => {
+                let (k, l, inv) = self.symbol(w2, scale, len, coarse)?;
+                let (inv, ends) = (Arc::new(inv), Arc::new(self.end_scaling(w2, scale, len)?));
+                if let Ok(mut c) = self.symbols.0.lock() {
+                    *c = Some(Symbol {
+                        key,
+                        k,
+                        l,
+                        inv: inv.clone(),
+                        ends: ends.clone(),
+                    });
+                }
+                (k, l, inv, ends)
+            }
+        };
+        let m = self.m;
+        let zero = C64::new(0.0, 0.0);
+        let mut planner = RealFftPlanner::<f64>::new();
+        let fwd = planner.plan_fft_forward(l);
+        let bwd = planner.plan_fft_inverse(l);
+        let scratch = fwd
+            .make_scratch_vec()
+            .into_iter()
+            .chain(bwd.make_scratch_vec())
+            .collect();
+        Ok(Circulant {
+            len,
+            l,
+            m,
+            k,
+            inv,
+            fwd,
+            bwd,
+            buf: vec![0.0; l],
+            scratch,
+            x: vec![zero; m],
+            col: vec![zero; m],
+            col2: vec![zero; m],
+            ends,
+        })
+    }
+
+    /// The symbol's coarse lines K, the FFT length L and S(ω_k)⁻¹ packed per coarse line (see
+    /// `circulant`).
+    fn symbol(
+        &self,
+        w2: &[f64],
+        scale: f64,
+        len: usize,
+        coarse: Option<usize>,
+    ) -> Result<(usize, usize, Vec<C64>), InvertError> {
         let l = even_smooth_length(len);
         let m = self.m;
         let tri = m * (m + 1) / 2;
@@ -1327,30 +1450,16 @@ impl OptimalInverse {
                 (k, inv)
             }
         };
-        let zero = C64::new(0.0, 0.0);
-        let mut planner = RealFftPlanner::<f64>::new();
-        let fwd = planner.plan_fft_forward(l);
-        let bwd = planner.plan_fft_inverse(l);
-        let scratch = fwd
-            .make_scratch_vec()
-            .into_iter()
-            .chain(bwd.make_scratch_vec())
-            .collect();
-        Ok(Circulant {
-            len,
-            l,
-            m,
-            k,
-            inv,
-            fwd,
-            bwd,
-            buf: vec![0.0; l],
-            scratch,
-            x: vec![zero; m],
-            col: vec![zero; m],
-            col2: vec![zero; m],
-            ends: self.end_scaling(w2, scale, len)?,
-        })
+        // the circulant solve zero-pads: S⁻¹'s kernel, a symbol interpolated on lines π/K apart,
+        // reaches about 2K samples either way; padded by four times that, the record's end does
+        // not wrap onto its start (at 16 × 16 this halves the solve's error at the ends; as a
+        // CG preconditioner the padding saves ≈ 10 % of the iterations, and is left out there)
+        let l = if self.options.max_cg == 0 {
+            even_smooth_length(len + len.min(8 * k))
+        } else {
+            l
+        };
+        Ok((k, l, inv))
     }
 
     /// The end correction of the circulant preconditioner, P = D^{−1/2} C⁻¹ D^{−1/2} with D the
@@ -1692,6 +1801,46 @@ mod tests {
             .all(|(w, _, t)| w == "invert::optimal" && *t == 100));
         assert!(seen.windows(2).all(|p| p[0].1 <= p[1].1));
         assert_eq!(seen.last().map(|x| x.1), Some(100));
+    }
+
+    /// Norm-optimal ILC's solves share one symbol: a second solve of the same length with the
+    /// same weights (here through a copy of the inverse, as iterate's fixed-weight inverse is)
+    /// uses the symbol the first computed, and gives the same drive to the bit; other weights
+    /// or another length compute their own.
+    #[test]
+    fn solves_with_the_same_weights_share_one_symbol() {
+        let s = two_mass(100.0);
+        let len = 3000;
+        let inv = OptimalInverse::new(&s, &OptimalOptions::default()).unwrap();
+        let desired = lcg(5, 2 * len);
+        let held = || {
+            inv.symbols
+                .0
+                .lock()
+                .unwrap()
+                .as_ref()
+                .map(|s| s.inv.clone())
+                .unwrap()
+        };
+        let (u1, _) = inv.solve(&desired, len).unwrap();
+        let first = held();
+        let copy = inv.clone();
+        let (u2, _) = copy.solve(&desired, len).unwrap();
+        assert!(
+            Arc::ptr_eq(&first, &held()),
+            "the symbol was computed again"
+        );
+        assert_eq!(u1, u2);
+        let other = inv.with_weights(vec![1.0, 3.0]).unwrap();
+        other.solve(&desired, len).unwrap();
+        assert!(
+            !Arc::ptr_eq(&first, &held()),
+            "other weights took the symbol of the first"
+        );
+        inv.solve(&desired[..2 * 2000], 2000).unwrap();
+        assert_ne!(held().len(), 0);
+        let (u3, _) = inv.solve(&desired, len).unwrap();
+        assert_eq!(u1, u3);
     }
 
     #[test]

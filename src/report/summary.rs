@@ -91,7 +91,7 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
     let md_path = dir.join("report.md");
     super::refuse_existing(&md_path)?;
     let h = input.history;
-    let Some(best) = h.iterations.get(h.best) else {
+    let (Some(best), Some(achieved)) = (h.iterations.get(h.best), h.best_response()) else {
         return Err(ReportError::Invalid(format!(
             "no drive was played, so there is nothing to report ({})",
             h.stopped
@@ -102,8 +102,8 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
     let mut p = Pictures {
         input,
         dir,
-        achieved: &best.response,
-        error: sub(&best.response, &h.desired)?,
+        achieved,
+        error: sub(achieved, &h.desired)?,
         best_label: format!("achieved (iteration {})", h.best),
         list: Vec::new(),
     };
@@ -115,7 +115,7 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
     p.model_fit()?;
     let ratios = p.damage()?;
     p.identification()?;
-    let md = markdown(input, best, &ratios, &p.list);
+    let md = markdown(input, best, achieved, &ratios, &p.list);
     crate::io::write_atomic(&md_path, None, |w| Ok(w.write_all(md.as_bytes())?))?;
     Ok(Written {
         pictures: p.list.into_iter().map(|(_, p)| p).collect(),
@@ -493,11 +493,12 @@ impl Pictures<'_> {
 fn markdown(
     input: &ReportInput<'_>,
     best: &crate::iterate::Iteration,
+    achieved: &Signals,
     ratios: &[f64],
     pictures: &[(String, PathBuf)],
 ) -> String {
     let h = input.history;
-    let (desired, achieved, title) = (&h.desired, &best.response, input.title);
+    let (desired, title) = (&h.desired, input.title);
     let iters = h.iterations.len();
     let mut md = String::new();
     let _ = writeln!(md, "# {title}\n");
@@ -613,7 +614,7 @@ mod tests {
             target: 0.0,
             ..Default::default()
         };
-        let h = iterate(&mut rig, &inv, &y, &o, &mut |_, _| Ok(())).unwrap();
+        let h = iterate(&mut rig, &inv, &y, &o, &mut |_, _, _| Ok(None)).unwrap();
         let dir = tempfile::tempdir().unwrap();
         let input = ReportInput {
             title: "test campaign",

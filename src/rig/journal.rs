@@ -239,6 +239,23 @@ pub struct Journal {
     seeds: VecDeque<(String, u64)>,
     next: usize,
     replayed: usize,
+    /// The latest play: its drive's fingerprint and its two files.
+    last: Option<(Fingerprint, [PathBuf; 2])>,
+}
+
+/// A drive's shape and 64 of its samples, evenly spaced: enough to tell that a drive is the one
+/// the journal played last, at no cost beside a play.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Fingerprint(usize, usize, u64);
+
+fn fingerprint(s: &Signals) -> Fingerprint {
+    let data = s.data();
+    let step = (data.len() / 64).max(1);
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for v in data.iter().step_by(step) {
+        h = (h ^ v.to_bits()).wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    Fingerprint(s.channels(), s.len(), h)
 }
 
 impl Journal {
@@ -296,6 +313,7 @@ impl Journal {
             seeds,
             next: 0,
             replayed: 0,
+            last: None,
         })
     }
 
@@ -327,6 +345,15 @@ impl Journal {
     /// Plays answered from the record so far.
     pub fn replayed(&self) -> usize {
         self.replayed
+    }
+
+    /// The files that hold the latest play's drive and response bit-exact, when `drive` is the
+    /// drive of that play (else None).
+    pub fn last_play(&self, drive: &Signals) -> Option<[PathBuf; 2]> {
+        match &self.last {
+            Some((f, files)) if *f == fingerprint(drive) => Some(files.clone()),
+            _ => None,
+        }
     }
 
     /// A fresh seed for `what`: the recorded one on a resumed run (in order), else `draw()`
@@ -369,6 +396,7 @@ impl Journal {
     fn play(&mut self, rig: &mut dyn Rig, drive: &Signals) -> Result<Signals, RigError> {
         let n = self.next;
         if let Some(Entry::Play {
+            drive: drive_rel,
             drive_sha256,
             response,
             response_sha256,
@@ -395,6 +423,7 @@ impl Journal {
                 )));
             }
             rig.skip_play();
+            self.last = Some((fingerprint(drive), [self.dir.join(drive_rel), path]));
             self.next += 1;
             self.replayed += 1;
             return Ok(r);
@@ -408,6 +437,7 @@ impl Journal {
         let rd = self
             .write_file(&response_rel, &r)
             .map_err(|e| RigError::new(e.to_string()))?;
+        let files = [self.dir.join(&drive_rel), self.dir.join(&response_rel)];
         self.append(&Entry::Play {
             n,
             rig: rig.describe(),
@@ -417,6 +447,7 @@ impl Journal {
             response_sha256: rd.sha256,
         })
         .map_err(|e| RigError::new(e.to_string()))?;
+        self.last = Some((fingerprint(drive), files));
         self.next += 1;
         Ok(r)
     }

@@ -402,7 +402,7 @@ mod tests {
             target: 3.0,
             ..Default::default()
         };
-        let h = iterate(rig, &inv, &desired, &o, &mut |_, _| Ok(())).unwrap();
+        let h = iterate(rig, &inv, &desired, &o, &mut |_, _, _| Ok(None)).unwrap();
         h.iterations.iter().map(|i| i.eta.clone()).collect()
     }
 

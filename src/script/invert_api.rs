@@ -510,7 +510,11 @@ assert(s.riccati_residual < 1e-10 && s.delays.len() == 2);"#,
          HᴴW²H + λ + μ|1 − e^(−jω)|², kept Hermitian-packed on a grid refined until it \
          interpolates to 5 % (at most a quarter of the drives' size), with the record's last \
          samples rescaled by their share of the impulse energy (`precondition: false` gives \
-         plain CG). Memory: the desired responses and about five records more. Progress per \
+         plain CG). `max_cg: 0` is the circulant solve: no CG, u = S⁻¹GᵀW²y_d (the \
+         frequency-domain optimal drive, exact but for the record's first and last seconds; \
+         one adjoint product where each CG iteration costs two more) — the way to norm-optimal \
+         ILC at lab size, whose next correction takes out what the ends leave (not with \
+         `bounds`). Memory: the desired responses and about five records more. Progress per \
          iteration as `invert::optimal`. In iterate() it is norm-optimal ILC; with `bounds`, \
          each correction is solved so that the corrected drive keeps within them.",
         r#"// sec. 7.5: both classical inverses are unstable
@@ -523,6 +527,14 @@ let inv = invert::optimal(plant, #{lambda: 1e-10, tol: 1e-8, max_cg: 2000});
 assert(inv.method == "optimal");
 let y = plant.simulate(inv.apply(desired));
 assert(metrics::eta(desired, y)[0] < 1.0 && metrics::eta(desired, y)[1] < 1.0);
+// the circulant solve (max_cg: 0): the CG solve's drive, but near the record's ends
+let c = invert::optimal(plant, #{max_cg: 0}).apply(desired);
+let u = invert::optimal(plant).apply(desired);
+let e = metrics::eta(u.slice(2, 18), c.slice(2, 18));
+assert(e[0] < 0.1 && e[1] < 0.1);   // per cent, between the first and last 2 s
+let msg = "";
+try { invert::optimal(plant, #{max_cg: 0, bounds: [-5, 5]}); } catch (x) { msg = x; }
+assert(msg.contains("give max_cg ≥ 1"));
 let capped = invert::optimal(plant, #{bounds: [-5, 5]}).apply(desired);
 assert(capped.max_abs()[0] <= 5.0 && capped.max_abs()[1] <= 5.0);
 // plain CG reaches the same residual, in many more iterations
@@ -570,7 +582,7 @@ assert(fast.iterations < plain.iterations && plain.residual <= 1e-6);"#,
             bounds,
             tol: o.f64_in("tol", 1e-15, 0.5)?.unwrap_or(d.tol),
             max_cg: o
-                .int_in("max_cg", 1, 10_000_000)?
+                .int_in("max_cg", 0, 10_000_000)?
                 .map_or(d.max_cg, |v| v as usize),
             precondition: o.bool("precondition")?.unwrap_or(d.precondition),
         };

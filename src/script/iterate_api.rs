@@ -279,18 +279,19 @@ fn run_iterate(
     };
     let plays = io.max_iter + 1;
     let names = iteration_files(s, &folder, ext, plays)?;
-    let mut write = |k: usize, it: &crate::iterate::Iteration| -> Result<(), String> {
+    // every play is written to its iteration files; the journal's bit-exact copy is where the
+    // loop reads it back once it has let it go from memory
+    let mut write = |k: usize, drive: &Signals, response: &Signals| {
         s.progress("iterate", k + 1, plays);
-        let Some(pair) = names.get(k) else {
-            return Ok(());
-        };
-        for (name, sig) in pair.iter().zip([&it.drive, &it.response]) {
-            let real = s.resolve_write(name)?;
-            let digest = crate::io::write_path(sig, &real, &iteration_write_options())
-                .map_err(|e| e.to_string())?;
-            s.record_write(name, &real, &digest);
+        if let Some(pair) = names.get(k) {
+            for (name, sig) in pair.iter().zip([drive, response]) {
+                let real = s.resolve_write(name)?;
+                let digest = crate::io::write_path(sig, &real, &iteration_write_options())
+                    .map_err(|e| e.to_string())?;
+                s.record_write(name, &real, &digest);
+            }
         }
-        Ok(())
+        Ok(s.last_play_files(drive))
     };
     let mut r = rig.0.borrow_mut();
     let h = err(func, iterate(r.as_mut(), &inv.0, desired, &io, &mut write))?;
@@ -716,7 +717,11 @@ assert(refused);"#,
          written into the run folder, or its sub-folder `folder`, as `iter_NN_drive` and \
          `iter_NN_response` (`files`: \"rpc\" default — RPC III, 32-bit float, with names and \
          units —, \"wav\" (32-bit float), \"csv\" or \"none\"; the bit-exact record of every \
-         play is the run's journal).",
+         play is the run's journal). In a run folder the loop keeps only its latest play in \
+         memory (beside the desired responses and the zero-drive response), whatever \
+         `max_iter`: the others are read back from the journal when the loop returns to them or \
+         history.drive / history.response asks for them, and the best is in memory when it \
+         ends.",
         r#"let plant = ss([[0.5]], [[1.0]], [[1.0]], [[0.5]], 100);
 let r = rig::linear(ss([[0.55]], [[1.1]], [[1.0]], [[0.45]], 100));   // the rig differs a little
 let desired = plant.simulate(excite::random(#{fs: 100, duration: 20, band: [0, 20], fade: 1, seed: 9}));
@@ -884,24 +889,26 @@ assert(h.desired().max_abs() == d.max_abs());"#,
     api.doc(
         "method",
         "history.drive(i: int) -> Signals",
-        "The drive played at iteration `i` (after any clipping).",
+        "The drive played at iteration `i` (after any clipping); in a run folder read back \
+         bit-exact from the run's journal unless it is the best.",
         r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
 let h = iterate(rig::linear(m), invert::auto(m), m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1})), #{files: "none"});
 assert(h.drive(0).len == 200);"#,
     )
     .global("drive", |h: &mut HistoryHandle, i: i64| {
-        index(h, i, "drive").map(|k| h.0.iterations[k].drive.clone())
+        index(h, i, "drive").and_then(|k| err("history.drive", h.0.drive(k)))
     });
     api.doc(
         "method",
         "history.response(i: int) -> Signals",
-        "The rig's response at iteration `i`.",
+        "The rig's response at iteration `i`; in a run folder read back bit-exact from the \
+         run's journal unless it is the best.",
         r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
 let h = iterate(rig::linear(m), invert::auto(m), m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1})), #{files: "none"});
 assert(h.response(0).channels == 1);"#,
     )
     .global("response", |h: &mut HistoryHandle, i: i64| {
-        index(h, i, "response").map(|k| h.0.iterations[k].response.clone())
+        index(h, i, "response").and_then(|k| err("history.response", h.0.response(k)))
     });
     api.doc(
         "method",

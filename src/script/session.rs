@@ -497,6 +497,12 @@ impl Session {
         }
     }
 
+    /// Where the journal holds the latest play bit-exact, when `drive` was its drive (None
+    /// without a journal).
+    pub fn last_play_files(&self, drive: &crate::signal::Signals) -> Option<[PathBuf; 2]> {
+        self.journal().and_then(|j| j.borrow().last_play(drive))
+    }
+
     /// A seed drawn fresh for `what`: on a resumed run the one the interrupted run drew.
     pub fn fresh_seed(&self, what: &str, draw: impl FnOnce() -> u64) -> Result<u64, String> {
         match self.journal() {
