@@ -263,7 +263,10 @@ fn wide(n: usize) {
         gap / size
     );
     // the circulant solve (max_cg 0): one adjoint pass and the preconditioner, no CG
-    let circ = OptimalOptions { max_cg: 0, ..o.clone() };
+    let circ = OptimalOptions {
+        max_cg: 0,
+        ..o.clone()
+    };
     let (t_circ, u_circ) = run(
         "circulant solve     ",
         OptimalInverse::from_arx(&set, &circ).unwrap(),

@@ -397,122 +397,385 @@ impl Structured {
         start: &[f64],
         out: &mut [f64],
     ) -> Result<(), Diverged> {
-        let dot = |a: &[f64], b: &[f64]| -> f64 {
-            #[cfg(target_arch = "x86_64")]
-            {
-                if AVX {
-                    // SAFETY: AVX is true only inside `run_avx2`, entered after the CPU was found
-                    // to support AVX2.
-                    return unsafe { dot_avx2(a, b) };
-                }
-            }
-            dot(a, b)
-        };
-        // four dots against one vector at once: the same bits as four `dot`s, with four
-        // independent accumulator chains for the processor to overlap
-        let dot4 = |a: [&[f64]; 4], b: &[f64]| -> [f64; 4] {
-            #[cfg(target_arch = "x86_64")]
-            {
-                if AVX {
-                    // SAFETY: as for `dot`.
-                    return unsafe { dot4_avx2(a, b) };
-                }
-            }
-            a.map(|a| dot(a, b))
-        };
         let (nw, nv, lw, lv) = (self.nw, self.nv, self.lw, self.lv);
-        let (rw, rv) = (lw * nw, (lv + 1) * nv);
-        let n = feed.len;
-        let steps = n + lead;
-        let start_steps = start.len() / nw.max(1);
-        // blocks of steps, with time-major windows: `vb` holds lv rows of input history then the
-        // block, `wb` lw rows of output history then the block. First the input part of every
-        // step of the block (independent steps, which the processor overlaps), then the output
-        // recursion, then the block is scattered into the result and its tail kept as history.
-        const BLK: usize = 256;
-        let mut vb = vec![0.0; (lv + BLK) * nv];
-        let mut wb = vec![0.0; (lw + BLK) * nw];
+        let steps = feed.len + lead;
+        let out = &mut out[..nw * feed.len];
+        let rec = Recursion {
+            wb: vec![0.0; (lw + BLK) * nw],
+            rhs: vec![0.0; nw],
+        };
+        let fir_half = FirHalf {
+            vb: vec![0.0; (lv + BLK) * nv],
+        };
+        let coefficients = nw * ((lv + 1) * nv + lw * nw);
+        if coefficients >= PIPELINE_COEFFICIENTS && steps >= 8 * BLK && two_cores() {
+            return self.pipelined::<AVX>(feed, lead, start, out, rec, fir_half);
+        }
+        self.one_thread::<AVX>(feed, lead, start, out, rec, fir_half)
+    }
+
+    /// `run_inline` on this thread: each block's input half, then its recursion.
+    fn one_thread<const AVX: bool>(
+        &self,
+        feed: &Feed<'_>,
+        lead: usize,
+        start: &[f64],
+        out: &mut [f64],
+        mut rec: Recursion,
+        mut fir_half: FirHalf,
+    ) -> Result<(), Diverged> {
+        let nw = self.nw;
+        let steps = feed.len + lead;
         let mut fir = vec![0.0; BLK * nw];
-        let mut rhs = vec![0.0; nw];
-        let out = &mut out[..nw * n];
         let mut b0 = 0;
         while b0 < steps {
-            let b1 = (b0 + BLK).min(steps);
-            let len = b1 - b0;
-            feed.fill(b0 as i64 - lead as i64, len, &mut vb[lv * nv..]);
-            for u in 0..len {
-                let vwin = &vb[u * nv..u * nv + rv];
-                let f = &mut fir[u * nw..(u + 1) * nw];
-                let row = |i: usize| &self.cv[i * rv..(i + 1) * rv];
-                let mut i = 0;
-                while i + 4 <= nw {
-                    f[i..i + 4]
-                        .copy_from_slice(&dot4([row(i), row(i + 1), row(i + 2), row(i + 3)], vwin));
-                    i += 4;
-                }
-                for (i, x) in f.iter_mut().enumerate().skip(i) {
-                    *x = dot(row(i), vwin);
-                }
-            }
-            for u in 0..len {
-                let (past, rest) = wb.split_at_mut((lw + u) * nw);
-                let now = &mut rest[..nw];
-                let k = (b0 + u) as i64 - lead as i64;
-                if k >= 0 && (k as usize) < start_steps {
-                    let k = k as usize;
-                    now.copy_from_slice(&start[k * nw..(k + 1) * nw]);
-                    continue;
-                }
-                // the older lags (2…lw) do not wait for the last step, so the processor works on
-                // them ahead; only the lag-1 terms are on the step-to-step critical path
-                let wwin = &past[u * nw..u * nw + rw];
-                let (old, last) = wwin.split_at(rw - nw.min(rw));
-                let f = &fir[u * nw..(u + 1) * nw];
-                let c_old = |i: usize| &self.cw[i * rw..i * rw + old.len()];
-                let mut olds = [0.0; 4];
-                for (i, r) in rhs.iter_mut().enumerate() {
-                    if i % 4 == 0 {
-                        if i + 4 <= nw {
-                            olds = dot4([c_old(i), c_old(i + 1), c_old(i + 2), c_old(i + 3)], old);
-                        } else {
-                            for (q, o) in olds.iter_mut().enumerate().take(nw - i) {
-                                *o = dot(c_old(i + q), old);
-                            }
-                        }
-                    }
-                    let c_last = &self.cw[i * rw + old.len()..(i + 1) * rw];
-                    let recent: f64 = c_last.iter().zip(last).map(|(a, b)| a * b).sum();
-                    *r = (f[i] + olds[i % 4]) + recent;
-                }
-                match &self.minv {
-                    Some(m) => {
-                        for (i, x) in now.iter_mut().enumerate() {
-                            *x = dot(&m[i * nw..(i + 1) * nw], &rhs);
-                        }
-                    }
-                    None => now.copy_from_slice(&rhs),
-                }
-            }
-            // a non-finite value propagates; report the first step that has one
-            let block = &wb[lw * nw..(lw + len) * nw];
-            if let Some(pos) = block.iter().position(|x| !x.is_finite()) {
-                return Err(Diverged((b0 + pos / nw.max(1)).saturating_sub(lead)));
-            }
-            for u in 0..len {
-                let k = (b0 + u) as i64 - lead as i64;
-                if k >= 0 {
-                    let at = feed.place(k as usize);
-                    for i in 0..nw {
-                        out[i * n + at] = wb[(lw + u) * nw + i];
-                    }
-                }
-            }
-            vb.copy_within(len * nv..(len + lv) * nv, 0);
-            wb.copy_within(len * nw..(len + lw) * nw, 0);
-            b0 = b1;
+            let len = (b0 + BLK).min(steps) - b0;
+            fir_block::<AVX>(&mut fir_half, self, feed, lead, b0, len, &mut fir);
+            rec_block::<AVX>(&mut rec, self, feed, lead, start, b0, len, &fir, out)?;
+            b0 += len;
         }
         Ok(())
     }
+
+    /// `run_inline` on two threads: one computes the input part of the next blocks while the
+    /// other runs the output recursion of this one — the same operations in the same order on
+    /// each value, so the same bits, in about the time of the larger half. The blocks go round
+    /// a ring of `PIPELINE_DEPTH` slots, handed over by two counters that each side polls
+    /// (a sleeping hand-over costs a thread wake-up per block, on a virtual machine
+    /// milliseconds, far more than a block's work).
+    fn pipelined<const AVX: bool>(
+        &self,
+        feed: &Feed<'_>,
+        lead: usize,
+        start: &[f64],
+        out: &mut [f64],
+        mut rec: Recursion,
+        mut fir_half: FirHalf,
+    ) -> Result<(), Diverged> {
+        use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+        use std::sync::Mutex;
+        let nw = self.nw;
+        let steps = feed.len + lead;
+        let blocks = steps.div_ceil(BLK);
+        let slots: Vec<Mutex<Vec<f64>>> = (0..PIPELINE_DEPTH)
+            .map(|_| Mutex::new(vec![0.0; BLK * nw]))
+            .collect();
+        // blocks filled by the input half, blocks emptied by the recursion, and a stop signal
+        let (filled, emptied, stop) = (
+            AtomicUsize::new(0),
+            AtomicUsize::new(0),
+            AtomicBool::new(false),
+        );
+        let wait = |ready: &dyn Fn() -> bool| -> bool {
+            let mut spins = 0u32;
+            while !ready() {
+                if stop.load(Ordering::Acquire) {
+                    return false;
+                }
+                spins += 1;
+                if spins < 1 << 12 {
+                    std::hint::spin_loop();
+                } else {
+                    std::thread::yield_now();
+                }
+            }
+            true
+        };
+        std::thread::scope(|sc| {
+            sc.spawn(|| {
+                for b in 0..blocks {
+                    // the slot of block b is free once block b − DEPTH was emptied
+                    if !wait(&|| emptied.load(Ordering::Acquire) + PIPELINE_DEPTH > b) {
+                        return;
+                    }
+                    let b0 = b * BLK;
+                    let len = (b0 + BLK).min(steps) - b0;
+                    if let Ok(mut fir) = slots[b % PIPELINE_DEPTH].lock() {
+                        fir_block::<AVX>(&mut fir_half, self, feed, lead, b0, len, &mut fir);
+                    }
+                    filled.store(b + 1, Ordering::Release);
+                }
+            });
+            let mut result = Ok(());
+            for b in 0..blocks {
+                if !wait(&|| filled.load(Ordering::Acquire) > b) {
+                    break;
+                }
+                let b0 = b * BLK;
+                let len = (b0 + BLK).min(steps) - b0;
+                let done = match slots[b % PIPELINE_DEPTH].lock() {
+                    Ok(fir) => {
+                        rec_block::<AVX>(&mut rec, self, feed, lead, start, b0, len, &fir, out)
+                    }
+                    Err(_) => Ok(()),
+                };
+                if let Err(e) = done {
+                    // a non-finite value: the input half stops too
+                    stop.store(true, Ordering::Release);
+                    result = Err(e);
+                    break;
+                }
+                emptied.store(b + 1, Ordering::Release);
+            }
+            result
+        })
+    }
+}
+
+/// Steps per block of the structured kernel.
+const BLK: usize = 256;
+
+/// Below this many coefficients (outputs × coefficients per output) a simulation runs on one
+/// thread: the hand-over of each block costs more than half of its work would save. Measured
+/// on two cores (benches/simulate.rs): 2 outputs of order 10 (84 coefficients) ×1.37, 6 × 6
+/// ×1.48, 16 × 16 ×1.57, 16 × 16 with zero-lag coupling ×1.83.
+const PIPELINE_COEFFICIENTS: usize = 64;
+
+/// Whether the machine runs two threads at once (a pipeline on one core would only wait).
+fn two_cores() -> bool {
+    static CORES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get())) >= 2
+}
+
+/// Blocks the input half may run ahead of the recursion.
+const PIPELINE_DEPTH: usize = 3;
+
+/// The input part of the structured kernel: `vb` holds lv rows of input history then the block,
+/// time-major.
+struct FirHalf {
+    vb: Vec<f64>,
+}
+
+impl FirHalf {
+    /// Σ_s B_s v(t − s) for the `len` steps from `b0` into `fir` (time-major, nw a step);
+    /// independent steps, which the processor overlaps.
+    #[inline(always)]
+    fn block<const AVX: bool>(
+        &mut self,
+        k: &Structured,
+        feed: &Feed<'_>,
+        lead: usize,
+        b0: usize,
+        len: usize,
+        fir: &mut [f64],
+    ) {
+        let (nw, nv, lv) = (k.nw, k.nv, k.lv);
+        let rv = (lv + 1) * nv;
+        let vb = &mut self.vb;
+        feed.fill(b0 as i64 - lead as i64, len, &mut vb[lv * nv..]);
+        for u in 0..len {
+            let vwin = &vb[u * nv..u * nv + rv];
+            let f = &mut fir[u * nw..(u + 1) * nw];
+            let row = |i: usize| &k.cv[i * rv..(i + 1) * rv];
+            let mut i = 0;
+            while i + 4 <= nw {
+                f[i..i + 4].copy_from_slice(&dot4_of::<AVX>(
+                    [row(i), row(i + 1), row(i + 2), row(i + 3)],
+                    vwin,
+                ));
+                i += 4;
+            }
+            for (i, x) in f.iter_mut().enumerate().skip(i) {
+                *x = dot_of::<AVX>(row(i), vwin);
+            }
+        }
+        vb.copy_within(len * nv..(len + lv) * nv, 0);
+    }
+}
+
+/// The output recursion of the structured kernel: `wb` holds lw rows of output history then
+/// the block, time-major.
+struct Recursion {
+    wb: Vec<f64>,
+    rhs: Vec<f64>,
+}
+
+impl Recursion {
+    /// The outputs of the `len` steps from `b0`, from the input part `fir`, scattered into
+    /// `out`; the tail of the block kept as history.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn block<const AVX: bool>(
+        &mut self,
+        k: &Structured,
+        feed: &Feed<'_>,
+        lead: usize,
+        start: &[f64],
+        b0: usize,
+        len: usize,
+        fir: &[f64],
+        out: &mut [f64],
+    ) -> Result<(), Diverged> {
+        let (nw, lw) = (k.nw, k.lw);
+        let rw = lw * nw;
+        let n = feed.len;
+        let start_steps = start.len() / nw.max(1);
+        let (wb, rhs) = (&mut self.wb, &mut self.rhs);
+        for u in 0..len {
+            let (past, rest) = wb.split_at_mut((lw + u) * nw);
+            let now = &mut rest[..nw];
+            let t = (b0 + u) as i64 - lead as i64;
+            if t >= 0 && (t as usize) < start_steps {
+                let t = t as usize;
+                now.copy_from_slice(&start[t * nw..(t + 1) * nw]);
+                continue;
+            }
+            // the older lags (2…lw) do not wait for the last step, so the processor works on
+            // them ahead; only the lag-1 terms are on the step-to-step critical path
+            let wwin = &past[u * nw..u * nw + rw];
+            let (old, last) = wwin.split_at(rw - nw.min(rw));
+            let f = &fir[u * nw..(u + 1) * nw];
+            let c_old = |i: usize| &k.cw[i * rw..i * rw + old.len()];
+            let mut olds = [0.0; 4];
+            for (i, r) in rhs.iter_mut().enumerate() {
+                if i % 4 == 0 {
+                    if i + 4 <= nw {
+                        olds = dot4_of::<AVX>(
+                            [c_old(i), c_old(i + 1), c_old(i + 2), c_old(i + 3)],
+                            old,
+                        );
+                    } else {
+                        for (q, o) in olds.iter_mut().enumerate().take(nw - i) {
+                            *o = dot_of::<AVX>(c_old(i + q), old);
+                        }
+                    }
+                }
+                let c_last = &k.cw[i * rw + old.len()..(i + 1) * rw];
+                let recent: f64 = c_last.iter().zip(last).map(|(a, b)| a * b).sum();
+                *r = (f[i] + olds[i % 4]) + recent;
+            }
+            match &k.minv {
+                Some(m) => {
+                    for (i, x) in now.iter_mut().enumerate() {
+                        *x = dot_of::<AVX>(&m[i * nw..(i + 1) * nw], rhs);
+                    }
+                }
+                None => now.copy_from_slice(rhs),
+            }
+        }
+        // a non-finite value propagates; report the first step that has one
+        let block = &wb[lw * nw..(lw + len) * nw];
+        if let Some(pos) = block.iter().position(|x| !x.is_finite()) {
+            return Err(Diverged((b0 + pos / nw.max(1)).saturating_sub(lead)));
+        }
+        for u in 0..len {
+            let t = (b0 + u) as i64 - lead as i64;
+            if t >= 0 {
+                let at = feed.place(t as usize);
+                for i in 0..nw {
+                    out[i * n + at] = wb[(lw + u) * nw + i];
+                }
+            }
+        }
+        wb.copy_within(len * nw..(len + lw) * nw, 0);
+        Ok(())
+    }
+}
+
+/// One block of the input half, compiled for AVX2 when `AVX` (which is true only on a CPU found
+/// to support it): the half runs on its own thread, outside `run_avx2`, whose target features
+/// a thread's closure does not inherit.
+#[inline(always)]
+fn fir_block<const AVX: bool>(
+    h: &mut FirHalf,
+    k: &Structured,
+    feed: &Feed<'_>,
+    lead: usize,
+    b0: usize,
+    len: usize,
+    fir: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if AVX {
+            // SAFETY: AVX is true only after the CPU was found to support AVX2.
+            return unsafe { fir_block_avx2(h, k, feed, lead, b0, len, fir) };
+        }
+    }
+    h.block::<false>(k, feed, lead, b0, len, fir)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn fir_block_avx2(
+    h: &mut FirHalf,
+    k: &Structured,
+    feed: &Feed<'_>,
+    lead: usize,
+    b0: usize,
+    len: usize,
+    fir: &mut [f64],
+) {
+    h.block::<true>(k, feed, lead, b0, len, fir)
+}
+
+/// One block of the recursion, compiled for AVX2 when `AVX` (as `fir_block`).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn rec_block<const AVX: bool>(
+    r: &mut Recursion,
+    k: &Structured,
+    feed: &Feed<'_>,
+    lead: usize,
+    start: &[f64],
+    b0: usize,
+    len: usize,
+    fir: &[f64],
+    out: &mut [f64],
+) -> Result<(), Diverged> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if AVX {
+            // SAFETY: as for `fir_block`.
+            return unsafe { rec_block_avx2(r, k, feed, lead, start, b0, len, fir, out) };
+        }
+    }
+    r.block::<false>(k, feed, lead, start, b0, len, fir, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn rec_block_avx2(
+    r: &mut Recursion,
+    k: &Structured,
+    feed: &Feed<'_>,
+    lead: usize,
+    start: &[f64],
+    b0: usize,
+    len: usize,
+    fir: &[f64],
+    out: &mut [f64],
+) -> Result<(), Diverged> {
+    r.block::<true>(k, feed, lead, start, b0, len, fir, out)
+}
+
+/// `dot`, with AVX2 registers when `AVX` (true only on a CPU found to support AVX2).
+#[inline(always)]
+fn dot_of<const AVX: bool>(a: &[f64], b: &[f64]) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if AVX {
+            // SAFETY: AVX is true only inside `run_avx2`'s callees, entered after the CPU was
+            // found to support AVX2.
+            return unsafe { dot_avx2(a, b) };
+        }
+    }
+    dot(a, b)
+}
+
+/// Four dots against one vector at once: the same bits as four `dot`s, with four independent
+/// accumulator chains for the processor to overlap.
+#[inline(always)]
+fn dot4_of<const AVX: bool>(a: [&[f64]; 4], b: &[f64]) -> [f64; 4] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if AVX {
+            // SAFETY: as for `dot_of`.
+            return unsafe { dot4_avx2(a, b) };
+        }
+    }
+    a.map(|a| dot(a, b))
 }
 
 /// `dot` with AVX2 registers: the same four partial sums, multiplied and added separately (no
@@ -611,6 +874,97 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 mod tests {
     use super::*;
     use crate::linalg::Mat;
+
+    /// A 16-output difference-equation kernel of order 10 with zero-lag coupling: wide enough
+    /// for the two-thread pipeline, stable (a_ii small, cross terms smaller).
+    fn wide_kernel() -> Structured {
+        let (nw, lw, lv) = (16, 10, 10);
+        let (rw, rv) = (lw * nw, (lv + 1) * nw);
+        let mut s = 99u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let cw = (0..nw * rw).map(|_| 0.01 * rnd()).collect();
+        let cv = (0..nw * rv).map(|_| rnd()).collect();
+        let mut minv = vec![0.0; nw * nw];
+        for i in 0..nw {
+            for j in 0..nw {
+                minv[i * nw + j] = if i == j { 1.0 } else { 0.01 * rnd() };
+            }
+        }
+        Structured {
+            nw,
+            nv: nw,
+            lw,
+            lv,
+            cw,
+            cv,
+            minv: Some(minv),
+        }
+    }
+
+    /// The two-thread pipeline gives the one-thread loop's bits, with a lead, kept start
+    /// values, a reversed feed and a record that is not a whole number of blocks; a value that
+    /// is not finite stops it at the same step, without waiting on the other thread.
+    #[test]
+    fn the_pipelined_kernel_gives_the_one_thread_bits() {
+        let k = wide_kernel();
+        let n = 10_007;
+        let v: Vec<f64> = (0..16 * n)
+            .map(|i| ((i * 37) % 101) as f64 - 50.0)
+            .collect();
+        let chans: Vec<&[f64]> = v.chunks(n).collect();
+        let start: Vec<f64> = (0..16 * 3).map(|i| i as f64 * 0.1).collect();
+        let halves = || {
+            (
+                Recursion {
+                    wb: vec![0.0; (k.lw + BLK) * k.nw],
+                    rhs: vec![0.0; k.nw],
+                },
+                FirHalf {
+                    vb: vec![0.0; (k.lv + BLK) * k.nv],
+                },
+            )
+        };
+        for (reversed, lead) in [(false, 0), (true, 5)] {
+            let feed = Feed {
+                channels: &chans,
+                len: n,
+                reversed,
+                shift: 0,
+            };
+            let mut a = vec![0.0; 16 * n];
+            let mut b = vec![0.0; 16 * n];
+            let (r, f) = halves();
+            assert!(k
+                .pipelined::<false>(&feed, lead, &start, &mut a, r, f)
+                .is_ok());
+            let (r, f) = halves();
+            assert!(k
+                .one_thread::<false>(&feed, lead, &start, &mut b, r, f)
+                .is_ok());
+            assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+            assert!(a.iter().any(|x| *x != 0.0));
+        }
+        let mut bad = v.clone();
+        bad[3 * n + 7000] = f64::NAN;
+        let chans: Vec<&[f64]> = bad.chunks(n).collect();
+        let feed = Feed {
+            channels: &chans,
+            len: n,
+            reversed: false,
+            shift: 0,
+        };
+        let mut a = vec![0.0; 16 * n];
+        let (r, f) = halves();
+        let Err(Diverged(at)) = k.pipelined::<false>(&feed, 0, &[], &mut a, r, f) else {
+            panic!("a NaN drive was not found");
+        };
+        assert_eq!(at, 7000);
+    }
 
     #[test]
     fn the_vector_loop_and_the_portable_loop_agree_bit_for_bit() {
