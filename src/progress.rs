@@ -2,8 +2,14 @@
 //! as they go (the optimal solve per iteration, …); whoever runs them — the script layer, for a
 //! campaign — installs a sink for the current thread with `install`, and the guard it returns
 //! removes it again. With no sink, telling is one thread-local read.
+//!
+//! Loops that run inside many kinds of work (the simulation kernels: a play, a model's fit, but
+//! also every product of a CG solve) tell through `step` instead, which says something only
+//! inside `labelled` work: a play is labelled, a CG product is not, so a solve shows its
+//! iterations and not thousands of simulations. Labelled work that ends within a second says
+//! nothing (a short play would only add lines to the run's log).
 
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::rc::Rc;
 
 /// Where progress goes: `(what, done, total)`.
@@ -11,6 +17,49 @@ pub type Sink = Rc<dyn Fn(&str, usize, usize)>;
 
 thread_local! {
     static SINK: RefCell<Option<Sink>> = const { RefCell::new(None) };
+    static LABEL: Cell<Option<Label>> = const { Cell::new(None) };
+}
+
+/// Labelled work: its name, when it began, and whether a step was told.
+#[derive(Clone, Copy)]
+struct Label {
+    what: &'static str,
+    since: std::time::Instant,
+    told: bool,
+}
+
+/// How long labelled work runs before its steps are told.
+const QUIET: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Runs `f` with the loops inside it telling their `step`s as `what`.
+pub fn labelled<T>(what: &'static str, f: impl FnOnce() -> T) -> T {
+    struct Back(Option<Label>);
+    impl Drop for Back {
+        fn drop(&mut self) {
+            LABEL.with(|l| l.set(self.0));
+        }
+    }
+    let label = Label {
+        what,
+        since: std::time::Instant::now(),
+        told: false,
+    };
+    let _back = Back(LABEL.with(|l| l.replace(Some(label))));
+    f()
+}
+
+/// A long loop advanced to `done` of `total`: told as the work it runs in, when that work is
+/// `labelled` and has run a second (its end then too); nothing otherwise.
+pub fn step(done: usize, total: usize) {
+    let Some(mut label) = LABEL.with(|l| l.get()) else {
+        return;
+    };
+    let end = done >= total;
+    if (end && label.told) || (!end && label.since.elapsed() >= QUIET) {
+        label.told = !end;
+        LABEL.with(|l| l.set(Some(label)));
+        tell(label.what, done, total);
+    }
 }
 
 /// Puts the sink it replaced back when dropped.
@@ -66,6 +115,37 @@ mod tests {
         assert_eq!(
             *seen.borrow(),
             vec![("solve".to_string(), 1, 4), ("solve".to_string(), 4, 4)]
+        );
+    }
+
+    #[test]
+    fn steps_are_told_only_inside_labelled_work_and_as_it() {
+        let seen = Rc::new(RefCell::new(Vec::new()));
+        let s = seen.clone();
+        let _g = install(Rc::new(move |w: &str, d, t| {
+            s.borrow_mut().push((w.to_string(), d, t))
+        }));
+        step(1, 2);
+        // quick work says nothing
+        labelled("quick", || {
+            step(1, 2);
+            step(2, 2)
+        });
+        let v = labelled("rig play", || {
+            std::thread::sleep(QUIET);
+            step(1, 2);
+            labelled("inner", || step(1, 3));
+            step(2, 2);
+            7
+        });
+        step(2, 2);
+        assert_eq!(v, 7);
+        assert_eq!(
+            *seen.borrow(),
+            vec![
+                ("rig play".to_string(), 1, 2),
+                ("rig play".to_string(), 2, 2)
+            ]
         );
     }
 }

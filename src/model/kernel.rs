@@ -179,7 +179,11 @@ impl Dense {
             z[..n].copy_from_slice(x);
         }
         let mut out = vec![0.0; rows];
-        for t in 0..len + lead {
+        let steps = len + lead;
+        for t in 0..steps {
+            if (t + 1).is_multiple_of(PROGRESS_STEPS) {
+                crate::progress::step(t + 1, steps);
+            }
             let k = t as i64 - lead as i64;
             for j in 0..r {
                 z[n + j] = feed.at(j, k);
@@ -207,8 +211,15 @@ impl Dense {
                 }
             }
         }
+        if steps >= PROGRESS_STEPS {
+            crate::progress::step(steps, steps);
+        }
     }
 }
+
+/// Steps between two progress steps of a simulation (told only inside labelled work, see
+/// `crate::progress::step`): about a tenth of a second at 64 channels.
+const PROGRESS_STEPS: usize = 1 << 16;
 
 /// `out[r0..r0+B] = Σ_j M[r0..r0+B, j] · z[j]`, the B accumulators in registers (few enough
 /// not to spill). The order of the additions is fixed by this code, so every vector width gives
@@ -433,6 +444,12 @@ impl Structured {
             fir_block::<AVX>(&mut fir_half, self, feed, lead, b0, len, &mut fir);
             rec_block::<AVX>(&mut rec, self, feed, lead, start, b0, len, &fir, out)?;
             b0 += len;
+            if b0.is_multiple_of(PROGRESS_STEPS) {
+                crate::progress::step(b0, steps);
+            }
+        }
+        if steps >= PROGRESS_STEPS {
+            crate::progress::step(steps, steps);
         }
         Ok(())
     }
@@ -516,6 +533,12 @@ impl Structured {
                     break;
                 }
                 emptied.store(b + 1, Ordering::Release);
+                if (b0 + len).is_multiple_of(PROGRESS_STEPS) {
+                    crate::progress::step(b0 + len, steps);
+                }
+            }
+            if result.is_ok() && steps >= PROGRESS_STEPS {
+                crate::progress::step(steps, steps);
             }
             result
         })

@@ -457,10 +457,10 @@ impl Rig for LinearRig {
         self.model.fs()
     }
     fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
-        let y = match &self.arx {
-            Some(set) => set.simulate(drive, None)?,
-            None => self.model.simulate(drive)?,
-        };
+        let y = crate::progress::labelled("rig::linear play", || match &self.arx {
+            Some(set) => set.simulate(drive, None),
+            None => self.model.simulate(drive),
+        })?;
         self.plays += 1;
         self.transducers.measure(y, self.plays)
     }

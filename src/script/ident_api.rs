@@ -389,7 +389,8 @@ let m = ident::arx(u, y, #{order: 1, kind: "normal"});
 assert(m.fit[0] < 1e-9);"#,
     )
     .getter("fit", |m: &mut Model| -> RhaiResultOf<Array> {
-        let fit = arx_of(m, "model.fit")?.fit();
+        let model = arx_of(m, "model.fit")?;
+        let fit = crate::progress::labelled("model.fit", || model.fit());
         Ok(floats(
             fit.into_iter()
                 .map(|f| if f.is_finite() { f } else { f64::MAX })

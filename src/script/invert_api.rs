@@ -347,7 +347,7 @@ assert(y.to_array()[0] == [4.0, 2.0, 1.0]);"#,
     .global("simulate", |m: &mut Model, u: Signals, o: Map| {
         let o = Opts::new("model.simulate", o, &["x0"])?;
         let x0 = o.numbers("x0")?;
-        match &*m.0 {
+        crate::progress::labelled("model.simulate", || match &*m.0 {
             ModelForm::StateSpace(s) => err("model.simulate", s.simulate_from(&u, x0.as_deref())),
             ModelForm::Arx(a) => match x0 {
                 None => err("model.simulate", a.simulate(&u)),
@@ -356,7 +356,7 @@ assert(y.to_array()[0] == [4.0, 2.0, 1.0]);"#,
                      model.state_space() first",
                 ),
             },
-        }
+        })
     });
 }
 

@@ -242,9 +242,11 @@ assert(m.states == 2 && m.fs == 200.0);"#,
 let y = m.simulate(signals(10, [[1, 0, 0, 0]]));
 assert(y.to_array()[0] == [0.0, 1.0, 0.5, 0.25]);"#,
     )
-    .global("simulate", |m: &mut Model, u: Signals| match &*m.0 {
-        ModelForm::StateSpace(s) => err("simulate", s.simulate(&u)),
-        ModelForm::Arx(a) => err("simulate", a.simulate(&u)),
+    .global("simulate", |m: &mut Model, u: Signals| {
+        crate::progress::labelled("model.simulate", || match &*m.0 {
+            ModelForm::StateSpace(s) => err("simulate", s.simulate(&u)),
+            ModelForm::Arx(a) => err("simulate", a.simulate(&u)),
+        })
     });
 
     let session_l = session.clone();
