@@ -1560,11 +1560,11 @@ mod tests {
         assert_eq!(rec.played.len(), 1);
     }
 
-    #[test]
-    fn a_growing_error_returns_to_the_best_drive_with_half_the_gain() {
-        // a model with 0.45 of the rig's input gain: its inverse asks for about 2.2 times the
-        // drive that is needed, so that corrections with gain 2 overshoot about 4.4-fold and the
-        // error grows at the first correction
+    /// A model with 0.45 of the rig's input gain: its inverse asks for about 2.2 times the
+    /// drive that is needed, so that corrections with gain 2 overshoot about 4.4-fold and the
+    /// error grows at the first correction. Returns its inverse, the rig's model and the
+    /// desired responses.
+    fn weak_model_setup() -> (Inverse, StateSpace, Signals) {
         let (model, rig_model) = mck_pair(50.0);
         let desired = rig_model
             .simulate(&forces(50.0, 20.0, [(0.1, 6.0), (0.05, 2.0)], 5))
@@ -1577,7 +1577,16 @@ mod tests {
             50.0,
         )
         .unwrap();
-        let inv = auto(&[Source::StateSpace(&weak)]).unwrap();
+        (
+            auto(&[Source::StateSpace(&weak)]).unwrap(),
+            rig_model,
+            desired,
+        )
+    }
+
+    #[test]
+    fn a_growing_error_returns_to_the_best_drive_with_half_the_gain() {
+        let (inv, rig_model, desired) = weak_model_setup();
         let mut rig = LinearRig::new(rig_model);
         let o = IterateOptions {
             gain: vec![2.0],
@@ -1604,19 +1613,7 @@ mod tests {
     /// memory: the result and its response held, every other iteration a file.
     #[test]
     fn plays_read_back_from_their_files_give_the_same_history_to_the_bit() {
-        let (model, rig_model) = mck_pair(50.0);
-        let desired = rig_model
-            .simulate(&forces(50.0, 20.0, [(0.1, 6.0), (0.05, 2.0)], 5))
-            .unwrap();
-        let weak = StateSpace::new(
-            model.phi().clone(),
-            model.gamma().scaled(0.45),
-            model.c().clone(),
-            model.d().clone(),
-            50.0,
-        )
-        .unwrap();
-        let inv = auto(&[Source::StateSpace(&weak)]).unwrap();
+        let (inv, rig_model, desired) = weak_model_setup();
         let guarded = IterateOptions {
             gain: vec![2.0],
             max_iter: 6,
