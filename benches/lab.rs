@@ -1,7 +1,8 @@
 //! The whole chain at lab size, each step's wall time and the peak resident memory over the
 //! data size (one record: every drive channel over the whole record, 8 bytes a sample):
 //!
-//! excitation → play on a virtual rig → identification (order 10, full order, least squares) →
+//! excitation → play on a virtual rig → order scan (6, 8, 10) → identification (order 10, full
+//! order, least squares) →
 //! the optimal drive (norm-optimal inverse of the identified difference equations) → 3
 //! norm-optimal ILC corrections on the rig (the plays journaled to files, as in a campaign, so
 //! that only the latest stays in memory) → the report (report.md and its pictures).
@@ -132,6 +133,24 @@ fn main() {
             t_dense / t_arx
         );
     }
+    let rows = s.step("order scan (6, 8, 10; 20 % validation)", || {
+        reverso::ident::scan(
+            &x,
+            &y,
+            &ArxOptions::least_squares(Kind::Normal, vec![10]),
+            &[6, 8, 10],
+            0.2,
+        )
+        .unwrap()
+    });
+    for r in &rows {
+        println!(
+            "    order {:>2}: validation fit {:.3} %{}",
+            r.order,
+            r.mean_fit,
+            if r.recommended { " (recommended)" } else { "" }
+        );
+    }
     let model = s.step("identification (order 10)", || {
         arx(&x, &y, &ArxOptions::least_squares(Kind::Normal, vec![10])).unwrap()
     });
@@ -189,7 +208,12 @@ fn main() {
     for e in h.events.iter().filter(|e| e.contains("optimal solve")) {
         println!("    {e}");
     }
+    // REVERSO_BENCH_LAB_REPORT=DIR keeps the report (in DIR, which must be empty or new)
     let out = tempfile::tempdir().unwrap();
+    let report_dir = std::env::var("REVERSO_BENCH_LAB_REPORT")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|_| out.path().to_path_buf());
+    std::fs::create_dir_all(&report_dir).unwrap();
     s.step("report (report.md and its pictures)", || {
         let (poles, zeros) = (Vec::<reverso::linalg::Cplx>::new(), Vec::new());
         write(
@@ -205,7 +229,7 @@ fn main() {
                 identification: None,
                 b: 5.0,
             },
-            out.path(),
+            &report_dir,
         )
         .unwrap()
     });
