@@ -282,6 +282,20 @@ fn hermitian_mul(s: &[C64], m: usize, x: &[C64], y: &mut [C64]) {
 impl Circulant {
     /// z = P r for a channel-major m × len vector; `spec` holds the m spectra (m·(L/2+1)).
     fn apply_into(&mut self, r: &[f64], z: &mut [f64], spec: &mut [C64]) {
+        self.spectra_of(r, spec);
+        self.back_into(spec, z);
+    }
+
+    /// x = P x: every drive's spectrum is taken before the first is written back, so the
+    /// preconditioner needs no second vector (the circulant solve's memory).
+    fn apply_in_place(&mut self, x: &mut [f64], spec: &mut [C64]) {
+        self.spectra_of(x, spec);
+        self.back_into(spec, x);
+    }
+
+    /// The first half of P r: the end-scaled drives' spectra, each line multiplied by the
+    /// interpolated S⁻¹, into `spec`.
+    fn spectra_of(&mut self, r: &[f64], spec: &mut [C64]) {
         let (len, l, m, k) = (self.len, self.l, self.m, self.k);
         let lines = l / 2 + 1;
         let tri = m * (m + 1) / 2;
@@ -328,6 +342,12 @@ impl Circulant {
                 spec[a * lines + q] = *c;
             }
         }
+    }
+
+    /// The second half of P r: the spectra back to drives, end-scaled, into `z`.
+    fn back_into(&mut self, spec: &mut [C64], z: &mut [f64]) {
+        let (len, l, m) = (self.len, self.l, self.m);
+        let lines = l / 2 + 1;
         let norm = 1.0 / l as f64;
         for j in 0..m {
             let sj = &mut spec[j * lines..(j + 1) * lines];
@@ -882,6 +902,25 @@ impl OptimalInverse {
         let mut work = self.work(len, pre.as_ref().map(|c| c.l));
         // b = Gᵀ W² y_d, into the residual
         self.normal_rhs(desired, w2, len, &mut work)?;
+        if self.options.max_cg == 0 {
+            // the circulant solve, S⁻¹ b, in b's own buffer
+            if let Some(c) = pre.as_mut() {
+                let mut u = work.w;
+                u.truncate(m * len);
+                if !u.iter().all(|v| v.is_finite()) {
+                    return Err(Self::diverged(0));
+                }
+                c.apply_in_place(&mut u, &mut work.scratch);
+                crate::progress::tell("invert::optimal", 100, 100);
+                return Ok((
+                    u,
+                    Solve {
+                        iterations: 0,
+                        residual: f64::NAN,
+                    },
+                ));
+            }
+        }
         let mut r = work.w[..m * len].to_vec();
         let bn = dot(&r, &r).sqrt();
         let mut u = vec![0.0; m * len];
@@ -911,20 +950,6 @@ impl OptimalInverse {
         };
         let mut shown = 0;
         precondition(pre.as_mut(), &r, &mut work.w, &mut work.scratch);
-        if self.options.max_cg == 0 {
-            // the circulant solve: S⁻¹ b
-            drop((r, u, pre));
-            let mut u = work.w;
-            u.truncate(m * len);
-            crate::progress::tell("invert::optimal", 100, 100);
-            return Ok((
-                u,
-                Solve {
-                    iterations: 0,
-                    residual: f64::NAN,
-                },
-            ));
-        }
         let mut q = work.w[..m * len].to_vec();
         let mut rz = dot(&r, &q);
         let mut rr = dot(&r, &r);
