@@ -1868,6 +1868,48 @@ mod tests {
         assert_eq!(u1, u3);
     }
 
+    /// The preconditioner applied in place (the circulant solve's way) gives the bits of the
+    /// preconditioner applied into a second vector, and the circulant solve is S⁻¹ of the
+    /// normal equations' right-hand side.
+    #[test]
+    fn the_preconditioner_in_place_gives_the_same_bits() {
+        let s = two_mass(100.0);
+        let len = 2500;
+        let inv = OptimalInverse::new(&s, &OptimalOptions::default()).unwrap();
+        let desired = lcg(8, 2 * len);
+        let (w2, scale) = inv.weights_for(&desired, len).unwrap();
+        let mut c = inv.circulant(&w2, scale, len, None).unwrap();
+        let r = lcg(9, 2 * len);
+        let mut spec = vec![C64::new(0.0, 0.0); 2 * (c.l / 2 + 1)];
+        let mut z = vec![0.0; 2 * len];
+        c.apply_into(&r, &mut z, &mut spec);
+        let mut x = r.clone();
+        c.apply_in_place(&mut x, &mut spec);
+        assert!(x.iter().zip(&z).all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(x.iter().zip(&r).any(|(a, b)| a != b));
+        // the circulant solve: S⁻¹ b with the padded symbol of max_cg 0
+        let circ = OptimalInverse::new(
+            &s,
+            &OptimalOptions {
+                max_cg: 0,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let (u, solve) = circ.solve(&desired, len).unwrap();
+        assert_eq!(solve.iterations, 0);
+        assert!(solve.residual.is_nan());
+        let (w2, scale) = circ.weights_for(&desired, len).unwrap();
+        let mut c = circ.circulant(&w2, scale, len, None).unwrap();
+        let mut work = circ.work(len, Some(c.l));
+        circ.normal_rhs(&desired, &w2, len, &mut work).unwrap();
+        let b = work.w[..2 * len].to_vec();
+        let mut spec = vec![C64::new(0.0, 0.0); 2 * (c.l / 2 + 1)];
+        let mut want = vec![0.0; 2 * len];
+        c.apply_into(&b, &mut want, &mut spec);
+        assert_eq!(u, want);
+    }
+
     #[test]
     fn the_end_correction_is_made_where_the_end_blocks_are_diagonal() {
         // two drives on one mass: D couples them (coherence 0.99), the correction is left out
