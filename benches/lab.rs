@@ -183,8 +183,8 @@ fn main() {
     let h = s.step("zero drive, optimal drive, 3 ILC corrections", || {
         iterate(&mut rig, &inv, &desired, &io, &mut |k, drive, response| {
             let files = [
-                dir.path().join(format!("play_{k}_drive.sig")),
-                dir.path().join(format!("play_{k}_response.sig")),
+                dir.path().join(format!("play_{k:?}_drive.sig")),
+                dir.path().join(format!("play_{k:?}_response.sig")),
             ];
             for (f, sig) in files.iter().zip([drive, response]) {
                 let mut w = std::io::BufWriter::new(std::fs::File::create(f).unwrap());
@@ -192,10 +192,13 @@ fn main() {
             }
             let peak = peak_rss() as f64 / data;
             println!(
-                "    iteration {k}: {:.1} s, peak RSS so far {peak:.2} × the data",
+                "    {}: {:.1} s, peak RSS so far {peak:.2} × the data",
+                k.map_or("the zero drive".to_string(), |k| format!("iteration {k}")),
                 last.elapsed().as_secs_f64()
             );
-            loop_peaks.push(peak);
+            if k.is_some() {
+                loop_peaks.push(peak);
+            }
             last = Instant::now();
             Ok(Some(files))
         })

@@ -625,7 +625,7 @@ impl Loop<'_> {
             }
             Play::Done(d, r, stop) => {
                 let (etas, rms) = self.measure(&r);
-                let files = on_play(k, &d, &r).map_err(IterateError::Invalid)?;
+                let files = on_play(Some(k), &d, &r).map_err(IterateError::Invalid)?;
                 self.iterations.push(Iteration {
                     drive: Kept::Held(d),
                     response: Kept::Held(r),
@@ -818,9 +818,10 @@ fn fixed_weights(
     Ok(inv.clone())
 }
 
-/// The record step: sees play `k`'s drive (as played) and response as soon as they are in (to
-/// write its files) and says where they can be read back; an error stops the loop.
-pub type OnPlay<'a> = dyn FnMut(usize, &Signals, &Signals) -> Result<Readback, String> + 'a;
+/// The record step: sees the drive (as played) and the response of iteration `k` — `None` for
+/// the zero-drive play before iteration 0 — as soon as they are in (to write its files) and
+/// says where they can be read back; an error stops the loop.
+pub type OnPlay<'a> = dyn FnMut(Option<usize>, &Signals, &Signals) -> Result<Readback, String> + 'a;
 
 /// Runs the loop: iteration 0 plays the linear solution `inv.apply(desired)`, then each
 /// correction plays `Q(drive + gain · filter(inv.apply(desired − response)))` (Q only with
@@ -877,17 +878,21 @@ pub fn iterate(
         files: Vec::new(),
         stopped: None,
     };
-    let zero_response = if o.zero_drive {
+    // the rig's response to a zero drive, and where it can be read back
+    let (zero_response, zero_files) = if o.zero_drive {
         let z = Signals::zeros(desired.fs(), m, desired.len()).map_err(IterateError::from)?;
         match lp.play(&z, "the zero drive")? {
-            Play::Done(_, r, None) => Some(r),
+            Play::Done(z, r, None) => {
+                let files = on_play(None, &z, &r).map_err(IterateError::Invalid)?;
+                (Some(r), files)
+            }
             Play::Done(_, _, Some(why)) | Play::Refused(why) => {
                 lp.stop(why);
                 return lp.finish(0, None, band);
             }
         }
     } else {
-        None
+        (None, None)
     };
     let inv_err =
         |e: crate::invert::InvertError| IterateError::Invalid(format!("the inverse: {e}"));
@@ -898,6 +903,12 @@ pub fn iterate(
         return lp.finish(0, zero_response, band);
     }
     drop(drive0);
+    // from here the zero-drive response is needed only to re-identify and at the end: out of
+    // memory when it can be read back
+    let zero = match (zero_response, zero_files) {
+        (Some(_), Some([_, r])) => Some(Kept::Filed(r)),
+        (z, _) => z.map(Kept::Held),
+    };
     let mut current = fixed_weights(inv, desired, &mut lp.events)?;
     let mut best = 0;
     let mut gain = gain0;
@@ -917,9 +928,9 @@ pub fn iterate(
             (k - 1).is_multiple_of(o.reidentify_every.max(1)),
         ) {
             lp.hold(k - 1)?;
+            let z = zero.as_ref().map(Kept::load).transpose()?;
             let (drive, response) = lp.pair(k - 1)?;
-            let (new, line) =
-                reidentified(ro, &current, drive, response, k - 1, zero_response.as_ref());
+            let (new, line) = reidentified(ro, &current, drive, response, k - 1, z.as_ref());
             lp.events.push(line);
             if let Some(n) = new {
                 current = n;
@@ -967,6 +978,7 @@ pub fn iterate(
             o.target
         ));
     }
+    let zero_response = zero.as_ref().map(Kept::load).transpose()?;
     lp.finish(best, zero_response, band)
 }
 
@@ -1651,13 +1663,15 @@ mod tests {
             o,
             &mut |k, drive, response| {
                 let files = [
-                    d.path().join(format!("play_{k}_drive.sig")),
-                    d.path().join(format!("play_{k}_response.sig")),
+                    d.path().join(format!("play_{k:?}_drive.sig")),
+                    d.path().join(format!("play_{k:?}_response.sig")),
                 ];
                 for (f, sig) in files.iter().zip([drive, response]) {
                     std::fs::write(f, crate::rig::journal::encode(sig)).unwrap();
                 }
-                seen.push(drive.clone());
+                if k.is_some() {
+                    seen.push(drive.clone());
+                }
                 Ok(Some(files))
             },
         )
@@ -1669,6 +1683,12 @@ mod tests {
         );
         assert_eq!(filed.events, held.events);
         assert_eq!(filed.best, held.best);
+        // the zero-drive response, let go after iteration 0, is back in memory at the end
+        assert_eq!(
+            filed.zero_response.as_ref().map(|z| z.data().to_vec()),
+            held.zero_response.as_ref().map(|z| z.data().to_vec())
+        );
+        assert!(filed.zero_response.is_some());
         assert_eq!(filed.iterations.len(), held.iterations.len());
         for (k, (a, b)) in filed.iterations.iter().zip(&held.iterations).enumerate() {
             assert_eq!(a.eta, b.eta, "iteration {k}");

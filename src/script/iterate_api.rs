@@ -281,9 +281,12 @@ fn run_iterate(
     let names = iteration_files(s, &folder, ext, plays)?;
     // every play is written to its iteration files; the journal's bit-exact copy is where the
     // loop reads it back once it has let it go from memory
-    let mut write = |k: usize, drive: &Signals, response: &Signals| {
-        s.progress("iterate", k + 1, plays);
-        if let Some(pair) = names.get(k) {
+    let mut write = |k: Option<usize>, drive: &Signals, response: &Signals| {
+        if let Some(k) = k {
+            s.progress("iterate", k + 1, plays);
+        }
+        // the zero-drive play has no iteration files (None); its journal copy is read back
+        if let Some(pair) = k.and_then(|k| names.get(k)) {
             for (name, sig) in pair.iter().zip([drive, response]) {
                 let real = s.resolve_write(name)?;
                 let digest = crate::io::write_path(sig, &real, &iteration_write_options())
