@@ -159,17 +159,16 @@ fn main() {
         rig.play(&random(&spec((0.5, 100.0), 2)).unwrap()).unwrap()
     });
     let set = model.equations();
+    // λ = 1e-6, tol = 1e-3 and the circulant solve (max_cg 0) unless the environment says
+    let digits = |name, default| 10f64.powi(-(env(name, default) as i32));
     let o = OptimalOptions {
-        lambda: 10f64.powi(-(env("REVERSO_BENCH_LAB_LAMBDA_DIGITS", 6) as i32)),
-        tol: -(env("REVERSO_BENCH_LAB_TOL_DIGITS", 3) as f64),
+        lambda: digits("REVERSO_BENCH_LAB_LAMBDA_DIGITS", 6),
+        tol: digits("REVERSO_BENCH_LAB_TOL_DIGITS", 3),
         max_cg: env("REVERSO_BENCH_LAB_MAX_CG", 0),
         ..Default::default()
     };
-    let o = OptimalOptions {
-        tol: 10f64.powf(o.tol),
-        ..o
-    };
-    let inv = s.step("the optimal inverse (preconditioner)", || {
+    // the symbol is computed by the first solve; this is the products and the scale
+    let inv = s.step("the optimal inverse (products, scale)", || {
         Inverse::from_optimal(OptimalInverse::from_arx(&set, &o).unwrap(), Vec::new())
     });
     let dir = tempfile::tempdir().unwrap();
