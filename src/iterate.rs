@@ -18,7 +18,7 @@
 
 use std::path::PathBuf;
 
-use crate::dsp::{butterworth, psd, Band, WelchOptions};
+use crate::dsp::{butterworth_owned, psd, Band, WelchOptions};
 use crate::ident::{arx, ArxOptions};
 use crate::invert::{auto, Inverse, Source};
 use crate::metrics::eta;
@@ -275,9 +275,11 @@ fn describe_band(b: Band) -> String {
     }
 }
 
-fn band_limit(x: &Signals, band: Option<(f64, f64)>) -> Result<Signals, IterateError> {
+/// The correction `x` through the correction band's zero-phase Butterworth filter (order 4;
+/// none when the band is the whole record's), in the correction's own buffer.
+fn band_limit_owned(x: Signals, band: Option<(f64, f64)>) -> Result<Signals, IterateError> {
     let Some((lo, hi)) = band else {
-        return Ok(x.clone());
+        return Ok(x);
     };
     let fs = x.fs();
     let b = if lo > 0.0 && hi < 0.45 * fs {
@@ -287,9 +289,10 @@ fn band_limit(x: &Signals, band: Option<(f64, f64)>) -> Result<Signals, IterateE
     } else if lo > 0.0 {
         Band::High(lo)
     } else {
-        return Ok(x.clone());
+        return Ok(x);
     };
-    butterworth(x, b, 4).map_err(|e| IterateError::Invalid(format!("the correction filter: {e}")))
+    butterworth_owned(x, b, 4)
+        .map_err(|e| IterateError::Invalid(format!("the correction filter: {e}")))
 }
 
 /// How well `inv` reproduces `drive` from `response` (η %, the largest over drive channels, eq.
@@ -663,12 +666,28 @@ impl Loop<'_> {
         }
     }
 
-    /// Iteration `k` with its drive and response in memory (read back if they were let go).
-    fn hold(&mut self, k: usize) -> Result<(), IterateError> {
+    /// Lets iteration `k`'s drive go from memory when it can be read back (true when it did).
+    fn release_drive(&mut self, k: usize) -> bool {
+        if let (Some(it), Some(Some([d, _]))) = (self.iterations.get_mut(k), self.files.get(k)) {
+            it.drive = Kept::Filed(d.clone());
+            return true;
+        }
+        false
+    }
+
+    /// Iteration `k`'s drive in memory (read back if it was let go).
+    fn hold_drive(&mut self, k: usize) -> Result<(), IterateError> {
         let it = &mut self.iterations[k];
         if it.drive.held().is_none() {
             it.drive = Kept::Held(it.drive.load()?);
         }
+        Ok(())
+    }
+
+    /// Iteration `k` with its drive and response in memory (read back if they were let go).
+    fn hold(&mut self, k: usize) -> Result<(), IterateError> {
+        self.hold_drive(k)?;
+        let it = &mut self.iterations[k];
         if it.response.held().is_none() {
             it.response = Kept::Held(it.response.load()?);
         }
@@ -714,16 +733,23 @@ fn correct(
     // the response is spent: out of memory for the solve when it can be read back
     drop(cur_response);
     lp.release_response(base);
-    let events = &mut lp.events;
+    // so is the drive until the correction is added to it, unless a bounded solve needs it
+    let bounded = matches!(current.realisation(),
+        crate::invert::Realisation::Optimal(opt) if !opt.options.bounds.is_empty());
+    let cur_drive = if bounded || !lp.release_drive(base) {
+        Some(cur_drive)
+    } else {
+        None
+    };
     let raw = match current.realisation() {
         crate::invert::Realisation::Optimal(opt) => {
-            let (d, solve) = if opt.options.bounds.is_empty() {
-                opt.drives_for(&err)
-            } else {
-                opt.correction_for(&err, &cur_drive)
+            let (d, solve) = match &cur_drive {
+                Some(base) if bounded => opt.correction_for(&err, base),
+                // the error's buffer becomes the correction (see `drives_owned`)
+                _ => opt.drives_owned(err),
             }
             .map_err(inv_err)?;
-            events.push(if opt.options.max_cg == 0 {
+            lp.events.push(if opt.options.max_cg == 0 {
                 format!("correction {k}: the circulant solve (max_cg 0: no CG iterations)")
             } else {
                 format!(
@@ -749,32 +775,37 @@ fn correct(
         }
         _ => current.apply(&err, None).map_err(inv_err)?,
     };
-    let corr = band_limit(&raw, band)?;
-    drop(raw);
-    drop(err);
-    let data: Vec<f64> = cur_drive
-        .iter_channels()
-        .zip(corr.iter_channels())
-        .zip(gain)
-        .flat_map(|((d, c), g)| d.iter().zip(c).map(move |(a, b)| a + g * b))
-        .collect();
-    drop(corr);
-    let mut next = Signals::from_channel_major(
-        cur_drive.fs(),
-        cur_drive.names().to_vec(),
-        cur_drive.units().to_vec(),
-        data,
-    )
-    .map_err(IterateError::from)?;
+    // next = drive + gain · F(Δu), in the correction's own buffer
+    let corr = band_limit_owned(raw, band)?;
+    let cur_drive = match cur_drive {
+        Some(d) => d,
+        None => {
+            lp.hold_drive(base)?;
+            lp.iterations[base]
+                .drive
+                .held()
+                .cloned()
+                .ok_or_else(|| IterateError::Invalid(format!("iteration {base}'s drive")))?
+        }
+    };
+    let next = corr.edit_channels(|c, x| {
+        let (d, g) = (cur_drive.channel(c), gain[c]);
+        x.iter_mut().zip(d).for_each(|(v, a)| *v = a + g * *v);
+    });
+    let mut next = next
+        .with_names(cur_drive.names().to_vec())
+        .and_then(|n| n.with_units(cur_drive.units().to_vec()))
+        .map_err(IterateError::from)?;
+    drop(cur_drive);
     if let Some(q) = o.q_filter {
-        next = butterworth(&next, q, 4)
+        next = butterworth_owned(next, q, 4)
             .map_err(|e| IterateError::Invalid(format!("the robustness filter Q: {e}")))?;
     }
     if let crate::invert::Realisation::Optimal(opt) = current.realisation() {
         // the filters may carry a bounded drive past its bounds: back into them
         let (clipped, moved) = opt.clip(&next).map_err(inv_err)?;
         if moved > 0 {
-            events.push(format!(
+            lp.events.push(format!(
                 "correction {k}: {moved} drive samples beyond the optimal inverse's bounds after \
                  the correction filters, clipped back to them"
             ));

@@ -308,6 +308,24 @@ impl Signals {
     pub fn channel(&self, i: usize) -> &[f64] {
         &self.data[i * self.len..(i + 1) * self.len]
     }
+    /// The samples, channel-major, taken out: without a copy when no other `Signals` shares
+    /// them (a record's buffer passed on to a computation that works in place).
+    pub fn into_data(self) -> Vec<f64> {
+        Arc::try_unwrap(self.data).unwrap_or_else(|shared| (*shared).clone())
+    }
+    /// Every channel edited in place by `f(channel index, samples)`: the samples are copied
+    /// only when another `Signals` shares them (copy on write), so a computation that owns its
+    /// record needs no second one.
+    pub fn edit_channels(mut self, mut f: impl FnMut(usize, &mut [f64])) -> Self {
+        let len = self.len;
+        if len > 0 {
+            let data = Arc::make_mut(&mut self.data);
+            for (c, x) in data.chunks_mut(len).enumerate() {
+                f(c, x);
+            }
+        }
+        self
+    }
     /// Iterator over channels.
     pub fn iter_channels(&self) -> impl Iterator<Item = &[f64]> {
         (0..self.channels()).map(move |i| self.channel(i))
@@ -682,6 +700,36 @@ impl fmt::Display for Signals {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A record taken out or edited by the only `Signals` that holds it keeps its buffer; one
+    /// shared with another is copied, and the other keeps its samples (copy on write).
+    #[test]
+    fn a_record_owned_alone_is_edited_in_its_own_buffer() {
+        let s = Signals::from_channel_major(
+            10.0,
+            vec!["a".into(), "b".into()],
+            vec![String::new(); 2],
+            vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
+        )
+        .unwrap();
+        let at = s.data().as_ptr();
+        let shared = s.clone();
+        let edited = s.edit_channels(|c, x| x.iter_mut().for_each(|v| *v += 10.0 * c as f64));
+        assert_eq!(edited.data(), &[1.0, 2.0, 3.0, 14.0, 15.0, 16.0]);
+        assert_eq!(shared.data(), &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+        assert_ne!(edited.data().as_ptr(), at);
+        assert_eq!(shared.data().as_ptr(), at);
+        let again = edited.data().as_ptr();
+        let edited = edited.edit_channels(|_, x| x[0] = 0.0);
+        assert_eq!(edited.data().as_ptr(), again);
+        assert_eq!(edited.channel(1), &[0.0, 15.0, 16.0]);
+        assert_eq!(edited.names(), &["a", "b"]);
+        let v = edited.into_data();
+        assert_eq!(v.as_ptr(), again);
+        let copied = shared.clone().into_data();
+        assert_ne!(copied.as_ptr(), at);
+        assert_eq!(copied, shared.data());
+    }
 
     #[test]
     fn one_value_or_one_per_channel() {

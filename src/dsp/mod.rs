@@ -28,6 +28,16 @@ pub fn butterworth(sig: &Signals, band: Band, order: usize) -> Result<Signals, S
     map_channels(sig, |x| f.filtfilt(x))
 }
 
+/// `butterworth` in the record's own buffer when no other `Signals` shares it (one channel of
+/// working memory instead of a second record): the correction filters of a lab-size loop.
+pub fn butterworth_owned(sig: Signals, band: Band, order: usize) -> Result<Signals, String> {
+    let f = Filter::butterworth(band, order, sig.fs(), true)?;
+    Ok(sig.edit_channels(|_, x| {
+        let y = f.filtfilt(x);
+        x.copy_from_slice(&y);
+    }))
+}
+
 /// Every channel with its mean or least-squares line removed.
 pub fn detrend(sig: &Signals, kind: Detrend) -> Result<Signals, String> {
     map_channels(sig, |x| {

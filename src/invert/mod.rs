@@ -459,7 +459,7 @@ impl Inverse {
             Realisation::StateSpace(s) => s.simulate(&input)?,
             Realisation::Servo(s) => s.drives(&input)?.0,
             Realisation::Frf(f) => f.drives(&input)?,
-            Realisation::Optimal(o) => o.drives_for(&input)?.0,
+            Realisation::Optimal(o) => o.drives_owned(input)?.0,
         };
         Ok(drives)
     }

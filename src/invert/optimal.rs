@@ -191,6 +191,15 @@ fn reals(v: &mut [C64]) -> &mut [f64] {
     unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr().cast::<f64>(), v.len() * 2) }
 }
 
+/// The complex values in `v` (re, im pairs; `v.len()` even), the inverse of `reals`.
+fn complexes(v: &mut [f64]) -> &mut [C64] {
+    debug_assert!(v.len().is_multiple_of(2));
+    // SAFETY: as in `reals`: C64 is `#[repr(C)]` { re: f64, im: f64 } with the alignment of f64
+    // and no padding, so 2·n f64 are n complex values in the same memory; the borrow of `v` is
+    // carried over to the result.
+    unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr().cast::<C64>(), v.len() / 2) }
+}
+
 /// The channels of a channel-major buffer.
 fn channels(v: &[f64], len: usize) -> Vec<&[f64]> {
     if len == 0 {
@@ -296,22 +305,38 @@ impl Circulant {
     /// The first half of P r: the end-scaled drives' spectra, each line multiplied by the
     /// interpolated S⁻¹, into `spec`.
     fn spectra_of(&mut self, r: &[f64], spec: &mut [C64]) {
-        let (len, l, m, k) = (self.len, self.l, self.m, self.k);
-        let lines = l / 2 + 1;
-        let tri = m * (m + 1) / 2;
+        let (len, m) = (self.len, self.m);
+        let lines = self.l / 2 + 1;
         let spec = &mut spec[..m * lines];
         for j in 0..m {
-            self.buf[..len].copy_from_slice(&r[j * len..(j + 1) * len]);
-            for (t, f) in self.ends[j].iter().enumerate().take(len) {
-                self.buf[len - 1 - t] *= f;
-            }
-            self.buf[len..].iter_mut().for_each(|v| *v = 0.0);
-            let _ = self.fwd.process_with_scratch(
-                &mut self.buf,
+            self.spectrum_into(
+                j,
+                &r[j * len..(j + 1) * len],
                 &mut spec[j * lines..(j + 1) * lines],
-                &mut self.scratch,
             );
         }
+        self.mix(spec);
+    }
+
+    /// The spectrum of drive `j`'s samples `r` (end-scaled, zero-padded to L) into `out`.
+    fn spectrum_into(&mut self, j: usize, r: &[f64], out: &mut [C64]) {
+        let len = self.len;
+        self.buf[..len].copy_from_slice(r);
+        for (t, f) in self.ends[j].iter().enumerate().take(len) {
+            self.buf[len - 1 - t] *= f;
+        }
+        self.buf[len..].iter_mut().for_each(|v| *v = 0.0);
+        let _ = self
+            .fwd
+            .process_with_scratch(&mut self.buf, out, &mut self.scratch);
+    }
+
+    /// Every line of the m spectra (row j: drive j's L/2 + 1 lines) multiplied by the
+    /// interpolated S⁻¹.
+    fn mix(&mut self, spec: &mut [C64]) {
+        let (l, m, k) = (self.l, self.m, self.k);
+        let lines = l / 2 + 1;
+        let tri = m * (m + 1) / 2;
         for q in 0..lines {
             for (b, v) in self.x.iter_mut().enumerate() {
                 *v = spec[b * lines + q];
@@ -346,25 +371,68 @@ impl Circulant {
 
     /// The second half of P r: the spectra back to drives, end-scaled, into `z`.
     fn back_into(&mut self, spec: &mut [C64], z: &mut [f64]) {
-        let (len, l, m) = (self.len, self.l, self.m);
-        let lines = l / 2 + 1;
-        let norm = 1.0 / l as f64;
+        let (len, m) = (self.len, self.m);
+        let lines = self.l / 2 + 1;
         for j in 0..m {
-            let sj = &mut spec[j * lines..(j + 1) * lines];
-            // the DC and Nyquist lines of a real signal's spectrum are real
-            sj[0].im = 0.0;
-            sj[lines - 1].im = 0.0;
-            let _ = self
-                .bwd
-                .process_with_scratch(sj, &mut self.buf, &mut self.scratch);
-            let zj = &mut z[j * len..(j + 1) * len];
-            for (o, v) in zj.iter_mut().zip(&self.buf[..len]) {
-                *o = v * norm;
-            }
-            for (t, f) in self.ends[j].iter().enumerate().take(len) {
-                zj[len - 1 - t] *= f;
-            }
+            self.drive_from(
+                j,
+                &mut spec[j * lines..(j + 1) * lines],
+                &mut z[j * len..(j + 1) * len],
+            );
         }
+    }
+
+    /// Drive `j`'s samples from its mixed spectrum `sj` (spent as the transform's input) into
+    /// `zj`, end-scaled.
+    fn drive_from(&mut self, j: usize, sj: &mut [C64], zj: &mut [f64]) {
+        let (len, lines) = (self.len, sj.len());
+        let norm = 1.0 / self.l as f64;
+        // the DC and Nyquist lines of a real signal's spectrum are real
+        sj[0].im = 0.0;
+        sj[lines - 1].im = 0.0;
+        let _ = self
+            .bwd
+            .process_with_scratch(sj, &mut self.buf, &mut self.scratch);
+        for (o, v) in zj.iter_mut().zip(&self.buf[..len]) {
+            *o = v * norm;
+        }
+        for (t, f) in self.ends[j].iter().enumerate().take(len) {
+            zj[len - 1 - t] *= f;
+        }
+    }
+
+    /// x = P x in x's own buffer, which it takes and gives back (channel-major m × len): the
+    /// buffer grows to the m spectra (m(L + 2) reals; a mapped buffer grows where it lies) and
+    /// shrinks back, so the circulant solve of a lab-size record needs one record and one
+    /// drive's spectrum, not a record and the m spectra beside it. Spectrum j is written at
+    /// reals j(L + 2)…, at or after drive j's samples (L + 2 > len): the spectra are taken from
+    /// the last drive to the first, each drive's samples copied out before its spectrum lands,
+    /// and given back from the first to the last, each spectrum copied out before its drive
+    /// lands — so nothing is overwritten before it is read. The same bits as `apply_in_place`.
+    fn apply_owned(&mut self, mut x: Vec<f64>) -> Vec<f64> {
+        let (len, m) = (self.len, self.m);
+        let lines = self.l / 2 + 1;
+        let stride = 2 * lines;
+        if m == 0 || len == 0 {
+            return x;
+        }
+        x.resize(m * stride, 0.0);
+        let mut line = vec![C64::new(0.0, 0.0); lines];
+        let mut samples = vec![0.0; len];
+        for j in (0..m).rev() {
+            samples.copy_from_slice(&x[j * len..(j + 1) * len]);
+            self.spectrum_into(j, &samples, &mut line);
+            complexes(&mut x[j * stride..(j + 1) * stride]).copy_from_slice(&line);
+        }
+        self.mix(complexes(&mut x[..m * stride]));
+        for j in 0..m {
+            line.copy_from_slice(complexes(&mut x[j * stride..(j + 1) * stride]));
+            self.drive_from(j, &mut line, &mut samples);
+            x[j * len..(j + 1) * len].copy_from_slice(&samples);
+        }
+        x.truncate(m * len);
+        x.shrink_to_fit();
+        x
     }
 }
 
@@ -675,6 +743,35 @@ impl OptimalInverse {
         Ok(())
     }
 
+    /// Gᵀ y for y (channel-major p × len, already weighted) taken by value: the result is
+    /// written in y's own buffer where the products allow (the difference equations: z = 𝒜^{-T}y
+    /// into a second buffer, then ℬ^T z back into y's), so that y and Gᵀy are never two
+    /// buffers beside a third.
+    fn adjoint_owned(&self, mut y: Vec<f64>, len: usize) -> Result<Vec<f64>, InvertError> {
+        let (m, p) = (self.m, self.p);
+        match &*self.products {
+            Products::Dense { adj, .. } => {
+                let mut out = vec![0.0; m * len];
+                let ch = channels(&y[..p * len], len);
+                let feed = Feed {
+                    channels: &ch,
+                    len,
+                    reversed: true,
+                    shift: 0,
+                };
+                adj.run_into(&feed, 0, None, &mut out);
+                Ok(out)
+            }
+            Products::Arx { state, input, .. } => {
+                let mut z = vec![0.0; p * len];
+                run_structured(state, &y[..p * len], len, true, &mut z)?;
+                y.resize(m * len, 0.0);
+                run_structured(input, &z, len, true, &mut y)?;
+                Ok(y)
+            }
+        }
+    }
+
     /// Working memory for records of `len` samples: `w` of max(m, p)·len values and a scratch
     /// buffer for a response or, with the preconditioner of fine length `l`, the m spectra.
     fn work(&self, len: usize, l: Option<usize>) -> Work {
@@ -842,6 +939,18 @@ impl OptimalInverse {
 
     /// `drive` clipped into the bounds, with the number of samples that were beyond them.
     pub fn clip(&self, drive: &Signals) -> Result<(Signals, usize), InvertError> {
+        // a drive within the bounds is handed on as it is, without a copy
+        let len = drive.len();
+        let within = (0..self.m.min(drive.channels())).all(|j| {
+            self.bounds_of(j).is_none_or(|(lo, hi)| {
+                drive.data()[j * len..(j + 1) * len]
+                    .iter()
+                    .all(|v| (lo..=hi).contains(v))
+            })
+        });
+        if within {
+            return Ok((drive.clone(), 0));
+        }
         let mut data = drive.data().to_vec();
         let moved = self.project(&mut data, drive.len(), None);
         if moved == 0 {
@@ -1003,6 +1112,52 @@ impl OptimalInverse {
             Solve {
                 iterations: it + used,
                 residual: res,
+            },
+        ))
+    }
+
+    /// `solve` of a record it takes by value. The circulant solve (max_cg 0, no bounds) then
+    /// works in the record's own buffer: W² y_d in place, Gᵀ W² y_d beside it (two records at
+    /// most, for the adjoint's first half), then S⁻¹ in that one buffer — a lab-size
+    /// correction in two records where `solve` needs four. The same bits as `solve`. Every
+    /// other solve is `solve`'s.
+    pub fn solve_owned(
+        &self,
+        desired: Vec<f64>,
+        len: usize,
+    ) -> Result<(Vec<f64>, Solve), InvertError> {
+        let (m, p) = (self.m, self.p);
+        let circulant_solve = self.options.max_cg == 0
+            && self.options.precondition
+            && self.options.bounds.is_empty()
+            && len > 0;
+        if !circulant_solve {
+            return self.solve_within(&desired, len, None);
+        }
+        if desired.len() != p * len {
+            return Err(InvertError::Invalid(format!(
+                "the desired responses have {} values, not {p} responses × {len} samples",
+                desired.len()
+            )));
+        }
+        let (w2, scale) = self.weights_for(&desired, len)?;
+        let mut pre = self.circulant(&w2, scale, len, self.coarse)?;
+        let mut y = desired;
+        for (i, w) in w2.iter().enumerate() {
+            y[i * len..(i + 1) * len].iter_mut().for_each(|x| *x *= w);
+        }
+        let b = self.adjoint_owned(y, len)?;
+        debug_assert_eq!(b.len(), m * len);
+        if !b.iter().all(|v| v.is_finite()) {
+            return Err(Self::diverged(0));
+        }
+        let u = pre.apply_owned(b);
+        crate::progress::tell("invert::optimal", 100, 100);
+        Ok((
+            u,
+            Solve {
+                iterations: 0,
+                residual: f64::NAN,
             },
         ))
     }
@@ -1563,6 +1718,18 @@ impl OptimalInverse {
         self.drives_within(desired, None)
     }
 
+    /// `drives_for` of signals it takes by value: with the circulant solve (max_cg 0, no
+    /// bounds) in their own buffer when nothing else shares it (see `solve_owned`).
+    pub fn drives_owned(&self, desired: Signals) -> Result<(Signals, Solve), InvertError> {
+        self.check_desired(&desired)?;
+        let (fs, len) = (desired.fs(), desired.len());
+        let (u, s) = self.solve_owned(desired.into_data(), len)?;
+        let sig =
+            Signals::from_channel_major(fs, self.drives.clone(), vec![String::new(); self.m], u)
+                .map_err(InvertError::from)?;
+        Ok((sig, s))
+    }
+
     /// The correction of the drive `base` for the response error `error` under the bounds:
     /// base + Δu stays within them (norm-optimal ILC with drive limits).
     pub fn correction_for(
@@ -1588,6 +1755,20 @@ impl OptimalInverse {
         desired: &Signals,
         base: Option<&[f64]>,
     ) -> Result<(Signals, Solve), InvertError> {
+        self.check_desired(desired)?;
+        let (u, s) = self.solve_within(desired.data(), desired.len(), base)?;
+        let sig = Signals::from_channel_major(
+            desired.fs(),
+            self.drives.clone(),
+            vec![String::new(); self.m],
+            u,
+        )
+        .map_err(InvertError::from)?;
+        Ok((sig, s))
+    }
+
+    /// The desired signals' channel count and rate against the inverse's.
+    fn check_desired(&self, desired: &Signals) -> Result<(), InvertError> {
         if desired.channels() != self.p {
             return Err(InvertError::Invalid(format!(
                 "the optimal inverse reads {} responses but the desired signals have {} channels",
@@ -1602,15 +1783,7 @@ impl OptimalInverse {
                 self.fs
             )));
         }
-        let (u, s) = self.solve_within(desired.data(), desired.len(), base)?;
-        let sig = Signals::from_channel_major(
-            desired.fs(),
-            self.drives.clone(),
-            vec![String::new(); self.m],
-            u,
-        )
-        .map_err(InvertError::from)?;
-        Ok((sig, s))
+        Ok(())
     }
 }
 
@@ -1908,6 +2081,72 @@ mod tests {
         let mut want = vec![0.0; 2 * len];
         c.apply_into(&b, &mut want, &mut spec);
         assert_eq!(u, want);
+    }
+
+    /// The circulant solve of a record taken by value (in its own buffer) gives `solve`'s
+    /// bits: the state-space products (2 drives, 2 responses), the difference equations with
+    /// more responses than drives (3 from 2, so the buffer first shrinks) and with the end
+    /// scaling in use (each drive on its own response); and it hands back a buffer of exactly
+    /// the drives' size.
+    #[test]
+    fn the_circulant_solve_in_the_records_own_buffer_gives_the_same_bits() {
+        let o = OptimalOptions {
+            max_cg: 0,
+            ..Default::default()
+        };
+        let mut own = equations(false);
+        for (i, e) in own.eqs.iter_mut().enumerate() {
+            for (j, b) in e.b.iter_mut().enumerate() {
+                b.coef = if i == j {
+                    vec![1.0, 0.5, 0.25]
+                } else {
+                    vec![0.0; 3]
+                };
+            }
+        }
+        own.eqs.truncate(2);
+        own.outputs.truncate(2);
+        for e in own.eqs.iter_mut() {
+            e.c.truncate(2);
+        }
+        let cases = [
+            OptimalInverse::new(&two_mass(100.0), &o).unwrap(),
+            OptimalInverse::from_arx(&equations(true), &o).unwrap(),
+            OptimalInverse::from_arx(&own, &o).unwrap(),
+        ];
+        for (n, inv) in cases.iter().enumerate() {
+            for len in [1, 7, 2500] {
+                let desired = lcg(20 + n as u64, inv.p * len);
+                let (want, _) = inv.solve(&desired, len).unwrap();
+                let (got, solve) = inv.solve_owned(desired, len).unwrap();
+                assert_eq!(solve.iterations, 0);
+                assert_eq!(got.len(), inv.m * len);
+                assert_eq!(got.capacity(), inv.m * len, "case {n}, len {len}");
+                assert!(
+                    got.iter()
+                        .zip(&want)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "case {n}, len {len}"
+                );
+            }
+        }
+        assert!(!cases[2]
+            .end_scaling(&cases[2].w2, cases[2].scale, 2500)
+            .unwrap()[0]
+            .is_empty());
+        // a bounded or CG solve taken by value is `solve`'s
+        let cg = OptimalInverse::new(&two_mass(100.0), &OptimalOptions::default()).unwrap();
+        let desired = lcg(30, 2 * 400);
+        assert_eq!(
+            cg.solve_owned(desired.clone(), 400).unwrap().0,
+            cg.solve(&desired, 400).unwrap().0
+        );
+        // and a record of the wrong size is refused as `solve` refuses it
+        let e = cases[1]
+            .solve_owned(vec![0.0; 5], 4)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("not 3 responses × 4 samples"), "{e}");
     }
 
     #[test]

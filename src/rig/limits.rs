@@ -105,8 +105,11 @@ impl Limits {
         let rate = per_channel(&self.rate, ch, "rate")?;
         let fs = drive.fs();
         let mut events = Vec::new();
-        let mut data = Vec::with_capacity(ch * drive.len());
+        // a new record only once a channel is changed: a drive within its limits is handed on
+        // as it is (at lab size a play then holds one drive, not two)
+        let mut data: Option<Vec<f64>> = None;
         for (c, x) in drive.iter_channels().enumerate() {
+            let before = events.len();
             let name = &drive.names()[c];
             let unit = drive.units()[c].as_str();
             let per_s = if unit.is_empty() {
@@ -197,8 +200,23 @@ impl Limits {
                     }
                 }
             }
-            data.extend(y);
+            match (&mut data, events.len() > before) {
+                (Some(d), _) => d.extend(y),
+                (None, true) => {
+                    let mut d = Vec::with_capacity(ch * drive.len());
+                    drive
+                        .iter_channels()
+                        .take(c)
+                        .for_each(|u| d.extend_from_slice(u));
+                    d.extend(y);
+                    data = Some(d);
+                }
+                (None, false) => {}
+            }
         }
+        let Some(data) = data else {
+            return Ok((drive.clone(), events));
+        };
         let out =
             Signals::from_channel_major(fs, drive.names().to_vec(), drive.units().to_vec(), data)
                 .map_err(LimitError::from)?;
@@ -569,6 +587,45 @@ mod tests {
         }
         .check_drive(&ok)
         .is_err());
+    }
+
+    /// A drive within its limits is handed on in its own buffer (no second record at lab
+    /// size); one channel clipped makes a new record with the other channels as they were.
+    #[test]
+    fn only_a_changed_drive_is_copied() {
+        let l = Limits {
+            peak: Some(vec![1.0]),
+            policy: Policy::Clip,
+            ..Default::default()
+        };
+        let two = |b: Vec<f64>| {
+            Signals::from_channels(100.0, vec![vec![0.5, -0.5, 0.25], b], None).unwrap()
+        };
+        let ok = two(vec![0.1, 0.2, 0.3]);
+        let (y, ev) = l.check_drive(&ok).unwrap();
+        assert!(ev.is_empty());
+        assert_eq!(y.data().as_ptr(), ok.data().as_ptr());
+        for (late, want) in [(true, [0.1, 1.0, -1.0]), (false, [0.1, 0.2, 0.3])] {
+            let d = if late {
+                two(vec![0.1, 3.0, -2.0])
+            } else {
+                Signals::from_channels(100.0, vec![vec![0.5, 4.0, 0.25], vec![0.1, 0.2, 0.3]], None)
+                    .unwrap()
+            };
+            let (y, ev) = l.check_drive(&d).unwrap();
+            assert_eq!(ev.len(), 1, "{ev:?}");
+            assert_ne!(y.data().as_ptr(), d.data().as_ptr());
+            assert_eq!(y.channel(1), &want);
+            assert_eq!(
+                y.channel(0),
+                if late {
+                    &[0.5, -0.5, 0.25]
+                } else {
+                    &[0.5, 1.0, 0.25]
+                }
+            );
+            assert_eq!(y.names(), d.names());
+        }
     }
 
     #[test]

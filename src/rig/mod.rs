@@ -257,11 +257,12 @@ impl Transducers {
         }
         let noise = Self::values(&self.noise, y.channels(), "noise values")?;
         let quantisation = Self::values(&self.quantisation, y.channels(), "quantisation values")?;
-        let mut data = Vec::with_capacity(y.channels() * y.len());
-        for (c, x) in y.iter_channels().enumerate() {
+        // in the response's own buffer: a lab-size play makes one record, not two
+        let seed = self.seed.wrapping_add(play.wrapping_mul(0x9e37_79b9));
+        Ok(y.edit_channels(|c, x| {
             let (sigma, q) = (noise[c], quantisation[c]);
-            let mut rng = channel_rng(self.seed.wrapping_add(play.wrapping_mul(0x9e37_79b9)), c);
-            for v in x {
+            let mut rng = channel_rng(seed, c);
+            for v in x.iter_mut() {
                 let mut m = *v;
                 if sigma > 0.0 {
                     // Box–Muller
@@ -272,11 +273,9 @@ impl Transducers {
                 if q > 0.0 {
                     m = (m / q).round() * q;
                 }
-                data.push(m);
+                *v = m;
             }
-        }
-        Signals::from_channel_major(y.fs(), y.names().to_vec(), y.units().to_vec(), data)
-            .map_err(|e| RigError::new(e.to_string()))
+        }))
     }
 }
 
