@@ -155,10 +155,13 @@ fn main() {
         arx(&x, &y, &ArxOptions::least_squares(Kind::Normal, vec![10])).unwrap()
     });
     drop((x, y));
+    // the model keeps its estimation data (two records) for its fit, which this chain does not
+    // ask for: the difference equations are all the rest needs
+    let set = model.equations();
+    drop(model);
     let desired = s.step("desired responses (a road drive on the rig)", || {
         rig.play(&random(&spec((0.5, 100.0), 2)).unwrap()).unwrap()
     });
-    let set = model.equations();
     // λ = 1e-6, tol = 1e-3 and the circulant solve (max_cg 0) unless the environment says
     let digits = |name, default| 10f64.powi(-(env(name, default) as i32));
     let o = OptimalOptions {
@@ -172,6 +175,7 @@ fn main() {
         Inverse::from_optimal(OptimalInverse::from_arx(&set, &o).unwrap(), Vec::new())
     });
     let dir = tempfile::tempdir().unwrap();
+    let before_loop = rss() as f64 / data;
     let mut loop_peaks = Vec::new();
     let mut last = Instant::now();
     let io = IterateOptions {
@@ -245,11 +249,15 @@ fn main() {
     if loop_peaks.len() >= 3 {
         println!(
             "  the loop's memory: peak {:.2} × the data after iteration 1, {:.2} × after \
-             iteration {} (flat in the iteration count: ratio {:.2})",
+             iteration {} (flat in the iteration count: ratio {:.2}); {:.2} × resident before \
+             it (the desired responses and the program), so the loop's own peak is {:.2} × \
+             (goal ≤ 4 ×)",
             loop_peaks[1],
             loop_peaks[loop_peaks.len() - 1],
             loop_peaks.len() - 1,
-            loop_peaks[loop_peaks.len() - 1] / loop_peaks[1]
+            loop_peaks[loop_peaks.len() - 1] / loop_peaks[1],
+            before_loop,
+            loop_peaks[loop_peaks.len() - 1] - before_loop
         );
     }
 }

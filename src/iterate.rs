@@ -175,8 +175,9 @@ pub struct History {
     pub best: usize,
     /// Limit changes, divergence guard actions, the stop reason.
     pub events: Vec<String>,
-    /// The rig's response to a zero drive.
-    pub zero_response: Option<Signals>,
+    /// The rig's response to a zero drive: in memory, or in its file when the record step
+    /// said where it can be read back (`zero_response()` reads it).
+    pub zero_response: Option<Kept>,
     /// The correction band used, Hz.
     pub band: Option<(f64, f64)>,
     /// The desired responses the drives were iterated towards.
@@ -187,6 +188,12 @@ pub struct History {
 }
 
 impl History {
+    /// The rig's response to a zero drive (read back from its file when it was let go); None
+    /// when the loop ran without one.
+    pub fn zero_response(&self) -> Result<Option<Signals>, IterateError> {
+        self.zero_response.as_ref().map(Kept::load).transpose()
+    }
+
     /// The best drive; None when a limit stopped the loop before any drive was played.
     pub fn result(&self) -> Option<&Signals> {
         self.iterations.get(self.best).and_then(|i| i.drive.held())
@@ -927,19 +934,21 @@ pub fn iterate(
     };
     let inv_err =
         |e: crate::invert::InvertError| IterateError::Invalid(format!("the inverse: {e}"));
-    let drive0 = inv
-        .apply(desired, zero_response.as_ref())
-        .map_err(inv_err)?;
-    if !lp.iteration(&drive0, Vec::new(), on_play)? {
-        return lp.finish(0, zero_response, band);
-    }
-    drop(drive0);
+    let target = match &zero_response {
+        Some(z) => Inverse::about_zero(desired, z).map_err(inv_err)?,
+        None => desired.clone(),
+    };
     // from here the zero-drive response is needed only to re-identify and at the end: out of
-    // memory when it can be read back
+    // memory (before the linear solution's solve) when it can be read back
     let zero = match (zero_response, zero_files) {
         (Some(_), Some([_, r])) => Some(Kept::Filed(r)),
         (z, _) => z.map(Kept::Held),
     };
+    let drive0 = inv.apply_owned(target).map_err(inv_err)?;
+    if !lp.iteration(&drive0, Vec::new(), on_play)? {
+        return lp.finish(0, zero, band);
+    }
+    drop(drive0);
     let mut current = fixed_weights(inv, desired, &mut lp.events)?;
     let mut best = 0;
     let mut gain = gain0;
@@ -1009,15 +1018,14 @@ pub fn iterate(
             o.target
         ));
     }
-    let zero_response = zero.as_ref().map(Kept::load).transpose()?;
-    lp.finish(best, zero_response, band)
+    lp.finish(best, zero, band)
 }
 
 impl Loop<'_> {
     fn finish(
         mut self,
         best: usize,
-        zero_response: Option<Signals>,
+        zero_response: Option<Kept>,
         band: Option<(f64, f64)>,
     ) -> Result<History, IterateError> {
         // the best of what was played (a limit may have ended the loop early)
@@ -1714,12 +1722,15 @@ mod tests {
         );
         assert_eq!(filed.events, held.events);
         assert_eq!(filed.best, held.best);
-        // the zero-drive response, let go after iteration 0, is back in memory at the end
+        // the zero-drive response, let go after iteration 0, stays in its file and reads back
+        // as it was played
+        assert!(matches!(filed.zero_response, Some(Kept::Filed(_))));
+        assert!(matches!(held.zero_response, Some(Kept::Held(_))));
         assert_eq!(
-            filed.zero_response.as_ref().map(|z| z.data().to_vec()),
-            held.zero_response.as_ref().map(|z| z.data().to_vec())
+            filed.zero_response().unwrap().map(|z| z.data().to_vec()),
+            held.zero_response().unwrap().map(|z| z.data().to_vec())
         );
-        assert!(filed.zero_response.is_some());
+        assert!(filed.zero_response().unwrap().is_some());
         assert_eq!(filed.iterations.len(), held.iterations.len());
         for (k, (a, b)) in filed.iterations.iter().zip(&held.iterations).enumerate() {
             assert_eq!(a.eta, b.eta, "iteration {k}");

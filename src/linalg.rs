@@ -386,13 +386,37 @@ pub fn sort_cplx(v: &mut [Cplx]) {
 /// `R[a][b] = Σ_{t=0}^{n−1−δ} x_a(t) · y_b(t+δ)` for the `cx` columns of `x` and `cy` of `y`, as
 /// one sequential GEMM (deterministic: no thread-dependent reduction order).
 pub fn lagged_products(x: &[f64], cx: usize, y: &[f64], cy: usize, n: usize, delta: usize) -> Mat {
+    lagged_products_strided(x, cx, y, cy, n, n, delta)
+}
+
+/// `lagged_products` over the first `n` samples of columns `stride` apart (≥ n): the first part
+/// of every channel of a record, without copying it out (the order scan's estimation part).
+pub fn lagged_products_strided(
+    x: &[f64],
+    cx: usize,
+    y: &[f64],
+    cy: usize,
+    n: usize,
+    stride: usize,
+    delta: usize,
+) -> Mat {
     let mut out = Mat::zeros(cx, cy);
     if delta >= n || cx == 0 || cy == 0 {
         return out;
     }
     let m = n - delta;
-    let xm = faer::MatRef::from_column_major_slice(x, n, cx);
-    let ym = faer::MatRef::from_column_major_slice(y, n, cy);
+    let xm = faer::MatRef::from_column_major_slice_with_stride(
+        &x[..(cx - 1) * stride + n],
+        n,
+        cx,
+        stride,
+    );
+    let ym = faer::MatRef::from_column_major_slice_with_stride(
+        &y[..(cy - 1) * stride + n],
+        n,
+        cy,
+        stride,
+    );
     let lhs = xm.subrows(0, m).transpose();
     let rhs = ym.subrows(delta, m);
     let mut dst = faer::Mat::<f64>::zeros(cx, cy);

@@ -7,7 +7,7 @@
 //! swaps the roles of a and b in `R` (`R̃_ab(δ) = R_ba(δ)`) and changes the edge terms, so one pass
 //! serves normal, forward-inverse and reversed-inverse models alike.
 
-use crate::linalg::{lagged_products, Mat};
+use crate::linalg::{lagged_products_strided, Mat};
 
 /// The lagged products of a set of channels (all of one record, `n` samples each).
 pub struct LagCorr<'a> {
@@ -31,10 +31,17 @@ impl<'a> LagCorr<'a> {
     /// buffer of `n`-sample channels, e.g. the drives and the responses). Lags are split between
     /// two threads in a fixed way, so results do not depend on the machine.
     pub fn new(blocks: &[&'a [f64]], n: usize, span: usize) -> Self {
+        Self::first(blocks, n, n, span)
+    }
+
+    /// `new` over the first `n` samples of the `stride`-sample channels in `blocks` (n ≤
+    /// stride): the estimation part of a record split for validation, without copying it out.
+    pub fn first(blocks: &[&'a [f64]], stride: usize, n: usize, span: usize) -> Self {
+        let n = n.min(stride);
         let mut chans = Vec::new();
         for b in blocks {
-            for c in b.chunks_exact(n.max(1)) {
-                chans.push(c);
+            for c in b.chunks_exact(stride.max(1)) {
+                chans.push(&c[..n]);
             }
         }
         let total = chans.len();
@@ -43,11 +50,11 @@ impl<'a> LagCorr<'a> {
             let mut m = Mat::zeros(total, total);
             let mut r0 = 0;
             for bx in blocks {
-                let cx = bx.len() / n.max(1);
+                let cx = bx.len() / stride.max(1);
                 let mut c0 = 0;
                 for by in blocks {
-                    let cy = by.len() / n.max(1);
-                    let p = lagged_products(bx, cx, by, cy, n, d);
+                    let cy = by.len() / stride.max(1);
+                    let p = lagged_products_strided(bx, cx, by, cy, n, stride, d);
                     for i in 0..cx {
                         for j in 0..cy {
                             m.set(r0 + i, c0 + j, p.get(i, j));

@@ -218,7 +218,7 @@ fn arx_with(
     o: &ArxOptions,
     shared: Option<&LagCorr<'_>>,
 ) -> Result<ArxModel, IdentError> {
-    let ls = arx_ls(u, y, o, shared)?;
+    let ls = arx_ls(u, y, o, shared, u.len())?;
     match o.method {
         Method::Ls => Ok(ls),
         Method::Iv4 => iv::iv4(&ls, u, y),
@@ -226,16 +226,20 @@ fn arx_with(
     }
 }
 
+/// Least squares on the first `part` samples of `u` and `y` (all of them but in the order
+/// scan, which estimates on the first part of the record as it lies; its models keep the whole
+/// record as their estimation data, which the scan never reads).
 fn arx_ls(
     u: &Signals,
     y: &Signals,
     o: &ArxOptions,
     shared: Option<&LagCorr<'_>>,
+    part: usize,
 ) -> Result<ArxModel, IdentError> {
     if let Some(bs) = &o.b_structure {
-        return arx_skipping(u, y, o, Some(bs), shared);
+        return arx_skipping(u, y, o, Some(bs), shared, part);
     }
-    let first = arx_skipping(u, y, o, None, shared)?;
+    let first = arx_skipping(u, y, o, None, shared, part)?;
     let Some(ratio) = o.auto_delay.filter(|_| o.kind == Kind::Normal) else {
         return Ok(first);
     };
@@ -257,7 +261,7 @@ fn arx_ls(
     if skip.iter().flatten().all(|(k, _)| *k == 0) {
         return Ok(first);
     }
-    arx_skipping(u, y, o, Some(&skip), shared)
+    arx_skipping(u, y, o, Some(&skip), shared, part)
 }
 
 fn arx_skipping(
@@ -266,6 +270,7 @@ fn arx_skipping(
     o: &ArxOptions,
     b_lags: Option<&Vec<Vec<(usize, usize)>>>,
     shared: Option<&LagCorr<'_>>,
+    part: usize,
 ) -> Result<ArxModel, IdentError> {
     check_data(u, y)?;
     let (p, q) = (u.channels(), y.channels());
@@ -290,7 +295,8 @@ fn arx_skipping(
         Kind::ReversedInverse => 0,
     };
     let reversed = o.kind == Kind::ReversedInverse;
-    let n = u.len() as i64;
+    let part = part.min(u.len());
+    let n = part as i64;
     if let Some(bl) = b_lags {
         if bl.len() != nw || bl.iter().any(|r| r.len() != nv) {
             return Err(IdentError::Invalid(format!(
@@ -335,20 +341,19 @@ fn arx_skipping(
         return Err(IdentError::Invalid(format!(
             "{} samples are too few for order {na_max} with {nw} outputs and {nv} inputs ({d_max} \
              parameters per channel); record more data or lower the order",
-            u.len()
+            part
         )));
     }
     let span = (max_lag - min_lag) as usize;
     let own;
-    let lc = match shared
-        .filter(|l| l.span() >= span && l.samples() == u.len() && l.channels() == p + q)
-    {
-        Some(l) => l,
-        None => {
-            own = LagCorr::new(&[u.data(), y.data()], u.len(), span);
-            &own
-        }
-    };
+    let lc =
+        match shared.filter(|l| l.span() >= span && l.samples() == part && l.channels() == p + q) {
+            Some(l) => l,
+            None => {
+                own = LagCorr::first(&[u.data(), y.data()], u.len(), part, span);
+                &own
+            }
+        };
     let mut channels = Vec::with_capacity(nw);
     for (i, name) in w_names.iter().enumerate() {
         let (regs, shapes) = layout.regressors(i);
@@ -680,48 +685,11 @@ impl ArxModel {
     /// inputs), in the original time order.
     pub fn residuals(&self) -> Result<Signals, IdentError> {
         let (u, y) = &self.estimation;
-        let (v, w) = match self.kind {
-            Kind::Normal => (u, y),
-            _ => (y, u),
-        };
-        let n = v.len();
-        let rev = self.kind == Kind::ReversedInverse;
-        let (vt, wt) = (in_model_time(v, rev), in_model_time(w, rev));
-        let at = |x: &[f64], t: i64| {
-            if t >= 0 && (t as usize) < n {
-                x[t as usize]
-            } else {
-                0.0
-            }
-        };
-        let na_max = *self.order.iter().max().unwrap_or(&0);
-        let k0 = na_max + self.delay;
+        let n = u.len();
         let mut out = Vec::with_capacity(self.n_outputs() * n);
-        for (i, ch) in self.channels.iter().enumerate() {
-            let mut e = vec![0.0; n];
-            for (k, ek) in e.iter_mut().enumerate().skip(k0) {
-                let k_ = k as i64;
-                let mut pred = 0.0;
-                for (l, a) in ch.a.iter().enumerate().skip(1) {
-                    pred -= a * at(&wt[i], k_ - l as i64);
-                }
-                for (j, b) in ch.b.iter().enumerate() {
-                    for (l, bl) in b.iter().enumerate() {
-                        pred += bl * at(&vt[j], k_ - l as i64 - ch.b_first[j]);
-                    }
-                }
-                for (oo, c) in ch.c.iter().enumerate() {
-                    for (idx, cl) in c.iter().enumerate() {
-                        pred += cl * at(&wt[oo], k_ - (idx + self.c0) as i64);
-                    }
-                }
-                *ek = wt[i][k] - pred;
-            }
-            if rev {
-                e.reverse();
-            }
-            out.extend(e);
-        }
+        let (uc, yc): (Vec<&[f64]>, Vec<&[f64]>) =
+            (u.iter_channels().collect(), y.iter_channels().collect());
+        self.prediction_errors(&uc, &yc, n, |_, e| out.extend_from_slice(e));
         Signals::from_channel_major(
             self.fs,
             self.outputs.clone(),
@@ -729,6 +697,76 @@ impl ArxModel {
             out,
         )
         .map_err(IdentError::from)
+    }
+
+    /// The one-step-ahead prediction errors of every model output over drives `u` and
+    /// responses `y` (channels of `n` samples, in the original time order; any part of a
+    /// record, as it lies): `each(i, e_i)` with e_i in the original time order, zero over the
+    /// first `na + delay` samples in model time. One output's errors at a time, no copy of the
+    /// data: e_i = w_i − Σ (coefficient × the regressor channel shifted by its lag, zero outside
+    /// the record; a reversed model's lags look ahead in the original time), the terms of
+    /// A(q)w_i − B(q)v − C(q)w (eq. 4.1) taken over blocks of samples that stay in the cache.
+    fn prediction_errors(
+        &self,
+        u: &[&[f64]],
+        y: &[&[f64]],
+        n: usize,
+        mut each: impl FnMut(usize, &[f64]),
+    ) {
+        const BLOCK: usize = 2048;
+        let (v, w) = match self.kind {
+            Kind::Normal => (u, y),
+            _ => (y, u),
+        };
+        // a lag l in model time is sample t − l (normal) or t + l (reversed) of the record
+        let sign: i64 = if self.kind == Kind::ReversedInverse {
+            -1
+        } else {
+            1
+        };
+        let na_max = *self.order.iter().max().unwrap_or(&0);
+        let k0 = (na_max + self.delay).min(n);
+        let mut e = vec![0.0; n];
+        for (i, ch) in self.channels.iter().enumerate() {
+            // (coefficient on e, channel, shift s: the term is coefficient × x(t − s))
+            let mut terms: Vec<(f64, &[f64], i64)> = Vec::new();
+            for (l, a) in ch.a.iter().enumerate().skip(1) {
+                terms.push((*a, w[i], sign * l as i64));
+            }
+            for (j, b) in ch.b.iter().enumerate() {
+                for (l, bl) in b.iter().enumerate() {
+                    terms.push((-bl, v[j], sign * (l as i64 + ch.b_first[j])));
+                }
+            }
+            for (oo, c) in ch.c.iter().enumerate() {
+                for (idx, cl) in c.iter().enumerate() {
+                    terms.push((-cl, w[oo], sign * (idx + self.c0) as i64));
+                }
+            }
+            e.copy_from_slice(&w[i][..n]);
+            for t0 in (0..n).step_by(BLOCK) {
+                let t1 = (t0 + BLOCK).min(n);
+                for &(coef, x, shift) in &terms {
+                    // the samples t of this block with 0 ≤ t − shift < n
+                    let lo = (t0 as i64).max(shift).max(0) as usize;
+                    let hi = (t1 as i64).min(n as i64 + shift).max(lo as i64) as usize;
+                    if lo >= hi {
+                        continue;
+                    }
+                    let src = &x[(lo as i64 - shift) as usize..(hi as i64 - shift) as usize];
+                    for (et, xt) in e[lo..hi].iter_mut().zip(src) {
+                        *et += coef * xt;
+                    }
+                }
+            }
+            // the first samples in model time have no full past: no prediction there
+            if sign > 0 {
+                e[..k0].iter_mut().for_each(|x| *x = 0.0);
+            } else {
+                e[n - k0..].iter_mut().for_each(|x| *x = 0.0);
+            }
+            each(i, &e);
+        }
     }
 
     /// Whiteness and independence tests of the residuals (sec. 6.2.2): normalised
@@ -896,16 +934,28 @@ pub fn scan_with_progress(
     }
     let n = u.len();
     let cut = ((1.0 - validation) * n as f64).round() as usize;
-    let split = |s: &Signals| -> Result<(Signals, Signals), IdentError> {
-        Ok((
-            s.slice_samples(0, cut).map_err(IdentError::from)?,
-            s.slice_samples(cut, n).map_err(IdentError::from)?,
-        ))
+    // least squares estimates on the first part of the record as it lies (lagged products over
+    // its first `cut` samples); IV and ARMAX filter their data, so they get the part as a record
+    // of its own
+    let copies = if base.method == Method::Ls {
+        None
+    } else {
+        let split = |s: &Signals| -> Result<Signals, IdentError> {
+            s.slice_samples(0, cut).map_err(IdentError::from)
+        };
+        Some((split(u)?, split(y)?))
     };
-    let ((ue, uv), (ye, yv)) = (split(u)?, split(y)?);
     let mut rows = Vec::with_capacity(orders.len());
     // one pass of lagged products for every order (`arx_orders`)
-    let shared = shared_products(&ue, &ye, base, orders);
+    let reach = (orders.iter().max().copied().unwrap_or(0) + base.delay).min(cut / 2);
+    let shared = match &copies {
+        None => (cut > 0).then(|| LagCorr::first(&[u.data(), y.data()], n, cut, reach)),
+        Some((ue, ye)) => shared_products(ue, ye, base, orders),
+    };
+    // the validation part, as it lies
+    let nv = n - cut;
+    let uv: Vec<&[f64]> = u.iter_channels().map(|c| &c[cut..]).collect();
+    let yv: Vec<&[f64]> = y.iter_channels().map(|c| &c[cut..]).collect();
     for (done, &na) in orders.iter().enumerate() {
         progress(done, orders.len());
         let o = ArxOptions {
@@ -914,7 +964,11 @@ pub fn scan_with_progress(
         };
         // an order the data cannot determine (over-parameterised noise-free data) is a row, not
         // the end of the scan
-        let m = match arx_with(&ue, &ye, &o, shared.as_ref()) {
+        let fitted = match &copies {
+            None => arx_ls(u, y, &o, shared.as_ref(), cut),
+            Some((ue, ye)) => arx_with(ue, ye, &o, shared.as_ref()),
+        };
+        let m = match fitted {
             Ok(m) => m,
             Err(e) => {
                 rows.push(ScanRow {
@@ -935,10 +989,10 @@ pub fn scan_with_progress(
             Kind::Normal => (&uv, &yv),
             _ => (&yv, &uv),
         };
-        let (fit, stable) = match m.simulate_with_start(vin, Some(wref)) {
+        let (fit, stable) = match m.equations().simulate_channels(vin, nv, Some(wref)) {
             Ok(sim) => (
                 (0..m.n_outputs())
-                    .map(|i| eta(wref.channel(i), sim.channel(i)))
+                    .map(|i| eta(wref[i], &sim[i * nv..(i + 1) * nv]))
                     .collect::<Vec<_>>(),
                 true,
             ),
@@ -946,22 +1000,13 @@ pub fn scan_with_progress(
         };
         let k = m.channels.len() as f64;
         // one-step prediction errors of the same model on the validation data
-        let mut mv = m.clone();
-        mv.estimation = (uv.clone(), yv.clone());
-        mv.fit_cache = std::sync::OnceLock::new();
-        let skip = *mv.order.iter().max().unwrap_or(&0) + mv.delay;
-        let prediction_error = match mv.residuals() {
-            Ok(e) => {
-                let len = e.len().saturating_sub(2 * skip).max(1);
-                e.iter_channels()
-                    .map(|c| {
-                        c[skip..c.len() - skip].iter().map(|v| v * v).sum::<f64>() / len as f64
-                    })
-                    .sum::<f64>()
-                    / k
-            }
-            Err(_) => f64::INFINITY,
-        };
+        let skip = (*m.order.iter().max().unwrap_or(&0) + m.delay).min(nv / 2);
+        let len = nv.saturating_sub(2 * skip).max(1);
+        let mut sum = 0.0;
+        m.prediction_errors(&uv, &yv, nv, |_, e| {
+            sum += e[skip..nv - skip].iter().map(|v| v * v).sum::<f64>() / len as f64;
+        });
+        let prediction_error = sum / k;
         rows.push(ScanRow {
             order: na,
             prediction_error,
@@ -1500,6 +1545,135 @@ pub(crate) mod tests {
             arx(&u, &y, &o).unwrap().channels,
             arx_with(&u, &y, &o, Some(&short)).unwrap().channels
         );
+    }
+
+    /// The scan estimates and validates on the parts of the record as they lie: its rows are
+    /// those of the models fitted on a copy of the estimation part, simulated and run one step
+    /// ahead on a copy of the validation part — to the bit, for normal and reversed models.
+    #[test]
+    fn the_scan_on_the_record_as_it_lies_gives_the_rows_of_its_copied_parts() {
+        let u = drive(2, 3000, 5);
+        let (u1, u2) = (u.channel(0), u.channel(1));
+        let mut y1 = vec![0.0; u.len()];
+        let mut y2 = vec![0.0; u.len()];
+        for k in 2..u.len() {
+            y1[k] = 0.5 * y1[k - 1] + 0.3 * u1[k] + 0.1 * u2[k - 1];
+            y2[k] = 0.2 * y2[k - 1] - 0.4 * u2[k] + 0.2 * u1[k - 2];
+        }
+        let clean = Signals::from_channels(100.0, vec![y1, y2], None).unwrap();
+        let noise = random(&RandomSpec {
+            rms: vec![0.01],
+            seed: 9,
+            ..spec_like(&clean)
+        })
+        .unwrap();
+        let y = clean.add(&noise).unwrap();
+        let n = u.len();
+        let cut = 2400; // validation 0.2
+        let part = |s: &Signals, a, b| s.slice_samples(a, b).unwrap();
+        for kind in [Kind::Normal, Kind::ReversedInverse] {
+            let base = opts(kind, 1);
+            let rows = scan(&u, &y, &base, &[1, 3, 6], 0.2).unwrap();
+            for r in &rows {
+                let m = arx(&part(&u, 0, cut), &part(&y, 0, cut), &opts(kind, r.order)).unwrap();
+                let (uv, yv) = (part(&u, cut, n), part(&y, cut, n));
+                let (vin, wref) = match kind {
+                    Kind::Normal => (&uv, &yv),
+                    _ => (&yv, &uv),
+                };
+                let sim = m.simulate_with_start(vin, Some(wref)).unwrap();
+                let fit: Vec<f64> = (0..2)
+                    .map(|i| eta(wref.channel(i), sim.channel(i)))
+                    .collect();
+                assert_eq!(r.fit, fit, "{kind:?} order {}", r.order);
+                let mut mv = m.clone();
+                mv.estimation = (uv.clone(), yv.clone());
+                let e = mv.residuals().unwrap();
+                let skip = r.order + m.delay;
+                let len = (n - cut - 2 * skip) as f64;
+                let pe = e
+                    .iter_channels()
+                    .map(|c| c[skip..c.len() - skip].iter().map(|v| v * v).sum::<f64>() / len)
+                    .sum::<f64>()
+                    / 2.0;
+                assert_eq!(r.prediction_error, pe, "{kind:?} order {}", r.order);
+                let fpe = m.channels.iter().map(|c| c.fpe()).sum::<f64>() / 2.0;
+                assert_eq!(r.fpe, fpe, "{kind:?} order {}", r.order);
+            }
+            assert!(rows.iter().any(|r| r.recommended));
+        }
+    }
+
+    /// The blocked prediction errors against the regression written out sample by sample in
+    /// model time (the estimation equations, eq. 4.1): normal, reversed-inverse and
+    /// forward-inverse models (b terms that look ahead), to rounding.
+    #[test]
+    fn the_prediction_errors_are_the_one_step_regression() {
+        let u = drive(2, 5000, 7);
+        let y = u
+            .select(&[1, 0])
+            .unwrap()
+            .scale(0.7)
+            .unwrap()
+            .add(&drive(2, 5000, 8).scale(0.1).unwrap())
+            .unwrap();
+        for (kind, delay) in [
+            (Kind::Normal, 1),
+            (Kind::ReversedInverse, 0),
+            (Kind::ForwardInverse, 2),
+        ] {
+            let o = ArxOptions {
+                delay,
+                ..opts(kind, 3)
+            };
+            let m = arx(&u, &y, &o).unwrap();
+            let e = m.residuals().unwrap();
+            let (v, w) = match kind {
+                Kind::Normal => (&u, &y),
+                _ => (&y, &u),
+            };
+            let n = u.len();
+            let rev = kind == Kind::ReversedInverse;
+            let (vt, wt) = (in_model_time(v, rev), in_model_time(w, rev));
+            let at = |x: &[f64], t: i64| {
+                if t >= 0 && (t as usize) < n {
+                    x[t as usize]
+                } else {
+                    0.0
+                }
+            };
+            let k0 = 3 + m.delay;
+            for (i, ch) in m.channels.iter().enumerate() {
+                let scale = e.channel(i).iter().fold(0.0f64, |a, b| a.max(b.abs()));
+                for k in 0..n {
+                    let want = if k < k0 {
+                        0.0
+                    } else {
+                        let k_ = k as i64;
+                        let mut pred = 0.0;
+                        for (l, a) in ch.a.iter().enumerate().skip(1) {
+                            pred -= a * at(&wt[i], k_ - l as i64);
+                        }
+                        for (j, b) in ch.b.iter().enumerate() {
+                            for (l, bl) in b.iter().enumerate() {
+                                pred += bl * at(&vt[j], k_ - l as i64 - ch.b_first[j]);
+                            }
+                        }
+                        for (oo, c) in ch.c.iter().enumerate() {
+                            for (idx, cl) in c.iter().enumerate() {
+                                pred += cl * at(&wt[oo], k_ - (idx + m.c0) as i64);
+                            }
+                        }
+                        wt[i][k] - pred
+                    };
+                    let got = e.channel(i)[if rev { n - 1 - k } else { k }];
+                    assert!(
+                        (got - want).abs() <= 1e-12 * scale,
+                        "{kind:?} output {i} sample {k}: {got} vs {want}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

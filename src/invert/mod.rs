@@ -420,6 +420,40 @@ impl Inverse {
         desired: &Signals,
         zero_response: Option<&Signals>,
     ) -> Result<Signals, InvertError> {
+        self.check_desired(desired)?;
+        let input = match zero_response {
+            None => desired.clone(),
+            Some(z) => Self::about_zero(desired, z)?,
+        };
+        self.drives_of(input)
+    }
+
+    /// `apply` without a zero-drive response, of desired responses it takes by value: an
+    /// optimal inverse's circulant solve then works in their own buffer when nothing else
+    /// shares it (`OptimalInverse::drives_owned`) — the linear solution of a lab-size record in
+    /// two records instead of four. Take the zero-drive response's mean off first with
+    /// `about_zero`.
+    pub fn apply_owned(&self, desired: Signals) -> Result<Signals, InvertError> {
+        self.check_desired(&desired)?;
+        self.drives_of(desired)
+    }
+
+    /// The desired responses less the per-channel mean of the zero-drive response `zero` (the
+    /// rig's initial condition): what `apply` inverts when it is given one.
+    pub fn about_zero(desired: &Signals, zero: &Signals) -> Result<Signals, InvertError> {
+        if zero.channels() != desired.channels() {
+            return Err(InvertError::Invalid(format!(
+                "the zero-drive response has {} channels but the desired responses have {}",
+                zero.channels(),
+                desired.channels()
+            )));
+        }
+        let offsets: Vec<f64> = zero.mean().iter().map(|m| -m).collect();
+        desired.offset_channels(&offsets).map_err(InvertError::from)
+    }
+
+    /// A stable inverse, and desired responses with its channel count.
+    fn check_desired(&self, desired: &Signals) -> Result<(), InvertError> {
         if !self.is_stable() {
             return Err(InvertError::Unstable {
                 formulation: self.formulation.clone(),
@@ -437,23 +471,10 @@ impl Inverse {
                 desired.channels()
             )));
         }
-        let input = match zero_response {
-            None => desired.clone(),
-            Some(z) => {
-                if z.channels() != desired.channels() {
-                    return Err(InvertError::Invalid(format!(
-                        "the zero-drive response has {} channels but the desired responses have \
-                         {}",
-                        z.channels(),
-                        desired.channels()
-                    )));
-                }
-                let offsets: Vec<f64> = z.mean().iter().map(|m| -m).collect();
-                desired
-                    .offset_channels(&offsets)
-                    .map_err(InvertError::from)?
-            }
-        };
+        Ok(())
+    }
+
+    fn drives_of(&self, input: Signals) -> Result<Signals, InvertError> {
         let drives = match &self.realisation {
             Realisation::Arx(a) => a.simulate(&input, None)?,
             Realisation::StateSpace(s) => s.simulate(&input)?,

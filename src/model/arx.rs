@@ -271,13 +271,7 @@ impl ArxSet {
     pub fn simulate(&self, v: &Signals, start: Option<&Signals>) -> Result<Signals, ModelError> {
         check_input(v, self.inputs.len(), self.fs)?;
         let n = v.len();
-        let rev = self.kind.is_reversed();
         let nw = self.outputs.len();
-        // with an advance d (b terms at negative lags) the recursion starts at step −d, so that
-        // the first d input samples are used
-        let adv = self.advance() as usize;
-        let kern = self.kernel()?;
-        let mut first = Vec::new();
         if let Some(s) = start {
             if s.channels() != nw || s.len() != n {
                 return Err(ModelError::Shape(format!(
@@ -286,31 +280,52 @@ impl ArxSet {
                     s.len()
                 )));
             }
-            let start_len = self.output_lags().min(n);
-            first = vec![0.0; start_len * nw];
-            for i in 0..nw {
-                let x = s.channel(i);
-                for k in 0..start_len {
-                    first[k * nw + i] = if rev { x[n - 1 - k] } else { x[k] };
-                }
-            }
         }
         let channels: Vec<&[f64]> = v.iter_channels().collect();
-        let feed = Feed {
-            channels: &channels,
-            len: n,
-            reversed: rev,
-            shift: adv as i64,
-        };
-        let w = kern
-            .run(&feed, adv, &first)
-            .map_err(|Diverged(k)| diverged_at(&self.outputs, k, n, rev))?;
+        let first: Option<Vec<&[f64]>> = start.map(|s| s.iter_channels().collect());
+        let w = self.simulate_channels(&channels, n, first.as_deref())?;
         Ok(Signals::from_channel_major(
             self.fs,
             self.outputs.clone(),
             vec![String::new(); nw],
             w,
         )?)
+    }
+
+    /// `simulate` of input channels as they lie (`v`: one slice of `n` samples per model input,
+    /// natural time; `start`: one per output), the outputs channel-major: any part of a record
+    /// is simulated without copying it out (the order scan's validation part). The caller
+    /// checks the channel counts.
+    pub fn simulate_channels(
+        &self,
+        v: &[&[f64]],
+        n: usize,
+        start: Option<&[&[f64]]>,
+    ) -> Result<Vec<f64>, ModelError> {
+        let rev = self.kind.is_reversed();
+        let nw = self.outputs.len();
+        // with an advance d (b terms at negative lags) the recursion starts at step −d, so that
+        // the first d input samples are used
+        let adv = self.advance() as usize;
+        let kern = self.kernel()?;
+        let mut first = Vec::new();
+        if let Some(s) = start {
+            let start_len = self.output_lags().min(n);
+            first = vec![0.0; start_len * nw];
+            for (i, x) in s.iter().enumerate().take(nw) {
+                for k in 0..start_len {
+                    first[k * nw + i] = if rev { x[n - 1 - k] } else { x[k] };
+                }
+            }
+        }
+        let feed = Feed {
+            channels: v,
+            len: n,
+            reversed: rev,
+            shift: adv as i64,
+        };
+        kern.run(&feed, adv, &first)
+            .map_err(|Diverged(k)| diverged_at(&self.outputs, k, n, rev))
     }
 
     /// The set combined into one MIMO state-space model of the same kind (App. B when there are no

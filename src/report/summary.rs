@@ -395,7 +395,11 @@ impl Pictures<'_> {
             ..
         } = self.parts();
         if let (Some(inv), Some((u, y))) = (input.inverse, input.identification) {
-            if let Ok(pred) = inv.apply(y, h.zero_response.as_ref()) {
+            // the zero-drive response, read back when the loop let it go
+            let zero = h.zero_response().map_err(|e| {
+                ReportError::Invalid(format!("the model fit needs the zero-drive response: {e}"))
+            })?;
+            if let Ok(pred) = inv.apply(y, zero.as_ref()) {
                 if pred.channels() == u.channels() && pred.len() == u.len() {
                     let p = dir.join("model_fit.png");
                     let fit = metrics::eta_per_channel(u, &pred).unwrap_or_default();

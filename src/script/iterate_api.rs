@@ -874,9 +874,10 @@ let h = iterate(rig::linear(m), invert::auto(m), m.simulate(excite::random(#{fs:
 assert(h.zero_response().max_abs()[0] == 0.0);"#,
     )
     .global("zero_response", |h: &mut HistoryHandle| -> RhaiResultOf<Signals> {
-        match &h.0.zero_response {
-            Some(z) => Ok(z.clone()),
-            None => fail("history.zero_response: the iteration ran with `zero_drive: false`"),
+        match h.0.zero_response() {
+            Ok(Some(z)) => Ok(z),
+            Ok(None) => fail("history.zero_response: the iteration ran with `zero_drive: false`"),
+            Err(e) => fail(format!("history.zero_response: {e}")),
         }
     });
     api.doc(
