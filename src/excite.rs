@@ -282,18 +282,23 @@ fn per_channel(
     let mid = channels.div_ceil(2);
     let (first, second) = data.split_at_mut(mid * n);
     let f = &f;
-    let (a, b) = std::thread::scope(|s| {
-        let h = s.spawn(move || {
-            second
-                .chunks_mut(n)
-                .enumerate()
-                .try_for_each(|(i, out)| f(mid + i, out))
-        });
-        let a = first
-            .chunks_mut(n)
-            .enumerate()
-            .try_for_each(|(c, out)| f(c, out));
-        (a, h.join())
+    // progress from this thread's half (the other half keeps pace), told once it runs a second
+    let (a, b) = crate::progress::labelled("excitation", || {
+        std::thread::scope(|s| {
+            let h = s.spawn(move || {
+                second
+                    .chunks_mut(n)
+                    .enumerate()
+                    .try_for_each(|(i, out)| f(mid + i, out))
+            });
+            let a: Result<(), ExciteError> =
+                first.chunks_mut(n).enumerate().try_for_each(|(c, out)| {
+                    f(c, out)?;
+                    crate::progress::step(c + 1, mid);
+                    Ok(())
+                });
+            (a, h.join())
+        })
     });
     a?;
     b.map_err(|_| ExciteError::Invalid("a synthesis thread failed".into()))??;

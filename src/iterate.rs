@@ -194,9 +194,13 @@ impl History {
         self.zero_response.as_ref().map(Kept::load).transpose()
     }
 
-    /// The best drive; None when a limit stopped the loop before any drive was played.
-    pub fn result(&self) -> Option<&Signals> {
-        self.iterations.get(self.best).and_then(|i| i.drive.held())
+    /// The best drive (read back from its file when the loop let it go); None when a limit
+    /// stopped the loop before any drive was played.
+    pub fn result(&self) -> Result<Option<Signals>, IterateError> {
+        self.iterations
+            .get(self.best)
+            .map(|i| i.drive.load())
+            .transpose()
     }
 
     /// The rig's response to the best drive; None when nothing was played.
@@ -682,6 +686,15 @@ impl Loop<'_> {
         false
     }
 
+    /// Iteration `k`'s response in memory (read back if it was let go).
+    fn hold_response(&mut self, k: usize) -> Result<(), IterateError> {
+        let it = &mut self.iterations[k];
+        if it.response.held().is_none() {
+            it.response = Kept::Held(it.response.load()?);
+        }
+        Ok(())
+    }
+
     /// Iteration `k`'s drive in memory (read back if it was let go).
     fn hold_drive(&mut self, k: usize) -> Result<(), IterateError> {
         let it = &mut self.iterations[k];
@@ -694,11 +707,7 @@ impl Loop<'_> {
     /// Iteration `k` with its drive and response in memory (read back if they were let go).
     fn hold(&mut self, k: usize) -> Result<(), IterateError> {
         self.hold_drive(k)?;
-        let it = &mut self.iterations[k];
-        if it.response.held().is_none() {
-            it.response = Kept::Held(it.response.load()?);
-        }
-        Ok(())
+        self.hold_response(k)
     }
 
     /// The drive and response of iteration `k`, which `hold` put in memory.
@@ -731,23 +740,31 @@ fn correct(
     band: Option<(f64, f64)>,
 ) -> Result<Signals, IterateError> {
     let (desired, o, k) = (lp.desired, lp.o, lp.iterations.len());
-    lp.hold(base)?;
-    let (cur_drive, cur_response) = lp.pair(base)?;
-    let (cur_drive, cur_response) = (cur_drive.clone(), cur_response.clone());
     let inv_err =
         |e: crate::invert::InvertError| IterateError::Invalid(format!("the inverse: {e}"));
+    // the drive is needed only once the correction is added to it (a bounded solve needs it
+    // from the start): out of memory first when it can be read back, so that the desired
+    // responses, the response and the error are the most the loop holds here
+    let bounded = matches!(current.realisation(),
+        crate::invert::Realisation::Optimal(opt) if !opt.options.bounds.is_empty());
+    let released = !bounded && lp.release_drive(base);
+    if released {
+        lp.hold_response(base)?;
+    } else {
+        lp.hold(base)?;
+    }
+    let it = &lp.iterations[base];
+    let missing = || IterateError::Invalid(format!("iteration {base} is not in memory"));
+    let cur_response = it.response.held().cloned().ok_or_else(missing)?;
+    let cur_drive = if released {
+        None
+    } else {
+        Some(it.drive.held().cloned().ok_or_else(missing)?)
+    };
     let err = desired.sub(&cur_response).map_err(IterateError::from)?;
     // the response is spent: out of memory for the solve when it can be read back
     drop(cur_response);
     lp.release_response(base);
-    // so is the drive until the correction is added to it, unless a bounded solve needs it
-    let bounded = matches!(current.realisation(),
-        crate::invert::Realisation::Optimal(opt) if !opt.options.bounds.is_empty());
-    let cur_drive = if bounded || !lp.release_drive(base) {
-        Some(cur_drive)
-    } else {
-        None
-    };
     let raw = match current.realisation() {
         crate::invert::Realisation::Optimal(opt) => {
             let (d, solve) = match &cur_drive {
@@ -1038,10 +1055,12 @@ impl Loop<'_> {
                 })
                 .unwrap_or(0)
         };
-        // the result in memory: the best play, read back if it was let go
+        // the best response in memory (what a report draws), read back if it was let go; the
+        // best drive stays in its file when it has one (`result` reads it)
         if best < self.iterations.len() {
             self.spill(best);
-            self.hold(best)?;
+            self.hold_response(best)?;
+            self.release_drive(best);
         }
         Ok(History {
             iterations: self.iterations,
@@ -1184,7 +1203,7 @@ mod tests {
         assert!(*etas.last().unwrap() < 0.5, "{etas:?}");
         assert_eq!(h.best, 3);
         assert_eq!(
-            h.result().unwrap().channel(0),
+            h.result().unwrap().unwrap().channel(0),
             h.drive(3).unwrap().channel(0)
         );
     }
@@ -1540,7 +1559,7 @@ mod tests {
                 && why.contains("at sample"),
             "{why}"
         );
-        assert!(h.iterations.is_empty() && h.result().is_none());
+        assert!(h.iterations.is_empty() && h.result().unwrap().is_none());
         assert!(h.events.last().unwrap().contains("stopped by a limit"));
         assert_eq!(rec.played.len(), 1, "only the zero drive was played");
         assert!(rec
@@ -1734,7 +1753,7 @@ mod tests {
         assert_eq!(filed.iterations.len(), held.iterations.len());
         for (k, (a, b)) in filed.iterations.iter().zip(&held.iterations).enumerate() {
             assert_eq!(a.eta, b.eta, "iteration {k}");
-            assert_eq!(a.drive.held().is_some(), k == filed.best, "iteration {k}");
+            assert!(a.drive.held().is_none(), "iteration {k}");
             assert_eq!(
                 a.response.held().is_some(),
                 k == filed.best,
@@ -1752,8 +1771,8 @@ mod tests {
             );
         }
         assert_eq!(
-            filed.result().unwrap().data(),
-            held.result().unwrap().data()
+            filed.result().unwrap().unwrap().data(),
+            held.result().unwrap().unwrap().data()
         );
         assert!(filed.best_response().is_some());
         assert!(filed

@@ -150,7 +150,10 @@ fn chain() -> Vec<(&'static str, String)> {
         "iterate::eta",
         hash_values(h.iterations.iter().flat_map(|i| i.eta.clone())),
     ));
-    out.push(("iterate::result", hash_signals(h.result().unwrap())));
+    out.push((
+        "iterate::result",
+        hash_signals(&h.result().unwrap().unwrap()),
+    ));
     out
 }
 

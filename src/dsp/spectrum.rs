@@ -214,7 +214,10 @@ fn for_segments(
     let mut spectra = vec![vec![Complex::new(0.0, 0.0); nfft / 2 + 1]; chans.len()];
     let mut seg = vec![0.0; nfft];
     let mut scratch = fft.make_scratch_vec();
+    let (first, count) = (range.start, range.len());
     for s in range {
+        // progress inside labelled work on this thread (the first half's thread)
+        crate::progress::step(s - first, count);
         let at = s * step;
         for (c, x) in chans.iter().enumerate() {
             seg.copy_from_slice(&x[at..at + nfft]);
@@ -227,6 +230,7 @@ fn for_segments(
         }
         each(&spectra);
     }
+    crate::progress::step(count, count);
 }
 
 fn scale(nfft: usize, fs: f64, w: Window) -> Vec<f64> {
@@ -257,15 +261,19 @@ where
 {
     let mid = nseg / 2;
     let f = &f;
-    let (mut first, second) = std::thread::scope(|sc| {
-        let h = sc.spawn(move || {
+    // the first half's segments tell the progress (the other thread keeps pace), once the
+    // spectra take a second: a lab-size spectral matrix takes minutes
+    let (mut first, second) = crate::progress::labelled("Welch spectra", || {
+        std::thread::scope(|sc| {
+            let h = sc.spawn(move || {
+                let mut acc = vec![zero; len];
+                f(mid..nseg, &mut acc);
+                acc
+            });
             let mut acc = vec![zero; len];
-            f(mid..nseg, &mut acc);
-            acc
-        });
-        let mut acc = vec![zero; len];
-        f(0..mid, &mut acc);
-        (acc, h.join())
+            f(0..mid, &mut acc);
+            (acc, h.join())
+        })
     });
     // a panicking worker would be a programming error; its half is then recomputed here
     let second = second.unwrap_or_else(|_| {

@@ -68,10 +68,22 @@ impl<'a> LagCorr<'a> {
         };
         let deltas: Vec<usize> = (0..=span).collect();
         let (even, odd): (Vec<usize>, Vec<usize>) = deltas.iter().partition(|d| *d % 2 == 0);
-        let (re, ro) = std::thread::scope(|s| {
-            let h = s.spawn(|| odd.iter().map(|&d| one(d)).collect::<Vec<_>>());
-            let re: Vec<Mat> = even.iter().map(|&d| one(d)).collect();
-            (re, h.join().unwrap_or_default())
+        // progress from this thread's lags (the other thread's keep pace), told once the pass
+        // runs a second: a lab-size identification's products take about ten
+        let (re, ro) = crate::progress::labelled("lagged products", || {
+            std::thread::scope(|s| {
+                let h = s.spawn(|| odd.iter().map(|&d| one(d)).collect::<Vec<_>>());
+                let re: Vec<Mat> = even
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &d)| {
+                        let m = one(d);
+                        crate::progress::step(i + 1, even.len());
+                        m
+                    })
+                    .collect();
+                (re, h.join().unwrap_or_default())
+            })
         });
         let mut r = Vec::with_capacity(span + 1);
         let (mut ie, mut io) = (re.into_iter(), ro.into_iter());

@@ -726,8 +726,9 @@ impl ArxModel {
         };
         let na_max = *self.order.iter().max().unwrap_or(&0);
         let k0 = (na_max + self.delay).min(n);
-        let mut e = vec![0.0; n];
-        for (i, ch) in self.channels.iter().enumerate() {
+        // output i's errors into `e`
+        let one = |i: usize, e: &mut [f64]| {
+            let ch = &self.channels[i];
             // (coefficient on e, channel, shift s: the term is coefficient × x(t − s))
             let mut terms: Vec<(f64, &[f64], i64)> = Vec::new();
             for (l, a) in ch.a.iter().enumerate().skip(1) {
@@ -765,7 +766,23 @@ impl ArxModel {
             } else {
                 e[n - k0..].iter_mut().for_each(|x| *x = 0.0);
             }
-            each(i, &e);
+        };
+        // two outputs at a time, one on each of two threads (each output alone: the same bits
+        // whatever the machine), told in output order
+        let outputs = self.channels.len();
+        let (mut e, mut f) = (vec![0.0; n], vec![0.0; n]);
+        for i in (0..outputs).step_by(2) {
+            if i + 1 < outputs {
+                std::thread::scope(|sc| {
+                    sc.spawn(|| one(i + 1, &mut f));
+                    one(i, &mut e);
+                });
+                each(i, &e);
+                each(i + 1, &f);
+            } else {
+                one(i, &mut e);
+                each(i, &e);
+            }
         }
     }
 

@@ -107,14 +107,28 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
         best_label: format!("achieved (iteration {})", h.best),
         list: Vec::new(),
     };
-    p.overlay()?;
-    p.zoom()?;
-    p.convergence()?;
-    p.psd()?;
-    p.poles()?;
-    p.model_fit()?;
-    let ratios = p.damage()?;
-    p.identification()?;
+    // progress per picture, told once the report has taken a second (ten at lab size)
+    let ratios = crate::progress::labelled("report", || -> Result<Vec<f64>, ReportError> {
+        const STEPS: usize = 8;
+        let step = |k| crate::progress::step(k, STEPS);
+        p.overlay()?;
+        step(1);
+        p.zoom()?;
+        step(2);
+        p.convergence()?;
+        step(3);
+        p.psd()?;
+        step(4);
+        p.poles()?;
+        step(5);
+        p.model_fit()?;
+        step(6);
+        let ratios = p.damage()?;
+        step(7);
+        p.identification()?;
+        step(STEPS);
+        Ok(ratios)
+    })?;
     let md = markdown(input, best, achieved, &ratios, &p.list);
     crate::io::write_atomic(&md_path, None, |w| Ok(w.write_all(md.as_bytes())?))?;
     Ok(Written {

@@ -298,7 +298,10 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
          simulation stayed finite (for inverse kinds: whether the inverse is usable at all), \
          `prediction_error` the mean squared one-step prediction error there, `fpe` \
          and `aic` Akaike's criteria on the estimation part. The smallest stable order within 10 % \
-         of the best fit is `recommended`, and `reason` says why. Other options as for ident::arx.",
+         of the best fit is `recommended`, and `reason` says why. Least squares scans estimate and \
+         validate on the two parts of the record as they lie (one pass of lagged products \
+         serves every order; nothing is copied); IV and ARMAX get the estimation part as a copy. \
+         Other options as for ident::arx.",
         r#"let u = excite::random(#{fs: 100, duration: 60, fade: 1, seed: 5});
 let y = c2d([[0, 1], [-400, -4]], [[0], [400]], [[1, 0]], [[0]], 100).simulate(u);
 let rows = ident::scan(u, y, #{orders: [1, 2, 3, 4], kind: "normal"});

@@ -514,8 +514,9 @@ assert(s.riccati_residual < 1e-10 && s.delays.len() == 2);"#,
          frequency-domain optimal drive, exact but for the record's first and last seconds; \
          one adjoint product where each CG iteration costs two more) — the way to norm-optimal \
          ILC at lab size, whose next correction takes out what the ends leave (not with \
-         `bounds`). Memory: the desired responses and about five records more. Progress per \
-         iteration as `invert::optimal`. In iterate() it is norm-optimal ILC; with `bounds`, \
+         `bounds`). Memory: the desired responses and about five records more for CG; the \
+         circulant solve works in one buffer grown from the desired responses' copy to the \
+         drives' spectra, two records at most. Progress per iteration as `invert::optimal`. In iterate() it is norm-optimal ILC; with `bounds`, \
          each correction is solved so that the corrected drive keeps within them.",
         r#"// sec. 7.5: both classical inverses are unstable
 let plant = c2d([[0, 1, 0, 0], [-1100, -25, 300, 10], [0, 0, 0, 1], [150, 5, -200, -30]],

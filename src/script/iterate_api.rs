@@ -720,11 +720,14 @@ assert(refused);"#,
          written into the run folder, or its sub-folder `folder`, as `iter_NN_drive` and \
          `iter_NN_response` (`files`: \"rpc\" default — RPC III, 32-bit float, with names and \
          units —, \"wav\" (32-bit float), \"csv\" or \"none\"; the bit-exact record of every \
-         play is the run's journal). In a run folder the loop keeps only its latest play in \
-         memory (beside the desired responses and the zero-drive response), whatever \
-         `max_iter`: the others are read back from the journal when the loop returns to them or \
-         history.drive / history.response asks for them, and the best is in memory when it \
-         ends.",
+         play is the run's journal). In a run folder the loop keeps only the play it corrects \
+         from in memory, whatever `max_iter`: the others, and the zero-drive response, are read \
+         back from the journal when the loop returns to them or history.drive / \
+         history.response / history.zero_response asks for them, and the best is in memory when \
+         it ends. With an optimal inverse's circulant solve (`max_cg: 0`) a correction works in \
+         the error's own buffer and the drive it corrects is read back after the solve, so \
+         the loop holds about three records (the desired responses, one more, and the solve's \
+         or the play's second) at any iteration.",
         r#"let plant = ss([[0.5]], [[1.0]], [[1.0]], [[0.5]], 100);
 let r = rig::linear(ss([[0.55]], [[1.1]], [[1.0]], [[0.45]], 100));   // the rig differs a little
 let desired = plant.simulate(excite::random(#{fs: 100, duration: 20, band: [0, 20], fade: 1, seed: 9}));
@@ -924,8 +927,9 @@ assert(h.result().len == h.drive(h.best).len);"#,
     )
     .global("result", |h: &mut HistoryHandle| -> RhaiResultOf<Signals> {
         match h.0.result() {
-            Some(d) => Ok(d.clone()),
-            None => fail(format!(
+            Ok(Some(d)) => Ok(d),
+            Err(e) => fail(format!("history.result: {e}")),
+            Ok(None) => fail(format!(
                 "history.result: no drive was played ({})",
                 h.0.stopped.as_deref().unwrap_or("the loop stopped before its first play")
             )),
