@@ -801,16 +801,11 @@ fn correct(
     };
     // next = drive + gain · F(Δu), in the correction's own buffer
     let corr = band_limit_owned(raw, band)?;
+    // the drive read back for the sum only: it stays in its file (the next play holds the
+    // desired responses, the next drive and its response, not this drive too)
     let cur_drive = match cur_drive {
         Some(d) => d,
-        None => {
-            lp.hold_drive(base)?;
-            lp.iterations[base]
-                .drive
-                .held()
-                .cloned()
-                .ok_or_else(|| IterateError::Invalid(format!("iteration {base}'s drive")))?
-        }
+        None => lp.iterations[base].drive.load()?,
     };
     let next = corr.edit_channels(|c, x| {
         let (d, g) = (cur_drive.channel(c), gain[c]);
