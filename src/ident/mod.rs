@@ -1526,10 +1526,9 @@ pub(crate) mod tests {
         );
     }
 
-    #[test]
-    fn one_pass_of_lagged_products_serves_every_order_to_the_bit() {
-        // two drives, two coupled first-order responses with a little noise (so that every
-        // order is estimable)
+    /// Two drives, two coupled first-order responses with a little noise (so that every order
+    /// is estimable).
+    fn coupled_pair() -> (Signals, Signals) {
         let u = drive(2, 3000, 5);
         let (u1, u2) = (u.channel(0), u.channel(1));
         let mut y1 = vec![0.0; u.len()];
@@ -1546,6 +1545,12 @@ pub(crate) mod tests {
         })
         .unwrap();
         let y = clean.add(&noise).unwrap();
+        (u, y)
+    }
+
+    #[test]
+    fn one_pass_of_lagged_products_serves_every_order_to_the_bit() {
+        let (u, y) = coupled_pair();
         let lc = LagCorr::new(&[u.data(), y.data()], u.len(), 12);
         for kind in [Kind::Normal, Kind::ReversedInverse] {
             for na in [1, 4, 10] {
@@ -1569,22 +1574,7 @@ pub(crate) mod tests {
     /// ahead on a copy of the validation part — to the bit, for normal and reversed models.
     #[test]
     fn the_scan_on_the_record_as_it_lies_gives_the_rows_of_its_copied_parts() {
-        let u = drive(2, 3000, 5);
-        let (u1, u2) = (u.channel(0), u.channel(1));
-        let mut y1 = vec![0.0; u.len()];
-        let mut y2 = vec![0.0; u.len()];
-        for k in 2..u.len() {
-            y1[k] = 0.5 * y1[k - 1] + 0.3 * u1[k] + 0.1 * u2[k - 1];
-            y2[k] = 0.2 * y2[k - 1] - 0.4 * u2[k] + 0.2 * u1[k - 2];
-        }
-        let clean = Signals::from_channels(100.0, vec![y1, y2], None).unwrap();
-        let noise = random(&RandomSpec {
-            rms: vec![0.01],
-            seed: 9,
-            ..spec_like(&clean)
-        })
-        .unwrap();
-        let y = clean.add(&noise).unwrap();
+        let (u, y) = coupled_pair();
         let n = u.len();
         let cut = 2400; // validation 0.2
         let part = |s: &Signals, a, b| s.slice_samples(a, b).unwrap();

@@ -1841,6 +1841,27 @@ mod tests {
         .unwrap()
     }
 
+    /// Two responses, each from its own drive (no cross terms in b): the end correction is
+    /// made for them.
+    fn own_drives() -> ArxSet {
+        let mut set = equations(false);
+        for (i, e) in set.eqs.iter_mut().enumerate() {
+            for (j, b) in e.b.iter_mut().enumerate() {
+                b.coef = if i == j {
+                    vec![1.0, 0.5, 0.25]
+                } else {
+                    vec![0.0; 3]
+                };
+            }
+        }
+        set.eqs.truncate(2);
+        set.outputs.truncate(2);
+        for e in set.eqs.iter_mut() {
+            e.c.truncate(2);
+        }
+        set
+    }
+
     /// Three responses from two drives as difference equations: own lags 1–2, drives at lags
     /// 0–2, the other responses at lags 1–2 and (with `zero_lag`) at lag 0 (App. C).
     fn equations(zero_lag: bool) -> ArxSet {
@@ -2094,21 +2115,7 @@ mod tests {
             max_cg: 0,
             ..Default::default()
         };
-        let mut own = equations(false);
-        for (i, e) in own.eqs.iter_mut().enumerate() {
-            for (j, b) in e.b.iter_mut().enumerate() {
-                b.coef = if i == j {
-                    vec![1.0, 0.5, 0.25]
-                } else {
-                    vec![0.0; 3]
-                };
-            }
-        }
-        own.eqs.truncate(2);
-        own.outputs.truncate(2);
-        for e in own.eqs.iter_mut() {
-            e.c.truncate(2);
-        }
+        let own = own_drives();
         let cases = [
             OptimalInverse::new(&two_mass(100.0), &o).unwrap(),
             OptimalInverse::from_arx(&equations(true), &o).unwrap(),
@@ -2158,21 +2165,7 @@ mod tests {
         assert!(ends.iter().all(|e| e.is_empty()));
         // each drive on its own response: the last samples reach less than the circulant
         // assumes, so 1/√d > 1 there, falling to 1 as the impulse energy is all in
-        let mut set = equations(false);
-        for (i, e) in set.eqs.iter_mut().enumerate() {
-            for (j, b) in e.b.iter_mut().enumerate() {
-                b.coef = if i == j {
-                    vec![1.0, 0.5, 0.25]
-                } else {
-                    vec![0.0; 3]
-                };
-            }
-        }
-        set.eqs.truncate(2);
-        set.outputs.truncate(2);
-        for e in set.eqs.iter_mut() {
-            e.c.truncate(2);
-        }
+        let set = own_drives();
         let inv = OptimalInverse::from_arx(&set, &OptimalOptions::default()).unwrap();
         let ends = inv.end_scaling(&inv.w2, inv.scale, 3000).unwrap();
         for e in &ends {
