@@ -200,6 +200,18 @@ fn complexes(v: &mut [f64]) -> &mut [C64] {
     unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr().cast::<C64>(), v.len() / 2) }
 }
 
+/// Gᵀy by the dual system's dense kernel: y (channel-major responses) run backwards in time.
+fn dense_adjoint(adj: &Dense, y: &[f64], len: usize, out: &mut [f64]) {
+    let ch = channels(y, len);
+    let feed = Feed {
+        channels: &ch,
+        len,
+        reversed: true,
+        shift: 0,
+    };
+    adj.run_into(&feed, 0, None, out);
+}
+
 /// The channels of a channel-major buffer.
 fn channels(v: &[f64], len: usize) -> Vec<&[f64]> {
     if len == 0 {
@@ -724,14 +736,7 @@ impl OptimalInverse {
         let y = reals(scratch);
         match &*self.products {
             Products::Dense { adj, .. } => {
-                let ch = channels(&y[..p * len], len);
-                let feed = Feed {
-                    channels: &ch,
-                    len,
-                    reversed: true,
-                    shift: 0,
-                };
-                adj.run_into(&feed, 0, None, &mut out[..m * len]);
+                dense_adjoint(adj, &y[..p * len], len, &mut out[..m * len])
             }
             Products::Arx { state, input, .. } => {
                 // z = 𝒜^{-T} e into `out`, then ℬ^T z into the scratch and back
@@ -752,14 +757,7 @@ impl OptimalInverse {
         match &*self.products {
             Products::Dense { adj, .. } => {
                 let mut out = vec![0.0; m * len];
-                let ch = channels(&y[..p * len], len);
-                let feed = Feed {
-                    channels: &ch,
-                    len,
-                    reversed: true,
-                    shift: 0,
-                };
-                adj.run_into(&feed, 0, None, &mut out);
+                dense_adjoint(adj, &y[..p * len], len, &mut out);
                 Ok(out)
             }
             Products::Arx { state, input, .. } => {
