@@ -187,11 +187,11 @@ const PER_SET: &[(&str, &[(&str, &str)])] = &[(
         ),
         (
             "iterate::eta",
-            "c09b05307df0bff460a0fc85475135d7cb7fbc9954aa684311871df811b9bdf1",
+            "93edc4ee25c623eba0bfbd9cdd6e711b0ba63583bb41e9b1900563d9d1424d50",
         ),
         (
             "iterate::result",
-            "7514b40a60f07699116d242e6cfaf2c4825213a71a7e561e7f9437f10c119b9f",
+            "d096432e3602e1c8bd67d537d853d03d1f6e3113f9946161cfcc3c32d3982aba",
         ),
     ],
 )];

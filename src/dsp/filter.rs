@@ -7,6 +7,14 @@
 //! each section is normalised to unit gain at DC, Nyquist or the band centre. A bilinear Butterworth
 //! low-pass has exactly `|H(e^{jω})|² = 1 / (1 + (tan(ω/2)/tan(ω_c/2))^{2n})`.
 //!
+//! A band-pass of order n has n pole pairs and n zeros at each of z = ±1. The pairs below the
+//! centre take both zeros at z = 1 (a high-pass section), those above both at z = −1 (a low-pass
+//! section), a middle one (odd n) one of each, and the sections run from the most to the least
+//! damped: every signal between sections then stays within the sections' own resonance. (With
+//! one zero at each end in every section, normalised at the centre, a section peaked about 160 ×
+//! at its own edge and the gains between sections reached 1e9: order 12 over 0.5–120 Hz at 256
+//! Hz turned white noise into 180 × its RMS.)
+//!
 //! Zero-phase filtering squares the magnitude. So that the cut-off means what a test engineer
 //! expects — the −3.01 dB point of the *result* — the edges of the designed filter are moved so
 //! that each pass is −1.505 dB there: `tan(ω_c'/2) = tan(ω_c/2) · (√2 − 1)^{∓1/(2n)}`. The
@@ -127,47 +135,71 @@ impl Filter {
         // bilinear: z = (1 + s)/(1 − s) with s in units of 2·fs·(tan scaling already applied)
         let zpoles: Vec<Complex<f64>> = poles.iter().map(|s| (1.0 + s) / (1.0 - s)).collect();
         // pair conjugates: keep poles with Im > 0 (and real ones separately)
-        let mut sections = Vec::new();
+        let mut upper: Vec<Complex<f64>> = Vec::new();
         let mut reals: Vec<f64> = Vec::new();
         for p in &zpoles {
             if p.im > 1e-12 {
-                let num = match zero_at.len() {
-                    2 => [1.0, 0.0, -1.0],
-                    _ if zero_at[0] < 0.0 => [1.0, 2.0, 1.0],
-                    _ => [1.0, -2.0, 1.0],
-                };
-                sections.push(Section {
-                    b: num,
-                    a: [-2.0 * p.re, p.norm_sqr()],
-                });
+                upper.push(*p);
             } else if p.im.abs() <= 1e-12 {
                 reals.push(p.re);
             }
         }
-        // real poles: pairs into biquads, a last single one into a first-order section
         reals.sort_by(|a, b| a.total_cmp(b));
-        let mut it = reals.chunks(2);
-        for pair in &mut it {
-            if pair.len() == 2 {
-                let num = match zero_at.len() {
-                    2 => [1.0, 0.0, -1.0],
-                    _ if zero_at[0] < 0.0 => [1.0, 2.0, 1.0],
-                    _ => [1.0, -2.0, 1.0],
-                };
-                sections.push(Section {
-                    b: num,
-                    a: [-(pair[0] + pair[1]), pair[0] * pair[1]],
-                });
-            } else {
-                let num = if zero_at[0] < 0.0 {
-                    [1.0, 1.0, 0.0]
+        let biquad = |num: [f64; 3], a: [f64; 2]| Section { b: num, a };
+        let mut sections = Vec::new();
+        if zero_at.len() == 2 {
+            // band-pass: n zeros at z = 1 and n at z = −1. Each pole pair gets the zeros that make
+            // its section a high-pass or a low-pass of its own — the lower half of the pairs (by
+            // frequency) both zeros at z = 1, the upper half both at z = −1, a middle pair one
+            // of each — so that no section (nor any run of them) is a band-pass normalised away
+            // from its own peak: every intermediate gain stays within the sections' own
+            // resonance instead of reaching 1e9 (`apply` runs them in order of rising Q).
+            upper.sort_by(|a, b| a.arg().total_cmp(&b.arg()));
+            let (c, half) = (upper.len(), upper.len() / 2);
+            for (k, p) in upper.iter().enumerate() {
+                let num = if k < half {
+                    [1.0, -2.0, 1.0]
+                } else if k >= c - half {
+                    [1.0, 2.0, 1.0]
                 } else {
-                    [1.0, -1.0, 0.0]
+                    [1.0, 0.0, -1.0]
                 };
-                sections.push(Section {
-                    b: num,
-                    a: [-pair[0], 0.0],
-                });
+                sections.push(biquad(num, [-2.0 * p.re, p.norm_sqr()]));
+            }
+            // real poles come in pairs here (one near z = 1, one near z = −1)
+            for pair in reals.chunks(2) {
+                match pair {
+                    [a, b] => sections.push(biquad([1.0, 0.0, -1.0], [-(a + b), a * b])),
+                    [a] => sections.push(biquad([1.0, -1.0, 0.0], [-a, 0.0])),
+                    _ => {}
+                }
+            }
+            // lightly damped sections last (as scipy's zpk2sos orders them): rounding from the
+            // sharp resonances is not amplified by the sections after them
+            sections.sort_by(|x, y| x.a[1].abs().total_cmp(&y.a[1].abs()));
+        } else {
+            let num = if zero_at[0] < 0.0 {
+                [1.0, 2.0, 1.0]
+            } else {
+                [1.0, -2.0, 1.0]
+            };
+            for p in &upper {
+                sections.push(biquad(num, [-2.0 * p.re, p.norm_sqr()]));
+            }
+            // real poles: pairs into biquads, a last single one into a first-order section
+            for pair in reals.chunks(2) {
+                match pair {
+                    [a, b] => sections.push(biquad(num, [-(a + b), a * b])),
+                    [a] => {
+                        let first = if zero_at[0] < 0.0 {
+                            [1.0, 1.0, 0.0]
+                        } else {
+                            [1.0, -1.0, 0.0]
+                        };
+                        sections.push(biquad(first, [-a, 0.0]));
+                    }
+                    _ => {}
+                }
             }
         }
         for s in &mut sections {
@@ -278,6 +310,90 @@ mod tests {
                 assert!(
                     (m2 - a).abs() < 1e-9 * a.max(1e-12) + 1e-13,
                     "n {n} f {probe}: {m2} vs {a}"
+                );
+            }
+        }
+    }
+
+    /// The largest gain the signal sees after any leading run of the cascade (on a grid).
+    fn intermediate_gain(f: &Filter) -> f64 {
+        let mut worst = 0.0f64;
+        for i in 1..4096 {
+            let w = PI * i as f64 / 4096.0;
+            let mut g = Complex::new(1.0, 0.0);
+            for s in &f.sections {
+                g *= s.response(w);
+                worst = worst.max(g.norm());
+            }
+        }
+        worst
+    }
+
+    /// A band-pass of any order 1–12 over any band from 0.2 % to 95 % of Nyquist is the exact
+    /// Butterworth band-pass in its magnitude (the closed form |H|² = 1/(1 + Ω^{2n}), Ω = (t² −
+    /// t0²)/(t·bw) with t = tan(ω/2)) and in what it does to a signal: the zero-phase result of
+    /// an impulse peaks at the filter's energy Σh² = (1/π)∫₀^π |H|² dω, to 1e-9. Before the
+    /// sections were paired as high- and low-pass halves, order 12 over 0.5–120 Hz at 256 Hz
+    /// peaked at 5.8–8.3 where 0.936 is exact (rounding amplified by intermediate gains of
+    /// 1e9); every intermediate gain is now bounded by the sections' own resonance.
+    #[test]
+    fn band_passes_of_every_order_and_width_are_exact_to_rounding() {
+        let fs = 256.0;
+        let ny = fs / 2.0;
+        let bands = [
+            (0.5, 120.0),
+            (0.002 * ny, 0.95 * ny),
+            (0.01 * ny, 0.5 * ny),
+            (0.1 * ny, 0.3 * ny),
+            (0.4 * ny, 0.6 * ny),
+            (0.3 * ny, 0.95 * ny),
+            (0.002 * ny, 0.02 * ny),
+            (0.45 * ny, 0.47 * ny),
+        ];
+        for &(lo, hi) in &bands {
+            for n in 1..=12 {
+                let f = Filter::butterworth(Band::Pass(lo, hi), n, fs, false).unwrap();
+                let (tl, th) = ((PI * lo / fs).tan(), (PI * hi / fs).tan());
+                let (t0, bw) = ((tl * th).sqrt(), th - tl);
+                let closed = |w: f64| {
+                    let t = (w / 2.0).tan();
+                    let o = (t * t - t0 * t0) / (t * bw);
+                    1.0 / (1.0 + o.powi(2 * n as i32))
+                };
+                // the energy by the trapezoid rule on a grid that resolves the band's edges
+                let k = 1 << 18;
+                let mut energy = 0.0;
+                for i in 1..k {
+                    let w = PI * i as f64 / k as f64;
+                    let h2 = f.magnitude(w * fs / (2.0 * PI)).powi(2);
+                    let c = closed(w);
+                    assert!(
+                        (h2 - c).abs() <= 1e-9 * c.max(1e-3),
+                        "{lo}–{hi} Hz order {n}: |H|² {h2} vs {c} at {w}"
+                    );
+                    energy += h2;
+                }
+                energy /= k as f64;
+                // the impulse, far enough from both ends for the filter to settle twice over
+                let half = 2 * f.settle() + 64;
+                let mut x = vec![0.0; 2 * half + 1];
+                x[half] = 1.0;
+                let y = f.filtfilt(&x);
+                assert!(
+                    (y[half] - energy).abs() <= 1e-9 * energy,
+                    "{lo}–{hi} Hz order {n}: impulse peak {} vs {energy}",
+                    y[half]
+                );
+                // and no intermediate gain above the sharpest section's own resonance
+                let worst = intermediate_gain(&f);
+                let q = f
+                    .sections
+                    .iter()
+                    .map(|s| 1.0 / (1.0 - s.a[1].abs().sqrt()).max(1e-12))
+                    .fold(1.0f64, f64::max);
+                assert!(
+                    worst <= 4.0 * q,
+                    "{lo}–{hi} Hz order {n}: gain {worst}, Q {q}"
                 );
             }
         }
