@@ -456,6 +456,34 @@ impl Signals {
         })
     }
 
+    /// Every channel extended at both ends by `n` samples of its mirror image about its end
+    /// sample, x(i) before and x(N−1−i) after: a prehistory and a future with the statistics of
+    /// the record's first and last stretch (its mean above all, which a slow pole integrates),
+    /// so that a recursion run over it starts (and a look-ahead ends) in a state built from the
+    /// data itself. (An odd reflection, 2·x(0) − x(i), keeps the first sample's level instead —
+    /// a fluctuation, which a slow pole integrates into a large error.) `n` is at most N − 1.
+    pub fn reflected(&self, n: usize) -> Result<Self, SignalError> {
+        if n >= self.len.max(1) {
+            return Err(SignalError::Invalid(format!(
+                "a reflection of {n} samples needs a record of at least {} samples, not {}",
+                n + 1,
+                self.len
+            )));
+        }
+        let len = self.len + 2 * n;
+        let mut data = Vec::with_capacity(self.channels() * len);
+        for x in self.iter_channels() {
+            data.extend((1..=n).rev().map(|i| x[i]));
+            data.extend_from_slice(x);
+            data.extend((1..=n).map(|i| x[self.len - 1 - i]));
+        }
+        Ok(Signals {
+            len,
+            data: Arc::new(data),
+            ..self.clone()
+        })
+    }
+
     /// The channels with the given indices, in that order.
     pub fn select(&self, idx: &[usize]) -> Result<Self, SignalError> {
         let mut names = Vec::with_capacity(idx.len());
@@ -700,6 +728,28 @@ impl fmt::Display for Signals {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The mirror image at both ends, channel by channel, and a reflection longer than the
+    /// record refused.
+    #[test]
+    fn a_record_reflects_at_both_ends() {
+        let s = Signals::from_channels(
+            10.0,
+            vec![vec![1.0, 2.0, 4.0, 8.0], vec![0.0, -1.0, -2.0, -3.0]],
+            None,
+        )
+        .unwrap();
+        let r = s.reflected(2).unwrap();
+        assert_eq!(r.len(), 8);
+        assert_eq!(r.channel(0), &[4.0, 2.0, 1.0, 2.0, 4.0, 8.0, 4.0, 2.0]);
+        assert_eq!(
+            r.channel(1),
+            &[-2.0, -1.0, 0.0, -1.0, -2.0, -3.0, -2.0, -1.0]
+        );
+        assert_eq!(s.reflected(0).unwrap().data(), s.data());
+        let e = s.reflected(4).unwrap_err().to_string();
+        assert!(e.contains("at least 5 samples, not 4"), "{e}");
+    }
 
     /// A record taken out or edited by the only `Signals` that holds it keeps its buffer; one
     /// shared with another is copied, and the other keeps its samples (copy on write).

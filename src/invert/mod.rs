@@ -20,7 +20,7 @@ use crate::fdomain::{DriveMode, FrfInverse};
 use crate::linalg::Cplx;
 use crate::model::analysis::spectral_radius;
 use crate::model::arx::ArxSet;
-use crate::model::{Kind, StateSpace};
+use crate::model::{InitialState, Kind, StateSpace};
 use crate::signal::Signals;
 
 /// Why an inversion failed, or why an inverse cannot be applied.
@@ -420,12 +420,35 @@ impl Inverse {
         desired: &Signals,
         zero_response: Option<&Signals>,
     ) -> Result<Signals, InvertError> {
+        self.apply_from(desired, zero_response, &InitialState::Zero)
+    }
+
+    /// `apply` from the initial state `x0` (see `InitialState`): from rest for drives (the
+    /// default: the rig starts at rest), from the data for load reconstruction from a measured
+    /// record, or from a given state (state-space realisations only).
+    pub fn apply_from(
+        &self,
+        desired: &Signals,
+        zero_response: Option<&Signals>,
+        x0: &InitialState,
+    ) -> Result<Signals, InvertError> {
         self.check_desired(desired)?;
         let input = match zero_response {
             None => desired.clone(),
             Some(z) => Self::about_zero(desired, z)?,
         };
-        self.drives_of(input)
+        match x0 {
+            InitialState::Zero => self.drives_of(input),
+            InitialState::Data => x0.run(&input, &self.poles, |s| self.drives_of(s.clone())),
+            InitialState::Given(x) => match &self.realisation {
+                Realisation::StateSpace(s) => Ok(s.simulate_from(&input, Some(x))?),
+                _ => Err(InvertError::Invalid(format!(
+                    "x0 as a state needs an inverse realised in state space; this one is {} — \
+                     use x0: \"data\" or \"zero\"",
+                    self.formulation
+                ))),
+            },
+        }
     }
 
     /// `apply` without a zero-drive response, of desired responses it takes by value: an

@@ -537,3 +537,72 @@ fn sec_7_5_lq_servo_when_both_inverses_are_unstable() {
         "{h:?}"
     );
 }
+
+/// Load reconstruction from a record cut out of a longer one, with an offset (issue: a measured
+/// structure's forces at η 13.2 % from rest): a normal model whose zero at 0.995 is its
+/// inverse's slow pole. From rest, the inverse's state starts at zero where the record's
+/// prehistory had built it up (≈ 200 × the responses' mean), and the pole stretches that into
+/// a transient over hundreds of samples; from the data (the record's mirror image over the
+/// settling time) the state starts near where the prehistory left it. η at least halved, for
+/// the forward inverse (the start is the record's start) and for the reversed inverse of a
+/// model whose zero lies outside (the start, in model time, is the record's end).
+#[test]
+fn a_start_from_the_data_removes_the_slow_poles_start_up_transient() {
+    use crate::excite::{random, RandomSpec};
+    use crate::metrics::eta;
+    let fs = 100.0;
+    // a static preload beside the dynamic force (a vehicle's weight on a wheel spindle)
+    let force = random(&RandomSpec::flat(1, fs, 240.0, (0.5, 5.0), 1.0, 8, 0.0))
+        .unwrap()
+        .offset(20.0)
+        .unwrap();
+    let truth = force.slice_samples(12_000, 24_000).unwrap();
+    for (zero, reversed_form) in [(0.995, false), (1.0 / 0.995, true)] {
+        // x+ = 0.5 x + u, y = c x + u: the zero is 0.5 − c
+        let g = StateSpace::new(
+            m(&[&[0.5]]),
+            m(&[&[1.0]]),
+            m(&[&[0.5 - zero]]),
+            m(&[&[1.0]]),
+            fs,
+        )
+        .unwrap();
+        let rec = g
+            .simulate(&force)
+            .unwrap()
+            .slice_samples(12_000, 24_000)
+            .unwrap();
+        let inv = if reversed_form {
+            reversed(Source::StateSpace(&g), ReversedForm::Auto).unwrap()
+        } else {
+            forward(Source::StateSpace(&g), Level::StateSpace).unwrap()
+        };
+        assert!(inv.is_stable(), "{:?}", inv.poles());
+        let rest = eta(truth.channel(0), inv.apply(&rec, None).unwrap().channel(0));
+        let data = inv.apply_from(&rec, None, &InitialState::Data).unwrap();
+        assert_eq!(data.len(), rec.len());
+        let data = eta(truth.channel(0), data.channel(0));
+        assert!(
+            data < 0.5 * rest,
+            "zero {zero}: η {data:.3} % from the data, {rest:.3} % from rest"
+        );
+        // given the state the prehistory built (the forward inverse's state is the model's,
+        // eq. 5.22–5.23), the reconstruction is exact
+        if !reversed_form {
+            let x = force.channel(0)[..12_000]
+                .iter()
+                .fold(0.0, |x, u| 0.5 * x + u);
+            let exact = inv
+                .apply_from(&rec, None, &InitialState::Given(vec![x]))
+                .unwrap();
+            assert!(
+                max_err(&exact, &truth, 0) < 1e-9,
+                "{}",
+                max_err(&exact, &truth, 0)
+            );
+            println!("zero {zero}: η {data:.3} % from the data, {rest:.3} % from rest, exact from the state");
+        } else {
+            println!("zero {zero}: η {data:.3} % from the data, {rest:.3} % from rest");
+        }
+    }
+}

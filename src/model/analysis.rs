@@ -104,6 +104,17 @@ pub fn spectral_radius(v: &[Cplx]) -> f64 {
     v.iter().map(|z| z.abs()).fold(0.0, f64::max)
 }
 
+/// Samples for the free response of poles `v` (all inside the unit circle) to decay by 1e-6:
+/// ln 1e-6 / ln ρ with ρ the spectral radius (0 for a static system; capped at 1e8 for a pole
+/// on the unit circle, which never settles).
+pub fn settling_samples(v: &[Cplx]) -> usize {
+    let r = spectral_radius(v);
+    if r <= 0.0 {
+        return 0;
+    }
+    ((1e-6f64).ln() / r.min(1.0 - 1e-8).ln()).ceil().min(1e8) as usize
+}
+
 #[derive(Clone)]
 struct System {
     a: Mat,

@@ -61,6 +61,52 @@ pub enum ModelError {
     Signal(#[from] SignalError),
 }
 
+/// Where a model's recursion over a record starts (`model.simulate`, `inv.apply`: the `x0`
+/// option).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum InitialState {
+    /// From rest: every state zero and the signals zero before the record. A rig starts at
+    /// rest, so this is the start for drives (a drive that began elsewhere would step the rig
+    /// at its first sample), and for models of recordings that begin at rest (faded in).
+    #[default]
+    Zero,
+    /// From the data: the record is extended at both ends by its mirror image
+    /// (`Signals::reflected`) over the model's settling time (its slowest pole's decay to 1e-6)
+    /// and the part over the record is kept, so that the recursion starts in a state built from
+    /// the record's own first samples — and a look-ahead ends on its last ones — instead of
+    /// from zero. For a record cut out of a longer one, with non-zero means (load
+    /// reconstruction from measured responses): a zero start there is a step that a slow pole
+    /// turns into a transient hundreds of samples long.
+    Data,
+    /// From this state, one value per state of a state-space model, at the first step in model
+    /// time (for a reversed kind the record's end).
+    Given(Vec<f64>),
+}
+
+impl InitialState {
+    /// `run` over `sig` from this start, for a recursion with poles `poles`: `Zero` and
+    /// `Given` run it as it is (the caller passes a given state on), `Data` over the reflected
+    /// record, trimmed back to the record.
+    pub fn run<E: From<SignalError>>(
+        &self,
+        sig: &Signals,
+        poles: &[crate::linalg::Cplx],
+        run: impl FnOnce(&Signals) -> Result<Signals, E>,
+    ) -> Result<Signals, E> {
+        let n = match self {
+            InitialState::Data => {
+                analysis::settling_samples(poles).min(sig.len().saturating_sub(1))
+            }
+            _ => 0,
+        };
+        if n == 0 {
+            return run(sig);
+        }
+        let out = run(&sig.reflected(n)?)?;
+        Ok(out.slice_samples(n, n + sig.len())?)
+    }
+}
+
 /// A discrete-time state-space model.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StateSpace {

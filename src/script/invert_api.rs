@@ -11,7 +11,7 @@ use super::RhaiResultOf;
 use crate::invert::{self, Inverse, Level, Realisation, ReversedForm, Source};
 use crate::linalg::{Cplx, Mat};
 use crate::model::arx::ArxSet;
-use crate::model::StateSpace;
+use crate::model::{InitialState, StateSpace};
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
 use std::sync::Arc;
@@ -218,7 +218,8 @@ fn apply(inv: &InverseHandle, desired: &Signals, o: Opts) -> RhaiResultOf<Signal
             }
         },
     };
-    err("inv.apply", inv.0.apply(desired, zero.as_ref()))
+    let x0 = o.initial_state("x0")?;
+    err("inv.apply", inv.0.apply_from(desired, zero.as_ref(), &x0))
 }
 
 pub fn register(api: &mut Api) {
@@ -338,24 +339,42 @@ assert(m.c == [[2.0]] && m.shift == 0);"#,
     api.doc(
         "method",
         "model.simulate(u: Signals, #{x0}) -> Signals",
-        "As model.simulate(u), from the initial state `x0` (an array of numbers, one per state; \
-         for a reversed-inverse model the state at the end of the record).",
+        "As model.simulate(u), from the initial state `x0`: \"zero\" (default: from rest), \
+         \"data\" (from a state built from the record itself — the inputs extended at both \
+         ends by their mirror image over the model's settling time — for a record cut out of \
+         a longer one) or an array of numbers, one per state (state-space models; for a \
+         reversed-inverse model the state at the end of the record).",
         r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 10);
 let y = m.simulate(zeros(10, 1, 3), #{x0: [4]});
-assert(y.to_array()[0] == [4.0, 2.0, 1.0]);"#,
+assert(y.to_array()[0] == [4.0, 2.0, 1.0]);
+// a constant input from the data: the steady state (gain 2) from the first sample on, to
+// the settling time's 1e-6; from rest it starts at 0
+let held = m.simulate(zeros(10, 1, 50) + 1.0, #{x0: "data"});
+assert((held - 2.0).max_abs()[0] < 1e-5);
+assert(m.simulate(zeros(10, 1, 50) + 1.0).to_array()[0][0] == 0.0);"#,
     )
     .global("simulate", |m: &mut Model, u: Signals, o: Map| {
         let o = Opts::new("model.simulate", o, &["x0"])?;
-        let x0 = o.numbers("x0")?;
-        crate::progress::labelled("model.simulate", || match &*m.0 {
-            ModelForm::StateSpace(s) => err("model.simulate", s.simulate_from(&u, x0.as_deref())),
-            ModelForm::Arx(a) => match x0 {
-                None => err("model.simulate", a.simulate(&u)),
-                Some(_) => fail(
-                    "model.simulate: `x0` is a state; convert the ARX model with \
-                     model.state_space() first",
-                ),
-            },
+        let x0 = o.initial_state("x0")?;
+        crate::progress::labelled("model.simulate", || match (&*m.0, &x0) {
+            (ModelForm::StateSpace(s), InitialState::Given(x)) => {
+                err("model.simulate", s.simulate_from(&u, Some(x)))
+            }
+            (ModelForm::StateSpace(s), InitialState::Zero) => err("model.simulate", s.simulate(&u)),
+            (ModelForm::StateSpace(s), InitialState::Data) => {
+                let poles = err("model.simulate", s.poles())?;
+                err("model.simulate", x0.run(&u, &poles, |v| s.simulate(v)))
+            }
+            (ModelForm::Arx(_), InitialState::Given(_)) => fail(
+                "model.simulate: an array `x0` is a state; convert the ARX model with \
+                 model.state_space() first, or use x0: \"data\"",
+            ),
+            (ModelForm::Arx(a), InitialState::Zero) => err("model.simulate", a.simulate(&u)),
+            (ModelForm::Arx(a), InitialState::Data) => {
+                let (ss, _) = err("model.simulate", a.equations().to_state_space())?;
+                let poles = err("model.simulate", ss.poles())?;
+                err("model.simulate", x0.run(&u, &poles, |v| a.simulate(v)))
+            }
         })
     });
 }
@@ -790,11 +809,17 @@ assert(inv.model().kind == "forward_inverse" && inv.model().matrices().shift == 
     });
     api.doc(
         "method",
-        "inv.apply(desired: Signals [, #{zero_response}]) -> Signals",
+        "inv.apply(desired: Signals [, #{zero_response, x0}]) -> Signals",
         "The drives for the desired responses — the linear solution (sec. 6.4.1) — aligned in \
          time with them. `zero_response`: the rig's response to a zero drive; its per-channel \
-         mean (the rig's initial condition) is taken off the desired responses first. An \
-         unstable inverse is refused.",
+         mean (the rig's initial condition) is taken off the desired responses first. `x0`: \
+         where the inverse's recursion starts — \"zero\" (default: from rest, as the rig \
+         starts, the start for drives), \"data\" (from a state built from the record itself: \
+         the record extended at both ends by its mirror image over the inverse's settling \
+         time — the start for load reconstruction from a measured record with non-zero means, \
+         where a zero start is a step that a slow pole stretches into a long transient) or an \
+         array, one value per state (inverses realised in state space). An unstable inverse is \
+         refused.",
         r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 100);
 let u = excite::random(#{fs: 100, duration: 10, fade: 1, seed: 7});
 let y = m.simulate(u);
@@ -802,12 +827,22 @@ let drive = invert::auto(m).apply(y);
 assert((drive - u).slice(0.0, 9.9).max_abs()[0] < 1e-9);
 let offset = zeros(100, 1, 50) + 2.0;
 let again = invert::auto(m).apply(y + 2.0, #{zero_response: offset});
-assert((again - u).slice(0.0, 9.9).max_abs()[0] < 1e-9);"#,
+assert((again - u).slice(0.0, 9.9).max_abs()[0] < 1e-9);
+// load reconstruction from a record cut out of a longer one, with a static preload: the
+// model's zero at 0.98 is its inverse's pole, which turns a start from rest into a transient
+let g = ss([[0.5]], [[1.0]], [[-0.48]], [[1.0]], 100);
+let force = excite::random(#{fs: 100, duration: 40, band: [0.5, 5], seed: 8}) + 20.0;
+let rec = g.simulate(force).slice(20.0, 40.0);
+let inv = invert::forward(g);
+let from_rest = inv.apply(rec);
+let from_data = inv.apply(rec, #{x0: "data"});
+let truth = force.slice(20.0, 40.0);
+assert(metrics::eta(truth, from_data)[0] < 0.5 * metrics::eta(truth, from_rest)[0]);"#,
     )
     .global("apply", |i: &mut InverseHandle, d: Signals| {
         apply(i, &d, Opts::empty("inv.apply"))
     });
     api.global("apply", |i: &mut InverseHandle, d: Signals, o: Map| {
-        apply(i, &d, Opts::new("inv.apply", o, &["zero_response"])?)
+        apply(i, &d, Opts::new("inv.apply", o, &["zero_response", "x0"])?)
     });
 }

@@ -307,6 +307,43 @@ mod tests {
         }
     }
 
+    /// `x0` takes "zero", "data" or an array, and says so when it gets anything else.
+    #[test]
+    fn an_initial_state_is_a_choice_or_a_state() {
+        let d = tempfile::tempdir().unwrap();
+        let (engine, _) = build_engine(session(d.path()), &Limits::default(), Default::default());
+        let base = r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 10);
+            let u = zeros(10, 1, 20) + 1.0;"#;
+        for (x0, want) in [
+            (
+                r#""rest""#,
+                r#"model.simulate: option `x0` is "rest"; valid: "zero", "data""#,
+            ),
+            (
+                "1.5",
+                r#"model.simulate: option `x0` must be "zero", "data" or an array of numbers, not a number"#,
+            ),
+            (
+                "[1, 2]",
+                "the initial state has 2 entries but the model's state vector has 1",
+            ),
+        ] {
+            let e = engine
+                .run(&format!("{base} m.simulate(u, #{{x0: {x0}}});"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(want), "{x0}: {e}");
+        }
+        let e = engine
+            .run(&format!(
+                "{base} let r = excite::random(#{{fs: 10, duration: 30, seed: 3}}); \
+                 let a = ident::arx(r, m.simulate(r), #{{order: 1}}); a.simulate(r, #{{x0: [0]}});"
+            ))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("convert the ARX model"), "{e}");
+    }
+
     #[test]
     fn options_reject_unknown_keys_and_widen_ints() {
         let d = tempfile::tempdir().unwrap();

@@ -237,6 +237,22 @@ impl Opts {
         }
     }
 
+    /// An initial state `key`: "zero", "data" or an array of numbers (one per state).
+    pub fn initial_state(&self, key: &str) -> RhaiResultOf<crate::model::InitialState> {
+        use crate::model::InitialState;
+        match self.map.get(key) {
+            None => Ok(InitialState::Zero),
+            Some(v) if v.is_string() => match self.string(key, &["zero", "data"])?.as_deref() {
+                Some("data") => Ok(InitialState::Data),
+                _ => Ok(InitialState::Zero),
+            },
+            Some(v) if v.is_array() => {
+                Ok(InitialState::Given(self.numbers(key)?.unwrap_or_default()))
+            }
+            Some(v) => self.wrong(key, "\"zero\", \"data\" or an array of numbers", v),
+        }
+    }
+
     /// The function name, for messages.
     pub fn func(&self) -> &'static str {
         self.func
