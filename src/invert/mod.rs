@@ -440,11 +440,16 @@ impl Inverse {
         match x0 {
             InitialState::Zero => self.drives_of(input),
             InitialState::Data => x0.run(&input, &self.poles, |s| self.drives_of(s.clone())),
-            InitialState::Given(x) => match &self.realisation {
-                Realisation::StateSpace(s) => Ok(s.simulate_from(&input, Some(x))?),
-                _ => Err(InvertError::Invalid(format!(
-                    "x0 as a state needs an inverse realised in state space; this one is {} — \
-                     use x0: \"data\" or \"zero\"",
+            // a given or estimated state is a state of the inverse's state-space form
+            // (`inv.model()`; the difference equations it came from give the same drives)
+            InitialState::Given(_) | InitialState::Estimate(_) => match &self.ss {
+                Some(ss) => {
+                    let x = x0.state_for(ss, &input)?;
+                    Ok(ss.simulate_from(&input, x.as_deref())?)
+                }
+                None => Err(InvertError::Invalid(format!(
+                    "a given or estimated x0 is a state of the inverse's state-space model, and \
+                     this inverse ({}) has none — use x0: \"data\" or \"zero\"",
                     self.formulation
                 ))),
             },

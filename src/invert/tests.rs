@@ -545,7 +545,8 @@ fn sec_7_5_lq_servo_when_both_inverses_are_unstable() {
 /// a transient over hundreds of samples; from the data (the record's mirror image over the
 /// settling time) the state starts near where the prehistory left it. η at least halved, for
 /// the forward inverse (the start is the record's start) and for the reversed inverse of a
-/// model whose zero lies outside (the start, in model time, is the record's end).
+/// model whose zero lies outside (the start, in model time, is the record's end). A state
+/// estimated from known drives, or given, reconstructs them exactly.
 #[test]
 fn a_start_from_the_data_removes_the_slow_poles_start_up_transient() {
     use crate::excite::{random, RandomSpec};
@@ -586,6 +587,21 @@ fn a_start_from_the_data_removes_the_slow_poles_start_up_transient() {
             data < 0.5 * rest,
             "zero {zero}: η {data:.3} % from the data, {rest:.3} % from rest"
         );
+        // estimated from the drives themselves (checking an inverse on a record whose drives
+        // are known): the least-squares state over the first stretch is the prehistory's, and
+        // the reconstruction is exact to rounding
+        let est = inv
+            .apply_from(&rec, None, &InitialState::Estimate(truth.clone()))
+            .unwrap();
+        assert!(
+            max_err(&est, &truth, 0) < 1e-8,
+            "{}",
+            max_err(&est, &truth, 0)
+        );
+        // and the model's own response, estimated against the record
+        let x = g.estimate_x0(&truth, &rec, 2000).unwrap();
+        let y = g.simulate_from(&truth, Some(&x)).unwrap();
+        assert!(max_err(&y, &rec, 0) < 1e-9, "{}", max_err(&y, &rec, 0));
         // given the state the prehistory built (the forward inverse's state is the model's,
         // eq. 5.22–5.23), the reconstruction is exact
         if !reversed_form {

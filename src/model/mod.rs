@@ -81,11 +81,42 @@ pub enum InitialState {
     /// From this state, one value per state of a state-space model, at the first step in model
     /// time (for a reversed kind the record's end).
     Given(Vec<f64>),
+    /// From the least-squares state for these measured outputs (`StateSpace::estimate_x0`, as
+    /// `compare` tools estimate it): for checking a model or an inverse on a record whose
+    /// outputs are known (identification data), where a start from rest would charge the model
+    /// with a transient the record does not have.
+    Estimate(Signals),
 }
 
 impl InitialState {
-    /// `run` over `sig` from this start, for a recursion with poles `poles`: `Zero` and
-    /// `Given` run it as it is (the caller passes a given state on), `Data` over the reflected
+    /// The samples over which `Estimate` fits: ten per state, and at least the settling time
+    /// of the poles, within the record.
+    pub fn stretch(states: usize, poles: &[crate::linalg::Cplx], len: usize) -> usize {
+        (10 * states)
+            .max(analysis::settling_samples(poles))
+            .min(len)
+    }
+
+    /// The state this start gives `model` for input `u`: None from rest or from the data (the
+    /// recursion is run as it is), the given state, or the estimated one.
+    pub fn state_for(
+        &self,
+        model: &StateSpace,
+        u: &Signals,
+    ) -> Result<Option<Vec<f64>>, ModelError> {
+        match self {
+            InitialState::Zero | InitialState::Data => Ok(None),
+            InitialState::Given(x) => Ok(Some(x.clone())),
+            InitialState::Estimate(measured) => {
+                let poles = model.poles()?;
+                let t = Self::stretch(model.states(), &poles, u.len());
+                model.estimate_x0(u, measured, t).map(Some)
+            }
+        }
+    }
+
+    /// `run` over `sig` from this start, for a recursion with poles `poles`: `Zero`, `Given`
+    /// and `Estimate` run it as it is (the caller passes a state on), `Data` over the reflected
     /// record, trimmed back to the record.
     pub fn run<E: From<SignalError>>(
         &self,
@@ -106,6 +137,9 @@ impl InitialState {
         Ok(out.slice_samples(n, n + sig.len())?)
     }
 }
+
+/// The most states `StateSpace::estimate_x0` estimates (one free response each).
+pub const MAX_ESTIMATED_STATES: usize = 400;
 
 /// A discrete-time state-space model.
 #[derive(Debug, Clone, PartialEq)]
@@ -297,6 +331,73 @@ impl StateSpace {
     /// Response to `u` from a zero initial state, outputs named after the model's outputs.
     pub fn simulate(&self, u: &Signals) -> Result<Signals, ModelError> {
         self.simulate_from(u, None)
+    }
+
+    /// The least-squares initial state for input `u` and measured outputs `measured`: the x0
+    /// whose free response, added to the response from rest, fits `measured` best over the first
+    /// `stretch` samples in model time (for a reversed kind the record's last ones) — linear in
+    /// x0, y(x0) = y(0) + O x0 with O's column j the free response of state j. Solved by the
+    /// SVD; directions the stretch cannot see (singular values below 1e-10 of the largest) are
+    /// left at zero. At most `MAX_ESTIMATED_STATES` states.
+    pub fn estimate_x0(
+        &self,
+        u: &Signals,
+        measured: &Signals,
+        stretch: usize,
+    ) -> Result<Vec<f64>, ModelError> {
+        let (n, p, len) = (self.states(), self.outputs(), u.len());
+        if measured.channels() != p || measured.len() != len {
+            return Err(ModelError::Shape(format!(
+                "the measured outputs are {} but the model gives {p} outputs × {len} samples",
+                measured.shape()
+            )));
+        }
+        if n > MAX_ESTIMATED_STATES {
+            return Err(ModelError::Shape(format!(
+                "{n} states are too many to estimate an initial state (at most \
+                 {MAX_ESTIMATED_STATES}); start from the data instead"
+            )));
+        }
+        let t = stretch.clamp(1, len.max(1));
+        if n == 0 || len == 0 {
+            return Ok(vec![0.0; n]);
+        }
+        let y0 = self.simulate(u)?;
+        // the stretch in natural time: the record's start, or its end for a reversed kind
+        let at = if self.kind.is_reversed() { len - t } else { 0 };
+        let zeros = Signals::zeros(self.fs, self.inputs(), t)?;
+        let mut o = crate::linalg::Mat::zeros(p * t, n);
+        let mut e = vec![0.0; n];
+        for j in 0..n {
+            e.iter_mut()
+                .enumerate()
+                .for_each(|(i, v)| *v = f64::from(u8::from(i == j)));
+            let free = self.simulate_from(&zeros, Some(&e))?;
+            for i in 0..p {
+                for (k, v) in free.channel(i).iter().enumerate() {
+                    o.set(i * t + k, j, *v);
+                }
+            }
+        }
+        let d: Vec<f64> = (0..p)
+            .flat_map(|i| {
+                let (m, z) = (measured.channel(i), y0.channel(i));
+                (at..at + t).map(move |k| m[k] - z[k])
+            })
+            .collect();
+        let svd = o.svd()?;
+        let top = svd.s.first().copied().unwrap_or(0.0);
+        let mut x = vec![0.0; n];
+        for (c, s) in svd.s.iter().enumerate() {
+            if *s <= 1e-10 * top || *s == 0.0 {
+                continue;
+            }
+            let proj: f64 = (0..p * t).map(|r| svd.u.get(r, c) * d[r]).sum::<f64>() / s;
+            for (j, xj) in x.iter_mut().enumerate() {
+                *xj += svd.v.get(j, c) * proj;
+            }
+        }
+        Ok(x)
     }
 
     /// Response to `u` from the initial state `x0` (zero when `None`) at the first step in model

@@ -342,8 +342,11 @@ assert(m.c == [[2.0]] && m.shift == 0);"#,
         "As model.simulate(u), from the initial state `x0`: \"zero\" (default: from rest), \
          \"data\" (from a state built from the record itself — the inputs extended at both \
          ends by their mirror image over the model's settling time — for a record cut out of \
-         a longer one) or an array of numbers, one per state (state-space models; for a \
-         reversed-inverse model the state at the end of the record).",
+         a longer one), \"estimate\" with `measured` the outputs (the least-squares state over \
+         the first max(10 × states, settling time) samples, as compare tools estimate it: a \
+         model's fit without a start-up transient; at most 400 states) or an array of \
+         numbers, one per state (state-space models; for a reversed-inverse model the state \
+         at the end of the record).",
         r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 10);
 let y = m.simulate(zeros(10, 1, 3), #{x0: [4]});
 assert(y.to_array()[0] == [4.0, 2.0, 1.0]);
@@ -351,14 +354,25 @@ assert(y.to_array()[0] == [4.0, 2.0, 1.0]);
 // the settling time's 1e-6; from rest it starts at 0
 let held = m.simulate(zeros(10, 1, 50) + 1.0, #{x0: "data"});
 assert((held - 2.0).max_abs()[0] < 1e-5);
-assert(m.simulate(zeros(10, 1, 50) + 1.0).to_array()[0][0] == 0.0);"#,
+assert(m.simulate(zeros(10, 1, 50) + 1.0).to_array()[0][0] == 0.0);
+// the state that fits a measured response: the one it was recorded from
+let y4 = m.simulate(zeros(10, 1, 20), #{x0: [4]});
+let fitted = m.simulate(zeros(10, 1, 20), #{x0: "estimate", measured: y4});
+assert((fitted - y4).max_abs()[0] < 1e-12);"#,
     )
     .global("simulate", |m: &mut Model, u: Signals, o: Map| {
-        let o = Opts::new("model.simulate", o, &["x0"])?;
+        let o = Opts::new("model.simulate", o, &["x0", "measured"])?;
         let x0 = o.initial_state("x0")?;
         crate::progress::labelled("model.simulate", || match (&*m.0, &x0) {
-            (ModelForm::StateSpace(s), InitialState::Given(x)) => {
-                err("model.simulate", s.simulate_from(&u, Some(x)))
+            (ModelForm::StateSpace(s), InitialState::Given(_) | InitialState::Estimate(_)) => {
+                let x = err("model.simulate", x0.state_for(s, &u))?;
+                err("model.simulate", s.simulate_from(&u, x.as_deref()))
+            }
+            (ModelForm::Arx(a), InitialState::Estimate(_)) => {
+                // estimated for, and simulated in, the state-space form
+                let (s, _) = err("model.simulate", a.equations().to_state_space())?;
+                let x = err("model.simulate", x0.state_for(&s, &u))?;
+                err("model.simulate", s.simulate_from(&u, x.as_deref()))
             }
             (ModelForm::StateSpace(s), InitialState::Zero) => err("model.simulate", s.simulate(&u)),
             (ModelForm::StateSpace(s), InitialState::Data) => {
@@ -817,9 +831,11 @@ assert(inv.model().kind == "forward_inverse" && inv.model().matrices().shift == 
          starts, the start for drives), \"data\" (from a state built from the record itself: \
          the record extended at both ends by its mirror image over the inverse's settling \
          time — the start for load reconstruction from a measured record with non-zero means, \
-         where a zero start is a step that a slow pole stretches into a long transient) or an \
-         array, one value per state (inverses realised in state space). An unstable inverse is \
-         refused.",
+         where a zero start is a step that a slow pole stretches into a long transient), \
+         \"estimate\" with `measured` the drives when they are known (checking an inverse on \
+         identification data: the least-squares state over the first stretch, as compare \
+         tools estimate it) or an array, one value per state of inv.model(). An unstable \
+         inverse is refused.",
         r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 100);
 let u = excite::random(#{fs: 100, duration: 10, fade: 1, seed: 7});
 let y = m.simulate(u);
@@ -837,12 +853,19 @@ let inv = invert::forward(g);
 let from_rest = inv.apply(rec);
 let from_data = inv.apply(rec, #{x0: "data"});
 let truth = force.slice(20.0, 40.0);
-assert(metrics::eta(truth, from_data)[0] < 0.5 * metrics::eta(truth, from_rest)[0]);"#,
+assert(metrics::eta(truth, from_data)[0] < 0.5 * metrics::eta(truth, from_rest)[0]);
+// with the drives known, the estimated state reconstructs them exactly
+let checked = inv.apply(rec, #{x0: "estimate", measured: truth});
+assert((checked - truth).max_abs()[0] < 1e-8);"#,
     )
     .global("apply", |i: &mut InverseHandle, d: Signals| {
         apply(i, &d, Opts::empty("inv.apply"))
     });
     api.global("apply", |i: &mut InverseHandle, d: Signals, o: Map| {
-        apply(i, &d, Opts::new("inv.apply", o, &["zero_response", "x0"])?)
+        apply(
+            i,
+            &d,
+            Opts::new("inv.apply", o, &["zero_response", "x0", "measured"])?,
+        )
     });
 }

@@ -317,16 +317,17 @@ mod tests {
         for (x0, want) in [
             (
                 r#""rest""#,
-                r#"model.simulate: option `x0` is "rest"; valid: "zero", "data""#,
+                r#"model.simulate: option `x0` is "rest"; valid: "zero", "data", "estimate""#,
             ),
             (
                 "1.5",
-                r#"model.simulate: option `x0` must be "zero", "data" or an array of numbers, not a number"#,
+                r#"model.simulate: option `x0` must be "zero", "data", "estimate" or an array of numbers, not a number"#,
             ),
             (
                 "[1, 2]",
                 "the initial state has 2 entries but the model's state vector has 1",
             ),
+            (r#""estimate""#, "give them as option `measured` (Signals)"),
         ] {
             let e = engine
                 .run(&format!("{base} m.simulate(u, #{{x0: {x0}}});"))

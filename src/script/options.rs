@@ -237,19 +237,37 @@ impl Opts {
         }
     }
 
-    /// An initial state `key`: "zero", "data" or an array of numbers (one per state).
+    /// An initial state `key`: "zero", "data", "estimate" (with the measured outputs as option
+    /// `measured`) or an array of numbers (one per state).
     pub fn initial_state(&self, key: &str) -> RhaiResultOf<crate::model::InitialState> {
         use crate::model::InitialState;
         match self.map.get(key) {
             None => Ok(InitialState::Zero),
-            Some(v) if v.is_string() => match self.string(key, &["zero", "data"])?.as_deref() {
-                Some("data") => Ok(InitialState::Data),
-                _ => Ok(InitialState::Zero),
-            },
+            Some(v) if v.is_string() => {
+                match self.string(key, &["zero", "data", "estimate"])?.as_deref() {
+                    Some("data") => Ok(InitialState::Data),
+                    Some("estimate") => match self.map.get("measured") {
+                        Some(m) => match m.clone().try_cast::<crate::signal::Signals>() {
+                            Some(s) => Ok(InitialState::Estimate(s)),
+                            None => self.wrong("measured", "Signals", m),
+                        },
+                        None => fail(format!(
+                            "{}: `{key}: \"estimate\"` fits the initial state to the measured \
+                             outputs; give them as option `measured` (Signals)",
+                            self.func
+                        )),
+                    },
+                    _ => Ok(InitialState::Zero),
+                }
+            }
             Some(v) if v.is_array() => {
                 Ok(InitialState::Given(self.numbers(key)?.unwrap_or_default()))
             }
-            Some(v) => self.wrong(key, "\"zero\", \"data\" or an array of numbers", v),
+            Some(v) => self.wrong(
+                key,
+                "\"zero\", \"data\", \"estimate\" or an array of numbers",
+                v,
+            ),
         }
     }
 
