@@ -31,3 +31,33 @@ assert(thesis.method == "lq_servo", "sec. 7.5: with the thesis' fallback, auto g
 let auto5 = invert::auto(plant, #{reference: desired});
 for line in auto5.trace { if line.contains("measured") || line.contains("largest η") { print(`    ${line}`); } }
 assert(auto5.method == "optimal", "sec. 7.5: measured on the desired responses, the optimal drive beats the servo");
+
+// --- at the thesis' own rate: the eigenvalues of eq. 7.18 are those of the system sampled at
+// 40 Hz (the sections above use 100 Hz); there they agree to the printed digits, and table 7.2
+// is printed beside ours
+let plant40 = c2d(a5, b5, [[1000, 0, 0, 0], [0, 0, 1000, 0]], [[0.1, 0.2], [0.3, 0.4]], 40);
+let near = |got, want| {
+    // every printed eigenvalue (re, im) is matched by one of ours to 1e-3
+    want.all(|w| got.some(|g| (g.re - w[0]).abs() < 1e-3 && (g.im - w[1]).abs() < 1e-3))
+};
+let ri40 = invert::reversed(plant40).poles();
+let fi40 = invert::forward(plant40).poles();
+assert(near.call(ri40, [[-1.828, 0.0], [0.506, 0.872], [0.506, -0.872], [0.130, 0.0]]),
+       `eq. 7.18: eig(Φ_ri) at 40 Hz is [−1.828, 0.506 ± 0.872i, 0.130], not ${ri40}`);
+assert(near.call(fi40, [[7.680, 0.0], [0.498, 0.858], [0.498, -0.858], [-0.547, 0.0]]),
+       `eq. 7.18: eig(Φ_fi) at 40 Hz is [7.680, 0.498 ± 0.858i, −0.547], not ${fi40}`);
+print("eq. 7.18 at 40 Hz: both inverses' eigenvalues as printed");
+let g1 = excite::random(#{fs: 40, duration: 60, band: [0.1, 6], rms: 10, fade: 2, seed: 716});
+let g2 = excite::random(#{fs: 40, duration: 60, band: [0.05, 2], rms: 10, fade: 2, seed: 717});
+let desired40 = plant40.simulate(g1.stack(g2.with_names(["ch2"])));
+let out40 = invert::lq(plant40, #{reference: desired40}).servo_drives(desired40);
+let thesis72 = [[9.4, 14.6], [1.3, 3.4], [0.5, 1.1]];
+let stage = ["LQ optimal input", "input correction 1", "input correction 2"];
+print("table 7.2 at 40 Hz      thesis ch1 / ch2    reverso ch1 / ch2 (η %)");
+for i in 0..3 {
+    let r = out40.eta[i];
+    print(`  ${stage[i]}: ${thesis72[i][0]} / ${thesis72[i][1]}    ${(r[0] * 100.0).round() / 100.0} / ${(r[1] * 100.0).round() / 100.0}`);
+}
+for c in 0..2 {
+    assert(out40.eta[2][c] <= 1.5, `table 7.2 at 40 Hz: η ≤ 1.5 % on channel ${c + 1} after two corrections`);
+}

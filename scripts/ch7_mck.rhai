@@ -65,3 +65,25 @@ for e in hr.events { print(`    ${e}`); }
 for c in 0..2 {
     assert(er[hr.iterations - 1][c] < 0.05, `η < 0.05 % on channel ${c + 1} with re-identification`);
 }
+
+// --- at 40 Hz, the rate of the thesis' eq. 7.18 (sec. 7.5 samples this system there): the
+// same procedure, table 7.1 printed beside ours
+let m40 = mck_model + #{fs: 40};
+let r40 = mck_rig + #{fs: 40};
+let u40 = excite::random(#{channels: 2, fs: 40, duration: 120, band: [0.2, 16], rms: 10, fade: 2, seed: 741});
+let inv40 = invert::auto(ident::arx(u40, rig::mck(m40).play(u40), #{order: 2, kind: "normal"}));
+let bench40 = rig::mck(r40);
+let h1 = excite::random(#{fs: 40, duration: 60, band: [0.1, 6], rms: 10, fade: 2, seed: 743});
+let h2 = excite::random(#{fs: 40, duration: 60, band: [0.05, 2], rms: 10, fade: 2, seed: 744});
+let desired40 = bench40.play(h1.stack(h2.with_names(["ch2"])));
+let h40 = iterate(bench40, inv40, desired40, #{max_iter: 3, target: 0.0, files: "none"});
+let e40 = h40.eta();
+let thesis71 = [[26.4, 17.0], [7.0, 4.1], [], [0.5, 0.3]];
+print("table 7.1 at 40 Hz        thesis ch1 / ch2    reverso ch1 / ch2 (η %)");
+let labels = ["linear solution", "iteration 1", "", "iteration 3"];
+for i in [0, 1, 3] {
+    print(`  ${labels[i]}: ${thesis71[i][0]} / ${thesis71[i][1]}    ${(e40[i][0] * 100.0).round() / 100.0} / ${(e40[i][1] * 100.0).round() / 100.0}`);
+}
+for c in 0..2 {
+    assert(e40[3][c] < thesis71[3][c], `table 7.1 at 40 Hz: η below the thesis' after three iterations on channel ${c + 1}`);
+}
