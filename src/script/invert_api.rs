@@ -338,7 +338,7 @@ assert(m.c == [[2.0]] && m.shift == 0);"#,
     });
     api.doc(
         "method",
-        "model.simulate(u: Signals, #{x0}) -> Signals",
+        "model.simulate(u: Signals, #{x0, measured}) -> Signals",
         "As model.simulate(u), from the initial state `x0`: \"zero\" (default: from rest), \
          \"data\" (from a state built from the record itself — the inputs extended at both \
          ends by their mirror image over the model's settling time — for a record cut out of \
@@ -823,7 +823,7 @@ assert(inv.model().kind == "forward_inverse" && inv.model().matrices().shift == 
     });
     api.doc(
         "method",
-        "inv.apply(desired: Signals [, #{zero_response, x0}]) -> Signals",
+        "inv.apply(desired: Signals [, #{zero_response, x0, measured}]) -> Signals",
         "The drives for the desired responses — the linear solution (sec. 6.4.1) — aligned in \
          time with them. `zero_response`: the rig's response to a zero drive; its per-channel \
          mean (the rig's initial condition) is taken off the desired responses first. `x0`: \
