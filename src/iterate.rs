@@ -773,11 +773,16 @@ fn correct(
                 _ => opt.drives_owned(err),
             }
             .map_err(inv_err)?;
+            let chose = if opt.options.noise.is_empty() {
+                String::new()
+            } else {
+                format!(", λ {:.3e} by the discrepancy principle", solve.lambda)
+            };
             lp.events.push(if opt.options.max_cg == 0 {
-                format!("correction {k}: the circulant solve (max_cg 0: no CG iterations)")
+                format!("correction {k}: the circulant solve (max_cg 0: no CG iterations){chose}")
             } else {
                 format!(
-                    "correction {k}: the optimal solve took {} products, relative {} {:.1e}{}",
+                    "correction {k}: the optimal solve took {} products, relative {} {:.1e}{chose}{}",
                     solve.iterations,
                     if opt.options.bounds.is_empty() {
                         "residual"

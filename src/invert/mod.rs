@@ -279,7 +279,11 @@ impl Inverse {
         let formulation = format!(
             "optimal drive: min ‖W(y_d − G u)‖² + λ‖u‖² + μ‖Δu‖² (λ = {}, μ = {} × the largest \
              eigenvalue of GᵀW²G; {}; CG / projected gradient to {})",
-            fmt_sig(o.lambda),
+            if o.noise.is_empty() {
+                fmt_sig(o.lambda)
+            } else {
+                "auto (the discrepancy principle)".to_string()
+            },
             fmt_sig(o.mu),
             if o.bounds.is_empty() {
                 "no drive bounds".to_string()

@@ -57,6 +57,10 @@ pub struct OptimalOptions {
     /// Precondition the conjugate gradients with the circulant approximation of the normal
     /// equations (see `Circulant`); false gives plain CG (the reference).
     pub precondition: bool,
+    /// The responses' measurement noise, RMS per response channel (one value: all), in their
+    /// units. When given, λ is chosen for every solve by the discrepancy principle
+    /// (`discrepancy_lambda`) and `lambda` is not used; empty: λ as given.
+    pub noise: Vec<f64>,
 }
 
 impl Default for OptimalOptions {
@@ -69,6 +73,7 @@ impl Default for OptimalOptions {
             tol: 1e-6,
             max_cg: 1000,
             precondition: true,
+            noise: Vec::new(),
         }
     }
 }
@@ -166,6 +171,9 @@ pub struct Solve {
     /// Relative residual (unbounded) or relative projected-gradient norm (bounded); NaN for
     /// the circulant solve (`max_cg` 0), which computes none (it would cost two products).
     pub residual: f64,
+    /// The relative λ the solve used (`OptimalOptions::lambda`, or the one the discrepancy
+    /// principle chose from `noise`).
+    pub lambda: f64,
 }
 
 fn flat(m: &Mat) -> Vec<f64> {
@@ -480,6 +488,16 @@ fn even_smooth_length(n: usize) -> usize {
     2 * smooth_length(n.div_ceil(2).max(1))
 }
 
+/// One line of the record's spectrum in the discrepancy principle: its weight in the full
+/// spectrum (2 but at DC and Nyquist), |1 − e^{−jω}|², (σ_i², |c_i|²) of W H and W ŷ, and the
+/// part of W ŷ outside H's range.
+struct Line {
+    weight: f64,
+    dd: f64,
+    sv: Vec<(f64, f64)>,
+    outside: f64,
+}
+
 /// The solve's working memory beyond its iterates: `w` (A·v, or P·r) and the scratch buffer
 /// that holds a simulated response or the drives' spectra.
 struct Work {
@@ -584,6 +602,12 @@ impl OptimalInverse {
         };
         check("lambda", o.lambda)?;
         check("mu", o.mu)?;
+        for v in &o.noise {
+            check("noise", *v)?;
+        }
+        if !o.noise.is_empty() {
+            per_channel(&o.noise, p, "noise values", "response").map_err(InvertError::Invalid)?;
+        }
         if !(o.tol > 0.0 && o.tol < 1.0) {
             return Err(InvertError::Invalid(format!(
                 "tol {} must lie in (0, 1)",
@@ -984,6 +1008,10 @@ impl OptimalInverse {
         len: usize,
         base: Option<&[f64]>,
     ) -> Result<(Vec<f64>, Solve), InvertError> {
+        if !self.options.noise.is_empty() {
+            let lambda = self.discrepancy_lambda(desired, len)?;
+            return self.with_lambda(lambda).solve_within(desired, len, base);
+        }
         let (m, p) = (self.m, self.p);
         if let Some(b) = base {
             if b.len() != m * len {
@@ -1024,6 +1052,7 @@ impl OptimalInverse {
                     Solve {
                         iterations: 0,
                         residual: f64::NAN,
+                        lambda: self.options.lambda,
                     },
                 ));
             }
@@ -1040,6 +1069,7 @@ impl OptimalInverse {
                 Solve {
                     iterations: 0,
                     residual: 0.0,
+                    lambda: self.options.lambda,
                 },
             ));
         }
@@ -1094,6 +1124,7 @@ impl OptimalInverse {
                 Solve {
                     iterations: it,
                     residual: rr.sqrt() / bn,
+                    lambda: self.options.lambda,
                 },
             ));
         }
@@ -1110,6 +1141,7 @@ impl OptimalInverse {
             Solve {
                 iterations: it + used,
                 residual: res,
+                lambda: self.options.lambda,
             },
         ))
     }
@@ -1124,6 +1156,10 @@ impl OptimalInverse {
         desired: Vec<f64>,
         len: usize,
     ) -> Result<(Vec<f64>, Solve), InvertError> {
+        if !self.options.noise.is_empty() {
+            let lambda = self.discrepancy_lambda(&desired, len)?;
+            return self.with_lambda(lambda).solve_owned(desired, len);
+        }
         let (m, p) = (self.m, self.p);
         let circulant_solve = self.options.max_cg == 0
             && self.options.precondition
@@ -1156,8 +1192,133 @@ impl OptimalInverse {
             Solve {
                 iterations: 0,
                 residual: f64::NAN,
+                lambda: self.options.lambda,
             },
         ))
+    }
+
+    /// λ (relative, as `OptimalOptions::lambda`) for `desired` by Morozov's discrepancy
+    /// principle: the λ whose drive leaves a weighted misfit ‖W(y_d − G u_λ)‖² equal to what the
+    /// noise alone would leave, N Σ_i w_i² σ_i² (σ_i the `noise` RMS of response i) — fitting
+    /// closer would invert the noise into the drive, fitting less would leave signal. The misfit
+    /// is evaluated on the circulant approximation of the problem, line by line of the record's
+    /// spectrum: with W H(ω_q) = U Σ Vᴴ and c = Uᴴ W ŷ_q it is Σ_i (ρ/(σ_i² + ρ))² |c_i|² plus
+    /// what lies outside H's range, ρ = λ + μ|1 − e^{−jω_q}|² (scaled), which rises with λ:
+    /// bisection in log λ over 1e-14…1. On the two-mass system of sec. 7.5 (both inverses
+    /// unstable) at noise of 0.1–10 % of the responses' RMS it lands within a factor 2.1 of the
+    /// λ that a sweep finds best for the drive's error. (Generalised cross-validation, which
+    /// needs no noise estimate, chose 4–8 × too small a λ there, 4600 × at 0.1 %.)
+    pub fn discrepancy_lambda(&self, desired: &[f64], len: usize) -> Result<f64, InvertError> {
+        let (m, p) = (self.m, self.p);
+        if desired.len() != p * len || len < 4 {
+            return Err(InvertError::Invalid(format!(
+                "the discrepancy principle needs the desired responses, {p} × at least 4 \
+                 samples; got {} values for {len} samples",
+                desired.len()
+            )));
+        }
+        let noise = per_channel(&self.options.noise, p, "noise values", "response")
+            .map_err(InvertError::Invalid)?;
+        let (w2, scale) = self.weights_for(desired, len)?;
+        let target = len as f64 * w2.iter().zip(&noise).map(|(w, s)| w * s * s).sum::<f64>();
+        let l = even_smooth_length(len);
+        let k = l / 2;
+        let fft = RealFftPlanner::<f64>::new().plan_fft_forward(l);
+        let mut buf = vec![0.0; l];
+        let mut spec = vec![vec![C64::new(0.0, 0.0); k + 1]; p];
+        for i in 0..p {
+            let w = w2[i].sqrt();
+            buf.iter_mut().for_each(|v| *v = 0.0);
+            for (b, d) in buf.iter_mut().zip(&desired[i * len..(i + 1) * len]) {
+                *b = w * d;
+            }
+            let _ = fft.process(&mut buf, &mut spec[i]);
+        }
+        let r = m.min(p);
+        let mut lines: Vec<Line> = Vec::with_capacity(k + 1);
+        let mut failed = None;
+        let mut wh = vec![C64::new(0.0, 0.0); p * m];
+        self.frequency_response(k, 1 << 22, &mut |q, h| {
+            if failed.is_some() {
+                return;
+            }
+            for i in 0..p {
+                let w = w2[i].sqrt();
+                for j in 0..m {
+                    wh[i * m + j] = h[i * m + j] * w;
+                }
+            }
+            let mat = faer::MatRef::from_row_major_slice(&wh, p, m);
+            let Ok(d) = mat.thin_svd() else {
+                failed = Some(q);
+                return;
+            };
+            let u = d.U();
+            let total: f64 = (0..p).map(|i| spec[i][q].norm_sqr()).sum();
+            let mut inside = 0.0;
+            let sv: Vec<(f64, f64)> = (0..r)
+                .map(|c| {
+                    let proj: C64 = (0..p).map(|i| u[(i, c)].conj() * spec[i][q]).sum();
+                    inside += proj.norm_sqr();
+                    (d.S()[c].re.powi(2), proj.norm_sqr())
+                })
+                .collect();
+            let weight = if q == 0 || q == k { 1.0 } else { 2.0 };
+            let w = std::f64::consts::PI * q as f64 / k as f64;
+            let dd = (C64::new(1.0, 0.0) - C64::new(0.0, -w).exp()).norm_sqr();
+            lines.push(Line {
+                weight,
+                dd,
+                sv,
+                outside: (total - inside).max(0.0),
+            });
+        })?;
+        if let Some(q) = failed {
+            return Err(InvertError::Invalid(format!(
+                "the discrepancy principle: the SVD of the frequency response failed at line {q}"
+            )));
+        }
+        let mu = self.options.mu * scale;
+        // ‖W(y_d − G u_λ)‖², by Parseval from the L-point spectrum
+        let misfit = |lam_rel: f64| -> f64 {
+            let rho0 = lam_rel * scale;
+            let mut res = 0.0;
+            for line in &lines {
+                let rho = rho0 + mu * line.dd;
+                let mut rl = line.outside;
+                for (s2, c2) in &line.sv {
+                    let f = rho / (s2 + rho);
+                    rl += f * f * c2;
+                }
+                res += line.weight * rl;
+            }
+            res / l as f64
+        };
+        let (mut a, mut b) = ((1e-14f64).ln(), 0.0f64);
+        if misfit(1.0) <= target {
+            return Ok(1.0);
+        }
+        if misfit(1e-14) >= target {
+            return Ok(1e-14);
+        }
+        for _ in 0..60 {
+            let mid = 0.5 * (a + b);
+            if misfit(mid.exp()) < target {
+                a = mid;
+            } else {
+                b = mid;
+            }
+        }
+        Ok((0.5 * (a + b)).exp())
+    }
+
+    /// A copy with λ fixed to `lambda` (relative) and no noise: what a solve with the
+    /// discrepancy principle runs once it has chosen λ.
+    fn with_lambda(&self, lambda: f64) -> OptimalInverse {
+        let mut inv = self.clone();
+        inv.options.lambda = lambda;
+        inv.options.noise.clear();
+        inv
     }
 
     /// The lower and upper bound of every sample of drive `j`.
@@ -2152,6 +2313,84 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("not 3 responses × 4 samples"), "{e}");
+    }
+
+    /// The discrepancy principle on the two-mass system of sec. 7.5 (both inverses unstable),
+    /// responses with white noise at 0.1, 1, 3 and 10 % of their RMS: the λ it chooses lies
+    /// within a factor 3 of the λ a sweep (quarter decades, 1e-12…1e-1) finds best for the
+    /// drive's error, and its drive's error is within 10 % of the sweep's best.
+    #[test]
+    fn the_discrepancy_principle_chooses_lambda_near_the_best_for_the_drive() {
+        let fs = 100.0;
+        let s = two_mass(fs);
+        let u = forces(fs, 60.0);
+        let y = s.simulate(&u).unwrap();
+        let len = y.len();
+        let error = |d: &[f64]| {
+            let e: f64 = d.iter().zip(u.data()).map(|(a, b)| (a - b).powi(2)).sum();
+            (e / u.data().iter().map(|b| b * b).sum::<f64>()).sqrt()
+        };
+        let rms = y.rms();
+        for (n, level) in [1e-3, 1e-2, 3e-2, 1e-1].into_iter().enumerate() {
+            let noise: Vec<f64> = rms.iter().map(|r| level * r).collect();
+            let e = lcg(40 + n as u64, 2 * len);
+            // uniform noise of RMS σ: (x − ½) √12 σ
+            let noisy: Vec<f64> = y
+                .data()
+                .iter()
+                .zip(&e)
+                .enumerate()
+                .map(|(k, (v, x))| v + x * 12f64.sqrt() * noise[k / len])
+                .collect();
+            let o = OptimalOptions {
+                noise: noise.clone(),
+                ..Default::default()
+            };
+            let auto = OptimalInverse::new(&s, &o).unwrap();
+            let chosen = auto.discrepancy_lambda(&noisy, len).unwrap();
+            let (d, solve) = auto.solve(&noisy, len).unwrap();
+            assert_eq!(solve.lambda, chosen);
+            let mut best = (f64::INFINITY, 0.0);
+            for i in 0..=44 {
+                let lambda = 10f64.powf(-12.0 + 0.25 * i as f64);
+                let o = OptimalOptions {
+                    lambda,
+                    ..Default::default()
+                };
+                let (d, _) = OptimalInverse::new(&s, &o)
+                    .unwrap()
+                    .solve(&noisy, len)
+                    .unwrap();
+                let e = error(&d);
+                if e < best.0 {
+                    best = (e, lambda);
+                }
+            }
+            println!(
+                "noise {level}: chosen λ {chosen:.3e} (drive error {:.4}), best of the sweep \
+                 {:.3e} ({:.4})",
+                error(&d),
+                best.1,
+                best.0
+            );
+            assert!(
+                chosen / best.1 < 3.0 && best.1 / chosen < 3.0,
+                "noise {level}: λ {chosen:e} against the best {:e}",
+                best.1
+            );
+            assert!(
+                error(&d) < 1.1 * best.0,
+                "noise {level}: {} vs {}",
+                error(&d),
+                best.0
+            );
+        }
+        // noise for every response or one for all, finite and not negative
+        let bad = OptimalOptions {
+            noise: vec![0.1, 0.2, 0.3],
+            ..Default::default()
+        };
+        assert!(OptimalInverse::new(&s, &bad).is_err());
     }
 
     #[test]

@@ -530,11 +530,15 @@ assert(s.riccati_residual < 1e-10 && s.delays.len() == 2);"#,
     });
     api.doc(
         "function",
-        "invert::optimal(model: Model [, #{lambda, mu, weights, bounds, tol, max_cg, precondition}]) -> Inverse",
+        "invert::optimal(model: Model [, #{lambda, mu, weights, bounds, tol, max_cg, precondition, noise}]) -> Inverse",
         "The drive over the whole record minimising ‖W(y_d − G u)‖² + λ‖u‖² + μ‖Δu‖² with G the \
          stable normal `model` (beyond the thesis: no stable inverse needed — non-minimum-phase, \
          D ≠ 0, more responses than drives). `lambda` (default 1e-6) and `mu` (0) relative to \
-         the largest eigenvalue of GᵀW²G; `weights` W per response; `bounds` [lo, hi] for every \
+         the largest eigenvalue of GᵀW²G; `lambda: \"auto\"` chooses λ for every solve by the \
+         discrepancy principle — the λ whose drive leaves the misfit the responses' noise alone \
+         would leave, so that noise is not inverted into the drive — for the noise `noise` (RMS \
+         per response, in their units; for an identified model its one-step residuals' RMS by \
+         default), and inv.optimal_drives says which λ it chose; `weights` W per response; `bounds` [lo, hi] for every \
          drive or one pair per drive; solved matrix-free by conjugate gradients (projected \
          gradient with bounds) to `tol` (1e-6) in at most `max_cg` (1000) iterations, G·v a \
          simulation and Gᵀe the time-reversed adjoint — for an identified model in its own \
@@ -574,7 +578,13 @@ assert(capped.max_abs()[0] <= 5.0 && capped.max_abs()[1] <= 5.0);
 // plain CG reaches the same residual, in many more iterations
 let plain = invert::optimal(plant, #{precondition: false, max_cg: 5000}).optimal_drives(desired);
 let fast = invert::optimal(plant).optimal_drives(desired);
-assert(fast.iterations < plain.iterations && plain.residual <= 1e-6);"#,
+assert(fast.iterations < plain.iterations && plain.residual <= 1e-6);
+// measured responses with 1 % noise: λ from the noise, not by hand
+let noisy = desired + excite::random(#{channels: 2, fs: 100, duration: 20, rms: 0.01 * desired.rms()[0], seed: 6});
+let chosen = invert::optimal(plant, #{lambda: "auto", noise: 0.01 * desired.rms()[0]}).optimal_drives(noisy);
+assert(chosen.lambda > 1e-6 && chosen.lambda < 1.0);
+let wild = invert::optimal(plant, #{lambda: 1e-10}).apply(noisy);
+assert(metrics::eta(f, chosen.drives)[0] < metrics::eta(f, wild)[0]);"#,
     );
     let optimal = |m: Model, o: Map| -> RhaiResultOf<InverseHandle> {
         const F: &str = "invert::optimal";
@@ -589,9 +599,37 @@ assert(fast.iterations < plain.iterations && plain.residual <= 1e-6);"#,
                 "tol",
                 "max_cg",
                 "precondition",
+                "noise",
             ],
         )?;
         let d = invert::optimal::OptimalOptions::default();
+        // λ: a number, or "auto" — the discrepancy principle for the responses' noise, given as
+        // `noise` or, for an identified model, its one-step residuals' RMS per response
+        let auto = match o.get("lambda") {
+            Some(v) if v.is_string() => {
+                o.string("lambda", &["auto"])?;
+                true
+            }
+            _ => false,
+        };
+        let noise = match (auto, o.one_or_many("noise")?, &*m.0) {
+            (false, Some(_), _) => {
+                return fail(format!(
+                    "{F}: option `noise` is for `lambda: \"auto\"` (the discrepancy \
+                     principle); give lambda: \"auto\" or leave noise out"
+                ))
+            }
+            (false, None, _) => Vec::new(),
+            (true, Some(n), _) => n,
+            (true, None, ModelForm::Arx(a)) => err(F, a.residuals())?.rms(),
+            (true, None, ModelForm::StateSpace(_)) => {
+                return fail(format!(
+                    "{F}: `lambda: \"auto\"` needs the responses' noise: give `noise` (RMS per \
+                     response, in their units), or invert an identified model, whose residuals \
+                     estimate it"
+                ))
+            }
+        };
         let bounds = match o.get("bounds") {
             None => Vec::new(),
             Some(v) => {
@@ -610,7 +648,11 @@ assert(fast.iterations < plain.iterations && plain.residual <= 1e-6);"#,
             }
         };
         let oo = invert::optimal::OptimalOptions {
-            lambda: o.f64_in("lambda", 0.0, 1e6)?.unwrap_or(d.lambda),
+            lambda: if auto {
+                d.lambda
+            } else {
+                o.f64_in("lambda", 0.0, 1e6)?.unwrap_or(d.lambda)
+            },
             mu: o.f64_in("mu", 0.0, 1e6)?.unwrap_or(d.mu),
             weights: o.one_or_many("weights")?.unwrap_or(d.weights),
             bounds,
@@ -619,6 +661,7 @@ assert(fast.iterations < plain.iterations && plain.residual <= 1e-6);"#,
                 .int_in("max_cg", 0, 10_000_000)?
                 .map_or(d.max_cg, |v| v as usize),
             precondition: o.bool("precondition")?.unwrap_or(d.precondition),
+            noise,
         };
         // an identified model keeps its difference equations: G and Gᵀ run in that form
         let inv = match &*m.0 {
@@ -628,10 +671,26 @@ assert(fast.iterations < plain.iterations && plain.residual <= 1e-6);"#,
             )?,
             ModelForm::StateSpace(s) => err(F, invert::optimal::OptimalInverse::new(s, &oo))?,
         };
-        Ok(InverseHandle(Arc::new(Inverse::from_optimal(
-            inv,
-            Vec::new(),
-        ))))
+        let trace = if inv.options.noise.is_empty() {
+            Vec::new()
+        } else {
+            vec![format!(
+                "λ chosen for every solve by the discrepancy principle for response noise RMS \
+                 {}{}",
+                inv.options
+                    .noise
+                    .iter()
+                    .map(|v| format!("{v:.3e}"))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                if o.get("noise").is_none() {
+                    " (the identified model's one-step residuals)"
+                } else {
+                    ""
+                }
+            )]
+        };
+        Ok(InverseHandle(Arc::new(Inverse::from_optimal(inv, trace))))
     };
     api.module_fn("invert", "optimal", move |m: Model| optimal(m, Map::new()));
     api.module_fn("invert", "optimal", optimal);
@@ -723,11 +782,12 @@ assert(out.eta.len() >= 2 && out.eta[out.eta.len() - 1][0] < out.eta[0][0]);"#,
     );
     api.doc(
         "method",
-        "inv.optimal_drives(desired: Signals) -> #{drives, iterations, residual}",
+        "inv.optimal_drives(desired: Signals) -> #{drives, iterations, residual, lambda}",
         "The optimal inverse's drives for `desired` with how the solve went: the products with \
-         GᵀW²G used (CG iterations, or the active-set method's products with bounds) and the \
+         GᵀW²G used (CG iterations, or the active-set method's products with bounds), the \
          relative residual ‖b − A u‖ / ‖b‖ (with bounds: the relative projected gradient, the \
-         KKT measure) it stopped at.",
+         KKT measure) it stopped at, and the relative λ it used (the one chosen, with \
+         `lambda: \"auto\"`).",
         r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 100);
 let y = m.simulate(excite::random(#{fs: 100, duration: 10, band: [0, 10], fade: 1, seed: 8}));
 let out = invert::optimal(m, #{tol: 1e-8}).optimal_drives(y);
@@ -748,6 +808,7 @@ assert(metrics::eta(y, m.simulate(out.drives))[0] < 0.1);"#,
             out.insert("drives".into(), Dynamic::from(u));
             out.insert("iterations".into(), Dynamic::from(solve.iterations as i64));
             out.insert("residual".into(), Dynamic::from(solve.residual));
+            out.insert("lambda".into(), Dynamic::from(solve.lambda));
             Ok(out)
         },
     );

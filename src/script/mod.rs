@@ -345,6 +345,46 @@ mod tests {
         assert!(e.contains("convert the ARX model"), "{e}");
     }
 
+    /// `lambda: "auto"` takes its noise from `noise` or an identified model's residuals, and
+    /// says what is missing otherwise.
+    #[test]
+    fn an_automatic_lambda_needs_a_noise_level() {
+        let d = tempfile::tempdir().unwrap();
+        let (engine, _) = build_engine(session(d.path()), &Limits::default(), Default::default());
+        let base = r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.5]], 50);
+            let u = excite::random(#{fs: 50, duration: 20, seed: 2});"#;
+        for (opts, want) in [
+            (
+                r#"#{noise: 0.1}"#,
+                "option `noise` is for `lambda: \"auto\"`",
+            ),
+            (
+                r#"#{lambda: "auto"}"#,
+                "needs the responses' noise: give `noise`",
+            ),
+            (
+                r#"#{lambda: "best"}"#,
+                r#"option `lambda` is "best"; valid: "auto""#,
+            ),
+        ] {
+            let e = engine
+                .run(&format!("{base} invert::optimal(m, {opts});"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(want), "{opts}: {e}");
+        }
+        engine
+            .run(&format!(
+                "{base} let y = m.simulate(u) + excite::random(#{{fs: 50, duration: 20, rms: 0.01, seed: 3}});
+                 let a = ident::arx(u, y, #{{order: 1, kind: \"normal\"}});
+                 let inv = invert::optimal(a, #{{lambda: \"auto\"}});
+                 if !inv.trace[0].contains(\"one-step residuals\") {{ throw inv.trace; }}
+                 let out = inv.optimal_drives(y);
+                 if !(out.lambda > 0.0 && out.lambda < 1.0) {{ throw out.lambda; }}"
+            ))
+            .unwrap();
+    }
+
     #[test]
     fn options_reject_unknown_keys_and_widen_ints() {
         let d = tempfile::tempdir().unwrap();
