@@ -443,7 +443,7 @@ impl Inverse {
         };
         match x0 {
             InitialState::Zero => self.drives_of(input),
-            InitialState::Data => x0.run(&input, &self.poles, |s| self.drives_of(s.clone())),
+            InitialState::Data => x0.run(&input, &self.poles, |s| self.drives_of(s)),
             // a given or estimated state is a state of the inverse's state-space form
             // (`inv.model()`; the difference equations it came from give the same drives)
             InitialState::Given(_) | InitialState::Estimate(_) => match &self.ss {

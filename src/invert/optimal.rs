@@ -489,12 +489,11 @@ fn even_smooth_length(n: usize) -> usize {
 }
 
 /// One line of the record's spectrum in the discrepancy principle: its weight in the full
-/// spectrum (2 but at DC and Nyquist), |1 − e^{−jω}|², (σ_i², |c_i|²) of W H and W ŷ, and the
-/// part of W ŷ outside H's range.
+/// spectrum (2 but at DC and Nyquist), |1 − e^{−jω}|², and the part of W ŷ outside H's range;
+/// its (σ_i², |c_i|²) of W H and W ŷ lie in one buffer beside the lines, min(m, p) a line.
 struct Line {
     weight: f64,
     dd: f64,
-    sv: Vec<(f64, f64)>,
     outside: f64,
 }
 
@@ -1236,6 +1235,7 @@ impl OptimalInverse {
         }
         let r = m.min(p);
         let mut lines: Vec<Line> = Vec::with_capacity(k + 1);
+        let mut svs: Vec<(f64, f64)> = Vec::with_capacity((k + 1) * r);
         let mut failed = None;
         let mut wh = vec![C64::new(0.0, 0.0); p * m];
         self.frequency_response(k, 1 << 22, &mut |q, h| {
@@ -1256,20 +1256,17 @@ impl OptimalInverse {
             let u = d.U();
             let total: f64 = (0..p).map(|i| spec[i][q].norm_sqr()).sum();
             let mut inside = 0.0;
-            let sv: Vec<(f64, f64)> = (0..r)
-                .map(|c| {
-                    let proj: C64 = (0..p).map(|i| u[(i, c)].conj() * spec[i][q]).sum();
-                    inside += proj.norm_sqr();
-                    (d.S()[c].re.powi(2), proj.norm_sqr())
-                })
-                .collect();
+            svs.extend((0..r).map(|c| {
+                let proj: C64 = (0..p).map(|i| u[(i, c)].conj() * spec[i][q]).sum();
+                inside += proj.norm_sqr();
+                (d.S()[c].re.powi(2), proj.norm_sqr())
+            }));
             let weight = if q == 0 || q == k { 1.0 } else { 2.0 };
             let w = std::f64::consts::PI * q as f64 / k as f64;
             let dd = (C64::new(1.0, 0.0) - C64::new(0.0, -w).exp()).norm_sqr();
             lines.push(Line {
                 weight,
                 dd,
-                sv,
                 outside: (total - inside).max(0.0),
             });
         })?;
@@ -1283,10 +1280,10 @@ impl OptimalInverse {
         let misfit = |lam_rel: f64| -> f64 {
             let rho0 = lam_rel * scale;
             let mut res = 0.0;
-            for line in &lines {
+            for (line, sv) in lines.iter().zip(svs.chunks(r.max(1))) {
                 let rho = rho0 + mu * line.dd;
                 let mut rl = line.outside;
-                for (s2, c2) in &line.sv {
+                for (s2, c2) in sv {
                     let f = rho / (s2 + rho);
                     rl += f * f * c2;
                 }

@@ -117,12 +117,14 @@ impl InitialState {
 
     /// `run` over `sig` from this start, for a recursion with poles `poles`: `Zero`, `Given`
     /// and `Estimate` run it as it is (the caller passes a state on), `Data` over the reflected
-    /// record, trimmed back to the record.
+    /// record, trimmed back to the record. `run` gets the record it runs by value, so that a
+    /// recursion working in its input's buffer (the circulant solve) needs no copy of the
+    /// reflected one.
     pub fn run<E: From<SignalError>>(
         &self,
         sig: &Signals,
         poles: &[crate::linalg::Cplx],
-        run: impl FnOnce(&Signals) -> Result<Signals, E>,
+        run: impl FnOnce(Signals) -> Result<Signals, E>,
     ) -> Result<Signals, E> {
         let n = match self {
             InitialState::Data => {
@@ -131,9 +133,9 @@ impl InitialState {
             _ => 0,
         };
         if n == 0 {
-            return run(sig);
+            return run(sig.clone());
         }
-        let out = run(&sig.reflected(n)?)?;
+        let out = run(sig.reflected(n)?)?;
         Ok(out.slice_samples(n, n + sig.len())?)
     }
 }
@@ -362,9 +364,16 @@ impl StateSpace {
         if n == 0 || len == 0 {
             return Ok(vec![0.0; n]);
         }
-        let y0 = self.simulate(u)?;
-        // the stretch in natural time: the record's start, or its end for a reversed kind
+        // the stretch in natural time: the record's start, or its end for a reversed kind; the
+        // response from rest there needs the stretch's inputs and those a look-ahead reads
         let at = if self.kind.is_reversed() { len - t } else { 0 };
+        let w = (t + self.shift.max(0) as usize).min(len);
+        let (part, from) = if self.kind.is_reversed() {
+            (u.slice_samples(len - w, len)?, len - w)
+        } else {
+            (u.slice_samples(0, w)?, 0)
+        };
+        let y0 = self.simulate(&part)?;
         let zeros = Signals::zeros(self.fs, self.inputs(), t)?;
         let mut o = crate::linalg::Mat::zeros(p * t, n);
         let mut e = vec![0.0; n];
@@ -382,7 +391,7 @@ impl StateSpace {
         let d: Vec<f64> = (0..p)
             .flat_map(|i| {
                 let (m, z) = (measured.channel(i), y0.channel(i));
-                (at..at + t).map(move |k| m[k] - z[k])
+                (at..at + t).map(move |k| m[k] - z[k - from])
             })
             .collect();
         let svd = o.svd()?;

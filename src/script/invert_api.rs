@@ -377,7 +377,7 @@ assert((fitted - y4).max_abs()[0] < 1e-12);"#,
             (ModelForm::StateSpace(s), InitialState::Zero) => err("model.simulate", s.simulate(&u)),
             (ModelForm::StateSpace(s), InitialState::Data) => {
                 let poles = err("model.simulate", s.poles())?;
-                err("model.simulate", x0.run(&u, &poles, |v| s.simulate(v)))
+                err("model.simulate", x0.run(&u, &poles, |v| s.simulate(&v)))
             }
             (ModelForm::Arx(_), InitialState::Given(_)) => fail(
                 "model.simulate: an array `x0` is a state; convert the ARX model with \
@@ -387,7 +387,7 @@ assert((fitted - y4).max_abs()[0] < 1e-12);"#,
             (ModelForm::Arx(a), InitialState::Data) => {
                 let (ss, _) = err("model.simulate", a.equations().to_state_space())?;
                 let poles = err("model.simulate", ss.poles())?;
-                err("model.simulate", x0.run(&u, &poles, |v| a.simulate(v)))
+                err("model.simulate", x0.run(&u, &poles, |v| a.simulate(&v)))
             }
         })
     });
