@@ -16,10 +16,12 @@ let f2 = excite::random(#{fs: fs5, duration: 60, band: [0.05, 2], rms: 10, fade:
 let desired = plant.simulate(f1.stack(f2.with_names(["ch2"])));
 let servo = invert::lq(plant, #{reference: desired});
 let s = servo.servo();
-print(`sec. 7.5: loop delays ${s.delays} samples, Riccati residual ${s.riccati_residual}`);
+let fmt = |v| `${(v * 100.0).round() / 100.0}`;
+let pair = |v| `${fmt.call(v[0])} / ${fmt.call(v[1])}`;
+print(`sec. 7.5: loop delays ${pair.call(s.delays)} samples, Riccati residual ${if s.riccati_residual < 1e-12 { "< 1e-12" } else { `${s.riccati_residual}` }}`);
 let out = servo.servo_drives(desired);
-print(`sec. 7.5: η per stage (LQ drives, correction 1, correction 2) ${out.eta}`);
-print(`table 7.2: thesis ≤ 1.5 % per channel after two corrections; reverso ${out.eta[2]}`);
+print(`sec. 7.5: η per stage (LQ drives, correction 1, correction 2) ${out.eta.map(|e| pair.call(e))} %`);
+print(`table 7.2: thesis ≤ 1.5 % per channel after two corrections; reverso ${pair.call(out.eta[2])} %`);
 assert(s.riccati_residual < 1e-10, "sec. 7.5: the Riccati equation D.52 is solved");
 for c in 0..2 {
     assert(out.eta[2][c] <= 1.5, `sec. 7.5: η ≤ 1.5 % on channel ${c + 1} after two corrections (table 7.2)`);
@@ -50,14 +52,39 @@ print("eq. 7.18 at 40 Hz: both inverses' eigenvalues as printed");
 let g1 = excite::random(#{fs: 40, duration: 60, band: [0.1, 6], rms: 10, fade: 2, seed: 716});
 let g2 = excite::random(#{fs: 40, duration: 60, band: [0.05, 2], rms: 10, fade: 2, seed: 717});
 let desired40 = plant40.simulate(g1.stack(g2.with_names(["ch2"])));
-let out40 = invert::lq(plant40, #{reference: desired40}).servo_drives(desired40);
+// sec. 7.5 follows sec. 7.4's procedure: a normal ARX model identified on pseudo-random forces of
+// 0.2–6 Hz and combined into state space (App. C), whose state is then weighted as App. D's source
+// (Ogata 1987) does, Q = I and R = I; reverso's default weights, Q = CᵀC and R = ρ·s·I, do not
+// depend on the state's basis
+let ex = excite::random(#{channels: 2, fs: 40, duration: 120, band: [0.2, 6], rms: 10, fade: 2, seed: 751});
+let arx40 = ident::arx(ex, plant40.simulate(ex), #{order: 2, kind: "normal", nk: 0});
+let eye = |k, v| { let m = []; for i in 0..k { let r = []; for j in 0..k { r.push(if i == j { v } else { 0.0 }); } m.push(r); } m };
+let ogata = #{reference: desired40, q: eye.call(arx40.states, 1.0), r: eye.call(2, 1.0)};
+let runs = [
+    ["thesis: whole delays, u + T(e)", arx40, ogata + #{fractional: false, correction: "thesis"}],
+    ["fractional delays, minimal residual", arx40, ogata],
+    ["default weights, both refinements", plant40, #{reference: desired40}],
+];
 let thesis72 = [[9.4, 14.6], [1.3, 3.4], [0.5, 1.1]];
-let stage = ["LQ optimal input", "input correction 1", "input correction 2"];
-print("table 7.2 at 40 Hz      thesis ch1 / ch2    reverso ch1 / ch2 (η %)");
-for i in 0..3 {
-    let r = out40.eta[i];
-    print(`  ${stage[i]}: ${thesis72[i][0]} / ${thesis72[i][1]}    ${(r[0] * 100.0).round() / 100.0} / ${(r[1] * 100.0).round() / 100.0}`);
+let stage = ["LQ optimal input   ", "input correction 1 ", "input correction 2 "];
+let results = [];
+for run in runs {
+    let inv = invert::lq(run[1], run[2]);
+    let out = inv.servo_drives(desired40);
+    results.push(out.eta);
+    print(`table 7.2 at 40 Hz, ${run[0]} (loop delays ${pair.call(inv.servo().delays)} samples):`);
+    print("                       thesis ch1 / ch2    reverso ch1 / ch2 (η %)");
+    for i in 0..3 {
+        print(`  ${stage[i]}   ${thesis72[i][0]} / ${thesis72[i][1]}          ${fmt.call(out.eta[i][0])} / ${fmt.call(out.eta[i][1])}`);
+    }
 }
-for c in 0..2 {
-    assert(out40.eta[2][c] <= 1.5, `table 7.2 at 40 Hz: η ≤ 1.5 % on channel ${c + 1} after two corrections`);
+// as printed, the thesis' weights nearly reproduce table 7.2 (its first correction beaten, the LQ
+// drive's channel 1 and the second correction's channel 1 not); with the delay interpolated and
+// the corrections combined by least squares every entry is matched to the printed digit or beaten
+for i in 0..3 {
+    for c in 0..2 {
+        assert((results[1][i][c] * 10.0).round() / 10.0 <= thesis72[i][c],
+               `table 7.2 at 40 Hz: ${stage[i]}on channel ${c + 1}: ${results[1][i][c]} % is above the thesis' ${thesis72[i][c]} %`);
+        assert(results[1][i][c] <= results[0][i][c] * 1.01, "the refinements never lose to the printed procedure");
+    }
 }

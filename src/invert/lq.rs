@@ -3,6 +3,21 @@
 //! responses advanced by the loop's delay (sec. 5.8.4), and the extracted drives are corrected
 //! iteratively on the model (sec. 5.8.3): the model's response error is fed through the same
 //! loop and the result added to the drives.
+//!
+//! Two refinements of the printed procedure, each measured on sec. 7.5's system at the thesis'
+//! 40 Hz (table 7.2) and each switchable back to the thesis:
+//! - **fractional delays**: sec. 5.8.4 notes that the loop's delay "may not be a multiple of the
+//!   fixed sample interval"; the minimum of the delay curve is interpolated (a parabola through
+//!   the three sums of squares around it) and the reference advanced by that many samples with a
+//!   windowed-sinc interpolator (`dsp::resample::advance`): the LQ drives' η falls from
+//!   19.3 / 7.6 % to 9.2 / 4.8 %.
+//! - **minimal-residual corrections** (`Correction::MinimalResidual`): each correction's drives
+//!   T(e) are split by drive channel, and the drives are the previous ones plus the combination
+//!   of the last two corrections' per-drive parts that minimises Σᵢ ‖eᵢ‖² / ‖desiredᵢ‖² on the
+//!   model — the correction's gain per actuator chosen on the model (thesis sec. 10.2's scaled
+//!   corrections), so the error never grows. The printed law (`Correction::Thesis`, u ← u + T(e))
+//!   contracts the error per line by |1 − T(e^{iω})|, which for an LQ loop is ≈ 0.5 near the top
+//!   of the band: its second correction gains a factor 1.8 where the minimal residual gains 2.7.
 
 use super::servo::{design, estimate_delays, Design, Weights};
 use super::{Inverse, InvertError, Method, Realisation, Source};
@@ -24,8 +39,13 @@ pub struct LqOptions {
     pub r: Option<Mat>,
     /// The largest loop delay tried, samples.
     pub max_delay: usize,
-    /// The delays per channel, instead of estimating them.
-    pub delays: Option<Vec<usize>>,
+    /// The delays per channel (samples, may be fractional), instead of estimating them.
+    pub delays: Option<Vec<f64>>,
+    /// Advance the reference by the interpolated (fractional) delay; `false`: by the whole
+    /// number of samples at the delay curve's minimum, as sec. 5.8.4 prints it.
+    pub fractional: bool,
+    /// How the corrections are combined.
+    pub correction: Correction,
     /// Signals to estimate the delays on (the desired responses); a seeded white probe when
     /// `None`.
     pub reference: Option<Signals>,
@@ -46,6 +66,8 @@ impl Default for LqOptions {
             r: None,
             max_delay: 20,
             delays: None,
+            fractional: true,
+            correction: Correction::MinimalResidual,
             reference: None,
             corrections: 2,
             target: None,
@@ -53,15 +75,55 @@ impl Default for LqOptions {
     }
 }
 
+/// How the drives are corrected on the model (sec. 5.8.3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Correction {
+    /// As printed: u ← u + T(e), T the closed loop from the (advanced) reference to the drives;
+    /// a correction that would not lower the model's summed squared error is halved, down to
+    /// 1/8, and when even that does not help the corrections stop.
+    Thesis,
+    /// u ← u_base + Σ c_{j,a} T(e_j)_a over the last two corrections j and every drive a, the
+    /// coefficients minimising Σᵢ ‖eᵢ‖² / ‖desiredᵢ‖² on the model (least squares on the
+    /// responses to each part; 2m response-sized records are kept). The error cannot grow; the
+    /// corrections stop when it no longer falls.
+    MinimalResidual,
+}
+
+impl Correction {
+    /// The name scripts use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Correction::Thesis => "thesis",
+            Correction::MinimalResidual => "minimal_residual",
+        }
+    }
+}
+
+/// The minimum of a sampled curve, interpolated: the vertex of the parabola through the curve at
+/// `d − 1`, `d`, `d + 1` (`d` its smallest sample), within `d ± 0.5`; `d` itself at the curve's
+/// ends or where the three points are not convex.
+pub fn interpolated_minimum(curve: &[f64], d: usize) -> f64 {
+    if d == 0 || d + 1 >= curve.len() {
+        return d as f64;
+    }
+    let (a, b, c) = (curve[d - 1], curve[d], curve[d + 1]);
+    let den = a - 2.0 * b + c;
+    if den.is_nan() || den <= 0.0 {
+        return d as f64;
+    }
+    d as f64 + (0.5 * (a - c) / den).clamp(-0.5, 0.5)
+}
+
 /// A designed servo route, ready to produce drives.
 #[derive(Debug, Clone)]
 pub struct LqServo {
     plant: StateSpace,
     design: Design,
-    delays: Vec<usize>,
+    delays: Vec<f64>,
     curves: Vec<Vec<f64>>,
     corrections: usize,
     target: Option<f64>,
+    correction: Correction,
 }
 
 impl LqServo {
@@ -69,23 +131,26 @@ impl LqServo {
     pub fn design(&self) -> &Design {
         &self.design
     }
-    /// The loop delay per channel, samples.
-    pub fn delays(&self) -> &[usize] {
+    /// The loop delay per channel, samples (fractional unless whole delays were asked for).
+    pub fn delays(&self) -> &[f64] {
         &self.delays
     }
     /// Per channel, the sum of squared errors for every delay tried (fig. 7.15).
     pub fn delay_curves(&self) -> &[Vec<f64>] {
         &self.curves
     }
+    /// How the corrections are combined.
+    pub fn correction(&self) -> Correction {
+        self.correction
+    }
 
     /// The drives the closed loop extracts for the reference `r` (channel i advanced by its
     /// delay).
     fn drives_once(&self, r: &Signals) -> Result<Signals, InvertError> {
-        let n = r.len();
         let data: Vec<f64> = r
             .iter_channels()
             .zip(&self.delays)
-            .flat_map(|(x, &d)| (0..n).map(move |k| if d < n - k { x[k + d] } else { 0.0 }))
+            .flat_map(|(x, &d)| crate::dsp::resample::advance(x, d))
             .collect();
         let adv = Signals::from_channel_major(r.fs(), r.names().to_vec(), r.units().to_vec(), data)
             .map_err(InvertError::from)?;
@@ -94,43 +159,51 @@ impl LqServo {
 
     /// The drives for `desired`, with the corrections; also η (%) per channel of the model's
     /// response after each accepted stage (the LQ drives, then every correction).
-    ///
-    /// A correction is accepted only if it lowers the model's summed squared response error;
-    /// otherwise it is halved, down to 1/8, and when even that does not help the corrections
-    /// stop. (Plain corrections, sec. 5.8.3, diverge wherever the loop's phase error exceeds
-    /// 60°, which wide-band responses reach.)
     pub fn drives(&self, desired: &Signals) -> Result<(Signals, Vec<Vec<f64>>), InvertError> {
+        let u = self.drives_once(desired)?;
+        let y = self.plant.simulate(&u)?;
+        let e = desired.sub(&y).map_err(sig_err)?;
+        let history = vec![etas(desired, &y)];
+        match self.correction {
+            Correction::Thesis => self.thesis_corrections(desired, u, e, history),
+            Correction::MinimalResidual => self.minimal_residual(desired, u, e, history),
+        }
+    }
+
+    fn done(&self, history: &[Vec<f64>]) -> bool {
+        self.target
+            .is_some_and(|t| history.last().is_some_and(|h| h.iter().all(|v| *v <= t)))
+    }
+
+    /// sec. 5.8.3 as printed, with the halving safeguard (`Correction::Thesis`). (Plain
+    /// corrections diverge wherever the loop's phase error exceeds 60°, which wide-band responses
+    /// reach.)
+    fn thesis_corrections(
+        &self,
+        desired: &Signals,
+        mut u: Signals,
+        mut e: Signals,
+        mut history: Vec<Vec<f64>>,
+    ) -> Result<(Signals, Vec<Vec<f64>>), InvertError> {
         let sse = |e: &Signals| -> f64 {
             e.iter_channels()
                 .map(|c| c.iter().map(|v| v * v).sum::<f64>())
                 .sum()
         };
-        let etas = |y: &Signals| -> Vec<f64> {
-            (0..desired.channels())
-                .map(|i| eta(desired.channel(i), y.channel(i)))
-                .collect()
-        };
-        let err = |e: crate::signal::SignalError| InvertError::Invalid(e.to_string());
-        let mut u = self.drives_once(desired)?;
-        let mut y = self.plant.simulate(&u)?;
-        let mut e = desired.sub(&y).map_err(err)?;
-        let mut history = vec![etas(&y)];
         for _ in 0..self.corrections {
-            if self
-                .target
-                .is_some_and(|t| history.last().is_some_and(|h| h.iter().all(|v| *v <= t)))
-            {
+            if self.done(&history) {
                 break;
             }
             let du = self.drives_once(&e)?;
             let now = sse(&e);
             let mut accepted = false;
             for alpha in [1.0, 0.5, 0.25, 0.125] {
-                let cand = u.add(&du.scale(alpha).map_err(err)?).map_err(err)?;
+                let cand = u.add(&du.scale(alpha).map_err(sig_err)?).map_err(sig_err)?;
                 let yc = self.plant.simulate(&cand)?;
-                let ec = desired.sub(&yc).map_err(err)?;
+                let ec = desired.sub(&yc).map_err(sig_err)?;
                 if sse(&ec) < now {
-                    (u, y, e) = (cand, yc, ec);
+                    history.push(etas(desired, &yc));
+                    (u, e) = (cand, ec);
                     accepted = true;
                     break;
                 }
@@ -138,10 +211,141 @@ impl LqServo {
             if !accepted {
                 break;
             }
-            history.push(etas(&y));
         }
         Ok((u, history))
     }
+
+    /// `Correction::MinimalResidual`.
+    fn minimal_residual(
+        &self,
+        desired: &Signals,
+        mut u: Signals,
+        mut e: Signals,
+        mut history: Vec<Vec<f64>>,
+    ) -> Result<(Signals, Vec<Vec<f64>>), InvertError> {
+        // every response channel weighs by 1/‖desiredᵢ‖², so the objective is Σ ηᵢ²
+        let w: Vec<f64> = desired
+            .iter_channels()
+            .map(|c| {
+                let s: f64 = c.iter().map(|v| v * v).sum();
+                if s > 0.0 {
+                    1.0 / s
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        let dot = |a: &Signals, b: &Signals| -> f64 {
+            a.iter_channels()
+                .zip(b.iter_channels())
+                .zip(&w)
+                .map(|((x, z), wi)| wi * x.iter().zip(z).map(|(p, q)| p * q).sum::<f64>())
+                .sum()
+        };
+        let m = u.channels();
+        // the base the window's parts are added to, and the window: per correction, its drives
+        // and the model's response to each drive channel of them
+        let mut base = u.clone();
+        let mut window: Vec<(Signals, Vec<Signals>)> = Vec::new();
+        let mut coef: Vec<f64> = Vec::new();
+        let mut now = dot(&e, &e);
+        for _ in 0..self.corrections {
+            if self.done(&history) || now == 0.0 {
+                break;
+            }
+            let du = self.drives_once(&e)?;
+            let mut parts = Vec::with_capacity(m);
+            for a in 0..m {
+                let only = du.clone().edit_channels(|c, x| {
+                    if c != a {
+                        x.fill(0.0);
+                    }
+                });
+                parts.push(self.plant.simulate(&only)?);
+            }
+            if window.len() == 2 {
+                // the oldest correction joins the base with its coefficients
+                let (old, _) = window.remove(0);
+                let c0: Vec<f64> = coef.drain(..m).collect();
+                base = base.edit_channels(|a, x| {
+                    for (v, d) in x.iter_mut().zip(old.channel(a)) {
+                        *v += c0[a] * d;
+                    }
+                });
+            }
+            window.push((du, parts));
+            // the base's error, by linearity from the current one
+            let mut e_base = e.clone();
+            let mut k = 0;
+            for (_, parts) in &window {
+                for part in parts {
+                    let c = coef.get(k).copied().unwrap_or(0.0);
+                    if c != 0.0 {
+                        e_base = e_base.edit_channels(|i, x| {
+                            for (v, r) in x.iter_mut().zip(part.channel(i)) {
+                                *v += c * r;
+                            }
+                        });
+                    }
+                    k += 1;
+                }
+            }
+            let cols: Vec<&Signals> = window.iter().flat_map(|(_, p)| p.iter()).collect();
+            let nc = cols.len();
+            let mut g = Mat::zeros(nc, nc);
+            let mut b = Mat::zeros(nc, 1);
+            for i in 0..nc {
+                for j in 0..=i {
+                    let v = dot(cols[i], cols[j]);
+                    g.set(i, j, v);
+                    g.set(j, i, v);
+                }
+                b.set(i, 0, dot(cols[i], &e_base));
+            }
+            // a relative ridge of 1e-12 keeps collinear parts (a drive the error no longer
+            // needs) from an ill-posed solve
+            let ridge = 1e-12 * (0..nc).map(|i| g.get(i, i)).fold(0.0, f64::max);
+            for i in 0..nc {
+                g.set(i, i, g.get(i, i) + ridge.max(f64::MIN_POSITIVE));
+            }
+            let Some(c) = crate::linalg::solve_spd(&g, &b) else {
+                break;
+            };
+            let c: Vec<f64> = (0..nc).map(|i| c.get(i, 0)).collect();
+            if c.iter().any(|v| !v.is_finite()) {
+                break;
+            }
+            let mut cand = base.clone();
+            for (j, (du, _)) in window.iter().enumerate() {
+                cand = cand.edit_channels(|a, x| {
+                    let cj = c[j * m + a];
+                    for (v, d) in x.iter_mut().zip(du.channel(a)) {
+                        *v += cj * d;
+                    }
+                });
+            }
+            let yc = self.plant.simulate(&cand)?;
+            let ec = desired.sub(&yc).map_err(sig_err)?;
+            let next = dot(&ec, &ec);
+            if next.is_nan() || next >= now * (1.0 - 1e-9) {
+                break;
+            }
+            history.push(etas(desired, &yc));
+            (u, e, now, coef) = (cand, ec, next, c);
+        }
+        Ok((u, history))
+    }
+}
+
+fn sig_err(e: crate::signal::SignalError) -> InvertError {
+    InvertError::Invalid(e.to_string())
+}
+
+/// η (%) per channel of `y` against `desired`.
+fn etas(desired: &Signals, y: &Signals) -> Vec<f64> {
+    (0..desired.channels())
+        .map(|i| eta(desired.channel(i), y.channel(i)))
+        .collect()
 }
 
 fn probe(plant: &StateSpace) -> Result<Signals, InvertError> {
@@ -208,7 +412,11 @@ pub(super) fn lq_traced(
                     plant.outputs()
                 )));
             }
-            if let Some((i, d)) = v.iter().enumerate().find(|(_, &d)| d > MAX_DELAY) {
+            if let Some((i, d)) = v
+                .iter()
+                .enumerate()
+                .find(|(_, &d)| !(0.0..=MAX_DELAY as f64).contains(&d))
+            {
                 return Err(InvertError::Invalid(format!(
                     "the loop delay of response channel {} is {d} samples; at most {MAX_DELAY} \
                      are searched or accepted (a delay is a few samples of the plant's relative \
@@ -233,14 +441,34 @@ pub(super) fn lq_traced(
                     r.fs()
                 )));
             }
-            estimate_delays(&d.tracking, &r, o.max_delay)?
+            let (whole, curves) = estimate_delays(&d.tracking, &r, o.max_delay)?;
+            let delays = whole
+                .iter()
+                .zip(&curves)
+                .map(|(&w, c)| {
+                    if o.fractional {
+                        interpolated_minimum(c, w)
+                    } else {
+                        w as f64
+                    }
+                })
+                .collect();
+            (delays, curves)
         }
     };
+    let shown: Vec<String> = delays.iter().map(|d| format!("{d:.2}")).collect();
     trace.push(format!(
-        "loop delays {delays:?} samples (sec. 5.8.4, searched 0…{}); {} correction(s) on the \
+        "loop delays [{}] samples (sec. 5.8.4, searched 0…{}{}); {} {} correction(s) on the \
          model{}",
+        shown.join(", "),
         o.max_delay,
+        if o.fractional {
+            ", interpolated between samples"
+        } else {
+            ""
+        },
         o.corrections,
+        o.correction.name().replace('_', "-"),
         o.target
             .map_or(String::new(), |t| format!(", stopping at η ≤ {t} %"))
     ));
@@ -252,6 +480,7 @@ pub(super) fn lq_traced(
         curves,
         corrections: o.corrections,
         target: o.target,
+        correction: o.correction,
     };
     Inverse::new(
         Method::LqServo,

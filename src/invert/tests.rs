@@ -490,7 +490,7 @@ fn sec_7_5_lq_servo_when_both_inverses_are_unstable() {
     let again = inv.apply(&desired, None).unwrap();
     assert_eq!(again.channel(0), drive.channel(0));
     // the delay estimate does not depend on the record length (sec. 5.8.4)
-    let delays: Vec<Vec<usize>> = [30.0, 60.0, 120.0]
+    let delays: Vec<Vec<f64>> = [30.0, 60.0, 120.0]
         .iter()
         .map(|&d| {
             let r = sys.simulate(&forces(fs, d)).unwrap();
@@ -504,9 +504,13 @@ fn sec_7_5_lq_servo_when_both_inverses_are_unstable() {
             }
         })
         .collect();
-    assert!(delays.iter().all(|d| d == &delays[0]), "{delays:?}");
+    for d in &delays {
+        for (a, b) in d.iter().zip(&delays[0]) {
+            assert!((a - b).abs() < 0.05, "{delays:?}");
+        }
+    }
     assert!(
-        delays[0].iter().all(|&d| (1..=5).contains(&d)),
+        delays[0].iter().all(|&d| (1.0..=5.0).contains(&d)),
         "{delays:?}"
     );
     // a target stops the corrections early
@@ -521,7 +525,12 @@ fn sec_7_5_lq_servo_when_both_inverses_are_unstable() {
         panic!("the LQ inverse is realised as a servo-controller")
     };
     // delays are capped: a huge one is refused with the limit, not cast or overflowed
-    for delays in [vec![usize::MAX, 1], vec![1, lq::MAX_DELAY + 1]] {
+    for delays in [
+        vec![f64::MAX, 1.0],
+        vec![1.0, lq::MAX_DELAY as f64 + 1.0],
+        vec![f64::NAN, 1.0],
+        vec![-0.5, 1.0],
+    ] {
         let o = lq::LqOptions {
             delays: Some(delays),
             ..Default::default()
@@ -536,6 +545,76 @@ fn sec_7_5_lq_servo_when_both_inverses_are_unstable() {
         h.len() < 11 && h.last().unwrap().iter().all(|&e| e <= 2.0),
         "{h:?}"
     );
+}
+
+/// Table 7.2 at the thesis' own 40 Hz (where eq. 7.18's eigenvalues are the printed ones): the
+/// loop's delay interpolated between samples halves the LQ drives' error, and corrections
+/// combined by least squares beat the printed law u + T(e) at every channel.
+#[test]
+fn table_7_2_fractional_delays_and_minimal_residual_corrections() {
+    let fs = 40.0;
+    let sys = two_mass(fs);
+    let desired = sys.simulate(&forces(fs, 60.0)).unwrap();
+    let run = |fractional: bool, correction: lq::Correction| {
+        let o = lq::LqOptions {
+            reference: Some(desired.clone()),
+            fractional,
+            correction,
+            ..Default::default()
+        };
+        let inv = lq::lq(Source::StateSpace(&sys), &o).unwrap();
+        let Realisation::Servo(s) = inv.realisation() else {
+            panic!("not a servo route")
+        };
+        let (u, h) = s.drives(&desired).unwrap();
+        // the history is the model's response to the drives returned
+        let y = sys.simulate(&u).unwrap();
+        for c in 0..2 {
+            let e = crate::metrics::eta(desired.channel(c), y.channel(c));
+            assert!(
+                (e - h.last().unwrap()[c]).abs() < 1e-9 * e.max(1.0),
+                "{e} vs {h:?}"
+            );
+        }
+        (s.delays().to_vec(), h)
+    };
+    let (whole, printed) = run(false, lq::Correction::Thesis);
+    let (frac, refined) = run(true, lq::Correction::MinimalResidual);
+    eprintln!("whole delays {whole:?}: {printed:?}\nfractional {frac:?}: {refined:?}");
+    assert!(whole.iter().all(|d| d.fract() == 0.0), "{whole:?}");
+    assert!(frac.iter().any(|d| d.fract() != 0.0), "{frac:?}");
+    for (w, f) in whole.iter().zip(&frac) {
+        assert!(
+            (w - f).abs() <= 0.5,
+            "the interpolated minimum stays within half a sample"
+        );
+    }
+    assert_eq!((printed.len(), refined.len()), (3, 3));
+    for c in 0..2 {
+        // measured: 19.3 / 7.6 % against 9.2 / 4.8 % for the LQ drives
+        assert!(
+            refined[0][c] < 0.7 * printed[0][c],
+            "{printed:?} {refined:?}"
+        );
+        // measured: 0.82 / 0.83 % against 0.61 / 0.53 % after two corrections
+        assert!(
+            refined[2][c] < 0.8 * printed[2][c],
+            "{printed:?} {refined:?}"
+        );
+        // the minimal residual never lets an entry grow
+        assert!(refined[1][c] < refined[0][c] && refined[2][c] < refined[1][c]);
+    }
+}
+
+#[test]
+fn the_interpolated_minimum_is_the_parabolas_vertex() {
+    // (d − 3.3)² + 2 sampled at 0…6: the vertex is found exactly
+    let c: Vec<f64> = (0..7).map(|d| (d as f64 - 3.3).powi(2) + 2.0).collect();
+    assert!((lq::interpolated_minimum(&c, 3) - 3.3).abs() < 1e-12);
+    // at the curve's ends, or where it is flat, the whole sample stands
+    assert_eq!(lq::interpolated_minimum(&c, 0), 0.0);
+    assert_eq!(lq::interpolated_minimum(&c, 6), 6.0);
+    assert_eq!(lq::interpolated_minimum(&[1.0, 1.0, 1.0], 1), 1.0);
 }
 
 /// Load reconstruction from a record cut out of a longer one, with an offset (issue: a measured

@@ -125,21 +125,29 @@ fn lq(m: &Model, o: Opts) -> RhaiResultOf<InverseHandle> {
     if let Some(d) = o.int_in("max_delay", 0, max as i64)? {
         lo.max_delay = d as usize;
     }
-    if let Some(v) = o.get("delays") {
-        let whole = |x: f64| (0.0..=max as f64).contains(&x) && x.fract() == 0.0;
-        let d: Vec<usize> = match super::options::as_int(v) {
-            Some(k) if (0..=max as i64).contains(&k) => vec![k as usize; m.outputs()],
-            _ => match o.numbers("delays")? {
-                Some(v) if v.iter().all(|x| whole(*x)) => v.iter().map(|x| *x as usize).collect(),
-                _ => {
-                    return fail(format!(
-                        "invert::lq: option `delays` must be a whole number of samples from 0 to \
-                         {max}, or one such number per response channel"
-                    ))
-                }
-            },
+    if let Some(v) = o.one_or_many("delays")? {
+        let ok = |x: f64| (0.0..=max as f64).contains(&x);
+        let d = match v.len() {
+            1 => vec![v[0]; m.outputs()],
+            _ => v,
         };
+        if !d.iter().all(|x| ok(*x)) {
+            return fail(format!(
+                "invert::lq: option `delays` must be a number of samples from 0 to {max} (may \
+                 be fractional), or one such number per response channel"
+            ));
+        }
         lo.delays = Some(d);
+    }
+    if let Some(f) = o.bool("fractional")? {
+        lo.fractional = f;
+    }
+    if let Some(c) = o.string("correction", &["minimal_residual", "thesis"])? {
+        lo.correction = if c == "thesis" {
+            invert::lq::Correction::Thesis
+        } else {
+            invert::lq::Correction::MinimalResidual
+        };
     }
     if let Some(v) = o.get("reference") {
         match v.clone().try_cast::<Signals>() {
@@ -491,17 +499,23 @@ assert(invert::auto(nmp, #{fallback: "lq"}).method == "lq_servo");"#,
 fn register_lq_and_optimal(api: &mut Api) {
     api.doc(
         "function",
-        "invert::lq(model: Model [, #{r, q, max_delay, delays, reference, corrections, target}]) -> Inverse",
+        "invert::lq(model: Model [, #{r, q, max_delay, delays, fractional, reference, corrections, correction, target}]) -> Inverse",
         "The LQ optimal servo-controller route (sec. 5.8, App. D) for a normal model with as many \
          drives as responses: the model in closed loop with an integrating LQ servo, the desired \
          responses as reference, advanced by the loop's delay, and the drives corrected on the \
          model. `r`: the dimensionless drive-effort weight (default 1; smaller tracks harder with \
          larger drives) or an m×m matrix; `q`: an n×n state weight (default CᵀC); `max_delay` \
-         (samples, default 20) or `delays` (one number, or one per channel); `reference`: the \
-         signals to estimate the delays on (give the desired responses; default a seeded white \
-         probe); `corrections` (default 2) and `target` (stop once η ≤ target %). A correction \
-         that would not lower the model's error is halved, and the corrections stop when even \
-         1/8 of it does not help.",
+         (samples, default 20) or `delays` (one number, or one per channel; fractional ones are \
+         taken); `fractional` (default true: the delay curve's minimum is interpolated between \
+         samples and the reference advanced by a windowed-sinc interpolator; false: whole \
+         samples, as sec. 5.8.4 prints it); `reference`: the signals to estimate the delays on \
+         (give the desired responses; default a seeded white probe); `corrections` (default 2), \
+         `target` (stop once η ≤ target %) and `correction`: \"minimal_residual\" (default: the \
+         drives plus the combination of the last two corrections' per-drive parts that \
+         minimises Σ η² on the model, so the error never grows; 2m response-sized records kept) \
+         or \"thesis\" (sec. 5.8.3 as printed, u + T(e), halved down to 1/8 when it would not \
+         lower the error). On sec. 7.5 at 40 Hz the two refinements take table 7.2 from \
+         19.3 / 7.6 → 3.7 / 1.8 → 0.82 / 0.83 % to 9.2 / 4.8 → 1.3 / 1.6 → 0.61 / 0.53 %.",
         r#"// thesis sec. 7.3.3: both inverses are unstable
 let phi = [[0, -0.7, 0, -0.2], [1, 1.3, 0, 0.1], [0, 0.4, 0, -0.05], [0, -0.1, 1, 0.3]];
 let gamma = [[0.3, 0.1], [-0.05, -0.3], [0.1, 0.2], [0.3, -0.6]];
@@ -521,8 +535,10 @@ assert(s.riccati_residual < 1e-10 && s.delays.len() == 2);"#,
                 "q",
                 "max_delay",
                 "delays",
+                "fractional",
                 "reference",
                 "corrections",
+                "correction",
                 "target",
             ],
         )?;
@@ -701,9 +717,10 @@ assert(metrics::eta(f, chosen.drives)[0] < metrics::eta(f, wild)[0]);"#,
 fn register_route_details(api: &mut Api) {
     api.doc(
         "method",
-        "inv.servo() -> #{delays, delay_sse, k1, k2, k_hat, p, riccati_residual, riccati_steps}",
-        "The design of an LQ servo inverse: the loop delay per channel and the sum of squared \
-         errors for every delay tried (fig. 7.15), the gains K1, K2 (eq. D.53) and K̂ (D.38), the \
+        "inv.servo() -> #{delays, delay_sse, correction, k1, k2, k_hat, p, riccati_residual, riccati_steps}",
+        "The design of an LQ servo inverse: the loop delay per channel (samples, fractional: the \
+         minimum of the curve interpolated) and the sum of squared errors for every whole delay \
+         tried (fig. 7.15), the correction law (\"minimal_residual\" or \"thesis\"), the gains K1, K2 (eq. D.53) and K̂ (D.38), the \
          Riccati solution P of D.52 with its relative residual and doubling steps.",
         r#"let inv = invert::lq(ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 10), #{max_delay: 5});
 let s = inv.servo();
@@ -721,10 +738,7 @@ assert(s.delay_sse[0].len() == 6 && s.k1.len() == 1);"#,
         out.insert(
             "delays".into(),
             Dynamic::from_array(
-                s.delays()
-                    .iter()
-                    .map(|v| Dynamic::from(*v as i64))
-                    .collect(),
+                s.delays().iter().map(|v| Dynamic::from(*v)).collect(),
             ),
         );
         out.insert(
@@ -736,6 +750,7 @@ assert(s.delay_sse[0].len() == 6 && s.k1.len() == 1);"#,
                     .collect(),
             ),
         );
+        out.insert("correction".into(), s.correction().name().into());
         out.insert("k1".into(), mat_array(&d.k1));
         out.insert("k2".into(), mat_array(&d.k2));
         out.insert("k_hat".into(), mat_array(&d.k_hat));
