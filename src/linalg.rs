@@ -494,6 +494,18 @@ pub fn complex_pinv(
     rcond: f64,
     lambda: f64,
 ) -> Result<(Vec<C64>, Vec<f64>), LinalgError> {
+    complex_pinv_with(a, rows, cols, rcond, |_| lambda)
+}
+
+/// As `complex_pinv`, the relative Tikhonov parameter given by `lambda(σ_max)` once the
+/// singular values are known (a rule stated in absolute terms divides by σ_max).
+pub fn complex_pinv_with(
+    a: &[C64],
+    rows: usize,
+    cols: usize,
+    rcond: f64,
+    lambda: impl FnOnce(f64) -> f64,
+) -> Result<(Vec<C64>, Vec<f64>), LinalgError> {
     let k = rows.min(cols);
     let zero = C64::new(0.0, 0.0);
     if k == 0 {
@@ -511,6 +523,7 @@ pub fn complex_pinv(
     })?;
     let s: Vec<f64> = (0..k).map(|i| d.S()[i].re).collect();
     let smax = s.iter().fold(0.0f64, |x, y| x.max(*y));
+    let lambda = lambda(smax);
     let (u, v) = (d.U(), d.V());
     let mut out = vec![zero; cols * rows];
     for (c, &sc) in s.iter().enumerate() {

@@ -300,6 +300,30 @@ impl Frf {
         Ok(out)
     }
 
+    /// Per line, the response power the drives do not explain — the noise spectrum of the fit,
+    /// (1 − γ²_j) G_yy,j with γ²_j the multiple coherence of response j (Bendat & Piersol) —
+    /// `[k][j]`, and the drive power G_aa `[k][a]`, both one-sided densities.
+    pub fn noise_and_drive_power(&self) -> Result<(Vec<f64>, Vec<f64>), FdomainError> {
+        let (m, p) = (self.inputs(), self.outputs());
+        let coh = self.multiple_coherence()?;
+        let mut noise = Vec::with_capacity(self.lines() * p);
+        let mut drive = Vec::with_capacity(self.lines() * m);
+        for k in 0..self.lines() {
+            for j in 0..p {
+                noise.push((1.0 - coh[k * p + j]).max(0.0) * self.gyy(k, j, j).re.max(0.0));
+            }
+            for a in 0..m {
+                drive.push(self.gxx(k, a, a).re.max(0.0));
+            }
+        }
+        Ok((noise, drive))
+    }
+
+    /// The power density of response j at line k, G_yy,j.
+    pub fn response_power(&self, k: usize, j: usize) -> f64 {
+        self.gyy(k, j, j).re.max(0.0)
+    }
+
     /// Singular values of H per line, descending, `[k][s]` (min(p, m) per line).
     pub fn singular_values(&self) -> Result<Vec<f64>, FdomainError> {
         let (m, p) = (self.inputs(), self.outputs());

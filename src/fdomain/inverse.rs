@@ -1,6 +1,7 @@
 //! The frequency-domain inverse (RPC / ITFC style, thesis sec. 1.2, ch. 9): the FRF matrix
 //! inverted line by line — a pseudo-inverse with SVD truncation (`rcond`) or Tikhonov
-//! regularisation (`lambda`, relative to the largest singular value); least squares when there
+//! regularisation (`lambda`, relative to the largest singular value, or chosen per line from the
+//! measurement's own noise: `Regularisation::Wiener`); least squares when there
 //! are more responses than drives — and drives computed from desired responses either frame by
 //! frame (windowed, 50 % overlap-add: the RPC way) or over the whole record at once (tapered and
 //! zero padded, the inverse interpolated between the FRF's lines). Either way the frequency
@@ -8,7 +9,7 @@
 
 use super::{FdomainError, Frf};
 use crate::dsp::{window, Window};
-use crate::linalg::{complex_pinv, C64};
+use crate::linalg::{complex_pinv_with, C64};
 use crate::signal::Signals;
 use realfft::RealFftPlanner;
 
@@ -30,8 +31,11 @@ pub enum DriveMode {
 pub struct InverseOptions {
     /// Singular values below `rcond` × the largest are dropped.
     pub rcond: f64,
-    /// Tikhonov parameter relative to the largest singular value (0: none).
+    /// Tikhonov parameter relative to the largest singular value (0: none), when
+    /// `regularisation` is `Given`.
     pub lambda: f64,
+    /// Where the Tikhonov parameter comes from.
+    pub regularisation: Regularisation,
     /// Lines outside `[lo, hi]` Hz give no drive (default: from the first line above DC to
     /// Nyquist).
     pub band: Option<(f64, f64)>,
@@ -47,11 +51,71 @@ impl Default for InverseOptions {
         InverseOptions {
             rcond: 1e-3,
             lambda: 0.0,
+            regularisation: Regularisation::Given,
             band: None,
             min_coherence: 0.0,
             mode: DriveMode::Frames,
         }
     }
+}
+
+/// Where the Tikhonov parameter of each line comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Regularisation {
+    /// `InverseOptions::lambda` on every line.
+    Given,
+    /// Per line, the Wiener (minimum mean-square error) inverse (HᴴN⁻¹H + U⁻¹)⁻¹HᴴN⁻¹ with
+    /// N = diag of the response noise densities the drives do not explain, (1 − γ²_j) G_yy,j
+    /// (the FRF's own measurement of the rig's noise), and U = diag of the drive densities the
+    /// FRF was measured with (`wiener_line`): responses count in units of their noise, so mixed
+    /// units do not matter; singular values of the whitened H well above 1 are inverted, those
+    /// the noise decides are damped, and lines the excitation did not reach give no drive. The
+    /// responses to be reproduced are assumed to carry the identification's noise (the same
+    /// transducers). Coherence estimated from n_d segments is biased up by about m / n_d, so
+    /// the noise is under-estimated where few are averaged; a nonlinear rig's distortion counts
+    /// as noise.
+    Wiener,
+}
+
+/// One line's Wiener inverse (`Regularisation::Wiener`): with N = diag(noise) per response and
+/// U = diag(drive) per drive, H̃ = N^(−½) H U^(½) (responses in units of their noise, drives in
+/// units of the measured excitation), then H⁺ = U^(½) (H̃ᴴH̃ + I)⁻¹ H̃ᴴ N^(−½) — Tikhonov with
+/// λ = 1 on H̃, so the responses' units do not matter. A response without measurable noise
+/// keeps a floor of 1e-12 × the line's largest response power; drives the excitation did not
+/// reach (U = 0) get nothing. Returns H⁺ (m × p), H's singular values and λ relative to σ_max(H̃)
+/// (its inverse is the line's best signal-to-noise ratio).
+fn wiener_line(
+    h: &[C64],
+    noise: &[f64],
+    drive: &[f64],
+    response_power: impl Fn(usize) -> f64,
+    rcond: f64,
+) -> Result<(Vec<C64>, Vec<f64>, f64), FdomainError> {
+    let (p, m) = (noise.len(), drive.len());
+    let top = (0..p).map(&response_power).fold(0.0f64, f64::max);
+    let floor = 1e-12 * top + f64::MIN_POSITIVE;
+    let ni: Vec<f64> = noise.iter().map(|n| 1.0 / n.max(floor).sqrt()).collect();
+    let us: Vec<f64> = drive.iter().map(|u| u.sqrt()).collect();
+    let zero = C64::new(0.0, 0.0);
+    let s = crate::linalg::complex_pinv(h, p, m, 0.0, 0.0)?.1;
+    if us.iter().all(|u| *u == 0.0) {
+        return Ok((vec![zero; m * p], s, f64::INFINITY));
+    }
+    let ht: Vec<C64> = (0..p * m).map(|x| h[x] * (ni[x / m] * us[x % m])).collect();
+    let mut lam = f64::INFINITY;
+    let (pt, _) = complex_pinv_with(&ht, p, m, rcond, |smax| {
+        lam = if smax > 0.0 {
+            1.0 / smax
+        } else {
+            f64::INFINITY
+        };
+        lam.min(1e150)
+    })?;
+    // H⁺ = U^½ H̃⁺ N^(−½): row a scaled by √U_a, column j by 1/√N_j
+    let pinv: Vec<C64> = (0..m * p)
+        .map(|x| pt[x] * (us[x / p] * ni[x % p]))
+        .collect();
+    Ok((pinv, s, lam))
 }
 
 /// The inverted FRF: per line, the m × p matrix from responses to drives.
@@ -67,6 +131,9 @@ pub struct FrfInverse {
     pub used: Vec<bool>,
     /// Condition number σ_max / σ_min of H per line.
     pub condition: Vec<f64>,
+    /// The Tikhonov parameter of every line, relative to its σ_max (`lambda` everywhere when
+    /// given; with `Regularisation::Wiener` relative to the whitened H̃'s σ_max, 1 / σ_max(H̃)).
+    pub lambda: Vec<f64>,
 }
 
 impl FrfInverse {
@@ -120,8 +187,26 @@ impl FrfInverse {
         let mut hinv = vec![C64::new(0.0, 0.0); nf * m * p];
         let mut used = vec![false; nf];
         let mut condition = vec![f64::INFINITY; nf];
+        let power = match o.regularisation {
+            Regularisation::Given => None,
+            Regularisation::Wiener => Some(frf.noise_and_drive_power()?),
+        };
+        let mut lambda = vec![o.lambda; nf];
         for k in 0..nf {
-            let (pinv, s) = complex_pinv(frf.line(k), p, m, o.rcond, o.lambda)?;
+            let (pinv, s) = match &power {
+                None => complex_pinv_with(frf.line(k), p, m, o.rcond, |_| o.lambda)?,
+                Some((noise, drive)) => {
+                    let (pinv, s, l) = wiener_line(
+                        frf.line(k),
+                        &noise[k * p..(k + 1) * p],
+                        &drive[k * m..(k + 1) * m],
+                        |j| frf.response_power(k, j),
+                        o.rcond,
+                    )?;
+                    lambda[k] = l;
+                    (pinv, s)
+                }
+            };
             let smin = s.last().copied().unwrap_or(0.0);
             if smin > 0.0 {
                 condition[k] = s[0] / smin;
@@ -141,6 +226,7 @@ impl FrfInverse {
             options: o.clone(),
             used,
             condition,
+            lambda,
         })
     }
 

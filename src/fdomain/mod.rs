@@ -7,7 +7,7 @@ pub mod frf;
 pub mod inverse;
 
 pub use frf::{Estimator, Frf, FrfOptions};
-pub use inverse::{DriveMode, FrfInverse, InverseOptions};
+pub use inverse::{DriveMode, FrfInverse, InverseOptions, Regularisation};
 
 /// A failure of FRF estimation, inversion or drive computation.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

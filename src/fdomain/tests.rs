@@ -295,3 +295,73 @@ fn regularisation_and_bad_requests() {
         .to_string();
     assert!(e.contains("reads 3 responses"), "{e}");
 }
+
+/// `lambda: "auto"` for the FRF inverse (the Wiener rule per line) on sec. 7.5's two-mass system
+/// (both classical inverses unstable), identified and driven with response noise of 1–30 % of
+/// the responses' RMS on the identification and on the desired records: the drives' error lands
+/// near the best a sweep of one λ for all lines finds, and the median chosen λ within a factor 3
+/// of that sweep's best (here noise and drive levels are alike on both channels, so λ relative
+/// to the whitened H̃ is λ relative to H).
+#[test]
+fn the_wiener_rule_chooses_lambda_near_the_best_swept_one() {
+    let s = crate::invert::tests::two_mass(100.0);
+    let u = noise(2, 60.0, (0.1, 30.0), 10.0, 31);
+    let y = s.simulate(&u).unwrap();
+    let f = noise(2, 60.0, (0.1, 10.0), 10.0, 32);
+    let desired = s.simulate(&f).unwrap();
+    let add = |x: &Signals, level: f64, seed: u64| -> Signals {
+        let n = noise(2, 60.0, (0.0, 50.0), 1.0, seed);
+        let rms = x.rms();
+        x.clone().edit_channels(|c, v| {
+            for (a, b) in v.iter_mut().zip(n.channel(c)) {
+                *a += level * rms[c] * b;
+            }
+        })
+    };
+    let fit = |inv: &FrfInverse, dn: &Signals| -> f64 {
+        let d = inv.drives(dn).unwrap();
+        (0..2)
+            .map(|c| crate::metrics::eta(f.channel(c), d.channel(c)))
+            .sum::<f64>()
+            / 2.0
+    };
+    let o = |regularisation, lambda| InverseOptions {
+        rcond: 0.0,
+        lambda,
+        regularisation,
+        mode: DriveMode::Whole { taper: 1.0 },
+        ..Default::default()
+    };
+    for level in [0.01, 0.03, 0.1, 0.3] {
+        let (yn, dn) = (add(&y, level, 33), add(&desired, level, 34));
+        let frf = Frf::estimate(&u, &yn, &opts(512, Estimator::H1)).unwrap();
+        let (best_l, best) = (-16..=4)
+            .map(|k| {
+                let l = 10f64.powf(k as f64 / 4.0);
+                let inv = FrfInverse::new(frf.clone(), &o(Regularisation::Given, l)).unwrap();
+                (l, fit(&inv, &dn))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap();
+        let auto = FrfInverse::new(frf.clone(), &o(Regularisation::Wiener, 0.0)).unwrap();
+        let got = fit(&auto, &dn);
+        let mut chosen: Vec<f64> = (0..frf.lines())
+            .filter(|&k| auto.used[k] && (0.1..=30.0).contains(&frf.f[k]))
+            .map(|k| auto.lambda[k])
+            .collect();
+        chosen.sort_by(f64::total_cmp);
+        let median = chosen[chosen.len() / 2];
+        eprintln!(
+            "noise {level}: swept best λ {best_l:.2e} η {best:.1} %, Wiener median λ {median:.2e} \
+             η {got:.1} %"
+        );
+        assert!(got <= 1.25 * best, "noise {level}: {got} against {best}");
+        assert!(
+            median > best_l / 3.0 && median < best_l * 3.0,
+            "noise {level}: median λ {median} against the swept best {best_l}"
+        );
+        // lines the excitation did not reach give no drive
+        let top = frf.lines() - 1;
+        assert!(auto.lambda[top] > 1.0, "{}", auto.lambda[top]);
+    }
+}

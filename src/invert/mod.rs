@@ -337,10 +337,19 @@ impl Inverse {
             DriveMode::Frames => "frames of nfft, 50 % overlap-add".to_string(),
             DriveMode::Whole { taper } => format!("whole record, {taper} s tapers"),
         };
-        let reg = if o.lambda > 0.0 {
-            format!("Tikhonov λ = {} σ_max", o.lambda)
+        let cut = if o.rcond > 0.0 {
+            format!(", SVD truncation below {} σ_max", o.rcond)
         } else {
-            format!("SVD truncation below {} σ_max", o.rcond)
+            String::new()
+        };
+        let reg = match o.regularisation {
+            crate::fdomain::Regularisation::Wiener => format!("Wiener λ per line{cut}"),
+            crate::fdomain::Regularisation::Given if o.lambda > 0.0 => {
+                format!("Tikhonov λ = {} σ_max{cut}", o.lambda)
+            }
+            crate::fdomain::Regularisation::Given => {
+                format!("SVD truncation below {} σ_max", o.rcond)
+            }
         };
         let formulation = format!(
             "FRF inverse ({}, nfft {}, Δf {} Hz, {} segments; {reg}; {mode})",

@@ -59,7 +59,8 @@ pub struct OptimalOptions {
     pub precondition: bool,
     /// The responses' measurement noise, RMS per response channel (one value: all), in their
     /// units. When given, λ is chosen for every solve by the discrepancy principle
-    /// (`discrepancy_lambda`) and `lambda` is not used; empty: λ as given.
+    /// (`discrepancy_lambda`), and `lambda` is the smallest it may choose (0: no floor); empty:
+    /// λ as given.
     pub noise: Vec<f64>,
 }
 
@@ -491,6 +492,11 @@ fn even_smooth_length(n: usize) -> usize {
 /// One line of the record's spectrum in the discrepancy principle: its weight in the full
 /// spectrum (2 but at DC and Nyquist), |1 − e^{−jω}|², and the part of W ŷ outside H's range;
 /// its (σ_i², |c_i|²) of W H and W ŷ lie in one buffer beside the lines, min(m, p) a line.
+/// The most lines of the frequency response the discrepancy principle decomposes (an SVD of
+/// W H each); the record's spectrum lines share the nearest one's decomposition. At 4096 lines a
+/// mode of 1 % damping spans three lines or more above 0.04 × Nyquist.
+pub const DISCREPANCY_LINES: usize = 4096;
+
 struct Line {
     weight: f64,
     dd: f64,
@@ -1008,7 +1014,9 @@ impl OptimalInverse {
         base: Option<&[f64]>,
     ) -> Result<(Vec<f64>, Solve), InvertError> {
         if !self.options.noise.is_empty() {
-            let lambda = self.discrepancy_lambda(desired, len)?;
+            let lambda = self
+                .discrepancy_lambda(desired, len)?
+                .max(self.options.lambda);
             return self.with_lambda(lambda).solve_within(desired, len, base);
         }
         let (m, p) = (self.m, self.p);
@@ -1156,7 +1164,9 @@ impl OptimalInverse {
         len: usize,
     ) -> Result<(Vec<f64>, Solve), InvertError> {
         if !self.options.noise.is_empty() {
-            let lambda = self.discrepancy_lambda(&desired, len)?;
+            let lambda = self
+                .discrepancy_lambda(&desired, len)?
+                .max(self.options.lambda);
             return self.with_lambda(lambda).solve_owned(desired, len);
         }
         let (m, p) = (self.m, self.p);
@@ -1208,6 +1218,17 @@ impl OptimalInverse {
     /// λ that a sweep finds best for the drive's error. (Generalised cross-validation, which
     /// needs no noise estimate, chose 4–8 × too small a λ there, 4600 × at 0.1 %.)
     pub fn discrepancy_lambda(&self, desired: &[f64], len: usize) -> Result<f64, InvertError> {
+        self.discrepancy_lambda_on(desired, len, DISCREPANCY_LINES)
+    }
+
+    /// `discrepancy_lambda` with the frequency response decomposed on at most `max_lines`
+    /// lines.
+    fn discrepancy_lambda_on(
+        &self,
+        desired: &[f64],
+        len: usize,
+        max_lines: usize,
+    ) -> Result<f64, InvertError> {
         let (m, p) = (self.m, self.p);
         if desired.len() != p * len || len < 4 {
             return Err(InvertError::Invalid(format!(
@@ -1234,11 +1255,22 @@ impl OptimalInverse {
             let _ = fft.process(&mut buf, &mut spec[i]);
         }
         let r = m.min(p);
-        let mut lines: Vec<Line> = Vec::with_capacity(k + 1);
-        let mut svs: Vec<(f64, f64)> = Vec::with_capacity((k + 1) * r);
+        // the frequency response is decomposed on at most DISCREPANCY_LINES lines; every line
+        // of the record's spectrum takes the decomposition of the nearest of them
+        let kc = k.min(max_lines.max(1));
+        let owner = |q: usize| (2 * q * kc + k) / (2 * k);
+        let mu = self.options.mu * scale;
+        // with μ = 0, ρ is the same on every line and the projections can be summed per
+        // decomposed line (memory ∝ its lines, not the record's); with μ > 0 they are kept per
+        // line of the record
+        let per_line = mu > 0.0;
+        let mut lines: Vec<Line> = Vec::with_capacity(if per_line { k + 1 } else { kc + 1 });
+        let mut svs: Vec<(f64, f64)> = Vec::with_capacity(lines.capacity() * r);
         let mut failed = None;
         let mut wh = vec![C64::new(0.0, 0.0); p * m];
-        self.frequency_response(k, 1 << 22, &mut |q, h| {
+        let mut q = 0usize;
+        let mut agg = vec![0.0; r];
+        self.frequency_response(kc, 1 << 22, &mut |c, h| {
             if failed.is_some() {
                 return;
             }
@@ -1250,32 +1282,56 @@ impl OptimalInverse {
             }
             let mat = faer::MatRef::from_row_major_slice(&wh, p, m);
             let Ok(d) = mat.thin_svd() else {
-                failed = Some(q);
+                failed = Some(c);
                 return;
             };
             let u = d.U();
-            let total: f64 = (0..p).map(|i| spec[i][q].norm_sqr()).sum();
-            let mut inside = 0.0;
-            svs.extend((0..r).map(|c| {
-                let proj: C64 = (0..p).map(|i| u[(i, c)].conj() * spec[i][q]).sum();
-                inside += proj.norm_sqr();
-                (d.S()[c].re.powi(2), proj.norm_sqr())
-            }));
-            let weight = if q == 0 || q == k { 1.0 } else { 2.0 };
-            let w = std::f64::consts::PI * q as f64 / k as f64;
-            let dd = (C64::new(1.0, 0.0) - C64::new(0.0, -w).exp()).norm_sqr();
-            lines.push(Line {
-                weight,
-                dd,
-                outside: (total - inside).max(0.0),
-            });
+            let s2: Vec<f64> = (0..r).map(|i| d.S()[i].re.powi(2)).collect();
+            agg.iter_mut().for_each(|v| *v = 0.0);
+            let mut outside = 0.0;
+            while q <= k && owner(q) == c {
+                let total: f64 = (0..p).map(|i| spec[i][q].norm_sqr()).sum();
+                let weight = if q == 0 || q == k { 1.0 } else { 2.0 };
+                let mut inside = 0.0;
+                let mut here = Vec::with_capacity(if per_line { r } else { 0 });
+                for (col, a) in agg.iter_mut().enumerate() {
+                    let proj: C64 = (0..p).map(|i| u[(i, col)].conj() * spec[i][q]).sum();
+                    let c2 = proj.norm_sqr();
+                    inside += c2;
+                    if per_line {
+                        here.push((s2[col], c2));
+                    } else {
+                        *a += weight * c2;
+                    }
+                }
+                if per_line {
+                    svs.extend(here);
+                    let w = std::f64::consts::PI * q as f64 / k as f64;
+                    lines.push(Line {
+                        weight,
+                        dd: (C64::new(1.0, 0.0) - C64::new(0.0, -w).exp()).norm_sqr(),
+                        outside: (total - inside).max(0.0),
+                    });
+                } else {
+                    outside += weight * (total - inside).max(0.0);
+                }
+                q += 1;
+            }
+            if !per_line {
+                svs.extend(s2.iter().zip(&agg).map(|(a, b)| (*a, *b)));
+                lines.push(Line {
+                    weight: 1.0,
+                    dd: 0.0,
+                    outside,
+                });
+            }
         })?;
         if let Some(q) = failed {
             return Err(InvertError::Invalid(format!(
-                "the discrepancy principle: the SVD of the frequency response failed at line {q}"
+                "the discrepancy principle: the SVD of the frequency response failed at line {q} \
+                 of {kc}"
             )));
         }
-        let mu = self.options.mu * scale;
         // ‖W(y_d − G u_λ)‖², by Parseval from the L-point spectrum
         let misfit = |lam_rel: f64| -> f64 {
             let rho0 = lam_rel * scale;
@@ -2347,6 +2403,10 @@ mod tests {
             let chosen = auto.discrepancy_lambda(&noisy, len).unwrap();
             let (d, solve) = auto.solve(&noisy, len).unwrap();
             assert_eq!(solve.lambda, chosen);
+            // decomposed on 256 lines instead of every line of the record's spectrum (the lab-size
+            // route), λ barely moves
+            let coarse = auto.discrepancy_lambda_on(&noisy, len, 256).unwrap();
+            assert!((coarse / chosen - 1.0).abs() < 0.05, "{coarse} vs {chosen}");
             let mut best = (f64::INFINITY, 0.0);
             for i in 0..=44 {
                 let lambda = 10f64.powf(-12.0 + 0.25 * i as f64);

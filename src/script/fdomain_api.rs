@@ -11,7 +11,9 @@ use super::session::Session;
 use super::signals_api::err;
 use super::RhaiResultOf;
 use crate::dsp::Spectrum;
-use crate::fdomain::{DriveMode, Estimator, Frf, FrfInverse, FrfOptions, InverseOptions};
+use crate::fdomain::{
+    DriveMode, Estimator, Frf, FrfInverse, FrfOptions, InverseOptions, Regularisation,
+};
 use crate::invert::{Inverse, Realisation};
 use crate::report::{frequency_plot, FreqPanel};
 use crate::signal::Signals;
@@ -70,16 +72,70 @@ fn frf_inverse(u: &Signals, y: &Signals, o: Map) -> RhaiResultOf<Inverse> {
         }
     };
     let def = InverseOptions::default();
+    // λ: a number, or "auto" — the Wiener rule per line, also what is used when neither λ nor
+    // rcond is given
+    let auto = match o.get("lambda") {
+        Some(v) if v.is_string() => {
+            o.string("lambda", &["auto"])?;
+            true
+        }
+        Some(_) => false,
+        None => o.get("rcond").is_none(),
+    };
     let io = InverseOptions {
         rcond: o.f64_in("rcond", 0.0, 0.999)?.unwrap_or(def.rcond),
-        lambda: o.f64_in("lambda", 0.0, 1e3)?.unwrap_or(0.0),
+        lambda: if auto {
+            0.0
+        } else {
+            o.f64_in("lambda", 0.0, 1e3)?.unwrap_or(0.0)
+        },
+        regularisation: if auto {
+            Regularisation::Wiener
+        } else {
+            Regularisation::Given
+        },
         band,
         min_coherence: o.f64_in("min_coherence", 0.0, 1.0)?.unwrap_or(0.0),
         mode,
     };
     let frf = err(func, Frf::estimate(u, y, &FrfOptions { welch, estimator }))?;
     let inv = err(func, FrfInverse::new(frf, &io))?;
-    Ok(Inverse::from_frf(inv, Vec::new()))
+    let trace = if auto {
+        let mut used: Vec<f64> = inv
+            .lambda
+            .iter()
+            .zip(&inv.used)
+            .filter(|(l, u)| **u && **l < 1e100)
+            .map(|(l, _)| *l)
+            .collect();
+        used.sort_by(f64::total_cmp);
+        let silent = inv
+            .used
+            .iter()
+            .zip(&inv.lambda)
+            .filter(|(u, l)| **u && **l >= 1e100)
+            .count();
+        match (used.first(), used.last()) {
+            (Some(lo), Some(hi)) => vec![format!(
+                "λ per line by the Wiener rule λ² = noise / drive density (the responses' power the \
+                 drives do not explain, from the coherence): median {:.2e}, {:.2e}…{:.2e} × σ_max \
+                 over {} lines{}",
+                used[used.len() / 2],
+                lo,
+                hi,
+                used.len(),
+                if silent > 0 {
+                    format!("; {silent} lines the excitation did not reach give no drive")
+                } else {
+                    String::new()
+                }
+            )],
+            _ => vec!["λ per line by the Wiener rule: no line was excited".into()],
+        }
+    } else {
+        Vec::new()
+    };
+    Ok(Inverse::from_frf(inv, trace))
 }
 
 /// Spectra over the FRF's lines, one channel per (name, values) pair.
@@ -183,7 +239,13 @@ pub fn register(api: &mut Api, session: &Rc<Session>) {
          drives `u` and responses `y` by Welch averaging (`nfft` default 4096, `overlap` 0.5, \
          `window` \"hann\", `detrend` \"mean\"; `estimator` \"h1\" (default), \"h2\" (square \
          only) or \"hv\"), inverted line by line — SVD truncation below `rcond` (default 1e-3) × \
-         σ_max, or Tikhonov with `lambda` × σ_max; least squares for more responses than drives \
+         σ_max and Tikhonov regularisation: `lambda` × σ_max, or `lambda: \"auto\"` (the default \
+         unless `lambda` or `rcond` is given) the Wiener rule per line, λ² = the responses' \
+         noise density the drives do not explain ((1 − γ²)·G_yy, from the multiple coherence) \
+         over the drive density measured with, so that lines the noise decides are damped and \
+         lines the excitation did not reach give no drive (the trace gives the median and range \
+         chosen; assumes the responses to reproduce carry the identification's noise); least \
+         squares for more responses than drives \
          — and applied as `mode` \"frames\" (default: Hann frames of nfft, 50 % overlap-add) or \
          \"whole\" (one transform, `taper` s at each end, zero padded). Lines outside `band` \
          [lo, hi] Hz (default: DC left out) or below `min_coherence` give no drive. The \
@@ -193,7 +255,10 @@ let y = ss([[0.6, 0.0], [0.0, 0.3]], [[1.0, 0.2], [0.1, 1.0]], [[1.0, 0.0], [0.0
 let inv = invert::frf(u, y, #{nfft: 1000, mode: "whole"});
 assert(inv.method == "frf" && inv.is_stable());
 let back = inv.apply(y);
-assert((back - u).rms()[0] < 0.01 * u.rms()[0]);"#,
+assert((back - u).rms()[0] < 0.01 * u.rms()[0]);
+// by default λ comes per line from the measurement's noise (here none: nothing is damped)
+assert(inv.formulation.contains("Wiener") && inv.trace.some(|l| l.contains("median")));
+assert(invert::frf(u, y, #{rcond: 1e-3}).formulation.contains("SVD truncation below 0.001"));"#,
     );
     api.module_fn("invert", "frf", |u: Signals, y: Signals| {
         frf_inverse(&u, &y, Map::new()).map(|i| InverseHandle(Arc::new(i)))

@@ -554,7 +554,12 @@ assert(s.riccati_residual < 1e-10 && s.delays.len() == 2);"#,
          discrepancy principle — the λ whose drive leaves the misfit the responses' noise alone \
          would leave, so that noise is not inverted into the drive — for the noise `noise` (RMS \
          per response, in their units; for an identified model its one-step residuals' RMS by \
-         default), and inv.optimal_drives says which λ it chose; `weights` W per response; `bounds` [lo, hi] for every \
+         default; the spectrum is decomposed on at most 4096 lines), and inv.optimal_drives says \
+         which λ it chose; `noise` without `lambda` means \"auto\". Without either, λ = 1e-6: \
+         the residuals of a model that does not fit the rig (a nonlinear one) are model error, \
+         not noise, and the discrepancy principle then over-smooths — on the suspension rig of \
+         scripts/beyond_optimal the norm-optimal campaign stalled at η 6.8 % instead of reaching \
+         1 %. `weights` W per response; `bounds` [lo, hi] for every \
          drive or one pair per drive; solved matrix-free by conjugate gradients (projected \
          gradient with bounds) to `tol` (1e-6) in at most `max_cg` (1000) iterations, G·v a \
          simulation and Gᵀe the time-reversed adjoint — for an identified model in its own \
@@ -621,12 +626,16 @@ assert(metrics::eta(f, chosen.drives)[0] < metrics::eta(f, wild)[0]);"#,
         let d = invert::optimal::OptimalOptions::default();
         // λ: a number, or "auto" — the discrepancy principle for the responses' noise, given as
         // `noise` or, for an identified model, its one-step residuals' RMS per response
+        // λ: a number; "auto" (the discrepancy principle), also when only `noise` is given; or,
+        // not given, the fixed default (an identified model's residuals are no noise estimate
+        // on a rig they do not fit: see the doc)
         let auto = match o.get("lambda") {
             Some(v) if v.is_string() => {
                 o.string("lambda", &["auto"])?;
                 true
             }
-            _ => false,
+            Some(_) => false,
+            None => o.get("noise").is_some(),
         };
         let noise = match (auto, o.one_or_many("noise")?, &*m.0) {
             (false, Some(_), _) => {
@@ -665,7 +674,7 @@ assert(metrics::eta(f, chosen.drives)[0] < metrics::eta(f, wild)[0]);"#,
         };
         let oo = invert::optimal::OptimalOptions {
             lambda: if auto {
-                d.lambda
+                0.0
             } else {
                 o.f64_in("lambda", 0.0, 1e6)?.unwrap_or(d.lambda)
             },
@@ -692,7 +701,7 @@ assert(metrics::eta(f, chosen.drives)[0] < metrics::eta(f, wild)[0]);"#,
         } else {
             vec![format!(
                 "λ chosen for every solve by the discrepancy principle for response noise RMS \
-                 {}{}",
+                 {}{}{}",
                 inv.options
                     .noise
                     .iter()
@@ -703,7 +712,8 @@ assert(metrics::eta(f, chosen.drives)[0] < metrics::eta(f, wild)[0]);"#,
                     " (the identified model's one-step residuals)"
                 } else {
                     ""
-                }
+                },
+                ""
             )]
         };
         Ok(InverseHandle(Arc::new(Inverse::from_optimal(inv, trace))))

@@ -355,7 +355,7 @@ mod tests {
             let u = excite::random(#{fs: 50, duration: 20, seed: 2});"#;
         for (opts, want) in [
             (
-                r#"#{noise: 0.1}"#,
+                r#"#{lambda: 1e-4, noise: 0.1}"#,
                 "option `noise` is for `lambda: \"auto\"`",
             ),
             (
