@@ -234,6 +234,8 @@ fn main() {
                 }),
                 identification: None,
                 b: 5.0,
+                damage_band: Some((0.5, 2.0)),
+                verdict: None,
             },
             &report_dir,
         )

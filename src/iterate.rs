@@ -16,6 +16,7 @@
 //! other iteration is a file, read back when a correction returns to it (the guard) or the script
 //! asks for it (`History::drive`). The best drive is in memory again when the loop ends.
 
+use crate::human::sig3;
 use std::path::PathBuf;
 
 use crate::dsp::{butterworth_owned, psd, Band, WelchOptions};
@@ -164,6 +165,9 @@ pub struct Iteration {
     /// The gain per channel of the correction that produced this drive (empty for the linear
     /// solution).
     pub gain: Vec<f64>,
+    /// The iteration whose drive this one corrected (None for the linear solution): the one
+    /// before it, or an earlier one the divergence guard went back to.
+    pub from: Option<usize>,
 }
 
 /// Everything the loop did.
@@ -185,6 +189,8 @@ pub struct History {
     /// Why a limit ended the loop (the play, channel, sample and limit); None when it ran to
     /// its target or its iteration count.
     pub stopped: Option<String>,
+    /// The target η, % (0: none).
+    pub target: f64,
 }
 
 impl History {
@@ -624,6 +630,7 @@ impl Loop<'_> {
         &mut self,
         drive: &Signals,
         gain: Vec<f64>,
+        from: Option<usize>,
         on_play: &mut OnPlay<'_>,
     ) -> Result<bool, IterateError> {
         let k = self.iterations.len();
@@ -640,12 +647,25 @@ impl Loop<'_> {
             Play::Done(d, r, stop) => {
                 let (etas, rms) = self.measure(&r);
                 let files = on_play(Some(k), &d, &r).map_err(IterateError::Invalid)?;
+                if crate::progress::noted() {
+                    let list =
+                        |v: &[f64]| v.iter().map(|x| sig3(*x)).collect::<Vec<_>>().join(", ");
+                    let mut line = format!("{what}: η [{}] %", list(&etas));
+                    if !gain.is_empty() {
+                        line.push_str(&format!(", gain [{}]", list(&gain)));
+                    }
+                    if let Some(f) = from.filter(|f| *f + 1 != k) {
+                        line.push_str(&format!(", corrected from iteration {f}'s drive"));
+                    }
+                    crate::progress::note("iterate", &line);
+                }
                 self.iterations.push(Iteration {
                     drive: Kept::Held(d),
                     response: Kept::Held(r),
                     eta: etas,
                     rms_error: rms,
                     gain,
+                    from,
                 });
                 self.files.push(files);
                 self.spill(k);
@@ -723,8 +743,14 @@ impl Loop<'_> {
 
     /// Ends the loop for a limit: the event names the play, the channel, the sample and the limit.
     fn stop(&mut self, why: String) {
-        self.events.push(format!("stopped by a limit at {why}"));
+        self.event(format!("stopped by a limit at {why}"));
         self.stopped = Some(why);
+    }
+
+    /// Records an event of the loop and tells it as it happens (`progress::note`).
+    fn event(&mut self, line: String) {
+        crate::progress::note("iterate", &line);
+        self.events.push(line);
     }
 }
 
@@ -943,7 +969,7 @@ pub fn iterate(
             }
             Play::Done(_, _, Some(why)) | Play::Refused(why) => {
                 lp.stop(why);
-                return lp.finish(0, None, band);
+                return lp.finish(0, None, band, o.target);
             }
         }
     } else {
@@ -962,8 +988,8 @@ pub fn iterate(
         (z, _) => z.map(Kept::Held),
     };
     let drive0 = inv.apply_owned(target).map_err(inv_err)?;
-    if !lp.iteration(&drive0, Vec::new(), on_play)? {
-        return lp.finish(0, zero, band);
+    if !lp.iteration(&drive0, Vec::new(), None, on_play)? {
+        return lp.finish(0, zero, band, o.target);
     }
     drop(drive0);
     let mut current = fixed_weights(inv, desired, &mut lp.events)?;
@@ -988,7 +1014,7 @@ pub fn iterate(
             let z = zero.as_ref().map(Kept::load).transpose()?;
             let (drive, response) = lp.pair(k - 1)?;
             let (new, line) = reidentified(ro, &current, drive, response, k - 1, z.as_ref());
-            lp.events.push(line);
+            lp.event(line);
             if let Some(n) = new {
                 current = n;
             }
@@ -997,13 +1023,13 @@ pub fn iterate(
         // back to an earlier one: the latest then leaves, so memory stays flat)
         lp.spill(base);
         let next = correct(&mut lp, &current, base, &gain, band)?;
-        if !lp.iteration(&next, gain.clone(), on_play)? {
+        if !lp.iteration(&next, gain.clone(), Some(base), on_play)? {
             break;
         }
         // step "guard"
         if worst(&lp.iterations[k].eta) > worst(&lp.iterations[best].eta) {
             if retries >= o.retries {
-                lp.events.push(format!(
+                lp.event(format!(
                     "η grew at iteration {k} and the gain has been halved {retries} times; \
                      stopping with iteration {best}'s drive"
                 ));
@@ -1011,12 +1037,12 @@ pub fn iterate(
             }
             retries += 1;
             gain.iter_mut().for_each(|g| *g *= 0.5);
-            lp.events.push(format!(
-                "η grew at iteration {k} (largest {:.3} % against {:.3} % at iteration {best}): \
-                 back to iteration {best}'s drive, gain halved to {:?}",
-                worst(&lp.iterations[k].eta),
-                worst(&lp.iterations[best].eta),
-                gain
+            lp.event(format!(
+                "η grew at iteration {k} (largest {} % against {} % at iteration {best}): \
+                 back to iteration {best}'s drive, gain halved to [{}]",
+                sig3(worst(&lp.iterations[k].eta)),
+                sig3(worst(&lp.iterations[best].eta)),
+                gain.iter().map(|g| sig3(*g)).collect::<Vec<_>>().join(", ")
             ));
             base = best;
         } else {
@@ -1028,14 +1054,15 @@ pub fn iterate(
         && lp.iterations.len() > o.max_iter
         && worst(&lp.iterations[best].eta) > o.target
     {
-        lp.events.push(format!(
-            "stopped after {} corrections with the largest η {:.3} % above the target {} %",
+        lp.event(format!(
+            "stopped after {} correction{} with the largest η {} % above the target {} %",
             o.max_iter,
-            worst(&lp.iterations[best].eta),
+            if o.max_iter == 1 { "" } else { "s" },
+            sig3(worst(&lp.iterations[best].eta)),
             o.target
         ));
     }
-    lp.finish(best, zero, band)
+    lp.finish(best, zero, band, o.target)
 }
 
 impl Loop<'_> {
@@ -1044,6 +1071,7 @@ impl Loop<'_> {
         best: usize,
         zero_response: Option<Kept>,
         band: Option<(f64, f64)>,
+        target: f64,
     ) -> Result<History, IterateError> {
         // the best of what was played (a limit may have ended the loop early)
         let best = if best < self.iterations.len() {
@@ -1070,6 +1098,7 @@ impl Loop<'_> {
             band,
             desired: self.desired.clone(),
             stopped: self.stopped,
+            target,
         })
     }
 }

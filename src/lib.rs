@@ -20,7 +20,8 @@
 //! - `rig` — virtual and external rigs, limits, the play journal;
 //! - `metrics` — η and the other accuracy and fatigue measures;
 //! - `linalg` — the one adapter over faer and nalgebra;
-//! - `progress` — how long work tells how far it got, without printing.
+//! - `progress` — how long work tells how far it got, without printing;
+//! - `human` — numbers at the precision people read them.
 //!
 //! Above them: `report` draws the PNG reports; `script` is the only module that knows Rhai;
 //! `runner` runs campaigns in their run folders and emits events that only `reporter` prints.
@@ -30,6 +31,7 @@
 pub mod dsp;
 pub mod excite;
 pub mod fdomain;
+pub mod human;
 pub mod ident;
 pub mod invert;
 pub mod io;

@@ -8,6 +8,9 @@
 //! inside `labelled` work: a play is labelled, a CG product is not, so a solve shows its
 //! iterations and not thousands of simulations. Labelled work that ends within a second says
 //! nothing (a short play would only add lines to the run's log).
+//!
+//! News that a person wants as it happens — one line per iteration of the drive loop, a step
+//! back of its guard — goes the same way through `note`, to the sink `install_notes` installs.
 
 use std::cell::{Cell, RefCell};
 use std::rc::Rc;
@@ -15,7 +18,11 @@ use std::rc::Rc;
 /// Where progress goes: `(what, done, total)`.
 pub type Sink = Rc<dyn Fn(&str, usize, usize)>;
 
+/// Where notes go: `(what, text)`.
+pub type NoteSink = Rc<dyn Fn(&str, &str)>;
+
 thread_local! {
+    static NOTES: RefCell<Option<NoteSink>> = const { RefCell::new(None) };
     static SINK: RefCell<Option<Sink>> = const { RefCell::new(None) };
     static LABEL: Cell<Option<Label>> = const { Cell::new(None) };
 }
@@ -79,6 +86,38 @@ impl Drop for Installed {
 pub fn install(sink: Sink) -> Installed {
     let previous = SINK.with(|s| s.borrow_mut().replace(sink));
     Installed { previous }
+}
+
+/// Puts the note sink it replaced back when dropped.
+pub struct InstalledNotes {
+    previous: Option<NoteSink>,
+}
+
+impl Drop for InstalledNotes {
+    fn drop(&mut self) {
+        let previous = self.previous.take();
+        NOTES.with(|s| *s.borrow_mut() = previous);
+    }
+}
+
+/// Sends this thread's notes to `sink` until the returned guard is dropped.
+#[must_use = "notes go to the sink only while the guard lives"]
+pub fn install_notes(sink: NoteSink) -> InstalledNotes {
+    let previous = NOTES.with(|s| s.borrow_mut().replace(sink));
+    InstalledNotes { previous }
+}
+
+/// A line of news from `what` (e.g. "iterate"), for whoever listens; nothing without a sink.
+pub fn note(what: &str, text: &str) {
+    let sink = NOTES.with(|s| s.borrow().clone());
+    if let Some(f) = sink {
+        f(what, text);
+    }
+}
+
+/// Whether anyone listens to notes (so that a note is not formatted for nobody).
+pub fn noted() -> bool {
+    NOTES.with(|s| s.borrow().is_some())
 }
 
 /// Long work advanced: `done` of `total` steps of `what`.

@@ -26,13 +26,29 @@ macro_rules! errln {
 /// Prints to stdout (results) and stderr (diagnostics).
 pub struct Terminal;
 
+/// Whether a progress bar is drawn on the terminal's last line and not yet finished.
+static BAR_OPEN: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Clears an unfinished progress bar from the terminal line before other output is written
+/// there (`iterate [####] 4/5` would otherwise run into the next line).
+fn clear_bar() {
+    use std::io::Write as _;
+    if BAR_OPEN.swap(false, std::sync::atomic::Ordering::Relaxed) {
+        let mut err = std::io::stderr();
+        let _ = write!(err, "\r\x1b[2K");
+        let _ = err.flush();
+    }
+}
+
 impl Terminal {
     /// A line of normal output.
     pub fn say(&self, text: &str) {
+        clear_bar();
         outln!("{text}");
     }
     /// A diagnostic on stderr.
     pub fn warn(&self, text: &str) {
+        clear_bar();
         errln!("{}", text.trim_end());
     }
     /// The outcome of `reverso run` / `reverso demo`.
@@ -148,10 +164,12 @@ impl Reporter for Terminal {
         if done >= total {
             let _ = writeln!(err);
         }
+        BAR_OPEN.store(done < total, std::sync::atomic::Ordering::Relaxed);
         let _ = err.flush();
     }
 
     fn output(&self, _campaign: &str, line: &OutputLine) {
+        clear_bar();
         if line.kind == "debug" {
             errln!("{}", line.text);
         } else {

@@ -139,13 +139,16 @@ fn run(rig, desired, given) {
     let report = if report_dir == "" || h.iterations == 0 {
         ""
     } else {
-        report::write(h, report_dir, #{inverse: inv, model: model, identification: [u, y],
-                                       b: s.b, title: s.title})
+        let band = if type_of(s.acceptance) == "map" && "damage" in s.acceptance { s.acceptance.damage } else { () };
+        let ro = #{inverse: inv, model: model, identification: [u, y], b: s.b, title: s.title,
+                   verdict: verdict};
+        if band != () { ro.damage_band = band; }
+        report::write(h, report_dir, ro)
     };
     let eta = h.eta();
     let lines = [`${s.title}: ${rig}`, `model: ${model}`, `inversion: ${inv.formulation}`];
     for i in 0..h.iterations {
-        lines.push(`iteration ${i}: η ${eta[i]} %`);
+        lines.push(`iteration ${i}: η ${eta[i].sig(3)} %`);
     }
     lines += verdict.lines;
     lines.push(if verdict.passed { "accepted" } else { "NOT accepted" });

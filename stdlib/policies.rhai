@@ -106,7 +106,7 @@ fn accept(h, criteria) {
         for c in 0..eta.len() {
             let ok = eta[c] <= criteria.eta;
             passed = passed && ok;
-            lines.push(`${names[c]}: η ${eta[c]} % ${if ok { "≤" } else { ">" }} ${criteria.eta} %`);
+            lines.push(`${names[c]}: η ${eta[c].sig(3)} % ${if ok { "≤" } else { ">" }} ${criteria.eta} %`);
         }
     }
     if "rms_error" in criteria {
@@ -114,7 +114,7 @@ fn accept(h, criteria) {
         for c in 0..e.len() {
             let ok = e[c] <= criteria.rms_error;
             passed = passed && ok;
-            lines.push(`${names[c]}: RMS error ${e[c]} % ${if ok { "≤" } else { ">" }} ${criteria.rms_error} %`);
+            lines.push(`${names[c]}: RMS error ${e[c].sig(3)} % ${if ok { "≤" } else { ">" }} ${criteria.rms_error} %`);
         }
     }
     if "damage" in criteria {
@@ -125,7 +125,7 @@ fn accept(h, criteria) {
         for c in 0..r.len() {
             let ok = r[c] >= lo && r[c] <= hi;
             passed = passed && ok;
-            lines.push(`${names[c]}: damage ratio ${r[c]} ${if ok { "within" } else { "outside" }} ${lo} … ${hi} (b = ${b})`);
+            lines.push(`${names[c]}: damage ratio ${r[c].sig(3)} ${if ok { "within" } else { "outside" }} ${lo} … ${hi} (b = ${b})`);
         }
     }
     #{passed: passed, lines: lines}

@@ -403,6 +403,33 @@ fn demo_writes_a_run_folder_with_plots() {
     let md = std::fs::read_to_string(report.join("report.md")).unwrap();
     assert!(md.contains("η per channel per iteration") && md.contains("](convergence.png)"));
     assert!(o.stdout.contains("accepted") && o.stdout.contains("thesis, linear"));
+    // one line per iteration as it is played, η at three significant digits, before the summary
+    let first = o
+        .stdout
+        .find("iterate: iteration 0 (the linear solution): η [")
+        .unwrap_or_else(|| panic!("{}", o.stdout));
+    let second = o.stdout.find("iterate: iteration 1: η [").unwrap();
+    let summary = o.stdout.find("\naccepted").unwrap();
+    assert!(first < second && second < summary, "{}", o.stdout);
+    let line = o.stdout[second..].lines().next().unwrap();
+    assert!(line.contains(", gain [1.00, 1.00, 1.00]"), "{line}");
+    for v in line
+        .split('[')
+        .nth(1)
+        .unwrap()
+        .split(']')
+        .next()
+        .unwrap()
+        .split(", ")
+    {
+        assert!(v.len() <= 5 && v.parse::<f64>().is_ok(), "{line}");
+    }
+    // piped: no progress bar, no carriage return or terminal escape anywhere
+    assert!(
+        !o.stdout.contains('\r') && !o.stderr.contains('\r') && !o.stderr.contains('\x1b'),
+        "{:?}",
+        o.stderr
+    );
     // stderr is no terminal here, so progress went to output.log only, as timestamped lines
     let log = std::fs::read_to_string(run.join("output.log")).unwrap();
     let scan: Vec<&str> = log

@@ -4,6 +4,8 @@
 
 pub mod summary;
 
+pub use crate::human::{sig, sig3};
+
 use crate::io::place;
 use crate::signal::Signals;
 use plotters::prelude::*;
@@ -120,13 +122,149 @@ pub fn envelope(x: &[f64], fs: f64, buckets: usize) -> Vec<(f64, f64)> {
     out
 }
 
+/// The reference series as a filled band: for each of `columns` pixel columns over the record,
+/// the minimum and maximum of the piecewise-linear trace within the column, widened by `pad`
+/// (data units) on both sides — a wide line without the spikes a wide polyline's mitre joins
+/// make on a dense trace. Upper edge left to right, then the lower edge back.
+pub fn band(x: &[f64], fs: f64, columns: usize, pad: f64) -> Vec<(f64, f64)> {
+    let n = x.len();
+    if n == 0 || columns == 0 {
+        return Vec::new();
+    }
+    let dur = (n.max(2) - 1) as f64 / fs;
+    let at = |t: f64| -> f64 {
+        let p = (t * fs).clamp(0.0, (n - 1) as f64);
+        let i = (p.floor() as usize).min(n - 1);
+        let f = p - i as f64;
+        if i + 1 < n {
+            x[i] * (1.0 - f) + x[i + 1] * f
+        } else {
+            x[i]
+        }
+    };
+    let mut upper = Vec::with_capacity(columns);
+    let mut lower = Vec::with_capacity(columns);
+    for j in 0..columns {
+        let (t0, t1) = (
+            dur * j as f64 / columns as f64,
+            dur * (j + 1) as f64 / columns as f64,
+        );
+        let (mut lo, mut hi) = (at(t0).min(at(t1)), at(t0).max(at(t1)));
+        let (k0, k1) = (
+            (t0 * fs).ceil() as usize,
+            ((t1 * fs).floor() as usize).min(n - 1),
+        );
+        for v in x.iter().take(k1 + 1).skip(k0) {
+            lo = lo.min(*v);
+            hi = hi.max(*v);
+        }
+        let tm = 0.5 * (t0 + t1);
+        upper.push((tm, hi + pad));
+        lower.push((tm, lo - pad));
+    }
+    upper.extend(lower.into_iter().rev());
+    upper
+}
+
 fn draw_err<E: std::error::Error>(e: E) -> ReportError {
     ReportError::Invalid(format!("drawing failed: {e}"))
+}
+
+/// How a time-history picture is laid out.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TimeLayout {
+    /// Time of the first sample, s: a zoom keeps the record's own time axis.
+    pub t0: f64,
+    /// Under each channel, a panel of the differences series[0] − series[k] for every later
+    /// series, on their own scale (an error a hundredth of the signal is a flat line on the
+    /// signal's).
+    pub error: bool,
+}
+
+/// The most channels one time-history picture shows (beyond, select channels).
+pub const MAX_PANELS: usize = 64;
+
+/// The look of series `k` of `n`: the first (the reference, e.g. desired) a wide light band that
+/// stays visible under the others, later ones narrower and darker, so every series shows where
+/// they agree.
+fn series_style(k: usize, n: usize) -> ShapeStyle {
+    const OVER: [RGBColor; 5] = [
+        RGBColor(200, 30, 30),
+        RGBColor(20, 20, 20),
+        RGBColor(0, 140, 70),
+        RGBColor(230, 140, 0),
+        RGBColor(120, 60, 160),
+    ];
+    if k == 0 {
+        return REFERENCE.stroke_width(if n > 1 { 6 } else { 1 });
+    }
+    let width = if n > 2 && k == 1 { 3 } else { 1 };
+    OVER[(k - 1) % OVER.len()].stroke_width(width)
+}
+
+/// The reference series' colour (light blue).
+const REFERENCE: RGBColor = RGBColor(140, 180, 225);
+
+/// A legend strip above the panels: a sample of each series' line and its label, outside the
+/// data.
+fn legend_strip<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    entries: &[(String, ShapeStyle)],
+) -> Result<(), ReportError> {
+    let font: TextStyle = (FAMILY, 17).into_font().into();
+    let mut x = 90i32;
+    for (label, style) in entries {
+        area.draw(&PathElement::new(vec![(x, 18), (x + 36, 18)], *style))
+            .map_err(draw_err)?;
+        area.draw(&Text::new(label.clone(), (x + 44, 9), font.clone()))
+            .map_err(draw_err)?;
+        let w = area
+            .estimate_text_size(label, &font)
+            .map_or(8 * label.chars().count() as u32, |s| s.0);
+        x += 44 + w as i32 + 36;
+    }
+    Ok(())
+}
+
+/// The y range of `traces` padded by 8 %, never empty.
+fn padded_range<'a>(traces: impl Iterator<Item = &'a Vec<(f64, f64)>>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for t in traces {
+        for (_, v) in t {
+            if v.is_finite() {
+                lo = lo.min(*v);
+                hi = hi.max(*v);
+            }
+        }
+    }
+    if !lo.is_finite() {
+        return (-1.0, 1.0);
+    }
+    if hi - lo < 1e-300 {
+        let d = if lo.abs() > 0.0 { 0.1 * lo.abs() } else { 1.0 };
+        return (lo - d, hi + d);
+    }
+    let pad = (hi - lo) * 0.08;
+    (lo - pad, hi + pad)
 }
 
 /// Time histories, one panel per channel, the series overlaid (e.g. desired and achieved), with the
 /// channel name and unit on each panel. At least 1400 × 800 px.
 pub fn time_history(series: &[Series<'_>], title: &str, path: &Path) -> Result<(), ReportError> {
+    time_history_with(series, title, path, &TimeLayout::default())
+}
+
+/// `time_history` laid out by `layout`: the series drawn so that every one stays visible where
+/// they agree (`series_style`), the legend in a strip above the panels, one time label under
+/// the last panel, ticks at three significant digits, every trace reduced to the minimum and
+/// maximum of each pixel column (no peak lost); with `layout.error`, each channel's
+/// differences in their own panel. At most `MAX_PANELS` channels.
+pub fn time_history_with(
+    series: &[Series<'_>],
+    title: &str,
+    path: &Path,
+    layout: &TimeLayout,
+) -> Result<(), ReportError> {
     let first = series
         .first()
         .ok_or_else(|| ReportError::Invalid("nothing to plot: no series given".into()))?;
@@ -135,6 +273,12 @@ pub fn time_history(series: &[Series<'_>], title: &str, path: &Path) -> Result<(
         return Err(ReportError::Invalid(
             "nothing to plot: the signals have no channels".into(),
         ));
+    }
+    if ch > MAX_PANELS {
+        return Err(ReportError::Invalid(format!(
+            "{ch} channels do not fit one picture (at most {MAX_PANELS} panels); select the \
+             channels to show, e.g. sig.select([0, 1, 2])"
+        )));
     }
     for s in series {
         if s.signals.channels() != ch {
@@ -146,11 +290,15 @@ pub fn time_history(series: &[Series<'_>], title: &str, path: &Path) -> Result<(
             )));
         }
     }
+    let error = layout.error && series.len() > 1;
     refuse_existing(path)?;
     register_font();
     let width = 1400u32;
-    let panel = 260u32;
-    let height = (80 + panel * ch as u32).max(800);
+    // panels shrink with the channel count, down to 150 px (signal and error together)
+    let panel = ((16_000 / ch as u32).clamp(150, if error { 330 } else { 260 })) as i32;
+    let (top, bottom) = (84i32, 50i32);
+    let height = ((top + bottom + panel * ch as i32) as u32).max(800);
+    let plot_w = (width - 110) as usize;
     let tmp = png_beside(path)?;
     {
         let root = BitMapBackend::new(&tmp, (width, height)).into_drawing_area();
@@ -158,33 +306,41 @@ pub fn time_history(series: &[Series<'_>], title: &str, path: &Path) -> Result<(
         let root = root
             .titled(title, (FAMILY, 28).into_font())
             .map_err(draw_err)?;
-        let panels = root.split_evenly((ch, 1));
+        let (strip, rest) = root.split_vertically(top - 44);
+        let n = series.len();
+        if n > 1 {
+            let mut entries: Vec<(String, ShapeStyle)> = series
+                .iter()
+                .enumerate()
+                .map(|(k, s)| (s.label.to_string(), series_style(k, n)))
+                .collect();
+            if error {
+                let what = if n == 2 {
+                    format!("error: {} − {}", first.label, series[1].label)
+                } else {
+                    format!("errors: {} − each", first.label)
+                };
+                entries.push((what, RGBColor(90, 90, 90).stroke_width(1)));
+            }
+            legend_strip(&strip, &entries)?;
+        }
         let t_end = series
             .iter()
             .map(|s| s.signals.duration())
             .fold(0.0f64, f64::max)
             .max(1e-12);
-        for (c, area) in panels.iter().enumerate() {
-            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        let x_range = layout.t0..layout.t0 + t_end;
+        let shift = |t: Vec<(f64, f64)>| -> Vec<(f64, f64)> {
+            t.into_iter().map(|(x, y)| (x + layout.t0, y)).collect()
+        };
+        let (panels, _) = rest.split_vertically(panel * ch as i32 + bottom);
+        let rows = panels.split_evenly((ch, 1));
+        for (c, area) in rows.iter().enumerate() {
+            let last = c + 1 == ch;
             let traces: Vec<Vec<(f64, f64)>> = series
                 .iter()
-                .map(|s| envelope(s.signals.channel(c), s.signals.fs(), 2000))
+                .map(|s| shift(envelope(s.signals.channel(c), s.signals.fs(), plot_w / 2)))
                 .collect();
-            for t in &traces {
-                for (_, v) in t {
-                    lo = lo.min(*v);
-                    hi = hi.max(*v);
-                }
-            }
-            if !lo.is_finite() {
-                (lo, hi) = (-1.0, 1.0);
-            }
-            let pad = ((hi - lo) * 0.08).max(1e-12 * hi.abs().max(1.0));
-            let (lo, hi) = if hi - lo < 1e-300 {
-                (lo - 1.0, hi + 1.0)
-            } else {
-                (lo - pad, hi + pad)
-            };
             let name = &first.signals.names()[c];
             let unit = &first.signals.units()[c];
             let ylabel = if unit.is_empty() {
@@ -192,34 +348,97 @@ pub fn time_history(series: &[Series<'_>], title: &str, path: &Path) -> Result<(
             } else {
                 format!("{name} [{unit}]")
             };
-            let mut chart = ChartBuilder::on(area)
-                .margin(12)
-                .x_label_area_size(48)
+            let (sig_area, err_area) = if error {
+                let (a, b) = area.split_vertically(panel * 62 / 100);
+                (a, Some(b))
+            } else {
+                (area.clone(), None)
+            };
+            let x_area = |is_last: bool| if is_last { 44 } else { 26 };
+            let (lo, hi) = padded_range(traces.iter());
+            let mut chart = ChartBuilder::on(&sig_area)
+                .margin_left(12)
+                .margin_right(16)
+                .margin_top(6)
+                .x_label_area_size(x_area(last && !error))
                 .y_label_area_size(80)
-                .build_cartesian_2d(0.0..t_end, lo..hi)
+                .build_cartesian_2d(x_range.clone(), lo..hi)
                 .map_err(draw_err)?;
-            chart
-                .configure_mesh()
-                .x_desc("time [s]")
-                .y_desc(ylabel)
-                .label_style((FAMILY, 15))
-                .axis_desc_style((FAMILY, 17))
-                .light_line_style(RGBColor(235, 235, 235))
-                .draw()
-                .map_err(draw_err)?;
-            for (k, (t, s)) in traces.into_iter().zip(series).enumerate() {
-                let colour = COLOURS[k % COLOURS.len()];
-                let drawn = chart
-                    .draw_series(LineSeries::new(t, colour.stroke_width(1)))
-                    .map_err(draw_err)?;
-                if series.len() > 1 {
-                    drawn.label(s.label).legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
-                    });
+            let mut mesh = chart.configure_mesh();
+            mesh.y_desc(ylabel)
+                .x_label_formatter(&|v| tick(*v))
+                .y_label_formatter(&|v| tick(*v))
+                .label_style((FAMILY, 14))
+                .axis_desc_style((FAMILY, 16))
+                .light_line_style(RGBColor(235, 235, 235));
+            if last && !error {
+                mesh.x_desc("time [s]");
+            }
+            mesh.draw().map_err(draw_err)?;
+            let px = (hi - lo) / (panel as f64 * if error { 0.62 } else { 1.0 } - 40.0).max(20.0);
+            for (k, t) in traces.iter().enumerate() {
+                let style = series_style(k, n);
+                if style.stroke_width > 1 {
+                    // wide: a band of the trace's per-column extremes, half the width each side
+                    let s = &series[k].signals;
+                    let poly = shift(band(
+                        s.channel(c),
+                        s.fs(),
+                        plot_w,
+                        px * style.stroke_width as f64 / 2.0,
+                    ));
+                    chart
+                        .draw_series(std::iter::once(Polygon::new(poly, style.color.filled())))
+                        .map_err(draw_err)?;
+                } else {
+                    chart
+                        .draw_series(LineSeries::new(t.iter().copied(), style))
+                        .map_err(draw_err)?;
                 }
             }
-            if series.len() > 1 {
-                legend_box(&mut chart, 15)?;
+            if let Some(ea) = err_area {
+                let errs: Vec<Vec<(f64, f64)>> = (1..n)
+                    .map(|k| {
+                        let (a, b) = (first.signals.channel(c), series[k].signals.channel(c));
+                        let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+                        shift(envelope(&d, first.signals.fs(), plot_w / 2))
+                    })
+                    .collect();
+                let (lo, hi) = padded_range(errs.iter());
+                let mut chart = ChartBuilder::on(&ea)
+                    .margin_left(12)
+                    .margin_right(16)
+                    .margin_bottom(8)
+                    .x_label_area_size(x_area(last))
+                    .y_label_area_size(80)
+                    .build_cartesian_2d(x_range.clone(), lo..hi)
+                    .map_err(draw_err)?;
+                let mut mesh = chart.configure_mesh();
+                mesh.y_desc(if unit.is_empty() {
+                    "error".to_string()
+                } else {
+                    format!("error [{unit}]")
+                })
+                .x_label_formatter(&|v| tick(*v))
+                .y_label_formatter(&|v| tick(*v))
+                .y_labels(5)
+                .label_style((FAMILY, 13))
+                .axis_desc_style((FAMILY, 15))
+                .light_line_style(RGBColor(235, 235, 235));
+                if last {
+                    mesh.x_desc("time [s]");
+                }
+                mesh.draw().map_err(draw_err)?;
+                for (k, t) in errs.into_iter().enumerate() {
+                    let style = if n == 2 {
+                        RGBColor(90, 90, 90).stroke_width(1)
+                    } else {
+                        series_style(k + 1, n)
+                    };
+                    chart
+                        .draw_series(LineSeries::new(t, style))
+                        .map_err(draw_err)?;
+                }
             }
         }
         root.present().map_err(draw_err)?;
@@ -289,14 +508,13 @@ fn draw_curves<
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(|e| ReportError::Invalid(format!("drawing failed: {e}")))?;
-    for (k, (label, pts)) in p.curves.iter().enumerate() {
-        let colour = COLOURS[k % COLOURS.len()];
-        let drawn = chart
-            .draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))
+    let n = p.curves.len();
+    for (k, (_, pts)) in p.curves.iter().enumerate() {
+        let style = curve_style(k, n);
+        let colour = style.color;
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), style))
             .map_err(|e| ReportError::Invalid(format!("drawing failed: {e}")))?;
-        drawn.label(label.as_str()).legend(move |(x, y)| {
-            PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
-        });
         // few points (iterations): mark each one
         if pts.len() <= 40 {
             chart
@@ -304,21 +522,23 @@ fn draw_curves<
                 .map_err(|e| ReportError::Invalid(format!("drawing failed: {e}")))?;
         }
     }
-    legend_box(chart, 14)
+    Ok(())
 }
 
-/// The legend of every labelled series, in the report's one style.
-fn legend_box<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
-    chart: &mut ChartContext<'a, DB, CT>,
-    size: u32,
-) -> Result<(), ReportError> {
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FAMILY, size))
-        .draw()
-        .map_err(|e| ReportError::Invalid(format!("drawing failed: {e}")))
+/// The look of curve `k` of `n` over frequency: with two or three curves (desired and
+/// achieved), the first wide and light under narrower dark ones, as `series_style`; otherwise
+/// the palette at one width.
+fn curve_style(k: usize, n: usize) -> ShapeStyle {
+    if (2..=3).contains(&n) {
+        let s = series_style(k, n);
+        // a spectrum's corners are gentle: a wide polyline draws without spikes up to 4 px
+        ShapeStyle {
+            stroke_width: s.stroke_width.min(4),
+            ..s
+        }
+    } else {
+        COLOURS[k % COLOURS.len()].stroke_width(2)
+    }
 }
 
 /// A plot over frequency, one panel under the other (FRF magnitudes, coherences). At least
@@ -352,7 +572,20 @@ pub fn curves(
             .titled(title, (FAMILY, 28).into_font())
             .map_err(draw_err)?;
         let areas = root.split_evenly((panels.len(), 1));
-        for (p, area) in panels.iter().zip(&areas) {
+        let count = panels.len();
+        for (i, (p, area)) in panels.iter().zip(&areas).enumerate() {
+            let xlabel = if i + 1 == count { xlabel } else { "" };
+            let (strip, area) = area.split_vertically(30);
+            let entries: Vec<(String, ShapeStyle)> = p
+                .curves
+                .iter()
+                .enumerate()
+                .map(|(k, (label, _))| (label.clone(), curve_style(k, p.curves.len())))
+                .collect();
+            if entries.len() <= 12 {
+                legend_strip(&strip, &entries)?;
+            }
+            let area = &area;
             let pts = p.curves.iter().flat_map(|c| c.1.iter());
             let (mut f0, mut f1, mut lo, mut hi) = (
                 f64::INFINITY,
@@ -375,7 +608,9 @@ pub fn curves(
                 (lo, hi) = if p.log { (1e-3, 1.0) } else { (0.0, 1.0) };
             }
             let mut b = ChartBuilder::on(area);
-            b.margin(12).x_label_area_size(48).y_label_area_size(80);
+            b.margin(12)
+                .x_label_area_size(if xlabel.is_empty() { 28 } else { 48 })
+                .y_label_area_size(80);
             if p.log {
                 let (lo, hi) = (lo / 1.5, hi * 1.5);
                 let mut chart = b
@@ -396,6 +631,210 @@ pub fn curves(
     Ok(())
 }
 
+/// Ticks for a log axis over [lo, hi]: 1-2-5 per decade, or 1…9 where that leaves fewer than
+/// three inside — always some labelled ticks within the data.
+pub fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
+    if !(lo > 0.0 && hi > lo && lo.is_finite() && hi.is_finite()) {
+        return Vec::new();
+    }
+    let (d0, d1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    let pick = |mantissas: &[f64]| -> Vec<f64> {
+        (d0..=d1)
+            .flat_map(|d| mantissas.iter().map(move |m| m * 10f64.powi(d)))
+            .map(|v| format!("{v:.3e}").parse::<f64>().unwrap_or(v))
+            .filter(|v| *v >= lo && *v <= hi)
+            .collect()
+    };
+    let coarse = pick(&[1.0, 2.0, 5.0]);
+    if coarse.len() >= 3 {
+        coarse
+    } else {
+        pick(&[1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0])
+    }
+}
+
+/// An axis whose labelled (bold) ticks are exactly `keys`; the light grid is the inner axis'
+/// own (`light: false`: none).
+struct Keyed<R: Ranged<ValueType = f64>> {
+    inner: R,
+    keys: Vec<f64>,
+    light: bool,
+}
+
+impl<R: Ranged<ValueType = f64>> Ranged for Keyed<R> {
+    type FormatOption = plotters::coord::ranged1d::DefaultFormatting;
+    type ValueType = f64;
+    fn map(&self, v: &f64, limit: (i32, i32)) -> i32 {
+        self.inner.map(v, limit)
+    }
+    fn key_points<H: plotters::coord::ranged1d::KeyPointHint>(&self, hint: H) -> Vec<f64> {
+        if hint.weight().allow_light_points() {
+            if self.light {
+                self.inner.key_points(hint)
+            } else {
+                Vec::new()
+            }
+        } else {
+            self.keys.clone()
+        }
+    }
+    fn range(&self) -> std::ops::Range<f64> {
+        self.inner.range()
+    }
+    fn axis_pixel_range(&self, limit: (i32, i32)) -> std::ops::Range<i32> {
+        self.inner.axis_pixel_range(limit)
+    }
+}
+
+/// What a convergence picture shows.
+pub struct Convergence<'a> {
+    /// Channel names.
+    pub names: &'a [String],
+    /// η per iteration per channel, %.
+    pub eta: &'a [Vec<f64>],
+    /// The iteration each one corrected (None for the linear solution).
+    pub from: &'a [Option<usize>],
+    /// The target η, % (drawn when positive).
+    pub target: f64,
+    /// The best iteration (marked).
+    pub best: usize,
+}
+
+/// η per channel against iteration on a log axis: integer iteration ticks, labelled log ticks
+/// within the data (`log_ticks`), the target as a dashed line, each iteration joined to the one
+/// it corrected (a step back of the divergence guard shows as a branch from the earlier
+/// iteration, the discarded one drawn hollow), the best iteration ringed, the legend above the
+/// plot. At least 1400 × 800 px; never replaces an existing file.
+pub fn convergence(c: &Convergence<'_>, title: &str, path: &Path) -> Result<(), ReportError> {
+    let n = c.eta.len();
+    if n == 0 || c.names.is_empty() {
+        return Err(ReportError::Invalid(
+            "nothing to plot: no iteration was played".into(),
+        ));
+    }
+    refuse_existing(path)?;
+    register_font();
+    let floor = 1e-9;
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for e in c.eta.iter().flatten() {
+        if e.is_finite() {
+            lo = lo.min(e.max(floor));
+            hi = hi.max(e.max(floor));
+        }
+    }
+    if c.target > 0.0 {
+        lo = lo.min(c.target);
+        hi = hi.max(c.target);
+    }
+    if !(lo.is_finite() && hi >= lo) {
+        (lo, hi) = (0.1, 10.0);
+    }
+    let (lo, hi) = (lo / 1.4, hi * 1.4);
+    let ticks = log_ticks(lo, hi);
+    // iterations that a later one did not continue from because the guard went back past them
+    let discarded: Vec<bool> = (0..n)
+        .map(|i| (i + 1..n).any(|j| c.from[j].is_some_and(|f| f < i)) && i != c.best)
+        .collect();
+    let tmp = png_beside(path)?;
+    {
+        let root = BitMapBackend::new(&tmp, (1400, 800)).into_drawing_area();
+        root.fill(&WHITE).map_err(draw_err)?;
+        let root = root
+            .titled(title, (FAMILY, 28).into_font())
+            .map_err(draw_err)?;
+        let (strip, rest) = root.split_vertically(44);
+        let mut entries: Vec<(String, ShapeStyle)> = c
+            .names
+            .iter()
+            .enumerate()
+            .map(|(k, name)| (name.clone(), COLOURS[k % COLOURS.len()].stroke_width(3)))
+            .collect();
+        if c.target > 0.0 {
+            entries.push((
+                format!("target {} %", tick(c.target)),
+                BLACK.stroke_width(1),
+            ));
+        }
+        if c.names.len() <= 12 {
+            legend_strip(&strip, &entries)?;
+        }
+        let x_keys: Vec<f64> = (0..n).map(|i| i as f64).collect();
+        let mut chart = ChartBuilder::on(&rest)
+            .margin(16)
+            .x_label_area_size(48)
+            .y_label_area_size(80)
+            .build_cartesian_2d(
+                Keyed {
+                    inner: plotters::coord::types::RangedCoordf64::from(-0.3..(n as f64 - 0.7)),
+                    keys: x_keys,
+                    light: false,
+                },
+                Keyed {
+                    inner: LogCoord::<f64>::from((lo..hi).log_scale()),
+                    keys: ticks,
+                    light: true,
+                },
+            )
+            .map_err(draw_err)?;
+        chart
+            .configure_mesh()
+            .x_desc("iteration")
+            .y_desc("η [%]")
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&|v| tick(*v))
+            .label_style((FAMILY, 15))
+            .axis_desc_style((FAMILY, 17))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(draw_err)?;
+        if c.target > 0.0 {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(-0.3, c.target), (n as f64 - 0.7, c.target)],
+                    10,
+                    6,
+                    BLACK.stroke_width(1),
+                ))
+                .map_err(draw_err)?;
+        }
+        for (k, _) in c.names.iter().enumerate() {
+            let colour = COLOURS[k % COLOURS.len()];
+            let at = |i: usize| {
+                (
+                    i as f64,
+                    c.eta[i].get(k).copied().unwrap_or(f64::NAN).max(floor),
+                )
+            };
+            for j in 1..n {
+                let f = c.from[j].unwrap_or(j - 1);
+                chart
+                    .draw_series(LineSeries::new([at(f), at(j)], colour.stroke_width(2)))
+                    .map_err(draw_err)?;
+            }
+            for (i, &gone) in discarded.iter().enumerate() {
+                let style = if gone {
+                    colour.stroke_width(2)
+                } else {
+                    colour.filled()
+                };
+                chart
+                    .draw_series(std::iter::once(Circle::new(at(i), 5, style)))
+                    .map_err(draw_err)?;
+            }
+            chart
+                .draw_series(std::iter::once(Circle::new(
+                    at(c.best),
+                    10,
+                    colour.stroke_width(1),
+                )))
+                .map_err(draw_err)?;
+        }
+        root.present().map_err(draw_err)?;
+    }
+    place(tmp, path, None)?;
+    Ok(())
+}
+
 /// One model's poles and zeros for a pole–zero map.
 pub struct PoleZero<'a> {
     /// Panel title.
@@ -407,7 +846,7 @@ pub struct PoleZero<'a> {
 }
 
 /// Pole–zero maps side by side, each with the unit circle (stability boundary of discrete
-/// models, sec. 5.3.3). At least 1400 × 800 px; never replaces an existing file.
+/// models, sec. 5.3.3) on equal scales, the counts in the caption (no legend over the map). At least 1400 × 800 px; never replaces an existing file.
 pub fn pole_zero(maps: &[PoleZero<'_>], title: &str, path: &Path) -> Result<(), ReportError> {
     if maps.is_empty() {
         return Err(ReportError::Invalid(
@@ -441,8 +880,26 @@ pub fn pole_zero(maps: &[PoleZero<'_>], title: &str, path: &Path) -> Result<(), 
                 0 => format!("{} {what}", v.len()),
                 k => format!("{} {what} ({k} beyond the view)", v.len()),
             };
-            let mut chart = ChartBuilder::on(area)
-                .caption(m.label, (FAMILY, 20))
+            // equal scales on both axes (the unit circle a circle): the plotting area made
+            // square by narrowing the panel
+            let (w, h) = area.dim_in_pixel();
+            let (w, h) = (w as i32, h as i32);
+            // plotting area = panel − label areas (60 left, 44 below) − margins (2 × 16) − caption
+            let (plot_w, plot_h) = (w - 60 - 32, h - 44 - 32 - 34);
+            let (sx, sy) = if plot_w > plot_h {
+                ((plot_w - plot_h) / 2, 0)
+            } else {
+                (0, (plot_h - plot_w) / 2)
+            };
+            let area = area.margin(sy, sy, sx, sx);
+            let caption = format!(
+                "{}: {}, {}",
+                m.label,
+                note(m.poles, "poles ×"),
+                note(m.zeros, "zeros ○")
+            );
+            let mut chart = ChartBuilder::on(&area)
+                .caption(caption, (FAMILY, 18))
                 .margin(16)
                 .x_label_area_size(44)
                 .y_label_area_size(60)
@@ -452,6 +909,8 @@ pub fn pole_zero(maps: &[PoleZero<'_>], title: &str, path: &Path) -> Result<(), 
                 .configure_mesh()
                 .x_desc("real")
                 .y_desc("imaginary")
+                .x_label_formatter(&|v| tick(if v.abs() < 1e-9 { 0.0 } else { *v }))
+                .y_label_formatter(&|v| tick(if v.abs() < 1e-9 { 0.0 } else { *v }))
                 .label_style((FAMILY, 15))
                 .axis_desc_style((FAMILY, 17))
                 .light_line_style(RGBColor(235, 235, 235))
@@ -465,9 +924,7 @@ pub fn pole_zero(maps: &[PoleZero<'_>], title: &str, path: &Path) -> Result<(), 
                 .collect();
             chart
                 .draw_series(LineSeries::new(circle, BLACK.stroke_width(1)))
-                .map_err(draw_err)?
-                .label("unit circle")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], BLACK));
+                .map_err(draw_err)?;
             let (pc, zc) = (COLOURS[1], COLOURS[0]);
             chart
                 .draw_series(
@@ -476,9 +933,7 @@ pub fn pole_zero(maps: &[PoleZero<'_>], title: &str, path: &Path) -> Result<(), 
                         .filter(inside)
                         .map(|z| Cross::new((z.re, z.im), 7, pc.stroke_width(2))),
                 )
-                .map_err(draw_err)?
-                .label(note(m.poles, "poles"))
-                .legend(move |(x, y)| Cross::new((x + 12, y), 6, pc.stroke_width(2)));
+                .map_err(draw_err)?;
             chart
                 .draw_series(
                     m.zeros
@@ -486,10 +941,7 @@ pub fn pole_zero(maps: &[PoleZero<'_>], title: &str, path: &Path) -> Result<(), 
                         .filter(inside)
                         .map(|z| Circle::new((z.re, z.im), 6, zc.stroke_width(2))),
                 )
-                .map_err(draw_err)?
-                .label(note(m.zeros, "zeros"))
-                .legend(move |(x, y)| Circle::new((x + 12, y), 5, zc.stroke_width(2)));
-            legend_box(&mut chart, 14)?;
+                .map_err(draw_err)?;
         }
         root.present().map_err(draw_err)?;
     }
@@ -497,12 +949,15 @@ pub fn pole_zero(maps: &[PoleZero<'_>], title: &str, path: &Path) -> Result<(), 
     Ok(())
 }
 
-/// A bar chart of one value per label with a dashed reference level (e.g. damage ratio 1). At
-/// least 1400 × 800 px; never replaces an existing file.
+/// A bar chart of one value per label with a dashed reference level (e.g. damage ratio 1), an
+/// optional acceptance band shaded behind the bars (bars outside it drawn in the warning colour)
+/// and every bar's value written above it. At least 1400 × 800 px; never replaces an existing
+/// file.
 pub fn bars(
     labels: &[String],
     values: &[f64],
     reference: Option<f64>,
+    band: Option<(f64, f64)>,
     title: &str,
     ylabel: &str,
     path: &Path,
@@ -521,24 +976,58 @@ pub fn bars(
         .iter()
         .map(|v| finite(*v))
         .chain(reference)
+        .chain(band.map(|b| b.1))
         .fold(0.0f64, f64::max)
         .max(1e-12)
-        * 1.15;
+        * 1.18;
+    let n = labels.len();
+    // many bars: narrower, labels turned, values left out past 40
+    let width = (1400u32).max(40 * n as u32).min(8000);
     let tmp = png_beside(path)?;
     {
-        let root = BitMapBackend::new(&tmp, (1400, 800)).into_drawing_area();
+        let root = BitMapBackend::new(&tmp, (width, 800)).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err)?;
         let root = root
             .titled(title, (FAMILY, 28).into_font())
             .map_err(draw_err)?;
-        let n = labels.len();
-        let mut chart = ChartBuilder::on(&root)
+        let (strip, rest) = root.split_vertically(40);
+        let mut entries = Vec::new();
+        if let Some(r) = reference {
+            entries.push((format!("reference {}", tick(r)), COLOURS[1].stroke_width(2)));
+        }
+        if let Some((lo, hi)) = band {
+            entries.push((
+                format!("acceptance {} … {}", tick(lo), tick(hi)),
+                RGBColor(200, 235, 200).stroke_width(12),
+            ));
+            entries.push(("outside".into(), COLOURS[3].stroke_width(12)));
+        }
+        legend_strip(&strip, &entries)?;
+        let long = labels.iter().map(|l| l.chars().count()).max().unwrap_or(0);
+        let turned = n > 8 && long > 8;
+        let mut chart = ChartBuilder::on(&rest)
             .margin(20)
-            .x_label_area_size(60)
+            .x_label_area_size(if turned { 140 } else { 60 })
             .y_label_area_size(80)
             .build_cartesian_2d((0..n.saturating_sub(1)).into_segmented(), 0.0..top)
             .map_err(draw_err)?;
+        if let Some((lo, hi)) = band {
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [
+                        (SegmentValue::Exact(0), lo),
+                        (SegmentValue::Exact(n), hi.min(top)),
+                    ],
+                    RGBColor(200, 235, 200).filled(),
+                )))
+                .map_err(draw_err)?;
+        }
         let names = labels.to_vec();
+        let label_style = if turned {
+            TextStyle::from((FAMILY, 14).into_font()).transform(FontTransform::Rotate90)
+        } else {
+            TextStyle::from((FAMILY, 15).into_font())
+        };
         chart
             .configure_mesh()
             .disable_x_mesh()
@@ -547,25 +1036,46 @@ pub fn bars(
                 SegmentValue::CenterOf(i) => names.get(*i).cloned().unwrap_or_default(),
                 _ => String::new(),
             })
+            .x_label_style(label_style)
+            .y_label_formatter(&|v| tick(*v))
             .y_desc(ylabel)
             .label_style((FAMILY, 15))
             .axis_desc_style((FAMILY, 17))
             .light_line_style(RGBColor(235, 235, 235))
             .draw()
             .map_err(draw_err)?;
+        let outside = |v: f64| band.is_some_and(|(lo, hi)| !(lo..=hi).contains(&v));
+        // a gap of 35 % of each bar's slot keeps the bars apart and the band visible
+        let slot = (width as f64 - 140.0) / n as f64;
+        let gap = (slot * 0.175).round() as u32;
         chart
             .draw_series(values.iter().enumerate().map(|(i, v)| {
+                let colour = if outside(*v) { COLOURS[3] } else { COLOURS[0] };
                 let mut r = Rectangle::new(
                     [
                         (SegmentValue::Exact(i), 0.0),
                         (SegmentValue::Exact(i + 1), finite(*v)),
                     ],
-                    COLOURS[0].filled(),
+                    colour.filled(),
                 );
-                r.set_margin(0, 0, 30, 30);
+                r.set_margin(0, 0, gap, gap);
                 r
             }))
             .map_err(draw_err)?;
+        if let Some((lo, hi)) = band {
+            // the band's edges stay visible across the bars
+            for edge in [lo, hi] {
+                chart
+                    .draw_series(LineSeries::new(
+                        vec![
+                            (SegmentValue::Exact(0), edge),
+                            (SegmentValue::Exact(n), edge),
+                        ],
+                        RGBColor(60, 160, 60).stroke_width(1),
+                    ))
+                    .map_err(draw_err)?;
+            }
+        }
         if let Some(r) = reference {
             chart
                 .draw_series(DashedLineSeries::new(
@@ -574,6 +1084,38 @@ pub fn bars(
                     6,
                     COLOURS[1].stroke_width(2),
                 ))
+                .map_err(draw_err)?;
+        }
+        if n <= 40 {
+            use plotters::style::text_anchor::{HPos, Pos, VPos};
+            // the value inside the top of a tall bar (white), above a short one
+            let inside: TextStyle = TextStyle::from((FAMILY, 16).into_font())
+                .color(&WHITE)
+                .pos(Pos::new(HPos::Center, VPos::Top));
+            let above: TextStyle =
+                TextStyle::from((FAMILY, 16).into_font()).pos(Pos::new(HPos::Center, VPos::Bottom));
+            chart
+                .draw_series(values.iter().enumerate().map(|(i, v)| {
+                    let text = if v.is_finite() {
+                        sig3(*v)
+                    } else {
+                        "–".into()
+                    };
+                    let y = finite(*v);
+                    if y > 0.12 * top {
+                        Text::new(
+                            text,
+                            (SegmentValue::CenterOf(i), y - 0.015 * top),
+                            inside.clone(),
+                        )
+                    } else {
+                        Text::new(
+                            text,
+                            (SegmentValue::CenterOf(i), y + 0.01 * top),
+                            above.clone(),
+                        )
+                    }
+                }))
                 .map_err(draw_err)?;
         }
         root.present().map_err(draw_err)?;
@@ -612,6 +1154,136 @@ pub(crate) mod tests {
         assert_eq!(tick(-0.5), "-0.5");
         assert_eq!(tick(123456.0), "1.23e5");
         assert_eq!(tick(0.0), "0");
+    }
+
+    /// Pixels of exactly `colour` in a decoded PNG.
+    pub(crate) fn count_colour(p: &Path, colour: RGBColor) -> usize {
+        let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(p).unwrap()));
+        let mut r = dec.read_info().unwrap();
+        let mut buf = vec![0; r.output_buffer_size()];
+        let info = r.next_frame(&mut buf).unwrap();
+        let px = info.color_type.samples();
+        buf[..info.buffer_size()]
+            .chunks(px)
+            .filter(|c| c[0] == colour.0 && c[1] == colour.1 && c[2] == colour.2)
+            .count()
+    }
+
+    #[test]
+    fn the_desired_stays_visible_where_the_achieved_agrees_with_it() {
+        let d = tempfile::tempdir().unwrap();
+        let a = Signals::from_channels(
+            100.0,
+            vec![(0..3000).map(|i| (i as f64 * 0.07).sin() * 50.0).collect()],
+            None,
+        )
+        .unwrap();
+        let b = a.clone();
+        for (name, error) in [("plain.png", false), ("error.png", true)] {
+            let p = d.path().join(name);
+            time_history_with(
+                &[
+                    Series {
+                        label: "desired",
+                        signals: &a,
+                    },
+                    Series {
+                        label: "achieved",
+                        signals: &b,
+                    },
+                ],
+                "identical",
+                &p,
+                &TimeLayout { t0: 0.0, error },
+            )
+            .unwrap();
+            // the achieved line lies exactly on the desired one: the desired's band still shows
+            // on both sides of it along the whole record (thousands of pixels; the legend's
+            // sample alone is 216, and a desired drawn as a line under the achieved one showed
+            // nothing else)
+            let visible = count_colour(&p, REFERENCE);
+            assert!(
+                visible > 3000,
+                "{name}: {visible} pixels of the desired colour"
+            );
+        }
+        // a zoom keeps the record's time axis, and too many channels are refused with the fix
+        let many = Signals::zeros(100.0, MAX_PANELS + 1, 10).unwrap();
+        let e = time_history(
+            &[Series {
+                label: "x",
+                signals: &many,
+            }],
+            "t",
+            &d.path().join("many.png"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("select the channels"), "{e}");
+    }
+
+    #[test]
+    fn log_ticks_always_label_the_data_range() {
+        // vehicle4's η 1.5…7.6 %: 1-2-5 gives 2 and 5, too few, so 1…9 fill in
+        assert_eq!(log_ticks(1.5, 7.6), vec![1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]);
+        assert_eq!(
+            log_ticks(0.3, 80.0),
+            vec![0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0]
+        );
+        assert!(log_ticks(0.0, 1.0).is_empty());
+    }
+
+    #[test]
+    fn numbers_read_at_significant_digits() {
+        assert_eq!(sig3(0.7148377827889717), "0.715");
+        assert_eq!(sig3(0.0000000000016237614281431027), "1.62e-12");
+        assert_eq!(sig3(2.0), "2.00");
+        assert_eq!(sig3(250.0), "250");
+        assert_eq!(sig3(100000.0), "1.00e5");
+        assert_eq!(sig3(-5.849), "-5.85");
+        assert_eq!(sig(0.99987, 4), "0.9999");
+        assert_eq!(sig3(f64::INFINITY), "∞");
+    }
+
+    #[test]
+    fn a_convergence_picture_with_a_step_back() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("c.png");
+        let names = vec!["a".to_string(), "b".to_string()];
+        let eta = vec![
+            vec![7.6, 5.0],
+            vec![3.0, 2.0],
+            vec![4.0, 2.6],
+            vec![1.5, 1.2],
+        ];
+        let from = vec![None, Some(0), Some(1), Some(1)];
+        convergence(
+            &Convergence {
+                names: &names,
+                eta: &eta,
+                from: &from,
+                target: 2.0,
+                best: 3,
+            },
+            "c",
+            &p,
+        )
+        .unwrap();
+        let (w, h, var) = decode(&p);
+        assert_eq!((w, h), (1400, 800));
+        assert!(var > 50.0);
+        assert!(convergence(
+            &Convergence {
+                names: &names,
+                eta: &[],
+                from: &[],
+                target: 0.0,
+                best: 0
+            },
+            "c",
+            &d.path().join("e.png")
+        )
+        .is_err());
     }
 
     #[test]

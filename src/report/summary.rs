@@ -3,7 +3,10 @@
 //! of the best iteration, the model and the inversion choice with its trace, and links every
 //! picture. Nothing already in the folder is replaced.
 
-use super::{bars, curves, pole_zero, time_history, FreqPanel, PoleZero, ReportError, Series};
+use super::{
+    bars, curves, pole_zero, time_history, time_history_with, FreqPanel, PoleZero, ReportError,
+    Series, TimeLayout,
+};
 use crate::dsp::{psd, Detrend, WelchOptions, Window};
 use crate::invert::Inverse;
 use crate::iterate::History;
@@ -37,6 +40,10 @@ pub struct ReportInput<'a> {
     pub identification: Option<(&'a Signals, &'a Signals)>,
     /// Basquin exponent of the damage ratios.
     pub b: f64,
+    /// The damage ratios' acceptance band (shaded on the bars).
+    pub damage_band: Option<(f64, f64)>,
+    /// The acceptance verdict: passed, and the lines saying why.
+    pub verdict: Option<(bool, Vec<String>)>,
 }
 
 /// The files written.
@@ -68,16 +75,27 @@ fn largest_error(desired: &Signals, err: &Signals) -> usize {
     best.0
 }
 
+/// The channel whose error at sample `at`, relative to its desired RMS, is the largest.
+fn largest_error_channel(desired: &Signals, err: &Signals, at: usize) -> usize {
+    let mut best = (0usize, -1.0f64);
+    for (c, (d, e)) in desired.iter_channels().zip(err.iter_channels()).enumerate() {
+        let rms = (d.iter().map(|v| v * v).sum::<f64>() / d.len().max(1) as f64).sqrt();
+        let r = e.get(at).map_or(0.0, |v| v.abs()) / rms.max(1e-300);
+        if r > best.1 {
+            best = (c, r);
+        }
+    }
+    best.0
+}
+
+/// A time in seconds to the hundredth.
+fn secs(v: f64) -> String {
+    format!("{v:.2}")
+}
+
+/// A number for people: three significant digits (`super::sig3`).
 fn fmt(v: f64) -> String {
-    if !v.is_finite() {
-        return "∞".into();
-    }
-    let a = v.abs();
-    if a != 0.0 && !(1e-3..1e5).contains(&a) {
-        format!("{v:.3e}")
-    } else {
-        format!("{v:.3}")
-    }
+    super::sig3(v)
 }
 
 /// Draws every picture into `dir` (which must exist) and writes `dir/report.md`.
@@ -192,7 +210,8 @@ impl Pictures<'_> {
             ..
         } = self.parts();
         let p = dir.join("desired_vs_achieved.png");
-        time_history(
+        let _ = error;
+        time_history_with(
             &[
                 Series {
                     label: "desired",
@@ -202,15 +221,18 @@ impl Pictures<'_> {
                     label: best_label,
                     signals: achieved,
                 },
-                Series {
-                    label: "error",
-                    signals: error,
-                },
             ],
             &format!("{title}: desired and achieved responses"),
             &p,
+            &TimeLayout {
+                t0: 0.0,
+                error: true,
+            },
         )?;
-        pictures.push(("Desired and achieved responses, with the error".into(), p));
+        pictures.push((
+            "Desired and achieved responses, the error under each on its own scale".into(),
+            p,
+        ));
         Ok(())
     }
 
@@ -231,9 +253,15 @@ impl Pictures<'_> {
         let (i0, i1) = (at.saturating_sub(half), (at + half).min(desired.len()));
         if i1 > i0 + 1 {
             let cut = |s: &Signals| s.slice_samples(i0, i1).map_err(ReportError::from);
-            let (d, a, e) = (cut(desired)?, cut(achieved)?, cut(error)?);
+            let (d, a) = (cut(desired)?, cut(achieved)?);
             let p = dir.join("largest_error_zoom.png");
-            time_history(
+            let (t0, t1, at_t) = (
+                i0 as f64 / desired.fs(),
+                i1 as f64 / desired.fs(),
+                at as f64 / desired.fs(),
+            );
+            let worst = largest_error_channel(desired, error, at);
+            time_history_with(
                 &[
                     Series {
                         label: "desired",
@@ -243,23 +271,22 @@ impl Pictures<'_> {
                         label: best_label,
                         signals: &a,
                     },
-                    Series {
-                        label: "error",
-                        signals: &e,
-                    },
                 ],
                 &format!(
-                    "{title}: around the largest error, {:.3} s",
-                    at as f64 / desired.fs()
+                    "{title}: around the largest error, {} at {} s",
+                    desired.names()[worst],
+                    secs(at_t)
                 ),
                 &p,
+                &TimeLayout { t0, error: true },
             )?;
             pictures.push((
                 format!(
-                    "Zoom around the largest error ({:.3} s … {:.3} s; the time axis starts at the \
-                     zoom)",
-                    i0 as f64 / desired.fs(),
-                    i1 as f64 / desired.fs()
+                    "Zoom around the largest error ({} at {} s; {} … {} s)",
+                    desired.names()[worst],
+                    secs(at_t),
+                    secs(t0),
+                    secs(t1)
                 ),
                 p,
             ));
@@ -278,31 +305,25 @@ impl Pictures<'_> {
             ..
         } = self.parts();
         let p = dir.join("convergence.png");
-        curves(
-            &[FreqPanel {
-                ylabel: "η [%]".into(),
-                log: true,
-                curves: desired
-                    .names()
-                    .iter()
-                    .enumerate()
-                    .map(|(c, n)| {
-                        (
-                            n.clone(),
-                            h.iterations
-                                .iter()
-                                .enumerate()
-                                .map(|(i, it)| (i as f64, it.eta[c].max(1e-9)))
-                                .collect(),
-                        )
-                    })
-                    .collect(),
-            }],
+        let eta: Vec<Vec<f64>> = h.iterations.iter().map(|it| it.eta.clone()).collect();
+        let from: Vec<Option<usize>> = h.iterations.iter().map(|it| it.from).collect();
+        super::convergence(
+            &super::Convergence {
+                names: desired.names(),
+                eta: &eta,
+                from: &from,
+                target: h.target,
+                best: h.best,
+            },
             &format!("{title}: convergence"),
-            "iteration",
             &p,
         )?;
-        pictures.push(("η per channel against iteration (log scale)".into(), p));
+        pictures.push((
+            "η per channel against iteration (log scale; the best iteration ringed, the target \
+             dashed, a step back of the guard drawn from the iteration it returned to)"
+                .into(),
+            p,
+        ));
         Ok(())
     }
 
@@ -468,6 +489,7 @@ impl Pictures<'_> {
             desired.names(),
             &ratios,
             Some(1.0),
+            input.damage_band,
             &format!("{title}: damage ratio achieved / desired (b = {})", input.b),
             "damage ratio",
             &p,
@@ -527,6 +549,31 @@ fn markdown(
     );
     if let Some(why) = &h.stopped {
         let _ = writeln!(md, "**Stopped by a limit** at {why}.\n");
+    }
+    if let Some((passed, lines)) = &input.verdict {
+        let _ = writeln!(
+            md,
+            "## Verdict: {}\n",
+            if *passed {
+                "accepted"
+            } else {
+                "**NOT accepted**"
+            }
+        );
+        for l in lines {
+            let _ = writeln!(md, "- {l}");
+        }
+        let _ = writeln!(md);
+    }
+    if h.target > 0.0 {
+        let worst = best.eta.iter().fold(0.0f64, |a, v| a.max(*v));
+        let _ = writeln!(
+            md,
+            "Target η {} %: the best iteration's largest η is {} % ({}).\n",
+            fmt(h.target),
+            fmt(worst),
+            if worst <= h.target { "met" } else { "not met" }
+        );
     }
     let _ = writeln!(md, "## η per channel per iteration (%)\n");
     let _ = writeln!(md, "| iteration | {} |", desired.names().join(" | "));
@@ -645,6 +692,8 @@ mod tests {
             }),
             identification: Some((&u, &y)),
             b: 5.0,
+            damage_band: Some((0.8, 1.25)),
+            verdict: Some((false, vec!["a: η 3.21 % > 3 %".into()])),
         };
         let w = write(&input, dir.path()).unwrap();
         assert_eq!(w.pictures.len(), 9, "{:?}", w.pictures);
@@ -671,6 +720,20 @@ mod tests {
             }
         }
         assert!(md.contains("| 0 |") && md.contains("| 2") && md.contains("damage ratio"));
+        // the verdict comes first, and numbers read at three significant digits
+        assert!(
+            md.contains("## Verdict: **NOT accepted**\n\n- a: η 3.21 % > 3 %"),
+            "{md}"
+        );
+        let table = md.split("## η per channel").nth(1).unwrap();
+        for row in table
+            .lines()
+            .filter(|l| l.starts_with("| ") && l.as_bytes()[2].is_ascii_digit())
+        {
+            for cell in row.split('|').skip(2).filter(|c| !c.trim().is_empty()) {
+                assert!(cell.trim().chars().count() <= 9, "{row}");
+            }
+        }
         // nothing is replaced
         assert!(write(&input, dir.path())
             .unwrap_err()

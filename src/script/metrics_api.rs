@@ -288,4 +288,48 @@ assert(total == 4.0 && m.range_edges.len() == 10);"#,
     };
     api.module_fn("metrics", "range_mean", move |s: Signals| rm(s, Map::new()));
     api.module_fn("metrics", "range_mean", rm);
+
+    api.doc(
+        "method",
+        "x.sig(digits: int) -> string",
+        "A number, or an array of numbers (nested arrays too), at `digits` significant digits \
+         for people — plain from 1e-3 to 1e5, scientific beyond, trailing zeros kept — as the \
+         reports and summaries print them (files and run.json keep full precision).",
+        r#"assert(0.7148377827889717.sig(3) == "0.715");
+assert(123456.0.sig(3) == "1.23e5" && 2.sig(3) == "2.00");
+assert([3.77, 0.6738934].sig(2) == "[3.8, 0.67]");
+print(`η ${[0.7148, 2.0106].sig(3)} %`);"#,
+    );
+    let digits = |d: i64| -> RhaiResultOf<usize> {
+        if (1..=17).contains(&d) {
+            Ok(d as usize)
+        } else {
+            fail(format!(
+                "sig: {d} significant digits; give 1 to 17 (3 is what reports use)"
+            ))
+        }
+    };
+    api.global("sig", move |x: f64, d: i64| {
+        Ok::<String, Box<rhai::EvalAltResult>>(crate::human::sig(x, digits(d)?))
+    });
+    api.global("sig", move |x: i64, d: i64| {
+        Ok::<String, Box<rhai::EvalAltResult>>(crate::human::sig(x as f64, digits(d)?))
+    });
+    api.global("sig", move |a: Array, d: i64| {
+        let d = digits(d)?;
+        fn one(v: &Dynamic, d: usize) -> Result<String, String> {
+            if let Some(a) = v.read_lock::<Array>() {
+                let parts: Result<Vec<String>, String> = a.iter().map(|x| one(x, d)).collect();
+                return Ok(format!("[{}]", parts?.join(", ")));
+            }
+            match super::options::as_f64(v) {
+                Some(x) => Ok(crate::human::sig(x, d)),
+                None => Err(format!(
+                    "sig: {} is not a number; give numbers or arrays of numbers",
+                    super::options::type_of(v)
+                )),
+            }
+        }
+        one(&Dynamic::from_array(a), d).or_else(fail)
+    });
 }

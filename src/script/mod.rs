@@ -1,5 +1,5 @@
 //! The Rhai host — the only module that knows Rhai. It builds a sandboxed engine for one campaign
-//! run, registers the script API (DESIGN.md §3) with its documentation, embeds the `stdlib/`
+//! run, registers the script API with its documentation, embeds the `stdlib/`
 //! modules, resolves `import`s inside the campaign root, and renders script errors with
 //! `file:line:col`, the source line, a caret and the call chain.
 
@@ -146,6 +146,11 @@ pub fn run_campaign(
     let to = session.clone();
     let _progress = crate::progress::install(Rc::new(move |what: &str, done, total| {
         to.progress(what, done, total)
+    }));
+    // and the core's news (one line per iteration of the drive loop) is printed as it happens
+    let to = session.clone();
+    let _notes = crate::progress::install_notes(Rc::new(move |what: &str, text: &str| {
+        to.output("print", &format!("{what}: {text}"))
     }));
     let (engine, _docs) = build_engine(session, limits, sources.clone());
     let mut scope = Scope::new();

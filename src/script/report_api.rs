@@ -27,7 +27,19 @@ fn summary(m: &Model, func: &str) -> RhaiResultOf<ModelSummary> {
 
 fn report_write(s: &Session, h: &HistoryHandle, dir: &str, o: Map) -> RhaiResultOf<String> {
     const F: &str = "report::write";
-    let o = Opts::new(F, o, &["inverse", "model", "identification", "b", "title"])?;
+    let o = Opts::new(
+        F,
+        o,
+        &[
+            "inverse",
+            "model",
+            "identification",
+            "b",
+            "title",
+            "damage_band",
+            "verdict",
+        ],
+    )?;
     let inverse = match o.get("inverse") {
         None => None,
         Some(v) => match v.clone().try_cast::<InverseHandle>() {
@@ -66,6 +78,41 @@ fn report_write(s: &Session, h: &HistoryHandle, dir: &str, o: Map) -> RhaiResult
         }
     };
     let b = o.positive("b")?.unwrap_or(5.0);
+    let damage_band = match o.numbers("damage_band")? {
+        None => None,
+        Some(v) if v.len() == 2 && v[0] >= 0.0 && v[1] > v[0] => Some((v[0], v[1])),
+        Some(_) => {
+            return fail(format!(
+                "{F}: option `damage_band` must be [lo, hi] with 0 ≤ lo < hi (e.g. [0.5, 2])"
+            ))
+        }
+    };
+    let verdict = match o.get("verdict") {
+        None => None,
+        Some(v) => {
+            let parsed = v.read_lock::<Map>().and_then(|m| {
+                let passed = m.get("passed")?.as_bool().ok()?;
+                let lines = m
+                    .get("lines")
+                    .map(|l| {
+                        l.read_lock::<Array>()
+                            .map(|a| a.iter().map(|x| x.to_string()).collect::<Vec<_>>())
+                            .unwrap_or_default()
+                    })
+                    .unwrap_or_default();
+                Some((passed, lines))
+            });
+            match parsed {
+                Some(p) => Some(p),
+                None => {
+                    return fail(format!(
+                        "{F}: option `verdict` must be #{{passed: bool, lines: [strings]}} (what \
+                         policies::accept returns)"
+                    ))
+                }
+            }
+        }
+    };
     let title = o
         .string("title", &[])?
         .unwrap_or_else(|| "Campaign report".into());
@@ -81,6 +128,8 @@ fn report_write(s: &Session, h: &HistoryHandle, dir: &str, o: Map) -> RhaiResult
         model,
         identification: ident.as_ref().map(|(u, y)| (u, y)),
         b,
+        damage_band,
+        verdict,
     };
     let w = err(F, write(&input, &folder))?;
     for p in w.pictures.iter().chain([&w.markdown]) {
@@ -93,21 +142,28 @@ fn report_write(s: &Session, h: &HistoryHandle, dir: &str, o: Map) -> RhaiResult
 pub fn register(api: &mut Api, session: &Rc<Session>) {
     api.doc(
         "function",
-        "report::write(history: History, dir: string [, #{inverse, model, identification, b, title}]) -> string",
-        "The campaign report in folder `dir` of the run: desired vs achieved with the error \
-         trace (whole record and a zoom around the largest error), convergence (η per channel \
-         against iteration, log scale), PSD overlay, pole–zero maps with the unit circle of \
-         `model` and `inverse`, the model fit (actual vs predicted identification drives, given \
-         `inverse` and `identification: [u, y]`), damage-ratio bars (Basquin `b`, default 5), \
-         the identification data; and `report.md` with η per channel per iteration, the best \
-         iteration's RMS / peak error, correlation and damage ratio, the model, the inversion \
-         and its trace, the events, and a link to every picture. Returns report.md's path.",
+        "report::write(history: History, dir: string [, #{inverse, model, identification, b, title, damage_band, verdict}]) -> string",
+        "The campaign report in folder `dir` of the run: desired (a light band) and achieved \
+         (a line over it) with the error in its own panel under each channel (whole record, and \
+         a zoom around the largest error on the record's time axis), convergence (η per channel \
+         against iteration, log scale, the target dashed, the best ringed, a step back of the \
+         guard drawn from the iteration it returned to), PSD overlay, pole–zero maps with the \
+         unit circle of `model` and `inverse`, the model fit (actual vs predicted \
+         identification drives, given `inverse` and `identification: [u, y]`), damage-ratio \
+         bars with their values (Basquin `b`, default 5; `damage_band` [lo, hi] shaded as the \
+         acceptance band, bars outside it in orange), the identification data; and `report.md` \
+         with the `verdict` (#{passed, lines}, as policies::accept returns it) and whether the \
+         target was met, η per channel per iteration, the best iteration's RMS / peak error, \
+         correlation and damage ratio (three significant digits), the model, the inversion and \
+         its trace, the events, and a link to every picture. Returns report.md's path.",
         r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[2.0]], 100);
 let u = excite::random(#{fs: 100, duration: 20, fade: 1, seed: 1});
 let inv = invert::forward(m);
 let h = iterate(rig::linear(m), inv, m.simulate(u), #{max_iter: 1, files: "none"});
-let md = report::write(h, "report", #{inverse: inv, model: m, identification: [u, m.simulate(u)]});
-assert(md.ends_with("report.md"));"#,
+let md = report::write(h, "report", #{inverse: inv, model: m, identification: [u, m.simulate(u)],
+                                      damage_band: [0.5, 2], verdict: policies_like(h)});
+assert(md.ends_with("report.md"));
+fn policies_like(h) { #{passed: h.eta()[h.best][0] < 3.0, lines: ["η below 3 %"]} }"#,
     );
     let s = session.clone();
     api.module_fn("report", "write", move |h: HistoryHandle, dir: &str| {
