@@ -38,7 +38,7 @@ for item in cases {
     }
     let file = if name == "single cycle" { "spring_single.png" } else { "spring_continuous.png" };
     report::overlay([desired.slice(0.5, 3.5), ht.response(1).slice(0.5, 3.5), hf.response(1).slice(0.5, 3.5)],
-                    file, #{title: `Sec. 9.2: ${name}, after one iteration`,
+                    file, #{title: `Sec. 9.2: ${name}, after one iteration`, t0: 0.5,
                             labels: ["desired", "time domain", "frequency domain"]});
 }
 fd.frf().plot("spring_frf.png");

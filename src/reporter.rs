@@ -111,7 +111,7 @@ impl Terminal {
     /// `reverso api`.
     pub fn api(&self, docs: &[ApiDoc], stdlib: &[StdlibDoc], full: bool) {
         for d in docs {
-            let first = d.doc.split(". ").next().unwrap_or(d.doc);
+            let first = first_sentence(d.doc);
             if full {
                 self.say(&format!("{}\n    {}\n", d.signature, d.doc));
                 for l in d.example.lines() {
@@ -132,7 +132,7 @@ impl Terminal {
             if full {
                 self.say(&format!("{}  [{}]\n    {}\n", d.signature, d.module, d.doc));
             } else {
-                let first = d.doc.split(". ").next().unwrap_or(&d.doc);
+                let first = first_sentence(&d.doc);
                 self.say(&format!(
                     "{:<10} {}\n           {}",
                     "stdlib",
@@ -142,6 +142,22 @@ impl Terminal {
             }
         }
     }
+}
+
+/// The first sentence of a doc text: up to the first ". " outside parentheses and brackets
+/// ("The drive iteration (sec. 6.4) …" is not cut at "sec."), at most the whole text.
+pub fn first_sentence(doc: &str) -> &str {
+    let mut depth = 0i32;
+    let bytes = doc.as_bytes();
+    for (i, c) in doc.char_indices() {
+        match c {
+            '(' | '[' => depth += 1,
+            ')' | ']' => depth -= 1,
+            '.' if depth <= 0 && bytes.get(i + 1) == Some(&b' ') => return &doc[..i],
+            _ => {}
+        }
+    }
+    doc.trim_end_matches('.')
 }
 
 impl Reporter for Terminal {

@@ -500,6 +500,13 @@ fn api_lists_every_name_with_signature_and_summary() {
             "`{needle}` missing from `reverso api`"
         );
     }
+    // every one-line summary is a whole sentence: none is cut inside a parenthesis ("The
+    // drive iteration (sec")
+    for l in o.stdout.lines().filter(|l| l.starts_with("           ")) {
+        let open = l.matches('(').count();
+        let close = l.matches(')').count();
+        assert_eq!(open, close, "a summary cut short: {l}");
+    }
     let o = reverso(d.path(), &["api", "--json"]);
     let v: serde_json::Value = serde_json::from_str(&o.stdout).unwrap();
     assert!(v.as_array().unwrap().len() >= 40);

@@ -295,8 +295,9 @@ pub fn time_history_with(
     register_font();
     let width = 1400u32;
     // panels shrink with the channel count, down to 150 px (signal and error together)
-    let panel = ((16_000 / ch as u32).clamp(150, if error { 330 } else { 260 })) as i32;
     let (top, bottom) = (84i32, 50i32);
+    let panel = ((16_000 / ch as u32).clamp(150, if error { 330 } else { 260 }) as i32)
+        .max((800 - top - bottom) / ch as i32);
     let height = ((top + bottom + panel * ch as i32) as u32).max(800);
     let plot_w = (width - 110) as usize;
     let tmp = png_beside(path)?;
@@ -314,13 +315,11 @@ pub fn time_history_with(
                 .enumerate()
                 .map(|(k, s)| (s.label.to_string(), series_style(k, n)))
                 .collect();
-            if error {
-                let what = if n == 2 {
-                    format!("error: {} − {}", first.label, series[1].label)
-                } else {
-                    format!("errors: {} − each", first.label)
-                };
-                entries.push((what, RGBColor(90, 90, 90).stroke_width(1)));
+            if error && n == 2 {
+                entries.push((
+                    format!("error: {} − {}", first.label, series[1].label),
+                    RGBColor(90, 90, 90).stroke_width(1),
+                ));
             }
             legend_strip(&strip, &entries)?;
         }
@@ -414,10 +413,15 @@ pub fn time_history_with(
                     .build_cartesian_2d(x_range.clone(), lo..hi)
                     .map_err(draw_err)?;
                 let mut mesh = chart.configure_mesh();
-                mesh.y_desc(if unit.is_empty() {
+                let what = if n == 2 {
                     "error".to_string()
                 } else {
-                    format!("error [{unit}]")
+                    format!("{} − each", first.label)
+                };
+                mesh.y_desc(if unit.is_empty() {
+                    what
+                } else {
+                    format!("{what} [{unit}]")
                 })
                 .x_label_formatter(&|v| tick(*v))
                 .y_label_formatter(&|v| tick(*v))
@@ -433,7 +437,7 @@ pub fn time_history_with(
                     let style = if n == 2 {
                         RGBColor(90, 90, 90).stroke_width(1)
                     } else {
-                        series_style(k + 1, n)
+                        series_style(k + 1, n).color.stroke_width(1)
                     };
                     chart
                         .draw_series(LineSeries::new(t, style))

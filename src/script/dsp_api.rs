@@ -32,10 +32,27 @@ fn detrend_kind(s: &str, func: &str) -> RhaiResultOf<Detrend> {
     }
 }
 
-pub(super) fn welch_options(o: &Opts) -> RhaiResultOf<WelchOptions> {
+/// The segment length when `nfft` is not given: the default 4096, or for a record shorter than
+/// two of them the largest power of two that gives at least three half-overlapping segments
+/// (at least 8 samples) — a short record gets a coarser spectrum rather than an error.
+pub(super) fn default_nfft(len: usize) -> usize {
+    let d = WelchOptions::default().nfft;
+    if len >= 2 * d {
+        return d;
+    }
+    let mut n = 8usize;
+    while n * 4 <= len {
+        n *= 2;
+    }
+    n.min(d)
+}
+
+pub(super) fn welch_options(o: &Opts, len: usize) -> RhaiResultOf<WelchOptions> {
     let d = WelchOptions::default();
     Ok(WelchOptions {
-        nfft: o.int_in("nfft", 8, 1 << 24)?.map_or(d.nfft, |v| v as usize),
+        nfft: o
+            .int_in("nfft", 8, 1 << 24)?
+            .map_or(default_nfft(len), |v| v as usize),
         overlap: o.f64_in("overlap", 0.0, 0.95)?.unwrap_or(d.overlap),
         window: match o.string("window", &["hann", "flattop", "rect"])?.as_deref() {
             Some("flattop") => Window::FlatTop,
@@ -69,11 +86,15 @@ pub fn register(api: &mut Api) {
     api.engine()
         .register_type_with_name::<SpectrumHandle>("Spectrum")
         .register_fn("to_string", |s: &mut SpectrumHandle| {
+            let lines = s.0.f.len();
             format!(
-                "Spectrum({} channels × {} lines, {} segments)",
+                "Spectrum({} channel{} × {lines} lines of {} Hz (nfft {}), {} segment{})",
                 s.0.names.len(),
-                s.0.f.len(),
-                s.0.segments
+                if s.0.names.len() == 1 { "" } else { "s" },
+                crate::human::sig3(s.0.f.get(1).copied().unwrap_or(0.0)),
+                2 * lines.saturating_sub(1),
+                s.0.segments,
+                if s.0.segments == 1 { "" } else { "s" }
             )
         })
         .register_type_with_name::<CrossHandle>("CrossSpectrum")
@@ -90,20 +111,24 @@ pub fn register(api: &mut Api) {
         "method",
         "sig.psd([#{nfft, overlap, window, detrend}]) -> Spectrum",
         "Welch power spectral density of every channel (one-sided, unit²/Hz): segments of `nfft` \
-         samples (default 4096) overlapping by `overlap` (0.5), `window` \"hann\" (default), \
+         samples (default 4096; a record shorter than 8192 samples gets the largest power of two \
+         giving three segments, which `to_string` shows) overlapping by `overlap` (0.5), `window` \"hann\" (default), \
          \"flattop\" or \"rect\", `detrend` per segment \"mean\" (default), \"linear\" or \"none\".",
         r#"let u = excite::random(#{fs: 1024, duration: 32, band: [10, 100], rms: 1, seed: 1});
 let p = u.psd(#{nfft: 1024});
 assert(p.lines == 513 && p.df == 1.0);
-assert((p.band_rms(0, 512)[0] - 1.0).abs() < 0.02);"#,
+assert((p.band_rms(0, 512)[0] - 1.0).abs() < 0.02);
+// a short record: nfft adapts instead of failing
+let short = u.slice(0, 2).psd();
+assert(short.lines == 513 && `${short}`.contains("nfft 1024"));"#,
     )
     .global("psd", |s: &mut Signals| {
-        err("psd", dsp::psd(s, &WelchOptions::default()))
-            .map(|p| SpectrumHandle(Arc::new(p)))
+        let o = Opts::empty("psd");
+        err("psd", dsp::psd(s, &welch_options(&o, s.len())?)).map(|p| SpectrumHandle(Arc::new(p)))
     })
     .global("psd", |s: &mut Signals, o: Map| {
         let o = Opts::new("psd", o, WELCH_KEYS)?;
-        err("psd", dsp::psd(s, &welch_options(&o)?)).map(|p| SpectrumHandle(Arc::new(p)))
+        err("psd", dsp::psd(s, &welch_options(&o, s.len())?)).map(|p| SpectrumHandle(Arc::new(p)))
     });
     api.doc(
         "method",
@@ -116,11 +141,14 @@ let c = u.csd(u, #{nfft: 256});
 assert(c.rows == 2 && c.cols == 2 && c.magnitude(0, 0).len() == 129);"#,
     )
     .global("csd", |s: &mut Signals, other: Signals| {
-        err("csd", dsp::csd(s, &other, &WelchOptions::default())).map(|c| CrossHandle(Arc::new(c)))
+        let o = Opts::empty("csd");
+        err("csd", dsp::csd(s, &other, &welch_options(&o, s.len())?))
+            .map(|c| CrossHandle(Arc::new(c)))
     })
     .global("csd", |s: &mut Signals, other: Signals, o: Map| {
         let o = Opts::new("csd", o, WELCH_KEYS)?;
-        err("csd", dsp::csd(s, &other, &welch_options(&o)?)).map(|c| CrossHandle(Arc::new(c)))
+        err("csd", dsp::csd(s, &other, &welch_options(&o, s.len())?))
+            .map(|c| CrossHandle(Arc::new(c)))
     });
 
     api.doc(

@@ -42,7 +42,7 @@ const FRF_KEYS: [&str; 11] = [
 fn frf_inverse(u: &Signals, y: &Signals, o: Map) -> RhaiResultOf<Inverse> {
     let func = "invert::frf";
     let o = Opts::new(func, o, &FRF_KEYS)?;
-    let welch = welch_options(&o)?;
+    let welch = welch_options(&o, u.len())?;
     let estimator = match o.string("estimator", &["h1", "h2", "hv"])?.as_deref() {
         Some("h2") => Estimator::H2,
         Some("hv") => Estimator::Hv,

@@ -10,7 +10,7 @@ use super::RhaiResultOf;
 use crate::ident::ArxModel;
 use crate::linalg::Mat;
 use crate::model::StateSpace;
-use crate::report::{time_history, Series};
+use crate::report::{time_history_with, Series, TimeLayout};
 use crate::rig::LinearRig;
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
@@ -117,7 +117,11 @@ fn plot(s: &Session, sigs: &[Signals], path: &str, o: Opts, func: &str) -> RhaiR
             signals: sig,
         })
         .collect();
-    err(func, time_history(&series, &title, &real))?;
+    let layout = TimeLayout {
+        t0: o.f64_in("t0", -1e12, 1e12)?.unwrap_or(0.0),
+        error: sigs.len() > 1 && o.bool("error")?.unwrap_or(true),
+    };
+    err(func, time_history_with(&series, &title, &real, &layout))?;
     Ok(record_png(s, path, &real))
 }
 
@@ -325,15 +329,20 @@ report::plot(s, "drives.png", #{title: "Identification drives"});"#,
     });
     api.doc(
         "function",
-        "report::overlay(series: [Signals], path: string [, #{title, labels}]) -> string",
+        "report::overlay(series: [Signals], path: string [, #{title, labels, error, t0}]) -> string",
         "Draws several signals with the same channels overlaid (e.g. desired and achieved), one \
-         panel per channel, with a legend from `labels`; returns the PNG's full path.",
-        r#"let a = excite::random(#{channels: 1, fs: 100, duration: 2, seed: 3});
-report::overlay([a, a * 0.5], "overlay.png", #{labels: ["desired", "achieved"]});"#,
+         panel per channel, the first as a light band the others lie on, with a legend from \
+         `labels` above the panels and, unless `error: false`, the differences first − each \
+         in their own panel under every channel; `t0` (s) is the time of the first sample (a \
+         slice keeps its place on the record's time axis). Returns the PNG's full path.",
+        r#"let a = excite::random(#{channels: 1, fs: 100, duration: 10, seed: 3});
+report::overlay([a, a * 0.98], "overlay.png", #{labels: ["desired", "achieved"]});
+report::overlay([a.slice(4, 6), (a * 0.98).slice(4, 6)], "zoom.png",
+                #{labels: ["desired", "achieved"], t0: 4, title: "4–6 s"});"#,
     );
     let s = session.clone();
     api.module_fn("report", "overlay", move |v: Array, p: &str, o: Map| {
-        let o = Opts::new("report::overlay", o, &["title", "labels"])?;
+        let o = Opts::new("report::overlay", o, &["title", "labels", "error", "t0"])?;
         let sigs = signals_of(&v)?;
         plot(&s, &sigs, p, o, "report::overlay")
     });
