@@ -103,7 +103,7 @@ pub fn resample(x: &[f64], p: usize, q: usize, h: &[f64]) -> Vec<f64> {
 /// Half length, in taps, of the fractional-advance interpolator (`advance`).
 pub const ADVANCE_HALF: usize = 16;
 
-/// `x` advanced by `d ≥ 0` samples: y[k] = x(k + d), the values between samples interpolated by a
+/// `x` advanced by `d ≥ 0` samples: y\[k\] = x(k + d), the values between samples interpolated by a
 /// Kaiser-windowed sinc (β = 9, 2·`ADVANCE_HALF` taps, unit gain at 0 Hz) and x taken as 0 beyond
 /// its ends (as a whole-sample advance fills the last samples with zeros). A whole `d` is an exact
 /// shift. Below 0.8 × Nyquist the interpolation error is below 5e-5 of the amplitude (tested; 2.4e-5 measured);

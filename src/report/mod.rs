@@ -175,7 +175,7 @@ fn draw_err<E: std::error::Error>(e: E) -> ReportError {
 pub struct TimeLayout {
     /// Time of the first sample, s: a zoom keeps the record's own time axis.
     pub t0: f64,
-    /// Under each channel, a panel of the differences series[0] − series[k] for every later
+    /// Under each channel, a panel of the differences `series[0] − series[k]` for every later
     /// series, on their own scale (an error a hundredth of the signal is a flat line on the
     /// signal's).
     pub error: bool,
