@@ -14,7 +14,10 @@
 //! The other settings: `duration` (s, 64), `rms` (drive RMS, 1.0), `band` ([lo, hi] Hz; default
 //! 0.3 Hz … 0.4 fs), `seed` (1), `fade` (s, 1), `orders` (the scan, [2, 4, 6, 8, 10, 12]), `kind`
 //! ("reversed_inverse", the case studies' choice, or "normal"), `iteration` (the options of
-//! `iterate`, #{max_iter: 5, target: 3.0}), `report` (folder, "report"; "" for none), `b` (damage
+//! `iterate`, #{max_iter: 5, target: 3.0}; a map given is merged into it, so #{iteration:
+//! #{limits: ..}} keeps the target), `require_acceptance` (true: a campaign that is not accepted
+//! fails with the criteria it missed, after its report is written; false: it returns with
+//! `accepted: false`), `report` (folder, "report"; "" for none), `b` (damage
 //! exponent, 5), `title`, `folder` (sub-folder of the run for the iteration files and the
 //! report, "" for the run folder itself; a second campaign of the script that asks for a taken
 //! folder gets a numbered one of its own, named after its title).
@@ -43,6 +46,7 @@ fn defaults() {
         identify: (),
         inversion: "prefer_reversed",
         acceptance: (),
+        require_acceptance: true,
     }
 }
 
@@ -55,7 +59,15 @@ fn settings(given) {
             valid.sort();
             throw `campaign: unknown setting "${k}"; the settings are ${valid}`;
         }
-        s[k] = given[k];
+        // a settings map given for a map setting (iteration) is merged into the default one,
+        // so #{iteration: #{limits: ..}} keeps the default target and max_iter
+        if type_of(s[k]) == "map" && type_of(given[k]) == "map" {
+            let merged = s[k];
+            merged.mixin(given[k]);
+            s[k] = merged;
+        } else {
+            s[k] = given[k];
+        }
     }
     s
 }
@@ -152,6 +164,14 @@ fn run(rig, desired, given) {
     }
     lines += verdict.lines;
     lines.push(if verdict.passed { "accepted" } else { "NOT accepted" });
+    if !verdict.passed && s.require_acceptance {
+        let failed = verdict.lines.filter(|l| l.contains(" > ") || l.contains("outside") || l.contains("stopped") || l.contains("no drive"));
+        let why = if failed.is_empty() { verdict.lines } else { failed };
+        let listed = why.reduce(|a, l| if a == "" { l } else { a + "; " + l }, "");
+        let where_ = if report == "" { "" } else { `; the report is ${report}` };
+        let msg = `campaign "${s.title}" is NOT accepted: ${listed}${where_}. Give require_acceptance: false to keep the result and go on`;
+        throw msg;
+    }
     #{drives: u, responses: y, model: model, inverse: inv, history: h, accepted: verdict.passed,
       verdict: verdict.lines, report: report, summary: lines, folder: folder}
 }

@@ -481,6 +481,55 @@ fn demo_writes_a_run_folder_with_plots() {
 }
 
 #[test]
+fn an_unaccepted_campaign_fails_unless_asked_not_to_and_settings_maps_merge() {
+    let d = tempfile::tempdir().unwrap();
+    let body = |extra: &str| {
+        format!(
+            r#"import "reverso/campaign" as campaign;
+let bench = rig::suspension3();
+let road = excite::random(#{{channels: 3, fs: 64, duration: 16, band: [0.5, 12], rms: 1.5, fade: 1, seed: 7}});
+let r = campaign::run(bench, bench.play(road), #{{duration: 16, orders: [2], report: "",
+                      iteration: #{{max_iter: 1, target: 0.01}}{extra}}});
+print(`accepted: ${{r.accepted}}`);
+"#
+        )
+    };
+    write(d.path(), "strict.rhai", &body(""));
+    let o = reverso(d.path(), &["run", "strict.rhai"]);
+    assert_ne!(o.code, 0, "{}", o.stdout);
+    let all = format!("{}{}", o.stdout, o.stderr);
+    assert!(
+        all.contains("is NOT accepted: strain_left: η ")
+            && all.contains("% > 0.01 %")
+            && all.contains("require_acceptance: false"),
+        "{all}"
+    );
+    write(
+        d.path(),
+        "lenient.rhai",
+        &body(", require_acceptance: false"),
+    );
+    let o = reverso(d.path(), &["run", "lenient.rhai"]);
+    assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
+    assert!(o.stdout.contains("accepted: false"), "{}", o.stdout);
+    // `iteration: #{max_iter: 1}` is merged into the campaign's defaults: its target stays the
+    // campaign's 3 % (replacing the map gave iterate's own 1 %)
+    let merged = body("").replace("max_iter: 1, target: 0.01", "max_iter: 1");
+    write(
+        d.path(),
+        "merged.rhai",
+        &merged.replace("report: \"\"", "report: \"\", require_acceptance: false"),
+    );
+    let o = reverso(d.path(), &["run", "merged.rhai"]);
+    assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
+    assert!(
+        o.stdout.contains("above the target 3 %") && !o.stdout.contains("iteration 2:"),
+        "{}",
+        o.stdout
+    );
+}
+
+#[test]
 fn api_lists_every_name_with_signature_and_summary() {
     let d = tempfile::tempdir().unwrap();
     let o = reverso(d.path(), &["api"]);

@@ -73,7 +73,8 @@ let road = excite::random(#{{channels: 3, fs: 64, duration: 16, band: [0.5, 12],
 let desired = rig::suspension3().play(road);
 {extra}
 let r = campaign::run(bench, desired, #{{duration: 16, orders: [2, 4], rms: 1.0,
-                                       iteration: #{{max_iter: 3, target: 0.0}}, report: ""}});
+                                       iteration: #{{max_iter: 3, target: 0.0}}, report: "",
+                                       require_acceptance: false}});
 print(`stopped: ${{r.history.stopped}}`);
 let eta = r.history.eta();
 for i in 0..eta.len() {{ print(`eta ${{i}}: ${{eta[i]}}`); }}
