@@ -261,6 +261,10 @@ fn run_records_provenance_params_and_output() {
         d.path(),
         "c.rhai",
         r#"assert(params.gain == 0.5 && params.n == 3 && params.name == "front", "params typed");
+assert("gain" in params && !("rate" in params) && params["n"] == 3 && params.len() == 3);
+let msg = "";
+try { let r = params.rate; } catch (e) { msg = e; }
+assert(msg.contains("params has no `rate`") && msg.contains("--set rate=") && msg.contains("given: gain, n, name"), msg);
 let s = io::read("in.csv") * params.gain;
 io::write(s, "out/scaled.csv");
 let t = io::read("out/scaled.csv");

@@ -124,6 +124,7 @@ pub fn build_engine(
     iterate_api::register(&mut reg, &session);
     report_api::register(&mut reg, &session);
     api::register_checks(&mut reg, &session);
+    register_params(reg.engine());
     let docs = reg.finish();
     (engine, docs)
 }
@@ -154,7 +155,7 @@ pub fn run_campaign(
     }));
     let (engine, _docs) = build_engine(session, limits, sources.clone());
     let mut scope = Scope::new();
-    scope.push_constant("params", Dynamic::from_map(params_map(params)));
+    scope.push_constant("params", Dynamic::from(Params(Rc::new(params_map(params)))));
     engine
         .compile_with_scope(&scope, text)
         .map_err(|e| Box::new(e.into()))
@@ -223,6 +224,49 @@ impl Param {
             Param::Text(v.to_string())
         }
     }
+}
+
+/// The campaign's `params` (`--set KEY=VALUE`, typed as `Param::parse` reads them): `params.x`
+/// and `params["x"]` read a value, and a key that was not given is an error that says how to
+/// give it (a script must not go on with `()` for a forgotten setting); `"x" in params`,
+/// `params.keys()` and `params.len()` ask what was given. Cloned in O(1).
+#[derive(Clone)]
+pub struct Params(Rc<Map>);
+
+fn register_params(engine: &mut Engine) {
+    engine
+        .register_type_with_name::<Params>("Params")
+        .register_indexer_get(|p: &mut Params, key: &str| -> RhaiResultOf<Dynamic> {
+            match p.0.get(key) {
+                Some(v) => Ok(v.clone()),
+                None => {
+                    let mut given: Vec<String> = p.0.keys().map(|k| k.to_string()).collect();
+                    given.sort();
+                    Err(format!(
+                        "params has no `{key}`: give it on the command line, e.g. `reverso run \
+                         <campaign> --set {key}=…`{}; a script that has a default for it asks \
+                         first: if \"{key}\" in params {{ params.{key} }} else {{ … }}",
+                        if given.is_empty() {
+                            " (no --set was given)".to_string()
+                        } else {
+                            format!(" (given: {})", given.join(", "))
+                        }
+                    )
+                    .into())
+                }
+            }
+        })
+        .register_fn("contains", |p: &mut Params, key: &str| {
+            p.0.contains_key(key)
+        })
+        .register_fn("keys", |p: &mut Params| -> rhai::Array {
+            let mut k: Vec<String> = p.0.keys().map(|k| k.to_string()).collect();
+            k.sort();
+            k.into_iter().map(Dynamic::from).collect()
+        })
+        .register_fn("len", |p: &mut Params| p.0.len() as i64)
+        .register_fn("to_string", |p: &mut Params| format!("{:?}", *p.0))
+        .register_fn("to_debug", |p: &mut Params| format!("{:?}", *p.0));
 }
 
 /// Parameters given with `--set KEY=VALUE`, as a Rhai map (numbers parsed as numbers).
