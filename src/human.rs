@@ -33,3 +33,20 @@ pub fn sig(v: f64, digits: usize) -> String {
         format!("{rounded:.*e}", digits - 1)
     }
 }
+
+/// `n` and the noun in the right number: "1 actuator", "3 actuators", "0 samples".
+pub fn count(n: usize, one: &str, many: &str) -> String {
+    format!("{n} {}", if n == 1 { one } else { many })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counts_agree_with_their_nouns() {
+        assert_eq!(count(1, "actuator", "actuators"), "1 actuator");
+        assert_eq!(count(3, "actuator", "actuators"), "3 actuators");
+        assert_eq!(count(0, "sample", "samples"), "0 samples");
+    }
+}

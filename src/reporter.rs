@@ -74,30 +74,52 @@ impl Terminal {
         self.say(&format!("size      {} bytes, sha256 {}", i.bytes, i.sha256));
         self.say(&format!("fs        {} Hz", i.fs));
         self.say(&format!("samples   {} per channel", i.samples));
-        self.say(&format!("duration  {} s", i.duration));
+        // to six significant digits, without trailing zeros (3600 s, not 3599.998046875)
+        let rounded: f64 = format!("{:.5e}", i.duration).parse().unwrap_or(i.duration);
+        self.say(&format!("duration  {rounded} s"));
         self.say(&format!("channels  {}", i.channels.len()));
-        let w = i
+        // a column is at most 32 characters wide: a longer name or unit is cut with "…"
+        let cut = |t: &str| -> String {
+            if t.chars().count() > 32 {
+                format!("{}…", t.chars().take(31).collect::<String>())
+            } else {
+                t.to_string()
+            }
+        };
+        let rows: Vec<(String, String)> = i
             .channels
             .iter()
-            .map(|c| c.name.len())
+            .map(|c| (cut(&c.name), cut(&c.unit)))
+            .collect();
+        let w = rows
+            .iter()
+            .map(|r| r.0.chars().count())
             .max()
             .unwrap_or(4)
             .max(4);
-        let uw = i
-            .channels
+        let uw = rows
             .iter()
-            .map(|c| c.unit.len())
+            .map(|r| r.1.chars().count())
             .max()
             .unwrap_or(4)
             .max(4);
+        // channels counted from 1, as the RPC III header (DESC.CHAN_1 …) and lab software count
+        // them; statistics at four significant digits
         self.say(&format!(
-            "  {:>3}  {:<w$}  {:<uw$}  {:>13}  {:>13}  {:>13}  {:>13}",
+            "  {:>3}  {:<w$}  {:<uw$}  {:>10}  {:>10}  {:>10}  {:>10}",
             "#", "name", "unit", "min", "max", "mean", "rms"
         ));
-        for (k, c) in i.channels.iter().enumerate() {
+        let v = |x: f64| crate::human::sig(x, 4);
+        for (k, (c, (name, unit))) in i.channels.iter().zip(&rows).enumerate() {
             self.say(&format!(
-                "  {:>3}  {:<w$}  {:<uw$}  {:>13.6e}  {:>13.6e}  {:>13.6e}  {:>13.6e}",
-                k, c.name, c.unit, c.min, c.max, c.mean, c.rms
+                "  {:>3}  {:<w$}  {:<uw$}  {:>10}  {:>10}  {:>10}  {:>10}",
+                k + 1,
+                name,
+                unit,
+                v(c.min),
+                v(c.max),
+                v(c.mean),
+                v(c.rms)
             ));
         }
         if verbose && !i.header.is_empty() {

@@ -372,12 +372,27 @@ fn info_and_convert_both_ways() {
         "samples   4 per channel",
         "duration  0.5 s",
         "channels  2",
-        "left",
-        "mm",
-        "2.500000e0",
+        "    1  left   mm  ",
+        "    2  right  N   ",
+        "2.500",
     ] {
         assert!(o.stdout.contains(needle), "`{needle}` in\n{}", o.stdout);
     }
+    // a name longer than any column (it panicked the column formatting at 65536 characters)
+    // is cut, not a crash
+    let long = "x".repeat(70_000);
+    write(
+        d.path(),
+        "long.csv",
+        &format!("# fs: 8\ntime,{long}\n0,1\n0.125,2\n"),
+    );
+    let o = reverso(d.path(), &["info", "long.csv"]);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    assert!(
+        o.stdout.contains(&format!("    1  {}…", "x".repeat(31))),
+        "{}",
+        &o.stdout[..400]
+    );
     let o = reverso(d.path(), &["convert", "a.csv", "a.wav"]);
     assert_eq!(o.code, 0, "{}", o.stderr);
     let o = reverso(d.path(), &["convert", "a.wav", "b.csv"]);

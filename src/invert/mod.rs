@@ -352,11 +352,11 @@ impl Inverse {
             }
         };
         let formulation = format!(
-            "FRF inverse ({}, nfft {}, Δf {} Hz, {} segments; {reg}; {mode})",
+            "FRF inverse ({}, nfft {}, Δf {} Hz, {}; {reg}; {mode})",
             f.estimator.name().to_uppercase(),
             f.nfft,
             f.df(),
-            f.segments
+            crate::human::count(f.segments, "segment", "segments")
         );
         let used = inv.used.iter().filter(|u| **u).count();
         let worst = inv

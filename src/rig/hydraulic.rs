@@ -558,16 +558,15 @@ impl Rig for HydraulicRig {
     }
     fn describe(&self) -> String {
         format!(
-            "{}: nonlinear servo-hydraulic rig, {} actuators ({}), {} responses ({}) at {} Hz, \
-             integrated at {} Hz",
+            "{}: nonlinear servo-hydraulic rig, {} ({}), {} ({}) at {} Hz, integrated at {} Hz",
             self.name,
-            self.actuators.len(),
+            crate::human::count(self.actuators.len(), "actuator", "actuators"),
             self.actuators
                 .iter()
                 .map(|a| a.name.as_str())
                 .collect::<Vec<_>>()
                 .join(", "),
-            self.responses.len(),
+            crate::human::count(self.responses.len(), "response", "responses"),
             self.responses
                 .iter()
                 .map(|r| format!("{} [{}]", r.name, r.unit))

@@ -170,7 +170,8 @@ impl Limits {
                             let n = y.iter().filter(|v| v.abs() > p[c]).count();
                             y.iter_mut().for_each(|v| *v = v.clamp(-p[c], p[c]));
                             events.push(format!(
-                                "drive `{name}`: {n} samples clipped to ±{}",
+                                "drive `{name}`: {} clipped to ±{}",
+                                crate::human::count(n, "sample", "samples"),
                                 with_unit(p[c], unit)
                             ));
                         }

@@ -174,10 +174,10 @@ fn plot_frf(s: &Session, inv: &FrfInverse, path: &str, o: Map) -> RhaiResultOf<S
     let frf = &inv.frf;
     let title = o.string("title", &[])?.unwrap_or_else(|| {
         format!(
-            "FRF ({}, Δf {} Hz, {} segments)",
+            "FRF ({}, Δf {} Hz, {})",
             frf.estimator.name().to_uppercase(),
             frf.df(),
-            frf.segments
+            crate::human::count(frf.segments, "segment", "segments")
         )
     });
     let real = png_path(s, path, func)?;
@@ -223,12 +223,12 @@ pub fn register(api: &mut Api, session: &Rc<Session>) {
         .register_fn("to_string", |f: &mut FrfHandle| {
             let frf = &f.0.frf;
             format!(
-                "Frf({} responses × {} drives, {} lines of {} Hz, {} segments, {})",
-                frf.outputs(),
-                frf.inputs(),
+                "Frf({} × {}, {} lines of {} Hz, {}, {})",
+                crate::human::count(frf.outputs(), "response", "responses"),
+                crate::human::count(frf.inputs(), "drive", "drives"),
                 frf.lines(),
                 frf.df(),
-                frf.segments,
+                crate::human::count(frf.segments, "segment", "segments"),
                 frf.estimator.name().to_uppercase()
             )
         });
