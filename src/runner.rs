@@ -452,14 +452,35 @@ fn recorded_run(dir: &Path) -> Result<RecordedRun, RunError> {
     })
 }
 
+/// A file whose name starts with `_` is a module — imported by campaigns, never run as one.
+fn refuse_module(path: &Path) -> Result<(), RunError> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
+    if name.starts_with('_') && name.ends_with(".rhai") {
+        let stem = name.trim_end_matches(".rhai");
+        return Err(RunError::Invalid(format!(
+            "`{}` is a module, not a campaign (a name starting with _ is imported: `import \"{stem}\" \
+             as m;` from a campaign beside it); rename it without the _ to run it",
+            path.display()
+        )));
+    }
+    Ok(())
+}
+
 /// Runs one campaign. A campaign that fails is an `Outcome` with `passed: false`; `Err` means the
 /// runner itself could not do its job.
 ///
 /// From its first moment the run folder holds the script's copy, a `run.json` whose outcome is
 /// "running", the play journal, and `output.log`, which grows line by line as the campaign
 /// prints; each is valid after a kill at any point (run.json is replaced atomically, the journal
-/// and the log are appended to). `Source::Resume` continues an interrupted run in its own folder.
+/// and the log are appended to). `Source::Resume` continues an interrupted run in its own folder. A module (`_name.rhai`) is
+/// refused.
 pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outcome, RunError> {
+    if let Source::File(p) = &cfg.source {
+        refuse_module(p)?;
+    }
     let (name, text, root, fname) = load(&cfg.source)?;
     let stem = Path::new(&fname)
         .file_stem()
@@ -678,8 +699,9 @@ pub fn is_run_folder(p: &Path) -> bool {
     crate::rig::journal::is_run_folder(p)
 }
 
-/// Every `*.rhai` campaign under `paths` (files given directly are taken as they are; in folders,
-/// files whose name starts with `_` are modules, not campaigns), sorted, without duplicates.
+/// Every `*.rhai` campaign under `paths` (files given directly are taken as they are, but a
+/// module — a name starting with `_` — is refused; in folders, modules are left out), sorted,
+/// without duplicates.
 pub fn discover(paths: &[PathBuf]) -> Result<Vec<PathBuf>, RunError> {
     let mut out = Vec::new();
     fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), RunError> {
@@ -714,6 +736,7 @@ pub fn discover(paths: &[PathBuf]) -> Result<Vec<PathBuf>, RunError> {
         if p.is_dir() {
             walk(p, &mut out)?;
         } else if p.is_file() {
+            refuse_module(p)?;
             out.push(p.clone());
         } else {
             return Err(RunError::Invalid(format!(

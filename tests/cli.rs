@@ -96,6 +96,17 @@ fn test_command_reports_pass_and_fail_and_exits_100() {
         "{}",
         o2.stdout
     );
+    // a module named directly is refused, by test and by run, saying how it is used
+    for cmd in ["test", "run"] {
+        let o = reverso(d.path(), &[cmd, "suite/_helper.rhai"]);
+        assert_ne!(o.code, 0, "{cmd}: {}{}", o.stdout, o.stderr);
+        assert!(
+            o.stderr.contains("is a module, not a campaign")
+                && o.stderr.contains("import \"_helper\" as m;"),
+            "{cmd}: {}",
+            o.stderr
+        );
+    }
 }
 
 #[test]
