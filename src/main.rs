@@ -85,6 +85,9 @@ enum Command {
         paths: Vec<PathBuf>,
         #[command(flatten)]
         sandbox: Sandbox,
+        /// A parameter for every campaign's `params` map, as for `run` (repeatable)
+        #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_kv)]
+        set: Vec<(String, String)>,
         /// Echo the campaigns' output
         #[arg(long)]
         verbose: bool,
@@ -211,6 +214,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
         Command::Test {
             paths,
             sandbox,
+            set,
             verbose,
         } => {
             let paths = if paths.is_empty() {
@@ -229,7 +233,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
                 out_base: sandbox.out,
                 allow: sandbox.allow,
                 allow_exec: sandbox.allow_exec,
-                params: Vec::new(),
+                params: set,
                 limits: limits(sandbox.max_operations),
                 echo: verbose,
             };

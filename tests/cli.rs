@@ -96,6 +96,17 @@ fn test_command_reports_pass_and_fail_and_exits_100() {
         "{}",
         o2.stdout
     );
+    // `reverso test --set` gives every campaign its params
+    write(
+        d.path(),
+        "p/uses.rhai",
+        "assert(params.level == 2, \"level\");\n",
+    );
+    let o = reverso(d.path(), &["test", "p", "--set", "level=2"]);
+    assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
+    let o = reverso(d.path(), &["test", "p"]);
+    assert_ne!(o.code, 0);
+    assert!(o.stdout.contains("--set level="), "{}", o.stdout);
     // a module named directly is refused, by test and by run, saying how it is used
     for cmd in ["test", "run"] {
         let o = reverso(d.path(), &[cmd, "suite/_helper.rhai"]);
