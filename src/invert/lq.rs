@@ -379,7 +379,7 @@ pub(super) fn lq_traced(
     if plant.kind().is_inverse() {
         return Err(InvertError::Invalid(
             "invert::lq designs the servo-controller around a normal model of the rig, not an \
-             inverse"
+             inverse: identify one with ident::arx(u, y, #{kind: \"normal\"})"
                 .into(),
         ));
     }

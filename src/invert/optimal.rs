@@ -549,7 +549,7 @@ impl OptimalInverse {
         if set.kind.is_inverse() || set.advance() != 0 {
             return Err(InvertError::Invalid(
                 "the optimal inversion needs a normal model (responses from drives), not an \
-                 inverse model"
+                 inverse model: identify one with ident::arx(u, y, #{kind: \"normal\"})"
                     .into(),
             ));
         }
@@ -572,7 +572,7 @@ impl OptimalInverse {
         if model.kind().is_inverse() {
             return Err(InvertError::Invalid(
                 "the optimal inversion needs a normal model (responses from drives), not an \
-                 inverse model"
+                 inverse model: identify one with ident::arx(u, y, #{kind: \"normal\"})"
                     .into(),
             ));
         }

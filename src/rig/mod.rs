@@ -310,7 +310,7 @@ impl LinearRig {
     pub fn from_arx(set: ArxSet) -> Result<Self, RigError> {
         if set.kind != crate::model::Kind::Normal {
             return Err(RigError::new(format!(
-                "a {} model maps responses to drives; a rig needs a normal model",
+                "a {} model maps responses to drives; a rig needs a normal model (ident::arx(u, y, #{{kind: \"normal\"}}))",
                 set.kind.name().replace('_', " ")
             )));
         }

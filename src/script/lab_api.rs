@@ -381,7 +381,7 @@ pub(crate) fn linear_rig(m: &Model) -> RhaiResultOf<LinearRig> {
     };
     if kind.is_inverse() {
         return fail(format!(
-            "rig::linear: a {} model maps responses to drives; a rig needs a normal model",
+            "rig::linear: a {} model maps responses to drives; a rig needs a normal model (ident::arx(u, y, #{{kind: \"normal\"}}))",
             kind.name().replace('_', " ")
         ));
     }
