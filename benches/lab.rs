@@ -145,7 +145,7 @@ fn main() {
     });
     for r in &rows {
         println!(
-            "    order {:>2}: validation fit {:.3} %{}",
+            "    order {:>2}: validation η {:.3} %{}",
             r.order,
             r.mean_fit,
             if r.recommended { " (recommended)" } else { "" }

@@ -1065,14 +1065,15 @@ pub fn scan_with_progress(
                     "unstable: its simulation diverges on the validation data".into()
                 } else if r.recommended {
                     format!(
-                        "smallest order whose validation fit {:.3} % is within 10 % of the best \
-                         ({best_fit:.3} % at order {best_order})",
-                        r.mean_fit
+                        "smallest order whose validation η {} % (lower is better) is within 10 % \
+                         of the best ({} % at order {best_order})",
+                        crate::human::sig3(r.mean_fit),
+                        crate::human::sig3(best_fit)
                     )
                 } else if r.order < pick {
                     format!(
-                        "validation fit {:.3} % is more than 10 % worse than the best",
-                        r.mean_fit
+                        "validation η {} % is more than 10 % above the best",
+                        crate::human::sig3(r.mean_fit)
                     )
                 } else {
                     "no better than the recommended order, with more parameters".into()

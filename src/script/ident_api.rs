@@ -291,10 +291,13 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
 
     api.doc(
         "function",
-        "ident::scan(u: Signals, y: Signals, #{orders, kind, validation, ...}) -> [#{order, fit, fit_channels, stable, prediction_error, fpe, aic, recommended, reason}]",
+        "ident::scan(u: Signals, y: Signals, #{orders, kind, validation, ...}) -> [#{order, eta, eta_channels, fit, fit_channels, stable, prediction_error, fpe, aic, recommended, reason}]",
         "Order scan (sec. 6.2.2, 8.6): every order in `orders` (default 1…10) is fitted on the \
          first 1 − `validation` of the record (default 0.3 kept for validation) and judged by \
-         simulation on the rest: `fit` is the mean validation η in %, `stable` whether that \
+         simulation on the rest: `eta` is the mean validation η in % (eq. 6.7 / 6.9; lower is \
+         better, 0 a perfect model — unlike MATLAB's fit %, which is 100 for a perfect model), \
+         `eta_channels` per channel (`fit`, `fit_channels`: the same values, the older names), \
+         `stable` whether that \
          simulation stayed finite (for inverse kinds: whether the inverse is usable at all), \
          `prediction_error` the mean squared one-step prediction error there, `fpe` \
          and `aic` Akaike's criteria on the estimation part. The smallest stable order within 10 % \
@@ -306,7 +309,7 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
 let y = c2d([[0, 1], [-400, -4]], [[0], [400]], [[1, 0]], [[0]], 100).simulate(u);
 let rows = ident::scan(u, y, #{orders: [1, 2, 3, 4], kind: "normal"});
 let best = rows.filter(|r| r.recommended)[0];
-assert(best.order == 2);
+assert(best.order == 2 && best.eta < rows[0].eta);   // η: lower is better
 print(best.reason);"#,
     )
     .module_fn("ident", "scan", move |u: Signals, y: Signals, o: Map| -> RhaiResultOf<Array> {
@@ -326,11 +329,11 @@ print(best.reason);"#,
                 let big = |f: f64| if f.is_finite() { f } else { f64::MAX };
                 let mut m = Map::new();
                 m.insert("order".into(), Dynamic::from(r.order as i64));
+                let per: Vec<f64> = r.fit.iter().map(|f| big(*f)).collect();
+                m.insert("eta".into(), Dynamic::from_float(big(r.mean_fit)));
+                m.insert("eta_channels".into(), Dynamic::from_array(floats(per.clone())));
                 m.insert("fit".into(), Dynamic::from_float(big(r.mean_fit)));
-                m.insert(
-                    "fit_channels".into(),
-                    Dynamic::from_array(floats(r.fit.iter().map(|f| big(*f)).collect())),
-                );
+                m.insert("fit_channels".into(), Dynamic::from_array(floats(per)));
                 m.insert("stable".into(), Dynamic::from(r.stable));
                 m.insert(
                     "prediction_error".into(),
