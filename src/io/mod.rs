@@ -243,6 +243,19 @@ pub fn read(path: &Path) -> Result<Signals, IoError> {
 /// Writes `sig` to `path` in the format of its extension, atomically and never over an existing file.
 pub fn write_path(sig: &Signals, path: &Path, opts: &WriteOptions) -> Result<FileDigest, IoError> {
     let format = Format::from_path(path)?;
+    // a .txt is read as CSV (labs export them), but a written file carries its format's own
+    // extension, so that the next reader does not have to guess
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("txt"))
+    {
+        return Err(IoError::new(
+            Some(format),
+            path,
+            "a .txt is read as CSV but not written as one; give the file a .csv (or .wav, .rsp, \
+             .drv) name",
+        ));
+    }
     write_atomic(path, Some(format), |w| match format {
         Format::Csv => csv::write(sig, w, opts),
         Format::Wav => wav::write(sig, w, opts),
@@ -534,6 +547,18 @@ mod tests {
             e.to_string(),
             "file `x.xyz`: unknown file extension `.xyz`; supported: .csv, .wav, .rsp, .drv, .tim, .rpc"
         );
+    }
+
+    #[test]
+    fn a_txt_is_read_as_csv_but_never_written() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("a.txt");
+        std::fs::write(&p, "# fs: 2\nx\n1\n2\n").unwrap();
+        let s = read(&p).unwrap();
+        assert_eq!(s.channel(0), &[1.0, 2.0]);
+        let e = write(&s, &d.path().join("b.txt")).unwrap_err().to_string();
+        assert!(e.contains("give the file a .csv"), "{e}");
+        assert!(!d.path().join("b.txt").exists());
     }
 
     #[test]
