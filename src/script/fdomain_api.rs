@@ -74,14 +74,7 @@ fn frf_inverse(u: &Signals, y: &Signals, o: Map) -> RhaiResultOf<Inverse> {
     let def = InverseOptions::default();
     // λ: a number, or "auto" — the Wiener rule per line, also what is used when neither λ nor
     // rcond is given
-    let auto = match o.get("lambda") {
-        Some(v) if v.is_string() => {
-            o.string("lambda", &["auto"])?;
-            true
-        }
-        Some(_) => false,
-        None => o.get("rcond").is_none(),
-    };
+    let auto = o.is_auto("lambda")?.unwrap_or(o.get("rcond").is_none());
     let io = InverseOptions {
         rcond: o.f64_in("rcond", 0.0, 0.999)?.unwrap_or(def.rcond),
         lambda: if auto {

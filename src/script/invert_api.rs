@@ -624,19 +624,11 @@ assert(metrics::eta(f, chosen.drives)[0] < metrics::eta(f, wild)[0]);"#,
             ],
         )?;
         let d = invert::optimal::OptimalOptions::default();
-        // λ: a number, or "auto" — the discrepancy principle for the responses' noise, given as
-        // `noise` or, for an identified model, its one-step residuals' RMS per response
-        // λ: a number; "auto" (the discrepancy principle), also when only `noise` is given; or,
-        // not given, the fixed default (an identified model's residuals are no noise estimate
-        // on a rig they do not fit: see the doc)
-        let auto = match o.get("lambda") {
-            Some(v) if v.is_string() => {
-                o.string("lambda", &["auto"])?;
-                true
-            }
-            Some(_) => false,
-            None => o.get("noise").is_some(),
-        };
+        // λ: a number; "auto" (the discrepancy principle for the responses' noise, given as
+        // `noise` or, for an identified model, its one-step residuals' RMS), also when only
+        // `noise` is given; or, not given, the fixed default (an identified model's residuals
+        // are no noise estimate on a rig they do not fit: see the doc)
+        let auto = o.is_auto("lambda")?.unwrap_or(o.get("noise").is_some());
         let noise = match (auto, o.one_or_many("noise")?, &*m.0) {
             (false, Some(_), _) => {
                 return fail(format!(

@@ -169,6 +169,16 @@ impl Opts {
         }
     }
 
+    /// For an option that is a number or the word "auto": `Some(true)` for "auto" (any other
+    /// word is an error listing it), `Some(false)` for anything else given, `None` when absent.
+    pub fn is_auto(&self, key: &str) -> RhaiResultOf<Option<bool>> {
+        match self.map.get(key) {
+            None => Ok(None),
+            Some(v) if v.is_string() => self.string(key, &["auto"]).map(|_| Some(true)),
+            Some(_) => Ok(Some(false)),
+        }
+    }
+
     /// A string, which must be one of `choices` when that is not empty.
     pub fn string(&self, key: &str, choices: &[&str]) -> RhaiResultOf<Option<String>> {
         match self.map.get(key) {
