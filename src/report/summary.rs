@@ -204,13 +204,11 @@ impl Pictures<'_> {
             title,
             dir,
             achieved,
-            error,
             best_label,
             pictures,
             ..
         } = self.parts();
         let p = dir.join("desired_vs_achieved.png");
-        let _ = error;
         time_history_with(
             &[
                 Series {
