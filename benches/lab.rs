@@ -236,6 +236,10 @@ fn main() {
                 b: 5.0,
                 damage_band: Some((0.5, 2.0)),
                 verdict: None,
+                drive_limits: vec![reverso::rig::limits::Limits {
+                    peak: Some(vec![10.0]),
+                    ..Default::default()
+                }],
             },
             &report_dir,
         )

@@ -7,9 +7,10 @@
 //!
 //! Every step is a policy the script can replace in the settings map: `excite: |rig, s| ...`
 //! (→ drives), `identify: |u, y, s| ...` (→ Model), `inversion`: a policy of reverso/policies by
-//! name ("prefer_reversed", the default; "fig_5_2"; "frequency_domain"; "norm_optimal") or
-//! `|model, u, y| ...`
-//! (→ Inverse), `acceptance`: criteria for policies::accept (default #{eta: the iteration's
+//! name ("prefer_reversed", the default; "fig_5_2"; "frequency_domain", which needs no model, so
+//! none is identified for it; "norm_optimal"), a named policy with the options of the invert
+//! function it calls (#{policy: "frequency_domain", nfft: 2048, min_coherence: 0.8}), or
+//! `|model, u, y| ...` (→ Inverse), `acceptance`: criteria for policies::accept (default #{eta: the iteration's
 //! target}; e.g. #{eta: 3, damage: [0.8, 1.25]}) or `|history| ...` (→ #{passed, lines}).
 //! The other settings: `duration` (s, 64), `rms` (drive RMS, 1.0), `band` ([lo, hi] Hz; default
 //! 0.3 Hz … 0.4 fs), `seed` (1), `fade` (s, 1), `orders` (the scan, [2, 4, 6, 8, 10, 12]), `kind`
@@ -105,7 +106,9 @@ fn folder_name(title) {
 }
 
 /// Runs the standard procedure on `rig` towards the `desired` responses. Returns #{drives,
-/// responses, model, inverse, history, accepted, verdict, report, summary, folder}.
+/// responses, model (the identified one; () under "frequency_domain"), inverse (its
+/// `source()` is the model it was made from), history, accepted, verdict, report, summary,
+/// folder}.
 ///
 /// Before the first play it checks what can be known: the settings, the desired responses
 /// against the rig (rate, channels, names), the iteration options, the limits, and its output
@@ -121,6 +124,13 @@ fn run(rig, desired, given) {
     };
     opts.folder = folder;
     preflight(rig, desired, opts);
+    let named = type_of(s.inversion) == "string" || type_of(s.inversion) == "map";
+    if named {
+        let name = policies::policy_name(s.inversion);
+        if !policies::inversion_names().contains(name) {
+            throw `campaign: no inversion policy "${name}"${policies::did_you_mean(name, policies::inversion_names())}; the policies are ${policies::inversion_names()} (nothing was played)`;
+        }
+    }
     let report_dir = if s.report == "" {
         ""
     } else if folder == "" {
@@ -133,12 +143,22 @@ fn run(rig, desired, given) {
     let u = rig.within_limits(u);
     // the transducers' zero offsets are no part of the dynamics
     let y = rig.play(u).detrend("mean");
-    let model = if s.identify == () { default_identify(u, y, s) } else { s.identify.call(u, y, s) };
-    let inv = if type_of(s.inversion) == "string" {
+    // the frequency-domain policy inverts the FRF of the data: no model to identify for it
+    let model_free = named && policies::policy_name(s.inversion) == "frequency_domain";
+    let model = if s.identify != () {
+        s.identify.call(u, y, s)
+    } else if model_free {
+        ()
+    } else {
+        default_identify(u, y, s)
+    };
+    let inv = if named {
         policies::inversion(s.inversion, model, u, y)
     } else {
         s.inversion.call(model, u, y)
     };
+    // the model the inverse was made from (norm_optimal's normal one; none for an FRF inverse)
+    let used = inv.source();
     let h = iterate(rig, inv, desired, opts);
     let target = if "target" in s.iteration { s.iteration.target } else { 3.0 };
     let verdict = if s.acceptance == () {
@@ -152,13 +172,16 @@ fn run(rig, desired, given) {
         ""
     } else {
         let band = if type_of(s.acceptance) == "map" && "damage" in s.acceptance { s.acceptance.damage } else { () };
-        let ro = #{inverse: inv, model: model, identification: [u, y], b: s.b, title: s.title,
-                   verdict: verdict};
+        let ro = #{inverse: inv, identification: [u, y], b: s.b, title: s.title,
+                   verdict: verdict, rig: rig};
+        if used != () { ro.model = used; }
+        if "limits" in opts { ro.limits = opts.limits; }
         if band != () { ro.damage_band = band; }
         report::write(h, report_dir, ro)
     };
     let eta = h.eta();
-    let lines = [`${s.title}: ${rig}`, `model: ${model}`, `inversion: ${inv.formulation}`];
+    let shown = if used == () { "none (the frequency-domain inverse uses the FRF of the identification data)" } else { `${used}` };
+    let lines = [`${s.title}: ${rig}`, `model: ${shown}`, `inversion: ${inv.formulation}`];
     for i in 0..h.iterations {
         lines.push(`iteration ${i}: η ${eta[i].sig(3)} %`);
     }

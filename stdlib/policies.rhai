@@ -12,13 +12,25 @@
 /// Thesis fig. 5.2 / 6.4 as published: reversed inverse, forward inverse, direct inverse, LQ
 /// servo — the first stable one, with its trace.
 fn fig_5_2(model, u, y) {
-    invert::auto(model, #{fallback: "lq"})
+    fig_5_2(model, u, y, #{})
+}
+
+/// fig_5_2 with the options of invert::auto (`fallback` "lq" unless given, `reference`).
+fn fig_5_2(model, u, y, o) {
+    let ao = #{fallback: "lq"};
+    ao.mixin(o);
+    invert::auto(model, ao)
 }
 
 /// Prefer the reversed inverse (the thesis' case studies, sec. 8.6): the directly identified
 /// reversed inverse if the model is one, else the converted reversed inverse when it is stable,
 /// else invert::auto, whose fallback measures the LQ servo against the optimal drive.
 fn prefer_reversed(model, u, y) {
+    prefer_reversed(model, u, y, #{})
+}
+
+/// prefer_reversed with the options of invert::auto for its fallback (`fallback`, `reference`).
+fn prefer_reversed(model, u, y, o) {
     if model.kind == "reversed_inverse" {
         let inv = invert::direct(model);
         if inv.is_stable() { return inv; }
@@ -26,40 +38,90 @@ fn prefer_reversed(model, u, y) {
         let inv = invert::reversed(model);
         if inv.is_stable() { return inv; }
     }
-    invert::auto(model)
+    invert::auto(model, o)
 }
 
 /// The frequency-domain baseline (RPC style) from the same identification data: an FRF with
 /// segments of an eighth of the record (at most 4096 samples), inverted per line with SVD
-/// truncation, lines below 0.5 multiple coherence left out; the model is not used.
+/// truncation, lines below 0.5 multiple coherence left out; the model is not used (the campaign
+/// identifies none for it).
 fn frequency_domain(model, u, y) {
+    frequency_domain(model, u, y, #{})
+}
+
+/// frequency_domain with the options of invert::frf over its defaults (e.g. #{nfft: 2048,
+/// min_coherence: 0.8, band: [1, 40]}).
+fn frequency_domain(model, u, y, o) {
     let nfft = 64;
     while nfft * 16 <= u.len && nfft < 4096 { nfft *= 2; }
-    invert::frf(u, y, #{nfft: nfft, min_coherence: 0.5})
+    let fo = #{nfft: nfft, min_coherence: 0.5};
+    fo.mixin(o);
+    invert::frf(u, y, fo)
 }
 
 /// Beyond the thesis: the optimal drive over the record (invert::optimal, default options; in
 /// iterate norm-optimal ILC). It needs a normal model: an inverse-kind model is re-identified as
 /// a normal one of the same orders on the same data.
 fn norm_optimal(model, u, y) {
+    norm_optimal(model, u, y, #{})
+}
+
+/// norm_optimal with the options of invert::optimal (e.g. #{lambda: 1e-4, mu: 0.1}).
+fn norm_optimal(model, u, y, o) {
     let normal = if model.kind == "normal" {
         model
     } else {
         ident::arx(u, y, #{order: model.order, kind: "normal"})
     };
-    invert::optimal(normal)
+    invert::optimal(normal, o)
 }
 
-/// The inversion policy called `name`: "fig_5_2", "prefer_reversed", "frequency_domain" or
-/// "norm_optimal".
-fn inversion(name, model, u, y) {
+/// The inversion policies by name.
+fn inversion_names() {
+    ["fig_5_2", "prefer_reversed", "frequency_domain", "norm_optimal"]
+}
+
+/// The inversion policy `spec`: its name ("fig_5_2", "prefer_reversed", "frequency_domain",
+/// "norm_optimal"), or #{policy: name, ..options} with the options of the invert function it
+/// calls, e.g. #{policy: "frequency_domain", nfft: 2048, min_coherence: 0.8}.
+fn inversion(spec, model, u, y) {
+    let name = policy_name(spec);
+    let o = policy_options(spec);
     switch name {
-        "fig_5_2" => fig_5_2(model, u, y),
-        "prefer_reversed" => prefer_reversed(model, u, y),
-        "frequency_domain" => frequency_domain(model, u, y),
-        "norm_optimal" => norm_optimal(model, u, y),
-        _ => throw `policies::inversion: no policy "${name}"; the policies are fig_5_2, prefer_reversed, frequency_domain, norm_optimal`
+        "fig_5_2" => fig_5_2(model, u, y, o),
+        "prefer_reversed" => prefer_reversed(model, u, y, o),
+        "frequency_domain" => frequency_domain(model, u, y, o),
+        "norm_optimal" => norm_optimal(model, u, y, o),
+        _ => throw `policies::inversion: no policy "${name}"${did_you_mean(name, inversion_names())}; the policies are ${inversion_names()}`
     }
+}
+
+/// The name of a policy given as a name or #{policy: name, ..options}.
+fn policy_name(spec) {
+    if type_of(spec) == "string" {
+        spec
+    } else if type_of(spec) == "map" && "policy" in spec {
+        spec.policy
+    } else {
+        throw `policies: a named policy is a name or #{policy: name, ..options}, not ${spec}`;
+    }
+}
+
+/// The options of a policy given as a name (none) or #{policy: name, ..options}.
+fn policy_options(spec) {
+    if type_of(spec) == "map" {
+        let o = spec;
+        o.remove("policy");
+        o
+    } else {
+        #{}
+    }
+}
+
+/// " (did you mean \"x\"?)" for the name in `names` nearest to `name`, or "".
+fn did_you_mean(name, names) {
+    let near = nearest(name, names);
+    if near == () { "" } else { ` (did you mean "${near}"?)` }
 }
 
 /// Iterate with a fixed correction gain (one value or one per drive).

@@ -143,7 +143,7 @@ fn unknown_option_key_names_the_valid_keys_and_the_place() {
     assert_eq!(o.code, 100);
     assert_eq!(
         o.stderr,
-        "error: io::write: unknown option `bitz`; valid: bits, format, full_scale, time, \
+        "error: io::write: unknown option `bitz` (did you mean `bits`?); valid: bits, format, full_scale, time, \
          data_type, time_type, pts_per_frame, pts_per_group, int_full_scale\n  \
          --> c.rhai:2:5\n   |\n 2 | io::write(s, \"x.wav\", #{bitz: 16});\n   |     ^\n"
     );
@@ -490,8 +490,13 @@ fn demo_writes_a_run_folder_with_plots() {
         .filter(|p| p.extension().is_some_and(|e| e == "png"))
         .collect();
     // every picture of the standard report (overlay, zoom, convergence, PSD, poles, model fit,
-    // damage, identification drives and responses), each linked from report.md
-    assert_eq!(pngs.len(), 9, "{pngs:?}");
+    // damage, final drive, identification drives and responses), each linked from report.md
+    assert_eq!(pngs.len(), 10, "{pngs:?}");
+    // the drive against the iteration's limits (peak 20 mm, rate 2000 mm/s in the demo)
+    assert!(
+        md.contains("| wishbone_left | ") && md.contains(" 20.0 mm (") && md.contains("% used)"),
+        "{md}"
+    );
     for p in &pngs {
         let name = p.file_name().unwrap().to_str().unwrap();
         assert!(
@@ -567,6 +572,73 @@ print(`accepted: ${{r.accepted}}`);
         o.stdout.contains("above the target 3 %") && !o.stdout.contains("iteration 2:"),
         "{}",
         o.stdout
+    );
+}
+
+#[test]
+fn named_policies_take_options_and_the_report_shows_the_model_the_inverse_used() {
+    let d = tempfile::tempdir().unwrap();
+    let body = |inversion: &str| {
+        format!(
+            r#"import "reverso/campaign" as campaign;
+let bench = rig::suspension3().with_limits(#{{drive: #{{peak: 9.0}}}});
+let road = excite::random(#{{channels: 3, fs: 64, duration: 16, band: [0.5, 12], rms: 1.0, fade: 1, seed: 7}});
+let r = campaign::run(bench, bench.play(road), #{{duration: 32, orders: [4], inversion: {inversion},
+                      iteration: #{{max_iter: 1}}, require_acceptance: false}});
+for l in r.summary {{ print(l); }}
+print(`model: ${{type_of(r.model)}}`);
+"#
+        )
+    };
+    write(
+        d.path(),
+        "fd.rhai",
+        &body(r#"#{policy: "frequency_domain", nfft: 256, min_coherence: 0.7}"#),
+    );
+    let o = reverso(d.path(), &["run", "fd.rhai"]);
+    assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
+    // the options reached invert::frf, and no model was identified for the FRF inverse
+    assert!(
+        o.stdout.contains("FRF inverse (H1, nfft 256"),
+        "{}",
+        o.stdout
+    );
+    assert!(
+        o.stdout
+            .contains("model: none (the frequency-domain inverse uses the FRF")
+            && o.stdout.contains("model: ()"),
+        "{}",
+        o.stdout
+    );
+    let report = run_folder(&o, d.path()).join("report");
+    let md = std::fs::read_to_string(report.join("report.md")).unwrap();
+    // the FRF and coherence are shown; no poles or model of a model the inverse never used
+    assert!(report.join("frf.png").is_file() && md.contains("](frf.png)"));
+    assert!(
+        !report.join("poles.png").exists() && !md.contains("\n## Model\n"),
+        "{md}"
+    );
+    // the rig's drive limits are tabulated against the final drive
+    assert!(md.contains(" 9.00 mm (") && md.contains("% used)"), "{md}");
+    // norm_optimal reports the normal model it re-identified, not the reversed-inverse one
+    write(d.path(), "no.rhai", &body(r#""norm_optimal""#));
+    let o = reverso(d.path(), &["run", "no.rhai"]);
+    assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
+    assert!(
+        o.stdout.contains("model: Model(normal ARX:") && o.stdout.contains("model: Model"),
+        "{}",
+        o.stdout
+    );
+    // a misspelt policy is refused before the first play, with the nearest name
+    write(d.path(), "typo.rhai", &body(r#""frequency_domian""#));
+    let o = reverso(d.path(), &["run", "typo.rhai"]);
+    assert_ne!(o.code, 0);
+    assert!(
+        o.stderr.contains(
+            "no inversion policy \"frequency_domian\" (did you mean \"frequency_domain\"?)"
+        ) && o.stderr.contains("(nothing was played)"),
+        "{}",
+        o.stderr
     );
 }
 

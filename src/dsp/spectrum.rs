@@ -312,20 +312,28 @@ pub fn psd(sig: &Signals, o: &WelchOptions) -> Result<Spectrum, String> {
             .map(|k| k as f64 * sig.fs() / o.nfft as f64)
             .collect(),
         names: sig.names().to_vec(),
-        units: sig
-            .units()
-            .iter()
-            .map(|u| {
-                if u.is_empty() {
-                    "1/Hz".into()
-                } else {
-                    format!("{u}²/Hz")
-                }
-            })
-            .collect(),
+        units: sig.units().iter().map(|u| density_unit(u)).collect(),
         values,
         segments: nseg,
     })
+}
+
+/// The unit of a power spectral density of a signal in `unit`: "g" → "g²/Hz", a compound unit
+/// in brackets ("m/s^2" → "(m/s^2)²/Hz", "N m" → "(N m)²/Hz"), none → "1/Hz".
+pub fn density_unit(unit: &str) -> String {
+    let u = unit.trim();
+    if u.is_empty() {
+        return "1/Hz".into();
+    }
+    let simple = u
+        .chars()
+        .all(|c| c.is_alphanumeric() || c == '%' || c == '°')
+        && !u.chars().any(|c| c.is_ascii_digit() || "²³".contains(c));
+    if simple {
+        format!("{u}²/Hz")
+    } else {
+        format!("({u})²/Hz")
+    }
 }
 
 /// Welch cross-spectra of every channel of `x` with every channel of `y` (same fs and length).
@@ -455,6 +463,18 @@ pub fn spectral_matrix(sigs: &[&Signals], o: &WelchOptions) -> Result<CrossSpect
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn density_units_bracket_compound_units() {
+        assert_eq!(density_unit("g"), "g²/Hz");
+        assert_eq!(density_unit("µε"), "µε²/Hz");
+        assert_eq!(density_unit("kN"), "kN²/Hz");
+        assert_eq!(density_unit("m/s^2"), "(m/s^2)²/Hz");
+        assert_eq!(density_unit("m/s²"), "(m/s²)²/Hz");
+        assert_eq!(density_unit("N m"), "(N m)²/Hz");
+        assert_eq!(density_unit("m2"), "(m2)²/Hz");
+        assert_eq!(density_unit(""), "1/Hz");
+    }
     use crate::excite::{random, Psd, RandomSpec};
 
     fn noise(ch: usize, n: usize, seed: u64) -> Signals {

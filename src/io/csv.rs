@@ -412,6 +412,51 @@ pub fn write(sig: &Signals, w: &mut dyn Write, opts: &WriteOptions) -> Result<()
     Ok(())
 }
 
+/// Writes a spectrum as CSV text: a `# spectrum:` comment with the segment count, a header of
+/// `frequency` and the channel names, a units row (`Hz` and the density units, e.g. `µε²/Hz`),
+/// one row per frequency line, values in shortest round-trip form.
+pub fn write_spectrum(spec: &crate::dsp::Spectrum, w: &mut dyn Write) -> Result<(), WriteFailure> {
+    let nf = spec.f.len();
+    let ch = spec.names.len();
+    if spec.values.len() != ch * nf || spec.units.len() != ch {
+        return Err(WriteFailure::Data(format!(
+            "the spectrum holds {} values for {ch} channels × {nf} lines",
+            spec.values.len()
+        )));
+    }
+    let mut line = String::with_capacity(64 + 24 * (ch + 1));
+    line.push_str(&format!(
+        "# spectrum: Welch power spectral density, {} averaged segments\n",
+        spec.segments
+    ));
+    let mut head = vec!["frequency".to_string()];
+    head.extend(spec.names.iter().map(|n| field(n)));
+    line.push_str(&head.join(","));
+    line.push('\n');
+    let mut units = vec!["Hz".to_string()];
+    units.extend(spec.units.iter().map(|u| {
+        if u.is_empty() || u.parse::<f64>().is_ok() {
+            "-".to_string()
+        } else {
+            field(u)
+        }
+    }));
+    line.push_str(&units.join(","));
+    line.push('\n');
+    w.write_all(line.as_bytes())?;
+    for k in 0..nf {
+        line.clear();
+        push_f64(&mut line, spec.f[k]);
+        for c in 0..ch {
+            line.push(',');
+            push_f64(&mut line, spec.values[c * nf + k]);
+        }
+        line.push('\n');
+        w.write_all(line.as_bytes())?;
+    }
+    Ok(())
+}
+
 /// Values from which a CSV write tells its progress.
 const LONG_WRITE: usize = 4_000_000;
 /// Rows between two progress reports of a long CSV write.

@@ -268,6 +268,27 @@ pub fn write_path(sig: &Signals, path: &Path, opts: &WriteOptions) -> Result<Fil
     })
 }
 
+/// Writes a spectrum (a PSD) as CSV: the frequency column and one density column per channel
+/// with its unit (`csv::write_spectrum`). Only CSV holds one: another extension is refused.
+pub fn write_spectrum_path(
+    spec: &crate::dsp::Spectrum,
+    path: &Path,
+) -> Result<FileDigest, IoError> {
+    let format = Format::from_path(path).ok();
+    let is_csv = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    if !is_csv {
+        return Err(IoError::new(
+            format,
+            path,
+            "a spectrum is written as CSV (a frequency column and one density column per \
+             channel); give the file a .csv name",
+        ));
+    }
+    write_atomic(path, Some(Format::Csv), |w| csv::write_spectrum(spec, w))
+}
+
 /// Writes `sig` with default options.
 pub fn write(sig: &Signals, path: &Path) -> Result<FileDigest, IoError> {
     write_path(sig, path, &WriteOptions::default())

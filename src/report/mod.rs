@@ -172,14 +172,20 @@ fn draw_err<E: std::error::Error>(e: E) -> ReportError {
 
 /// How a time-history picture is laid out.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct TimeLayout {
+pub struct TimeLayout<'a> {
     /// Time of the first sample, s: a zoom keeps the record's own time axis.
     pub t0: f64,
     /// Under each channel, a panel of the differences `series[0] − series[k]` for every later
     /// series, on their own scale (an error a hundredth of the signal is a flat line on the
     /// signal's).
     pub error: bool,
+    /// Per channel a bound drawn dashed at ± its value (a drive's peak limit) and kept inside
+    /// the panel's range; empty, or a value that is not finite and positive, for none.
+    pub bounds: &'a [f64],
 }
+
+/// The colour of limits drawn on a picture (dark red).
+const LIMIT: RGBColor = RGBColor(170, 0, 0);
 
 /// The most channels one time-history picture shows (beyond, select channels).
 pub const MAX_PANELS: usize = 64;
@@ -196,7 +202,12 @@ fn series_style(k: usize, n: usize) -> ShapeStyle {
         RGBColor(120, 60, 160),
     ];
     if k == 0 {
-        return REFERENCE.stroke_width(if n > 1 { 6 } else { 1 });
+        // alone, a series is a plain dark line; under others a light band
+        return if n > 1 {
+            REFERENCE.stroke_width(6)
+        } else {
+            RGBColor(25, 75, 150).stroke_width(1)
+        };
     }
     let width = if n > 2 && k == 1 { 3 } else { 1 };
     OVER[(k - 1) % OVER.len()].stroke_width(width)
@@ -309,7 +320,8 @@ pub fn time_history_with(
             .map_err(draw_err)?;
         let (strip, rest) = root.split_vertically(top - 44);
         let n = series.len();
-        if n > 1 {
+        let bounded = layout.bounds.iter().any(|b| b.is_finite() && *b > 0.0);
+        if n > 1 || bounded {
             let mut entries: Vec<(String, ShapeStyle)> = series
                 .iter()
                 .enumerate()
@@ -320,6 +332,9 @@ pub fn time_history_with(
                     format!("error: {} − {}", first.label, series[1].label),
                     RGBColor(90, 90, 90).stroke_width(1),
                 ));
+            }
+            if bounded {
+                entries.push(("± peak limit".into(), LIMIT.stroke_width(2)));
             }
             legend_strip(&strip, &entries)?;
         }
@@ -354,7 +369,19 @@ pub fn time_history_with(
                 (area.clone(), None)
             };
             let x_area = |is_last: bool| if is_last { 44 } else { 26 };
-            let (lo, hi) = padded_range(traces.iter());
+            let bound = layout
+                .bounds
+                .get(c)
+                .copied()
+                .filter(|b| b.is_finite() && *b > 0.0);
+            let (lo, hi) = match bound {
+                // the limit and the data both in view
+                Some(b) => {
+                    let edge = vec![(0.0, -b), (0.0, b)];
+                    padded_range(traces.iter().chain(std::iter::once(&edge)))
+                }
+                None => padded_range(traces.iter()),
+            };
             let mut chart = ChartBuilder::on(&sig_area)
                 .margin_left(12)
                 .margin_right(16)
@@ -392,6 +419,18 @@ pub fn time_history_with(
                 } else {
                     chart
                         .draw_series(LineSeries::new(t.iter().copied(), style))
+                        .map_err(draw_err)?;
+                }
+            }
+            if let Some(b) = bound {
+                for level in [-b, b] {
+                    chart
+                        .draw_series(DashedLineSeries::new(
+                            vec![(x_range.start, level), (x_range.end, level)],
+                            10,
+                            6,
+                            LIMIT.stroke_width(2),
+                        ))
                         .map_err(draw_err)?;
                 }
             }
@@ -459,6 +498,98 @@ pub struct FreqPanel {
     pub log: bool,
     /// Labelled curves of (f, value).
     pub curves: Vec<(String, Vec<(f64, f64)>)>,
+}
+
+/// The panels of a spectrum picture: one per channel (its name and density unit on the axis,
+/// log scale), one curve per labelled spectrum, DC and non-positive densities left out. The
+/// spectra must have the same channels and lines.
+pub fn spectrum_panels(
+    spectra: &[(&str, &crate::dsp::Spectrum)],
+) -> Result<Vec<FreqPanel>, ReportError> {
+    let Some((first_label, first)) = spectra.first() else {
+        return Err(ReportError::Invalid(
+            "nothing to plot: no spectrum given".into(),
+        ));
+    };
+    for (l, s) in spectra {
+        if s.names.len() != first.names.len() || s.f.len() != first.f.len() {
+            return Err(ReportError::Invalid(format!(
+                "spectrum `{l}` has {} channels and {} lines but `{first_label}` has {} and {}; \
+                 overlaid spectra need the same channels and nfft",
+                s.names.len(),
+                s.f.len(),
+                first.names.len(),
+                first.f.len()
+            )));
+        }
+    }
+    if first.names.len() > MAX_PANELS {
+        return Err(ReportError::Invalid(format!(
+            "{} channels do not fit one picture (at most {MAX_PANELS} panels); select the \
+             channels before the PSD, e.g. sig.select([0, 1, 2]).psd()",
+            first.names.len()
+        )));
+    }
+    Ok((0..first.names.len())
+        .map(|c| FreqPanel {
+            ylabel: format!("{} [{}]", first.names[c], first.units[c]),
+            log: true,
+            curves: spectra
+                .iter()
+                .map(|(l, s)| {
+                    (
+                        l.to_string(),
+                        s.f.iter()
+                            .zip(s.channel(c))
+                            .skip(1)
+                            .map(|(f, v)| (*f, *v))
+                            .filter(|(_, v)| *v > 0.0)
+                            .collect(),
+                    )
+                })
+                .collect(),
+        })
+        .collect())
+}
+
+/// The panels of an FRF picture: |H| per response, one curve from each drive (DC left out),
+/// and the multiple coherence of every response in the last panel.
+pub fn frf_panels(frf: &crate::fdomain::Frf) -> Result<Vec<FreqPanel>, ReportError> {
+    let (m, p) = (frf.inputs(), frf.outputs());
+    let lines = 1..frf.lines();
+    let mut panels: Vec<FreqPanel> = (0..p)
+        .map(|j| FreqPanel {
+            ylabel: format!("|H| {}", frf.outputs[j]),
+            log: true,
+            curves: (0..m)
+                .map(|i| {
+                    (
+                        format!("from {}", frf.inputs[i]),
+                        lines
+                            .clone()
+                            .map(|k| (frf.f[k], frf.line(k)[j * m + i].norm()))
+                            .collect(),
+                    )
+                })
+                .collect(),
+        })
+        .collect();
+    let mc = frf
+        .multiple_coherence()
+        .map_err(|e| ReportError::Invalid(e.to_string()))?;
+    panels.push(FreqPanel {
+        ylabel: "multiple coherence".into(),
+        log: false,
+        curves: (0..p)
+            .map(|j| {
+                (
+                    frf.outputs[j].clone(),
+                    lines.clone().map(|k| (frf.f[k], mc[k * p + j])).collect(),
+                )
+            })
+            .collect(),
+    });
+    Ok(panels)
 }
 
 /// The panel's grid and axis labels, its curves, and its legend.
@@ -617,8 +748,17 @@ pub fn curves(
                 .y_label_area_size(80);
             if p.log {
                 let (lo, hi) = (lo / 1.5, hi * 1.5);
+                // labelled ticks within the data on every panel (plotters' own log keys can
+                // leave a decade unlabelled and crowd another)
                 let mut chart = b
-                    .build_cartesian_2d(f0..f1, (lo..hi).log_scale())
+                    .build_cartesian_2d(
+                        f0..f1,
+                        Keyed {
+                            inner: LogCoord::<f64>::from((lo..hi).log_scale()),
+                            keys: log_ticks(lo, hi),
+                            light: false,
+                        },
+                    )
                     .map_err(draw_err)?;
                 draw_curves(&mut chart, p, xlabel)?;
             } else {
@@ -636,12 +776,25 @@ pub fn curves(
 }
 
 /// Ticks for a log axis over [lo, hi]: 1-2-5 per decade, or 1…9 where that leaves fewer than
-/// three inside — always some labelled ticks within the data.
+/// three inside — always some labelled ticks within the data; over more than four decades the
+/// powers of ten only (every second, third … beyond eight, so that at most about eight show).
 pub fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
     if !(lo > 0.0 && hi > lo && lo.is_finite() && hi.is_finite()) {
         return Vec::new();
     }
     let (d0, d1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    if d1 - d0 > 4 {
+        let every = ((d1 - d0) as usize).div_ceil(8).max(1);
+        return (d0..=d1)
+            .filter(|d| d.rem_euclid(every as i32) == 0)
+            .map(|d| {
+                format!("{:.0e}", 10f64.powi(d))
+                    .parse::<f64>()
+                    .unwrap_or(0.0)
+            })
+            .filter(|v| *v >= lo && *v <= hi)
+            .collect();
+    }
     let pick = |mantissas: &[f64]| -> Vec<f64> {
         (d0..=d1)
             .flat_map(|d| mantissas.iter().map(move |m| m * 10f64.powi(d)))
@@ -1198,7 +1351,11 @@ pub(crate) mod tests {
                 ],
                 "identical",
                 &p,
-                &TimeLayout { t0: 0.0, error },
+                &TimeLayout {
+                    t0: 0.0,
+                    error,
+                    bounds: &[],
+                },
             )
             .unwrap();
             // the achieved line lies exactly on the desired one: the desired's band still shows
@@ -1235,6 +1392,9 @@ pub(crate) mod tests {
             vec![0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0]
         );
         assert!(log_ticks(0.0, 1.0).is_empty());
+        // a PSD over ten decades: powers of ten, every second one, all inside
+        assert_eq!(log_ticks(3e-9, 2e2), vec![1e-8, 1e-6, 1e-4, 1e-2, 1.0, 1e2]);
+        assert_eq!(log_ticks(2e-5, 3e-1), vec![1e-4, 1e-3, 1e-2, 1e-1]);
     }
 
     #[test]

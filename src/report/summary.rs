@@ -4,14 +4,15 @@
 //! picture. Nothing already in the folder is replaced.
 
 use super::{
-    bars, curves, pole_zero, time_history, time_history_with, FreqPanel, PoleZero, ReportError,
-    Series, TimeLayout,
+    bars, curves, frequency_plot, pole_zero, time_history, time_history_with, PoleZero,
+    ReportError, Series, TimeLayout,
 };
 use crate::dsp::{psd, Detrend, WelchOptions, Window};
-use crate::invert::Inverse;
+use crate::invert::{Inverse, Realisation};
 use crate::iterate::History;
 use crate::linalg::Cplx;
 use crate::metrics;
+use crate::rig::limits::Limits;
 use crate::signal::Signals;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -44,6 +45,9 @@ pub struct ReportInput<'a> {
     pub damage_band: Option<(f64, f64)>,
     /// The acceptance verdict: passed, and the lines saying why.
     pub verdict: Option<(bool, Vec<String>)>,
+    /// Every set of drive limits that guarded the plays (the rig's, the iteration's): the
+    /// tightest of each is drawn on the final drive and tabulated against it.
+    pub drive_limits: Vec<Limits>,
 }
 
 /// The files written.
@@ -126,8 +130,9 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
         list: Vec::new(),
     };
     // progress per picture, told once the report has taken a second (ten at lab size)
-    let ratios = crate::progress::labelled("report", || -> Result<Vec<f64>, ReportError> {
-        const STEPS: usize = 8;
+    type Drawn = (Vec<f64>, Vec<DriveUse>);
+    let ratios = crate::progress::labelled("report", || -> Result<Drawn, ReportError> {
+        const STEPS: usize = 10;
         let step = |k| crate::progress::step(k, STEPS);
         p.overlay()?;
         step(1);
@@ -143,16 +148,73 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
         step(6);
         let ratios = p.damage()?;
         step(7);
+        let usage = p.drive()?;
+        step(8);
+        p.frf()?;
+        step(9);
         p.identification()?;
         step(STEPS);
-        Ok(ratios)
+        Ok((ratios, usage))
     })?;
-    let md = markdown(input, best, achieved, &ratios, &p.list);
+    let (ratios, usage) = ratios;
+    let md = markdown(input, best, achieved, &ratios, &usage, &p.list);
     crate::io::write_atomic(&md_path, None, |w| Ok(w.write_all(md.as_bytes())?))?;
     Ok(Written {
         pictures: p.list.into_iter().map(|(_, p)| p).collect(),
         markdown: md_path,
     })
+}
+
+/// How much of its limits one actuator's final drive uses.
+struct DriveUse {
+    name: String,
+    unit: String,
+    /// (value, limit): peak |x|, RMS, peak |dx/dt| per second.
+    peak: (f64, Option<f64>),
+    rms: (f64, Option<f64>),
+    rate: (f64, Option<f64>),
+}
+
+/// Per-channel limit values (`None` where the channel has none).
+fn limit_values(v: &Option<Vec<f64>>, channels: usize) -> Vec<Option<f64>> {
+    match v
+        .as_ref()
+        .and_then(|v| crate::signal::per_channel(v, channels, "limits", "channel").ok())
+    {
+        Some(v) => v
+            .into_iter()
+            .map(|x| Some(x).filter(|x| x.is_finite()))
+            .collect(),
+        None => vec![None; channels],
+    }
+}
+
+/// The final drive's peak, RMS and rate per actuator beside the limits.
+fn drive_use(drive: &Signals, limits: Option<&Limits>) -> Vec<DriveUse> {
+    let ch = drive.channels();
+    let none = Limits::default();
+    let l = limits.unwrap_or(&none);
+    let (peak, rms, rate) = (
+        limit_values(&l.peak, ch),
+        limit_values(&l.rms, ch),
+        limit_values(&l.rate, ch),
+    );
+    drive
+        .iter_channels()
+        .enumerate()
+        .map(|(c, x)| {
+            let p = x.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            let r = (x.iter().map(|v| v * v).sum::<f64>() / x.len().max(1) as f64).sqrt();
+            let d = x.windows(2).fold(0.0f64, |a, w| a.max((w[1] - w[0]).abs())) * drive.fs();
+            DriveUse {
+                name: drive.names()[c].clone(),
+                unit: drive.units()[c].clone(),
+                peak: (p, peak[c]),
+                rms: (r, rms[c]),
+                rate: (d, rate[c]),
+            }
+        })
+        .collect()
 }
 
 /// The pictures of one report, one function each, drawn into `dir` and listed with their
@@ -225,6 +287,7 @@ impl Pictures<'_> {
             &TimeLayout {
                 t0: 0.0,
                 error: true,
+                bounds: &[],
             },
         )?;
         pictures.push((
@@ -276,7 +339,11 @@ impl Pictures<'_> {
                     secs(at_t)
                 ),
                 &p,
-                &TimeLayout { t0, error: true },
+                &TimeLayout {
+                    t0,
+                    error: true,
+                    bounds: &[],
+                },
             )?;
             pictures.push((
                 format!(
@@ -351,26 +418,7 @@ impl Pictures<'_> {
                 psd(desired, &o).map_err(ReportError::Invalid)?,
                 psd(achieved, &o).map_err(ReportError::Invalid)?,
             );
-            let panels: Vec<FreqPanel> = (0..desired.channels())
-                .map(|c| FreqPanel {
-                    ylabel: format!("PSD {}", pd.units[c]),
-                    log: true,
-                    curves: [("desired", &pd), (best_label, &pa)]
-                        .iter()
-                        .map(|(l, s)| {
-                            (
-                                format!("{} {l}", desired.names()[c]),
-                                s.f.iter()
-                                    .zip(s.channel(c))
-                                    .skip(1)
-                                    .map(|(f, v)| (*f, *v))
-                                    .filter(|(_, v)| *v > 0.0)
-                                    .collect(),
-                            )
-                        })
-                        .collect(),
-                })
-                .collect();
+            let panels = super::spectrum_panels(&[("desired", &pd), (best_label, &pa)])?;
             let p = dir.join("psd.png");
             curves(
                 &panels,
@@ -496,6 +544,99 @@ impl Pictures<'_> {
         Ok(ratios)
     }
 
+    /// The best iteration's drive per actuator against the rig's peak limits; returns how much
+    /// of each limit it uses.
+    fn drive(&mut self) -> Result<Vec<DriveUse>, ReportError> {
+        let Parts {
+            input,
+            h,
+            title,
+            dir,
+            pictures,
+            ..
+        } = self.parts();
+        let drive = h
+            .drive(h.best)
+            .map_err(|e| ReportError::Invalid(format!("the best drive cannot be read: {e}")))?;
+        let limits = input.drive_limits.iter().fold(None::<Limits>, |acc, l| {
+            Some(match acc {
+                None => l.clone(),
+                Some(a) => a.and(l, drive.channels()),
+            })
+        });
+        let usage = drive_use(&drive, limits.as_ref());
+        let bounds: Vec<f64> = usage.iter().map(|u| u.peak.1.unwrap_or(f64::NAN)).collect();
+        let p = dir.join("final_drive.png");
+        let limited = bounds.iter().any(|b| b.is_finite());
+        time_history_with(
+            &[Series {
+                label: "drive",
+                signals: &drive,
+            }],
+            &format!(
+                "{title}: the drive of iteration {}{}",
+                h.best,
+                if limited {
+                    " against its peak limits"
+                } else {
+                    ""
+                }
+            ),
+            &p,
+            &TimeLayout {
+                t0: 0.0,
+                error: false,
+                bounds: &bounds,
+            },
+        )?;
+        pictures.push((
+            format!(
+                "The drive of iteration {} per actuator{}",
+                h.best,
+                if limited {
+                    " with the peak limits dashed (its use of every limit is tabulated above)"
+                } else {
+                    " (the rig has no drive limits)"
+                }
+            ),
+            p,
+        ));
+        Ok(usage)
+    }
+
+    /// The FRF and its coherence, when the inverse is the frequency-domain one.
+    fn frf(&mut self) -> Result<(), ReportError> {
+        let Parts {
+            input,
+            title,
+            dir,
+            pictures,
+            ..
+        } = self.parts();
+        if let Some(Realisation::Frf(f)) = input.inverse.map(|i| i.realisation()) {
+            let p = dir.join("frf.png");
+            let frf = &f.frf;
+            frequency_plot(
+                &super::frf_panels(frf)?,
+                &format!(
+                    "{title}: FRF of the identification data ({}, Δf {} Hz, {})",
+                    frf.estimator.name().to_uppercase(),
+                    fmt(frf.df()),
+                    crate::human::count(frf.segments, "segment", "segments")
+                ),
+                &p,
+            )?;
+            pictures.push((
+                "FRF magnitude per response and drive, and the multiple coherence (the \
+                 frequency-domain inverse's model; lines below its coherence threshold give no \
+                 drive)"
+                    .into(),
+                p,
+            ));
+        }
+        Ok(())
+    }
+
     /// The identification drives and responses.
     fn identification(&mut self) -> Result<(), ReportError> {
         let Parts {
@@ -533,6 +674,7 @@ fn markdown(
     best: &crate::iterate::Iteration,
     achieved: &Signals,
     ratios: &[f64],
+    usage: &[DriveUse],
     pictures: &[(String, PathBuf)],
 ) -> String {
     let h = input.history;
@@ -609,6 +751,11 @@ fn markdown(
             fmt(ratios[c])
         );
     }
+    drive_table(
+        &mut md,
+        usage,
+        input.drive_limits.iter().any(|l| !l.is_empty()),
+    );
     if let Some(m) = &input.model {
         let _ = writeln!(md, "\n## Model\n\n{}\n", m.description);
     }
@@ -630,6 +777,50 @@ fn markdown(
         let _ = writeln!(md, "### {caption}\n\n![{caption}]({name})\n");
     }
     md
+}
+
+/// The final drive against the limits: value, limit and the share used, per actuator.
+fn drive_table(md: &mut String, usage: &[DriveUse], limited: bool) {
+    let _ = writeln!(
+        md,
+        "\n## The drive against the limits\n\n{}\n",
+        if limited {
+            "The best iteration's drive per actuator and the share of each limit it uses."
+        } else {
+            "The best iteration's drive per actuator (the rig has no drive limits: set them with \
+             rig.with_limits)."
+        }
+    );
+    let _ = writeln!(
+        md,
+        "| actuator | peak | peak limit | RMS | RMS limit | rate | rate limit |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|");
+    let cell = |(v, l): (f64, Option<f64>), unit: &str| -> (String, String) {
+        let u = if unit.is_empty() {
+            String::new()
+        } else {
+            format!(" {unit}")
+        };
+        match l {
+            Some(l) if l > 0.0 => (
+                format!("{}{u}", fmt(v)),
+                format!("{}{u} ({} % used)", fmt(l), fmt(100.0 * v / l)),
+            ),
+            _ => (format!("{}{u}", fmt(v)), "—".into()),
+        }
+    };
+    for d in usage {
+        let (p, pl) = cell(d.peak, &d.unit);
+        let (r, rl) = cell(d.rms, &d.unit);
+        let per_s = if d.unit.is_empty() {
+            "/s".to_string()
+        } else {
+            format!("{}/s", d.unit)
+        };
+        let (t, tl) = cell(d.rate, &per_s);
+        let _ = writeln!(md, "| {} | {p} | {pl} | {r} | {rl} | {t} | {tl} |", d.name);
+    }
 }
 
 #[cfg(test)]
@@ -692,9 +883,20 @@ mod tests {
             b: 5.0,
             damage_band: Some((0.8, 1.25)),
             verdict: Some((false, vec!["a: η 3.21 % > 3 %".into()])),
+            drive_limits: vec![
+                Limits {
+                    peak: Some(vec![5.0]),
+                    rms: Some(vec![4.0, 2.0]),
+                    ..Default::default()
+                },
+                Limits {
+                    peak: Some(vec![6.0, 4.5]),
+                    ..Default::default()
+                },
+            ],
         };
         let w = write(&input, dir.path()).unwrap();
-        assert_eq!(w.pictures.len(), 9, "{:?}", w.pictures);
+        assert_eq!(w.pictures.len(), 10, "{:?}", w.pictures);
         let md = std::fs::read_to_string(&w.markdown).unwrap();
         for p in &w.pictures {
             let (wd, ht, var) = decode(p);

@@ -92,6 +92,28 @@ impl Limits {
         self.peak.is_none() && self.rms.is_none() && self.rate.is_none()
     }
 
+    /// Both sets of limits at once on `channels` channels: per channel the tighter of the two
+    /// (the rig's and the iteration's limits both guard a play); the policy of `self`. A set
+    /// whose length fits neither one nor `channels` values counts as none.
+    pub fn and(&self, other: &Limits, channels: usize) -> Limits {
+        let both = |a: &Option<Vec<f64>>, b: &Option<Vec<f64>>| -> Option<Vec<f64>> {
+            let spread = |v: &Option<Vec<f64>>| {
+                v.as_ref()
+                    .and_then(|v| crate::signal::per_channel(v, channels, "", "").ok())
+            };
+            match (spread(a), spread(b)) {
+                (Some(a), Some(b)) => Some(a.iter().zip(&b).map(|(x, y)| x.min(*y)).collect()),
+                (a, b) => a.or(b),
+            }
+        };
+        Limits {
+            peak: both(&self.peak, &other.peak),
+            rms: both(&self.rms, &other.rms),
+            rate: both(&self.rate, &other.rate),
+            policy: self.policy,
+        }
+    }
+
     /// Checks a drive before it is played. Returns the drive to play (changed only under
     /// "clip") and the events; under "abort" the first violation is an error naming the channel,
     /// the sample and the limit.

@@ -15,7 +15,7 @@ use crate::fdomain::{
     DriveMode, Estimator, Frf, FrfInverse, FrfOptions, InverseOptions, Regularisation,
 };
 use crate::invert::{Inverse, Realisation};
-use crate::report::{frequency_plot, FreqPanel};
+use crate::report::frequency_plot;
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
 use std::rc::Rc;
@@ -174,38 +174,7 @@ fn plot_frf(s: &Session, inv: &FrfInverse, path: &str, o: Map) -> RhaiResultOf<S
         )
     });
     let real = png_path(s, path, func)?;
-    let (m, p) = (frf.inputs(), frf.outputs());
-    let lines = 1..frf.lines();
-    let mut panels: Vec<FreqPanel> = (0..p)
-        .map(|j| FreqPanel {
-            ylabel: format!("|H| {}", frf.outputs[j]),
-            log: true,
-            curves: (0..m)
-                .map(|i| {
-                    (
-                        format!("from {}", frf.inputs[i]),
-                        lines
-                            .clone()
-                            .map(|k| (frf.f[k], frf.line(k)[j * m + i].norm()))
-                            .collect(),
-                    )
-                })
-                .collect(),
-        })
-        .collect();
-    let mc = err(func, frf.multiple_coherence())?;
-    panels.push(FreqPanel {
-        ylabel: "multiple coherence".into(),
-        log: false,
-        curves: (0..p)
-            .map(|j| {
-                (
-                    frf.outputs[j].clone(),
-                    lines.clone().map(|k| (frf.f[k], mc[k * p + j])).collect(),
-                )
-            })
-            .collect(),
-    });
+    let panels = err(func, crate::report::frf_panels(frf))?;
     err(func, frequency_plot(&panels, &title, &real))?;
     Ok(record_png(s, path, &real))
 }
@@ -254,10 +223,10 @@ assert(inv.formulation.contains("Wiener") && inv.trace.some(|l| l.contains("medi
 assert(invert::frf(u, y, #{rcond: 1e-3}).formulation.contains("SVD truncation below 0.001"));"#,
     );
     api.module_fn("invert", "frf", |u: Signals, y: Signals| {
-        frf_inverse(&u, &y, Map::new()).map(|i| InverseHandle(Arc::new(i)))
+        frf_inverse(&u, &y, Map::new()).map(|i| InverseHandle(Arc::new(i), None))
     });
     api.module_fn("invert", "frf", |u: Signals, y: Signals, o: Map| {
-        frf_inverse(&u, &y, o).map(|i| InverseHandle(Arc::new(i)))
+        frf_inverse(&u, &y, o).map(|i| InverseHandle(Arc::new(i), None))
     });
     api.doc(
         "method",

@@ -16,9 +16,10 @@ use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
 use std::sync::Arc;
 
-/// An inverse as scripts see it (O(1) clone).
+/// An inverse as scripts see it (O(1) clone), with the model it was made from (None for an
+/// FRF inverse, which uses no model).
 #[derive(Clone)]
-pub struct InverseHandle(pub Arc<Inverse>);
+pub struct InverseHandle(pub Arc<Inverse>, pub Option<Model>);
 
 /// The model's own form for the inversion functions.
 enum Owned {
@@ -69,8 +70,12 @@ fn mat_array(m: &Mat) -> Dynamic {
     )
 }
 
-fn wrap(func: &str, r: Result<Inverse, invert::InvertError>) -> RhaiResultOf<InverseHandle> {
-    err(func, r).map(|i| InverseHandle(Arc::new(i)))
+fn wrap(
+    func: &str,
+    r: Result<Inverse, invert::InvertError>,
+    source: &Model,
+) -> RhaiResultOf<InverseHandle> {
+    err(func, r).map(|i| InverseHandle(Arc::new(i), Some(source.clone())))
 }
 
 fn forward(m: &Model, o: Opts) -> RhaiResultOf<InverseHandle> {
@@ -79,7 +84,7 @@ fn forward(m: &Model, o: Opts) -> RhaiResultOf<InverseHandle> {
         _ => Level::StateSpace,
     };
     let own = Owned::of(m);
-    wrap("invert::forward", invert::forward(own.source(), level))
+    wrap("invert::forward", invert::forward(own.source(), level), m)
 }
 
 fn reversed(m: &Model, o: Opts) -> RhaiResultOf<InverseHandle> {
@@ -93,7 +98,7 @@ fn reversed(m: &Model, o: Opts) -> RhaiResultOf<InverseHandle> {
         _ => ReversedForm::Auto,
     };
     let own = Owned::of(m);
-    wrap("invert::reversed", invert::reversed(own.source(), form))
+    wrap("invert::reversed", invert::reversed(own.source(), form), m)
 }
 
 fn matrix_opt(o: &Opts, key: &str) -> RhaiResultOf<Option<Mat>> {
@@ -166,7 +171,7 @@ fn lq(m: &Model, o: Opts) -> RhaiResultOf<InverseHandle> {
     }
     lo.target = o.positive("target")?;
     let own = Owned::of(m);
-    wrap("invert::lq", invert::lq::lq(own.source(), &lo))
+    wrap("invert::lq", invert::lq::lq(own.source(), &lo), m)
 }
 
 fn auto(models: &[Model], o: Map) -> RhaiResultOf<InverseHandle> {
@@ -193,7 +198,16 @@ fn auto(models: &[Model], o: Map) -> RhaiResultOf<InverseHandle> {
     }
     let owned: Vec<Owned> = models.iter().map(Owned::of).collect();
     let sources: Vec<Source<'_>> = owned.iter().map(|o| o.source()).collect();
-    wrap(F, invert::auto_with(&sources, &ao))
+    let inv = err(F, invert::auto_with(&sources, &ao))?;
+    // the model the chosen inverse came from: an inverse-kind model for a direct inverse, a
+    // normal one otherwise
+    let direct = inv.method() == invert::Method::Direct;
+    let source = models
+        .iter()
+        .find(|m| m.kind().is_inverse() == direct)
+        .or(models.first())
+        .cloned();
+    Ok(InverseHandle(Arc::new(inv), source))
 }
 
 fn models_of(v: &Array) -> RhaiResultOf<Vec<Model>> {
@@ -456,7 +470,7 @@ assert((inv.apply(y) - u).max_abs()[0] < 1e-9);"#,
     )
     .module_fn("invert", "direct", |m: Model| {
         let own = Owned::of(&m);
-        wrap("invert::direct", invert::direct(own.source()))
+        wrap("invert::direct", invert::direct(own.source()), &m)
     });
     api.doc(
         "function",
@@ -708,7 +722,10 @@ assert(metrics::eta(f, chosen.drives)[0] < metrics::eta(f, wild)[0]);"#,
                 ""
             )]
         };
-        Ok(InverseHandle(Arc::new(Inverse::from_optimal(inv, trace))))
+        Ok(InverseHandle(
+            Arc::new(Inverse::from_optimal(inv, trace)),
+            Some(m.clone()),
+        ))
     };
     api.module_fn("invert", "optimal", move |m: Model| optimal(m, Map::new()));
     api.module_fn("invert", "optimal", optimal);
@@ -898,6 +915,20 @@ assert(inv.model().kind == "forward_inverse" && inv.model().matrices().shift == 
             "inv.model: the FRF inverse has no state-space model; use inv.frf() for its \
              frequency response",
         ),
+    });
+    api.doc(
+        "method",
+        "inv.source() -> Model or ()",
+        "The model this inverse was made from — the normal model of a forward, reversed, LQ or \
+         optimal inverse, the inverse-kind model of a direct one — or () for an FRF inverse, \
+         which uses none (the campaign reports this model).",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 100);
+assert(invert::forward(m).source().kind == "normal");
+let u = excite::random(#{fs: 100, duration: 20, seed: 1});
+assert(invert::frf(u, m.simulate(u), #{nfft: 256}).source() == ());"#,
+    )
+    .global("source", |i: &mut InverseHandle| -> Dynamic {
+        i.1.clone().map_or(Dynamic::UNIT, Dynamic::from)
     });
     api.doc(
         "method",

@@ -165,6 +165,32 @@ assert(io::read("drive.wav").len == 3 && io::read("drive.drv").meta["TIME_TYPE"]
     });
     api.doc(
         "function",
+        "io::write(spec: Spectrum, path: string) -> string",
+        "Writes a spectrum (sig.psd()) as CSV into the run folder, atomically, never over an \
+         existing file: a `frequency` column in Hz and one density column per channel, the \
+         units row with the density units (e.g. `µε²/Hz`), values in shortest round-trip form. \
+         Only CSV holds a spectrum; returns the full path.",
+        r#"let s = excite::random(#{channels: 2, fs: 100, duration: 20, seed: 3});
+io::write(s.psd(#{nfft: 256}), "psd.csv");
+let back = io::read("psd.csv", #{fs: 1});
+assert(back.names == ["frequency", "ch1", "ch2"] && back.len == 129);"#,
+    );
+    let s = session.clone();
+    api.module_fn(
+        "io",
+        "write",
+        move |spec: super::dsp_api::SpectrumHandle, p: &str| -> RhaiResultOf<ImmutableString> {
+            let real = match s.resolve_write(p) {
+                Ok(r) => r,
+                Err(m) => return fail(format!("io::write: {m}")),
+            };
+            let digest = err("io::write", crate::io::write_spectrum_path(&spec.0, &real))?;
+            s.record_write(p, &real, &digest);
+            Ok(real.display().to_string().into())
+        },
+    );
+    api.doc(
+        "function",
         "io::claim_folder(preferred: string, stem: string) -> string",
         "A sub-folder of the run folder for one iteration's or campaign's files that nothing \
          else in this run has taken: `preferred` (\"\" is the run folder itself) when it is \

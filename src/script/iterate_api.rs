@@ -59,7 +59,7 @@ fn matrix_of(o: &Opts, key: &str) -> RhaiResultOf<Mat> {
     super::lab_api::matrix(v, o.func(), &format!("option `{key}`"))
 }
 
-fn limits(v: Option<&Dynamic>, func: &str, what: &str) -> RhaiResultOf<Limits> {
+pub(super) fn limits(v: Option<&Dynamic>, func: &str, what: &str) -> RhaiResultOf<Limits> {
     let Some(v) = v else {
         return Ok(Limits::default());
     };

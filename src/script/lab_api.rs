@@ -57,6 +57,13 @@ impl Model {
             ModelForm::Arx(m) => m.fs,
         }
     }
+    /// Normal, forward inverse or reversed inverse.
+    pub(super) fn kind(&self) -> crate::model::Kind {
+        match &*self.0 {
+            ModelForm::StateSpace(s) => s.kind(),
+            ModelForm::Arx(a) => a.kind,
+        }
+    }
     pub(super) fn describe(&self) -> String {
         match &*self.0 {
             ModelForm::StateSpace(m) => format!(
@@ -120,6 +127,7 @@ fn plot(s: &Session, sigs: &[Signals], path: &str, o: Opts, func: &str) -> RhaiR
     let layout = TimeLayout {
         t0: o.f64_in("t0", -1e12, 1e12)?.unwrap_or(0.0),
         error: sigs.len() > 1 && o.bool("error")?.unwrap_or(true),
+        bounds: &[],
     };
     err(func, time_history_with(&series, &title, &real, &layout))?;
     Ok(record_png(s, path, &real))
@@ -329,6 +337,34 @@ report::plot(s, "drives.png", #{title: "Identification drives"});"#,
     });
     api.doc(
         "function",
+        "report::plot(spec: Spectrum, path: string [, #{title}]) -> string",
+        "Draws a spectrum (sig.psd()) over frequency, one log-scale panel per channel with its \
+         density unit (e.g. µε²/Hz), DC left out, into a PNG in the run folder; returns its full \
+         path. Overlay several with report::overlay([p1, p2], path, #{labels}).",
+        r#"let s = excite::random(#{channels: 2, fs: 100, duration: 20, band: [1, 30], seed: 3});
+report::plot(s.psd(#{nfft: 512}), "psd.png", #{title: "Drive PSD"});
+report::overlay([s.psd(#{nfft: 512}), (s * 0.5).psd(#{nfft: 512})], "psds.png",
+                #{labels: ["full", "half"]});"#,
+    );
+    let s = session.clone();
+    api.module_fn(
+        "report",
+        "plot",
+        move |spec: crate::script::dsp_api::SpectrumHandle, p: &str| {
+            plot_spectra(&s, &[spec], p, Opts::empty("report::plot"), "report::plot")
+        },
+    );
+    let s = session.clone();
+    api.module_fn(
+        "report",
+        "plot",
+        move |spec: crate::script::dsp_api::SpectrumHandle, p: &str, o: Map| {
+            let o = Opts::new("report::plot", o, &["title"])?;
+            plot_spectra(&s, &[spec], p, o, "report::plot")
+        },
+    );
+    api.doc(
+        "function",
         "report::overlay(series: [Signals], path: string [, #{title, labels, error, t0}]) -> string",
         "Draws several signals with the same channels overlaid (e.g. desired and achieved), one \
          panel per channel, the first as a light band the others lie on, with a legend from \
@@ -343,20 +379,97 @@ report::overlay([a.slice(4, 6), (a * 0.98).slice(4, 6)], "zoom.png",
     let s = session.clone();
     api.module_fn("report", "overlay", move |v: Array, p: &str, o: Map| {
         let o = Opts::new("report::overlay", o, &["title", "labels", "error", "t0"])?;
-        let sigs = signals_of(&v)?;
-        plot(&s, &sigs, p, o, "report::overlay")
+        match overlaid(&v)? {
+            Overlaid::Signals(sigs) => plot(&s, &sigs, p, o, "report::overlay"),
+            Overlaid::Spectra(specs) => {
+                for k in ["error", "t0"] {
+                    if o.get(k).is_some() {
+                        return fail(format!(
+                            "report::overlay: option `{k}` is for time histories, not spectra"
+                        ));
+                    }
+                }
+                plot_spectra(&s, &specs, p, o, "report::overlay")
+            }
+        }
     });
     let s = session.clone();
     api.module_fn("report", "overlay", move |v: Array, p: &str| {
-        let sigs = signals_of(&v)?;
-        plot(
-            &s,
-            &sigs,
-            p,
-            Opts::empty("report::overlay"),
-            "report::overlay",
-        )
+        let o = Opts::empty("report::overlay");
+        match overlaid(&v)? {
+            Overlaid::Signals(sigs) => plot(&s, &sigs, p, o, "report::overlay"),
+            Overlaid::Spectra(specs) => plot_spectra(&s, &specs, p, o, "report::overlay"),
+        }
     });
+}
+
+/// Spectra drawn one panel per channel over frequency, each labelled curve one spectrum.
+fn plot_spectra(
+    s: &Session,
+    specs: &[crate::script::dsp_api::SpectrumHandle],
+    path: &str,
+    o: Opts,
+    func: &str,
+) -> RhaiResultOf<String> {
+    let title = o
+        .string("title", &[])?
+        .unwrap_or_else(|| "Power spectral densities".into());
+    let labels = match o.get("labels") {
+        Some(v) => match v.read_lock::<Array>() {
+            Some(a) => strings(&a, func, "option `labels`")?,
+            None => {
+                return fail(format!(
+                    "{func}: option `labels` must be an array of strings"
+                ))
+            }
+        },
+        None if specs.len() == 1 => vec!["PSD".to_string()],
+        None => (1..=specs.len()).map(|i| format!("spectrum {i}")).collect(),
+    };
+    if labels.len() != specs.len() {
+        return fail(format!(
+            "{func}: {} labels for {} spectra",
+            labels.len(),
+            specs.len()
+        ));
+    }
+    let real = png_path(s, path, func)?;
+    let pairs: Vec<(&str, &crate::dsp::Spectrum)> = labels
+        .iter()
+        .zip(specs)
+        .map(|(l, h)| (l.as_str(), &*h.0))
+        .collect();
+    let panels = err(func, crate::report::spectrum_panels(&pairs))?;
+    err(
+        func,
+        crate::report::curves(&panels, &title, "frequency [Hz]", &real),
+    )?;
+    Ok(record_png(s, path, &real))
+}
+
+/// An overlay's series: all Signals, or all Spectra.
+enum Overlaid {
+    Signals(Vec<Signals>),
+    Spectra(Vec<crate::script::dsp_api::SpectrumHandle>),
+}
+
+fn overlaid(v: &Array) -> RhaiResultOf<Overlaid> {
+    use crate::script::dsp_api::SpectrumHandle;
+    if v.first().is_some_and(|x| x.is::<SpectrumHandle>()) {
+        return v
+            .iter()
+            .enumerate()
+            .map(|(i, x)| match x.clone().try_cast::<SpectrumHandle>() {
+                Some(s) => Ok(s),
+                None => fail(format!(
+                    "report::overlay: series[{i}] must be a Spectrum like series[0], not {}",
+                    type_of(x)
+                )),
+            })
+            .collect::<RhaiResultOf<Vec<_>>>()
+            .map(Overlaid::Spectra);
+    }
+    signals_of(v).map(Overlaid::Signals)
 }
 
 fn signals_of(v: &Array) -> RhaiResultOf<Vec<Signals>> {
@@ -375,10 +488,7 @@ fn signals_of(v: &Array) -> RhaiResultOf<Vec<Signals>> {
 /// The virtual rig of `rig::linear`: a state-space model as it is, an identified ARX model as
 /// its difference equations (the structured form: parameters × N per play, not states² × N).
 pub(crate) fn linear_rig(m: &Model) -> RhaiResultOf<LinearRig> {
-    let kind = match &*m.0 {
-        ModelForm::StateSpace(s) => s.kind(),
-        ModelForm::Arx(a) => a.kind,
-    };
+    let kind = m.kind();
     if kind.is_inverse() {
         return fail(format!(
             "rig::linear: a {} model maps responses to drives; a rig needs a normal model (ident::arx(u, y, #{{kind: \"normal\"}}))",

@@ -332,4 +332,21 @@ print(`η ${[0.7148, 2.0106].sig(3)} %`);"#,
         }
         one(&Dynamic::from_array(a), d).or_else(fail)
     });
+
+    api.doc(
+        "function",
+        "nearest(name: string, names: [string]) -> string or ()",
+        "The name among `names` nearest to a misspelt `name` (within a third of its length in \
+         edits, or the one name it begins), for \"did you mean\" in a policy's own messages; \
+         () when none is near or `name` is one of them.",
+        r#"assert(nearest("frequency_domian", ["fig_5_2", "frequency_domain"]) == "frequency_domain");
+assert(nearest("fft", ["fig_5_2", "frequency_domain"]) == ());"#,
+    );
+    api.global("nearest", |name: &str, names: Array| -> Dynamic {
+        let names: Vec<String> = names.iter().map(|n| n.to_string()).collect();
+        match crate::human::nearest(name, names.iter().map(|n| n.as_str())) {
+            Some(n) => Dynamic::from(n.to_string()),
+            None => Dynamic::UNIT,
+        }
+    });
 }

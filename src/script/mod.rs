@@ -442,7 +442,7 @@ mod tests {
             .run(r#"excite::random(#{fs: 100, duration: 1, chanels: 2});"#)
             .unwrap_err();
         assert!(e.to_string().contains(
-            "excite::random: unknown option `chanels`; valid: channels, fs, duration, band, rms, psd, seed, fade"
+            "excite::random: unknown option `chanels` (did you mean `channels`?); valid: channels, fs, duration, band, rms, psd, seed, fade"
         ), "{e}");
         // INT where a FLOAT is expected
         engine

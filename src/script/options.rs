@@ -94,7 +94,8 @@ impl Opts {
         for k in map.keys() {
             if !valid.contains(&k.as_str()) {
                 return fail(format!(
-                    "{func}: unknown option `{k}`; valid: {}",
+                    "{func}: unknown option `{k}`{}; valid: {}",
+                    crate::human::did_you_mean(k, valid.iter().copied()),
                     valid.join(", ")
                 ));
             }

@@ -5,7 +5,7 @@ use super::api::Api;
 use super::fail;
 use super::invert_api::{state_space, InverseHandle};
 use super::iterate_api::HistoryHandle;
-use super::lab_api::{png_path, record_png, Model};
+use super::lab_api::{png_path, record_png, Model, RigHandle};
 use super::options::Opts;
 use super::session::Session;
 use super::signals_api::err;
@@ -38,6 +38,8 @@ fn report_write(s: &Session, h: &HistoryHandle, dir: &str, o: Map) -> RhaiResult
             "title",
             "damage_band",
             "verdict",
+            "rig",
+            "limits",
         ],
     )?;
     let inverse = match o.get("inverse") {
@@ -47,13 +49,38 @@ fn report_write(s: &Session, h: &HistoryHandle, dir: &str, o: Map) -> RhaiResult
             None => return fail(format!("{F}: option `inverse` must be an Inverse")),
         },
     };
+    // the model shown: the one given, else the one the inverse was made from (none for an FRF
+    // inverse, which uses none)
     let model = match o.get("model") {
-        None => None,
+        None => match inverse.as_ref().and_then(|i| i.1.as_ref()) {
+            Some(m) => Some(summary(m, F)?),
+            None => None,
+        },
+        Some(v) if v.is_unit() => None,
         Some(v) => match v.clone().try_cast::<Model>() {
             Some(m) => Some(summary(&m, F)?),
             None => return fail(format!("{F}: option `model` must be a Model")),
         },
     };
+    let rig_limits = match o.get("rig") {
+        None => None,
+        Some(v) => match v.clone().try_cast::<RigHandle>() {
+            Some(r) => r.0.borrow().limits().map(|l| l.drive.clone()),
+            None => {
+                return fail(format!(
+                    "{F}: option `rig` must be the Rig that played the drives (its drive \
+                     limits are drawn on the final drive)"
+                ))
+            }
+        },
+    };
+    // the iteration's own drive limits (iterate's `limits`), the tighter of both where the rig
+    // has some too
+    let loop_limits = match o.get("limits") {
+        None => None,
+        v => Some(super::iterate_api::limits(v, F, "limits")?),
+    };
+    let drive_limits: Vec<_> = rig_limits.into_iter().chain(loop_limits).collect();
     let ident = match o.get("identification") {
         None => None,
         Some(v) => {
@@ -130,6 +157,7 @@ fn report_write(s: &Session, h: &HistoryHandle, dir: &str, o: Map) -> RhaiResult
         b,
         damage_band,
         verdict,
+        drive_limits,
     };
     let w = err(F, write(&input, &folder))?;
     for p in w.pictures.iter().chain([&w.markdown]) {
@@ -142,26 +170,31 @@ fn report_write(s: &Session, h: &HistoryHandle, dir: &str, o: Map) -> RhaiResult
 pub fn register(api: &mut Api, session: &Rc<Session>) {
     api.doc(
         "function",
-        "report::write(history: History, dir: string [, #{inverse, model, identification, b, title, damage_band, verdict}]) -> string",
+        "report::write(history: History, dir: string [, #{inverse, model, identification, b, title, damage_band, verdict, rig, limits}]) -> string",
         "The campaign report in folder `dir` of the run: desired (a light band) and achieved \
          (a line over it) with the error in its own panel under each channel (whole record, and \
          a zoom around the largest error on the record's time axis), convergence (η per channel \
          against iteration, log scale, the target dashed, the best ringed, a step back of the \
          guard drawn from the iteration it returned to), PSD overlay, pole–zero maps with the \
-         unit circle of `model` and `inverse`, the model fit (actual vs predicted \
-         identification drives, given `inverse` and `identification: [u, y]`), damage-ratio \
-         bars with their values (Basquin `b`, default 5; `damage_band` [lo, hi] shaded as the \
-         acceptance band, bars outside it in orange), the identification data; and `report.md` \
-         with the `verdict` (#{passed, lines}, as policies::accept returns it) and whether the \
-         target was met, η per channel per iteration, the best iteration's RMS / peak error, \
-         correlation and damage ratio (three significant digits), the model, the inversion and \
-         its trace, the events, and a link to every picture. Returns report.md's path.",
+         unit circle of `model` (default: the model `inverse` was made from, inv.source(); () \
+         for none) and `inverse`, the model fit (actual vs predicted identification drives, \
+         given `inverse` and `identification: [u, y]`), damage-ratio bars with their values \
+         (Basquin `b`, default 5; `damage_band` [lo, hi] shaded as the acceptance band, bars \
+         outside it in orange), the best drive per actuator with the drive peak limits dashed (those \
+         of `rig` and the iteration's `limits` map, the tighter of each), the FRF magnitude and multiple coherence when `inverse` is an FRF inverse, the \
+         identification data; and `report.md` with the `verdict` (#{passed, lines}, as \
+         policies::accept returns it) and whether the target was met, η per channel per \
+         iteration, the best iteration's RMS / peak error, correlation and damage ratio (three \
+         significant digits), the drive's peak, RMS and rate against the limits (% used), the \
+         model, the inversion and its trace, the events, and a link to every picture. Returns \
+         report.md's path.",
         r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[2.0]], 100);
 let u = excite::random(#{fs: 100, duration: 20, fade: 1, seed: 1});
 let inv = invert::forward(m);
-let h = iterate(rig::linear(m), inv, m.simulate(u), #{max_iter: 1, files: "none"});
+let r = rig::linear(m).with_limits(#{drive: #{peak: 6.0}});
+let h = iterate(r, inv, m.simulate(u), #{max_iter: 1, files: "none"});
 let md = report::write(h, "report", #{inverse: inv, model: m, identification: [u, m.simulate(u)],
-                                      damage_band: [0.5, 2], verdict: policies_like(h)});
+                                      damage_band: [0.5, 2], verdict: policies_like(h), rig: r});
 assert(md.ends_with("report.md"));
 fn policies_like(h) { #{passed: h.eta()[h.best][0] < 3.0, lines: ["η below 3 %"]} }"#,
     );
