@@ -91,6 +91,10 @@ enum Command {
         /// Echo the campaigns' output
         #[arg(long)]
         verbose: bool,
+        /// Also write the results as JUnit XML to FILE (one testcase per campaign, failures
+        /// with their message and location), for a CI server's test report
+        #[arg(long, value_name = "FILE")]
+        junit: Option<PathBuf>,
     },
     /// Compile a campaign without running it
     Check {
@@ -216,6 +220,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             sandbox,
             set,
             verbose,
+            junit,
         } => {
             let paths = if paths.is_empty() {
                 vec![PathBuf::from("scripts")]
@@ -225,6 +230,26 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             for p in &paths {
                 if !p.exists() {
                     term.warn(&format!("error: `{}`: no such file or folder", p.display()));
+                    return Ok(ExitCode::from(2));
+                }
+            }
+            // a report that could not be written is found before the campaigns run
+            if let Some(j) = &junit {
+                let parent = j
+                    .parent()
+                    .filter(|p| !p.as_os_str().is_empty())
+                    .unwrap_or(std::path::Path::new("."));
+                if !parent.is_dir() || j.is_dir() {
+                    term.warn(&format!(
+                        "error: --junit `{}`: {}; give a file in an existing folder, e.g. \
+                         --junit reverso-junit.xml",
+                        j.display(),
+                        if j.is_dir() {
+                            "is a folder".to_string()
+                        } else {
+                            format!("the folder `{}` does not exist", parent.display())
+                        }
+                    ));
                     return Ok(ExitCode::from(2));
                 }
             }
@@ -238,6 +263,9 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
                 echo: verbose,
             };
             let outcomes = runner::run_tests(&paths, &cfg, term.clone())?;
+            if let Some(j) = &junit {
+                runner::write_junit(j, &outcomes)?;
+            }
             if outcomes.is_empty() {
                 term.warn("no campaigns found (looked for *.rhai files)");
                 term.say("0 passed, 0 failed");

@@ -791,6 +791,134 @@ pub fn run_tests(
     Ok(outcomes)
 }
 
+/// `text` with the five XML special characters escaped and the characters XML 1.0 cannot hold
+/// (controls other than tab, newline and carriage return) left out.
+fn xml_escape(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&apos;"),
+            '\t' | '\n' | '\r' => out.push(c),
+            c if (c as u32) < 0x20 || c == '\u{FFFE}' || c == '\u{FFFF}' => {}
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+/// The JUnit XML of a `test` run: one `testsuite` of one `testcase` per campaign (its name the
+/// script, its class the script's folder, its time in seconds), a failed campaign's `failure`
+/// with the error's message as the attribute and the full rendering, location and failed
+/// checks as its text, and the campaign's output as `system-out` — the form Jenkins, GitLab
+/// and GitHub test reporters read.
+pub fn junit_xml(outcomes: &[Outcome]) -> String {
+    use std::fmt::Write as _;
+    let failures = outcomes.iter().filter(|o| !o.passed).count();
+    let total: f64 = outcomes.iter().map(|o| o.seconds).sum();
+    let mut x = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
+    let _ = writeln!(
+        x,
+        "<testsuites name=\"reverso test\" tests=\"{}\" failures=\"{failures}\" errors=\"0\" \
+         time=\"{total:.3}\">",
+        outcomes.len()
+    );
+    let _ = writeln!(
+        x,
+        "  <testsuite name=\"campaigns\" tests=\"{}\" failures=\"{failures}\" errors=\"0\" \
+         skipped=\"0\" time=\"{total:.3}\">",
+        outcomes.len()
+    );
+    for o in outcomes {
+        let path = Path::new(&o.script);
+        let class = path
+            .parent()
+            .map(|p| p.display().to_string())
+            .filter(|p| !p.is_empty())
+            .unwrap_or_else(|| ".".into())
+            .replace(['/', '\\'], ".");
+        let _ = write!(
+            x,
+            "    <testcase name=\"{}\" classname=\"{}\" file=\"{}\" time=\"{:.3}\">",
+            xml_escape(&o.script),
+            xml_escape(&class),
+            xml_escape(&o.script),
+            o.seconds
+        );
+        if !o.passed {
+            let message = o
+                .error_message
+                .clone()
+                .or_else(|| o.failures.first().cloned())
+                .unwrap_or_else(|| "the campaign failed".into());
+            let message = match &o.error_location {
+                Some(l) if !message.contains(l.as_str()) => format!("{message} (at {l})"),
+                _ => message,
+            };
+            let mut body = String::new();
+            if let Some(e) = &o.error {
+                body.push_str(e);
+                body.push('\n');
+            }
+            for f in &o.failures {
+                body.push_str(f);
+                body.push('\n');
+            }
+            let _ = write!(
+                x,
+                "\n      <failure message=\"{}\" type=\"{}\">{}</failure>",
+                xml_escape(&message),
+                if o.error.is_some() { "error" } else { "check" },
+                xml_escape(&body)
+            );
+        }
+        if !o.output.is_empty() {
+            let out: String = o.output.iter().map(|l| format!("{}\n", l.text)).collect();
+            let _ = write!(x, "\n      <system-out>{}</system-out>", xml_escape(&out));
+        }
+        let _ = writeln!(
+            x,
+            "{}</testcase>",
+            if o.passed && o.output.is_empty() {
+                ""
+            } else {
+                "\n    "
+            }
+        );
+    }
+    x.push_str("  </testsuite>\n</testsuites>\n");
+    x
+}
+
+/// Writes the JUnit XML of a test run to `path`, atomically (a CI server never reads half a
+/// file); a report of an earlier run there is replaced — it is a report, not recorded data.
+pub fn write_junit(path: &Path, outcomes: &[Outcome]) -> Result<(), RunError> {
+    let xml = junit_xml(outcomes);
+    let fail = |m: String| RunError::Invalid(format!("--junit `{}`: {m}", path.display()));
+    if path.is_dir() {
+        return Err(fail(
+            "is a folder; give a file name, e.g. --junit reverso-junit.xml".into(),
+        ));
+    }
+    let tmp = crate::io::temp_beside(path, false).map_err(|e| {
+        fail(format!(
+            "cannot write beside it: {}",
+            crate::io::os_message(&e)
+        ))
+    })?;
+    let (mut file, tmp) = tmp.into_parts();
+    use std::io::Write as _;
+    file.write_all(xml.as_bytes())
+        .and_then(|_| file.sync_all())
+        .map_err(|e| fail(format!("write failed: {}", crate::io::os_message(&e))))?;
+    drop(file);
+    crate::io::replace_with(tmp, path)
+        .map_err(|e| fail(format!("cannot be placed: {}", crate::io::os_message(&e))))
+}
+
 /// Compiles a campaign without running it; `Err` holds the rendered error.
 pub fn check_script(path: &Path, limits: &Limits) -> Result<Result<(), ScriptError>, RunError> {
     let (name, text, root, _) = load(&Source::File(path.to_path_buf()))?;

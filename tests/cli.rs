@@ -107,6 +107,77 @@ fn test_command_reports_pass_and_fail_and_exits_100() {
     let o = reverso(d.path(), &["test", "p"]);
     assert_ne!(o.code, 0);
     assert!(o.stdout.contains("--set level="), "{}", o.stdout);
+    // --junit: one testcase per campaign, the failure with its message and location, parsed
+    // by a strict XML parser; output with XML's special characters stays text
+    write(
+        d.path(),
+        "suite/c_err.rhai",
+        "print(\"a < b & \\\"c\\\"\");\nlet x = io::read(\"missing.csv\");\n",
+    );
+    let o = reverso(d.path(), &["test", "suite", "--junit", "out/junit.xml"]);
+    assert_eq!(o.code, 2, "{}{}", o.stdout, o.stderr);
+    assert!(
+        o.stderr
+            .contains("--junit `out/junit.xml`: the folder `out` does not exist")
+            && o.stdout.is_empty(),
+        "{}{}",
+        o.stdout,
+        o.stderr
+    );
+    std::fs::create_dir_all(d.path().join("out")).unwrap();
+    let o = reverso(d.path(), &["test", "suite", "--junit", "out/junit.xml"]);
+    assert_eq!(o.code, 100, "{}{}", o.stdout, o.stderr);
+    let xml = std::fs::read_to_string(d.path().join("out/junit.xml")).unwrap();
+    let doc = roxmltree::Document::parse(&xml).unwrap_or_else(|e| panic!("{e}\n{xml}"));
+    let root = doc.root_element();
+    assert_eq!(root.tag_name().name(), "testsuites");
+    assert_eq!(
+        (root.attribute("tests"), root.attribute("failures")),
+        (Some("3"), Some("2")),
+        "{xml}"
+    );
+    let cases: Vec<_> = root
+        .descendants()
+        .filter(|n| n.has_tag_name("testcase"))
+        .collect();
+    assert_eq!(cases.len(), 3, "{xml}");
+    let case = |name: &str| {
+        cases
+            .iter()
+            .find(|c| c.attribute("name") == Some(name))
+            .unwrap_or_else(|| panic!("no testcase {name}: {xml}"))
+    };
+    assert!(case("suite/a_pass.rhai")
+        .children()
+        .all(|c| !c.has_tag_name("failure")));
+    assert_eq!(
+        case("suite/a_pass.rhai").attribute("classname"),
+        Some("suite")
+    );
+    let failure = |name: &str| {
+        case(name)
+            .children()
+            .find(|c| c.has_tag_name("failure"))
+            .unwrap_or_else(|| panic!("{name} has no failure: {xml}"))
+    };
+    let f = failure("suite/b_fail.rhai");
+    assert!(
+        f.attribute("message")
+            .is_some_and(|m| m.contains("eta below 1 %")),
+        "{xml}"
+    );
+    let f = failure("suite/c_err.rhai");
+    assert!(
+        f.attribute("message")
+            .is_some_and(|m| m.contains("missing.csv") && m.contains("suite/c_err.rhai:2")),
+        "{xml}"
+    );
+    let out = case("suite/c_err.rhai")
+        .children()
+        .find(|c| c.has_tag_name("system-out"))
+        .and_then(|c| c.text())
+        .unwrap_or_default();
+    assert!(out.contains("a < b & \"c\""), "{xml}");
     // a module named directly is refused, by test and by run, saying how it is used
     for cmd in ["test", "run"] {
         let o = reverso(d.path(), &[cmd, "suite/_helper.rhai"]);
@@ -637,6 +708,71 @@ print(`model: ${{type_of(r.model)}}`);
         o.stderr.contains(
             "no inversion policy \"frequency_domian\" (did you mean \"frequency_domain\"?)"
         ) && o.stderr.contains("(nothing was played)"),
+        "{}",
+        o.stderr
+    );
+}
+
+#[test]
+fn misspelt_names_are_found_before_anything_runs_with_the_nearest_name() {
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "typo.rhai",
+        r#"import "reverso/campaign" as campaign;
+let bench = rig::suspension3();
+let y = bench.play(zeros(64, 3, 64));
+let u = excite::randm(#{fs: 100, duration: 2});
+campaign::runn(bench, y, #{});
+fn helper(a) { a.max_abss() }
+let f = |x| x + 1;
+print(f(1));
+"#,
+    );
+    for cmd in ["check", "run"] {
+        let o = reverso(d.path(), &[cmd, "typo.rhai"]);
+        assert_eq!(o.code, 100, "{cmd}: {}{}", o.stdout, o.stderr);
+        for (want, at) in [
+            (
+                "unknown function `excite::randm` (did you mean `excite::random`?)",
+                "typo.rhai:4:17",
+            ),
+            (
+                "unknown function `campaign::runn` (did you mean `campaign::run`?)",
+                "typo.rhai:5:11",
+            ),
+            (
+                "unknown method `.max_abss(..)` (did you mean `max_abs`?)",
+                "typo.rhai:6:18",
+            ),
+        ] {
+            assert!(
+                o.stderr.contains(want) && o.stderr.contains(&format!("--> {at}\n")),
+                "{cmd}: {want} at {at}:\n{}",
+                o.stderr
+            );
+        }
+        // a closure called through its variable is no unknown function
+        assert!(!o.stderr.contains("`f`"), "{}", o.stderr);
+    }
+    // run: nothing was played, so the rig's first play never happened
+    let o = reverso(d.path(), &["run", "typo.rhai"]);
+    assert!(o.stderr.contains("nothing was run"), "{}", o.stderr);
+    let run = run_folder(&o, d.path());
+    assert!(!run.join("plays").exists(), "a play was made");
+    // at run time, a known name with the wrong arguments shows how it is called
+    write(
+        d.path(),
+        "args.rhai",
+        "let u = zeros(10, 1, 20);
+let v = u.slice(\"a\");
+",
+    );
+    let o = reverso(d.path(), &["run", "args.rhai"]);
+    assert!(
+        o.stderr
+            .contains("it is called as `sig.slice(t0, t1) -> Signals`")
+            && o.stderr.contains("--> args.rhai:2:11"),
         "{}",
         o.stderr
     );

@@ -64,7 +64,14 @@ fn message_of(e: &EvalAltResult, max_ops: u64) -> (String, bool) {
 }
 
 /// Renders `err` raised while running `script` (whose text is in `sources`).
-pub fn render(err: &EvalAltResult, script: &str, sources: &SourceMap, max_ops: u64) -> ScriptError {
+/// `known`: the names the script can reach, for "did you mean" on a function that is not found.
+pub fn render(
+    err: &EvalAltResult,
+    script: &str,
+    sources: &SourceMap,
+    max_ops: u64,
+    known: Option<&super::names::Known>,
+) -> ScriptError {
     let mut chain: Vec<String> = Vec::new();
     let mut cur_src = script.to_string();
     let mut e = err;
@@ -87,13 +94,53 @@ pub fn render(err: &EvalAltResult, script: &str, sources: &SourceMap, max_ops: u
             _ => break,
         }
     }
-    let (message, limit) = message_of(e, max_ops);
+    let (mut message, limit) = message_of(e, max_ops);
+    if let (EvalAltResult::ErrorFunctionNotFound(sig, _), Some(k)) = (e, known) {
+        message.push_str(&super::names::hint_for_signature(k, sig));
+    }
     let pos = e.position();
-    let location = loc(&cur_src, pos);
     let mut out = format!("error: {message}\n");
+    let location = snippet(&mut out, &cur_src, pos, sources);
+    // innermost call first
+    for c in chain.iter().rev() {
+        out.push_str(&format!("   = {c}\n"));
+    }
+    ScriptError {
+        message,
+        location,
+        rendered: out,
+        limit,
+    }
+}
+
+/// Errors at known places of one source (the names `reverso check` cannot resolve), rendered
+/// one after the other; the first one's message and place are the error's.
+pub fn render_all(found: &[(String, Position)], src: &str, sources: &SourceMap) -> ScriptError {
+    let mut out = String::new();
+    let mut first = None;
+    for (message, pos) in found {
+        out.push_str(&format!("error: {message}\n"));
+        let location = snippet(&mut out, src, *pos, sources);
+        if first.is_none() {
+            first = Some((message.clone(), location));
+        }
+    }
+    let (message, location) = first.unwrap_or_default();
+    ScriptError {
+        message,
+        location,
+        rendered: out,
+        limit: false,
+    }
+}
+
+/// Appends `  --> file:line:col` and the source line with a caret under the column to `out`;
+/// returns the location.
+fn snippet(out: &mut String, cur_src: &str, pos: Position, sources: &SourceMap) -> Option<String> {
+    let location = loc(cur_src, pos);
     if let Some(l) = &location {
         out.push_str(&format!("  --> {l}\n"));
-        if let (Some(line), Some(text)) = (pos.line(), sources.borrow().get(&cur_src)) {
+        if let (Some(line), Some(text)) = (pos.line(), sources.borrow().get(cur_src)) {
             if let Some(src_line) = text.lines().nth(line - 1) {
                 let num = line.to_string();
                 let pad = " ".repeat(num.len());
@@ -110,14 +157,5 @@ pub fn render(err: &EvalAltResult, script: &str, sources: &SourceMap, max_ops: u
             }
         }
     }
-    // innermost call first
-    for c in chain.iter().rev() {
-        out.push_str(&format!("   = {c}\n"));
-    }
-    ScriptError {
-        message,
-        location,
-        rendered: out,
-        limit,
-    }
+    location
 }

@@ -5,6 +5,7 @@
 
 pub mod api;
 pub mod errors;
+pub mod names;
 pub mod options;
 pub mod resolver;
 pub mod session;
@@ -153,18 +154,46 @@ pub fn run_campaign(
     let _notes = crate::progress::install_notes(Rc::new(move |what: &str, text: &str| {
         to.output("print", &format!("{what}: {text}"))
     }));
-    let (engine, _docs) = build_engine(session, limits, sources.clone());
+    let (engine, docs) = build_engine(session, limits, sources.clone());
     let mut scope = Scope::new();
     scope.push_constant("params", Dynamic::from(Params(Rc::new(params_map(params)))));
-    engine
+    let mut ast = engine
         .compile_with_scope(&scope, text)
-        .map_err(|e| Box::new(e.into()))
-        .and_then(|mut ast| {
-            ast.set_source(name);
-            engine.run_ast_with_scope(&mut scope, &ast)
-        })
+        .map_err(|e| errors::render(&e.into(), name, &sources, limits.max_operations, None))?;
+    ast.set_source(name);
+    // a misspelt function fails here, before anything is played, not when the script reaches it
+    let known = names::Known::for_script(&engine, &ast).with_docs(&docs);
+    unresolved(&known, &ast, name, &sources)?;
+    engine
+        .run_ast_with_scope(&mut scope, &ast)
         .map(|_| ())
-        .map_err(|e| errors::render(&e, name, &sources, limits.max_operations))
+        .map_err(|e| errors::render(&e, name, &sources, limits.max_operations, Some(&known)))
+}
+
+/// The calls of `ast` that resolve to nothing, as one error naming each with its place.
+fn unresolved(
+    known: &names::Known,
+    ast: &rhai::AST,
+    name: &str,
+    sources: &resolver::SourceMap,
+) -> Result<(), ScriptError> {
+    let unknown = names::unknown_calls(known, ast);
+    if unknown.is_empty() {
+        return Ok(());
+    }
+    let found: Vec<(String, rhai::Position)> = unknown
+        .into_iter()
+        .map(|u| {
+            (
+                format!(
+                    "{} (nothing was run; `reverso api` lists every function)",
+                    u.message
+                ),
+                u.pos,
+            )
+        })
+        .collect();
+    Err(errors::render_all(&found, name, sources))
 }
 
 /// Compiles campaign `name` (its `text`) without running it; `Err` is the rendered error.
@@ -182,12 +211,18 @@ pub fn check_campaign(
     let mut scope = Scope::new();
     scope.push_constant("params", Dynamic::from_map(Map::new()));
     match engine.compile_with_scope(&scope, text) {
-        Ok(_) => Ok(()),
+        Ok(ast) => unresolved(
+            &names::Known::for_script(&engine, &ast),
+            &ast,
+            name,
+            &sources,
+        ),
         Err(e) => Err(errors::render(
             &e.into(),
             name,
             &sources,
             limits.max_operations,
+            None,
         )),
     }
 }
@@ -353,6 +388,21 @@ mod tests {
                 "example of `{}` failed a check",
                 doc.signature
             );
+            // and every name it calls resolves (no "unknown function" on working code)
+            let ast = engine.compile(doc.example).unwrap();
+            let unknown = names::unknown_calls(&names::Known::for_script(&engine, &ast), &ast);
+            assert!(
+                unknown.is_empty(),
+                "example of `{}`: {unknown:?}",
+                doc.signature
+            );
+        }
+        // the stdlib modules' own calls resolve too
+        let (engine, _) = build_engine(s.clone(), &Limits::default(), Default::default());
+        for (name, text) in stdlib::MODULES {
+            let ast = engine.compile(text).unwrap();
+            let unknown = names::unknown_calls(&names::Known::for_script(&engine, &ast), &ast);
+            assert!(unknown.is_empty(), "reverso/{name}: {unknown:?}");
         }
     }
 
