@@ -760,6 +760,30 @@ print(f(1));
     assert!(o.stderr.contains("nothing was run"), "{}", o.stderr);
     let run = run_folder(&o, d.path());
     assert!(!run.join("plays").exists(), "a play was made");
+    // an error inside the campaign's own closure, called by the stdlib, is shown at the
+    // campaign's line, not at a line of stdlib/campaign.rhai
+    write(
+        d.path(),
+        "closure.rhai",
+        r#"import "reverso/campaign" as campaign;
+let bench = rig::suspension3();
+let y = bench.play(excite::random(#{channels: 3, fs: 64, duration: 8, seed: 1}));
+let r = campaign::run(bench, y, #{duration: 8, report: "",
+    identify: |u, y, s| {
+        let m = ident::arx(u, y, #{order: 4, kind: "normal"});
+        m.order_of_nothing
+    }});
+"#,
+    );
+    let o = reverso(d.path(), &["run", "closure.rhai"]);
+    assert!(
+        o.stderr.contains("  --> closure.rhai:7:11\n")
+            && o.stderr.contains(" 7 |         m.order_of_nothing\n")
+            && o.stderr
+                .contains("in a closure of closure.rhai, called at stdlib/campaign.rhai:"),
+        "{}",
+        o.stderr
+    );
     // at run time, a known name with the wrong arguments shows how it is called
     write(
         d.path(),

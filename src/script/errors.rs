@@ -79,9 +79,17 @@ pub fn render(
         match e {
             EvalAltResult::ErrorInFunctionCall(name, src, inner, pos) => {
                 let at = loc(&cur_src, *pos).unwrap_or_else(|| cur_src.clone());
-                chain.push(format!("in function `{name}`, called at {at}"));
-                if !src.is_empty() {
-                    cur_src = src.clone();
+                // a closure of the campaign's own (e.g. `identify: |u, y, s| ...`) runs where
+                // it was written, though a stdlib module calls it
+                let own = known.is_some_and(|k| super::names::is_own_closure(k, name));
+                if own {
+                    chain.push(format!("in a closure of {script}, called at {at}"));
+                    cur_src = script.to_string();
+                } else {
+                    chain.push(format!("in function `{name}`, called at {at}"));
+                    if !src.is_empty() {
+                        cur_src = src.clone();
+                    }
                 }
                 e = inner;
             }

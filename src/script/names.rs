@@ -30,6 +30,9 @@ pub struct Known {
     modules: BTreeMap<String, BTreeSet<String>>,
     /// The documented signatures of each name (`slice` → `sig.slice(t0, t1) -> Signals`).
     signatures: BTreeMap<String, Vec<&'static str>>,
+    /// The closures the campaign script itself defines (their generated `anon$…` names): an
+    /// error inside one is at a line of the script, wherever it was called from.
+    closures: BTreeSet<String>,
 }
 
 impl Known {
@@ -62,6 +65,7 @@ impl Known {
             global,
             modules,
             signatures: BTreeMap::new(),
+            closures: BTreeSet::new(),
         }
     }
 
@@ -158,6 +162,9 @@ impl Known {
     pub fn for_script(engine: &Engine, ast: &AST) -> Known {
         let mut k = Known::of(engine);
         k.global.extend(own_functions(ast));
+        k.closures = own_functions(ast)
+            .filter(|n| n.starts_with("anon$"))
+            .collect();
         for (alias, text) in stdlib_imports(ast) {
             if let Ok(m) = engine.compile(text) {
                 k.add_module(&alias, own_functions(&m).collect::<Vec<_>>());
@@ -239,6 +246,11 @@ pub fn unknown_calls(known_here: &Known, ast: &AST) -> Vec<Unknown> {
     out.sort_by_key(|u| (u.pos.line(), u.pos.position()));
     out.dedup();
     out
+}
+
+/// True when `name` is a closure the campaign script defines.
+pub fn is_own_closure(known: &Known, name: &str) -> bool {
+    known.closures.contains(name)
 }
 
 /// The nearest known name to the function of a "function not found" error's signature (e.g.
