@@ -39,7 +39,7 @@ for c in 0..2 {
 // only the latest play stays in memory; the others come back from the run's journal, bit-exact,
 // and agree with the iteration files (RPC III, 32-bit float) to the float's resolution
 for i in 0..h.iterations {
-    for w in [[h.drive(i), io::read(`iter_0${i}_drive.rpc`)], [h.response(i), io::read(`iter_0${i}_response.rpc`)]] {
+    for w in [[h.drive(i), io::read(`iter_0${i}_drive.drv`)], [h.response(i), io::read(`iter_0${i}_response.rsp`)]] {
         let e = (w[0] - w[1]).max_abs();
         let m = w[0].max_abs();
         for c in 0..e.len() { assert(e[c] <= 1e-7 * m[c], `iteration ${i} reads back as it was played`); }

@@ -118,12 +118,26 @@ enum Command {
         #[arg(long, short)]
         verbose: bool,
     },
-    /// Convert between CSV, WAV and RPC III (by the output's extension); never overwrites
+    /// Convert between CSV, WAV and RPC III (by the output's extension); never overwrites, and
+    /// says what the target cannot hold
     Convert {
         /// Input file
         input: PathBuf,
         /// Output file (must not exist)
         output: PathBuf,
+        /// Sampling frequency of a CSV input without a time column or `# fs:` line, Hz
+        #[arg(long, value_name = "HZ")]
+        fs: Option<f64>,
+        /// Engineering value of integer full scale of a WAV (an integer WAV input, or a WAV
+        /// output with --bits)
+        #[arg(long = "full-scale", value_name = "VALUE")]
+        full_scale: Option<f64>,
+        /// RPC III output as 32-bit floats instead of int16 with a per-channel scale
+        #[arg(long)]
+        float: bool,
+        /// WAV output as integers of 8, 16, 24 or 32 bits instead of 32-bit floats
+        #[arg(long, value_name = "N")]
+        bits: Option<u16>,
     },
     /// Run the embedded demo campaign (excitation → virtual rig → responses → plots)
     Demo {
@@ -307,11 +321,27 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             term.file_info(&info, verbose);
             Ok(ExitCode::SUCCESS)
         }
-        Command::Convert { input, output } => {
+        Command::Convert {
+            input,
+            output,
+            fs,
+            full_scale,
+            float,
+            bits,
+        } => {
             if input == output {
                 bail!("input and output are the same file");
             }
-            let sig = runner::convert(&input, &output, term.clone())?;
+            let o = runner::ConvertOptions {
+                fs,
+                full_scale,
+                float,
+                bits,
+            };
+            let (sig, dropped) = runner::convert(&input, &output, &o, term.clone())?;
+            for d in &dropped {
+                term.warn(&format!("warning: {d}"));
+            }
             term.say(&format!("wrote {} ({})", output.display(), sig.shape()));
             Ok(ExitCode::SUCCESS)
         }

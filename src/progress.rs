@@ -130,6 +130,18 @@ pub fn tell(what: &str, done: usize, total: usize) {
     }
 }
 
+/// Tells, once a second and from the first second on, how long a wait for a rig has lasted
+/// against what the play should take: `what` with the seconds waited of the drive's duration
+/// (the rig answering later than that shows as done = total). `last` keeps the second last told.
+pub fn waited(what: &str, since: std::time::Instant, expected_s: f64, last: &mut u64) {
+    let s = since.elapsed().as_secs();
+    if s >= 1 && s > *last {
+        *last = s;
+        let total = expected_s.ceil().max(1.0) as usize;
+        tell(what, (s as usize).min(total), total);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -154,6 +166,33 @@ mod tests {
         assert_eq!(
             *seen.borrow(),
             vec![("solve".to_string(), 1, 4), ("solve".to_string(), 4, 4)]
+        );
+    }
+
+    #[test]
+    fn a_wait_for_a_rig_is_told_once_a_second_against_the_drive() {
+        let seen = Rc::new(RefCell::new(Vec::new()));
+        let s = seen.clone();
+        let _g = install(Rc::new(move |w: &str, d, t| {
+            s.borrow_mut().push((w.to_string(), d, t))
+        }));
+        let mut last = 0;
+        let now = std::time::Instant::now();
+        // the first second says nothing
+        waited("play", now, 2.5, &mut last);
+        let Some(then) = now.checked_sub(std::time::Duration::from_millis(2500)) else {
+            return;
+        };
+        waited("play", then, 2.5, &mut last);
+        waited("play", then, 2.5, &mut last);
+        // longer than the drive: done, not beyond
+        let Some(late) = now.checked_sub(std::time::Duration::from_secs(9)) else {
+            return;
+        };
+        waited("play", late, 2.5, &mut last);
+        assert_eq!(
+            *seen.borrow(),
+            vec![("play".to_string(), 2, 3), ("play".to_string(), 3, 3)]
         );
     }
 

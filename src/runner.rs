@@ -1009,21 +1009,208 @@ pub fn file_info(path: &Path, reporter: &dyn Reporter) -> Result<FileInfo, RunEr
     })
 }
 
-/// Converts a file to another format (chosen by the output's extension); never overwrites. The
-/// reading's and the writing's progress go to `reporter`.
+/// What `reverso convert` may be told.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ConvertOptions {
+    /// Sampling frequency of a CSV input without a time column or `# fs:` line, Hz.
+    pub fs: Option<f64>,
+    /// The engineering value of integer full scale of an integer WAV, read or written.
+    pub full_scale: Option<f64>,
+    /// RPC III output as 32-bit floats instead of int16 with a per-channel scale.
+    pub float: bool,
+    /// WAV output as integers of this many bits (8, 16, 24, 32) instead of 32-bit floats.
+    pub bits: Option<u16>,
+}
+
+/// Converts `input` into `output` (the format by extension), keeping what the target can hold:
+/// returns the signals and one line for everything it could not keep (names and units in a WAV,
+/// RPC header records in CSV or WAV, resolution in int16 or in 32-bit floats). Options that do
+/// not apply to the formats, an unknown output extension and an output that exists are refused
+/// before the input is read.
 pub fn convert(
     input: &Path,
     output: &Path,
+    o: &ConvertOptions,
     reporter: Rc<dyn Reporter>,
-) -> Result<crate::signal::Signals, RunError> {
-    let (sig, _) = read_reported(input, &*reporter)?;
-    let to = reporter.clone();
+) -> Result<(crate::signal::Signals, Vec<String>), RunError> {
+    use crate::io::{Format, WavSample};
+    let (from, to) = (Format::from_path(input)?, Format::from_path(output)?);
+    let bad = |m: String| Err(RunError::Invalid(m));
+    if output.exists() {
+        return Err(crate::io::IoError::new(Some(to), output, crate::io::EXISTS).into());
+    }
+    if o.fs.is_some() && from != Format::Csv {
+        return bad("--fs is for a CSV input without a time column or `# fs:` line".into());
+    }
+    if let Some(fs) = o.fs {
+        if !(fs.is_finite() && fs > 0.0 && fs <= 1e7) {
+            return bad(format!(
+                "--fs {fs}: give the sampling frequency in Hz, e.g. --fs 512"
+            ));
+        }
+    }
+    if o.float && to != Format::Rpc {
+        return bad(format!(
+            "--float is for RPC III output (32-bit floats instead of int16); a {} file {}",
+            to.name(),
+            if to == Format::Wav {
+                "is written as 32-bit floats unless --bits is given"
+            } else {
+                "is text at full precision"
+            }
+        ));
+    }
+    if o.bits.is_some() && to != Format::Wav {
+        return bad("--bits is for WAV output (integer samples of that many bits)".into());
+    }
+    if o.full_scale.is_some() && from != Format::Wav && (to != Format::Wav || o.bits.is_none()) {
+        return bad(
+            "--full-scale is the engineering value of integer full scale of a WAV: of an \
+             integer WAV input, or of a WAV output with --bits"
+                .into(),
+        );
+    }
+    if let Some(fsc) = o.full_scale {
+        if !(fsc.is_finite() && fsc > 0.0) {
+            return bad(format!("--full-scale {fsc} must be a positive number"));
+        }
+    }
+    let what = format!("reading {} (MiB)", input.display());
+    let ro = crate::io::ReadOptions {
+        fs: o.fs,
+        full_scale: if from == Format::Wav {
+            o.full_scale
+        } else {
+            None
+        },
+    };
+    let (sig, _) = crate::io::read_path_with_progress(input, &ro, &mut |d, t| {
+        reporter.progress(&what, (d >> 20) as usize, ((t >> 20) as usize).max(1))
+    })?;
+    let mut wo = crate::io::WriteOptions::default();
+    if let Some(b) = o.bits {
+        wo.wav_sample = WavSample::Int(b);
+        wo.full_scale = o.full_scale;
+    }
+    if o.float {
+        wo.rpc.data = crate::io::rpc::RpcData::FloatingPoint;
+    }
+    let to_progress = reporter.clone();
     let _progress = crate::progress::install(Rc::new(move |what: &str, done, total| {
-        to.progress(what, done, total)
+        to_progress.progress(what, done, total)
     }));
-    crate::io::write_path(&sig, output, &crate::io::WriteOptions::default())
-        .map_err(RunError::from)?;
-    Ok(sig)
+    crate::io::write_path(&sig, output, &wo)?;
+    let lost = dropped(&sig, from, to, o);
+    Ok((sig, lost))
+}
+
+/// What a conversion from `from` to `to` could not keep of `sig`.
+fn dropped(
+    sig: &crate::signal::Signals,
+    from: crate::io::Format,
+    to: crate::io::Format,
+    o: &ConvertOptions,
+) -> Vec<String> {
+    use crate::io::Format;
+    let mut out = Vec::new();
+    if to == Format::Wav {
+        let named: Vec<&str> = sig
+            .names()
+            .iter()
+            .enumerate()
+            .filter(|(i, n)| **n != crate::signal::default_name(*i))
+            .map(|(_, n)| n.as_str())
+            .collect();
+        let units: Vec<&str> = sig
+            .units()
+            .iter()
+            .filter(|u| !u.is_empty())
+            .map(|u| u.as_str())
+            .collect();
+        if !named.is_empty() || !units.is_empty() {
+            let list = |v: &[&str]| {
+                let shown: Vec<String> = v.iter().take(6).map(|x| format!("`{x}`")).collect();
+                let more = v.len().saturating_sub(6);
+                if more > 0 {
+                    format!("{} and {more} more", shown.join(", "))
+                } else {
+                    shown.join(", ")
+                }
+            };
+            let mut parts = Vec::new();
+            if !named.is_empty() {
+                parts.push(format!("the channel names ({})", list(&named)));
+            }
+            if !units.is_empty() {
+                parts.push(format!("the units ({})", list(&units)));
+            }
+            out.push(format!(
+                "WAV holds no channel names or units: {} are not kept (write .csv or .rsp to \
+                 keep them)",
+                parts.join(" and ")
+            ));
+        }
+    }
+    // the header's own records (layout, scaling, names and units, which the target holds in
+    // its own way) are no loss; the others are (TIME_TYPE, DATE, limits, a lab's own records)
+    const LAYOUT: &[&str] = &[
+        "FORMAT",
+        "NUM_HEADER_BLOCKS",
+        "NUM_PARAMS",
+        "FILE_TYPE",
+        "DATA_TYPE",
+        "PTS_PER_FRAME",
+        "PTS_PER_GROUP",
+        "FRAMES",
+        "CHANNELS",
+        "DELTA_T",
+        "INT_FULL_SCALE",
+        "HALF_FRAMES",
+        "REPEATS",
+        "BYPASS_FILTER",
+    ];
+    let kept_elsewhere = |k: &str| {
+        LAYOUT.contains(&k)
+            || ["DESC.CHAN_", "UNITS.CHAN_", "SCALE.CHAN_", "MAP.CHAN_"]
+                .iter()
+                .any(|p| k.starts_with(p))
+    };
+    let lost: Vec<&str> = sig
+        .meta()
+        .iter()
+        .map(|(k, _)| k.as_str())
+        .filter(|k| !kept_elsewhere(k))
+        .collect();
+    if from == Format::Rpc && to != Format::Rpc && !lost.is_empty() {
+        out.push(format!(
+            "the RPC III header's {} ({}{}) {} not kept in {}",
+            crate::human::count(lost.len(), "record", "records"),
+            lost.iter().take(6).copied().collect::<Vec<_>>().join(", "),
+            if lost.len() > 6 { ", …" } else { "" },
+            if lost.len() == 1 { "is" } else { "are" },
+            to.name()
+        ));
+    }
+    match to {
+        Format::Rpc if !o.float => out.push(
+            "RPC III int16: every channel is quantised to 1/32752 of its peak (io::quantisation \
+             gives the step); --float keeps 32-bit floats"
+                .into(),
+        ),
+        Format::Wav if o.bits.is_some() => out.push(format!(
+            "WAV {}-bit integers: samples are quantised to steps of {} of full scale {}",
+            o.bits.unwrap_or(16),
+            crate::human::sig3(1.0 / 2f64.powi(i32::from(o.bits.unwrap_or(16)) - 1)),
+            crate::human::sig3(o.full_scale.unwrap_or(1.0))
+        )),
+        Format::Rpc | Format::Wav if from == Format::Csv => out.push(
+            "samples are rounded to 32-bit floats (about 7 significant digits); the CSV held \
+             them at full precision"
+                .into(),
+        ),
+        _ => {}
+    }
+    out
 }
 
 /// The documentation of the whole script API.

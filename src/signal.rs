@@ -333,10 +333,9 @@ impl Signals {
     /// `"3 channels × 1000 samples at 256 Hz"`, used in error messages.
     pub fn shape(&self) -> String {
         format!(
-            "{} channel{} × {} samples at {} Hz",
-            self.channels(),
-            if self.channels() == 1 { "" } else { "s" },
-            self.len,
+            "{} × {} at {} Hz",
+            crate::human::count(self.channels(), "channel", "channels"),
+            crate::human::count(self.len, "sample", "samples"),
             self.fs
         )
     }

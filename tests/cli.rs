@@ -500,6 +500,94 @@ fn info_and_convert_both_ways() {
         o.stderr,
         "error: CSV file `b.csv`: already exists; recorded data is never overwritten — choose a new name\n"
     );
+    // what the target cannot hold is said, once per kind of loss
+    let o = reverso(d.path(), &["convert", "a.csv", "c.wav"]);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    assert!(
+        o.stderr.contains(
+            "warning: WAV holds no channel names or units: the channel names (`left`, `right`) \
+             and the units (`mm`, `N`) are not kept"
+        ) && o.stderr.contains("rounded to 32-bit floats"),
+        "{}",
+        o.stderr
+    );
+    let o = reverso(d.path(), &["convert", "a.csv", "c.rsp"]);
+    assert!(
+        o.stderr.contains("int16") && o.stderr.contains("--float"),
+        "{}",
+        o.stderr
+    );
+    let o = reverso(d.path(), &["convert", "c.rsp", "c.csv"]);
+    assert!(
+        o.stderr.contains("the RPC III header's ") && o.stderr.contains("TIME_TYPE"),
+        "{}",
+        o.stderr
+    );
+    // --float keeps 32-bit floats; --bits/--full-scale write integer WAV; --fs times a bare CSV
+    let o = reverso(d.path(), &["convert", "a.csv", "f.drv", "--float"]);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let f = reverso::io::read(&d.path().join("f.drv")).unwrap();
+    assert_eq!(f.channel(1), &[-1.0, -2.0, -3.0, -4.0]);
+    assert!(f
+        .meta()
+        .iter()
+        .any(|(k, v)| k == "DATA_TYPE" && v == "FLOATING_POINT"));
+    let o = reverso(
+        d.path(),
+        &[
+            "convert",
+            "a.csv",
+            "i.wav",
+            "--bits",
+            "16",
+            "--full-scale",
+            "8",
+        ],
+    );
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let o = reverso(
+        d.path(),
+        &["convert", "i.wav", "i.csv", "--full-scale", "8"],
+    );
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let i = reverso::io::read(&d.path().join("i.csv")).unwrap();
+    assert!(
+        (i.channel(0)[3] - 4.0).abs() < 8.0 / 32768.0,
+        "{:?}",
+        i.channel(0)
+    );
+    write(d.path(), "bare.csv", "x,y\n1,2\n3,4\n");
+    let o = reverso(
+        d.path(),
+        &["convert", "bare.csv", "bare.rsp", "--fs", "100"],
+    );
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    assert_eq!(
+        reverso::io::read(&d.path().join("bare.rsp")).unwrap().fs(),
+        100.0
+    );
+    // options that do not apply, and unknown extensions, are refused before anything is read
+    for (args, want) in [
+        (
+            &["a.csv", "g.csv", "--float"][..],
+            "--float is for RPC III output",
+        ),
+        (
+            &["a.csv", "g.rsp", "--bits", "16"][..],
+            "--bits is for WAV output",
+        ),
+        (
+            &["a.wav", "g.csv", "--fs", "10"][..],
+            "--fs is for a CSV input",
+        ),
+        (&["a.csv", "g.xyz"][..], "unknown file extension `.xyz`"),
+    ] {
+        let mut a = vec!["convert"];
+        a.extend_from_slice(args);
+        let o = reverso(d.path(), &a);
+        assert_ne!(o.code, 0);
+        assert!(o.stderr.contains(want), "{args:?}: {}", o.stderr);
+    }
 }
 
 #[test]

@@ -184,8 +184,8 @@ assert(a.iterations == 1 && b.iterations == 1);
     let (code, text) = reverso_args(d.path(), &["run", "two.rhai"]);
     assert_eq!(code, 0, "{text}");
     let run = run_dirs(d.path()).pop().unwrap();
-    assert!(run.join("iter_00_drive.rpc").is_file());
-    assert!(run.join("iterate_2").join("iter_00_drive.rpc").is_file());
+    assert!(run.join("iter_00_drive.drv").is_file());
+    assert!(run.join("iterate_2").join("iter_00_drive.drv").is_file());
 }
 
 /// The lines of the log and of every attempt's output that tell the result.

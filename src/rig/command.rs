@@ -311,7 +311,14 @@ impl Rig for CommandRig {
             s
         });
         let start = Instant::now();
+        let mut told = 0u64;
         let status = loop {
+            crate::progress::waited(
+                "rig::command play (s of the drive)",
+                start,
+                drive.duration(),
+                &mut told,
+            );
             match child.try_wait() {
                 Ok(Some(st)) => break st,
                 Ok(None) if start.elapsed() > self.timeout => {

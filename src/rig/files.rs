@@ -238,6 +238,7 @@ impl Rig for FilesRig {
             (self.record)(&dpath, true, &digest);
         }
         let start = Instant::now();
+        let mut told = 0u64;
         // (size, modification time) and how many polls in a row it has been the same
         let mut seen: Option<(u64, Option<std::time::SystemTime>)> = None;
         let mut steady = 0;
@@ -282,6 +283,13 @@ impl Rig for FilesRig {
                     self.outbox.display()
                 )));
             }
+            // a controller plays the drive in real time: the wait is told against its length
+            crate::progress::waited(
+                "rig::files: waiting for the response (s of the drive)",
+                start,
+                drive.duration(),
+                &mut told,
+            );
             std::thread::sleep(self.poll);
         }
     }

@@ -586,6 +586,15 @@ impl Rig for HydraulicRig {
         self.fs
     }
     fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
+        // a long record takes seconds to integrate: its samples are told as the play's progress
+        crate::progress::labelled("rig play (samples)", || self.integrate(drive))
+    }
+}
+
+impl HydraulicRig {
+    /// The play: the drive integrated at the oversampled rate, the responses filtered, decimated
+    /// and measured by the transducers.
+    fn integrate(&mut self, drive: &Signals) -> Result<Signals, RigError> {
         let na = self.actuators.len();
         if drive.channels() != na || (drive.fs() - self.fs).abs() > 1e-9 * self.fs {
             return Err(bad(
@@ -633,6 +642,9 @@ impl Rig for HydraulicRig {
             )
         };
         for t in 0..len {
+            if t % 4096 == 0 {
+                crate::progress::step(t, len);
+            }
             for (c, ch) in cmd.iter_mut().zip(&chans) {
                 *c = ch[t] * self.drive_unit;
             }
@@ -690,6 +702,7 @@ impl Rig for HydraulicRig {
             data,
         )
         .map_err(|e| bad(&self.name, e.to_string()))?;
+        crate::progress::step(len, len);
         self.plays += 1;
         self.transducers.measure(y, self.plays)
     }

@@ -231,7 +231,14 @@ fn iteration_files(
     };
     let mut out = Vec::with_capacity(plays);
     for k in 0..plays {
+        // RPC III by its conventions: drives `.drv`, responses `.rsp` (TIME_TYPE DRIVE and
+        // RESPONSE), as a lab's TWR software files them
         let names = ["drive", "response"].map(|what| {
+            let ext = match (ext, what) {
+                ("rpc", "drive") => "drv",
+                ("rpc", _) => "rsp",
+                (e, _) => e,
+            };
             if folder.is_empty() {
                 format!("iter_{k:02}_{what}.{ext}")
             } else {
@@ -718,8 +725,8 @@ assert(refused);"#,
          correction), zero-phase, so that a band where the model's phase is wrong cannot grow \
          (what lies outside Q is then not learned). Every drive and response is \
          written into the run folder, or its sub-folder `folder`, as `iter_NN_drive` and \
-         `iter_NN_response` (`files`: \"rpc\" default — RPC III, 32-bit float, with names and \
-         units —, \"wav\" (32-bit float), \"csv\" or \"none\"; the bit-exact record of every \
+         `iter_NN_response` (`files`: \"rpc\" default — RPC III by its conventions, \
+         `iter_NN_drive.drv` and `iter_NN_response.rsp`, 32-bit float, with names and units —, \"wav\" (32-bit float), \"csv\" or \"none\"; the bit-exact record of every \
          play is the run's journal). In a run folder the loop keeps only the play it corrects \
          from in memory, whatever `max_iter`: the others, and the zero-drive response, are read \
          back from the journal when the loop returns to them or history.drive / \
