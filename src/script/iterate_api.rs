@@ -306,6 +306,11 @@ fn run_iterate(
     let mut r = rig.0.borrow_mut();
     let h = err(func, iterate(r.as_mut(), &inv.0, desired, &io, &mut write))?;
     drop(r);
+    // a loop that met its target early is done: its bar completes at the plays it made
+    let made = h.iterations.len();
+    if made > 0 && made < plays {
+        s.progress("iterate", made, made);
+    }
     if !folder.is_empty() && ext.is_some() {
         s.output("iterate", &format!("iteration files in `{folder}/`"));
     }
