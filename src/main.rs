@@ -149,7 +149,16 @@ enum Command {
 
 fn parse_kv(s: &str) -> Result<(String, String), String> {
     match s.split_once('=') {
-        Some((k, v)) if !k.trim().is_empty() => Ok((k.trim().to_string(), v.to_string())),
+        Some((k, v)) if !k.trim().is_empty() => {
+            // "nan" and "inf" parse as numbers, but no campaign setting can be one
+            if v.trim().parse::<f64>().is_ok_and(|x| !x.is_finite()) {
+                return Err(format!(
+                    "`{s}`: {} is no value a campaign can use; give a finite number",
+                    v.trim()
+                ));
+            }
+            Ok((k.trim().to_string(), v.to_string()))
+        }
         _ => Err(format!("`{s}` is not KEY=VALUE")),
     }
 }

@@ -891,6 +891,70 @@ let v = u.slice(\"a\");
 }
 
 #[test]
+fn hostile_inputs_are_refused_early_with_the_reason() {
+    let d = tempfile::tempdir().unwrap();
+    // a FIFO named like data would block a read forever: refused at once
+    #[cfg(unix)]
+    {
+        let fifo = d.path().join("p.csv");
+        let ok = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .is_ok_and(|s| s.success());
+        if ok {
+            let o = reverso(d.path(), &["info", "p.csv"]);
+            assert_eq!(o.code, 1, "{}", o.stderr);
+            assert!(
+                o.stderr.contains("is not a regular file but a FIFO"),
+                "{}",
+                o.stderr
+            );
+        }
+    }
+    // sampling frequencies no acquisition gives are a misread header, not data
+    for (name, text) in [
+        ("huge.csv", "# fs: 1e308\nx\n1\n2\n"),
+        ("tiny.csv", "time,x\n0,1\n1e-300,2\n"),
+    ] {
+        write(d.path(), name, text);
+        let o = reverso(d.path(), &["info", name]);
+        assert_eq!(o.code, 1, "{}", o.stderr);
+        assert!(
+            o.stderr.contains("outside 0.001 Hz … 1.00e7 Hz"),
+            "{name}: {}",
+            o.stderr
+        );
+    }
+    // `;`-separated with decimal commas reads as the two channels it holds
+    write(d.path(), "semi.csv", "# fs: 2\nleft;right\n1,5;2\n3;4\n");
+    let o = reverso(d.path(), &["info", "semi.csv"]);
+    assert!(o.stdout.contains("channels  2"), "{}{}", o.stdout, o.stderr);
+    // --set refuses NaN and infinities before anything runs
+    write(d.path(), "p.rhai", "print(params.x);\n");
+    for v in ["nan", "inf", "-inf"] {
+        let o = reverso(d.path(), &["run", "p.rhai", "--set", &format!("x={v}")]);
+        assert_eq!(o.code, 2, "{}", o.stderr);
+        assert!(
+            o.stderr.contains("is no value a campaign can use"),
+            "{}",
+            o.stderr
+        );
+    }
+    // a NaN is called NaN
+    write(
+        d.path(),
+        "nan.rhai",
+        "let r = rig::suspension3().with_limits(#{drive: #{peak: 0.0 / 0.0}});\n",
+    );
+    let o = reverso(d.path(), &["run", "nan.rhai"]);
+    assert!(
+        o.stderr.contains("is NaN") && !o.stderr.contains("not a number"),
+        "{}",
+        o.stderr
+    );
+}
+
+#[test]
 fn api_lists_every_name_with_signature_and_summary() {
     let d = tempfile::tempdir().unwrap();
     let o = reverso(d.path(), &["api"]);

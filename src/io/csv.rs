@@ -56,10 +56,12 @@ fn parse_fs_comment(text: &str) -> Option<Result<f64, String>> {
 pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
     let mut br = BufReader::with_capacity(1 << 16, r);
     let (header_text, header_line, fs_comment) = preamble(&mut br)?;
+    let delimiter = delimiter_of(&header_text);
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(false)
         .flexible(true)
         .comment(Some(b'#'))
+        .delimiter(delimiter)
         .from_reader(std::io::Cursor::new(header_text).chain(br));
     let mut rec = csv::ByteRecord::new();
     if !rdr
@@ -68,11 +70,38 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
     {
         return Err("no header row".into());
     }
-    let (mut names, time_col) = header(&rec, header_line)?;
+    // a first row of numbers is data, not names: its channels get the default names
+    let numbers = rec.iter().all(|f| number(f, delimiter).is_some());
+    let (mut names, time_col) = if numbers {
+        (
+            (0..rec.len()).map(crate::signal::default_name).collect(),
+            None,
+        )
+    } else {
+        header(&rec, header_line)?
+    };
     let ncol = names.len();
     let nchan = ncol - usize::from(time_col.is_some());
-    let (cols, mut units) = rows(&mut rdr, &names, header_line)?;
+    if nchan == 0 {
+        return Err(format!(
+            "the header (line {header_line}) names only the time column `{}`: there is no \
+             channel to read",
+            names[0]
+        ));
+    }
+    let first = numbers.then(|| rec.clone());
+    let (cols, mut units) = rows(&mut rdr, &names, header_line, delimiter, first)?;
     let len = cols.first().map_or(0, |c| c.len());
+    if len == 0 {
+        return Err(format!(
+            "no samples: the file has a header (line {header_line}){} but no data rows",
+            if units.iter().any(|u| !u.is_empty()) {
+                " and a units row"
+            } else {
+                ""
+            }
+        ));
+    }
     let fs = sampling_frequency(opts.fs, fs_comment, time_col, &cols, &names)?;
     let mut data = Vec::with_capacity(nchan * len);
     let mut ch_names = Vec::with_capacity(nchan);
@@ -108,6 +137,7 @@ fn preamble<R: Read>(br: &mut BufReader<R>) -> Result<(Vec<u8>, usize, Option<f6
             return Err("no header row: the file holds no channel names (is it empty?)".into());
         }
         line_no += 1;
+        control_chars(&raw, line_no)?;
         let text = std::str::from_utf8(&raw)
             .map_err(|_| format!("line {line_no} is not valid UTF-8 text"))?;
         let t = text.trim();
@@ -124,6 +154,59 @@ fn preamble<R: Read>(br: &mut BufReader<R>) -> Result<(Vec<u8>, usize, Option<f6
         break;
     }
     Ok((header_text, line_no, fs_comment))
+}
+
+/// A NUL or another control character (other than tab, CR and LF) is no CSV text: the error names
+/// the line, the column and the byte.
+fn control_chars(bytes: &[u8], line: usize) -> Result<(), String> {
+    match bytes
+        .iter()
+        .position(|&b| (b < 0x20 && !matches!(b, b'\t' | b'\r' | b'\n')) || b == 0x7f)
+    {
+        None => Ok(()),
+        Some(i) => Err(format!(
+            "line {line}, column {} holds the control character 0x{:02x}{}: this is not CSV \
+             text (a binary or damaged file named .csv?)",
+            i + 1,
+            bytes[i],
+            if bytes[i] == 0 { " (NUL)" } else { "" }
+        )),
+    }
+}
+
+/// The field delimiter, from the header row: `,` if it has one, else `;` (spreadsheets of
+/// locales with a decimal comma), else a tab, else `,` (a single column).
+fn delimiter_of(header: &[u8]) -> u8 {
+    let mut quoted = false;
+    let (mut comma, mut semi, mut tab) = (0, 0, 0);
+    for &b in header {
+        match b {
+            b'"' => quoted = !quoted,
+            b',' if !quoted => comma += 1,
+            b';' if !quoted => semi += 1,
+            b'\t' if !quoted => tab += 1,
+            _ => {}
+        }
+    }
+    if comma > 0 {
+        b','
+    } else if semi > 0 {
+        b';'
+    } else if tab > 0 {
+        b'\t'
+    } else {
+        b','
+    }
+}
+
+/// A field as a number: plain, or with a decimal comma in a `;`-separated file ("1,5").
+fn number(field: &[u8], delimiter: u8) -> Option<f64> {
+    let s = std::str::from_utf8(field.trim_ascii()).ok()?;
+    s.parse::<f64>().ok().or_else(|| {
+        (delimiter == b';' && s.matches(',').count() == 1 && !s.contains('.'))
+            .then(|| s.replace(',', ".").parse::<f64>().ok())
+            .flatten()
+    })
 }
 
 /// "malformed CSV at line N: …" (line numbers counted from the top of the file).
@@ -181,6 +264,8 @@ fn rows<R: Read>(
     rdr: &mut csv::Reader<R>,
     names: &[String],
     header_line: usize,
+    delimiter: u8,
+    first_row: Option<csv::ByteRecord>,
 ) -> Result<Columns, String> {
     let ncol = names.len();
     let mut rec = csv::ByteRecord::new();
@@ -190,12 +275,25 @@ fn rows<R: Read>(
     };
     let mut cols: Vec<Vec<f64>> = vec![Vec::new(); ncol];
     let mut units: Vec<String> = vec![String::new(); ncol];
-    let mut first = true;
-    while rdr
-        .read_byte_record(&mut rec)
-        .map_err(|e| csv_error(e, header_line))?
-    {
-        let line = line_of(&rec);
+    // a header row of numbers is the first data row (there are no names, so no units row)
+    let mut first = first_row.is_none();
+    let mut pending = first_row;
+    loop {
+        let line = match pending.take() {
+            Some(r) => {
+                rec = r;
+                header_line
+            }
+            None => {
+                if !rdr
+                    .read_byte_record(&mut rec)
+                    .map_err(|e| csv_error(e, header_line))?
+                {
+                    break;
+                }
+                line_of(&rec)
+            }
+        };
         if rec.len() == 1 && rec.get(0).is_some_and(|f| f.trim_ascii().is_empty()) {
             continue; // blank line
         }
@@ -207,10 +305,9 @@ fn rows<R: Read>(
         }
         if first {
             first = false;
-            let numeric = rec
-                .iter()
-                .any(|f| std::str::from_utf8(f).is_ok_and(|s| s.trim().parse::<f64>().is_ok()));
+            let numeric = rec.iter().any(|f| number(f, delimiter).is_some());
             if !numeric {
+                control_chars(rec.as_slice(), line)?;
                 for (u, f) in units.iter_mut().zip(rec.iter()) {
                     let text = String::from_utf8_lossy(f.trim_ascii());
                     *u = if text == "-" {
@@ -223,17 +320,14 @@ fn rows<R: Read>(
             }
         }
         for (c, f) in rec.iter().enumerate() {
-            let v = std::str::from_utf8(f.trim_ascii())
-                .ok()
-                .and_then(|s| s.parse::<f64>().ok())
-                .ok_or_else(|| {
-                    format!(
-                        "line {line}, column {} (`{}`): `{}` is not a number",
-                        c + 1,
-                        names[c],
-                        String::from_utf8_lossy(f)
-                    )
-                })?;
+            let v = number(f, delimiter).ok_or_else(|| {
+                format!(
+                    "line {line}, column {} (`{}`): `{}` is not a number",
+                    c + 1,
+                    names[c],
+                    String::from_utf8_lossy(f)
+                )
+            })?;
             if !v.is_finite() {
                 return Err(format!(
                     "non-finite value `{}` in channel `{}` at line {line} (sample {}); \
@@ -488,6 +582,48 @@ mod tests {
         assert_eq!(seen.len(), rows.div_ceil(PROGRESS_ROWS) + 1);
         assert_eq!(seen[0], ("CSV write (rows)".to_string(), 0, rows));
         assert_eq!(seen.last().map(|x| (x.1, x.2)), Some((rows, rows)));
+    }
+
+    #[test]
+    fn what_is_not_plain_comma_separated_text_is_read_right_or_refused() {
+        // `;` with decimal commas (a spreadsheet of a decimal-comma locale), and tabs
+        let s = rd("# fs: 2\nleft;right\nmm;N\n1,5;-2\n3;4,25\n").unwrap();
+        assert_eq!(s.names(), &["left", "right"]);
+        assert_eq!(s.units(), &["mm", "N"]);
+        assert_eq!(s.channel(0), &[1.5, 3.0]);
+        assert_eq!(s.channel(1), &[-2.0, 4.25]);
+        let s = rd("time\tx\ty\n0\t1\t2\n0.5\t3\t4\n").unwrap();
+        assert_eq!((s.fs(), s.channel(1)), (2.0, &[2.0, 4.0][..]));
+        // a first row of numbers is data with the default names, not a header
+        let s = read(
+            "1,2\n3,4\n".as_bytes(),
+            &ReadOptions {
+                fs: Some(10.0),
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(s.names(), &["ch1", "ch2"]);
+        assert_eq!(s.channel(0), &[1.0, 3.0]);
+        // NUL bytes are no units row, and no header
+        let e = rd("# fs: 1\na,b\n\0\0\0,\0\0\n1,2\n").unwrap_err();
+        assert!(
+            e.contains("line 3, column 1 holds the control character 0x00 (NUL)"),
+            "{e}"
+        );
+        let e = rd("\0\0\0\0\n").unwrap_err();
+        assert!(
+            e.contains("line 1, column 1 holds the control character 0x00"),
+            "{e}"
+        );
+        // no channel, no sample
+        let e = rd("time\n0\n0.1\n").unwrap_err();
+        assert!(e.contains("names only the time column `time`"), "{e}");
+        let e = rd("# fs: 1\na,b\nmm,N\n").unwrap_err();
+        assert!(
+            e.contains("no samples") && e.contains("and a units row"),
+            "{e}"
+        );
     }
 
     #[test]

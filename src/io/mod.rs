@@ -201,6 +201,18 @@ pub fn read_path_with_progress(
             format!("cannot read: {}", os_message(&e)),
         )
     };
+    // a FIFO, device or socket would block the read or never end: only regular files are data
+    let meta = std::fs::metadata(path).map_err(cannot)?;
+    if !meta.is_file() {
+        return Err(IoError::new(
+            Some(format),
+            path,
+            format!(
+                "is not a regular file but {}; copy the data into a file and read that",
+                file_kind(&meta)
+            ),
+        ));
+    }
     let mut file = std::fs::File::open(path).map_err(cannot)?;
     let size = file.metadata().map_err(cannot)?.len();
     let mut bytes = Vec::with_capacity(size as usize);
@@ -223,8 +235,51 @@ pub fn read_path_with_progress(
         (sig, hash.join())
     });
     let sig = sig.map_err(|m| IoError::new(Some(format), path, m))?;
+    check_fs(sig.fs()).map_err(|m| IoError::new(Some(format), path, m))?;
     let digest = digest.unwrap_or_else(|_| digest_of(&bytes));
     Ok((sig, digest))
+}
+
+/// The sampling frequencies a file may give: 1 mHz to 10 MHz (a slow creep record to a fast
+/// acquisition system); beyond, a header or time column has been misread.
+pub const FS_RANGE: (f64, f64) = (1e-3, 1e7);
+
+/// Refuses a sampling frequency outside `FS_RANGE`.
+pub fn check_fs(fs: f64) -> Result<(), String> {
+    if (FS_RANGE.0..=FS_RANGE.1).contains(&fs) {
+        Ok(())
+    } else {
+        Err(format!(
+            "the sampling frequency it gives is {} Hz, outside {} Hz … {} Hz; the time column, \
+             `# fs:` line or DELTA_T is wrong (give the `fs` option for a CSV)",
+            crate::human::sig3(fs),
+            FS_RANGE.0,
+            crate::human::sig3(FS_RANGE.1)
+        ))
+    }
+}
+
+/// What a path that is not a regular file is, for messages.
+fn file_kind(meta: &std::fs::Metadata) -> &'static str {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        let t = meta.file_type();
+        if t.is_fifo() {
+            return "a FIFO (named pipe)";
+        }
+        if t.is_char_device() || t.is_block_device() {
+            return "a device";
+        }
+        if t.is_socket() {
+            return "a socket";
+        }
+    }
+    if meta.is_dir() {
+        "a folder"
+    } else {
+        "not a regular file"
+    }
 }
 
 /// SHA-256 and length of bytes.

@@ -246,12 +246,26 @@ fn header(file: &[u8]) -> Result<(Header, usize), String> {
     let nparams = Header::int(&rec_at(2), 3, (nblocks * BLOCK / RECORD) as i64)
         .map_err(|e| format!("{e}: NUM_PARAMS counts the records in NUM_HEADER_BLOCKS × 4 slots"))?
         as usize;
-    let mut recs = Vec::with_capacity(nparams);
+    let mut recs: Vec<Rec> = Vec::with_capacity(nparams);
     for i in 0..nparams {
         let r = rec_at(i);
-        if !r.key.is_empty() {
-            recs.push(r);
+        if r.key.is_empty() {
+            continue;
         }
+        // a record said twice must say the same: which of two CHANNELS or SCALEs is meant
+        // cannot be guessed
+        if let Some(first) = recs.iter().find(|q| q.key.eq_ignore_ascii_case(&r.key)) {
+            if first.value != r.value {
+                return Err(format!(
+                    "header record `{}` is given twice with different values: `{}` at byte \
+                     offset {} and `{}` at byte offset {}; a header must say it once — correct \
+                     the file with the tool that wrote it",
+                    r.key, first.value, first.offset, r.value, r.offset
+                ));
+            }
+            continue;
+        }
+        recs.push(r);
     }
     Ok((Header { recs }, nblocks))
 }
@@ -405,7 +419,17 @@ fn channel_labels(h: &Header, channels: usize, data: RpcData) -> Result<Labels, 
     let mut units = Vec::with_capacity(channels);
     for c in 0..channels {
         scales.push(match h.find(&format!("SCALE.CHAN_{}", c + 1)) {
-            Some(r) if data == RpcData::ShortInteger => Header::float(r)?,
+            Some(r) if data == RpcData::ShortInteger => {
+                let v = Header::float(r)?;
+                if v <= 0.0 {
+                    return Err(format!(
+                        "header record `{}` (byte offset {}) is {}: a channel's scale (its \
+                         engineering value per integer step) must be a positive number",
+                        r.key, r.offset, r.value
+                    ));
+                }
+                v
+            }
             _ => 1.0,
         });
         let name = h
@@ -830,6 +854,38 @@ mod tests {
         // int16 data swapped in pairs becomes big-endian int16 read little-endian… and back
         assert_eq!(s.channel(0), &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
         assert!(s.meta().iter().any(|(k, _)| k == "REVERSO.BYTE_SWAPPED"));
+    }
+
+    #[test]
+    fn conflicting_records_and_scales_that_are_no_scale_are_refused() {
+        // SCALE.CHAN_2 (record 13, byte offset 12 × 128) of 0 and of −0.5
+        for bad in ["0", "-0.5"] {
+            let mut f = foreign_file();
+            let o = 12 * RECORD + KEY_LEN;
+            f[o..o + 4].fill(0);
+            f[o..o + bad.len()].copy_from_slice(bad.as_bytes());
+            let e = read(&f, &ReadOptions::default()).unwrap_err();
+            assert!(
+                e.contains("`SCALE.CHAN_2` (byte offset 1536)") && e.contains("positive number"),
+                "{e}"
+            );
+        }
+        // a second CHANNELS that disagrees (in the free slots of the over-allocated header)
+        let mut f = foreign_file();
+        let o = 3 * RECORD;
+        let np = 2 * RECORD + KEY_LEN;
+        f[np..np + 2].copy_from_slice(b"14");
+        f[13 * RECORD..14 * RECORD].copy_from_slice(&rec("CHANNELS", "3"));
+        let e = read(&f, &ReadOptions::default()).unwrap_err();
+        assert!(
+            e.contains("`CHANNELS` is given twice with different values: `2` at byte offset")
+                && e.contains(&format!("{o}"))
+                && e.contains("`3` at byte offset 1664"),
+            "{e}"
+        );
+        // the same value twice is no conflict
+        f[13 * RECORD..14 * RECORD].copy_from_slice(&rec("CHANNELS", "2"));
+        assert!(read(&f, &ReadOptions::default()).is_ok());
     }
 
     #[test]

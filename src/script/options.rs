@@ -72,7 +72,12 @@ pub fn type_of(v: &Dynamic) -> &'static str {
     if v.is_int() {
         "an integer"
     } else if v.is_float() {
-        "a number"
+        // a NaN or an infinity is called what it is, never "not a number … a number"
+        match v.as_float() {
+            Ok(x) if x.is_nan() => "NaN",
+            Ok(x) if x.is_infinite() => "an infinity",
+            _ => "a number",
+        }
     } else if v.is_string() {
         "a string"
     } else if v.is_bool() {
