@@ -275,6 +275,19 @@ fn per_channel(
     n: usize,
     f: impl Fn(usize, &mut [f64]) -> Result<(), ExciteError> + Sync,
 ) -> Result<Vec<f64>, ExciteError> {
+    // the record, and a channel's spectrum on each of the two threads
+    let bytes = crate::budget::samples_bytes(channels, n as u128, 1)
+        .saturating_add(crate::budget::samples_bytes(2, n as u128, 3));
+    crate::budget::check(
+        "the excitation",
+        bytes,
+        &format!(
+            "{} × {} is too long; give a shorter duration or fewer channels",
+            crate::human::count(channels, "channel", "channels"),
+            crate::human::count(n, "sample", "samples")
+        ),
+    )
+    .map_err(ExciteError::Invalid)?;
     let mut data = vec![0.0; channels * n];
     if n == 0 {
         return Ok(data);
@@ -436,6 +449,12 @@ pub fn sweep(spec: &SweepSpec) -> Result<Signals, ExciteError> {
         )));
     }
     let n = (spec.duration * spec.fs).round() as usize;
+    crate::budget::check(
+        "the sweep",
+        crate::budget::samples_bytes(spec.channels, n as u128, 1),
+        "give a shorter duration or fewer channels",
+    )
+    .map_err(ExciteError::Invalid)?;
     if !(2.0 * spec.fade < spec.duration && spec.fade >= 0.0) {
         return Err(ExciteError::Invalid(format!(
             "fade {} s must be ≥ 0 and shorter than half the duration",

@@ -21,13 +21,15 @@
 //! - `metrics` — η and the other accuracy and fatigue measures;
 //! - `linalg` — the one adapter over faer and nalgebra;
 //! - `progress` — how long work tells how far it got, without printing;
-//! - `human` — numbers at the precision people read them.
+//! - `human` — numbers at the precision people read them, and "did you mean";
+//! - `budget` — the memory budget every input-sized allocation is checked against.
 //!
 //! Above them: `report` draws the PNG reports; `script` is the only module that knows Rhai;
 //! `runner` runs campaigns in their run folders and emits events that only `reporter` prints.
 
 #![warn(missing_docs)]
 
+pub mod budget;
 pub mod dsp;
 pub mod excite;
 pub mod fdomain;

@@ -27,6 +27,11 @@ const DEMO: &str = include_str!("../scripts/demo.rhai");
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Memory budget for any one allocation whose size comes from input (signals, excitation,
+    /// resampling, files), e.g. 8G or 512M; default half the physical memory, at most 80 % of
+    /// `ulimit -v`. Over it is an error naming the operation, never an abort
+    #[arg(long = "max-memory", value_name = "SIZE", global = true, value_parser = reverso::budget::parse_size)]
+    max_memory: Option<u64>,
 }
 
 #[derive(clap::Args, Clone)]
@@ -196,6 +201,9 @@ fn usage_error(term: &Terminal, what: &str, path: &std::path::Path, kind: &str) 
 
 fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
     let cli = Cli::parse();
+    if let Some(b) = cli.max_memory {
+        reverso::budget::set(b);
+    }
     match cli.command {
         Command::Run {
             script,

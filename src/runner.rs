@@ -158,6 +158,8 @@ struct LimitsRecord {
     max_string_size: usize,
     max_array_size: usize,
     max_map_size: usize,
+    /// The memory budget every input-sized allocation was checked against, bytes.
+    max_memory: u64,
 }
 
 /// Which progress reports become lines of output.log: the first of a task, every further tenth,
@@ -539,6 +541,7 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
         max_string_size: cfg.limits.max_string_size,
         max_array_size: cfg.limits.max_array_size,
         max_map_size: cfg.limits.max_map_size,
+        max_memory: crate::budget::budget(),
     };
     let record_json = |outcome: &'static str,
                        error: Option<&ScriptError>,

@@ -262,6 +262,16 @@ impl Signals {
     /// `channels × len` zeros named `ch1…`.
     pub fn zeros(fs: f64, channels: usize, len: usize) -> Result<Self, SignalError> {
         check_fs(fs)?;
+        crate::budget::check(
+            "the signals",
+            crate::budget::samples_bytes(channels, len as u128, 1),
+            &format!(
+                "{} × {} do not fit; ask for fewer",
+                crate::human::count(channels, "channel", "channels"),
+                crate::human::count(len, "sample", "samples")
+            ),
+        )
+        .map_err(SignalError::Invalid)?;
         Ok(Signals {
             fs,
             len,

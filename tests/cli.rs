@@ -955,6 +955,64 @@ fn hostile_inputs_are_refused_early_with_the_reason() {
 }
 
 #[test]
+fn allocations_over_the_memory_budget_are_errors_not_aborts() {
+    let d = tempfile::tempdir().unwrap();
+    for (name, text, want) in [
+        (
+            "z.rhai",
+            "let z = zeros(1000, 1, 1e10);\n",
+            "zeros: the signals need 74.5 GiB of memory, more than the memory budget of 1.00 GiB",
+        ),
+        (
+            "e.rhai",
+            "let u = excite::random(#{channels: 4096, fs: 1000, duration: 1000, seed: 1});\n",
+            "the excitation needs 30.6 GiB",
+        ),
+        (
+            "r.rhai",
+            "let u = zeros(1, 1, 1000).resample(1e9);\n",
+            "the resampled signals need 7.28 TiB",
+        ),
+    ] {
+        write(d.path(), name, text);
+        let o = reverso(d.path(), &["--max-memory", "1G", "run", name]);
+        assert_eq!(o.code, 100, "{name}: {}", o.stderr);
+        assert!(
+            o.stderr.contains(want) && o.stderr.contains("(--max-memory;"),
+            "{name}: {}",
+            o.stderr
+        );
+    }
+    // a sparse 10 GiB file: refused from its size, before anything is allocated or read
+    let f = std::fs::File::create(d.path().join("big.rsp")).unwrap();
+    f.set_len(10 << 30).unwrap();
+    let t0 = std::time::Instant::now();
+    let o = reverso(d.path(), &["info", "big.rsp", "--max-memory", "1G"]);
+    assert_eq!(o.code, 1, "{}", o.stderr);
+    assert!(
+        o.stderr
+            .contains("reading this file needs 50.0 GiB of memory")
+            && o.stderr.contains("it holds 10.0 GiB"),
+        "{}",
+        o.stderr
+    );
+    assert!(t0.elapsed().as_secs_f64() < 5.0);
+    // the budget a run had is in run.json; a size that is no size is a usage error
+    write(d.path(), "ok.rhai", "let z = zeros(10, 1, 10);\n");
+    let o = reverso(d.path(), &["run", "ok.rhai", "--max-memory", "2G"]);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let json = std::fs::read_to_string(run_folder(&o, d.path()).join("run.json")).unwrap();
+    assert!(json.contains("\"max_memory\": 2147483648"), "{json}");
+    let o = reverso(d.path(), &["run", "ok.rhai", "--max-memory", "lots"]);
+    assert_eq!(o.code, 2);
+    assert!(
+        o.stderr.contains("is not a size; give e.g. 512M"),
+        "{}",
+        o.stderr
+    );
+}
+
+#[test]
 fn api_lists_every_name_with_signature_and_summary() {
     let d = tempfile::tempdir().unwrap();
     let o = reverso(d.path(), &["api"]);

@@ -53,8 +53,18 @@ pub fn resample_to(sig: &Signals, fs: f64) -> Result<Signals, String> {
     if p == q {
         return Ok(sig.clone());
     }
+    let out = (sig.len() as u128 * p as u128).div_ceil(q as u128);
+    crate::budget::check(
+        "the resampled signals",
+        crate::budget::samples_bytes(sig.channels(), out, 1),
+        &format!(
+            "{} Hz → {fs} Hz makes {out} samples per channel; resample a shorter slice or to a \
+             lower rate",
+            sig.fs()
+        ),
+    )?;
     let h = resample::design(p, q);
-    let mut data = Vec::new();
+    let mut data = Vec::with_capacity(sig.channels() * out as usize);
     let mut len = 0;
     for c in sig.iter_channels() {
         let y = resample::resample(c, p, q, &h);

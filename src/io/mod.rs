@@ -215,6 +215,25 @@ pub fn read_path_with_progress(
     }
     let mut file = std::fs::File::open(path).map_err(cannot)?;
     let size = file.metadata().map_err(cannot)?.len();
+    // the file, and the samples it can hold as f64 (a CSV value takes at least ~8 bytes of
+    // text in practice, an RPC or WAV sample 2 bytes, an 8-bit WAV sample 1) — checked before
+    // anything is allocated, so that a file larger than memory is an error, not an abort
+    let per_byte: u128 = match format {
+        Format::Csv => 1,
+        Format::Rpc => 4,
+        Format::Wav => 8 / u128::from(wav_bytes_per_sample(&mut file).unwrap_or(2)).max(1),
+    };
+    crate::budget::check(
+        "reading this file",
+        u128::from(size).saturating_mul(1 + per_byte),
+        &format!(
+            "it holds {} and its samples take up to {} more in memory; read a shorter file \
+             (cut it with the tool that wrote it) or raise --max-memory",
+            crate::budget::human_bytes(u128::from(size)),
+            crate::budget::human_bytes(u128::from(size) * per_byte)
+        ),
+    )
+    .map_err(|m| IoError::new(Some(format), path, m))?;
     let mut bytes = Vec::with_capacity(size as usize);
     let mut chunk = vec![0u8; 8 << 20];
     loop {
@@ -238,6 +257,20 @@ pub fn read_path_with_progress(
     check_fs(sig.fs()).map_err(|m| IoError::new(Some(format), path, m))?;
     let digest = digest.unwrap_or_else(|_| digest_of(&bytes));
     Ok((sig, digest))
+}
+
+/// The bytes per sample of a WAV file, from its `fmt ` chunk when it is the first chunk (as
+/// nearly every writer puts it); None when it cannot be told. The file is left at its start.
+fn wav_bytes_per_sample(file: &mut std::fs::File) -> Option<u16> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut head = [0u8; 36];
+    let ok = file.read_exact(&mut head).is_ok();
+    file.seek(SeekFrom::Start(0)).ok()?;
+    if !ok || &head[0..4] != b"RIFF" || &head[8..12] != b"WAVE" || &head[12..16] != b"fmt " {
+        return None;
+    }
+    let bits = u16::from_le_bytes([head[34], head[35]]);
+    (bits > 0).then(|| bits.div_ceil(8))
 }
 
 /// The sampling frequencies a file may give: 1 mHz to 10 MHz (a slow creep record to a fast

@@ -345,6 +345,11 @@ pub enum Quantity {
     Acceleration,
 }
 
+/// The most degrees of freedom an m-c-k rig takes: its discretisation (a matrix exponential of
+/// 2n states) and every play grow as n³ and n², so 500 (1000 states, about a second) is the
+/// documented bound; a larger structure is a reduced (modal) model's job.
+pub const MAX_MCK_DOF: usize = 500;
+
 /// The continuous model of an n-DOF mass–spring–damper, M z̈ + C ż + K z = S f (eq. 7.13), with
 /// the forces f at the degrees of freedom `forced`, the state [z; ż], and `quantity` × `scale`
 /// measured at every degree of freedom (acceleration has a direct transmission), discretised
@@ -372,6 +377,13 @@ pub fn mck(
         return Err(RigError::new(
             "an m-c-k rig needs at least one degree of freedom",
         ));
+    }
+    if n > MAX_MCK_DOF {
+        return Err(RigError::new(format!(
+            "{n} degrees of freedom are more than an m-c-k rig takes ({MAX_MCK_DOF}: its \
+             discretisation grows as n³); reduce the structure to its modes below the rig's \
+             band and give the reduced matrices"
+        )));
     }
     if let Some(&bad) = forced.iter().find(|&&i| i >= n) {
         return Err(RigError::new(format!(
@@ -479,6 +491,20 @@ mod tests {
     use super::*;
     use crate::model::arx::{Equation, Lagged};
     use crate::model::Kind;
+
+    #[test]
+    fn an_mck_rig_larger_than_its_documented_bound_is_refused_at_once() {
+        let n = MAX_MCK_DOF + 1;
+        let i = Mat::identity(n);
+        let t0 = std::time::Instant::now();
+        let e = mck(&i, &i, &i, &[0], Quantity::Displacement, 1.0, 100.0).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("501 degrees of freedom are more than an m-c-k rig takes (500"),
+            "{e}"
+        );
+        assert!(t0.elapsed().as_secs_f64() < 1.0);
+    }
 
     /// Two coupled outputs of order 2 (sec. 7.3's structure: b at lags 0–2, c at lags 1–2).
     fn coupled() -> ArxSet {
