@@ -1,8 +1,9 @@
 //! The `reverso` command line: clap arguments → validated configuration → runner; exit codes.
 //!
 //! Exit codes: 0 success; 1 the tool could not do its job (unreadable or invalid file, run folder
-//! not writable); 2 usage error; 4 `test` found no campaign; 100 a campaign failed (error, failed
-//! assert or check) or `check` found errors.
+//! not writable); 2 usage error; 3 an internal error (a bug: a panic, caught, reported with its
+//! place after the run's files were closed); 4 `test` found no campaign; 100 a campaign failed
+//! (error, failed assert or check) or `check` found errors.
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
@@ -21,8 +22,8 @@ const DEMO: &str = include_str!("../scripts/demo.rhai");
     version,
     about = "Time waveform replication for multi-actuator test rigs: identification, inversion and \
              drive iteration, scripted in Rhai",
-    after_help = "Exit codes: 0 success, 1 tool error, 2 usage error, 4 no campaign found, \
-                  100 a campaign failed."
+    after_help = "Exit codes: 0 success, 1 tool error, 2 usage error, 3 internal error (a bug), \
+                  4 no campaign found, 100 a campaign failed."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -201,6 +202,10 @@ fn usage_error(term: &Terminal, what: &str, path: &std::path::Path, kind: &str) 
 
 fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
     let cli = Cli::parse();
+    // the tests' way to see that a bug is reported as one (exit code 3), never a user's
+    if std::env::var_os("REVERSO_PANIC_FOR_TESTS").is_some() {
+        panic!("REVERSO_PANIC_FOR_TESTS is set");
+    }
     if let Some(b) = cli.max_memory {
         reverso::budget::set(b);
     }
@@ -392,12 +397,41 @@ fn main() -> ExitCode {
         // SAFETY: mallopt only sets an allocator parameter, before any thread is started.
         libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 20);
     }
+    // a panic is a bug, never the user's input: it unwinds (closing the run's journal and
+    // files on the way), and is reported once, with its place, as exit code 3
+    let place = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+    let at = place.clone();
+    std::panic::set_hook(Box::new(move |info| {
+        let msg = info
+            .payload()
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| info.payload().downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "a panic".into());
+        let loc = info
+            .location()
+            .map(|l| format!(" at {}:{}", l.file(), l.line()))
+            .unwrap_or_default();
+        if let Ok(mut p) = at.lock() {
+            *p = format!("{msg}{loc}");
+        }
+    }));
     let term = Rc::new(Terminal);
-    match real_main(term.clone()) {
-        Ok(code) => code,
-        Err(e) => {
+    let t = term.clone();
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| real_main(t))) {
+        Ok(Ok(code)) => code,
+        Ok(Err(e)) => {
             term.warn(&format!("error: {e:#}"));
             ExitCode::from(1)
+        }
+        Err(_) => {
+            let what = place.lock().map(|p| p.clone()).unwrap_or_default();
+            term.warn(&format!(
+                "internal error: {what}\nthis is a bug in reverso, not in the campaign or its \
+                 data: please report it with the command and the run folder (its journal is \
+                 closed; `reverso resume` continues the run)"
+            ));
+            ExitCode::from(3)
         }
     }
 }

@@ -1013,6 +1013,25 @@ fn allocations_over_the_memory_budget_are_errors_not_aborts() {
 }
 
 #[test]
+fn a_panic_is_reported_as_an_internal_error_with_exit_code_3() {
+    let d = tempfile::tempdir().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_reverso"))
+        .args(["api"])
+        .current_dir(d.path())
+        .env("REVERSO_PANIC_FOR_TESTS", "1")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "{stderr}");
+    assert!(
+        stderr.starts_with("internal error: REVERSO_PANIC_FOR_TESTS is set at src/main.rs:")
+            && stderr.contains("this is a bug in reverso")
+            && !stderr.contains("thread 'main' panicked"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn api_lists_every_name_with_signature_and_summary() {
     let d = tempfile::tempdir().unwrap();
     let o = reverso(d.path(), &["api"]);
