@@ -17,6 +17,10 @@ use std::io::Write;
 
 fn wav_error(e: hound::Error) -> String {
     match e {
+        // the bytes are in memory: an I/O error of the decoder is the file ending too soon
+        hound::Error::IoError(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
+            "the file ends inside its RIFF structure".to_string()
+        }
         hound::Error::IoError(e) => format!("read failed: {}", super::os_message(&e)),
         hound::Error::FormatError(m) => format!("not a valid WAV file: {m}"),
         hound::Error::TooWide => "sample width too large for its container".to_string(),
@@ -24,6 +28,78 @@ fn wav_error(e: hound::Error) -> String {
         hound::Error::Unsupported => "unsupported WAV variant".to_string(),
         hound::Error::InvalidSampleFormat => "invalid sample format".to_string(),
     }
+}
+
+/// A chunk id for messages: its four bytes as text where they are printable, else in hex.
+fn chunk_id(id: &[u8]) -> String {
+    if id.iter().all(|b| b.is_ascii_graphic() || *b == b' ') {
+        format!("`{}`", String::from_utf8_lossy(id))
+    } else {
+        format!(
+            "0x{}",
+            id.iter().map(|b| format!("{b:02x}")).collect::<String>()
+        )
+    }
+}
+
+/// Where a file's RIFF structure breaks, by chunk and byte offset (said after the decoder's own
+/// message, which names neither): a short or foreign header, a chunk that runs past the end of
+/// the file, bytes after the last chunk, or a missing `fmt ` or `data` chunk.
+pub fn where_it_breaks(file: &[u8]) -> String {
+    if file.len() < 12 {
+        return format!(
+            "the file has {} bytes; a WAV file begins with a 12-byte RIFF header",
+            file.len()
+        );
+    }
+    if &file[0..4] != b"RIFF" {
+        return format!(
+            "bytes 0–3 are {}, not `RIFF`: this is not a RIFF file",
+            chunk_id(&file[0..4])
+        );
+    }
+    if &file[8..12] != b"WAVE" {
+        return format!(
+            "bytes 8–11 are {}, not `WAVE`: a RIFF file of another kind",
+            chunk_id(&file[8..12])
+        );
+    }
+    let mut o = 12usize;
+    let mut seen: Vec<(String, usize)> = Vec::new();
+    while o + 8 <= file.len() {
+        let id = &file[o..o + 4];
+        let size =
+            u32::from_le_bytes([file[o + 4], file[o + 5], file[o + 6], file[o + 7]]) as usize;
+        let end = (o + 8).saturating_add(size);
+        if end > file.len() {
+            return format!(
+                "chunk {} at byte offset {o} declares {size} bytes, but the file ends {} bytes \
+                 into it (is it truncated?)",
+                chunk_id(id),
+                file.len() - (o + 8)
+            );
+        }
+        seen.push((chunk_id(id), o));
+        o = end + (size & 1);
+    }
+    if o < file.len() {
+        return format!(
+            "{} bytes at byte offset {o} after the last chunk are no chunk header",
+            file.len() - o
+        );
+    }
+    for need in ["`fmt `", "`data`"] {
+        if !seen.iter().any(|(id, _)| id == need) {
+            return format!("there is no {need} chunk");
+        }
+    }
+    format!(
+        "chunks: {}",
+        seen.iter()
+            .map(|(id, at)| format!("{id} at byte offset {at}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    )
 }
 
 /// Reads a WAV file's bytes into engineering values.
@@ -34,7 +110,8 @@ pub fn read(file: &[u8], opts: &ReadOptions) -> Result<Signals, String> {
             "full_scale {full_scale} is not a positive finite number"
         ));
     }
-    let reader = hound::WavReader::new(std::io::Cursor::new(file)).map_err(wav_error)?;
+    let reader = hound::WavReader::new(std::io::Cursor::new(file))
+        .map_err(|e| format!("{}; {}", wav_error(e), where_it_breaks(file)))?;
     let spec = reader.spec();
     let ch = spec.channels as usize;
     if ch == 0 {
@@ -271,6 +348,24 @@ pub fn write(sig: &Signals, w: &mut dyn Write, opts: &WriteOptions) -> Result<()
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_broken_structure_is_named_by_chunk_and_byte_offset() {
+        let e = read(b"RIFF\x10\0\0\0WAVEjunk", &ReadOptions::default()).unwrap_err();
+        assert!(
+            e.contains("4 bytes at byte offset 12 after the last chunk are no chunk header"),
+            "{e}"
+        );
+        let e = read(b"hello world, not a wav", &ReadOptions::default()).unwrap_err();
+        assert!(e.contains("bytes 0–3 are `hell`, not `RIFF`"), "{e}");
+        let mut f = b"RIFF\x40\0\0\0WAVEfmt \x10\0\0\0".to_vec();
+        f.extend([1, 0, 1, 0]);
+        let e = read(&f, &ReadOptions::default()).unwrap_err();
+        assert!(
+            e.contains("chunk `fmt ` at byte offset 12 declares 16 bytes, but the file ends 4 bytes into it"),
+            "{e}"
+        );
+    }
 
     fn sig(ch: usize, n: usize, amp: f64) -> Signals {
         let data: Vec<f64> = (0..ch * n)
