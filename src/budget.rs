@@ -1,11 +1,15 @@
-//! The memory budget: one limit on the size of every allocation whose size comes from user input
-//! (signal constructors, excitation, resampling, file readers), checked before the allocation is
-//! made, so that an impossible request is a clear error naming the operation, the size it needed
-//! and the flag (`--max-memory`) — never an abort of the whole process by the allocator.
+//! The run's budgets. Memory: one limit on the size of every allocation whose size comes from
+//! user input (signal constructors, excitation, resampling, file readers), checked before the
+//! allocation is made, so that an impossible request is a clear error naming the operation, the
+//! size it needed and the flag (`--max-memory`) — never an abort of the whole process by the
+//! allocator. Time: an optional wall-clock limit for the whole run (`--max-seconds`), checked
+//! before every native call a script makes, between the plays of a drive iteration and by the
+//! script engine as it runs, so that no run goes on past it; a native call already running
+//! finishes first.
 //!
-//! The budget is process-wide. By default it is half the physical memory, and no more than 80 %
-//! of the address-space limit (`ulimit -v`) where one is set; `set` replaces it (the binary's
-//! `--max-memory`), and run.json records the one a run had.
+//! The budgets are process-wide. The memory budget is by default half the physical memory, and no
+//! more than 80 % of the address-space limit (`ulimit -v`) where one is set; `set` replaces it
+//! (the binary's `--max-memory`). run.json records both.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -48,6 +52,44 @@ pub fn budget() -> u64 {
 /// Sets the budget (bytes, at least 1 MiB).
 pub fn set(bytes: u64) {
     BUDGET.store(bytes.max(1 << 20), Ordering::Relaxed);
+}
+
+/// The run's wall-clock limit: when it started and how many seconds it may take.
+static DEADLINE: std::sync::Mutex<Option<(std::time::Instant, f64)>> = std::sync::Mutex::new(None);
+
+/// Limits the run to `seconds` of wall-clock time from now (None: no limit, the default).
+pub fn set_max_seconds(seconds: Option<f64>) {
+    if let Ok(mut d) = DEADLINE.lock() {
+        *d = seconds.map(|s| (std::time::Instant::now(), s));
+    }
+}
+
+/// The wall-clock limit in force, seconds.
+pub fn max_seconds() -> Option<f64> {
+    DEADLINE.lock().ok().and_then(|d| d.map(|(_, s)| s))
+}
+
+/// `Err` once the run has taken longer than its wall-clock limit: what was about to start, the
+/// time taken and the flag.
+pub fn check_time(what: &str) -> Result<(), String> {
+    match DEADLINE.lock().ok().and_then(|d| *d) {
+        None => Ok(()),
+        Some((since, limit)) => past(since, limit, what),
+    }
+}
+
+/// `check_time` against a limit of `limit` seconds from `since`.
+fn past(since: std::time::Instant, limit: f64, what: &str) -> Result<(), String> {
+    let took = since.elapsed().as_secs_f64();
+    if took <= limit {
+        return Ok(());
+    }
+    Err(format!(
+        "the run has taken {} s, more than its limit of {} s (--max-seconds), so {what} was not \
+         started; raise the limit, or `reverso resume` the run to go on from its last play",
+        crate::human::sig3(took),
+        crate::human::sig3(limit)
+    ))
 }
 
 /// A size in bytes for people: "512 MiB", "12.0 GiB".
@@ -140,6 +182,19 @@ mod tests {
         assert_eq!(human_bytes(3 << 29), "1.50 GiB");
         assert_eq!(human_bytes(512 << 20), "512 MiB");
         assert!(default_budget() >= 1 << 20);
+    }
+
+    #[test]
+    fn a_run_past_its_wall_clock_limit_starts_nothing_more() {
+        // (the process-wide limit is the binary's, tested there: tests here run in parallel)
+        let now = std::time::Instant::now();
+        assert!(past(now, 60.0, "the play").is_ok());
+        std::thread::sleep(std::time::Duration::from_millis(5));
+        let e = past(now, 0.0, "the play").unwrap_err();
+        assert!(
+            e.contains("more than its limit of 0 s (--max-seconds), so the play was not started"),
+            "{e}"
+        );
     }
 
     #[test]

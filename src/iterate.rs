@@ -576,6 +576,8 @@ impl Loop<'_> {
     /// wins), played, and its response checked against both response limits. `what` names the
     /// play in events ("the zero drive", "iteration 3").
     fn play(&mut self, drive: &Signals, what: &str) -> Result<Play, IterateError> {
+        // the run's wall-clock limit: no play starts after it (the plays made are journaled)
+        crate::budget::check_time(what).map_err(IterateError::Invalid)?;
         let (d, ev) = match self.o.limits.check_drive(drive) {
             Ok(x) => x,
             Err(e) => return Ok(Play::Refused(format!("{what}: {e}"))),

@@ -33,6 +33,19 @@ struct Cli {
     /// `ulimit -v`. Over it is an error naming the operation, never an abort
     #[arg(long = "max-memory", value_name = "SIZE", global = true, value_parser = reverso::budget::parse_size)]
     max_memory: Option<u64>,
+    /// Wall-clock limit for the whole run, seconds: no native call or play starts after it
+    /// (default: none; `reverso resume` goes on from the last play)
+    #[arg(long = "max-seconds", value_name = "S", global = true, value_parser = positive_seconds)]
+    max_seconds: Option<f64>,
+}
+
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!(
+            "`{s}`: give the limit in seconds, a positive number, e.g. 3600"
+        )),
+    }
 }
 
 #[derive(clap::Args, Clone)]
@@ -209,6 +222,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
     if let Some(b) = cli.max_memory {
         reverso::budget::set(b);
     }
+    reverso::budget::set_max_seconds(cli.max_seconds);
     match cli.command {
         Command::Run {
             script,

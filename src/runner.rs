@@ -160,6 +160,8 @@ struct LimitsRecord {
     max_map_size: usize,
     /// The memory budget every input-sized allocation was checked against, bytes.
     max_memory: u64,
+    /// The run's wall-clock limit, seconds (None: none).
+    max_seconds: Option<f64>,
 }
 
 /// Which progress reports become lines of output.log: the first of a task, every further tenth,
@@ -542,6 +544,7 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
         max_array_size: cfg.limits.max_array_size,
         max_map_size: cfg.limits.max_map_size,
         max_memory: crate::budget::budget(),
+        max_seconds: crate::budget::max_seconds(),
     };
     let record_json = |outcome: &'static str,
                        error: Option<&ScriptError>,

@@ -1013,6 +1013,38 @@ fn allocations_over_the_memory_budget_are_errors_not_aborts() {
 }
 
 #[test]
+fn a_run_stops_at_its_wall_clock_limit_and_says_so() {
+    let d = tempfile::tempdir().unwrap();
+    // native calls in a loop, and a loop of script code alone
+    write(
+        d.path(),
+        "calls.rhai",
+        "let z = zeros(100, 1, 10);\nloop { z = z + 1.0; }\n",
+    );
+    write(d.path(), "spin.rhai", "let i = 0;\nloop { i += 1; }\n");
+    for name in ["calls.rhai", "spin.rhai"] {
+        let t0 = std::time::Instant::now();
+        let o = reverso(
+            d.path(),
+            &["run", name, "--max-seconds", "0.5", "--max-operations", "0"],
+        );
+        assert_eq!(o.code, 100, "{name}: {}", o.stderr);
+        assert!(
+            o.stderr
+                .contains("more than its limit of 0.500 s (--max-seconds)")
+                && o.stderr.contains("reverso resume"),
+            "{name}: {}",
+            o.stderr
+        );
+        assert!(t0.elapsed().as_secs_f64() < 10.0);
+        let json = std::fs::read_to_string(run_folder(&o, d.path()).join("run.json")).unwrap();
+        assert!(json.contains("\"max_seconds\": 0.5"), "{json}");
+    }
+    let o = reverso(d.path(), &["run", "spin.rhai", "--max-seconds", "-1"]);
+    assert_eq!(o.code, 2);
+}
+
+#[test]
 fn a_panic_is_reported_as_an_internal_error_with_exit_code_3() {
     let d = tempfile::tempdir().unwrap();
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_reverso"))

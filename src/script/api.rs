@@ -203,6 +203,17 @@ fn with_call_site(f: RhaiFunc) -> RhaiFunc {
         Shared::new(
             move |ctx: Option<NativeCallContext>, args: &mut [&mut rhai::Dynamic]| {
                 let pos = ctx.as_ref().map(|c| c.call_position());
+                // the run's wall-clock limit: no native call starts after it
+                if let Err(m) = crate::budget::check_time(&format!(
+                    "`{}`",
+                    ctx.as_ref().map_or("the next call", |c| c.fn_name())
+                )) {
+                    let mut e: Box<rhai::EvalAltResult> = m.into();
+                    if let Some(p) = pos {
+                        e.set_position(p);
+                    }
+                    return Err(e);
+                }
                 func(ctx, args).map_err(|mut e| {
                     if let (true, Some(p)) = (e.position().is_none(), pos) {
                         e.set_position(p);

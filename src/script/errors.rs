@@ -35,6 +35,8 @@ fn message_of(e: &EvalAltResult, max_ops: u64) -> (String, bool) {
             ),
             true,
         ),
+        // the engine was stopped from outside the script: the token says why (--max-seconds)
+        EvalAltResult::ErrorTerminated(why, _) => (why.to_string(), true),
         EvalAltResult::ErrorStackOverflow(_) => (
             "the script's calls nest too deeply (unbounded recursion?)".to_string(),
             true,

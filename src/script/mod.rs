@@ -99,6 +99,15 @@ pub fn build_engine(
         .set_strict_variables(true)
         .set_fail_on_invalid_map_property(true);
     engine.disable_symbol("eval");
+    // the run's wall-clock limit also stops script code that makes no native call
+    engine.on_progress(|ops| {
+        if ops % 4096 == 0 {
+            if let Err(m) = crate::budget::check_time("the script's next step") {
+                return Some(Dynamic::from(m));
+            }
+        }
+        None
+    });
     let s = session.clone();
     engine.on_print(move |text| s.output("print", text));
     let s = session.clone();
