@@ -95,8 +95,15 @@ pub(super) fn matrix(v: &Dynamic, func: &str, what: &str) -> RhaiResultOf<Mat> {
     err(&format!("{func}: {what}"), Mat::from_rows(&rows))
 }
 
-fn plot(s: &Session, sigs: &[Signals], path: &str, o: Opts, func: &str) -> RhaiResultOf<String> {
-    let title = o.string("title", &[])?.unwrap_or_default();
+/// The `labels` option of a picture of `n` series (`what`: "series", "spectra"), one per series,
+/// or `default` numbered from 1.
+fn labels_of(
+    o: &Opts,
+    func: &str,
+    n: usize,
+    what: &str,
+    default: &str,
+) -> RhaiResultOf<Vec<String>> {
     let labels = match o.get("labels") {
         Some(v) => match v.read_lock::<Array>() {
             Some(a) => strings(&a, func, "option `labels`")?,
@@ -106,15 +113,17 @@ fn plot(s: &Session, sigs: &[Signals], path: &str, o: Opts, func: &str) -> RhaiR
                 ))
             }
         },
-        None => (1..=sigs.len()).map(|i| format!("series {i}")).collect(),
+        None => (1..=n).map(|i| format!("{default} {i}")).collect(),
     };
-    if labels.len() != sigs.len() {
-        return fail(format!(
-            "{func}: {} labels for {} series",
-            labels.len(),
-            sigs.len()
-        ));
+    if labels.len() != n {
+        return fail(format!("{func}: {} labels for {n} {what}", labels.len()));
     }
+    Ok(labels)
+}
+
+fn plot(s: &Session, sigs: &[Signals], path: &str, o: Opts, func: &str) -> RhaiResultOf<String> {
+    let title = o.string("title", &[])?.unwrap_or_default();
+    let labels = labels_of(&o, func, sigs.len(), "series", "series")?;
     let real = png_path(s, path, func)?;
     let series: Vec<Series> = sigs
         .iter()
@@ -414,25 +423,11 @@ fn plot_spectra(
     let title = o
         .string("title", &[])?
         .unwrap_or_else(|| "Power spectral densities".into());
-    let labels = match o.get("labels") {
-        Some(v) => match v.read_lock::<Array>() {
-            Some(a) => strings(&a, func, "option `labels`")?,
-            None => {
-                return fail(format!(
-                    "{func}: option `labels` must be an array of strings"
-                ))
-            }
-        },
-        None if specs.len() == 1 => vec!["PSD".to_string()],
-        None => (1..=specs.len()).map(|i| format!("spectrum {i}")).collect(),
+    let labels = if specs.len() == 1 && o.get("labels").is_none() {
+        vec!["PSD".to_string()]
+    } else {
+        labels_of(&o, func, specs.len(), "spectra", "spectrum")?
     };
-    if labels.len() != specs.len() {
-        return fail(format!(
-            "{func}: {} labels for {} spectra",
-            labels.len(),
-            specs.len()
-        ));
-    }
     let real = png_path(s, path, func)?;
     let pairs: Vec<(&str, &crate::dsp::Spectrum)> = labels
         .iter()

@@ -87,6 +87,20 @@ impl Known {
         self
     }
 
+    /// " (did you mean `…`?)" for the global function or method nearest to `name`, or "".
+    fn near_global(&self, name: &str) -> String {
+        crate::human::did_you_mean(name, self.global.iter().map(|s| s.as_str()))
+    }
+
+    /// " (did you mean `ns::…`?)" for the function of module `ns` nearest to `name`, or "".
+    fn near_in_module(&self, ns: &str, name: &str) -> String {
+        let Some(fns) = self.modules.get(ns) else {
+            return String::new();
+        };
+        let full: Vec<String> = fns.iter().map(|f| format!("{ns}::{f}")).collect();
+        crate::human::did_you_mean(&format!("{ns}::{name}"), full.iter().map(|s| s.as_str()))
+    }
+
     /// Adds a module's functions under `alias` (an imported stdlib module).
     fn add_module(&mut self, alias: &str, functions: impl IntoIterator<Item = String>) {
         self.modules
@@ -193,50 +207,42 @@ pub fn unknown_calls(known_here: &Known, ast: &AST) -> Vec<Unknown> {
             (None, Some(ASTNode::Expr(e))) => Some(*e),
             _ => return true,
         };
+        let mut unknown = |what: String, near: String, pos: Position| {
+            out.push(Unknown {
+                message: format!("unknown {what}{near}"),
+                pos,
+            })
+        };
         match (call, e) {
             (Some((f, pos)), _) if f.op_token.is_none() => {
                 let name = f.name.as_str();
                 let ns = f.namespace.to_string();
                 if ns.is_empty() {
                     if !known_here.global.contains(name) && !vars.contains(name) {
-                        out.push(Unknown {
-                            message: format!(
-                                "unknown function `{name}`{}",
-                                crate::human::did_you_mean(
-                                    name,
-                                    known_here.global.iter().map(|s| s.as_str())
-                                )
-                            ),
-                            pos: *pos,
-                        });
+                        unknown(
+                            format!("function `{name}`"),
+                            known_here.near_global(name),
+                            *pos,
+                        );
                     }
                 } else if let Some(fns) = known_here.modules.get(&ns) {
                     if !fns.contains(name) {
-                        let full: Vec<String> = fns.iter().map(|f| format!("{ns}::{f}")).collect();
-                        let asked = format!("{ns}::{name}");
-                        out.push(Unknown {
-                            message: format!(
-                                "unknown function `{asked}`{}",
-                                crate::human::did_you_mean(&asked, full.iter().map(|s| s.as_str()))
-                            ),
-                            pos: *pos,
-                        });
+                        unknown(
+                            format!("function `{ns}::{name}`"),
+                            known_here.near_in_module(&ns, name),
+                            *pos,
+                        );
                     }
                 }
             }
             (None, Some(Expr::MethodCall(f, pos))) => {
                 let name = f.name.as_str();
                 if !known_here.global.contains(name) {
-                    out.push(Unknown {
-                        message: format!(
-                            "unknown method `.{name}(..)`{}",
-                            crate::human::did_you_mean(
-                                name,
-                                known_here.global.iter().map(|s| s.as_str())
-                            )
-                        ),
-                        pos: *pos,
-                    });
+                    unknown(
+                        format!("method `.{name}(..)`"),
+                        known_here.near_global(name),
+                        *pos,
+                    );
                 }
             }
             _ => {}
@@ -272,14 +278,7 @@ pub fn hint_for_signature(known: &Known, signature: &str) -> String {
         );
     }
     match name.rsplit_once("::") {
-        Some((ns, f)) => match known.modules.get(ns) {
-            Some(fns) => {
-                let full: Vec<String> = fns.iter().map(|x| format!("{ns}::{x}")).collect();
-                crate::human::nearest(&format!("{ns}::{f}"), full.iter().map(|s| s.as_str()))
-                    .map_or(String::new(), |n| format!(" (did you mean `{n}`?)"))
-            }
-            None => String::new(),
-        },
-        None => crate::human::did_you_mean(name, known.global.iter().map(|s| s.as_str())),
+        Some((ns, f)) => known.near_in_module(ns, f),
+        None => known.near_global(name),
     }
 }
