@@ -152,7 +152,7 @@ pub fn check(what: &str, bytes: u128, fix: &str) -> Result<(), String> {
     };
     Err(format!(
         "{what} {verb} {} of memory, more than the memory budget of {} (--max-memory; by \
-         default half the physical memory): {fix}",
+         default half the physical memory, at most 80 % of `ulimit -v`): {fix}",
         human_bytes(bytes),
         human_bytes(b as u128)
     ))
@@ -207,7 +207,7 @@ mod tests {
         .unwrap_err();
         assert!(
             e.starts_with("the signals need 72.8 TiB of memory, more than the memory budget of")
-                && e.ends_with("--max-memory; by default half the physical memory): fewer samples"),
+                && e.ends_with("at most 80 % of `ulimit -v`): fewer samples"),
             "{e}"
         );
         assert!(check("small", 1 << 20, "").is_ok());
