@@ -215,17 +215,19 @@ pub fn read_path_with_progress(
     }
     let mut file = std::fs::File::open(path).map_err(cannot)?;
     let size = file.metadata().map_err(cannot)?.len();
-    // the file, and the samples it can hold as f64 (a CSV value takes at least ~8 bytes of
-    // text in practice, an RPC or WAV sample 2 bytes, an 8-bit WAV sample 1) — checked before
+    // the file, and the samples it can hold as f64 (a CSV value takes about 8 bytes of text or
+    // more in practice, an RPC or WAV sample 2 bytes, an 8-bit WAV sample 1) — checked before
     // anything is allocated, so that a file larger than memory is an error, not an abort
     let per_byte: u128 = match format {
         Format::Csv => 1,
         Format::Rpc => 4,
         Format::Wav => 8 / u128::from(wav_bytes_per_sample(&mut file).unwrap_or(2)).max(1),
     };
+    // a CSV streams (its text is never held); the binary formats are held while decoded
+    let held: u128 = if format == Format::Csv { 0 } else { 1 };
     crate::budget::check(
         "reading this file",
-        u128::from(size).saturating_mul(1 + per_byte),
+        u128::from(size).saturating_mul(held + per_byte),
         &format!(
             "it holds {} and its samples take up to {} more in memory; read a shorter file \
              (cut it with the tool that wrote it) or raise --max-memory",
@@ -234,6 +236,28 @@ pub fn read_path_with_progress(
         ),
     )
     .map_err(|m| IoError::new(Some(format), path, m))?;
+    if format == Format::Csv {
+        // text streams: parsed as it is read, hashed on the way, never held whole
+        let mut r = Hashing {
+            inner: file,
+            hash: Sha256::new(),
+            bytes: 0,
+            size,
+            told: 0,
+            progress,
+        };
+        let sig = csv::read(&mut r, opts);
+        // whatever the parser left unread (after an error) still counts for the digest
+        let rest = std::io::copy(&mut r, &mut std::io::sink());
+        let sig = sig.map_err(|m| IoError::new(Some(format), path, m))?;
+        rest.map_err(cannot)?;
+        check_fs(sig.fs()).map_err(|m| IoError::new(Some(format), path, m))?;
+        let digest = FileDigest {
+            sha256: hex(&r.hash.finalize()),
+            bytes: r.bytes,
+        };
+        return Ok((sig, digest));
+    }
     let mut bytes = Vec::with_capacity(size as usize);
     let mut chunk = vec![0u8; 8 << 20];
     loop {
@@ -271,6 +295,29 @@ fn wav_bytes_per_sample(file: &mut std::fs::File) -> Option<u16> {
     }
     let bits = u16::from_le_bytes([head[34], head[35]]);
     (bits > 0).then(|| bits.div_ceil(8))
+}
+
+/// A reader that hashes what passes through it and tells its progress every 8 MiB.
+struct Hashing<'p, R> {
+    inner: R,
+    hash: Sha256,
+    bytes: u64,
+    size: u64,
+    told: u64,
+    progress: &'p mut dyn FnMut(u64, u64),
+}
+
+impl<R: std::io::Read> std::io::Read for Hashing<'_, R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.hash.update(&buf[..n]);
+        self.bytes += n as u64;
+        if self.bytes >= self.told + (8 << 20) || (n == 0 && self.bytes > self.told) {
+            self.told = self.bytes;
+            (self.progress)(self.bytes, self.size.max(self.bytes));
+        }
+        Ok(n)
+    }
 }
 
 /// The sampling frequencies a file may give: 1 mHz to 10 MHz (a slow creep record to a fast
