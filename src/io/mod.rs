@@ -223,8 +223,8 @@ pub fn read_path_with_progress(
         Format::Rpc => 4,
         Format::Wav => 8 / u128::from(wav_bytes_per_sample(&mut file).unwrap_or(2)).max(1),
     };
-    // a CSV streams (its text is never held); the binary formats are held while decoded
-    let held: u128 = if format == Format::Csv { 0 } else { 1 };
+    // CSV and WAV stream (the file is never held); RPC III is held while it is decoded
+    let held: u128 = if format == Format::Rpc { 1 } else { 0 };
     crate::budget::check(
         "reading this file",
         u128::from(size).saturating_mul(held + per_byte),
@@ -236,8 +236,8 @@ pub fn read_path_with_progress(
         ),
     )
     .map_err(|m| IoError::new(Some(format), path, m))?;
-    if format == Format::Csv {
-        // text streams: parsed as it is read, hashed on the way, never held whole
+    if format != Format::Rpc {
+        // CSV and WAV stream: decoded as they are read, hashed on the way, never held whole
         let mut r = Hashing {
             inner: file,
             hash: Sha256::new(),
@@ -246,7 +246,10 @@ pub fn read_path_with_progress(
             told: 0,
             progress,
         };
-        let sig = csv::read(&mut r, opts);
+        let sig = match format {
+            Format::Wav => wav::read_stream(&mut r, size, opts),
+            _ => csv::read(&mut r, opts),
+        };
         // whatever the parser left unread (after an error) still counts for the digest
         let rest = std::io::copy(&mut r, &mut std::io::sink());
         let sig = sig.map_err(|m| IoError::new(Some(format), path, m))?;

@@ -46,11 +46,16 @@ fn chunk_id(id: &[u8]) -> String {
 /// message, which names neither): a short or foreign header, a chunk that runs past the end of
 /// the file, bytes after the last chunk, or a missing `fmt ` or `data` chunk.
 pub fn where_it_breaks(file: &[u8]) -> String {
-    if file.len() < 12 {
-        return format!(
-            "the file has {} bytes; a WAV file begins with a 12-byte RIFF header",
-            file.len()
-        );
+    where_it_breaks_in(file, file.len() as u64)
+}
+
+/// `where_it_breaks` from the first bytes of a file of `size` bytes (the chunks whose headers
+/// lie in `prefix` are walked; the rest is judged by the size).
+pub fn where_it_breaks_in(prefix: &[u8], size: u64) -> String {
+    let file = prefix;
+    let len = size as usize;
+    if len < 12 || file.len() < 12 {
+        return format!("the file has {len} bytes; a WAV file begins with a 12-byte RIFF header");
     }
     if &file[0..4] != b"RIFF" {
         return format!(
@@ -104,14 +109,53 @@ pub fn where_it_breaks(file: &[u8]) -> String {
 
 /// Reads a WAV file's bytes into engineering values.
 pub fn read(file: &[u8], opts: &ReadOptions) -> Result<Signals, String> {
+    read_stream(file, file.len() as u64, opts)
+}
+
+/// A reader that counts the bytes taken from it.
+struct Counted<R> {
+    inner: R,
+    n: u64,
+}
+
+impl<R: std::io::Read> std::io::Read for Counted<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.n += n as u64;
+        Ok(n)
+    }
+}
+
+/// Frames decoded per block of a streamed read.
+const BLOCK_FRAMES: usize = 1 << 16;
+
+/// Reads a WAV stream of `size` bytes into engineering values, decoding the samples block by
+/// block straight into the channel-major record (the file is never held whole): the header and
+/// the data chunk's size are checked against `size` before the record is allocated.
+pub fn read_stream<R: std::io::Read>(
+    mut r: R,
+    size: u64,
+    opts: &ReadOptions,
+) -> Result<Signals, String> {
+    use std::io::Read as _;
     let full_scale = opts.full_scale.unwrap_or(1.0);
     if !(full_scale.is_finite() && full_scale > 0.0) {
         return Err(format!(
             "full_scale {full_scale} is not a positive finite number"
         ));
     }
-    let reader = hound::WavReader::new(std::io::Cursor::new(file))
-        .map_err(|e| format!("{}; {}", wav_error(e), where_it_breaks(file)))?;
+    // the first 64 KiB, kept to say where a broken header breaks
+    let mut prefix = Vec::new();
+    (&mut r)
+        .take(64 << 10)
+        .read_to_end(&mut prefix)
+        .map_err(|e| format!("read failed: {}", super::os_message(&e)))?;
+    let mut src = Counted {
+        inner: std::io::Cursor::new(&prefix[..]).chain(&mut r),
+        n: 0,
+    };
+    let reader = hound::WavReader::new(&mut src)
+        .map_err(|e| format!("{}; {}", wav_error(e), where_it_breaks_in(&prefix, size)))?;
     let spec = reader.spec();
     let ch = spec.channels as usize;
     if ch == 0 {
@@ -155,25 +199,44 @@ pub fn read(file: &[u8], opts: &ReadOptions) -> Result<Signals, String> {
         }
         data
     } else {
-        let start = reader.into_inner().position() as usize;
-        let want = total * bps;
-        let have = file.len().saturating_sub(start);
+        drop(reader);
+        let start = src.n;
+        let want = (total * bps) as u64;
+        let have = size.saturating_sub(start);
         if have < want {
             return Err(format!(
                 "the data chunk at byte offset {start} declares {want} bytes but the file holds \
                  only {have} of them (truncated?)"
             ));
         }
-        let bytes = &file[start..start + want];
         // allocated only now that the bytes are known to be there
         let mut data = vec![0.0f64; frames * ch];
-        match (float, bps) {
-            (true, _) => deinterleave(bytes, ch, &mut data, |b| f32::from_le_bytes(*b) as f64),
-            (false, 1) => deinterleave(bytes, ch, &mut data, |b: &[u8; 1]| {
-                (b[0] as i32 - 128) as f64 * k
-            }),
-            (false, 2) => deinterleave(bytes, ch, &mut data, |b| i16::from_le_bytes(*b) as f64 * k),
-            _ => deinterleave(bytes, ch, &mut data, |b| i32::from_le_bytes(*b) as f64 * k),
+        let frame_bytes = ch * bps;
+        let mut buf = vec![0u8; BLOCK_FRAMES.min(frames.max(1)) * frame_bytes];
+        let mut f0 = 0usize;
+        while f0 < frames {
+            let n = BLOCK_FRAMES.min(frames - f0);
+            let block = &mut buf[..n * frame_bytes];
+            src.read_exact(block).map_err(|e| {
+                format!(
+                    "the data chunk at byte offset {start} ends early, at frame {f0}: {}",
+                    super::os_message(&e)
+                )
+            })?;
+            let out = Out {
+                data: &mut data,
+                frames,
+                f0,
+            };
+            match (float, bps) {
+                (true, _) => deinterleave(block, ch, out, |b| f32::from_le_bytes(*b) as f64),
+                (false, 1) => {
+                    deinterleave(block, ch, out, |b: &[u8; 1]| (b[0] as i32 - 128) as f64 * k)
+                }
+                (false, 2) => deinterleave(block, ch, out, |b| i16::from_le_bytes(*b) as f64 * k),
+                _ => deinterleave(block, ch, out, |b| i32::from_le_bytes(*b) as f64 * k),
+            }
+            f0 += n;
         }
         data
     };
@@ -186,17 +249,24 @@ pub fn read(file: &[u8], opts: &ReadOptions) -> Result<Signals, String> {
     .map_err(super::signal_error)
 }
 
+/// Where a block of frames goes: the channel-major record of `frames` frames, from frame `f0`.
+struct Out<'a> {
+    data: &'a mut [f64],
+    frames: usize,
+    f0: usize,
+}
+
 /// Decodes interleaved little-endian samples of `B` bytes straight into channel-major order.
 fn deinterleave<const B: usize>(
     bytes: &[u8],
     ch: usize,
-    data: &mut [f64],
+    out: Out<'_>,
     decode: impl Fn(&[u8; B]) -> f64,
 ) {
-    let frames = data.len() / ch;
+    let Out { data, frames, f0 } = out;
     for (f, frame) in bytes.chunks_exact(ch * B).enumerate() {
         for (c, b) in frame.chunks_exact(B).enumerate() {
-            data[c * frames + f] = decode(b.try_into().expect("chunks of B bytes"));
+            data[c * frames + f0 + f] = decode(b.try_into().expect("chunks of B bytes"));
         }
     }
 }
