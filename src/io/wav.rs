@@ -199,7 +199,6 @@ pub fn read_stream<R: std::io::Read>(
         }
         data
     } else {
-        drop(reader);
         let start = src.n;
         let want = (total * bps) as u64;
         let have = size.saturating_sub(start);
