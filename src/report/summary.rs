@@ -125,7 +125,8 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
         input,
         dir,
         achieved,
-        error: sub(achieved, &h.desired)?,
+        // (an O(1) stand-in: achieved − desired is made once the drive is drawn)
+        error: achieved.clone(),
         best_label: format!("achieved (iteration {})", h.best),
         list: Vec::new(),
     };
@@ -134,8 +135,13 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
     let ratios = crate::progress::labelled("report", || -> Result<Drawn, ReportError> {
         const STEPS: usize = 10;
         let step = |k| crate::progress::step(k, STEPS);
-        p.overlay()?;
+        // the drive first: it is read back from its file, and at lab size one more record
+        // beside desired, achieved and their error would be a fourth in memory at once
+        let usage = p.drive()?;
+        let drive_picture = p.list.pop();
+        p.error = sub(achieved, &h.desired)?;
         step(1);
+        p.overlay()?;
         p.zoom()?;
         step(2);
         p.convergence()?;
@@ -148,7 +154,8 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
         step(6);
         let ratios = p.damage()?;
         step(7);
-        let usage = p.drive()?;
+        // shown after the damage ratios
+        p.list.extend(drive_picture);
         step(8);
         p.frf()?;
         step(9);
