@@ -979,10 +979,11 @@ pub struct ChannelInfo {
 /// Reads `path` with its progress (MiB read) going to `reporter`.
 fn read_reported(
     path: &Path,
+    opts: &crate::io::ReadOptions,
     reporter: &dyn Reporter,
 ) -> Result<(crate::signal::Signals, crate::io::FileDigest), RunError> {
     let what = format!("reading {} (MiB)", path.display());
-    crate::io::read_path_with_progress(path, &crate::io::ReadOptions::default(), &mut |d, t| {
+    crate::io::read_path_with_progress(path, opts, &mut |d, t| {
         reporter.progress(&what, (d >> 20) as usize, ((t >> 20) as usize).max(1))
     })
     .map_err(RunError::from)
@@ -991,7 +992,7 @@ fn read_reported(
 /// Reads a file and describes it; the reading's progress goes to `reporter`.
 pub fn file_info(path: &Path, reporter: &dyn Reporter) -> Result<FileInfo, RunError> {
     let format = crate::io::Format::from_path(path).map_err(RunError::from)?;
-    let (sig, digest) = read_reported(path, reporter)?;
+    let (sig, digest) = read_reported(path, &crate::io::ReadOptions::default(), reporter)?;
     let (min, max, mean, rms) = (sig.min(), sig.max(), sig.mean(), sig.rms());
     Ok(FileInfo {
         path: path.display().to_string(),
@@ -1081,7 +1082,6 @@ pub fn convert(
             return bad(format!("--full-scale {fsc} must be a positive number"));
         }
     }
-    let what = format!("reading {} (MiB)", input.display());
     let ro = crate::io::ReadOptions {
         fs: o.fs,
         full_scale: if from == Format::Wav {
@@ -1090,9 +1090,7 @@ pub fn convert(
             None
         },
     };
-    let (sig, _) = crate::io::read_path_with_progress(input, &ro, &mut |d, t| {
-        reporter.progress(&what, (d >> 20) as usize, ((t >> 20) as usize).max(1))
-    })?;
+    let (sig, _) = read_reported(input, &ro, &*reporter)?;
     let mut wo = crate::io::WriteOptions::default();
     if let Some(b) = o.bits {
         wo.wav_sample = WavSample::Int(b);
