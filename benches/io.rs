@@ -7,8 +7,14 @@
 //! channel-major `Signals` from a file. Reverso also computes the SHA-256 of every file it reads or
 //! writes (run provenance), on a second thread; the references do not.
 //!
+//! Memory: each reader's peak resident memory above what the process held before the read
+//! (`VmHWM`, reset before each read), over the bytes of the samples it returns — the record itself
+//! is 1.00; the rest is what reading cost beyond it. RPC III (int16) is measured beside CSV and WAV.
+//!
 //! Run: `cargo bench --bench io`.
 
+mod common;
+use common::{peak_rss, reset_peak, rss};
 use reverso::io::{read_path, write_path, ReadOptions, WavSample, WriteOptions};
 use reverso::signal::Signals;
 use std::path::Path;
@@ -104,13 +110,21 @@ fn csv_write_plain(sig: &Signals, path: &Path) {
     std::fs::File::open(path).unwrap().sync_all().unwrap();
 }
 
+/// The csv crate's reader over the file Reverso wrote (its `# fs:` line a comment, its time
+/// column parsed and dropped), into one interleaved vector, then channel-major.
 fn csv_read_plain(path: &Path, fs: f64) -> Signals {
-    let mut r = csv::Reader::from_path(path).unwrap();
-    let ch = r.headers().unwrap().len();
+    let mut r = csv::ReaderBuilder::new()
+        .comment(Some(b'#'))
+        .from_path(path)
+        .unwrap();
+    let ch = r.headers().unwrap().len() - 1;
     let mut out = Vec::new();
     for rec in r.records() {
-        for f in rec.unwrap().iter() {
-            out.push(f.parse::<f64>().unwrap());
+        for (i, f) in rec.unwrap().iter().enumerate() {
+            let v = f.parse::<f64>().unwrap();
+            if i > 0 {
+                out.push(v);
+            }
         }
     }
     channel_major(out, ch, fs)
@@ -127,6 +141,28 @@ fn report(what: &str, bytes: u64, ours: f64, reference: f64) {
         mb / reference,
         reference / ours
     );
+}
+
+/// Reads `path` once and prints the peak memory above the process's before it, per sample byte
+/// (the record returned included), for Reverso's reader and the reference's.
+fn memory(what: &str, ours: &dyn Fn() -> Signals, reference: Option<&dyn Fn() -> Signals>) {
+    let peak_of = |f: &dyn Fn() -> Signals| {
+        reset_peak();
+        let before = rss();
+        let sig = f();
+        let extra = peak_rss().saturating_sub(before) as f64;
+        let bytes = (sig.data().len() * 8) as f64;
+        drop(sig);
+        extra / bytes
+    };
+    let ratio = peak_of(ours);
+    match reference {
+        Some(r) => println!(
+            "{what:<28} peak memory / samples: reverso {ratio:.2}   reference {:.2}",
+            peak_of(r)
+        ),
+        None => println!("{what:<28} peak memory / samples: reverso {ratio:.2}"),
+    }
 }
 
 fn main() {
@@ -154,6 +190,13 @@ fn main() {
     let (t_rr, v) = best_of(3, || hound_read_f32(&dir.path().join("a.wav")));
     assert_eq!(v.data(), sig.data());
     report("WAV float32 read", bytes, t_r, t_rr);
+    drop((back, v));
+    let a_wav = dir.path().join("a.wav");
+    memory(
+        "WAV float32 read",
+        &|| read_path(&a_wav, &ReadOptions::default()).unwrap().0,
+        Some(&|| hound_read_f32(&a_wav)),
+    );
 
     // WAV, 16-bit integer
     let int16 = WriteOptions {
@@ -177,6 +220,38 @@ fn main() {
         bytes16 as f64 / 1e6 / t_r
     );
 
+    let b_wav = dir.path().join("b.wav");
+    memory(
+        "WAV int16 read",
+        &|| read_path(&b_wav, &ReadOptions::default()).unwrap().0,
+        None,
+    );
+
+    // RPC III, int16 (the default) and float32
+    let (t_w, _) = best_of(1, || {
+        write_path(&sig, &fresh(dir.path(), "a.rsp"), &WriteOptions::default()).unwrap()
+    });
+    let rsp = dir.path().join("a.rsp");
+    let rsp_bytes = std::fs::metadata(&rsp).unwrap().len();
+    let (t_r, back) = best_of(3, || read_path(&rsp, &ReadOptions::default()).unwrap());
+    assert_eq!(back.0.shape(), sig.shape());
+    drop(back);
+    println!(
+        "{:<28} {:>9.1} MB  write {:>7.3} s {:>8.1} MB/s   read {:>7.3} s {:>8.1} MB/s",
+        "RPC III int16",
+        rsp_bytes as f64 / 1e6,
+        t_w,
+        rsp_bytes as f64 / 1e6 / t_w,
+        t_r,
+        rsp_bytes as f64 / 1e6 / t_r
+    );
+    memory(
+        "RPC III int16 read",
+        &|| read_path(&rsp, &ReadOptions::default()).unwrap().0,
+        None,
+    );
+    let _ = std::fs::remove_file(&rsp);
+
     // CSV (one pass each: the files are large)
     let (t_w, _) = best_of(1, || {
         write_path(&sig, &fresh(dir.path(), "a.csv"), &WriteOptions::default()).unwrap()
@@ -188,7 +263,14 @@ fn main() {
         read_path(&dir.path().join("a.csv"), &ReadOptions::default()).unwrap()
     });
     assert_eq!(back.0.data(), sig.data());
-    let (t_rr, v) = best_of(1, || csv_read_plain(&dir.path().join("ref.csv"), sig.fs()));
+    let (t_rr, v) = best_of(1, || csv_read_plain(&dir.path().join("a.csv"), sig.fs()));
     assert_eq!(v.data(), sig.data());
     report("CSV read", csv_bytes, t_r, t_rr);
+    drop((back, v));
+    let a_csv = dir.path().join("a.csv");
+    memory(
+        "CSV read",
+        &|| read_path(&a_csv, &ReadOptions::default()).unwrap().0,
+        Some(&|| csv_read_plain(&a_csv, sig.fs())),
+    );
 }

@@ -54,10 +54,61 @@ fn parse_fs_comment(text: &str) -> Option<Result<f64, String>> {
 
 /// Reads CSV text. Errors name the line, the channel and the sample.
 pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
+    read_sized(r, opts, None)
+}
+
+/// The size of a CSV stream: its lines (newlines, and a last line without one) and bytes —
+/// what bounds its data rows, for `read_sized`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Extent {
+    /// Lines, a last line without a newline included.
+    pub lines: usize,
+    /// Bytes.
+    pub bytes: u64,
+}
+
+impl Extent {
+    /// At most this many rows of `columns` fields each: no more than the lines, and no more than
+    /// the bytes allow (a row takes at least one character and one separator per field).
+    pub fn rows(self, columns: usize) -> usize {
+        let by_bytes = self.bytes / (2 * columns.max(1) as u64) + 1;
+        self.lines
+            .min(usize::try_from(by_bytes).unwrap_or(usize::MAX))
+    }
+}
+
+/// Counts the lines and bytes of a CSV stream (one quick pass, nothing kept).
+pub fn extent<R: Read>(mut r: R) -> std::io::Result<Extent> {
+    let mut buf = vec![0u8; 1 << 20];
+    let (mut lines, mut bytes, mut last) = (0usize, 0u64, b'\n');
+    loop {
+        let n = r.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        lines += buf[..n].iter().filter(|&&b| b == b'\n').count();
+        bytes += n as u64;
+        last = buf[n - 1];
+    }
+    Ok(Extent {
+        lines: lines + usize::from(last != b'\n'),
+        bytes,
+    })
+}
+
+/// `read`, knowing the stream's `extent` (of the same bytes): the record is then allocated
+/// once, at its final size, and filled as the rows are parsed — no second copy of the samples
+/// at any time. Without it (or when the stream holds more), the columns grow as they fill.
+pub fn read_sized<R: Read>(
+    r: R,
+    opts: &ReadOptions,
+    extent: Option<Extent>,
+) -> Result<Signals, String> {
     let mut br = BufReader::with_capacity(1 << 16, r);
     let (header_text, header_line, fs_comment) = preamble(&mut br)?;
     let delimiter = delimiter_of(&header_text);
     let mut rdr = csv::ReaderBuilder::new()
+        .buffer_capacity(1 << 16)
         .has_headers(false)
         .flexible(true)
         .comment(Some(b'#'))
@@ -90,8 +141,15 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
         ));
     }
     let first = numbers.then(|| rec.clone());
-    let (cols, mut units) = rows(&mut rdr, &names, header_line, delimiter, first)?;
-    let len = cols.first().map_or(0, |c| c.len());
+    let shape = Shape {
+        names: &names,
+        time_col,
+        header_line,
+        delimiter,
+    };
+    let rows = extent.map(|e| e.rows(ncol));
+    let (cols, time, mut units) = data_rows(&mut rdr, &shape, first, rows)?;
+    let len = cols.len;
     if len == 0 {
         return Err(format!(
             "no samples: the file has a header (line {header_line}){} but no data rows",
@@ -102,19 +160,17 @@ pub fn read<R: Read>(r: R, opts: &ReadOptions) -> Result<Signals, String> {
             }
         ));
     }
-    let fs = sampling_frequency(opts.fs, fs_comment, time_col, &cols, &names)?;
-    let mut data = Vec::with_capacity(nchan * len);
+    let fs = sampling_frequency(opts.fs, fs_comment, time_col, time.as_ref(), &names)?;
     let mut ch_names = Vec::with_capacity(nchan);
     let mut ch_units = Vec::with_capacity(nchan);
-    for (c, col) in cols.into_iter().enumerate() {
+    for c in 0..ncol {
         if time_col.is_some_and(|(tc, _)| tc == c) {
             continue;
         }
-        data.extend_from_slice(&col);
         ch_names.push(std::mem::take(&mut names[c]));
         ch_units.push(std::mem::take(&mut units[c]));
     }
-    Signals::from_channel_major(fs, ch_names, ch_units, data).map_err(super::signal_error)
+    Signals::from_channel_major(fs, ch_names, ch_units, cols.finish()).map_err(super::signal_error)
 }
 
 /// The lines before the header row — blank lines and `#` comments, of which `# fs: <Hz>` gives
@@ -256,24 +312,141 @@ fn header(rec: &csv::ByteRecord, header_line: usize) -> Result<(Vec<String>, Tim
     Ok((names, time_col))
 }
 
-/// The data rows: one column of samples per header name, and the units of an optional units row
-/// (the first row, if none of its fields is a number).
-type Columns = (Vec<Vec<f64>>, Vec<String>);
-
-fn rows<R: Read>(
-    rdr: &mut csv::Reader<R>,
-    names: &[String],
+/// What the header said: the column names, the time column (index, unit in seconds), the header's
+/// line and the field delimiter.
+struct Shape<'a> {
+    names: &'a [String],
+    time_col: TimeColumn,
     header_line: usize,
     delimiter: u8,
+}
+
+/// The channels' samples, channel-major with a stride: channel `c`'s first `len` samples at
+/// `data[c · stride ..]`. Filled row by row; `finish` closes the gaps in place.
+struct Record {
+    data: Vec<f64>,
+    channels: usize,
+    stride: usize,
+    len: usize,
+}
+
+impl Record {
+    fn with_rows(channels: usize, rows: usize) -> Result<Record, String> {
+        let mut r = Record {
+            data: Vec::new(),
+            channels,
+            stride: 0,
+            len: 0,
+        };
+        r.reserve(rows.max(1))?;
+        Ok(r)
+    }
+
+    /// Makes room for `rows` rows in all (the budget checked first), keeping what is there.
+    fn reserve(&mut self, rows: usize) -> Result<(), String> {
+        crate::budget::check(
+            "reading this CSV file",
+            crate::budget::samples_bytes(self.channels, rows as u128, 1),
+            &format!(
+                "it has {} channels of up to {rows} rows; read a shorter file or raise --max-memory",
+                self.channels
+            ),
+        )?;
+        let mut data = vec![0.0; self.channels * rows];
+        for c in 0..self.channels {
+            let from = &self.data[c * self.stride..c * self.stride + self.len];
+            data[c * rows..c * rows + self.len].copy_from_slice(from);
+        }
+        self.data = data;
+        self.stride = rows;
+        Ok(())
+    }
+
+    /// Room for one more row.
+    fn room(&mut self) -> Result<(), String> {
+        if self.len == self.stride {
+            self.reserve((2 * self.stride).max(1024))?;
+        }
+        Ok(())
+    }
+
+    /// The samples channel-major without gaps: each channel moved down to `c · len` (never
+    /// onto a channel not yet moved, as `c · len ≤ c · stride`), the rest given back.
+    fn finish(mut self) -> Vec<f64> {
+        for c in 1..self.channels {
+            self.data
+                .copy_within(c * self.stride..c * self.stride + self.len, c * self.len);
+        }
+        self.data.truncate(self.channels * self.len);
+        self.data.shrink_to_fit();
+        self.data
+    }
+}
+
+/// A time column's samples, summed up as they stream by: enough to check its spacing without
+/// keeping it (the first and last value, and the smallest and largest step with their samples).
+struct TimeSteps {
+    first: f64,
+    last: f64,
+    n: usize,
+    min: (f64, usize),
+    max: (f64, usize),
+}
+
+impl TimeSteps {
+    fn new() -> TimeSteps {
+        TimeSteps {
+            first: 0.0,
+            last: 0.0,
+            n: 0,
+            min: (f64::INFINITY, 0),
+            max: (f64::NEG_INFINITY, 0),
+        }
+    }
+
+    fn push(&mut self, t: f64) {
+        if self.n == 0 {
+            self.first = t;
+        } else {
+            let step = t - self.last;
+            if step < self.min.0 {
+                self.min = (step, self.n);
+            }
+            if step > self.max.0 {
+                self.max = (step, self.n);
+            }
+        }
+        self.last = t;
+        self.n += 1;
+    }
+}
+
+/// The data rows: the channels' samples, the time column's steps, and the units of an optional
+/// units row (the first row, if none of its fields is a number).
+type Rows = (Record, Option<TimeSteps>, Vec<String>);
+
+fn data_rows<R: Read>(
+    rdr: &mut csv::Reader<R>,
+    shape: &Shape<'_>,
     first_row: Option<csv::ByteRecord>,
-) -> Result<Columns, String> {
+    rows: Option<usize>,
+) -> Result<Rows, String> {
+    let Shape {
+        names,
+        time_col,
+        header_line,
+        delimiter,
+    } = *shape;
     let ncol = names.len();
+    let tc = time_col.map(|(c, _)| c);
     let mut rec = csv::ByteRecord::new();
     let line_of = |rec: &csv::ByteRecord| {
         rec.position()
             .map_or(0, |p| p.line() as usize + header_line - 1)
     };
-    let mut cols: Vec<Vec<f64>> = vec![Vec::new(); ncol];
+    let nchan = ncol - usize::from(tc.is_some());
+    let mut out = Record::with_rows(nchan, rows.unwrap_or(1024))?;
+    let mut time = tc.map(|_| TimeSteps::new());
     let mut units: Vec<String> = vec![String::new(); ncol];
     // a header row of numbers is the first data row (there are no names, so no units row)
     let mut first = first_row.is_none();
@@ -298,6 +471,8 @@ fn rows<R: Read>(
             continue; // blank line
         }
         if rec.len() != ncol {
+            // a damaged or binary line says so before its fields are counted
+            control_chars(rec.as_slice(), line)?;
             return Err(format!(
                 "line {line} has {} fields but the header (line {header_line}) has {ncol}",
                 rec.len()
@@ -319,28 +494,39 @@ fn rows<R: Read>(
                 continue;
             }
         }
+        out.room()?;
+        let mut ch = 0;
         for (c, f) in rec.iter().enumerate() {
-            let v = number(f, delimiter).ok_or_else(|| {
-                format!(
+            let Some(v) = number(f, delimiter) else {
+                control_chars(rec.as_slice(), line)?;
+                return Err(format!(
                     "line {line}, column {} (`{}`): `{}` is not a number",
                     c + 1,
                     names[c],
                     String::from_utf8_lossy(f)
-                )
-            })?;
+                ));
+            };
             if !v.is_finite() {
                 return Err(format!(
                     "non-finite value `{}` in channel `{}` at line {line} (sample {}); \
                      every sample must be a finite number",
                     String::from_utf8_lossy(f),
                     names[c],
-                    cols[c].len()
+                    out.len
                 ));
             }
-            cols[c].push(v);
+            if Some(c) == tc {
+                if let Some(t) = time.as_mut() {
+                    t.push(v);
+                }
+            } else {
+                out.data[ch * out.stride + out.len] = v;
+                ch += 1;
+            }
         }
+        out.len += 1;
     }
-    Ok((cols, units))
+    Ok((out, time, units))
 }
 
 /// The sampling frequency: the `fs` option, else the `# fs:` line and the time column (which
@@ -349,13 +535,12 @@ fn sampling_frequency(
     given: Option<f64>,
     fs_comment: Option<f64>,
     time_col: TimeColumn,
-    cols: &[Vec<f64>],
+    time: Option<&TimeSteps>,
     names: &[String],
 ) -> Result<f64, String> {
-    Ok(match (given, fs_comment, time_col) {
+    Ok(match (given, fs_comment, time_col.zip(time)) {
         (Some(fs), _, _) => fs,
-        (None, fs_c, Some((tc, k))) => {
-            let t = &cols[tc];
+        (None, fs_c, Some(((tc, k), t))) => {
             let from_time = time_fs(t, k, &names[tc])?;
             match (fs_c, from_time) {
                 (Some(fs), Some(ft)) => {
@@ -389,29 +574,31 @@ fn sampling_frequency(
 }
 
 /// Sampling frequency from a time column (`scale` converts its unit to seconds), after checking
-/// that it is uniformly spaced. `None` when there are fewer than two samples.
-fn time_fs(t: &[f64], scale: f64, name: &str) -> Result<Option<f64>, String> {
-    if t.len() < 2 {
+/// that it is uniformly spaced: its smallest and largest step both within `TIME_TOLERANCE` of
+/// the mean step. `None` when there are fewer than two samples.
+fn time_fs(t: &TimeSteps, scale: f64, name: &str) -> Result<Option<f64>, String> {
+    if t.n < 2 {
         return Ok(None);
     }
-    let n = t.len();
-    let mean = (t[n - 1] - t[0]) / (n - 1) as f64;
+    let mean = (t.last - t.first) / (t.n - 1) as f64;
     if mean <= 0.0 {
         return Err(format!(
             "time column `{name}` does not increase (from {} to {})",
-            t[0],
-            t[n - 1]
+            t.first, t.last
         ));
     }
-    for i in 1..n {
-        let step = t[i] - t[i - 1];
-        if ((step - mean) / mean).abs() > TIME_TOLERANCE {
-            return Err(format!(
-                "time column `{name}` is not uniformly spaced: the step before sample {i} is {step}, \
-                 the mean step is {mean} (tolerance {TIME_TOLERANCE} relative); resample the data \
-                 or give the sampling frequency with a `# fs:` line"
-            ));
-        }
+    let off = |(step, _): (f64, usize)| ((step - mean) / mean).abs() > TIME_TOLERANCE;
+    // of the two extremes that are off, the one earlier in the file
+    let mut bad: Vec<(f64, usize)> = [t.min, t.max].into_iter().filter(|s| off(*s)).collect();
+    bad.sort_by_key(|s| s.1);
+    if let Some(&(step, i)) = bad.first() {
+        return Err(format!(
+            "time column `{name}` is not uniformly spaced: the step before sample {i} is {} s, \
+             the mean step is {} s (tolerance {TIME_TOLERANCE} relative); resample the data \
+             or give the sampling frequency with a `# fs:` line",
+            crate::human::sig(step * scale, 7),
+            crate::human::sig(mean * scale, 7)
+        ));
     }
     Ok(Some(super::snap_fs(1.0 / (mean * scale))))
 }
@@ -611,6 +798,17 @@ mod tests {
             e.contains("line 3, column 1 holds the control character 0x00 (NUL)"),
             "{e}"
         );
+        // a NUL line among the data, of any field count
+        for text in [
+            "# fs: 1\na,b\n1,2\n\0\0\0\0\n",
+            "# fs: 1\na,b\n1,2\n3,\x07\n",
+        ] {
+            let e = rd(text).unwrap_err();
+            assert!(
+                e.starts_with("line 4, column ") && e.contains("control character"),
+                "{e}"
+            );
+        }
         let e = rd("\0\0\0\0\n").unwrap_err();
         assert!(
             e.contains("line 1, column 1 holds the control character 0x00"),
@@ -673,6 +871,89 @@ mod tests {
         assert!(rd("# fs: 5\na,a\n1,2\n")
             .unwrap_err()
             .contains("used twice"));
+    }
+
+    #[test]
+    fn the_record_is_the_same_whatever_the_rows_expected_and_is_sized_once() {
+        // 3 channels and a time column, 3000 rows, comments and a blank line among them
+        let mut text = String::from("# fs: 100\ntime,a,b,c\ns,mm,N,-\n");
+        for i in 0..3000 {
+            if i == 1500 {
+                text.push_str("# halfway\n\n");
+            }
+            text.push_str(&format!(
+                "{},{},{},{}\n",
+                i as f64 / 100.0,
+                i,
+                -(i as f64),
+                i % 7
+            ));
+        }
+        let e = extent(text.as_bytes()).unwrap();
+        assert_eq!(e.lines, 3000 + 3 + 2);
+        assert_eq!(e.bytes, text.len() as u64);
+        let o = ReadOptions::default();
+        let grown = read(text.as_bytes(), &o).unwrap();
+        assert_eq!(grown.shape(), "3 channels × 3000 samples at 100 Hz");
+        assert_eq!(grown.channel(1)[2999], -2999.0);
+        assert_eq!(grown.channel(2)[13], 6.0);
+        assert_eq!(grown.data().len(), 9000);
+        for ext in [
+            e,
+            Extent {
+                lines: 10,
+                bytes: e.bytes,
+            },
+            Extent { lines: 1, bytes: 4 },
+        ] {
+            let s = read_sized(text.as_bytes(), &o, Some(ext)).unwrap();
+            assert_eq!(s.data(), grown.data(), "{ext:?}");
+            assert_eq!(s.units(), grown.units());
+        }
+        // the rows expected: no more than the lines, nor than the bytes hold rows of the fields
+        let blank = Extent {
+            lines: 1_000_000,
+            bytes: 1_000_000,
+        };
+        assert_eq!(blank.rows(64), 1_000_000 / 128 + 1);
+        assert_eq!(blank.rows(1), 500_001);
+        assert_eq!(
+            Extent {
+                lines: 12,
+                bytes: 1 << 40
+            }
+            .rows(4),
+            12
+        );
+        // a last line without a newline is a line
+        assert_eq!(extent(&b"a\n1\n2"[..]).unwrap().lines, 3);
+        assert_eq!(extent(&b""[..]).unwrap().lines, 0);
+    }
+
+    #[test]
+    fn a_time_column_is_checked_as_it_streams_by() {
+        // the step that is off is named by its sample, the first of two that are off first
+        let e = rd("time,a\n0,1\n0.1,1\n0.2,1\n0.35,1\n0.4,1\n").unwrap_err();
+        assert!(
+            e.contains("the step before sample 3 is 0.1500000 s, the mean step is 0.1000000 s"),
+            "{e}"
+        );
+        let e = rd("time,a\n0,1\n0.02,1\n0.2,1\n0.3,1\n0.4,1\n").unwrap_err();
+        assert!(
+            e.contains("the step before sample 1 is 0.02000000 s"),
+            "{e}"
+        );
+        assert!(rd("time,a\n1,1\n0,1\n")
+            .unwrap_err()
+            .contains("does not increase"));
+        // one sample gives no fs; a step within the tolerance is uniform
+        assert!(rd("time,a\n0,1\n")
+            .unwrap_err()
+            .contains("fewer than two samples"));
+        assert_eq!(
+            rd("time,a\n0,1\n0.0010000001,2\n0.002,3\n").unwrap().fs(),
+            1000.0
+        );
     }
 
     #[test]

@@ -192,7 +192,6 @@ pub fn read_path_with_progress(
     opts: &ReadOptions,
     progress: &mut dyn FnMut(u64, u64),
 ) -> Result<(Signals, FileDigest), IoError> {
-    use std::io::Read;
     let format = Format::from_path(path)?;
     let cannot = |e: std::io::Error| {
         IoError::new(
@@ -221,26 +220,47 @@ pub fn read_path_with_progress(
     let per_byte: u128 = match format {
         Format::Csv => 1,
         Format::Rpc => 4,
-        Format::Wav => 8 / u128::from(wav_bytes_per_sample(&mut file).unwrap_or(2)).max(1),
+        Format::Wav => {
+            8u128.div_ceil(u128::from(wav_bytes_per_sample(&mut file).unwrap_or(2)).max(1))
+        }
     };
-    // CSV and WAV stream (the file is never held); RPC III is held while it is decoded
-    let held: u128 = if format == Format::Rpc { 1 } else { 0 };
+    // a CSV's lines counted first (a quick pass), so that its record is allocated once, at
+    // its final size
+    let extent = if format == Format::Csv {
+        use std::io::Seek;
+        let e = csv::extent(&mut file).map_err(cannot)?;
+        file.rewind().map_err(cannot)?;
+        Some(e)
+    } else {
+        None
+    };
+    // every format streams: decoded as it is read, hashed on the way, never held whole
     crate::budget::check(
         "reading this file",
-        u128::from(size).saturating_mul(held + per_byte),
+        u128::from(size).saturating_mul(per_byte),
         &format!(
-            "it holds {} and its samples take up to {} more in memory; read a shorter file \
-             (cut it with the tool that wrote it) or raise --max-memory",
+            "it holds {}, whose samples take up to {} in memory; read a shorter file (cut it \
+             with the tool that wrote it) or raise --max-memory",
             crate::budget::human_bytes(u128::from(size)),
             crate::budget::human_bytes(u128::from(size) * per_byte)
         ),
     )
     .map_err(|m| IoError::new(Some(format), path, m))?;
-    if format != Format::Rpc {
-        // CSV and WAV stream: decoded as they are read, hashed on the way, never held whole
+    // the bytes are hashed on a second thread as they pass (run provenance), the parse on this one
+    let (sig, rest, bytes, hash) = std::thread::scope(|s| {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<std::sync::Arc<Vec<u8>>>(4);
+        let hasher = s.spawn(move || {
+            let mut h = Sha256::new();
+            for chunk in rx {
+                h.update(&chunk[..]);
+            }
+            h.finalize()
+        });
         let mut r = Hashing {
             inner: file,
-            hash: Sha256::new(),
+            chunk: std::sync::Arc::default(),
+            at: 0,
+            tx,
             bytes: 0,
             size,
             told: 0,
@@ -248,41 +268,30 @@ pub fn read_path_with_progress(
         };
         let sig = match format {
             Format::Wav => wav::read_stream(&mut r, size, opts),
-            _ => csv::read(&mut r, opts),
+            Format::Rpc => rpc::read_stream(&mut r, size, opts),
+            Format::Csv => csv::read_sized(&mut r, opts, extent),
         };
-        // whatever the parser left unread (after an error) still counts for the digest
+        // whatever the parser left unread (after an error, or past the samples) still counts
+        // for the digest
         let rest = std::io::copy(&mut r, &mut std::io::sink());
-        let sig = sig.map_err(|m| IoError::new(Some(format), path, m))?;
-        rest.map_err(cannot)?;
-        check_fs(sig.fs()).map_err(|m| IoError::new(Some(format), path, m))?;
-        let digest = FileDigest {
-            sha256: hex(&r.hash.finalize()),
-            bytes: r.bytes,
-        };
-        return Ok((sig, digest));
-    }
-    let mut bytes = Vec::with_capacity(size as usize);
-    let mut chunk = vec![0u8; 8 << 20];
-    loop {
-        let got = file.read(&mut chunk).map_err(cannot)?;
-        if got == 0 {
-            break;
-        }
-        bytes.extend_from_slice(&chunk[..got]);
-        progress(bytes.len() as u64, size.max(bytes.len() as u64));
-    }
-    let (sig, digest) = std::thread::scope(|s| {
-        let hash = s.spawn(|| digest_of(&bytes));
-        let sig = match format {
-            Format::Csv => csv::read(&bytes[..], opts),
-            Format::Wav => wav::read(&bytes, opts),
-            Format::Rpc => rpc::read(&bytes, opts),
-        };
-        (sig, hash.join())
+        let bytes = r.bytes;
+        drop(r);
+        (sig, rest, bytes, hasher.join())
     });
     let sig = sig.map_err(|m| IoError::new(Some(format), path, m))?;
+    rest.map_err(cannot)?;
     check_fs(sig.fs()).map_err(|m| IoError::new(Some(format), path, m))?;
-    let digest = digest.unwrap_or_else(|_| digest_of(&bytes));
+    let hash = hash.map_err(|_| {
+        IoError::new(
+            Some(format),
+            path,
+            "the thread that hashes the file for run.json stopped; read the file again",
+        )
+    })?;
+    let digest = FileDigest {
+        sha256: hex(&hash),
+        bytes,
+    };
     Ok((sig, digest))
 }
 
@@ -300,10 +309,17 @@ fn wav_bytes_per_sample(file: &mut std::fs::File) -> Option<u16> {
     (bits > 0).then(|| bits.div_ceil(8))
 }
 
-/// A reader that hashes what passes through it and tells its progress every 8 MiB.
+/// Bytes read from the file at a time by `Hashing`.
+const HASH_CHUNK: usize = 1 << 20;
+
+/// A reader that hands every chunk it reads to the hashing thread (`tx`) as it serves it, and
+/// tells its progress every 8 MiB.
 struct Hashing<'p, R> {
     inner: R,
-    hash: Sha256,
+    /// The chunk being served, from `at` on (shared with the hashing thread until it is hashed).
+    chunk: std::sync::Arc<Vec<u8>>,
+    at: usize,
+    tx: std::sync::mpsc::SyncSender<std::sync::Arc<Vec<u8>>>,
     bytes: u64,
     size: u64,
     told: u64,
@@ -312,13 +328,35 @@ struct Hashing<'p, R> {
 
 impl<R: std::io::Read> std::io::Read for Hashing<'_, R> {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-        let n = self.inner.read(buf)?;
-        self.hash.update(&buf[..n]);
-        self.bytes += n as u64;
-        if self.bytes >= self.told + (8 << 20) || (n == 0 && self.bytes > self.told) {
-            self.told = self.bytes;
-            (self.progress)(self.bytes, self.size.max(self.bytes));
+        if self.at == self.chunk.len() {
+            // the last chunk's buffer again once the hasher is done with it, else a new one
+            let old = std::mem::take(&mut self.chunk);
+            let mut v = std::sync::Arc::try_unwrap(old).unwrap_or_default();
+            v.resize(HASH_CHUNK, 0);
+            let n = loop {
+                match self.inner.read(&mut v) {
+                    Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                    r => break r?,
+                }
+            };
+            v.truncate(n);
+            self.chunk = std::sync::Arc::new(v);
+            self.at = 0;
+            if n > 0 {
+                // the hasher ends only when this reader is dropped
+                self.tx
+                    .send(self.chunk.clone())
+                    .map_err(|_| std::io::Error::other("the hashing thread stopped"))?;
+            }
+            self.bytes += n as u64;
+            if self.bytes >= self.told + (8 << 20) || (n == 0 && self.bytes > self.told) {
+                self.told = self.bytes;
+                (self.progress)(self.bytes, self.size.max(self.bytes));
+            }
         }
+        let n = buf.len().min(self.chunk.len() - self.at);
+        buf[..n].copy_from_slice(&self.chunk[self.at..self.at + n]);
+        self.at += n;
         Ok(n)
     }
 }

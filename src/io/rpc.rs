@@ -165,41 +165,63 @@ impl Header {
     }
 }
 
-fn swap_pairs(bytes: &[u8]) -> Vec<u8> {
-    let mut v = bytes.to_vec();
-    for p in v.chunks_exact_mut(2) {
+fn swap_pairs(bytes: &mut [u8]) {
+    for p in bytes.chunks_exact_mut(2) {
         p.swap(0, 1);
     }
-    v
 }
 
 /// Reads an RPC III file's bytes.
-pub fn read(file: &[u8], _opts: &ReadOptions) -> Result<Signals, String> {
-    if file.len() < 3 * RECORD {
+pub fn read(file: &[u8], opts: &ReadOptions) -> Result<Signals, String> {
+    read_stream(file, file.len() as u64, opts)
+}
+
+/// Reads an RPC III stream of `size` bytes: the header first, checked against `size`, then the
+/// samples piece by piece straight into the channel-major record (the file is never held whole).
+pub fn read_stream<R: std::io::Read>(
+    mut r: R,
+    size: u64,
+    _opts: &ReadOptions,
+) -> Result<Signals, String> {
+    let file_len = usize::try_from(size)
+        .map_err(|_| format!("{size} bytes are more than this machine can address"))?;
+    if file_len < 3 * RECORD {
         return Err(format!(
-            "{} bytes are too few for an RPC III header (the first three records alone take {})",
-            file.len(),
+            "{file_len} bytes are too few for an RPC III header (the first three records alone \
+             take {})",
             3 * RECORD
         ));
     }
-    let first = text(&file[..KEY_LEN]);
-    let swapped;
-    let file: std::borrow::Cow<[u8]> = if first == "FORMAT" {
-        swapped = false;
-        std::borrow::Cow::Borrowed(file)
-    } else if text(&swap_pairs(&file[..KEY_LEN])) == "FORMAT" {
-        swapped = true;
-        std::borrow::Cow::Owned(swap_pairs(file))
+    let mut head = vec![0u8; 3 * RECORD];
+    fill(&mut r, &mut head, 0, "the header")?;
+    let first = text(&head[..KEY_LEN]);
+    let swapped = if first == "FORMAT" {
+        false
     } else {
-        return Err(format!(
-            "not an RPC III file: the first header record (byte offset 0) is `{first}`, not FORMAT"
-        ));
+        let mut key = head[..KEY_LEN].to_vec();
+        swap_pairs(&mut key);
+        if text(&key) != "FORMAT" {
+            return Err(format!(
+                "not an RPC III file: the first header record (byte offset 0) is `{first}`, not \
+                 FORMAT"
+            ));
+        }
+        true
     };
-    let file = &file[..];
-    let (h, nblocks) = header(file)?;
-    let l = Layout::of(&h, nblocks, file.len())?;
+    if swapped {
+        swap_pairs(&mut head);
+    }
+    let nblocks = header_blocks(&head, file_len)?;
+    // the header is at most the file (checked by header_blocks)
+    head.resize(nblocks * BLOCK, 0);
+    fill(&mut r, &mut head[3 * RECORD..], 3 * RECORD, "the header")?;
+    if swapped {
+        swap_pairs(&mut head[3 * RECORD..]);
+    }
+    let h = header(&head, nblocks)?;
+    let l = Layout::of(&h, nblocks, file_len)?;
     let (scales, names, units) = channel_labels(&h, l.channels, l.data)?;
-    let out = decode(file, &l, &scales);
+    let out = decode(&mut r, &l, &scales, swapped)?;
     let fs = super::snap_fs(1.0 / l.dt);
     let mut meta: Vec<(String, String)> = h.recs.into_iter().map(|r| (r.key, r.value)).collect();
     if swapped {
@@ -210,22 +232,27 @@ pub fn read(file: &[u8], _opts: &ReadOptions) -> Result<Signals, String> {
         .map_err(super::signal_error)
 }
 
-/// The header records of `file` (in native byte order) and its number of header blocks, after
-/// checking that it begins FORMAT, NUM_HEADER_BLOCKS, NUM_PARAMS.
-fn header(file: &[u8]) -> Result<(Header, usize), String> {
-    let rec_at = |i: usize| -> Rec {
-        let o = i * RECORD;
-        Rec {
-            key: text(&file[o..o + KEY_LEN]),
-            value: text(&file[o + KEY_LEN..o + RECORD]),
-            offset: o,
-        }
-    };
+/// Reads exactly `buf.len()` bytes, which begin at byte offset `at` of the file, or says where
+/// the file ended.
+fn fill<R: std::io::Read>(r: &mut R, buf: &mut [u8], at: usize, what: &str) -> Result<(), String> {
+    r.read_exact(buf).map_err(|e| {
+        format!(
+            "{what} ends early: {} bytes from byte offset {at} could not be read ({}); is the \
+             file truncated, or was it changed while it was read?",
+            buf.len(),
+            super::os_message(&e)
+        )
+    })
+}
+
+/// The number of header blocks, from the first three records (in native byte order), after
+/// checking that they are FORMAT, NUM_HEADER_BLOCKS, NUM_PARAMS and that the header fits the file.
+fn header_blocks(first: &[u8], file_len: usize) -> Result<usize, String> {
     for (i, want) in ["FORMAT", "NUM_HEADER_BLOCKS", "NUM_PARAMS"]
         .iter()
         .enumerate()
     {
-        let r = rec_at(i);
+        let r = rec_at(first, i);
         if r.key != *want {
             return Err(format!(
                 "header record {} (byte offset {}) is `{}`; RPC III files begin with FORMAT, \
@@ -236,19 +263,31 @@ fn header(file: &[u8]) -> Result<(Header, usize), String> {
             ));
         }
     }
-    let max_blocks = (file.len() / BLOCK).max(1) as i64;
-    let nblocks = Header::int(&rec_at(1), 1, max_blocks).map_err(|e| {
-        format!(
-            "{e} (the file holds {} bytes; is it truncated?)",
-            file.len()
-        )
-    })? as usize;
-    let nparams = Header::int(&rec_at(2), 3, (nblocks * BLOCK / RECORD) as i64)
+    let max_blocks = (file_len / BLOCK).max(1) as i64;
+    let nblocks = Header::int(&rec_at(first, 1), 1, max_blocks)
+        .map_err(|e| format!("{e} (the file holds {file_len} bytes; is it truncated?)"))?;
+    Ok(nblocks as usize)
+}
+
+/// Header record `i` of the header bytes `head`.
+fn rec_at(head: &[u8], i: usize) -> Rec {
+    let o = i * RECORD;
+    Rec {
+        key: text(&head[o..o + KEY_LEN]),
+        value: text(&head[o + KEY_LEN..o + RECORD]),
+        offset: o,
+    }
+}
+
+/// The header records of the `nblocks` header blocks `head` (in native byte order; the first
+/// three records already checked by `header_blocks`).
+fn header(head: &[u8], nblocks: usize) -> Result<Header, String> {
+    let nparams = Header::int(&rec_at(head, 2), 3, (nblocks * BLOCK / RECORD) as i64)
         .map_err(|e| format!("{e}: NUM_PARAMS counts the records in NUM_HEADER_BLOCKS × 4 slots"))?
         as usize;
     let mut recs: Vec<Rec> = Vec::with_capacity(nparams);
     for i in 0..nparams {
-        let r = rec_at(i);
+        let r = rec_at(head, i);
         if r.key.is_empty() {
             continue;
         }
@@ -267,7 +306,7 @@ fn header(file: &[u8]) -> Result<(Header, usize), String> {
         }
         recs.push(r);
     }
-    Ok((Header { recs }, nblocks))
+    Ok(Header { recs })
 }
 
 /// Where the samples are and how they are stored, from the header (every count checked against
@@ -454,8 +493,17 @@ fn channel_labels(h: &Header, channels: usize, data: RpcData) -> Result<Labels, 
     Ok((scales, names, units))
 }
 
-/// The samples, channel-major, group by group (the last group padded or not, as found).
-fn decode(file: &[u8], l: &Layout, scales: &[f64]) -> Vec<f64> {
+/// Bytes decoded per piece of a streamed read (a multiple of every sample size).
+const PIECE: usize = 1 << 16;
+
+/// The samples, channel-major, group by group (the last group padded or not, as found), read
+/// from `r` (positioned at the data section) piece by piece into the record.
+fn decode<R: std::io::Read>(
+    r: &mut R,
+    l: &Layout,
+    scales: &[f64],
+    swapped: bool,
+) -> Result<Vec<f64>, String> {
     let Layout {
         big,
         data,
@@ -471,8 +519,9 @@ fn decode(file: &[u8], l: &Layout, scales: &[f64]) -> Vec<f64> {
         len,
         ..
     } = *l;
+    // allocated only now that the header's sizes are known to fit the file
     let mut out = vec![0.0f64; channels * len];
-    let group_bytes = |frames_in: usize| frames_in * ppf * channels * bps;
+    let mut buf = vec![0u8; PIECE];
     let mut at = data_start;
     for g in 0..groups {
         let frames_in = if g + 1 == groups && !pad_last {
@@ -482,37 +531,54 @@ fn decode(file: &[u8], l: &Layout, scales: &[f64]) -> Vec<f64> {
         };
         let pts = frames_in * ppf;
         let first = g * ppg;
-        for c in 0..channels {
-            let chunk = &file[at + c * pts * bps..at + (c + 1) * pts * bps];
-            let take = len.saturating_sub(first).min(pts);
-            let dst = &mut out[c * len + first.min(len)..c * len + first.min(len) + take];
-            let k = scales[c];
-            match (data, big) {
-                (RpcData::ShortInteger, false) => {
-                    for (d, b) in dst.iter_mut().zip(chunk.chunks_exact(2)) {
-                        *d = i16::from_le_bytes([b[0], b[1]]) as f64 * k;
+        // points of this group that are part of the record (the rest is padding)
+        let take = len.saturating_sub(first).min(pts);
+        for (c, &k) in scales.iter().enumerate().take(channels) {
+            let base = c * len + first.min(len);
+            let mut done = 0;
+            while done < pts {
+                let n = (PIECE / bps).min(pts - done);
+                let piece = &mut buf[..n * bps];
+                fill(
+                    r,
+                    piece,
+                    at,
+                    &format!("the data section (group {}, channel {})", g + 1, c + 1),
+                )?;
+                if swapped {
+                    swap_pairs(piece);
+                }
+                let keep = take.saturating_sub(done).min(n);
+                let dst = &mut out[base + done..base + done + keep];
+                let src = &piece[..keep * bps];
+                match (data, big) {
+                    (RpcData::ShortInteger, false) => {
+                        for (d, b) in dst.iter_mut().zip(src.chunks_exact(2)) {
+                            *d = i16::from_le_bytes([b[0], b[1]]) as f64 * k;
+                        }
+                    }
+                    (RpcData::ShortInteger, true) => {
+                        for (d, b) in dst.iter_mut().zip(src.chunks_exact(2)) {
+                            *d = i16::from_be_bytes([b[0], b[1]]) as f64 * k;
+                        }
+                    }
+                    (RpcData::FloatingPoint, false) => {
+                        for (d, b) in dst.iter_mut().zip(src.chunks_exact(4)) {
+                            *d = f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64;
+                        }
+                    }
+                    (RpcData::FloatingPoint, true) => {
+                        for (d, b) in dst.iter_mut().zip(src.chunks_exact(4)) {
+                            *d = f32::from_be_bytes([b[0], b[1], b[2], b[3]]) as f64;
+                        }
                     }
                 }
-                (RpcData::ShortInteger, true) => {
-                    for (d, b) in dst.iter_mut().zip(chunk.chunks_exact(2)) {
-                        *d = i16::from_be_bytes([b[0], b[1]]) as f64 * k;
-                    }
-                }
-                (RpcData::FloatingPoint, false) => {
-                    for (d, b) in dst.iter_mut().zip(chunk.chunks_exact(4)) {
-                        *d = f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64;
-                    }
-                }
-                (RpcData::FloatingPoint, true) => {
-                    for (d, b) in dst.iter_mut().zip(chunk.chunks_exact(4)) {
-                        *d = f32::from_be_bytes([b[0], b[1], b[2], b[3]]) as f64;
-                    }
-                }
+                done += n;
+                at += n * bps;
             }
         }
-        at += group_bytes(frames_in);
     }
-    out
+    Ok(out)
 }
 
 /// Keys the writer always produces itself; a signal's metadata records with these keys (or
@@ -849,7 +915,8 @@ mod tests {
         assert_eq!(s.channel(0), &[1.5, -2.25, 3.0, 4.0]);
         assert_eq!(s.fs(), 100.0);
         // a whole file swapped in byte pairs reads the same
-        let sw = swap_pairs(&foreign_file());
+        let mut sw = foreign_file();
+        swap_pairs(&mut sw);
         let s = read(&sw, &ReadOptions::default()).unwrap();
         // int16 data swapped in pairs becomes big-endian int16 read little-endian… and back
         assert_eq!(s.channel(0), &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);

@@ -113,15 +113,15 @@ pub fn read(file: &[u8], opts: &ReadOptions) -> Result<Signals, String> {
 }
 
 /// A reader that counts the bytes taken from it.
-struct Counted<R> {
+struct Counted<'n, R> {
     inner: R,
-    n: u64,
+    n: &'n std::cell::Cell<u64>,
 }
 
-impl<R: std::io::Read> std::io::Read for Counted<R> {
+impl<R: std::io::Read> std::io::Read for Counted<'_, R> {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         let n = self.inner.read(buf)?;
-        self.n += n as u64;
+        self.n.set(self.n.get() + n as u64);
         Ok(n)
     }
 }
@@ -150,9 +150,10 @@ pub fn read_stream<R: std::io::Read>(
         .take(64 << 10)
         .read_to_end(&mut prefix)
         .map_err(|e| format!("read failed: {}", super::os_message(&e)))?;
+    let taken = std::cell::Cell::new(0u64);
     let mut src = Counted {
         inner: std::io::Cursor::new(&prefix[..]).chain(&mut r),
-        n: 0,
+        n: &taken,
     };
     let reader = hound::WavReader::new(&mut src)
         .map_err(|e| format!("{}; {}", wav_error(e), where_it_breaks_in(&prefix, size)))?;
@@ -184,30 +185,19 @@ pub fn read_stream<R: std::io::Read>(
     };
     let k = full_scale / (1u64 << (bits - 1)) as f64;
     let data = if bps == 0 {
-        // 24-bit samples in 3- or 4-byte containers: hound knows which
+        // 24-bit samples in 3- or 4-byte containers: hound knows which, and decodes them
+        let start = taken.get();
+        check_data_size(start, total as u64 * 3, size)?;
+        let mut data = vec![0.0f64; frames * ch];
         let mut reader = reader;
-        let mut interleaved = Vec::new();
-        for (i, s) in reader.samples::<i32>().enumerate() {
+        for (i, s) in reader.samples::<i32>().enumerate().take(frames * ch) {
             let s = s.map_err(|e| format!("sample frame {}: {}", i / ch, wav_error(e)))?;
-            interleaved.push(s as f64 * k);
-        }
-        let mut data = vec![0.0f64; interleaved.len()];
-        for (f, frame) in interleaved.chunks_exact(ch).enumerate() {
-            for (c, v) in frame.iter().enumerate() {
-                data[c * frames + f] = *v;
-            }
+            data[(i % ch) * frames + i / ch] = s as f64 * k;
         }
         data
     } else {
-        let start = src.n;
-        let want = (total * bps) as u64;
-        let have = size.saturating_sub(start);
-        if have < want {
-            return Err(format!(
-                "the data chunk at byte offset {start} declares {want} bytes but the file holds \
-                 only {have} of them (truncated?)"
-            ));
-        }
+        let start = taken.get();
+        check_data_size(start, (total * bps) as u64, size)?;
         // allocated only now that the bytes are known to be there
         let mut data = vec![0.0f64; frames * ch];
         let frame_bytes = ch * bps;
@@ -246,6 +236,18 @@ pub fn read_stream<R: std::io::Read>(
         data,
     )
     .map_err(super::signal_error)
+}
+
+/// Refuses a data chunk at byte offset `start` that needs `want` bytes of a file of `size`.
+fn check_data_size(start: u64, want: u64, size: u64) -> Result<(), String> {
+    let have = size.saturating_sub(start);
+    if have < want {
+        return Err(format!(
+            "the data chunk at byte offset {start} declares {want} bytes but the file holds only \
+             {have} of them (truncated?)"
+        ));
+    }
+    Ok(())
 }
 
 /// Where a block of frames goes: the channel-major record of `frames` frames, from frame `f0`.
@@ -539,6 +541,19 @@ mod tests {
         out.truncate(out.len() - 9);
         let e = read(&out[..], &ReadOptions::default()).unwrap_err();
         assert!(e.contains("truncated"), "{e}");
+        // 24-bit too: refused from the sizes before the record is allocated
+        let mut out = Vec::new();
+        let o = WriteOptions {
+            wav_sample: WavSample::Int(24),
+            ..WriteOptions::default()
+        };
+        write(&s, &mut out, &o).unwrap();
+        out.truncate(out.len() - 7);
+        let e = read(&out[..], &ReadOptions::default()).unwrap_err();
+        assert!(
+            e.contains("declares 600 bytes") && e.contains("truncated"),
+            "{e}"
+        );
         let frac = Signals::from_channels(100.5, vec![vec![0.0]], None).unwrap();
         assert!(write(&frac, &mut Vec::new(), &WriteOptions::default()).is_err());
     }
