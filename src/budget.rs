@@ -145,7 +145,8 @@ pub fn check(what: &str, bytes: u128, fix: &str) -> Result<(), String> {
         return Ok(());
     }
     // "the signals need", "the excitation needs", "reading this file needs"
-    let verb = if what.ends_with('s') && !what.starts_with("reading") {
+    let plural = what.ends_with('s') || what.ends_with("spectra");
+    let verb = if plural && !what.starts_with("reading") {
         "need"
     } else {
         "needs"

@@ -525,6 +525,20 @@ pub fn multisine(spec: &MultisineSpec) -> Result<Signals, ExciteError> {
         fade: 0.0,
     };
     let n = validate(&one)?;
+    // the periods, and the one period they repeat
+    let periods = (n as u128).saturating_mul(spec.periods as u128);
+    crate::budget::check(
+        "the excitation",
+        crate::budget::samples_bytes(spec.channels, periods.saturating_add(n as u128), 1),
+        &format!(
+            "{} × {} periods of {} is too long; give fewer periods, a shorter period or fewer \
+             channels",
+            crate::human::count(spec.channels, "channel", "channels"),
+            spec.periods,
+            crate::human::count(n, "sample", "samples")
+        ),
+    )
+    .map_err(ExciteError::Invalid)?;
     let base = if spec.schroeder {
         let bins = n / 2 + 1;
         let df = spec.fs / n as f64;

@@ -969,9 +969,25 @@ fn allocations_over_the_memory_budget_are_errors_not_aborts() {
             "the excitation needs 30.6 GiB",
         ),
         (
+            "m.rhai",
+            "let m = excite::multisine(#{channels: 4096, fs: 1000, period: 100, periods: 10, \
+             band: [1, 50], rms: 1, seed: 2});\n",
+            "the excitation needs 33.6 GiB",
+        ),
+        (
             "r.rhai",
             "let u = zeros(1, 1, 1000).resample(1e9);\n",
             "the resampled signals need 7.28 TiB",
+        ),
+        (
+            "c.rhai",
+            "let u = zeros(1000, 64, 100000);\nlet s = u.csd(u, #{nfft: 100000});\n",
+            "csd: the spectra need 6.29 GiB",
+        ),
+        (
+            "f.rhai",
+            "let u = zeros(1000, 64, 100000);\nlet inv = invert::frf(u, u, #{nfft: 100000});\n",
+            "invert::frf: the spectra need 39.9 GiB",
         ),
     ] {
         write(d.path(), name, text);
@@ -991,7 +1007,7 @@ fn allocations_over_the_memory_budget_are_errors_not_aborts() {
     assert_eq!(o.code, 1, "{}", o.stderr);
     assert!(
         o.stderr
-            .contains("reading this file needs 50.0 GiB of memory")
+            .contains("reading this file needs 40.0 GiB of memory")
             && o.stderr.contains("it holds 10.0 GiB"),
         "{}",
         o.stderr

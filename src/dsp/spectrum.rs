@@ -199,6 +199,31 @@ fn segments(n: usize, o: &WelchOptions) -> Result<(usize, usize), String> {
     Ok((step, (n - o.nfft) / step + 1))
 }
 
+/// Refuses spectra that would not fit the memory budget: `spectra` per-line spectra of
+/// `bytes_each` (accumulated in two halves, so kept twice), besides the `channels` transforms of a
+/// segment each half keeps — checked before anything is allocated.
+pub fn check_spectra(
+    spectra: usize,
+    bytes_each: u128,
+    channels: usize,
+    o: &WelchOptions,
+) -> Result<(), String> {
+    let nf = (o.nfft / 2 + 1) as u128;
+    let bytes = (spectra as u128)
+        .saturating_mul(nf)
+        .saturating_mul(bytes_each)
+        .saturating_mul(2)
+        .saturating_add((channels as u128).saturating_mul(nf).saturating_mul(32));
+    crate::budget::check(
+        "the spectra",
+        bytes,
+        &format!(
+            "{spectra} spectra of {nf} lines (nfft {}); use a smaller nfft or fewer channels",
+            o.nfft
+        ),
+    )
+}
+
 /// Transforms every channel of every segment in `range` and hands the spectra to `each`.
 fn for_segments(
     sigs: &[&Signals],
@@ -292,6 +317,7 @@ pub fn psd(sig: &Signals, o: &WelchOptions) -> Result<Spectrum, String> {
     let (step, nseg) = segments(sig.len(), o)?;
     let nf = o.nfft / 2 + 1;
     let ch = sig.channels();
+    check_spectra(ch, 8, ch, o)?;
     let mut values = accumulate_halves(nseg, ch * nf, 0.0, |r, acc| {
         for_segments(&[sig], o, step, r, |sp| {
             for (c, x) in sp.iter().enumerate() {
@@ -350,6 +376,7 @@ pub fn csd(x: &Signals, y: &Signals, o: &WelchOptions) -> Result<CrossSpectrum, 
     let (step, nseg) = segments(x.len(), o)?;
     let nf = o.nfft / 2 + 1;
     let (nx, ny) = (x.channels(), y.channels());
+    check_spectra(nx.saturating_mul(ny), 16, nx + ny, o)?;
     let inputs: Vec<&Signals> = if same { vec![x] } else { vec![x, y] };
     let zero = Complex::new(0.0, 0.0);
     let mut values = accumulate_halves(nseg, nx * ny * nf, zero, |r, acc| {
@@ -414,6 +441,8 @@ pub fn spectral_matrix(sigs: &[&Signals], o: &WelchOptions) -> Result<CrossSpect
     let (step, nseg) = segments(first.len(), o)?;
     let nf = o.nfft / 2 + 1;
     let n: usize = sigs.iter().map(|s| s.channels()).sum();
+    // the a ≤ b accumulators twice, then the full n × n matrix once
+    check_spectra(n.saturating_mul(n), 16 * 3 / 2 + 1, n, o)?;
     let pairs: Vec<(usize, usize)> = (0..n).flat_map(|a| (a..n).map(move |b| (a, b))).collect();
     const BLOCK: usize = 64;
     let zero = Complex::new(0.0, 0.0);

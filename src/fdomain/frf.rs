@@ -92,6 +92,10 @@ impl Frf {
                  estimator \"h1\" or \"hv\" for a non-square FRF"
             )));
         }
+        // the spectral matrix, its line-major copy and H: refused before any is made
+        let n = m + p;
+        crate::dsp::spectrum::check_spectra((3 * n * n + p * m).div_ceil(2), 16, n, &o.welch)
+            .map_err(FdomainError::Invalid)?;
         let cs = spectral_matrix(&[u, y], &o.welch).map_err(FdomainError::Invalid)?;
         let n = m + p;
         let nf = cs.f.len();

@@ -404,9 +404,13 @@ pub fn time_history_with(
             let px = (hi - lo) / (panel as f64 * if error { 0.62 } else { 1.0 } - 40.0).max(20.0);
             for (k, t) in traces.iter().enumerate() {
                 let style = series_style(k, n);
-                if style.stroke_width > 1 {
-                    // wide: a band of the trace's per-column extremes, half the width each side
-                    let s = &series[k].signals;
+                let s = &series[k].signals;
+                // a dense trace (many samples to a pixel column) is drawn as what a line would
+                // cover: the band of its per-column extremes — solid where a polyline hatches,
+                // and a PNG that compresses (a 1-hour record is a few MB, not tens)
+                let dense = s.len() > 4 * plot_w;
+                if style.stroke_width > 1 || dense {
+                    // a band of the trace's per-column extremes, half the width each side
                     let poly = shift(band(
                         s.channel(c),
                         s.fs(),
@@ -435,12 +439,15 @@ pub fn time_history_with(
                 }
             }
             if let Some(ea) = err_area {
-                let errs: Vec<Vec<(f64, f64)>> = (1..n)
+                let diffs: Vec<Vec<f64>> = (1..n)
                     .map(|k| {
                         let (a, b) = (first.signals.channel(c), series[k].signals.channel(c));
-                        let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
-                        shift(envelope(&d, first.signals.fs(), plot_w / 2))
+                        a.iter().zip(b).map(|(x, y)| x - y).collect()
                     })
+                    .collect();
+                let errs: Vec<Vec<(f64, f64)>> = diffs
+                    .iter()
+                    .map(|d| shift(envelope(d, first.signals.fs(), plot_w / 2)))
                     .collect();
                 let (lo, hi) = padded_range(errs.iter());
                 let mut chart = ChartBuilder::on(&ea)
@@ -472,15 +479,23 @@ pub fn time_history_with(
                     mesh.x_desc("time [s]");
                 }
                 mesh.draw().map_err(draw_err)?;
-                for (k, t) in errs.into_iter().enumerate() {
+                let px = (hi - lo) / (panel as f64 * 0.38 - 40.0).max(20.0);
+                for (k, (t, d)) in errs.into_iter().zip(diffs).enumerate() {
                     let style = if n == 2 {
                         RGBColor(90, 90, 90).stroke_width(1)
                     } else {
                         series_style(k + 1, n).color.stroke_width(1)
                     };
-                    chart
-                        .draw_series(LineSeries::new(t, style))
-                        .map_err(draw_err)?;
+                    if d.len() > 4 * plot_w {
+                        let poly = shift(band(&d, first.signals.fs(), plot_w, px / 2.0));
+                        chart
+                            .draw_series(std::iter::once(Polygon::new(poly, style.color.filled())))
+                            .map_err(draw_err)?;
+                    } else {
+                        chart
+                            .draw_series(LineSeries::new(t, style))
+                            .map_err(draw_err)?;
+                    }
                 }
             }
         }
@@ -1381,6 +1396,38 @@ pub(crate) mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("select the channels"), "{e}");
+    }
+
+    #[test]
+    fn a_long_record_is_drawn_as_the_band_a_line_would_cover() {
+        // 2e5 samples of noise on 1290 pixel columns: the trace's extremes per column, filled
+        let d = tempfile::tempdir().unwrap();
+        let mut lcg = 12345u64;
+        let x: Vec<f64> = (0..200_000)
+            .map(|_| {
+                lcg = lcg
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (lcg >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            })
+            .collect();
+        let s = Signals::from_channels(100.0, vec![x], None).unwrap();
+        let p = d.path().join("long.png");
+        time_history(
+            &[Series {
+                label: "x",
+                signals: &s,
+            }],
+            "long",
+            &p,
+        )
+        .unwrap();
+        // solid in the series' colour over most of the panel (a polyline hatches: its pixels are
+        // mostly blends), and a small file
+        let solid = count_colour(&p, RGBColor(25, 75, 150));
+        assert!(solid > 400_000, "{solid} pixels");
+        let bytes = std::fs::metadata(&p).unwrap().len();
+        assert!(bytes < 200_000, "{bytes} bytes");
     }
 
     #[test]
