@@ -975,6 +975,9 @@ pub fn scan_with_progress(
     let yv: Vec<&[f64]> = y.iter_channels().map(|c| &c[cut..]).collect();
     for (done, &na) in orders.iter().enumerate() {
         progress(done, orders.len());
+        // a long scan stops between two orders once the run's wall-clock limit is past
+        crate::budget::check_time(&format!("the scan's order {na}"))
+            .map_err(IdentError::Invalid)?;
         let o = ArxOptions {
             order: vec![na],
             ..base.clone()
