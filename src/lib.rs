@@ -31,6 +31,7 @@
 
 pub mod budget;
 pub mod dsp;
+pub mod edit;
 pub mod excite;
 pub mod fdomain;
 pub mod human;

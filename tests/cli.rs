@@ -1197,7 +1197,7 @@ fn readme_first_campaign_runs() {
 }
 
 /// Every rhai block of the README is an example file (in order: first_campaign, standard_campaign,
-/// inversion, optimal_ilc) that runs and passes.
+/// road_editing, inversion, optimal_ilc) that runs and passes.
 #[test]
 fn readme_examples_are_the_example_files_and_run() {
     let readme =
@@ -1210,6 +1210,7 @@ fn readme_examples_are_the_example_files_and_run() {
     let files = [
         "first_campaign.rhai",
         "standard_campaign.rhai",
+        "road_editing.rhai",
         "inversion.rhai",
         "optimal_ilc.rhai",
     ];

@@ -20,28 +20,34 @@ pub struct Cycle {
 /// The turning points of `x`: first and last samples, and every sample where the slope changes
 /// sign (plateaus collapse to one point).
 pub fn reversals(x: &[f64]) -> Vec<f64> {
-    let mut out: Vec<f64> = Vec::new();
-    for &v in x {
+    turning_points(x).into_iter().map(|(_, v)| v).collect()
+}
+
+/// `reversals`, each with the index of its sample (of a plateau, its first sample; of a run
+/// moving one way, its last).
+pub fn turning_points(x: &[f64]) -> Vec<(usize, f64)> {
+    let mut out: Vec<(usize, f64)> = Vec::new();
+    for (i, &v) in x.iter().enumerate() {
         if !v.is_finite() {
             continue;
         }
         match out.len() {
-            0 => out.push(v),
+            0 => out.push((i, v)),
             1 => {
-                if v != out[0] {
-                    out.push(v);
+                if v != out[0].1 {
+                    out.push((i, v));
                 }
             }
             n => {
-                let (a, b) = (out[n - 2], out[n - 1]);
+                let (a, b) = (out[n - 2].1, out[n - 1].1);
                 if v == b {
                     continue;
                 }
                 // still moving the same way: the last point was not a turning point
                 if (b - a) * (v - b) > 0.0 {
-                    out[n - 1] = v;
+                    out[n - 1] = (i, v);
                 } else {
-                    out.push(v);
+                    out.push((i, v));
                 }
             }
         }
@@ -51,20 +57,27 @@ pub fn reversals(x: &[f64]) -> Vec<f64> {
 
 /// Rainflow counting of `x` per ASTM E1049-85 sec. 5.4.4.
 pub fn rainflow(x: &[f64]) -> Vec<Cycle> {
-    let pts = reversals(x);
     let mut cycles = Vec::new();
-    let mut stack: Vec<f64> = Vec::with_capacity(pts.len());
-    // index into `stack` of the starting point S (always 0: points before it are discarded)
+    rainflow_at(x, |c, _, _| cycles.push(c));
+    cycles
+}
+
+/// Rainflow counting of `x` per ASTM E1049-85 sec. 5.4.4, handing `each` every counted cycle with
+/// the sample indices of its two turning points (where its damage happens).
+pub fn rainflow_at(x: &[f64], mut each: impl FnMut(Cycle, usize, usize)) {
+    let pts = turning_points(x);
+    let mut stack: Vec<(usize, f64)> = Vec::with_capacity(pts.len());
+    // `stack[0]` is the starting point S: points before it are discarded
     for &p in &pts {
         stack.push(p);
         while stack.len() >= 3 {
             let n = stack.len();
-            let x_range = (stack[n - 1] - stack[n - 2]).abs();
-            let y_range = (stack[n - 2] - stack[n - 3]).abs();
+            let x_range = (stack[n - 1].1 - stack[n - 2].1).abs();
+            let y_range = (stack[n - 2].1 - stack[n - 3].1).abs();
             if x_range < y_range {
                 break;
             }
-            let (a, b) = (stack[n - 3], stack[n - 2]);
+            let ((ia, a), (ib, b)) = (stack[n - 3], stack[n - 2]);
             let cycle = |count| Cycle {
                 range: y_range,
                 mean: (a + b) / 2.0,
@@ -72,10 +85,10 @@ pub fn rainflow(x: &[f64]) -> Vec<Cycle> {
             };
             if n == 3 {
                 // Y contains the starting point: a half cycle; S moves to Y's second point
-                cycles.push(cycle(0.5));
+                each(cycle(0.5), ia, ib);
                 stack.remove(0);
             } else {
-                cycles.push(cycle(1.0));
+                each(cycle(1.0), ia, ib);
                 let last = stack[n - 1];
                 stack.truncate(n - 3);
                 stack.push(last);
@@ -84,13 +97,16 @@ pub fn rainflow(x: &[f64]) -> Vec<Cycle> {
     }
     // the residue: every range not yet counted is a half cycle
     for w in stack.windows(2) {
-        cycles.push(Cycle {
-            range: (w[1] - w[0]).abs(),
-            mean: (w[0] + w[1]) / 2.0,
-            count: 0.5,
-        });
+        each(
+            Cycle {
+                range: (w[1].1 - w[0].1).abs(),
+                mean: (w[0].1 + w[1].1) / 2.0,
+                count: 0.5,
+            },
+            w[0].0,
+            w[1].0,
+        );
     }
-    cycles
 }
 
 /// Basquin pseudo-damage Σ nᵢ Sᵢᵇ of counted cycles.

@@ -16,7 +16,7 @@ use rhai::{Array, Dynamic, Map};
 type Pair = fn(&Signals, &Signals) -> Result<Vec<f64>, metrics::MetricsError>;
 
 /// The exponents of option `b`: one number or several; default 5.
-fn exponents(o: &Opts) -> RhaiResultOf<(Vec<f64>, bool)> {
+pub(super) fn exponents(o: &Opts) -> RhaiResultOf<(Vec<f64>, bool)> {
     match o.one_or_many("b")? {
         None => Ok((vec![5.0], false)),
         Some(v) => {
@@ -33,7 +33,7 @@ fn exponents(o: &Opts) -> RhaiResultOf<(Vec<f64>, bool)> {
 }
 
 /// Per channel: one value, or one per exponent when several were given.
-fn per_b(values: Vec<Vec<f64>>, many: bool) -> Array {
+pub(super) fn per_b(values: Vec<Vec<f64>>, many: bool) -> Array {
     values
         .into_iter()
         .map(|v| {

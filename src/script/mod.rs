@@ -12,6 +12,7 @@ pub mod session;
 pub mod stdlib;
 
 mod dsp_api;
+mod edit_api;
 mod excite_api;
 mod fdomain_api;
 mod ident_api;
@@ -125,6 +126,7 @@ pub fn build_engine(
     io_api::register(&mut reg, &session);
     excite_api::register(&mut reg, &session);
     dsp_api::register(&mut reg);
+    edit_api::register(&mut reg, &session);
     lab_api::register(&mut reg, &session);
     limits_api::register(&mut reg);
     ident_api::register(&mut reg, &session);
@@ -348,6 +350,7 @@ mod tests {
         io_api::register(&mut reg, &s);
         excite_api::register(&mut reg, &s);
         dsp_api::register(&mut reg);
+        edit_api::register(&mut reg, &s);
         lab_api::register(&mut reg, &s);
         limits_api::register(&mut reg);
         ident_api::register(&mut reg, &s);

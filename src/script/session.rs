@@ -49,6 +49,17 @@ pub struct CheckRecord {
     pub at: String,
 }
 
+/// One editing step on recorded data (`edit::…`).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct EditRecord {
+    /// The function (`edit::despike`).
+    pub what: String,
+    /// What it did, in words and numbers.
+    pub summary: String,
+    /// `file:line:col` of the call.
+    pub at: String,
+}
+
 /// A line of script output.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct OutputLine {
@@ -69,6 +80,8 @@ pub struct Records {
     pub seeds: Vec<SeedRecord>,
     /// Asserts and checks.
     pub checks: Vec<CheckRecord>,
+    /// Editing steps on recorded data, in order.
+    pub edits: Vec<EditRecord>,
     /// Captured output.
     pub output: Vec<OutputLine>,
 }
@@ -399,6 +412,15 @@ impl Session {
             what: what.to_string(),
             seed,
             given,
+            at,
+        });
+    }
+
+    /// Records an editing step.
+    pub fn record_edit(&self, what: &str, summary: String, at: String) {
+        self.records.borrow_mut().edits.push(EditRecord {
+            what: what.to_string(),
+            summary,
             at,
         });
     }
