@@ -114,6 +114,11 @@ enum Command {
         /// with their message and location), for a CI server's test report
         #[arg(long, value_name = "FILE")]
         junit: Option<PathBuf>,
+        /// Run only shard K of N (K counts from 1): the campaigns whose file name falls in it
+        /// (FNV-1a of the name, the split `shard_of` makes), stable and disjoint across K = 1 … N
+        /// — one job of a CI matrix or a SLURM array each
+        #[arg(long, value_name = "K/N", value_parser = parse_shard)]
+        shard: Option<(u64, u64)>,
     },
     /// Compile a campaign without running it
     Check {
@@ -164,6 +169,49 @@ enum Command {
         #[arg(long, value_name = "DIR", default_value = "runs")]
         out: PathBuf,
     },
+    /// Merge the shards of a schedule (`schedule::run(.., #{shard: [k, n]})`, one job each) into
+    /// one manifest and report: a run of its own, which checks every shard and every drive
+    Merge {
+        /// Run folders, schedule folders or schedule.json files of the shards
+        #[arg(required = true)]
+        paths: Vec<PathBuf>,
+        /// Base folder for the merge's run folder
+        #[arg(long, value_name = "DIR", default_value = "runs")]
+        out: PathBuf,
+    },
+}
+
+/// Every `schedule.json` at or under `path` (a file given is taken as it is), in path order.
+fn manifests(path: &std::path::Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
+    if path.is_file() {
+        out.push(path.to_path_buf());
+        return Ok(());
+    }
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(path)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    entries.sort();
+    for p in entries {
+        if p.is_dir() {
+            manifests(&p, out)?;
+        } else if p.file_name().is_some_and(|n| n == "schedule.json") {
+            out.push(p);
+        }
+    }
+    Ok(())
+}
+
+fn parse_shard(s: &str) -> Result<(u64, u64), String> {
+    let bad = || format!("`{s}` is not K/N with 1 ≤ K ≤ N (e.g. 2/4: the second of four shards)");
+    let (k, n) = s.split_once('/').ok_or_else(bad)?;
+    let (k, n) = (
+        k.trim().parse::<u64>().map_err(|_| bad())?,
+        n.trim().parse::<u64>().map_err(|_| bad())?,
+    );
+    if k == 0 || k > n {
+        return Err(bad());
+    }
+    Ok((k, n))
 }
 
 fn parse_kv(s: &str) -> Result<(String, String), String> {
@@ -271,6 +319,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             set,
             verbose,
             junit,
+            shard,
         } => {
             let paths = if paths.is_empty() {
                 vec![PathBuf::from("scripts")]
@@ -312,9 +361,15 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
                 limits: limits(sandbox.max_operations),
                 echo: verbose,
             };
-            let outcomes = runner::run_tests(&paths, &cfg, term.clone())?;
+            let outcomes = runner::run_tests(&paths, &cfg, shard, term.clone())?;
             if let Some(j) = &junit {
                 runner::write_junit(j, &outcomes)?;
+            }
+            if let (true, Some((k, n))) = (outcomes.is_empty(), shard) {
+                // a shard may hold none of a few campaigns: that job has nothing to do
+                term.say(&format!("shard {k}/{n} holds none of the campaigns found"));
+                term.say("0 passed, 0 failed");
+                return Ok(ExitCode::SUCCESS);
             }
             if outcomes.is_empty() {
                 term.warn("no campaigns found (looked for *.rhai files)");
@@ -380,6 +435,61 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             }
             term.say(&format!("wrote {} ({})", output.display(), sig.shape()));
             Ok(ExitCode::SUCCESS)
+        }
+        Command::Merge { paths, out } => {
+            let mut files = Vec::new();
+            for p in &paths {
+                if !p.exists() {
+                    term.warn(&format!("error: `{}`: no such file or folder", p.display()));
+                    return Ok(ExitCode::from(2));
+                }
+                manifests(p, &mut files).with_context(|| {
+                    format!("looking for schedule.json under `{}`", p.display())
+                })?;
+            }
+            if files.is_empty() {
+                term.warn(
+                    "error: no schedule.json found under the paths given; give the run folders \
+                     of the shards' jobs",
+                );
+                return Ok(ExitCode::from(2));
+            }
+            // the manifests are read where they are: their folders are granted for reading
+            let mut allow = Vec::new();
+            let mut list = Vec::new();
+            for f in &files {
+                let abs = std::fs::canonicalize(f).with_context(|| format!("`{}`", f.display()))?;
+                if let Some(dir) = abs.parent().and_then(|d| d.parent()) {
+                    allow.push(dir.to_path_buf());
+                }
+                let text = abs.display().to_string();
+                list.push(format!("{text:?}"));
+            }
+            allow.sort();
+            allow.dedup();
+            let text = format!(
+                "// reverso merge: the shards of a schedule, merged\n\
+                 import \"reverso/schedule\" as schedule;\n\
+                 let r = schedule::merge([{}], #{{}});\n\
+                 for line in r.summary {{ print(line); }}\n",
+                list.join(", ")
+            );
+            let cfg = RunConfig {
+                source: Source::Embedded {
+                    name: "merge.rhai".into(),
+                    text,
+                    root: std::env::current_dir().context("the current folder")?,
+                },
+                out_base: out,
+                allow,
+                allow_exec: Vec::new(),
+                params: Vec::new(),
+                limits: Limits::default(),
+                echo: true,
+            };
+            let o = runner::run_campaign(&cfg, term.clone())?;
+            term.run_outcome(&o);
+            Ok(outcome_code(o.passed))
         }
         Command::Demo { out } => {
             let cfg = RunConfig {

@@ -763,13 +763,23 @@ pub fn epoch_of(script: &[u8]) -> u64 {
     946_684_800 + v % 1_050_000_000
 }
 
-/// Runs every campaign found under `paths`; each gets its own run folder under `base.out_base`.
+/// Runs every campaign found under `paths` (with `shard` (k, n): only those whose file name is in
+/// shard k of n, `io::shard_of`); each gets its own run folder under `base.out_base`.
 pub fn run_tests(
     paths: &[PathBuf],
     base: &RunConfig,
+    shard: Option<(u64, u64)>,
     reporter: Rc<dyn Reporter>,
 ) -> Result<Vec<Outcome>, RunError> {
-    let files = discover(paths)?;
+    let mut files = discover(paths)?;
+    if let Some((k, n)) = shard {
+        files.retain(|f| {
+            let name = f
+                .file_name()
+                .map_or(String::new(), |s| s.to_string_lossy().into_owned());
+            crate::io::shard_of(&name, n) == k
+        });
+    }
     let total = files.len();
     let mut outcomes = Vec::with_capacity(total);
     let given_epoch = std::env::var_os("SOURCE_DATE_EPOCH");

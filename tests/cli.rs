@@ -1197,7 +1197,7 @@ fn readme_first_campaign_runs() {
 }
 
 /// Every rhai block of the README is an example file (in order: first_campaign, standard_campaign,
-/// road_editing, inversion, optimal_ilc) that runs and passes.
+/// road_editing, schedule, inversion, optimal_ilc) that runs and passes.
 #[test]
 fn readme_examples_are_the_example_files_and_run() {
     let readme =
@@ -1211,6 +1211,7 @@ fn readme_examples_are_the_example_files_and_run() {
         "first_campaign.rhai",
         "standard_campaign.rhai",
         "road_editing.rhai",
+        "schedule.rhai",
         "inversion.rhai",
         "optimal_ilc.rhai",
     ];
@@ -1333,4 +1334,134 @@ fn a_closed_stdout_is_not_a_panic() {
     let out = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked"), "{err}");
+}
+
+/// A schedule run as three shard jobs and merged: the merge is the whole schedule, checks that
+/// every shard is there once and that no drive changed since its job wrote it. `reverso test
+/// --shard` splits campaigns alike: the shards together run each campaign once.
+#[test]
+fn shards_of_a_schedule_merge_into_the_whole_and_test_shards_partition_the_campaigns() {
+    let d = tempfile::tempdir().unwrap();
+    let script = "import \"reverso/schedule\" as schedule;\n\
+        let bench = rig::suspension3();\n\
+        let events = [];\n\
+        for i in 0..5 {\n\
+            let road = excite::random(#{channels: 3, fs: bench.fs, duration: 8, band: [0.5, 20], rms: 0.5, fade: 1, seed: 70 + i});\n\
+            events.push(#{name: `event${i}`, desired: bench.play(road), repeats: i + 1});\n\
+        }\n\
+        let r = schedule::run(bench, events, #{shard: [params.k, 3], require_acceptance: false, duration: 32, iteration: #{max_iter: 2}});\n\
+        print(`ran ${r.events.map(|e| e.name)}`);\n";
+    write(d.path(), "shard.rhai", script);
+    let mut ran = Vec::new();
+    for k in 1..=3 {
+        let o = reverso(
+            d.path(),
+            &[
+                "run",
+                "shard.rhai",
+                "--out",
+                "jobs",
+                "--set",
+                &format!("k={k}"),
+            ],
+        );
+        assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
+        let line = o
+            .stdout
+            .lines()
+            .find(|l| l.starts_with("ran "))
+            .unwrap()
+            .to_string();
+        ran.push(line);
+    }
+    let names: Vec<String> = ran
+        .iter()
+        .flat_map(|l| {
+            l.trim_start_matches("ran [")
+                .trim_end_matches(']')
+                .split(", ")
+                .filter(|s| !s.is_empty())
+                .map(|s| s.trim_matches('"').to_string())
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let mut sorted = names.clone();
+    sorted.sort();
+    sorted.dedup();
+    assert_eq!(sorted.len(), 5, "every event once: {ran:?}");
+    assert_eq!(names.len(), 5, "no event twice: {ran:?}");
+    // two shards only: the third is missing
+    let mut jobs: Vec<_> = std::fs::read_dir(d.path().join("jobs"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    jobs.sort();
+    let two: Vec<String> = jobs[..2].iter().map(|p| p.display().to_string()).collect();
+    let o = reverso(d.path(), &["merge", &two[0], &two[1], "--out", "merged"]);
+    assert_ne!(o.code, 0);
+    assert!(
+        o.stderr
+            .contains("are missing; merge the manifests of every job"),
+        "{}",
+        o.stderr
+    );
+    let o = reverso(d.path(), &["merge", "jobs", "--out", "merged"]);
+    assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
+    assert!(
+        o.stdout.contains("3 shards merged, 5 events"),
+        "{}",
+        o.stdout
+    );
+    // the run folder of the merge that passed (the failed one has its own, earlier)
+    let mut runs: Vec<_> = std::fs::read_dir(d.path().join("merged"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    runs.sort();
+    let merged = runs.last().unwrap().clone();
+    let md = std::fs::read_to_string(merged.join("schedule/schedule.md")).unwrap();
+    for i in 0..5 {
+        assert!(md.contains(&format!("| event{i} | {} |", i + 1)), "{md}");
+    }
+    // a drive changed after its job wrote it is found
+    let drive = jobs.iter().find_map(|job| {
+        std::fs::read_dir(job.join("schedule"))
+            .ok()?
+            .map(|e| e.unwrap().path())
+            .find(|p| p.extension().is_some_and(|x| x == "drv"))
+    });
+    assert!(drive.is_some(), "the jobs wrote drives");
+    if let Some(drive) = drive {
+        let mut perm = std::fs::metadata(&drive).unwrap().permissions();
+        #[allow(clippy::permissions_set_readonly_false)]
+        perm.set_readonly(false);
+        std::fs::set_permissions(&drive, perm).unwrap();
+        let mut bytes = std::fs::read(&drive).unwrap();
+        bytes[600] ^= 1;
+        std::fs::write(&drive, bytes).unwrap();
+        let o = reverso(d.path(), &["merge", "jobs", "--out", "merged"]);
+        assert_ne!(o.code, 0);
+        assert!(
+            o.stderr.contains("changed after its shard wrote it"),
+            "{}",
+            o.stderr
+        );
+    }
+    // campaigns: the shards of `reverso test` together run each once
+    for i in 0..6 {
+        write(d.path(), &format!("suite/c{i}.rhai"), "assert(true);\n");
+    }
+    let mut total = 0;
+    for k in 1..=3 {
+        let o = reverso(
+            d.path(),
+            &["test", "suite", "--shard", &format!("{k}/3"), "--out", "t"],
+        );
+        assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
+        let last = o.stdout.lines().last().unwrap();
+        total += last.split(' ').next().unwrap().parse::<usize>().unwrap();
+    }
+    assert_eq!(total, 6);
+    let o = reverso(d.path(), &["test", "suite", "--shard", "4/3"]);
+    assert_eq!(o.code, 2, "{}", o.stderr);
 }

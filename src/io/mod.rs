@@ -295,6 +295,62 @@ pub fn read_path_with_progress(
     Ok((sig, digest))
 }
 
+/// Writes `text` (a manifest, a summary) to `path` atomically, never over an existing file.
+pub fn write_text(text: &str, path: &Path) -> Result<FileDigest, IoError> {
+    write_atomic(path, None, |w| {
+        w.write_all(text.as_bytes())?;
+        Ok(())
+    })
+}
+
+/// The SHA-256 and size of a file, read in chunks (never held whole).
+pub fn file_digest(path: &Path) -> Result<FileDigest, IoError> {
+    use std::io::Read;
+    let cannot =
+        |e: std::io::Error| IoError::new(None, path, format!("cannot read: {}", os_message(&e)));
+    let meta = std::fs::metadata(path).map_err(cannot)?;
+    if !meta.is_file() {
+        return Err(IoError::new(
+            None,
+            path,
+            format!("is not a regular file but {}", file_kind(&meta)),
+        ));
+    }
+    let mut f = std::fs::File::open(path).map_err(cannot)?;
+    let mut h = Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    let mut bytes = 0u64;
+    loop {
+        let n = f.read(&mut buf).map_err(cannot)?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+        bytes += n as u64;
+    }
+    Ok(FileDigest {
+        sha256: hex(&h.finalize()),
+        bytes,
+    })
+}
+
+/// The shard (1 … `shards`) that `name` belongs to: FNV-1a (64-bit) of its UTF-8 bytes, modulo
+/// `shards`, plus one — stable across runs, machines and the order of any list, so that the same
+/// name always lands in the same shard.
+pub fn shard_of(name: &str, shards: u64) -> u64 {
+    fnv1a(name.as_bytes()) % shards.max(1) + 1
+}
+
+/// The 64-bit FNV-1a hash.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
 /// The bytes per sample of a WAV file, from its `fmt ` chunk when it is the first chunk (as
 /// nearly every writer puts it); None when it cannot be told. The file is left at its start.
 fn wav_bytes_per_sample(file: &mut std::fs::File) -> Option<u16> {
@@ -849,6 +905,29 @@ mod tests {
         assert!(steps.len() >= 2, "{steps:?}");
         assert!(steps.windows(2).all(|w| w[1].0 > w[0].0));
         assert_eq!(*steps.last().unwrap(), (size, size));
+    }
+
+    #[test]
+    fn shards_are_stable_and_cover_every_name_once() {
+        // the published FNV-1a 64 test vectors
+        assert_eq!(fnv1a(b""), 0xcbf2_9ce4_8422_2325);
+        assert_eq!(fnv1a(b"a"), 0xaf63_dc4c_8601_ec8c);
+        assert_eq!(fnv1a(b"foobar"), 0x8594_4171_f739_67e8);
+        let names: Vec<String> = (0..200).map(|i| format!("event_{i}")).collect();
+        for n in [1u64, 2, 3, 7] {
+            let mut count = vec![0usize; n as usize];
+            for name in &names {
+                let k = shard_of(name, n);
+                assert!((1..=n).contains(&k));
+                count[k as usize - 1] += 1;
+            }
+            // every name in exactly one shard, and no shard left nearly empty
+            assert_eq!(count.iter().sum::<usize>(), names.len());
+            assert!(
+                count.iter().all(|c| *c * 2 * n as usize >= names.len()),
+                "{count:?}"
+            );
+        }
     }
 
     #[test]

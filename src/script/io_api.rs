@@ -11,7 +11,7 @@ use crate::io::{
     read_path_with_progress, write_path, Format, ReadOptions, WavSample, WriteOptions,
 };
 use crate::signal::Signals;
-use rhai::{ImmutableString, Map};
+use rhai::{Dynamic, ImmutableString, Map};
 use std::rc::Rc;
 
 fn read(s: &Session, path: &str, opts: Opts) -> RhaiResultOf<Signals> {
@@ -189,6 +189,117 @@ assert(back.names == ["frequency", "ch1", "ch2"] && back.len == 129);"#,
             Ok(real.display().to_string().into())
         },
     );
+    api.doc(
+        "function",
+        "io::write_text(text: string, path: string) -> string",
+        "Writes `text` (a manifest, a summary; e.g. `map.to_json()`) into the run folder \
+         (relative paths) or an --allow folder, atomically, never over an existing file; \
+         returns the full path, and run.json records the file's SHA-256.",
+        r#"let p = io::write_text(#{events: ["pave", "pothole"]}.to_json(), "manifest.json");
+assert(p.ends_with("manifest.json") && io::sha256("manifest.json").len() == 64);"#,
+    );
+    let s = session.clone();
+    api.module_fn(
+        "io",
+        "write_text",
+        move |text: &str, p: &str| -> RhaiResultOf<ImmutableString> {
+            let real = match s.resolve_write(p) {
+                Ok(r) => r,
+                Err(m) => return fail(format!("io::write_text: {m}")),
+            };
+            let digest = err("io::write_text", crate::io::write_text(text, &real))?;
+            s.record_write(p, &real, &digest);
+            Ok(real.display().to_string().into())
+        },
+    );
+    api.doc(
+        "function",
+        "io::read_json(path: string) -> map | array",
+        "Reads a JSON file (a schedule's manifest, a run.json) into maps, arrays, strings, numbers \
+         and booleans; a file that is not JSON is an error naming the line and column. Recorded \
+         in run.json as a read.",
+        r#"io::write_text(#{name: "pave", repeats: 8, eta: [0.5, 1.25]}.to_json(), "m.json");
+let m = io::read_json("m.json");
+assert(m.name == "pave" && m.repeats == 8 && m.eta[1] == 1.25);"#,
+    );
+    let s = session.clone();
+    api.module_fn("io", "read_json", move |p: &str| -> RhaiResultOf<Dynamic> {
+        const F: &str = "io::read_json";
+        let real = match s.resolve_read(p) {
+            Ok(r) => r,
+            Err(m) => return fail(format!("{F}: {m}")),
+        };
+        let size = std::fs::metadata(&real).map(|m| m.len()).unwrap_or(0);
+        if let Err(m) = crate::budget::check(
+            "reading this JSON file",
+            u128::from(size).saturating_mul(8),
+            "a manifest is small; is this the right file?",
+        ) {
+            return fail(format!("{F}: `{p}`: {m}"));
+        }
+        let bytes = match std::fs::read(&real) {
+            Ok(b) => b,
+            Err(e) => {
+                return fail(format!(
+                    "{F}: `{p}`: cannot read: {}",
+                    crate::io::os_message(&e)
+                ))
+            }
+        };
+        let value: serde_json::Value = match serde_json::from_slice(&bytes) {
+            Ok(v) => v,
+            Err(e) => {
+                return fail(format!(
+                    "{F}: `{p}` is not JSON: {e} (line {}, column {})",
+                    e.line(),
+                    e.column()
+                ))
+            }
+        };
+        s.record_read(p, &real, &crate::io::digest_of(&bytes));
+        rhai::serde::to_dynamic(value)
+    });
+    api.doc(
+        "function",
+        "io::sha256(path: string) -> string",
+        "The SHA-256 (lower-case hex) of a file this run wrote or may read — a drive's hash for a \
+         schedule's manifest. Recorded in run.json as a read.",
+        r#"io::write(zeros(10, 1, 5), "z.csv");
+let h = io::sha256("z.csv");
+assert(h.len() == 64 && h == io::sha256("z.csv"));"#,
+    );
+    let s = session.clone();
+    api.module_fn(
+        "io",
+        "sha256",
+        move |p: &str| -> RhaiResultOf<ImmutableString> {
+            let real = match s.resolve_read(p) {
+                Ok(r) => r,
+                Err(m) => return fail(format!("io::sha256: {m}")),
+            };
+            let digest = err("io::sha256", crate::io::file_digest(&real))?;
+            s.record_read(p, &real, &digest);
+            Ok(digest.sha256.into())
+        },
+    );
+    api.doc(
+        "function",
+        "shard_of(name: string, shards: int) -> int",
+        "The shard, 1 … `shards`, that a named piece of work belongs to (FNV-1a of the name): \
+         stable across runs, machines and list order, so `schedule::run(.., #{shard: [k, n]})` \
+         and `reverso test --shard k/n` split work disjointly and the same name always lands in \
+         the same shard.",
+        r#"let k = shard_of("pothole", 4);
+assert(k >= 1 && k <= 4 && k == shard_of("pothole", 4) && shard_of("pothole", 1) == 1);"#,
+    )
+    .global("shard_of", |name: &str, shards: i64| -> RhaiResultOf<i64> {
+        if shards < 1 {
+            return fail(format!(
+                "shard_of: {shards} shards; give at least 1 (the number of machines or jobs)"
+            ));
+        }
+        Ok(crate::io::shard_of(name, shards as u64) as i64)
+    });
     api.doc(
         "function",
         "io::claim_folder(preferred: string, stem: string) -> string",

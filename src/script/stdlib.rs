@@ -6,6 +6,7 @@ pub const MODULES: &[(&str, &str)] = &[
     ("checks", include_str!("../../stdlib/checks.rhai")),
     ("policies", include_str!("../../stdlib/policies.rhai")),
     ("campaign", include_str!("../../stdlib/campaign.rhai")),
+    ("schedule", include_str!("../../stdlib/schedule.rhai")),
 ];
 
 /// The source of `reverso/<name>`.

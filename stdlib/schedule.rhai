@@ -1,0 +1,420 @@
+//! reverso/schedule — a durability test's schedule (thesis ch. 1 and sec. 10.2): many road events
+//! on one rig model, a drive iterated for each, strung into block cycles that stand for the
+//! vehicle's life.
+//!
+//!     import "reverso/schedule" as schedule;
+//!     let events = [#{name: "pave", desired: pave, repeats: 20},
+//!                   #{name: "pothole", desired: "pothole.rsp", repeats: 4}];
+//!     let r = schedule::run(rig::vehicle4(), events, #{blocks: 10});
+//!     for line in r.summary { print(line); }
+//!
+//! An event is #{name, desired, repeats}: a name of letters, digits, `_` and `-` (unique: it
+//! names the event's files and picks its shard), the desired responses (Signals, or a file to
+//! read), and its repeats per block (default 1). Settings: `blocks` (block cycles the schedule
+//! plays, 1), `model` (a Model to invert instead of identifying one), the identification
+//! settings of reverso/campaign (`duration`, `rms`, `band`, `seed`, `fade`, `orders`, `kind`,
+//! `excite`, `identify`), `inversion` (a policy of reverso/policies by name or with options, as
+//! for campaign::run; default "prefer_reversed"), `iteration` (iterate's options, merged into
+//! #{max_iter: 5, target: 3.0}), `acceptance` (criteria for policies::accept per event; default
+//! #{eta: the target}), `b` (Basquin exponent of the damage figures, 5), `damage_band` (the band
+//! the schedule's damage ratio per channel must lie in, [0.8, 1.25]), `shard` ([k, n]: only the
+//! events with shard_of(name, n) == k — run n jobs with k = 1 … n and `reverso merge` their
+//! folders), `require_acceptance` (true: a schedule not accepted fails after its files are
+//! written), `folder` (sub-folder of the run, "schedule"), `title`.
+//!
+//! Before the first play every event is read and checked against the rig (preflight). The rig is
+//! identified once (or `model` is used) and every event iterated on the same inverse, one after
+//! the other. Written under the folder: per event `<name>/` (its iteration files) and
+//! `<name>.drv` (its best drive, RPC III, the actuators' names), `schedule.json` (the manifest:
+//! the events in order with repeats, durations, drive files and their SHA-256, η and pseudo-damage
+//! per channel) and `schedule.md` (the events' table, and the schedule's damage against the
+//! road's with repeats and blocks counted).
+
+import "reverso/campaign" as campaign;
+import "reverso/policies" as policies;
+
+/// The default settings.
+fn defaults() {
+    #{
+        blocks: 1,
+        model: (),
+        duration: 64.0,
+        rms: 1.0,
+        band: (),
+        seed: 1,
+        fade: 1.0,
+        orders: [2, 4, 6, 8, 10, 12],
+        kind: "reversed_inverse",
+        excite: (),
+        identify: (),
+        inversion: "prefer_reversed",
+        iteration: #{max_iter: 5, target: 3.0},
+        acceptance: (),
+        b: 5.0,
+        damage_band: [0.8, 1.25],
+        shard: (),
+        require_acceptance: true,
+        folder: "schedule",
+        title: "Schedule",
+    }
+}
+
+/// `given` over `defaults()` (a map setting merged into the default map); an unknown key is an
+/// error naming the valid ones.
+fn settings(given) {
+    let s = defaults();
+    for k in given.keys() {
+        if !(k in s) {
+            let valid = s.keys();
+            valid.sort();
+            throw `schedule: unknown setting "${k}"${policies::did_you_mean(k, valid)}; the settings are ${valid}`;
+        }
+        if type_of(s[k]) == "map" && type_of(given[k]) == "map" {
+            let merged = s[k];
+            merged.mixin(given[k]);
+            s[k] = merged;
+        } else {
+            s[k] = given[k];
+        }
+    }
+    if type_of(s.blocks) != "i64" || s.blocks < 1 {
+        throw `schedule: blocks must be a whole number of block cycles, at least 1, not ${s.blocks}`;
+    }
+    if s.shard != () {
+        if type_of(s.shard) != "array" || s.shard.len() != 2 || type_of(s.shard[0]) != "i64"
+            || type_of(s.shard[1]) != "i64" || s.shard[1] < 1 || s.shard[0] < 1 || s.shard[0] > s.shard[1] {
+            throw `schedule: shard must be [k, n] with 1 ≤ k ≤ n (this job's share of n), not ${s.shard}`;
+        }
+    }
+    s
+}
+
+/// `a/b`, or `b` when `a` is "".
+fn join(a, b) {
+    if a == "" { b } else { `${a}/${b}` }
+}
+
+/// The events checked and read: #{name, desired (Signals), repeats, source}; an error names the
+/// event and what to fix. Nothing has been played.
+fn events_of(events) {
+    if type_of(events) != "array" || events.is_empty() {
+        throw "schedule: the events are a non-empty array of #{name, desired, repeats}";
+    }
+    let valid = ["name", "desired", "repeats"];
+    let out = [];
+    let seen = [];
+    for i in 0..events.len() {
+        let e = events[i];
+        if type_of(e) != "map" {
+            throw `schedule: event ${i} is ${type_of(e)}, not #{name, desired, repeats}`;
+        }
+        for k in e.keys() {
+            if !valid.contains(k) {
+                throw `schedule: event ${i} has the unknown key "${k}"${policies::did_you_mean(k, valid)}; an event's keys are ${valid}`;
+            }
+        }
+        if !("name" in e) || type_of(e.name) != "string" || e.name == "" {
+            throw `schedule: event ${i} needs a name (a string of letters, digits, _ and -)`;
+        }
+        for ch in e.name.chars() {
+            let ok = (ch >= 'a' && ch <= 'z') || (ch >= 'A' && ch <= 'Z') || (ch >= '0' && ch <= '9') || ch == '_' || ch == '-';
+            if !ok {
+                throw `schedule: event name "${e.name}" holds '${ch}'; names are letters, digits, _ and - (they name the event's files)`;
+            }
+        }
+        if seen.contains(e.name) {
+            throw `schedule: two events are named "${e.name}"; names must be unique (they name the files and pick the shard)`;
+        }
+        seen.push(e.name);
+        if !("desired" in e) {
+            throw `schedule: event "${e.name}" has no desired responses (Signals, or a file to read)`;
+        }
+        let repeats = if "repeats" in e { e.repeats } else { 1 };
+        if type_of(repeats) != "i64" || repeats < 1 {
+            throw `schedule: event "${e.name}" repeats ${repeats} times; give a whole number, at least 1`;
+        }
+        out.push(#{name: e.name, desired: e.desired, repeats: repeats,
+                   source: if type_of(e.desired) == "string" { e.desired } else { "" }});
+    }
+    out
+}
+
+/// Runs the schedule (module header). Returns #{events (per event #{name, repeats, accepted,
+/// eta, damage_ratio, drive, history}), damage_ratio (per channel: the schedule's pseudo-damage
+/// over the road's), accepted, folder, manifest, report, summary}.
+fn run(rig, events, given) {
+    let s = settings(given);
+    let all = events_of(events);
+    let mine = if s.shard == () { all } else { all.filter(|e| shard_of(e.name, s.shard[1]) == s.shard[0]) };
+    let opts = s.iteration;
+    let folder = io::claim_folder(s.folder, "schedule");
+    // every event read and checked against the rig before anything is played
+    for i in 0..mine.len() {
+        if type_of(mine[i].desired) == "string" {
+            mine[i].desired = io::read(mine[i].desired);
+        }
+        let po = opts;
+        po.folder = join(folder, mine[i].name);
+        preflight(rig, mine[i].desired, po);
+    }
+    let named = type_of(s.inversion) == "string" || type_of(s.inversion) == "map";
+    if named {
+        let name = policies::policy_name(s.inversion);
+        if !policies::inversion_names().contains(name) {
+            throw `schedule: no inversion policy "${name}"${policies::did_you_mean(name, policies::inversion_names())}; the policies are ${policies::inversion_names()} (nothing was played)`;
+        }
+    }
+    let lines = [`${s.title}: ${rig}`];
+    let results = [];
+    if !mine.is_empty() {
+        // one model and one inverse for every event
+        let u = ();
+        let y = ();
+        let model = s.model;
+        let model_free = named && policies::policy_name(s.inversion) == "frequency_domain";
+        if model == () || model_free {
+            let cs = #{duration: s.duration, rms: s.rms, band: s.band, seed: s.seed, fade: s.fade,
+                       orders: s.orders, kind: s.kind};
+            u = rig.within_limits(if s.excite == () { campaign::default_excite(rig, cs) } else { s.excite.call(rig, cs) });
+            y = rig.play(u).detrend("mean");
+            if !model_free && model == () {
+                model = if s.identify == () { campaign::default_identify(u, y, cs) } else { s.identify.call(u, y, cs) };
+            }
+        }
+        let inv = if named { policies::inversion(s.inversion, model, u, y) } else { s.inversion.call(model, u, y) };
+        let used = inv.source();
+        let shown = if used == () { "none (frequency-domain inverse)" } else { used.to_string() };
+        lines.push(`model: ${shown}`);
+        lines.push(`inversion: ${inv.formulation}`);
+        let target = if "target" in s.iteration { s.iteration.target } else { 3.0 };
+        let criteria = if s.acceptance == () { #{eta: target} } else { s.acceptance };
+        for e in mine {
+            let eo = opts;
+            // preflight checked and took this folder for the event
+            eo.folder = join(folder, e.name);
+            let h = iterate(rig, inv, e.desired, eo);
+            let verdict = policies::accept(h, criteria);
+            let best = h.best;
+            let played = h.iterations > 0;
+            let drive_file = "";
+            let sha = "";
+            let eta = [];
+            let dd = metrics::damage(e.desired, #{b: s.b});
+            let da = [];
+            if played {
+                let drive = h.drive(best).with_names(rig.input_names).with_units(rig.input_units);
+                drive_file = join(folder, `${e.name}.drv`);
+                io::write(drive, drive_file);
+                sha = io::sha256(drive_file);
+                eta = h.eta()[best];
+                da = metrics::damage(h.response(best), #{b: s.b});
+            }
+            let ratio = [];
+            for c in 0..dd.len() {
+                ratio.push(if !played { 0.0 } else if dd[c] > 0.0 { da[c] / dd[c] } else { 1.0 });
+            }
+            results.push(#{name: e.name, repeats: e.repeats, accepted: verdict.passed,
+                           verdict: verdict.lines, eta: eta, damage_ratio: ratio,
+                           damage_desired: dd, damage_achieved: da, drive: drive_file,
+                           sha256: sha, file: if played { e.name + ".drv" } else { "" },
+                           duration: e.desired.len / e.desired.fs,
+                           source: e.source, history: h});
+            let worst = if eta.is_empty() { "no play" } else { `η ≤ ${eta.reduce(|a, v| if v > a { v } else { a }, 0.0).sig(3)} %` };
+            lines.push(`${e.name} ×${e.repeats}: ${worst}, damage ratio ${ratio.sig(3)}${if verdict.passed { "" } else { " — NOT accepted" }}`);
+        }
+    }
+    let whole = totals(results, s, rig.output_names);
+    for l in whole.lines { lines.push(l); }
+    let accepted = whole.passed && results.all(|r| r.accepted);
+    lines.push(if accepted { "schedule accepted" } else { "schedule NOT accepted" });
+    let manifest = write_manifest(`${rig}`, rig.output_names, rig.input_names, all, results, whole, s, folder);
+    let report = write_report(`${rig}`, rig.output_names, results, whole, s, folder, accepted);
+    if !accepted && s.require_acceptance {
+        let failed = results.filter(|r| !r.accepted).map(|r| r.name);
+        let why = if failed.is_empty() { "the schedule's damage is outside its band" } else { `events ${failed} missed their acceptance` };
+        throw `schedule "${s.title}" is NOT accepted: ${why}; see ${report}. Give require_acceptance: false to keep the result and go on`;
+    }
+    #{events: results, damage_ratio: whole.ratio, accepted: accepted, folder: folder,
+      manifest: manifest, report: report, summary: lines}
+}
+
+/// Per channel: the road's pseudo-damage (every event's desired responses, repeats and blocks
+/// counted), the schedule's (the responses of the drives), their ratio, and whether it lies in
+/// the damage band.
+fn totals(results, s, names) {
+    let road = [];
+    let played = [];
+    for r in results {
+        for c in 0..r.damage_desired.len() {
+            if road.len() <= c { road.push(0.0); played.push(0.0); }
+            road[c] += r.repeats * s.blocks * r.damage_desired[c];
+            if !r.damage_achieved.is_empty() {
+                played[c] += r.repeats * s.blocks * r.damage_achieved[c];
+            }
+        }
+    }
+    let ratio = [];
+    let lines = [];
+    let passed = true;
+    let lo = s.damage_band[0];
+    let hi = s.damage_band[1];
+    for c in 0..road.len() {
+        let q = if road[c] > 0.0 { played[c] / road[c] } else { 1.0 };
+        ratio.push(q);
+        let ok = q >= lo && q <= hi;
+        passed = passed && ok;
+        lines.push(`schedule damage, ${names[c]}: ${q.sig(3)} of the road's ${if ok { "within" } else { "outside" }} ${lo} … ${hi} (b = ${s.b})`);
+    }
+    #{road: road, played: played, ratio: ratio, passed: passed, lines: lines}
+}
+
+/// The folder of a file's path ("" for a bare name).
+fn dir_of(path) {
+    let at = -1;
+    let i = 0;
+    for ch in path.chars() {
+        if ch == '/' { at = i; }
+        i += 1;
+    }
+    if at < 0 { "" } else { path.sub_string(0, at) }
+}
+
+/// Merges the manifests (`schedule.json` files) of the shards of one schedule — the jobs of
+/// `shard: [k, n]` for k = 1 … n — into one: every shard once, every event run in exactly one
+/// shard and its drive file unchanged since (its SHA-256 checked), then the schedule's damage
+/// against the road's over all of them. Writes `schedule.json` and `schedule.md` under
+/// `folder` (default "schedule") of this run; returns #{events, damage_ratio, accepted, folder,
+/// manifest, report, summary}. Settings: `folder`, `title`, `require_acceptance` (true).
+fn merge(files, given) {
+    let o = #{folder: "schedule", title: (), require_acceptance: true};
+    for k in given.keys() {
+        if !(k in o) {
+            throw `schedule::merge: unknown setting "${k}"; the settings are ${o.keys()}`;
+        }
+        o[k] = given[k];
+    }
+    if type_of(files) != "array" || files.is_empty() {
+        throw "schedule::merge: give the shards' schedule.json files (reverso merge finds them in run folders)";
+    }
+    // an earlier merge's manifest (in the same folders) is no shard
+    let parts = files.map(|f| #{file: f, m: io::read_json(f)}).filter(|p| !("merged" in p.m));
+    if parts.is_empty() {
+        throw "schedule::merge: the manifests given are merges already; give the shards' own";
+    }
+    let first = parts[0].m;
+    let names = first.events.map(|e| e.name);
+    let n = first.shard[1];
+    let seen = [];
+    for p in parts {
+        for key in ["title", "rig", "responses", "drives", "blocks", "b", "damage_band"] {
+            if p.m[key] != first[key] {
+                throw `schedule::merge: ${p.file} is of another schedule: its ${key} is ${p.m[key]}, not ${first[key]} as in ${parts[0].file}`;
+            }
+        }
+        if p.m.shard[1] != n || p.m.events.map(|e| e.name) != names {
+            throw `schedule::merge: ${p.file} splits another list of events (${p.m.events.len()} events in ${p.m.shard[1]} shards; ${parts[0].file}: ${names.len()} in ${n})`;
+        }
+        if seen.contains(p.m.shard[0]) {
+            throw `schedule::merge: shard ${p.m.shard[0]} of ${n} is given twice (${p.file}); give each shard's manifest once`;
+        }
+        seen.push(p.m.shard[0]);
+    }
+    let missing = [];
+    for k in 1..=n { if !seen.contains(k) { missing.push(k); } }
+    if !missing.is_empty() {
+        throw `schedule::merge: shards ${missing} of ${n} are missing; merge the manifests of every job`;
+    }
+    let results = [];
+    for i in 0..names.len() {
+        let ran = parts.filter(|p| p.m.events[i].ran);
+        if ran.len() != 1 {
+            throw `schedule::merge: event "${names[i]}" ran in ${ran.len()} shards, not one`;
+        }
+        let e = ran[0].m.events[i];
+        let drive = if e.file == "" { "" } else { join(dir_of(ran[0].file), e.file) };
+        if drive != "" && io::sha256(drive) != e.sha256 {
+            throw `schedule::merge: the drive of "${e.name}", ${drive}, changed after its shard wrote it (SHA-256 differs from the manifest's); rerun that shard`;
+        }
+        results.push(#{name: e.name, repeats: e.repeats, accepted: e.accepted, eta: e.eta,
+                       damage_ratio: e.damage_ratio, damage_desired: e.damage_desired,
+                       damage_achieved: e.damage_achieved, drive: drive, sha256: e.sha256, file: "",
+                       duration: e.duration, source: e.source});
+    }
+    let s = #{title: if o.title == () { first.title } else { o.title }, blocks: first.blocks,
+              b: first.b, damage_band: first.damage_band, shard: (), merged: files.len()};
+    let whole = totals(results, s, first.responses);
+    let accepted = whole.passed && results.all(|r| r.accepted);
+    let folder = io::claim_folder(o.folder, "schedule");
+    let events = names.map(|name| #{name: name, repeats: results.filter(|r| r.name == name)[0].repeats});
+    let manifest = write_manifest(first.rig, first.responses, first.drives, events, results, whole, s, folder);
+    let report = write_report(first.rig, first.responses, results, whole, s, folder, accepted);
+    let lines = [`${s.title}: ${n} shard${if n == 1 { "" } else { "s" }} merged, ${results.len()} events`];
+    for r in results {
+        lines.push(`${r.name} ×${r.repeats}: damage ratio ${r.damage_ratio.sig(3)}${if r.accepted { "" } else { " — NOT accepted" }}`);
+    }
+    for l in whole.lines { lines.push(l); }
+    lines.push(if accepted { "schedule accepted" } else { "schedule NOT accepted" });
+    if !accepted && o.require_acceptance {
+        throw `schedule "${s.title}" is NOT accepted; see ${report}`;
+    }
+    #{events: results, damage_ratio: whole.ratio, accepted: accepted, folder: folder,
+      manifest: manifest, report: report, summary: lines}
+}
+
+/// schedule.json: the events in schedule order (those of other shards listed with their shard),
+/// what each played, and the totals.
+fn write_manifest(rig, responses, drives, all, results, whole, s, folder) {
+    let list = [];
+    let done = #{};
+    for r in results { done[r.name] = r; }
+    let n = if s.shard == () { 1 } else { s.shard[1] };
+    for e in all {
+        let m = #{name: e.name, repeats: e.repeats, shard: shard_of(e.name, n)};
+        if e.name in done {
+            let r = done[e.name];
+            m.ran = true;
+            m.duration = r.duration;
+            m.source = r.source;
+            m.drive = r.drive;
+            m.file = r.file;
+            m.sha256 = r.sha256;
+            m.accepted = r.accepted;
+            m.eta = r.eta;
+            m.damage_ratio = r.damage_ratio;
+            m.damage_desired = r.damage_desired;
+            m.damage_achieved = r.damage_achieved;
+        } else {
+            m.ran = false;
+        }
+        list.push(m);
+    }
+    let manifest = #{title: s.title, rig: rig, responses: responses,
+                     drives: drives, blocks: s.blocks, b: s.b,
+                     damage_band: s.damage_band, shard: if s.shard == () { [1, 1] } else { s.shard },
+                     events: list, damage_road: whole.road, damage_schedule: whole.played,
+                     damage_ratio: whole.ratio};
+    if "merged" in s { manifest.merged = s.merged; }
+    io::write_text(manifest.to_json(), join(folder, "schedule.json"))
+}
+
+/// schedule.md: the events' table and the schedule's damage against the road's.
+fn write_report(rig, names, results, whole, s, folder, accepted) {
+    let nl = "\n";
+    let md = `# ${s.title}${nl}${nl}${rig}; ${s.blocks} block cycle${if s.blocks == 1 { "" } else { "s" }}`;
+    if s.shard != () { md += `; shard ${s.shard[0]} of ${s.shard[1]}`; }
+    md += `; pseudo-damage with b = ${s.b}.${nl}${nl}`;
+    md += "| event | repeats | duration [s] | largest η [%] | damage ratio per channel | accepted |\n";
+    md += "|---|---:|---:|---:|---|---|\n";
+    for r in results {
+        let worst = if r.eta.is_empty() { "—" } else { r.eta.reduce(|a, v| if v > a { v } else { a }, 0.0).sig(3) };
+        md += `| ${r.name} | ${r.repeats} | ${r.duration.sig(3)} | ${worst} | ${r.damage_ratio.sig(3)} | ${if r.accepted { "yes" } else { "**no**" }} |${nl}`;
+    }
+    md += "\n## The schedule against the road\n\n";
+    md += "| response | road damage | schedule damage | ratio | band |\n|---|---:|---:|---:|---|\n";
+    for c in 0..whole.ratio.len() {
+        let ok = whole.ratio[c] >= s.damage_band[0] && whole.ratio[c] <= s.damage_band[1];
+        md += `| ${names[c]} | ${whole.road[c].sig(3)} | ${whole.played[c].sig(3)} | ${whole.ratio[c].sig(3)} | ${if ok { "within" } else { "**outside**" }} ${s.damage_band[0]} … ${s.damage_band[1]} |${nl}`;
+    }
+    md += `${nl}${if accepted { "The schedule is accepted." } else { "The schedule is **not** accepted." }}${nl}`;
+    io::write_text(md, join(folder, "schedule.md"))
+}
