@@ -474,42 +474,37 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
                  for line in r.summary {{ print(line); }}\n",
                 list.join(", ")
             );
-            let cfg = RunConfig {
-                source: Source::Embedded {
-                    name: "merge.rhai".into(),
-                    text,
-                    root: std::env::current_dir().context("the current folder")?,
-                },
-                out_base: out,
-                allow,
-                allow_exec: Vec::new(),
-                params: Vec::new(),
-                limits: Limits::default(),
-                echo: true,
-            };
-            let o = runner::run_campaign(&cfg, term.clone())?;
-            term.run_outcome(&o);
-            Ok(outcome_code(o.passed))
+            run_embedded("merge.rhai", text, out, allow, &term)
         }
-        Command::Demo { out } => {
-            let cfg = RunConfig {
-                source: Source::Embedded {
-                    name: "demo.rhai".into(),
-                    text: DEMO.into(),
-                    root: std::env::current_dir().context("the current folder")?,
-                },
-                out_base: out,
-                allow: Vec::new(),
-                allow_exec: Vec::new(),
-                params: Vec::new(),
-                limits: Limits::default(),
-                echo: true,
-            };
-            let o = runner::run_campaign(&cfg, term.clone())?;
-            term.run_outcome(&o);
-            Ok(outcome_code(o.passed))
-        }
+        Command::Demo { out } => run_embedded("demo.rhai", DEMO.into(), out, Vec::new(), &term),
     }
+}
+
+/// Runs a campaign embedded in the binary (the demo, a merge) from the current folder, with
+/// `allow` granted for reading.
+fn run_embedded(
+    name: &str,
+    text: String,
+    out: PathBuf,
+    allow: Vec<PathBuf>,
+    term: &Rc<Terminal>,
+) -> anyhow::Result<ExitCode> {
+    let cfg = RunConfig {
+        source: Source::Embedded {
+            name: name.into(),
+            text,
+            root: std::env::current_dir().context("the current folder")?,
+        },
+        out_base: out,
+        allow,
+        allow_exec: Vec::new(),
+        params: Vec::new(),
+        limits: Limits::default(),
+        echo: true,
+    };
+    let o = runner::run_campaign(&cfg, term.clone())?;
+    term.run_outcome(&o);
+    Ok(outcome_code(o.passed))
 }
 
 fn main() -> ExitCode {
