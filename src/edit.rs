@@ -4,10 +4,10 @@
 //! - **Spikes** (`find_spikes`, `despike`): a run of at most `width` samples that jumps away from
 //!   its neighbours and straight back. The rule: with d the sample-to-sample differences of a
 //!   channel and σ their robust scale (1.4826 × the median absolute deviation of d), a spike
-//!   starts where a jump |x[i] − x[i−1]| exceeds `threshold` · σ, and ends at the first j ≤ i +
+//!   starts where a jump `|x[i] − x[i−1]|` exceeds `threshold` · σ, and ends at the first j ≤ i +
 //!   `width` where a jump of the opposite sign, of more than `threshold` · σ too, brings the
-//!   signal back to within half the first jump of x[i−1]. A step that stays is a real event, not
-//!   a spike. Repair: a straight line from x[i−1] to x[j].
+//!   signal back to within half the first jump of `x[i−1]`. A step that stays is a real event, not
+//!   a spike. Repair: a straight line from `x[i−1]` to `x[j]`.
 //! - **Drop-outs** (`find_dropouts`, `fill_dropouts`): at least `min_samples` identical samples in
 //!   a row inside the record (a measured channel never repeats a value exactly that often; a lost
 //!   sensor or telemetry frame does). Runs that touch the record's start or end are zero padding,
@@ -330,7 +330,7 @@ pub struct FatigueOptions {
     /// The least share of every channel's pseudo-damage kept, for every exponent (0 … 1;
     /// default 0.95).
     pub keep: f64,
-    /// Basquin exponents (default [5]).
+    /// Basquin exponents (default `[5]`).
     pub b: Vec<f64>,
     /// The length of the windows kept or removed whole, s (default 0.5).
     pub window: f64,
@@ -446,7 +446,7 @@ fn window_damage(x: &[f64], bs: &[f64], w: usize, windows: usize) -> Vec<(Vec<f6
     per
 }
 
-/// The largest |x[i + 1] − x[i]|.
+/// The largest `|x[i + 1] − x[i]|`.
 fn largest_step(x: &[f64]) -> f64 {
     x.windows(2)
         .map(|p| (p[1] - p[0]).abs())
