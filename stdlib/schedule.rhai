@@ -141,7 +141,8 @@ fn events_of(events) {
 
 /// Runs the schedule (module header). Returns #{events (per event #{name, repeats, accepted,
 /// eta, damage_ratio, drive, history}), damage_ratio (per channel: the schedule's pseudo-damage
-/// over the road's), accepted, folder, manifest, report, summary}.
+/// over the road's), accepted, folder, manifest, report, summary, inverse, settings} — what
+/// schedule::play plays.
 fn run(rig, events, given) {
     let s = settings(given);
     let all = events_of(events);
@@ -166,6 +167,7 @@ fn run(rig, events, given) {
     }
     let lines = [`${s.title}: ${rig}`];
     let results = [];
+    let inv = ();
     if !mine.is_empty() {
         // one model and one inverse for every event
         let u = ();
@@ -181,7 +183,7 @@ fn run(rig, events, given) {
                 model = if s.identify == () { campaign::default_identify(u, y, cs) } else { s.identify.call(u, y, cs) };
             }
         }
-        let inv = if named { policies::inversion(s.inversion, model, u, y) } else { s.inversion.call(model, u, y) };
+        inv = if named { policies::inversion(s.inversion, model, u, y) } else { s.inversion.call(model, u, y) };
         let used = inv.source();
         let shown = if used == () { "none (frequency-domain inverse)" } else { used.to_string() };
         lines.push(`model: ${shown}`);
@@ -235,7 +237,7 @@ fn run(rig, events, given) {
         throw `schedule "${s.title}" is NOT accepted: ${why}; see ${report}. Give require_acceptance: false to keep the result and go on`;
     }
     #{events: results, damage_ratio: whole.ratio, accepted: accepted, folder: folder,
-      manifest: manifest, report: report, summary: lines}
+      manifest: manifest, report: report, summary: lines, inverse: inv, settings: s}
 }
 
 /// Per channel: the road's pseudo-damage (every event's desired responses, repeats and blocks
@@ -417,4 +419,106 @@ fn write_report(rig, names, results, whole, s, folder, accepted) {
     }
     md += `${nl}${if accepted { "The schedule is accepted." } else { "The schedule is **not** accepted." }}${nl}`;
     io::write_text(md, join(folder, "schedule.md"))
+}
+
+/// Plays a schedule that schedule::run made — the durability test itself: `blocks` block
+/// cycles (default: the schedule's) of every event's drive, `repeats` times each, watching
+/// every play's responses against the event's desired ones (η per channel, %, and the damage
+/// ratio). With `adapt` (default #{eta: 3.0, gain: 1.0, reidentify: false}; false for none),
+/// when a play's largest η passes `adapt.eta` the event's drive is corrected from that play
+/// (thesis sec. 10.2: u ← u + gain · G⁻¹(d − y), the play already made is the measurement, no
+/// extra rig time); with `reidentify: true` a model is first identified again from that play
+/// (the schedule's identification settings) and inverted, and every other event's drive is
+/// corrected too, by the response the new model predicts for it — a specimen whose stiffness
+/// falls keeps all its loads, not only those of the event that showed the drift. Every play is journaled (resume); every updated drive is written as
+/// `<folder>/<event>_update_NN.drv` and listed. Writes `<folder>/test.json` (every play: block,
+/// event, repeat, η, damage ratio, updated) and returns #{plays, updates, largest_eta (per play),
+/// summary}. Settings: `blocks`, `adapt`, `b` (the schedule's), `folder` ("test").
+fn play(rig, sched, given) {
+    let o = #{blocks: sched.settings.blocks, adapt: #{eta: 3.0, gain: 1.0, reidentify: false},
+              b: sched.settings.b, folder: "test"};
+    for k in given.keys() {
+        if !(k in o) {
+            throw `schedule::play: unknown setting "${k}"${policies::did_you_mean(k, o.keys())}; the settings are ${o.keys()}`;
+        }
+        if k == "adapt" && type_of(given.adapt) == "map" {
+            for a in given.adapt.keys() {
+                if !(a in o.adapt) {
+                    throw `schedule::play: unknown adapt setting "${a}"; they are ${o.adapt.keys()}`;
+                }
+                o.adapt[a] = given.adapt[a];
+            }
+        } else {
+            o[k] = given[k];
+        }
+    }
+    let adapt = type_of(o.adapt) == "map";
+    let folder = io::claim_folder(o.folder, "test");
+    let drives = #{};
+    let desired = #{};
+    for e in sched.events {
+        if e.drive == "" {
+            throw `schedule::play: event "${e.name}" has no drive (its iteration played nothing); run the schedule again`;
+        }
+        drives[e.name] = io::read(e.drive);
+        desired[e.name] = e.history.desired();
+    }
+    let inv = sched.inverse;
+    let plays = [];
+    let updates = [];
+    let largest = [];
+    let n = 0;
+    for block in 1..=o.blocks {
+        for e in sched.events {
+            for rep in 1..=e.repeats {
+                let u = drives[e.name];
+                let y = rig.play(u);
+                n += 1;
+                let d = desired[e.name];
+                let eta = metrics::eta(d, y);
+                let dr = metrics::damage_ratio(d, y, #{b: o.b});
+                let worst = eta.reduce(|a, v| if v > a { v } else { a }, 0.0);
+                largest.push(worst);
+                let updated = false;
+                if adapt && worst > o.adapt.eta {
+                    // the event played: corrected from its own play
+                    let fixed = [[e.name, u + inv.apply(d - y) * o.adapt.gain]];
+                    if o.adapt.reidentify {
+                        // the rig as it is now, from this play: every other event's drive
+                        // corrected by what the new model predicts it gives
+                        let cs = sched.settings;
+                        let model = if cs.identify == () { campaign::default_identify(u, y, cs) } else { cs.identify.call(u, y, cs) };
+                        let named = type_of(cs.inversion) == "string" || type_of(cs.inversion) == "map";
+                        inv = if named { policies::inversion(cs.inversion, model, u, y) } else { cs.inversion.call(model, u, y) };
+                        let m = inv.source();
+                        if m != () {
+                            for other in sched.events {
+                                if other.name != e.name {
+                                    let uo = drives[other.name];
+                                    let yo = m.simulate(uo);
+                                    fixed.push([other.name, uo + inv.apply(desired[other.name] - yo) * o.adapt.gain]);
+                                }
+                            }
+                        }
+                    }
+                    for f in fixed {
+                        let file = join(folder, `${f[0]}_update_${updates.len() + 1}.drv`);
+                        io::write(f[1].with_names(rig.input_names).with_units(rig.input_units), file);
+                        drives[f[0]] = f[1];
+                        updates.push(#{play: n, block: block, event: f[0], eta: worst, drive: file,
+                                       predicted: f[0] != e.name});
+                    }
+                    updated = true;
+                }
+                plays.push(#{play: n, block: block, event: e.name, repeat: rep, eta: eta,
+                             damage_ratio: dr, updated: updated});
+            }
+        }
+    }
+    io::write_text(#{plays: plays, updates: updates, blocks: o.blocks, adapt: o.adapt}.to_json(),
+                   join(folder, "test.json"));
+    let top = largest.reduce(|a, v| if v > a { v } else { a }, 0.0);
+    let lines = [`${n} plays of ${sched.events.len()} events in ${o.blocks} block cycle${if o.blocks == 1 { "" } else { "s" }}: largest η ${top.sig(3)} %, last ${largest[largest.len() - 1].sig(3)} %`,
+                 if adapt { `${updates.len()} drive update${if updates.len() == 1 { "" } else { "s" }} (η above ${o.adapt.eta} %)` } else { "no adaptation" }];
+    #{plays: plays, updates: updates, largest_eta: largest, folder: folder, summary: lines}
 }

@@ -422,7 +422,7 @@ impl Journal {
                     path.display()
                 )));
             }
-            rig.skip_play();
+            rig.replayed(drive, &r);
             self.last = Some((fingerprint(drive), [self.dir.join(drive_rel), path]));
             self.next += 1;
             self.replayed += 1;

@@ -3,6 +3,7 @@
 //! state-space model (with optional transducer noise and ADC quantisation), the n-DOF
 //! mass–spring–damper rig built from M, C, K, and the safety limits (`limits`).
 
+pub mod ageing;
 pub mod command;
 pub mod files;
 pub mod hydraulic;
@@ -94,6 +95,12 @@ pub trait Rig {
     /// play numbers, exchange file names and transducer noise of later plays stay as in the
     /// uninterrupted run.
     fn skip_play(&mut self) {}
+    /// Counts a play as done, answered by its recorded `response` (a resumed run): a rig whose
+    /// state follows its responses (an ageing specimen) takes it as if played. Default:
+    /// `skip_play`.
+    fn replayed(&mut self, _drive: &Signals, _response: &Signals) {
+        self.skip_play();
+    }
 }
 
 /// The `Rig` methods of a wrapper that hands its channels and counts to the rig it wraps
@@ -117,6 +124,13 @@ macro_rules! delegate_to_inner {
         }
         fn skip_play(&mut self) {
             self.inner.borrow_mut().skip_play();
+        }
+        fn replayed(
+            &mut self,
+            drive: &$crate::signal::Signals,
+            response: &$crate::signal::Signals,
+        ) {
+            self.inner.borrow_mut().replayed(drive, response);
         }
     };
 }

@@ -580,13 +580,26 @@ assert(y.rms()[0] > 0.005 && y.rms()[0] < 0.02);"#,
          matrices (or an array of diagonal values); `forced`: the degrees of freedom driven by \
          force inputs (default all, numbered from 0); `output`: \"displacement\" (default), \
          \"velocity\" or \"acceleration\" at every degree of freedom, times `scale` (e.g. 1000 \
-         for mm); transducer options as rig::linear.",
+         for mm); transducer options as rig::linear. `ageing: #{loss, life, b, channel}` makes \
+         the specimen age (thesis sec. 10.2): after every play the pseudo-damage (rainflow, \
+         exponent `b`, default 5) of response `channel` (default 0) is added up and the \
+         stiffness becomes (1 − `loss` · min(D / `life`, 1)) · K (`loss` default 0.2, at most \
+         0.9); `to_string` shows the stiffness left.",
         r#"// the two-mass system of thesis eq. 7.14, displacements in mm
 let r = rig::mck(#{mass: [1, 2], damping: [[25, -10], [-10, 60]],
                    stiffness: [[1100, -300], [-300, 400]], fs: 50, scale: 1000});
 assert(r.inputs == 2 && r.outputs == 2);
 let y = r.play(zeros(50, 2, 10) + 1.0);
-assert(y.max_abs()[0] > 0.0);"#,
+assert(y.max_abs()[0] > 0.0);
+// a specimen that loses 30 % of its stiffness over ten plays of a load
+let f = excite::random(#{channels: 2, fs: 50, duration: 20, band: [0.5, 5], seed: 1});
+let life = 10 * metrics::damage(r.play(f), #{b: 3})[0];
+let aged = rig::mck(#{mass: [1, 2], damping: [[25, -10], [-10, 60]],
+                      stiffness: [[1100, -300], [-300, 400]], fs: 50, scale: 1000,
+                      ageing: #{loss: 0.3, life: life, b: 3}});
+let first = aged.play(f).max_abs()[0];
+for i in 0..12 { aged.play(f); }
+assert(aged.play(f).max_abs()[0] > 1.2 * first && `${aged}`.contains("stiffness 70.0 % of new"));"#,
     );
     let s = session.clone();
     api.module_fn("rig", "mck", move |o: Map| {
@@ -598,6 +611,7 @@ assert(y.max_abs()[0] > 0.0);"#,
             "output",
             "scale",
             "forced",
+            "ageing",
         ];
         keys.extend(TRANSDUCER_KEYS);
         let o = Opts::new("rig::mck", o, &keys)?;
@@ -630,6 +644,43 @@ assert(y.max_abs()[0] > 0.0);"#,
         };
         let model = err("rig::mck", mck(&mm, &c, &k, &forced, quantity, scale, fs))?;
         let t = transducers(&o, &s, "rig::mck")?;
+        if let Some(a) = o.get("ageing") {
+            const F: &str = "rig::mck ageing";
+            let Some(a) = a.clone().try_cast::<Map>() else {
+                return fail(format!(
+                    "{F}: `ageing` must be #{{loss, life, b, channel}}, not {}",
+                    super::options::type_of(a)
+                ));
+            };
+            let a = Opts::new(F, a, &["loss", "life", "b", "channel"])?;
+            let Some(life) = a.positive("life")? else {
+                return fail(format!(
+                    "{F}: `life` (the pseudo-damage at which `loss` is reached) is required"
+                ));
+            };
+            let ageing = crate::rig::ageing::Ageing {
+                loss: a.f64_in("loss", 0.0, 0.9)?.unwrap_or(0.2),
+                life,
+                b: a.positive("b")?.unwrap_or(5.0),
+                channel: a
+                    .int_in("channel", 0, model.outputs() as i64 - 1)?
+                    .unwrap_or(0) as usize,
+            };
+            let structure = crate::rig::ageing::Structure {
+                m: mm,
+                c,
+                k,
+                forced,
+                quantity,
+                scale,
+                fs,
+            };
+            let rig = err(
+                "rig::mck",
+                crate::rig::ageing::AgeingRig::new(structure, ageing, t),
+            )?;
+            return Ok(RigHandle(s.new_rig(Box::new(rig))));
+        }
         let rig = err("rig::mck", LinearRig::new(model).with_transducers(t))?;
         Ok(RigHandle(s.new_rig(Box::new(rig))))
     });
