@@ -1465,3 +1465,60 @@ fn shards_of_a_schedule_merge_into_the_whole_and_test_shards_partition_the_campa
     let o = reverso(d.path(), &["test", "suite", "--shard", "4/3"]);
     assert_eq!(o.code, 2, "{}", o.stderr);
 }
+
+/// An ageing specimen's state follows the responses it gave: a run stopped part way (by
+/// --max-seconds, at several moments) and resumed from its journal plays on a specimen aged
+/// exactly as in the uninterrupted run — the same plays, the same η, the same drive updates.
+#[test]
+fn a_resumed_durability_test_ages_its_specimen_as_the_uninterrupted_one() {
+    let d = tempfile::tempdir().unwrap();
+    let script = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/scripts/durability_ageing.rhai"
+    ))
+    .unwrap();
+    write(d.path(), "age.rhai", &script);
+    // the drives' RPC DATE records, and so their hashes in the manifest, from one fixed time
+    let reverso = |dir: &Path, args: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_reverso"))
+            .args(args)
+            .current_dir(dir)
+            .env("SOURCE_DATE_EPOCH", "1000000000")
+            .output()
+            .expect("the reverso binary runs");
+        Out {
+            code: o.status.code().unwrap_or(-1),
+            stdout: String::from_utf8_lossy(&o.stdout).to_string(),
+            stderr: String::from_utf8_lossy(&o.stderr).to_string(),
+        }
+    };
+    let o = reverso(d.path(), &["run", "age.rhai", "--out", "whole"]);
+    assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
+    let whole = run_folder(&o, d.path());
+    let read = |run: &Path, f: &str| std::fs::read(run.join(f)).unwrap();
+    let mut stopped = 0;
+    for (k, limit) in ["0.05", "0.15", "0.3"].iter().enumerate() {
+        let out = format!("part{k}");
+        let o = reverso(
+            d.path(),
+            &["--max-seconds", limit, "run", "age.rhai", "--out", &out],
+        );
+        let run = run_folder(&o, d.path());
+        if o.code != 0 {
+            stopped += 1;
+            let r = reverso(d.path(), &["resume", run.to_str().unwrap()]);
+            assert_eq!(r.code, 0, "{}{}", r.stdout, r.stderr);
+        }
+        for f in [
+            "plain/test.json",
+            "adaptive/test.json",
+            "schedule/schedule.json",
+        ] {
+            assert!(
+                read(&run, f) == read(&whole, f),
+                "stopped at {limit} s: {f} differs"
+            );
+        }
+    }
+    assert!(stopped > 0, "no run was stopped part way");
+}
