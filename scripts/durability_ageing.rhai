@@ -39,6 +39,10 @@ let r2 = schedule::run(adaptive, events, settings);
 let t2 = schedule::play(adaptive, r2, #{adapt: #{eta: 3.0, reidentify: true}, folder: "adaptive"});
 for l in t2.summary { print(`with adaptation: ${l}`); }
 print(`${adaptive}`);
+report::trend([t1.largest_eta, t2.largest_eta], "drift.png",
+              #{labels: ["without adaptation", "adaptive (drive updated above 3 %)"],
+                ylabel: "largest η of the play [%]", bound: 5.0, bound_label: "acceptance 5 %",
+                title: "An ageing specimen over 8 block cycles: η per play against the 5 % bound"});
 assert(t1.plays.len() == 88 && t2.plays.len() == 88, "6 + 2 + 3 plays in each of 8 blocks");
 assert(plain.to_string().contains("stiffness 75.0 % of new"), "the specimen aged to the end of its life");
 let last = t1.largest_eta[t1.largest_eta.len() - 1];

@@ -432,8 +432,8 @@ fn write_report(rig, names, results, whole, s, folder, accepted) {
 /// corrected too, by the response the new model predicts for it — a specimen whose stiffness
 /// falls keeps all its loads, not only those of the event that showed the drift. Every play is journaled (resume); every updated drive is written as
 /// `<folder>/<event>_update_NN.drv` and listed. Writes `<folder>/test.json` (every play: block,
-/// event, repeat, η, damage ratio, updated) and returns #{plays, updates, largest_eta (per play),
-/// summary}. Settings: `blocks`, `adapt`, `b` (the schedule's), `folder` ("test").
+/// event, repeat, η, damage ratio, updated) and `<folder>/eta.png` (the largest η of every play
+/// over the test) and returns #{plays, updates, largest_eta (per play), picture, summary}. Settings: `blocks`, `adapt`, `b` (the schedule's), `folder` ("test").
 fn play(rig, sched, given) {
     let o = #{blocks: sched.settings.blocks, adapt: #{eta: 3.0, gain: 1.0, reidentify: false},
               b: sched.settings.b, folder: "test"};
@@ -517,8 +517,16 @@ fn play(rig, sched, given) {
     }
     io::write_text(#{plays: plays, updates: updates, blocks: o.blocks, adapt: o.adapt}.to_json(),
                    join(folder, "test.json"));
+    let po = #{labels: ["largest η of the play"], ylabel: "largest η [%]",
+               title: `${sched.settings.title}: ${o.blocks} block cycles, ${if adapt { "adaptive" } else { "no adaptation" }}`};
+    if adapt {
+        po.bound = o.adapt.eta;
+        po.bound_label = `drives updated above ${o.adapt.eta} %`;
+    }
+    let picture = report::trend([largest], join(folder, "eta.png"), po);
     let top = largest.reduce(|a, v| if v > a { v } else { a }, 0.0);
     let lines = [`${n} plays of ${sched.events.len()} events in ${o.blocks} block cycle${if o.blocks == 1 { "" } else { "s" }}: largest η ${top.sig(3)} %, last ${largest[largest.len() - 1].sig(3)} %`,
                  if adapt { `${updates.len()} drive update${if updates.len() == 1 { "" } else { "s" }} (η above ${o.adapt.eta} %)` } else { "no adaptation" }];
-    #{plays: plays, updates: updates, largest_eta: largest, folder: folder, summary: lines}
+    #{plays: plays, updates: updates, largest_eta: largest, folder: folder, picture: picture,
+      summary: lines}
 }

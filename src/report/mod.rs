@@ -1007,6 +1007,134 @@ pub fn convergence(c: &Convergence<'_>, title: &str, path: &Path) -> Result<(), 
     Ok(())
 }
 
+/// Values against a count — η per play over a durability test, with and without adaptation:
+/// one line per series over 1, 2, … (points marked when there are at most 60), a bound drawn
+/// dashed, a linear y axis from 0, the legend above the plot. 1400 × 800 px; never replaces an
+/// existing file.
+pub struct Trend<'a> {
+    /// Labelled series, each a value per count.
+    pub series: &'a [(String, Vec<f64>)],
+    /// The x axis' label ("play").
+    pub xlabel: &'a str,
+    /// The y axis' label ("largest η [%]").
+    pub ylabel: &'a str,
+    /// A bound drawn dashed (an acceptance limit), when finite and positive.
+    pub bound: f64,
+    /// The bound's legend entry ("" for "bound" and its value).
+    pub bound_label: &'a str,
+}
+
+/// Draws a `Trend` (see there).
+pub fn trend(t: &Trend<'_>, title: &str, path: &Path) -> Result<(), ReportError> {
+    let n = t.series.iter().map(|(_, v)| v.len()).max().unwrap_or(0);
+    if n == 0 {
+        return Err(ReportError::Invalid(
+            "nothing to plot: the series are empty".into(),
+        ));
+    }
+    if t.series.len() > 12 {
+        return Err(ReportError::Invalid(format!(
+            "{} series do not read in one picture; give at most 12",
+            t.series.len()
+        )));
+    }
+    refuse_existing(path)?;
+    register_font();
+    let bounded = t.bound.is_finite() && t.bound > 0.0;
+    let mut hi = t
+        .series
+        .iter()
+        .flat_map(|(_, v)| v.iter().copied())
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max);
+    if bounded {
+        hi = hi.max(t.bound);
+    }
+    let lo = t
+        .series
+        .iter()
+        .flat_map(|(_, v)| v.iter().copied())
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::min);
+    let hi = if hi - lo > 0.0 {
+        hi + 0.08 * (hi - lo)
+    } else {
+        lo + 1.0
+    };
+    let tmp = png_beside(path)?;
+    {
+        let root = BitMapBackend::new(&tmp, (1400, 800)).into_drawing_area();
+        root.fill(&WHITE).map_err(draw_err)?;
+        let root = root
+            .titled(title, (FAMILY, 28).into_font())
+            .map_err(draw_err)?;
+        let (strip, rest) = root.split_vertically(44);
+        let mut entries: Vec<(String, ShapeStyle)> = t
+            .series
+            .iter()
+            .enumerate()
+            .map(|(k, (label, _))| (label.clone(), COLOURS[k % COLOURS.len()].stroke_width(3)))
+            .collect();
+        if bounded {
+            let label = if t.bound_label.is_empty() {
+                format!("bound {}", tick(t.bound))
+            } else {
+                t.bound_label.to_string()
+            };
+            entries.push((label, LIMIT.stroke_width(2)));
+        }
+        legend_strip(&strip, &entries)?;
+        let x = 0.5..(n as f64 + 0.5);
+        let mut chart = ChartBuilder::on(&rest)
+            .margin(16)
+            .x_label_area_size(48)
+            .y_label_area_size(80)
+            .build_cartesian_2d(x.clone(), lo..hi)
+            .map_err(draw_err)?;
+        chart
+            .configure_mesh()
+            .x_desc(t.xlabel)
+            .y_desc(t.ylabel)
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&|v| tick(*v))
+            .label_style((FAMILY, 15))
+            .axis_desc_style((FAMILY, 17))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(draw_err)?;
+        if bounded {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(x.start, t.bound), (x.end, t.bound)],
+                    10,
+                    6,
+                    LIMIT.stroke_width(2),
+                ))
+                .map_err(draw_err)?;
+        }
+        for (k, (_, v)) in t.series.iter().enumerate() {
+            let colour = COLOURS[k % COLOURS.len()];
+            let pts: Vec<(f64, f64)> = v
+                .iter()
+                .enumerate()
+                .filter(|(_, y)| y.is_finite())
+                .map(|(i, y)| ((i + 1) as f64, *y))
+                .collect();
+            chart
+                .draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))
+                .map_err(draw_err)?;
+            if n <= 60 {
+                chart
+                    .draw_series(pts.iter().map(|p| Circle::new(*p, 4, colour.filled())))
+                    .map_err(draw_err)?;
+            }
+        }
+        root.present().map_err(draw_err)?;
+    }
+    place(tmp, path, None)?;
+    Ok(())
+}
+
 /// One model's poles and zeros for a pole–zero map.
 pub struct PoleZero<'a> {
     /// Panel title.
@@ -1428,6 +1556,38 @@ pub(crate) mod tests {
         assert!(solid > 400_000, "{solid} pixels");
         let bytes = std::fs::metadata(&p).unwrap().len();
         assert!(bytes < 200_000, "{bytes} bytes");
+    }
+
+    #[test]
+    fn a_trend_draws_every_series_and_its_bound() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("t.png");
+        let series = vec![
+            (
+                "without".to_string(),
+                (0..88).map(|i| i as f64 * 0.35).collect(),
+            ),
+            (
+                "with".to_string(),
+                (0..88).map(|i| 1.0 + (i % 9) as f64 * 0.3).collect(),
+            ),
+        ];
+        let t = Trend {
+            series: &series,
+            xlabel: "play",
+            ylabel: "largest η [%]",
+            bound: 5.0,
+            bound_label: "acceptance 5 %",
+        };
+        trend(&t, "drift", &p).unwrap();
+        for colour in [COLOURS[0], COLOURS[1], LIMIT] {
+            assert!(count_colour(&p, colour) > 200, "{colour:?}");
+        }
+        // never over a file, never an empty picture
+        assert!(trend(&t, "drift", &p).is_err());
+        let none: Vec<(String, Vec<f64>)> = vec![("x".into(), Vec::new())];
+        let e = Trend { series: &none, ..t };
+        assert!(trend(&e, "", &d.path().join("e.png")).is_err());
     }
 
     #[test]

@@ -142,6 +142,29 @@ fn plot(s: &Session, sigs: &[Signals], path: &str, o: Opts, func: &str) -> RhaiR
     Ok(record_png(s, path, &real))
 }
 
+/// `report::trend`: the series as rows of numbers, labelled.
+fn trend(s: &Session, v: Array, path: &str, o: Opts) -> RhaiResultOf<String> {
+    const F: &str = "report::trend";
+    let rows = super::options::rows_of_numbers(&Dynamic::from_array(v), F, "series")?;
+    let labels = labels_of(&o, F, rows.len(), "series", "series")?;
+    let series: Vec<(String, Vec<f64>)> = labels.into_iter().zip(rows).collect();
+    let title = o.string("title", &[])?.unwrap_or_default();
+    let xlabel = o.string("xlabel", &[])?.unwrap_or_else(|| "play".into());
+    let ylabel = o.string("ylabel", &[])?.unwrap_or_else(|| "value".into());
+    let bound = o.positive("bound")?.unwrap_or(f64::NAN);
+    let bound_label = o.string("bound_label", &[])?.unwrap_or_default();
+    let real = png_path(s, path, F)?;
+    let t = crate::report::Trend {
+        series: &series,
+        xlabel: &xlabel,
+        ylabel: &ylabel,
+        bound,
+        bound_label: &bound_label,
+    };
+    err(F, crate::report::trend(&t, &title, &real))?;
+    Ok(record_png(s, path, &real))
+}
+
 /// Where a script's PNG goes: inside the run folder (or a granted one), ending in .png.
 pub(super) fn png_path(s: &Session, path: &str, func: &str) -> RhaiResultOf<std::path::PathBuf> {
     let real = match s.resolve_write(path) {
@@ -409,6 +432,37 @@ report::overlay([a.slice(4, 6), (a * 0.98).slice(4, 6)], "zoom.png",
             Overlaid::Signals(sigs) => plot(&s, &sigs, p, o, "report::overlay"),
             Overlaid::Spectra(specs) => plot_spectra(&s, &specs, p, o, "report::overlay"),
         }
+    });
+    api.doc(
+        "function",
+        "report::trend(series: [[float]], path: string [, #{labels, title, xlabel, ylabel, bound, bound_label}]) -> string",
+        "Draws values against a count — η per play of a durability test, with and without \
+         adaptation: one line per series over 1, 2, … (points marked up to 60), `bound` dashed \
+         (an acceptance limit, its legend `bound_label`), the axes labelled `xlabel` (default \"play\") and `ylabel` \
+         (default \"value\"), a legend from `labels`. Returns the PNG's full path.",
+        r#"report::trend([[1.0, 1.5, 2.5, 4.0], [1.0, 1.2, 1.1, 1.3]], "drift.png",
+              #{labels: ["without adaptation", "with"], ylabel: "largest η [%]", bound: 3,
+                bound_label: "acceptance 3 %"});"#,
+    );
+    let s = session.clone();
+    api.module_fn("report", "trend", move |v: Array, p: &str, o: Map| {
+        let o = Opts::new(
+            "report::trend",
+            o,
+            &[
+                "labels",
+                "title",
+                "xlabel",
+                "ylabel",
+                "bound",
+                "bound_label",
+            ],
+        )?;
+        trend(&s, v, p, o)
+    });
+    let s = session.clone();
+    api.module_fn("report", "trend", move |v: Array, p: &str| {
+        trend(&s, v, p, Opts::empty("report::trend"))
     });
 }
 
