@@ -396,7 +396,7 @@ fn write_manifest(rig, responses, drives, all, results, whole, s, folder) {
                      events: list, damage_road: whole.road, damage_schedule: whole.played,
                      damage_ratio: whole.ratio};
     if "merged" in s { manifest.merged = s.merged; }
-    io::write_text(manifest.to_json(), join(folder, "schedule.json"))
+    io::write_json(manifest, join(folder, "schedule.json"))
 }
 
 /// schedule.md: the events' table and the schedule's damage against the road's.
@@ -515,7 +515,7 @@ fn play(rig, sched, given) {
             }
         }
     }
-    io::write_text(#{plays: plays, updates: updates, blocks: o.blocks, adapt: o.adapt}.to_json(),
+    io::write_json(#{plays: plays, updates: updates, blocks: o.blocks, adapt: o.adapt},
                    join(folder, "test.json"));
     let po = #{labels: ["largest η of the play"], ylabel: "largest η [%]",
                title: `${sched.settings.title}: ${o.blocks} block cycles, ${if adapt { "adaptive" } else { "no adaptation" }}`};

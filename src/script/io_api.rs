@@ -214,6 +214,42 @@ assert(p.ends_with("manifest.json") && io::sha256("manifest.json").len() == 64);
     );
     api.doc(
         "function",
+        "io::write_json(value: map | array, path: string) -> string",
+        "Writes `value` as JSON, indented two spaces a level with map keys in order (a manifest \
+         that diffs well in version control), into the run folder or an --allow folder, \
+         atomically, never over an existing file; returns the full path, and run.json records \
+         the file's SHA-256.",
+        r#"io::write_json(#{events: ["pave", "pothole"], blocks: 10}, "plan.json");
+assert(io::read_json("plan.json").blocks == 10);"#,
+    );
+    let s = session.clone();
+    let write_json = move |v: Dynamic, p: &str| -> RhaiResultOf<ImmutableString> {
+        const F: &str = "io::write_json";
+        let value: serde_json::Value = match rhai::serde::from_dynamic(&v) {
+            Ok(x) => x,
+            Err(e) => return fail(format!("{F}: the value cannot be JSON: {e}")),
+        };
+        let text = match serde_json::to_string_pretty(&value) {
+            Ok(t) => t + "\n",
+            Err(e) => return fail(format!("{F}: the value cannot be JSON: {e}")),
+        };
+        let real = match s.resolve_write(p) {
+            Ok(r) => r,
+            Err(m) => return fail(format!("{F}: {m}")),
+        };
+        let digest = err(F, crate::io::write_text(&text, &real))?;
+        s.record_write(p, &real, &digest);
+        Ok(real.display().to_string().into())
+    };
+    let wj = write_json.clone();
+    api.module_fn("io", "write_json", move |v: Map, p: &str| {
+        wj(Dynamic::from_map(v), p)
+    });
+    api.module_fn("io", "write_json", move |v: rhai::Array, p: &str| {
+        write_json(Dynamic::from_array(v), p)
+    });
+    api.doc(
+        "function",
         "io::read_json(path: string) -> map | array",
         "Reads a JSON file (a schedule's manifest, a run.json) into maps, arrays, strings, numbers \
          and booleans; a file that is not JSON is an error naming the line and column. Recorded \
