@@ -417,6 +417,11 @@ fn write_report(rig, names, results, whole, s, folder, accepted) {
         let ok = whole.ratio[c] >= s.damage_band[0] && whole.ratio[c] <= s.damage_band[1];
         md += `| ${names[c]} | ${whole.road[c].sig(3)} | ${whole.played[c].sig(3)} | ${whole.ratio[c].sig(3)} | ${if ok { "within" } else { "**outside**" }} ${s.damage_band[0]} … ${s.damage_band[1]} |${nl}`;
     }
+    let picture = report::bars(whole.ratio, join(folder, "damage.png"),
+                               #{labels: names, ylabel: `schedule damage / road damage (b = ${s.b})`,
+                                 reference: 1.0, band: s.damage_band,
+                                 title: `${s.title}: the schedule's damage against the road's`});
+    md += `${nl}![the schedule's damage against the road's](damage.png)${nl}`;
     md += `${nl}${if accepted { "The schedule is accepted." } else { "The schedule is **not** accepted." }}${nl}`;
     io::write_text(md, join(folder, "schedule.md"))
 }

@@ -464,6 +464,48 @@ report::overlay([a.slice(4, 6), (a * 0.98).slice(4, 6)], "zoom.png",
     api.module_fn("report", "trend", move |v: Array, p: &str| {
         trend(&s, v, p, Opts::empty("report::trend"))
     });
+    api.doc(
+        "function",
+        "report::bars(values: [float], path: string, #{labels, title, ylabel, reference, band}) -> string",
+        "A bar chart of one value per label (a schedule's damage ratio per response): \
+         `reference` dashed (e.g. 1), `band` [lo, hi] shaded behind the bars, a bar outside it \
+         in the warning colour, every value written above its bar. Returns the PNG's full path.",
+        r#"report::bars([0.97, 1.02, 1.31], "damage.png", #{labels: ["left", "right", "gearbox"],
+              ylabel: "damage ratio", reference: 1.0, band: [0.8, 1.25]});"#,
+    );
+    let s = session.clone();
+    api.module_fn("report", "bars", move |v: Array, p: &str, o: Map| {
+        const F: &str = "report::bars";
+        let o = Opts::new(F, o, &["labels", "title", "ylabel", "reference", "band"])?;
+        let values = numbers_of(&v, F)?;
+        let labels = labels_of(&o, F, values.len(), "values", "value")?;
+        let band = match o.numbers("band")? {
+            None => None,
+            Some(b) if b.len() == 2 && b[0] < b[1] => Some((b[0], b[1])),
+            Some(b) => return fail(format!("{F}: option `band` must be [lo, hi], not {b:?}")),
+        };
+        let title = o.string("title", &[])?.unwrap_or_default();
+        let ylabel = o.string("ylabel", &[])?.unwrap_or_else(|| "value".into());
+        let reference = o.f64_in("reference", -1e300, 1e300)?;
+        let real = png_path(&s, p, F)?;
+        err(
+            F,
+            crate::report::bars(&labels, &values, reference, band, &title, &ylabel, &real),
+        )?;
+        Ok(record_png(&s, p, &real))
+    });
+}
+
+/// The numbers of a values array (an INT widens), or an error naming the first that is not one.
+fn numbers_of(v: &Array, func: &str) -> RhaiResultOf<Vec<f64>> {
+    let mut out = Vec::with_capacity(v.len());
+    for (i, x) in v.iter().enumerate() {
+        match super::options::as_f64(x) {
+            Some(f) => out.push(f),
+            None => return fail(format!("{func}: value {i} is {}, not a number", type_of(x))),
+        }
+    }
+    Ok(out)
 }
 
 /// Spectra drawn one panel per channel over frequency, each labelled curve one spectrum.
