@@ -422,6 +422,22 @@ fn write_report(rig, names, results, whole, s, folder, accepted) {
                                  reference: 1.0, band: s.damage_band,
                                  title: `${s.title}: the schedule's damage against the road's`});
     md += `${nl}![the schedule's damage against the road's](damage.png)${nl}`;
+    // every event's damage ratio per response, in the same band
+    let labels = [];
+    let values = [];
+    for r in results {
+        for c in 0..r.damage_ratio.len() {
+            labels.push(`${r.name}: ${names[c]}`);
+            values.push(r.damage_ratio[c]);
+        }
+    }
+    if !values.is_empty() {
+        report::bars(values, join(folder, "damage_events.png"),
+                     #{labels: labels, ylabel: `damage ratio of the event (b = ${s.b})`,
+                       reference: 1.0, band: s.damage_band,
+                       title: `${s.title}: every event's damage ratio per response`});
+        md += `${nl}![every event's damage ratio per response](damage_events.png)${nl}`;
+    }
     md += `${nl}${if accepted { "The schedule is accepted." } else { "The schedule is **not** accepted." }}${nl}`;
     io::write_text(md, join(folder, "schedule.md"))
 }

@@ -1287,6 +1287,8 @@ pub fn bars(
     {
         let root = BitMapBackend::new(&tmp, (width, 800)).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err)?;
+        // the whole picture, in pixels: turned labels are drawn on it under their bars
+        let canvas = root.clone();
         let root = root
             .titled(title, (FAMILY, 28).into_font())
             .map_err(draw_err)?;
@@ -1307,7 +1309,12 @@ pub fn bars(
         let turned = n > 8 && long > 8;
         let mut chart = ChartBuilder::on(&rest)
             .margin(20)
-            .x_label_area_size(if turned { 140 } else { 60 })
+            // turned labels need their length in height (about 8 px a character at 14 px)
+            .x_label_area_size(if turned {
+                (24 + 8 * long as u32).clamp(80, 320)
+            } else {
+                60
+            })
             .y_label_area_size(80)
             .build_cartesian_2d((0..n.saturating_sub(1)).into_segmented(), 0.0..top)
             .map_err(draw_err)?;
@@ -1322,12 +1329,14 @@ pub fn bars(
                 )))
                 .map_err(draw_err)?;
         }
-        let names = labels.to_vec();
-        let label_style = if turned {
-            TextStyle::from((FAMILY, 14).into_font()).transform(FontTransform::Rotate90)
+        // turned labels are drawn by hand below (the mesh centres its labels on the tick, so a
+        // turned one would run up into the plot)
+        let names: Vec<String> = if turned {
+            vec![String::new(); n]
         } else {
-            TextStyle::from((FAMILY, 15).into_font())
+            labels.to_vec()
         };
+        let label_style = TextStyle::from((FAMILY, 15).into_font());
         chart
             .configure_mesh()
             .disable_x_mesh()
@@ -1336,10 +1345,11 @@ pub fn bars(
                 SegmentValue::CenterOf(i) => names.get(*i).cloned().unwrap_or_default(),
                 _ => String::new(),
             })
+            // both axes' labels first, then the x labels' own style (turned): the later call wins
+            .label_style((FAMILY, 15))
             .x_label_style(label_style)
             .y_label_formatter(&|v| tick(*v))
             .y_desc(ylabel)
-            .label_style((FAMILY, 15))
             .axis_desc_style((FAMILY, 17))
             .light_line_style(RGBColor(235, 235, 235))
             .draw()
@@ -1417,6 +1427,17 @@ pub fn bars(
                     }
                 }))
                 .map_err(draw_err)?;
+        }
+        if turned {
+            // each label turned to run down from under its bar's centre
+            let style =
+                TextStyle::from((FAMILY, 14).into_font()).transform(FontTransform::Rotate90);
+            for (i, l) in labels.iter().enumerate() {
+                let (x, y) = chart.backend_coord(&(SegmentValue::CenterOf(i), 0.0));
+                canvas
+                    .draw(&Text::new(l.clone(), (x + 7, y + 10), style.clone()))
+                    .map_err(draw_err)?;
+            }
         }
         root.present().map_err(draw_err)?;
     }
