@@ -7,4 +7,5 @@ let clean = edit::dropouts(edit::despike(road).signals).signals;
 let e = edit::fatigue_sensitive(clean, #{keep: 0.95, b: [3, 5], window: 0.5});
 print(`${e.plan}: damage kept ${e.kept.sig(3)} (b = 3, 5 per channel)`);
 assert(e.time_ratio < 0.5);
+e.plan.plot(clean, "road_edit.png");
 io::write(e.signals, "road_edited.csv");

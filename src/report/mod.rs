@@ -182,6 +182,8 @@ pub struct TimeLayout<'a> {
     /// Per channel a bound drawn dashed at ± its value (a drive's peak limit) and kept inside
     /// the panel's range; empty, or a value that is not finite and positive, for none.
     pub bounds: &'a [f64],
+    /// Stretches, from t0 to t1 s, shaded grey on every panel (what an edit removed).
+    pub shaded: &'a [(f64, f64)],
 }
 
 /// The colour of limits drawn on a picture (dark red).
@@ -390,6 +392,14 @@ pub fn time_history_with(
                 .y_label_area_size(80)
                 .build_cartesian_2d(x_range.clone(), lo..hi)
                 .map_err(draw_err)?;
+            for &(t0, t1) in layout.shaded {
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(t0 + layout.t0, lo), (t1 + layout.t0, hi)],
+                        RGBColor(228, 228, 228).filled(),
+                    )))
+                    .map_err(draw_err)?;
+            }
             let mut mesh = chart.configure_mesh();
             mesh.y_desc(ylabel)
                 .x_label_formatter(&|v| tick(*v))
@@ -1519,6 +1529,7 @@ pub(crate) mod tests {
                     t0: 0.0,
                     error,
                     bounds: &[],
+                    shaded: &[],
                 },
             )
             .unwrap();

@@ -295,6 +295,7 @@ impl Pictures<'_> {
                 t0: 0.0,
                 error: true,
                 bounds: &[],
+                shaded: &[],
             },
         )?;
         pictures.push((
@@ -350,6 +351,7 @@ impl Pictures<'_> {
                     t0,
                     error: true,
                     bounds: &[],
+                    shaded: &[],
                 },
             )?;
             pictures.push((
@@ -594,6 +596,7 @@ impl Pictures<'_> {
                 t0: 0.0,
                 error: false,
                 bounds: &bounds,
+                shaded: &[],
             },
         )?;
         pictures.push((

@@ -350,6 +350,74 @@ assert(e.plan.apply(u).to_array() == (e.signals * 0.5).to_array());"#,
         err("plan.apply", p.0.apply(&sig))
     });
     api.doc(
+        "method",
+        "plan.plot(original: Signals, path: string [, #{title}]) -> string",
+        "Draws the record a plan was made from, one panel per channel, with the stretches the \
+         edit removed shaded grey — where the quiet time went, for the engineer to judge. \
+         Returns the PNG's full path.",
+        r#"let y = excite::random(#{fs: 50, duration: 40, band: [1, 8], seed: 6});
+let e = edit::fatigue_sensitive(y, #{keep: 0.9});
+e.plan.plot(y, "edit.png");"#,
+    );
+    let s = session.clone();
+    let draw = move |p: &mut PlanHandle, sig: Signals, path: &str, o: Map| {
+        const F: &str = "plan.plot";
+        let o = Opts::new(F, o, &["title"])?;
+        if sig.len() != p.0.len || sig.fs() != p.0.fs {
+            return super::fail(format!(
+                "{F}: the plan was made for {} samples at {} Hz, but the record has {} samples \
+                 at {} Hz; give the record it was made from",
+                p.0.len,
+                p.0.fs,
+                sig.len(),
+                sig.fs()
+            ));
+        }
+        let fs = p.0.fs;
+        let mut removed = Vec::new();
+        let mut at = 0usize;
+        for &(a, b) in &p.0.segments {
+            if a > at {
+                removed.push((at as f64 / fs, a as f64 / fs));
+            }
+            at = b;
+        }
+        if at < p.0.len {
+            removed.push((at as f64 / fs, p.0.len as f64 / fs));
+        }
+        let title = o.string("title", &[])?.unwrap_or_else(|| {
+            format!(
+                "Fatigue-sensitive edit: {} s kept of {} s ({:.1} %), the removed stretches grey",
+                crate::human::sig3(p.0.output_len() as f64 / fs),
+                crate::human::sig3(p.0.len as f64 / fs),
+                100.0 * p.0.time_ratio()
+            )
+        });
+        let real = super::lab_api::png_path(&s, path, F)?;
+        let layout = crate::report::TimeLayout {
+            shaded: &removed,
+            ..Default::default()
+        };
+        let series = [crate::report::Series {
+            label: "original",
+            signals: &sig,
+        }];
+        err(
+            F,
+            crate::report::time_history_with(&series, &title, &real, &layout),
+        )?;
+        Ok(super::lab_api::record_png(&s, path, &real))
+    };
+    let d2 = draw.clone();
+    api.global(
+        "plot",
+        move |p: &mut PlanHandle, sig: Signals, path: &str| d2(p, sig, path, Map::new()),
+    )
+    .global(
+        "plot",
+        move |p: &mut PlanHandle, sig: Signals, path: &str, o: Map| draw(p, sig, path, o),
+    );
+    api.doc(
         "property",
         "plan.segments / plan.time_ratio / plan.tapers",
         "The stretches kept as [[t0, t1], ...] s of the original record, edited over original \

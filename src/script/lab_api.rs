@@ -137,6 +137,7 @@ fn plot(s: &Session, sigs: &[Signals], path: &str, o: Opts, func: &str) -> RhaiR
         t0: o.f64_in("t0", -1e12, 1e12)?.unwrap_or(0.0),
         error: sigs.len() > 1 && o.bool("error")?.unwrap_or(true),
         bounds: &[],
+        shaded: &[],
     };
     err(func, time_history_with(&series, &title, &real, &layout))?;
     Ok(record_png(s, path, &real))
