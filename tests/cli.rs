@@ -11,9 +11,15 @@ struct Out {
 }
 
 fn reverso(dir: &Path, args: &[&str]) -> Out {
+    reverso_with(dir, args, &[])
+}
+
+/// `reverso` with environment variables set for it.
+fn reverso_with(dir: &Path, args: &[&str], envs: &[(&str, &str)]) -> Out {
     let o = Command::new(env!("CARGO_BIN_EXE_reverso"))
         .args(args)
         .current_dir(dir)
+        .envs(envs.iter().copied())
         .output()
         .expect("the reverso binary runs");
     Out {
@@ -1479,19 +1485,8 @@ fn a_resumed_durability_test_ages_its_specimen_as_the_uninterrupted_one() {
     .unwrap();
     write(d.path(), "age.rhai", &script);
     // the drives' RPC DATE records, and so their hashes in the manifest, from one fixed time
-    let reverso = |dir: &Path, args: &[&str]| {
-        let o = Command::new(env!("CARGO_BIN_EXE_reverso"))
-            .args(args)
-            .current_dir(dir)
-            .env("SOURCE_DATE_EPOCH", "1000000000")
-            .output()
-            .expect("the reverso binary runs");
-        Out {
-            code: o.status.code().unwrap_or(-1),
-            stdout: String::from_utf8_lossy(&o.stdout).to_string(),
-            stderr: String::from_utf8_lossy(&o.stderr).to_string(),
-        }
-    };
+    let reverso =
+        |dir: &Path, args: &[&str]| reverso_with(dir, args, &[("SOURCE_DATE_EPOCH", "1000000000")]);
     let o = reverso(d.path(), &["run", "age.rhai", "--out", "whole"]);
     assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
     let whole = run_folder(&o, d.path());
