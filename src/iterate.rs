@@ -1105,6 +1105,79 @@ impl Loop<'_> {
     }
 }
 
+/// One iteration of `iterate_concurrently`: the rig copy it plays (`Rig::fork`) and the desired
+/// responses.
+pub struct ForkedJob {
+    /// Makes the rig copy, on the thread that plays it.
+    pub rig: crate::rig::Fork,
+    /// The desired responses of this iteration.
+    pub desired: Signals,
+}
+
+/// What `iterate_concurrently` hands each play to: `(job, iteration, drive, response)` as
+/// `OnPlay` does, from the thread that played it.
+pub type OnForkedPlay<'a> =
+    dyn Fn(usize, Option<usize>, &Signals, &Signals) -> Result<Readback, String> + Sync + 'a;
+
+/// Iterates every job (`iterate`, the same inverse and options) on a rig copy of its own, up to
+/// `threads` jobs at a time, each on a thread of its own taking the next job not yet begun.
+/// Every job's plays depend on its rig copy and desired responses only, so the histories —
+/// returned in the jobs' order — are the same bits whatever `threads` is. `done(j)` is called
+/// on the calling thread as job `j` ends (for progress); `on_play` sees every play on the thread
+/// that made it. Memory: `threads` iterations' working sets at once (see `iterate`).
+pub fn iterate_concurrently(
+    jobs: Vec<ForkedJob>,
+    inv: &Inverse,
+    o: &IterateOptions,
+    threads: usize,
+    on_play: &OnForkedPlay<'_>,
+    done: &mut dyn FnMut(usize),
+) -> Vec<Result<History, IterateError>> {
+    let n = jobs.len();
+    let slots: Vec<std::sync::Mutex<Option<ForkedJob>>> = jobs
+        .into_iter()
+        .map(|j| std::sync::Mutex::new(Some(j)))
+        .collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut out: Vec<Option<Result<History, IterateError>>> = (0..n).map(|_| None).collect();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::scope(|sc| {
+        for _ in 0..threads.clamp(1, n.max(1)) {
+            let (tx, slots, next) = (tx.clone(), &slots, &next);
+            sc.spawn(move || loop {
+                let j = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                if j >= n {
+                    break;
+                }
+                let Some(job) = slots[j].lock().ok().and_then(|mut s| s.take()) else {
+                    continue;
+                };
+                let mut rig = (job.rig)();
+                let mut play = |k: Option<usize>, d: &Signals, r: &Signals| on_play(j, k, d, r);
+                let h = iterate(rig.as_mut(), inv, &job.desired, o, &mut play);
+                if tx.send((j, h)).is_err() {
+                    break;
+                }
+            });
+        }
+        drop(tx);
+        for (j, h) in rx {
+            out[j] = Some(h);
+            done(j);
+        }
+    });
+    out.into_iter()
+        .enumerate()
+        .map(|(j, h)| {
+            h.unwrap_or_else(|| {
+                Err(IterateError::Invalid(format!(
+                    "iteration {j} of those run side by side ended without a result"
+                )))
+            })
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1237,6 +1310,94 @@ mod tests {
             h.result().unwrap().unwrap().channel(0),
             h.drive(3).unwrap().channel(0)
         );
+    }
+
+    /// Iterations side by side on rig copies (sec. 7.4's rig with transducer noise): the
+    /// histories are the same bits on 1, 2 and 3 threads and whichever jobs run beside one;
+    /// copies with other streams draw other noise, and each converges as on the rig itself.
+    #[test]
+    fn iterations_side_by_side_do_not_depend_on_the_threads_or_their_neighbours() {
+        let (inv, rig, _) = sec_7_4_setup();
+        let rig = rig
+            .with_transducers(crate::rig::Transducers {
+                noise: vec![1e-3],
+                quantisation: vec![],
+                seed: 17,
+            })
+            .unwrap();
+        let desired: Vec<Signals> = (0..4)
+            .map(|k| {
+                LinearRig::new(rig.model().clone())
+                    .play(&forces(50.0, 30.0, [(0.1, 6.0), (0.05, 2.0)], 40 + k))
+                    .unwrap()
+            })
+            .collect();
+        let o = IterateOptions {
+            max_iter: 2,
+            target: 0.0,
+            ..Default::default()
+        };
+        let side_by_side = |streams: &[u64], threads: usize| -> Vec<History> {
+            let jobs = streams
+                .iter()
+                .map(|&k| ForkedJob {
+                    rig: rig.fork(k).unwrap(),
+                    desired: desired[k as usize].clone(),
+                })
+                .collect();
+            let mut ended = Vec::new();
+            let h =
+                iterate_concurrently(jobs, &inv, &o, threads, &|_, _, _, _| Ok(None), &mut |j| {
+                    ended.push(j)
+                });
+            ended.sort();
+            assert_eq!(ended, (0..streams.len()).collect::<Vec<_>>());
+            h.into_iter().map(|h| h.unwrap()).collect()
+        };
+        let bits = |h: &History| -> Vec<u64> {
+            h.iterations
+                .iter()
+                .flat_map(|i| {
+                    let d = i.drive.load().unwrap();
+                    let r = i.response.load().unwrap();
+                    d.data()
+                        .iter()
+                        .chain(r.data())
+                        .map(|v| v.to_bits())
+                        .collect::<Vec<_>>()
+                })
+                .collect()
+        };
+        let one = side_by_side(&[0, 1, 2, 3], 1);
+        for threads in [2, 3] {
+            let other = side_by_side(&[0, 1, 2, 3], threads);
+            for (a, b) in one.iter().zip(&other) {
+                assert!(bits(a) == bits(b), "{threads} threads differ from one");
+            }
+        }
+        // job 2 alone, and after another job: the same as beside three others
+        let alone = side_by_side(&[2], 2);
+        let after = side_by_side(&[3, 2], 2);
+        assert!(bits(&alone[0]) == bits(&one[2]) && bits(&after[1]) == bits(&one[2]));
+        for h in &one {
+            let etas: Vec<f64> = h.iterations.iter().map(|i| worst(&i.eta)).collect();
+            // as sec. 7.4 on the rig itself: monotone, 18 % to below 1 % in two corrections
+            assert!(
+                etas.windows(2).all(|w| w[1] < w[0]) && *etas.last().unwrap() < 1.0,
+                "{etas:?}"
+            );
+        }
+        // two copies with other streams playing the same drive measure other noise
+        let d = one[0].drive(0).unwrap();
+        let mut a = (rig.fork(7).unwrap())();
+        let mut b = (rig.fork(8).unwrap())();
+        let (ya, yb) = (a.play(&d).unwrap(), b.play(&d).unwrap());
+        let gap = ya
+            .data()
+            .iter()
+            .zip(yb.data())
+            .fold(0.0f64, |g, (p, q)| g.max((p - q).abs()));
+        assert!(gap > 1e-4 && gap < 1e-2, "{gap}");
     }
 
     #[test]

@@ -19,12 +19,16 @@
 //! #{eta: the target}), `b` (Basquin exponent of the damage figures, 5), `damage_band` (the band
 //! the schedule's damage ratio per channel must lie in, [0.8, 1.25]), `shard` ([k, n]: only the
 //! events with shard_of(name, n) == k — run n jobs with k = 1 … n and `reverso merge` their
-//! folders), `require_acceptance` (true: a schedule not accepted fails after its files are
-//! written), `folder` (sub-folder of the run, "schedule"), `title`.
+//! folders), `threads` (events iterated at once on a virtual rig; default the machine's cores),
+//! `require_acceptance` (true: a schedule not accepted fails after its files are written),
+//! `folder` (sub-folder of the run, "schedule"), `title`.
 //!
 //! Before the first play every event is read and checked against the rig (preflight). The rig is
-//! identified once (or `model` is used) and every event iterated on the same inverse, one after
-//! the other. Written under the folder: per event `<name>/` (its iteration files) and
+//! identified once (or `model` is used) and every event iterated on the same inverse
+//! (iterate_each): on a virtual rig side by side, each on a copy of the rig whose noise its name
+//! picks, so that the results are the same bits whatever `threads`, and an event gives the same
+//! drive in a shard as in the whole schedule; on `rig::files` / `rig::command` (and an ageing
+//! specimen, which remembers its plays) one after the other. Written under the folder: per event `<name>/` (its iteration files) and
 //! `<name>.drv` (its best drive, RPC III, the actuators' names), `schedule.json` (the manifest:
 //! the events in order with repeats, durations, drive files and their SHA-256, η and pseudo-damage
 //! per channel) and `schedule.md` (the events' table, and the schedule's damage against the
@@ -53,6 +57,7 @@ fn defaults() {
         b: 5.0,
         damage_band: [0.8, 1.25],
         shard: (),
+        threads: (),
         require_acceptance: true,
         folder: "schedule",
         title: "Schedule",
@@ -190,11 +195,18 @@ fn run(rig, events, given) {
         lines.push(`inversion: ${inv.formulation}`);
         let target = if "target" in s.iteration { s.iteration.target } else { 3.0 };
         let criteria = if s.acceptance == () { #{eta: target} } else { s.acceptance };
+        // every event iterated on the one inverse: side by side on a virtual rig (each on a
+        // copy of its own, its noise picked by its name), one after the other on a real one
+        let jobs = [];
         for e in mine {
-            let eo = opts;
-            // preflight checked and took this folder for the event
-            eo.folder = join(folder, e.name);
-            let h = iterate(rig, inv, e.desired, eo);
+            jobs.push(#{name: e.name, desired: e.desired, folder: join(folder, e.name)});
+        }
+        let eo = opts;
+        if s.threads != () { eo.threads = s.threads; }
+        let histories = iterate_each(rig, inv, jobs, eo);
+        for i in 0..mine.len() {
+            let e = mine[i];
+            let h = histories[i];
             let verdict = policies::accept(h, criteria);
             let best = h.best;
             let played = h.iterations > 0;

@@ -1472,31 +1472,33 @@ fn shards_of_a_schedule_merge_into_the_whole_and_test_shards_partition_the_campa
     assert_eq!(o.code, 2, "{}", o.stderr);
 }
 
-/// An ageing specimen's state follows the responses it gave: a run stopped part way (by
-/// --max-seconds, at several moments) and resumed from its journal plays on a specimen aged
-/// exactly as in the uninterrupted run — the same plays, the same η, the same drive updates.
-#[test]
-fn a_resumed_durability_test_ages_its_specimen_as_the_uninterrupted_one() {
+/// Runs `script` (of scripts/) whole, then stopped by --max-seconds at each of `limits` and
+/// resumed: every file of `files` is the same bytes as the uninterrupted run's.
+fn resumed_runs_match(script: &str, files: &[&str], limits: &[&str]) {
     let d = tempfile::tempdir().unwrap();
-    let script = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/scripts/durability_ageing.rhai"
-    ))
-    .unwrap();
-    write(d.path(), "age.rhai", &script);
+    let text = std::fs::read_to_string(format!("{}/scripts/{script}", env!("CARGO_MANIFEST_DIR")))
+        .unwrap();
+    write(d.path(), "campaign.rhai", &text);
     // the drives' RPC DATE records, and so their hashes in the manifest, from one fixed time
     let reverso =
         |dir: &Path, args: &[&str]| reverso_with(dir, args, &[("SOURCE_DATE_EPOCH", "1000000000")]);
-    let o = reverso(d.path(), &["run", "age.rhai", "--out", "whole"]);
+    let o = reverso(d.path(), &["run", "campaign.rhai", "--out", "whole"]);
     assert_eq!(o.code, 0, "{}{}", o.stdout, o.stderr);
     let whole = run_folder(&o, d.path());
     let read = |run: &Path, f: &str| std::fs::read(run.join(f)).unwrap();
     let mut stopped = 0;
-    for (k, limit) in ["0.05", "0.15", "0.3"].iter().enumerate() {
+    for (k, limit) in limits.iter().enumerate() {
         let out = format!("part{k}");
         let o = reverso(
             d.path(),
-            &["--max-seconds", limit, "run", "age.rhai", "--out", &out],
+            &[
+                "--max-seconds",
+                limit,
+                "run",
+                "campaign.rhai",
+                "--out",
+                &out,
+            ],
         );
         let run = run_folder(&o, d.path());
         if o.code != 0 {
@@ -1504,16 +1506,45 @@ fn a_resumed_durability_test_ages_its_specimen_as_the_uninterrupted_one() {
             let r = reverso(d.path(), &["resume", run.to_str().unwrap()]);
             assert_eq!(r.code, 0, "{}{}", r.stdout, r.stderr);
         }
-        for f in [
-            "plain/test.json",
-            "adaptive/test.json",
-            "schedule/schedule.json",
-        ] {
+        for f in files {
             assert!(
                 read(&run, f) == read(&whole, f),
-                "stopped at {limit} s: {f} differs"
+                "{script} stopped at {limit} s: {f} differs"
             );
         }
     }
-    assert!(stopped > 0, "no run was stopped part way");
+    assert!(stopped > 0, "{script}: no run was stopped part way");
+}
+
+/// An ageing specimen's state follows the responses it gave: a run stopped part way (by
+/// --max-seconds, at several moments) and resumed from its journal plays on a specimen aged
+/// exactly as in the uninterrupted run — the same plays, the same η, the same drive updates.
+#[test]
+fn a_resumed_durability_test_ages_its_specimen_as_the_uninterrupted_one() {
+    resumed_runs_match(
+        "durability_ageing.rhai",
+        &[
+            "plain/test.json",
+            "adaptive/test.json",
+            "schedule/schedule.json",
+        ],
+        &["0.05", "0.15", "0.3"],
+    );
+}
+
+/// A schedule's events iterate side by side on rig copies whose plays are not journaled: a
+/// resumed run makes them again, bit for bit, so a run stopped part way and resumed ends with
+/// the same manifests (drive hashes, η, damage) as the uninterrupted one.
+#[test]
+fn a_resumed_schedule_makes_its_side_by_side_iterations_again_bit_for_bit() {
+    resumed_runs_match(
+        "durability_schedule.rhai",
+        &[
+            "schedule/schedule.json",
+            "schedule_one_thread/schedule.json",
+            "schedule_two_threads/schedule.json",
+            "schedule/schedule.md",
+        ],
+        &["0.3", "1.5", "3.5"],
+    );
 }

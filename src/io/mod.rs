@@ -341,8 +341,9 @@ pub fn shard_of(name: &str, shards: u64) -> u64 {
     fnv1a(name.as_bytes()) % shards.max(1) + 1
 }
 
-/// The 64-bit FNV-1a hash.
-fn fnv1a(bytes: &[u8]) -> u64 {
+/// The 64-bit FNV-1a hash (a stable number from a name: its shard, the noise stream of its rig
+/// copy).
+pub fn fnv1a(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for b in bytes {
         h ^= u64::from(*b);

@@ -556,6 +556,14 @@ impl Rig for HydraulicRig {
     fn skip_play(&mut self) {
         self.plays += 1;
     }
+    fn fork(&self, stream: u64) -> Option<super::Fork> {
+        let rig = HydraulicRig {
+            transducers: self.transducers.forked(stream),
+            plays: 0,
+            ..self.clone()
+        };
+        Some(Box::new(move || Box::new(rig)))
+    }
     fn describe(&self) -> String {
         format!(
             "{}: nonlinear servo-hydraulic rig, {} ({}), {} ({}) at {} Hz, integrated at {} Hz",

@@ -101,6 +101,22 @@ pub fn encode_into(sig: &Signals, w: &mut dyn Write) -> std::io::Result<()> {
     Ok(())
 }
 
+/// Writes `sig` bit-exact in the journal's format to `path` (atomically, its folder made; a
+/// file there already — left by a killed attempt — is the same play again and replaced).
+pub fn write_signal_file(path: &Path, sig: &Signals) -> Result<FileDigest, JournalError> {
+    if let Some(p) = path.parent() {
+        std::fs::create_dir_all(p)
+            .map_err(|e| JournalError::Invalid(format!("`{}`: {e}", p.display())))?;
+    }
+    if path.exists() {
+        let _ = std::fs::remove_file(path);
+    }
+    write_atomic(path, None, |w| {
+        encode_into(sig, w).map_err(WriteFailure::Os)
+    })
+    .map_err(JournalError::from)
+}
+
 /// True for a folder a run wrote (it has a run.json or a play journal), finished or crashed:
 /// a record, never a campaign folder to run or write into.
 pub fn is_run_folder(dir: &Path) -> bool {
@@ -377,19 +393,7 @@ impl Journal {
     }
 
     fn write_file(&self, rel: &str, sig: &Signals) -> Result<FileDigest, JournalError> {
-        let path = self.dir.join(rel);
-        if let Some(p) = path.parent() {
-            std::fs::create_dir_all(p)
-                .map_err(|e| JournalError::Invalid(format!("`{}`: {e}", p.display())))?;
-        }
-        if path.exists() {
-            // left by an attempt that was killed before its journal line: the same play again
-            let _ = std::fs::remove_file(&path);
-        }
-        write_atomic(&path, None, |w| {
-            encode_into(sig, w).map_err(WriteFailure::Os)
-        })
-        .map_err(JournalError::from)
+        write_signal_file(&self.dir.join(rel), sig)
     }
 
     /// Play `rig` (journaled) or answer from the record.
@@ -477,6 +481,11 @@ impl Rig for Journaled {
     }
     fn take_events(&mut self) -> Vec<String> {
         self.inner.borrow_mut().take_events()
+    }
+    /// A copy's plays are not journaled: it plays a virtual rig, whose plays a resumed run
+    /// makes again, bit for bit (its noise stream depends on the rig and the stream only).
+    fn fork(&self, stream: u64) -> Option<super::Fork> {
+        self.inner.borrow().fork(stream)
     }
 }
 

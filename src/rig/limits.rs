@@ -551,6 +551,18 @@ impl Rig for Guarded {
         v.extend(self.inner.borrow_mut().take_events());
         v
     }
+    fn fork(&self, stream: u64) -> Option<super::Fork> {
+        let inner = self.inner.borrow().fork(stream)?;
+        let limits = self.limits.clone();
+        Some(Box::new(move || {
+            // the limits were checked against these channels when this rig was given them
+            Box::new(Guarded {
+                inner: std::rc::Rc::new(std::cell::RefCell::new(inner())),
+                limits,
+                events: Vec::new(),
+            })
+        }))
+    }
 }
 
 #[cfg(test)]

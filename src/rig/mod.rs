@@ -24,6 +24,10 @@ use std::rc::Rc;
 /// exchange files and noise are one sequence, whatever handle plays).
 pub type SharedRig = Rc<RefCell<Box<dyn Rig>>>;
 
+/// Makes, on the thread that will play it, a copy of a virtual rig (`Rig::fork`): built there,
+/// so that a copy behind limits (whose wrapper shares its rig) never crosses threads.
+pub type Fork = Box<dyn FnOnce() -> Box<dyn Rig> + Send>;
+
 /// A failure while playing a drive: the rig failed, or a limit stopped the play.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RigError {
@@ -100,6 +104,16 @@ pub trait Rig {
     /// `skip_play`.
     fn replayed(&mut self, _drive: &Signals, _response: &Signals) {
         self.skip_play();
+    }
+    /// A copy of this rig for work that runs beside other work (the events of a schedule,
+    /// each iterated on a rig of its own): the same structure, limits and transducers, its
+    /// plays counted from none and its transducer noise a stream of its own, picked by
+    /// `stream` — so what a copy plays depends on the rig and `stream` only, never on which
+    /// other copies play at the same time or on how many threads run them. None (the default)
+    /// for a rig that is one physical thing (`rig::files`, `rig::command`) or whose state
+    /// follows its plays (an ageing specimen): its work runs one play after the other on it.
+    fn fork(&self, _stream: u64) -> Option<Fork> {
+        None
     }
 }
 
@@ -262,6 +276,19 @@ impl Transducers {
             }
         }
         Ok(())
+    }
+
+    /// The same transducers drawing their noise from stream `stream` of this seed (`Rig::fork`):
+    /// the seed mixed with the stream by SplitMix64's finaliser, so nearby streams give
+    /// unrelated noise.
+    pub fn forked(&self, stream: u64) -> Transducers {
+        let mut z = self.seed ^ stream.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        Transducers {
+            seed: z ^ (z >> 31),
+            ..self.clone()
+        }
     }
 
     /// The measured response: noise added, then quantised.
@@ -497,6 +524,14 @@ impl Rig for LinearRig {
     }
     fn skip_play(&mut self) {
         self.plays += 1;
+    }
+    fn fork(&self, stream: u64) -> Option<Fork> {
+        let rig = LinearRig {
+            transducers: self.transducers.forked(stream),
+            plays: 0,
+            ..self.clone()
+        };
+        Some(Box::new(move || Box::new(rig)))
     }
 }
 

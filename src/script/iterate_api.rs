@@ -16,6 +16,7 @@ use crate::rig::limits::{Limits, Policy};
 use crate::rig::{mck, Channels, LinearRig, Quantity, Rig, Transducers};
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
+use std::path::PathBuf;
 use std::rc::Rc;
 use std::sync::Arc;
 
@@ -284,10 +285,35 @@ fn run_iterate(
         None if ext.is_some() => err(func, s.claim_folder("", "iterate"))?,
         None => String::new(),
     };
+    let names = iteration_files(s, &folder, ext, io.max_iter + 1)?;
+    let h = play_iteration(s, rig, inv, desired, &io, &names)?;
+    told(s, &folder, ext.is_some(), &h);
+    Ok(HistoryHandle(Arc::new(h)))
+}
+
+/// What the run is told when an iteration ends: where its files are, and the limit that
+/// stopped it.
+fn told(s: &Session, folder: &str, files: bool, h: &History) {
+    if !folder.is_empty() && files {
+        s.output("iterate", &format!("iteration files in `{folder}/`"));
+    }
+    if let Some(why) = &h.stopped {
+        s.output("iterate", &format!("stopped by a limit at {why}"));
+    }
+}
+
+/// The iteration itself on the run's rig: every play written to its iteration files `names`
+/// as it is made, the journal's bit-exact copy where the loop reads it back once it has let it
+/// go from memory.
+fn play_iteration(
+    s: &Session,
+    rig: &RigHandle,
+    inv: &InverseHandle,
+    desired: &Signals,
+    io: &IterateOptions,
+    names: &[[String; 2]],
+) -> RhaiResultOf<History> {
     let plays = io.max_iter + 1;
-    let names = iteration_files(s, &folder, ext, plays)?;
-    // every play is written to its iteration files; the journal's bit-exact copy is where the
-    // loop reads it back once it has let it go from memory
     let mut write = |k: Option<usize>, drive: &Signals, response: &Signals| {
         if let Some(k) = k {
             s.progress("iterate", k + 1, plays);
@@ -304,20 +330,261 @@ fn run_iterate(
         Ok(s.last_play_files(drive))
     };
     let mut r = rig.0.borrow_mut();
-    let h = err(func, iterate(r.as_mut(), &inv.0, desired, &io, &mut write))?;
+    let h = err(
+        "iterate",
+        iterate(r.as_mut(), &inv.0, desired, io, &mut write),
+    )?;
     drop(r);
     // a loop that met its target early is done: its bar completes at the plays it made
     let made = h.iterations.len();
     if made > 0 && made < plays {
         s.progress("iterate", made, made);
     }
-    if !folder.is_empty() && ext.is_some() {
-        s.output("iterate", &format!("iteration files in `{folder}/`"));
+    Ok(h)
+}
+
+/// The options of `iterate_each`: iterate's, less `folder` (each iteration names its own),
+/// and `threads`.
+fn iterate_each_keys() -> Vec<&'static str> {
+    let mut keys: Vec<&str> = ITERATE_KEYS
+        .iter()
+        .copied()
+        .filter(|k| *k != "folder")
+        .collect();
+    keys.push("threads");
+    keys
+}
+
+/// One iteration of `iterate_each`: its name, desired responses and folder.
+struct EachJob {
+    name: String,
+    desired: Signals,
+    folder: String,
+}
+
+/// The iterations of `iterate_each` from the script's array of #{name, desired, folder}.
+fn each_jobs(func: &str, jobs: Array) -> RhaiResultOf<Vec<EachJob>> {
+    const KEYS: [&str; 3] = ["name", "desired", "folder"];
+    if jobs.is_empty() {
+        return fail(format!(
+            "{func}: give at least one iteration, #{{name, desired, folder}}"
+        ));
     }
-    if let Some(why) = &h.stopped {
-        s.output("iterate", &format!("stopped by a limit at {why}"));
+    let mut out: Vec<EachJob> = Vec::with_capacity(jobs.len());
+    for (i, v) in jobs.into_iter().enumerate() {
+        let Some(m) = v.read_lock::<Map>().map(|m| m.clone()) else {
+            return fail(format!(
+                "{func}: iteration {i} is {}, not #{{name, desired, folder}}",
+                type_of(&v)
+            ));
+        };
+        if let Some(k) = m.keys().find(|k| !KEYS.contains(&k.as_str())) {
+            return fail(format!(
+                "{func}: iteration {i} has the unknown key `{k}`; its keys are {}",
+                KEYS.join(", ")
+            ));
+        }
+        let name = match m.get("name").and_then(|n| n.clone().into_string().ok()) {
+            Some(n) if !n.is_empty() => n,
+            _ => {
+                return fail(format!(
+                    "{func}: iteration {i} needs a `name` (a non-empty string: it picks the \
+                     noise of its rig copy and is its default folder)"
+                ))
+            }
+        };
+        let Some(desired) = m
+            .get("desired")
+            .and_then(|d| d.clone().try_cast::<Signals>())
+        else {
+            return fail(format!(
+                "{func}: iteration `{name}` needs `desired`, the desired responses (Signals)"
+            ));
+        };
+        let folder = match m.get("folder") {
+            None => name.clone(),
+            Some(f) => match f.clone().into_string() {
+                Ok(f) => f,
+                Err(t) => {
+                    return fail(format!(
+                        "{func}: the folder of iteration `{name}` is {t}, not a string"
+                    ))
+                }
+            },
+        };
+        if let Some(other) = out.iter().find(|j| j.name == name || j.folder == folder) {
+            return fail(format!(
+                "{func}: iterations `{}` and `{name}` share their {}; give each its own",
+                other.name,
+                if other.name == name { "name" } else { "folder" }
+            ));
+        }
+        out.push(EachJob {
+            name,
+            desired,
+            folder,
+        });
     }
-    Ok(HistoryHandle(Arc::new(h)))
+    Ok(out)
+}
+
+fn run_iterate_each(
+    s: &Session,
+    rig: &RigHandle,
+    inv: &InverseHandle,
+    jobs: Array,
+    o: Opts,
+) -> RhaiResultOf<Array> {
+    let func = "iterate_each";
+    let jobs = each_jobs(func, jobs)?;
+    let threads = match o.int_in("threads", 1, 1024)? {
+        Some(t) => t as usize,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let io = iterate_options(&o)?;
+    let ext = file_ext(&o)?;
+    // everything knowable about every iteration is checked before the first play of any
+    {
+        let r = rig.0.borrow();
+        for j in &jobs {
+            if let Err(e) = crate::iterate::preflight(&**r, &inv.0, &j.desired, &io) {
+                return fail(format!(
+                    "{func}: iteration `{}`: {e} (nothing was played)",
+                    j.name
+                ));
+            }
+        }
+    }
+    let plays = io.max_iter + 1;
+    let mut names = Vec::with_capacity(jobs.len());
+    for j in &jobs {
+        err(func, s.take_folder(&j.folder))?;
+        names.push(iteration_files(s, &j.folder, ext, plays)?);
+    }
+    let forks: Option<Vec<crate::rig::Fork>> = {
+        let r = rig.0.borrow();
+        jobs.iter()
+            .map(|j| r.fork(crate::io::fnv1a(j.name.as_bytes())))
+            .collect()
+    };
+    let histories = match forks {
+        // one physical rig (or a specimen that remembers its plays): one iteration after the
+        // other on it
+        None => {
+            let mut out = Vec::with_capacity(jobs.len());
+            for (j, n) in jobs.iter().zip(&names) {
+                let h = play_iteration(s, rig, inv, &j.desired, &io, n)?;
+                told(s, &j.folder, ext.is_some(), &h);
+                out.push(h);
+            }
+            out
+        }
+        Some(forks) => forked_iterations(s, inv, &jobs, forks, &io, threads, &names, ext)?,
+    };
+    Ok(histories
+        .into_iter()
+        .map(|h| Dynamic::from(HistoryHandle(Arc::new(h))))
+        .collect())
+}
+
+/// `iterate_each` on rig copies, side by side: every play written to its iteration files from
+/// the thread that made it, and (in a journaled run) bit-exact under `plays/forks/<folder>/`,
+/// where the loop reads it back once it has let it go; the files recorded in the run, and the
+/// iterations told, in the jobs' order.
+#[allow(clippy::too_many_arguments)]
+fn forked_iterations(
+    s: &Session,
+    inv: &InverseHandle,
+    jobs: &[EachJob],
+    forks: Vec<crate::rig::Fork>,
+    io: &IterateOptions,
+    threads: usize,
+    names: &[Vec<[String; 2]>],
+    ext: Option<&str>,
+) -> RhaiResultOf<Vec<History>> {
+    let func = "iterate_each";
+    let mut real = Vec::with_capacity(jobs.len());
+    for n in names {
+        let mut pairs = Vec::with_capacity(n.len());
+        for pair in n {
+            pairs.push(
+                [s.resolve_write(&pair[0]), s.resolve_write(&pair[1])]
+                    .map(|r| r.map_err(|m| format!("{func}: {m} (nothing was played)"))),
+            );
+        }
+        let mut ok = Vec::with_capacity(pairs.len());
+        for [a, b] in pairs {
+            ok.push([err(func, a)?, err(func, b)?]);
+        }
+        real.push(ok);
+    }
+    let exact: Option<Vec<PathBuf>> = s.journal().map(|_| {
+        jobs.iter()
+            .map(|j| s.run_dir().join("plays/forks").join(&j.folder))
+            .collect()
+    });
+    let written: Vec<std::sync::Mutex<Vec<(usize, crate::io::FileDigest)>>> = jobs
+        .iter()
+        .map(|_| std::sync::Mutex::new(Vec::new()))
+        .collect();
+    let on_play = |j: usize,
+                   k: Option<usize>,
+                   drive: &Signals,
+                   response: &Signals|
+     -> Result<crate::iterate::Readback, String> {
+        if let Some(k) = k.filter(|k| *k < real[j].len()) {
+            for (w, sig) in [drive, response].into_iter().enumerate() {
+                let digest = crate::io::write_path(sig, &real[j][k][w], &iteration_write_options())
+                    .map_err(|e| e.to_string())?;
+                if let Ok(mut list) = written[j].lock() {
+                    list.push((2 * k + w, digest));
+                }
+            }
+        }
+        let Some(dirs) = &exact else {
+            return Ok(None);
+        };
+        let stem = k.map_or("zero".to_string(), |k| format!("iter_{k:02}"));
+        let files = ["drive", "response"].map(|w| dirs[j].join(format!("{stem}_{w}.sig")));
+        for (f, sig) in files.iter().zip([drive, response]) {
+            crate::rig::journal::write_signal_file(f, sig).map_err(|e| e.to_string())?;
+        }
+        Ok(Some(files))
+    };
+    let forked = jobs
+        .iter()
+        .zip(forks)
+        .map(|(j, rig)| crate::iterate::ForkedJob {
+            rig,
+            desired: j.desired.clone(),
+        })
+        .collect();
+    let mut ended = 0;
+    let mut done = |_: usize| {
+        ended += 1;
+        s.progress("iterate_each", ended, jobs.len());
+    };
+    let results =
+        crate::iterate::iterate_concurrently(forked, &inv.0, io, threads, &on_play, &mut done);
+    // every file written is recorded, also those of iterations beside one that failed
+    for (j, list) in written.iter().enumerate() {
+        let files = list.lock().map(|l| l.clone()).unwrap_or_default();
+        for (at, digest) in files {
+            let (k, w) = (at / 2, at % 2);
+            s.record_write(&names[j][k][w], &real[j][k][w], &digest);
+        }
+    }
+    let mut out = Vec::with_capacity(jobs.len());
+    for (j, h) in results.into_iter().enumerate() {
+        match h {
+            Ok(h) => {
+                told(s, &jobs[j].folder, ext.is_some(), &h);
+                out.push(h);
+            }
+            Err(e) => return fail(format!("{func}: iteration `{}`: {e}", jobs[j].name)),
+        }
+    }
+    Ok(out)
 }
 
 fn run_preflight(s: &Session, rig: &RigHandle, desired: &Signals, o: Opts) -> RhaiResultOf<()> {
@@ -813,6 +1080,55 @@ assert(q.eta()[q.best][0] < 0.5);"#,
         "iterate",
         move |r: RigHandle, inv: InverseHandle, d: Signals| {
             run_iterate(&s, &r, &inv, &d, Opts::empty("iterate"))
+        },
+    );
+
+    api.doc(
+        "function",
+        "iterate_each(rig: Rig, inv: Inverse, iterations: [#{name, desired, folder}] [, #{iterate options less folder, threads}]) -> [History]",
+        "Many drive iterations on one rig and inverse — the events of a schedule — each as \
+         iterate would run it with the same options, the histories returned in the order given. \
+         Each iteration is #{name, desired, folder}: a name (unique), the desired responses, and \
+         the folder of its iteration files (default its name). Everything knowable about every \
+         iteration is checked before any is played (see preflight). On a virtual rig (rig::linear, \
+         rig::mck, the presets, behind their limits) the iterations run side by side, up to \
+         `threads` at once (default: the machine's cores), each on a copy of the rig of its own \
+         whose transducer noise is a stream picked by the iteration's name — so every history is \
+         the same bits whatever `threads` is, whichever iterations run beside it, and in whichever \
+         shard of a cluster job it runs. A rig that is one physical thing (rig::files, \
+         rig::command) or remembers its plays (an ageing specimen) plays them one after the \
+         other. The copies' plays are not journaled — a resumed run makes them again, bit for \
+         bit; in a run folder their bit-exact records are kept under plays/forks/<folder>/ for \
+         the loops to read back, so each holds about three records in memory, as iterate does.",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.5]], 100);
+let bench = rig::linear(ss([[0.55]], [[1.1]], [[1.0]], [[0.45]], 100), #{noise: 0.001, seed: 3});
+let jobs = [];
+for i in 1..=3 {
+    let d = m.simulate(excite::random(#{fs: 100, duration: 10, band: [0, 20], fade: 1, seed: i}));
+    jobs.push(#{name: `event${i}`, desired: d});
+}
+let one = iterate_each(bench, invert::auto(m), jobs, #{max_iter: 3, threads: 1, files: "none"});
+let two = iterate_each(bench, invert::auto(m), jobs, #{max_iter: 3, threads: 2, files: "none"});
+for i in 0..3 {
+    assert(one[i].eta()[one[i].best][0] < 1.0);
+    let diff = one[i].drive(one[i].best) - two[i].drive(two[i].best);
+    assert(diff.max_abs() == [0.0]);   // the same bits whatever the threads
+}"#,
+    );
+    let s = session.clone();
+    api.global(
+        "iterate_each",
+        move |r: RigHandle, inv: InverseHandle, jobs: Array, o: Map| {
+            let keys = iterate_each_keys();
+            let o = Opts::new("iterate_each", o, &keys)?;
+            run_iterate_each(&s, &r, &inv, jobs, o)
+        },
+    );
+    let s = session.clone();
+    api.global(
+        "iterate_each",
+        move |r: RigHandle, inv: InverseHandle, jobs: Array| {
+            run_iterate_each(&s, &r, &inv, jobs, Opts::empty("iterate_each"))
         },
     );
 

@@ -496,6 +496,61 @@ mod tests {
             .unwrap();
     }
 
+    /// iterate_each says which iteration is wrong and how, before anything is played.
+    #[test]
+    fn iterate_each_checks_every_iteration_first() {
+        let d = tempfile::tempdir().unwrap();
+        let (engine, _) = build_engine(session(d.path()), &Limits::default(), Default::default());
+        let base = r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.5]], 50);
+            let r = rig::linear(m);
+            let d = m.simulate(excite::random(#{fs: 50, duration: 10, seed: 2}));
+            let inv = invert::auto(m);"#;
+        for (jobs, opts, want) in [
+            ("[]", "#{}", "give at least one iteration"),
+            (
+                "[#{name: \"a\", desired: d, repeats: 2}]",
+                "#{}",
+                "unknown key `repeats`",
+            ),
+            ("[#{desired: d}]", "#{}", "iteration 0 needs a `name`"),
+            ("[#{name: \"a\"}]", "#{}", "`a` needs `desired`"),
+            (
+                "[#{name: \"a\", desired: d}, #{name: \"a\", desired: d, folder: \"b\"}]",
+                "#{}",
+                "iterations `a` and `a` share their name",
+            ),
+            (
+                "[#{name: \"a\", desired: d}, #{name: \"b\", desired: d, folder: \"a\"}]",
+                "#{}",
+                "share their folder",
+            ),
+            (
+                "[#{name: \"a\", desired: d}, #{name: \"b\", desired: d.resample(100)}]",
+                "#{}",
+                "iteration `b`:",
+            ),
+            (
+                "[#{name: \"a\", desired: d}]",
+                "#{folder: \"x\"}",
+                "unknown",
+            ),
+            ("[#{name: \"a\", desired: d}]", "#{threads: 0}", "threads"),
+        ] {
+            let e = engine
+                .run(&format!("{base} iterate_each(r, inv, {jobs}, {opts});"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(want), "{jobs} {opts}: {e}");
+        }
+        // and a sound call iterates: the exact inverse meets its target at once
+        engine
+            .run(&format!(
+                "{base} let h = iterate_each(r, inv, [#{{name: \"a\", desired: d}}], #{{files: \"none\"}});
+                 if h.len() != 1 || h[0].eta()[h[0].best][0] > 1e-6 {{ throw h; }}"
+            ))
+            .unwrap();
+    }
+
     #[test]
     fn options_reject_unknown_keys_and_widen_ints() {
         let d = tempfile::tempdir().unwrap();
