@@ -50,3 +50,9 @@ assert(last > 10.0, `without adaptation the responses drift: η ${last} % at the
 assert(t1.updates.is_empty());
 for q in t2.largest_eta { assert(q <= 5.0, `with adaptation every play within 5 %: ${q}`); }
 assert(!t2.updates.is_empty() && t2.updates.all(|u| io::read(u.drive).names == adaptive.input_names));
+// the reports say it too: the drift overloaded the specimen without adaptation
+let plain_md = io::read_text(t1.report);
+let adaptive_md = io::read_text(t2.report);
+assert(plain_md.contains("no adaptation") && !plain_md.contains("## Drive updates"));
+assert(adaptive_md.contains("## Drive updates") && adaptive_md.contains("pave_update_02.drv"));
+assert(adaptive_md.contains("![the largest η of every play](eta.png)"));

@@ -465,8 +465,11 @@ fn write_report(rig, names, results, whole, s, folder, accepted) {
 /// corrected too, by the response the new model predicts for it — a specimen whose stiffness
 /// falls keeps all its loads, not only those of the event that showed the drift. Every play is journaled (resume); every updated drive is written as
 /// `<folder>/<event>_update_NN.drv` and listed. Writes `<folder>/test.json` (every play: block,
-/// event, repeat, η, damage ratio, updated) and `<folder>/eta.png` (the largest η of every play
-/// over the test) and returns #{plays, updates, largest_eta (per play), picture, summary}. Settings: `blocks`, `adapt`, `b` (the schedule's), `folder` ("test").
+/// event, repeat, η, damage ratio, updated), `<folder>/eta.png` (the largest η of every play
+/// over the test) and `<folder>/test.md` (per event its η at the first play, the largest and
+/// the last, and its updates; the damage given to the specimen against the road's per
+/// response; every update) and returns #{plays, updates, largest_eta (per play), picture,
+/// report, summary}. Settings: `blocks`, `adapt`, `b` (the schedule's), `folder` ("test").
 fn play(rig, sched, given) {
     let o = #{blocks: sched.settings.blocks, adapt: #{eta: 3.0, gain: 1.0, reidentify: false},
               b: sched.settings.b, folder: "test"};
@@ -535,7 +538,8 @@ fn play(rig, sched, given) {
                         }
                     }
                     for f in fixed {
-                        let file = join(folder, `${f[0]}_update_${updates.len() + 1}.drv`);
+                        let k = updates.len() + 1;
+                        let file = join(folder, `${f[0]}_update_${if k < 10 { "0" } else { "" }}${k}.drv`);
                         io::write(f[1].with_names(rig.input_names).with_units(rig.input_units), file);
                         drives[f[0]] = f[1];
                         updates.push(#{play: n, block: block, event: f[0], eta: worst, drive: file,
@@ -558,8 +562,73 @@ fn play(rig, sched, given) {
     }
     let picture = report::trend([largest], join(folder, "eta.png"), po);
     let top = largest.reduce(|a, v| if v > a { v } else { a }, 0.0);
+    let report = write_test_report(rig, sched, o, adapt, plays, updates, folder);
     let lines = [`${n} plays of ${sched.events.len()} events in ${o.blocks} block cycle${if o.blocks == 1 { "" } else { "s" }}: largest η ${top.sig(3)} %, last ${largest[largest.len() - 1].sig(3)} %`,
                  if adapt { `${updates.len()} drive update${if updates.len() == 1 { "" } else { "s" }} (η above ${o.adapt.eta} %)` } else { "no adaptation" }];
     #{plays: plays, updates: updates, largest_eta: largest, folder: folder, picture: picture,
-      summary: lines}
+      report: report, summary: lines}
+}
+
+/// The largest value of an array of numbers (0 for none).
+fn largest_of(values) {
+    values.reduce(|a, v| if v > a { v } else { a }, 0.0)
+}
+
+/// test.md: what the durability test played — per event its plays, its η at the first play,
+/// the largest and the last, its drive updates; the damage the specimen was given against the
+/// road's per response (every play's damage ratio times the event's road damage, summed); every
+/// drive update; and eta.png.
+fn write_test_report(rig, sched, o, adapt, plays, updates, folder) {
+    let nl = "\n";
+    let names = rig.output_names;
+    let md = `# ${sched.settings.title}: the durability test${nl}${nl}${rig}; ${plays.len()} plays of ${sched.events.len()} events in ${o.blocks} block cycle${if o.blocks == 1 { "" } else { "s" }}; `;
+    md += if adapt {
+        `drives updated when a play's largest η passes ${o.adapt.eta} % (gain ${o.adapt.gain}${if o.adapt.reidentify { ", the rig re-identified from that play" } else { "" }}).${nl}${nl}`
+    } else {
+        `no adaptation (the drives of the schedule throughout).${nl}${nl}`
+    };
+    md += "| event | plays | largest η, first play [%] | largest η over the test [%] | largest η, last play [%] | drive updates |\n";
+    md += "|---|---:|---:|---:|---:|---:|\n";
+    let road = [];
+    let given = [];
+    for c in 0..names.len() { road.push(0.0); given.push(0.0); }
+    for e in sched.events {
+        let mine = plays.filter(|p| p.event == e.name);
+        let worst = mine.map(|p| largest_of(p.eta));
+        let n_updates = updates.filter(|u| u.event == e.name).len();
+        md += `| ${e.name} | ${mine.len()} | ${worst[0].sig(3)} | ${largest_of(worst).sig(3)} | ${worst[worst.len() - 1].sig(3)} | ${n_updates} |${nl}`;
+        for p in mine {
+            for c in 0..names.len() {
+                road[c] += e.damage_desired[c];
+                given[c] += p.damage_ratio[c] * e.damage_desired[c];
+            }
+        }
+    }
+    md += `${nl}## The damage given to the specimen against the road's${nl}${nl}`;
+    md += `Every play's pseudo-damage (b = ${o.b}) summed over the test, against the road's for the same plays.${nl}${nl}`;
+    md += "| response | road damage | damage given | ratio |\n|---|---:|---:|---:|\n";
+    for c in 0..names.len() {
+        let q = if road[c] > 0.0 { given[c] / road[c] } else { 1.0 };
+        md += `| ${names[c]} | ${road[c].sig(3)} | ${given[c].sig(3)} | ${q.sig(3)} |${nl}`;
+    }
+    if !updates.is_empty() {
+        md += `${nl}## Drive updates${nl}${nl}`;
+        md += `Each play whose largest η passed ${o.adapt.eta} % and the drives it updated: its own event's from the play itself${if o.adapt.reidentify { ", the others' from what the model re-identified from it predicts" } else { "" }}.${nl}${nl}`;
+        md += `| play | block | event played | its largest η [%] | drives updated |${nl}|---:|---:|---|---:|---|${nl}`;
+        let at = 0;
+        while at < updates.len() {
+            let u = updates[at];
+            let files = [];
+            let event = "";
+            while at < updates.len() && updates[at].play == u.play {
+                let f = updates[at].drive;
+                files.push(f.sub_string(folder.len() + 1, f.len() - folder.len() - 1));
+                if !updates[at].predicted { event = updates[at].event; }
+                at += 1;
+            }
+            md += `| ${u.play} | ${u.block} | ${event} | ${u.eta.sig(3)} | ${files.reduce(|a, f| if a == "" { f } else { a + ", " + f }, "")} |${nl}`;
+        }
+    }
+    md += `${nl}![the largest η of every play](eta.png)${nl}`;
+    io::write_text(md, join(folder, "test.md"))
 }

@@ -37,6 +37,34 @@ fn read(s: &Session, path: &str, opts: Opts) -> RhaiResultOf<Signals> {
     Ok(sig)
 }
 
+/// The bytes of a small file the script reads whole (`what`: "JSON file", …), its size
+/// checked against the memory budget first, recorded in run.json as a read.
+fn read_small(s: &Session, f: &str, p: &str, what: &str, hint: &str) -> RhaiResultOf<Vec<u8>> {
+    let real = match s.resolve_read(p) {
+        Ok(r) => r,
+        Err(m) => return fail(format!("{f}: {m}")),
+    };
+    let size = std::fs::metadata(&real).map(|m| m.len()).unwrap_or(0);
+    if let Err(m) = crate::budget::check(
+        &format!("reading this {what}"),
+        u128::from(size).saturating_mul(8),
+        &format!("{hint}; is this the right file?"),
+    ) {
+        return fail(format!("{f}: `{p}`: {m}"));
+    }
+    let bytes = match std::fs::read(&real) {
+        Ok(b) => b,
+        Err(e) => {
+            return fail(format!(
+                "{f}: `{p}`: cannot read: {}",
+                crate::io::os_message(&e)
+            ))
+        }
+    };
+    s.record_read(p, &real, &crate::io::digest_of(&bytes));
+    Ok(bytes)
+}
+
 /// Which options of `io::write` apply to which format.
 fn applies(key: &str) -> Format {
     match key {
@@ -261,27 +289,7 @@ assert(m.name == "pave" && m.repeats == 8 && m.eta[1] == 1.25);"#,
     let s = session.clone();
     api.module_fn("io", "read_json", move |p: &str| -> RhaiResultOf<Dynamic> {
         const F: &str = "io::read_json";
-        let real = match s.resolve_read(p) {
-            Ok(r) => r,
-            Err(m) => return fail(format!("{F}: {m}")),
-        };
-        let size = std::fs::metadata(&real).map(|m| m.len()).unwrap_or(0);
-        if let Err(m) = crate::budget::check(
-            "reading this JSON file",
-            u128::from(size).saturating_mul(8),
-            "a manifest is small; is this the right file?",
-        ) {
-            return fail(format!("{F}: `{p}`: {m}"));
-        }
-        let bytes = match std::fs::read(&real) {
-            Ok(b) => b,
-            Err(e) => {
-                return fail(format!(
-                    "{F}: `{p}`: cannot read: {}",
-                    crate::io::os_message(&e)
-                ))
-            }
-        };
+        let bytes = read_small(&s, F, p, "JSON file", "a manifest is small")?;
         let value: serde_json::Value = match serde_json::from_slice(&bytes) {
             Ok(v) => v,
             Err(e) => {
@@ -292,8 +300,29 @@ assert(m.name == "pave" && m.repeats == 8 && m.eta[1] == 1.25);"#,
                 ))
             }
         };
-        s.record_read(p, &real, &crate::io::digest_of(&bytes));
         rhai::serde::to_dynamic(value)
+    });
+    api.doc(
+        "function",
+        "io::read_text(path: string) -> string",
+        "Reads a text file (UTF-8) whole — a report, a log, a note — to check or quote it; a file \
+         that is not UTF-8 is an error naming the byte offset. Recorded in run.json as a read.",
+        r#"io::write_text("Pave: η ≤ 1.2 %\n", "pave.md");
+let md = io::read_text("pave.md");
+assert(md.starts_with("Pave") && md.contains("η ≤ 1.2 %"));"#,
+    );
+    let s = session.clone();
+    api.module_fn("io", "read_text", move |p: &str| -> RhaiResultOf<String> {
+        const F: &str = "io::read_text";
+        let bytes = read_small(&s, F, p, "text file", "a report or a log is small")?;
+        match String::from_utf8(bytes) {
+            Ok(t) => Ok(t),
+            Err(e) => fail(format!(
+                "{F}: `{p}` is not UTF-8 text (byte offset {}); is it a signal file? io::read \
+                 reads those",
+                e.utf8_error().valid_up_to()
+            )),
+        }
     });
     api.doc(
         "function",
