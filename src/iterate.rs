@@ -85,6 +85,11 @@ pub struct IterateOptions {
     pub reidentify: Option<ArxOptions>,
     /// Re-identify before every `reidentify_every`-th correction only (1: before each).
     pub reidentify_every: usize,
+    /// Re-identify on every play so far, not only the latest (sec. 1.4.6, 6.4.4, 10.2): each
+    /// play is a record of its own whose lagged products are added to those of the plays
+    /// before (`ArxModel::update`) — the model of all the iterations' data, at the cost of the
+    /// new plays' products. Least squares only.
+    pub accumulate: bool,
     /// The robustness filter Q of ILC: every corrected drive becomes Q(u_k + γ·F(Δu_k)), Q a
     /// zero-phase 4th-order Butterworth filter (−3.01 dB at its edges, no delay). Where the
     /// model is wrong — a phase error beyond 60° makes |1 − G_rig L| exceed 1 — the plain loop
@@ -106,6 +111,7 @@ impl Default for IterateOptions {
             retries: 3,
             reidentify: None,
             reidentify_every: 1,
+            accumulate: false,
             q_filter: None,
         }
     }
@@ -324,6 +330,32 @@ fn inverse_fit(inv: &Inverse, drive: &Signals, response: &Signals) -> f64 {
 }
 
 /// The model re-identified on the latest pair, if its inverse is stable and fits better.
+/// The response about the rig's static offset (the zero-drive response's mean): that is not
+/// dynamics, and the identification takes the response without it.
+fn about_offset(response: &Signals, zero: Option<&Signals>) -> Result<Signals, IterateError> {
+    match zero {
+        Some(z) => {
+            let offsets: Vec<f64> = z.mean().iter().map(|m| -m).collect();
+            Ok(response.offset_channels(&offsets)?)
+        }
+        None => Ok(response.clone()),
+    }
+}
+
+/// The model of the plays so far (`accumulate`): `prior` with `drive`, `response` added as a
+/// record of its own, or the fit of that play alone for the first.
+fn accumulated(
+    o: &ArxOptions,
+    prior: Option<&crate::ident::ArxModel>,
+    drive: &Signals,
+    response: &Signals,
+) -> Result<crate::ident::ArxModel, crate::ident::IdentError> {
+    match prior {
+        Some(m) => m.update(drive, response, false),
+        None => arx(drive, response, o),
+    }
+}
+
 fn reidentified(
     o: &ArxOptions,
     current: &Inverse,
@@ -331,19 +363,13 @@ fn reidentified(
     response: &Signals,
     k: usize,
     zero: Option<&Signals>,
+    model: Option<crate::ident::ArxModel>,
 ) -> (Option<Inverse>, String) {
-    // the rig's static offset is not dynamics: identify on the response about it
-    let response = match zero {
-        Some(z) => {
-            let offsets: Vec<f64> = z.mean().iter().map(|m| -m).collect();
-            match response.offset_channels(&offsets) {
-                Ok(r) => r,
-                Err(e) => return (None, format!("re-identification at iteration {k}: {e}")),
-            }
-        }
-        None => response.clone(),
+    let response = match about_offset(response, zero) {
+        Ok(r) => r,
+        Err(e) => return (None, format!("re-identification at iteration {k}: {e}")),
     };
-    let model = match arx(drive, &response, o) {
+    let model = match model.map_or_else(|| arx(drive, &response, o), Ok) {
         Ok(m) => m,
         Err(e) => {
             return (
@@ -491,6 +517,17 @@ pub fn preflight(
     o: &IterateOptions,
 ) -> Result<Vec<f64>, IterateError> {
     let gains = preflight_rig(rig, desired, o)?;
+    if o.accumulate
+        && o.reidentify
+            .as_ref()
+            .is_some_and(|r| r.method != crate::ident::Method::Ls)
+    {
+        return Err(IterateError::Invalid(
+            "reidentify with accumulate adds every play's lagged products to a least-squares \
+             model; give method \"ls\" (IV4 and ARMAX refit on the latest play only)"
+                .into(),
+        ));
+    }
     if o.reidentify.is_some() && inv.method() == crate::invert::Method::Frf {
         return Err(IterateError::Invalid(
             "reidentify fits time-domain models; the FRF inverse is kept as measured (measure a \
@@ -1000,6 +1037,9 @@ pub fn iterate(
     let mut retries = 0;
     // the iteration the next correction starts from
     let mut base = 0;
+    // `accumulate`: the model of the plays so far, and how many it has taken
+    let mut plays_model: Option<crate::ident::ArxModel> = None;
+    let mut learned = 0;
     while lp.iterations.len() <= o.max_iter {
         if worst(&lp.iterations[base].eta) <= o.target {
             lp.events
@@ -1012,10 +1052,46 @@ pub fn iterate(
             &o.reidentify,
             (k - 1).is_multiple_of(o.reidentify_every.max(1)),
         ) {
-            lp.hold(k - 1)?;
             let z = zero.as_ref().map(Kept::load).transpose()?;
+            // with `accumulate`, every play since the last re-identification joins the model
+            let mut model = None;
+            let mut failed = None;
+            if o.accumulate {
+                for j in learned..k {
+                    lp.hold(j)?;
+                    let (drive, response) = lp.pair(j)?;
+                    let response = about_offset(response, z.as_ref())?;
+                    match accumulated(ro, plays_model.as_ref(), drive, &response) {
+                        Ok(m) => plays_model = Some(m),
+                        Err(e) => failed = Some(e),
+                    }
+                    if j != k - 1 {
+                        lp.spill(k - 1);
+                    }
+                }
+                learned = k;
+                model = plays_model.clone();
+            }
+            lp.hold(k - 1)?;
             let (drive, response) = lp.pair(k - 1)?;
-            let (new, line) = reidentified(ro, &current, drive, response, k - 1, z.as_ref());
+            let (new, line) = match failed {
+                Some(e) => (
+                    None,
+                    format!(
+                        "re-identification at iteration {} failed ({e}); the model stays",
+                        k - 1
+                    ),
+                ),
+                None => reidentified(ro, &current, drive, response, k - 1, z.as_ref(), model),
+            };
+            let line = if o.accumulate {
+                format!(
+                    "{line} [identified on {} so far, accumulated]",
+                    crate::human::count(learned, "play", "plays")
+                )
+            } else {
+                line
+            };
             lp.event(line);
             if let Some(n) = new {
                 current = n;
@@ -1398,6 +1474,38 @@ mod tests {
             .zip(yb.data())
             .fold(0.0f64, |g, (p, q)| g.max((p - q).abs()));
         assert!(gap > 1e-4 && gap < 1e-2, "{gap}");
+    }
+
+    /// Re-identification on every play so far (`accumulate`): the loop converges as with the
+    /// latest play alone, and each re-identification says how many plays it used (1, 2, 3);
+    /// IV4 keeps nothing to add to and is refused before the first play.
+    #[test]
+    fn sec_7_4_reidentified_on_every_play_so_far() {
+        let (inv, mut rig, desired) = sec_7_4_setup();
+        let o = IterateOptions {
+            max_iter: 3,
+            target: 0.0,
+            reidentify: Some(opts(Kind::Normal, 2)),
+            accumulate: true,
+            ..Default::default()
+        };
+        let h = run(&mut rig, &inv, &desired, &o);
+        let etas: Vec<f64> = h.iterations.iter().map(|i| worst(&i.eta)).collect();
+        assert!(etas.windows(2).all(|w| w[1] < w[0]), "{etas:?}");
+        assert!(*etas.last().unwrap() < 0.05, "{etas:?} {:?}", h.events);
+        for n in ["1 play so far", "2 plays so far", "3 plays so far"] {
+            assert!(
+                h.events.iter().any(|e| e.contains(n)),
+                "{n}: {:?}",
+                h.events
+            );
+        }
+        let mut iv = o.clone();
+        if let Some(r) = iv.reidentify.as_mut() {
+            r.method = crate::ident::Method::Iv4;
+        }
+        let e = preflight(&rig, &inv, &desired, &iv).unwrap_err();
+        assert!(e.to_string().contains("give method \"ls\""), "{e}");
     }
 
     #[test]

@@ -8,7 +8,7 @@
 //! commutes with lagging, so the Gauss–Newton normal equations are lagged cross-products of the
 //! `1/C`-filtered channels and of `e`: the `lagcorr` machinery again, never a regressor matrix.
 
-use super::lagcorr::{LagCorr, Reg};
+use super::lagcorr::{LagCorr, Products, Reg};
 use super::{regs_of, with_theta, ArxModel, Channel, IdentError, Kind};
 use crate::linalg::{solve_spd, Mat};
 

@@ -10,7 +10,7 @@
 //! Every sum is a lagged cross-product, so the normal-equation machinery of `lagcorr` serves the
 //! instruments too: the simulated outputs are simply more channels.
 
-use super::lagcorr::{LagCorr, Reg};
+use super::lagcorr::{LagCorr, Products, Reg};
 use super::{regs_of, with_theta, ArxModel, Channel, IdentError, Kind};
 use crate::linalg::{solve_general, solve_spd, Mat};
 use crate::signal::Signals;

@@ -108,40 +108,46 @@ impl<'a> LagCorr<'a> {
     pub fn span(&self) -> usize {
         self.r.len().saturating_sub(1)
     }
+}
 
-    fn at(&self, ch: usize, t: usize, reversed: bool) -> f64 {
-        if reversed {
-            self.chans[ch][self.n - 1 - t]
-        } else {
-            self.chans[ch][t]
-        }
-    }
+/// The sums of lagged products, from the full-record products `R_ab(δ)` less the edge terms:
+/// what `LagCorr` and `Sums` share.
+pub trait Products {
+    /// Samples per channel of the record.
+    fn record(&self) -> usize;
+    /// `R_ab(δ)`.
+    fn full(&self, delta: usize, a: usize, b: usize) -> f64;
+    /// Sample `t` of channel `ch` in forward time (within the record's first or last few
+    /// samples wherever the edge terms ask).
+    fn sample(&self, ch: usize, t: usize) -> f64;
 
     /// `Σ_{k=k0}^{k1−1} z'_a(k − la) z'_b(k − lb)`, z' the channels in forward or reversed time.
-    pub fn sum(&self, a: Reg, b: Reg, k0: i64, k1: i64, reversed: bool) -> f64 {
+    fn sum(&self, a: Reg, b: Reg, k0: i64, k1: i64, reversed: bool) -> f64 {
         let (a, b) = if a.lag >= b.lag { (a, b) } else { (b, a) };
         let delta = (a.lag - b.lag) as usize;
         // full sum over t = 0..N−1−δ of z'_a(t) z'_b(t+δ)
         let full = if reversed {
-            self.r[delta].get(b.ch, a.ch)
+            self.full(delta, b.ch, a.ch)
         } else {
-            self.r[delta].get(a.ch, b.ch)
+            self.full(delta, a.ch, b.ch)
         };
-        let n = self.n as i64;
+        let n = self.record() as i64;
+        let at =
+            |ch: usize, t: usize| self.sample(ch, if reversed { n as usize - 1 - t } else { t });
         let t_lo = k0 - a.lag; // first t included
         let t_hi = k1 - a.lag; // one past the last t included
         let mut s = full;
         for t in 0..t_lo.max(0) {
-            s -= self.at(a.ch, t as usize, reversed) * self.at(b.ch, t as usize + delta, reversed);
+            s -= at(a.ch, t as usize) * at(b.ch, t as usize + delta);
         }
         for t in t_hi.max(0)..(n - delta as i64) {
-            s -= self.at(a.ch, t as usize, reversed) * self.at(b.ch, t as usize + delta, reversed);
+            s -= at(a.ch, t as usize) * at(b.ch, t as usize + delta);
         }
         s
     }
 
     /// The Gram matrix of `regs` over `k0..k1`.
-    pub fn gram(&self, regs: &[Reg], k0: i64, k1: i64, reversed: bool) -> Mat {
+    fn gram(&self, regs: &[Reg], k0: i64, k1: i64, reversed: bool) -> Mat {
         let d = regs.len();
         let mut g = Mat::zeros(d, d);
         for i in 0..d {
@@ -152,6 +158,138 @@ impl<'a> LagCorr<'a> {
             }
         }
         g
+    }
+}
+
+impl Products for LagCorr<'_> {
+    fn record(&self) -> usize {
+        self.n
+    }
+    fn full(&self, delta: usize, a: usize, b: usize) -> f64 {
+        self.r[delta].get(a, b)
+    }
+    fn sample(&self, ch: usize, t: usize) -> f64 {
+        self.chans[ch][t]
+    }
+}
+
+impl Products for Sums {
+    fn record(&self) -> usize {
+        self.n
+    }
+    fn full(&self, delta: usize, a: usize, b: usize) -> f64 {
+        self.r[delta].get(a, b)
+    }
+    fn sample(&self, ch: usize, t: usize) -> f64 {
+        self.forward(ch, t)
+    }
+}
+
+/// The lagged products of one record kept on their own — `R_ab(δ)` and the samples of the
+/// record's two ends the edge terms need, not the record — so that a model can take more data
+/// later (`ArxModel::update`): the products of a record that continues are those of its parts
+/// and a few across the join, and the sums over any rows are as `LagCorr::sum` gives them.
+/// Size: C² (span + 1) + 4 C (span + 1) numbers, whatever the record's length.
+#[derive(Debug, Clone)]
+pub struct Sums {
+    n: usize,
+    /// `r[δ]` is the C × C matrix of `R_ab(δ)`.
+    r: Vec<Mat>,
+    /// The first and the last `edge` samples of every channel (all of them when shorter).
+    head: Vec<Vec<f64>>,
+    tail: Vec<Vec<f64>>,
+}
+
+impl Sums {
+    /// The products of `lc` up to lag difference `span` (at most `lc.span()`), kept.
+    pub fn keep(lc: &LagCorr<'_>, span: usize) -> Sums {
+        let span = span.min(lc.span());
+        let edge = 2 * span + 2;
+        let n = lc.n;
+        Sums {
+            n,
+            r: lc.r[..=span].to_vec(),
+            head: lc.chans.iter().map(|c| c[..edge.min(n)].to_vec()).collect(),
+            tail: lc
+                .chans
+                .iter()
+                .map(|c| c[n - edge.min(n)..].to_vec())
+                .collect(),
+        }
+    }
+
+    /// Samples per channel of the record.
+    pub fn samples(&self) -> usize {
+        self.n
+    }
+
+    /// The largest lag difference kept.
+    pub fn span(&self) -> usize {
+        self.r.len().saturating_sub(1)
+    }
+
+    /// Number of channels.
+    pub fn channels(&self) -> usize {
+        self.head.len()
+    }
+
+    /// Sample `t` (forward time) of channel `ch`: it lies within the kept ends wherever the
+    /// edge terms ask for it.
+    fn forward(&self, ch: usize, t: usize) -> f64 {
+        let h = &self.head[ch];
+        if t < h.len() {
+            return h[t];
+        }
+        let tl = &self.tail[ch];
+        let first = self.n - tl.len();
+        if t >= first {
+            return tl[t - first];
+        }
+        debug_assert!(false, "sample {t} of {} is not kept", self.n);
+        0.0
+    }
+
+    /// The products of this record continued by `next` (the same channels and span): the
+    /// products of each part and those across the join, `Σ_{t=n−δ}^{n−1} x_a(t) y_b(t+δ−n)`.
+    pub fn continued(&self, next: &Sums) -> Sums {
+        let span = self.span().min(next.span());
+        let c = self.channels();
+        let mut r = Vec::with_capacity(span + 1);
+        for d in 0..=span {
+            let mut m = Mat::zeros(c, c);
+            for a in 0..c {
+                for b in 0..c {
+                    let mut v = self.r[d].get(a, b) + next.r[d].get(a, b);
+                    for t in self.n.saturating_sub(d)..self.n {
+                        let u = t + d - self.n;
+                        if u < next.n {
+                            v += self.forward(a, t) * next.forward(b, u);
+                        }
+                    }
+                    m.set(a, b, v);
+                }
+            }
+            r.push(m);
+        }
+        let n = self.n + next.n;
+        let edge = 2 * span + 2;
+        let pick = |ch: usize, t: usize| {
+            if t < self.n {
+                self.forward(ch, t)
+            } else {
+                next.forward(ch, t - self.n)
+            }
+        };
+        Sums {
+            n,
+            r,
+            head: (0..c)
+                .map(|ch| (0..edge.min(n)).map(|t| pick(ch, t)).collect())
+                .collect(),
+            tail: (0..c)
+                .map(|ch| (n - edge.min(n)..n).map(|t| pick(ch, t)).collect())
+                .collect(),
+        }
     }
 }
 

@@ -23,10 +23,11 @@
 pub mod armax;
 pub mod iv;
 pub mod lagcorr;
+pub mod recursive;
 
 use crate::linalg::{solve_spd, symmetric_eigen, Mat};
 use crate::signal::Signals;
-use lagcorr::{LagCorr, Reg};
+use lagcorr::{LagCorr, Products, Reg};
 
 use crate::model::arx::{ArxSet, Equation, Lagged};
 pub use crate::model::Kind;
@@ -169,6 +170,8 @@ pub struct ArxModel {
     estimation: (Signals, Signals),
     /// The simulation fit, computed when first asked for.
     fit_cache: std::sync::OnceLock<Vec<f64>>,
+    /// What it keeps to take more data (`update`).
+    learning: recursive::Learning,
 }
 
 /// Every channel of `s` as a vector in model time (reversed for a reversed-inverse model).
@@ -219,11 +222,14 @@ fn arx_with(
     shared: Option<&LagCorr<'_>>,
 ) -> Result<ArxModel, IdentError> {
     let ls = arx_ls(u, y, o, shared, u.len())?;
-    match o.method {
-        Method::Ls => Ok(ls),
-        Method::Iv4 => iv::iv4(&ls, u, y),
-        Method::Armax => armax::armax(&iv::iv4(&ls, u, y)?),
-    }
+    let mut m = match o.method {
+        Method::Ls => return Ok(ls),
+        Method::Iv4 => iv::iv4(&ls, u, y)?,
+        Method::Armax => armax::armax(&iv::iv4(&ls, u, y)?)?,
+    };
+    // its parameters are not those of the products it would keep
+    m.learning = recursive::Learning::None;
+    Ok(m)
 }
 
 /// Least squares on the first `part` samples of `u` and `y` (all of them but in the order
@@ -390,6 +396,15 @@ fn arx_skipping(
         channels,
         estimation: (u.clone(), y.clone()),
         fit_cache: std::sync::OnceLock::new(),
+        // a fit of the whole record keeps its lagged products, to take more data later
+        learning: if part == u.len() {
+            recursive::Learning::Batch(std::sync::Arc::new(recursive::BatchState {
+                records: vec![lagcorr::Sums::keep(lc, span)],
+                ridge: o.ridge,
+            }))
+        } else {
+            recursive::Learning::None
+        },
     };
     let _ = q;
     Ok(model)

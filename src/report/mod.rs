@@ -400,10 +400,12 @@ pub fn time_history_with(
                     )))
                     .map_err(draw_err)?;
             }
+            let digits = digits_for(lo, hi);
+            let y_tick = move |v: &f64| tick_to(*v, digits);
             let mut mesh = chart.configure_mesh();
             mesh.y_desc(ylabel)
                 .x_label_formatter(&|v| tick(*v))
-                .y_label_formatter(&|v| tick(*v))
+                .y_label_formatter(&y_tick)
                 .label_style((FAMILY, 14))
                 .axis_desc_style((FAMILY, 16))
                 .light_line_style(RGBColor(235, 235, 235));
@@ -621,10 +623,26 @@ pub fn frf_panels(frf: &crate::fdomain::Frf) -> Result<Vec<FreqPanel>, ReportErr
 /// An axis tick at three significant digits: "150", "0.01", "1.5e-6" (plain from 1e-3 to 1e5,
 /// scientific beyond), never the float noise of a log axis ("9.999999999e-5").
 fn tick(v: f64) -> String {
+    tick_to(v, 3)
+}
+
+/// The significant digits that tell apart the ticks of an axis from `lo` to `hi` (about ten
+/// ticks): 3, or more where the range is narrow against its values (0.6115 … 0.6150 needs 5).
+fn digits_for(lo: f64, hi: f64) -> usize {
+    let step = (hi - lo).abs() / 10.0;
+    let mag = lo.abs().max(hi.abs());
+    if !(step > 0.0 && mag.is_finite()) {
+        return 3;
+    }
+    ((mag / step).log10().ceil() as i64 + 1).clamp(3, 9) as usize
+}
+
+/// `v` at `digits` significant digits, in plain form from 1e-3 to 1e5.
+fn tick_to(v: f64, digits: usize) -> String {
     if v == 0.0 || !v.is_finite() {
         return format!("{v}");
     }
-    let rounded: f64 = format!("{v:.2e}").parse().unwrap_or(v);
+    let rounded: f64 = format!("{v:.*e}", digits.max(1) - 1).parse().unwrap_or(v);
     if (1e-3..1e5).contains(&rounded.abs()) {
         format!("{rounded}")
     } else {
@@ -963,7 +981,7 @@ pub fn convergence(c: &Convergence<'_>, title: &str, path: &Path) -> Result<(), 
             .x_desc("iteration")
             .y_desc("η [%]")
             .x_label_formatter(&|v| format!("{v:.0}"))
-            .y_label_formatter(&|v| tick(*v))
+            .y_label_formatter(&|v| tick_to(*v, digits_for(lo, hi)))
             .label_style((FAMILY, 15))
             .axis_desc_style((FAMILY, 17))
             .light_line_style(RGBColor(235, 235, 235))
@@ -1106,7 +1124,7 @@ pub fn trend(t: &Trend<'_>, title: &str, path: &Path) -> Result<(), ReportError>
             .x_desc(t.xlabel)
             .y_desc(t.ylabel)
             .x_label_formatter(&|v| format!("{v:.0}"))
-            .y_label_formatter(&|v| tick(*v))
+            .y_label_formatter(&|v| tick_to(*v, digits_for(lo, hi)))
             .label_style((FAMILY, 15))
             .axis_desc_style((FAMILY, 17))
             .light_line_style(RGBColor(235, 235, 235))
@@ -1477,7 +1495,12 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn ticks_read_at_three_significant_digits() {
+    fn ticks_read_at_three_significant_digits_or_as_many_as_the_axis_needs() {
+        assert_eq!(digits_for(0.6115, 0.615), 5);
+        assert_eq!(digits_for(0.0, 1.0), 3);
+        assert_eq!(digits_for(-2.0, 2.0), 3);
+        assert_eq!(tick_to(0.6115, digits_for(0.6115, 0.615)), "0.6115");
+        assert_eq!(tick_to(0.6115, 3), "0.612");
         assert_eq!(tick(9.999999999e-5), "1e-4");
         assert_eq!(tick(1.5e-6), "1.5e-6");
         assert_eq!(tick(0.01), "0.01");

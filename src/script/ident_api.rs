@@ -7,6 +7,7 @@ use super::lab_api::{Model, ModelForm};
 use super::options::{as_int, Opts};
 use super::signals_api::{err, floats};
 use super::RhaiResultOf;
+use crate::ident::recursive::{recursive, Learning, Memory, RecursiveMethod, RecursiveOptions};
 use crate::ident::{arx, scan_with_progress, ArxOptions, Kind, Method};
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
@@ -21,6 +22,18 @@ const ARX_KEYS: &[&str] = &[
     "delay_ratio",
     "cross_zero_lag",
     "ridge",
+];
+
+const RECURSIVE_KEYS: &[&str] = &[
+    "order",
+    "kind",
+    "delays",
+    "cross_zero_lag",
+    "method",
+    "forgetting",
+    "window",
+    "init",
+    "every",
 ];
 
 const SCAN_KEYS: &[&str] = &[
@@ -287,6 +300,146 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
         let o = Opts::new("ident::arx", o, ARX_KEYS)?;
         let opts = with_structure(&o, arx_options(&o)?, &u, &y)?;
         err("ident::arx", arx(&u, &y, &opts)).map(Model::arx)
+    });
+
+    api.doc(
+        "function",
+        "ident::recursive(u: Signals, y: Signals, #{order, kind, delays, cross_zero_lag, method, forgetting, window, init, every}) -> Model",
+        "Recursive identification (thesis sec. 10.2; Ljung & Söderström 1985) of the same \
+         per-channel ARX structure as ident::arx (`order`, `kind`, `delays`, `cross_zero_lag`): \
+         the batch least-squares fit of the first `init` samples (default: ten rows per \
+         parameter), then one equation at a time, forward in time, by `method` \"rls\" \
+         (recursive least squares, the default) or \"riv\" (recursive instrumental variables, \
+         its instruments the outputs the starting fit simulates from the inputs: unbiased under \
+         measurement noise). `forgetting` λ in (0, 1] (default 1) weighs every older row λ times \
+         less — a memory of about 1 / (1 − λ) samples, so the model follows a rig whose dynamics \
+         move; or `window` n: only the latest n rows count (each row is taken out again n rows \
+         later; the starting fit is then exactly the first window). With λ = 1 the result is the \
+         batch least-squares fit of all the data, to rounding. `model.trajectory` holds every \
+         parameter every `every` samples (default: about 1000 points), `model.update(u, y)` \
+         goes on with more data. Each row costs about 3 d² per channel (d parameters).",
+        r#"let u = excite::random(#{fs: 100, duration: 60, band: [0, 50], fade: 1, seed: 1});
+let y = c2d([[0, 1], [-400, -4]], [[0], [400]], [[1, 0]], [[0]], 100).simulate(u);
+let batch = ident::arx(u, y, #{order: 2, kind: "normal"});
+let m = ident::recursive(u, y, #{order: 2, kind: "normal"});
+assert((m.polynomials(0).a[1] - batch.polynomials(0).a[1]).abs() < 1e-9);
+let f = ident::recursive(u, y, #{order: 2, kind: "normal", forgetting: 0.995, every: 50});
+assert(f.trajectory.len == 120 && f.trajectory.names[0] == "y1: a1");
+print(f.learning);"#,
+    )
+    .module_fn("ident", "recursive", |u: Signals, y: Signals, o: Map| {
+        const F: &str = "ident::recursive";
+        let mut structure = o.clone();
+        for k in ["method", "forgetting", "window", "init", "every"] {
+            structure.remove(k);
+        }
+        let ro = Opts::new(F, o, RECURSIVE_KEYS)?;
+        let so = Opts::new(F, structure, RECURSIVE_KEYS)?;
+        let method = match ro.string("method", &["rls", "riv"])?.as_deref() {
+            Some("riv") => RecursiveMethod::Riv,
+            _ => RecursiveMethod::Rls,
+        };
+        let memory = match (ro.get("forgetting"), ro.get("window")) {
+            (Some(_), Some(_)) => {
+                return fail(format!(
+                    "{F}: give `forgetting` or `window`, not both: a window forgets nothing \
+                     within it"
+                ))
+            }
+            (_, Some(_)) => Memory::Window(ro.int_in("window", 1, i64::MAX)?.unwrap_or(1) as usize),
+            _ => Memory::Forgetting(ro.f64_in("forgetting", 1e-6, 1.0)?.unwrap_or(1.0)),
+        };
+        let opts = RecursiveOptions {
+            arx: with_structure(&so, arx_options(&so)?, &u, &y)?,
+            method,
+            memory,
+            init: ro.int_in("init", 1, i64::MAX)?.map(|v| v as usize),
+            every: ro.int_in("every", 1, i64::MAX)?.map(|v| v as usize),
+        };
+        err(F, recursive(&u, &y, &opts)).map(Model::arx)
+    });
+    api.doc(
+        "method",
+        "model.update(u: Signals, y: Signals [, #{continues}]) -> Model",
+        "The model with more data (thesis sec. 10.2): a least-squares model from ident::arx adds \
+         the lagged products of `u`, `y` to those it keeps of its own data and solves again — \
+         the parameters of a batch fit of all the data, to rounding, at the cost of the new \
+         data's products; a model from ident::recursive goes on with its recursion. \
+         `continues` (default true): the new record continues the last one (the equations \
+         across the join count); false: it is a record of its own, as the plays of an iteration \
+         are. The fit of the result is on the new data. IV4 and ARMAX models keep nothing to \
+         add to: refit them.",
+        r#"let u = excite::random(#{fs: 100, duration: 60, band: [0, 50], fade: 1, seed: 1});
+let y = c2d([[0, 1], [-400, -4]], [[0], [400]], [[1, 0]], [[0]], 100).simulate(u);
+let half = ident::arx(u.slice(0.0, 30.0), y.slice(0.0, 30.0), #{order: 2, kind: "normal"});
+let all = half.update(u.slice(30.0, 60.0), y.slice(30.0, 60.0));
+let batch = ident::arx(u, y, #{order: 2, kind: "normal"});
+assert((all.polynomials(0).b[0][1] - batch.polynomials(0).b[0][1]).abs() < 1e-9);
+let again = all.update(u, y, #{continues: false});   // a record of its own"#,
+    );
+    api.global("update", |m: &mut Model, u: Signals, y: Signals| {
+        let a = arx_of(m, "model.update")?;
+        err("model.update", a.update(&u, &y, true)).map(Model::arx)
+    });
+    api.global(
+        "update",
+        |m: &mut Model, u: Signals, y: Signals, o: Map| -> RhaiResultOf<Model> {
+            let o = Opts::new("model.update", o, &["continues"])?;
+            let a = arx_of(m, "model.update")?;
+            let continues = o.bool("continues")?.unwrap_or(true);
+            err("model.update", a.update(&u, &y, continues)).map(Model::arx)
+        },
+    );
+    api.doc(
+        "property",
+        "model.trajectory -> Signals",
+        "The parameters of a model from ident::recursive over its data: one channel per \
+         parameter (`<output>: a1`, `<output>: b <input> (lag)`, `<output>: c <other output> \
+         (lag)`), one sample every `every` samples (its fs is the data's over `every`), each the \
+         estimate after the equations up to that time — a moving rig seen, to plot with \
+         report::plot or compare over a test. `.select` picks the parameters to draw.",
+        r#"let u = excite::random(#{fs: 100, duration: 40, band: [0, 50], fade: 1, seed: 4});
+let y = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 100).simulate(u);
+let m = ident::recursive(u, y, #{order: 1, kind: "normal", forgetting: 0.99, every: 100});
+let t = m.trajectory;
+assert(t.fs == 1.0 && t.len == 40 && (t.to_array()[0][39] + 0.5).abs() < 1e-6);"#,
+    )
+    .getter("trajectory", |m: &mut Model| -> RhaiResultOf<Signals> {
+        let a = arx_of(m, "model.trajectory")?;
+        match a.learning() {
+            Learning::Recursive(st) => err("model.trajectory", st.trajectory(a.fs)),
+            _ => fail(
+                "model.trajectory: this model was fitted in one batch; ident::recursive gives \
+                 the parameters over the data",
+            ),
+        }
+    });
+    api.doc(
+        "property",
+        "model.learning -> string",
+        "How the model takes more data (model.update): the recursion and its memory, the \
+         records a least-squares model keeps the products of, or that it keeps nothing (IV4, \
+         ARMAX, a state-space model).",
+        r#"let u = excite::random(#{fs: 100, duration: 20, fade: 1, seed: 2});
+let y = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 100).simulate(u);
+assert(ident::arx(u, y, #{order: 1, kind: "normal"}).learning.contains("1 record"));"#,
+    )
+    .getter("learning", |m: &mut Model| -> String {
+        match &*m.0 {
+            ModelForm::StateSpace(_) => "nothing: a state-space model takes no more data".into(),
+            ModelForm::Arx(a) => match a.learning() {
+                Learning::None => {
+                    "nothing: an IV4 or ARMAX fit takes no more data (refit on all of it)".into()
+                }
+                Learning::Batch(b) => format!(
+                    "least squares on the lagged products of {} ({} equations); \
+                     model.update adds more",
+                    crate::human::count(b.records.len(), "record", "records"),
+                    a.channels.first().map_or(0, |c| c.equations)
+                ),
+                Learning::Recursive(r) => r.describe(),
+            },
+        }
     });
 
     api.doc(

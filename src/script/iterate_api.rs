@@ -104,6 +104,17 @@ pub(super) fn limits(v: Option<&Dynamic>, func: &str, what: &str) -> RhaiResultO
     Ok(l)
 }
 
+/// The keys of iterate's `reidentify` map: ident::arx's, and `accumulate`.
+const REIDENTIFY_KEYS: &[&str] = &[
+    "order",
+    "kind",
+    "method",
+    "delays",
+    "cross_zero_lag",
+    "ridge",
+    "accumulate",
+];
+
 const ITERATE_KEYS: &[&str] = &[
     "max_iter",
     "gain",
@@ -152,6 +163,15 @@ fn iterate_options(o: &Opts) -> RhaiResultOf<IterateOptions> {
     };
     o.string("files", &["csv", "wav", "rpc", "none"])?;
     o.string("folder", &[])?;
+    let accumulate = match o
+        .get("reidentify")
+        .and_then(|v| v.read_lock::<Map>().map(|m| m.clone()))
+    {
+        Some(m) => Opts::new("iterate: reidentify", m, REIDENTIFY_KEYS)?
+            .bool("accumulate")?
+            .unwrap_or(false),
+        None => false,
+    };
     Ok(IterateOptions {
         q_filter,
         max_iter: o.int_in("max_iter", 0, 1000)?.unwrap_or(5) as usize,
@@ -163,22 +183,12 @@ fn iterate_options(o: &Opts) -> RhaiResultOf<IterateOptions> {
         zero_drive: o.bool("zero_drive")?.unwrap_or(true),
         retries: o.int_in("retries", 0, 100)?.unwrap_or(3) as usize,
         reidentify_every: o.int_in("reidentify_every", 1, 1000)?.unwrap_or(1) as usize,
+        accumulate,
         reidentify: match o.get("reidentify") {
             None => None,
             Some(v) => match v.read_lock::<Map>().map(|m| m.clone()) {
                 Some(m) => {
-                    let ro = Opts::new(
-                        "iterate: reidentify",
-                        m,
-                        &[
-                            "order",
-                            "kind",
-                            "method",
-                            "delays",
-                            "cross_zero_lag",
-                            "ridge",
-                        ],
-                    )?;
+                    let ro = Opts::new("iterate: reidentify", m, REIDENTIFY_KEYS)?;
                     Some(super::ident_api::arx_options(&ro)?)
                 }
                 None => {
@@ -1043,7 +1053,10 @@ assert(refused);"#,
          (#{order, kind, ...}); before each correction the model is re-identified on the latest \
          drive and response (sec. 6.4.4) — before every `reidentify_every`-th correction (default \
          1: each) — and its inverse kept only if stable and better at reproducing the latest \
-         drive (else an event says why not). `q_filter`: the robustness filter Q of ILC, a \
+         drive (else an event says why not); with `accumulate: true` in that map the model is \
+         identified on every play so far instead (each a record of its own, its lagged products \
+         added to the earlier plays' by model.update; least squares only), and each event says \
+         on how many plays. `q_filter`: the robustness filter Q of ILC, a \
          low-pass cut-off in Hz or [lo, hi] — every corrected drive becomes Q(drive + \
          correction), zero-phase, so that a band where the model's phase is wrong cannot grow \
          (what lies outside Q is then not learned). Every drive and response is \
