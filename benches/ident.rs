@@ -9,9 +9,15 @@
 //! pass of lagged products for every order) against `arx` at each order (one pass per order);
 //! the models are compared bit for bit.
 //!
+//! Then every order 1…12 of every channel by order-recursive least squares (`ident::orders`:
+//! one Cholesky factor of the largest problem, validation by simulation on the last 30 %)
+//! against refitting each order on the same rows and simulating it (goal ≥ × 5); the losses
+//! are compared.
+//!
 //! Run: `cargo bench --bench ident`.
 
 use reverso::excite::{random, Psd, RandomSpec};
+use reverso::ident::orders::order_scan;
 use reverso::ident::{arx, arx_orders, ArxOptions, Kind};
 use reverso::linalg::Mat;
 use reverso::model::StateSpace;
@@ -198,6 +204,48 @@ fn main() {
          products {ts:.3} s; one pass per order {tp:.3} s → ×{:.2}; models identical to the bit: {}",
         tp / ts,
         if same { "yes" } else { "NO" }
+    );
+    // order-recursive least squares: every order 1…12 of every channel from one factorisation
+    // of the largest problem, validated on the last 30 %, against refitting each order (its own
+    // lagged products and solve on the same rows) and simulating it on the same validation part
+    let top = 12;
+    let cut = (0.7 * n as f64).round() as usize;
+    let (to, scan) = timed(|| order_scan(&u, &y, &normal, top, 0.3).unwrap());
+    let val = |s: &Signals| s.slice_samples(cut, n).unwrap();
+    let (uv, yv) = (val(&u), val(&y));
+    let (tr, refits) = timed(|| {
+        (1..=top)
+            .map(|na| {
+                let part = |s: &Signals| s.slice_samples(top - na, cut).unwrap();
+                let o = ArxOptions {
+                    order: vec![na],
+                    ..normal.clone()
+                };
+                let m = arx(&part(&u), &part(&y), &o).unwrap();
+                let sim = m.simulate_with_start(&uv, Some(&yv)).unwrap();
+                let eta = reverso::metrics::eta(yv.channel(0), sim.channel(0));
+                (m, eta)
+            })
+            .collect::<Vec<_>>()
+    });
+    let gap = refits
+        .iter()
+        .enumerate()
+        .flat_map(|(k, (m, _))| {
+            let scan = &scan;
+            m.channels
+                .iter()
+                .enumerate()
+                .map(move |(i, c)| (scan.rows[i][k].loss - c.loss).abs() / c.loss)
+        })
+        .fold(0.0f64, f64::max);
+    println!(
+        "ident::orders 8 × 8, orders 1…{top}, N = {n}, validation 30 %: order-recursive {to:.2} s; \
+         refitting each order (and simulating it) {tr:.2} s → ×{:.1}; losses agree to {gap:.1e} \
+         relative; chosen orders {:?} (refit validation η at order 10, channel 1: {:.3} %)",
+        tr / to,
+        scan.chosen,
+        refits[9].1
     );
 }
 

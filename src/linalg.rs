@@ -436,6 +436,36 @@ pub fn lagged_products_strided(
     out
 }
 
+/// The Cholesky factor `L` (lower, `G = L Lᵀ`) of the leading block of a symmetric matrix
+/// that is positive definite, and that block's size: the factorisation stops at the first pivot
+/// at most `tol` × the largest diagonal entry (where the next column is, to that tolerance, a
+/// combination of the ones before). Every leading block of `L` is the factor of that leading
+/// block of `G` — what an order-recursive fit reads all its orders from.
+pub fn cholesky_prefix(g: &Mat, tol: f64) -> (Mat, usize) {
+    let d = g.rows;
+    let mut l = Mat::zeros(d, d);
+    let big = (0..d).map(|i| g.get(i, i)).fold(0.0f64, f64::max);
+    for j in 0..d {
+        let mut s = g.get(j, j);
+        for k in 0..j {
+            s -= l.get(j, k) * l.get(j, k);
+        }
+        if !s.is_finite() || s <= tol * big {
+            return (l, j);
+        }
+        let p = s.sqrt();
+        l.set(j, j, p);
+        for i in j + 1..d {
+            let mut v = g.get(i, j);
+            for k in 0..j {
+                v -= l.get(i, k) * l.get(j, k);
+            }
+            l.set(i, j, v / p);
+        }
+    }
+    (l, d)
+}
+
 /// Solves `G X = B` for a symmetric positive definite `G` by Cholesky; `None` when `G` is not
 /// numerically positive definite.
 pub fn solve_spd(g: &Mat, b: &Mat) -> Option<Mat> {

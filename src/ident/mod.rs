@@ -23,6 +23,7 @@
 pub mod armax;
 pub mod iv;
 pub mod lagcorr;
+pub mod orders;
 pub mod recursive;
 
 use crate::linalg::{solve_spd, symmetric_eigen, Mat};

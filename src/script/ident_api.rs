@@ -7,13 +7,24 @@ use super::lab_api::{Model, ModelForm};
 use super::options::{as_int, Opts};
 use super::signals_api::{err, floats};
 use super::RhaiResultOf;
+use crate::ident::orders::order_scan;
 use crate::ident::recursive::{recursive, Learning, Memory, RecursiveMethod, RecursiveOptions};
 use crate::ident::{arx, scan_with_progress, ArxOptions, Kind, Method};
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
 
+const ORDERS_KEYS: &[&str] = &[
+    "max_order",
+    "kind",
+    "delays",
+    "cross_zero_lag",
+    "validation",
+];
+
 const ARX_KEYS: &[&str] = &[
     "order",
+    "max_order",
+    "validation",
     "nb",
     "nk",
     "kind",
@@ -269,11 +280,12 @@ pub fn register(api: &mut Api, session: &std::rc::Rc<super::session::Session>) {
     let progress_to = session.clone();
     api.doc(
         "function",
-        "ident::arx(u: Signals, y: Signals, #{order, nb, nk, kind, method, delays, delay_ratio, cross_zero_lag, ridge}) -> Model",
+        "ident::arx(u: Signals, y: Signals, #{order, max_order, validation, nb, nk, kind, method, delays, delay_ratio, cross_zero_lag, ridge}) -> Model",
         "Identifies a multiple-input single-output ARX model per channel (thesis eq. 4.3–4.4) in \
          the \"full order\" structure (eq. 6.2–6.5: nb = na + 1, no input delay, cross-output c \
          terms from lag 1, or lag 0 with `cross_zero_lag`). `order`: na, one for all or one per \
-         output. `kind`: \"reversed_inverse\" (default: drives from time-reversed responses, sec. \
+         output, or \"auto\": per channel the order ident::orders chooses (up to `max_order`, \
+         12; validated on the last `validation`, 0.3, of the record), shown by model.order. `kind`: \"reversed_inverse\" (default: drives from time-reversed responses, sec. \
          5.7.2), \"forward_inverse\" (drives from responses advanced by `delays`, sec. 5.7.1) or \
          \"normal\" (responses from drives, `delays` the input delay). Inverse kinds take every \
          response channel, also more than there are drives. `method`: \"ls\" (least squares from \
@@ -297,9 +309,122 @@ let ri = ident::arx(u, y, #{order: 2});
 print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
     )
     .module_fn("ident", "arx", |u: Signals, y: Signals, o: Map| {
-        let o = Opts::new("ident::arx", o, ARX_KEYS)?;
-        let opts = with_structure(&o, arx_options(&o)?, &u, &y)?;
-        err("ident::arx", arx(&u, &y, &opts)).map(Model::arx)
+        const F: &str = "ident::arx";
+        let auto = o
+            .get("order")
+            .and_then(|v| v.clone().into_string().ok())
+            .map(|s| (s == "auto").then_some(()).ok_or(s));
+        let mut structure = o;
+        let (max_order, validation) = match auto {
+            None => {
+                if structure.contains_key("max_order") || structure.contains_key("validation") {
+                    return fail(format!(
+                        "{F}: `max_order` and `validation` go with `order: \"auto\"`"
+                    ));
+                }
+                (None, 0.3)
+            }
+            Some(Err(s)) => {
+                return fail(format!(
+                    "{F}: option `order` is \"{s}\"; give na (one or one per output) or \"auto\""
+                ))
+            }
+            Some(Ok(())) => {
+                structure.insert("order".into(), Dynamic::from(1_i64));
+                let ao = Opts::new(F, structure.clone(), ARX_KEYS)?;
+                let m = ao.int_in("max_order", 1, 100)?.unwrap_or(12) as usize;
+                (Some(m), ao.f64_in("validation", 0.05, 0.9)?.unwrap_or(0.3))
+            }
+        };
+        structure.remove("max_order");
+        structure.remove("validation");
+        let o = Opts::new(F, structure, ARX_KEYS)?;
+        let mut opts = with_structure(&o, arx_options(&o)?, &u, &y)?;
+        if let Some(m) = max_order {
+            if opts.b_structure.is_some() {
+                return fail(format!(
+                    "{F}: `order: \"auto\"` chooses the full-order structure's na; drop nb and nk"
+                ));
+            }
+            let scan = err(F, order_scan(&u, &y, &opts, m, validation))?;
+            opts.order = scan.chosen;
+        }
+        err(F, arx(&u, &y, &opts)).map(Model::arx)
+    });
+
+    api.doc(
+        "function",
+        "ident::orders(u: Signals, y: Signals, #{max_order, kind, delays, cross_zero_lag, validation}) -> #{orders, channels}",
+        "Every order 1 … `max_order` (default 12) of every channel from one factorisation \
+         (order-recursive least squares: the regressors of order n are a leading block of the \
+         largest's, so one Cholesky factor gives every order's loss and parameters — no refit \
+         per order; thesis sec. 6.2.2, 10.2). Estimated on the first 1 − `validation` (0.3) of \
+         the record, each channel's equation simulated on the rest with the other outputs as \
+         measured. `channels`: per model output #{name, chosen, reason, rows: [#{order, params, \
+         loss, fpe, aic, mdl, eta, stable, estimable}]} (η in %, lower is better; loss, FPE, AIC \
+         and MDL on the estimation rows); `orders`: the order chosen per channel — the smallest \
+         stable one whose validation η is within 10 % of the channel's best (an inverse kind's \
+         equation that diverges is never chosen). ident::arx with `order: \"auto\"` fits them.",
+        r#"let u = excite::random(#{channels: 2, fs: 100, duration: 120, band: [0, 50], fade: 1, seed: 6});
+let sys = c2d([[0, 1, 0, 0], [-400, -4, 100, 0], [0, 0, 0, 1], [100, 0, -900, -6]],
+              [[0, 0], [400, 0], [0, 0], [0, 900]], [[1, 0, 0, 0], [0, 0, 1, 0]], [[0, 0], [0, 0]], 100);
+let y = sys.simulate(u);
+let s = ident::orders(u, y, #{kind: "normal", max_order: 8});
+print(s.channels[0].reason);
+let m = ident::arx(u, y, #{order: "auto", kind: "normal", max_order: 8});
+assert(m.order == s.orders && m.fit[0] < 1.0);"#,
+    )
+    .module_fn("ident", "orders", |u: Signals, y: Signals, o: Map| -> RhaiResultOf<Map> {
+        const F: &str = "ident::orders";
+        let mut structure = o.clone();
+        for k in ["max_order", "validation"] {
+            structure.remove(k);
+        }
+        structure.insert("order".into(), Dynamic::from(1_i64));
+        let ro = Opts::new(F, o, ORDERS_KEYS)?;
+        let so = Opts::new(F, structure, ARX_KEYS)?;
+        let base = with_structure(&so, arx_options(&so)?, &u, &y)?;
+        let m = ro.int_in("max_order", 1, 100)?.unwrap_or(12) as usize;
+        let v = ro.f64_in("validation", 0.05, 0.9)?.unwrap_or(0.3);
+        let s = err(F, order_scan(&u, &y, &base, m, v))?;
+        let big = |f: f64| if f.is_finite() { f } else { f64::MAX };
+        let channels: Array = (0..s.channels.len())
+            .map(|i| {
+                let rows: Array = s.rows[i]
+                    .iter()
+                    .map(|r| {
+                        let mut m = Map::new();
+                        m.insert("order".into(), Dynamic::from(r.order as i64));
+                        m.insert("params".into(), Dynamic::from(r.params as i64));
+                        for (k, v) in [
+                            ("loss", r.loss),
+                            ("fpe", r.fpe),
+                            ("aic", r.aic),
+                            ("mdl", r.mdl),
+                            ("eta", r.eta),
+                        ] {
+                            m.insert(k.into(), Dynamic::from(big(v)));
+                        }
+                        m.insert("stable".into(), Dynamic::from(r.stable));
+                        m.insert("estimable".into(), Dynamic::from(r.estimable));
+                        Dynamic::from_map(m)
+                    })
+                    .collect();
+                let mut c = Map::new();
+                c.insert("name".into(), Dynamic::from(s.channels[i].clone()));
+                c.insert("chosen".into(), Dynamic::from(s.chosen[i] as i64));
+                c.insert("reason".into(), Dynamic::from(s.reasons[i].clone()));
+                c.insert("rows".into(), Dynamic::from_array(rows));
+                Dynamic::from_map(c)
+            })
+            .collect();
+        let mut out = Map::new();
+        out.insert(
+            "orders".into(),
+            Dynamic::from_array(s.chosen.iter().map(|n| Dynamic::from(*n as i64)).collect()),
+        );
+        out.insert("channels".into(), Dynamic::from_array(channels));
+        Ok(out)
     });
 
     api.doc(
