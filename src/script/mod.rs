@@ -551,6 +551,32 @@ mod tests {
             .unwrap();
     }
 
+    /// iterate's `reidentify: #{.., accumulate: true}` reaches the loop from a script: each
+    /// re-identification says on how many plays; an unknown key of that map is named.
+    #[test]
+    fn reidentification_on_every_play_so_far_is_reachable_from_scripts() {
+        let d = tempfile::tempdir().unwrap();
+        let (engine, _) = build_engine(session(d.path()), &Limits::default(), Default::default());
+        let base = r#"let plant = ss([[0.5]], [[1.0]], [[1.0]], [[0.5]], 100);
+            let r = rig::linear(ss([[0.6]], [[1.2]], [[1.0]], [[0.4]], 100));
+            let d = plant.simulate(excite::random(#{fs: 100, duration: 20, band: [0, 20], fade: 1, seed: 9}));"#;
+        engine
+            .run(&format!(
+                "{base} let h = iterate(r, invert::auto(plant), d, #{{max_iter: 3, target: 0.0, files: \"none\",
+                     reidentify: #{{order: 1, kind: \"normal\", accumulate: true}}}});
+                 if !h.events.some(|e| e.contains(\"2 plays so far\")) {{ throw h.events; }}"
+            ))
+            .unwrap();
+        let e = engine
+            .run(&format!(
+                "{base} iterate(r, invert::auto(plant), d, #{{files: \"none\",
+                     reidentify: #{{order: 1, accumulates: true}}}});"
+            ))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("accumulates") && e.contains("accumulate"), "{e}");
+    }
+
     #[test]
     fn options_reject_unknown_keys_and_widen_ints() {
         let d = tempfile::tempdir().unwrap();
