@@ -17,7 +17,7 @@
 //! Run: `cargo bench --bench ident`.
 
 use reverso::excite::{random, Psd, RandomSpec};
-use reverso::ident::orders::order_scan;
+use reverso::ident::orders::{order_scan, order_scan_by, Criterion};
 use reverso::ident::{arx, arx_orders, ArxOptions, Kind};
 use reverso::linalg::Mat;
 use reverso::model::StateSpace;
@@ -239,6 +239,26 @@ fn main() {
                 .map(move |(i, c)| (scan.rows[i][k].loss - c.loss).abs() / c.loss)
         })
         .fold(0.0f64, f64::max);
+    // the fits alone (MDL chooses; nothing simulated) against refitting each order
+    let (tm, by_mdl) = timed(|| order_scan_by(&u, &y, &normal, top, 0.3, Criterion::Mdl).unwrap());
+    let (tf, _) = timed(|| {
+        (1..=top)
+            .map(|na| {
+                let part = |s: &Signals| s.slice_samples(top - na, cut).unwrap();
+                let o = ArxOptions {
+                    order: vec![na],
+                    ..normal.clone()
+                };
+                arx(&part(&u), &part(&y), &o).unwrap()
+            })
+            .collect::<Vec<_>>()
+    });
+    println!(
+        "ident::orders 8 × 8, orders 1…{top}, N = {n}, the fits alone (criterion MDL): \
+         order-recursive {tm:.2} s; refitting each order {tf:.2} s → ×{:.1}; MDL chooses {:?}",
+        tf / tm,
+        by_mdl.chosen
+    );
     println!(
         "ident::orders 8 × 8, orders 1…{top}, N = {n}, validation 30 %: order-recursive {to:.2} s; \
          refitting each order (and simulating it) {tr:.2} s → ×{:.1}; losses agree to {gap:.1e} \

@@ -69,6 +69,32 @@ pub fn order_scan(
     max_order: usize,
     validation: f64,
 ) -> Result<OrderScan, IdentError> {
+    order_scan_by(u, y, base, max_order, validation, Criterion::Eta)
+}
+
+/// How `order_scan_by` chooses a channel's order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Criterion {
+    /// The smallest stable order within 10 % of the channel's best validation η (every order
+    /// simulated on the validation part).
+    #[default]
+    Eta,
+    /// The order of least MDL on the estimation rows (no simulation: the orders' fits only).
+    Mdl,
+    /// The order of least AIC on the estimation rows (no simulation).
+    Aic,
+}
+
+/// `order_scan` choosing by `criterion`; with MDL or AIC nothing is simulated (η is left
+/// infinite and `stable` false: not judged) and the record's last `validation` is not used.
+pub fn order_scan_by(
+    u: &Signals,
+    y: &Signals,
+    base: &ArxOptions,
+    max_order: usize,
+    validation: f64,
+    criterion: Criterion,
+) -> Result<OrderScan, IdentError> {
     check_data(u, y)?;
     if !(1..=100).contains(&max_order) {
         return Err(IdentError::Invalid(format!(
@@ -223,7 +249,9 @@ pub fn order_scan(
             row.fpe = loss * (1.0 + dd / nn) / (1.0 - dd / nn);
             row.aic = loss.max(f64::MIN_POSITIVE).ln() + 2.0 * dd / nn;
             row.mdl = loss.max(f64::MIN_POSITIVE).ln() + dd * nn.ln() / nn;
-            let sim = simulate(&regs[..dn], &theta, &val, w_ch(i), max_lag as usize);
+            let sim = (criterion == Criterion::Eta)
+                .then(|| simulate(&regs[..dn], &theta, &val, w_ch(i), max_lag as usize))
+                .flatten();
             if let Some(s) = sim {
                 row.eta = eta(&val[w_ch(i)][..s.len()], &s);
                 row.stable = row.eta.is_finite();
@@ -246,6 +274,29 @@ pub fn order_scan(
     let mut chosen = Vec::with_capacity(nw);
     let mut reasons = Vec::with_capacity(nw);
     for (i, rs) in rows.iter().enumerate() {
+        if criterion != Criterion::Eta {
+            let (name, of): (&str, fn(&OrderRow) -> f64) = match criterion {
+                Criterion::Aic => ("AIC", |r| r.aic),
+                _ => ("MDL", |r| r.mdl),
+            };
+            let Some(b) = rs
+                .iter()
+                .filter(|r| r.estimable)
+                .min_by(|a, b| of(a).total_cmp(&of(b)))
+            else {
+                return Err(IdentError::Invalid(format!(
+                    "channel `{}`: no order 1…{max_order} is estimable from these data",
+                    names[i]
+                )));
+            };
+            chosen.push(b.order);
+            reasons.push(format!(
+                "order {}: the least {name} ({:.4}) on the estimation rows",
+                b.order,
+                of(b)
+            ));
+            continue;
+        }
         let best = rs
             .iter()
             .filter(|r| r.stable)
@@ -347,7 +398,7 @@ mod tests {
     use crate::ident::tests::{drive, opts};
 
     /// Two channels of known orders 2 and 4 (coupled, 1 % equation noise): the scan chooses 2
-    /// and 4; every estimable order's loss equals a refit of that order on the same rows (to
+    /// and 4 (by validation η, and by MDL); every estimable order's loss equals a refit of that order on the same rows (to
     /// 1e-8 relative); orders above the true one are no better on validation beyond the noise.
     #[test]
     fn known_orders_are_found_and_each_order_is_its_refit() {
@@ -373,6 +424,17 @@ mod tests {
         let y = Signals::from_channels(100.0, y, Some(vec!["y1".into(), "y2".into()])).unwrap();
         let s = order_scan(&u, &y, &opts(Kind::Normal, 1), 8, 0.3).unwrap();
         assert_eq!(s.chosen, vec![2, 4], "{:?}", s.reasons);
+        // MDL's penalty (d ln N / N) finds them too, without a simulation; AIC's smaller one
+        // (2 d / N) may take a larger order, never a smaller
+        let mdl = order_scan_by(&u, &y, &opts(Kind::Normal, 1), 8, 0.3, Criterion::Mdl).unwrap();
+        assert_eq!(mdl.chosen, vec![2, 4], "{:?}", mdl.reasons);
+        assert!(mdl.rows[0].iter().all(|r| !r.stable && r.eta.is_infinite()));
+        let aic = order_scan_by(&u, &y, &opts(Kind::Normal, 1), 8, 0.3, Criterion::Aic).unwrap();
+        assert!(
+            aic.chosen[0] >= 2 && aic.chosen[1] >= 4,
+            "{:?}",
+            aic.reasons
+        );
         for (i, rows) in s.rows.iter().enumerate() {
             let truth = s.chosen[i];
             let at = rows[truth - 1].eta;

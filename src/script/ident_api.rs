@@ -7,14 +7,26 @@ use super::lab_api::{Model, ModelForm};
 use super::options::{as_int, Opts};
 use super::signals_api::{err, floats};
 use super::RhaiResultOf;
-use crate::ident::orders::order_scan;
+use crate::ident::orders::{order_scan_by, Criterion};
 use crate::ident::recursive::{recursive, Learning, Memory, RecursiveMethod, RecursiveOptions};
 use crate::ident::{arx, scan_with_progress, ArxOptions, Kind, Method};
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
 
+/// The order criterion of ident::orders and `order: "auto"`.
+fn criterion_of(o: &Opts) -> RhaiResultOf<Criterion> {
+    Ok(
+        match o.string("criterion", &["eta", "mdl", "aic"])?.as_deref() {
+            Some("mdl") => Criterion::Mdl,
+            Some("aic") => Criterion::Aic,
+            _ => Criterion::Eta,
+        },
+    )
+}
+
 const ORDERS_KEYS: &[&str] = &[
     "max_order",
+    "criterion",
     "kind",
     "delays",
     "cross_zero_lag",
@@ -24,6 +36,7 @@ const ORDERS_KEYS: &[&str] = &[
 const ARX_KEYS: &[&str] = &[
     "order",
     "max_order",
+    "criterion",
     "validation",
     "nb",
     "nk",
@@ -315,14 +328,17 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
             .and_then(|v| v.clone().into_string().ok())
             .map(|s| (s == "auto").then_some(()).ok_or(s));
         let mut structure = o;
-        let (max_order, validation) = match auto {
+        let (max_order, validation, criterion) = match auto {
             None => {
-                if structure.contains_key("max_order") || structure.contains_key("validation") {
+                if ["max_order", "validation", "criterion"]
+                    .iter()
+                    .any(|k| structure.contains_key(*k))
+                {
                     return fail(format!(
-                        "{F}: `max_order` and `validation` go with `order: \"auto\"`"
+                        "{F}: `max_order`, `validation` and `criterion` go with `order: \"auto\"`"
                     ));
                 }
-                (None, 0.3)
+                (None, 0.3, Criterion::Eta)
             }
             Some(Err(s)) => {
                 return fail(format!(
@@ -333,11 +349,16 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
                 structure.insert("order".into(), Dynamic::from(1_i64));
                 let ao = Opts::new(F, structure.clone(), ARX_KEYS)?;
                 let m = ao.int_in("max_order", 1, 100)?.unwrap_or(12) as usize;
-                (Some(m), ao.f64_in("validation", 0.05, 0.9)?.unwrap_or(0.3))
+                (
+                    Some(m),
+                    ao.f64_in("validation", 0.05, 0.9)?.unwrap_or(0.3),
+                    criterion_of(&ao)?,
+                )
             }
         };
-        structure.remove("max_order");
-        structure.remove("validation");
+        for k in ["max_order", "validation", "criterion"] {
+            structure.remove(k);
+        }
         let o = Opts::new(F, structure, ARX_KEYS)?;
         let mut opts = with_structure(&o, arx_options(&o)?, &u, &y)?;
         if let Some(m) = max_order {
@@ -346,7 +367,7 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
                     "{F}: `order: \"auto\"` chooses the full-order structure's na; drop nb and nk"
                 ));
             }
-            let scan = err(F, order_scan(&u, &y, &opts, m, validation))?;
+            let scan = err(F, order_scan_by(&u, &y, &opts, m, validation, criterion))?;
             opts.order = scan.chosen;
         }
         err(F, arx(&u, &y, &opts)).map(Model::arx)
@@ -354,7 +375,7 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
 
     api.doc(
         "function",
-        "ident::orders(u: Signals, y: Signals, #{max_order, kind, delays, cross_zero_lag, validation}) -> #{orders, channels}",
+        "ident::orders(u: Signals, y: Signals, #{max_order, kind, delays, cross_zero_lag, validation, criterion}) -> #{orders, channels}",
         "Every order 1 … `max_order` (default 12) of every channel from one factorisation \
          (order-recursive least squares: the regressors of order n are a leading block of the \
          largest's, so one Cholesky factor gives every order's loss and parameters — no refit \
@@ -364,7 +385,10 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
          loss, fpe, aic, mdl, eta, stable, estimable}]} (η in %, lower is better; loss, FPE, AIC \
          and MDL on the estimation rows); `orders`: the order chosen per channel — the smallest \
          stable one whose validation η is within 10 % of the channel's best (an inverse kind's \
-         equation that diverges is never chosen). ident::arx with `order: \"auto\"` fits them.",
+         equation that diverges is never chosen); with `criterion: \"mdl\"` or \"aic\" the \
+         order of least MDL (ln V + d ln N / N) or AIC on the estimation rows instead, nothing \
+         simulated (η is then not judged) — several times faster on long records. ident::arx \
+         with `order: \"auto\"` (and the same `max_order`, `validation`, `criterion`) fits them.",
         r#"let u = excite::random(#{channels: 2, fs: 100, duration: 120, band: [0, 50], fade: 1, seed: 6});
 let sys = c2d([[0, 1, 0, 0], [-400, -4, 100, 0], [0, 0, 0, 1], [100, 0, -900, -6]],
               [[0, 0], [400, 0], [0, 0], [0, 900]], [[1, 0, 0, 0], [0, 0, 1, 0]], [[0, 0], [0, 0]], 100);
@@ -372,12 +396,14 @@ let y = sys.simulate(u);
 let s = ident::orders(u, y, #{kind: "normal", max_order: 8});
 print(s.channels[0].reason);
 let m = ident::arx(u, y, #{order: "auto", kind: "normal", max_order: 8});
-assert(m.order == s.orders && m.fit[0] < 1.0);"#,
+assert(m.order == s.orders && m.fit[0] < 1.0);
+let quick = ident::orders(u, y, #{kind: "normal", max_order: 8, criterion: "mdl"});
+print(quick.channels[0].reason);"#,
     )
     .module_fn("ident", "orders", |u: Signals, y: Signals, o: Map| -> RhaiResultOf<Map> {
         const F: &str = "ident::orders";
         let mut structure = o.clone();
-        for k in ["max_order", "validation"] {
+        for k in ["max_order", "validation", "criterion"] {
             structure.remove(k);
         }
         structure.insert("order".into(), Dynamic::from(1_i64));
@@ -386,7 +412,7 @@ assert(m.order == s.orders && m.fit[0] < 1.0);"#,
         let base = with_structure(&so, arx_options(&so)?, &u, &y)?;
         let m = ro.int_in("max_order", 1, 100)?.unwrap_or(12) as usize;
         let v = ro.f64_in("validation", 0.05, 0.9)?.unwrap_or(0.3);
-        let s = err(F, order_scan(&u, &y, &base, m, v))?;
+        let s = err(F, order_scan_by(&u, &y, &base, m, v, criterion_of(&ro)?))?;
         let big = |f: f64| if f.is_finite() { f } else { f64::MAX };
         let channels: Array = (0..s.channels.len())
             .map(|i| {
