@@ -264,7 +264,17 @@ pub fn order_scan_by(
     let half = nw.div_ceil(2);
     let rows: Vec<Vec<OrderRow>> = std::thread::scope(|s| {
         let h = s.spawn(|| (half..nw).map(one).collect::<Vec<_>>());
-        let mut a: Vec<Vec<OrderRow>> = (0..half).map(one).collect();
+        // this thread's channels told as progress once the scan runs a second
+        let mut a: Vec<Vec<OrderRow>> =
+            crate::progress::labelled("ident::orders (channels)", || {
+                (0..half)
+                    .map(|i| {
+                        let r = one(i);
+                        crate::progress::step(i + 1, half);
+                        r
+                    })
+                    .collect()
+            });
         match h.join() {
             Ok(b) => a.extend(b),
             Err(e) => std::panic::resume_unwind(e),

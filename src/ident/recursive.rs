@@ -715,6 +715,8 @@ fn run(
     let every = st.every;
     let points = st.trajectory.first().map_or(0, Vec::len);
     let end_time = st.samples + n;
+    let total_rows = (t1 - first_new) * st.channels.len();
+    let done_rows = std::sync::atomic::AtomicUsize::new(0);
     // each channel on its own (two threads): its trajectory and mean squared error
     let work = |c: &mut ChannelState| -> Result<ChannelRun, IdentError> {
         let d = c.regs.len();
@@ -795,6 +797,12 @@ fn run(
         advance(c, base + from, &mut traj);
         let mut sq = 0.0;
         for t in from..t1 {
+            // a long record tells its rows as progress: every channel's, on both threads,
+            // told from the calling thread
+            if (t - from + 1) % 65536 == 0 {
+                let done = done_rows.fetch_add(65536, std::sync::atomic::Ordering::Relaxed);
+                crate::progress::step(done + 65536, total_rows);
+            }
             let w = rows.fill(c, t, &mut ws);
             let e = step(c, &mut ws, w, lambda, 1.0);
             sq += e * e;
@@ -812,13 +820,16 @@ fn run(
     let mut results: Vec<Result<ChannelRun, IdentError>> = Vec::new();
     let half = st.channels.len().div_ceil(2);
     let (a, b) = st.channels.split_at_mut(half);
-    std::thread::scope(|s| {
-        let h = s.spawn(|| b.iter_mut().map(&work).collect::<Vec<_>>());
-        results = a.iter_mut().map(&work).collect();
-        match h.join() {
-            Ok(r) => results.extend(r),
-            Err(p) => std::panic::resume_unwind(p),
-        }
+    crate::progress::labelled("ident::recursive (rows)", || {
+        std::thread::scope(|s| {
+            let h = s.spawn(|| b.iter_mut().map(&work).collect::<Vec<_>>());
+            results = a.iter_mut().map(&work).collect();
+            match h.join() {
+                Ok(r) => results.extend(r),
+                Err(p) => std::panic::resume_unwind(p),
+            }
+        });
+        crate::progress::step(total_rows, total_rows);
     });
     let mut k = 0;
     let mut losses = Vec::with_capacity(results.len());
