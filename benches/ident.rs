@@ -213,15 +213,19 @@ fn main() {
     let (to, scan) = timed(|| order_scan(&u, &y, &normal, top, 0.3).unwrap());
     let val = |s: &Signals| s.slice_samples(cut, n).unwrap();
     let (uv, yv) = (val(&u), val(&y));
+    // the refit of order na on the rows the scan uses (those of the largest order)
+    let refit = |na: usize| {
+        let part = |s: &Signals| s.slice_samples(top - na, cut).unwrap();
+        let o = ArxOptions {
+            order: vec![na],
+            ..normal.clone()
+        };
+        arx(&part(&u), &part(&y), &o).unwrap()
+    };
     let (tr, refits) = timed(|| {
         (1..=top)
             .map(|na| {
-                let part = |s: &Signals| s.slice_samples(top - na, cut).unwrap();
-                let o = ArxOptions {
-                    order: vec![na],
-                    ..normal.clone()
-                };
-                let m = arx(&part(&u), &part(&y), &o).unwrap();
+                let m = refit(na);
                 let sim = m.simulate_with_start(&uv, Some(&yv)).unwrap();
                 let eta = reverso::metrics::eta(yv.channel(0), sim.channel(0));
                 (m, eta)
@@ -241,18 +245,7 @@ fn main() {
         .fold(0.0f64, f64::max);
     // the fits alone (MDL chooses; nothing simulated) against refitting each order
     let (tm, by_mdl) = timed(|| order_scan_by(&u, &y, &normal, top, 0.3, Criterion::Mdl).unwrap());
-    let (tf, _) = timed(|| {
-        (1..=top)
-            .map(|na| {
-                let part = |s: &Signals| s.slice_samples(top - na, cut).unwrap();
-                let o = ArxOptions {
-                    order: vec![na],
-                    ..normal.clone()
-                };
-                arx(&part(&u), &part(&y), &o).unwrap()
-            })
-            .collect::<Vec<_>>()
-    });
+    let (tf, _) = timed(|| (1..=top).map(refit).collect::<Vec<_>>());
     println!(
         "ident::orders 8 × 8, orders 1…{top}, N = {n}, the fits alone (criterion MDL): \
          order-recursive {tm:.2} s; refitting each order {tf:.2} s → ×{:.1}; MDL chooses {:?}",
