@@ -16,48 +16,18 @@
 //!
 //! Run: `cargo bench --bench ident`.
 
-use reverso::excite::{random, Psd, RandomSpec};
 use reverso::ident::orders::{order_scan, order_scan_by, Criterion};
 use reverso::ident::{arx, arx_orders, ArxOptions, Kind};
-use reverso::linalg::Mat;
-use reverso::model::StateSpace;
 use reverso::signal::Signals;
 use std::time::Instant;
+
+mod common;
+use common::chain_data;
 
 fn timed<T>(f: impl FnOnce() -> T) -> (f64, T) {
     let t = Instant::now();
     let v = f();
     (t.elapsed().as_secs_f64(), v)
-}
-
-/// A coupled m × m test structure: m masses on springs in a chain, each driven by one actuator.
-fn plant(fs: f64, m: usize) -> StateSpace {
-    let mut a = vec![vec![0.0; 2 * m]; 2 * m];
-    let mut b = vec![vec![0.0; m]; 2 * m];
-    let mut c = vec![vec![0.0; 2 * m]; m];
-    for i in 0..m {
-        let k = 4.0e3 * (1.0 + i as f64 * 0.3);
-        a[i][m + i] = 1.0;
-        a[m + i][i] = -2.0 * k;
-        a[m + i][m + i] = -6.0;
-        if i > 0 {
-            a[m + i][i - 1] = k;
-        }
-        if i + 1 < m {
-            a[m + i][i + 1] = k;
-        }
-        b[m + i][i] = 1.0;
-        c[i][i] = 1.0;
-    }
-    let d = vec![vec![0.0; m]; m];
-    StateSpace::c2d(
-        &Mat::from_rows(&a).unwrap(),
-        &Mat::from_rows(&b).unwrap(),
-        &Mat::from_rows(&c).unwrap(),
-        &Mat::from_rows(&d).unwrap(),
-        fs,
-    )
-    .unwrap()
 }
 
 /// The plain method for output channel `i` of the reversed inverse: regressor matrix and QR.
@@ -112,32 +82,8 @@ fn main() {
         large(n, m);
         return;
     }
-    let fs = 256.0;
-    let u = random(&RandomSpec {
-        channels: 8,
-        fs,
-        duration: n as f64 / fs,
-        band: (0.5, 100.0),
-        rms: vec![10.0],
-        psd: Psd::Flat,
-        seed: 7,
-        fade: 1.0,
-    })
-    .unwrap();
-    let clean = plant(fs, 8).simulate(&u).unwrap();
     // 1 % measurement noise keeps the problem well posed, as on a rig
-    let noise = random(&RandomSpec {
-        channels: 8,
-        fs,
-        duration: n as f64 / fs,
-        band: (0.0, 128.0),
-        rms: clean.rms().iter().map(|r| r * 0.01).collect(),
-        psd: Psd::Flat,
-        seed: 8,
-        fade: 0.0,
-    })
-    .unwrap();
-    let y = clean.add(&noise).unwrap();
+    let (u, y) = chain_data(8, n);
     let na = 10;
     let o = ArxOptions::least_squares(Kind::ReversedInverse, vec![na]);
     let (t, m) = timed(|| arx(&u, &y, &o).unwrap());
@@ -263,27 +209,7 @@ fn main() {
 }
 
 fn large(n: usize, m: usize) {
-    let fs = 256.0;
-    let spec = |seed: u64, rms: Vec<f64>, band: (f64, f64), fade: f64| RandomSpec {
-        channels: m,
-        fs,
-        duration: n as f64 / fs,
-        band,
-        rms,
-        psd: Psd::Flat,
-        seed,
-        fade,
-    };
-    let u = random(&spec(7, vec![10.0], (0.5, 100.0), 1.0)).unwrap();
-    let clean = plant(fs, m).simulate(&u).unwrap();
-    let noise = random(&spec(
-        8,
-        clean.rms().iter().map(|r| r * 0.01).collect(),
-        (0.0, 128.0),
-        0.0,
-    ))
-    .unwrap();
-    let y = clean.add(&noise).unwrap();
+    let (u, y) = chain_data(m, n);
     let o = ArxOptions::least_squares(Kind::ReversedInverse, vec![10]);
     let (t, model) = timed(|| arx(&u, &y, &o).unwrap());
     println!(

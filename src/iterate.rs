@@ -82,7 +82,7 @@ pub struct IterateOptions {
     /// Re-identify the model on the latest drive and response before each correction (sec.
     /// 1.4.6, 6.4.4), with these options; the new inverse is kept only if it is stable and
     /// reproduces the latest drive from the latest response better than the current one.
-    pub reidentify: Option<ArxOptions>,
+    pub reidentify: Option<Reidentify>,
     /// Re-identify before every `reidentify_every`-th correction only (1: before each).
     pub reidentify_every: usize,
     /// Re-identify on every play so far, not only the latest (sec. 1.4.6, 6.4.4, 10.2): each
@@ -96,6 +96,25 @@ pub struct IterateOptions {
     /// grows the error there every iteration; with |Q| < 1 / |1 − G_rig L| it cannot, at the
     /// price of not learning what lies outside Q's band (e_∞ ≠ 0 there). None: no Q.
     pub q_filter: Option<Band>,
+}
+
+/// How `iterate` re-identifies (sec. 1.4.6, 6.4.4).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Reidentify {
+    /// Per-channel ARX models (`ident::arx`).
+    Arx(ArxOptions),
+    /// One subspace state-space model (`ident::subspace`).
+    Subspace(crate::ident::subspace::SubspaceOptions),
+}
+
+impl Reidentify {
+    /// The ARX options, if ARX.
+    pub fn arx(&self) -> Option<&ArxOptions> {
+        match self {
+            Reidentify::Arx(a) => Some(a),
+            Reidentify::Subspace(_) => None,
+        }
+    }
 }
 
 impl Default for IterateOptions {
@@ -357,7 +376,7 @@ fn accumulated(
 }
 
 fn reidentified(
-    o: &ArxOptions,
+    o: &Reidentify,
     current: &Inverse,
     drive: &Signals,
     response: &Signals,
@@ -369,7 +388,19 @@ fn reidentified(
         Ok(r) => r,
         Err(e) => return (None, format!("re-identification at iteration {k}: {e}")),
     };
-    let model = match model.map_or_else(|| arx(drive, &response, o), Ok) {
+    // the new model, as difference equations or in state space
+    enum Fitted {
+        Arx(crate::model::arx::ArxSet),
+        Ss(crate::model::StateSpace),
+    }
+    let fitted = match (o, model) {
+        (_, Some(m)) => Ok(Fitted::Arx(m.equations())),
+        (Reidentify::Arx(a), None) => arx(drive, &response, a).map(|m| Fitted::Arx(m.equations())),
+        (Reidentify::Subspace(so), None) => {
+            crate::ident::subspace::subspace(drive, &response, so).map(|m| Fitted::Ss(m.model))
+        }
+    };
+    let fitted = match fitted {
         Ok(m) => m,
         Err(e) => {
             return (
@@ -378,11 +409,17 @@ fn reidentified(
             )
         }
     };
-    let set = model.equations();
+    let source = match &fitted {
+        Fitted::Arx(set) => Source::Arx(set),
+        Fitted::Ss(ss) => Source::StateSpace(ss),
+    };
     let inv = if let crate::invert::Realisation::Optimal(cur) = current.realisation() {
         // an optimal inverse stays optimal: the new normal model with the same options
-        let made = crate::invert::optimal::OptimalInverse::from_arx(&set, &cur.options)
-            .map_err(|e| e.to_string());
+        let made = match &fitted {
+            Fitted::Arx(set) => crate::invert::optimal::OptimalInverse::from_arx(set, &cur.options),
+            Fitted::Ss(ss) => crate::invert::optimal::OptimalInverse::new(ss, &cur.options),
+        }
+        .map_err(|e| e.to_string());
         match made {
             Ok(opt) => Inverse::from_optimal(opt, Vec::new()),
             Err(e) => {
@@ -396,7 +433,7 @@ fn reidentified(
             }
         }
     } else {
-        match auto(&[Source::Arx(&set)]) {
+        match auto(&[source]) {
             Ok(i) if i.is_stable() && i.method() != crate::invert::Method::LqServo => i,
             Ok(_) | Err(_) => {
                 return (
@@ -517,9 +554,18 @@ pub fn preflight(
     o: &IterateOptions,
 ) -> Result<Vec<f64>, IterateError> {
     let gains = preflight_rig(rig, desired, o)?;
+    if o.accumulate && matches!(o.reidentify, Some(Reidentify::Subspace(_))) {
+        return Err(IterateError::Invalid(
+            "reidentify with accumulate adds every play's lagged products to a least-squares \
+             ARX model; a subspace model is identified again on the latest play (drop \
+             accumulate, or re-identify with method \"ls\")"
+                .into(),
+        ));
+    }
     if o.accumulate
         && o.reidentify
             .as_ref()
+            .and_then(Reidentify::arx)
             .is_some_and(|r| r.method != crate::ident::Method::Ls)
     {
         return Err(IterateError::Invalid(
@@ -1061,7 +1107,8 @@ pub fn iterate(
                     lp.hold(j)?;
                     let (drive, response) = lp.pair(j)?;
                     let response = about_offset(response, z.as_ref())?;
-                    match accumulated(ro, plays_model.as_ref(), drive, &response) {
+                    let Some(ao) = ro.arx() else { break };
+                    match accumulated(ao, plays_model.as_ref(), drive, &response) {
                         Ok(m) => plays_model = Some(m),
                         Err(e) => failed = Some(e),
                     }
@@ -1485,7 +1532,7 @@ mod tests {
         let o = IterateOptions {
             max_iter: 3,
             target: 0.0,
-            reidentify: Some(opts(Kind::Normal, 2)),
+            reidentify: Some(Reidentify::Arx(opts(Kind::Normal, 2))),
             accumulate: true,
             ..Default::default()
         };
@@ -1501,7 +1548,7 @@ mod tests {
             );
         }
         let mut iv = o.clone();
-        if let Some(r) = iv.reidentify.as_mut() {
+        if let Some(Reidentify::Arx(r)) = iv.reidentify.as_mut() {
             r.method = crate::ident::Method::Iv4;
         }
         let e = preflight(&rig, &inv, &desired, &iv).unwrap_err();
@@ -1514,7 +1561,7 @@ mod tests {
         let o = IterateOptions {
             max_iter: 3,
             target: 0.0,
-            reidentify: Some(opts(Kind::Normal, 2)),
+            reidentify: Some(Reidentify::Arx(opts(Kind::Normal, 2))),
             ..Default::default()
         };
         let h = run(&mut rig, &inv, &desired, &o);
@@ -1770,7 +1817,7 @@ mod tests {
             max_iter: 3,
             target: 0.0,
             band: CorrectionBand::None,
-            reidentify: Some(opts(Kind::Normal, 2)),
+            reidentify: Some(Reidentify::Arx(opts(Kind::Normal, 2))),
             ..Default::default()
         };
         let h = run(&mut rig, &inv, &desired, &o);
@@ -1789,7 +1836,7 @@ mod tests {
         let o = IterateOptions {
             max_iter: 4,
             target: 0.0,
-            reidentify: Some(opts(Kind::Normal, 2)),
+            reidentify: Some(Reidentify::Arx(opts(Kind::Normal, 2))),
             reidentify_every: 2,
             ..Default::default()
         };
@@ -1991,7 +2038,7 @@ mod tests {
             ..Default::default()
         };
         let reidentifying = IterateOptions {
-            reidentify: Some(opts(Kind::Normal, 2)),
+            reidentify: Some(Reidentify::Arx(opts(Kind::Normal, 2))),
             reidentify_every: 2,
             gain: vec![0.8],
             ..guarded.clone()

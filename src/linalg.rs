@@ -466,6 +466,62 @@ pub fn cholesky_prefix(g: &Mat, tol: f64) -> (Mat, usize) {
     (l, d)
 }
 
+/// Accumulates the normal equations of a block of regression rows: `G += Φᵀ Φ`, `h += Φᵀ t`,
+/// for the row-major `rows × cols` matrix `phi` and the targets `t` (one per row), as one
+/// sequential GEMM (deterministic).
+pub fn accumulate_normal(g: &mut Mat, h: &mut [f64], phi: &[f64], t: &[f64], rows: usize) {
+    let cols = g.cols;
+    if rows == 0 || cols == 0 {
+        return;
+    }
+    let pm = faer::MatRef::from_row_major_slice(&phi[..rows * cols], rows, cols);
+    let mut acc = faer::MatMut::from_row_major_slice_mut(&mut g.data, cols, cols);
+    faer::linalg::matmul::matmul(
+        acc.as_mut(),
+        faer::Accum::Add,
+        pm.transpose(),
+        pm,
+        1.0,
+        faer::Par::Seq,
+    );
+    for (r, &tv) in t[..rows].iter().enumerate() {
+        if tv != 0.0 {
+            for (hj, pj) in h.iter_mut().zip(&phi[r * cols..(r + 1) * cols]) {
+                *hj += pj * tv;
+            }
+        }
+    }
+}
+
+/// The Cholesky factor `L` (lower, `G = L Lᵀ`) of a symmetric positive *semi*definite matrix,
+/// and its rank: a pivot at most `tol` × the largest diagonal entry marks a column that is, to
+/// that tolerance, a combination of the ones before; its column of `L` is left zero and the
+/// factorisation goes on. `L` is then the lower-triangular factor of the LQ decomposition of
+/// any data matrix whose Gram matrix `G` is — the R factor a subspace identification reads,
+/// without the data matrix.
+pub fn cholesky_semidefinite(g: &Mat, tol: f64) -> (Mat, usize) {
+    let d = g.rows;
+    let mut l = Mat::zeros(d, d);
+    let big = (0..d).map(|i| g.get(i, i)).fold(0.0f64, f64::max);
+    let mut rank = 0;
+    for j in 0..d {
+        let lj: Vec<f64> = l.row(j)[..j].to_vec();
+        let s = g.get(j, j) - lj.iter().map(|v| v * v).sum::<f64>();
+        if !s.is_finite() || s <= tol * big {
+            continue;
+        }
+        rank += 1;
+        let p = s.sqrt();
+        l.set(j, j, p);
+        for i in j + 1..d {
+            let li = &l.row(i)[..j];
+            let v = g.get(i, j) - li.iter().zip(&lj).map(|(a, b)| a * b).sum::<f64>();
+            l.set(i, j, v / p);
+        }
+    }
+    (l, rank)
+}
+
 /// Solves `G X = B` for a symmetric positive definite `G` by Cholesky; `None` when `G` is not
 /// numerically positive definite.
 pub fn solve_spd(g: &Mat, b: &Mat) -> Option<Mat> {

@@ -6,7 +6,9 @@
 //!     print(r.summary);
 //!
 //! Every step is a policy the script can replace in the settings map: `excite: |rig, s| ...`
-//! (→ drives), `identify: |u, y, s| ...` (→ Model), `inversion`: a policy of reverso/policies by
+//! (→ drives), `identify`: a policy of reverso/policies by name ("scan", the default; "orders";
+//! "subspace"), a named policy with its options (#{policy: "subspace", horizon: 15}) or
+//! `|u, y, s| ...` (→ Model), `inversion`: a policy of reverso/policies by
 //! name ("prefer_reversed", the default; "fig_5_2"; "frequency_domain", which needs no model, so
 //! none is identified for it; "norm_optimal"), a named policy with the options of the invert
 //! function it calls (#{policy: "frequency_domain", nfft: 2048, min_coherence: 0.8}), or
@@ -44,7 +46,7 @@ fn defaults() {
         title: "Campaign",
         folder: "",
         excite: (),
-        identify: (),
+        identify: "scan",
         inversion: "prefer_reversed",
         acceptance: (),
         require_acceptance: true,
@@ -80,13 +82,28 @@ fn default_excite(rig, s) {
                      rms: s.rms, fade: s.fade, seed: s.seed})
 }
 
-/// The default identification: an order scan (sec. 6.2) on the data, then the recommended order
-/// fitted on all of it.
-fn default_identify(u, y, s) {
-    let rows = ident::scan(u, y, #{orders: s.orders, kind: s.kind});
-    let best = rows.filter(|r| r.recommended);
-    let order = if best.is_empty() { s.orders[s.orders.len() - 1] } else { best[0].order };
-    ident::arx(u, y, #{order: order, kind: s.kind})
+/// The identification of `s` on the data: its named policy (policies::identification; "scan",
+/// the default, is the order scan of sec. 6.2, then the recommended order fitted on all of it)
+/// or its function.
+fn identify_with(u, y, s) {
+    if type_of(s.identify) == "string" || type_of(s.identify) == "map" {
+        policies::identification(s.identify, u, y, s.kind, s.orders)
+    } else {
+        s.identify.call(u, y, s)
+    }
+}
+
+/// Checks the `identify` setting before anything is played: a policy name of
+/// policies::identification_names(), #{policy: name, ..options}, or a function.
+fn check_identify(who, identify) {
+    if type_of(identify) == "string" || type_of(identify) == "map" {
+        let name = policies::policy_name(identify);
+        if !policies::identification_names().contains(name) {
+            throw `${who}: no identification policy "${name}"${policies::did_you_mean(name, policies::identification_names())}; the policies are ${policies::identification_names()} (nothing was played)`;
+        }
+    } else if type_of(identify) != "Fn" {
+        throw `${who}: setting identify is a policy name (${policies::identification_names()}), #{policy: name, ..options} or |u, y, s| -> Model, not ${type_of(identify)} (nothing was played)`;
+    }
 }
 
 /// `title` as a folder name: lower case, runs of other characters as one `_`.
@@ -124,6 +141,7 @@ fn run(rig, desired, given) {
     };
     opts.folder = folder;
     preflight(rig, desired, opts);
+    check_identify("campaign", s.identify);
     let named = type_of(s.inversion) == "string" || type_of(s.inversion) == "map";
     if named {
         let name = policies::policy_name(s.inversion);
@@ -145,13 +163,8 @@ fn run(rig, desired, given) {
     let y = rig.play(u).detrend("mean");
     // the frequency-domain policy inverts the FRF of the data: no model to identify for it
     let model_free = named && policies::policy_name(s.inversion) == "frequency_domain";
-    let model = if s.identify != () {
-        s.identify.call(u, y, s)
-    } else if model_free {
-        ()
-    } else {
-        default_identify(u, y, s)
-    };
+    let given = type_of(s.identify) != "string" || s.identify != "scan";
+    let model = if model_free && !given { () } else { identify_with(u, y, s) };
     let inv = if named {
         policies::inversion(s.inversion, model, u, y)
     } else {

@@ -61,7 +61,8 @@ fn frequency_domain(model, u, y, o) {
 
 /// Beyond the thesis: the optimal drive over the record (invert::optimal, default options; in
 /// iterate norm-optimal ILC). It needs a normal model: an inverse-kind model is re-identified as
-/// a normal one of the same orders on the same data.
+/// a normal one on the same data (ARX: of the same orders; subspace: with the same horizon and
+/// weighting, its states chosen anew).
 fn norm_optimal(model, u, y) {
     norm_optimal(model, u, y, #{})
 }
@@ -70,10 +71,51 @@ fn norm_optimal(model, u, y) {
 fn norm_optimal(model, u, y, o) {
     let normal = if model.kind == "normal" {
         model
+    } else if model.form == "subspace" {
+        let s = model.subspace;
+        ident::subspace(u, y, #{kind: "normal", horizon: s.horizon, weighting: s.weighting})
     } else {
         ident::arx(u, y, #{order: model.order, kind: "normal"})
     };
     invert::optimal(normal, o)
+}
+
+/// The identification policies by name: "scan" (the order scan of sec. 6.2 over `orders`,
+/// then ARX of the recommended order), "orders" (ident::arx with `order: "auto"`: per channel
+/// by order-recursive least squares up to the largest of `orders`), "subspace" (one
+/// state-space model by ident::subspace, its states from the canonical correlations).
+fn identification_names() {
+    ["scan", "orders", "subspace"]
+}
+
+/// The identification policy `spec` — a name of identification_names() or #{policy: name,
+/// ..options} with the options of the function it calls (e.g. #{policy: "subspace", horizon:
+/// 15}) — on drives `u` and responses `y`, for a model of `kind` with ARX orders up to those
+/// in `orders`.
+fn identification(spec, u, y, kind, orders) {
+    let name = policy_name(spec);
+    let o = policy_options(spec);
+    switch name {
+        "scan" => {
+            let so = #{orders: orders, kind: kind};
+            so.mixin(o);
+            let rows = ident::scan(u, y, so);
+            let best = rows.filter(|r| r.recommended);
+            let order = if best.is_empty() { so.orders[so.orders.len() - 1] } else { best[0].order };
+            ident::arx(u, y, #{order: order, kind: so.kind})
+        }
+        "orders" => {
+            let ao = #{order: "auto", kind: kind, max_order: orders[orders.len() - 1]};
+            ao.mixin(o);
+            ident::arx(u, y, ao)
+        }
+        "subspace" => {
+            let so = #{kind: kind};
+            so.mixin(o);
+            ident::subspace(u, y, so)
+        }
+        _ => throw `policies::identification: no policy "${name}"${did_you_mean(name, identification_names())}; the policies are ${identification_names()}`
+    }
 }
 
 /// The inversion policies by name.

@@ -50,7 +50,7 @@ fn defaults() {
         orders: [2, 4, 6, 8, 10, 12],
         kind: "reversed_inverse",
         excite: (),
-        identify: (),
+        identify: "scan",
         inversion: "prefer_reversed",
         iteration: #{max_iter: 5, target: 3.0},
         acceptance: (),
@@ -163,6 +163,9 @@ fn run(rig, events, given) {
         po.folder = join(folder, mine[i].name);
         preflight(rig, mine[i].desired, po);
     }
+    if s.model == () {
+        campaign::check_identify("schedule", s.identify);
+    }
     let named = type_of(s.inversion) == "string" || type_of(s.inversion) == "map";
     if named {
         let name = policies::policy_name(s.inversion);
@@ -181,11 +184,11 @@ fn run(rig, events, given) {
         let model_free = named && policies::policy_name(s.inversion) == "frequency_domain";
         if model == () || model_free {
             let cs = #{duration: s.duration, rms: s.rms, band: s.band, seed: s.seed, fade: s.fade,
-                       orders: s.orders, kind: s.kind};
+                       orders: s.orders, kind: s.kind, identify: s.identify};
             u = rig.within_limits(if s.excite == () { campaign::default_excite(rig, cs) } else { s.excite.call(rig, cs) });
             y = rig.play(u).detrend("mean");
             if !model_free && model == () {
-                model = if s.identify == () { campaign::default_identify(u, y, cs) } else { s.identify.call(u, y, cs) };
+                model = campaign::identify_with(u, y, cs);
             }
         }
         inv = if named { policies::inversion(s.inversion, model, u, y) } else { s.inversion.call(model, u, y) };
@@ -523,7 +526,7 @@ fn play(rig, sched, given) {
                         // the rig as it is now, from this play: every other event's drive
                         // corrected by what the new model predicts it gives
                         let cs = sched.settings;
-                        let model = if cs.identify == () { campaign::default_identify(u, y, cs) } else { cs.identify.call(u, y, cs) };
+                        let model = campaign::identify_with(u, y, cs);
                         let named = type_of(cs.inversion) == "string" || type_of(cs.inversion) == "map";
                         inv = if named { policies::inversion(cs.inversion, model, u, y) } else { cs.inversion.call(model, u, y) };
                         let m = inv.source();

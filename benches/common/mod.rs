@@ -3,9 +3,11 @@
 
 #![allow(dead_code)]
 
+use reverso::excite::{random, Psd, RandomSpec};
 use reverso::linalg::Mat;
 use reverso::model::arx::{ArxSet, Equation, Lagged};
-use reverso::model::Kind;
+use reverso::model::{Kind, StateSpace};
+use reverso::signal::Signals;
 
 /// A linear congruential generator (Knuth's MMIX constants): uniform in [−0.5, 0.5).
 pub struct Lcg(pub u64);
@@ -118,4 +120,61 @@ pub fn rig_like_set(outputs: usize, na: usize, seed: u64) -> ArxSet {
         }
     }
     set
+}
+
+/// A coupled m × m test structure: m masses on springs in a chain, each driven by one actuator.
+pub fn plant(fs: f64, m: usize) -> StateSpace {
+    let mut a = vec![vec![0.0; 2 * m]; 2 * m];
+    let mut b = vec![vec![0.0; m]; 2 * m];
+    let mut c = vec![vec![0.0; 2 * m]; m];
+    for i in 0..m {
+        let k = 4.0e3 * (1.0 + i as f64 * 0.3);
+        a[i][m + i] = 1.0;
+        a[m + i][i] = -2.0 * k;
+        a[m + i][m + i] = -6.0;
+        if i > 0 {
+            a[m + i][i - 1] = k;
+        }
+        if i + 1 < m {
+            a[m + i][i + 1] = k;
+        }
+        b[m + i][i] = 1.0;
+        c[i][i] = 1.0;
+    }
+    let d = vec![vec![0.0; m]; m];
+    StateSpace::c2d(
+        &Mat::from_rows(&a).unwrap(),
+        &Mat::from_rows(&b).unwrap(),
+        &Mat::from_rows(&c).unwrap(),
+        &Mat::from_rows(&d).unwrap(),
+        fs,
+    )
+    .unwrap()
+}
+
+/// Drives (flat random, 10 RMS, 0.5 … 100 Hz at 256 Hz) and 1 %-noisy responses of the m × m
+/// chain plant, `n` samples.
+pub fn chain_data(m: usize, n: usize) -> (Signals, Signals) {
+    let fs = 256.0;
+    let spec = |seed: u64, rms: Vec<f64>, band: (f64, f64), fade: f64| RandomSpec {
+        channels: m,
+        fs,
+        duration: n as f64 / fs,
+        band,
+        rms,
+        psd: Psd::Flat,
+        seed,
+        fade,
+    };
+    let u = random(&spec(7, vec![10.0], (0.5, 100.0), 1.0)).unwrap();
+    let clean = plant(fs, m).simulate(&u).unwrap();
+    let noise = random(&spec(
+        8,
+        clean.rms().iter().map(|r| r * 0.01).collect(),
+        (0.0, 128.0),
+        0.0,
+    ))
+    .unwrap();
+    let y = clean.add(&noise).unwrap();
+    (u, y)
 }

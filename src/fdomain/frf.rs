@@ -138,6 +138,38 @@ impl Frf {
     pub fn lines(&self) -> usize {
         self.f.len()
     }
+    /// The responses this FRF gives for drives `u` (m channels at its fs): every frame of
+    /// `nfft` samples (periodic Hann, 50 % overlap, Σ w = 1) transformed, multiplied by H line
+    /// by line and added back — the FRF as a filter (thesis sec. 10.2's simulation of a
+    /// frequency-domain model). Impulse responses longer than a frame are cut.
+    pub fn simulate(&self, u: &Signals) -> Result<Signals, FdomainError> {
+        let (m, p) = (self.inputs(), self.outputs());
+        if u.channels() != m {
+            return Err(FdomainError::Invalid(format!(
+                "the FRF has {m} drives but the signals have {} channels",
+                u.channels()
+            )));
+        }
+        if (u.fs() - self.fs).abs() > 1e-9 * self.fs {
+            return Err(FdomainError::Invalid(format!(
+                "the drives are at {} Hz but the FRF was measured at {} Hz",
+                u.fs(),
+                self.fs
+            )));
+        }
+        let used = vec![true; self.lines()];
+        let data = super::inverse::LineFilter {
+            lines: &self.h,
+            used: &used,
+            outs: p,
+            ins: m,
+            nfft: self.nfft,
+        }
+        .frames(u);
+        Signals::from_channel_major(u.fs(), self.outputs.clone(), vec![String::new(); p], data)
+            .map_err(FdomainError::from)
+    }
+
     /// Line spacing, Hz.
     pub fn df(&self) -> f64 {
         self.fs / self.nfft as f64

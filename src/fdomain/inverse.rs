@@ -136,6 +136,132 @@ pub struct FrfInverse {
     pub lambda: Vec<f64>,
 }
 
+/// A per-line matrix applied to signals by overlap-add: the FRF inverse's H⁺ (responses to
+/// drives) or the FRF's own H (drives to responses, `Frf::simulate`).
+pub(crate) struct LineFilter<'a> {
+    /// Per line, row-major `outs × ins`.
+    pub lines: &'a [C64],
+    /// Lines applied (the others give nothing).
+    pub used: &'a [bool],
+    /// Output and input channels.
+    pub outs: usize,
+    pub ins: usize,
+    /// Frame length (the FRF's segment length).
+    pub nfft: usize,
+}
+
+impl LineFilter<'_> {
+    /// Overlap-add over periodic-Hann frames at 50 % (Σ w = 1). The frames are shared between
+    /// two threads in two fixed halves; each adds into a buffer covering only the samples its
+    /// frames touch, and the two are summed where they overlap: the same bits on any machine.
+    pub(crate) fn frames(&self, desired: &Signals) -> Vec<f64> {
+        let n = desired.len();
+        let m = self.outs;
+        let nfft = self.nfft as isize;
+        let hop = nfft / 2;
+        // frames start half a frame before the record so every sample is covered twice
+        let starts: Vec<isize> = (0..)
+            .map(|t| -hop + t * hop)
+            .take_while(|s| *s < n as isize)
+            .collect();
+        let mid = starts.len() / 2;
+        let (a, b) = starts.split_at(mid);
+        // sample ranges: a's frames end before `split + nfft`, b's begin at `split`
+        let split = b.first().map_or(n, |s| (*s).max(0) as usize).min(n);
+        let a_end = (split + nfft as usize).min(n);
+        let (first, second) = std::thread::scope(|sc| {
+            let h = sc.spawn(|| self.frames_into(desired, b, split, n));
+            (self.frames_into(desired, a, 0, a_end), h.join())
+        });
+        // a panicking worker would be a programming error; its half is then recomputed here
+        let second = second.unwrap_or_else(|_| self.frames_into(desired, b, split, n));
+        let (la, lb) = (a_end, n - split);
+        let mut out = Vec::with_capacity(m * n);
+        for d in 0..m {
+            let fa = &first[d * la..(d + 1) * la];
+            let fb = &second[d * lb..(d + 1) * lb];
+            out.extend_from_slice(&fa[..split]);
+            out.extend(fa[split..].iter().zip(fb).map(|(x, y)| x + y));
+            out.extend_from_slice(&fb[a_end - split..]);
+        }
+        out
+    }
+
+    /// The frames at `starts` added into a buffer of samples `lo..hi` (channel-major).
+    fn frames_into(&self, desired: &Signals, starts: &[isize], lo: usize, hi: usize) -> Vec<f64> {
+        let (m, p) = (self.outs, self.ins);
+        let nfft = self.nfft;
+        let nf = nfft / 2 + 1;
+        let n = desired.len();
+        let w = window(Window::Hann, nfft);
+        let mut planner = RealFftPlanner::<f64>::new();
+        let fwd = planner.plan_fft_forward(nfft);
+        let inv = planner.plan_fft_inverse(nfft);
+        let zero = C64::new(0.0, 0.0);
+        let mut spec = vec![vec![zero; nf]; p];
+        let mut out_spec = vec![vec![zero; nf]; m];
+        let mut seg = vec![0.0; nfft];
+        let mut col = vec![zero; p];
+        let mut scratch = vec![zero; fwd.get_scratch_len().max(inv.get_scratch_len())];
+        let len = hi - lo;
+        // written, not calloc'ed: the pages are touched once, by this thread
+        let mut out = Vec::with_capacity(m * len);
+        out.resize(m * len, 0.0);
+        let chans: Vec<&[f64]> = desired.iter_channels().collect();
+        let scale = 1.0 / nfft as f64;
+        for &start in starts {
+            for (c, x) in chans.iter().enumerate() {
+                for (i, v) in seg.iter_mut().enumerate() {
+                    let t = start + i as isize;
+                    *v = if t >= 0 && (t as usize) < n {
+                        x[t as usize] * w[i]
+                    } else {
+                        0.0
+                    };
+                }
+                // lengths are consistent by construction
+                let _ = fwd.process_with_scratch(&mut seg, &mut spec[c], &mut scratch);
+            }
+            // per line, all drives at once: U_k = H⁺_k X_k
+            for k in 0..nf {
+                if !self.used[k] {
+                    for o in out_spec.iter_mut() {
+                        o[k] = zero;
+                    }
+                    continue;
+                }
+                for (cv, s) in col.iter_mut().zip(&spec) {
+                    *cv = s[k];
+                }
+                let hk = &self.lines[k * m * p..(k + 1) * m * p];
+                for (d, o) in out_spec.iter_mut().enumerate() {
+                    o[k] = hk[d * p..(d + 1) * p]
+                        .iter()
+                        .zip(&col)
+                        .map(|(h, x)| h * x)
+                        .sum();
+                }
+            }
+            for (d, os) in out_spec.iter_mut().enumerate() {
+                // a real signal's DC and Nyquist lines are real
+                os[0].im = 0.0;
+                if nfft.is_multiple_of(2) {
+                    os[nf - 1].im = 0.0;
+                }
+                let _ = inv.process_with_scratch(os, &mut seg, &mut scratch);
+                let o = &mut out[d * len..(d + 1) * len];
+                for (i, v) in seg.iter().enumerate() {
+                    let t = start + i as isize;
+                    if t >= lo as isize && (t as usize) < hi {
+                        o[t as usize - lo] += v * scale;
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
 impl FrfInverse {
     /// Inverts `frf` line by line.
     pub fn new(frf: Frf, o: &InverseOptions) -> Result<FrfInverse, FdomainError> {
@@ -256,7 +382,14 @@ impl FrfInverse {
             )));
         }
         let data = match self.options.mode {
-            DriveMode::Frames => self.frames(desired),
+            DriveMode::Frames => LineFilter {
+                lines: &self.hinv,
+                used: &self.used,
+                outs: m,
+                ins: p,
+                nfft: self.frf.nfft,
+            }
+            .frames(desired),
             DriveMode::Whole { taper } => self.whole(desired, taper),
         };
         Signals::from_channel_major(
@@ -266,116 +399,6 @@ impl FrfInverse {
             data,
         )
         .map_err(FdomainError::from)
-    }
-
-    /// Overlap-add over periodic-Hann frames at 50 % (Σ w = 1). The frames are shared between
-    /// two threads in two fixed halves; each adds into a buffer covering only the samples its
-    /// frames touch, and the two are summed where they overlap: the same bits on any machine.
-    fn frames(&self, desired: &Signals) -> Vec<f64> {
-        let n = desired.len();
-        let m = self.frf.inputs();
-        let nfft = self.frf.nfft as isize;
-        let hop = nfft / 2;
-        // frames start half a frame before the record so every sample is covered twice
-        let starts: Vec<isize> = (0..)
-            .map(|t| -hop + t * hop)
-            .take_while(|s| *s < n as isize)
-            .collect();
-        let mid = starts.len() / 2;
-        let (a, b) = starts.split_at(mid);
-        // sample ranges: a's frames end before `split + nfft`, b's begin at `split`
-        let split = b.first().map_or(n, |s| (*s).max(0) as usize).min(n);
-        let a_end = (split + nfft as usize).min(n);
-        let (first, second) = std::thread::scope(|sc| {
-            let h = sc.spawn(|| self.frames_into(desired, b, split, n));
-            (self.frames_into(desired, a, 0, a_end), h.join())
-        });
-        // a panicking worker would be a programming error; its half is then recomputed here
-        let second = second.unwrap_or_else(|_| self.frames_into(desired, b, split, n));
-        let (la, lb) = (a_end, n - split);
-        let mut out = Vec::with_capacity(m * n);
-        for d in 0..m {
-            let fa = &first[d * la..(d + 1) * la];
-            let fb = &second[d * lb..(d + 1) * lb];
-            out.extend_from_slice(&fa[..split]);
-            out.extend(fa[split..].iter().zip(fb).map(|(x, y)| x + y));
-            out.extend_from_slice(&fb[a_end - split..]);
-        }
-        out
-    }
-
-    /// The frames at `starts` added into a buffer of samples `lo..hi` (channel-major).
-    fn frames_into(&self, desired: &Signals, starts: &[isize], lo: usize, hi: usize) -> Vec<f64> {
-        let (m, p) = (self.frf.inputs(), self.frf.outputs());
-        let nfft = self.frf.nfft;
-        let nf = nfft / 2 + 1;
-        let n = desired.len();
-        let w = window(Window::Hann, nfft);
-        let mut planner = RealFftPlanner::<f64>::new();
-        let fwd = planner.plan_fft_forward(nfft);
-        let inv = planner.plan_fft_inverse(nfft);
-        let zero = C64::new(0.0, 0.0);
-        let mut spec = vec![vec![zero; nf]; p];
-        let mut out_spec = vec![vec![zero; nf]; m];
-        let mut seg = vec![0.0; nfft];
-        let mut col = vec![zero; p];
-        let mut scratch = vec![zero; fwd.get_scratch_len().max(inv.get_scratch_len())];
-        let len = hi - lo;
-        // written, not calloc'ed: the pages are touched once, by this thread
-        let mut out = Vec::with_capacity(m * len);
-        out.resize(m * len, 0.0);
-        let chans: Vec<&[f64]> = desired.iter_channels().collect();
-        let scale = 1.0 / nfft as f64;
-        for &start in starts {
-            for (c, x) in chans.iter().enumerate() {
-                for (i, v) in seg.iter_mut().enumerate() {
-                    let t = start + i as isize;
-                    *v = if t >= 0 && (t as usize) < n {
-                        x[t as usize] * w[i]
-                    } else {
-                        0.0
-                    };
-                }
-                // lengths are consistent by construction
-                let _ = fwd.process_with_scratch(&mut seg, &mut spec[c], &mut scratch);
-            }
-            // per line, all drives at once: U_k = H⁺_k X_k
-            for k in 0..nf {
-                if !self.used[k] {
-                    for o in out_spec.iter_mut() {
-                        o[k] = zero;
-                    }
-                    continue;
-                }
-                for (cv, s) in col.iter_mut().zip(&spec) {
-                    *cv = s[k];
-                }
-                let hk = &self.hinv[k * m * p..(k + 1) * m * p];
-                for (d, o) in out_spec.iter_mut().enumerate() {
-                    o[k] = hk[d * p..(d + 1) * p]
-                        .iter()
-                        .zip(&col)
-                        .map(|(h, x)| h * x)
-                        .sum();
-                }
-            }
-            for (d, os) in out_spec.iter_mut().enumerate() {
-                // a real signal's DC and Nyquist lines are real
-                os[0].im = 0.0;
-                if nfft.is_multiple_of(2) {
-                    os[nf - 1].im = 0.0;
-                }
-                let _ = inv.process_with_scratch(os, &mut seg, &mut scratch);
-                let o = &mut out[d * len..(d + 1) * len];
-                for (i, v) in seg.iter().enumerate() {
-                    let t = start + i as isize;
-                    if t >= lo as isize && (t as usize) < hi {
-                        o[t as usize - lo] += v * scale;
-                    }
-                }
-            }
-        }
-        out
     }
 
     /// One transform of the whole record, tapered and zero padded; H⁺ interpolated linearly

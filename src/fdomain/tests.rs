@@ -365,3 +365,25 @@ fn the_wiener_rule_chooses_lambda_near_the_best_swept_one() {
         assert!(auto.lambda[top] > 1.0, "{}", auto.lambda[top]);
     }
 }
+
+/// The FRF as a filter (`Frf::simulate`): the responses it gives for the drives it was measured
+/// with are the system's to within the frames' truncation and the estimate's spread (its
+/// impulse response dies within a tenth of the 10 s frames), and a wrong channel count is
+/// refused.
+#[test]
+fn the_frf_simulates_the_responses_of_the_system_it_was_measured_on() {
+    let sys = plant();
+    let u = noise(2, 200.0, (0.0, 50.0), 1.0, 3);
+    let y = sys.simulate(&u).unwrap();
+    let frf = Frf::estimate(&u, &y, &opts(1000, Estimator::H1)).unwrap();
+    let sim = frf.simulate(&u).unwrap();
+    assert_eq!(sim.names(), y.names());
+    // away from the ends (the first and last half frame lack their overlap partner's start)
+    let (a, b) = (500, y.len() - 500);
+    for c in 0..3 {
+        let e = crate::metrics::eta(&y.channel(c)[a..b], &sim.channel(c)[a..b]);
+        assert!(e < 1.0, "response {c}: η {e} %");
+    }
+    let e = frf.simulate(&y).unwrap_err().to_string();
+    assert!(e.contains("2 drives"), "{e}");
+}

@@ -25,6 +25,7 @@ pub mod iv;
 pub mod lagcorr;
 pub mod orders;
 pub mod recursive;
+pub mod subspace;
 
 use crate::linalg::{solve_spd, symmetric_eigen, Mat};
 use crate::signal::Signals;

@@ -57,6 +57,9 @@ pub struct OrderScan {
     pub chosen: Vec<usize>,
     /// Why, per channel.
     pub reasons: Vec<String>,
+    /// For an inverse kind, what the check of the combined MIMO inverse found (its poles,
+    /// sec. 5.8): empty for a normal model.
+    pub inverse: String,
 }
 
 /// Scans orders 1 … `max_order` of every channel of `base`'s kind (its delay and c terms; its
@@ -339,12 +342,209 @@ pub fn order_scan_by(
             }
         }
     }
+    let (chosen, inverse) = if normal {
+        (chosen, String::new())
+    } else {
+        stable_inverse(u, y, base, &rows, chosen, criterion)?
+    };
     Ok(OrderScan {
         channels: names,
         rows,
         chosen,
         reasons,
+        inverse,
     })
+}
+
+/// The thesis' FRF prior for the orders (sec. 10.2, "Model Order Estimation"): a
+/// frequency-domain model of good coherence is fitted first, the data it simulates stand in for
+/// the measurement, the orders are estimated on them, and the final model is then identified on
+/// the measured data with those orders.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrfPrior {
+    /// Segment length of the FRF (Welch, Hann, 50 % overlap).
+    pub nfft: usize,
+    /// The least mean multiple coherence of any response over the lines from the first above
+    /// DC to 0.4 fs; below it the FRF is refused (it would not describe the rig).
+    pub min_coherence: f64,
+}
+
+/// `order_scan_by` on the data an FRF of `u` and `y` simulates (`FrfPrior`): for a normal
+/// model the responses the FRF gives for the measured drives, for an inverse kind the drives
+/// the FRF's inverse gives for the measured responses (the thesis' two routes). Returns the scan
+/// and a line on the FRF (its resolution and coherence).
+pub fn order_scan_frf(
+    u: &Signals,
+    y: &Signals,
+    base: &ArxOptions,
+    max_order: usize,
+    validation: f64,
+    criterion: Criterion,
+    prior: &FrfPrior,
+) -> Result<(OrderScan, String), IdentError> {
+    use crate::fdomain::{Frf, FrfInverse, FrfOptions, InverseOptions};
+    check_data(u, y)?;
+    let fail = |e: crate::fdomain::FdomainError| {
+        IdentError::Invalid(format!("the FRF prior of the orders: {e}"))
+    };
+    if prior.nfft < 16 || prior.nfft * 4 > u.len() {
+        return Err(IdentError::Invalid(format!(
+            "the FRF prior of the orders: segments of {} samples need 16 … {} (a quarter of the \
+             record, for averaging)",
+            prior.nfft,
+            u.len() / 4
+        )));
+    }
+    let mut fo = FrfOptions::default();
+    fo.welch.nfft = prior.nfft;
+    let frf = Frf::estimate(u, y, &fo).map_err(fail)?;
+    let coh = frf.multiple_coherence().map_err(fail)?;
+    let p = frf.outputs();
+    let top = 0.4 * frf.fs;
+    let lines: Vec<usize> = (1..frf.lines()).filter(|&k| frf.f[k] <= top).collect();
+    let mean: Vec<f64> = (0..p)
+        .map(|j| lines.iter().map(|&k| coh[k * p + j]).sum::<f64>() / lines.len().max(1) as f64)
+        .collect();
+    let (worst, at) =
+        mean.iter().enumerate().fold(
+            (f64::INFINITY, 0),
+            |(w, a), (j, &c)| if c < w { (c, j) } else { (w, a) },
+        );
+    if worst < prior.min_coherence {
+        return Err(IdentError::Invalid(format!(
+            "the FRF prior of the orders: response `{}` has a mean multiple coherence of {worst:.3} \
+             up to 0.4 fs, below {} — the FRF does not describe the rig there; excite longer or \
+             harder, use fewer lines (smaller nfft), or choose the orders from the data \
+             (drop prior)",
+            frf.outputs[at], prior.min_coherence
+        )));
+    }
+    let (su, sy) = if base.kind == Kind::Normal {
+        (u.clone(), frf.simulate(u).map_err(fail)?)
+    } else {
+        let io = InverseOptions {
+            min_coherence: 0.0,
+            ..InverseOptions::default()
+        };
+        let drives = FrfInverse::new(frf.clone(), &io)
+            .map_err(fail)?
+            .drives(y)
+            .map_err(fail)?;
+        (drives.with_names(u.names().to_vec())?, y.clone())
+    };
+    let scan = order_scan_by(&su, &sy, base, max_order, validation, criterion)?;
+    let line = format!(
+        "orders estimated on the {} the FRF (nfft {}, {} segments; mean multiple coherence \
+         {:.3} … {:.3} up to 0.4 fs) simulates from the measured {}",
+        if base.kind == Kind::Normal {
+            "responses"
+        } else {
+            "drives"
+        },
+        frf.nfft,
+        frf.segments,
+        worst,
+        mean.iter().cloned().fold(0.0f64, f64::max),
+        if base.kind == Kind::Normal {
+            "drives"
+        } else {
+            "responses"
+        }
+    );
+    Ok((scan, line))
+}
+
+/// The largest pole modulus of the MIMO model that `orders` fit on the whole record (App. B /
+/// C combination), or infinity where it cannot be formed.
+fn combined_radius(u: &Signals, y: &Signals, base: &ArxOptions, orders: &[usize]) -> f64 {
+    let o = ArxOptions {
+        order: orders.to_vec(),
+        method: super::Method::Ls,
+        b_structure: None,
+        auto_delay: None,
+        ..base.clone()
+    };
+    super::arx(u, y, &o)
+        .ok()
+        .and_then(|m| m.equations().to_state_space().ok())
+        .and_then(|(ss, _)| ss.poles().ok())
+        .map_or(f64::INFINITY, |p| {
+            p.iter().map(|z| z.abs()).fold(0.0f64, f64::max)
+        })
+}
+
+/// An inverse kind's orders checked as one MIMO model (sec. 5.8: the inverse is used as it is,
+/// so all its poles must lie inside the unit circle — each channel's equation stable on its own
+/// with the other outputs as measured does not make the coupled set stable). When the chosen
+/// set is not, up to three further candidates of each channel (its next-best orders by the
+/// criterion, stable on their own) are tried one channel at a time; the first stable set wins.
+fn stable_inverse(
+    u: &Signals,
+    y: &Signals,
+    base: &ArxOptions,
+    rows: &[Vec<OrderRow>],
+    chosen: Vec<usize>,
+    criterion: Criterion,
+) -> Result<(Vec<usize>, String), IdentError> {
+    let r0 = combined_radius(u, y, base, &chosen);
+    if r0 < 1.0 {
+        return Ok((
+            chosen,
+            format!(
+                "the combined inverse of these orders is stable (largest pole modulus {r0:.4})"
+            ),
+        ));
+    }
+    let score = |r: &OrderRow| match criterion {
+        Criterion::Eta => r.eta,
+        Criterion::Mdl => r.mdl,
+        Criterion::Aic => r.aic,
+    };
+    let candidates: Vec<Vec<usize>> = rows
+        .iter()
+        .zip(&chosen)
+        .map(|(rs, &c)| {
+            let mut ok: Vec<&OrderRow> = rs
+                .iter()
+                .filter(|r| {
+                    r.estimable && r.order != c && (criterion != Criterion::Eta || r.stable)
+                })
+                .collect();
+            ok.sort_by(|a, b| score(a).total_cmp(&score(b)));
+            ok.iter().take(3).map(|r| r.order).collect()
+        })
+        .collect();
+    let mut tried = 0;
+    for round in 0..3 {
+        for (i, cand) in candidates.iter().enumerate() {
+            let Some(&alt) = cand.get(round) else {
+                continue;
+            };
+            let mut set = chosen.clone();
+            set[i] = alt;
+            tried += 1;
+            let r = combined_radius(u, y, base, &set);
+            if r < 1.0 {
+                return Ok((
+                    set,
+                    format!(
+                        "the combined inverse of the per-channel orders {chosen:?} is unstable \
+                         (largest pole modulus {r0:.4}); channel {} at order {alt} instead makes \
+                         it stable ({r:.4}, {tried} alternatives tried)",
+                        i + 1
+                    ),
+                ));
+            }
+        }
+    }
+    Ok((
+        chosen,
+        format!(
+            "the combined inverse is unstable at these orders (largest pole modulus {r0:.4}) and \
+             at the {tried} alternatives tried; use a normal model with invert::auto (its \
+             fallbacks: the LQ servo-controller, the optimal inverse) or another kind"
+        ),
+    ))
 }
 
 /// Channel `w`'s equation (regressors `regs`, parameters `theta`) simulated in model time on
@@ -407,15 +607,11 @@ mod tests {
     use crate::ident::arx;
     use crate::ident::tests::{drive, opts};
 
-    /// Two channels of known orders 2 and 4 (coupled, 1 % equation noise): the scan chooses 2
-    /// and 4 (by validation η, and by MDL); every estimable order's loss equals a refit of that order on the same rows (to
-    /// 1e-8 relative); orders above the true one are no better on validation beyond the noise.
-    #[test]
-    fn known_orders_are_found_and_each_order_is_its_refit() {
-        let n = 20000;
-        let u = drive(2, n, 21);
-        let e = drive(2, n, 22);
+    /// Two coupled channels of orders 2 and 4 driven by `u`, with 1 % of `e` as equation noise.
+    fn of_orders_2_and_4(u: &Signals, e: Option<&Signals>) -> Signals {
+        let n = u.len();
         let (u0, u1) = (u.channel(0), u.channel(1));
+        let noise = |c: usize, k: usize| e.map_or(0.0, |e| 0.01 * e.channel(c)[k]);
         let mut y = vec![vec![0.0; n]; 2];
         for k in 4..n {
             y[0][k] = 1.2 * y[0][k - 1] - 0.5 * y[0][k - 2]
@@ -423,15 +619,25 @@ mod tests {
                 + 0.2 * u0[k - 1]
                 + 0.1 * u1[k - 1]
                 + 0.05 * y[1][k - 1]
-                + 0.01 * e.channel(0)[k];
+                + noise(0, k);
             y[1][k] = 0.9 * y[1][k - 1] - 0.3 * y[1][k - 2] + 0.2 * y[1][k - 3]
                 - 0.25 * y[1][k - 4]
                 + 0.4 * u1[k]
                 - 0.2 * u1[k - 3]
                 + 0.3 * u0[k - 4]
-                + 0.01 * e.channel(1)[k];
+                + noise(1, k);
         }
-        let y = Signals::from_channels(100.0, y, Some(vec!["y1".into(), "y2".into()])).unwrap();
+        Signals::from_channels(100.0, y, Some(vec!["y1".into(), "y2".into()])).unwrap()
+    }
+
+    /// Two channels of known orders 2 and 4 (coupled, 1 % equation noise): the scan chooses 2
+    /// and 4 (by validation η, and by MDL); every estimable order's loss equals a refit of that order on the same rows (to
+    /// 1e-8 relative); orders above the true one are no better on validation beyond the noise.
+    #[test]
+    fn known_orders_are_found_and_each_order_is_its_refit() {
+        let n = 20000;
+        let u = drive(2, n, 21);
+        let y = of_orders_2_and_4(&u, Some(&drive(2, n, 22)));
         let s = order_scan(&u, &y, &opts(Kind::Normal, 1), 8, 0.3).unwrap();
         assert_eq!(s.chosen, vec![2, 4], "{:?}", s.reasons);
         // MDL's penalty (d ln N / N) finds them too, without a simulation; AIC's smaller one
@@ -470,6 +676,42 @@ mod tests {
                 assert!((a - b).abs() < 1e-6 * b, "order {order} ch {i}: {a} vs {b}");
             }
         }
+    }
+
+    /// The FRF prior (sec. 10.2): on the responses a coherent FRF simulates, the known orders
+    /// 2 and 4 are found as on the data; responses unrelated to the drives (coherence near 0)
+    /// are refused with the fix.
+    #[test]
+    fn the_frf_prior_finds_the_orders_and_refuses_an_incoherent_frf() {
+        let n = 20000;
+        let u = drive(2, n, 41);
+        let y = of_orders_2_and_4(&u, None);
+        let prior = FrfPrior {
+            nfft: 512,
+            min_coherence: 0.5,
+        };
+        let scan = |y: &Signals| {
+            order_scan_frf(
+                &u,
+                y,
+                &opts(Kind::Normal, 1),
+                8,
+                0.3,
+                Criterion::Eta,
+                &prior,
+            )
+        };
+        let (s, line) = scan(&y).unwrap();
+        assert_eq!(s.chosen, vec![2, 4], "{:?} {line}", s.reasons);
+        assert!(
+            line.contains("nfft 512") && line.contains("coherence"),
+            "{line}"
+        );
+        let e = scan(&drive(2, n, 42)).unwrap_err().to_string();
+        assert!(
+            e.contains("mean multiple coherence") && e.contains("drop prior"),
+            "{e}"
+        );
     }
 
     /// Inverse kinds scan too: a forward inverse with its advance (look-ahead regressors) and
@@ -513,6 +755,25 @@ mod tests {
                     s.reasons
                 );
             }
+            // the combined inverse is checked, and what the check says is what the model is
+            o.order = s.chosen.clone();
+            let m = arx(&u, &y, &o).unwrap();
+            let (ss, _) = m.equations().to_state_space().unwrap();
+            let radius = ss
+                .poles()
+                .unwrap()
+                .iter()
+                .map(|z| z.abs())
+                .fold(0.0f64, f64::max);
+            assert!(radius < 1.0, "{kind:?}: {}", s.inverse);
+            assert!(
+                s.inverse.contains("is stable") && s.inverse.contains(&format!("{radius:.4}")),
+                "{}",
+                s.inverse
+            );
         }
+        // a normal model is not checked
+        let s = order_scan(&u, &y, &opts(Kind::Normal, 1), 6, 0.3).unwrap();
+        assert!(s.inverse.is_empty());
     }
 }

@@ -1290,6 +1290,33 @@ pub fn bars(
     ylabel: &str,
     path: &Path,
 ) -> Result<(), ReportError> {
+    bars_drawn(labels, values, reference, band, None, title, ylabel, path)
+}
+
+/// `bars` of which the first `kept` are what was kept (e.g. a model's states among its
+/// singular values): those in the main colour, the rest in grey, the legend saying which.
+pub fn bars_kept(
+    labels: &[String],
+    values: &[f64],
+    kept: (usize, &str, &str),
+    title: &str,
+    ylabel: &str,
+    path: &Path,
+) -> Result<(), ReportError> {
+    bars_drawn(labels, values, None, None, Some(kept), title, ylabel, path)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn bars_drawn(
+    labels: &[String],
+    values: &[f64],
+    reference: Option<f64>,
+    band: Option<(f64, f64)>,
+    kept: Option<(usize, &str, &str)>,
+    title: &str,
+    ylabel: &str,
+    path: &Path,
+) -> Result<(), ReportError> {
     if labels.is_empty() || labels.len() != values.len() {
         return Err(ReportError::Invalid(format!(
             "{} labels for {} values",
@@ -1310,7 +1337,9 @@ pub fn bars(
         * 1.18;
     let n = labels.len();
     // many bars: narrower, labels turned, values left out past 40
-    let width = (1400u32).max(40 * n as u32).min(8000);
+    // kept bars carry their value inside: wider slots
+    let per_bar = if kept.is_some() { 64 } else { 40 };
+    let width = (1400u32).max(per_bar * n as u32).min(8000);
     let tmp = png_beside(path)?;
     {
         let root = BitMapBackend::new(&tmp, (width, 800)).into_drawing_area();
@@ -1331,6 +1360,11 @@ pub fn bars(
                 RGBColor(200, 235, 200).stroke_width(12),
             ));
             entries.push(("outside".into(), COLOURS[3].stroke_width(12)));
+        }
+        const GREY: RGBColor = RGBColor(190, 190, 190);
+        if let Some((_, kept_label, rest_label)) = kept {
+            entries.push((kept_label.to_string(), COLOURS[0].stroke_width(12)));
+            entries.push((rest_label.to_string(), GREY.stroke_width(12)));
         }
         legend_strip(&strip, &entries)?;
         let long = labels.iter().map(|l| l.chars().count()).max().unwrap_or(0);
@@ -1388,7 +1422,13 @@ pub fn bars(
         let gap = (slot * 0.175).round() as u32;
         chart
             .draw_series(values.iter().enumerate().map(|(i, v)| {
-                let colour = if outside(*v) { COLOURS[3] } else { COLOURS[0] };
+                let colour = if kept.is_some_and(|(k, _, _)| i >= k) {
+                    GREY
+                } else if outside(*v) {
+                    COLOURS[3]
+                } else {
+                    COLOURS[0]
+                };
                 let mut r = Rectangle::new(
                     [
                         (SegmentValue::Exact(i), 0.0),
@@ -1434,18 +1474,22 @@ pub fn bars(
                 TextStyle::from((FAMILY, 16).into_font()).pos(Pos::new(HPos::Center, VPos::Bottom));
             chart
                 .draw_series(values.iter().enumerate().map(|(i, v)| {
-                    let text = if v.is_finite() {
+                    let text = if v.is_finite() && kept.is_some() {
+                        format!("{v:.2}")
+                    } else if v.is_finite() {
                         sig3(*v)
                     } else {
                         "–".into()
                     };
                     let y = finite(*v);
                     if y > 0.12 * top {
-                        Text::new(
-                            text,
-                            (SegmentValue::CenterOf(i), y - 0.015 * top),
-                            inside.clone(),
-                        )
+                        // dark on a grey (not kept) bar, white on a coloured one
+                        let style = if kept.is_some_and(|(k, _, _)| i >= k) {
+                            inside.color(&BLACK)
+                        } else {
+                            inside.clone()
+                        };
+                        Text::new(text, (SegmentValue::CenterOf(i), y - 0.015 * top), style)
                     } else {
                         Text::new(
                             text,

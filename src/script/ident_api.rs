@@ -7,8 +7,9 @@ use super::lab_api::{Model, ModelForm};
 use super::options::{as_int, Opts};
 use super::signals_api::{err, floats};
 use super::RhaiResultOf;
-use crate::ident::orders::{order_scan_by, Criterion};
+use crate::ident::orders::{order_scan_by, order_scan_frf, Criterion, FrfPrior, OrderScan};
 use crate::ident::recursive::{recursive, Learning, Memory, RecursiveMethod, RecursiveOptions};
+use crate::ident::subspace::{subspace, Refine, States, SubspaceModel, SubspaceOptions, Weighting};
 use crate::ident::{arx, scan_with_progress, ArxOptions, Kind, Method};
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
@@ -24,9 +25,68 @@ fn criterion_of(o: &Opts) -> RhaiResultOf<Criterion> {
     )
 }
 
+/// The `prior` option of ident::orders and `order: "auto"`: none, "frf" (defaults), or
+/// #{nfft, min_coherence}. The default segment: the largest power of two giving at least 16
+/// segments, 64 … 4096.
+fn prior_of(o: &Opts, samples: usize) -> RhaiResultOf<Option<FrfPrior>> {
+    let func = o.func();
+    let mut nfft = 64;
+    while nfft * 2 * 16 <= samples && nfft < 4096 {
+        nfft *= 2;
+    }
+    let mut prior = FrfPrior {
+        nfft,
+        min_coherence: 0.5,
+    };
+    match o.get("prior") {
+        None => Ok(None),
+        Some(v) if v.is_string() => {
+            o.string("prior", &["frf"])?;
+            Ok(Some(prior))
+        }
+        Some(v) => match v.read_lock::<Map>().map(|m| m.clone()) {
+            Some(m) => {
+                let po = Opts::new(func, m, &["nfft", "min_coherence"])?;
+                if let Some(n) = po.int_in("nfft", 16, 1 << 20)? {
+                    prior.nfft = n as usize;
+                }
+                if let Some(c) = po.f64_in("min_coherence", 0.0, 1.0)? {
+                    prior.min_coherence = c;
+                }
+                Ok(Some(prior))
+            }
+            None => fail(format!(
+                "{func}: option `prior` is \"frf\" or #{{nfft, min_coherence}}, not {}",
+                super::options::type_of(v)
+            )),
+        },
+    }
+}
+
+/// The order scan, on the data or (with a prior) on the data the FRF simulates; with the
+/// prior's line.
+fn scan_with_prior(
+    u: &Signals,
+    y: &Signals,
+    base: &ArxOptions,
+    max_order: usize,
+    validation: f64,
+    criterion: Criterion,
+    prior: Option<&FrfPrior>,
+) -> Result<(OrderScan, String), crate::ident::IdentError> {
+    match prior {
+        Some(pr) => order_scan_frf(u, y, base, max_order, validation, criterion, pr),
+        None => Ok((
+            order_scan_by(u, y, base, max_order, validation, criterion)?,
+            String::new(),
+        )),
+    }
+}
+
 const ORDERS_KEYS: &[&str] = &[
     "max_order",
     "criterion",
+    "prior",
     "kind",
     "delays",
     "cross_zero_lag",
@@ -37,6 +97,7 @@ const ARX_KEYS: &[&str] = &[
     "order",
     "max_order",
     "criterion",
+    "prior",
     "validation",
     "nb",
     "nk",
@@ -73,6 +134,100 @@ const SCAN_KEYS: &[&str] = &[
     "validation",
 ];
 
+/// The `kind` option: "reversed_inverse" (default), "forward_inverse" or "normal".
+fn kind_of(o: &Opts) -> RhaiResultOf<Kind> {
+    Ok(
+        match o
+            .string("kind", &["normal", "forward_inverse", "reversed_inverse"])?
+            .as_deref()
+        {
+            Some("forward_inverse") => Kind::ForwardInverse,
+            Some("normal") => Kind::Normal,
+            _ => Kind::ReversedInverse,
+        },
+    )
+}
+
+/// The keys of `ident::subspace` (and of iterate's `reidentify` with method "subspace").
+pub(super) const SUBSPACE_KEYS: &[&str] = &[
+    "states",
+    "horizon",
+    "kind",
+    "weighting",
+    "feedthrough",
+    "delays",
+    "refine",
+];
+
+/// The options of `ident::subspace`.
+pub(super) fn subspace_options(o: &Opts) -> RhaiResultOf<SubspaceOptions> {
+    let func = o.func();
+    let kind = kind_of(o)?;
+    let mut so = SubspaceOptions::new(kind);
+    so.states = match o.get("states") {
+        None => States::Auto,
+        Some(v) if v.is_string() => {
+            o.string("states", &["auto"])?;
+            States::Auto
+        }
+        Some(_) => States::Given(o.int_in("states", 1, 2000)?.unwrap_or(1) as usize),
+    };
+    match o.get("horizon") {
+        None => {}
+        Some(v) if v.is_array() => {
+            let h = o.numbers("horizon")?.unwrap_or_default();
+            if h.len() != 2 || h.iter().any(|x| x.fract() != 0.0 || *x < 1.0 || *x > 200.0) {
+                return fail(format!(
+                    "{func}: option `horizon` is block rows: one integer for past and future, or                      [past, future], each 1 … 200 (future at least 2), not {h:?}"
+                ));
+            }
+            so.past = h[0] as usize;
+            so.future = h[1] as usize;
+        }
+        Some(_) => {
+            let h = o.int_in("horizon", 2, 200)?.unwrap_or(10) as usize;
+            so.past = h;
+            so.future = h;
+        }
+    }
+    if so.future < 2 {
+        return fail(format!(
+            "{func}: option `horizon` needs at least 2 future block rows"
+        ));
+    }
+    so.weighting = match o.string("weighting", &["cva", "moesp"])?.as_deref() {
+        Some("moesp") => Weighting::Moesp,
+        _ => Weighting::Cva,
+    };
+    if let Some(f) = o.bool("feedthrough")? {
+        so.feedthrough = f;
+    }
+    so.refine = match o.get("refine") {
+        None => Refine::Auto,
+        Some(v) if v.is_string() => {
+            o.string("refine", &["auto"])?;
+            Refine::Auto
+        }
+        Some(_) => {
+            if o.bool("refine")?.unwrap_or(true) {
+                Refine::Always
+            } else {
+                Refine::Never
+            }
+        }
+    };
+    if let Some(d) = o.int_in("delays", 0, 1000)? {
+        if d > 0 && kind != Kind::ForwardInverse {
+            return fail(format!(
+                "{func}: `delays` is the advance of a forward inverse; a normal subspace model \
+                 takes a delay into its states, a reversed inverse needs none (sec. 5.4.2)"
+            ));
+        }
+        so.delay = d as usize;
+    }
+    Ok(so)
+}
+
 fn orders_list(o: &Opts, key: &str) -> RhaiResultOf<Option<Vec<usize>>> {
     let func = o.func();
     match o.get(key) {
@@ -107,14 +262,7 @@ pub(super) fn arx_options(o: &Opts) -> RhaiResultOf<ArxOptions> {
             ))
         }
     };
-    let kind = match o
-        .string("kind", &["normal", "forward_inverse", "reversed_inverse"])?
-        .as_deref()
-    {
-        Some("forward_inverse") => Kind::ForwardInverse,
-        Some("normal") => Kind::Normal,
-        _ => Kind::ReversedInverse,
-    };
+    let kind = kind_of(o)?;
     let method = match o.string("method", &["ls", "iv4", "armax"])?.as_deref() {
         Some("iv4") => Method::Iv4,
         Some("armax") => Method::Armax,
@@ -248,8 +396,8 @@ fn with_structure(
 fn arx_of(m: &Model, what: &str) -> RhaiResultOf<crate::ident::ArxModel> {
     match &*m.0 {
         ModelForm::Arx(a) => Ok(a.clone()),
-        ModelForm::StateSpace(_) => fail(format!(
-            "{what}: this is a state-space model; polynomials and fits belong to models from ident::arx"
+        ModelForm::StateSpace(_) | ModelForm::Subspace(_) => fail(format!(
+            "{what}: this is a state-space model; polynomials belong to models from ident::arx"
         )),
     }
 }
@@ -293,12 +441,13 @@ pub fn register(api: &mut Api, session: &std::rc::Rc<super::session::Session>) {
     let progress_to = session.clone();
     api.doc(
         "function",
-        "ident::arx(u: Signals, y: Signals, #{order, max_order, validation, nb, nk, kind, method, delays, delay_ratio, cross_zero_lag, ridge}) -> Model",
+        "ident::arx(u: Signals, y: Signals, #{order, max_order, validation, criterion, prior, nb, nk, kind, method, delays, delay_ratio, cross_zero_lag, ridge}) -> Model",
         "Identifies a multiple-input single-output ARX model per channel (thesis eq. 4.3–4.4) in \
          the \"full order\" structure (eq. 6.2–6.5: nb = na + 1, no input delay, cross-output c \
          terms from lag 1, or lag 0 with `cross_zero_lag`). `order`: na, one for all or one per \
          output, or \"auto\": per channel the order ident::orders chooses (up to `max_order`, \
-         12; validated on the last `validation`, 0.3, of the record), shown by model.order. `kind`: \"reversed_inverse\" (default: drives from time-reversed responses, sec. \
+         12; validated on the last `validation`, 0.3, of the record; `criterion` and `prior` \
+         as for ident::orders), shown by model.order. `kind`: \"reversed_inverse\" (default: drives from time-reversed responses, sec. \
          5.7.2), \"forward_inverse\" (drives from responses advanced by `delays`, sec. 5.7.1) or \
          \"normal\" (responses from drives, `delays` the input delay). Inverse kinds take every \
          response channel, also more than there are drives. `method`: \"ls\" (least squares from \
@@ -328,17 +477,18 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
             .and_then(|v| v.clone().into_string().ok())
             .map(|s| (s == "auto").then_some(()).ok_or(s));
         let mut structure = o;
-        let (max_order, validation, criterion) = match auto {
+        let (max_order, validation, criterion, prior) = match auto {
             None => {
-                if ["max_order", "validation", "criterion"]
+                if ["max_order", "validation", "criterion", "prior"]
                     .iter()
                     .any(|k| structure.contains_key(*k))
                 {
                     return fail(format!(
-                        "{F}: `max_order`, `validation` and `criterion` go with `order: \"auto\"`"
+                        "{F}: `max_order`, `validation`, `criterion` and `prior` go with \
+                         `order: \"auto\"`"
                     ));
                 }
-                (None, 0.3, Criterion::Eta)
+                (None, 0.3, Criterion::Eta, None)
             }
             Some(Err(s)) => {
                 return fail(format!(
@@ -353,10 +503,11 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
                     Some(m),
                     ao.f64_in("validation", 0.05, 0.9)?.unwrap_or(0.3),
                     criterion_of(&ao)?,
+                    prior_of(&ao, u.len())?,
                 )
             }
         };
-        for k in ["max_order", "validation", "criterion"] {
+        for k in ["max_order", "validation", "criterion", "prior"] {
             structure.remove(k);
         }
         let o = Opts::new(F, structure, ARX_KEYS)?;
@@ -367,7 +518,10 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
                     "{F}: `order: \"auto\"` chooses the full-order structure's na; drop nb and nk"
                 ));
             }
-            let scan = err(F, order_scan_by(&u, &y, &opts, m, validation, criterion))?;
+            let (scan, _) = err(
+                F,
+                scan_with_prior(&u, &y, &opts, m, validation, criterion, prior.as_ref()),
+            )?;
             opts.order = scan.chosen;
         }
         err(F, arx(&u, &y, &opts)).map(Model::arx)
@@ -375,7 +529,7 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
 
     api.doc(
         "function",
-        "ident::orders(u: Signals, y: Signals, #{max_order, kind, delays, cross_zero_lag, validation, criterion}) -> #{orders, channels}",
+        "ident::orders(u: Signals, y: Signals, #{max_order, kind, delays, cross_zero_lag, validation, criterion, prior}) -> #{orders, channels, inverse, prior}",
         "Every order 1 … `max_order` (default 12) of every channel from one factorisation \
          (order-recursive least squares: the regressors of order n are a leading block of the \
          largest's, so one Cholesky factor gives every order's loss and parameters — no refit \
@@ -387,7 +541,17 @@ print(`reversed inverse fit η = ${ri.fit[0]} %`);"#,
          stable one whose validation η is within 10 % of the channel's best (an inverse kind's \
          equation that diverges is never chosen); with `criterion: \"mdl\"` or \"aic\" the \
          order of least MDL (ln V + d ln N / N) or AIC on the estimation rows instead, nothing \
-         simulated (η is then not judged) — several times faster on long records. ident::arx \
+         simulated (η is then not judged) — several times faster on long records. For an \
+         inverse kind the chosen orders are then fitted together and the combined MIMO \
+         inverse's poles checked (sec. 5.8): when it is unstable, each channel's next-best \
+         orders are tried one at a time and the first stable set is taken; `inverse` says \
+         what was found. `prior: \"frf\"` (or #{nfft, min_coherence}) takes the thesis' \
+         FRF route (sec. 10.2): an FRF of the data (Welch, `nfft` default the largest power of \
+         two giving 16 segments), refused when a response's mean multiple coherence up to 0.4 \
+         fs is below `min_coherence` (0.5); the orders are then estimated on the responses it \
+         simulates from the drives (normal) or the drives its inverse gives for the responses \
+         (inverse kinds) — free of the rig's noise and nonlinearity — and `prior` says so. \
+         ident::arx \
          with `order: \"auto\"` (and the same `max_order`, `validation`, `criterion`) fits them.",
         r#"let u = excite::random(#{channels: 2, fs: 100, duration: 120, band: [0, 50], fade: 1, seed: 6});
 let sys = c2d([[0, 1, 0, 0], [-400, -4, 100, 0], [0, 0, 0, 1], [100, 0, -900, -6]],
@@ -398,12 +562,14 @@ print(s.channels[0].reason);
 let m = ident::arx(u, y, #{order: "auto", kind: "normal", max_order: 8});
 assert(m.order == s.orders && m.fit[0] < 1.0);
 let quick = ident::orders(u, y, #{kind: "normal", max_order: 8, criterion: "mdl"});
-print(quick.channels[0].reason);"#,
+print(quick.channels[0].reason);
+let frf = ident::orders(u, y, #{kind: "normal", max_order: 8, prior: "frf"});
+print(`${frf.prior}: ${frf.orders}`);"#,
     )
     .module_fn("ident", "orders", |u: Signals, y: Signals, o: Map| -> RhaiResultOf<Map> {
         const F: &str = "ident::orders";
         let mut structure = o.clone();
-        for k in ["max_order", "validation", "criterion"] {
+        for k in ["max_order", "validation", "criterion", "prior"] {
             structure.remove(k);
         }
         structure.insert("order".into(), Dynamic::from(1_i64));
@@ -412,7 +578,11 @@ print(quick.channels[0].reason);"#,
         let base = with_structure(&so, arx_options(&so)?, &u, &y)?;
         let m = ro.int_in("max_order", 1, 100)?.unwrap_or(12) as usize;
         let v = ro.f64_in("validation", 0.05, 0.9)?.unwrap_or(0.3);
-        let s = err(F, order_scan_by(&u, &y, &base, m, v, criterion_of(&ro)?))?;
+        let prior = prior_of(&ro, u.len())?;
+        let (s, prior_line) = err(
+            F,
+            scan_with_prior(&u, &y, &base, m, v, criterion_of(&ro)?, prior.as_ref()),
+        )?;
         let big = |f: f64| if f.is_finite() { f } else { f64::MAX };
         let channels: Array = (0..s.channels.len())
             .map(|i| {
@@ -450,6 +620,101 @@ print(quick.channels[0].reason);"#,
             Dynamic::from_array(s.chosen.iter().map(|n| Dynamic::from(*n as i64)).collect()),
         );
         out.insert("channels".into(), Dynamic::from_array(channels));
+        out.insert("inverse".into(), Dynamic::from(s.inverse.clone()));
+        out.insert("prior".into(), Dynamic::from(prior_line));
+        Ok(out)
+    });
+
+    api.doc(
+        "function",
+        "ident::subspace(u: Signals, y: Signals, #{states, horizon, kind, weighting, feedthrough, delays, refine}) -> Model",
+        "One state-space model of the whole MIMO system by subspace identification (the \
+         MOESP / N4SID / CVA family; thesis sec. 10.2's direct state-space identification), \
+         for rigs whose per-channel ARX models fit poorly or need many parameters. The block \
+         Hankel data of `horizon` past and future block rows (default 10; or [past, future]) \
+         are never formed: one pass of lagged products gives their Gram matrix, its Cholesky \
+         factor their LQ factor (memory independent of the record's length). `states`: a \
+         number, or \"auto\" (default): read from the canonical correlations between future \
+         and past (model.subspace.correlations, near 1 for a state, near 0 for noise) by \
+         Bauer's singular-value criterion σ²(n+1) + 2 n l ln N / N, then the largest order \
+         not above it whose model is stable — model.subspace.reason tells, \
+         report::singular_values draws them. At most (future − 1) × outputs states. `kind` as \
+         for ident::arx: \"reversed_inverse\" (default: drives from the time-reversed \
+         responses, sec. 5.7.2), \"forward_inverse\" (from the responses advanced by \
+         `delays`) or \"normal\". `weighting`: \"cva\" (default) or \"moesp\" (PO-MOESP). \
+         `feedthrough`: estimate D (default: for the inverse kinds). `refine`: with A and C \
+         from the subspace, refit B and D by least squares on the simulation error (what the \
+         model is used for; about 15 % lower validation η on the suspension rig), one more \
+         pass of (n + l)² m² l multiply-adds per sample — \"auto\" (default) when that is at \
+         most 2e10, true, false (B and D from the subspace equations). Channels are scaled to \
+         unit RMS first. The model goes wherever a model goes: invert::*, iterate (also as \
+         `reidentify: #{method: \"subspace\", ..}`), rig::linear, model.fit.",
+        r#"let u = excite::random(#{channels: 2, fs: 100, duration: 60, band: [0, 50], fade: 1, seed: 6});
+let sys = c2d([[0, 1, 0, 0], [-400, -4, 100, 0], [0, 0, 0, 1], [100, 0, -900, -6]],
+              [[0, 0], [400, 0], [0, 0], [0, 900]], [[1, 0, 0, 0], [0, 0, 1, 0]], [[0, 0], [0, 0]], 100);
+let y = sys.simulate(u);
+let m = ident::subspace(u, y, #{kind: "normal"});
+assert(m.states == 4 && m.fit[0] < 1e-3);
+print(m.subspace.reason);
+let p = m.poles();
+let q = sys.poles();
+assert((p[0].re - q[0].re).abs() < 1e-6 && (p[0].im - q[0].im).abs() < 1e-6);
+let inv = invert::auto([m]);
+print(inv.formulation);"#,
+    )
+    .module_fn("ident", "subspace", |u: Signals, y: Signals, o: Map| {
+        const F: &str = "ident::subspace";
+        let o = Opts::new(F, o, SUBSPACE_KEYS)?;
+        let so = subspace_options(&o)?;
+        let m = crate::progress::labelled(F, || subspace(&u, &y, &so));
+        err(F, m).map(Model::subspace)
+    });
+    api.doc(
+        "property",
+        "model.subspace -> #{correlations, singular_values, states, max_states, horizon, weighting, feedthrough, rows, reason}",
+        "What the subspace identification of a model from ident::subspace saw: the canonical \
+         correlations (descending, 0 … 1; the order is read from them), the singular values Γ \
+         came from (the same for CVA), the states taken and the most the horizon allows, \
+         [past, future] block rows, the weighting, whether D was estimated, the rows of the \
+         block Hankel data, and why it has the states it has.",
+        r#"let u = excite::random(#{fs: 100, duration: 30, fade: 1, seed: 2});
+let y = ss([[0.9]], [[1.0]], [[1.0]], [[0.0]], 100).simulate(u);
+let s = ident::subspace(u, y, #{kind: "normal", horizon: 5}).subspace;
+assert(s.states == 1 && s.horizon == [5, 5] && s.correlations[0] > 0.999);
+print(s.reason);"#,
+    )
+    .getter("subspace", |m: &mut Model| -> RhaiResultOf<Map> {
+        let ModelForm::Subspace(sm) = &*m.0 else {
+            return fail(
+                "model.subspace: this model is not from ident::subspace (ARX models have \
+                 model.order, state-space ones model.states)",
+            );
+        };
+        let mut out = Map::new();
+        out.insert(
+            "correlations".into(),
+            Dynamic::from_array(floats(sm.correlations.clone())),
+        );
+        out.insert(
+            "singular_values".into(),
+            Dynamic::from_array(floats(sm.singular_values.clone())),
+        );
+        out.insert("states".into(), Dynamic::from(sm.states() as i64));
+        out.insert("max_states".into(), Dynamic::from(sm.max_states as i64));
+        out.insert(
+            "horizon".into(),
+            Dynamic::from_array(vec![
+                Dynamic::from(sm.options.past as i64),
+                Dynamic::from(sm.options.future as i64),
+            ]),
+        );
+        out.insert(
+            "weighting".into(),
+            Dynamic::from(sm.options.weighting.name().to_string()),
+        );
+        out.insert("feedthrough".into(), Dynamic::from(sm.options.feedthrough));
+        out.insert("rows".into(), Dynamic::from(sm.rows as i64));
+        out.insert("reason".into(), Dynamic::from(sm.reason.clone()));
         Ok(out)
     });
 
@@ -578,6 +843,9 @@ assert(ident::arx(u, y, #{order: 1, kind: "normal"}).learning.contains("1 record
     .getter("learning", |m: &mut Model| -> String {
         match &*m.0 {
             ModelForm::StateSpace(_) => "nothing: a state-space model takes no more data".into(),
+            ModelForm::Subspace(_) => {
+                "nothing: a subspace model takes no more data (identify again on all of it)".into()
+            }
             ModelForm::Arx(a) => match a.learning() {
                 Learning::None => {
                     "nothing: an IV4 or ARMAX fit takes no more data (refit on all of it)".into()
@@ -675,6 +943,21 @@ assert(r.loss[0] < 1e-9 && r.auto[0].len() == 10 && r.bound > 0.0);"#,
     });
     api.doc(
         "property",
+        "model.form -> string",
+        "What the model is: \"arx\" (per-channel polynomials from ident::arx or \
+         ident::recursive), \"subspace\" (one state-space model from ident::subspace, see \
+         model.subspace) or \"state_space\" (matrices given with ss or c2d, or converted).",
+        r#"assert(ss([[0]], [[1]], [[1]], [[0]], 1).form == "state_space");"#,
+    )
+    .getter("form", |m: &mut Model| -> String {
+        match &*m.0 {
+            ModelForm::StateSpace(_) => "state_space".into(),
+            ModelForm::Subspace(_) => "subspace".into(),
+            ModelForm::Arx(_) => "arx".into(),
+        }
+    });
+    api.doc(
+        "property",
         "model.kind -> string",
         "\"normal\", \"forward_inverse\" or \"reversed_inverse\" (a state-space model from ss/c2d \
          is \"normal\"; inv.model() has its inverse's kind).",
@@ -682,7 +965,9 @@ assert(r.loss[0] < 1e-9 && r.auto[0].len() == 10 && r.bound > 0.0);"#,
     )
     .getter("kind", |m: &mut Model| -> String {
         match &*m.0 {
-            ModelForm::StateSpace(s) => s.kind().name().into(),
+            ModelForm::StateSpace(s) | ModelForm::Subspace(SubspaceModel { model: s, .. }) => {
+                s.kind().name().into()
+            }
             ModelForm::Arx(a) => a.kind.name().into(),
         }
     });
@@ -690,7 +975,8 @@ assert(r.loss[0] < 1e-9 && r.auto[0].len() == 10 && r.bound > 0.0);"#,
         "property",
         "model.fit -> [float]",
         "Simulation fit η per output channel on the estimation data, in % (eq. 6.7 for normal, \
-         6.9 for inverse models), computed on first use; a model whose simulation diverges (an \
+         6.9 for inverse models), computed on first use, for a model from ident::arx, \
+         ident::recursive or ident::subspace (from rest); a model whose simulation diverges (an \
          unstable inverse) has the largest float, 1.8e308, since Rhai does not compare \
          infinities.",
         r#"let u = excite::random(#{fs: 100, duration: 20, fade: 1, seed: 2});
@@ -699,8 +985,13 @@ let m = ident::arx(u, y, #{order: 1, kind: "normal"});
 assert(m.fit[0] < 1e-9);"#,
     )
     .getter("fit", |m: &mut Model| -> RhaiResultOf<Array> {
-        let model = arx_of(m, "model.fit")?;
-        let fit = crate::progress::labelled("model.fit", || model.fit());
+        let fit = match &*m.0 {
+            ModelForm::Subspace(sm) => crate::progress::labelled("model.fit", || sm.fit()),
+            _ => {
+                let model = arx_of(m, "model.fit")?;
+                crate::progress::labelled("model.fit", || model.fit())
+            }
+        };
         Ok(floats(
             fit.into_iter()
                 .map(|f| if f.is_finite() { f } else { f64::MAX })

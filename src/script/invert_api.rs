@@ -8,6 +8,7 @@ use super::lab_api::{Model, ModelForm};
 use super::options::{type_of, Opts};
 use super::signals_api::{err, floats};
 use super::RhaiResultOf;
+use crate::ident::subspace::SubspaceModel;
 use crate::invert::{self, Inverse, Level, Realisation, ReversedForm, Source};
 use crate::linalg::{Cplx, Mat};
 use crate::model::arx::ArxSet;
@@ -31,7 +32,9 @@ impl Owned {
     fn of(m: &Model) -> Owned {
         match &*m.0 {
             ModelForm::Arx(a) => Owned::Arx(a.equations()),
-            ModelForm::StateSpace(s) => Owned::Ss(s.clone()),
+            ModelForm::StateSpace(s) | ModelForm::Subspace(SubspaceModel { model: s, .. }) => {
+                Owned::Ss(s.clone())
+            }
         }
     }
     fn source(&self) -> Source<'_> {
@@ -45,7 +48,9 @@ impl Owned {
 /// The state-space form of a model (ARX sets are combined by App. B / C).
 pub(super) fn state_space(m: &Model, func: &str) -> RhaiResultOf<StateSpace> {
     match &*m.0 {
-        ModelForm::StateSpace(s) => Ok(s.clone()),
+        ModelForm::StateSpace(s) | ModelForm::Subspace(SubspaceModel { model: s, .. }) => {
+            Ok(s.clone())
+        }
         ModelForm::Arx(a) => err(func, a.equations().to_state_space()).map(|(s, _)| s),
     }
 }
@@ -386,7 +391,10 @@ assert((fitted - y4).max_abs()[0] < 1e-12);"#,
         let o = Opts::new("model.simulate", o, &["x0", "measured"])?;
         let x0 = o.initial_state("x0")?;
         crate::progress::labelled("model.simulate", || match (&*m.0, &x0) {
-            (ModelForm::StateSpace(s), InitialState::Given(_) | InitialState::Estimate(_)) => {
+            (
+                ModelForm::StateSpace(s) | ModelForm::Subspace(SubspaceModel { model: s, .. }),
+                InitialState::Given(_) | InitialState::Estimate(_),
+            ) => {
                 let x = err("model.simulate", x0.state_for(s, &u))?;
                 err("model.simulate", s.simulate_from(&u, x.as_deref()))
             }
@@ -396,8 +404,14 @@ assert((fitted - y4).max_abs()[0] < 1e-12);"#,
                 let x = err("model.simulate", x0.state_for(&s, &u))?;
                 err("model.simulate", s.simulate_from(&u, x.as_deref()))
             }
-            (ModelForm::StateSpace(s), InitialState::Zero) => err("model.simulate", s.simulate(&u)),
-            (ModelForm::StateSpace(s), InitialState::Data) => {
+            (
+                ModelForm::StateSpace(s) | ModelForm::Subspace(SubspaceModel { model: s, .. }),
+                InitialState::Zero,
+            ) => err("model.simulate", s.simulate(&u)),
+            (
+                ModelForm::StateSpace(s) | ModelForm::Subspace(SubspaceModel { model: s, .. }),
+                InitialState::Data,
+            ) => {
                 let poles = err("model.simulate", s.poles())?;
                 err("model.simulate", x0.run(&u, &poles, |v| s.simulate(&v)))
             }
@@ -653,6 +667,7 @@ assert(metrics::eta(f, chosen.drives)[0] < metrics::eta(f, wild)[0]);"#,
             (false, None, _) => Vec::new(),
             (true, Some(n), _) => n,
             (true, None, ModelForm::Arx(a)) => err(F, a.residuals())?.rms(),
+            (true, None, ModelForm::Subspace(sm)) => err(F, sm.residuals())?.rms(),
             (true, None, ModelForm::StateSpace(_)) => {
                 return fail(format!(
                     "{F}: `lambda: \"auto\"` needs the responses' noise: give `noise` (RMS per \
@@ -700,7 +715,9 @@ assert(metrics::eta(f, chosen.drives)[0] < metrics::eta(f, wild)[0]);"#,
                 F,
                 invert::optimal::OptimalInverse::from_arx(&a.equations(), &oo),
             )?,
-            ModelForm::StateSpace(s) => err(F, invert::optimal::OptimalInverse::new(s, &oo))?,
+            ModelForm::StateSpace(s) | ModelForm::Subspace(SubspaceModel { model: s, .. }) => {
+                err(F, invert::optimal::OptimalInverse::new(s, &oo))?
+            }
         };
         let trace = if inv.options.noise.is_empty() {
             Vec::new()

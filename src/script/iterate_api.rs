@@ -9,7 +9,7 @@ use super::options::{type_of, Opts};
 use super::session::Session;
 use super::signals_api::{err, floats};
 use super::RhaiResultOf;
-use crate::iterate::{iterate, CorrectionBand, History, IterateOptions};
+use crate::iterate::{iterate, CorrectionBand, History, IterateOptions, Reidentify};
 use crate::linalg::Mat;
 use crate::rig::hydraulic::HydraulicRig;
 use crate::rig::limits::{Limits, Policy};
@@ -131,6 +131,13 @@ const ITERATE_KEYS: &[&str] = &[
     "q_filter",
 ];
 
+/// True for a `reidentify` map that asks for a subspace model.
+fn is_subspace(m: &Map) -> bool {
+    m.get("method")
+        .and_then(|v| v.clone().into_string().ok())
+        .is_some_and(|s| s == "subspace")
+}
+
 /// The options of `iterate` from its map.
 fn iterate_options(o: &Opts) -> RhaiResultOf<IterateOptions> {
     let func = "iterate";
@@ -167,6 +174,14 @@ fn iterate_options(o: &Opts) -> RhaiResultOf<IterateOptions> {
         .get("reidentify")
         .and_then(|v| v.read_lock::<Map>().map(|m| m.clone()))
     {
+        Some(m) if is_subspace(&m) && m.contains_key("accumulate") => {
+            return fail(
+                "iterate: reidentify with method \"subspace\" identifies again on the latest \
+                 play; `accumulate` adds every play's lagged products to a least-squares ARX \
+                 model (give method \"ls\" and an order, or drop accumulate)",
+            )
+        }
+        Some(m) if is_subspace(&m) => false,
         Some(m) => Opts::new("iterate: reidentify", m, REIDENTIFY_KEYS)?
             .bool("accumulate")?
             .unwrap_or(false),
@@ -187,9 +202,21 @@ fn iterate_options(o: &Opts) -> RhaiResultOf<IterateOptions> {
         reidentify: match o.get("reidentify") {
             None => None,
             Some(v) => match v.read_lock::<Map>().map(|m| m.clone()) {
+                Some(m) if is_subspace(&m) => {
+                    let mut m = m;
+                    m.remove("method");
+                    let ro = Opts::new(
+                        "iterate: reidentify (method \"subspace\")",
+                        m,
+                        super::ident_api::SUBSPACE_KEYS,
+                    )?;
+                    Some(Reidentify::Subspace(super::ident_api::subspace_options(
+                        &ro,
+                    )?))
+                }
                 Some(m) => {
                     let ro = Opts::new("iterate: reidentify", m, REIDENTIFY_KEYS)?;
-                    Some(super::ident_api::arx_options(&ro)?)
+                    Some(Reidentify::Arx(super::ident_api::arx_options(&ro)?))
                 }
                 None => {
                     return fail(format!(
@@ -1050,7 +1077,8 @@ assert(refused);"#,
          before the first play is checked first (see preflight); without `folder`, a second \
          iterate of the script writes into its own `iterate_2/`. If η grows the loop returns to the best drive and halves the gain, at most \
          `retries` times (default 3). `reidentify`: identification options as for ident::arx \
-         (#{order, kind, ...}); before each correction the model is re-identified on the latest \
+         (#{order, kind, ...}), or as for ident::subspace with `method: \"subspace\"` \
+         (#{method: \"subspace\", states, horizon, kind, ...}); before each correction the model is re-identified on the latest \
          drive and response (sec. 6.4.4) — before every `reidentify_every`-th correction (default \
          1: each) — and its inverse kept only if stable and better at reproducing the latest \
          drive (else an event says why not); with `accumulate: true` in that map the model is \

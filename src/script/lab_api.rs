@@ -7,6 +7,7 @@ use super::options::{rows_of_numbers, type_of, Opts};
 use super::session::Session;
 use super::signals_api::{err, num, strings};
 use super::RhaiResultOf;
+use crate::ident::subspace::SubspaceModel;
 use crate::ident::ArxModel;
 use crate::linalg::Mat;
 use crate::model::StateSpace;
@@ -17,12 +18,16 @@ use rhai::{Array, Dynamic, Map};
 use std::rc::Rc;
 use std::sync::Arc;
 
-/// The forms a model can take.
+/// The forms a model can take. It lives behind the `Arc` of `Model`, once per model, so the
+/// sizes of its variants do not matter.
+#[allow(clippy::large_enum_variant)]
 pub enum ModelForm {
     /// A discrete state-space model.
     StateSpace(StateSpace),
     /// Identified MISO ARX polynomials per output channel.
     Arx(ArxModel),
+    /// A state-space model identified by `ident::subspace`, with what its identification saw.
+    Subspace(SubspaceModel),
 }
 
 /// A model as scripts see it (O(1) clone).
@@ -38,29 +43,41 @@ impl Model {
     pub fn arx(m: ArxModel) -> Self {
         Model(Arc::new(ModelForm::Arx(m)))
     }
+    /// A subspace-identified model.
+    pub fn subspace(m: SubspaceModel) -> Self {
+        Model(Arc::new(ModelForm::Subspace(m)))
+    }
     fn inputs(&self) -> usize {
         match &*self.0 {
-            ModelForm::StateSpace(m) => m.inputs(),
+            ModelForm::StateSpace(m) | ModelForm::Subspace(SubspaceModel { model: m, .. }) => {
+                m.inputs()
+            }
             ModelForm::Arx(m) => m.n_inputs(),
         }
     }
     /// Number of model outputs.
     pub(super) fn outputs(&self) -> usize {
         match &*self.0 {
-            ModelForm::StateSpace(m) => m.outputs(),
+            ModelForm::StateSpace(m) | ModelForm::Subspace(SubspaceModel { model: m, .. }) => {
+                m.outputs()
+            }
             ModelForm::Arx(m) => m.n_outputs(),
         }
     }
     fn fs(&self) -> f64 {
         match &*self.0 {
-            ModelForm::StateSpace(m) => m.fs(),
+            ModelForm::StateSpace(m) | ModelForm::Subspace(SubspaceModel { model: m, .. }) => {
+                m.fs()
+            }
             ModelForm::Arx(m) => m.fs,
         }
     }
     /// Normal, forward inverse or reversed inverse.
     pub(super) fn kind(&self) -> crate::model::Kind {
         match &*self.0 {
-            ModelForm::StateSpace(s) => s.kind(),
+            ModelForm::StateSpace(s) | ModelForm::Subspace(SubspaceModel { model: s, .. }) => {
+                s.kind()
+            }
             ModelForm::Arx(a) => a.kind,
         }
     }
@@ -72,6 +89,15 @@ impl Model {
                 m.outputs(),
                 m.states(),
                 m.fs()
+            ),
+            ModelForm::Subspace(m) => format!(
+                "Model({} subspace ({}): {} → {}, {} states at {} Hz)",
+                m.model.kind().name(),
+                m.options.weighting.name().to_uppercase(),
+                m.model.input_names().join(", "),
+                m.model.output_names().join(", "),
+                m.model.states(),
+                m.model.fs()
             ),
             ModelForm::Arx(m) => format!(
                 "Model({} ARX: {} → {}, orders {:?} at {} Hz)",
@@ -266,7 +292,9 @@ assert(m.states == 2 && m.fs == 200.0);"#,
         r#"assert(ss([[0]], [[1]], [[1]], [[0]], 1).states == 1);"#,
     )
     .getter("states", |m: &mut Model| match &*m.0 {
-        ModelForm::StateSpace(s) => Ok(s.states() as i64),
+        ModelForm::StateSpace(s) | ModelForm::Subspace(SubspaceModel { model: s, .. }) => {
+            Ok(s.states() as i64)
+        }
         ModelForm::Arx(a) => {
             err("model.states", a.equations().to_state_space()).map(|(s, _)| s.states() as i64)
         }
@@ -289,7 +317,9 @@ assert(y.to_array()[0] == [0.0, 1.0, 0.5, 0.25]);"#,
     )
     .global("simulate", |m: &mut Model, u: Signals| {
         crate::progress::labelled("model.simulate", || match &*m.0 {
-            ModelForm::StateSpace(s) => err("simulate", s.simulate(&u)),
+            ModelForm::StateSpace(s) | ModelForm::Subspace(SubspaceModel { model: s, .. }) => {
+                err("simulate", s.simulate(&u))
+            }
             ModelForm::Arx(a) => err("simulate", a.simulate(&u)),
         })
     });
@@ -495,6 +525,66 @@ report::overlay([a.slice(4, 6), (a * 0.98).slice(4, 6)], "zoom.png",
         )?;
         Ok(record_png(&s, p, &real))
     });
+    api.doc(
+        "function",
+        "report::singular_values(model: Model, path: string [, #{title}]) -> string",
+        "The canonical correlations of a model from ident::subspace as bars, one per possible \
+         state, the states the model took in colour and the rest in grey: a clear step down \
+         after the last coloured bar is a well-determined state dimension, a slow decline one \
+         the data leave open (then compare a few `states` on validation data). Returns the \
+         PNG's full path.",
+        r#"let u = excite::random(#{channels: 2, fs: 100, duration: 60, band: [0, 50], fade: 1, seed: 6});
+let y = c2d([[0, 1, 0, 0], [-400, -4, 100, 0], [0, 0, 0, 1], [100, 0, -900, -6]],
+            [[0, 0], [400, 0], [0, 0], [0, 900]], [[1, 0, 0, 0], [0, 0, 1, 0]], [[0, 0], [0, 0]], 100).simulate(u);
+report::singular_values(ident::subspace(u, y + 0.01 * excite::random(#{channels: 2, fs: 100, duration: 60, seed: 7}),
+                                        #{kind: "normal"}), "states.png");"#,
+    );
+    let s = session.clone();
+    let sv = move |m: Model, p: &str, o: Map| -> RhaiResultOf<String> {
+        const F: &str = "report::singular_values";
+        let o = Opts::new(F, o, &["title"])?;
+        let ModelForm::Subspace(sm) = &*m.0 else {
+            return fail(format!(
+                "{F}: the model is not from ident::subspace; only a subspace model has \
+                 singular values to show"
+            ));
+        };
+        let title = o.string("title", &[])?.unwrap_or_else(|| {
+            format!(
+                "Canonical correlations: {} states of at most {} (horizon {} / {})",
+                sm.states(),
+                sm.max_states,
+                sm.options.past,
+                sm.options.future
+            )
+        });
+        let shown = (sm.max_states + 1).min(sm.correlations.len()).max(1);
+        let values = sm.correlations[..shown].to_vec();
+        let labels: Vec<String> = (1..=shown).map(|i| i.to_string()).collect();
+        let real = png_path(&s, p, F)?;
+        let kept = format!("the model's {} states", sm.states());
+        err(
+            F,
+            crate::report::bars_kept(
+                &labels,
+                &values,
+                (sm.states(), &kept, "not kept"),
+                &title,
+                "canonical correlation",
+                &real,
+            ),
+        )?;
+        Ok(record_png(&s, p, &real))
+    };
+    let sv2 = sv.clone();
+    api.module_fn("report", "singular_values", move |m: Model, p: &str| {
+        sv(m, p, Map::new())
+    });
+    api.module_fn(
+        "report",
+        "singular_values",
+        move |m: Model, p: &str, o: Map| sv2(m, p, o),
+    );
 }
 
 /// The numbers of a values array (an INT widens), or an error naming the first that is not one.
@@ -588,7 +678,9 @@ pub(crate) fn linear_rig(m: &Model) -> RhaiResultOf<LinearRig> {
         ));
     }
     Ok(match &*m.0 {
-        ModelForm::StateSpace(s) => LinearRig::new(s.clone()),
+        ModelForm::StateSpace(s) | ModelForm::Subspace(SubspaceModel { model: s, .. }) => {
+            LinearRig::new(s.clone())
+        }
         ModelForm::Arx(a) => err("rig::linear", LinearRig::from_arx(a.equations()))?,
     })
 }

@@ -577,6 +577,58 @@ mod tests {
         assert!(e.contains("accumulates") && e.contains("accumulate"), "{e}");
     }
 
+    /// A subspace model in scripts: re-identification by subspace runs and says so, its map's
+    /// keys are ident::subspace's (an ARX key is named with the valid ones), `accumulate` is
+    /// refused with the fix, and a campaign's identification policy is checked by name before
+    /// anything is played.
+    #[test]
+    fn subspace_models_reach_iterate_and_the_campaign_from_scripts() {
+        let d = tempfile::tempdir().unwrap();
+        let (engine, _) = build_engine(session(d.path()), &Limits::default(), Default::default());
+        let base = r#"let plant = c2d([[0, 1], [-400, -4]], [[0], [400]], [[1, 0]], [[0]], 100);
+            let r = rig::linear(plant);
+            let d = plant.simulate(excite::random(#{fs: 100, duration: 30, band: [0, 20], fade: 1, seed: 9}));
+            let inv = invert::auto([plant]);"#;
+        engine
+            .run(&format!(
+                "{base} let h = iterate(r, inv, d, #{{max_iter: 2, target: 0.0, files: \"none\",
+                     reidentify: #{{method: \"subspace\", kind: \"normal\", horizon: 6}}}});
+                 if !h.events.some(|e| e.contains(\"re-identif\")) {{ throw h.events; }}"
+            ))
+            .unwrap();
+        for (map, want) in [
+            (
+                "#{method: \"subspace\", order: 2}",
+                "unknown option `order`",
+            ),
+            (
+                "#{method: \"subspace\", accumulate: true}",
+                "give method \"ls\" and an order",
+            ),
+        ] {
+            let e = engine
+                .run(&format!(
+                    "{base} iterate(r, inv, d, #{{files: \"none\", reidentify: {map}}});"
+                ))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(want), "{map}: {e}");
+        }
+        let e = engine
+            .run(&format!(
+                "{base} import \"reverso/campaign\" as campaign;
+                 campaign::run(r, d, #{{identify: \"subspase\", report: \"\"}});"
+            ))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("no identification policy \"subspase\"")
+                && e.contains("did you mean \"subspace\"")
+                && e.contains("nothing was played"),
+            "{e}"
+        );
+    }
+
     #[test]
     fn options_reject_unknown_keys_and_widen_ints() {
         let d = tempfile::tempdir().unwrap();
