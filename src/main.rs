@@ -136,22 +136,33 @@ enum Command {
     },
     /// Describe a data file: format, channels, fs, length, statistics per channel
     Info {
-        /// A .csv, .wav, .rsp, .drv, .tim or .rpc file
+        /// A .csv, .wav, .rsp, .drv, .tim, .rpc or .mat file
         file: PathBuf,
         /// Also list the file's header records (RPC III)
         #[arg(long, short)]
         verbose: bool,
+        /// Sampling frequency of a CSV without a time column or `# fs:` line, or of a MAT-file
+        /// without fs, Hz
+        #[arg(long, value_name = "HZ")]
+        fs: Option<f64>,
+        /// The variable of a MAT-file that holds several
+        #[arg(long, value_name = "NAME")]
+        variable: Option<String>,
     },
-    /// Convert between CSV, WAV and RPC III (by the output's extension); never overwrites, and
-    /// says what the target cannot hold
+    /// Convert between CSV, WAV, RPC III and MATLAB (by the output's extension); never
+    /// overwrites, and says what the target cannot hold
     Convert {
         /// Input file
         input: PathBuf,
         /// Output file (must not exist)
         output: PathBuf,
-        /// Sampling frequency of a CSV input without a time column or `# fs:` line, Hz
+        /// Sampling frequency of a CSV input without a time column or `# fs:` line, or of a
+        /// MAT-file without fs, Hz
         #[arg(long, value_name = "HZ")]
         fs: Option<f64>,
+        /// The variable of a MAT-file input that holds several
+        #[arg(long, value_name = "NAME")]
+        variable: Option<String>,
         /// Engineering value of integer full scale of a WAV (an integer WAV input, or a WAV
         /// output with --bits)
         #[arg(long = "full-scale", value_name = "VALUE")]
@@ -407,8 +418,23 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Info { file, verbose } => {
-            let info = runner::file_info(&file, &*term)?;
+        Command::Info {
+            file,
+            verbose,
+            fs,
+            variable,
+        } => {
+            if let Some(f) = fs {
+                if !(f.is_finite() && f > 0.0 && f <= 1e7) {
+                    bail!("--fs {f}: give the sampling frequency in Hz, e.g. --fs 512");
+                }
+            }
+            let ro = reverso::io::ReadOptions {
+                fs,
+                variable,
+                ..Default::default()
+            };
+            let info = runner::file_info(&file, &ro, &*term)?;
             term.file_info(&info, verbose);
             Ok(ExitCode::SUCCESS)
         }
@@ -416,6 +442,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             input,
             output,
             fs,
+            variable,
             full_scale,
             float,
             bits,
@@ -428,6 +455,7 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
                 full_scale,
                 float,
                 bits,
+                variable,
             };
             let (sig, dropped) = runner::convert(&input, &output, &o, term.clone())?;
             for d in &dropped {

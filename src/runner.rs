@@ -1000,9 +1000,18 @@ fn read_reported(
 }
 
 /// Reads a file and describes it; the reading's progress goes to `reporter`.
-pub fn file_info(path: &Path, reporter: &dyn Reporter) -> Result<FileInfo, RunError> {
+pub fn file_info(
+    path: &Path,
+    ro: &crate::io::ReadOptions,
+    reporter: &dyn Reporter,
+) -> Result<FileInfo, RunError> {
     let format = crate::io::Format::from_path(path).map_err(RunError::from)?;
-    let (sig, digest) = read_reported(path, &crate::io::ReadOptions::default(), reporter)?;
+    if ro.variable.is_some() && format != crate::io::Format::Mat {
+        return Err(RunError::Invalid(
+            "--variable names the variable of a MAT-file".into(),
+        ));
+    }
+    let (sig, digest) = read_reported(path, ro, reporter)?;
     let (min, max, mean, rms) = (sig.min(), sig.max(), sig.mean(), sig.rms());
     Ok(FileInfo {
         path: path.display().to_string(),
@@ -1037,6 +1046,8 @@ pub struct ConvertOptions {
     pub float: bool,
     /// WAV output as integers of this many bits (8, 16, 24, 32) instead of 32-bit floats.
     pub bits: Option<u16>,
+    /// The variable of a MAT-file input.
+    pub variable: Option<String>,
 }
 
 /// Converts `input` into `output` (the format by extension), keeping what the target can hold:
@@ -1056,8 +1067,15 @@ pub fn convert(
     if output.exists() {
         return Err(crate::io::IoError::new(Some(to), output, crate::io::EXISTS).into());
     }
-    if o.fs.is_some() && from != Format::Csv {
-        return bad("--fs is for a CSV input without a time column or `# fs:` line".into());
+    if o.fs.is_some() && from != Format::Csv && from != Format::Mat {
+        return bad(
+            "--fs is for a CSV input without a time column or `# fs:` line, or a MAT-file \
+             without fs"
+                .into(),
+        );
+    }
+    if o.variable.is_some() && from != Format::Mat {
+        return bad("--variable names the variable of a MAT-file input".into());
     }
     if let Some(fs) = o.fs {
         if !(fs.is_finite() && fs > 0.0 && fs <= 1e7) {
@@ -1099,6 +1117,7 @@ pub fn convert(
         } else {
             None
         },
+        variable: o.variable.clone(),
     };
     let (sig, _) = read_reported(input, &ro, &*reporter)?;
     let mut wo = crate::io::WriteOptions::default();

@@ -1,4 +1,5 @@
-//! Property tests of the CSV and WAV readers against generated and corrupted files, at all three
+//! Property tests of the CSV and WAV readers (and, at the command line, the MAT reader) against
+//! generated and corrupted files, at all three
 //! entry points: the reader (`io::read_path`, what scripts' `io::read` calls), `reverso info` and
 //! `reverso convert`. Whatever the bytes, the answer is an error or valid `Signals` — never a
 //! panic (exit code 3 or 101), never a hang — and an error names the file.
@@ -155,6 +156,7 @@ proptest! {
         csv_edits in prop::collection::vec(
             (any::<prop::sample::Index>(), prop::sample::select(b",;\n\"#-.e\0".to_vec())),
             1..8),
+        mat_edits in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..8),
     ) {
         let d = tempfile::tempdir().unwrap();
         let mut w = valid_wav(2, 100, Some(16));
@@ -171,5 +173,21 @@ proptest! {
         }
         std::fs::write(d.path().join("x.csv"), &c).unwrap();
         check_cli(d.path(), "x.csv", "y.rsp");
+        // a MAT-file (written by Reverso from the valid CSV), corrupted likewise
+        let sig = reverso::io::read(&{
+            let p = d.path().join("ok.csv");
+            std::fs::write(&p, valid_csv(2, 40)).unwrap();
+            p
+        })
+        .unwrap();
+        let mp = d.path().join("ok.mat");
+        reverso::io::write(&sig, &mp).unwrap();
+        let mut m = std::fs::read(&mp).unwrap();
+        for (at, byte) in mat_edits {
+            let i = at.index(m.len());
+            m[i] = byte;
+        }
+        std::fs::write(d.path().join("x.mat"), &m).unwrap();
+        check_cli(d.path(), "x.mat", "y.csv");
     }
 }

@@ -2,10 +2,11 @@
 //! format, file and place, SHA-256 digests taken while reading (for run provenance) and atomic,
 //! never-overwriting writes (temporary file, then a no-clobber link or rename).
 //!
-//! Formats: CSV (`csv`), WAV (`wav`) and MTS RPC III (`rpc`: `.rsp`, `.drv`, `.tim`, `.rpc`). Each
-//! format lives in its own submodule.
+//! Formats: CSV (`csv`), WAV (`wav`), MTS RPC III (`rpc`: `.rsp`, `.drv`, `.tim`, `.rpc`) and
+//! MATLAB level-5 MAT-files (`mat`: `.mat`). Each format lives in its own submodule.
 
 pub mod csv;
+pub mod mat;
 pub mod rpc;
 pub mod wav;
 
@@ -26,6 +27,8 @@ pub enum Format {
     Wav,
     /// MTS RPC III time history.
     Rpc,
+    /// MATLAB MAT-file, level 5 (v5 / v6 / v7).
+    Mat,
 }
 
 impl Format {
@@ -35,6 +38,7 @@ impl Format {
             Format::Csv => "CSV",
             Format::Wav => "WAV",
             Format::Rpc => "RPC III",
+            Format::Mat => "MATLAB",
         }
     }
 
@@ -48,11 +52,12 @@ impl Format {
             Some("csv") | Some("txt") => Ok(Format::Csv),
             Some("wav") | Some("wave") => Ok(Format::Wav),
             Some("rsp") | Some("drv") | Some("tim") | Some("rpc") => Ok(Format::Rpc),
+            Some("mat") => Ok(Format::Mat),
             _ => Err(IoError::new(
                 None,
                 path,
                 format!(
-                    "unknown file extension {}; supported: .csv, .wav, .rsp, .drv, .tim, .rpc",
+                    "unknown file extension {}; supported: .csv, .wav, .rsp, .drv, .tim, .rpc, .mat",
                     ext.map_or("(none)".to_string(), |e| format!("`.{e}`"))
                 ),
             )),
@@ -144,6 +149,8 @@ pub struct ReadOptions {
     pub fs: Option<f64>,
     /// WAV integer data: the engineering value of integer full scale (default 1).
     pub full_scale: Option<f64>,
+    /// MAT-file: the variable that holds the signals (needed when the file holds several).
+    pub variable: Option<String>,
 }
 
 /// How WAV samples are stored.
@@ -220,6 +227,8 @@ pub fn read_path_with_progress(
     let per_byte: u128 = match format {
         Format::Csv => 1,
         Format::Rpc => 4,
+        // the whole file, then its samples (an int8 one becomes 8 bytes)
+        Format::Mat => 9,
         Format::Wav => {
             8u128.div_ceil(u128::from(wav_bytes_per_sample(&mut file).unwrap_or(2)).max(1))
         }
@@ -269,6 +278,7 @@ pub fn read_path_with_progress(
         let sig = match format {
             Format::Wav => wav::read_stream(&mut r, size, opts),
             Format::Rpc => rpc::read_stream(&mut r, size, opts),
+            Format::Mat => mat::read_stream(&mut r, size, opts),
             Format::Csv => csv::read_sized(&mut r, opts, extent),
         };
         // whatever the parser left unread (after an error, or past the samples) still counts
@@ -498,6 +508,7 @@ pub fn write_path(sig: &Signals, path: &Path, opts: &WriteOptions) -> Result<Fil
                 .is_some_and(|e| e.eq_ignore_ascii_case("drv"));
             rpc::write(sig, w, opts, if drive { "DRIVE" } else { "RESPONSE" })
         }
+        Format::Mat => mat::write(sig, w),
     })
 }
 
@@ -799,7 +810,11 @@ mod tests {
         let e = Format::from_path(Path::new("x.xyz")).unwrap_err();
         assert_eq!(
             e.to_string(),
-            "file `x.xyz`: unknown file extension `.xyz`; supported: .csv, .wav, .rsp, .drv, .tim, .rpc"
+            "file `x.xyz`: unknown file extension `.xyz`; supported: .csv, .wav, .rsp, .drv, .tim, .rpc, .mat"
+        );
+        assert_eq!(
+            Format::from_path(Path::new("road.MAT")).unwrap(),
+            Format::Mat
         );
     }
 

@@ -18,6 +18,7 @@ fn read(s: &Session, path: &str, opts: Opts) -> RhaiResultOf<Signals> {
     let ro = ReadOptions {
         fs: opts.positive("fs")?,
         full_scale: opts.positive("full_scale")?,
+        variable: opts.string("variable", &[])?,
     };
     let real = match s.resolve_read(path) {
         Ok(p) => p,
@@ -132,7 +133,7 @@ fn write(s: &Session, sig: &Signals, path: &str, opts: Opts) -> RhaiResultOf<Imm
     Ok(real.display().to_string().into())
 }
 
-const READ_KEYS: &[&str] = &["fs", "full_scale"];
+const READ_KEYS: &[&str] = &["fs", "full_scale", "variable"];
 const WRITE_KEYS: &[&str] = &[
     "bits",
     "format",
@@ -148,15 +149,23 @@ const WRITE_KEYS: &[&str] = &[
 pub fn register(api: &mut Api, session: &Rc<Session>) {
     api.doc(
         "function",
-        "io::read(path: string [, options: #{fs, full_scale}]) -> Signals",
-        "Reads a CSV, WAV or RPC III (.rsp .drv .tim .rpc) file (format by extension). A relative path is looked up in the \
+        "io::read(path: string [, options: #{fs, full_scale, variable}]) -> Signals",
+        "Reads a CSV, WAV, RPC III (.rsp .drv .tim .rpc) or MATLAB (.mat, level 5: v5, v6 and v7, \
+         compressed or not; not v7.3) file (format by extension). A relative path is looked up in the \
          campaign's folder, or in the run folder if this run wrote it; files outside the campaign \
          folder and --allow folders are refused. Options: `fs` (Hz) for a CSV with no time column \
-         or `# fs:` line; `full_scale`, the engineering value of WAV integer full scale (default 1). \
+         or `# fs:` line, or a MAT-file that carries none; `full_scale`, the engineering value of \
+         WAV integer full scale (default 1); `variable`, the MAT-file variable (needed when the \
+         file holds several): a numeric matrix, columns as channels (named after the variable), \
+         or a struct with `data` and `fs`, `names`, `units` or a `time` vector; fs also from a \
+         scalar `fs` or a vector `t` / `time` in the file (checked uniform). \
          The file's SHA-256 goes into run.json.",
         r#"io::write(signals(8, [[1, 2, 3]], ["x"]), "a.csv");
 let s = io::read("a.csv");
-assert(s.names == ["x"] && s.fs == 8.0);"#,
+assert(s.names == ["x"] && s.fs == 8.0);
+io::write(s, "a.mat");
+let m = io::read("a.mat", #{variable: "signals"});
+assert(m.names == ["x"] && m.fs == 8.0 && (m - s).max_abs()[0] == 0.0);"#,
     );
     let s = session.clone();
     api.module_fn("io", "read", move |p: &str| {
@@ -169,7 +178,9 @@ assert(s.names == ["x"] && s.fs == 8.0);"#,
     api.doc(
         "function",
         "io::write(sig: Signals, path: string [, options: #{format, bits, full_scale, time, data_type, time_type, pts_per_frame, pts_per_group, int_full_scale}]) -> string",
-        "Writes `sig` as CSV, WAV or RPC III (format by extension) into the run folder (relative \
+        "Writes `sig` as CSV, WAV, RPC III or MATLAB (.mat: a struct `signals` with fields data, \
+         fs, names and units, what io::read and MATLAB's load read back) (format by extension) \
+         into the run folder (relative \
          paths) or an --allow folder, atomically, never over an existing file; returns the full \
          path. WAV options: `format` \"float\" (32-bit, default) or \"int\", `bits` 8/16/24/32, \
          `full_scale` (engineering value of integer full scale, default 1; values beyond it are \
