@@ -136,7 +136,7 @@ enum Command {
     },
     /// Describe a data file: format, channels, fs, length, statistics per channel
     Info {
-        /// A .csv, .wav, .rsp, .drv, .tim, .rpc or .mat file
+        /// A .csv, .wav, .rsp, .drv, .tim, .rpc, .mat, .uff or .unv file
         file: PathBuf,
         /// Also list the file's header records (RPC III)
         #[arg(long, short)]
@@ -149,7 +149,7 @@ enum Command {
         #[arg(long, value_name = "NAME")]
         variable: Option<String>,
     },
-    /// Convert between CSV, WAV, RPC III and MATLAB (by the output's extension); never
+    /// Convert between CSV, WAV, RPC III, MATLAB and UFF 58 (by the output's extension); never
     /// overwrites, and says what the target cannot hold
     Convert {
         /// Input file

@@ -1236,6 +1236,11 @@ fn dropped(
             crate::human::sig3(1.0 / 2f64.powi(i32::from(o.bits.unwrap_or(16)) - 1)),
             crate::human::sig3(o.full_scale.unwrap_or(1.0))
         )),
+        Format::Uff if from != Format::Uff => out.push(
+            "UFF 58 ASCII: samples are written with 12 significant digits (E20.12, a relative \
+             resolution of 5e-13)"
+                .into(),
+        ),
         Format::Rpc | Format::Wav if from == Format::Csv => out.push(
             "samples are rounded to 32-bit floats (about 7 significant digits); the CSV held \
              them at full precision"

@@ -1,5 +1,5 @@
-//! Property tests of the CSV and WAV readers (and, at the command line, the MAT reader) against
-//! generated and corrupted files, at all three
+//! Property tests of the CSV and WAV readers (and, at the command line, the MAT and UFF readers)
+//! against generated and corrupted files, at all three
 //! entry points: the reader (`io::read_path`, what scripts' `io::read` calls), `reverso info` and
 //! `reverso convert`. Whatever the bytes, the answer is an error or valid `Signals` — never a
 //! panic (exit code 3 or 101), never a hang — and an error names the file.
@@ -157,6 +157,9 @@ proptest! {
             (any::<prop::sample::Index>(), prop::sample::select(b",;\n\"#-.e\0".to_vec())),
             1..8),
         mat_edits in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..8),
+        uff_edits in prop::collection::vec(
+            (any::<prop::sample::Index>(), prop::sample::select(b"-1 \n.e+9\0".to_vec())),
+            1..8),
     ) {
         let d = tempfile::tempdir().unwrap();
         let mut w = valid_wav(2, 100, Some(16));
@@ -189,5 +192,15 @@ proptest! {
         }
         std::fs::write(d.path().join("x.mat"), &m).unwrap();
         check_cli(d.path(), "x.mat", "y.csv");
+        // and a UFF 58 file
+        let up = d.path().join("ok.uff");
+        reverso::io::write(&sig, &up).unwrap();
+        let mut u = std::fs::read(&up).unwrap();
+        for (at, byte) in uff_edits {
+            let i = at.index(u.len());
+            u[i] = byte;
+        }
+        std::fs::write(d.path().join("x.uff"), &u).unwrap();
+        check_cli(d.path(), "x.uff", "y.mat");
     }
 }

@@ -2,12 +2,14 @@
 //! format, file and place, SHA-256 digests taken while reading (for run provenance) and atomic,
 //! never-overwriting writes (temporary file, then a no-clobber link or rename).
 //!
-//! Formats: CSV (`csv`), WAV (`wav`), MTS RPC III (`rpc`: `.rsp`, `.drv`, `.tim`, `.rpc`) and
-//! MATLAB level-5 MAT-files (`mat`: `.mat`). Each format lives in its own submodule.
+//! Formats: CSV (`csv`), WAV (`wav`), MTS RPC III (`rpc`: `.rsp`, `.drv`, `.tim`, `.rpc`),
+//! MATLAB level-5 MAT-files (`mat`: `.mat`) and Universal File Format dataset 58 (`uff`: `.uff`,
+//! `.unv`). Each format lives in its own submodule.
 
 pub mod csv;
 pub mod mat;
 pub mod rpc;
+pub mod uff;
 pub mod wav;
 
 use crate::signal::{SignalError, Signals};
@@ -29,6 +31,8 @@ pub enum Format {
     Rpc,
     /// MATLAB MAT-file, level 5 (v5 / v6 / v7).
     Mat,
+    /// Universal File Format, dataset 58 (ASCII or binary 58b).
+    Uff,
 }
 
 impl Format {
@@ -39,6 +43,7 @@ impl Format {
             Format::Wav => "WAV",
             Format::Rpc => "RPC III",
             Format::Mat => "MATLAB",
+            Format::Uff => "UFF 58",
         }
     }
 
@@ -53,11 +58,12 @@ impl Format {
             Some("wav") | Some("wave") => Ok(Format::Wav),
             Some("rsp") | Some("drv") | Some("tim") | Some("rpc") => Ok(Format::Rpc),
             Some("mat") => Ok(Format::Mat),
+            Some("uff") | Some("unv") => Ok(Format::Uff),
             _ => Err(IoError::new(
                 None,
                 path,
                 format!(
-                    "unknown file extension {}; supported: .csv, .wav, .rsp, .drv, .tim, .rpc, .mat",
+                    "unknown file extension {}; supported: .csv, .wav, .rsp, .drv, .tim, .rpc, .mat, .uff, .unv",
                     ext.map_or("(none)".to_string(), |e| format!("`.{e}`"))
                 ),
             )),
@@ -229,6 +235,8 @@ pub fn read_path_with_progress(
         Format::Rpc => 4,
         // the whole file, then its samples (an int8 one becomes 8 bytes)
         Format::Mat => 9,
+        // the whole file, then its samples (a binary single takes 4 bytes)
+        Format::Uff => 3,
         Format::Wav => {
             8u128.div_ceil(u128::from(wav_bytes_per_sample(&mut file).unwrap_or(2)).max(1))
         }
@@ -279,6 +287,7 @@ pub fn read_path_with_progress(
             Format::Wav => wav::read_stream(&mut r, size, opts),
             Format::Rpc => rpc::read_stream(&mut r, size, opts),
             Format::Mat => mat::read_stream(&mut r, size, opts),
+            Format::Uff => uff::read_stream(&mut r, size, opts),
             Format::Csv => csv::read_sized(&mut r, opts, extent),
         };
         // whatever the parser left unread (after an error, or past the samples) still counts
@@ -509,6 +518,7 @@ pub fn write_path(sig: &Signals, path: &Path, opts: &WriteOptions) -> Result<Fil
             rpc::write(sig, w, opts, if drive { "DRIVE" } else { "RESPONSE" })
         }
         Format::Mat => mat::write(sig, w),
+        Format::Uff => uff::write(sig, w),
     })
 }
 
@@ -810,7 +820,7 @@ mod tests {
         let e = Format::from_path(Path::new("x.xyz")).unwrap_err();
         assert_eq!(
             e.to_string(),
-            "file `x.xyz`: unknown file extension `.xyz`; supported: .csv, .wav, .rsp, .drv, .tim, .rpc, .mat"
+            "file `x.xyz`: unknown file extension `.xyz`; supported: .csv, .wav, .rsp, .drv, .tim, .rpc, .mat, .uff, .unv"
         );
         assert_eq!(
             Format::from_path(Path::new("road.MAT")).unwrap(),

@@ -150,8 +150,10 @@ pub fn register(api: &mut Api, session: &Rc<Session>) {
     api.doc(
         "function",
         "io::read(path: string [, options: #{fs, full_scale, variable}]) -> Signals",
-        "Reads a CSV, WAV, RPC III (.rsp .drv .tim .rpc) or MATLAB (.mat, level 5: v5, v6 and v7, \
-         compressed or not; not v7.3) file (format by extension). A relative path is looked up in the \
+        "Reads a CSV, WAV, RPC III (.rsp .drv .tim .rpc), MATLAB (.mat, level 5: v5, v6 and v7, \
+         compressed or not; not v7.3) or UFF dataset 58 (.uff .unv, ASCII or binary 58b: every \
+         time response a channel, named by its first ID line, with its ordinate unit) file \
+         (format by extension). A relative path is looked up in the \
          campaign's folder, or in the run folder if this run wrote it; files outside the campaign \
          folder and --allow folders are refused. Options: `fs` (Hz) for a CSV with no time column \
          or `# fs:` line, or a MAT-file that carries none; `full_scale`, the engineering value of \
@@ -165,7 +167,9 @@ let s = io::read("a.csv");
 assert(s.names == ["x"] && s.fs == 8.0);
 io::write(s, "a.mat");
 let m = io::read("a.mat", #{variable: "signals"});
-assert(m.names == ["x"] && m.fs == 8.0 && (m - s).max_abs()[0] == 0.0);"#,
+assert(m.names == ["x"] && m.fs == 8.0 && (m - s).max_abs()[0] == 0.0);
+io::write(s, "a.uff");
+assert(io::read("a.uff").names == ["x"]);"#,
     );
     let s = session.clone();
     api.module_fn("io", "read", move |p: &str| {
@@ -178,8 +182,9 @@ assert(m.names == ["x"] && m.fs == 8.0 && (m - s).max_abs()[0] == 0.0);"#,
     api.doc(
         "function",
         "io::write(sig: Signals, path: string [, options: #{format, bits, full_scale, time, data_type, time_type, pts_per_frame, pts_per_group, int_full_scale}]) -> string",
-        "Writes `sig` as CSV, WAV, RPC III or MATLAB (.mat: a struct `signals` with fields data, \
-         fs, names and units, what io::read and MATLAB's load read back) (format by extension) \
+        "Writes `sig` as CSV, WAV, RPC III, MATLAB (.mat: a struct `signals` with fields data, \
+         fs, names and units, what io::read and MATLAB's load read back) or UFF 58 (.uff .unv: \
+         one ASCII time response per channel, 12 significant digits) (format by extension) \
          into the run folder (relative \
          paths) or an --allow folder, atomically, never over an existing file; returns the full \
          path. WAV options: `format` \"float\" (32-bit, default) or \"int\", `bits` 8/16/24/32, \

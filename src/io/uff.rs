@@ -1,0 +1,548 @@
+//! Universal File Format dataset 58 (`.uff`, `.unv`): the "function at nodal DOF" records that
+//! Simcenter Testlab, ME'scope and modal software exchange — ASCII and binary (58b).
+//!
+//! A file is a sequence of datasets, each between lines holding `-1` (right-justified in six
+//! columns), its first line the dataset number (`58`, or `58b` with the byte order, the
+//! floating-point format, the count of ASCII lines and the count of binary bytes that follow).
+//! A dataset 58 has five ID lines (the first: the function's name), the DOF line (function
+//! type — 1 is a time response — and the response and reference node and direction), the data
+//! form (ordinate type 2/4 real single/double, 5/6 complex; point count; even or uneven
+//! abscissa, its start and step), the abscissa, ordinate, denominator and z-axis
+//! characteristics (the ordinate's unit label in columns 48–67), then the data: 6 single or 4
+//! double values a line in ASCII, IEEE values in the stated byte order in 58b.
+//!
+//! **Reading into `Signals`.** Every time response (function type 1) is a channel, named by its
+//! first ID line (or `node:direction` where that is empty or NONE) with its ordinate unit; they
+//! must share their length and step. The step is written with six significant digits
+//! (E13.5), so a rate within 1e-5 of a whole number of Hz is taken as that number. Datasets of
+//! other numbers (units, nodes …) and functions of other types (FRFs, spectra) are skipped, and a
+//! file with no time response says what it holds. Uneven abscissae are read as a time vector
+//! and checked uniform to 1e-6 of the step.
+//!
+//! **Writing.** One ASCII dataset 58 per channel: function type 1, response node = channel
+//! number, real double data (E20.12: 12 significant digits, a relative resolution of 5e-13),
+//! the channel's name as ID line 1 and its unit as the ordinate's unit label (at most 20
+//! characters), time in s on the abscissa.
+
+use super::{ReadOptions, WriteFailure};
+use crate::signal::Signals;
+use std::io::{Read, Write};
+
+/// One time response read.
+struct Trace {
+    name: String,
+    unit: String,
+    step: f64,
+    data: Vec<f64>,
+    /// Where its dataset begins (line), for messages.
+    line: usize,
+}
+
+/// The lines of the file, with the byte offset each begins at.
+struct Lines<'a> {
+    bytes: &'a [u8],
+    at: usize,
+    line: usize,
+}
+
+impl<'a> Lines<'a> {
+    fn next_line(&mut self) -> Option<&'a str> {
+        if self.at >= self.bytes.len() {
+            return None;
+        }
+        let rest = &self.bytes[self.at..];
+        let end = rest.iter().position(|&b| b == b'\n').unwrap_or(rest.len());
+        let raw = &rest[..end];
+        self.at += (end + 1).min(rest.len());
+        self.line += 1;
+        let raw = raw.strip_suffix(b"\r").unwrap_or(raw);
+        Some(std::str::from_utf8(raw).unwrap_or(""))
+    }
+    fn need(&mut self, what: &str) -> Result<&'a str, String> {
+        let line = self.line + 1;
+        self.next_line().ok_or_else(|| {
+            format!("line {line}: the file ends where {what} should be; it is truncated")
+        })
+    }
+}
+
+/// Field `i` (whitespace-separated) of `line` as a number.
+fn field<T: std::str::FromStr>(line: &str, i: usize, what: &str, at: usize) -> Result<T, String> {
+    line.split_whitespace()
+        .nth(i)
+        .and_then(|t| t.parse().ok())
+        .ok_or_else(|| {
+            format!(
+                "line {at}: {what} (field {}) is missing or not a number",
+                i + 1
+            )
+        })
+}
+
+/// Columns `a..b` of `line`, trimmed (short lines give what they have).
+fn columns(line: &str, a: usize, b: usize) -> String {
+    let chars: Vec<char> = line.chars().collect();
+    if a >= chars.len() {
+        return String::new();
+    }
+    chars[a..b.min(chars.len())]
+        .iter()
+        .collect::<String>()
+        .trim()
+        .to_string()
+}
+
+/// A Fortran real (`1.5E+01`, `1.5D+01`, `1.5+01` without the E).
+fn real(t: &str) -> Option<f64> {
+    if let Ok(v) = t.parse::<f64>() {
+        return Some(v);
+    }
+    let t = t.replace(['D', 'd'], "E");
+    if let Ok(v) = t.parse::<f64>() {
+        return Some(v);
+    }
+    // an exponent without its letter: the last sign that follows a digit
+    let pos = t
+        .char_indices()
+        .skip(1)
+        .filter(|(_, c)| *c == '+' || *c == '-')
+        .map(|(i, _)| i)
+        .last()?;
+    format!("{}E{}", &t[..pos], &t[pos..]).parse().ok()
+}
+
+/// Reads a UFF file of `size` bytes from `r` (module header).
+pub fn read_stream(r: &mut dyn Read, size: u64, _opts: &ReadOptions) -> Result<Signals, String> {
+    let mut bytes = Vec::new();
+    bytes
+        .try_reserve_exact(size as usize)
+        .map_err(|_| format!("cannot allocate {size} bytes for the file"))?;
+    r.take(size)
+        .read_to_end(&mut bytes)
+        .map_err(|e| format!("cannot read: {}", super::os_message(&e)))?;
+    let mut l = Lines {
+        bytes: &bytes,
+        at: 0,
+        line: 0,
+    };
+    let mut traces = Vec::new();
+    let mut others: Vec<String> = Vec::new();
+    let mut opened = false;
+    while let Some(line) = l.next_line() {
+        if line.trim() == "-1" {
+            opened = true;
+            continue;
+        }
+        if !opened {
+            if line.trim().is_empty() {
+                continue;
+            }
+            return Err(format!(
+                "line {}: `{}` where a dataset's opening `-1` should be; not a UFF file?",
+                l.line,
+                line.trim()
+            ));
+        }
+        opened = false;
+        let head = line.trim();
+        let start = l.line;
+        let number = head.split_whitespace().next().unwrap_or("");
+        match number {
+            "58" | "58b" => {
+                if let Some(t) = dataset58(&mut l, head, start, &mut others)? {
+                    traces.push(t);
+                }
+            }
+            _ => {
+                // another dataset: skipped to its closing -1
+                others.push(format!("dataset {number}"));
+                loop {
+                    match l.next_line() {
+                        Some(x) if x.trim() == "-1" => break,
+                        Some(_) => {}
+                        None => {
+                            return Err(format!(
+                                "line {start}: dataset {number} is not closed by `-1`; the file \
+                                 is truncated"
+                            ))
+                        }
+                    }
+                }
+            }
+        }
+    }
+    signals_of(traces, &others)
+}
+
+/// Dataset 58 from its first line `head` (at `start`): the trace of a time response, or None
+/// (with what it was in `others`) for another function.
+fn dataset58(
+    l: &mut Lines<'_>,
+    head: &str,
+    start: usize,
+    others: &mut Vec<String>,
+) -> Result<Option<Trace>, String> {
+    let binary = head.starts_with("58b");
+    // 58b: byte order, float format, ASCII lines, bytes
+    let (big, bytes) = if binary {
+        let order: u32 = field(head, 1, "the byte order", start)?;
+        let fp: u32 = field(head, 2, "the floating-point format", start)?;
+        let nb: usize = field(head, 4, "the count of binary bytes", start)?;
+        if fp != 2 {
+            return Err(format!(
+                "line {start}: floating-point format {fp}; only IEEE 754 (2) is read"
+            ));
+        }
+        if order != 1 && order != 2 {
+            return Err(format!(
+                "line {start}: byte order {order}; 1 (little endian) or 2 (big endian) expected"
+            ));
+        }
+        (order == 2, nb)
+    } else {
+        (false, 0)
+    };
+    let id1 = l.need("ID line 1")?.trim().to_string();
+    for k in 2..=5 {
+        l.need(&format!("ID line {k}"))?;
+    }
+    let dof_at = l.line + 1;
+    let dof = l.need("the DOF line")?;
+    let func: u32 = field(dof, 0, "the function type", dof_at)?;
+    let node: i64 = dof
+        .split_whitespace()
+        .nth(5)
+        .and_then(|t| t.parse().ok())
+        .unwrap_or(0);
+    let dir: i64 = dof
+        .split_whitespace()
+        .nth(6)
+        .and_then(|t| t.parse().ok())
+        .unwrap_or(0);
+    let form_at = l.line + 1;
+    let form = l.need("the data form line")?;
+    let ord: u32 = field(form, 0, "the ordinate data type", form_at)?;
+    let n: usize = field(form, 1, "the number of points", form_at)?;
+    let even: u32 = field(form, 2, "the abscissa spacing", form_at)?;
+    let inc: f64 = form
+        .split_whitespace()
+        .nth(4)
+        .and_then(real)
+        .ok_or_else(|| format!("line {form_at}: the abscissa increment (field 5) is missing"))?;
+    l.need("the abscissa characteristics")?;
+    let unit = columns(l.need("the ordinate characteristics")?, 47, 67);
+    l.need("the denominator characteristics")?;
+    l.need("the z-axis characteristics")?;
+    let complex = matches!(ord, 5 | 6);
+    let width = match ord {
+        2 | 5 => 4,
+        4 | 6 => 8,
+        _ => {
+            return Err(format!(
+                "line {form_at}: ordinate data type {ord}; 2, 4 (real single, double) or 5, 6 \
+                 (complex) expected"
+            ))
+        }
+    };
+    // values per point: the abscissa of an uneven one, the ordinate's parts
+    let per = usize::from(even == 0) + if complex { 2 } else { 1 };
+    let count = n
+        .checked_mul(per)
+        .ok_or_else(|| format!("line {form_at}: {n} points overflow"))?;
+    let values: Vec<f64> = if binary {
+        // an uneven abscissa of a double-precision set is single precision (the standard's
+        // layout); Reverso reads even ones, whose data are all of one width
+        if even == 0 {
+            return Err(format!(
+                "line {form_at}: a binary dataset with an uneven abscissa; export it with an \
+                 even abscissa (a uniform rate)"
+            ));
+        }
+        let want = count
+            .checked_mul(width)
+            .ok_or_else(|| format!("line {form_at}: {n} points overflow"))?;
+        if bytes < want || bytes > l.bytes.len() - l.at {
+            return Err(format!(
+                "line {start}: the binary data claim {bytes} bytes; {n} points need {want} and \
+                 the file holds {} more; it is truncated or corrupt",
+                l.bytes.len() - l.at
+            ));
+        }
+        let raw = &l.bytes[l.at..l.at + want];
+        l.at += bytes;
+        raw.chunks_exact(width)
+            .map(|c| {
+                let mut b = [0u8; 8];
+                b[..width].copy_from_slice(c);
+                if big {
+                    b[..width].reverse();
+                }
+                if width == 4 {
+                    f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64
+                } else {
+                    f64::from_le_bytes(b)
+                }
+            })
+            .collect()
+    } else {
+        let mut v = Vec::new();
+        v.try_reserve(count.min(l.bytes.len() / 2))
+            .map_err(|_| format!("line {form_at}: cannot allocate {n} points"))?;
+        while v.len() < count {
+            let at = l.line + 1;
+            let line = l.need("the data")?;
+            if line.trim() == "-1" {
+                return Err(format!(
+                    "line {at}: the dataset of line {start} ends after {} of its {count} values",
+                    v.len()
+                ));
+            }
+            for t in line.split_whitespace() {
+                v.push(real(t).ok_or_else(|| format!("line {at}: `{t}` is not a number"))?);
+            }
+        }
+        v.truncate(count);
+        v
+    };
+    // the closing -1 (a binary block may run straight into it)
+    loop {
+        let at = l.line + 1;
+        match l.next_line() {
+            Some(x) if x.trim() == "-1" || x.trim_start_matches(['\0', ' ']) == "-1" => break,
+            Some(x) if x.trim().is_empty() => {}
+            Some(x) if binary && x.trim_end().ends_with("-1") => break,
+            Some(x) => {
+                return Err(format!(
+                    "line {at}: `{}` after the {count} values of the dataset of line {start}; \
+                     the point count and the data disagree",
+                    x.trim()
+                ))
+            }
+            None => break,
+        }
+    }
+    if func != 1 {
+        let what = match func {
+            4 => "an FRF",
+            12 => "a spectrum",
+            2 => "an auto spectrum",
+            3 => "a cross spectrum",
+            6 => "a coherence",
+            _ => "a function",
+        };
+        others.push(format!("{what} (function type {func}) `{id1}`"));
+        return Ok(None);
+    }
+    if complex {
+        return Err(format!(
+            "line {start}: the time response `{id1}` is complex; Reverso's signals are real"
+        ));
+    }
+    let (step, data) = if even == 0 {
+        let t: Vec<f64> = values.iter().step_by(2).copied().collect();
+        let y: Vec<f64> = values.iter().skip(1).step_by(2).copied().collect();
+        if t.len() < 2 {
+            return Err(format!(
+                "line {start}: the time response `{id1}` has fewer than two points"
+            ));
+        }
+        let dt = (t[t.len() - 1] - t[0]) / (t.len() - 1) as f64;
+        if let Some(k) = t
+            .windows(2)
+            .position(|w| ((w[1] - w[0]) - dt).abs() > 1e-6 * dt)
+        {
+            return Err(format!(
+                "line {start}: the time response `{id1}` is not uniformly sampled (the step at \
+                 point {k} is {:e} s against the mean {dt:e} s); resample it first",
+                t[k + 1] - t[k]
+            ));
+        }
+        (dt, y)
+    } else {
+        (inc, values)
+    };
+    if !(step.is_finite() && step > 0.0) {
+        return Err(format!(
+            "line {form_at}: the time step {step} of `{id1}` is not a positive number"
+        ));
+    }
+    let name = if id1.is_empty() || id1.eq_ignore_ascii_case("NONE") {
+        format!("{node}:{dir}")
+    } else {
+        id1
+    };
+    Ok(Some(Trace {
+        name,
+        unit: if unit.eq_ignore_ascii_case("NONE") {
+            String::new()
+        } else {
+            unit
+        },
+        step,
+        data,
+        line: start,
+    }))
+}
+
+/// The time responses as one record: the same length and step.
+fn signals_of(traces: Vec<Trace>, others: &[String]) -> Result<Signals, String> {
+    let Some(first) = traces.first() else {
+        return Err(if others.is_empty() {
+            "the file holds no dataset".into()
+        } else {
+            format!(
+                "the file holds no time response (dataset 58, function type 1) to read as \
+                 signals; it holds {}",
+                others.join(", ")
+            )
+        });
+    };
+    let (n, step) = (first.data.len(), first.step);
+    for t in &traces[1..] {
+        if t.data.len() != n || ((t.step - step) / step).abs() > 1e-6 {
+            return Err(format!(
+                "line {}: `{}` has {} points at a step of {:e} s but `{}` (line {}) {n} at {step:e} \
+                 s; the channels of one record share both — write them to separate files",
+                t.line,
+                t.name,
+                t.data.len(),
+                t.step,
+                first.name,
+                first.line
+            ));
+        }
+    }
+    // six significant digits of step: a rate within 1e-5 of a whole number is that number
+    let fs = {
+        let f = 1.0 / step;
+        let r = f.round();
+        if r > 0.0 && ((f - r) / f).abs() < 1e-5 {
+            r
+        } else {
+            f
+        }
+    };
+    let mut names: Vec<String> = Vec::with_capacity(traces.len());
+    for t in &traces {
+        let mut name = t.name.clone();
+        let mut k = 2;
+        while names.contains(&name) {
+            name = format!("{}_{k}", t.name);
+            k += 1;
+        }
+        names.push(name);
+    }
+    let units = traces.iter().map(|t| t.unit.clone()).collect();
+    let mut data = Vec::with_capacity(n * traces.len());
+    for t in traces {
+        data.extend(t.data);
+    }
+    Signals::from_channel_major(fs, names, units, data).map_err(|e| e.to_string())
+}
+
+/// `v` as a Fortran E20.12-like field: `-1.23456789012e+03`, right-aligned in 20 columns.
+fn e20(v: f64) -> String {
+    let s = format!("{v:.11e}");
+    let (mant, exp) = s.split_once('e').unwrap_or((&s, "0"));
+    let e: i32 = exp.parse().unwrap_or(0);
+    format!(
+        "{:>20}",
+        format!("{mant}e{}{:02}", if e < 0 { '-' } else { '+' }, e.abs())
+    )
+}
+
+/// `v` as E13.5.
+fn e13(v: f64) -> String {
+    let s = format!("{v:.5e}");
+    let (mant, exp) = s.split_once('e').unwrap_or((&s, "0"));
+    let e: i32 = exp.parse().unwrap_or(0);
+    format!(
+        "{:>13}",
+        format!("{mant}e{}{:02}", if e < 0 { '-' } else { '+' }, e.abs())
+    )
+}
+
+/// Writes `sig` as one ASCII dataset 58 per channel (module header).
+pub fn write(sig: &Signals, w: &mut dyn Write) -> Result<(), WriteFailure> {
+    let dt = 1.0 / sig.fs();
+    for (i, (name, unit)) in sig.names().iter().zip(sig.units()).enumerate() {
+        if unit.chars().count() > 20 {
+            return Err(WriteFailure::Data(format!(
+                "channel `{name}`: the unit `{unit}` is longer than the 20 characters a UFF 58 \
+                 unit label holds"
+            )));
+        }
+        if name.chars().count() > 80 {
+            return Err(WriteFailure::Data(format!(
+                "channel `{name}`: a name longer than the 80 characters of a UFF ID line"
+            )));
+        }
+        let label = |s: &str| {
+            if s.is_empty() {
+                "NONE".to_string()
+            } else {
+                s.to_string()
+            }
+        };
+        let mut t = String::new();
+        t.push_str("    -1\n    58\n");
+        t.push_str(&format!("{name}\n"));
+        t.push_str("reverso\nNONE\nNONE\nNONE\n");
+        t.push_str(&format!(
+            "{:>5} {:>10}   {:>5} {:>10} {:<10} {:>10}   {:>5} {:<10} {:>10}   {:>5}\n",
+            1,
+            i + 1,
+            0,
+            0,
+            "NONE",
+            i + 1,
+            0,
+            "NONE",
+            0,
+            0
+        ));
+        t.push_str(&format!(
+            "{:>10}{:>10}{:>10}{}{}{}\n",
+            4,
+            sig.len(),
+            1,
+            e13(0.0),
+            e13(dt),
+            e13(0.0)
+        ));
+        t.push_str(&format!(
+            "{:>10}{:>5}{:>5}{:>5} {:<20} {:<20}\n",
+            17, 0, 0, 0, "Time", "s"
+        ));
+        t.push_str(&format!(
+            "{:>10}{:>5}{:>5}{:>5} {:<20} {:<20}\n",
+            1,
+            0,
+            0,
+            0,
+            "NONE",
+            label(unit)
+        ));
+        for _ in 0..2 {
+            t.push_str(&format!(
+                "{:>10}{:>5}{:>5}{:>5} {:<20} {:<20}\n",
+                0, 0, 0, 0, "NONE", "NONE"
+            ));
+        }
+        w.write_all(t.as_bytes())?;
+        let mut line = String::with_capacity(84 * 64);
+        for (k, chunk) in sig.channel(i).chunks(4).enumerate() {
+            for v in chunk {
+                line.push_str(&e20(*v));
+            }
+            line.push('\n');
+            if k % 64 == 63 {
+                w.write_all(line.as_bytes())?;
+                line.clear();
+            }
+        }
+        line.push_str("    -1\n");
+        w.write_all(line.as_bytes())?;
+    }
+    Ok(())
+}

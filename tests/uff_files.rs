@@ -1,0 +1,203 @@
+//! Universal File Format dataset 58: fixtures written by pyuff (tests/fixtures/uff, made by
+//! make_uff.py there) read back — values within the 12 significant digits of their E20.12
+//! fields, names, units and fs; binary 58b sets in both byte orders; Reverso's own files read
+//! back within the format's resolution; refusals that say what the file holds; corrupted files
+//! an error naming the file or valid signals, never a panic.
+
+use proptest::prelude::*;
+use reverso::io::{read_path, write, ReadOptions};
+use reverso::signal::Signals;
+use std::path::{Path, PathBuf};
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/uff")
+        .join(name)
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 5e-12 * b.abs().max(1e-300) + 1e-300
+}
+
+/// pyuff's two time responses: their names (ID line 1), units (the ordinate's label), fs from
+/// the step, and the values to the 12 digits written.
+#[test]
+fn pyuff_time_responses_read_with_names_units_and_rate() {
+    let (s, _) = read_path(&fixture("time.uff"), &ReadOptions::default()).unwrap();
+    assert_eq!(s.names(), ["wheel_fl acc", "wheel_fr load"]);
+    assert_eq!(s.units(), ["m/s^2", "kN"]);
+    assert_eq!((s.len(), s.fs()), (50, 256.0));
+    for k in 0..50 {
+        let t = k as f64 / 256.0;
+        let a = (2.0 * std::f64::consts::PI * 8.0 * t).sin();
+        let b = 0.25 * (2.0 * std::f64::consts::PI * 4.0 * t).cos() + 1.0;
+        assert!(
+            (s.channel(0)[k] - a).abs() < 1e-11,
+            "{k}: {} vs {a}",
+            s.channel(0)[k]
+        );
+        assert!(close(s.channel(1)[k], b), "{k}: {} vs {b}", s.channel(1)[k]);
+    }
+}
+
+/// A file of FRFs only says so; a file that is no UFF names the line.
+#[test]
+fn files_without_time_responses_say_what_they_hold() {
+    let e = read_path(&fixture("frf.uff"), &ReadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("no time response") && e.contains("an FRF (function type 4) `H11`"),
+        "{e}"
+    );
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("text.uff");
+    std::fs::write(&p, "hello\n").unwrap();
+    let e = read_path(&p, &ReadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("line 1") && e.contains("not a UFF file"), "{e}");
+}
+
+/// `text` (an ASCII dataset 58 of double data, as Reverso writes) as binary 58b in byte order
+/// `big`: the same lines, the data as IEEE doubles.
+fn binary_of(text: &str, big: bool) -> Vec<u8> {
+    let mut out = Vec::new();
+    let lines: Vec<&str> = text.lines().collect();
+    let mut i = 0;
+    while i < lines.len() {
+        assert_eq!(lines[i].trim(), "-1");
+        let header = &lines[i + 2..i + 13];
+        let mut j = i + 13;
+        let mut values = Vec::new();
+        while lines[j].trim() != "-1" {
+            values.extend(
+                lines[j]
+                    .split_whitespace()
+                    .map(|t| t.parse::<f64>().unwrap()),
+            );
+            j += 1;
+        }
+        out.extend_from_slice(b"    -1\n");
+        out.extend_from_slice(
+            format!(
+                "{:>6}b{:>6}{:>6}{:>12}{:>12}{:>6}{:>6}{:>12}{:>12}\n",
+                58,
+                if big { 2 } else { 1 },
+                2,
+                11,
+                values.len() * 8,
+                0,
+                0,
+                0,
+                0
+            )
+            .as_bytes(),
+        );
+        for h in header {
+            out.extend_from_slice(h.as_bytes());
+            out.push(b'\n');
+        }
+        for v in values {
+            out.extend_from_slice(&if big {
+                v.to_be_bytes()
+            } else {
+                v.to_le_bytes()
+            });
+        }
+        out.extend_from_slice(b"\n    -1\n");
+        i = j + 1;
+    }
+    out
+}
+
+fn record() -> Signals {
+    Signals::from_channel_major(
+        512.0,
+        vec!["strain_left".into(), "gearbox_load".into()],
+        vec!["µε".into(), "kN".into()],
+        (0..200)
+            .map(|k| (k as f64 * 0.21).sin() * 150.0 - 3e-9)
+            .collect(),
+    )
+    .unwrap()
+}
+
+/// Reverso's UFF reads back within the 12 digits of E20.12, names, units (µ) and fs exact; its
+/// binary twins in both byte orders read as the ASCII file.
+#[test]
+fn written_files_and_their_binary_twins_read_back() {
+    let d = tempfile::tempdir().unwrap();
+    let s = record();
+    let p = d.path().join("out.uff");
+    write(&s, &p).unwrap();
+    let (back, _) = read_path(&p, &ReadOptions::default()).unwrap();
+    assert_eq!(
+        (back.names(), back.units(), back.fs()),
+        (s.names(), s.units(), 512.0)
+    );
+    for (a, b) in back.data().iter().zip(s.data()) {
+        assert!(close(*a, *b), "{a} vs {b}");
+    }
+    let text = std::fs::read_to_string(&p).unwrap();
+    for big in [false, true] {
+        let q = d.path().join(format!("bin{big}.uff"));
+        std::fs::write(&q, binary_of(&text, big)).unwrap();
+        let (b, _) = read_path(&q, &ReadOptions::default()).unwrap();
+        assert_eq!(b.data(), back.data(), "big endian {big}");
+        assert_eq!(b.names(), back.names());
+    }
+    // channels of different lengths are refused with both named
+    let short =
+        Signals::from_channel_major(512.0, vec!["z".into()], vec![String::new()], vec![1.0; 7])
+            .unwrap();
+    let r = d.path().join("short.uff");
+    write(&short, &r).unwrap();
+    let mut both = text.into_bytes();
+    both.extend(std::fs::read(&r).unwrap());
+    let m = d.path().join("mixed.uff");
+    std::fs::write(&m, both).unwrap();
+    let e = read_path(&m, &ReadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("`z` has 7 points") && e.contains("`strain_left`"),
+        "{e}"
+    );
+}
+
+fn check(bytes: &[u8]) {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("x.uff");
+    std::fs::write(&p, bytes).unwrap();
+    match read_path(&p, &ReadOptions::default()) {
+        Ok((s, _)) => assert!(s.fs() > 0.0 && s.channels() > 0),
+        Err(e) => assert!(e.to_string().contains("x.uff"), "{e}"),
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    #[test]
+    fn corrupted_uff_files_never_panic(
+        binary in any::<bool>(),
+        edits in prop::collection::vec(
+            (any::<prop::sample::Index>(), prop::sample::select(b"-1 \n.e+9b\0\xff".to_vec())),
+            1..10),
+        cut in any::<prop::sample::Index>(),
+    ) {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("v.uff");
+        write(&record(), &p).unwrap();
+        let text = std::fs::read_to_string(&p).unwrap();
+        let mut f = if binary { binary_of(&text, false) } else { text.into_bytes() };
+        for (at, byte) in edits {
+            let i = at.index(f.len());
+            f[i] = byte;
+        }
+        let n = cut.index(f.len() + 1).max(f.len() / 2);
+        f.truncate(n);
+        check(&f);
+    }
+}
