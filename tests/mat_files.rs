@@ -8,6 +8,9 @@ use reverso::io::{read_path, write, ReadOptions};
 use reverso::signal::Signals;
 use std::path::{Path, PathBuf};
 
+mod common;
+use common::{check_read, corrupt};
+
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/fixtures/mat")
@@ -154,19 +157,6 @@ fn valid() -> Vec<u8> {
     std::fs::read(&p).unwrap()
 }
 
-fn check(bytes: &[u8]) {
-    let d = tempfile::tempdir().unwrap();
-    let p = d.path().join("x.mat");
-    std::fs::write(&p, bytes).unwrap();
-    match read_path(&p, &ReadOptions::default()) {
-        Ok((s, _)) => {
-            assert!(s.fs() > 0.0 && s.channels() > 0);
-            assert!(s.len() * s.channels() <= bytes.len());
-        }
-        Err(e) => assert!(e.to_string().contains("x.mat"), "{e}"),
-    }
-}
-
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(300))]
 
@@ -182,13 +172,8 @@ proptest! {
             2 => std::fs::read(fixture("compressed.mat")).unwrap(),
             _ => std::fs::read(fixture("matrix.mat")).unwrap(),
         };
-        for (at, byte) in edits {
-            let i = at.index(f.len());
-            f[i] = byte;
-        }
-        let n = cut.index(f.len() + 1).max(f.len() / 2);
-        f.truncate(n);
-        check(&f);
+        corrupt(&mut f, edits, cut);
+        check_read(&f, "x.mat");
     }
 }
 

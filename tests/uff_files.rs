@@ -9,6 +9,9 @@ use reverso::io::{read_path, write, ReadOptions};
 use reverso::signal::Signals;
 use std::path::{Path, PathBuf};
 
+mod common;
+use common::{check_read, corrupt};
+
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/fixtures/uff")
@@ -166,16 +169,6 @@ fn written_files_and_their_binary_twins_read_back() {
     );
 }
 
-fn check(bytes: &[u8]) {
-    let d = tempfile::tempdir().unwrap();
-    let p = d.path().join("x.uff");
-    std::fs::write(&p, bytes).unwrap();
-    match read_path(&p, &ReadOptions::default()) {
-        Ok((s, _)) => assert!(s.fs() > 0.0 && s.channels() > 0),
-        Err(e) => assert!(e.to_string().contains("x.uff"), "{e}"),
-    }
-}
-
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(300))]
 
@@ -192,12 +185,7 @@ proptest! {
         write(&record(), &p).unwrap();
         let text = std::fs::read_to_string(&p).unwrap();
         let mut f = if binary { binary_of(&text, false) } else { text.into_bytes() };
-        for (at, byte) in edits {
-            let i = at.index(f.len());
-            f[i] = byte;
-        }
-        let n = cut.index(f.len() + 1).max(f.len() / 2);
-        f.truncate(n);
-        check(&f);
+        corrupt(&mut f, edits, cut);
+        check_read(&f, "x.uff");
     }
 }

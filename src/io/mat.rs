@@ -680,13 +680,7 @@ fn fs_of_time(t: &[f64], what: &str) -> Result<f64, String> {
 
 /// Reads a MAT-file of `size` bytes from `r` into signals (module header).
 pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Signals, String> {
-    let mut bytes = Vec::new();
-    bytes
-        .try_reserve_exact(size as usize)
-        .map_err(|_| format!("cannot allocate {size} bytes for the file"))?;
-    r.take(size)
-        .read_to_end(&mut bytes)
-        .map_err(|e| format!("cannot read: {}", super::os_message(&e)))?;
+    let bytes = super::read_whole(r, size)?;
     let mut vars = variables(&bytes)?;
     drop(bytes);
     let listing = || {

@@ -314,6 +314,20 @@ pub fn read_path_with_progress(
     Ok((sig, digest))
 }
 
+/// The `size` bytes of a file that its reader parses whole (MAT, UFF), read from `r` (its size
+/// already checked against the memory budget by `read_path`).
+pub(crate) fn read_whole(r: &mut dyn std::io::Read, size: u64) -> Result<Vec<u8>, String> {
+    use std::io::Read as _;
+    let mut bytes = Vec::new();
+    bytes
+        .try_reserve_exact(size as usize)
+        .map_err(|_| format!("cannot allocate {size} bytes for the file"))?;
+    r.take(size)
+        .read_to_end(&mut bytes)
+        .map_err(|e| format!("cannot read: {}", os_message(&e)))?;
+    Ok(bytes)
+}
+
 /// Writes `text` (a manifest, a summary) to `path` atomically, never over an existing file.
 pub fn write_text(text: &str, path: &Path) -> Result<FileDigest, IoError> {
     write_atomic(path, None, |w| {

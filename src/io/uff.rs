@@ -113,13 +113,7 @@ fn real(t: &str) -> Option<f64> {
 
 /// Reads a UFF file of `size` bytes from `r` (module header).
 pub fn read_stream(r: &mut dyn Read, size: u64, _opts: &ReadOptions) -> Result<Signals, String> {
-    let mut bytes = Vec::new();
-    bytes
-        .try_reserve_exact(size as usize)
-        .map_err(|_| format!("cannot allocate {size} bytes for the file"))?;
-    r.take(size)
-        .read_to_end(&mut bytes)
-        .map_err(|e| format!("cannot read: {}", super::os_message(&e)))?;
+    let bytes = super::read_whole(r, size)?;
     let mut l = Lines {
         bytes: &bytes,
         at: 0,
@@ -440,26 +434,15 @@ fn signals_of(traces: Vec<Trace>, others: &[String]) -> Result<Signals, String> 
     Signals::from_channel_major(fs, names, units, data).map_err(|e| e.to_string())
 }
 
-/// `v` as a Fortran E20.12-like field: `-1.23456789012e+03`, right-aligned in 20 columns.
-fn e20(v: f64) -> String {
-    let s = format!("{v:.11e}");
+/// `v` as a Fortran E field of `decimals` mantissa decimals (`-1.23456789012e+03`, a signed
+/// exponent of at least two digits), right-aligned in `width` columns: E20.12 is (11, 20),
+/// E13.5 (5, 13).
+fn fortran_e(v: f64, decimals: usize, width: usize) -> String {
+    let s = format!("{v:.decimals$e}");
     let (mant, exp) = s.split_once('e').unwrap_or((&s, "0"));
     let e: i32 = exp.parse().unwrap_or(0);
-    format!(
-        "{:>20}",
-        format!("{mant}e{}{:02}", if e < 0 { '-' } else { '+' }, e.abs())
-    )
-}
-
-/// `v` as E13.5.
-fn e13(v: f64) -> String {
-    let s = format!("{v:.5e}");
-    let (mant, exp) = s.split_once('e').unwrap_or((&s, "0"));
-    let e: i32 = exp.parse().unwrap_or(0);
-    format!(
-        "{:>13}",
-        format!("{mant}e{}{:02}", if e < 0 { '-' } else { '+' }, e.abs())
-    )
+    let sign = if e < 0 { '-' } else { '+' };
+    format!("{:>width$}", format!("{mant}e{sign}{:02}", e.abs()))
 }
 
 /// Writes `sig` as one ASCII dataset 58 per channel (module header).
@@ -506,9 +489,9 @@ pub fn write(sig: &Signals, w: &mut dyn Write) -> Result<(), WriteFailure> {
             4,
             sig.len(),
             1,
-            e13(0.0),
-            e13(dt),
-            e13(0.0)
+            fortran_e(0.0, 5, 13),
+            fortran_e(dt, 5, 13),
+            fortran_e(0.0, 5, 13)
         ));
         t.push_str(&format!(
             "{:>10}{:>5}{:>5}{:>5} {:<20} {:<20}\n",
@@ -533,7 +516,7 @@ pub fn write(sig: &Signals, w: &mut dyn Write) -> Result<(), WriteFailure> {
         let mut line = String::with_capacity(84 * 64);
         for (k, chunk) in sig.channel(i).chunks(4).enumerate() {
             for v in chunk {
-                line.push_str(&e20(*v));
+                line.push_str(&fortran_e(*v, 11, 20));
             }
             line.push('\n');
             if k % 64 == 63 {
