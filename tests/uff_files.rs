@@ -189,3 +189,71 @@ proptest! {
         check_read(&f, "x.uff");
     }
 }
+
+/// An FRF matrix written as UFF 58: one function-type-4 dataset per response and drive (the
+/// reader names each when asked for time responses), its complex values at every line to the 12
+/// written digits; another extension is refused.
+#[test]
+fn an_frf_matrix_is_written_as_one_dataset_per_response_and_drive() {
+    use reverso::excite::{random, RandomSpec};
+    use reverso::fdomain::{Frf, FrfOptions};
+    let u = random(&RandomSpec::flat(2, 100.0, 40.0, (0.0, 50.0), 1.0, 3, 1.0)).unwrap();
+    let y = Signals::from_channel_major(
+        100.0,
+        vec!["y1".into(), "y2".into(), "y3".into()],
+        vec![String::new(); 3],
+        [
+            u.channel(0).iter().map(|v| 2.0 * v).collect::<Vec<_>>(),
+            u.channel(0)
+                .iter()
+                .zip(u.channel(1))
+                .map(|(a, b)| a - b)
+                .collect(),
+            u.channel(1).to_vec(),
+        ]
+        .concat(),
+    )
+    .unwrap();
+    let mut o = FrfOptions::default();
+    o.welch.nfft = 128;
+    let frf = Frf::estimate(&u, &y, &o).unwrap();
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("h.uff");
+    reverso::io::write_frf_path(&frf, &p).unwrap();
+    let text = std::fs::read_to_string(&p).unwrap();
+    assert_eq!(
+        text.matches("\n    58\n").count() + usize::from(text.starts_with("    58")),
+        6
+    );
+    let e = read_path(&p, &ReadOptions::default())
+        .unwrap_err()
+        .to_string();
+    for name in ["H y1/ch1", "H y2/ch2", "H y3/ch1"] {
+        assert!(
+            e.contains(&format!("an FRF (function type 4) `{name}`")),
+            "{e}"
+        );
+    }
+    // the first dataset (y1 over ch1): 13 lines, then re, im per line of the FRF
+    let lines: Vec<&str> = text.lines().collect();
+    let mut values = Vec::new();
+    for l in &lines[13..] {
+        if l.trim() == "-1" {
+            break;
+        }
+        values.extend(l.split_whitespace().map(|t| t.parse::<f64>().unwrap()));
+    }
+    assert_eq!(values.len(), 2 * frf.lines());
+    for k in 0..frf.lines() {
+        let h = frf.line(k)[0];
+        assert!(
+            close(values[2 * k], h.re) && close(values[2 * k + 1], h.im),
+            "line {k}"
+        );
+    }
+    let q = d.path().join("h.csv");
+    let e = reverso::io::write_frf_path(&frf, &q)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains(".uff or .unv"), "{e}");
+}

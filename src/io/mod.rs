@@ -557,6 +557,21 @@ pub fn write_spectrum_path(
     write_atomic(path, Some(Format::Csv), |w| csv::write_spectrum(spec, w))
 }
 
+/// Writes an FRF matrix as UFF 58 (`uff::write_frf`: one function-type-4 dataset per response
+/// and drive). Only UFF holds one: another extension is refused.
+pub fn write_frf_path(frf: &crate::fdomain::Frf, path: &Path) -> Result<FileDigest, IoError> {
+    let format = Format::from_path(path).ok();
+    if format != Some(Format::Uff) {
+        return Err(IoError::new(
+            format,
+            path,
+            "an FRF is written as UFF 58 (one dataset per response and drive, what modal \
+             software opens); give the file a .uff or .unv name",
+        ));
+    }
+    write_atomic(path, Some(Format::Uff), |w| uff::write_frf(frf, w))
+}
+
 /// Writes `sig` with default options.
 pub fn write(sig: &Signals, path: &Path) -> Result<FileDigest, IoError> {
     write_path(sig, path, &WriteOptions::default())

@@ -22,7 +22,8 @@
 //! **Writing.** One ASCII dataset 58 per channel: function type 1, response node = channel
 //! number, real double data (E20.12: 12 significant digits, a relative resolution of 5e-13),
 //! the channel's name as ID line 1 and its unit as the ordinate's unit label (at most 20
-//! characters), time in s on the abscissa.
+//! characters), time in s on the abscissa. An FRF matrix (`write_frf`) is one dataset per
+//! response and drive: function type 4, complex double data, frequency in Hz.
 
 use super::{ReadOptions, WriteFailure};
 use crate::signal::Signals;
@@ -203,16 +204,20 @@ fn dataset58(
     let dof_at = l.line + 1;
     let dof = l.need("the DOF line")?;
     let func: u32 = field(dof, 0, "the function type", dof_at)?;
-    let node: i64 = dof
-        .split_whitespace()
-        .nth(5)
-        .and_then(|t| t.parse().ok())
-        .unwrap_or(0);
-    let dir: i64 = dof
-        .split_whitespace()
-        .nth(6)
-        .and_then(|t| t.parse().ok())
-        .unwrap_or(0);
+    // Format(2(I5,I10),2(1X,10A1,I10,I4)): the response node in columns 37–46, its direction
+    // in 47–50 (the whitespace-separated fields where a writer spaced them otherwise)
+    let fixed = |a: usize, b: usize, token: usize| -> i64 {
+        columns(dof, a, b)
+            .parse()
+            .ok()
+            .or_else(|| {
+                dof.split_whitespace()
+                    .nth(token)
+                    .and_then(|t| t.parse().ok())
+            })
+            .unwrap_or(0)
+    };
+    let (node, dir) = (fixed(36, 46, 5), fixed(46, 50, 6));
     let form_at = l.line + 1;
     let form = l.need("the data form line")?;
     let ord: u32 = field(form, 0, "the ordinate data type", form_at)?;
@@ -445,6 +450,130 @@ fn fortran_e(v: f64, decimals: usize, width: usize) -> String {
     format!("{:>width$}", format!("{mant}e{sign}{:02}", e.abs()))
 }
 
+/// The ten records of a dataset 58 before its data (after the `-1` and `58` lines): ID line 1
+/// `id`, the DOF line (function type, response and reference node), the data form, and the
+/// abscissa, ordinate, denominator and z-axis characteristics (spec data type, label, unit).
+struct Head<'a> {
+    id: &'a str,
+    func: u32,
+    rsp_node: usize,
+    ref_node: usize,
+    ord_type: u32,
+    points: usize,
+    start: f64,
+    step: f64,
+    abscissa: (u32, &'a str, &'a str),
+    ordinate: (u32, &'a str),
+    denominator: (u32, &'a str),
+}
+
+impl Head<'_> {
+    fn text(&self) -> String {
+        let label = |s: &str| {
+            if s.is_empty() {
+                "NONE".to_string()
+            } else {
+                s.to_string()
+            }
+        };
+        let axis = |ty: u32, name: &str, unit: &str| {
+            format!(
+                "{ty:>10}{:>5}{:>5}{:>5} {:<20} {:<20}\n",
+                0,
+                0,
+                0,
+                name,
+                label(unit)
+            )
+        };
+        let mut t = String::from("    -1\n    58\n");
+        t.push_str(&format!("{}\nreverso\nNONE\nNONE\nNONE\n", self.id));
+        // Format(2(I5,I10),2(1X,10A1,I10,I4)): function type and id, version, load case; the
+        // response's entity, node and direction; the reference's
+        t.push_str(&format!(
+            "{:>5}{:>10}{:>5}{:>10} {:>10}{:>10}{:>4} {:>10}{:>10}{:>4}\n",
+            self.func, self.rsp_node, 0, 0, "NONE", self.rsp_node, 0, "NONE", self.ref_node, 0
+        ));
+        t.push_str(&format!(
+            "{:>10}{:>10}{:>10}{}{}{}\n",
+            self.ord_type,
+            self.points,
+            1,
+            fortran_e(self.start, 5, 13),
+            fortran_e(self.step, 5, 13),
+            fortran_e(0.0, 5, 13)
+        ));
+        t.push_str(&axis(self.abscissa.0, self.abscissa.1, self.abscissa.2));
+        t.push_str(&axis(self.ordinate.0, "NONE", self.ordinate.1));
+        t.push_str(&axis(self.denominator.0, "NONE", self.denominator.1));
+        t.push_str(&axis(0, "NONE", ""));
+        t
+    }
+}
+
+/// `values` four to a line in E20.12, then the closing `-1`.
+fn data_lines(w: &mut dyn Write, values: impl Iterator<Item = f64>) -> Result<(), WriteFailure> {
+    let mut line = String::with_capacity(84 * 64);
+    let mut k = 0;
+    for v in values {
+        line.push_str(&fortran_e(v, 11, 20));
+        k += 1;
+        if k % 4 == 0 {
+            line.push('\n');
+            if k % 256 == 0 {
+                w.write_all(line.as_bytes())?;
+                line.clear();
+            }
+        }
+    }
+    if k % 4 != 0 {
+        line.push('\n');
+    }
+    line.push_str("    -1\n");
+    w.write_all(line.as_bytes())?;
+    Ok(())
+}
+
+/// Writes the FRF matrix `frf` as one ASCII dataset 58 per response and drive: function type 4
+/// (frequency response function), response node = response number, reference node = drive
+/// number, complex double data (E20.12 real and imaginary parts), frequency in Hz from 0 at the
+/// FRF's line spacing; ID line 1 `H <response>/<drive>` — what modal software (ME'scope,
+/// Testlab) opens as the FRF matrix.
+pub fn write_frf(frf: &crate::fdomain::Frf, w: &mut dyn Write) -> Result<(), WriteFailure> {
+    let (m, p) = (frf.inputs(), frf.outputs());
+    for j in 0..p {
+        for i in 0..m {
+            let id = format!("H {}/{}", frf.outputs[j], frf.inputs[i]);
+            if id.chars().count() > 80 {
+                return Err(WriteFailure::Data(format!(
+                    "`{id}` is longer than the 80 characters of a UFF ID line; shorten the \
+                     channel names"
+                )));
+            }
+            let head = Head {
+                id: &id,
+                func: 4,
+                rsp_node: j + 1,
+                ref_node: i + 1,
+                ord_type: 6,
+                points: frf.lines(),
+                start: frf.f.first().copied().unwrap_or(0.0),
+                step: frf.df(),
+                abscissa: (18, "Frequency", "Hz"),
+                ordinate: (0, ""),
+                denominator: (0, ""),
+            };
+            w.write_all(head.text().as_bytes())?;
+            let values = (0..frf.lines()).flat_map(|k| {
+                let h = frf.line(k)[j * m + i];
+                [h.re, h.im]
+            });
+            data_lines(w, values)?;
+        }
+    }
+    Ok(())
+}
+
 /// Writes `sig` as one ASCII dataset 58 per channel (module header).
 pub fn write(sig: &Signals, w: &mut dyn Write) -> Result<(), WriteFailure> {
     let dt = 1.0 / sig.fs();
@@ -460,72 +589,21 @@ pub fn write(sig: &Signals, w: &mut dyn Write) -> Result<(), WriteFailure> {
                 "channel `{name}`: a name longer than the 80 characters of a UFF ID line"
             )));
         }
-        let label = |s: &str| {
-            if s.is_empty() {
-                "NONE".to_string()
-            } else {
-                s.to_string()
-            }
+        let head = Head {
+            id: name,
+            func: 1,
+            rsp_node: i + 1,
+            ref_node: 0,
+            ord_type: 4,
+            points: sig.len(),
+            start: 0.0,
+            step: dt,
+            abscissa: (17, "Time", "s"),
+            ordinate: (1, unit),
+            denominator: (0, ""),
         };
-        let mut t = String::new();
-        t.push_str("    -1\n    58\n");
-        t.push_str(&format!("{name}\n"));
-        t.push_str("reverso\nNONE\nNONE\nNONE\n");
-        t.push_str(&format!(
-            "{:>5} {:>10}   {:>5} {:>10} {:<10} {:>10}   {:>5} {:<10} {:>10}   {:>5}\n",
-            1,
-            i + 1,
-            0,
-            0,
-            "NONE",
-            i + 1,
-            0,
-            "NONE",
-            0,
-            0
-        ));
-        t.push_str(&format!(
-            "{:>10}{:>10}{:>10}{}{}{}\n",
-            4,
-            sig.len(),
-            1,
-            fortran_e(0.0, 5, 13),
-            fortran_e(dt, 5, 13),
-            fortran_e(0.0, 5, 13)
-        ));
-        t.push_str(&format!(
-            "{:>10}{:>5}{:>5}{:>5} {:<20} {:<20}\n",
-            17, 0, 0, 0, "Time", "s"
-        ));
-        t.push_str(&format!(
-            "{:>10}{:>5}{:>5}{:>5} {:<20} {:<20}\n",
-            1,
-            0,
-            0,
-            0,
-            "NONE",
-            label(unit)
-        ));
-        for _ in 0..2 {
-            t.push_str(&format!(
-                "{:>10}{:>5}{:>5}{:>5} {:<20} {:<20}\n",
-                0, 0, 0, 0, "NONE", "NONE"
-            ));
-        }
-        w.write_all(t.as_bytes())?;
-        let mut line = String::with_capacity(84 * 64);
-        for (k, chunk) in sig.channel(i).chunks(4).enumerate() {
-            for v in chunk {
-                line.push_str(&fortran_e(*v, 11, 20));
-            }
-            line.push('\n');
-            if k % 64 == 63 {
-                w.write_all(line.as_bytes())?;
-                line.clear();
-            }
-        }
-        line.push_str("    -1\n");
-        w.write_all(line.as_bytes())?;
+        w.write_all(head.text().as_bytes())?;
+        data_lines(w, sig.channel(i).iter().copied())?;
     }
     Ok(())
 }

@@ -38,6 +38,22 @@ fn read(s: &Session, path: &str, opts: Opts) -> RhaiResultOf<Signals> {
     Ok(sig)
 }
 
+/// `io::write` of an object that is not signals (a spectrum, an FRF): `p` resolved for
+/// writing, written by `put`, recorded in run.json; the full path.
+fn write_object(
+    s: &Session,
+    p: &str,
+    put: impl FnOnce(&std::path::Path) -> Result<crate::io::FileDigest, crate::io::IoError>,
+) -> RhaiResultOf<ImmutableString> {
+    let real = match s.resolve_write(p) {
+        Ok(r) => r,
+        Err(m) => return fail(format!("io::write: {m}")),
+    };
+    let digest = err("io::write", put(&real))?;
+    s.record_write(p, &real, &digest);
+    Ok(real.display().to_string().into())
+}
+
 /// The bytes of a small file the script reads whole (`what`: "JSON file", …), its size
 /// checked against the memory budget first, recorded in run.json as a read.
 fn read_small(s: &Session, f: &str, p: &str, what: &str, hint: &str) -> RhaiResultOf<Vec<u8>> {
@@ -224,13 +240,31 @@ assert(back.names == ["frequency", "ch1", "ch2"] && back.len == 129);"#,
         "io",
         "write",
         move |spec: super::dsp_api::SpectrumHandle, p: &str| -> RhaiResultOf<ImmutableString> {
-            let real = match s.resolve_write(p) {
-                Ok(r) => r,
-                Err(m) => return fail(format!("io::write: {m}")),
-            };
-            let digest = err("io::write", crate::io::write_spectrum_path(&spec.0, &real))?;
-            s.record_write(p, &real, &digest);
-            Ok(real.display().to_string().into())
+            write_object(&s, p, |real| crate::io::write_spectrum_path(&spec.0, real))
+        },
+    );
+    api.doc(
+        "function",
+        "io::write(frf: Frf, path: string) -> string",
+        "Writes an FRF matrix (inv.frf() of invert::frf) as UFF 58 (.uff or .unv) into the run \
+         folder, atomically, never over an existing file: one dataset per response and drive, \
+         function type 4, response node = response number, reference node = drive number, \
+         complex double values at the FRF's lines from 0 Hz, ID line 1 `H <response>/<drive>` — \
+         what modal software (ME'scope, Testlab) opens. Only UFF holds an FRF; returns the full \
+         path.",
+        r#"let u = excite::random(#{channels: 2, fs: 100, duration: 40, seed: 3});
+let f = invert::frf(u, u * 2.0, #{nfft: 256}).frf();
+io::write(f, "h.uff");
+let e = "";
+try { io::read("h.uff"); } catch (err) { e = `${err}`; }
+assert(e.contains("function type 4") && e.contains("H ch2/ch1"));"#,
+    );
+    let s = session.clone();
+    api.module_fn(
+        "io",
+        "write",
+        move |frf: super::fdomain_api::FrfHandle, p: &str| -> RhaiResultOf<ImmutableString> {
+            write_object(&s, p, |real| crate::io::write_frf_path(&frf.0.frf, real))
         },
     );
     api.doc(
