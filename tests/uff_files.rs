@@ -127,7 +127,7 @@ fn record() -> Signals {
 }
 
 /// Reverso's UFF reads back within the 12 digits of E20.12, names, units (µ) and fs exact; its
-/// binary twins in both byte orders read as the ASCII file.
+/// binary twins in both byte orders read as the ASCII file; its own binary 58b bit for bit.
 #[test]
 fn written_files_and_their_binary_twins_read_back() {
     let d = tempfile::tempdir().unwrap();
@@ -150,6 +150,20 @@ fn written_files_and_their_binary_twins_read_back() {
         assert_eq!(b.data(), back.data(), "big endian {big}");
         assert_eq!(b.names(), back.names());
     }
+    // Reverso's own binary 58b: the samples bit for bit
+    let b = d.path().join("own.uff");
+    reverso::io::write_path(
+        &s,
+        &b,
+        &reverso::io::WriteOptions {
+            uff_binary: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let (own, _) = read_path(&b, &ReadOptions::default()).unwrap();
+    assert_eq!(own.data(), s.data());
+    assert_eq!((own.names(), own.units()), (s.names(), s.units()));
     // channels of different lengths are refused with both named
     let short =
         Signals::from_channel_major(512.0, vec!["z".into()], vec![String::new()], vec![1.0; 7])

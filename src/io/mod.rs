@@ -180,6 +180,9 @@ pub struct WriteOptions {
     pub time_column: bool,
     /// RPC III layout and encoding.
     pub rpc: rpc::RpcOptions,
+    /// UFF 58: binary 58b (IEEE doubles, little endian: the samples bit for bit) instead of
+    /// ASCII (12 significant digits).
+    pub uff_binary: bool,
 }
 
 impl Default for WriteOptions {
@@ -189,6 +192,7 @@ impl Default for WriteOptions {
             full_scale: None,
             time_column: true,
             rpc: rpc::RpcOptions::default(),
+            uff_binary: false,
         }
     }
 }
@@ -532,7 +536,7 @@ pub fn write_path(sig: &Signals, path: &Path, opts: &WriteOptions) -> Result<Fil
             rpc::write(sig, w, opts, if drive { "DRIVE" } else { "RESPONSE" })
         }
         Format::Mat => mat::write(sig, w),
-        Format::Uff => uff::write(sig, w),
+        Format::Uff => uff::write(sig, w, opts.uff_binary),
     })
 }
 

@@ -19,8 +19,9 @@
 //! file with no time response says what it holds. Uneven abscissae are read as a time vector
 //! and checked uniform to 1e-6 of the step.
 //!
-//! **Writing.** One ASCII dataset 58 per channel: function type 1, response node = channel
-//! number, real double data (E20.12: 12 significant digits, a relative resolution of 5e-13),
+//! **Writing.** One dataset 58 per channel: function type 1, response node = channel number,
+//! real double data — ASCII E20.12 (12 significant digits, a relative resolution of 5e-13), or
+//! binary 58b (little-endian IEEE doubles: the samples bit for bit) —
 //! the channel's name as ID line 1 and its unit as the ordinate's unit label (at most 20
 //! characters), time in s on the abscissa. An FRF matrix (`write_frf`) is one dataset per
 //! response and drive: function type 4, complex double data, frequency in Hz.
@@ -465,6 +466,8 @@ struct Head<'a> {
     abscissa: (u32, &'a str, &'a str),
     ordinate: (u32, &'a str),
     denominator: (u32, &'a str),
+    /// Binary 58b: the bytes of data that follow the records.
+    binary: Option<usize>,
 }
 
 impl Head<'_> {
@@ -486,7 +489,15 @@ impl Head<'_> {
                 label(unit)
             )
         };
-        let mut t = String::from("    -1\n    58\n");
+        let mut t = String::from("    -1\n");
+        match self.binary {
+            // Format(I6,1A1,I6,I6,I12,I12,I6,I6,I12,I12): little endian, IEEE 754, 11 lines
+            Some(n) => t.push_str(&format!(
+                "{:>6}b{:>6}{:>6}{:>12}{:>12}{:>6}{:>6}{:>12}{:>12}\n",
+                58, 1, 2, 11, n, 0, 0, 0, 0
+            )),
+            None => t.push_str("    58\n"),
+        }
         t.push_str(&format!("{}\nreverso\nNONE\nNONE\nNONE\n", self.id));
         // Format(2(I5,I10),2(1X,10A1,I10,I4)): function type and id, version, load case; the
         // response's entity, node and direction; the reference's
@@ -562,6 +573,7 @@ pub fn write_frf(frf: &crate::fdomain::Frf, w: &mut dyn Write) -> Result<(), Wri
                 abscissa: (18, "Frequency", "Hz"),
                 ordinate: (0, ""),
                 denominator: (0, ""),
+                binary: None,
             };
             w.write_all(head.text().as_bytes())?;
             let values = (0..frf.lines()).flat_map(|k| {
@@ -574,8 +586,9 @@ pub fn write_frf(frf: &crate::fdomain::Frf, w: &mut dyn Write) -> Result<(), Wri
     Ok(())
 }
 
-/// Writes `sig` as one ASCII dataset 58 per channel (module header).
-pub fn write(sig: &Signals, w: &mut dyn Write) -> Result<(), WriteFailure> {
+/// Writes `sig` as one dataset 58 per channel (module header): ASCII, or with `binary` 58b —
+/// the records, then the samples as little-endian IEEE doubles (bit for bit), then `-1`.
+pub fn write(sig: &Signals, w: &mut dyn Write, binary: bool) -> Result<(), WriteFailure> {
     let dt = 1.0 / sig.fs();
     for (i, (name, unit)) in sig.names().iter().zip(sig.units()).enumerate() {
         if unit.chars().count() > 20 {
@@ -601,9 +614,22 @@ pub fn write(sig: &Signals, w: &mut dyn Write) -> Result<(), WriteFailure> {
             abscissa: (17, "Time", "s"),
             ordinate: (1, unit),
             denominator: (0, ""),
+            binary: binary.then_some(sig.len() * 8),
         };
         w.write_all(head.text().as_bytes())?;
-        data_lines(w, sig.channel(i).iter().copied())?;
+        if binary {
+            let mut chunk = Vec::with_capacity(1 << 16);
+            for block in sig.channel(i).chunks(8192) {
+                chunk.clear();
+                for v in block {
+                    chunk.extend_from_slice(&v.to_le_bytes());
+                }
+                w.write_all(&chunk)?;
+            }
+            w.write_all(b"\n    -1\n")?;
+        } else {
+            data_lines(w, sig.channel(i).iter().copied())?;
+        }
     }
     Ok(())
 }

@@ -87,6 +87,7 @@ fn applies(key: &str) -> Format {
     match key {
         "time" => Format::Csv,
         "bits" | "format" | "full_scale" => Format::Wav,
+        "binary" => Format::Uff,
         _ => Format::Rpc,
     }
 }
@@ -143,6 +144,7 @@ fn write(s: &Session, sig: &Signals, path: &str, opts: Opts) -> RhaiResultOf<Imm
         full_scale: opts.positive("full_scale")?,
         time_column: opts.bool("time")?.unwrap_or(true),
         rpc,
+        uff_binary: opts.bool("binary")?.unwrap_or(false),
     };
     let digest = err("io::write", write_path(sig, &real, &wo))?;
     s.record_write(path, &real, &digest);
@@ -160,6 +162,7 @@ const WRITE_KEYS: &[&str] = &[
     "pts_per_frame",
     "pts_per_group",
     "int_full_scale",
+    "binary",
 ];
 
 pub fn register(api: &mut Api, session: &Rc<Session>) {
@@ -197,7 +200,7 @@ assert(io::read("a.uff").names == ["x"]);"#,
     });
     api.doc(
         "function",
-        "io::write(sig: Signals, path: string [, options: #{format, bits, full_scale, time, data_type, time_type, pts_per_frame, pts_per_group, int_full_scale}]) -> string",
+        "io::write(sig: Signals, path: string [, options: #{format, bits, full_scale, time, data_type, time_type, pts_per_frame, pts_per_group, int_full_scale, binary}]) -> string",
         "Writes `sig` as CSV, WAV, RPC III, MATLAB (.mat: a struct `signals` with fields data, \
          fs, names and units, what io::read and MATLAB's load read back) or UFF 58 (.uff .unv: \
          one ASCII time response per channel, 12 significant digits) (format by extension) \
@@ -208,12 +211,16 @@ assert(io::read("a.uff").names == ["x"]);"#,
          refused). CSV: `time: false` leaves out the time column. RPC III: `data_type` \"int\" \
          (int16 with a per-channel scale, default; see io::quantisation) or \"float\", \
          `time_type` (default DRIVE for .drv, RESPONSE otherwise), `pts_per_frame` (1024), \
-         `pts_per_group` (2048), `int_full_scale` (32752). An option of another format is an error.",
+         `pts_per_group` (2048), `int_full_scale` (32752). UFF: `binary: true` writes 58b \
+         (little-endian doubles, the samples bit for bit) instead of ASCII. An option of \
+         another format is an error.",
         r#"let s = signals(1000, [[0.1, -0.2, 0.3]]);
 io::write(s, "drive.wav", #{format: "int", bits: 16, full_scale: 1});
 io::write(s, "drive.csv");
 io::write(s, "drive.drv", #{data_type: "float"});
-assert(io::read("drive.wav").len == 3 && io::read("drive.drv").meta["TIME_TYPE"] == "DRIVE");"#,
+assert(io::read("drive.wav").len == 3 && io::read("drive.drv").meta["TIME_TYPE"] == "DRIVE");
+io::write(s, "drive.uff", #{binary: true});
+assert((io::read("drive.uff") - s).max_abs()[0] == 0.0);"#,
     );
     let s = session.clone();
     api.module_fn("io", "write", move |sig: Signals, p: &str| {
