@@ -221,7 +221,7 @@ fn unknown_option_key_names_the_valid_keys_and_the_place() {
     assert_eq!(
         o.stderr,
         "error: io::write: unknown option `bitz` (did you mean `bits`?); valid: bits, format, full_scale, time, \
-         data_type, time_type, pts_per_frame, pts_per_group, int_full_scale\n  \
+         data_type, time_type, pts_per_frame, pts_per_group, int_full_scale, binary\n  \
          --> c.rhai:2:5\n   |\n 2 | io::write(s, \"x.wav\", #{bitz: 16});\n   |     ^\n"
     );
 }
