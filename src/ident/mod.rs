@@ -561,9 +561,10 @@ enum SolveError {
     Other(String),
 }
 
-/// Solves `G θ = r` with column scaling (`D G D`, D = diag(G)^−½), optional ridge, Cholesky.
-fn solve_scaled(g: &Mat, r: &[f64], ridge: f64) -> Result<Vec<f64>, SolveError> {
-    let d = r.len();
+/// The column scaling of normal equations: D = diag(G)^−½ (0 where a diagonal entry is not
+/// positive) and D G D.
+pub(crate) fn column_scaled(g: &Mat) -> (Vec<f64>, Mat) {
+    let d = g.rows();
     let scale: Vec<f64> = (0..d)
         .map(|i| {
             let v = g.get(i, i);
@@ -574,17 +575,26 @@ fn solve_scaled(g: &Mat, r: &[f64], ridge: f64) -> Result<Vec<f64>, SolveError> 
             }
         })
         .collect();
-    if let Some(i) = scale.iter().position(|s| *s == 0.0) {
-        let mut v = vec![0.0; d];
-        v[i] = 1.0;
-        return Err(SolveError::Singular(v));
-    }
     let mut gs = Mat::zeros(d, d);
     for i in 0..d {
         for j in 0..d {
             gs.set(i, j, g.get(i, j) * scale[i] * scale[j]);
         }
-        if ridge > 0.0 {
+    }
+    (scale, gs)
+}
+
+/// Solves `G θ = r` with column scaling (`D G D`, D = diag(G)^−½), optional ridge, Cholesky.
+fn solve_scaled(g: &Mat, r: &[f64], ridge: f64) -> Result<Vec<f64>, SolveError> {
+    let d = r.len();
+    let (scale, mut gs) = column_scaled(g);
+    if let Some(i) = scale.iter().position(|s| *s == 0.0) {
+        let mut v = vec![0.0; d];
+        v[i] = 1.0;
+        return Err(SolveError::Singular(v));
+    }
+    if ridge > 0.0 {
+        for i in 0..d {
             gs.set(i, i, gs.get(i, i) + ridge);
         }
     }

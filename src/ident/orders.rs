@@ -20,7 +20,7 @@
 
 use super::lagcorr::{LagCorr, Products, Reg};
 use super::{check_data, eta, ArxOptions, IdentError, Kind};
-use crate::linalg::{cholesky_prefix, Mat};
+use crate::linalg::cholesky_prefix;
 use crate::signal::Signals;
 
 /// One order of one channel.
@@ -181,29 +181,13 @@ pub fn order_scan_by(
             ch: w_ch(i),
             lag: 0,
         };
-        let d = regs.len();
         let g = lc.gram(&regs, k0, k1, reversed);
         let r: Vec<f64> = regs
             .iter()
             .map(|x| lc.sum(*x, target, k0, k1, reversed))
             .collect();
         let ww = lc.sum(target, target, k0, k1, reversed);
-        let scale: Vec<f64> = (0..d)
-            .map(|k| {
-                let v = g.get(k, k);
-                if v > 0.0 {
-                    1.0 / v.sqrt()
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        let mut gs = Mat::zeros(d, d);
-        for a in 0..d {
-            for b in 0..d {
-                gs.set(a, b, g.get(a, b) * scale[a] * scale[b]);
-            }
-        }
+        let (scale, gs) = super::column_scaled(&g);
         let (l, rank) = cholesky_prefix(&gs, 1e-12);
         // z = L⁻¹ D r over the factored block
         let mut z = vec![0.0; rank];

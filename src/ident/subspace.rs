@@ -345,21 +345,22 @@ pub fn subspace(
     let sff = l32.mul(&l32.t())?.add_scaled(&l33.mul(&l33.t())?, 1.0)?;
     let (ev, vecs) = symmetric_eigen(&sff)?;
     let top = ev.iter().cloned().fold(0.0f64, f64::max);
-    let mut w1 = Mat::zeros(c_rows, c_rows);
-    let mut w1_inv = Mat::zeros(c_rows, c_rows);
-    for (k, &lam) in ev.iter().enumerate() {
-        if lam <= 1e-12 * top {
-            continue;
-        }
-        let (a, b) = (1.0 / lam.sqrt(), lam.sqrt());
+    // W1 = V Λ^(−1/2) Vᵀ and W1⁻¹ = V Λ^(1/2) Vᵀ over the eigenvalues above rounding: two
+    // products of V with its columns scaled
+    let kept: Vec<usize> = (0..ev.len()).filter(|&k| ev[k] > 1e-12 * top).collect();
+    let mut v = Mat::zeros(c_rows, kept.len());
+    let (mut va, mut vb) = (v.clone(), v.clone());
+    for (col, &k) in kept.iter().enumerate() {
+        let (a, b) = (1.0 / ev[k].sqrt(), ev[k].sqrt());
         for i in 0..c_rows {
-            for j in 0..c_rows {
-                let v = vecs.get(i, k) * vecs.get(j, k);
-                w1.set(i, j, w1.get(i, j) + a * v);
-                w1_inv.set(i, j, w1_inv.get(i, j) + b * v);
-            }
+            let x = vecs.get(i, k);
+            v.set(i, col, x);
+            va.set(i, col, a * x);
+            vb.set(i, col, b * x);
         }
     }
+    let vt = v.t();
+    let (w1, w1_inv) = (va.mul(&vt)?, vb.mul(&vt)?);
     let cva = w1.mul(&l32)?.svd()?;
     let correlations: Vec<f64> = cva.s.iter().map(|s| s.min(1.0)).collect();
     let (uu, s, w1_inv) = match o.weighting {
