@@ -136,33 +136,50 @@ enum Command {
     },
     /// Describe a data file: format, channels, fs, length, statistics per channel
     Info {
-        /// A .csv, .wav, .rsp, .drv, .tim, .rpc, .mat, .uff or .unv file
+        /// A .csv, .wav, .rsp, .drv, .tim, .rpc, .mat, .uff, .unv, .tdms, .mf4 or .mdf file
         file: PathBuf,
         /// Also list the file's header records (RPC III)
         #[arg(long, short)]
         verbose: bool,
-        /// Sampling frequency of a CSV without a time column or `# fs:` line, or of a MAT-file
-        /// without fs, Hz
+        /// Sampling frequency of a CSV without a time column or `# fs:` line, or of a MAT-file,
+        /// TDMS group or MDF4 channel group without a time base, Hz
         #[arg(long, value_name = "HZ")]
         fs: Option<f64>,
         /// The variable of a MAT-file that holds several
         #[arg(long, value_name = "NAME")]
         variable: Option<String>,
+        /// The group of a TDMS file, or the channel group of an MDF4 file (name or number from
+        /// 0), when it holds several
+        #[arg(long, value_name = "NAME")]
+        group: Option<String>,
+        /// Only these channels, in this order (comma-separated names)
+        #[arg(long, value_name = "NAMES", value_delimiter = ',')]
+        channels: Option<Vec<String>>,
     },
-    /// Convert between CSV, WAV, RPC III, MATLAB and UFF 58 (by the output's extension); never
-    /// overwrites, and says what the target cannot hold
+    /// Convert between CSV, WAV, RPC III, MATLAB and UFF 58, or from TDMS and MDF4 (by the
+    /// extensions); never overwrites, and says what the target cannot hold
     Convert {
         /// Input file
         input: PathBuf,
         /// Output file (must not exist)
         output: PathBuf,
         /// Sampling frequency of a CSV input without a time column or `# fs:` line, or of a
-        /// MAT-file without fs, Hz
+        /// MAT-file, TDMS group or MDF4 channel group without a time base, Hz
         #[arg(long, value_name = "HZ")]
         fs: Option<f64>,
         /// The variable of a MAT-file input that holds several
         #[arg(long, value_name = "NAME")]
         variable: Option<String>,
+        /// The group of a TDMS input, or the channel group of an MDF4 input (name or number
+        /// from 0), when it holds several
+        #[arg(long, value_name = "NAME")]
+        group: Option<String>,
+        /// Only these channels of the input, in this order (comma-separated names)
+        #[arg(long, value_name = "NAMES", value_delimiter = ',')]
+        channels: Option<Vec<String>>,
+        /// UFF output as binary 58b (the samples bit for bit) instead of ASCII
+        #[arg(long)]
+        binary: bool,
         /// Engineering value of integer full scale of a WAV (an integer WAV input, or a WAV
         /// output with --bits)
         #[arg(long = "full-scale", value_name = "VALUE")]
@@ -423,6 +440,8 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             verbose,
             fs,
             variable,
+            group,
+            channels,
         } => {
             if let Some(f) = fs {
                 if !(f.is_finite() && f > 0.0 && f <= 1e7) {
@@ -432,6 +451,8 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             let ro = reverso::io::ReadOptions {
                 fs,
                 variable,
+                group,
+                channels,
                 ..Default::default()
             };
             let info = runner::file_info(&file, &ro, &*term)?;
@@ -443,6 +464,9 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             output,
             fs,
             variable,
+            group,
+            channels,
+            binary,
             full_scale,
             float,
             bits,
@@ -456,6 +480,9 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
                 float,
                 bits,
                 variable,
+                group,
+                channels,
+                binary,
             };
             let (sig, dropped) = runner::convert(&input, &output, &o, term.clone())?;
             for d in &dropped {

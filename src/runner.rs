@@ -1006,11 +1006,7 @@ pub fn file_info(
     reporter: &dyn Reporter,
 ) -> Result<FileInfo, RunError> {
     let format = crate::io::Format::from_path(path).map_err(RunError::from)?;
-    if ro.variable.is_some() && format != crate::io::Format::Mat {
-        return Err(RunError::Invalid(
-            "--variable names the variable of a MAT-file".into(),
-        ));
-    }
+    check_read_options(format, ro, "")?;
     let (sig, digest) = read_reported(path, ro, reporter)?;
     let (min, max, mean, rms) = (sig.min(), sig.max(), sig.mean(), sig.rms());
     Ok(FileInfo {
@@ -1035,6 +1031,44 @@ pub fn file_info(
     })
 }
 
+/// Refuses the read options (`--fs`, `--variable`, `--group`) that do not apply to a file of
+/// `format` (`input`: " input" for convert, "" for info), with what they are for.
+fn check_read_options(
+    format: crate::io::Format,
+    ro: &crate::io::ReadOptions,
+    input: &str,
+) -> Result<(), RunError> {
+    use crate::io::Format;
+    let bad = |m: String| Err(RunError::Invalid(m));
+    if ro.fs.is_some() && ![Format::Csv, Format::Mat, Format::Tdms, Format::Mdf].contains(&format) {
+        return bad(format!(
+            "--fs is for a CSV{input} without a time column or `# fs:` line, or a MAT-file, \
+             TDMS group or MDF4 channel group without a time base; a {} file gives its own",
+            format.name()
+        ));
+    }
+    if let Some(fs) = ro.fs {
+        if !(fs.is_finite() && fs > 0.0 && fs <= 1e7) {
+            return bad(format!(
+                "--fs {fs}: give the sampling frequency in Hz, e.g. --fs 512"
+            ));
+        }
+    }
+    if ro.variable.is_some() && format != Format::Mat {
+        return bad(format!(
+            "--variable names the variable of a MAT-file{input}"
+        ));
+    }
+    if ro.group.is_some() && format != Format::Tdms && format != Format::Mdf {
+        return bad(format!(
+            "--group names the group of a TDMS{input} or the channel group of an MDF4{input}; \
+             a {} file has none",
+            format.name()
+        ));
+    }
+    Ok(())
+}
+
 /// What `reverso convert` may be told.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ConvertOptions {
@@ -1048,6 +1082,12 @@ pub struct ConvertOptions {
     pub bits: Option<u16>,
     /// The variable of a MAT-file input.
     pub variable: Option<String>,
+    /// The group of a TDMS input, the channel group of an MDF4 input.
+    pub group: Option<String>,
+    /// Only these channels of the input, in this order.
+    pub channels: Option<Vec<String>>,
+    /// UFF output as binary 58b.
+    pub binary: bool,
 }
 
 /// Converts `input` into `output` (the format by extension), keeping what the target can hold:
@@ -1067,22 +1107,27 @@ pub fn convert(
     if output.exists() {
         return Err(crate::io::IoError::new(Some(to), output, crate::io::EXISTS).into());
     }
-    if o.fs.is_some() && from != Format::Csv && from != Format::Mat {
-        return bad(
-            "--fs is for a CSV input without a time column or `# fs:` line, or a MAT-file \
-             without fs"
-                .into(),
-        );
+    let ro = crate::io::ReadOptions {
+        fs: o.fs,
+        full_scale: if from == Format::Wav {
+            o.full_scale
+        } else {
+            None
+        },
+        variable: o.variable.clone(),
+        group: o.group.clone(),
+        channels: o.channels.clone(),
+    };
+    check_read_options(from, &ro, " input")?;
+    if matches!(to, Format::Tdms | Format::Mdf) {
+        return bad(format!(
+            "Reverso reads {} files but does not write them; convert to .mat, .uff, .csv, \
+             .rsp or .wav",
+            to.name()
+        ));
     }
-    if o.variable.is_some() && from != Format::Mat {
-        return bad("--variable names the variable of a MAT-file input".into());
-    }
-    if let Some(fs) = o.fs {
-        if !(fs.is_finite() && fs > 0.0 && fs <= 1e7) {
-            return bad(format!(
-                "--fs {fs}: give the sampling frequency in Hz, e.g. --fs 512"
-            ));
-        }
+    if o.binary && to != Format::Uff {
+        return bad("--binary is for UFF output (binary 58b instead of ASCII)".into());
     }
     if o.float && to != Format::Rpc {
         return bad(format!(
@@ -1110,17 +1155,11 @@ pub fn convert(
             return bad(format!("--full-scale {fsc} must be a positive number"));
         }
     }
-    let ro = crate::io::ReadOptions {
-        fs: o.fs,
-        full_scale: if from == Format::Wav {
-            o.full_scale
-        } else {
-            None
-        },
-        variable: o.variable.clone(),
-    };
     let (sig, _) = read_reported(input, &ro, &*reporter)?;
-    let mut wo = crate::io::WriteOptions::default();
+    let mut wo = crate::io::WriteOptions {
+        uff_binary: o.binary,
+        ..Default::default()
+    };
     if let Some(b) = o.bits {
         wo.wav_sample = WavSample::Int(b);
         wo.full_scale = o.full_scale;
@@ -1132,8 +1171,15 @@ pub fn convert(
     let _progress = crate::progress::install(Rc::new(move |what: &str, done, total| {
         to_progress.progress(what, done, total)
     }));
-    crate::io::write_path(&sig, output, &wo)?;
     let lost = dropped(&sig, from, to, o);
+    // a TDMS or MDF4 file's properties are no target's header records (an RPC III record holds
+    // 96 bytes, the others none)
+    let sig = if matches!(from, Format::Tdms | Format::Mdf) {
+        sig.with_meta(Vec::new())
+    } else {
+        sig
+    };
+    crate::io::write_path(&sig, output, &wo)?;
     Ok((sig, lost))
 }
 
@@ -1224,6 +1270,18 @@ fn dropped(
             to.name()
         ));
     }
+    if matches!(from, Format::Tdms | Format::Mdf) && !sig.meta().is_empty() {
+        let keys: Vec<&str> = sig.meta().iter().map(|(k, _)| k.as_str()).collect();
+        out.push(format!(
+            "the {} file's {} ({}{}) {} not kept in {} (`reverso info -v` lists them)",
+            from.name(),
+            crate::human::count(keys.len(), "property", "properties"),
+            keys.iter().take(6).copied().collect::<Vec<_>>().join(", "),
+            if keys.len() > 6 { ", …" } else { "" },
+            if keys.len() == 1 { "is" } else { "are" },
+            to.name()
+        ));
+    }
     match to {
         Format::Rpc if !o.float => out.push(
             "RPC III int16: every channel is quantised to 1/32752 of its peak (io::quantisation \
@@ -1236,7 +1294,7 @@ fn dropped(
             crate::human::sig3(1.0 / 2f64.powi(i32::from(o.bits.unwrap_or(16)) - 1)),
             crate::human::sig3(o.full_scale.unwrap_or(1.0))
         )),
-        Format::Uff if from != Format::Uff => out.push(
+        Format::Uff if from != Format::Uff && !o.binary => out.push(
             "UFF 58 ASCII: samples are written with 12 significant digits (E20.12, a relative \
              resolution of 5e-13)"
                 .into(),

@@ -596,6 +596,112 @@ fn info_and_convert_both_ways() {
     }
 }
 
+/// TDMS and MDF4 inputs: `info` lists a group's channels or, without `--group`, says which
+/// groups there are; `convert` picks a group and channels, writes UFF as binary 58b on request
+/// and says what it could not keep; options for other formats and TDMS/MDF4 outputs are refused.
+#[test]
+fn tdms_and_mdf4_files_are_described_and_converted() {
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let d = tempfile::tempdir().unwrap();
+    let tdms = fixtures.join("tdms/road.tdms");
+    let mdf = fixtures.join("mdf/road.mf4");
+    let (tdms, mdf) = (tdms.to_str().unwrap(), mdf.to_str().unwrap());
+    let o = reverso(d.path(), &["info", tdms]);
+    assert_eq!(o.code, 1);
+    assert!(
+        o.stderr.contains("2 groups with data") && o.stderr.contains("--group"),
+        "{}",
+        o.stderr
+    );
+    let o = reverso(d.path(), &["info", tdms, "--group", "Road", "-v"]);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    for needle in [
+        "format    TDMS",
+        "fs        256 Hz",
+        "wheel_fl acc",
+        "ustrain",
+        "road load",
+    ] {
+        assert!(o.stdout.contains(needle), "`{needle}` in\n{}", o.stdout);
+    }
+    let o = reverso(
+        d.path(),
+        &["info", mdf, "--group", "1", "--channels", "valve,oil temp"],
+    );
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    assert!(
+        o.stdout.contains("format    MDF4") && o.stdout.contains("channels  2"),
+        "{}",
+        o.stdout
+    );
+    let o = reverso(
+        d.path(),
+        &["convert", mdf, "road.uff", "--group", "Road", "--binary"],
+    );
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    assert!(
+        o.stderr.contains("the MDF4 file's") && o.stderr.contains("not kept in UFF 58"),
+        "{}",
+        o.stderr
+    );
+    let back = reverso::io::read(&d.path().join("road.uff")).unwrap();
+    let (orig, _) = reverso::io::read_path(
+        Path::new(mdf),
+        &reverso::io::ReadOptions {
+            group: Some("Road".into()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    // binary 58b: the samples bit for bit
+    assert_eq!(back.data(), orig.data());
+    assert_eq!(back.names(), orig.names());
+    let o = reverso(
+        d.path(),
+        &[
+            "convert",
+            tdms,
+            "strain.mat",
+            "--group",
+            "Road",
+            "--channels",
+            "strain",
+        ],
+    );
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    assert_eq!(
+        reverso::io::read(&d.path().join("strain.mat"))
+            .unwrap()
+            .names(),
+        ["strain"]
+    );
+    for (args, want) in [
+        (&[tdms, "x.csv"][..], "2 groups with data"),
+        (
+            &[mdf, "x.tdms", "--group", "0"][..],
+            "Reverso reads TDMS files but does not write them",
+        ),
+        (
+            &["strain.mat", "x.csv", "--group", "Road"][..],
+            "--group names the group of a TDMS input",
+        ),
+        (
+            &[mdf, "x.csv", "--group", "0", "--binary"][..],
+            "--binary is for UFF output",
+        ),
+        (
+            &["road.uff", "x.csv", "--fs", "100"][..],
+            "--fs is for a CSV input",
+        ),
+    ] {
+        let mut a = vec!["convert"];
+        a.extend_from_slice(args);
+        let o = reverso(d.path(), &a);
+        assert_ne!(o.code, 0, "{args:?}");
+        assert!(o.stderr.contains(want), "{args:?}: {}", o.stderr);
+    }
+}
+
 #[test]
 fn demo_writes_a_run_folder_with_plots() {
     let d = tempfile::tempdir().unwrap();

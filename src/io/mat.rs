@@ -657,27 +657,6 @@ fn take_samples(v: &mut Value) -> Vec<f64> {
     }
 }
 
-/// The sampling frequency of uniform time vector `t`.
-fn fs_of_time(t: &[f64], what: &str) -> Result<f64, String> {
-    if t.len() < 2 {
-        return Err(format!("{what} has fewer than two samples; give the rate (#{{fs: ...}} in io::read, --fs on the command line)"));
-    }
-    let dt = (t[t.len() - 1] - t[0]) / (t.len() - 1) as f64;
-    if !(dt.is_finite() && dt > 0.0) {
-        return Err(format!("{what} does not increase; give the rate (#{{fs: ...}} in io::read, --fs on the command line)"));
-    }
-    for (k, w) in t.windows(2).enumerate() {
-        let step = w[1] - w[0];
-        if (step - dt).abs() > 1e-6 * dt {
-            return Err(format!(
-                "{what} is not uniform: the step at sample {k} is {step:e} s against the mean \
-                 {dt:e} s; resample the data to a uniform rate first, or give the rate (#{{fs: ...}} in io::read, --fs on the command line)"
-            ));
-        }
-    }
-    Ok(super::snap_fs(1.0 / dt))
-}
-
 /// Reads a MAT-file of `size` bytes from `r` into signals (module header).
 pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Signals, String> {
     let bytes = super::read_whole(r, size)?;
@@ -762,7 +741,7 @@ pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Si
     let field = |f: &str| fields.and_then(|s| s.field(f));
     let time_of = |v: &Value, what: &str| -> Result<Option<f64>, String> {
         match v.vector() {
-            Some(t) if t.len() == n => fs_of_time(t, what).map(Some),
+            Some(t) if t.len() == n => super::fs_of_time(t, what).map(Some),
             Some(t) => Err(format!(
                 "{what} has {} samples but the data {n}; give the rate (#{{fs: ...}} in io::read, --fs on the command line)",
                 t.len()

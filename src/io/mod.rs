@@ -3,12 +3,17 @@
 //! never-overwriting writes (temporary file, then a no-clobber link or rename).
 //!
 //! Formats: CSV (`csv`), WAV (`wav`), MTS RPC III (`rpc`: `.rsp`, `.drv`, `.tim`, `.rpc`),
-//! MATLAB level-5 MAT-files (`mat`: `.mat`) and Universal File Format dataset 58 (`uff`: `.uff`,
-//! `.unv`). Each format lives in its own submodule.
+//! MATLAB level-5 MAT-files (`mat`: `.mat`), Universal File Format dataset 58 (`uff`: `.uff`,
+//! `.unv`), NI TDMS (`tdms`: `.tdms`, read only) and ASAM MDF4 (`mdf`: `.mf4`, `.mdf`, read
+//! only). Each format lives in its own submodule; `binary` holds the bounds-checked cursor the
+//! binary readers share.
 
+mod binary;
 pub mod csv;
 pub mod mat;
+pub mod mdf;
 pub mod rpc;
+pub mod tdms;
 pub mod uff;
 pub mod wav;
 
@@ -33,6 +38,10 @@ pub enum Format {
     Mat,
     /// Universal File Format, dataset 58 (ASCII or binary 58b).
     Uff,
+    /// NI TDMS (read only).
+    Tdms,
+    /// ASAM MDF version 4 (read only).
+    Mdf,
 }
 
 impl Format {
@@ -44,6 +53,8 @@ impl Format {
             Format::Rpc => "RPC III",
             Format::Mat => "MATLAB",
             Format::Uff => "UFF 58",
+            Format::Tdms => "TDMS",
+            Format::Mdf => "MDF4",
         }
     }
 
@@ -59,11 +70,14 @@ impl Format {
             Some("rsp") | Some("drv") | Some("tim") | Some("rpc") => Ok(Format::Rpc),
             Some("mat") => Ok(Format::Mat),
             Some("uff") | Some("unv") => Ok(Format::Uff),
+            Some("tdms") => Ok(Format::Tdms),
+            Some("mf4") | Some("mdf") => Ok(Format::Mdf),
             _ => Err(IoError::new(
                 None,
                 path,
                 format!(
-                    "unknown file extension {}; supported: .csv, .wav, .rsp, .drv, .tim, .rpc, .mat, .uff, .unv",
+                    "unknown file extension {}; supported: .csv, .wav, .rsp, .drv, .tim, .rpc, \
+                     .mat, .uff, .unv, .tdms, .mf4, .mdf",
                     ext.map_or("(none)".to_string(), |e| format!("`.{e}`"))
                 ),
             )),
@@ -157,6 +171,12 @@ pub struct ReadOptions {
     pub full_scale: Option<f64>,
     /// MAT-file: the variable that holds the signals (needed when the file holds several).
     pub variable: Option<String>,
+    /// TDMS: the group; MDF4: the channel group (its acquisition name or its number from 0) —
+    /// needed when the file holds several with data.
+    pub group: Option<String>,
+    /// The channels to read, in this order (all when None); names the file does not hold are
+    /// refused with those it does.
+    pub channels: Option<Vec<String>>,
 }
 
 /// How WAV samples are stored.
@@ -241,6 +261,11 @@ pub fn read_path_with_progress(
         Format::Mat => 9,
         // the whole file, then its samples (a binary single takes 4 bytes)
         Format::Uff => 3,
+        // the whole file, then its samples (an int8 one becomes 8 bytes)
+        Format::Tdms => 9,
+        // the whole file, its inflated data blocks (up to 4 × a compressed file, checked
+        // again as they inflate), then the samples
+        Format::Mdf => 9,
         Format::Wav => {
             8u128.div_ceil(u128::from(wav_bytes_per_sample(&mut file).unwrap_or(2)).max(1))
         }
@@ -292,6 +317,8 @@ pub fn read_path_with_progress(
             Format::Rpc => rpc::read_stream(&mut r, size, opts),
             Format::Mat => mat::read_stream(&mut r, size, opts),
             Format::Uff => uff::read_stream(&mut r, size, opts),
+            Format::Tdms => tdms::read_stream(&mut r, size, opts),
+            Format::Mdf => mdf::read_stream(&mut r, size, opts),
             Format::Csv => csv::read_sized(&mut r, opts, extent),
         };
         // whatever the parser left unread (after an error, or past the samples) still counts
@@ -301,7 +328,12 @@ pub fn read_path_with_progress(
         drop(r);
         (sig, rest, bytes, hasher.join())
     });
-    let sig = sig.map_err(|m| IoError::new(Some(format), path, m))?;
+    let sig = sig
+        .and_then(|s| match &opts.channels {
+            Some(want) => select_channels(s, want),
+            None => Ok(s),
+        })
+        .map_err(|m| IoError::new(Some(format), path, m))?;
     rest.map_err(cannot)?;
     check_fs(sig.fs()).map_err(|m| IoError::new(Some(format), path, m))?;
     let hash = hash.map_err(|_| {
@@ -330,6 +362,120 @@ pub(crate) fn read_whole(r: &mut dyn std::io::Read, size: u64) -> Result<Vec<u8>
         .read_to_end(&mut bytes)
         .map_err(|e| format!("cannot read: {}", os_message(&e)))?;
     Ok(bytes)
+}
+
+/// `sig`'s channels named `want`, in that order (the readers of grouped formats pick them while
+/// decoding; for the others they are picked here).
+fn select_channels(sig: Signals, want: &[String]) -> Result<Signals, String> {
+    let idx = pick_channels(sig.names(), want, "the file")?;
+    if idx.iter().copied().eq(0..sig.channels()) {
+        return Ok(sig);
+    }
+    let meta = sig.meta().to_vec();
+    sig.select(&idx)
+        .map(|s| s.with_meta(meta))
+        .map_err(|e| e.to_string())
+}
+
+/// The indices of the names `want` among `names` (of `what`, for messages), in the order
+/// wanted; a name not there is refused with the nearest and the full list.
+pub(crate) fn pick_channels(
+    names: &[String],
+    want: &[String],
+    what: &str,
+) -> Result<Vec<usize>, String> {
+    if want.is_empty() {
+        return Err("`channels` is empty; name at least one channel".into());
+    }
+    let mut idx = Vec::with_capacity(want.len());
+    for w in want {
+        match names.iter().position(|n| n == w) {
+            Some(i) if idx.contains(&i) => {
+                return Err(format!(
+                    "`channels` names `{w}` twice; name each channel once"
+                ))
+            }
+            Some(i) => idx.push(i),
+            None => {
+                return Err(format!(
+                    "{what} has no channel `{w}`{}; it holds {}",
+                    crate::human::did_you_mean(w, names.iter().map(String::as_str)),
+                    names
+                        .iter()
+                        .map(|n| format!("`{n}`"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ))
+            }
+        }
+    }
+    Ok(idx)
+}
+
+/// The group to read (of a TDMS or MDF4 file; `noun` says which kind): the one named `want`
+/// among `names` — or, when no group has that name, numbered `want` from 0 — or, with no
+/// `want`, the only one that `has_data`; `listing` (each group described) goes into the error.
+pub(crate) fn choose_group(
+    names: &[String],
+    has_data: &[bool],
+    want: Option<&str>,
+    noun: &str,
+    listing: &str,
+) -> Result<usize, String> {
+    if let Some(want) = want {
+        if let Some(i) = names.iter().position(|n| n == want) {
+            return Ok(i);
+        }
+        if let Ok(i) = want.trim().parse::<usize>() {
+            if i < names.len() {
+                return Ok(i);
+            }
+        }
+        return Err(format!(
+            "no {noun} `{want}`{}; the file holds {listing} (name one, or give its number from 0)",
+            crate::human::did_you_mean(want, names.iter().map(String::as_str))
+        ));
+    }
+    let with: Vec<usize> = (0..names.len()).filter(|&k| has_data[k]).collect();
+    match with.as_slice() {
+        [k] => Ok(*k),
+        [] if names.is_empty() => Err(format!("the file holds no {noun}")),
+        [] => Err(format!(
+            "the file holds no {noun} with numeric data: {listing}"
+        )),
+        _ => Err(format!(
+            "the file holds {} {noun}s with data: {listing}; choose one with #{{group: {}}} in \
+             io::read (--group on the command line), by name or by number from 0",
+            with.len(),
+            if names[with[0]].is_empty() {
+                with[0].to_string()
+            } else {
+                format!("\"{}\"", names[with[0]])
+            }
+        )),
+    }
+}
+
+/// The sampling frequency of uniform time vector `t` (`what` names it): its mean step, every
+/// step within 1e-6 of it.
+pub(crate) fn fs_of_time(t: &[f64], what: &str) -> Result<f64, String> {
+    if t.len() < 2 {
+        return Err(format!("{what} has fewer than two samples; give the rate (#{{fs: ...}} in io::read, --fs on the command line)"));
+    }
+    let dt = (t[t.len() - 1] - t[0]) / (t.len() - 1) as f64;
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(format!("{what} does not increase; give the rate (#{{fs: ...}} in io::read, --fs on the command line)"));
+    }
+    for (k, w) in t.windows(2).enumerate() {
+        let step = w[1] - w[0];
+        if (step - dt).abs() > 1e-6 * dt {
+            return Err(format!(
+                "{what} is not uniform: the step at sample {k} is {step:e} s against the mean \
+                 {dt:e} s; resample the data to a uniform rate first, or give the rate (#{{fs: ...}} in io::read, --fs on the command line)"
+            ));
+        }
+    }
+    Ok(snap_fs(1.0 / dt))
 }
 
 /// Writes `text` (a manifest, a summary) to `path` atomically, never over an existing file.
@@ -526,7 +672,19 @@ pub fn write_path(sig: &Signals, path: &Path, opts: &WriteOptions) -> Result<Fil
              .drv) name",
         ));
     }
+    if matches!(format, Format::Tdms | Format::Mdf) {
+        return Err(IoError::new(
+            Some(format),
+            path,
+            format!(
+                "Reverso reads {} files but does not write them; write a .mat (MATLAB), .uff \
+                 (modal software), .csv, .rsp (RPC III) or .wav file",
+                format.name()
+            ),
+        ));
+    }
     write_atomic(path, Some(format), |w| match format {
+        Format::Tdms | Format::Mdf => Ok(()),
         Format::Csv => csv::write(sig, w, opts),
         Format::Wav => wav::write(sig, w, opts),
         Format::Rpc => {
@@ -853,11 +1011,19 @@ mod tests {
         let e = Format::from_path(Path::new("x.xyz")).unwrap_err();
         assert_eq!(
             e.to_string(),
-            "file `x.xyz`: unknown file extension `.xyz`; supported: .csv, .wav, .rsp, .drv, .tim, .rpc, .mat, .uff, .unv"
+            "file `x.xyz`: unknown file extension `.xyz`; supported: .csv, .wav, .rsp, .drv, .tim, .rpc, .mat, .uff, .unv, .tdms, .mf4, .mdf"
         );
         assert_eq!(
             Format::from_path(Path::new("road.MAT")).unwrap(),
             Format::Mat
+        );
+        assert_eq!(
+            Format::from_path(Path::new("log.TDMS")).unwrap(),
+            Format::Tdms
+        );
+        assert_eq!(
+            Format::from_path(Path::new("log.mf4")).unwrap(),
+            Format::Mdf
         );
     }
 

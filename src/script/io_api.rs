@@ -19,6 +19,8 @@ fn read(s: &Session, path: &str, opts: Opts) -> RhaiResultOf<Signals> {
         fs: opts.positive("fs")?,
         full_scale: opts.positive("full_scale")?,
         variable: opts.string("variable", &[])?,
+        group: opts.name_or_number("group")?,
+        channels: opts.strings("channels")?,
     };
     let real = match s.resolve_read(path) {
         Ok(p) => p,
@@ -151,7 +153,7 @@ fn write(s: &Session, sig: &Signals, path: &str, opts: Opts) -> RhaiResultOf<Imm
     Ok(real.display().to_string().into())
 }
 
-const READ_KEYS: &[&str] = &["fs", "full_scale", "variable"];
+const READ_KEYS: &[&str] = &["channels", "fs", "full_scale", "group", "variable"];
 const WRITE_KEYS: &[&str] = &[
     "bits",
     "format",
@@ -168,27 +170,36 @@ const WRITE_KEYS: &[&str] = &[
 pub fn register(api: &mut Api, session: &Rc<Session>) {
     api.doc(
         "function",
-        "io::read(path: string [, options: #{fs, full_scale, variable}]) -> Signals",
+        "io::read(path: string [, options: #{fs, full_scale, variable, group, channels}]) -> Signals",
         "Reads a CSV, WAV, RPC III (.rsp .drv .tim .rpc), MATLAB (.mat, level 5: v5, v6 and v7, \
-         compressed or not; not v7.3) or UFF dataset 58 (.uff .unv, ASCII or binary 58b: every \
-         time response a channel, named by its first ID line, with its ordinate unit) file \
-         (format by extension). A relative path is looked up in the \
+         compressed or not; not v7.3), UFF dataset 58 (.uff .unv, ASCII or binary 58b: every \
+         time response a channel, named by its first ID line, with its ordinate unit), NI TDMS \
+         (.tdms: a group's numeric channels with their unit_string, NI linear and polynomial \
+         scales applied) or ASAM MDF4 (.mf4 .mdf: a channel group's numeric channels, \
+         conversions applied, sorted or unsorted, compressed or not) file (format by \
+         extension). A relative path is looked up in the \
          campaign's folder, or in the run folder if this run wrote it; files outside the campaign \
          folder and --allow folders are refused. Options: `fs` (Hz) for a CSV with no time column \
-         or `# fs:` line, or a MAT-file that carries none; `full_scale`, the engineering value of \
-         WAV integer full scale (default 1); `variable`, the MAT-file variable (needed when the \
-         file holds several): a numeric matrix, columns as channels (named after the variable), \
-         or a struct with `data` and `fs`, `names`, `units` or a `time` vector; fs also from a \
-         scalar `fs` or a vector `t` / `time` in the file (checked uniform). \
-         The file's SHA-256 goes into run.json.",
-        r#"io::write(signals(8, [[1, 2, 3]], ["x"]), "a.csv");
+         or `# fs:` line, a MAT-file or TDMS group that carries none; `full_scale`, the \
+         engineering value of WAV integer full scale (default 1); `variable`, the MAT-file \
+         variable (needed when the file holds several): a numeric matrix, columns as channels \
+         (named after the variable), or a struct with `data` and `fs`, `names`, `units` or a \
+         `time` vector; fs also from a scalar `fs` or a vector `t` / `time` in the file \
+         (checked uniform); `group`, the TDMS group or MDF4 channel group by name or number \
+         from 0 (needed when several hold data; the error lists them) — fs from the channels' \
+         wf_increment or a time channel (TDMS), the time master channel (MDF4); `channels`, \
+         the names to read, in that order (any format). The file's properties (TDMS) or start \
+         time and comments (MDF4) go into the header, with the channels skipped as not \
+         numbers. The file's SHA-256 goes into run.json.",
+        r#"io::write(signals(8, [[1, 2, 3], [4, 5, 6]], ["x", "y"]), "a.csv");
 let s = io::read("a.csv");
-assert(s.names == ["x"] && s.fs == 8.0);
+assert(s.names == ["x", "y"] && s.fs == 8.0);
+assert(io::read("a.csv", #{channels: ["y"]}).names == ["y"]);
 io::write(s, "a.mat");
 let m = io::read("a.mat", #{variable: "signals"});
-assert(m.names == ["x"] && m.fs == 8.0 && (m - s).max_abs()[0] == 0.0);
+assert(m.names == ["x", "y"] && m.fs == 8.0 && (m - s).max_abs()[0] == 0.0);
 io::write(s, "a.uff");
-assert(io::read("a.uff").names == ["x"]);"#,
+assert(io::read("a.uff").names == ["x", "y"]);"#,
     );
     let s = session.clone();
     api.module_fn("io", "read", move |p: &str| {

@@ -216,6 +216,32 @@ impl Opts {
         }
     }
 
+    /// A string or an array of strings (names: of channels, of labels).
+    pub fn strings(&self, key: &str) -> RhaiResultOf<Option<Vec<String>>> {
+        match self.map.get(key) {
+            None => Ok(None),
+            Some(v) if v.is_string() => Ok(Some(vec![v.clone().into_string().unwrap_or_default()])),
+            Some(v) => match v.read_lock::<rhai::Array>() {
+                Some(a) => {
+                    super::signals_api::strings(&a, self.func, &format!("option `{key}`")).map(Some)
+                }
+                None => self.wrong(key, "a string or an array of strings", v),
+            },
+        }
+    }
+
+    /// A name (a string) or a number counted from 0 (an integer), as text.
+    pub fn name_or_number(&self, key: &str) -> RhaiResultOf<Option<String>> {
+        match self.map.get(key) {
+            None => Ok(None),
+            Some(v) if v.is_string() => Ok(v.clone().into_string().ok()),
+            Some(v) => match as_int(v) {
+                Some(i) if i >= 0 => Ok(Some(i.to_string())),
+                _ => self.wrong(key, "a name or a number from 0", v),
+            },
+        }
+    }
+
     /// An array of numbers.
     pub fn numbers(&self, key: &str) -> RhaiResultOf<Option<Vec<f64>>> {
         match self.map.get(key) {

@@ -1,3 +1,4 @@
+#![allow(dead_code)] // each test binary uses some of these
 //! What the file-format tests share: corrupting a valid file, and the reader's contract on the
 //! result (an error naming the file, or valid signals — never a panic).
 
@@ -17,14 +18,39 @@ pub fn corrupt(f: &mut Vec<u8>, edits: Vec<(Index, u8)>, cut: Index) {
 /// `bytes` written as `name` and read: valid signals (no more samples than bytes) or an error
 /// naming the file.
 pub fn check_read(bytes: &[u8], name: &str) {
+    check_read_with(bytes, name, &ReadOptions::default())
+}
+
+/// `check_read` with read options (a group to read).
+pub fn check_read_with(bytes: &[u8], name: &str, opts: &ReadOptions) {
     let d = tempfile::tempdir().unwrap();
     let p = d.path().join(name);
     std::fs::write(&p, bytes).unwrap();
-    match read_path(&p, &ReadOptions::default()) {
+    match read_path(&p, opts) {
         Ok((s, _)) => {
             assert!(s.fs() > 0.0 && s.channels() > 0);
             assert!(s.len() * s.channels() <= bytes.len());
         }
         Err(e) => assert!(e.to_string().contains(name), "{e}"),
     }
+}
+
+/// The header and columns of a CSV of numbers that a fixture script wrote (Python's round-trip
+/// repr of each value, so that they parse to the same bits).
+pub fn columns(path: &std::path::Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let names: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let mut cols = vec![Vec::new(); names.len()];
+    for l in lines {
+        for (c, v) in l.split(',').enumerate() {
+            cols[c].push(v.parse::<f64>().unwrap());
+        }
+    }
+    (names, cols)
 }
