@@ -898,6 +898,26 @@ pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Si
     };
     let stream = data_stream(&bytes, g.data, limit)?;
     let (recs, available) = records(g, stream)?;
+    // records copied out of the file (from a data list, inflated, sorted): the file is no
+    // longer needed, and its memory is given back before the samples take theirs
+    let (owned, range) = match recs {
+        Cow::Owned(v) => (Some(v), 0..0),
+        Cow::Borrowed(s) => {
+            let start = s.as_ptr() as usize - bytes.as_ptr() as usize;
+            (None, start..start + s.len())
+        }
+    };
+    let file = if owned.is_some() {
+        drop(bytes);
+        None
+    } else {
+        Some(bytes)
+    };
+    let recs: &[u8] = match (&owned, &file) {
+        (Some(v), _) => v,
+        (None, Some(b)) => &b[range],
+        _ => &[],
+    };
     let n = match usize::try_from(g.cycles) {
         Ok(c) if c <= available => c,
         _ if unfinished => available,
@@ -966,7 +986,7 @@ pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Si
                 ));
             }
             let mut t = vec![0.0; n];
-            raw_values(m, &recs, rec, &mut t)?;
+            raw_values(m, recs, rec, &mut t)?;
             let integer = m.data_type < 4;
             for v in &mut t {
                 *v = m.conversion.apply(*v, integer);
@@ -1003,10 +1023,22 @@ pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Si
     data.try_reserve_exact(total)
         .map_err(|_| format!("cannot allocate {total} samples"))?;
     data.resize(total, 0.0);
+    // a tile of records at a time, every channel of it, while it is in cache
+    const TILE: usize = 4096;
+    for t0 in (0..n).step_by(TILE) {
+        let t1 = (t0 + TILE).min(n);
+        for (k, ch) in chosen.iter().enumerate() {
+            raw_values(
+                ch,
+                &recs[t0 * rec..],
+                rec,
+                &mut data[k * n + t0..k * n + t1],
+            )?;
+        }
+    }
     let mut invalid = Vec::new();
     for (k, ch) in chosen.iter().enumerate() {
         let out = &mut data[k * n..(k + 1) * n];
-        raw_values(ch, &recs, rec, out)?;
         let integer = ch.data_type < 4;
         if ch.conversion != Conversion::Identity {
             for v in out.iter_mut() {
@@ -1020,7 +1052,7 @@ pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Si
                 ch.name, out[bad]
             ));
         }
-        let bad = invalid_count(ch, g, &recs, n);
+        let bad = invalid_count(ch, g, recs, n);
         if bad > 0 {
             invalid.push(format!("`{}`: {bad}", ch.name));
         }
@@ -1059,8 +1091,8 @@ pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Si
             ),
         ));
     }
-    drop(recs);
-    drop(bytes);
+    drop(owned);
+    drop(file);
     let sig = Signals::from_channel_major(fs, names, units, data).map_err(|e| e.to_string())?;
     Ok(sig.with_meta(meta))
 }
