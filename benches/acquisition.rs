@@ -121,7 +121,7 @@ fn block(out: &mut Vec<u8>, id: &[u8; 4], links: &[u64], data: &[u8]) {
         out.extend_from_slice(&l.to_le_bytes());
     }
     out.extend_from_slice(data);
-    while out.len() % 8 != 0 {
+    while !out.len().is_multiple_of(8) {
         out.push(0);
     }
 }
@@ -214,7 +214,7 @@ fn write_mdf(path: &Path, n: usize) {
                 b.extend_from_slice(&value(c, i).to_le_bytes());
             }
         }
-        while b.len() % 8 != 0 {
+        while !b.len().is_multiple_of(8) {
             b.push(0);
         }
         f.write_all(&b).unwrap();
