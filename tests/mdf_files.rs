@@ -7,28 +7,17 @@
 
 use proptest::prelude::*;
 use reverso::io::{read_path, ReadOptions};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 mod common;
-use common::{check_read_with, columns, corrupt};
+use common::{check_read_with, columns, corrupt, group};
 
 fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/mdf")
-        .join(name)
+    common::fixture("mdf", name)
 }
 
 fn read(name: &str, opts: &ReadOptions) -> Result<reverso::signal::Signals, String> {
-    read_path(&fixture(name), opts)
-        .map(|(s, _)| s)
-        .map_err(|e| e.to_string())
-}
-
-fn group(g: &str) -> ReadOptions {
-    ReadOptions {
-        group: Some(g.into()),
-        ..Default::default()
-    }
+    common::read_fixture("mdf", name, opts)
 }
 
 /// asammdf's values (a CSV of Python's round-trip repr of each).

@@ -202,6 +202,25 @@ proptest! {
         corrupt(&mut f, edits, cut);
         check_read(&f, "x.uff");
     }
+
+    /// A corrupted FRF matrix: an error naming the file, or an FRF with finite values.
+    #[test]
+    fn corrupted_frf_files_never_panic(
+        edits in prop::collection::vec(
+            (any::<prop::sample::Index>(), prop::sample::select(b"-1 \n.e+9b\0\xff".to_vec())),
+            1..10),
+        cut in any::<prop::sample::Index>(),
+    ) {
+        let mut f = std::fs::read(fixture("frf_matrix.uff")).unwrap();
+        corrupt(&mut f, edits, cut);
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("h.uff");
+        std::fs::write(&p, &f).unwrap();
+        match reverso::io::read_frf_path(&p, None) {
+            Ok((h, _)) => prop_assert!(h.h.iter().all(|c| c.re.is_finite() && c.im.is_finite())),
+            Err(e) => prop_assert!(e.to_string().contains("h.uff"), "{}", e),
+        }
+    }
 }
 
 /// An FRF matrix written as UFF 58: one function-type-4 dataset per response and drive (the
@@ -270,4 +289,135 @@ fn an_frf_matrix_is_written_as_one_dataset_per_response_and_drive() {
         .unwrap_err()
         .to_string();
     assert!(e.contains(".uff or .unv"), "{e}");
+    // read back: the names, the lines and rate, every value to the 12 written digits
+    let (back, _) = reverso::io::read_frf_path(&p, None).unwrap();
+    assert_eq!(
+        (back.outputs.clone(), back.inputs.clone()),
+        (frf.outputs.clone(), frf.inputs.clone())
+    );
+    assert_eq!(
+        (back.fs, back.nfft, back.lines()),
+        (100.0, 128, frf.lines())
+    );
+    assert!(!back.has_spectra() && frf.has_spectra());
+    for (a, b) in back.h.iter().zip(&frf.h) {
+        let tol = 5e-12 * b.norm() + 1e-300;
+        assert!((a - b).norm() <= 2.0 * tol, "{a} vs {b}");
+    }
+}
+
+/// pyuff's FRFs: a single one (node 1, +Z to node 1, +Z), and a 2 × 2 matrix written drive by
+/// drive, assembled by node and direction; values to the 12 written digits; the rate from the
+/// last line as Nyquist, or given (lines beyond the file zero); what is not an FRF matrix is
+/// refused with what the file holds; without spectra, no coherence and no Wiener λ.
+#[test]
+fn pyuff_frfs_read_into_an_frf_matrix() {
+    use reverso::fdomain::{DriveMode, FrfInverse, InverseOptions, Regularisation};
+    use reverso::linalg::C64;
+    let (h, _) = reverso::io::read_frf_path(&fixture("frf.uff"), None).unwrap();
+    assert_eq!(
+        (h.outputs.as_slice(), h.inputs.as_slice()),
+        (&["1:3".to_string()][..], &["1:3".to_string()][..])
+    );
+    assert_eq!((h.lines(), h.df(), h.fs), (11, 10.0, 200.0));
+    for k in 0..11 {
+        let f = 10.0 * k as f64;
+        let want = C64::new(1.0, 0.5) / C64::new(1.0, f);
+        assert!((h.line(k)[0] - want).norm() < 1e-11, "{k}");
+    }
+    let (m, _) = reverso::io::read_frf_path(&fixture("frf_matrix.uff"), None).unwrap();
+    assert_eq!(m.outputs, ["1:3", "2:3"]);
+    assert_eq!(m.inputs, ["11:3", "12:3"]);
+    for k in 0..11 {
+        let f = 10.0 * k as f64;
+        for (j, a) in [1.0, 2.0].iter().enumerate() {
+            for (i, b) in [1.0, 0.5].iter().enumerate() {
+                let want = C64::new(a * b, 0.0) / C64::new(1.0, f / (10.0 * (j + 1) as f64));
+                assert!((m.line(k)[j * 2 + i] - want).norm() < 1e-11, "{k} {j} {i}");
+            }
+        }
+    }
+    // measured at 400 Hz: 20 lines of 10 Hz up to the Nyquist, those past the file's 100 Hz zero
+    let (w, _) = reverso::io::read_frf_path(&fixture("frf.uff"), Some(400.0)).unwrap();
+    assert_eq!((w.fs, w.nfft, w.lines()), (400.0, 40, 21));
+    assert_eq!(w.line(10)[0], h.line(10)[0]);
+    assert_eq!(w.line(11)[0], C64::new(0.0, 0.0));
+    let e = reverso::io::read_frf_path(&fixture("frf.uff"), Some(256.0))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("not a whole number of the FRF's line spacing"),
+        "{e}"
+    );
+    let e = reverso::io::read_frf_path(&fixture("time.uff"), None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("holds no FRF")
+            && e.contains("a time response (function type 1) `wheel_fl acc`"),
+        "{e}"
+    );
+    // one of the four datasets left out: the matrix is incomplete
+    let text = std::fs::read_to_string(fixture("frf_matrix.uff")).unwrap();
+    let cut: String = text.lines().take(60).map(|l| format!("{l}\n")).collect();
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("three.uff");
+    std::fs::write(&p, cut).unwrap();
+    let e = reverso::io::read_frf_path(&p, None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("no FRF of response 2:3 to drive 12:3"), "{e}");
+    assert!(m
+        .coherence()
+        .unwrap_err()
+        .to_string()
+        .contains("read from a file"));
+    let wiener = InverseOptions {
+        regularisation: Regularisation::Wiener,
+        mode: DriveMode::Frames,
+        ..InverseOptions::default()
+    };
+    let e = FrfInverse::new(m.clone(), &wiener).unwrap_err().to_string();
+    assert!(
+        e.contains("Wiener") && e.contains("read from a file"),
+        "{e}"
+    );
+    assert!(FrfInverse::new(m, &InverseOptions::default()).is_ok());
+}
+
+/// pyuff's PSDs read as one spectrum (names, units, lines, values to the 12 written digits);
+/// Reverso's spectra written as UFF read back the same; a file without spectra says what it
+/// holds.
+#[test]
+fn pyuff_psds_read_into_a_spectrum_and_back() {
+    let (s, _) = reverso::io::read_spectrum_path(&fixture("psd.uff")).unwrap();
+    assert_eq!(s.names, ["seat acc", "hub load"]);
+    assert_eq!(s.units, ["g^2/Hz", "N^2/Hz"]);
+    assert_eq!(s.f.len(), 51);
+    assert_eq!((s.f[0], s.f[50]), (0.0, 100.0));
+    for (c, level) in [0.01, 4.0].iter().enumerate() {
+        for k in 0..51 {
+            let f = 2.0 * k as f64;
+            let want = level / (1.0 + (f / 40.0).powi(4));
+            assert!(close(s.values[c * 51 + k], want), "{c} {k}");
+        }
+    }
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("psd.uff");
+    reverso::io::write_spectrum_path(&s, &p).unwrap();
+    let (back, _) = reverso::io::read_spectrum_path(&p).unwrap();
+    assert_eq!(
+        (&back.names, &back.units, &back.f),
+        (&s.names, &s.units, &s.f)
+    );
+    for (a, b) in back.values.iter().zip(&s.values) {
+        assert!(close(*a, *b), "{a} vs {b}");
+    }
+    let e = reverso::io::read_spectrum_path(&fixture("frf.uff"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("no auto spectrum or PSD") && e.contains("an FRF (function type 4) `H11`"),
+        "{e}"
+    );
 }

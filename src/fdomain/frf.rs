@@ -25,6 +25,8 @@ pub enum Estimator {
     H2,
     /// Total least squares per response.
     Hv,
+    /// Read from a file (`Frf::from_lines`): H only, estimated elsewhere, without the spectra.
+    Imported,
 }
 
 impl Estimator {
@@ -34,6 +36,7 @@ impl Estimator {
             Estimator::H1 => "h1",
             Estimator::H2 => "h2",
             Estimator::Hv => "hv",
+            Estimator::Imported => "imported",
         }
     }
 }
@@ -124,6 +127,69 @@ impl Frf {
             frf.h[k * p * m..(k + 1) * p * m].copy_from_slice(&hk);
         }
         Ok(frf)
+    }
+
+    /// An FRF matrix measured elsewhere (read from a file): H at the lines k · fs / nfft,
+    /// k = 0 … nfft/2, row-major p × m per line, without the spectra it was estimated from —
+    /// so without coherence, and inverted only with a given λ or rcond.
+    pub fn from_lines(
+        fs: f64,
+        nfft: usize,
+        inputs: Vec<String>,
+        outputs: Vec<String>,
+        h: Vec<C64>,
+    ) -> Result<Frf, FdomainError> {
+        let (m, p) = (inputs.len(), outputs.len());
+        let nf = nfft / 2 + 1;
+        if m == 0 || p == 0 || nfft < 2 || !(fs.is_finite() && fs > 0.0) {
+            return Err(FdomainError::Invalid(format!(
+                "an FRF needs a drive, a response, nfft ≥ 2 and a positive fs ({p} responses, \
+                 {m} drives, nfft {nfft}, fs {fs})"
+            )));
+        }
+        if h.len() != nf * p * m {
+            return Err(FdomainError::Invalid(format!(
+                "{} FRF values for {nf} lines of {p} × {m}",
+                h.len()
+            )));
+        }
+        if let Some(bad) = h
+            .iter()
+            .position(|c| !(c.re.is_finite() && c.im.is_finite()))
+        {
+            return Err(FdomainError::Invalid(format!(
+                "the FRF value of line {} is not finite",
+                bad / (p * m)
+            )));
+        }
+        Ok(Frf {
+            fs,
+            nfft,
+            f: (0..nf).map(|k| k as f64 * fs / nfft as f64).collect(),
+            inputs,
+            outputs,
+            h,
+            s: Vec::new(),
+            segments: 0,
+            estimator: Estimator::Imported,
+        })
+    }
+
+    /// Whether the spectra H was estimated from are at hand (not for an FRF read from a file).
+    pub fn has_spectra(&self) -> bool {
+        !self.s.is_empty()
+    }
+
+    /// Refuses `what` for an FRF without its spectra.
+    fn need_spectra(&self, what: &str) -> Result<(), FdomainError> {
+        if self.has_spectra() {
+            return Ok(());
+        }
+        Err(FdomainError::Invalid(format!(
+            "{what} needs the spectra the FRF was estimated from, and this FRF was read from a \
+             file without them; estimate the FRF from drives and responses (invert::frf(u, y)) \
+             or do without it"
+        )))
     }
 
     /// Number of drives.
@@ -229,6 +295,7 @@ impl Frf {
                     }
                 }
             }
+            Estimator::Imported => return Ok(self.line(k).to_vec()),
             Estimator::Hv => {
                 let n = m + 1;
                 for j in 0..p {
@@ -254,7 +321,8 @@ impl Frf {
     }
 
     /// Ordinary coherence γ²_ji = |G_yx ji|² / (G_xx ii · G_yy jj) per line, `[k][j][i]`.
-    pub fn coherence(&self) -> Vec<f64> {
+    pub fn coherence(&self) -> Result<Vec<f64>, FdomainError> {
+        self.need_spectra("the coherence")?;
         let (m, p) = (self.inputs(), self.outputs());
         let mut out = Vec::with_capacity(self.lines() * p * m);
         for k in 0..self.lines() {
@@ -265,12 +333,13 @@ impl Frf {
                 }
             }
         }
-        out
+        Ok(out)
     }
 
     /// Multiple coherence of each response with all drives, γ²_j = G_yx Gxx⁻¹ G_xy / G_yy, per
     /// line `[k][j]`.
     pub fn multiple_coherence(&self) -> Result<Vec<f64>, FdomainError> {
+        self.need_spectra("the multiple coherence")?;
         let (m, p) = (self.inputs(), self.outputs());
         let mut out = Vec::with_capacity(self.lines() * p);
         for k in 0..self.lines() {
@@ -293,6 +362,7 @@ impl Frf {
     /// G_iy·r = G_iy − G_ir G_rr⁻¹ G_ry (and likewise G_ii·r, G_yy·r), γ² = |G_iy·r|² / (G_ii·r
     /// G_yy·r); per line `[k][j][i]`. With one drive it is the ordinary coherence.
     pub fn partial_coherence(&self) -> Result<Vec<f64>, FdomainError> {
+        self.need_spectra("the partial coherence")?;
         let (m, p) = (self.inputs(), self.outputs());
         let mut out = Vec::with_capacity(self.lines() * p * m);
         for k in 0..self.lines() {
@@ -340,6 +410,7 @@ impl Frf {
     /// (1 − γ²_j) G_yy,j with γ²_j the multiple coherence of response j (Bendat & Piersol) —
     /// `[k][j]`, and the drive power G_aa `[k][a]`, both one-sided densities.
     pub fn noise_and_drive_power(&self) -> Result<(Vec<f64>, Vec<f64>), FdomainError> {
+        self.need_spectra("the Wiener λ (lambda \"auto\", from the noise the coherence shows)")?;
         let (m, p) = (self.inputs(), self.outputs());
         let coh = self.multiple_coherence()?;
         let mut noise = Vec::with_capacity(self.lines() * p);
@@ -355,8 +426,11 @@ impl Frf {
         Ok((noise, drive))
     }
 
-    /// The power density of response j at line k, G_yy,j.
+    /// The power density of response j at line k, G_yy,j (0 for an FRF without its spectra).
     pub fn response_power(&self, k: usize, j: usize) -> f64 {
+        if !self.has_spectra() {
+            return 0.0;
+        }
         self.gyy(k, j, j).re.max(0.0)
     }
 

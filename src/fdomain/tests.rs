@@ -109,7 +109,7 @@ fn every_estimator_recovers_a_known_frf_without_noise() {
     // two independent drives share each response: on average over the lines their ordinary
     // coherences add up to the multiple coherence, 1 (each line scatters by the drives' chance
     // correlation, ~1/segments)
-    let oc = frf.coherence();
+    let oc = frf.coherence().unwrap();
     for j in 0..3 {
         let mean = (5..495)
             .map(|k| oc[(k * 3 + j) * 2] + oc[(k * 3 + j) * 2 + 1])
@@ -167,7 +167,7 @@ fn h1_is_unbiased_under_response_noise_and_h2_under_drive_noise() {
     assert!(g1 < 0.9, "H1 {g1}");
     // coherence of flat drive and flat response noise: γ² = |H|²Sxx / (|H|²Sxx + Snn)
     let h1 = Frf::estimate(&x0, &yn, &o(Estimator::H1)).unwrap();
-    let coh = h1.coherence();
+    let coh = h1.coherence().unwrap();
     let sxx = 1.0 / 50.0;
     let snn = (0.5 * y0.rms()[0]).powi(2) / 50.0;
     let (mut worst, mut sum) = (0.0f64, 0.0);

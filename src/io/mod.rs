@@ -698,8 +698,9 @@ pub fn write_path(sig: &Signals, path: &Path, opts: &WriteOptions) -> Result<Fil
     })
 }
 
-/// Writes a spectrum (a PSD) as CSV: the frequency column and one density column per channel
-/// with its unit (`csv::write_spectrum`). Only CSV holds one: another extension is refused.
+/// Writes a spectrum (a PSD) as CSV — the frequency column and one density column per channel
+/// with its unit (`csv::write_spectrum`) — or as UFF 58 (`uff::write_spectrum`: one PSD dataset
+/// per channel). Another extension is refused.
 pub fn write_spectrum_path(
     spec: &crate::dsp::Spectrum,
     path: &Path,
@@ -708,12 +709,15 @@ pub fn write_spectrum_path(
     let is_csv = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    if format == Some(Format::Uff) {
+        return write_atomic(path, format, |w| uff::write_spectrum(spec, w));
+    }
     if !is_csv {
         return Err(IoError::new(
             format,
             path,
             "a spectrum is written as CSV (a frequency column and one density column per \
-             channel); give the file a .csv name",
+             channel) or UFF 58 (one PSD dataset per channel); give the file a .csv or .uff name",
         ));
     }
     write_atomic(path, Some(Format::Csv), |w| csv::write_spectrum(spec, w))
@@ -732,6 +736,66 @@ pub fn write_frf_path(frf: &crate::fdomain::Frf, path: &Path) -> Result<FileDige
         ));
     }
     write_atomic(path, Some(Format::Uff), |w| uff::write_frf(frf, w))
+}
+
+/// Reads an FRF matrix from a UFF 58 file (`uff::read_frf`: the FRFs of every response and
+/// drive; `fs` the rate it was measured at, when its last line is not the Nyquist frequency),
+/// with the file's digest.
+pub fn read_frf_path(
+    path: &Path,
+    fs: Option<f64>,
+) -> Result<(crate::fdomain::Frf, FileDigest), IoError> {
+    let (bytes, digest) = read_uff(
+        path,
+        "an FRF matrix",
+        "one function-type-4 dataset per response and drive",
+    )?;
+    let frf = uff::read_frf(&bytes, fs).map_err(|m| IoError::new(Some(Format::Uff), path, m))?;
+    Ok((frf, digest))
+}
+
+/// Reads the auto spectra or PSDs of a UFF 58 file (`uff::read_spectrum`: function types 2 and
+/// 9, a channel each), with the file's digest.
+pub fn read_spectrum_path(path: &Path) -> Result<(crate::dsp::Spectrum, FileDigest), IoError> {
+    let (bytes, digest) = read_uff(
+        path,
+        "a spectrum",
+        "one function-type-9 (PSD) or -2 (auto spectrum) dataset per channel",
+    )?;
+    let spec = uff::read_spectrum(&bytes).map_err(|m| IoError::new(Some(Format::Uff), path, m))?;
+    Ok((spec, digest))
+}
+
+/// The bytes of the UFF file that holds `what` (`layout` says how), its size checked against
+/// the memory budget, and its digest.
+fn read_uff(path: &Path, what: &str, layout: &str) -> Result<(Vec<u8>, FileDigest), IoError> {
+    let format = Format::from_path(path).ok();
+    if format != Some(Format::Uff) {
+        return Err(IoError::new(
+            format,
+            path,
+            format!("{what} is read from UFF 58 ({layout}, as modal software exports it); give a .uff or .unv file"),
+        ));
+    }
+    let err = |m: String| IoError::new(format, path, m);
+    let meta =
+        std::fs::metadata(path).map_err(|e| err(format!("cannot read: {}", os_message(&e))))?;
+    if !meta.is_file() {
+        return Err(err(format!(
+            "is not a regular file but {}",
+            file_kind(&meta)
+        )));
+    }
+    // the file, then its values (16 bytes a complex value from about 40 bytes of text)
+    crate::budget::check(
+        "reading this file",
+        u128::from(meta.len()) * 2,
+        "read a smaller file or raise --max-memory",
+    )
+    .map_err(err)?;
+    let bytes = std::fs::read(path).map_err(|e| err(format!("cannot read: {}", os_message(&e))))?;
+    let digest = digest_of(&bytes);
+    Ok((bytes, digest))
 }
 
 /// Writes `sig` with default options.

@@ -19,6 +19,13 @@
 //! file with no time response says what it holds. Uneven abscissae are read as a time vector
 //! and checked uniform to 1e-6 of the step.
 //!
+//! **Reading an FRF matrix** (`read_frf`). Every FRF (function type 4) of the file, even
+//! abscissa from 0 Hz, complex or real, one per response and drive: responses and drives keyed
+//! by node and direction (in the order first met), named `node:direction` — or as Reverso
+//! writes them (ID line 1 `H <response>/<drive>`) where those names are consistent — all
+//! sharing their lines; the rate from the last line as the Nyquist frequency, or given. A pair
+//! missing or given twice is refused with the nodes.
+//!
 //! **Writing.** One dataset 58 per channel: function type 1, response node = channel number,
 //! real double data — ASCII E20.12 (12 significant digits, a relative resolution of 5e-13), or
 //! binary 58b (little-endian IEEE doubles: the samples bit for bit) —
@@ -113,15 +120,56 @@ fn real(t: &str) -> Option<f64> {
     format!("{}E{}", &t[..pos], &t[pos..]).parse().ok()
 }
 
-/// Reads a UFF file of `size` bytes from `r` (module header).
-pub fn read_stream(r: &mut dyn Read, size: u64, _opts: &ReadOptions) -> Result<Signals, String> {
-    let bytes = super::read_whole(r, size)?;
+/// One dataset 58 as read: the function's identity, its abscissa and its values.
+struct Function {
+    /// Function type (1 time response, 4 FRF, 12 spectrum …).
+    func: u32,
+    id1: String,
+    /// The ordinate's unit label ("" for NONE).
+    unit: String,
+    node: i64,
+    dir: i64,
+    ref_node: i64,
+    ref_dir: i64,
+    even: bool,
+    start: f64,
+    step: f64,
+    complex: bool,
+    /// Per point: the abscissa when uneven, then the ordinate (real, or real and imaginary).
+    values: Vec<f64>,
+    /// Where its dataset begins (line), for messages.
+    line: usize,
+}
+
+impl Function {
+    /// What it is, for messages: "an FRF (function type 4) `H11`".
+    fn describe(&self) -> String {
+        let what = match self.func {
+            1 => "a time response",
+            4 => "an FRF",
+            12 => "a spectrum",
+            2 => "an auto spectrum",
+            3 => "a cross spectrum",
+            6 => "a coherence",
+            9 => "a PSD",
+            _ => "a function",
+        };
+        format!("{what} (function type {}) `{}`", self.func, self.id1)
+    }
+}
+
+/// Every dataset 58 of a UFF file — the values kept of those whose function type `keep` —
+/// and a description of each other dataset.
+fn datasets(
+    bytes: &[u8],
+    keep: impl Fn(u32) -> bool,
+) -> Result<(Vec<Function>, Vec<String>), String> {
     let mut l = Lines {
-        bytes: &bytes,
+        bytes,
         at: 0,
         line: 0,
     };
-    let mut traces = Vec::new();
+    let mut functions = Vec::new();
     let mut others: Vec<String> = Vec::new();
     let mut opened = false;
     while let Some(line) = l.next_line() {
@@ -145,8 +193,11 @@ pub fn read_stream(r: &mut dyn Read, size: u64, _opts: &ReadOptions) -> Result<S
         let number = head.split_whitespace().next().unwrap_or("");
         match number {
             "58" | "58b" => {
-                if let Some(t) = dataset58(&mut l, head, start, &mut others)? {
-                    traces.push(t);
+                let f = dataset58(&mut l, head, start)?;
+                if keep(f.func) {
+                    functions.push(f);
+                } else {
+                    others.push(f.describe());
                 }
             }
             _ => {
@@ -167,17 +218,260 @@ pub fn read_stream(r: &mut dyn Read, size: u64, _opts: &ReadOptions) -> Result<S
             }
         }
     }
+    Ok((functions, others))
+}
+
+/// Reads a UFF file of `size` bytes from `r` (module header).
+pub fn read_stream(r: &mut dyn Read, size: u64, _opts: &ReadOptions) -> Result<Signals, String> {
+    let bytes = super::read_whole(r, size)?;
+    let (functions, others) = datasets(&bytes, |f| f == 1)?;
+    drop(bytes);
+    let traces = functions
+        .into_iter()
+        .map(trace_of)
+        .collect::<Result<Vec<_>, _>>()?;
     signals_of(traces, &others)
 }
 
-/// Dataset 58 from its first line `head` (at `start`): the trace of a time response, or None
-/// (with what it was in `others`) for another function.
-fn dataset58(
-    l: &mut Lines<'_>,
-    head: &str,
-    start: usize,
-    others: &mut Vec<String>,
-) -> Result<Option<Trace>, String> {
+/// The FRF matrix of a UFF file's FRFs (function type 4: one dataset per response and drive,
+/// even abscissa in Hz from 0, complex or real): responses and drives keyed by their node and
+/// direction, in the order first met, named as Reverso writes them (`H <response>/<drive>` in
+/// ID line 1, where that names every response and drive one way) or `node:direction`. The
+/// last line is taken as the Nyquist frequency (fs = 2 · f_max) unless `fs` is given, when
+/// lines up to fs/2 the file does not hold are zero.
+pub fn read_frf(bytes: &[u8], fs: Option<f64>) -> Result<crate::fdomain::Frf, String> {
+    use crate::linalg::C64;
+    let (fns, others) = datasets(bytes, |f| f == 4)?;
+    let Some(first) = fns.first() else {
+        return Err(format!(
+            "the file holds no FRF (dataset 58, function type 4){}",
+            if others.is_empty() {
+                String::new()
+            } else {
+                format!("; it holds {}", others.join(", "))
+            }
+        ));
+    };
+    let n = first.values.len() / if first.complex { 2 } else { 1 };
+    for f in &fns {
+        let points = f.values.len() / if f.complex { 2 } else { 1 };
+        if !f.even {
+            return Err(format!(
+                "line {}: the FRF `{}` has an uneven abscissa; export it at an even line spacing",
+                f.line, f.id1
+            ));
+        }
+        if points != n
+            || ((f.step - first.step) / first.step).abs() > 1e-6
+            || f.start != first.start
+        {
+            return Err(format!(
+                "line {}: the FRF `{}` has {points} lines from {} Hz at {} Hz but `{}` (line {}) \
+                 {n} from {} Hz at {} Hz; the FRFs of one matrix share their lines",
+                f.line, f.id1, f.start, f.step, first.id1, first.line, first.start, first.step
+            ));
+        }
+    }
+    let df = first.step;
+    if !(df.is_finite() && df > 0.0) || first.start.abs() > 1e-6 * df || n < 2 {
+        return Err(format!(
+            "line {}: the FRF `{}` runs from {} Hz at {} Hz over {n} lines; Reverso's FRFs run \
+             from 0 Hz at an even spacing over at least two lines",
+            first.line, first.id1, first.start, df
+        ));
+    }
+    let nfft = match fs {
+        None => 2 * (n - 1),
+        Some(fs) => {
+            let k = (fs / df).round();
+            if (k * df - fs).abs() > 1e-6 * fs || k < 2.0 || (n as f64) > k / 2.0 + 1.0 {
+                return Err(format!(
+                    "fs {fs} Hz is not a whole number of the FRF's line spacing {df} Hz at \
+                     least twice its {n} lines; give the rate the FRF was measured at"
+                ));
+            }
+            k as usize
+        }
+    };
+    let mut rsp: Vec<(i64, i64)> = Vec::new();
+    let mut drv: Vec<(i64, i64)> = Vec::new();
+    for f in &fns {
+        if !rsp.contains(&(f.node, f.dir)) {
+            rsp.push((f.node, f.dir));
+        }
+        if !drv.contains(&(f.ref_node, f.ref_dir)) {
+            drv.push((f.ref_node, f.ref_dir));
+        }
+    }
+    let (p, m) = (rsp.len(), drv.len());
+    let nf = nfft / 2 + 1;
+    crate::budget::check(
+        "the FRF matrix",
+        (nf as u128) * (p * m) as u128 * 16,
+        &format!(
+            "{nf} lines of {p} × {m}: give the rate it was measured at (fs), or raise --max-memory"
+        ),
+    )?;
+    let mut h = vec![C64::new(0.0, 0.0); nf * p * m];
+    let mut seen = vec![None::<usize>; p * m];
+    // names from `H <response>/<drive>`, kept only when they name every node one way
+    let mut rsp_names: Vec<Option<String>> = vec![None; p];
+    let mut drv_names: Vec<Option<String>> = vec![None; m];
+    let mut named = true;
+    for f in &fns {
+        let j = rsp.iter().position(|r| *r == (f.node, f.dir)).unwrap_or(0);
+        let i = drv
+            .iter()
+            .position(|d| *d == (f.ref_node, f.ref_dir))
+            .unwrap_or(0);
+        if let Some(other) = seen[j * m + i] {
+            return Err(format!(
+                "line {}: the FRF `{}` repeats response {}:{} and drive {}:{} of the FRF at line \
+                 {other}; a matrix holds each pair once",
+                f.line, f.id1, f.node, f.dir, f.ref_node, f.ref_dir
+            ));
+        }
+        seen[j * m + i] = Some(f.line);
+        for k in 0..n {
+            h[(k * p + j) * m + i] = if f.complex {
+                C64::new(f.values[2 * k], f.values[2 * k + 1])
+            } else {
+                C64::new(f.values[k], 0.0)
+            };
+        }
+        match f.id1.strip_prefix("H ").and_then(|r| r.split_once('/')) {
+            Some((r, d)) => {
+                for (slot, name) in [(&mut rsp_names[j], r), (&mut drv_names[i], d)] {
+                    match slot {
+                        Some(s) if s != name => named = false,
+                        Some(_) => {}
+                        None => *slot = Some(name.to_string()),
+                    }
+                }
+            }
+            None => named = false,
+        }
+    }
+    if let Some(gap) = seen.iter().position(Option::is_none) {
+        let ((rn, rd), (dn, dd)) = (rsp[gap / m], drv[gap % m]);
+        return Err(format!(
+            "the file has no FRF of response {rn}:{rd} to drive {dn}:{dd}; a matrix needs one \
+             for every response and drive ({p} × {m})"
+        ));
+    }
+    let names = |v: Vec<Option<String>>, keys: &[(i64, i64)]| -> Vec<String> {
+        let named_all = named && v.iter().all(Option::is_some);
+        let mut out: Vec<String> = Vec::with_capacity(keys.len());
+        for (k, (node, dir)) in keys.iter().enumerate() {
+            let name = match (&v[k], named_all) {
+                (Some(s), true) => s.clone(),
+                _ => format!("{node}:{dir}"),
+            };
+            out.push(name);
+        }
+        out
+    };
+    let (outputs, inputs) = (names(rsp_names, &rsp), names(drv_names, &drv));
+    // the spacing has six written digits (E13.5): a rate within 1e-5 of a whole number of Hz
+    // is that number
+    let rate = fs.unwrap_or_else(|| {
+        let f = nfft as f64 * df;
+        if (f - f.round()).abs() < 1e-5 * f {
+            f.round()
+        } else {
+            f
+        }
+    });
+    crate::fdomain::Frf::from_lines(rate, nfft, inputs, outputs, h).map_err(|e| e.to_string())
+}
+
+/// The auto spectra and PSDs of a UFF file (function types 2 and 9; real, or complex with a
+/// zero imaginary part) as one spectrum: a channel each, named by ID line 1 (or
+/// `node:direction`) with its ordinate unit, all at the same lines.
+pub fn read_spectrum(bytes: &[u8]) -> Result<crate::dsp::Spectrum, String> {
+    let (fns, others) = datasets(bytes, |f| f == 2 || f == 9)?;
+    let Some(first) = fns.first() else {
+        return Err(format!(
+            "the file holds no auto spectrum or PSD (dataset 58, function type 2 or 9){}",
+            if others.is_empty() {
+                String::new()
+            } else {
+                format!("; it holds {}", others.join(", "))
+            }
+        ));
+    };
+    let per = |f: &Function| if f.complex { 2 } else { 1 };
+    let n = first.values.len() / per(first);
+    let mut names: Vec<String> = Vec::with_capacity(fns.len());
+    let mut values = Vec::with_capacity(fns.len() * n);
+    for f in &fns {
+        let points = f.values.len() / per(f);
+        if !f.even
+            || points != n
+            || ((f.step - first.step) / first.step).abs() > 1e-6
+            || f.start != first.start
+        {
+            return Err(format!(
+                "line {}: the spectrum `{}` has {points} {} lines from {} Hz at {} Hz but `{}` \
+                 (line {}) {n} from {} Hz at {} Hz; the channels of one spectrum share even lines",
+                f.line,
+                f.id1,
+                if f.even { "even" } else { "uneven" },
+                f.start,
+                f.step,
+                first.id1,
+                first.line,
+                first.start,
+                first.step
+            ));
+        }
+        for k in 0..n {
+            let (re, im) = if f.complex {
+                (f.values[2 * k], f.values[2 * k + 1])
+            } else {
+                (f.values[k], 0.0)
+            };
+            if im.abs() > 1e-9 * re.abs() + f64::MIN_POSITIVE {
+                return Err(format!(
+                    "line {}: the spectrum `{}` is complex at line {k} ({re} + {im}i); an auto \
+                     spectrum is real",
+                    f.line, f.id1
+                ));
+            }
+            values.push(re);
+        }
+        let base = if f.id1.is_empty() || f.id1.eq_ignore_ascii_case("NONE") {
+            format!("{}:{}", f.node, f.dir)
+        } else {
+            f.id1.clone()
+        };
+        let mut name = base.clone();
+        let mut k = 2;
+        while names.contains(&name) {
+            name = format!("{base}_{k}");
+            k += 1;
+        }
+        names.push(name);
+    }
+    if !(first.step.is_finite() && first.step > 0.0) {
+        return Err(format!(
+            "line {}: the spectrum `{}` has a line spacing of {} Hz",
+            first.line, first.id1, first.step
+        ));
+    }
+    Ok(crate::dsp::Spectrum {
+        f: (0..n)
+            .map(|k| first.start + k as f64 * first.step)
+            .collect(),
+        units: fns.iter().map(|f| f.unit.clone()).collect(),
+        names,
+        values,
+        segments: 0,
+    })
+}
+
+/// Dataset 58 from its first line `head` (at `start`).
+fn dataset58(l: &mut Lines<'_>, head: &str, start: usize) -> Result<Function, String> {
     let binary = head.starts_with("58b");
     // 58b: byte order, float format, ASCII lines, bytes
     let (big, bytes) = if binary {
@@ -218,12 +512,18 @@ fn dataset58(
             })
             .unwrap_or(0)
     };
-    let (node, dir) = (fixed(36, 46, 5), fixed(46, 50, 6));
+    let (node, dir) = (fixed(41, 51, 5), fixed(51, 55, 6));
+    let (ref_node, ref_dir) = (fixed(66, 76, 8), fixed(76, 80, 9));
     let form_at = l.line + 1;
     let form = l.need("the data form line")?;
     let ord: u32 = field(form, 0, "the ordinate data type", form_at)?;
     let n: usize = field(form, 1, "the number of points", form_at)?;
     let even: u32 = field(form, 2, "the abscissa spacing", form_at)?;
+    let x0: f64 = form
+        .split_whitespace()
+        .nth(3)
+        .and_then(real)
+        .ok_or_else(|| format!("line {form_at}: the abscissa minimum (field 4) is missing"))?;
     let inc: f64 = form
         .split_whitespace()
         .nth(4)
@@ -321,26 +621,39 @@ fn dataset58(
             None => break,
         }
     }
-    if func != 1 {
-        let what = match func {
-            4 => "an FRF",
-            12 => "a spectrum",
-            2 => "an auto spectrum",
-            3 => "a cross spectrum",
-            6 => "a coherence",
-            _ => "a function",
-        };
-        others.push(format!("{what} (function type {func}) `{id1}`"));
-        return Ok(None);
-    }
-    if complex {
+    Ok(Function {
+        func,
+        id1,
+        unit: if unit.eq_ignore_ascii_case("NONE") {
+            String::new()
+        } else {
+            unit
+        },
+        node,
+        dir,
+        ref_node,
+        ref_dir,
+        even: even != 0,
+        start: x0,
+        step: inc,
+        complex,
+        values,
+        line: start,
+    })
+}
+
+/// A time response (function type 1) as a trace: its step from the increment or its uneven
+/// abscissa (checked uniform), its name from ID line 1 or its node and direction.
+fn trace_of(f: Function) -> Result<Trace, String> {
+    let (start, id1) = (f.line, &f.id1);
+    if f.complex {
         return Err(format!(
             "line {start}: the time response `{id1}` is complex; Reverso's signals are real"
         ));
     }
-    let (step, data) = if even == 0 {
-        let t: Vec<f64> = values.iter().step_by(2).copied().collect();
-        let y: Vec<f64> = values.iter().skip(1).step_by(2).copied().collect();
+    let (step, data) = if !f.even {
+        let t: Vec<f64> = f.values.iter().step_by(2).copied().collect();
+        let y: Vec<f64> = f.values.iter().skip(1).step_by(2).copied().collect();
         if t.len() < 2 {
             return Err(format!(
                 "line {start}: the time response `{id1}` has fewer than two points"
@@ -359,29 +672,25 @@ fn dataset58(
         }
         (dt, y)
     } else {
-        (inc, values)
+        (f.step, f.values)
     };
     if !(step.is_finite() && step > 0.0) {
         return Err(format!(
-            "line {form_at}: the time step {step} of `{id1}` is not a positive number"
+            "line {start}: the time step {step} of `{id1}` is not a positive number"
         ));
     }
     let name = if id1.is_empty() || id1.eq_ignore_ascii_case("NONE") {
-        format!("{node}:{dir}")
+        format!("{}:{}", f.node, f.dir)
     } else {
-        id1
+        id1.clone()
     };
-    Ok(Some(Trace {
+    Ok(Trace {
         name,
-        unit: if unit.eq_ignore_ascii_case("NONE") {
-            String::new()
-        } else {
-            unit
-        },
+        unit: f.unit,
         step,
         data,
         line: start,
-    }))
+    })
 }
 
 /// The time responses as one record: the same length and step.
@@ -582,6 +891,39 @@ pub fn write_frf(frf: &crate::fdomain::Frf, w: &mut dyn Write) -> Result<(), Wri
             });
             data_lines(w, values)?;
         }
+    }
+    Ok(())
+}
+
+/// Writes a spectrum as one ASCII dataset 58 per channel: function type 9 (power spectral
+/// density), real double data (E20.12) at the spectrum's lines, frequency in Hz, the channel's
+/// name as ID line 1 and its density unit as the ordinate's unit label.
+pub fn write_spectrum(spec: &crate::dsp::Spectrum, w: &mut dyn Write) -> Result<(), WriteFailure> {
+    let n = spec.f.len();
+    let step = if n > 1 { spec.f[1] - spec.f[0] } else { 0.0 };
+    for (c, (name, unit)) in spec.names.iter().zip(&spec.units).enumerate() {
+        if unit.chars().count() > 20 || name.chars().count() > 80 {
+            return Err(WriteFailure::Data(format!(
+                "channel `{name}`: a name over the 80 characters of a UFF ID line or a unit \
+                 `{unit}` over the 20 of its unit label"
+            )));
+        }
+        let head = Head {
+            id: name,
+            func: 9,
+            rsp_node: c + 1,
+            ref_node: 0,
+            ord_type: 4,
+            points: n,
+            start: spec.f.first().copied().unwrap_or(0.0),
+            step,
+            abscissa: (18, "Frequency", "Hz"),
+            ordinate: (13, unit),
+            denominator: (0, ""),
+            binary: None,
+        };
+        w.write_all(head.text().as_bytes())?;
+        data_lines(w, spec.values[c * n..(c + 1) * n].iter().copied())?;
     }
     Ok(())
 }

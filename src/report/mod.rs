@@ -601,21 +601,24 @@ pub fn frf_panels(frf: &crate::fdomain::Frf) -> Result<Vec<FreqPanel>, ReportErr
                 .collect(),
         })
         .collect();
-    let mc = frf
-        .multiple_coherence()
-        .map_err(|e| ReportError::Invalid(e.to_string()))?;
-    panels.push(FreqPanel {
-        ylabel: "multiple coherence".into(),
-        log: false,
-        curves: (0..p)
-            .map(|j| {
-                (
-                    frf.outputs[j].clone(),
-                    lines.clone().map(|k| (frf.f[k], mc[k * p + j])).collect(),
-                )
-            })
-            .collect(),
-    });
+    // an FRF read from a file has no spectra, so no coherence to draw
+    if frf.has_spectra() {
+        let mc = frf
+            .multiple_coherence()
+            .map_err(|e| ReportError::Invalid(e.to_string()))?;
+        panels.push(FreqPanel {
+            ylabel: "multiple coherence".into(),
+            log: false,
+            curves: (0..p)
+                .map(|j| {
+                    (
+                        frf.outputs[j].clone(),
+                        lines.clone().map(|k| (frf.f[k], mc[k * p + j])).collect(),
+                    )
+                })
+                .collect(),
+        });
+    }
     Ok(panels)
 }
 

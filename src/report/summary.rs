@@ -628,12 +628,16 @@ impl Pictures<'_> {
             let frf = &f.frf;
             frequency_plot(
                 &super::frf_panels(frf)?,
-                &format!(
-                    "{title}: FRF of the identification data ({}, Δf {} Hz, {})",
-                    frf.estimator.name().to_uppercase(),
-                    fmt(frf.df()),
-                    crate::human::count(frf.segments, "segment", "segments")
-                ),
+                &if frf.has_spectra() {
+                    format!(
+                        "{title}: FRF of the identification data ({}, Δf {} Hz, {})",
+                        frf.estimator.name().to_uppercase(),
+                        fmt(frf.df()),
+                        crate::human::count(frf.segments, "segment", "segments")
+                    )
+                } else {
+                    format!("{title}: FRF read from a file (Δf {} Hz)", fmt(frf.df()))
+                },
                 &p,
             )?;
             pictures.push((

@@ -39,15 +39,14 @@ const FRF_KEYS: [&str; 11] = [
     "taper",
 ];
 
-fn frf_inverse(u: &Signals, y: &Signals, o: Map) -> RhaiResultOf<Inverse> {
-    let func = "invert::frf";
-    let o = Opts::new(func, o, &FRF_KEYS)?;
-    let welch = welch_options(&o, u.len())?;
-    let estimator = match o.string("estimator", &["h1", "h2", "hv"])?.as_deref() {
-        Some("h2") => Estimator::H2,
-        Some("hv") => Estimator::Hv,
-        _ => Estimator::H1,
-    };
+/// The inversion options of `invert::frf` (rcond, lambda, band, min_coherence, mode, taper),
+/// and whether λ comes by the Wiener rule — the default when `wiener_default` and neither
+/// `lambda` nor `rcond` is given.
+fn inverse_options(
+    o: &Opts,
+    func: &str,
+    wiener_default: bool,
+) -> RhaiResultOf<(InverseOptions, bool)> {
     let band = match o.numbers("band")? {
         None => None,
         Some(v) if v.len() == 2 => Some((v[0], v[1])),
@@ -74,7 +73,9 @@ fn frf_inverse(u: &Signals, y: &Signals, o: Map) -> RhaiResultOf<Inverse> {
     let def = InverseOptions::default();
     // λ: a number, or "auto" — the Wiener rule per line, also what is used when neither λ nor
     // rcond is given
-    let auto = o.is_auto("lambda")?.unwrap_or(o.get("rcond").is_none());
+    let auto = o
+        .is_auto("lambda")?
+        .unwrap_or(wiener_default && o.get("rcond").is_none());
     let io = InverseOptions {
         rcond: o.f64_in("rcond", 0.0, 0.999)?.unwrap_or(def.rcond),
         lambda: if auto {
@@ -91,6 +92,52 @@ fn frf_inverse(u: &Signals, y: &Signals, o: Map) -> RhaiResultOf<Inverse> {
         min_coherence: o.f64_in("min_coherence", 0.0, 1.0)?.unwrap_or(0.0),
         mode,
     };
+    Ok((io, auto))
+}
+
+const FRF_FILE_KEYS: [&str; 6] = ["fs", "rcond", "lambda", "band", "mode", "taper"];
+
+/// `invert::frf(path, #{..})`: the FRF matrix a UFF 58 file holds, inverted line by line.
+fn frf_file(s: &Session, path: &str, o: Map) -> RhaiResultOf<Inverse> {
+    let func = "invert::frf";
+    let o = Opts::new(func, o, &FRF_FILE_KEYS)?;
+    if o.is_auto("lambda")? == Some(true) {
+        return fail(format!(
+            "{func}: lambda \"auto\" takes λ per line from the coherence of the measurement, \
+             which an FRF read from a file does not carry; give `rcond` (default 1e-3) or a \
+             number for `lambda`"
+        ));
+    }
+    let (io, _) = inverse_options(&o, func, false)?;
+    let fs = o.positive("fs")?;
+    let real = match s.resolve_read(path) {
+        Ok(p) => p,
+        Err(m) => return fail(format!("{func}: {m}")),
+    };
+    let (frf, digest) = err(func, crate::io::read_frf_path(&real, fs))?;
+    s.record_read(path, &real, &digest);
+    let line = format!(
+        "FRF read from {path}: {} × {}, {} lines of {} Hz (fs {} Hz)",
+        crate::human::count(frf.outputs(), "response", "responses"),
+        crate::human::count(frf.inputs(), "drive", "drives"),
+        frf.lines(),
+        crate::human::sig3(frf.df()),
+        crate::human::sig3(frf.fs)
+    );
+    let inv = err(func, FrfInverse::new(frf, &io))?;
+    Ok(Inverse::from_frf(inv, vec![line]))
+}
+
+fn frf_inverse(u: &Signals, y: &Signals, o: Map) -> RhaiResultOf<Inverse> {
+    let func = "invert::frf";
+    let o = Opts::new(func, o, &FRF_KEYS)?;
+    let welch = welch_options(&o, u.len())?;
+    let estimator = match o.string("estimator", &["h1", "h2", "hv"])?.as_deref() {
+        Some("h2") => Estimator::H2,
+        Some("hv") => Estimator::Hv,
+        _ => Estimator::H1,
+    };
+    let (io, auto) = inverse_options(&o, func, true)?;
     let frf = err(func, Frf::estimate(u, y, &FrfOptions { welch, estimator }))?;
     let inv = err(func, FrfInverse::new(frf, &io))?;
     let trace = if auto {
@@ -185,13 +232,20 @@ pub fn register(api: &mut Api, session: &Rc<Session>) {
         .register_fn("to_string", |f: &mut FrfHandle| {
             let frf = &f.0.frf;
             format!(
-                "Frf({} × {}, {} lines of {} Hz, {}, {})",
+                "Frf({} × {}, {} lines of {} Hz, {})",
                 crate::human::count(frf.outputs(), "response", "responses"),
                 crate::human::count(frf.inputs(), "drive", "drives"),
                 frf.lines(),
                 frf.df(),
-                crate::human::count(frf.segments, "segment", "segments"),
-                frf.estimator.name().to_uppercase()
+                if frf.has_spectra() {
+                    format!(
+                        "{}, {}",
+                        crate::human::count(frf.segments, "segment", "segments"),
+                        frf.estimator.name().to_uppercase()
+                    )
+                } else {
+                    "read from a file".to_string()
+                }
             )
         });
     api.doc(
@@ -227,6 +281,37 @@ assert(invert::frf(u, y, #{rcond: 1e-3}).formulation.contains("SVD truncation be
     });
     api.module_fn("invert", "frf", |u: Signals, y: Signals, o: Map| {
         frf_inverse(&u, &y, o).map(|i| InverseHandle(Arc::new(i), None))
+    });
+    api.doc(
+        "function",
+        "invert::frf(path: string [, #{fs, rcond, lambda, band, mode, taper}]) -> Inverse",
+        "The frequency-domain inverse of an FRF matrix measured elsewhere — Simcenter Testlab, \
+         ME'scope, another Reverso run (`io::write(inv.frf(), \"h.uff\")`) — read from UFF 58 \
+         (.uff .unv, ASCII or binary: one function-type-4 dataset per response and drive, an \
+         even spacing from 0 Hz; responses and drives by node and direction, named as Reverso \
+         writes them or `node:direction`), inverted line by line as invert::frf(u, y) does: \
+         `rcond` (default 1e-3) or a number for `lambda`, `band`, `mode`, `taper`. The file \
+         carries no spectra, so neither `lambda: \"auto\"` nor `min_coherence` applies, and the \
+         FRF's coherence is unknown. Its last line is taken as the Nyquist frequency unless `fs` \
+         gives the rate it was measured at (lines the file does not hold are then zero: no \
+         drive). The file's SHA-256 goes into run.json.",
+        r#"let u = excite::random(#{channels: 2, fs: 100, duration: 200, band: [0.5, 40], fade: 1, seed: 9});
+let y = ss([[0.6, 0.0], [0.0, 0.3]], [[1.0, 0.2], [0.1, 1.0]], [[1.0, 0.0], [0.0, 1.0]], [[0.0, 0.0], [0.0, 0.0]], 100).simulate(u);
+let measured = invert::frf(u, y, #{nfft: 1000, mode: "whole", rcond: 1e-3});
+io::write(measured.frf(), "h.uff");
+let inv = invert::frf("h.uff", #{mode: "whole"});
+assert(inv.frf().outputs == ["y1", "y2"] && inv.frf().estimator == "imported");
+assert(inv.frf().lines == 501 && inv.frf().df == 0.1);
+// the E20.12 text keeps 12 digits: the same drives to 1e-9
+assert((inv.apply(y) - measured.apply(y)).max_abs()[0] < 1e-9 * u.max_abs()[0]);"#,
+    );
+    let s = session.clone();
+    api.module_fn("invert", "frf", move |p: &str| {
+        frf_file(&s, p, Map::new()).map(|i| InverseHandle(Arc::new(i), None))
+    });
+    let s = session.clone();
+    api.module_fn("invert", "frf", move |p: &str, o: Map| {
+        frf_file(&s, p, o).map(|i| InverseHandle(Arc::new(i), None))
     });
     api.doc(
         "method",
@@ -315,12 +400,8 @@ assert(f.coherence().at(20.0)[0] < 0.9);"#,
     .global("coherence", |f: &mut FrfHandle| {
         let frf = &f.0.frf;
         let pm = frf.inputs() * frf.outputs();
-        spectrum(
-            frf,
-            pair_names(frf),
-            "",
-            per_pair(frf, &frf.coherence(), pm),
-        )
+        let v = err("frf.coherence", frf.coherence())?;
+        Ok::<_, Box<rhai::EvalAltResult>>(spectrum(frf, pair_names(frf), "", per_pair(frf, &v, pm)))
     })
     .global("partial_coherence", |f: &mut FrfHandle| {
         let frf = &f.0.frf;

@@ -243,11 +243,42 @@ assert((io::read("drive.uff") - s).max_abs()[0] == 0.0);"#,
     });
     api.doc(
         "function",
+        "io::read_spectrum(path: string) -> Spectrum",
+        "Reads the auto spectra or PSDs of a UFF 58 file (.uff .unv, ASCII or binary: function \
+         type 9 PSD or 2 auto spectrum, one dataset per channel, as Testlab or another analyser \
+         exports them) as one spectrum: a channel each, named by ID line 1 (or \
+         `node:direction`) with its ordinate unit (e.g. `g^2/Hz`), all at the same even lines. \
+         A spectrum to compare a rig's response with, to plot, or to take band RMS values of. \
+         The file's SHA-256 goes into run.json.",
+        r#"let u = excite::random(#{channels: 2, fs: 100, duration: 60, seed: 4});
+io::write(u.psd(#{nfft: 256}), "psd.uff");
+let p = io::read_spectrum("psd.uff");
+assert(p.names == ["ch1", "ch2"] && p.lines == 129 && p.df == 100.0 / 256);
+assert((p.band_rms(0, 50)[0] - u.psd(#{nfft: 256}).band_rms(0, 50)[0]).abs() < 1e-9);"#,
+    );
+    let s = session.clone();
+    api.module_fn(
+        "io",
+        "read_spectrum",
+        move |p: &str| -> RhaiResultOf<super::dsp_api::SpectrumHandle> {
+            let real = match s.resolve_read(p) {
+                Ok(r) => r,
+                Err(m) => return fail(format!("io::read_spectrum: {m}")),
+            };
+            let (spec, digest) = err("io::read_spectrum", crate::io::read_spectrum_path(&real))?;
+            s.record_read(p, &real, &digest);
+            Ok(super::dsp_api::SpectrumHandle(std::sync::Arc::new(spec)))
+        },
+    );
+    api.doc(
+        "function",
         "io::write(spec: Spectrum, path: string) -> string",
-        "Writes a spectrum (sig.psd()) as CSV into the run folder, atomically, never over an \
-         existing file: a `frequency` column in Hz and one density column per channel, the \
-         units row with the density units (e.g. `µε²/Hz`), values in shortest round-trip form. \
-         Only CSV holds a spectrum; returns the full path.",
+        "Writes a spectrum (sig.psd()) as CSV or UFF 58 into the run folder, atomically, never \
+         over an existing file: CSV, a `frequency` column in Hz and one density column per \
+         channel, the units row with the density units (e.g. `µε²/Hz`), values in shortest \
+         round-trip form; UFF (.uff .unv), one PSD dataset (function type 9) per channel in \
+         E20.12 with its unit, what modal software and io::read_spectrum open. Returns the full \
+         path.",
         r#"let s = excite::random(#{channels: 2, fs: 100, duration: 20, seed: 3});
 io::write(s.psd(#{nfft: 256}), "psd.csv");
 let back = io::read("psd.csv", #{fs: 1});

@@ -54,3 +54,30 @@ pub fn columns(path: &std::path::Path) -> (Vec<String>, Vec<Vec<f64>>) {
     }
     (names, cols)
 }
+
+/// The path of fixture `name` in tests/fixtures/`dir`.
+pub fn fixture(dir: &str, name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(dir)
+        .join(name)
+}
+
+/// Fixture `name` of tests/fixtures/`dir` read with `opts`; the error as text.
+pub fn read_fixture(
+    dir: &str,
+    name: &str,
+    opts: &ReadOptions,
+) -> Result<reverso::signal::Signals, String> {
+    read_path(&fixture(dir, name), opts)
+        .map(|(s, _)| s)
+        .map_err(|e| e.to_string())
+}
+
+/// Read options naming a group (TDMS, MDF4).
+pub fn group(g: &str) -> ReadOptions {
+    ReadOptions {
+        group: Some(g.into()),
+        ..Default::default()
+    }
+}
