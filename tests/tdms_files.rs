@@ -123,6 +123,18 @@ fn a_time_channel_gives_the_rate() {
     assert_eq!(s.fs(), 512.0);
 }
 
+/// Two chained NI scales (a polynomial, then a linear scale fed by it) applied as npTDMS does,
+/// bit for bit; a timestamp channel gives the rate (10 ms steps: 100 Hz).
+#[test]
+fn chained_scales_and_a_timestamp_time_base() {
+    let s = read("scaled.tdms", &ReadOptions::default()).unwrap();
+    let (names, cols) = columns(&fixture("scaled_expected.csv"));
+    assert_eq!(s.names(), names.as_slice());
+    assert_eq!(s.units(), ["bar"]);
+    assert_eq!((s.len(), s.fs()), (40, 100.0));
+    assert_eq!(s.channel(0), cols[0].as_slice());
+}
+
 /// A string channel is skipped and named in the header.
 #[test]
 fn channels_of_strings_are_skipped_and_said() {

@@ -175,6 +175,19 @@ impl Frf {
         })
     }
 
+    /// Where H came from, for titles and traces: "H1, 15 segments" or "read from a file".
+    pub fn provenance(&self) -> String {
+        if self.has_spectra() {
+            format!(
+                "{}, {}",
+                self.estimator.name().to_uppercase(),
+                crate::human::count(self.segments, "segment", "segments")
+            )
+        } else {
+            "read from a file".into()
+        }
+    }
+
     /// Whether the spectra H was estimated from are at hand (not for an FRF read from a file).
     pub fn has_spectra(&self) -> bool {
         !self.s.is_empty()

@@ -351,13 +351,21 @@ impl Inverse {
                 format!("SVD truncation below {} σ_max", o.rcond)
             }
         };
-        let formulation = format!(
-            "FRF inverse ({}, nfft {}, Δf {} Hz, {}; {reg}; {mode})",
-            f.estimator.name().to_uppercase(),
-            f.nfft,
-            f.df(),
-            crate::human::count(f.segments, "segment", "segments")
-        );
+        let formulation = if f.has_spectra() {
+            format!(
+                "FRF inverse ({}, nfft {}, Δf {} Hz, {}; {reg}; {mode})",
+                f.estimator.name().to_uppercase(),
+                f.nfft,
+                f.df(),
+                crate::human::count(f.segments, "segment", "segments")
+            )
+        } else {
+            format!(
+                "FRF inverse (FRF read from a file, nfft {}, Δf {} Hz; {reg}; {mode})",
+                f.nfft,
+                f.df()
+            )
+        };
         let used = inv.used.iter().filter(|u| **u).count();
         let worst = inv
             .condition
@@ -369,7 +377,7 @@ impl Inverse {
         trace.push(format!(
             "{formulation}: {used} of {} lines used, largest condition number {}",
             f.lines(),
-            fmt4(worst)
+            crate::human::sig3(worst)
         ));
         Inverse {
             method: Method::Frf,

@@ -922,9 +922,11 @@ fn timestamps_of(bytes: &[u8], o: &Object, out: &mut [f64]) -> Result<(), String
                 let mut cur = Cursor::new(bytes, at, bytes.len(), r.big);
                 let frac = cur.u64("a timestamp")?;
                 let secs = cur.i64("a timestamp")?;
-                let t = secs as f64 + frac as f64 / 2f64.powi(64);
-                let t0 = *first.get_or_insert(t);
-                out[k] = t - t0;
+                // seconds from the first value, whole and fractional parts apart (an absolute
+                // time in f64 would keep only microseconds)
+                let (s0, f0) = *first.get_or_insert((secs, frac));
+                out[k] = secs.wrapping_sub(s0) as f64
+                    + (i128::from(frac) - i128::from(f0)) as f64 / 2f64.powi(64);
                 k += 1;
             }
         }

@@ -87,15 +87,20 @@ pub fn register(api: &mut Api) {
         .register_type_with_name::<SpectrumHandle>("Spectrum")
         .register_fn("to_string", |s: &mut SpectrumHandle| {
             let lines = s.0.f.len();
-            format!(
-                "Spectrum({} channel{} × {lines} lines of {} Hz (nfft {}), {} segment{})",
-                s.0.names.len(),
-                if s.0.names.len() == 1 { "" } else { "s" },
-                crate::human::sig3(s.0.f.get(1).copied().unwrap_or(0.0)),
-                2 * lines.saturating_sub(1),
-                s.0.segments,
-                if s.0.segments == 1 { "" } else { "s" }
-            )
+            let df = crate::human::sig3(
+                s.0.f.get(1).copied().unwrap_or(0.0) - s.0.f.first().copied().unwrap_or(0.0),
+            );
+            let channels = crate::human::count(s.0.names.len(), "channel", "channels");
+            // a spectrum read from a file (segments 0) has no nfft or averaging of its own
+            if s.0.segments == 0 {
+                format!("Spectrum({channels} × {lines} lines of {df} Hz, read from a file)")
+            } else {
+                format!(
+                    "Spectrum({channels} × {lines} lines of {df} Hz (nfft {}), {})",
+                    2 * lines.saturating_sub(1),
+                    crate::human::count(s.0.segments, "segment", "segments")
+                )
+            }
         })
         .register_type_with_name::<CrossHandle>("CrossSpectrum")
         .register_fn("to_string", |s: &mut CrossHandle| {

@@ -121,8 +121,8 @@ fn frf_file(s: &Session, path: &str, o: Map) -> RhaiResultOf<Inverse> {
         crate::human::count(frf.outputs(), "response", "responses"),
         crate::human::count(frf.inputs(), "drive", "drives"),
         frf.lines(),
-        crate::human::sig3(frf.df()),
-        crate::human::sig3(frf.fs)
+        frf.df(),
+        frf.fs
     );
     let inv = err(func, FrfInverse::new(frf, &io))?;
     Ok(Inverse::from_frf(inv, vec![line]))
@@ -212,14 +212,9 @@ fn plot_frf(s: &Session, inv: &FrfInverse, path: &str, o: Map) -> RhaiResultOf<S
     let func = "frf.plot";
     let o = Opts::new(func, o, &["title"])?;
     let frf = &inv.frf;
-    let title = o.string("title", &[])?.unwrap_or_else(|| {
-        format!(
-            "FRF ({}, Δf {} Hz, {})",
-            frf.estimator.name().to_uppercase(),
-            frf.df(),
-            crate::human::count(frf.segments, "segment", "segments")
-        )
-    });
+    let title = o
+        .string("title", &[])?
+        .unwrap_or_else(|| format!("FRF ({}, Δf {} Hz)", frf.provenance(), frf.df()));
     let real = png_path(s, path, func)?;
     let panels = err(func, crate::report::frf_panels(frf))?;
     err(func, frequency_plot(&panels, &title, &real))?;
@@ -237,15 +232,7 @@ pub fn register(api: &mut Api, session: &Rc<Session>) {
                 crate::human::count(frf.inputs(), "drive", "drives"),
                 frf.lines(),
                 frf.df(),
-                if frf.has_spectra() {
-                    format!(
-                        "{}, {}",
-                        crate::human::count(frf.segments, "segment", "segments"),
-                        frf.estimator.name().to_uppercase()
-                    )
-                } else {
-                    "read from a file".to_string()
-                }
+                frf.provenance()
             )
         });
     api.doc(
