@@ -160,6 +160,20 @@ fn what_cannot_be_read_says_why() {
     assert!(e.contains("cut.mf4") && e.contains("byte"), "{e}");
 }
 
+/// A data list that links to itself (a corrupt file) is refused, not followed without end.
+#[test]
+fn a_data_list_linked_to_itself_is_refused() {
+    let mut b = std::fs::read(fixture("fragments.mf4")).unwrap();
+    let dl = b.windows(4).position(|w| w == b"##DL").unwrap();
+    // links: next data list, then the data blocks; the first data block made the list itself
+    b[dl + 32..dl + 40].copy_from_slice(&(dl as u64).to_le_bytes());
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("loop.mf4");
+    std::fs::write(&p, &b).unwrap();
+    let e = read_path(&p, &group("Road")).unwrap_err().to_string();
+    assert!(e.contains("should be a ##DT or ##DZ block"), "{e}");
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(300))]
     /// Bytes of a valid file changed and cut: an error naming the file, or valid signals.

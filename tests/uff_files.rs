@@ -289,6 +289,18 @@ fn an_frf_matrix_is_written_as_one_dataset_per_response_and_drive() {
         .unwrap_err()
         .to_string();
     assert!(e.contains(".uff or .unv"), "{e}");
+    // nine FRFs or more are counted, not listed, with where to read them
+    let big = Frf::estimate(&y, &y, &o).unwrap();
+    let p9 = d.path().join("h9.uff");
+    reverso::io::write_frf_path(&big, &p9).unwrap();
+    let e = read_path(&p9, &ReadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("9 × FRF (function type 4), the first `H y1/y1`")
+            && e.contains("invert::frf(path)"),
+        "{e}"
+    );
     // read back: the names, the lines and rate, every value to the 12 written digits
     let (back, _) = reverso::io::read_frf_path(&p, None).unwrap();
     assert_eq!(

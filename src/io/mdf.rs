@@ -517,22 +517,29 @@ fn groups(bytes: &[u8], hd: &Block<'_>) -> Result<Vec<Group>, String> {
     Ok(out)
 }
 
-/// The bytes a data block holds (its `##DL`/`##HL` lists followed, `##DZ` inflated); of a list,
-/// no more blocks than hold `limit` bytes.
-fn data_stream<'a>(bytes: &'a [u8], link: u64, limit: usize) -> Result<Cow<'a, [u8]>, String> {
+/// The blocks a data group may link as its data, those a header list may (a data list), and
+/// those a data list may (data blocks): each level is the next one's, so no chain of links can
+/// lead back up.
+const DATA_TOP: &[&[u8; 2]] = &[b"DT", b"DZ", b"DL", b"HL", b"DV"];
+const DATA_UNDER_HL: &[&[u8; 2]] = &[b"DL"];
+const DATA_UNDER_DL: &[&[u8; 2]] = &[b"DT", b"DZ"];
+
+/// The bytes a data block holds (its `##DL`/`##HL` lists followed, `##DZ` inflated), the block
+/// being one of `ids`; of a list, no more blocks than hold `limit` bytes.
+fn data_stream<'a>(
+    bytes: &'a [u8],
+    link: u64,
+    limit: usize,
+    ids: &[&[u8; 2]],
+) -> Result<Cow<'a, [u8]>, String> {
     if link == 0 {
         return Ok(Cow::Borrowed(&[]));
     }
-    let b = block(
-        bytes,
-        link,
-        &[b"DT", b"DZ", b"DL", b"HL", b"DV", b"RD"],
-        "a data block",
-    )?;
+    let b = block(bytes, link, ids, "a data block")?;
     match &b.id {
-        b"DT" | b"RD" => Ok(Cow::Borrowed(b.data)),
+        b"DT" => Ok(Cow::Borrowed(b.data)),
         b"DZ" => inflate(&b).map(Cow::Owned),
-        b"HL" => data_stream(bytes, b.link(0), limit),
+        b"HL" => data_stream(bytes, b.link(0), limit, DATA_UNDER_HL),
         b"DL" => {
             let mut out: Vec<u8> = Vec::new();
             let mut dl = b;
@@ -550,7 +557,8 @@ fn data_stream<'a>(bytes: &'a [u8], link: u64, limit: usize) -> Result<Cow<'a, [
                     if out.len() >= limit {
                         break;
                     }
-                    let part = data_stream(bytes, dl.link(i + 1), limit - out.len())?;
+                    let part =
+                        data_stream(bytes, dl.link(i + 1), limit - out.len(), DATA_UNDER_DL)?;
                     // what lies past the records the groups claim is not needed
                     let part = &part[..part.len().min(limit - out.len())];
                     out.try_reserve(part.len())
@@ -896,7 +904,7 @@ pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Si
         // may be stale
         bytes.len().saturating_mul(64).max(claimed)
     };
-    let stream = data_stream(&bytes, g.data, limit)?;
+    let stream = data_stream(&bytes, g.data, limit, DATA_TOP)?;
     let (recs, available) = records(g, stream)?;
     // records copied out of the file (from a data list, inflated, sorted): the file is no
     // longer needed, and its memory is given back before the samples take theirs

@@ -693,16 +693,64 @@ fn trace_of(f: Function) -> Result<Trace, String> {
     })
 }
 
+/// What a file holds besides what was asked for: every item up to six, else each kind counted
+/// with its first ("64 × FRF (function type 4), the first `H 1/1`").
+fn listing(others: &[String]) -> String {
+    if others.len() <= 6 {
+        return others.join(", ");
+    }
+    // an item is "<kind> `<name>`" or "dataset <n>"
+    let kind = |o: &str| o.split(" `").next().unwrap_or(o).to_string();
+    let mut kinds: Vec<(String, usize, String)> = Vec::new();
+    for o in others {
+        let k = kind(o);
+        match kinds.iter_mut().find(|(x, _, _)| *x == k) {
+            Some(slot) => slot.1 += 1,
+            None => kinds.push((k, 1, o.clone())),
+        }
+    }
+    kinds
+        .iter()
+        .map(|(k, n, first)| {
+            if *n == 1 {
+                first.clone()
+            } else {
+                let bare = k
+                    .strip_prefix("an ")
+                    .or_else(|| k.strip_prefix("a "))
+                    .unwrap_or(k);
+                let name = first.strip_prefix(k.as_str()).unwrap_or("").trim();
+                format!("{n} × {bare}, the first {name}")
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// The time responses as one record: the same length and step.
 fn signals_of(traces: Vec<Trace>, others: &[String]) -> Result<Signals, String> {
     let Some(first) = traces.first() else {
         return Err(if others.is_empty() {
             "the file holds no dataset".into()
         } else {
+            let frf = others.iter().any(|o| o.contains("(function type 4)"));
+            let psd = others
+                .iter()
+                .any(|o| o.contains("(function type 9)") || o.contains("(function type 2)"));
             format!(
                 "the file holds no time response (dataset 58, function type 1) to read as \
-                 signals; it holds {}",
-                others.join(", ")
+                 signals; it holds {}{}{}",
+                listing(others),
+                if frf {
+                    "; read its FRF matrix with invert::frf(path)"
+                } else {
+                    ""
+                },
+                if psd {
+                    "; read its spectra with io::read_spectrum(path)"
+                } else {
+                    ""
+                }
             )
         });
     };
