@@ -144,13 +144,11 @@ pub fn check(what: &str, bytes: u128, fix: &str) -> Result<(), String> {
     if bytes <= b as u128 {
         return Ok(());
     }
-    // "the signals need", "the excitation needs", "reading this file needs"
+    // "the signals need", "the excitation needs", "reading this file needs", "decoding its
+    // samples needs" (an -ing phrase is one act)
     let plural = what.ends_with('s') || what.ends_with("spectra");
-    let verb = if plural && !what.starts_with("reading") {
-        "need"
-    } else {
-        "needs"
-    };
+    let gerund = what.split(' ').next().is_some_and(|w| w.ends_with("ing"));
+    let verb = if plural && !gerund { "need" } else { "needs" };
     Err(format!(
         "{what} {verb} {} of memory, more than the memory budget of {} (--max-memory; by \
          default half the physical memory, at most 80 % of `ulimit -v`): {fix}",

@@ -675,6 +675,47 @@ fn tdms_and_mdf4_files_are_described_and_converted() {
             .names(),
         ["strain"]
     );
+    // a file of int8 samples takes 8 × its size as doubles: checked before they are allocated
+    let n = 1_500_000usize;
+    let mut meta = Vec::new();
+    meta.extend_from_slice(&1u32.to_le_bytes());
+    let path = b"/'G'/'x'";
+    meta.extend_from_slice(&(path.len() as u32).to_le_bytes());
+    meta.extend_from_slice(path);
+    // raw data index: 20 bytes, int8 (1), dimension 1, n values
+    for v in [20u32, 1, 1] {
+        meta.extend_from_slice(&v.to_le_bytes());
+    }
+    meta.extend_from_slice(&(n as u64).to_le_bytes());
+    meta.extend_from_slice(&1u32.to_le_bytes());
+    meta.extend_from_slice(&12u32.to_le_bytes());
+    meta.extend_from_slice(b"wf_increment");
+    meta.extend_from_slice(&10u32.to_le_bytes());
+    meta.extend_from_slice(&0.001f64.to_le_bytes());
+    let mut f = b"TDSm".to_vec();
+    for v in [0b1110u32, 4713] {
+        f.extend_from_slice(&v.to_le_bytes());
+    }
+    f.extend_from_slice(&((meta.len() + n) as u64).to_le_bytes());
+    f.extend_from_slice(&(meta.len() as u64).to_le_bytes());
+    f.extend_from_slice(&meta);
+    f.extend((0..n).map(|k| (k % 100) as u8));
+    std::fs::write(d.path().join("i8.tdms"), &f).unwrap();
+    let o = reverso(d.path(), &["--max-memory", "4M", "info", "i8.tdms"]);
+    assert_eq!(o.code, 1, "{}", o.stdout);
+    assert!(
+        o.stderr
+            .contains("decoding this file's samples needs 12.9 MiB")
+            && o.stderr.contains("--channels"),
+        "{}",
+        o.stderr
+    );
+    let o = reverso(d.path(), &["info", "i8.tdms"]);
+    assert!(
+        o.stdout.contains("samples   1500000 per channel"),
+        "{}",
+        o.stdout
+    );
     for (args, want) in [
         (&[tdms, "x.csv"][..], "2 groups with data"),
         (

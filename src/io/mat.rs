@@ -470,6 +470,16 @@ fn matrix(c: &mut Cursor<'_>, depth: usize) -> Result<(String, Value), String> {
         }
         6..=15 => {
             let (ty, data) = c.element()?;
+            // the values as f64 beside the bytes that hold them (the file, or an inflated
+            // element): an int8 array takes 8 × its bytes
+            let values = (data.len() / width(ty).unwrap_or(8).max(1)) as u128 * 8;
+            if let Err(m) = crate::budget::check(
+                &format!("decoding the values of `{name}`"),
+                values + c.bytes.len() as u128,
+                "read a smaller file or raise --max-memory",
+            ) {
+                return c.fail(m);
+            }
             let Some(re) = numbers(ty, data, c.big) else {
                 return c.fail(format!(
                     "the {} array `{name}` holds data of type {ty}, which is not numeric",

@@ -561,6 +561,12 @@ fn data_stream<'a>(
                         data_stream(bytes, dl.link(i + 1), limit - out.len(), DATA_UNDER_DL)?;
                     // what lies past the records the groups claim is not needed
                     let part = &part[..part.len().min(limit - out.len())];
+                    // the records gathered so far beside the file they come from
+                    crate::budget::check(
+                        "gathering this channel group's records",
+                        (bytes.len() + out.len() + part.len()) as u128,
+                        "read a smaller file or raise --max-memory",
+                    )?;
                     out.try_reserve(part.len())
                         .map_err(|_| format!("cannot allocate {} bytes", part.len()))?;
                     out.extend_from_slice(part);
@@ -1027,6 +1033,12 @@ pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Si
     let total = n
         .checked_mul(chosen.len())
         .ok_or_else(|| "too many samples".to_string())?;
+    // the samples beside the records (and the file, when the records lie in it)
+    crate::budget::check(
+        "decoding this channel group's samples",
+        total as u128 * 8 + file.as_ref().map_or(recs.len(), |b| b.len()) as u128,
+        "read fewer channels (#{channels: [...]}, --channels) or raise --max-memory",
+    )?;
     let mut data = Vec::new();
     data.try_reserve_exact(total)
         .map_err(|_| format!("cannot allocate {total} samples"))?;

@@ -257,15 +257,12 @@ pub fn read_path_with_progress(
     let per_byte: u128 = match format {
         Format::Csv => 1,
         Format::Rpc => 4,
-        // the whole file, then its samples (an int8 one becomes 8 bytes)
-        Format::Mat => 9,
+        // the whole file and its doubles; the readers check their own allocations before they
+        // make them (an int8 sample becomes 8 bytes, a deflated block inflates), so that a
+        // lab-size file of doubles needs twice its size, not nine times
+        Format::Mat | Format::Tdms | Format::Mdf => 2,
         // the whole file, then its samples (a binary single takes 4 bytes)
         Format::Uff => 3,
-        // the whole file, then its samples (an int8 one becomes 8 bytes)
-        Format::Tdms => 9,
-        // the whole file, its inflated data blocks (up to 4 × a compressed file, checked
-        // again as they inflate), then the samples
-        Format::Mdf => 9,
         Format::Wav => {
             8u128.div_ceil(u128::from(wav_bytes_per_sample(&mut file).unwrap_or(2)).max(1))
         }

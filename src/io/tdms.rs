@@ -860,6 +860,12 @@ pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Si
             chosen[0].0
         ));
     }
+    // the samples beside the file they are decoded from
+    crate::budget::check(
+        "decoding this file's samples",
+        (n as u128) * (chosen.len() as u128) * 8 + bytes.len() as u128,
+        "read fewer channels (#{channels: [...]}, --channels) or raise --max-memory",
+    )?;
     let mut data = Vec::new();
     data.try_reserve_exact(n * chosen.len())
         .map_err(|_| format!("cannot allocate {} samples", n * chosen.len()))?;
