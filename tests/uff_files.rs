@@ -252,7 +252,7 @@ fn an_frf_matrix_is_written_as_one_dataset_per_response_and_drive() {
     let frf = Frf::estimate(&u, &y, &o).unwrap();
     let d = tempfile::tempdir().unwrap();
     let p = d.path().join("h.uff");
-    reverso::io::write_frf_path(&frf, &p).unwrap();
+    reverso::io::write_frf_path(&frf, &p, false).unwrap();
     let text = std::fs::read_to_string(&p).unwrap();
     assert_eq!(
         text.matches("\n    58\n").count() + usize::from(text.starts_with("    58")),
@@ -285,14 +285,14 @@ fn an_frf_matrix_is_written_as_one_dataset_per_response_and_drive() {
         );
     }
     let q = d.path().join("h.csv");
-    let e = reverso::io::write_frf_path(&frf, &q)
+    let e = reverso::io::write_frf_path(&frf, &q, false)
         .unwrap_err()
         .to_string();
     assert!(e.contains(".uff or .unv"), "{e}");
     // nine FRFs or more are counted, not listed, with where to read them
     let big = Frf::estimate(&y, &y, &o).unwrap();
     let p9 = d.path().join("h9.uff");
-    reverso::io::write_frf_path(&big, &p9).unwrap();
+    reverso::io::write_frf_path(&big, &p9, false).unwrap();
     let e = read_path(&p9, &ReadOptions::default())
         .unwrap_err()
         .to_string();
@@ -316,6 +316,15 @@ fn an_frf_matrix_is_written_as_one_dataset_per_response_and_drive() {
         let tol = 5e-12 * b.norm() + 1e-300;
         assert!((a - b).norm() <= 2.0 * tol, "{a} vs {b}");
     }
+    // binary 58b: every value bit for bit
+    let pb = d.path().join("hb.uff");
+    reverso::io::write_frf_path(&frf, &pb, true).unwrap();
+    let (bin, _) = reverso::io::read_frf_path(&pb, None).unwrap();
+    assert_eq!(bin.h, frf.h);
+    assert_eq!(
+        (bin.outputs, bin.inputs),
+        (frf.outputs.clone(), frf.inputs.clone())
+    );
 }
 
 /// pyuff's FRFs: a single one (node 1, +Z to node 1, +Z), and a 2 × 2 matrix written drive by

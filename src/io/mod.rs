@@ -721,8 +721,13 @@ pub fn write_spectrum_path(
 }
 
 /// Writes an FRF matrix as UFF 58 (`uff::write_frf`: one function-type-4 dataset per response
-/// and drive). Only UFF holds one: another extension is refused.
-pub fn write_frf_path(frf: &crate::fdomain::Frf, path: &Path) -> Result<FileDigest, IoError> {
+/// and drive; ASCII, or binary 58b with `binary`). Only UFF holds one: another extension is
+/// refused.
+pub fn write_frf_path(
+    frf: &crate::fdomain::Frf,
+    path: &Path,
+    binary: bool,
+) -> Result<FileDigest, IoError> {
     let format = Format::from_path(path).ok();
     if format != Some(Format::Uff) {
         return Err(IoError::new(
@@ -732,7 +737,7 @@ pub fn write_frf_path(frf: &crate::fdomain::Frf, path: &Path) -> Result<FileDige
              software opens); give the file a .uff or .unv name",
         ));
     }
-    write_atomic(path, Some(Format::Uff), |w| uff::write_frf(frf, w))
+    write_atomic(path, Some(Format::Uff), |w| uff::write_frf(frf, w, binary))
 }
 
 /// Reads an FRF matrix from a UFF 58 file (`uff::read_frf`: the FRFs of every response and

@@ -902,12 +902,33 @@ fn data_lines(w: &mut dyn Write, values: impl Iterator<Item = f64>) -> Result<()
     Ok(())
 }
 
-/// Writes the FRF matrix `frf` as one ASCII dataset 58 per response and drive: function type 4
+/// `values` as little-endian IEEE doubles (the binary 58b data: bit for bit), then the closing
+/// `-1` on a line of its own.
+fn data_binary(w: &mut dyn Write, values: impl Iterator<Item = f64>) -> Result<(), WriteFailure> {
+    let mut chunk = Vec::with_capacity(1 << 16);
+    for v in values {
+        chunk.extend_from_slice(&v.to_le_bytes());
+        if chunk.len() >= 1 << 16 {
+            w.write_all(&chunk)?;
+            chunk.clear();
+        }
+    }
+    w.write_all(&chunk)?;
+    w.write_all(b"\n    -1\n")?;
+    Ok(())
+}
+
+/// Writes the FRF matrix `frf` as one dataset 58 per response and drive: function type 4
 /// (frequency response function), response node = response number, reference node = drive
-/// number, complex double data (E20.12 real and imaginary parts), frequency in Hz from 0 at the
-/// FRF's line spacing; ID line 1 `H <response>/<drive>` — what modal software (ME'scope,
-/// Testlab) opens as the FRF matrix.
-pub fn write_frf(frf: &crate::fdomain::Frf, w: &mut dyn Write) -> Result<(), WriteFailure> {
+/// number, complex double data — ASCII E20.12 real and imaginary parts, or with `binary` 58b
+/// little-endian doubles (bit for bit) — frequency in Hz from 0 at the FRF's line spacing; ID
+/// line 1 `H <response>/<drive>` — what modal software (ME'scope, Testlab) opens as the FRF
+/// matrix.
+pub fn write_frf(
+    frf: &crate::fdomain::Frf,
+    w: &mut dyn Write,
+    binary: bool,
+) -> Result<(), WriteFailure> {
     let (m, p) = (frf.inputs(), frf.outputs());
     for j in 0..p {
         for i in 0..m {
@@ -930,14 +951,18 @@ pub fn write_frf(frf: &crate::fdomain::Frf, w: &mut dyn Write) -> Result<(), Wri
                 abscissa: (18, "Frequency", "Hz"),
                 ordinate: (0, ""),
                 denominator: (0, ""),
-                binary: None,
+                binary: binary.then_some(frf.lines() * 16),
             };
             w.write_all(head.text().as_bytes())?;
             let values = (0..frf.lines()).flat_map(|k| {
                 let h = frf.line(k)[j * m + i];
                 [h.re, h.im]
             });
-            data_lines(w, values)?;
+            if binary {
+                data_binary(w, values)?;
+            } else {
+                data_lines(w, values)?;
+            }
         }
     }
     Ok(())
@@ -1008,15 +1033,7 @@ pub fn write(sig: &Signals, w: &mut dyn Write, binary: bool) -> Result<(), Write
         };
         w.write_all(head.text().as_bytes())?;
         if binary {
-            let mut chunk = Vec::with_capacity(1 << 16);
-            for block in sig.channel(i).chunks(8192) {
-                chunk.clear();
-                for v in block {
-                    chunk.extend_from_slice(&v.to_le_bytes());
-                }
-                w.write_all(&chunk)?;
-            }
-            w.write_all(b"\n    -1\n")?;
+            data_binary(w, sig.channel(i).iter().copied())?;
         } else {
             data_lines(w, sig.channel(i).iter().copied())?;
         }

@@ -303,7 +303,8 @@ assert((inv.apply(y) - measured.apply(y)).max_abs()[0] < 1e-9 * u.max_abs()[0]);
     api.doc(
         "method",
         "inv.frf() -> Frf",
-        "The FRF matrix behind an invert::frf inverse, with its spectra.",
+        "The FRF matrix behind an invert::frf inverse, with its spectra (none for an FRF read \
+         from a file).",
         r#"let u = excite::random(#{fs: 100, duration: 60, seed: 2});
 let f = invert::frf(u, u * 2.0, #{nfft: 500}).frf();
 assert(f.lines == 251 && f.df == 0.2 && f.outputs == ["ch1"]);"#,

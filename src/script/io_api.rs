@@ -294,26 +294,47 @@ assert(back.names == ["frequency", "ch1", "ch2"] && back.len == 129);"#,
     );
     api.doc(
         "function",
-        "io::write(frf: Frf, path: string) -> string",
+        "io::write(frf: Frf, path: string [, #{binary}]) -> string",
         "Writes an FRF matrix (inv.frf() of invert::frf) as UFF 58 (.uff or .unv) into the run \
          folder, atomically, never over an existing file: one dataset per response and drive, \
          function type 4, response node = response number, reference node = drive number, \
-         complex double values at the FRF's lines from 0 Hz, ID line 1 `H <response>/<drive>` — \
-         what modal software (ME'scope, Testlab) opens. Only UFF holds an FRF; returns the full \
-         path.",
+         complex double values at the FRF's lines from 0 Hz (E20.12 text, or with `binary: \
+         true` binary 58b, little-endian doubles bit for bit), ID line 1 `H <response>/<drive>` \
+         — what modal software (ME'scope, Testlab) and invert::frf(path) open. Only UFF holds an \
+         FRF; returns the full path.",
         r#"let u = excite::random(#{channels: 2, fs: 100, duration: 40, seed: 3});
 let f = invert::frf(u, u * 2.0, #{nfft: 256}).frf();
 io::write(f, "h.uff");
 let e = "";
 try { io::read("h.uff"); } catch (err) { e = `${err}`; }
-assert(e.contains("function type 4") && e.contains("H ch2/ch1"));"#,
+assert(e.contains("function type 4") && e.contains("H ch2/ch1"));
+io::write(f, "hb.uff", #{binary: true});
+let b = invert::frf("hb.uff").frf();
+assert(b.outputs == f.outputs && (b.magnitude().at(10.0)[0] - f.magnitude().at(10.0)[0]).abs() == 0.0);"#,
     );
     let s = session.clone();
     api.module_fn(
         "io",
         "write",
         move |frf: super::fdomain_api::FrfHandle, p: &str| -> RhaiResultOf<ImmutableString> {
-            write_object(&s, p, |real| crate::io::write_frf_path(&frf.0.frf, real))
+            write_object(&s, p, |real| {
+                crate::io::write_frf_path(&frf.0.frf, real, false)
+            })
+        },
+    );
+    let s = session.clone();
+    api.module_fn(
+        "io",
+        "write",
+        move |frf: super::fdomain_api::FrfHandle,
+              p: &str,
+              o: Map|
+              -> RhaiResultOf<ImmutableString> {
+            let o = Opts::new("io::write", o, &["binary"])?;
+            let binary = o.bool("binary")?.unwrap_or(false);
+            write_object(&s, p, |real| {
+                crate::io::write_frf_path(&frf.0.frf, real, binary)
+            })
         },
     );
     api.doc(
