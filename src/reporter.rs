@@ -77,6 +77,15 @@ impl Terminal {
         // to six significant digits, without trailing zeros (3600 s, not 3599.998046875)
         let rounded: f64 = format!("{:.5e}", i.duration).parse().unwrap_or(i.duration);
         self.say(&format!("duration  {rounded} s"));
+        if let Some((shown, all)) = i.groups.split_first() {
+            self.say(&format!(
+                "groups    {} in the file; shown: {shown} (--group NAME or number for another)",
+                all.len()
+            ));
+            for g in all {
+                self.say(&format!("  {g}"));
+            }
+        }
         self.say(&format!("channels  {}", i.channels.len()));
         // a column is at most 32 characters wide: a longer name or unit is cut with "…"
         let cut = |t: &str| -> String {

@@ -967,6 +967,9 @@ pub struct FileInfo {
     pub channels: Vec<ChannelInfo>,
     /// The file's header records in order (RPC III), for `--verbose`.
     pub header: Vec<(String, String)>,
+    /// A TDMS or MDF4 file of several groups with data read without `--group`: the group
+    /// shown, then every group of the file (one line each); empty otherwise.
+    pub groups: Vec<String>,
 }
 
 /// Statistics of one channel.
@@ -1007,7 +1010,25 @@ pub fn file_info(
 ) -> Result<FileInfo, RunError> {
     let format = crate::io::Format::from_path(path).map_err(RunError::from)?;
     check_read_options(format, ro, "")?;
-    let (sig, digest) = read_reported(path, ro, reporter)?;
+    // a TDMS or MDF4 file of several groups with data: every group listed, the first shown
+    let mut ro = ro.clone();
+    let mut groups = Vec::new();
+    if ro.group.is_none() && matches!(format, crate::io::Format::Tdms | crate::io::Format::Mdf) {
+        let listing = crate::io::group_listing(path)?;
+        let with: Vec<usize> = (0..listing.len()).filter(|&k| listing[k].2).collect();
+        if with.len() > 1 {
+            let name = &listing[with[0]].0;
+            let unique = listing.iter().filter(|(n, _, _)| n == name).count() == 1;
+            ro.group = Some(if unique && !name.is_empty() {
+                name.clone()
+            } else {
+                with[0].to_string()
+            });
+            groups = listing.iter().map(|(_, l, _)| l.clone()).collect();
+            groups.insert(0, format!("{} `{name}`", with[0]));
+        }
+    }
+    let (sig, digest) = read_reported(path, &ro, reporter)?;
     let (min, max, mean, rms) = (sig.min(), sig.max(), sig.mean(), sig.rms());
     Ok(FileInfo {
         path: path.display().to_string(),
@@ -1028,6 +1049,7 @@ pub fn file_info(
             })
             .collect(),
         header: sig.meta().to_vec(),
+        groups,
     })
 }
 

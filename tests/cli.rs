@@ -606,13 +606,17 @@ fn tdms_and_mdf4_files_are_described_and_converted() {
     let tdms = fixtures.join("tdms/road.tdms");
     let mdf = fixtures.join("mdf/road.mf4");
     let (tdms, mdf) = (tdms.to_str().unwrap(), mdf.to_str().unwrap());
+    // without --group: every group listed, the first with data shown
     let o = reverso(d.path(), &["info", tdms]);
-    assert_eq!(o.code, 1);
-    assert!(
-        o.stderr.contains("2 groups with data") && o.stderr.contains("--group"),
-        "{}",
-        o.stderr
-    );
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    for needle in [
+        "groups    2 in the file; shown: 0 `Road` (--group NAME or number for another)",
+        "  0 `Road` (3 numeric channels, 100 samples at 256 Hz)",
+        "  1 `Rig` (1 numeric channel, 40 samples at 100 Hz)",
+        "channels  3",
+    ] {
+        assert!(o.stdout.contains(needle), "`{needle}` in\n{}", o.stdout);
+    }
     let o = reverso(d.path(), &["info", tdms, "--group", "Road", "-v"]);
     assert_eq!(o.code, 0, "{}", o.stderr);
     for needle in [

@@ -783,25 +783,17 @@ fn invalid_count(ch: &Channel, g: &Group, recs: &[u8], n: usize) -> usize {
         .count()
 }
 
-/// One line about a group, for listings.
-fn summary(k: usize, g: &Group) -> String {
-    let data = g
-        .channels
-        .iter()
-        .filter(|c| c.kind != 2 && c.kind != 3 && c.not_numeric.is_none())
-        .count();
-    format!(
-        "{k} `{}` ({} data channel{}, {} records)",
-        g.name,
-        data,
-        if data == 1 { "" } else { "s" },
-        g.cycles
-    )
+/// Whether a channel group has records of numeric data channels.
+fn has_data(g: &Group) -> bool {
+    !g.vlsd
+        && g.cycles > 0
+        && g.channels
+            .iter()
+            .any(|c| c.kind != 2 && c.kind != 3 && c.not_numeric.is_none())
 }
 
-/// Reads an MDF4 file of `size` bytes from `r` into signals (module header).
-pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Signals, String> {
-    let bytes = super::read_whole(r, size)?;
+/// The identification block's checks: whether the writer left the file unfinished.
+fn identify(bytes: &[u8]) -> Result<bool, String> {
     if bytes.len() < 64 {
         return Err(format!(
             "the file has {} bytes, fewer than the 64 of an MDF identification block; this is \
@@ -825,6 +817,41 @@ pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Si
             version % 100
         ));
     }
+    Ok(unfinished)
+}
+
+/// The channel groups of an MDF4 file: (acquisition name, one line about it, whether it has
+/// numeric data).
+pub(crate) fn group_summaries(bytes: &[u8]) -> Result<Vec<(String, String, bool)>, String> {
+    identify(bytes)?;
+    let hd = block(bytes, 64, &[b"HD"], "the header block")?;
+    Ok(groups(bytes, &hd)?
+        .iter()
+        .enumerate()
+        .map(|(k, g)| (g.name.clone(), summary(k, g), has_data(g)))
+        .collect())
+}
+
+/// One line about a group, for listings.
+fn summary(k: usize, g: &Group) -> String {
+    let data = g
+        .channels
+        .iter()
+        .filter(|c| c.kind != 2 && c.kind != 3 && c.not_numeric.is_none())
+        .count();
+    format!(
+        "{k} `{}` ({} data channel{}, {} records)",
+        g.name,
+        data,
+        if data == 1 { "" } else { "s" },
+        g.cycles
+    )
+}
+
+/// Reads an MDF4 file of `size` bytes from `r` into signals (module header).
+pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Signals, String> {
+    let bytes = super::read_whole(r, size)?;
+    let unfinished = identify(&bytes)?;
     let hd = block(&bytes, 64, &[b"HD"], "the header block")?;
     let mut meta: Vec<(String, String)> = Vec::new();
     {
@@ -874,13 +901,6 @@ pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Si
             .map(|(k, g)| summary(k, g))
             .collect::<Vec<_>>()
             .join(", ")
-    };
-    let has_data = |g: &Group| {
-        !g.vlsd
-            && g.cycles > 0
-            && g.channels
-                .iter()
-                .any(|c| c.kind != 2 && c.kind != 3 && c.not_numeric.is_none())
     };
     let gi = super::choose_group(
         &groups.iter().map(|g| g.name.clone()).collect::<Vec<_>>(),

@@ -740,6 +740,36 @@ pub fn write_frf_path(
     write_atomic(path, Some(Format::Uff), |w| uff::write_frf(frf, w, binary))
 }
 
+/// The groups of a TDMS file or the channel groups of an MDF4 file — (name, one line about it,
+/// whether it has numeric data) — for a listing; none for the other formats.
+pub fn group_listing(path: &Path) -> Result<Vec<(String, String, bool)>, IoError> {
+    let format = Format::from_path(path)?;
+    if !matches!(format, Format::Tdms | Format::Mdf) {
+        return Ok(Vec::new());
+    }
+    let err = |m: String| IoError::new(Some(format), path, m);
+    let meta =
+        std::fs::metadata(path).map_err(|e| err(format!("cannot read: {}", os_message(&e))))?;
+    if !meta.is_file() {
+        return Err(err(format!(
+            "is not a regular file but {}",
+            file_kind(&meta)
+        )));
+    }
+    crate::budget::check(
+        "reading this file",
+        u128::from(meta.len()),
+        "read a smaller file or raise --max-memory",
+    )
+    .map_err(err)?;
+    let bytes = std::fs::read(path).map_err(|e| err(format!("cannot read: {}", os_message(&e))))?;
+    match format {
+        Format::Tdms => tdms::group_summaries(&bytes),
+        _ => mdf::group_summaries(&bytes),
+    }
+    .map_err(err)
+}
+
 /// Reads an FRF matrix from a UFF 58 file (`uff::read_frf`: the FRFs of every response and
 /// drive; `fs` the rate it was measured at, when its last line is not the Nyquist frequency),
 /// with the file's digest.

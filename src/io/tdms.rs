@@ -720,6 +720,26 @@ fn values_of(bytes: &[u8], o: &Object, ty: Num, out: &mut [f64]) -> Result<(), S
     Ok(())
 }
 
+/// The groups of a TDMS file: (name, one line about it, whether it has numeric channels).
+pub(crate) fn group_summaries(bytes: &[u8]) -> Result<Vec<(String, String, bool)>, String> {
+    let file = parse(bytes)?;
+    Ok(groups_of(&file)
+        .iter()
+        .enumerate()
+        .map(|(k, g)| {
+            let numeric = g
+                .channels
+                .iter()
+                .any(|&(_, i)| file.objects[i].ty.and_then(numeric).is_some());
+            (
+                g.name.clone(),
+                format!("{k} {}", summary(&file, g)),
+                numeric,
+            )
+        })
+        .collect())
+}
+
 /// Reads a TDMS file of `size` bytes from `r` into signals (module header).
 pub fn read_stream(r: &mut dyn Read, size: u64, opts: &ReadOptions) -> Result<Signals, String> {
     let bytes = super::read_whole(r, size)?;
