@@ -136,8 +136,8 @@ const RECORD: usize = (CHANNELS + 1) * 8;
 /// Records per DT fragment (about 4 MiB).
 const PER_FRAGMENT: usize = (4 << 20) / RECORD;
 
-/// An MDF4 file of `n` records in DT fragments under one DL.
-fn write_mdf(path: &Path, n: usize) {
+/// An MDF4 file of `n` records in DT fragments under one DL; returns where the first DT lies.
+fn write_mdf(path: &Path, n: usize) -> usize {
     let names: Vec<String> = std::iter::once("time".to_string())
         .chain((0..CHANNELS).map(|c| format!("ch{}", c + 1)))
         .collect();
@@ -220,6 +220,7 @@ fn write_mdf(path: &Path, n: usize) {
         f.write_all(&b).unwrap();
     }
     f.into_inner().unwrap().sync_all().unwrap();
+    dt_at[0] as usize
 }
 
 /// The reference MDF4 reader: the file read whole, the fragments' records decoded by a loop
@@ -253,6 +254,19 @@ fn timed<T>(f: impl FnOnce() -> T) -> (f64, u64, T) {
     (s, peak_rss().saturating_sub(before), v)
 }
 
+/// One line of the table: (seconds, peak bytes) of ours and of the plain decoder.
+fn row(what: &str, ours: (f64, u64), plain: (f64, u64), record: f64) {
+    println!(
+        "{:<44} {:>9.2} {:>9.2} {:>7.2} {:>13.2} {:>13.2}",
+        what,
+        ours.0,
+        plain.0,
+        ours.0 / plain.0,
+        ours.1 as f64 / record,
+        plain.1 as f64 / record
+    );
+}
+
 fn main() {
     let n: usize = std::env::var("REVERSO_BENCH_SAMPLES")
         .ok()
@@ -275,42 +289,32 @@ fn main() {
     let (to, mo, ours) = timed(|| read_path(&p, &ReadOptions::default()).unwrap().0);
     assert_eq!(ours.data(), plain.as_slice());
     drop((plain, ours));
-    println!(
-        "{:<44} {:>9.2} {:>9.2} {:>7.2} {:>13.2} {:>13.2}",
-        format!(
+    row(
+        &format!(
             "TDMS, {} segments, {:.0} MB",
             n.div_ceil(FS),
             bytes as f64 / 1e6
         ),
-        to,
-        tp,
-        to / tp,
-        mo as f64 / record,
-        mp as f64 / record
+        (to, mo),
+        (tp, mp),
+        record,
     );
     std::fs::remove_file(&p).unwrap();
     let p = dir.path().join("road.mf4");
-    write_mdf(&p, n);
+    let first_dt = write_mdf(&p, n);
     let bytes = std::fs::metadata(&p).unwrap().len();
-    // the first DT lies after the DL: found by its id
-    let head = std::fs::read(&p).unwrap();
-    let first_dt = head.windows(4).position(|w| w == b"##DT").unwrap();
-    drop(head);
     let (tp, mp, plain) = timed(|| plain_mdf(&p, n, first_dt));
     let (to, mo, ours) = timed(|| read_path(&p, &ReadOptions::default()).unwrap().0);
     assert_eq!(ours.data(), plain.as_slice());
     assert_eq!(ours.fs(), FS as f64);
-    println!(
-        "{:<44} {:>9.2} {:>9.2} {:>7.2} {:>13.2} {:>13.2}",
-        format!(
+    row(
+        &format!(
             "MDF4, {} DT fragments, {:.0} MB",
             n.div_ceil(PER_FRAGMENT),
             bytes as f64 / 1e6
         ),
-        to,
-        tp,
-        to / tp,
-        mo as f64 / record,
-        mp as f64 / record
+        (to, mo),
+        (tp, mp),
+        record,
     );
 }

@@ -748,21 +748,7 @@ pub fn group_listing(path: &Path) -> Result<Vec<(String, String, bool)>, IoError
         return Ok(Vec::new());
     }
     let err = |m: String| IoError::new(Some(format), path, m);
-    let meta =
-        std::fs::metadata(path).map_err(|e| err(format!("cannot read: {}", os_message(&e))))?;
-    if !meta.is_file() {
-        return Err(err(format!(
-            "is not a regular file but {}",
-            file_kind(&meta)
-        )));
-    }
-    crate::budget::check(
-        "reading this file",
-        u128::from(meta.len()),
-        "read a smaller file or raise --max-memory",
-    )
-    .map_err(err)?;
-    let bytes = std::fs::read(path).map_err(|e| err(format!("cannot read: {}", os_message(&e))))?;
+    let bytes = read_regular(path, Some(format), 1)?;
     match format {
         Format::Tdms => tdms::group_summaries(&bytes),
         _ => mdf::group_summaries(&bytes),
@@ -809,6 +795,15 @@ fn read_uff(path: &Path, what: &str, layout: &str) -> Result<(Vec<u8>, FileDiges
             format!("{what} is read from UFF 58 ({layout}, as modal software exports it); give a .uff or .unv file"),
         ));
     }
+    // the file, then its values (16 bytes a complex value from about 40 bytes of text)
+    let bytes = read_regular(path, format, 2)?;
+    let digest = digest_of(&bytes);
+    Ok((bytes, digest))
+}
+
+/// The bytes of the regular file `path` (of `format`), read whole once `factor` × its size
+/// fits the memory budget.
+fn read_regular(path: &Path, format: Option<Format>, factor: u128) -> Result<Vec<u8>, IoError> {
     let err = |m: String| IoError::new(format, path, m);
     let meta =
         std::fs::metadata(path).map_err(|e| err(format!("cannot read: {}", os_message(&e))))?;
@@ -818,16 +813,13 @@ fn read_uff(path: &Path, what: &str, layout: &str) -> Result<(Vec<u8>, FileDiges
             file_kind(&meta)
         )));
     }
-    // the file, then its values (16 bytes a complex value from about 40 bytes of text)
     crate::budget::check(
         "reading this file",
-        u128::from(meta.len()) * 2,
+        u128::from(meta.len()) * factor,
         "read a smaller file or raise --max-memory",
     )
     .map_err(err)?;
-    let bytes = std::fs::read(path).map_err(|e| err(format!("cannot read: {}", os_message(&e))))?;
-    let digest = digest_of(&bytes);
-    Ok((bytes, digest))
+    std::fs::read(path).map_err(|e| err(format!("cannot read: {}", os_message(&e))))
 }
 
 /// Writes `sig` with default options.

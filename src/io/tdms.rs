@@ -516,24 +516,14 @@ fn parse(bytes: &[u8]) -> Result<File, String> {
             let mut offset = 0usize;
             for &(o, ix) in &with_data {
                 let w = width(ix.ty).unwrap_or(0);
-                let run = if interleaved {
-                    Run {
-                        at: raw_start + offset,
-                        chunks,
-                        chunk,
-                        count: ix.count,
-                        step: record,
-                        big,
-                    }
-                } else {
-                    Run {
-                        at: raw_start + offset,
-                        chunks,
-                        chunk,
-                        count: ix.count,
-                        step: w,
-                        big,
-                    }
+                // interleaved, a channel's values are a record apart; else side by side
+                let run = Run {
+                    at: raw_start + offset,
+                    chunks,
+                    chunk,
+                    count: ix.count,
+                    step: if interleaved { record } else { w },
+                    big,
                 };
                 offset += if interleaved { w } else { ix.bytes };
                 let obj = &mut objects[o];
