@@ -69,9 +69,11 @@ pub fn max_seconds() -> Option<f64> {
     DEADLINE.lock().ok().and_then(|d| d.map(|(_, s)| s))
 }
 
-/// `Err` once the run has taken longer than its wall-clock limit: what was about to start, the
-/// time taken and the flag.
+/// `Err` once the run has taken longer than its wall-clock limit (what was about to start, the
+/// time taken and the flag), or once the operator asked it to stop (`interrupt`).
 pub fn check_time(what: &str) -> Result<(), String> {
+    // a stop asked for by the operator (Ctrl-C, SIGTERM) starts nothing more either
+    crate::interrupt::check(what)?;
     match DEADLINE.lock().ok().and_then(|d| *d) {
         None => Ok(()),
         Some((since, limit)) => past(since, limit, what),

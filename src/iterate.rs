@@ -96,6 +96,17 @@ pub struct IterateOptions {
     /// grows the error there every iteration; with |Q| < 1 / |1 − G_rig L| it cannot, at the
     /// price of not learning what lies outside Q's band (e_∞ ≠ 0 there). None: no Q.
     pub q_filter: Option<Band>,
+    /// Accept desired responses whose units the unit system does not know (`crate::units`)
+    /// when they differ from the rig's; units of different dimensions are refused always.
+    pub accept_unknown_units: bool,
+    /// The level of the first play, the linear solution (a cautious start: 0.25 plays it at a
+    /// quarter of its size, towards a quarter of the desired responses), in (0, 1].
+    pub first_scale: f64,
+    /// The levels of the plays after the first, until the full level 1 (each in (0, 1], never
+    /// lower than the one before): the gain ramp. Empty with `first_scale` < 1: doubling up to
+    /// full level (0.25 → 0.5 → 1). The ramp's plays come before `max_iter`'s corrections, all
+    /// of which are at full level.
+    pub ramp: Vec<f64>,
 }
 
 /// How `iterate` re-identifies (sec. 1.4.6, 6.4.4).
@@ -117,6 +128,31 @@ impl Reidentify {
     }
 }
 
+impl IterateOptions {
+    /// The level of play `k` (0: the linear solution): `first_scale`, then the ramp, then 1.
+    pub fn level(&self, k: usize) -> f64 {
+        if k == 0 {
+            return self.first_scale;
+        }
+        self.ramp_levels().get(k - 1).copied().unwrap_or(1.0)
+    }
+
+    /// The levels below full of the plays after the first (`ramp`, or doubling from
+    /// `first_scale`): how many plays the cautious start adds.
+    pub fn ramp_levels(&self) -> Vec<f64> {
+        if !self.ramp.is_empty() {
+            return self.ramp.iter().copied().filter(|l| *l < 1.0).collect();
+        }
+        let mut out = Vec::new();
+        let mut l = self.first_scale * 2.0;
+        while self.first_scale < 1.0 && l < 1.0 {
+            out.push(l);
+            l *= 2.0;
+        }
+        out
+    }
+}
+
 impl Default for IterateOptions {
     fn default() -> Self {
         IterateOptions {
@@ -132,6 +168,9 @@ impl Default for IterateOptions {
             reidentify_every: 1,
             accumulate: false,
             q_filter: None,
+            accept_unknown_units: false,
+            first_scale: 1.0,
+            ramp: Vec::new(),
         }
     }
 }
@@ -193,6 +232,11 @@ pub struct Iteration {
     /// The iteration whose drive this one corrected (None for the linear solution): the one
     /// before it, or an earlier one the divergence guard went back to.
     pub from: Option<usize>,
+    /// The level it was played at (1: the full test; below 1 during a cautious start), η and
+    /// the RMS error measured against the desired responses at that level.
+    pub level: f64,
+    /// Drive samples the limits changed under "clip" (0: played as computed).
+    pub clipped: usize,
 }
 
 /// Everything the loop did.
@@ -543,6 +587,80 @@ pub fn check_desired(rig: &dyn Rig, desired: &Signals) -> Result<(), IterateErro
     Ok(())
 }
 
+/// The desired responses in the rig's units, channel by channel (`crate::units`): a channel in a
+/// compatible unit (N against kN, µε against mε, in against mm) is scaled to the rig's and a line
+/// says so; one in a unit of another dimension is refused, and so is one in a unit the system
+/// does not know unless `accept_unknown` (the same text, or no unit on either side, passes as
+/// it is). Returns the desired responses (unchanged, without a copy, when nothing converts) and
+/// the lines.
+pub fn in_rig_units(
+    rig: &dyn Rig,
+    desired: &Signals,
+    accept_unknown: bool,
+) -> Result<(Signals, Vec<String>), IterateError> {
+    use crate::units::{conversion, Conversion};
+    let out = rig.output_channels();
+    let mut scales = Vec::new();
+    let mut lines = Vec::new();
+    for (c, (name, unit)) in desired.names().iter().zip(desired.units()).enumerate() {
+        let Some(rig_unit) = out.units.get(c) else {
+            continue;
+        };
+        let rig_name = &out.names[c];
+        match conversion(unit, rig_unit) {
+            Conversion::Same => {}
+            Conversion::Scale(k) => {
+                scales.push((c, k));
+                lines.push(format!(
+                    "desired `{name}` converted from {unit} to the rig's {rig_unit} (× {})",
+                    crate::rig::limits::sig5(k)
+                ));
+            }
+            Conversion::Incompatible(why) => {
+                return Err(IterateError::Invalid(format!(
+                    "the desired response `{name}` is in {unit} but the rig measures `{rig_name}` \
+                     in {rig_unit}: {why}; check that the desired channels are the rig's, in \
+                     order, and their units (`desired.with_units([...])` if they were read \
+                     wrongly) (nothing was played)"
+                )))
+            }
+            Conversion::Unknown(u) if !accept_unknown => {
+                return Err(IterateError::Invalid(format!(
+                    "the desired response `{name}` is in {unit} and the rig measures \
+                     `{rig_name}` in {rig_unit}: `{u}` is not a unit reverso knows, so the two \
+                     cannot be compared; give the desired responses the rig's units \
+                     (`desired.with_units([...])`), or accept them as they are with #{{units: \
+                     \"accept_unknown\"}} (nothing was played)"
+                )))
+            }
+            Conversion::Unknown(_) => lines.push(format!(
+                "desired `{name}` in {unit} taken as the rig's {rig_unit} (units: \
+                 \"accept_unknown\")"
+            )),
+        }
+    }
+    if scales.is_empty() {
+        return Ok((desired.clone(), lines));
+    }
+    let mut data = desired.data().to_vec();
+    let n = desired.len();
+    for (c, k) in scales {
+        data[c * n..(c + 1) * n].iter_mut().for_each(|v| *v *= k);
+    }
+    let mut units = desired.units().to_vec();
+    for (c, u) in units.iter_mut().enumerate() {
+        if let Some(r) = out.units.get(c).filter(|r| !r.is_empty()) {
+            if matches!(conversion(u, r), Conversion::Scale(_)) {
+                *u = r.clone();
+            }
+        }
+    }
+    let sig = Signals::from_channel_major(desired.fs(), desired.names().to_vec(), units, data)
+        .map_err(IterateError::from)?
+        .with_meta(desired.meta().to_vec());
+    Ok((sig, lines))
+}
+
 /// Everything `iterate` can know before its first play, checked: the desired responses against
 /// the rig, the gains, the options, the robustness filter, the limits against the rig's channels
 /// and the desired responses against the response limits (the rig's and the loop's). Returns the
@@ -592,6 +710,30 @@ pub fn preflight_rig(
     o: &IterateOptions,
 ) -> Result<Vec<f64>, IterateError> {
     check_desired(rig, desired)?;
+    in_rig_units(rig, desired, o.accept_unknown_units)?;
+    if !(o.first_scale > 0.0 && o.first_scale <= 1.0) {
+        return Err(IterateError::Invalid(format!(
+            "first_scale {} must lie in (0, 1]: the level of the first play (0.25 plays the \
+             linear solution at a quarter of its size)",
+            o.first_scale
+        )));
+    }
+    let mut prev = o.first_scale;
+    for (i, l) in o.ramp.iter().enumerate() {
+        if !(*l > 0.0 && *l <= 1.0 && *l >= prev) {
+            return Err(IterateError::Invalid(format!(
+                "ramp[{i}] = {l}: the levels after the first play must lie in (0, 1] and never \
+                 fall (first_scale {}, ramp [{}])",
+                o.first_scale,
+                o.ramp
+                    .iter()
+                    .map(|x| sig3(*x))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )));
+        }
+        prev = *l;
+    }
     let m = rig.inputs();
     let gain0 = per_channel(&o.gain, m, "gains", "drive channel").map_err(IterateError::Invalid)?;
     if gain0
@@ -635,9 +777,9 @@ pub fn preflight_rig(
 
 /// The outcome of one guarded play.
 enum Play {
-    /// Played: the drive as it reached the rig, the response, and why the loop must stop
-    /// (a response beyond its limits), if it must.
-    Done(Signals, Signals, Option<String>),
+    /// Played: the drive as it reached the rig, the response, why the loop must stop (a
+    /// response beyond its limits), if it must, and the drive samples the limits changed.
+    Done(Signals, Signals, Option<String>, usize),
     /// A drive limit under "abort": nothing was played.
     Refused(String),
 }
@@ -652,6 +794,9 @@ struct Loop<'a> {
     /// Where each iteration can be read back (None: it stays in memory).
     files: Vec<Readback>,
     stopped: Option<String>,
+    /// The zero-drive response's mean per response channel (the transducers' offsets, which do
+    /// not scale with the level of a cautious start's plays); empty without a zero drive.
+    offsets: Vec<f64>,
 }
 
 impl Loop<'_> {
@@ -661,16 +806,29 @@ impl Loop<'_> {
     fn play(&mut self, drive: &Signals, what: &str) -> Result<Play, IterateError> {
         // the run's wall-clock limit: no play starts after it (the plays made are journaled)
         crate::budget::check_time(what).map_err(IterateError::Invalid)?;
+        let asked = drive;
         let (d, ev) = match self.o.limits.check_drive(drive) {
             Ok(x) => x,
-            Err(e) => return Ok(Play::Refused(format!("{what}: {e}"))),
+            Err(e) => return Ok(Play::Refused(format!("{what}: {e}{}", self.fits(drive)))),
         };
         self.events
             .extend(ev.into_iter().map(|e| format!("{what}: {e}")));
         let (d, ev) = match as_played(self.rig, &d) {
             Ok(x) => x,
-            Err(e) if e.limit => return Ok(Play::Refused(format!("{what}: {e}"))),
+            Err(e) if e.limit => {
+                return Ok(Play::Refused(format!("{what}: {e}{}", self.fits(drive))))
+            }
             Err(e) => return Err(IterateError::Invalid(format!("{what}: the rig: {e}"))),
+        };
+        // what the limits changed (a drive within them is handed on in its own buffer)
+        let clipped = if d.data().as_ptr() == asked.data().as_ptr() {
+            0
+        } else {
+            d.data()
+                .iter()
+                .zip(asked.data())
+                .filter(|(a, b)| a.to_bits() != b.to_bits())
+                .count()
         };
         self.events
             .extend(ev.into_iter().map(|e| format!("{what}: {e}")));
@@ -692,19 +850,56 @@ impl Loop<'_> {
             .check_response(&r)
             .err()
             .map(|e| format!("{what}: {e}"));
-        Ok(Play::Done(d, r, stop))
+        Ok(Play::Done(d, r, stop, clipped))
+    }
+
+    /// For a drive a limit refused: the scale at which it would fit every drive limit (the
+    /// loop's and the rig's), offered as a cautious start ("" when none would help).
+    fn fits(&self, drive: &Signals) -> String {
+        let mut k = self.o.limits.fitting_scale(drive).unwrap_or(1.0);
+        if let Some(l) = self.rig.limits() {
+            k = k.min(l.drive.fitting_scale(drive).unwrap_or(1.0));
+        }
+        // a round level a little below the fit (0.6, 0.35), or the fit itself when it is small
+        let start = if k >= 0.05 {
+            (k * 20.0).floor() / 20.0
+        } else {
+            k
+        };
+        if !(k < 1.0 && start > 0.0) {
+            return String::new();
+        }
+        let now = self.iterations.len();
+        let level = self.o.level(now);
+        format!(
+            "; scaled by {} it fits every drive limit: start cautiously with #{{first_scale: {}}} \
+             (the ramp then brings it up to full level as the corrections learn the rig)",
+            sig3(k),
+            crate::rig::limits::sig5(start * level)
+        )
     }
 
     /// Step "measure": η (eq. 6.11) and the RMS error per response channel.
-    fn measure(&self, r: &Signals) -> (Vec<f64>, Vec<f64>) {
+    /// Against the desired responses at `level` (η is the same against the full desired
+    /// responses of the response scaled up by 1 / level; the RMS error is at the played level).
+    fn measure(&self, r: &Signals, level: f64) -> (Vec<f64>, Vec<f64>) {
         let ch_out = self.desired.channels();
         let mut etas = Vec::with_capacity(ch_out);
         let mut rms = Vec::with_capacity(ch_out);
         for i in 0..ch_out {
             let (d, y) = (self.desired.channel(i), r.channel(i));
-            etas.push(eta(d, y));
-            let s: f64 = d.iter().zip(y).map(|(a, b)| (a - b).powi(2)).sum();
-            rms.push((s / d.len().max(1) as f64).sqrt());
+            if level == 1.0 {
+                let s: f64 = d.iter().zip(y).map(|(a, b)| (a - b).powi(2)).sum();
+                etas.push(eta(d, y));
+                rms.push((s / d.len().max(1) as f64).sqrt());
+            } else {
+                // at a lower level the dynamics scale, the transducers' offsets do not
+                let z = self.offsets.get(i).copied().unwrap_or(0.0);
+                let at: Vec<f64> = d.iter().map(|a| z + level * (a - z)).collect();
+                let s: f64 = at.iter().zip(y).map(|(a, b)| (a - b).powi(2)).sum();
+                etas.push(eta(&at, y));
+                rms.push((s / d.len().max(1) as f64).sqrt());
+            }
         }
         (etas, rms)
     }
@@ -719,18 +914,31 @@ impl Loop<'_> {
         on_play: &mut OnPlay<'_>,
     ) -> Result<bool, IterateError> {
         let k = self.iterations.len();
-        let what = if k == 0 {
-            "iteration 0 (the linear solution)".to_string()
+        let level = self.o.level(k);
+        let at = if level < 1.0 {
+            format!(" at {} % of full level", sig3(100.0 * level))
         } else {
-            format!("iteration {k}")
+            String::new()
+        };
+        let what = if k == 0 {
+            format!("iteration 0 (the linear solution{at})")
+        } else {
+            format!("iteration {k}{at}")
+        };
+        let scaled;
+        let drive = if level < 1.0 {
+            scaled = drive.scale(level).map_err(IterateError::from)?;
+            &scaled
+        } else {
+            drive
         };
         match self.play(drive, &what)? {
             Play::Refused(why) => {
                 self.stop(why);
                 Ok(false)
             }
-            Play::Done(d, r, stop) => {
-                let (etas, rms) = self.measure(&r);
+            Play::Done(d, r, stop, clipped) => {
+                let (etas, rms) = self.measure(&r, level);
                 let files = on_play(Some(k), &d, &r).map_err(IterateError::Invalid)?;
                 if crate::progress::noted() {
                     let list =
@@ -742,6 +950,12 @@ impl Loop<'_> {
                     if let Some(f) = from.filter(|f| *f + 1 != k) {
                         line.push_str(&format!(", corrected from iteration {f}'s drive"));
                     }
+                    if clipped > 0 {
+                        line.push_str(&format!(
+                            ", {} clipped",
+                            crate::human::count(clipped, "drive sample", "drive samples")
+                        ));
+                    }
                     crate::progress::note("iterate", &line);
                 }
                 self.iterations.push(Iteration {
@@ -751,6 +965,8 @@ impl Loop<'_> {
                     rms_error: rms,
                     gain,
                     from,
+                    level,
+                    clipped,
                 });
                 self.files.push(files);
                 self.spill(k);
@@ -872,6 +1088,23 @@ fn correct(
     } else {
         Some(it.drive.held().cloned().ok_or_else(missing)?)
     };
+    // a play at a level below full (a cautious start) is taken at full level: the drive and
+    // the response scaled up by 1 / level, so that the correction is the full test's
+    let level = it.level;
+    let cur_response = if level < 1.0 {
+        // the dynamics scaled up, the offsets (which do not scale) kept: z + (y − z) / level
+        let z = lp.offsets.clone();
+        cur_response.edit_channels(|c, x| {
+            let o = z.get(c).copied().unwrap_or(0.0);
+            x.iter_mut().for_each(|v| *v = o + (*v - o) / level);
+        })
+    } else {
+        cur_response
+    };
+    let cur_drive = match cur_drive {
+        Some(d) if level < 1.0 => Some(d.scale(1.0 / level).map_err(IterateError::from)?),
+        d => d,
+    };
     let err = desired.sub(&cur_response).map_err(IterateError::from)?;
     // the response is spent: out of memory for the solve when it can be read back
     drop(cur_response);
@@ -921,6 +1154,11 @@ fn correct(
     // desired responses, the next drive and its response, not this drive too)
     let cur_drive = match cur_drive {
         Some(d) => d,
+        None if level < 1.0 => lp.iterations[base]
+            .drive
+            .load()?
+            .scale(1.0 / level)
+            .map_err(IterateError::from)?,
         None => lp.iterations[base].drive.load()?,
     };
     let next = corr.edit_channels(|c, x| {
@@ -1043,16 +1281,18 @@ pub fn iterate(
         iterations: Vec::new(),
         files: Vec::new(),
         stopped: None,
+        offsets: Vec::new(),
     };
     // the rig's response to a zero drive, and where it can be read back
     let (zero_response, zero_files) = if o.zero_drive {
         let z = Signals::zeros(desired.fs(), m, desired.len()).map_err(IterateError::from)?;
         match lp.play(&z, "the zero drive")? {
-            Play::Done(z, r, None) => {
+            Play::Done(z, r, None, _) => {
+                lp.offsets = r.mean();
                 let files = on_play(None, &z, &r).map_err(IterateError::Invalid)?;
                 (Some(r), files)
             }
-            Play::Done(_, _, Some(why)) | Play::Refused(why) => {
+            Play::Done(_, _, Some(why), _) | Play::Refused(why) => {
                 lp.stop(why);
                 return lp.finish(0, None, band, o.target);
             }
@@ -1086,8 +1326,11 @@ pub fn iterate(
     // `accumulate`: the model of the plays so far, and how many it has taken
     let mut plays_model: Option<crate::ident::ArxModel> = None;
     let mut learned = 0;
-    while lp.iterations.len() <= o.max_iter {
-        if worst(&lp.iterations[base].eta) <= o.target {
+    // a cautious start's plays below full level come before max_iter's corrections
+    let ramp = o.ramp_levels().len();
+    while lp.iterations.len() <= o.max_iter + ramp {
+        let full = lp.iterations[base].level >= 1.0;
+        if full && worst(&lp.iterations[base].eta) <= o.target {
             lp.events
                 .push(format!("target η ≤ {} % met at iteration {base}", o.target));
             break;
@@ -1151,8 +1394,14 @@ pub fn iterate(
         if !lp.iteration(&next, gain.clone(), Some(base), on_play)? {
             break;
         }
-        // step "guard"
-        if worst(&lp.iterations[k].eta) > worst(&lp.iterations[best].eta) {
+        // step "guard" (at full level: the ramp's plays go on up, each from the one before)
+        if lp.iterations[k].level < 1.0 {
+            best = k;
+            base = k;
+        } else if lp.iterations[best].level < 1.0 {
+            best = k;
+            base = k;
+        } else if worst(&lp.iterations[k].eta) > worst(&lp.iterations[best].eta) {
             if retries >= o.retries {
                 lp.event(format!(
                     "η grew at iteration {k} and the gain has been halved {retries} times; \
@@ -1175,8 +1424,14 @@ pub fn iterate(
             base = k;
         }
     }
+    if let Some(it) = lp.iterations.get(best).filter(|it| it.level < 1.0) {
+        lp.event(format!(
+            "the loop ended at {} % of full level: its drive is not the full test",
+            sig3(100.0 * it.level)
+        ));
+    }
     if lp.stopped.is_none()
-        && lp.iterations.len() > o.max_iter
+        && lp.iterations.len() > o.max_iter + ramp
         && worst(&lp.iterations[best].eta) > o.target
     {
         lp.event(format!(

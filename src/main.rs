@@ -97,6 +97,9 @@ enum Command {
         /// Do not echo the campaign's print output (it is still in output.log)
         #[arg(long)]
         quiet: bool,
+        /// Run a run that passed again (its results set aside in attempt_N/); without it such a run is refused
+        #[arg(long)]
+        again: bool,
     },
     /// Run every *.rhai campaign under the paths as a test (files starting with `_` are modules)
     Test {
@@ -277,6 +280,10 @@ fn outcome_code(passed: bool) -> ExitCode {
 fn run_one(term: &Rc<Terminal>, cfg: &RunConfig) -> Result<ExitCode> {
     let o = runner::run_campaign(cfg, term.clone())?;
     term.run_outcome(&o);
+    if o.interrupted.is_some() {
+        // 128 + SIGINT, as a shell reports a program stopped by Ctrl-C
+        return Ok(ExitCode::from(130));
+    }
     Ok(outcome_code(o.passed))
 }
 
@@ -326,12 +333,16 @@ fn real_main(term: Rc<Terminal>) -> Result<ExitCode> {
             allow_exec,
             max_operations,
             quiet,
+            again,
         } => {
             if !run_dir.is_dir() {
                 return Ok(usage_error(&term, "run folder", &run_dir, "folder"));
             }
             let cfg = RunConfig {
-                source: Source::Resume(run_dir),
+                source: Source::Resume {
+                    dir: run_dir,
+                    again,
+                },
                 out_base: PathBuf::from("runs"),
                 allow,
                 allow_exec,

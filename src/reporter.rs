@@ -53,6 +53,21 @@ impl Terminal {
     }
     /// The outcome of `reverso run` / `reverso demo`.
     pub fn run_outcome(&self, o: &Outcome) {
+        if let Some(sig) = &o.interrupted {
+            self.warn(&format!(
+                "interrupted after {} ({sig}) — continue with: reverso resume {}",
+                crate::human::count(o.plays, "play", "plays"),
+                o.run_dir.display()
+            ));
+            return;
+        }
+        if o.attempt > 1 {
+            self.say(&format!(
+                "resumed: the journal answered {} of {} without playing them again",
+                o.replayed,
+                crate::human::count(o.plays, "play", "plays")
+            ));
+        }
         if let Some(e) = &o.error {
             self.warn(e);
         }

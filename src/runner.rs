@@ -49,8 +49,14 @@ pub enum Source {
     /// A script file.
     File(PathBuf),
     /// The run folder of an interrupted run, resumed with its own copy of the script, its
-    /// parameters, grants and seeds; recorded plays are answered from its journal.
-    Resume(PathBuf),
+    /// parameters, grants and seeds; recorded plays are answered from its journal. A run that
+    /// passed is refused unless `again`.
+    Resume {
+        /// The run folder.
+        dir: PathBuf,
+        /// Run a run that passed again (its results are set aside in `attempt_N/` first).
+        again: bool,
+    },
     /// A script embedded in the binary (the demo): display name and text; its root is `root`.
     Embedded {
         /// File name shown in messages and used for the copy in the run folder.
@@ -98,6 +104,15 @@ pub struct Outcome {
     pub failures: Vec<String>,
     /// The run folder.
     pub run_dir: PathBuf,
+    /// The signal that stopped the run part way ("SIGINT", "SIGTERM"): `reverso resume` goes
+    /// on from its last play.
+    pub interrupted: Option<String>,
+    /// Plays in the journal at the end, and how many of them this attempt answered from it.
+    pub plays: usize,
+    /// See `plays`.
+    pub replayed: usize,
+    /// 1 for a run, 2… for its resumptions.
+    pub attempt: u32,
     /// Wall-clock seconds.
     pub seconds: f64,
     /// Captured output.
@@ -127,7 +142,8 @@ struct RunRecord<'a> {
     started: String,
     finished: String,
     seconds: f64,
-    /// "running" from the first moment; "passed" or "failed" at the end.
+    /// "running" from the first moment; "passed" or "failed" at the end, "interrupted" when
+    /// SIGINT or SIGTERM stopped it part way.
     outcome: &'static str,
     error: Option<ErrorRecord<'a>>,
     limits: LimitsRecord,
@@ -293,6 +309,74 @@ pub fn replace_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
     })
 }
 
+/// The lock file of a run folder: held (flock, exclusive) by the one `reverso run` or `resume`
+/// that writes the folder; it names its holder.
+pub const LOCK: &str = ".reverso.lock";
+
+/// The exclusive lock on a run folder, released when dropped (or when the process ends, however
+/// it ends: the kernel drops a dead process's flock).
+struct RunLock {
+    _file: std::fs::File,
+}
+
+impl RunLock {
+    /// Takes the folder's lock, or says who holds it.
+    fn take(dir: &Path) -> Result<RunLock, RunError> {
+        use std::io::{Read, Seek, Write};
+        let path = dir.join(LOCK);
+        let mut f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(|e| {
+                RunError::Invalid(format!(
+                    "cannot open the run folder's lock `{}`: {}",
+                    path.display(),
+                    os_message(&e)
+                ))
+            })?;
+        #[cfg(unix)]
+        {
+            use std::os::unix::io::AsRawFd;
+            // SAFETY: flock(2) on a descriptor this function owns; no memory is touched.
+            let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+            if r != 0 {
+                let mut holder = String::new();
+                let _ = f.read_to_string(&mut holder);
+                let holder = holder.trim();
+                let pid = holder
+                    .split_whitespace()
+                    .nth(1)
+                    .unwrap_or("?")
+                    .trim_end_matches(',');
+                return Err(RunError::Invalid(format!(
+                    "the run folder `{}` is in use: {} holds its lock; wait for that run to end, \
+                     or stop it (Ctrl-C in its terminal, or kill -INT {pid}) and then `reverso \
+                     resume` it",
+                    dir.display(),
+                    if holder.is_empty() {
+                        "another reverso".to_string()
+                    } else {
+                        holder.to_string()
+                    }
+                )));
+            }
+        }
+        let me = format!(
+            "reverso pid {}, since {}\n",
+            std::process::id(),
+            utc_timestamp(SystemTime::now())
+        );
+        let _ = f
+            .set_len(0)
+            .and_then(|_| f.rewind())
+            .and_then(|_| f.write_all(me.as_bytes()));
+        Ok(RunLock { _file: f })
+    }
+}
+
 /// What `reverso resume` reads back from an interrupted run's `run.json`.
 #[derive(serde::Deserialize)]
 struct RecordedRun {
@@ -308,6 +392,10 @@ struct RecordedRun {
     attempt: u32,
     #[serde(default)]
     params: serde_json::Map<String, serde_json::Value>,
+    #[serde(default)]
+    outcome: String,
+    #[serde(default)]
+    finished: String,
 }
 
 #[derive(serde::Deserialize)]
@@ -315,6 +403,17 @@ struct RecordedScript {
     path: String,
     copy: String,
     sha256: String,
+}
+
+/// A `rig::command` rig's exchange file (`rig_drive_NNN`, `rig2_response_NNN`, `.rig3_play_NNN.pid`):
+/// the play a killed attempt left under way, which the resumed run takes over.
+fn program_rig_file(name: &str) -> bool {
+    let n = name.strip_prefix('.').unwrap_or(name);
+    let Some(rest) = n.strip_prefix("rig") else {
+        return false;
+    };
+    let rest = rest.trim_start_matches(|c: char| c.is_ascii_digit());
+    rest.starts_with("_drive_") || rest.starts_with("_response_") || rest.starts_with("_play_")
 }
 
 /// The files of an interrupted attempt that are not the run's record (script copy, journal,
@@ -327,9 +426,8 @@ fn set_attempt_aside(dir: &Path, copy: &str, attempt: u32) -> Result<Option<Path
             || name == "plays"
             || name == "run.json"
             || name == "output.log"
-            || name.starts_with("rig_drive_")
-            || name.starts_with("rig_response_")
-            || name.starts_with(".rig_play_")
+            || name == LOCK
+            || program_rig_file(name)
             || name.starts_with("attempt_")
     };
     let entries = std::fs::read_dir(dir).map_err(|e| {
@@ -416,7 +514,7 @@ fn load(source: &Source) -> Result<(String, String, PathBuf, String), RunError> 
         Source::Embedded { name, text, root } => {
             Ok((name.clone(), text.clone(), root.clone(), name.clone()))
         }
-        Source::Resume(dir) => {
+        Source::Resume { dir, .. } => {
             let r = recorded_run(dir)?;
             let copy = dir.join(&r.script.copy);
             let text = std::fs::read_to_string(&copy).map_err(|e| {
@@ -496,9 +594,30 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
     let mut allow_exec = cfg.allow_exec.clone();
     let mut params = cfg.params.clone();
     let mut attempt = 1;
+    crate::interrupt::install();
+    let lock;
     let (run_dir, script_digest) = match &cfg.source {
-        Source::Resume(dir) => {
+        Source::Resume { dir, again } => {
+            // a run folder (its run.json says so), then its lock: nothing of a run still going
+            // is read as final, or moved
+            recorded_run(dir)?;
+            lock = RunLock::take(dir)?;
+            // the lock is ours: every temporary file in the folder is a killed attempt's
+            crate::io::remove_stale_parts_within(dir);
             let r = recorded_run(dir)?;
+            // a run that failed (a controller timed out, the time limit, a limit) goes on from
+            // its last play; one that passed is done
+            if r.outcome == "passed" && !again {
+                return Err(RunError::Invalid(format!(
+                    "`{}` holds a run that passed (at {}): there is nothing to resume; `reverso \
+                     resume --again {}` runs it again (its results are set aside in attempt_{}/ \
+                     first), `reverso run` starts a new run",
+                    dir.display(),
+                    r.finished,
+                    dir.display(),
+                    r.attempt.max(1)
+                )));
+            }
             attempt = r.attempt.max(1) + 1;
             allow.extend(r.allow.iter().map(PathBuf::from));
             allow_exec.extend(r.allow_exec.iter().map(PathBuf::from));
@@ -523,6 +642,7 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
         }
         _ => {
             let d = new_run_dir(&cfg.out_base, &stem, started)?;
+            lock = RunLock::take(&d)?;
             let digest = write_text(&d.join(&fname), text.as_bytes())?;
             (d, digest)
         }
@@ -604,14 +724,6 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
             ))
         })?;
     let log = Rc::new(std::cell::RefCell::new(log));
-    if attempt > 1 {
-        use std::io::Write;
-        let _ = writeln!(
-            log.borrow_mut(),
-            "--- resumed (attempt {attempt}): {} recorded plays are answered from the journal ---",
-            journal.borrow().recorded_plays()
-        );
-    }
     let echo_reporter = reporter.clone();
     let echo_name = name.clone();
     let echo = cfg.echo;
@@ -634,6 +746,17 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
     );
     session.allow_exec(&allow_exec).map_err(RunError::Invalid)?;
     session.set_journal(journal.clone());
+    if attempt > 1 {
+        let n = journal.borrow().recorded_plays();
+        session.output(
+            "resume",
+            &format!(
+                "--- resumed (attempt {attempt}): the journal holds {}, answered without \
+                 touching the rig; the rig plays from play {n} on ---",
+                crate::human::count(n, "recorded play", "recorded plays")
+            ),
+        );
+    }
     // progress reaches output.log as plain timestamped lines whatever the terminal (a logged
     // overnight run shows how far it got), and the terminal's bars unless --quiet
     let r = reporter.clone();
@@ -673,20 +796,32 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
             format!("{} failed at {}: {msg}", c.kind, c.at)
         })
         .collect();
-    let passed = error.is_none() && failed_checks.is_empty();
+    let interrupted = crate::interrupt::requested();
+    let passed = error.is_none() && failed_checks.is_empty() && interrupted.is_none();
     if let Some(e) = &error {
         use std::io::Write;
         let _ = write!(log.borrow_mut(), "{}", e.rendered);
     }
     let _ = log.borrow_mut().sync_all();
     let json = record_json(
-        if passed { "passed" } else { "failed" },
+        if interrupted.is_some() {
+            "interrupted"
+        } else if passed {
+            "passed"
+        } else {
+            "failed"
+        },
         error.as_ref(),
         &records,
         finished,
         seconds,
     )?;
     replace_atomic(&run_json, json.as_bytes())?;
+    let (plays, replayed) = {
+        let j = journal.borrow();
+        (j.recorded_plays().max(j.plays()), j.replayed())
+    };
+    drop(lock);
     Ok(Outcome {
         script: name,
         passed,
@@ -695,6 +830,10 @@ pub fn run_campaign(cfg: &RunConfig, reporter: Rc<dyn Reporter>) -> Result<Outco
         error_location: error.as_ref().and_then(|e| e.location.clone()),
         failures: failed_checks,
         run_dir,
+        interrupted: interrupted.map(str::to_string),
+        plays,
+        replayed,
+        attempt,
         seconds,
         output: records.output,
     })
@@ -797,6 +936,10 @@ pub fn run_tests(
         let o = run_campaign(&cfg, reporter.clone())?;
         reporter.test_result(i + 1, total, &o);
         outcomes.push(o);
+        // Ctrl-C or SIGTERM: the campaign under way stopped cleanly; the others are not started
+        if crate::interrupt::requested().is_some() {
+            break;
+        }
     }
     if given_epoch.is_none() {
         std::env::remove_var("SOURCE_DATE_EPOCH");

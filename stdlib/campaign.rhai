@@ -26,7 +26,13 @@
 //! folder gets a numbered one of its own, named after its title).
 //!
 //! The rig's limits (rig.with_limits) guard every play, the excitation included; under "clip"
-//! the identification uses the drive as it was played.
+//! the identification uses the drive as it was played, and a best drive the limits clipped is
+//! "NOT accepted (drive clipped)" unless the acceptance criteria say `clipped: true`; the summary
+//! counts each iteration's clipped samples. A cautious start: #{iteration: #{first_scale: 0.25}}
+//! plays the linear solution at a quarter of its level and ramps up (see iterate). A campaign
+//! that stops early — an identification or inversion that fails, a limit before the first
+//! play — still writes its report with what it has (the identification data, the model, the
+//! step that failed).
 
 import "reverso/policies" as policies;
 
@@ -156,23 +162,39 @@ fn run(rig, desired, given) {
     } else {
         `${folder}/${s.report}`
     };
+    // a campaign that stops early still writes its report with what it has: armed at each
+    // step with what there is so far, written if the run ends with an error before the
+    // iteration has played (the error itself keeps its place)
+    let stage = |step, u, y, model| {
+        if report_dir != "" {
+            report::on_error(report_dir, #{title: s.title, step: step, rig: rig,
+                                           identification: [u, y], model: model});
+        }
+    };
+    stage.call("the excitation", (), (), ());
     let u = if s.excite == () { default_excite(rig, s) } else { s.excite.call(rig, s) };
     // the drive exactly as it reaches the actuators (named, and clipped under a "clip" policy)
     let u = rig.within_limits(u);
     // the transducers' zero offsets are no part of the dynamics
     let y = rig.play(u).detrend("mean");
+    stage.call("the identification", u, y, ());
     // the frequency-domain policy inverts the FRF of the data: no model to identify for it
     let model_free = named && policies::policy_name(s.inversion) == "frequency_domain";
     let given = type_of(s.identify) != "string" || s.identify != "scan";
     let model = if model_free && !given { () } else { identify_with(u, y, s) };
+    stage.call("the inversion", u, y, model);
     let inv = if named {
         policies::inversion(s.inversion, model, u, y)
     } else {
         s.inversion.call(model, u, y)
     };
+    stage.call("the iteration", u, y, model);
+    let h = iterate(rig, inv, desired, opts);
+    if report_dir != "" {
+        report::on_error("");
+    }
     // the model the inverse was made from (norm_optimal's normal one; none for an FRF inverse)
     let used = inv.source();
-    let h = iterate(rig, inv, desired, opts);
     let target = if "target" in s.iteration { s.iteration.target } else { 3.0 };
     let verdict = if s.acceptance == () {
         policies::accept(h, #{eta: target})
@@ -181,8 +203,12 @@ fn run(rig, desired, given) {
     } else {
         s.acceptance.call(h)
     };
-    let report = if report_dir == "" || h.iterations == 0 {
+    let report = if report_dir == "" {
         ""
+    } else if h.iterations == 0 {
+        report::partial(report_dir, `no drive was played: ${h.stopped}`,
+                        #{title: s.title, step: "the iteration's first play", rig: rig,
+                          identification: [u, y], model: model})
     } else {
         let band = if type_of(s.acceptance) == "map" && "damage" in s.acceptance { s.acceptance.damage } else { () };
         let ro = #{inverse: inv, identification: [u, y], b: s.b, title: s.title,
@@ -195,13 +221,24 @@ fn run(rig, desired, given) {
     let eta = h.eta();
     let shown = if used == () { "none (the frequency-domain inverse uses the FRF of the identification data)" } else { `${used}` };
     let lines = [`${s.title}: ${rig}`, `model: ${shown}`, `inversion: ${inv.formulation}`];
+    let levels = h.levels();
+    let clipped = h.clipped();
     for i in 0..h.iterations {
-        lines.push(`iteration ${i}: η ${eta[i].sig(3)} %`);
+        let at = if levels[i] < 1.0 { ` at ${(100.0 * levels[i]).sig(3)} % level` } else { "" };
+        let cut = if clipped[i] > 0 { `, ${clipped[i]} drive samples clipped` } else { "" };
+        lines.push(`iteration ${i}${at}: η ${eta[i].sig(3)} %${cut}`);
     }
     lines += verdict.lines;
-    lines.push(if verdict.passed { "accepted" } else { "NOT accepted" });
+    let why_not = if verdict.lines.some(|l| l.starts_with("drive clipped") && !l.contains("accepted: clipped")) {
+        " (drive clipped)"
+    } else if verdict.lines.some(|l| l.starts_with("drive below full level")) {
+        " (drive below full level)"
+    } else {
+        ""
+    };
+    lines.push(if verdict.passed { "accepted" } else { `NOT accepted${why_not}` });
     if !verdict.passed && s.require_acceptance {
-        let failed = verdict.lines.filter(|l| l.contains(" > ") || l.contains("outside") || l.contains("stopped") || l.contains("no drive"));
+        let failed = verdict.lines.filter(|l| l.contains(" > ") || l.contains("outside") || l.contains("stopped") || l.contains("no drive") || (l.starts_with("drive clipped") && !l.contains("accepted: clipped")) || l.starts_with("drive below full level"));
         let why = if failed.is_empty() { verdict.lines } else { failed };
         let listed = why.reduce(|a, l| if a == "" { l } else { a + "; " + l }, "");
         let where_ = if report == "" { "" } else { `; the report is ${report}` };

@@ -186,9 +186,12 @@ fn reidentify(ident, every, max_iter, target) {
 
 /// Judges the best iteration of `h` against `criteria`: `eta` (largest η per channel, %),
 /// `rms_error` (%), `damage` ([lo, hi] band of the damage ratio, e.g. [0.8, 1.25]) with `b` (the
-/// Basquin exponent, default 5). Returns #{passed, lines}, one line per channel and criterion.
+/// Basquin exponent, default 5), `clipped` (true to accept a best drive the limits clipped;
+/// default false: "NOT accepted (drive clipped)"). A best drive below full level (a cautious
+/// start the loop did not finish) is never accepted. Returns #{passed, lines}, one line per
+/// channel and criterion.
 fn accept(h, criteria) {
-    let valid = ["eta", "rms_error", "damage", "b"];
+    let valid = ["eta", "rms_error", "damage", "b", "clipped"];
     for k in criteria.keys() {
         if !valid.contains(k) {
             throw `policies::accept: unknown criterion "${k}"; the criteria are ${valid}`;
@@ -203,6 +206,17 @@ fn accept(h, criteria) {
     if h.stopped != "" {
         passed = false;
         lines.push(`stopped by a limit at ${h.stopped}`);
+    }
+    let level = h.levels()[best];
+    if level < 1.0 {
+        passed = false;
+        lines.push(`drive below full level: the best drive was played at ${(100.0 * level).sig(3)} % of the test`);
+    }
+    let clipped = h.clipped()[best];
+    if clipped > 0 {
+        let allowed = "clipped" in criteria && criteria.clipped;
+        passed = passed && allowed;
+        lines.push(`drive clipped: the limits changed ${clipped} samples of the best drive${if allowed { " (accepted: clipped true)" } else { "" }}`);
     }
     let names = h.desired().names;
     if "eta" in criteria {

@@ -273,6 +273,7 @@ fn killed_at_any_moment_and_resumed_a_campaign_ends_as_if_never_interrupted() {
             assert_eq!(code, 0, "{text}");
         };
         // run.json is valid after the kill, and says the run is running (or how it ended)
+        let mut passed = false;
         if let Ok(j) = std::fs::read(run.join("run.json")) {
             let v: serde_json::Value = serde_json::from_slice(&j)
                 .unwrap_or_else(|e| panic!("kill {k}: run.json is not valid JSON: {e}"));
@@ -281,9 +282,16 @@ fn killed_at_any_moment_and_resumed_a_campaign_ends_as_if_never_interrupted() {
                 ["running", "passed"].contains(&outcome),
                 "kill {k}: {outcome}"
             );
+            passed = outcome == "passed";
         }
         let (code, text) = reverso_args(&sub, &["resume", run.to_str().unwrap()]);
-        assert_eq!(code, 0, "kill {k} at {at:?}: {text}");
+        if passed {
+            // killed after the end: a run that passed is not run again (nothing is moved)
+            assert_eq!(code, 1, "kill {k} at {at:?}: {text}");
+            assert!(text.contains("--again"), "{text}");
+        } else {
+            assert_eq!(code, 0, "kill {k} at {at:?}: {text}");
+        }
         let (eta, files) = results(&run);
         assert_eq!(eta, eta0, "kill {k} at {at:?}: η differs");
         assert_eq!(files.len(), files0.len(), "kill {k}");
@@ -430,4 +438,119 @@ fn reverso_test_skips_a_crashed_run_folder() {
     let (code, text) = reverso_args(d.path(), &["test", "."]);
     assert_eq!(code, 0, "{text}");
     assert!(text.contains("1 passed, 0 failed"), "{text}");
+}
+
+/// Killed again and again — the run, then each resume of it, at moments drawn from a fixed
+/// seed, up to five times in a row — and resumed each time: the final results are the
+/// uninterrupted run's byte for byte, every drive was played once, and no temporary file is
+/// left in the folder.
+#[test]
+fn killed_five_times_in_a_row_and_resumed_each_time_a_campaign_ends_as_if_never_interrupted() {
+    let d = tempfile::tempdir().unwrap();
+    let log0 = d.path().join("plays_0.log");
+    let prog = recording_rig(d.path(), &log0);
+    std::fs::write(d.path().join("c.rhai"), campaign(&prog, "", "")).unwrap();
+    let exe = prog.to_str().unwrap().to_string();
+    let t0 = Instant::now();
+    let (code, text) = reverso_args(d.path(), &["run", "c.rhai", "--allow-exec", &exe]);
+    let full = t0.elapsed();
+    assert_eq!(code, 0, "{text}");
+    let (eta0, files0) = results(&run_dirs(d.path()).pop().unwrap());
+    let plays0 = std::fs::read_to_string(&log0).unwrap().lines().count();
+    // a fixed stream of moments (xorshift), each within the part of the run still to go
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for trial in 0..3 {
+        let sub = d.path().join(format!("t{trial}"));
+        std::fs::create_dir(&sub).unwrap();
+        let log = sub.join("plays.log");
+        let prog = recording_rig(&sub, &log);
+        std::fs::write(sub.join("c.rhai"), campaign(&prog, "", "")).unwrap();
+        let exe = prog.to_str().unwrap().to_string();
+        let mut run: Option<PathBuf> = None;
+        for kill in 0..5 {
+            let args: Vec<String> = match &run {
+                None => ["run", "c.rhai", "--quiet", "--allow-exec", &exe]
+                    .map(String::from)
+                    .to_vec(),
+                Some(r) => vec!["resume".into(), r.display().to_string(), "--quiet".into()],
+            };
+            let mut child = Command::new(env!("CARGO_BIN_EXE_reverso"))
+                .args(&args)
+                .current_dir(&sub)
+                .env_remove("SOURCE_DATE_EPOCH")
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .unwrap();
+            std::thread::sleep(full.mul_f64(0.05 + 0.5 * next()));
+            let _ = child.kill(); // SIGKILL
+            let _ = child.wait();
+            if run.is_none() {
+                run = run_dirs(&sub).pop();
+            }
+        }
+        let run = match run {
+            Some(r) => r,
+            None => {
+                let (code, text) = reverso_args(&sub, &["run", "c.rhai", "--allow-exec", &exe]);
+                assert_eq!(code, 0, "{text}");
+                run_dirs(&sub).pop().unwrap()
+            }
+        };
+        let passed = std::fs::read(run.join("run.json"))
+            .ok()
+            .and_then(|j| serde_json::from_slice::<serde_json::Value>(&j).ok())
+            .is_some_and(|v| v["outcome"] == "passed");
+        if !passed {
+            let (code, text) = reverso_args(&sub, &["resume", run.to_str().unwrap()]);
+            assert_eq!(code, 0, "trial {trial}: {text}");
+        }
+        let (eta, files) = results(&run);
+        assert_eq!(eta, eta0, "trial {trial}: η differs");
+        assert_eq!(files.len(), files0.len(), "trial {trial}");
+        for ((n, a), (_, b)) in files.iter().zip(&files0) {
+            assert!(
+                a == b,
+                "trial {trial}: {n} differs from the uninterrupted run's"
+            );
+        }
+        let played: Vec<String> = std::fs::read_to_string(&log)
+            .unwrap_or_default()
+            .lines()
+            .map(String::from)
+            .collect();
+        let mut distinct = played.clone();
+        distinct.sort();
+        distinct.dedup();
+        assert_eq!(
+            played.len(),
+            distinct.len(),
+            "trial {trial}: a drive was played twice"
+        );
+        assert_eq!(
+            played.len(),
+            plays0,
+            "trial {trial}: the plays of the run, once each"
+        );
+        let mut stack = vec![run.clone()];
+        while let Some(dir) = stack.pop() {
+            for e in std::fs::read_dir(&dir).unwrap().flatten() {
+                let n = e.file_name().to_string_lossy().to_string();
+                assert!(
+                    !n.contains(".part"),
+                    "trial {trial}: {} left",
+                    e.path().display()
+                );
+                if e.path().is_dir() {
+                    stack.push(e.path());
+                }
+            }
+        }
+    }
 }

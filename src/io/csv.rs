@@ -4,6 +4,7 @@
 //!
 //! ```text
 //! # any comment lines; a `# fs: 1024` line gives the sampling frequency in Hz
+//! # samples: 2                     <- optional: the row count (Reverso writes it)
 //! time,front_left,front_right        <- header row: channel names (a `time`/`t` column is optional)
 //! s,mm,mm                            <- optional units row (a row in which no field is a number)
 //! 0,0.125,-0.5
@@ -15,6 +16,10 @@
 //! 1e-6 (relative) of the mean step; an `fs` derived from it within 1e-9 of an integer is snapped to
 //! that integer. `#` lines after the header are comments. Values are written in Rust's shortest
 //! round-trip form, so a written file reads back bit for bit.
+//!
+//! A `# samples: N` line (Reverso writes one) makes the file checkable: it must then hold exactly
+//! N data rows and end with a line break, so a copy cut short anywhere, even mid-number, is
+//! refused.
 
 use super::{ReadOptions, WriteFailure, WriteOptions};
 use crate::signal::Signals;
@@ -104,8 +109,18 @@ pub fn read_sized<R: Read>(
     opts: &ReadOptions,
     extent: Option<Extent>,
 ) -> Result<Signals, String> {
+    let last = std::rc::Rc::new(std::cell::Cell::new(None));
+    let r = LastByte {
+        inner: r,
+        last: last.clone(),
+    };
     let mut br = BufReader::with_capacity(1 << 16, r);
-    let (header_text, header_line, fs_comment) = preamble(&mut br)?;
+    let Preamble {
+        header: header_text,
+        header_line,
+        fs: fs_comment,
+        samples,
+    } = preamble(&mut br)?;
     let delimiter = delimiter_of(&header_text);
     let mut rdr = csv::ReaderBuilder::new()
         .buffer_capacity(1 << 16)
@@ -160,6 +175,30 @@ pub fn read_sized<R: Read>(
             }
         ));
     }
+    // A file that says how many rows it holds (Reverso writes `# samples:`) is complete only
+    // with every row and its final line break: a copy cut short, or a file still being written,
+    // is refused rather than read with rows or digits missing.
+    if let Some((n, at)) = samples {
+        if len != n {
+            return Err(format!(
+                "the file holds {len} data rows but its `# samples: {n}` line (line {at}) says \
+                 {n}: it is {}; copy it again, or wait for its writer to finish",
+                if len < n {
+                    "truncated or still being written"
+                } else {
+                    "longer than written (rows appended?)"
+                }
+            ));
+        }
+        if last.get() != Some(b'\n') {
+            return Err(format!(
+                "the last row (sample {}) ends without a line break: the file is cut short \
+                 (its last number may be incomplete); copy it again, or wait for its writer to \
+                 finish",
+                len.saturating_sub(1)
+            ));
+        }
+    }
     let fs = sampling_frequency(opts.fs, fs_comment, time_col, time.as_ref(), &names)?;
     let mut ch_names = Vec::with_capacity(nchan);
     let mut ch_units = Vec::with_capacity(nchan);
@@ -175,10 +214,11 @@ pub fn read_sized<R: Read>(
 
 /// The lines before the header row — blank lines and `#` comments, of which `# fs: <Hz>` gives
 /// the sampling frequency — and the header row itself: (its bytes, its line number, the fs).
-fn preamble<R: Read>(br: &mut BufReader<R>) -> Result<(Vec<u8>, usize, Option<f64>), String> {
+fn preamble<R: Read>(br: &mut BufReader<R>) -> Result<Preamble, String> {
     let mut raw = Vec::new();
     let mut line_no = 0usize;
     let mut fs_comment = None;
+    let mut samples = None;
     let header_text;
     loop {
         raw.clear();
@@ -204,12 +244,63 @@ fn preamble<R: Read>(br: &mut BufReader<R>) -> Result<(Vec<u8>, usize, Option<f6
             if let Some(fs) = parse_fs_comment(t) {
                 fs_comment = Some(fs.map_err(|m| format!("line {line_no}: {m}"))?);
             }
+            if let Some(n) = parse_samples_comment(t) {
+                samples = Some((n.map_err(|m| format!("line {line_no}: {m}"))?, line_no));
+            }
             continue;
         }
         header_text = raw.clone();
         break;
     }
-    Ok((header_text, line_no, fs_comment))
+    Ok(Preamble {
+        header: header_text,
+        header_line: line_no,
+        fs: fs_comment,
+        samples,
+    })
+}
+
+/// What comes before the header row.
+struct Preamble {
+    /// The header row's bytes.
+    header: Vec<u8>,
+    /// Its line number.
+    header_line: usize,
+    /// The `# fs:` line's rate.
+    fs: Option<f64>,
+    /// The `# samples:` line's row count, and its line.
+    samples: Option<(usize, usize)>,
+}
+
+/// `# samples: N`, the row count Reverso writes: `None` for any other comment.
+fn parse_samples_comment(text: &str) -> Option<Result<usize, String>> {
+    let body = text.trim_start_matches('#').trim();
+    let (key, value) = body.split_once([':', '='])?;
+    if !key.trim().eq_ignore_ascii_case("samples") {
+        return None;
+    }
+    Some(value.trim().parse::<usize>().map_err(|_| {
+        format!(
+            "`# samples:` line has `{}`, not a whole number of rows",
+            value.trim()
+        )
+    }))
+}
+
+/// A reader that remembers the last byte it gave: whether a file ended with its line break.
+struct LastByte<R> {
+    inner: R,
+    last: std::rc::Rc<std::cell::Cell<Option<u8>>>,
+}
+
+impl<R: Read> Read for LastByte<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        if n > 0 {
+            self.last.set(Some(buf[n - 1]));
+        }
+        Ok(n)
+    }
 }
 
 /// A NUL or another control character (other than tab, CR and LF) is no CSV text: the error names
@@ -643,6 +734,8 @@ pub fn write(sig: &Signals, w: &mut dyn Write, opts: &WriteOptions) -> Result<()
     line.push_str("# fs: ");
     push_f64(&mut line, sig.fs());
     line.push('\n');
+    // the row count, so that a reader can tell a complete file from one cut short
+    line.push_str(&format!("# samples: {}\n", sig.len()));
     let mut head: Vec<String> = Vec::new();
     if opts.time_column {
         head.push("time".into());

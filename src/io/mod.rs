@@ -971,7 +971,8 @@ pub fn replace_with(tmp: TempPath, path: &Path) -> std::io::Result<()> {
 /// `*.drv` (or any data extension) can take a half-written file; the pid tells whose it is
 /// (`remove_stale_parts`). With `keep_extension` the name ends in `.part.<ext>` instead, for
 /// encoders that choose the format by the extension (the PNG plots). The file is created
-/// exclusively (no two writers share one) and is removed when dropped unless it was placed.
+/// exclusively (no two writers share one), with the mode a plain `File::create` would give (0666
+/// less the umask), and is removed when dropped unless it was placed.
 pub fn temp_beside(path: &Path, keep_extension: bool) -> std::io::Result<NamedTempFile> {
     let (name, ext) = match (keep_extension, path.extension()) {
         (true, Some(ext)) => (path.file_stem(), format!(".{}", ext.to_string_lossy())),
@@ -984,11 +985,21 @@ pub fn temp_beside(path: &Path, keep_extension: bool) -> std::io::Result<NamedTe
             format!("`{}` is not a file name", path.display()),
         ));
     };
-    tempfile::Builder::new()
-        .prefix(&format!(".{name}."))
-        .suffix(&format!(".{}.part{ext}", std::process::id()))
-        .rand_bytes(6)
-        .tempfile_in(folder_of(path))
+    let (prefix, suffix) = (
+        format!(".{name}."),
+        format!(".{}.part{ext}", std::process::id()),
+    );
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(&prefix).suffix(&suffix).rand_bytes(6);
+    // Created 0666 less the umask (0644 under 022), as any program's files are: a controller PC
+    // reading the outbox as another user, or a colleague opening a report, can read what Reverso
+    // writes (tempfile's own default is 0600 whatever the umask).
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    builder.tempfile_in(folder_of(path))
 }
 
 /// The folder `path` is in ("." for a bare file name).
@@ -1025,6 +1036,21 @@ pub fn remove_stale_parts(dir: &Path) -> usize {
         };
         if !alive && std::fs::remove_file(e.path()).is_ok() {
             n += 1;
+        }
+    }
+    n
+}
+
+/// `remove_stale_parts` in `dir` and every folder below it (symbolic links not followed): what
+/// a run folder holds of writes a killed attempt never finished, in `plays/`, `attempt_N/` or an
+/// iteration's folder as at its top.
+pub fn remove_stale_parts_within(dir: &Path) -> usize {
+    let mut n = remove_stale_parts(dir);
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        for e in rd.flatten() {
+            if e.file_type().is_ok_and(|t| t.is_dir()) {
+                n += remove_stale_parts_within(&e.path());
+            }
         }
     }
     n

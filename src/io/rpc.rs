@@ -412,15 +412,36 @@ impl Layout {
         } else {
             padded - (fpg - last_frames) * ppf * channels * bps
         };
-        let pad_last = if avail >= padded {
+        // The file must end where its header says: a padded last group (what MTS and Reverso
+        // write) or, from writers that do not pad, a last group of its real frames. Anything else
+        // is a file cut short (a copy or a controller's write still in progress) or one with bytes
+        // after the record, and its samples cannot be trusted: refused with the byte counts.
+        let pad_last = if avail == padded {
             true
-        } else if groups > 0 && avail >= unpadded {
+        } else if groups > 0 && avail == unpadded {
             false
         } else {
+            let expect = if unpadded == padded {
+                format!("{padded} bytes")
+            } else {
+                format!("{padded} bytes (the last group padded) or {unpadded} (not padded)")
+            };
+            let end = data_start + padded.min(unpadded);
+            let how = if avail < unpadded {
+                format!(
+                    "the file is {} bytes short: truncated, or still being written (wait for the                      writer to finish, or copy the file again)",
+                    unpadded - avail
+                )
+            } else {
+                format!(
+                    "{} bytes follow the record's end at byte offset {end}: CHANNELS/FRAMES do not                      match the file, or something was appended to it",
+                    avail - if avail > padded { padded } else { unpadded }
+                )
+            };
             return Err(format!(
                 "the data section from byte offset {data_start} holds {avail} bytes but CHANNELS \
-                 {channels} × FRAMES {frames} × PTS_PER_FRAME {ppf} of {bps}-byte samples need \
-                 {padded} (truncated file, or CHANNELS/FRAMES inconsistent with the file size)"
+                 {channels} × FRAMES {frames} × PTS_PER_FRAME {ppf} of {bps}-byte samples in \
+                 groups of PTS_PER_GROUP {ppg} need {expect}; {how}"
             ));
         };
         let mut len = frames * ppf;

@@ -30,7 +30,10 @@
 //! real double data — ASCII E20.12 (12 significant digits, a relative resolution of 5e-13), or
 //! binary 58b (little-endian IEEE doubles: the samples bit for bit) —
 //! the channel's name as ID line 1 and its unit as the ordinate's unit label (at most 20
-//! characters), time in s on the abscissa. An FRF matrix (`write_frf`) is one dataset per
+//! characters), time in s on the abscissa, `reverso` as ID line 2 and `channel k of n` as ID
+//! line 3 — so that a reader can tell a file cut between two datasets from one of fewer channels
+//! (a file whose every dataset is so marked must hold all n, in order). An FRF matrix
+//! (`write_frf`) is one dataset per
 //! response and drive: function type 4, complex double data, frequency in Hz.
 
 use super::{ReadOptions, WriteFailure};
@@ -125,6 +128,9 @@ struct Function {
     /// Function type (1 time response, 4 FRF, 12 spectrum …).
     func: u32,
     id1: String,
+    /// ID lines 2 and 3 (Reverso writes `reverso` and `channel k of n`).
+    id2: String,
+    id3: String,
     /// The ordinate's unit label ("" for NONE).
     unit: String,
     node: i64,
@@ -221,11 +227,76 @@ fn datasets(
     Ok((functions, others))
 }
 
+/// `channel k of n` of ID line 3, as Reverso writes it.
+fn channel_of(f: &Function) -> Option<(usize, usize)> {
+    if f.id2 != "reverso" {
+        return None;
+    }
+    let rest = f.id3.strip_prefix("channel ")?;
+    let (k, n) = rest.split_once(" of ")?;
+    Some((k.trim().parse().ok()?, n.trim().parse().ok()?))
+}
+
+/// A file Reverso wrote says in each dataset which channel of how many it is: all of them must
+/// be there, in order — a copy cut between two datasets is refused, not read as fewer channels.
+fn complete(functions: &[Function]) -> Result<(), String> {
+    // files written one after the other into one (cat a.uff b.uff) hold several whole runs of
+    // channels 1 … n; each must be whole
+    let mut expect: Option<(usize, usize)> = None;
+    for f in functions {
+        let Some((k, n)) = channel_of(f) else {
+            return Ok(());
+        };
+        let fits = match expect {
+            Some((want, total)) if want <= total => k == want && n == total,
+            _ => k == 1 && n >= 1,
+        };
+        if !fits {
+            return Err(format!(
+                "line {}: the time response `{}` says it is `{}`, but the dataset before it {}: \
+                 channels are missing (the file is truncated, or its datasets were edited); \
+                 copy it again",
+                f.line,
+                f.id1,
+                f.id3,
+                match expect {
+                    Some((want, total)) if want <= total => {
+                        format!("left channel {want} of {total} to come")
+                    }
+                    _ => "ended a whole set of channels".to_string(),
+                }
+            ));
+        }
+        expect = Some((k + 1, n));
+    }
+    match expect {
+        Some((want, total)) if want <= total => {
+            let last = functions.last().map_or(0, |f| f.line);
+            Err(format!(
+                "the file ends after channel {} of {total} (the dataset at line {last} says \
+                 `{}`): it is truncated; copy it again",
+                want - 1,
+                functions.last().map_or("", |f| f.id3.as_str())
+            ))
+        }
+        _ => Ok(()),
+    }
+}
+
 /// Reads a UFF file of `size` bytes from `r` (module header).
 pub fn read_stream(r: &mut dyn Read, size: u64, _opts: &ReadOptions) -> Result<Signals, String> {
     let bytes = super::read_whole(r, size)?;
     let (functions, others) = datasets(&bytes, |f| f == 1)?;
+    let ends_whole = bytes.last() == Some(&b'\n');
     drop(bytes);
+    complete(&functions)?;
+    // Reverso ends every line: a file of its own without the last line break is cut short
+    if !ends_whole && !functions.is_empty() && functions.iter().all(|f| channel_of(f).is_some()) {
+        return Err(format!(
+            "the file ends without the line break of its last line (byte {size}): it is cut \
+             short; copy it again"
+        ));
+    }
     let traces = functions
         .into_iter()
         .map(trace_of)
@@ -493,7 +564,9 @@ fn dataset58(l: &mut Lines<'_>, head: &str, start: usize) -> Result<Function, St
         (false, 0)
     };
     let id1 = l.need("ID line 1")?.trim().to_string();
-    for k in 2..=5 {
+    let id2 = l.need("ID line 2")?.trim().to_string();
+    let id3 = l.need("ID line 3")?.trim().to_string();
+    for k in 4..=5 {
         l.need(&format!("ID line {k}"))?;
     }
     let dof_at = l.line + 1;
@@ -618,12 +691,20 @@ fn dataset58(l: &mut Lines<'_>, head: &str, start: usize) -> Result<Function, St
                     x.trim()
                 ))
             }
-            None => break,
+            None => {
+                return Err(format!(
+                    "the dataset of line {start} is not closed by its `-1` line: the file ends \
+                     after its {count} values, cut short (a copy or a write still in progress); \
+                     copy it again"
+                ))
+            }
         }
     }
     Ok(Function {
         func,
         id1,
+        id2,
+        id3,
         unit: if unit.eq_ignore_ascii_case("NONE") {
             String::new()
         } else {
@@ -813,6 +894,8 @@ fn fortran_e(v: f64, decimals: usize, width: usize) -> String {
 /// abscissa, ordinate, denominator and z-axis characteristics (spec data type, label, unit).
 struct Head<'a> {
     id: &'a str,
+    /// ID line 3 ("NONE", or `channel k of n` for a time history's channel).
+    id3: String,
     func: u32,
     rsp_node: usize,
     ref_node: usize,
@@ -855,7 +938,7 @@ impl Head<'_> {
             )),
             None => t.push_str("    58\n"),
         }
-        t.push_str(&format!("{}\nreverso\nNONE\nNONE\nNONE\n", self.id));
+        t.push_str(&format!("{}\nreverso\n{}\nNONE\nNONE\n", self.id, self.id3));
         // Format(2(I5,I10),2(1X,10A1,I10,I4)): function type and id, version, load case; the
         // response's entity, node and direction; the reference's
         t.push_str(&format!(
@@ -941,6 +1024,7 @@ pub fn write_frf(
             }
             let head = Head {
                 id: &id,
+                id3: "NONE".into(),
                 func: 4,
                 rsp_node: j + 1,
                 ref_node: i + 1,
@@ -983,6 +1067,7 @@ pub fn write_spectrum(spec: &crate::dsp::Spectrum, w: &mut dyn Write) -> Result<
         }
         let head = Head {
             id: name,
+            id3: "NONE".into(),
             func: 9,
             rsp_node: c + 1,
             ref_node: 0,
@@ -1019,6 +1104,7 @@ pub fn write(sig: &Signals, w: &mut dyn Write, binary: bool) -> Result<(), Write
         }
         let head = Head {
             id: name,
+            id3: format!("channel {} of {}", i + 1, sig.channels()),
             func: 1,
             rsp_node: i + 1,
             ref_node: 0,

@@ -901,6 +901,9 @@ pub struct Convergence<'a> {
     pub target: f64,
     /// The best iteration (marked).
     pub best: usize,
+    /// The level each iteration was played at (1 full; below 1 a cautious start's plays,
+    /// labelled with their level under the iteration number); empty: all at full level.
+    pub levels: &'a [f64],
 }
 
 /// η per channel against iteration on a log axis: integer iteration ticks, labelled log ticks
@@ -979,11 +982,29 @@ pub fn convergence(c: &Convergence<'_>, title: &str, path: &Path) -> Result<(), 
                 },
             )
             .map_err(draw_err)?;
+        let level_of = |v: f64| {
+            c.levels
+                .get(v.round().max(0.0) as usize)
+                .copied()
+                .unwrap_or(1.0)
+        };
+        let ramped = c.levels.iter().any(|l| *l < 1.0);
         chart
             .configure_mesh()
-            .x_desc("iteration")
+            .x_desc(if ramped {
+                "iteration (the level of the plays below full level in brackets)"
+            } else {
+                "iteration"
+            })
             .y_desc("η [%]")
-            .x_label_formatter(&|v| format!("{v:.0}"))
+            .x_label_formatter(&|v| {
+                let l = level_of(*v);
+                if l < 1.0 {
+                    format!("{v:.0} ({} %)", tick(100.0 * l))
+                } else {
+                    format!("{v:.0}")
+                }
+            })
             .y_label_formatter(&|v| tick_to(*v, digits_for(lo, hi)))
             .label_style((FAMILY, 15))
             .axis_desc_style((FAMILY, 17))
@@ -1737,6 +1758,7 @@ pub(crate) mod tests {
                 from: &from,
                 target: 2.0,
                 best: 3,
+                levels: &[0.25, 0.5, 1.0, 1.0],
             },
             "c",
             &p,
@@ -1751,7 +1773,8 @@ pub(crate) mod tests {
                 eta: &[],
                 from: &[],
                 target: 0.0,
-                best: 0
+                best: 0,
+                levels: &[],
             },
             "c",
             &d.path().join("e.png")

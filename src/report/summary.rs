@@ -131,7 +131,7 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
         list: Vec::new(),
     };
     // progress per picture, told once the report has taken a second (ten at lab size)
-    type Drawn = (Vec<f64>, Vec<DriveUse>);
+    type Drawn = (Vec<f64>, Vec<DriveUse>, Vec<f64>);
     let ratios = crate::progress::labelled("report", || -> Result<Drawn, ReportError> {
         const STEPS: usize = 10;
         let step = |k| crate::progress::step(k, STEPS);
@@ -146,7 +146,7 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
         step(2);
         p.convergence()?;
         step(3);
-        p.psd()?;
+        let outside = p.psd()?;
         step(4);
         p.poles()?;
         step(5);
@@ -161,13 +161,109 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
         step(9);
         p.identification()?;
         step(STEPS);
-        Ok((ratios, usage))
+        Ok((ratios, usage, outside))
     })?;
-    let (ratios, usage) = ratios;
-    let md = markdown(input, best, achieved, &ratios, &usage, &p.list);
+    let (ratios, usage, outside) = ratios;
+    let md = markdown(input, best, achieved, &ratios, &usage, &outside, &p.list);
     crate::io::write_atomic(&md_path, None, |w| Ok(w.write_all(md.as_bytes())?))?;
     Ok(Written {
         pictures: p.list.into_iter().map(|(_, p)| p).collect(),
+        markdown: md_path,
+    })
+}
+
+/// What the report of a campaign that stopped before its iteration played shows: the step that
+/// failed and why, the rig, the identification data and the model, when there are.
+pub struct PartialInput<'a> {
+    /// Title of the pictures and the page.
+    pub title: &'a str,
+    /// The rig's one-line description.
+    pub rig: &'a str,
+    /// The step that failed ("the identification").
+    pub step: &'a str,
+    /// Its error, or why nothing was played.
+    pub why: &'a str,
+    /// The identified model, if the campaign got that far.
+    pub model: Option<ModelSummary>,
+    /// The identification drives and responses, if they were played.
+    pub identification: Option<(&'a Signals, &'a Signals)>,
+}
+
+/// The report of a campaign that stopped early (`PartialInput`): `dir/report.md` with the step
+/// that failed and its message, and the pictures of what there is — the identification drives
+/// and responses, the model's poles and zeros. Nothing already in the folder is replaced.
+pub fn write_partial(input: &PartialInput<'_>, dir: &Path) -> Result<Written, ReportError> {
+    if !dir.is_dir() {
+        return Err(ReportError::Invalid(format!(
+            "the report folder `{}` does not exist; create it first",
+            dir.display()
+        )));
+    }
+    let md_path = dir.join("report.md");
+    super::refuse_existing(&md_path)?;
+    let title = input.title;
+    let mut pictures: Vec<(String, PathBuf)> = Vec::new();
+    if let Some((u, y)) = input.identification {
+        for (sig, what, file) in [
+            (u, "drives", "identification_drives.png"),
+            (y, "responses", "identification_responses.png"),
+        ] {
+            let p = dir.join(file);
+            time_history(
+                &[Series {
+                    label: what,
+                    signals: sig,
+                }],
+                &format!("{title}: identification {what}"),
+                &p,
+            )?;
+            pictures.push((format!("The identification {what}"), p));
+        }
+    }
+    if let Some(m) = &input.model {
+        let p = dir.join("poles.png");
+        pole_zero(
+            &[PoleZero {
+                label: "model",
+                poles: &m.poles,
+                zeros: &m.zeros,
+            }],
+            &format!("{title}: poles and zeros of the model"),
+            &p,
+        )?;
+        pictures.push(("Poles (×) and zeros (○) of the model".into(), p));
+    }
+    let mut md = String::new();
+    let _ = writeln!(md, "# {title}\n");
+    let _ = writeln!(
+        md,
+        "**Stopped at {}**, before a drive of the iteration was played: {}\n",
+        input.step,
+        input.why.trim()
+    );
+    let _ = writeln!(md, "Rig: {}\n", input.rig);
+    if let Some((u, _)) = input.identification {
+        let _ = writeln!(
+            md,
+            "The identification played {} drives of {} s at {} Hz.\n",
+            u.channels(),
+            fmt(u.duration()),
+            fmt(u.fs())
+        );
+    }
+    if let Some(m) = &input.model {
+        let _ = writeln!(md, "## Model\n\n{}\n", m.description);
+    }
+    if !pictures.is_empty() {
+        let _ = writeln!(md, "## Pictures\n");
+        for (caption, p) in &pictures {
+            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+            let _ = writeln!(md, "### {caption}\n\n![{caption}]({name})\n");
+        }
+    }
+    crate::io::write_atomic(&md_path, None, |w| Ok(w.write_all(md.as_bytes())?))?;
+    Ok(Written {
+        pictures: pictures.into_iter().map(|(_, p)| p).collect(),
         markdown: md_path,
     })
 }
@@ -381,6 +477,7 @@ impl Pictures<'_> {
         let p = dir.join("convergence.png");
         let eta: Vec<Vec<f64>> = h.iterations.iter().map(|it| it.eta.clone()).collect();
         let from: Vec<Option<usize>> = h.iterations.iter().map(|it| it.from).collect();
+        let levels: Vec<f64> = h.iterations.iter().map(|it| it.level).collect();
         super::convergence(
             &super::Convergence {
                 names: desired.names(),
@@ -388,6 +485,7 @@ impl Pictures<'_> {
                 from: &from,
                 target: h.target,
                 best: h.best,
+                levels: &levels,
             },
             &format!("{title}: convergence"),
             &p,
@@ -401,9 +499,12 @@ impl Pictures<'_> {
         Ok(())
     }
 
-    /// The PSDs of desired and achieved responses (Welch, Hann, up to 1024 lines).
-    fn psd(&mut self) -> Result<(), ReportError> {
+    /// The PSDs of desired and achieved responses (Welch, Hann, up to 1024 lines). Returns,
+    /// per response channel, the achieved response's power outside the correction band over
+    /// the desired responses' there (`out_of_band`; empty without a band or a PSD).
+    fn psd(&mut self) -> Result<Vec<f64>, ReportError> {
         let Parts {
+            h,
             desired,
             title,
             dir,
@@ -412,6 +513,7 @@ impl Pictures<'_> {
             pictures,
             ..
         } = self.parts();
+        let mut ratios = Vec::new();
         let mut nfft = 1024usize;
         while nfft > 16 && nfft > desired.len() {
             nfft /= 2;
@@ -427,6 +529,9 @@ impl Pictures<'_> {
                 psd(desired, &o).map_err(ReportError::Invalid)?,
                 psd(achieved, &o).map_err(ReportError::Invalid)?,
             );
+            if let Some(band) = h.band {
+                ratios = out_of_band(&pd, &pa, band);
+            }
             let panels = super::spectrum_panels(&[("desired", &pd), (best_label, &pa)])?;
             let p = dir.join("psd.png");
             curves(
@@ -437,7 +542,7 @@ impl Pictures<'_> {
             )?;
             pictures.push(("PSD of desired and achieved responses".into(), p));
         }
-        Ok(())
+        Ok(ratios)
     }
 
     /// The pole–zero maps of the model and the inverse.
@@ -681,6 +786,38 @@ impl Pictures<'_> {
     }
 }
 
+/// The ratio above which the report flags a response's power outside the correction band: the
+/// achieved response holds this many times the desired responses' power there (clipping, a
+/// rate limit or a resonance the drive excites add it; the specimen sees it).
+pub const OUT_OF_BAND_RATIO: f64 = 10.0;
+
+/// Per channel, the achieved PSD's power outside `band` (below its lower edge, above its upper)
+/// over the desired PSD's there — the latter at least 1e-6 of the desired's whole power, so
+/// that a desired spectrum empty outside its band does not make every ratio infinite.
+pub fn out_of_band(
+    desired: &crate::dsp::Spectrum,
+    achieved: &crate::dsp::Spectrum,
+    band: (f64, f64),
+) -> Vec<f64> {
+    let nf = desired.f.len();
+    let outside = |f: f64| f < band.0 || f > band.1;
+    (0..desired.names.len())
+        .map(|c| {
+            let d = &desired.values[c * nf..(c + 1) * nf];
+            let a = &achieved.values[c * nf..(c + 1) * nf];
+            let total: f64 = d.iter().sum();
+            let (mut po_d, mut po_a) = (0.0, 0.0);
+            for k in 0..nf {
+                if outside(desired.f[k]) {
+                    po_d += d[k];
+                    po_a += a[k];
+                }
+            }
+            po_a / po_d.max(1e-6 * total).max(f64::MIN_POSITIVE)
+        })
+        .collect()
+}
+
 /// report.md: the η table of every iteration, the best iteration's metrics, the model, the
 /// inversion's trace, the events and the pictures with their captions.
 fn markdown(
@@ -689,6 +826,7 @@ fn markdown(
     achieved: &Signals,
     ratios: &[f64],
     usage: &[DriveUse],
+    outside: &[f64],
     pictures: &[(String, PathBuf)],
 ) -> String {
     let h = input.history;
@@ -719,6 +857,43 @@ fn markdown(
         }
         let _ = writeln!(md);
     }
+    let flagged: Vec<usize> = (0..outside.len())
+        .filter(|c| outside[*c] > OUT_OF_BAND_RATIO)
+        .collect();
+    if let (false, Some((lo, hi))) = (flagged.is_empty(), h.band) {
+        let _ = writeln!(
+            md,
+            "**Response outside the desired band** ({} – {} Hz), more than {} × the desired \
+             responses' power there — clipping, a rate limit or an excited resonance puts it \
+             into the specimen:\n",
+            fmt(lo),
+            fmt(hi),
+            fmt(OUT_OF_BAND_RATIO)
+        );
+        for c in flagged {
+            let _ = writeln!(
+                md,
+                "- ⚠ `{}`: {} × the desired power outside the band",
+                desired.names()[c],
+                fmt(outside[c])
+            );
+        }
+        let _ = writeln!(md);
+    }
+    if best.level < 1.0 {
+        let _ = writeln!(
+            md,
+            "**The best drive was played at {} % of full level**: it is not the full test.\n",
+            fmt(100.0 * best.level)
+        );
+    }
+    if best.clipped > 0 {
+        let _ = writeln!(
+            md,
+            "**The best drive was clipped**: the limits changed {} of its samples.\n",
+            best.clipped
+        );
+    }
     if h.target > 0.0 {
         let worst = best.eta.iter().fold(0.0f64, |a, v| a.max(*v));
         let _ = writeln!(
@@ -730,18 +905,24 @@ fn markdown(
         );
     }
     let _ = writeln!(md, "## η per channel per iteration (%)\n");
-    let _ = writeln!(md, "| iteration | {} |", desired.names().join(" | "));
-    let _ = writeln!(md, "|---|{}", "---|".repeat(desired.channels()));
+    let _ = writeln!(
+        md,
+        "| iteration | {} | level % | clipped samples |",
+        desired.names().join(" | ")
+    );
+    let _ = writeln!(md, "|---|{}---|---|", "---|".repeat(desired.channels()));
     for (i, it) in h.iterations.iter().enumerate() {
         let mark = if i == h.best { " (best)" } else { "" };
         let _ = writeln!(
             md,
-            "| {i}{mark} | {} |",
+            "| {i}{mark} | {} | {} | {} |",
             it.eta
                 .iter()
                 .map(|v| fmt(*v))
                 .collect::<Vec<_>>()
-                .join(" | ")
+                .join(" | "),
+            fmt(100.0 * it.level),
+            it.clipped
         );
     }
     let rms = metrics::rms_error(desired, achieved).unwrap_or_default();

@@ -4,11 +4,15 @@
 //! program's standard error goes to a log callback (the run log); a non-zero exit, a timeout, or a
 //! missing, incomplete or invalid response is an error that says which.
 //!
-//! The program runs in a process group of its own; on a timeout, or when reverso is stopped by
-//! SIGINT or SIGTERM during a play, the whole group is ended (the program and every child it
-//! started), so nothing keeps driving the rig after reverso has let go. When a run was killed
-//! during a play, the program may still finish it: a resumed run finds that play's drive file
-//! (`rig_drive_NNN`) and the program's process group (`.rig_play_NNN.pid`), waits for the group
+//! The program runs in a process group of its own; on a timeout the whole group is ended (the
+//! program and every child it started), so nothing keeps driving the rig after reverso has let
+//! go. On Ctrl-C or SIGTERM during a play (`crate::interrupt`) the program is, as the rig was
+//! configured, left to finish its play (which is then journaled) or sent SIGTERM with a grace
+//! before SIGKILL (the play is then not recorded, its response kept as `interrupted_…`, and a
+//! resumed run plays it again). The rigs of one run name their files apart (`stem`: `rig`,
+//! `rig2`, …). When a run was killed during a play, the program may still finish it: a resumed
+//! run finds that play's drive file (`rig_drive_NNN`) and the program's process group
+//! (`.rig_play_NNN.pid`), waits for the group
 //! to end, and takes the response the program wrote, so that a crash does not cost the play.
 //! Every program is started with `REVERSO_PLAY=<its response file>` in its environment, which
 //! its children inherit: a run killed in the instant between starting the program and writing
@@ -22,7 +26,6 @@ use crate::signal::Signals;
 use std::io::Read;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
-use std::sync::atomic::{AtomicI32, Ordering};
 use std::time::{Duration, Instant};
 
 /// The external-program rig.
@@ -49,10 +52,16 @@ pub struct CommandRig {
     pub log: Box<dyn Fn(&str)>,
     /// What happened besides plain plays (a killed run's play taken over).
     pub events: Vec<String>,
+    /// How this rig's exchange files begin (`rig`, then `rig2`, `rig3`… for further program
+    /// rigs of one run): `<stem>_drive_NNN`, `<stem>_response_NNN`, `.<stem>_play_NNN.pid`.
+    pub stem: String,
+    /// On Ctrl-C/SIGTERM during a play: let the program finish its play (true; the play is
+    /// journaled and the run stops after it) or stop it (false: SIGTERM to its group, SIGKILL
+    /// after `grace`; the play is not recorded and a resumed run plays it again).
+    pub finish_on_interrupt: bool,
+    /// How long a program being stopped has, after SIGTERM, before SIGKILL.
+    pub grace: Duration,
 }
-
-/// The process group of the program playing now (0: none), for the signal handler.
-static PLAYING: AtomicI32 = AtomicI32::new(0);
 
 /// Ends process group `pgid`: SIGTERM, then SIGKILL to what is left after `grace`.
 pub fn end_group(pgid: i32, grace: Duration) {
@@ -157,39 +166,15 @@ fn marked_processes(marker: &[u8]) -> Vec<u32> {
     found
 }
 
-#[cfg(unix)]
-extern "C" fn on_signal(sig: libc::c_int) {
-    let g = PLAYING.load(Ordering::SeqCst);
-    // SAFETY: kill, signal and raise are async-signal-safe.
-    unsafe {
-        if g > 0 {
-            libc::kill(-g, libc::SIGTERM);
-        }
-        libc::signal(sig, libc::SIG_DFL);
-        libc::raise(sig);
-    }
-}
-
-fn install_signal_handlers() {
-    #[cfg(unix)]
-    {
-        static ONCE: std::sync::Once = std::sync::Once::new();
-        ONCE.call_once(|| unsafe {
-            // SAFETY: the handler only calls async-signal-safe functions.
-            let h = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
-            libc::signal(libc::SIGINT, h);
-            libc::signal(libc::SIGTERM, h);
-        });
-    }
-}
-
 impl CommandRig {
     fn paths(&self, k: usize) -> (PathBuf, PathBuf, PathBuf) {
         let ext = self.format.extensions();
         (
-            self.dir.join(format!("rig_drive_{k:03}.{}", ext.0)),
-            self.dir.join(format!("rig_response_{k:03}.{}", ext.1)),
-            self.dir.join(format!(".rig_play_{k:03}.pid")),
+            self.dir
+                .join(format!("{}_drive_{k:03}.{}", self.stem, ext.0)),
+            self.dir
+                .join(format!("{}_response_{k:03}.{}", self.stem, ext.1)),
+            self.dir.join(format!(".{}_play_{k:03}.pid", self.stem)),
         )
     }
 
@@ -283,7 +268,7 @@ impl Rig for CommandRig {
             })
             .collect();
         let name = self.program.display().to_string();
-        install_signal_handlers();
+        crate::interrupt::install();
         let mut cmd = Command::new(&self.program);
         cmd.args(&args)
             .env(PLAY_ENV, marked_path(&rpath))
@@ -300,7 +285,7 @@ impl Rig for CommandRig {
             .spawn()
             .map_err(|e| RigError::new(format!("cannot start `{name}`: {e}")))?;
         let pgid = child.id() as i32;
-        PLAYING.store(pgid, Ordering::SeqCst);
+        crate::interrupt::set_playing(pgid, !self.finish_on_interrupt);
         let _ = std::fs::write(&pidfile, pgid.to_string());
         let mut stderr = child.stderr.take();
         let reader = std::thread::spawn(move || {
@@ -312,6 +297,8 @@ impl Rig for CommandRig {
         });
         let start = Instant::now();
         let mut told = 0u64;
+        // when the operator asked to stop and the program is being stopped: since when
+        let mut stopping: Option<(Instant, &'static str)> = None;
         let status = loop {
             crate::progress::waited(
                 "rig::command play (s of the drive)",
@@ -319,12 +306,28 @@ impl Rig for CommandRig {
                 drive.duration(),
                 &mut told,
             );
+            if let (Some(sig), None, false) = (
+                crate::interrupt::requested(),
+                stopping,
+                self.finish_on_interrupt,
+            ) {
+                // the handler sent SIGTERM if the group was known then; again, in case not
+                #[cfg(unix)]
+                unsafe {
+                    // SAFETY: kill(2) with a negative pid signals the process group.
+                    libc::kill(-pgid, libc::SIGTERM);
+                }
+                stopping = Some((Instant::now(), sig));
+            }
             match child.try_wait() {
                 Ok(Some(st)) => break st,
+                Ok(None) if stopping.is_some_and(|(t, _)| t.elapsed() > self.grace) => {
+                    end_group(pgid, Duration::ZERO);
+                }
                 Ok(None) if start.elapsed() > self.timeout => {
                     end_group(pgid, Duration::from_secs(2));
                     let _ = child.wait();
-                    PLAYING.store(0, Ordering::SeqCst);
+                    crate::interrupt::set_playing(0, true);
                     let _ = std::fs::remove_file(&pidfile);
                     return Err(RigError::new(format!(
                         "`{name}` did not finish within {:.1} s for play {k}; it was stopped with \
@@ -335,7 +338,7 @@ impl Rig for CommandRig {
                 Ok(None) => std::thread::sleep(Duration::from_millis(5)),
                 Err(e) => {
                     end_group(pgid, Duration::from_secs(2));
-                    PLAYING.store(0, Ordering::SeqCst);
+                    crate::interrupt::set_playing(0, true);
                     return Err(RigError::new(format!("waiting for `{name}`: {e}")));
                 }
             }
@@ -344,8 +347,27 @@ impl Rig for CommandRig {
         if group_alive(pgid) {
             end_group(pgid, Duration::from_secs(2));
         }
-        PLAYING.store(0, Ordering::SeqCst);
+        crate::interrupt::set_playing(0, true);
         let _ = std::fs::remove_file(&pidfile);
+        if let Some((_, sig)) = stopping {
+            // a play stopped part way is no play: whatever response it left is kept under a
+            // name no resumed run takes for this play's, and the play is played again
+            let kept = self.dir.join(format!(
+                "interrupted_{}",
+                rpath
+                    .file_name()
+                    .map_or_else(String::new, |n| n.to_string_lossy().to_string())
+            ));
+            let _ = std::fs::rename(&rpath, &kept);
+            let _ = std::fs::remove_file(&dpath);
+            for line in reader.join().unwrap_or_default().lines() {
+                (self.log)(line);
+            }
+            return Err(RigError::new(format!(
+                "interrupted by {sig} during play {k}: `{name}` was stopped ({status}); the play \
+                 is not recorded, and `reverso resume` plays it again"
+            )));
+        }
         let err_text = reader.join().unwrap_or_default();
         for line in err_text.lines() {
             (self.log)(line);
@@ -417,6 +439,9 @@ mod tests {
             next: 0,
             log: Box::new(|_| {}),
             events: Vec::new(),
+            stem: "rig".into(),
+            finish_on_interrupt: false,
+            grace: Duration::from_secs(2),
         };
         let drive = Signals::from_channels(10.0, vec![vec![0.0; 5]], None).unwrap();
         let e = rig.play(&drive).unwrap_err();
@@ -461,6 +486,9 @@ mod tests {
             next: 0,
             log: Box::new(|_| {}),
             events: Vec::new(),
+            stem: "rig".into(),
+            finish_on_interrupt: false,
+            grace: Duration::from_secs(2),
         };
         let x: Vec<f64> = (0..256).map(|k| (k as f64 * 0.1).sin() * 3.0).collect();
         let drive = Signals::from_channels(64.0, vec![x], None).unwrap();
@@ -511,6 +539,9 @@ mod tests {
             next: 0,
             log: Box::new(|_| {}),
             events: Vec::new(),
+            stem: "rig".into(),
+            finish_on_interrupt: false,
+            grace: Duration::from_secs(2),
         };
         let x: Vec<f64> = (0..64).map(|k| (k as f64 * 0.3).sin()).collect();
         let drive = Signals::from_channels(16.0, vec![x], None).unwrap();

@@ -269,6 +269,15 @@ impl Rig for FilesRig {
                     }
                 }
             }
+            if let Some(sig) = crate::interrupt::requested() {
+                return Err(RigError::new(format!(
+                    "interrupted by {sig} while waiting for `{}` ({missing}); the drive `{}` \
+                     stays in the outbox: once the controller has answered it, `reverso resume` \
+                     takes that response without playing the drive again",
+                    rpath.display(),
+                    dpath.display()
+                )));
+            }
             if start.elapsed() > self.timeout {
                 return Err(RigError::new(format!(
                     "no complete response `{}` after {:.1} s ({missing}); the controller must \

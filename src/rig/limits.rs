@@ -1,8 +1,12 @@
 //! Safety limits (what a rig operator sets before software may drive hydraulics): per drive
-//! channel a peak, an RMS and a rate of change, checked before every play; per response channel a
+//! channel a peak, an RMS and a rate of change — from rest to rest: the step from the rig's rest
+//! position (0) to the first sample and from the last sample back to it count like any other —
+//! checked before every play; per response channel a
 //! peak and an RMS, checked after every play. Under the "abort" policy a drive that violates a
-//! limit is refused and never reaches the rig; under "clip" it is slew-rate limited, clamped and
-//! scaled to the limits, and every change is reported as an event.
+//! limit is refused and never reaches the rig; under "clip" a drive that starts or ends away from
+//! rest is tapered in or out (a raised cosine, `taper_ends`: π·|x|/rate seconds, at least two
+//! samples), then slew-rate limited, clamped and scaled to the limits, and every change is
+//! reported as an event.
 //!
 //! `Guarded` puts limits on a rig itself, so that every play — excitation, zero drive, iteration,
 //! anything a script plays — is checked; `as_played` gives the drive exactly as a rig's limits
@@ -19,6 +23,62 @@ pub enum Policy {
     Abort,
     /// Bring it within the limits and record what was changed.
     Clip,
+}
+
+/// Tapers the start (`start`) or the end of `x` in from rest with a raised cosine,
+/// w(k) = ½ (1 − cos(π k / L)) for k = 0 … L (w = 0 at the sample next to rest): L samples, where
+/// the taper's own steepest step, π / (2L) of the largest |x| it covers, is half the rate limit's
+/// `step` — the other half is left to the drive's own changes, and `slew_limit` takes what is
+/// still too steep. L is at least 2 samples and at most half the record. Returns L.
+pub fn taper_ends(x: &mut [f64], step: f64, start: bool) -> usize {
+    let n = x.len();
+    if n < 2 || step <= 0.0 {
+        return 0;
+    }
+    let end = |k: usize| if start { k } else { n - 1 - k };
+    let hi = (n / 2).max(2);
+    let mut len = 2usize;
+    // the largest |x| under the taper decides its length: grown until it covers it
+    for _ in 0..8 {
+        let peak = (0..len.min(n)).map(|k| x[end(k)].abs()).fold(0.0, f64::max);
+        let want = ((std::f64::consts::PI * peak / step).ceil() as usize).clamp(2, hi);
+        if want <= len {
+            break;
+        }
+        len = want;
+    }
+    let len = len.min(hi);
+    for k in 0..len {
+        let w = 0.5 * (1.0 - (std::f64::consts::PI * k as f64 / len as f64).cos());
+        x[end(k)] *= w;
+    }
+    len
+}
+
+/// Limits every step of `x` to `step`, from the rig's rest position (0) before the first sample
+/// to it after the last: a forward pass from rest, then a backward pass to rest. Returns the
+/// samples changed.
+pub fn slew_limit(x: &mut [f64], step: f64) -> usize {
+    let mut changed = vec![false; x.len()];
+    let mut prev = 0.0;
+    for (k, v) in x.iter_mut().enumerate() {
+        let d = *v - prev;
+        if d.abs() > step {
+            *v = prev + step.copysign(d);
+            changed[k] = true;
+        }
+        prev = *v;
+    }
+    let mut next = 0.0;
+    for (k, v) in x.iter_mut().enumerate().rev() {
+        let d = *v - next;
+        if d.abs() > step {
+            *v = next + step.copysign(d);
+            changed[k] = true;
+        }
+        next = *v;
+    }
+    changed.iter().filter(|c| **c).count()
 }
 
 /// A limit was exceeded.
@@ -142,34 +202,78 @@ impl Limits {
             let mut y = x.to_vec();
             if let Some(r) = &rate {
                 let step = r[c] / fs;
+                let tol = step * (1.0 + 1e-12);
+                let n = y.len();
+                // from rest to rest: the rig stands at its rest position (0) before the first
+                // sample and goes back to it after the last
+                let first = y.first().copied().unwrap_or(0.0);
+                let last = y.last().copied().unwrap_or(0.0);
                 let worst = y
                     .windows(2)
                     .enumerate()
                     .map(|(k, w)| (k + 1, (w[1] - w[0]).abs()))
                     .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
-                if worst.1 > step * (1.0 + 1e-12) {
-                    match self.policy {
-                        Policy::Abort => {
-                            return Err(LimitError::Invalid(format!(
-                                "drive `{name}` changes at {} {per_s} at sample {} (t = {:.4} s), \
-                                 beyond its rate limit of {} {per_s}; the drive was not played",
-                                sig5(worst.1 * fs),
-                                worst.0,
-                                worst.0 as f64 / fs,
-                                sig5(r[c])
-                            )))
-                        }
-                        Policy::Clip => {
-                            let mut n = 0;
-                            for k in 1..y.len() {
-                                let d = y[k] - y[k - 1];
-                                if d.abs() > step {
-                                    y[k] = y[k - 1] + step.copysign(d);
-                                    n += 1;
-                                }
-                            }
+                let fix = "bring it in from rest and back (a fade, as excite::random's `fade`), \
+                           or use the \"clip\" policy, which tapers it in and out";
+                match self.policy {
+                    Policy::Abort if first.abs() > tol => {
+                        return Err(LimitError::Invalid(format!(
+                            "drive `{name}` starts at {}, away from the rig's rest position 0: \
+                             the step to its first sample is {} {per_s}, beyond its rate limit \
+                             of {} {per_s}; the drive was not played — {fix}",
+                            with_unit(first, unit),
+                            sig5(first.abs() * fs),
+                            sig5(r[c])
+                        )))
+                    }
+                    Policy::Abort if worst.1 > tol => {
+                        return Err(LimitError::Invalid(format!(
+                            "drive `{name}` changes at {} {per_s} at sample {} (t = {:.4} s), \
+                             beyond its rate limit of {} {per_s}; the drive was not played",
+                            sig5(worst.1 * fs),
+                            worst.0,
+                            worst.0 as f64 / fs,
+                            sig5(r[c])
+                        )))
+                    }
+                    Policy::Abort if last.abs() > tol => {
+                        return Err(LimitError::Invalid(format!(
+                            "drive `{name}` ends at {}, away from the rig's rest position 0: the \
+                             step back to rest after its last sample (t = {:.4} s) is {} \
+                             {per_s}, beyond its rate limit of {} {per_s}; the drive was not \
+                             played — {fix}",
+                            with_unit(last, unit),
+                            (n - 1) as f64 / fs,
+                            sig5(last.abs() * fs),
+                            sig5(r[c])
+                        )))
+                    }
+                    Policy::Abort => {}
+                    Policy::Clip => {
+                        if first.abs() > tol {
+                            let t = taper_ends(&mut y, step, true);
                             events.push(format!(
-                                "drive `{name}`: {n} samples slew-rate limited to {} {per_s}",
+                                "drive `{name}`: starts at {} away from rest; tapered in over \
+                                 {} s (raised cosine) to its rate limit of {} {per_s}",
+                                with_unit(first, unit),
+                                sig5(t as f64 / fs),
+                                sig5(r[c])
+                            ));
+                        }
+                        if last.abs() > tol {
+                            let t = taper_ends(&mut y, step, false);
+                            events.push(format!(
+                                "drive `{name}`: ends at {} away from rest; tapered out over \
+                                 {} s (raised cosine) to its rate limit of {} {per_s}",
+                                with_unit(last, unit),
+                                sig5(t as f64 / fs),
+                                sig5(r[c])
+                            ));
+                        }
+                        let k = slew_limit(&mut y, step);
+                        if k > 0 {
+                            events.push(format!(
+                                "drive `{name}`: {k} samples slew-rate limited to {} {per_s}",
                                 sig5(r[c])
                             ));
                         }
@@ -244,6 +348,43 @@ impl Limits {
             Signals::from_channel_major(fs, drive.names().to_vec(), drive.units().to_vec(), data)
                 .map_err(LimitError::from)?;
         Ok((out, events))
+    }
+
+    /// The largest factor k ≤ 1 such that k · `drive` is within these limits — peak, RMS and
+    /// rate from rest to rest all scale with k (None without limits, or when they cannot be
+    /// compared with the drive's channels). What an "abort" refusal offers as a cautious start.
+    pub fn fitting_scale(&self, drive: &Signals) -> Option<f64> {
+        if self.is_empty() {
+            return None;
+        }
+        let ch = drive.channels();
+        let peak = per_channel(&self.peak, ch, "peak").ok()?;
+        let rmsl = per_channel(&self.rms, ch, "RMS").ok()?;
+        let rate = per_channel(&self.rate, ch, "rate").ok()?;
+        let fs = drive.fs();
+        let mut k = 1.0f64;
+        let mut fit = |limit: f64, value: f64| {
+            if value > 0.0 {
+                k = k.min(limit / value);
+            }
+        };
+        for (c, x) in drive.iter_channels().enumerate() {
+            if let Some(p) = &peak {
+                fit(p[c], x.iter().fold(0.0, |a, v| a.max(v.abs())));
+            }
+            if let Some(r) = &rmsl {
+                fit(r[c], rms(x));
+            }
+            if let Some(r) = &rate {
+                let inner = x.windows(2).fold(0.0f64, |a, w| a.max((w[1] - w[0]).abs()));
+                let ends = x
+                    .first()
+                    .map_or(0.0, |v| v.abs())
+                    .max(x.last().map_or(0.0, |v| v.abs()));
+                fit(r[c], inner.max(ends) * fs);
+            }
+        }
+        Some(k.max(0.0))
     }
 
     /// Checks a response after a play: peak and RMS limits (the policy does not apply — a
@@ -454,43 +595,12 @@ pub fn as_played(rig: &dyn Rig, drive: &Signals) -> Result<(Signals, Vec<String>
     }
 }
 
-/// Puts `limits` on the rig behind `rig` itself: every handle that shares it plays through them
-/// from then on (none is left that could play unguarded). On an error the rig is as it was.
-pub fn guard(rig: &SharedRig, limits: RigLimits) -> Result<(), RigError> {
-    let old = std::mem::replace(&mut *rig.borrow_mut(), Box::new(Unplayable));
-    let inner: SharedRig = std::rc::Rc::new(std::cell::RefCell::new(old));
-    match Guarded::new(inner.clone(), limits) {
-        Ok(g) => {
-            *rig.borrow_mut() = Box::new(g);
-            Ok(())
-        }
-        Err(e) => {
-            let back = std::mem::replace(&mut *inner.borrow_mut(), Box::new(Unplayable));
-            *rig.borrow_mut() = back;
-            Err(e)
-        }
-    }
-}
-
-/// Stands in for a rig while `guard` wraps it (never played).
-struct Unplayable;
-
-impl Rig for Unplayable {
-    fn describe(&self) -> String {
-        "a rig being given its limits".into()
-    }
-    fn inputs(&self) -> usize {
-        0
-    }
-    fn outputs(&self) -> usize {
-        0
-    }
-    fn fs(&self) -> f64 {
-        1.0
-    }
-    fn play(&mut self, _: &Signals) -> Result<Signals, RigError> {
-        Err(RigError::new("a rig being given its limits cannot play"))
-    }
+/// A new rig: `rig` behind `limits`. `rig` itself is unchanged (a handle to it still plays
+/// without these limits) and both are one physical rig — the plays of either count on the same
+/// rig, so exchange files and play numbers follow on. A rig that has limits already is refused.
+pub fn guarded(rig: &SharedRig, limits: RigLimits) -> Result<SharedRig, RigError> {
+    let g = Guarded::new(rig.clone(), limits)?;
+    Ok(std::rc::Rc::new(std::cell::RefCell::new(Box::new(g))))
 }
 
 /// A rig with limits: every drive is checked (and under "clip" brought within) before it is
@@ -580,10 +690,10 @@ mod tests {
             rate: Some(vec![50.0]),
             ..Default::default()
         };
-        let ok = sig(vec![0.0, 0.3, 0.6, 0.9, 0.6]);
+        let ok = sig(vec![0.0, 0.3, 0.6, 0.9, 0.4]);
         assert_eq!(l.check_drive(&ok).unwrap().0.channel(0), ok.channel(0));
         let e = l
-            .check_drive(&sig(vec![0.0, 0.4, 0.8, 1.2]))
+            .check_drive(&sig(vec![0.0, 0.4, 0.8, 1.2, 0.8, 0.4, 0.0]))
             .unwrap_err()
             .to_string();
         assert!(
@@ -604,8 +714,11 @@ mod tests {
             .channel(0)
             .windows(2)
             .all(|w| (w[1] - w[0]).abs() <= 0.5 + 1e-12));
+        assert!(y.channel(0).last().unwrap().abs() <= 0.5 + 1e-12);
         assert!(y.channel(0).iter().all(|v| v.abs() <= 1.0));
         assert!(rms(y.channel(0)) <= 0.5 + 1e-12);
+        // tapered out (it ended at -2), slew-rate limited (which keeps it within the peak, at
+        // most 2 steps of 0.5 from rest), scaled
         assert_eq!(ev.len(), 3, "{ev:?}");
         let resp = Limits {
             peak: Some(vec![1.0]),
@@ -622,6 +735,66 @@ mod tests {
         }
         .check_drive(&ok)
         .is_err());
+    }
+
+    /// The rate limit holds from rest to rest: the step from 0 to the first sample and from the
+    /// last back to 0 count; "abort" names them, "clip" tapers the drive in and out.
+    #[test]
+    fn the_rate_limit_counts_the_steps_from_and_to_rest() {
+        let l = Limits {
+            rate: Some(vec![100.0]),
+            ..Default::default()
+        };
+        // at 100 Hz a first sample of 2.9 is a step of 290 /s from rest
+        let mut x: Vec<f64> = (0..400)
+            .map(|k| 2.9 + 0.5 * (k as f64 * 0.05).sin())
+            .collect();
+        let e = l.check_drive(&sig(x.clone())).unwrap_err().to_string();
+        assert!(
+            e.contains("starts at 2.9") && e.contains("290 units/s") && e.contains("rest"),
+            "{e}"
+        );
+        // in from rest, but left away from it
+        let ramp = taper_ends(&mut x, 1.0, true);
+        assert!(ramp >= 2 && x[0] == 0.0);
+        let e = l.check_drive(&sig(x.clone())).unwrap_err().to_string();
+        assert!(e.contains("ends at") && e.contains("back to rest"), "{e}");
+        let clip = Limits {
+            policy: Policy::Clip,
+            ..l.clone()
+        };
+        let raw: Vec<f64> = (0..400)
+            .map(|k| 2.9 + 0.5 * (k as f64 * 0.05).sin())
+            .collect();
+        let (y, ev) = clip.check_drive(&sig(raw.clone())).unwrap();
+        let y = y.channel(0);
+        let step = 1.0 + 1e-12;
+        assert!(y[0].abs() <= step && y[399].abs() <= step);
+        assert!(y.windows(2).all(|w| (w[1] - w[0]).abs() <= step));
+        assert!(ev.iter().any(|e| e.contains("tapered in over")), "{ev:?}");
+        assert!(ev.iter().any(|e| e.contains("tapered out over")), "{ev:?}");
+        // a taper, not a cut: the middle is untouched, and the ends follow a smooth ramp (no
+        // sample is left by the slew-rate limiter)
+        assert_eq!(&y[100..300], &raw[100..300]);
+        assert!(
+            !ev.iter().any(|e| e.contains("slew-rate limited")),
+            "{ev:?}"
+        );
+        // the taper is π·|x|/rate long: about 0.1 s for 3.4 at 100 /s
+        let t: f64 = ev
+            .iter()
+            .find(|e| e.contains("tapered in"))
+            .and_then(|e| e.split("over ").nth(1))
+            .and_then(|r| r.split(' ').next())
+            .and_then(|v| v.parse().ok())
+            .unwrap();
+        assert!((0.09..0.12).contains(&t), "{t}");
+        // within the limits from rest to rest: handed on as it is
+        let fine = sig(vec![0.0, 0.5, 0.9, 0.5, 0.0]);
+        assert_eq!(
+            clip.check_drive(&fine).unwrap().0.channel(0),
+            fine.channel(0)
+        );
     }
 
     /// A drive within its limits is handed on in its own buffer (no second record at lab
@@ -664,7 +837,7 @@ mod tests {
     }
 
     #[test]
-    fn guard_puts_limits_on_the_shared_rig_once() {
+    fn guarded_gives_a_new_rig_and_leaves_the_old_one() {
         let m = crate::model::StateSpace::new(
             crate::linalg::Mat::from_rows(&[vec![0.5]]).unwrap(),
             crate::linalg::Mat::from_rows(&[vec![1.0]]).unwrap(),
@@ -676,7 +849,6 @@ mod tests {
         let rig: SharedRig = std::rc::Rc::new(std::cell::RefCell::new(Box::new(
             crate::rig::LinearRig::new(m),
         )));
-        let other = rig.clone();
         let limits = |p: f64| RigLimits {
             drive: Limits {
                 peak: Some(vec![p]),
@@ -684,14 +856,18 @@ mod tests {
             },
             response: Limits::default(),
         };
-        guard(&rig, limits(1.0)).unwrap();
-        // every handle plays through the limits
-        let e = other.borrow_mut().play(&sig(vec![0.0, 1.5])).unwrap_err();
+        let tight = guarded(&rig, limits(1.0)).unwrap();
+        let loose = guarded(&rig, limits(10.0)).unwrap();
+        // each rig plays through its own limits; the one they were made from has none
+        let e = tight.borrow_mut().play(&sig(vec![0.0, 1.5])).unwrap_err();
         assert!(e.limit && e.message.contains("peak limit of 1"), "{e}");
-        // a second set is refused and the first stays in force
-        let e = guard(&rig, limits(10.0)).unwrap_err();
+        assert!(loose.borrow_mut().play(&sig(vec![0.0, 1.5])).is_ok());
+        assert!(rig.borrow().limits().is_none());
+        assert!(rig.borrow_mut().play(&sig(vec![0.0, 1.5])).is_ok());
+        // a second set on a guarded rig is refused: one set is in force
+        let Err(e) = guarded(&tight, limits(10.0)) else {
+            panic!("a second set of limits was taken");
+        };
         assert!(e.message.contains("has limits already"), "{e}");
-        assert!(other.borrow_mut().play(&sig(vec![0.0, 1.5])).is_err());
-        assert!(other.borrow_mut().play(&sig(vec![0.0, 0.5])).is_ok());
     }
 }

@@ -129,6 +129,9 @@ const ITERATE_KEYS: &[&str] = &[
     "reidentify",
     "reidentify_every",
     "q_filter",
+    "units",
+    "first_scale",
+    "ramp",
 ];
 
 /// True for a `reidentify` map that asks for a subspace model.
@@ -199,6 +202,10 @@ fn iterate_options(o: &Opts) -> RhaiResultOf<IterateOptions> {
         retries: o.int_in("retries", 0, 100)?.unwrap_or(3) as usize,
         reidentify_every: o.int_in("reidentify_every", 1, 1000)?.unwrap_or(1) as usize,
         accumulate,
+        accept_unknown_units: o.string("units", &["check", "accept_unknown"])?.as_deref()
+            == Some("accept_unknown"),
+        first_scale: o.f64_in("first_scale", 0.0, 1.0)?.unwrap_or(1.0),
+        ramp: o.one_or_many("ramp")?.unwrap_or_default(),
         reidentify: match o.get("reidentify") {
             None => None,
             Some(v) => match v.read_lock::<Map>().map(|m| m.clone()) {
@@ -323,7 +330,18 @@ fn run_iterate(
         None => String::new(),
     };
     let names = iteration_files(s, &folder, ext, io.max_iter + 1)?;
-    let h = play_iteration(s, rig, inv, desired, &io, &names)?;
+    // the desired responses in the rig's units (checked by preflight: only conversions are left)
+    let (desired, lines) = {
+        let r = rig.0.borrow();
+        err(
+            func,
+            crate::iterate::in_rig_units(&**r, desired, io.accept_unknown_units),
+        )?
+    };
+    for l in lines {
+        s.output("iterate", &l);
+    }
+    let h = play_iteration(s, rig, inv, &desired, &io, &names)?;
     told(s, &folder, ext.is_some(), &h);
     Ok(HistoryHandle(Arc::new(h)))
 }
@@ -473,7 +491,7 @@ fn run_iterate_each(
     o: Opts,
 ) -> RhaiResultOf<Array> {
     let func = "iterate_each";
-    let jobs = each_jobs(func, jobs)?;
+    let mut jobs = each_jobs(func, jobs)?;
     let threads = match o.int_in("threads", 1, 1024)? {
         Some(t) => t as usize,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -490,6 +508,17 @@ fn run_iterate_each(
                     j.name
                 ));
             }
+        }
+        // each event's desired responses in the rig's units
+        for j in jobs.iter_mut() {
+            let (d, lines) = err(
+                func,
+                crate::iterate::in_rig_units(&**r, &j.desired, io.accept_unknown_units),
+            )?;
+            for l in lines {
+                s.output(func, &format!("`{}`: {l}", j.name));
+            }
+            j.desired = d;
         }
     }
     let plays = io.max_iter + 1;
@@ -800,6 +829,9 @@ fn command_rig(s: &Rc<Session>, o: Opts) -> RhaiResultOf<RigHandle> {
     let format = exchange(&o, crate::rig::files::Exchange::Csv)?;
     let timeout =
         std::time::Duration::from_secs_f64(o.f64_in("timeout", 0.0, 86_400.0)?.unwrap_or(600.0));
+    let finish_on_interrupt =
+        o.string("on_interrupt", &["stop", "finish"])?.as_deref() == Some("finish");
+    let grace = std::time::Duration::from_secs_f64(o.f64_in("grace", 0.0, 3600.0)?.unwrap_or(10.0));
     let log_session = s.clone();
     let rig = crate::rig::command::CommandRig {
         program,
@@ -813,6 +845,9 @@ fn command_rig(s: &Rc<Session>, o: Opts) -> RhaiResultOf<RigHandle> {
         next: 0,
         log: Box::new(move |line| log_session.output("stderr", line)),
         events: Vec::new(),
+        stem: s.next_rig_stem(),
+        finish_on_interrupt,
+        grace,
     };
     Ok(RigHandle(s.new_rig(Box::new(rig))))
 }
@@ -1028,15 +1063,19 @@ assert(e.contains("no complete response") && e.contains("response_000.csv"));"#,
 
     api.doc(
         "function",
-        "rig::command(#{program, args, inputs, outputs, fs, format, timeout}) -> Rig",
+        "rig::command(#{program, args, inputs, outputs, fs, format, timeout, on_interrupt, grace}) -> Rig",
         "A rig that is an external program (a co-simulation, a controller's command-line \
          player): each play writes the drive into the run folder as `rig_drive_NNN.<ext>`, runs \
          `program` with `args` — `{drive}`, `{response}` and `{iteration}` replaced by the file \
          paths and the play number — and reads the response file it wrote. `format`: \"csv\" \
          (default), \"wav\" or \"rpc\"; `timeout` in s (default 600); `inputs` and `outputs` \
-         as for rig::files. The program runs in a process group of its own: on a timeout (or \
-         when reverso is stopped by SIGINT or SIGTERM during a play) the whole group is ended, \
-         every child it started included. Its standard error goes to the run log; a non-zero \
+         as for rig::files. The program runs in a process group of its own: on a timeout the \
+         whole group is ended, every child it started included. On Ctrl-C or SIGTERM during a \
+         play, `on_interrupt` \"stop\" (default) sends the group SIGTERM and, `grace` s later \
+         (default 10), SIGKILL — the play is not recorded and `reverso resume` plays it again; \
+         \"finish\" lets the program finish its play, which is journaled, and the run stops \
+         after it. A second rig::command of one run names its files `rig2_drive_NNN`, the \
+         third `rig3_…`, so rigs never share exchange files. Its standard error goes to the run log; a non-zero \
          exit, a timeout or a missing, incomplete or invalid response is an error. Only programs \
          granted with `--allow-exec PATH` may run.",
         r#"// without --allow-exec the program is refused, with the way to grant it
@@ -1054,7 +1093,15 @@ assert(refused);"#,
             "rig::command",
             o,
             &[
-                "program", "args", "inputs", "outputs", "fs", "format", "timeout",
+                "program",
+                "args",
+                "inputs",
+                "outputs",
+                "fs",
+                "format",
+                "timeout",
+                "on_interrupt",
+                "grace",
             ],
         )?;
         command_rig(&s, o)
@@ -1062,7 +1109,7 @@ assert(refused);"#,
 
     api.doc(
         "function",
-        "iterate(rig: Rig, inv: Inverse, desired: Signals [, #{max_iter, gain, target, band, limits, response_limits, zero_drive, retries, reidentify, reidentify_every, q_filter, files, folder}]) -> History",
+        "iterate(rig: Rig, inv: Inverse, desired: Signals [, #{max_iter, gain, target, band, limits, response_limits, zero_drive, retries, reidentify, reidentify_every, q_filter, first_scale, ramp, units, files, folder}]) -> History",
         "The drive iteration (sec. 6.4): the rig's response to a zero drive is measured first and \
          compensated (`zero_drive`, default true); iteration 0 plays the linear solution; each \
          correction plays drive + gain · inv.apply(desired − response), band-limited (`band`: \
@@ -1087,7 +1134,19 @@ assert(refused);"#,
          on how many plays. `q_filter`: the robustness filter Q of ILC, a \
          low-pass cut-off in Hz or [lo, hi] — every corrected drive becomes Q(drive + \
          correction), zero-phase, so that a band where the model's phase is wrong cannot grow \
-         (what lies outside Q is then not learned). Every drive and response is \
+         (what lies outside Q is then not learned). A cautious start, as RPC and TWR offer it: \
+         `first_scale` (e.g. 0.25) plays the linear solution at that level, towards the desired \
+         responses at that level, and `ramp` (levels for the next plays, e.g. [0.5, 0.75]; \
+         default doubling: 0.25 → 0.5 → 1) brings the drive up to full level, each correction \
+         made at full level from the play before and played at the next level; η is measured \
+         at each play's level (history.levels), the ramp's plays come before the `max_iter` \
+         corrections, and a loop that ends below full level says so and is never accepted. A \
+         drive limit that refuses a play under \"abort\" says at what scale the drive would \
+         fit, and the first_scale to start with. Units: a desired channel in a compatible unit \
+         (N against the rig's kN, µε against mε, in against mm) is converted to the rig's with \
+         a line saying so; a unit of another dimension is refused before the first play, and \
+         so is one reverso does not know unless `units: \"accept_unknown\"`. Every drive and \
+         response is \
          written into the run folder, or its sub-folder `folder`, as `iter_NN_drive` and \
          `iter_NN_response` (`files`: \"rpc\" default — RPC III by its conventions, \
          `iter_NN_drive.drv` and `iter_NN_response.rsp`, 32-bit float, with names and units —, \"wav\" (32-bit float), \"csv\" or \"none\"; the bit-exact record of every \
@@ -1286,6 +1345,41 @@ assert(h.gain()[0].len() == 0 && h.gain()[1] == [0.8]);"#,
     )
     .global("gain", |h: &mut HistoryHandle| {
         nested(h.0.iterations.iter().map(|i| i.gain.clone()))
+    });
+    api.doc(
+        "method",
+        "history.levels() -> [float]",
+        "The level each iteration was played at: 1 for the full test, below 1 for the plays of \
+         a cautious start (`first_scale`, `ramp`); η is measured against the desired responses \
+         at that level.",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
+let d = m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1}));
+let h = iterate(rig::linear(m), invert::auto(m), d, #{first_scale: 0.25, max_iter: 1, target: 0.0, files: "none"});
+// 25 %, 50 %, then the one correction of max_iter at full level
+assert(h.levels() == [0.25, 0.5, 1.0]);"#,
+    )
+    .global("levels", |h: &mut HistoryHandle| -> Array {
+        h.0.iterations
+            .iter()
+            .map(|i| Dynamic::from_float(i.level))
+            .collect()
+    });
+    api.doc(
+        "method",
+        "history.clipped() -> [int]",
+        "Per iteration, the drive samples the limits changed under the \"clip\" policy (0: \
+         played as computed). A clipped best drive is not the drive the inverse asked for: \
+         policies::accept does not accept it.",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 10);
+let d = m.simulate(excite::random(#{fs: 10, duration: 20, seed: 1, rms: 1}));
+let h = iterate(rig::linear(m).with_limits(#{drive: #{peak: 0.5}, policy: "clip"}), invert::auto(m), d, #{max_iter: 1, files: "none"});
+assert(h.clipped()[0] > 0);"#,
+    )
+    .global("clipped", |h: &mut HistoryHandle| -> Array {
+        h.0.iterations
+            .iter()
+            .map(|i| Dynamic::from_int(i.clipped as i64))
+            .collect()
     });
     api.doc(
         "method",

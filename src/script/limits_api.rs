@@ -8,7 +8,7 @@ use super::lab_api::RigHandle;
 use super::options::{as_f64, type_of, Opts};
 use super::signals_api::err;
 use super::RhaiResultOf;
-use crate::rig::limits::{as_played, guard, Limits, Policy, RigLimits};
+use crate::rig::limits::{as_played, guarded, Limits, Policy, RigLimits};
 use crate::rig::Channels;
 use crate::signal::Signals;
 use rhai::{Array, Dynamic, Map};
@@ -136,8 +136,7 @@ fn with_limits(r: &RigHandle, o: Map) -> RhaiResultOf<RigHandle> {
              rms}}",
         );
     }
-    err("rig.with_limits", guard(&r.0, limits))?;
-    Ok(r.clone())
+    err("rig.with_limits", guarded(&r.0, limits)).map(RigHandle)
 }
 
 fn strings(v: Vec<String>) -> Array {
@@ -155,9 +154,11 @@ pub fn register(api: &mut Api) {
          beyond a limit is never played (iterate stops and returns its history; a bare \
          rig.play is a script error naming the channel, sample and limit); \"clip\": it is \
          slew-rate limited, clamped and scaled to the limits, played, and what changed is \
-         reported. A response beyond its limits always stops. The limits go on the rig itself: \
-         the rig returned and every other handle to it are guarded from then on, so nothing \
-         can play around them; give all limits in one call.",
+         reported. A response beyond its limits always stops. Like every with_ method it returns \
+         a new rig and leaves the one it was called on as it was, so two campaigns in one \
+         script can play one physical rig under different limits (plays and exchange files \
+         count on, as on one rig); play the rig returned. Give all limits in one call: a rig \
+         with limits refuses more.",
         r#"let r = rig::linear(ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 100)).with_limits(#{drive: #{peak: 2.0, rate: 500}, response: #{peak: 10}});
 let ok = r.play(signals(100, [[0.0, 1.0, 1.5]]));
 let e = "";
@@ -165,12 +166,14 @@ try { r.play(signals(100, [[0.0, 1.0, 2.5]])); } catch (x) { e = x; }
 assert(e.contains("peak limit of 2") && e.contains("not played"));
 let c = rig::linear(ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 100)).with_limits(#{drive: #{peak: 2.0}, policy: "clip"});
 assert(c.within_limits(signals(100, [[0.0, 3.0]])).max_abs()[0] == 2.0);
-// the limits are on the rig itself: the handle it was made from is guarded too
+// a new rig: the one it was made from keeps no limits, and another set gives another rig
 let plain = rig::linear(ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 100));
-plain.with_limits(#{drive: #{peak: 1.0}});
+let tight = plain.with_limits(#{drive: #{peak: 1.0}});
+let loose = plain.with_limits(#{drive: #{peak: 5.0}});
 let e2 = "";
-try { plain.play(signals(100, [[0.0, 1.5]])); } catch (x) { e2 = x; }
-assert(e2.contains("peak limit of 1"));"#,
+try { tight.play(signals(100, [[0.0, 1.5]])); } catch (x) { e2 = x; }
+assert(e2.contains("peak limit of 1"));
+assert(loose.play(signals(100, [[0.0, 1.5]])).len == 2 && plain.limits.len() == 0);"#,
     )
     .global("with_limits", |r: &mut RigHandle, o: Map| with_limits(r, o));
 

@@ -165,6 +165,7 @@ pub fn run_campaign(
     let _notes = crate::progress::install_notes(Rc::new(move |what: &str, text: &str| {
         to.output("print", &format!("{what}: {text}"))
     }));
+    let armed = session.clone();
     let (engine, docs) = build_engine(session, limits, sources.clone());
     let mut scope = Scope::new();
     scope.push_constant("params", Dynamic::from(Params(Rc::new(params_map(params)))));
@@ -175,10 +176,22 @@ pub fn run_campaign(
     // a misspelt function fails here, before anything is played, not when the script reaches it
     let known = names::Known::for_script(&engine, &ast).with_docs(&docs);
     unresolved(&known, &ast, name, &sources)?;
-    engine
+    let result = engine
         .run_ast_with_scope(&mut scope, &ast)
         .map(|_| ())
-        .map_err(|e| errors::render(&e, name, &sources, limits.max_operations, Some(&known)))
+        .map_err(|e| errors::render(&e, name, &sources, limits.max_operations, Some(&known)));
+    // a campaign that stopped early: the report of what it had (report::on_error)
+    if let (Err(e), Some(p)) = (&result, armed.take_pending_report()) {
+        let why = match &e.location {
+            Some(at) => format!("{} (at {at})", e.message),
+            None => e.message.clone(),
+        };
+        match report_api::write_pending(&armed, &p, &why) {
+            Ok(md) => armed.output("report", &format!("the report of what there is: {md}")),
+            Err(m) => armed.output("report", &format!("no report of what there is: {m}")),
+        }
+    }
+    result
 }
 
 /// The calls of `ast` that resolve to nothing, as one error naming each with its place.

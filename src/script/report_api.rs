@@ -1,5 +1,6 @@
 //! Script API of the campaign report: `report::write(history, dir, #{..})` (every picture and a
-//! report.md) and `report::poles(model, path, #{..})` (one pole–zero map).
+//! report.md), `report::partial` / `report::on_error` (the report of a campaign that stops
+//! before its iteration plays) and `report::poles(model, path, #{..})` (one pole–zero map).
 
 use super::api::Api;
 use super::fail;
@@ -10,7 +11,7 @@ use super::options::Opts;
 use super::session::Session;
 use super::signals_api::err;
 use super::RhaiResultOf;
-use crate::report::summary::{write, ModelSummary, ReportInput};
+use crate::report::summary::{write, write_partial, ModelSummary, PartialInput, ReportInput};
 use crate::report::{pole_zero, PoleZero};
 use crate::signal::Signals;
 use rhai::{Array, Map};
@@ -167,7 +168,160 @@ fn report_write(s: &Session, h: &HistoryHandle, dir: &str, o: Map) -> RhaiResult
     Ok(w.markdown.display().to_string())
 }
 
+/// What a campaign has so far, for the report of a campaign that stops early.
+#[derive(Clone)]
+pub struct PendingReport {
+    /// The report folder, as the script gave it.
+    dir: String,
+    title: String,
+    step: String,
+    rig: String,
+    identification: Option<(Signals, Signals)>,
+    model: Option<Model>,
+}
+
+const PARTIAL_KEYS: &[&str] = &["title", "step", "rig", "identification", "model"];
+
+/// The options of report::partial and report::on_error.
+fn pending_of(dir: &str, o: &Opts, func: &str) -> RhaiResultOf<PendingReport> {
+    let rig = match o.get("rig") {
+        None => String::new(),
+        Some(v) => match v.clone().try_cast::<RigHandle>() {
+            Some(r) => r.0.borrow().describe(),
+            None => return fail(format!("{func}: option `rig` must be a Rig")),
+        },
+    };
+    let identification = match o.get("identification") {
+        None => None,
+        Some(v) if v.is_unit() => None,
+        Some(v) => {
+            let pair = v.read_lock::<Array>().and_then(|a| match a.as_slice() {
+                [u, y] if u.is_unit() || y.is_unit() => Some(None),
+                [u, y] => Some(Some((
+                    u.clone().try_cast::<Signals>()?,
+                    y.clone().try_cast::<Signals>()?,
+                ))),
+                _ => None,
+            });
+            match pair {
+                Some(p) => p,
+                None => {
+                    return fail(format!(
+                        "{func}: option `identification` must be [drives, responses]"
+                    ))
+                }
+            }
+        }
+    };
+    let model = match o.get("model") {
+        None => None,
+        Some(v) if v.is_unit() => None,
+        Some(v) => match v.clone().try_cast::<Model>() {
+            Some(m) => Some(m),
+            None => return fail(format!("{func}: option `model` must be a Model")),
+        },
+    };
+    Ok(PendingReport {
+        dir: dir.to_string(),
+        title: o
+            .string("title", &[])?
+            .unwrap_or_else(|| "Campaign report".into()),
+        step: o.string("step", &[])?.unwrap_or_else(|| "a step".into()),
+        rig,
+        identification,
+        model,
+    })
+}
+
+/// Writes the report of what a campaign had when it stopped (`why`); returns report.md's path.
+pub fn write_pending(s: &Session, p: &PendingReport, why: &str) -> Result<String, String> {
+    const F: &str = "report::partial";
+    let md = s
+        .resolve_write(&format!("{}/report.md", p.dir))
+        .map_err(|m| format!("{F}: {m}"))?;
+    let folder = md.parent().map(|p| p.to_path_buf()).unwrap_or_default();
+    let model = match &p.model {
+        Some(m) => Some(summary(m, F).map_err(|e| e.to_string())?),
+        None => None,
+    };
+    let input = PartialInput {
+        title: &p.title,
+        rig: &p.rig,
+        step: &p.step,
+        why,
+        model,
+        identification: p.identification.as_ref().map(|(u, y)| (u, y)),
+    };
+    let w = write_partial(&input, &folder).map_err(|e| format!("{F}: {e}"))?;
+    for f in w.pictures.iter().chain([&w.markdown]) {
+        let name = f.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        record_png(s, &format!("{}/{name}", p.dir), f);
+    }
+    Ok(w.markdown.display().to_string())
+}
+
 pub fn register(api: &mut Api, session: &Rc<Session>) {
+    api.doc(
+        "function",
+        "report::partial(dir: string, why: string [, #{title, step, rig, identification, model}]) -> string",
+        "The report of a campaign that stopped before its iteration played: `dir/report.md` \
+         says at which `step` it stopped and `why`, names the `rig`, and shows what there is — \
+         the `identification` drives and responses ([u, y]) and the `model`'s poles and zeros. \
+         Returns report.md's path. campaign::run writes it when no drive of the iteration was \
+         played.",
+        r#"let u = excite::random(#{fs: 100, duration: 4, fade: 1, seed: 1});
+let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 100);
+let md = report::partial("stopped", "the linear solution is beyond the drive limits",
+                         #{title: "Bench", step: "the iteration", identification: [u, m.simulate(u)], model: m});
+assert(io::read_text("stopped/report.md").contains("Stopped at the iteration"));"#,
+    );
+    let s = session.clone();
+    api.module_fn(
+        "report",
+        "partial",
+        move |dir: &str, why: &str, o: Map| -> RhaiResultOf<String> {
+            let o = Opts::new("report::partial", o, PARTIAL_KEYS)?;
+            let p = pending_of(dir, &o, "report::partial")?;
+            write_pending(&s, &p, why).or_else(fail)
+        },
+    );
+    api.doc(
+        "function",
+        "report::on_error(dir: string [, #{title, step, rig, identification, model}])",
+        "Arms the report of what a campaign has so far: if the run ends with an error (a failed \
+         identification or inversion, a limit, Ctrl-C) before it is disarmed, report::partial \
+         is written into `dir` with the error as its reason — the error itself goes on \
+         unchanged, with its place. Call it again as the campaign gets further (each call \
+         replaces the last); `report::on_error(\"\")` disarms it. campaign::run arms it before \
+         the excitation and disarms it once the iteration has played.",
+        r#"report::on_error("report", #{title: "Bench", step: "the identification"});
+report::on_error("");"#,
+    );
+    let s = session.clone();
+    api.module_fn("report", "on_error", move |dir: &str| -> RhaiResultOf<()> {
+        if !dir.is_empty() {
+            return fail(
+                "report::on_error: give the options too (#{title, step, ..}), or \"\" to disarm",
+            );
+        }
+        s.set_pending_report(None);
+        Ok(())
+    });
+    let s = session.clone();
+    api.module_fn(
+        "report",
+        "on_error",
+        move |dir: &str, o: Map| -> RhaiResultOf<()> {
+            let o = Opts::new("report::on_error", o, PARTIAL_KEYS)?;
+            if dir.is_empty() {
+                s.set_pending_report(None);
+                return Ok(());
+            }
+            s.set_pending_report(Some(pending_of(dir, &o, "report::on_error")?));
+            Ok(())
+        },
+    );
+
     api.doc(
         "function",
         "report::write(history: History, dir: string [, #{inverse, model, identification, b, title, damage_band, verdict, rig, limits}]) -> string",

@@ -105,6 +105,11 @@ pub struct Session {
     claimed: RefCell<Vec<String>>,
     /// The run's play journal (none outside a run: `reverso api` examples, `check`).
     journal: RefCell<Option<Rc<RefCell<Journal>>>>,
+    /// Program rigs made so far (their exchange files are named apart).
+    program_rigs: std::cell::Cell<usize>,
+    /// The report of what a campaign has so far, written if the run ends with an error
+    /// (`report::on_error`).
+    pending_report: RefCell<Option<super::report_api::PendingReport>>,
 }
 
 /// Receives `(what, done, total)`.
@@ -174,6 +179,8 @@ impl Session {
             progress_sink: RefCell::new(None),
             claimed: RefCell::new(Vec::new()),
             journal: RefCell::new(None),
+            program_rigs: std::cell::Cell::new(0),
+            pending_report: RefCell::new(None),
         })
     }
 
@@ -251,11 +258,16 @@ impl Session {
     }
 
     /// Where a write may go, whatever the path's spelling (`canonical` is canonical): inside the
-    /// run folder, or inside an --allow folder but not inside a run folder there (another run's
-    /// records are never written).
+    /// run folder, or inside an --allow folder but neither inside the campaign folder nor inside
+    /// a run folder there (another run's records are never written).
     fn writable(&self, canonical: &Path) -> bool {
         if canonical.starts_with(&self.run_dir) {
             return true;
+        }
+        // the campaign folder holds the scripts, modules and inputs later campaigns read: never
+        // written, even where an --allow folder lies inside it or around it
+        if canonical.starts_with(&self.root) {
+            return false;
         }
         let Some(base) = self.allowed.iter().find(|a| canonical.starts_with(a)) else {
             return false;
@@ -510,6 +522,28 @@ impl Session {
         self.journal.borrow().clone()
     }
 
+    /// How the next program rig's exchange files begin: `rig` for the first of the run, then
+    /// `rig2`, `rig3`… (in the order the script makes them, so a resumed run names them alike).
+    pub fn next_rig_stem(&self) -> String {
+        let n = self.program_rigs.get() + 1;
+        self.program_rigs.set(n);
+        if n == 1 {
+            "rig".into()
+        } else {
+            format!("rig{n}")
+        }
+    }
+
+    /// Arms (Some) or disarms (None) the report written if the run ends with an error.
+    pub(super) fn set_pending_report(&self, p: Option<super::report_api::PendingReport>) {
+        *self.pending_report.borrow_mut() = p;
+    }
+
+    /// The armed report, taken (it is written once).
+    pub(super) fn take_pending_report(&self) -> Option<super::report_api::PendingReport> {
+        self.pending_report.borrow_mut().take()
+    }
+
     /// A rig made by the script, its plays journaled when the run has a journal.
     pub fn new_rig(&self, rig: Box<dyn Rig>) -> SharedRig {
         let base: SharedRig = Rc::new(RefCell::new(rig));
@@ -632,5 +666,33 @@ mod tests {
             },
         );
         assert_eq!(s.resolve_read("sub/a.csv").unwrap(), w);
+    }
+
+    #[test]
+    fn the_campaign_folder_is_never_written_whatever_is_allowed() {
+        let d = tempfile::tempdir().unwrap();
+        let root = d.path().join("c");
+        let run = d.path().join("c/runs/now");
+        std::fs::create_dir_all(root.join("data")).unwrap();
+        std::fs::create_dir_all(&run).unwrap();
+        // granted: the campaign folder itself, a folder inside it, and the folder around it
+        let s = Session::new(
+            "t.rhai".into(),
+            &root,
+            &[root.clone(), root.join("data"), d.path().to_path_buf()],
+            &run,
+            Box::new(|_| {}),
+        )
+        .unwrap();
+        for target in [root.join("new_module.rhai"), root.join("data/x.csv")] {
+            let e = s.resolve_write(&target.display().to_string()).unwrap_err();
+            assert!(e.contains("campaign folder"), "{e}");
+            assert!(!target.exists());
+        }
+        // the run folder inside it, and an allowed folder beside it, are written
+        assert!(s.resolve_write("report.md").is_ok());
+        assert!(s
+            .resolve_write(&d.path().join("out.csv").display().to_string())
+            .is_ok());
     }
 }
