@@ -1395,10 +1395,7 @@ pub fn iterate(
             break;
         }
         // step "guard" (at full level: the ramp's plays go on up, each from the one before)
-        if lp.iterations[k].level < 1.0 {
-            best = k;
-            base = k;
-        } else if lp.iterations[best].level < 1.0 {
+        if lp.iterations[k].level < 1.0 || lp.iterations[best].level < 1.0 {
             best = k;
             base = k;
         } else if worst(&lp.iterations[k].eta) > worst(&lp.iterations[best].eta) {

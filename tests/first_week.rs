@@ -4,6 +4,8 @@
 //! the run folder's lock, interruption and resume behave as a lab expects — through the
 //! `reverso` binary.
 
+mod common;
+use common::{mock_controller, reverso_in as reverso};
 use reverso::io::{read_path, write_path, ReadOptions, WriteOptions};
 use reverso::signal::Signals;
 use std::path::{Path, PathBuf};
@@ -74,34 +76,6 @@ fn every_truncation_of_every_format_reverso_writes_is_refused() {
             }
         }
     }
-}
-
-fn reverso(dir: &Path, args: &[&str]) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_reverso"))
-        .args(args)
-        .current_dir(dir)
-        .env_remove("SOURCE_DATE_EPOCH")
-        .output()
-        .unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    (out.status.code().unwrap_or(-1), text)
-}
-
-fn mock_controller() -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let p = exe
-        .parent()
-        .unwrap()
-        .parent()
-        .unwrap()
-        .join("examples")
-        .join(format!("mock_controller{}", std::env::consts::EXE_SUFFIX));
-    assert!(p.is_file(), "examples/mock_controller was not built");
-    p
 }
 
 /// A program rig that takes `seconds` a play (a controller playing in real time) and logs

@@ -3,37 +3,11 @@
 //! after `kill -9` at any moment without replaying the rig, a controller's half-written response,
 //! and the same bytes from the same script.
 
+mod common;
+use common::{mock_controller, reverso_in as reverso_args};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-
-fn reverso_args(dir: &Path, args: &[&str]) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_reverso"))
-        .args(args)
-        .current_dir(dir)
-        .env_remove("SOURCE_DATE_EPOCH")
-        .output()
-        .unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    (out.status.code().unwrap_or(-1), text)
-}
-
-fn mock_controller() -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let p = exe
-        .parent()
-        .unwrap()
-        .parent()
-        .unwrap()
-        .join("examples")
-        .join(format!("mock_controller{}", std::env::consts::EXE_SUFFIX));
-    assert!(p.is_file(), "examples/mock_controller was not built");
-    p
-}
 
 /// A program rig playing suspension3 (through the example controller) that appends the SHA-256
 /// of every drive it has played to `log` once the play is complete.
@@ -188,8 +162,69 @@ assert(a.iterations == 1 && b.iterations == 1);
     assert!(run.join("iterate_2").join("iter_00_drive.drv").is_file());
 }
 
+/// The standard campaign on the recording rig in `dir`, uninterrupted: its results, the plays
+/// the rig made, and how long it took.
+fn uninterrupted(dir: &Path) -> (Results, usize, Duration) {
+    let log0 = dir.join("plays_0.log");
+    let prog = recording_rig(dir, &log0);
+    std::fs::write(dir.join("c.rhai"), campaign(&prog, "", "")).unwrap();
+    let exe = prog.to_str().unwrap().to_string();
+    let t0 = Instant::now();
+    let (code, text) = reverso_args(dir, &["run", "c.rhai", "--allow-exec", &exe]);
+    let full = t0.elapsed();
+    assert_eq!(code, 0, "{text}");
+    let reference = results(&run_dirs(dir).pop().unwrap());
+    assert_eq!(reference.0.len(), 4, "{:?}", reference.0);
+    assert!(reference.1.len() >= 8);
+    let plays0 = std::fs::read_to_string(&log0).unwrap().lines().count();
+    (reference, plays0, full)
+}
+
+/// A run that was killed and resumed ends as the uninterrupted one (`reference`: its η lines
+/// and iteration files, `plays0` plays): the same η and files bit for bit, the rig played each
+/// drive once (its `log`), and no temporary file is left anywhere in the folder.
+fn as_uninterrupted(run: &Path, log: &Path, reference: &Results, plays0: usize, what: &str) {
+    let (eta, files) = results(run);
+    assert_eq!(eta, reference.0, "{what}: η differs");
+    assert_eq!(files.len(), reference.1.len(), "{what}");
+    for ((n, a), (_, b)) in files.iter().zip(&reference.1) {
+        assert!(a == b, "{what}: {n} differs from the uninterrupted run's");
+    }
+    let played: Vec<String> = std::fs::read_to_string(log)
+        .unwrap_or_default()
+        .lines()
+        .map(String::from)
+        .collect();
+    let mut distinct = played.clone();
+    distinct.sort();
+    distinct.dedup();
+    assert_eq!(
+        played.len(),
+        distinct.len(),
+        "{what}: a drive was played twice"
+    );
+    assert_eq!(
+        played.len(),
+        plays0,
+        "{what}: the plays of the run, once each"
+    );
+    let mut stack = vec![run.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir).unwrap().flatten() {
+            let n = e.file_name().to_string_lossy().to_string();
+            assert!(!n.contains(".part"), "{what}: {} left", e.path().display());
+            if e.path().is_dir() {
+                stack.push(e.path());
+            }
+        }
+    }
+}
+
+/// The η lines of a run and its iteration files (name, and names, units and samples held).
+type Results = (Vec<String>, Vec<(String, Vec<u8>)>);
+
 /// The lines of the log and of every attempt's output that tell the result.
-fn results(run: &Path) -> (Vec<String>, Vec<(String, Vec<u8>)>) {
+fn results(run: &Path) -> Results {
     let log = std::fs::read_to_string(run.join("output.log")).unwrap();
     let mut eta: Vec<String> = log
         .lines()
@@ -229,20 +264,7 @@ fn results(run: &Path) -> (Vec<String>, Vec<(String, Vec<u8>)>) {
 #[test]
 fn killed_at_any_moment_and_resumed_a_campaign_ends_as_if_never_interrupted() {
     let d = tempfile::tempdir().unwrap();
-    // the uninterrupted run
-    let log0 = d.path().join("plays_0.log");
-    let prog = recording_rig(d.path(), &log0);
-    std::fs::write(d.path().join("c.rhai"), campaign(&prog, "", "")).unwrap();
-    let exe = prog.to_str().unwrap().to_string();
-    let t0 = Instant::now();
-    let (code, text) = reverso_args(d.path(), &["run", "c.rhai", "--allow-exec", &exe]);
-    let full = t0.elapsed();
-    assert_eq!(code, 0, "{text}");
-    let reference = run_dirs(d.path()).pop().unwrap();
-    let (eta0, files0) = results(&reference);
-    assert_eq!(eta0.len(), 4, "{eta0:?}");
-    assert!(files0.len() >= 8);
-    let plays0 = std::fs::read_to_string(&log0).unwrap().lines().count();
+    let (reference, plays0, full) = uninterrupted(d.path());
     // killed at moments spread over excitation, identification and iteration
     let kills = 10;
     for k in 0..kills {
@@ -292,36 +314,15 @@ fn killed_at_any_moment_and_resumed_a_campaign_ends_as_if_never_interrupted() {
         } else {
             assert_eq!(code, 0, "kill {k} at {at:?}: {text}");
         }
-        let (eta, files) = results(&run);
-        assert_eq!(eta, eta0, "kill {k} at {at:?}: η differs");
-        assert_eq!(files.len(), files0.len(), "kill {k}");
-        for ((n, a), (_, b)) in files.iter().zip(&files0) {
-            assert!(
-                a == b,
-                "kill {k} at {at:?}: {n} differs from the uninterrupted run's"
-            );
-        }
         let v: serde_json::Value =
             serde_json::from_slice(&std::fs::read(run.join("run.json")).unwrap()).unwrap();
         assert_eq!(v["outcome"], "passed", "kill {k}");
-        // the rig played each distinct drive once, and no more drives than the whole run
-        let played: Vec<String> = std::fs::read_to_string(&log)
-            .unwrap_or_default()
-            .lines()
-            .map(String::from)
-            .collect();
-        let mut distinct = played.clone();
-        distinct.sort();
-        distinct.dedup();
-        assert_eq!(
-            played.len(),
-            distinct.len(),
-            "kill {k} at {at:?}: a drive was played twice"
-        );
-        assert_eq!(
-            played.len(),
+        as_uninterrupted(
+            &run,
+            &log,
+            &reference,
             plays0,
-            "kill {k}: the plays of the run, once each"
+            &format!("kill {k} at {at:?}"),
         );
     }
 }
@@ -447,16 +448,7 @@ fn reverso_test_skips_a_crashed_run_folder() {
 #[test]
 fn killed_five_times_in_a_row_and_resumed_each_time_a_campaign_ends_as_if_never_interrupted() {
     let d = tempfile::tempdir().unwrap();
-    let log0 = d.path().join("plays_0.log");
-    let prog = recording_rig(d.path(), &log0);
-    std::fs::write(d.path().join("c.rhai"), campaign(&prog, "", "")).unwrap();
-    let exe = prog.to_str().unwrap().to_string();
-    let t0 = Instant::now();
-    let (code, text) = reverso_args(d.path(), &["run", "c.rhai", "--allow-exec", &exe]);
-    let full = t0.elapsed();
-    assert_eq!(code, 0, "{text}");
-    let (eta0, files0) = results(&run_dirs(d.path()).pop().unwrap());
-    let plays0 = std::fs::read_to_string(&log0).unwrap().lines().count();
+    let (reference, plays0, full) = uninterrupted(d.path());
     // a fixed stream of moments (xorshift), each within the part of the run still to go
     let mut state = 0x9e37_79b9_7f4a_7c15u64;
     let mut next = move || {
@@ -473,7 +465,7 @@ fn killed_five_times_in_a_row_and_resumed_each_time_a_campaign_ends_as_if_never_
         std::fs::write(sub.join("c.rhai"), campaign(&prog, "", "")).unwrap();
         let exe = prog.to_str().unwrap().to_string();
         let mut run: Option<PathBuf> = None;
-        for kill in 0..5 {
+        for _kill in 0..5 {
             let args: Vec<String> = match &run {
                 None => ["run", "c.rhai", "--quiet", "--allow-exec", &exe]
                     .map(String::from)
@@ -511,46 +503,6 @@ fn killed_five_times_in_a_row_and_resumed_each_time_a_campaign_ends_as_if_never_
             let (code, text) = reverso_args(&sub, &["resume", run.to_str().unwrap()]);
             assert_eq!(code, 0, "trial {trial}: {text}");
         }
-        let (eta, files) = results(&run);
-        assert_eq!(eta, eta0, "trial {trial}: η differs");
-        assert_eq!(files.len(), files0.len(), "trial {trial}");
-        for ((n, a), (_, b)) in files.iter().zip(&files0) {
-            assert!(
-                a == b,
-                "trial {trial}: {n} differs from the uninterrupted run's"
-            );
-        }
-        let played: Vec<String> = std::fs::read_to_string(&log)
-            .unwrap_or_default()
-            .lines()
-            .map(String::from)
-            .collect();
-        let mut distinct = played.clone();
-        distinct.sort();
-        distinct.dedup();
-        assert_eq!(
-            played.len(),
-            distinct.len(),
-            "trial {trial}: a drive was played twice"
-        );
-        assert_eq!(
-            played.len(),
-            plays0,
-            "trial {trial}: the plays of the run, once each"
-        );
-        let mut stack = vec![run.clone()];
-        while let Some(dir) = stack.pop() {
-            for e in std::fs::read_dir(&dir).unwrap().flatten() {
-                let n = e.file_name().to_string_lossy().to_string();
-                assert!(
-                    !n.contains(".part"),
-                    "trial {trial}: {} left",
-                    e.path().display()
-                );
-                if e.path().is_dir() {
-                    stack.push(e.path());
-                }
-            }
-        }
+        as_uninterrupted(&run, &log, &reference, plays0, &format!("trial {trial}"));
     }
 }

@@ -102,8 +102,8 @@ fn fmt(v: f64) -> String {
     super::sig3(v)
 }
 
-/// Draws every picture into `dir` (which must exist) and writes `dir/report.md`.
-pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError> {
+/// `dir/report.md`, after checking that `dir` exists and holds no report yet.
+fn report_md(dir: &Path) -> Result<PathBuf, ReportError> {
     if !dir.is_dir() {
         return Err(ReportError::Invalid(format!(
             "the report folder `{}` does not exist; create it first",
@@ -112,6 +112,12 @@ pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError
     }
     let md_path = dir.join("report.md");
     super::refuse_existing(&md_path)?;
+    Ok(md_path)
+}
+
+/// Draws every picture into `dir` (which must exist) and writes `dir/report.md`.
+pub fn write(input: &ReportInput<'_>, dir: &Path) -> Result<Written, ReportError> {
+    let md_path = report_md(dir)?;
     let h = input.history;
     let (Some(best), Some(achieved)) = (h.iterations.get(h.best), h.best_response()) else {
         return Err(ReportError::Invalid(format!(
@@ -193,14 +199,7 @@ pub struct PartialInput<'a> {
 /// that failed and its message, and the pictures of what there is — the identification drives
 /// and responses, the model's poles and zeros. Nothing already in the folder is replaced.
 pub fn write_partial(input: &PartialInput<'_>, dir: &Path) -> Result<Written, ReportError> {
-    if !dir.is_dir() {
-        return Err(ReportError::Invalid(format!(
-            "the report folder `{}` does not exist; create it first",
-            dir.display()
-        )));
-    }
-    let md_path = dir.join("report.md");
-    super::refuse_existing(&md_path)?;
+    let md_path = report_md(dir)?;
     let title = input.title;
     let mut pictures: Vec<(String, PathBuf)> = Vec::new();
     if let Some((u, y)) = input.identification {

@@ -1,6 +1,7 @@
 #![allow(dead_code)] // each test binary uses some of these
-//! What the file-format tests share: corrupting a valid file, and the reader's contract on the
-//! result (an error naming the file, or valid signals — never a panic).
+//! What the integration tests share: corrupting a valid file, and the reader's contract on the
+//! result (an error naming the file, or valid signals — never a panic); running the `reverso`
+//! binary, and the example controller a program rig plays through.
 
 use proptest::sample::Index;
 use reverso::io::{read_path, ReadOptions};
@@ -80,4 +81,34 @@ pub fn group(g: &str) -> ReadOptions {
         group: Some(g.into()),
         ..Default::default()
     }
+}
+
+/// `reverso ARGS` run in `dir` (SOURCE_DATE_EPOCH unset): its exit code, and stdout then stderr.
+pub fn reverso_in(dir: &std::path::Path, args: &[&str]) -> (i32, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_reverso"))
+        .args(args)
+        .current_dir(dir)
+        .env_remove("SOURCE_DATE_EPOCH")
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.code().unwrap_or(-1), text)
+}
+
+/// The example controller (`examples/mock_controller.rs`), built beside the tests.
+pub fn mock_controller() -> std::path::PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let p = exe
+        .parent()
+        .unwrap()
+        .parent()
+        .unwrap()
+        .join("examples")
+        .join(format!("mock_controller{}", std::env::consts::EXE_SUFFIX));
+    assert!(p.is_file(), "examples/mock_controller was not built");
+    p
 }
