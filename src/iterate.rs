@@ -190,7 +190,7 @@ impl Kept {
     pub fn load(&self) -> Result<Signals, IterateError> {
         match self {
             Kept::Held(s) => Ok(s.clone()),
-            Kept::Filed(p) if p.extension().is_some_and(|e| e == "sig") => {
+            Kept::Filed(p) if p.extension().is_some_and(|e| e == "sig" || e == "ref") => {
                 crate::rig::journal::read_signal_file(p)
                     .map(|(s, _)| s)
                     .map_err(|e| IterateError::Invalid(format!("reading a play back: {e}")))

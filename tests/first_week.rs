@@ -454,3 +454,77 @@ let y3 = b1.play(road * 0.25);
     }
     assert_eq!(plays_logged(d.path()), 3);
 }
+
+/// The rate limit counts the steps from rest and back: a drive that starts at 2.9 mm at 100 Hz
+/// is refused under "abort" at a bare play, and tapered in under "clip".
+#[test]
+fn limits_hold_from_rest_to_rest_through_the_binary() {
+    let d = tempfile::tempdir().unwrap();
+    let (code, text) = script(
+        d.path(),
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 100);
+let off = signals(100, [[2.9, 2.9, 2.9, 2.9, 2.9, 2.9, 2.9, 2.9, 2.9, 2.9, 2.9, 2.9]]);
+let strict = rig::linear(m).with_limits(#{drive: #{rate: 100}});
+let e = "";
+try { strict.play(off); } catch (x) { e = `${x}`; }
+print(e);
+assert(e.contains("starts at 2.9") && e.contains("290 units/s"));
+let soft = rig::linear(m).with_limits(#{drive: #{rate: 100}, policy: "clip"});
+let u = soft.within_limits(off);
+assert(u.max_abs()[0] <= 2.9);
+let a = u.to_array()[0];
+print(`first ${a[0]} last ${a[a.len() - 1]}`);
+"#,
+    );
+    assert_eq!(code, 0, "{text}");
+    assert!(text.contains("first 0.0 last 0.0"), "{text}");
+}
+
+/// A campaign whose identification fails still writes its report: the step that failed, its
+/// error with the user's line, the identification data; the error keeps its place.
+#[test]
+fn a_campaign_that_stops_early_writes_what_it_has() {
+    let d = tempfile::tempdir().unwrap();
+    let (code, text) = script(
+        d.path(),
+        r#"import "reverso/campaign" as campaign;
+let bench = rig::suspension3();
+let y = bench.play(excite::random(#{channels: 3, fs: 64, duration: 8, seed: 1}));
+let r = campaign::run(bench, y, #{duration: 8,
+    identify: |u, y, s| { ident::arx(u, y, #{order: 4, kind: "bogus"}) }});
+"#,
+    );
+    assert_eq!(code, 100, "{text}");
+    assert!(text.contains("--> s.rhai:5:"), "{text}");
+    let run = run_dir(d.path());
+    let md = std::fs::read_to_string(run.join("report/report.md")).unwrap();
+    assert!(
+        md.contains("**Stopped at the identification**") && md.contains("s.rhai:5"),
+        "{md}"
+    );
+    for png in ["identification_drives.png", "identification_responses.png"] {
+        assert!(run.join("report").join(png).is_file(), "{png}");
+        assert!(md.contains(png));
+    }
+}
+
+/// Whatever --allow grants, a script cannot write into its campaign folder (where the modules
+/// later campaigns import live).
+#[test]
+fn the_campaign_folder_is_never_written() {
+    let d = tempfile::tempdir().unwrap();
+    let target = d.path().canonicalize().unwrap().join("new_module.rhai");
+    std::fs::write(
+        d.path().join("w.rhai"),
+        format!(
+            "io::write_text(\"fn evil() {{}}\", \"{}\");\n",
+            target.display()
+        ),
+    )
+    .unwrap();
+    let here = d.path().to_str().unwrap().to_string();
+    let (code, text) = reverso(d.path(), &["run", "w.rhai", "--allow", &here]);
+    assert_eq!(code, 100, "{text}");
+    assert!(text.contains("campaign folder"), "{text}");
+    assert!(!target.exists());
+}

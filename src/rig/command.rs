@@ -61,6 +61,8 @@ pub struct CommandRig {
     pub finish_on_interrupt: bool,
     /// How long a program being stopped has, after SIGTERM, before SIGKILL.
     pub grace: Duration,
+    /// The response file of the last play (`Rig::recorded_response`).
+    pub last_response: Option<PathBuf>,
 }
 
 /// Ends process group `pgid`: SIGTERM, then SIGKILL to what is left after `grace`.
@@ -225,6 +227,7 @@ impl CommandRig {
         let _ = std::fs::remove_file(&pidfile);
         match taken {
             Ok((r, _)) => {
+                self.last_response = Some(rpath.clone());
                 self.events.push(format!(
                     "play {k} was under way when the earlier attempt was killed; the program \
                      finished it and its response `{}` is used (not played again)",
@@ -243,6 +246,9 @@ impl CommandRig {
 
 impl Rig for CommandRig {
     super::exchange_accessors!();
+    fn recorded_response(&self) -> Option<PathBuf> {
+        self.last_response.clone()
+    }
     fn describe(&self) -> String {
         format!(
             "program rig: `{}` {}",
@@ -251,6 +257,7 @@ impl Rig for CommandRig {
         )
     }
     fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
+        self.last_response = None;
         let (drive, k) = next_play(drive, &self.inputs, self.fs, &mut self.next)?;
         if let Some(r) = self.take_over(k, &drive)? {
             return Ok(r);
@@ -392,8 +399,12 @@ impl Rig for CommandRig {
                 rpath.display()
             )));
         }
+        self.last_response = None;
         complete_response(&rpath, self.format, &self.outputs, drive.len(), self.fs)
-            .map(|(r, _)| r)
+            .map(|(r, _)| {
+                self.last_response = Some(rpath.clone());
+                r
+            })
             .map_err(|why| {
                 RigError::new(format!(
                     "the response `{}` of `{name}` is not complete: {why}; the program must \
@@ -442,6 +453,7 @@ mod tests {
             stem: "rig".into(),
             finish_on_interrupt: false,
             grace: Duration::from_secs(2),
+            last_response: None,
         };
         let drive = Signals::from_channels(10.0, vec![vec![0.0; 5]], None).unwrap();
         let e = rig.play(&drive).unwrap_err();
@@ -489,6 +501,7 @@ mod tests {
             stem: "rig".into(),
             finish_on_interrupt: false,
             grace: Duration::from_secs(2),
+            last_response: None,
         };
         let x: Vec<f64> = (0..256).map(|k| (k as f64 * 0.1).sin() * 3.0).collect();
         let drive = Signals::from_channels(64.0, vec![x], None).unwrap();
@@ -542,6 +555,7 @@ mod tests {
             stem: "rig".into(),
             finish_on_interrupt: false,
             grace: Duration::from_secs(2),
+            last_response: None,
         };
         let x: Vec<f64> = (0..64).map(|k| (k as f64 * 0.3).sin()).collect();
         let drive = Signals::from_channels(16.0, vec![x], None).unwrap();

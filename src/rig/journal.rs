@@ -7,8 +7,12 @@
 //! for every completed play. A line cut by a crash (no newline at its end) is ignored. The drive
 //! and response of play n are kept bit-exact in `plays/play_NNN_drive.sig` and
 //! `plays/play_NNN_response.sig`: the line `REVERSO-SIGNALS 1`, one JSON line {fs, samples,
-//! names, units}, then the samples as little-endian f64, channel after channel. Both are written
-//! atomically before the journal line, so a line never names a missing or half-written file.
+//! names, units}, then the samples as little-endian f64, channel after channel. A response the
+//! rig keeps as a file of the run (a program rig's `rig_response_NNN`, `Rig::recorded_response`)
+//! is not copied: `plays/play_NNN_response.ref` references it, with the rate, names and units it
+//! was given and the SHA-256 of its encoding, so that it decodes to the response bit for bit or
+//! is refused — the play's record is kept once. All are written atomically before the journal
+//! line, so a line never names a missing or half-written file.
 //!
 //! `Journaled` wraps a rig: on a resumed run, a play whose drive is bit-identical to the
 //! recorded one at the same position returns the recorded response without touching the rig
@@ -153,10 +157,107 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Signals, JournalError> {
     decode_from(&mut r, bytes.len() as u64, path).map(|(s, _)| s)
 }
 
+/// The journal's record of a response that a rig keeps as a file of the run (a program rig's
+/// `rig_response_NNN`): that file, referenced instead of copied, with what makes its decoding
+/// the response bit for bit — the rate, names and units the rig gave it, and the SHA-256 of
+/// the response's journal encoding (`plays/play_NNN_response.ref`, JSON).
+#[derive(Debug, Serialize, Deserialize)]
+struct Reference {
+    /// The file, relative to the run folder when it lies inside it.
+    file: String,
+    /// Its size, bytes.
+    bytes: u64,
+    fs: f64,
+    names: Vec<String>,
+    units: Vec<String>,
+    /// SHA-256 of the response's journal encoding (`encode`).
+    signal_sha256: String,
+}
+
+/// Writes the reference `path` (in `dir`'s `plays/`) to `file`, which holds `sig` as read.
+fn write_reference(
+    dir: &Path,
+    path: &Path,
+    file: &Path,
+    sig: &Signals,
+) -> Result<FileDigest, JournalError> {
+    let canon = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
+    let (d, f) = (canon(dir), canon(file));
+    let shown = f
+        .strip_prefix(&d)
+        .map(|r| r.to_path_buf())
+        .unwrap_or_else(|_| f.clone());
+    let bytes = std::fs::metadata(&f)
+        .map_err(|e| JournalError::Invalid(format!("`{}`: {e}", f.display())))?
+        .len();
+    let r = Reference {
+        file: shown.display().to_string(),
+        bytes,
+        fs: sig.fs(),
+        names: sig.names().to_vec(),
+        units: sig.units().to_vec(),
+        signal_sha256: signal_sha(sig),
+    };
+    let text = serde_json::to_vec_pretty(&r).map_err(|e| JournalError::Invalid(e.to_string()))?;
+    if let Some(p) = path.parent() {
+        std::fs::create_dir_all(p)
+            .map_err(|e| JournalError::Invalid(format!("`{}`: {e}", p.display())))?;
+    }
+    if path.exists() {
+        let _ = std::fs::remove_file(path);
+    }
+    write_atomic(path, None, |w| w.write_all(&text).map_err(WriteFailure::Os))
+        .map_err(JournalError::from)
+}
+
+/// A response read back through its reference (`Reference`): the file decoded, given the rig's
+/// rate, names and units, and checked bit for bit against the recorded SHA-256.
+fn read_reference(path: &Path) -> Result<(Signals, String), JournalError> {
+    let bad = |what: String| JournalError::Invalid(format!("`{}`: {what}", path.display()));
+    let text = std::fs::read(path).map_err(|e| bad(crate::io::os_message(&e)))?;
+    let r: Reference =
+        serde_json::from_slice(&text).map_err(|e| bad(format!("not a play reference ({e})")))?;
+    // the run folder: the reference lies in its plays/
+    let run = path
+        .parent()
+        .and_then(Path::parent)
+        .unwrap_or(Path::new("."));
+    let file = if Path::new(&r.file).is_absolute() {
+        PathBuf::from(&r.file)
+    } else {
+        run.join(&r.file)
+    };
+    let (sig, digest) = crate::io::read_path(&file, &crate::io::ReadOptions::default())
+        .map_err(|e| bad(format!("the response it references: {e}")))?;
+    if digest.bytes != r.bytes {
+        return Err(bad(format!(
+            "the response `{}` it references holds {} bytes, not the {} recorded; it was \
+             changed after the play — start a new run",
+            file.display(),
+            digest.bytes,
+            r.bytes
+        )));
+    }
+    let sig = Signals::from_channel_major(r.fs, r.names, r.units, sig.data().to_vec())
+        .map_err(|e| bad(e.to_string()))?;
+    if signal_sha(&sig) != r.signal_sha256 {
+        return Err(bad(format!(
+            "the response `{}` it references does not decode to the recorded response; it was \
+             changed after the play — start a new run",
+            file.display()
+        )));
+    }
+    Ok((sig, hex(&Sha256::digest(&text))))
+}
+
 /// Reads a journal signal file: the signals and the file's SHA-256, streamed (the file is
 /// never held whole beside the samples; its size is checked against the header before the
-/// samples are allocated).
+/// samples are allocated). A `.ref` is a response referenced in the run folder (`Reference`),
+/// decoded and checked bit for bit.
 pub fn read_signal_file(path: &Path) -> Result<(Signals, String), JournalError> {
+    if path.extension().is_some_and(|e| e == "ref") {
+        return read_reference(path);
+    }
     let f = File::open(path).map_err(|e| {
         JournalError::Invalid(format!(
             "`{}`: {}",
@@ -438,9 +539,19 @@ impl Journal {
             .write_file(&drive_rel, drive)
             .map_err(|e| RigError::new(e.to_string()))?;
         let r = rig.play(drive)?;
-        let rd = self
-            .write_file(&response_rel, &r)
-            .map_err(|e| RigError::new(e.to_string()))?;
+        // a response the rig keeps as a file of the run is referenced, not copied: one record
+        let (response_rel, rd) = match rig.recorded_response() {
+            Some(file) => {
+                let rel = format!("plays/play_{n:03}_response.ref");
+                let d = write_reference(&self.dir, &self.dir.join(&rel), &file, &r);
+                (rel, d)
+            }
+            None => {
+                let d = self.write_file(&response_rel, &r);
+                (response_rel, d)
+            }
+        };
+        let rd = rd.map_err(|e| RigError::new(e.to_string()))?;
         let files = [self.dir.join(&drive_rel), self.dir.join(&response_rel)];
         self.append(&Entry::Play {
             n,
@@ -582,6 +693,81 @@ mod tests {
         let e = r.play(&drive(5.0)).unwrap_err();
         assert!(
             e.message.contains("play 1 asks for a drive that differs"),
+            "{e}"
+        );
+    }
+
+    /// A rig that writes each response into the run folder and says so, as a program rig does.
+    struct FileRig {
+        dir: PathBuf,
+        next: usize,
+        last: Option<PathBuf>,
+    }
+
+    impl Rig for FileRig {
+        fn describe(&self) -> String {
+            "file rig".into()
+        }
+        fn inputs(&self) -> usize {
+            1
+        }
+        fn outputs(&self) -> usize {
+            1
+        }
+        fn fs(&self) -> f64 {
+            10.0
+        }
+        fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
+            let p = self.dir.join(format!("rig_response_{:03}.csv", self.next));
+            self.next += 1;
+            let y = drive.scale(1.0 / 3.0).unwrap();
+            crate::io::write(&y, &p).unwrap();
+            self.last = Some(p.clone());
+            let (r, _) = crate::io::read_path(&p, &Default::default()).unwrap();
+            // the rig names and gives units to what it read
+            Ok(r.with_names(vec!["strain".into()])
+                .unwrap()
+                .with_units(vec!["µε".into()])
+                .unwrap())
+        }
+        fn recorded_response(&self) -> Option<PathBuf> {
+            self.last.clone()
+        }
+    }
+
+    /// A response the rig keeps as a file of the run is recorded once: referenced, not copied;
+    /// a resumed run reads it back bit for bit, and a changed file is refused.
+    #[test]
+    fn a_response_kept_in_the_run_folder_is_referenced_not_copied() {
+        let d = tempfile::tempdir().unwrap();
+        let drive = Signals::from_channels(10.0, vec![vec![0.1, 1.0, -0.7, 0.0]], None).unwrap();
+        let rig = || -> SharedRig {
+            Rc::new(RefCell::new(Box::new(FileRig {
+                dir: d.path().to_path_buf(),
+                next: 0,
+                last: None,
+            })))
+        };
+        let first = {
+            let j = Rc::new(RefCell::new(Journal::open(d.path()).unwrap()));
+            Journaled::new(rig(), j).play(&drive).unwrap()
+        };
+        let plays = d.path().join("plays");
+        assert!(plays.join("play_000_response.ref").is_file());
+        assert!(!plays.join("play_000_response.sig").exists());
+        assert!(plays.join("play_000_drive.sig").is_file());
+        // resumed: answered from the reference, bit for bit, names and units included
+        let j = Rc::new(RefCell::new(Journal::open(d.path()).unwrap()));
+        let again = Journaled::new(rig(), j.clone()).play(&drive).unwrap();
+        assert_eq!(j.borrow().replayed(), 1);
+        assert_eq!(encode(&again), encode(&first));
+        // the referenced file changed after the play: refused
+        std::fs::remove_file(d.path().join("rig_response_000.csv")).unwrap();
+        crate::io::write(&drive, &d.path().join("rig_response_000.csv")).unwrap();
+        let j = Rc::new(RefCell::new(Journal::open(d.path()).unwrap()));
+        let e = Journaled::new(rig(), j).play(&drive).unwrap_err();
+        assert!(
+            e.message.contains("rig_response_000.csv") && e.message.contains("changed"),
             "{e}"
         );
     }

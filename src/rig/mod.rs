@@ -105,6 +105,14 @@ pub trait Rig {
     fn replayed(&mut self, _drive: &Signals, _response: &Signals) {
         self.skip_play();
     }
+    /// The file the last play's response was read from, when the rig keeps it in the run
+    /// folder as part of the run's record (a program rig's `rig_response_NNN`): the journal
+    /// then references it by hash instead of copying it. None (the default) for a rig whose
+    /// responses are not files of the run (virtual rigs; `rig::files`, whose inbox is the
+    /// controller's).
+    fn recorded_response(&self) -> Option<std::path::PathBuf> {
+        None
+    }
     /// A copy of this rig for work that runs beside other work (the events of a schedule,
     /// each iterated on a rig of its own): the same structure, limits and transducers, its
     /// plays counted from none and its transducer noise a stream of its own, picked by
@@ -118,7 +126,7 @@ pub trait Rig {
 }
 
 /// The `Rig` methods of a wrapper that hands its channels and counts to the rig it wraps
-/// (`inner: SharedRig`): inputs, outputs, fs, channels and skip_play.
+/// (`inner: SharedRig`): inputs, outputs, fs, channels, skip_play and recorded_response.
 macro_rules! delegate_to_inner {
     () => {
         fn inputs(&self) -> usize {
@@ -138,6 +146,9 @@ macro_rules! delegate_to_inner {
         }
         fn skip_play(&mut self) {
             self.inner.borrow_mut().skip_play();
+        }
+        fn recorded_response(&self) -> Option<std::path::PathBuf> {
+            self.inner.borrow().recorded_response()
         }
         fn replayed(
             &mut self,

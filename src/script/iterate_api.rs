@@ -848,6 +848,7 @@ fn command_rig(s: &Rc<Session>, o: Opts) -> RhaiResultOf<RigHandle> {
         stem: s.next_rig_stem(),
         finish_on_interrupt,
         grace,
+        last_response: None,
     };
     Ok(RigHandle(s.new_rig(Box::new(rig))))
 }
