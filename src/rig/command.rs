@@ -249,6 +249,15 @@ impl Rig for CommandRig {
     fn recorded_response(&self) -> Option<PathBuf> {
         self.last_response.clone()
     }
+    /// CSV drives are written in shortest round-trip form: read back bit for bit.
+    fn keeps_drives(&self) -> bool {
+        self.format == Exchange::Csv
+    }
+    fn recorded_drive(&self) -> Option<PathBuf> {
+        let k = self.next.checked_sub(1)?;
+        let (drive, _, _) = self.paths(k);
+        (self.keeps_drives() && self.last_response.is_some() && drive.is_file()).then_some(drive)
+    }
     fn describe(&self) -> String {
         format!(
             "program rig: `{}` {}",

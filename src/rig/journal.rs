@@ -11,7 +11,9 @@
 //! rig keeps as a file of the run (a program rig's `rig_response_NNN`, `Rig::recorded_response`)
 //! is not copied: `plays/play_NNN_response.ref` references it, with the rate, names and units it
 //! was given and the SHA-256 of its encoding, so that it decodes to the response bit for bit or
-//! is refused — the play's record is kept once. All are written atomically before the journal
+//! is refused; so is a drive the rig writes bit for bit into the run (a program rig's CSV
+//! `rig_drive_NNN`, `Rig::keeps_drives`), as `plays/play_NNN_drive.ref` — the play's record is
+//! kept once. All are written atomically before the journal
 //! line, so a line never names a missing or half-written file.
 //!
 //! `Journaled` wraps a rig: on a resumed run, a play whose drive is bit-identical to the
@@ -535,10 +537,28 @@ impl Journal {
         }
         let drive_rel = format!("plays/play_{n:03}_drive.sig");
         let response_rel = format!("plays/play_{n:03}_response.sig");
-        let dd = self
-            .write_file(&drive_rel, drive)
-            .map_err(|e| RigError::new(e.to_string()))?;
+        let err = |e: JournalError| RigError::new(e.to_string());
+        // a drive the rig writes bit for bit into a file of the run is referenced after the
+        // play; any other is kept before it
+        let kept = if rig.keeps_drives() {
+            None
+        } else {
+            Some(self.write_file(&drive_rel, drive).map_err(err)?)
+        };
         let r = rig.play(drive)?;
+        let (drive_rel, drive_sha) = match (kept, rig.recorded_drive()) {
+            (Some(d), _) => (drive_rel, d.sha256),
+            (None, Some(file)) => {
+                let rel = format!("plays/play_{n:03}_drive.ref");
+                write_reference(&self.dir, &self.dir.join(&rel), &file, drive).map_err(err)?;
+                // the drive is compared by its encoding's hash, as a kept one is
+                (rel, signal_sha(drive))
+            }
+            (None, None) => {
+                let d = self.write_file(&drive_rel, drive).map_err(err)?;
+                (drive_rel, d.sha256)
+            }
+        };
         // a response the rig keeps as a file of the run is referenced, not copied: one record
         let (response_rel, rd) = match rig.recorded_response() {
             Some(file) => {
@@ -557,7 +577,7 @@ impl Journal {
             n,
             rig: rig.describe(),
             drive: drive_rel,
-            drive_sha256: dd.sha256,
+            drive_sha256: drive_sha,
             response: response_rel,
             response_sha256: rd.sha256,
         })
@@ -719,6 +739,10 @@ mod tests {
         }
         fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
             let p = self.dir.join(format!("rig_response_{:03}.csv", self.next));
+            let dp = self.dir.join(format!("rig_drive_{:03}.csv", self.next));
+            if !dp.exists() {
+                crate::io::write(drive, &dp).unwrap();
+            }
             self.next += 1;
             let y = drive.scale(1.0 / 3.0).unwrap();
             crate::io::write(&y, &p).unwrap();
@@ -733,10 +757,16 @@ mod tests {
         fn recorded_response(&self) -> Option<PathBuf> {
             self.last.clone()
         }
+        fn keeps_drives(&self) -> bool {
+            true
+        }
+        fn recorded_drive(&self) -> Option<PathBuf> {
+            Some(self.dir.join(format!("rig_drive_{:03}.csv", self.next - 1)))
+        }
     }
 
-    /// A response the rig keeps as a file of the run is recorded once: referenced, not copied;
-    /// a resumed run reads it back bit for bit, and a changed file is refused.
+    /// A drive and a response the rig keeps as files of the run are recorded once: referenced,
+    /// not copied; a resumed run reads them back bit for bit, and a changed file is refused.
     #[test]
     fn a_response_kept_in_the_run_folder_is_referenced_not_copied() {
         let d = tempfile::tempdir().unwrap();
@@ -755,7 +785,11 @@ mod tests {
         let plays = d.path().join("plays");
         assert!(plays.join("play_000_response.ref").is_file());
         assert!(!plays.join("play_000_response.sig").exists());
-        assert!(plays.join("play_000_drive.sig").is_file());
+        assert!(plays.join("play_000_drive.ref").is_file());
+        assert!(!plays.join("play_000_drive.sig").exists());
+        // the drive read back through its reference is the drive, bit for bit
+        let (back, _) = read_signal_file(&plays.join("play_000_drive.ref")).unwrap();
+        assert_eq!(encode(&back), encode(&drive));
         // resumed: answered from the reference, bit for bit, names and units included
         let j = Rc::new(RefCell::new(Journal::open(d.path()).unwrap()));
         let again = Journaled::new(rig(), j.clone()).play(&drive).unwrap();

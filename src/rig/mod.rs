@@ -113,6 +113,16 @@ pub trait Rig {
     fn recorded_response(&self) -> Option<std::path::PathBuf> {
         None
     }
+    /// Whether every play writes its drive, exactly as given, bit for bit into a file of the
+    /// run that `recorded_drive` names after the play (a program rig exchanging CSV): the
+    /// journal then references it instead of copying it. False by default.
+    fn keeps_drives(&self) -> bool {
+        false
+    }
+    /// The file holding the last play's drive bit for bit (see `keeps_drives`).
+    fn recorded_drive(&self) -> Option<std::path::PathBuf> {
+        None
+    }
     /// A copy of this rig for work that runs beside other work (the events of a schedule,
     /// each iterated on a rig of its own): the same structure, limits and transducers, its
     /// plays counted from none and its transducer noise a stream of its own, picked by
@@ -126,7 +136,7 @@ pub trait Rig {
 }
 
 /// The `Rig` methods of a wrapper that hands its channels and counts to the rig it wraps
-/// (`inner: SharedRig`): inputs, outputs, fs, channels, skip_play and recorded_response.
+/// (`inner: SharedRig`): inputs, outputs, fs, channels, skip_play and the recorded files.
 macro_rules! delegate_to_inner {
     () => {
         fn inputs(&self) -> usize {
@@ -149,6 +159,12 @@ macro_rules! delegate_to_inner {
         }
         fn recorded_response(&self) -> Option<std::path::PathBuf> {
             self.inner.borrow().recorded_response()
+        }
+        fn keeps_drives(&self) -> bool {
+            self.inner.borrow().keeps_drives()
+        }
+        fn recorded_drive(&self) -> Option<std::path::PathBuf> {
+            self.inner.borrow().recorded_drive()
         }
         fn replayed(
             &mut self,
