@@ -188,10 +188,12 @@ fn reidentify(ident, every, max_iter, target) {
 /// `rms_error` (%), `damage` ([lo, hi] band of the damage ratio, e.g. [0.8, 1.25]) with `b` (the
 /// Basquin exponent, default 5), `clipped` (true to accept a best drive the limits clipped;
 /// default false: "NOT accepted (drive clipped)"). A best drive below full level (a cautious
-/// start the loop did not finish) is never accepted. Returns #{passed, lines}, one line per
-/// channel and criterion.
+/// start the loop did not finish) is never accepted. A response whose power outside the
+/// correction band is more than `out_of_band` (default 10) times the desired's there is flagged
+/// with a line of its own (history.out_of_band); the flag does not fail the verdict. Returns
+/// #{passed, lines}, one line per channel and criterion.
 fn accept(h, criteria) {
-    let valid = ["eta", "rms_error", "damage", "b", "clipped"];
+    let valid = ["eta", "rms_error", "damage", "b", "clipped", "out_of_band"];
     for k in criteria.keys() {
         if !valid.contains(k) {
             throw `policies::accept: unknown criterion "${k}"; the criteria are ${valid}`;
@@ -244,6 +246,13 @@ fn accept(h, criteria) {
             let ok = r[c] >= lo && r[c] <= hi;
             passed = passed && ok;
             lines.push(`${names[c]}: damage ratio ${r[c].sig(3)} ${if ok { "within" } else { "outside" }} ${lo} … ${hi} (b = ${b})`);
+        }
+    }
+    let flag = if "out_of_band" in criteria { criteria.out_of_band } else { 10.0 };
+    let outside = h.out_of_band();
+    for c in 0..outside.len() {
+        if outside[c] > flag {
+            lines.push(`${names[c]}: flagged — ${outside[c].sig(3)} × the desired power beyond the correction band (above ${flag} ×: clipping, a rate limit or an excited resonance)`);
         }
     }
     #{passed: passed, lines: lines}

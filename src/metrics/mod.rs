@@ -150,6 +150,72 @@ pub fn psd_error(
         .collect())
 }
 
+/// The ratio above which a response's power outside its band is flagged (the report, the
+/// verdict): the achieved response holds this many times the desired responses' power there
+/// — clipping, a rate limit or an excited resonance puts it into the specimen.
+pub const OUT_OF_BAND_RATIO: f64 = 10.0;
+
+/// Per channel, the achieved PSD's power outside `band` (below its lower edge, above its upper)
+/// over the desired PSD's there — the latter at least 1e-6 of the desired's whole power, so that
+/// a desired spectrum empty outside its band does not make every ratio infinite.
+pub fn out_of_band_spectra(
+    desired: &crate::dsp::Spectrum,
+    achieved: &crate::dsp::Spectrum,
+    band: (f64, f64),
+) -> Vec<f64> {
+    let nf = desired.f.len();
+    let outside = |f: f64| f < band.0 || f > band.1;
+    (0..desired.names.len())
+        .map(|c| {
+            let d = &desired.values[c * nf..(c + 1) * nf];
+            let a = &achieved.values[c * nf..(c + 1) * nf];
+            let total: f64 = d.iter().sum();
+            let (mut po_d, mut po_a) = (0.0, 0.0);
+            for k in 0..nf {
+                if outside(desired.f[k]) {
+                    po_d += d[k];
+                    po_a += a[k];
+                }
+            }
+            po_a / po_d.max(1e-6 * total).max(f64::MIN_POSITIVE)
+        })
+        .collect()
+}
+
+/// The Welch estimate the report draws and `out_of_band` uses: Hann, half overlap, segments of
+/// 1024 samples or the longest power of two the record holds (None for a record under 16).
+pub fn report_welch(len: usize) -> Option<WelchOptions> {
+    let mut nfft = 1024usize;
+    while nfft > 16 && nfft > len {
+        nfft /= 2;
+    }
+    (len >= nfft).then_some(WelchOptions {
+        nfft,
+        overlap: 0.5,
+        window: crate::dsp::Window::Hann,
+        detrend: crate::dsp::Detrend::Mean,
+    })
+}
+
+/// `out_of_band_spectra` of the two records' PSDs (`report_welch`): per channel, how many times
+/// the desired responses' power outside `band` the achieved responses hold there.
+pub fn out_of_band(
+    desired: &Signals,
+    achieved: &Signals,
+    band: (f64, f64),
+) -> Result<Vec<f64>, MetricsError> {
+    comparable(desired, achieved)?;
+    let Some(o) = report_welch(desired.len()) else {
+        return Err(MetricsError::Invalid(format!(
+            "{} samples are too few for a PSD",
+            desired.len()
+        )));
+    };
+    let pd = psd(desired, &o).map_err(MetricsError::Invalid)?;
+    let pa = psd(achieved, &o).map_err(MetricsError::Invalid)?;
+    Ok(out_of_band_spectra(&pd, &pa, band))
+}
+
 /// Upward crossings of each level by each channel: `[channel][level]`.
 pub fn level_crossings(sig: &Signals, levels: &[f64]) -> Vec<Vec<u64>> {
     sig.iter_channels()

@@ -7,7 +7,7 @@ use super::{
     bars, curves, frequency_plot, pole_zero, time_history, time_history_with, PoleZero,
     ReportError, Series, TimeLayout,
 };
-use crate::dsp::{psd, Detrend, WelchOptions, Window};
+use crate::dsp::psd;
 use crate::invert::{Inverse, Realisation};
 use crate::iterate::History;
 use crate::linalg::Cplx;
@@ -513,23 +513,13 @@ impl Pictures<'_> {
             ..
         } = self.parts();
         let mut ratios = Vec::new();
-        let mut nfft = 1024usize;
-        while nfft > 16 && nfft > desired.len() {
-            nfft /= 2;
-        }
-        if desired.len() >= nfft {
-            let o = WelchOptions {
-                nfft,
-                overlap: 0.5,
-                window: Window::Hann,
-                detrend: Detrend::Mean,
-            };
+        if let Some(o) = metrics::report_welch(desired.len()) {
             let (pd, pa) = (
                 psd(desired, &o).map_err(ReportError::Invalid)?,
                 psd(achieved, &o).map_err(ReportError::Invalid)?,
             );
             if let Some(band) = h.band {
-                ratios = out_of_band(&pd, &pa, band);
+                ratios = metrics::out_of_band_spectra(&pd, &pa, band);
             }
             let panels = super::spectrum_panels(&[("desired", &pd), (best_label, &pa)])?;
             let p = dir.join("psd.png");
@@ -785,38 +775,6 @@ impl Pictures<'_> {
     }
 }
 
-/// The ratio above which the report flags a response's power outside the correction band: the
-/// achieved response holds this many times the desired responses' power there (clipping, a
-/// rate limit or a resonance the drive excites add it; the specimen sees it).
-pub const OUT_OF_BAND_RATIO: f64 = 10.0;
-
-/// Per channel, the achieved PSD's power outside `band` (below its lower edge, above its upper)
-/// over the desired PSD's there — the latter at least 1e-6 of the desired's whole power, so
-/// that a desired spectrum empty outside its band does not make every ratio infinite.
-pub fn out_of_band(
-    desired: &crate::dsp::Spectrum,
-    achieved: &crate::dsp::Spectrum,
-    band: (f64, f64),
-) -> Vec<f64> {
-    let nf = desired.f.len();
-    let outside = |f: f64| f < band.0 || f > band.1;
-    (0..desired.names.len())
-        .map(|c| {
-            let d = &desired.values[c * nf..(c + 1) * nf];
-            let a = &achieved.values[c * nf..(c + 1) * nf];
-            let total: f64 = d.iter().sum();
-            let (mut po_d, mut po_a) = (0.0, 0.0);
-            for k in 0..nf {
-                if outside(desired.f[k]) {
-                    po_d += d[k];
-                    po_a += a[k];
-                }
-            }
-            po_a / po_d.max(1e-6 * total).max(f64::MIN_POSITIVE)
-        })
-        .collect()
-}
-
 /// report.md: the η table of every iteration, the best iteration's metrics, the model, the
 /// inversion's trace, the events and the pictures with their captions.
 fn markdown(
@@ -857,7 +815,7 @@ fn markdown(
         let _ = writeln!(md);
     }
     let flagged: Vec<usize> = (0..outside.len())
-        .filter(|c| outside[*c] > OUT_OF_BAND_RATIO)
+        .filter(|c| outside[*c] > metrics::OUT_OF_BAND_RATIO)
         .collect();
     if let (false, Some((lo, hi))) = (flagged.is_empty(), h.band) {
         let _ = writeln!(
@@ -867,7 +825,7 @@ fn markdown(
              into the specimen:\n",
             fmt(lo),
             fmt(hi),
-            fmt(OUT_OF_BAND_RATIO)
+            fmt(metrics::OUT_OF_BAND_RATIO)
         );
         for c in flagged {
             let _ = writeln!(

@@ -1384,6 +1384,33 @@ assert(h.clipped()[0] > 0);"#,
     });
     api.doc(
         "method",
+        "history.out_of_band() -> [float]",
+        "Per response channel, how many times the desired responses' power outside the \
+         correction band (history's `band`) the best iteration's response holds there (Welch \
+         PSDs as the report draws them). The report and policies::accept flag a channel above \
+         10 × (metrics::OUT_OF_BAND_RATIO): clipping, a rate limit or an excited resonance puts \
+         that power into the specimen. Empty when the loop ran without a band or played nothing.",
+        r#"let m = ss([[0.5]], [[1.0]], [[1.0]], [[1.0]], 64);
+let d = m.simulate(excite::random(#{fs: 64, duration: 32, band: [0.5, 10], fade: 1, seed: 1}));
+let clean = iterate(rig::linear(m), invert::auto(m), d, #{max_iter: 1, band: [0, 12], files: "none"});
+assert(clean.out_of_band()[0] < 2.0);
+let cut = iterate(rig::linear(m).with_limits(#{drive: #{peak: 0.3}, policy: "clip"}), invert::auto(m), d,
+                  #{max_iter: 1, band: [0, 12], files: "none"});
+assert(cut.out_of_band()[0] > 10.0);"#,
+    )
+    .global("out_of_band", |h: &mut HistoryHandle| -> RhaiResultOf<Array> {
+        let (Some(band), false) = (h.0.band, h.0.iterations.is_empty()) else {
+            return Ok(Array::new());
+        };
+        let best = err("history.out_of_band", h.0.response(h.0.best))?;
+        err(
+            "history.out_of_band",
+            crate::metrics::out_of_band(&h.0.desired, &best, band),
+        )
+        .map(|v| v.into_iter().map(Dynamic::from_float).collect())
+    });
+    api.doc(
+        "method",
         "history.zero_response() -> Signals",
         "The rig's response to a zero drive, measured before the linear solution (sec. 6.4.1); \
          an error when the iteration ran with `zero_drive: false`.",
