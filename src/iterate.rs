@@ -598,6 +598,36 @@ pub fn in_rig_units(
     desired: &Signals,
     accept_unknown: bool,
 ) -> Result<(Signals, Vec<String>), IterateError> {
+    let (scales, lines) = unit_scales(rig, desired, accept_unknown)?;
+    if scales.is_empty() {
+        return Ok((desired.clone(), lines));
+    }
+    let mut units = desired.units().to_vec();
+    for (c, _, u) in &scales {
+        units[*c] = u.clone();
+    }
+    let sig = desired
+        .clone()
+        .edit_channels(|c, x| {
+            if let Some((_, k, _)) = scales.iter().find(|(s, _, _)| *s == c) {
+                x.iter_mut().for_each(|v| *v *= k);
+            }
+        })
+        .with_units(units)
+        .map_err(IterateError::from)?;
+    Ok((sig, lines))
+}
+
+/// A desired channel to convert: its index, the factor, the rig's unit.
+type UnitScale = (usize, f64, String);
+
+/// `in_rig_units`' checks without the conversion: per channel to convert, its index, factor and
+/// the rig's unit; and the lines. What preflight runs, so that no record is copied to check it.
+fn unit_scales(
+    rig: &dyn Rig,
+    desired: &Signals,
+    accept_unknown: bool,
+) -> Result<(Vec<UnitScale>, Vec<String>), IterateError> {
     use crate::units::{conversion, Conversion};
     let out = rig.output_channels();
     let mut scales = Vec::new();
@@ -610,7 +640,7 @@ pub fn in_rig_units(
         match conversion(unit, rig_unit) {
             Conversion::Same => {}
             Conversion::Scale(k) => {
-                scales.push((c, k));
+                scales.push((c, k, rig_unit.clone()));
                 lines.push(format!(
                     "desired `{name}` converted from {unit} to the rig's {rig_unit} (× {})",
                     crate::rig::limits::sig5(k)
@@ -639,26 +669,7 @@ pub fn in_rig_units(
             )),
         }
     }
-    if scales.is_empty() {
-        return Ok((desired.clone(), lines));
-    }
-    let mut data = desired.data().to_vec();
-    let n = desired.len();
-    for (c, k) in scales {
-        data[c * n..(c + 1) * n].iter_mut().for_each(|v| *v *= k);
-    }
-    let mut units = desired.units().to_vec();
-    for (c, u) in units.iter_mut().enumerate() {
-        if let Some(r) = out.units.get(c).filter(|r| !r.is_empty()) {
-            if matches!(conversion(u, r), Conversion::Scale(_)) {
-                *u = r.clone();
-            }
-        }
-    }
-    let sig = Signals::from_channel_major(desired.fs(), desired.names().to_vec(), units, data)
-        .map_err(IterateError::from)?
-        .with_meta(desired.meta().to_vec());
-    Ok((sig, lines))
+    Ok((scales, lines))
 }
 
 /// Everything `iterate` can know before its first play, checked: the desired responses against
@@ -710,7 +721,7 @@ pub fn preflight_rig(
     o: &IterateOptions,
 ) -> Result<Vec<f64>, IterateError> {
     check_desired(rig, desired)?;
-    in_rig_units(rig, desired, o.accept_unknown_units)?;
+    unit_scales(rig, desired, o.accept_unknown_units)?;
     if !(o.first_scale > 0.0 && o.first_scale <= 1.0) {
         return Err(IterateError::Invalid(format!(
             "first_scale {} must lie in (0, 1]: the level of the first play (0.25 plays the \

@@ -180,6 +180,17 @@ fn uninterrupted(dir: &Path) -> (Results, usize, Duration) {
     (reference, plays0, full)
 }
 
+/// A folder `sub` of its own holding the standard campaign on a recording rig that logs to its
+/// `plays.log`: the folder, the log, and the program to grant.
+fn fresh_campaign(sub: &Path) -> (PathBuf, PathBuf, String) {
+    std::fs::create_dir(sub).unwrap();
+    let log = sub.join("plays.log");
+    let prog = recording_rig(sub, &log);
+    std::fs::write(sub.join("c.rhai"), campaign(&prog, "", "")).unwrap();
+    let exe = prog.to_str().unwrap().to_string();
+    (sub.to_path_buf(), log, exe)
+}
+
 /// A run that was killed and resumed ends as the uninterrupted one (`reference`: its η lines
 /// and iteration files, `plays0` plays): the same η and files bit for bit, the rig played each
 /// drive once (its `log`), and no temporary file is left anywhere in the folder.
@@ -268,12 +279,7 @@ fn killed_at_any_moment_and_resumed_a_campaign_ends_as_if_never_interrupted() {
     // killed at moments spread over excitation, identification and iteration
     let kills = 10;
     for k in 0..kills {
-        let sub = d.path().join(format!("k{k}"));
-        std::fs::create_dir(&sub).unwrap();
-        let log = sub.join("plays.log");
-        let prog = recording_rig(&sub, &log);
-        std::fs::write(sub.join("c.rhai"), campaign(&prog, "", "")).unwrap();
-        let exe = prog.to_str().unwrap().to_string();
+        let (sub, log, exe) = fresh_campaign(&d.path().join(format!("k{k}")));
         let at = full.mul_f64((k as f64 + 0.5) / kills as f64 * 0.9);
         let mut child = Command::new(env!("CARGO_BIN_EXE_reverso"))
             .args(["run", "c.rhai", "--quiet", "--allow-exec", &exe])
@@ -458,12 +464,7 @@ fn killed_five_times_in_a_row_and_resumed_each_time_a_campaign_ends_as_if_never_
         (state >> 11) as f64 / (1u64 << 53) as f64
     };
     for trial in 0..3 {
-        let sub = d.path().join(format!("t{trial}"));
-        std::fs::create_dir(&sub).unwrap();
-        let log = sub.join("plays.log");
-        let prog = recording_rig(&sub, &log);
-        std::fs::write(sub.join("c.rhai"), campaign(&prog, "", "")).unwrap();
-        let exe = prog.to_str().unwrap().to_string();
+        let (sub, log, exe) = fresh_campaign(&d.path().join(format!("t{trial}")));
         let mut run: Option<PathBuf> = None;
         for _kill in 0..5 {
             let args: Vec<String> = match &run {

@@ -203,21 +203,7 @@ pub fn write_partial(input: &PartialInput<'_>, dir: &Path) -> Result<Written, Re
     let title = input.title;
     let mut pictures: Vec<(String, PathBuf)> = Vec::new();
     if let Some((u, y)) = input.identification {
-        for (sig, what, file) in [
-            (u, "drives", "identification_drives.png"),
-            (y, "responses", "identification_responses.png"),
-        ] {
-            let p = dir.join(file);
-            time_history(
-                &[Series {
-                    label: what,
-                    signals: sig,
-                }],
-                &format!("{title}: identification {what}"),
-                &p,
-            )?;
-            pictures.push((format!("The identification {what}"), p));
-        }
+        identification_pictures(title, dir, u, y, &mut pictures)?;
     }
     if let Some(m) = &input.model {
         let p = dir.join("poles.png");
@@ -254,11 +240,7 @@ pub fn write_partial(input: &PartialInput<'_>, dir: &Path) -> Result<Written, Re
         let _ = writeln!(md, "## Model\n\n{}\n", m.description);
     }
     if !pictures.is_empty() {
-        let _ = writeln!(md, "## Pictures\n");
-        for (caption, p) in &pictures {
-            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
-            let _ = writeln!(md, "### {caption}\n\n![{caption}]({name})\n");
-        }
+        picture_section(&mut md, &pictures);
     }
     crate::io::write_atomic(&md_path, None, |w| Ok(w.write_all(md.as_bytes())?))?;
     Ok(Written {
@@ -755,23 +737,45 @@ impl Pictures<'_> {
             ..
         } = self.parts();
         if let Some((u, y)) = input.identification {
-            for (s, name, what) in [
-                (u, "identification_drives.png", "drives"),
-                (y, "identification_responses.png", "responses"),
-            ] {
-                let p = dir.join(name);
-                time_history(
-                    &[Series {
-                        label: what,
-                        signals: s,
-                    }],
-                    &format!("{title}: identification {what}"),
-                    &p,
-                )?;
-                pictures.push((format!("Identification {what}"), p));
-            }
+            identification_pictures(title, dir, u, y, pictures)?;
         }
         Ok(())
+    }
+}
+
+/// The identification drives `u` and responses `y`, a picture each in `dir`, listed in
+/// `pictures`.
+fn identification_pictures(
+    title: &str,
+    dir: &Path,
+    u: &Signals,
+    y: &Signals,
+    pictures: &mut Vec<(String, PathBuf)>,
+) -> Result<(), ReportError> {
+    for (s, name, what) in [
+        (u, "identification_drives.png", "drives"),
+        (y, "identification_responses.png", "responses"),
+    ] {
+        let p = dir.join(name);
+        time_history(
+            &[Series {
+                label: what,
+                signals: s,
+            }],
+            &format!("{title}: identification {what}"),
+            &p,
+        )?;
+        pictures.push((format!("Identification {what}"), p));
+    }
+    Ok(())
+}
+
+/// The `## Pictures` section of a report.md: each picture under its caption.
+fn picture_section(md: &mut String, pictures: &[(String, PathBuf)]) {
+    let _ = writeln!(md, "\n## Pictures\n");
+    for (caption, p) in pictures {
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        let _ = writeln!(md, "### {caption}\n\n![{caption}]({name})\n");
     }
 }
 
@@ -923,11 +927,7 @@ fn markdown(
             let _ = writeln!(md, "- {e}");
         }
     }
-    let _ = writeln!(md, "\n## Pictures\n");
-    for (caption, p) in pictures {
-        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
-        let _ = writeln!(md, "### {caption}\n\n![{caption}]({name})\n");
-    }
+    picture_section(&mut md, pictures);
     md
 }
 

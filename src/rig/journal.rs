@@ -240,8 +240,15 @@ fn read_reference(path: &Path) -> Result<(Signals, String), JournalError> {
             r.bytes
         )));
     }
-    let sig = Signals::from_channel_major(r.fs, r.names, r.units, sig.data().to_vec())
-        .map_err(|e| bad(e.to_string()))?;
+    // the rig's names and units on the decoded samples (no copy of them); the rate as given
+    let named = sig
+        .with_names(r.names.clone())
+        .and_then(|s| s.with_units(r.units.clone()));
+    let sig = match named {
+        Ok(s) if s.fs() == r.fs => s,
+        _ => Signals::from_channel_major(r.fs, r.names, r.units, sig.data().to_vec())
+            .map_err(|e| bad(e.to_string()))?,
+    };
     if signal_sha(&sig) != r.signal_sha256 {
         return Err(bad(format!(
             "the response `{}` it references does not decode to the recorded response; it was \

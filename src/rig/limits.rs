@@ -250,25 +250,19 @@ impl Limits {
                     }
                     Policy::Abort => {}
                     Policy::Clip => {
-                        if first.abs() > tol {
-                            let t = taper_ends(&mut y, step, true);
-                            events.push(format!(
-                                "drive `{name}`: starts at {} away from rest; tapered in over \
-                                 {} s (raised cosine) to its rate limit of {} {per_s}",
-                                with_unit(first, unit),
-                                sig5(t as f64 / fs),
-                                sig5(r[c])
-                            ));
-                        }
-                        if last.abs() > tol {
-                            let t = taper_ends(&mut y, step, false);
-                            events.push(format!(
-                                "drive `{name}`: ends at {} away from rest; tapered out over \
-                                 {} s (raised cosine) to its rate limit of {} {per_s}",
-                                with_unit(last, unit),
-                                sig5(t as f64 / fs),
-                                sig5(r[c])
-                            ));
+                        for (start, at, end, way) in
+                            [(true, first, "starts", "in"), (false, last, "ends", "out")]
+                        {
+                            if at.abs() > tol {
+                                let t = taper_ends(&mut y, step, start);
+                                events.push(format!(
+                                    "drive `{name}`: {end} at {} away from rest; tapered {way} \
+                                     over {} s (raised cosine) to its rate limit of {} {per_s}",
+                                    with_unit(at, unit),
+                                    sig5(t as f64 / fs),
+                                    sig5(r[c])
+                                ));
+                            }
                         }
                         let k = slew_limit(&mut y, step);
                         if k > 0 {
