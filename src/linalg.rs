@@ -115,12 +115,40 @@ impl Mat {
         Ok(from_faer(p.as_ref()))
     }
 
-    /// The matrix exponential `e^A` (Padé approximation with scaling and squaring).
+    /// The 1-norm: the largest sum of absolute values of a column.
+    pub fn norm1(&self) -> f64 {
+        (0..self.cols)
+            .map(|j| (0..self.rows).map(|i| self.get(i, j).abs()).sum::<f64>())
+            .fold(0.0, f64::max)
+    }
+
+    /// The matrix exponential `e^A` (Padé approximation of degree 13 with scaling and squaring,
+    /// Higham 2005, nalgebra's implementation). Bounded: an argument with a non-finite entry, or
+    /// one whose 1-norm would need more than `EXPM_MAX_SQUARINGS` squarings (‖A‖₁ above
+    /// 4.25·2⁴⁰ ≈ 4.7e12), is refused before any work — nalgebra takes the number of squarings
+    /// from the norm, and an infinite or absurd norm made it loop (practically) forever.
     pub fn expm(&self) -> Result<Mat, LinalgError> {
         if self.rows != self.cols {
             return Err(LinalgError::Invalid(format!(
                 "the matrix exponential needs a square matrix, not {}×{}",
                 self.rows, self.cols
+            )));
+        }
+        if let Some(k) = self.data.iter().position(|v| !v.is_finite()) {
+            return Err(LinalgError::Invalid(format!(
+                "the matrix exponential's argument holds {} at row {}, column {}",
+                self.data[k],
+                k / self.cols + 1,
+                k % self.cols + 1
+            )));
+        }
+        let squarings = expm_squarings(self);
+        if squarings > EXPM_MAX_SQUARINGS {
+            return Err(LinalgError::Invalid(format!(
+                "the matrix exponential's argument has the 1-norm {:e}, which would need {squarings} \
+                 squarings (at most {EXPM_MAX_SQUARINGS} are allowed: beyond them rounding \
+                 swamps the result, and the squarings' count grows without bound with the norm)",
+                self.norm1()
             )));
         }
         let m = nalgebra::DMatrix::from_row_slice(self.rows, self.cols, &self.data);
@@ -138,6 +166,22 @@ impl Mat {
             ));
         }
         Ok(out)
+    }
+}
+
+/// The most squarings `Mat::expm` performs. Each squaring doubles the relative rounding error
+/// of the Padé approximant; 40 of them (a factor 1e12) are far beyond any physical
+/// discretisation (‖A·T‖₁ ≈ 4.7e12 means dynamics ~1e12 times faster than the sampling).
+pub const EXPM_MAX_SQUARINGS: u32 = 40;
+
+/// The squarings that scaling and squaring needs for `a`: ⌈log₂(‖A‖₁ / θ₁₃)⌉, θ₁₃ = 4.25 (the
+/// bound of the degree-13 Padé approximant), 0 below it.
+fn expm_squarings(a: &Mat) -> u32 {
+    let r = a.norm1() / 4.25;
+    if r <= 1.0 {
+        0
+    } else {
+        r.log2().ceil().min(u32::MAX as f64) as u32
     }
 }
 
@@ -770,5 +814,48 @@ mod tests {
         )
         .is_none());
         assert!(a.mul(&Mat::zeros(3, 1)).is_err());
+    }
+
+    #[test]
+    fn the_exponential_refuses_arguments_that_need_unbounded_work() {
+        // nalgebra's squarings grow with log₂ of the norm: an infinite entry made it loop for
+        // 2⁶⁴ squarings. Refused at once, naming the entry or the norm.
+        // (`from_rows` refuses non-finite entries; arithmetic such as A·T can still make them)
+        let mut m = Mat::zeros(2, 2);
+        m.set(0, 1, f64::INFINITY);
+        let e = m.expm().unwrap_err().to_string();
+        assert!(e.contains("inf at row 1, column 2"), "{e}");
+        m.set(0, 1, f64::NAN);
+        let e = m.expm().unwrap_err().to_string();
+        assert!(e.contains("NaN"), "{e}");
+        // finite entries whose norm overflows
+        let e = Mat::from_rows(&[vec![1.7e308], vec![1.7e308]])
+            .unwrap()
+            .expm()
+            .unwrap_err();
+        assert!(e.to_string().contains("square"), "{e}");
+        let e = Mat::from_rows(&[vec![1.7e308, 0.0], vec![1.7e308, 0.0]])
+            .unwrap()
+            .expm()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("1-norm inf") && e.contains("4294967295 squarings"),
+            "{e}"
+        );
+        let big = Mat::from_rows(&[vec![-1e300, 0.0], vec![1e300, -1e300]]).unwrap();
+        let e = big.expm().unwrap_err().to_string();
+        assert!(e.contains("would need 996 squarings"), "{e}");
+        // below the bound it still works: a stiff but stable argument, its fast part decayed
+        // to 0 and its slow part right to the 2³⁸·ε ≈ 3e-5 that 38 squarings leave
+        let stiff = Mat::from_rows(&[vec![-1e12, 0.0], vec![0.0, -1.0]]).unwrap();
+        assert_eq!(expm_squarings(&stiff), 38);
+        let r = stiff.expm().unwrap();
+        assert!(r.get(0, 0).abs() < 1e-12, "{}", r.get(0, 0));
+        assert!(
+            (r.get(1, 1) / (-1f64).exp() - 1.0).abs() < 1e-4,
+            "{}",
+            r.get(1, 1)
+        );
     }
 }

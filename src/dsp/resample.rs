@@ -47,7 +47,12 @@ fn bessel_i0(x: f64) -> f64 {
     sum
 }
 
-/// The anti-alias filter for `p/q`, gain `p` in its pass band.
+/// The anti-alias filter for `p/q`: the windowed sinc scaled so that its taps sum to exactly `p`
+/// (unit gain at 0 Hz after the up-sampling by `p`), as `scipy.signal.firwin` scales it before
+/// `resample_poly` multiplies by `p`. Unscaled, the truncated sinc sums to 0.99936 p at 3/4 and
+/// every resampled record lost 0.064 % of its level. Each of the `p` polyphase branches on its
+/// own sums to 1 only within the window's stop-band leakage (±5.2e-4 at 2/1, the same as
+/// scipy's): a constant up-sampled by 2 alternates 1.00052 / 0.99948 about its exact mean.
 pub fn design(p: usize, q: usize) -> Vec<f64> {
     let m = p.max(q);
     let half = 10 * m;
@@ -55,7 +60,7 @@ pub fn design(p: usize, q: usize) -> Vec<f64> {
     let fc = 1.0 / m as f64; // fraction of the up-sampled Nyquist frequency
     let beta = 5.0;
     let i0b = bessel_i0(beta);
-    (0..n)
+    let mut h: Vec<f64> = (0..n)
         .map(|i| {
             let t = i as f64 - half as f64;
             let sinc = if t == 0.0 {
@@ -65,9 +70,14 @@ pub fn design(p: usize, q: usize) -> Vec<f64> {
             };
             let r = t / half as f64;
             let w = bessel_i0(beta * (1.0 - r * r).max(0.0).sqrt()) / i0b;
-            sinc * w * p as f64
+            sinc * w
         })
-        .collect()
+        .collect();
+    let sum: f64 = h.iter().sum();
+    for v in &mut h {
+        *v = *v / sum * p as f64;
+    }
+    h
 }
 
 /// Resamples one channel by `p/q`; the output has `ceil(len · p / q)` samples.
@@ -161,6 +171,67 @@ mod tests {
         assert_eq!(ratio(256.0, 1024.0).unwrap(), (4, 1));
         assert_eq!(ratio(44100.0, 48000.0).unwrap(), (160, 147));
         assert!(ratio(1.0, std::f64::consts::PI).is_err());
+    }
+
+    /// scipy.signal.resample_poly's outputs (tests/fixtures/resample/make_resample.py) for the
+    /// ratios 3/4, 125/128, 2/1 and 333/1024, on a constant and on a sum of tones: the same
+    /// filter, scaling and zero padding, so every output sample agrees to rounding (1e-12) — the
+    /// ends included — and a constant keeps its level (mean over the interior 1 to 1e-12).
+    #[test]
+    fn agrees_with_scipy_resample_poly() {
+        let table = include_str!("../../tests/fixtures/resample/resample_poly.csv");
+        let input = |kind: &str| -> Vec<f64> {
+            (0..256)
+                .map(|k| {
+                    let k = k as f64;
+                    match kind {
+                        "const" => 1.0,
+                        _ => {
+                            0.7 + (2.0 * PI * 0.05 * k).sin()
+                                + 0.3 * (2.0 * PI * 0.17 * k + 0.4).cos()
+                        }
+                    }
+                })
+                .collect()
+        };
+        let mut checked = 0;
+        for (p, q) in [(3, 4), (125, 128), (2, 1), (333, 1024)] {
+            let h = design(p, q);
+            for kind in ["const", "tone"] {
+                let want: Vec<f64> = table
+                    .lines()
+                    .skip(1)
+                    .filter(|l| l.starts_with(&format!("{p},{q},{kind},")))
+                    .map(|l| l.rsplit(',').next().unwrap().parse().unwrap())
+                    .collect();
+                let y = resample(&input(kind), p, q, &h);
+                assert_eq!(y.len(), want.len(), "{p}/{q} {kind}");
+                for (i, (a, b)) in y.iter().zip(&want).enumerate() {
+                    assert!(
+                        (a - b).abs() < 1e-12,
+                        "{p}/{q} {kind} [{i}]: {a} vs scipy {b}"
+                    );
+                    checked += 1;
+                }
+                if kind == "const" && y.len() - 2 * y.len() / 4 >= p / gcd(p, q) {
+                    // the interior, a whole number of polyphase periods: level exactly 1
+                    let edge = y.len() / 4;
+                    let period = p / gcd(p, q);
+                    let n = (y.len() - 2 * edge) / period * period;
+                    let mean = y[edge..edge + n].iter().sum::<f64>() / n as f64;
+                    assert!((mean - 1.0).abs() < 1e-12, "{p}/{q}: interior mean {mean}");
+                }
+            }
+        }
+        assert_eq!(checked, 2 * (192 + 250 + 512 + 84));
+    }
+
+    fn gcd(a: usize, b: usize) -> usize {
+        if b == 0 {
+            a
+        } else {
+            gcd(b, a % b)
+        }
     }
 
     #[test]

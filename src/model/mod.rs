@@ -283,7 +283,13 @@ impl StateSpace {
                 aug.set(i, n + j, b.get(i, j) * t);
             }
         }
-        let e = aug.expm()?;
+        let e = aug.expm().map_err(|e| {
+            ModelError::Linalg(LinalgError::Invalid(format!(
+                "the zero-order-hold discretisation at {fs} Hz failed: {e}; [A, B]·T with T = \
+                 1/fs must be of moderate size — the model's fastest dynamics are far faster than \
+                 the sampling, or A and B are in the wrong units: raise fs, or check the units"
+            )))
+        })?;
         let mut phi = Mat::zeros(n, n);
         let mut gamma = Mat::zeros(n, m);
         for i in 0..n {

@@ -495,7 +495,12 @@ pub fn mck(
             d = ms.clone();
         }
     }
-    let sys = StateSpace::c2d(&a, &b, &cm.scaled(scale), &d.scaled(scale), fs)?;
+    let sys = StateSpace::c2d(&a, &b, &cm.scaled(scale), &d.scaled(scale), fs).map_err(|e| {
+        RigError::new(format!(
+            "the {n}-mass m-c-k rig (fastest mode {:.3e} rad/s by ‖M⁻¹K‖₁^½) at {fs} Hz: {e}",
+            mk.norm1().sqrt()
+        ))
+    })?;
     let inputs = forced.iter().map(|i| format!("f{}", i + 1)).collect();
     let prefix = match quantity {
         Quantity::Displacement => "z",
@@ -580,6 +585,27 @@ mod tests {
             "{e}"
         );
         assert!(t0.elapsed().as_secs_f64() < 1.0);
+    }
+
+    #[test]
+    fn an_mck_rig_with_absurd_stiffness_is_refused_at_once_naming_the_fix() {
+        // k in N/mm given as if N/µm ×1e12: ‖A·T‖ far beyond what scaling and squaring bounds
+        let i = Mat::identity(2);
+        let k = Mat::from_rows(&[vec![2e30, -1e30], vec![-1e30, 1e30]]).unwrap();
+        let t0 = std::time::Instant::now();
+        let e = mck(&i, &i, &k, &[0], Quantity::Displacement, 1.0, 100.0)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("the 2-mass m-c-k rig") && e.contains("squarings"),
+            "{e}"
+        );
+        assert!(e.contains("raise fs, or check the units"), "{e}");
+        assert!(t0.elapsed().as_secs_f64() < 1.0);
+        // finite matrices whose A·T has an infinite norm
+        let k = Mat::from_rows(&[vec![1.7e308, 0.0], vec![1.7e308, 1.0]]).unwrap();
+        let e = mck(&i, &i, &k, &[0], Quantity::Displacement, 1.0, 100.0).unwrap_err();
+        assert!(e.to_string().contains("squarings"), "{e}");
     }
 
     /// Two coupled outputs of order 2 (sec. 7.3's structure: b at lags 0–2, c at lags 1–2).
