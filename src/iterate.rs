@@ -1133,8 +1133,20 @@ fn correct(
             } else {
                 format!(", λ {:.3e} by the discrepancy principle", solve.lambda)
             };
+            let grid = match solve.grid {
+                Some((k, want)) => format!(
+                    "; its symbol held at {k} lines by the memory budget (the slowest pole asks \
+                     {want}): the drive between the ends may be off by a few per cent, which \
+                     the next correction takes out"
+                ),
+                None => String::new(),
+            };
             lp.events.push(if opt.options.max_cg == 0 {
-                format!("correction {k}: the circulant solve (max_cg 0: no CG iterations){chose}")
+                format!(
+                    "correction {k}: the circulant solve (max_cg 0), its ends solved exactly in \
+                     {} CG iterations{chose}{grid}",
+                    solve.iterations
+                )
             } else {
                 format!(
                     "correction {k}: the optimal solve took {} products, relative {} {:.1e}{chose}{}",

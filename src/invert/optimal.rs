@@ -11,6 +11,12 @@
 //! preconditioned by the inverse of their circulant symbol H(ω)ᴴW²H(ω) + λ + μ|1 − e^{−jω}|²
 //! (`Circulant`): the iterations no longer grow with 1/λ or the record length (7 instead of 261
 //! at N = 1e5, λ = 1e-6 in `benches/optimal.rs`).
+//! The circulant solve alone (`max_cg` 0, the lab-size route) is S⁻¹ b with b the adjoint over
+//! the circle of a lead-in at rest and the record, then an exact solve on a window at each end
+//! (`end_correction`): the circle knows neither that the drive is zero before the record nor
+//! that the responses after it do not count, and at a transmission zero on the unit circle
+//! (the sampling zero of a displacement response) S⁻¹ has gain 1/λ — without the two, a
+//! lightly damped chain's drive ended in spikes 1e4–3e5 × the true drive.
 //! Bounded: an active-set method (preconditioned CG on the free face, projected backtracking
 //! search; Moré–Toraldo's GPCG in outline) from the clipped CG solution, stopped on the
 //! projected-gradient norm (the KKT conditions).
@@ -48,11 +54,13 @@ pub struct OptimalOptions {
     pub bounds: Vec<(f64, f64)>,
     /// Relative residual (unbounded) or projected-gradient norm (bounded) to stop at.
     pub tol: f64,
-    /// Most CG (or projected-gradient) iterations. 0: none — the circulant solve, u = S⁻¹Gᵀ W² y_d
-    /// with S the preconditioner's symbol (the frequency-domain optimal drive, exact but for
-    /// the record's first and last impulse-response lengths): one adjoint product and the
-    /// drives' FFTs, the way to a correction at lab size, where norm-optimal ILC's next
-    /// iteration takes out what the ends leave. Needs the preconditioner and no drive bounds.
+    /// Most CG (or projected-gradient) iterations. 0: none over the whole record — the
+    /// circulant solve, u = S⁻¹Gᵀ W² y_d with S the preconditioner's symbol (the
+    /// frequency-domain optimal drive) and b the adjoint over the circle of the record and a
+    /// lead-in at rest, then the exact solve on a window at each end (the slowest pole's decay
+    /// to 1e-4, with its reach to 1e-8): one adjoint product, the drives' FFTs and CG on the
+    /// ends only — the way to a correction at lab size. Needs the preconditioner and no drive
+    /// bounds.
     pub max_cg: usize,
     /// Precondition the conjugate gradients with the circulant approximation of the normal
     /// equations (see `Circulant`); false gives plain CG (the reference).
@@ -162,6 +170,7 @@ struct Symbol {
     l: usize,
     inv: Arc<Vec<C64>>,
     ends: Arc<Vec<Vec<f64>>>,
+    short: Option<usize>,
 }
 
 /// What one solve did.
@@ -175,6 +184,10 @@ pub struct Solve {
     /// The relative λ the solve used (`OptimalOptions::lambda`, or the one the discrepancy
     /// principle chose from `noise`).
     pub lambda: f64,
+    /// The circulant symbol's coarse lines (K used, K the slowest pole asks for) when the
+    /// memory budget held K below what it asks (`symbol_budget`): the drive between the ends
+    /// is then off by up to a few per cent where the resonances are sharpest.
+    pub grid: Option<(usize, usize)>,
 }
 
 fn flat(m: &Mat) -> Vec<f64> {
@@ -285,6 +298,8 @@ struct Circulant {
     /// d_t = diag(A)_t / diag(C), how much less the drive's last samples reach the responses
     /// before the record ends than the circulant assumes.
     ends: Arc<Vec<Vec<f64>>>,
+    /// The coarse lines the slowest pole asks for, when the memory budget held K below them.
+    short: Option<usize>,
 }
 
 /// Index of (a, b), a ≤ b, in an upper triangle stored row by row.
@@ -314,13 +329,6 @@ impl Circulant {
     fn apply_into(&mut self, r: &[f64], z: &mut [f64], spec: &mut [C64]) {
         self.spectra_of(r, spec);
         self.back_into(spec, z);
-    }
-
-    /// x = P x: every drive's spectrum is taken before the first is written back, so the
-    /// preconditioner needs no second vector (the circulant solve's memory).
-    fn apply_in_place(&mut self, x: &mut [f64], spec: &mut [C64]) {
-        self.spectra_of(x, spec);
-        self.back_into(spec, x);
     }
 
     /// The first half of P r: the end-scaled drives' spectra, each line multiplied by the
@@ -465,6 +473,15 @@ fn precondition(pre: Option<&mut Circulant>, r: &[f64], z: &mut [f64], spec: &mu
     }
 }
 
+/// The most coarse lines of the circulant symbol (m(m + 1)/2 complex values each) for m drives
+/// over records of `len` samples: the packed symbol as large as the drives themselves, or
+/// 64 MiB for short records — at lab size (64 × 1.8e6) 27 600 lines, enough for poles to
+/// |p| = 0.998 at the full 16 lines per resonance half-width.
+fn symbol_budget(m: usize, len: usize) -> usize {
+    let tri = m * (m + 1) / 2;
+    ((m * len * 8).max(64 << 20) / (tri * 16).max(1)).max(64)
+}
+
 /// The smallest 2^a·3^b·5^c ≥ n (an FFT length rustfft transforms fastest).
 fn smooth_length(n: usize) -> usize {
     let mut best = n.max(2).next_power_of_two();
@@ -508,6 +525,53 @@ struct Line {
 struct Work {
     w: Vec<f64>,
     scratch: Vec<C64>,
+}
+
+/// Most CG iterations of one end correction, and the residual reduction it stops at.
+const END_CG: usize = 400;
+const END_TOL: f64 = 1e-6;
+
+/// Where the circulant drive is corrected exactly (`OptimalInverse::end_correction`): a window
+/// of `w` samples at each end of the record (the slowest pole's decay to 1e-4), each solved
+/// on itself and `reach` samples beyond (the decay to 1e-8: what lies farther changes the
+/// window's responses by less). A record too short for two separate windows with their reach
+/// is one window, the whole record: the exact solve from the circulant drive.
+struct EndPlan {
+    /// (first sample, length) of each window.
+    windows: Vec<(usize, usize)>,
+    reach: usize,
+}
+
+impl EndPlan {
+    fn new(len: usize, w: usize, reach: usize) -> EndPlan {
+        let windows = if len == 0 {
+            Vec::new()
+        } else if len < 2 * (w + reach) {
+            vec![(0, len)]
+        } else {
+            vec![(0, w), (len - w, w)]
+        };
+        EndPlan { windows, reach }
+    }
+
+    /// The samples [s0, s1) whose responses the window at `a` of `w` samples needs: its reach
+    /// before it (for the state it starts in) and after it (for the adjoint).
+    fn segment(&self, a: usize, w: usize, len: usize) -> (usize, usize) {
+        (a.saturating_sub(self.reach), (a + w + self.reach).min(len))
+    }
+
+    /// The desired responses (p × len) over each window's segment, channel-major.
+    fn copy_near_ends(&self, desired: &[f64], p: usize, len: usize) -> Vec<Vec<f64>> {
+        self.windows
+            .iter()
+            .map(|&(a, w)| {
+                let (s0, s1) = self.segment(a, w, len);
+                (0..p)
+                    .flat_map(|i| desired[i * len + s0..i * len + s1].iter().copied())
+                    .collect()
+            })
+            .collect()
+    }
 }
 
 impl OptimalInverse {
@@ -1036,6 +1100,9 @@ impl OptimalInverse {
         }
         let (w2, scale) = self.weights_for(desired, len)?;
         let (w2, scale) = (&w2[..], scale);
+        if self.options.max_cg == 0 && self.options.precondition && len > 0 {
+            return self.circulant_drive(desired.to_vec(), len, w2, scale);
+        }
         let mut pre = if self.options.precondition && len > 0 {
             Some(self.circulant(w2, scale, len, self.coarse)?)
         } else {
@@ -1044,26 +1111,6 @@ impl OptimalInverse {
         let mut work = self.work(len, pre.as_ref().map(|c| c.l));
         // b = Gᵀ W² y_d, into the residual
         self.normal_rhs(desired, w2, len, &mut work)?;
-        if self.options.max_cg == 0 {
-            // the circulant solve, S⁻¹ b, in b's own buffer
-            if let Some(c) = pre.as_mut() {
-                let mut u = work.w;
-                u.truncate(m * len);
-                if !u.iter().all(|v| v.is_finite()) {
-                    return Err(Self::diverged(0));
-                }
-                c.apply_in_place(&mut u, &mut work.scratch);
-                crate::progress::tell("invert::optimal", 100, 100);
-                return Ok((
-                    u,
-                    Solve {
-                        iterations: 0,
-                        residual: f64::NAN,
-                        lambda: self.options.lambda,
-                    },
-                ));
-            }
-        }
         let mut r = work.w[..m * len].to_vec();
         let bn = dot(&r, &r).sqrt();
         let mut u = vec![0.0; m * len];
@@ -1077,6 +1124,7 @@ impl OptimalInverse {
                     iterations: 0,
                     residual: 0.0,
                     lambda: self.options.lambda,
+                    grid: None,
                 },
             ));
         }
@@ -1132,6 +1180,7 @@ impl OptimalInverse {
                     iterations: it,
                     residual: rr.sqrt() / bn,
                     lambda: self.options.lambda,
+                    grid: None,
                 },
             ));
         }
@@ -1149,15 +1198,16 @@ impl OptimalInverse {
                 iterations: it + used,
                 residual: res,
                 lambda: self.options.lambda,
+                grid: None,
             },
         ))
     }
 
     /// `solve` of a record it takes by value. The circulant solve (max_cg 0, no bounds) then
     /// works in the record's own buffer: W² y_d in place, Gᵀ W² y_d beside it (two records at
-    /// most, for the adjoint's first half), then S⁻¹ in that one buffer — a lab-size
-    /// correction in two records where `solve` needs four. The same bits as `solve`. Every
-    /// other solve is `solve`'s.
+    /// most, for the adjoint's first half), then S⁻¹ in that one buffer, then the end
+    /// corrections on windows of the record's ends — a lab-size correction in two records
+    /// where `solve` needs three. The same bits as `solve`. Every other solve is `solve`'s.
     pub fn solve_owned(
         &self,
         desired: Vec<f64>,
@@ -1169,7 +1219,7 @@ impl OptimalInverse {
                 .max(self.options.lambda);
             return self.with_lambda(lambda).solve_owned(desired, len);
         }
-        let (m, p) = (self.m, self.p);
+        let p = self.p;
         let circulant_solve = self.options.max_cg == 0
             && self.options.precondition
             && self.options.bounds.is_empty()
@@ -1184,26 +1234,210 @@ impl OptimalInverse {
             )));
         }
         let (w2, scale) = self.weights_for(&desired, len)?;
-        let mut pre = self.circulant(&w2, scale, len, self.coarse)?;
-        let mut y = desired;
-        for (i, w) in w2.iter().enumerate() {
-            y[i * len..(i + 1) * len].iter_mut().for_each(|x| *x *= w);
+        self.circulant_drive(desired, len, &w2, scale)
+    }
+
+    /// Samples for the model's slowest pole to decay to `level` (at least 16).
+    fn decay_to(&self, level: f64) -> usize {
+        let r = self.radius.clamp(1e-3, 1.0 - 1e-9);
+        ((level.ln() / r.ln()).ceil() as usize).max(16)
+    }
+
+    /// The circulant solve of `desired` (channel-major p × len, taken by value), with the
+    /// weights `w2`: u = S⁻¹ Gᵀ W² y_d, then the exact end corrections (`end_correction`).
+    ///
+    /// The record is solved as the circle of the record preceded by `pre` samples of rest (the
+    /// slowest pole's decay to 1e-8), and b = Gᵀ W² y_d is the adjoint over that whole circle:
+    /// before the record starts b is the adjoint's continuation, not zero. With b zero there
+    /// the right-hand side is not the circle's own (T u_true ≠ 0 before the start, T the
+    /// Toeplitz normal matrix), and S⁻¹ — of size 1/λ near a transmission zero on the unit
+    /// circle, such as the sampling zero at z = −1 of a displacement or force response —
+    /// turned that mismatch into drives 1e4–1e6 × the true one in the record's first samples
+    /// (a 6-mass chain with |p| = 0.998). The same bits as before for everything else: the
+    /// buffer is shifted in place, so the circulant solve still needs two records.
+    fn circulant_drive(
+        &self,
+        desired: Vec<f64>,
+        len: usize,
+        w2: &[f64],
+        scale: f64,
+    ) -> Result<(Vec<f64>, Solve), InvertError> {
+        let (m, p) = (self.m, self.p);
+        if desired.len() != p * len {
+            return Err(InvertError::Invalid(format!(
+                "the desired responses have {} values, not {p} responses × {len} samples",
+                desired.len()
+            )));
         }
-        let b = self.adjoint_owned(y, len)?;
-        debug_assert_eq!(b.len(), m * len);
-        if !b.iter().all(|v| v.is_finite()) {
+        let plan = EndPlan::new(len, self.decay_to(1e-4) + 64, self.decay_to(1e-8) + 64);
+        // the end corrections need the desired responses near the ends: copied out before the
+        // buffer becomes the drives
+        let near_ends = plan.copy_near_ends(&desired, p, len);
+        let pre = plan.reach;
+        let lp = len + pre;
+        let mut y = desired;
+        y.resize(p * lp, 0.0);
+        for i in (0..p).rev() {
+            y.copy_within(i * len..(i + 1) * len, i * lp + pre);
+            y[i * lp..i * lp + pre].iter_mut().for_each(|v| *v = 0.0);
+            y[i * lp + pre..(i + 1) * lp]
+                .iter_mut()
+                .for_each(|v| *v *= w2[i]);
+        }
+        let b = self.adjoint_owned(y, lp)?;
+        if !b[..m * lp].iter().all(|v| v.is_finite()) {
             return Err(Self::diverged(0));
         }
-        let u = pre.apply_owned(b);
+        let circ = self.circulant(w2, scale, lp, self.coarse)?;
+        let grid = circ.short.map(|want| (circ.k, want));
+        let mut u = { circ }.apply_owned(b);
+        for j in 0..m {
+            u.copy_within(j * lp + pre..j * lp + pre + len, j * len);
+        }
+        u.truncate(m * len);
+        u.shrink_to_fit();
+        crate::progress::tell("invert::optimal", 50, 100);
+        let iterations = self.end_correction(&mut u, len, &plan, &near_ends, w2, scale)?;
         crate::progress::tell("invert::optimal", 100, 100);
         Ok((
             u,
             Solve {
-                iterations: 0,
+                iterations,
                 residual: f64::NAN,
                 lambda: self.options.lambda,
+                grid,
             },
         ))
+    }
+
+    /// The exact end corrections of a circulant drive `u`: the drive is replaced, over a
+    /// window at each end of the record (`EndPlan`), by the exact solution of the normal
+    /// equations there with the rest of the drive held — A_EE δ = (b − A u)_E, solved by
+    /// conjugate gradients preconditioned by the window's own circulant, on records of the
+    /// window and the slowest pole's reach only (a lab-size record's ends cost a few per cent
+    /// of one product per iteration).
+    ///
+    /// Why: the circle does not know that the record ends — the normal matrix of a finite
+    /// record lacks, in its last rows, the responses after the end (A = T − ΨᵀQΨ, a rank of
+    /// the model's states), so S⁻¹ b answers a different problem there, and at the sampling
+    /// zero near Nyquist it answers it with gain 1/λ: the drive's last samples were 1e4–1e6 ×
+    /// the true drive on a lightly damped chain, and one norm-optimal correction on such a
+    /// drive took η from 0.7 % to 800 %. After the correction the drive is the finite
+    /// problem's within the interior's circulant accuracy. Returns the CG iterations used.
+    fn end_correction(
+        &self,
+        u: &mut [f64],
+        len: usize,
+        plan: &EndPlan,
+        near_ends: &[Vec<f64>],
+        w2: &[f64],
+        scale: f64,
+    ) -> Result<usize, InvertError> {
+        let m = self.m;
+        let (lam, mu) = (self.options.lambda * scale, self.options.mu * scale);
+        let mut used = 0;
+        for (wi, (&(a, w), yd)) in plan.windows.iter().zip(near_ends).enumerate() {
+            // the residual over the window: Gᵀ W² (y_d − G u) on the segment around it
+            let (s0, s1) = plan.segment(a, w, len);
+            let ls = s1 - s0;
+            let mut useg = vec![0.0; m * ls];
+            for j in 0..m {
+                useg[j * ls..(j + 1) * ls].copy_from_slice(&u[j * len + s0..j * len + s1]);
+            }
+            let mut res = self.forward(&useg, ls);
+            for (i, wi2) in w2.iter().enumerate() {
+                for t in 0..ls {
+                    res[i * ls + t] = wi2 * (yd[i * ls + t] - res[i * ls + t]);
+                }
+            }
+            let g = self.adjoint(&res, ls);
+            drop(res);
+            let off = a - s0;
+            let mut r = vec![0.0; m * w];
+            for j in 0..m {
+                let uj = &u[j * len..(j + 1) * len];
+                for t in 0..w {
+                    let at = a + t;
+                    let mut v = g[j * ls + off + t] - lam * uj[at];
+                    if mu > 0.0 {
+                        if at >= 1 {
+                            v -= mu * (uj[at] - uj[at - 1]);
+                        }
+                        if at + 1 < len {
+                            v += mu * (uj[at + 1] - uj[at]);
+                        }
+                    }
+                    r[j * w + t] = v;
+                }
+            }
+            drop((g, useg));
+            // A_EE δ: δ on the window, zero after it, run over the window and its reach
+            let lw = (a + w + plan.reach).min(len) - a;
+            let mut work = self.work(lw, None);
+            let mut v = vec![0.0; m * lw];
+            let mut apply = |d: &[f64], out: &mut [f64]| -> Result<(), InvertError> {
+                for j in 0..m {
+                    v[j * lw..j * lw + w].copy_from_slice(&d[j * w..(j + 1) * w]);
+                }
+                self.apply_a_into(w2, scale, &v, lw, &mut work)?;
+                for j in 0..m {
+                    out[j * w..(j + 1) * w].copy_from_slice(&work.w[j * lw..j * lw + w]);
+                    if a > 0 && mu > 0.0 {
+                        // the window's first sample has a neighbour before it (δ = 0 there)
+                        out[j * w] += mu * d[j * w];
+                    }
+                }
+                Ok(())
+            };
+            let mut pre = self.fresh_circulant(w2, scale, w, a + w == len)?;
+            let mut spec = vec![C64::new(0.0, 0.0); m * (pre.l / 2 + 1)];
+            let r0 = dot(&r, &r).sqrt();
+            if r0 == 0.0 || !r0.is_finite() {
+                if !r0.is_finite() {
+                    return Err(Self::diverged(a));
+                }
+                continue;
+            }
+            let mut delta = vec![0.0; m * w];
+            let mut z = vec![0.0; m * w];
+            pre.apply_into(&r, &mut z, &mut spec);
+            let mut q = z.clone();
+            let mut aq = vec![0.0; m * w];
+            let mut rz = dot(&r, &z);
+            let mut it = 0;
+            while it < END_CG && dot(&r, &r).sqrt() > END_TOL * r0 {
+                apply(&q, &mut aq)?;
+                let qaq = dot(&q, &aq);
+                if qaq.is_nan() || qaq <= 0.0 || rz <= 0.0 {
+                    break;
+                }
+                let alpha = rz / qaq;
+                for k in 0..delta.len() {
+                    delta[k] += alpha * q[k];
+                    r[k] -= alpha * aq[k];
+                }
+                pre.apply_into(&r, &mut z, &mut spec);
+                let rz2 = dot(&r, &z);
+                let beta = rz2 / rz;
+                rz = rz2;
+                for k in 0..q.len() {
+                    q[k] = z[k] + beta * q[k];
+                }
+                it += 1;
+                crate::progress::tell(
+                    "invert::optimal",
+                    50 + (25 * wi + (25 * it) / END_CG).min(49),
+                    100,
+                );
+            }
+            used += it;
+            for j in 0..m {
+                for t in 0..w {
+                    u[j * len + a + t] += delta[j * w + t];
+                }
+            }
+        }
+        Ok(used)
     }
 
     /// λ (relative, as `OptimalOptions::lambda`) for `desired` by Morozov's discrepancy
@@ -1719,7 +1953,8 @@ impl OptimalInverse {
     /// error falls with the square of the spacing, so the kept grid is within about 5 %): S⁻¹
     /// is sharpest at the transmission zeros near the unit circle, which the poles do not show.
     /// It stops at the record's own grid (the exact circulant) or where the packed symbol would
-    /// pass a quarter of the drives' size (or 16 MiB).
+    /// pass the drives' size (or 64 MiB, `symbol_budget`); a grid held below what the slowest
+    /// pole asks is said (`Circulant::short`, `Solve::grid`), never silent.
     fn circulant(
         &self,
         w2: &[f64],
@@ -1738,12 +1973,12 @@ impl OptimalInverse {
         let cached = self.symbols.0.lock().ok().and_then(|c| {
             c.as_ref()
                 .filter(|s| s.key == key)
-                .map(|s| (s.k, s.l, s.inv.clone(), s.ends.clone()))
+                .map(|s| (s.k, s.l, s.inv.clone(), s.ends.clone(), s.short))
         });
-        let (k, l, inv, ends) = match cached {
+        let (k, l, inv, ends, short) = match cached {
             Some(c) => c,
             None => {
-                let (k, l, inv) = self.symbol(w2, scale, len, coarse)?;
+                let (k, l, inv, short) = self.symbol(w2, scale, len, coarse)?;
                 let (inv, ends) = (Arc::new(inv), Arc::new(self.end_scaling(w2, scale, len)?));
                 if let Ok(mut c) = self.symbols.0.lock() {
                     *c = Some(Symbol {
@@ -1752,11 +1987,44 @@ impl OptimalInverse {
                         l,
                         inv: inv.clone(),
                         ends: ends.clone(),
+                        short,
                     });
                 }
-                (k, l, inv, ends)
+                (k, l, inv, ends, short)
             }
         };
+        Ok(self.circulant_of(len, k, l, inv, ends, short))
+    }
+
+    /// A circulant preconditioner for records of `len` samples computed for this call only
+    /// (the cache keeps the record's own: an end correction's window must not evict it).
+    /// With `record_end` the records end where the record does (the end scaling); without,
+    /// the drive's responses go on past them (a window at the record's start).
+    fn fresh_circulant(
+        &self,
+        w2: &[f64],
+        scale: f64,
+        len: usize,
+        record_end: bool,
+    ) -> Result<Circulant, InvertError> {
+        let (k, l, inv, short) = self.symbol(w2, scale, len, None)?;
+        let ends = if record_end {
+            self.end_scaling(w2, scale, len)?
+        } else {
+            vec![Vec::new(); self.m]
+        };
+        Ok(self.circulant_of(len, k, l, Arc::new(inv), Arc::new(ends), short))
+    }
+
+    fn circulant_of(
+        &self,
+        len: usize,
+        k: usize,
+        l: usize,
+        inv: Arc<Vec<C64>>,
+        ends: Arc<Vec<Vec<f64>>>,
+        short: Option<usize>,
+    ) -> Circulant {
         let m = self.m;
         let zero = C64::new(0.0, 0.0);
         let mut planner = RealFftPlanner::<f64>::new();
@@ -1767,7 +2035,7 @@ impl OptimalInverse {
             .into_iter()
             .chain(bwd.make_scratch_vec())
             .collect();
-        Ok(Circulant {
+        Circulant {
             len,
             l,
             m,
@@ -1781,7 +2049,8 @@ impl OptimalInverse {
             col: vec![zero; m],
             col2: vec![zero; m],
             ends,
-        })
+            short,
+        }
     }
 
     /// The symbol's coarse lines K, the FFT length L and S(ω_k)⁻¹ packed per coarse line (see
@@ -1792,11 +2061,12 @@ impl OptimalInverse {
         scale: f64,
         len: usize,
         coarse: Option<usize>,
-    ) -> Result<(usize, usize, Vec<C64>), InvertError> {
+    ) -> Result<(usize, usize, Vec<C64>, Option<usize>), InvertError> {
         let l = even_smooth_length(len);
+        let mut short = None;
         let m = self.m;
         let tri = m * (m + 1) / 2;
-        let budget = ((m * len * 8 / 4).max(16 << 20) / (tri * 16)).max(64);
+        let budget = symbol_budget(m, len);
         let (k, inv) = match coarse {
             Some(k) => {
                 let k = k.clamp(1, l / 2);
@@ -1839,6 +2109,9 @@ impl OptimalInverse {
                         break;
                     }
                 }
+                if k < needed.min(l / 2) {
+                    short = Some(needed.min(l / 2));
+                }
                 (k, inv)
             }
         };
@@ -1851,7 +2124,7 @@ impl OptimalInverse {
         } else {
             l
         };
-        Ok((k, l, inv))
+        Ok((k, l, inv, short))
     }
 
     /// The end correction of the circulant preconditioner, P = D^{−1/2} C⁻¹ D^{−1/2} with D the
@@ -2289,31 +2562,9 @@ mod tests {
         let mut spec = vec![C64::new(0.0, 0.0); 2 * (c.l / 2 + 1)];
         let mut z = vec![0.0; 2 * len];
         c.apply_into(&r, &mut z, &mut spec);
-        let mut x = r.clone();
-        c.apply_in_place(&mut x, &mut spec);
+        let x = c.apply_owned(r.clone());
         assert!(x.iter().zip(&z).all(|(a, b)| a.to_bits() == b.to_bits()));
         assert!(x.iter().zip(&r).any(|(a, b)| a != b));
-        // the circulant solve: S⁻¹ b with the padded symbol of max_cg 0
-        let circ = OptimalInverse::new(
-            &s,
-            &OptimalOptions {
-                max_cg: 0,
-                ..Default::default()
-            },
-        )
-        .unwrap();
-        let (u, solve) = circ.solve(&desired, len).unwrap();
-        assert_eq!(solve.iterations, 0);
-        assert!(solve.residual.is_nan());
-        let (w2, scale) = circ.weights_for(&desired, len).unwrap();
-        let mut c = circ.circulant(&w2, scale, len, None).unwrap();
-        let mut work = circ.work(len, Some(c.l));
-        circ.normal_rhs(&desired, &w2, len, &mut work).unwrap();
-        let b = work.w[..2 * len].to_vec();
-        let mut spec = vec![C64::new(0.0, 0.0); 2 * (c.l / 2 + 1)];
-        let mut want = vec![0.0; 2 * len];
-        c.apply_into(&b, &mut want, &mut spec);
-        assert_eq!(u, want);
     }
 
     /// The circulant solve of a record taken by value (in its own buffer) gives `solve`'s
@@ -2336,9 +2587,10 @@ mod tests {
         for (n, inv) in cases.iter().enumerate() {
             for len in [1, 7, 2500] {
                 let desired = lcg(20 + n as u64, inv.p * len);
-                let (want, _) = inv.solve(&desired, len).unwrap();
+                let (want, by_ref) = inv.solve(&desired, len).unwrap();
                 let (got, solve) = inv.solve_owned(desired, len).unwrap();
-                assert_eq!(solve.iterations, 0);
+                // the end corrections' CG iterations, the same on both ways
+                assert_eq!(solve.iterations, by_ref.iterations);
                 assert_eq!(got.len(), inv.m * len);
                 assert_eq!(got.capacity(), inv.m * len, "case {n}, len {len}");
                 assert!(
@@ -2366,6 +2618,98 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("not 3 responses × 4 samples"), "{e}");
+    }
+
+    /// A chain of `n` unit masses, springs (2π·15 Hz)² N/m between them and to the ground at
+    /// the first, mass-proportional damping with every mode decaying at `decay` 1/s (|p| =
+    /// e^{−decay/fs}: 0.998 at 1/s, 0.999 at 0.5/s, 512 Hz), a force at every mass and every
+    /// displacement measured in mm: a lightly damped rig whose responses have the sampling
+    /// zero near z = −1.
+    pub(crate) fn chain(n: usize, fs: f64, decay: f64) -> StateSpace {
+        let k = (2.0 * std::f64::consts::PI * 15.0f64).powi(2);
+        let mut km = Mat::zeros(n, n);
+        for i in 0..n {
+            km.set(i, i, if i + 1 < n { 2.0 * k } else { k });
+            if i + 1 < n {
+                km.set(i, i + 1, -k);
+                km.set(i + 1, i, -k);
+            }
+        }
+        let forced: Vec<usize> = (0..n).collect();
+        crate::rig::mck(
+            &Mat::identity(n),
+            &Mat::identity(n).scaled(2.0 * decay),
+            &km,
+            &forced,
+            crate::rig::Quantity::Displacement,
+            1000.0,
+            fs,
+        )
+        .unwrap()
+    }
+
+    /// The circulant route on lightly damped chains (6 masses at |p| = 0.998, 16 at 0.999):
+    /// the drive's ends were 1e4–3e5 × the true drive's (η on the model 300–1800 %) before the
+    /// consistent right-hand side and the end corrections. Now: η on the model within 0.5 %
+    /// (0.06–0.1 % and 0.12–0.33 % measured; the exact CG solve leaves 0.03–0.08 %, the rest is
+    /// the symbol's interpolation), the drive's peak over the first and last quarter second
+    /// within 1.5 × the true drive's there, and one norm-optimal correction on the model
+    /// lowers η on every channel. (10 s in release, most of it the 16 × 16 symbol.)
+    #[test]
+    fn the_circulant_drive_is_right_at_the_ends_of_a_lightly_damped_chain() {
+        let fs = 512.0;
+        for (n, decay, len) in [(6, 1.0, 40_000), (16, 0.5, 60_000)] {
+            let model = chain(n, fs, decay);
+            let truth = crate::excite::random(&crate::excite::RandomSpec::flat(
+                n,
+                fs,
+                len as f64 / fs,
+                (0.5, 40.0),
+                1.0,
+                3,
+                1.0,
+            ))
+            .unwrap();
+            let desired = model.simulate(&truth).unwrap();
+            let inv = OptimalInverse::new(
+                &model,
+                &OptimalOptions {
+                    max_cg: 0,
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+            let (u, solve) = inv.drives_for(&desired).unwrap();
+            assert!(solve.iterations > 0, "{solve:?}");
+            // the 16 drives' symbol is held at 64 MiB (30 840 of the 39 000 lines asked): said
+            assert_eq!(solve.grid.is_some(), n == 16, "{solve:?}");
+            let y = model.simulate(&u).unwrap();
+            let eta1 = crate::metrics::eta_per_channel(&desired, &y).unwrap();
+            assert!(eta1.iter().all(|e| *e < 0.5), "{n} masses: η {eta1:?}");
+            let q = (0.25 * fs) as usize;
+            let peak = |x: &[f64]| x.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            for c in 0..n {
+                let (a, b) = (u.channel(c), truth.channel(c));
+                for (got, want) in [
+                    (peak(&a[..q]), peak(&b[..q])),
+                    (peak(&a[len - q..]), peak(&b[len - q..])),
+                ] {
+                    assert!(got < 1.5 * want, "{n} masses, drive {c}: {got} vs {want}");
+                }
+            }
+            // one norm-optimal ILC correction on a rig equal to the model
+            let e = desired.sub(&y).unwrap();
+            let (du, _) = inv.drives_for(&e).unwrap();
+            let u2 = u.add(&du).unwrap();
+            let eta2 =
+                crate::metrics::eta_per_channel(&desired, &model.simulate(&u2).unwrap()).unwrap();
+            for c in 0..n {
+                assert!(
+                    eta2[c] < eta1[c],
+                    "{n} masses, response {c}: {eta2:?} vs {eta1:?}"
+                );
+            }
+        }
     }
 
     /// The discrepancy principle on the two-mass system of sec. 7.5 (both inverses unstable),
