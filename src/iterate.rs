@@ -107,7 +107,17 @@ pub struct IterateOptions {
     /// full level (0.25 → 0.5 → 1). The ramp's plays come before `max_iter`'s corrections, all
     /// of which are at full level.
     pub ramp: Vec<f64>,
+    /// The largest drive change a correction may make, as a multiple of the error it corrects:
+    /// per drive, the change's RMS and peak against the corrected drive's, at most `max_step`
+    /// × the largest η (as a fraction) of the play it corrects. A larger step is shrunk to that
+    /// size, and one that would have to shrink below `MIN_SHRINK` is not played: the loop stops
+    /// with its best drive (the inverse's correction is out of proportion to the error — a
+    /// solve gone wrong, or a model that is not the rig's). ∞: no bound.
+    pub max_step: f64,
 }
+
+/// A correction shrunk below this fraction of itself by `max_step` is not played.
+pub const MIN_SHRINK: f64 = 0.05;
 
 /// How `iterate` re-identifies (sec. 1.4.6, 6.4.4).
 #[derive(Debug, Clone, PartialEq)]
@@ -171,6 +181,7 @@ impl Default for IterateOptions {
             accept_unknown_units: false,
             first_scale: 1.0,
             ramp: Vec::new(),
+            max_step: 10.0,
         }
     }
 }
@@ -1076,7 +1087,7 @@ fn correct(
     base: usize,
     gain: &[f64],
     band: Option<(f64, f64)>,
-) -> Result<Signals, IterateError> {
+) -> Result<Result<Signals, String>, IterateError> {
     let (desired, o, k) = (lp.desired, lp.o, lp.iterations.len());
     let inv_err =
         |e: crate::invert::InvertError| IterateError::Invalid(format!("the inverse: {e}"));
@@ -1184,8 +1195,23 @@ fn correct(
             .map_err(IterateError::from)?,
         None => lp.iterations[base].drive.load()?,
     };
+    // step "proportion": the change against the drive it changes, before it exists
+    let shrink = match step_shrink(
+        &corr,
+        &cur_drive,
+        gain,
+        &lp.iterations[base].eta,
+        o.max_step,
+    ) {
+        Step::Whole => 1.0,
+        Step::Shrunk(f, line) => {
+            lp.events.push(format!("correction {k}: {line}"));
+            f
+        }
+        Step::Refused(line) => return Ok(Err(format!("correction {k}: {line}"))),
+    };
     let next = corr.edit_channels(|c, x| {
-        let (d, g) = (cur_drive.channel(c), gain[c]);
+        let (d, g) = (cur_drive.channel(c), gain[c] * shrink);
         x.iter_mut().zip(d).for_each(|(v, a)| *v = a + g * *v);
     });
     let mut next = next
@@ -1208,7 +1234,82 @@ fn correct(
             next = clipped;
         }
     }
-    Ok(next)
+    Ok(Ok(next))
+}
+
+/// What the proportion check made of a correction.
+enum Step {
+    /// In proportion: played as computed.
+    Whole,
+    /// Shrunk by the factor, with the line that says why.
+    Shrunk(f64, String),
+    /// Not played: the line says why.
+    Refused(String),
+}
+
+/// The proportion check of a correction `corr` (before its gain) to the drive `drive` it
+/// changes (`IterateOptions::max_step`): per drive the change γ·corr's RMS and peak against
+/// the drive's (a drive at rest on a channel is measured against the largest drive's RMS and
+/// peak), the worst of them against `max_step` × the largest η of the play corrected.
+fn step_shrink(corr: &Signals, drive: &Signals, gain: &[f64], eta: &[f64], max_step: f64) -> Step {
+    let eps = worst(eta) / 100.0;
+    if !max_step.is_finite() || !eps.is_finite() {
+        return Step::Whole;
+    }
+    let size = |x: &[f64]| {
+        let ms = x.iter().map(|v| v * v).sum::<f64>() / x.len().max(1) as f64;
+        (ms.sqrt(), x.iter().fold(0.0f64, |a, v| a.max(v.abs())))
+    };
+    let sizes: Vec<(f64, f64)> = (0..drive.channels())
+        .map(|c| size(drive.channel(c)))
+        .collect();
+    let (rms_all, peak_all) = sizes
+        .iter()
+        .fold((0.0f64, 0.0f64), |(r, p), (a, b)| (r.max(*a), p.max(*b)));
+    if peak_all == 0.0 {
+        return Step::Whole;
+    }
+    let mut worst_ratio = (0.0f64, 0usize, "RMS", 0.0, 0.0);
+    for (c, &(dr, dp)) in sizes.iter().enumerate().take(corr.channels()) {
+        let (r, p) = size(corr.channel(c));
+        let g = gain.get(c).copied().unwrap_or(1.0).abs();
+        let (dr, dp) = (dr.max(1e-3 * rms_all), dp.max(1e-3 * peak_all));
+        for (what, change, of) in [("RMS", g * r, dr), ("peak", g * p, dp)] {
+            if change / of > worst_ratio.0 {
+                worst_ratio = (change / of, c, what, change, of);
+            }
+        }
+    }
+    let (ratio, c, what, change, of) = worst_ratio;
+    let allowed = max_step * eps;
+    if ratio <= allowed {
+        return Step::Whole;
+    }
+    let f = allowed / ratio;
+    let said = format!(
+        "the drive change is {} × the drive it corrects ({what} of `{}`: {} against {}) for a \
+         largest η of {} % — out of proportion (max_step {} allows {} ×)",
+        sig3(ratio),
+        drive.names().get(c).map(String::as_str).unwrap_or("?"),
+        sig3(change),
+        sig3(of),
+        sig3(100.0 * eps),
+        sig3(max_step),
+        sig3(allowed)
+    );
+    if f < MIN_SHRINK {
+        Step::Refused(format!(
+            "{said}; shrinking it to {} % of itself would leave no correction, so it is not \
+             played and the loop stops with its best drive — the inverse's correction does not \
+             fit the error (check the model against the rig, or the solve's trace)",
+            sig3(100.0 * f)
+        ))
+    } else {
+        Step::Shrunk(
+            f,
+            format!("{said}: shrunk to {} % of itself", sig3(100.0 * f)),
+        )
+    }
 }
 
 /// Norm-optimal ILC decreases one fixed norm ‖e‖_W: without explicit weights, an optimal
@@ -1413,7 +1514,13 @@ pub fn iterate(
         // only the play the correction starts from stays in memory (the guard may have gone
         // back to an earlier one: the latest then leaves, so memory stays flat)
         lp.spill(base);
-        let next = correct(&mut lp, &current, base, &gain, band)?;
+        let next = match correct(&mut lp, &current, base, &gain, band)? {
+            Ok(next) => next,
+            Err(why) => {
+                lp.event(why);
+                break;
+            }
+        };
         if !lp.iteration(&next, gain.clone(), Some(base), on_play)? {
             break;
         }
@@ -1661,6 +1768,116 @@ mod tests {
 
     /// Sec. 7.4: the inverse of a normal ARX model of order 2 identified on the model (sec.
     /// 7.4.1), the "test rig" and its desired responses (sec. 7.4.3), at 50 Hz.
+    /// A rig whose responses carry a tone at the Nyquist frequency (`level` × each response's
+    /// RMS): transducer noise where the model has no gain and its inverse a great deal.
+    struct Nyquist {
+        inner: LinearRig,
+        level: f64,
+    }
+    impl Rig for Nyquist {
+        fn describe(&self) -> String {
+            "nyquist".into()
+        }
+        fn inputs(&self) -> usize {
+            self.inner.inputs()
+        }
+        fn outputs(&self) -> usize {
+            self.inner.outputs()
+        }
+        fn fs(&self) -> f64 {
+            self.inner.fs()
+        }
+        fn play(&mut self, drive: &Signals) -> Result<Signals, RigError> {
+            let y = self.inner.play(drive)?;
+            let (rms, level) = (y.rms(), self.level);
+            Ok(y.edit_channels(|c, x| {
+                for (t, v) in x.iter_mut().enumerate() {
+                    *v += if t % 2 == 0 { level } else { -level } * rms[c];
+                }
+            }))
+        }
+    }
+
+    /// The proportion check (`max_step`): on sec. 7.4's pair with a Nyquist tone in the
+    /// responses and no correction band, the inverse turns an error of a few per cent into a
+    /// drive change many times the drive, mostly at Nyquist. The change is shrunk to
+    /// max_step × η (RMS and peak per drive, and says so); without the check the whole change
+    /// is played; one that would shrink below 5 % of itself is not played. (The shrunk step
+    /// also corrects less of the error, 12.9 % against 4.0 % here: the check bounds what a
+    /// play risks, the correction band — on by default — keeps such content out.)
+    #[test]
+    fn a_correction_out_of_proportion_to_the_error_is_shrunk_or_not_played() {
+        let (inv, rig, desired) = sec_7_4_setup();
+        let o = IterateOptions {
+            max_iter: 1,
+            target: 0.0,
+            band: CorrectionBand::None,
+            retries: 0,
+            zero_drive: false,
+            ..Default::default()
+        };
+        let mut rig = Nyquist {
+            inner: rig,
+            level: 0.01,
+        };
+        let h = run(&mut rig, &inv, &desired, &o);
+        assert_eq!(h.iterations.len(), 2, "{:?}", h.events);
+        let line = h.events.iter().find(|e| e.contains("out of proportion"));
+        assert!(
+            line.is_some_and(|l| l.contains("shrunk to")),
+            "{:?}",
+            h.events
+        );
+        // the change played: within max_step × η of iteration 0 on every drive (RMS and peak)
+        let eps = worst(&h.iterations[0].eta) / 100.0;
+        let (d0, d1) = (h.drive(0).unwrap(), h.drive(1).unwrap());
+        let rms = |x: &[f64]| (x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64).sqrt();
+        let peak = |x: &[f64]| x.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        for c in 0..d0.channels() {
+            let ch: Vec<f64> = d1
+                .channel(c)
+                .iter()
+                .zip(d0.channel(c))
+                .map(|(a, b)| a - b)
+                .collect();
+            assert!(rms(&ch) <= 10.0 * eps * rms(d0.channel(c)) * (1.0 + 1e-9));
+            assert!(peak(&ch) <= 10.0 * eps * peak(d0.channel(c)) * (1.0 + 1e-9));
+        }
+        // without the check the whole change is played
+        let free = run(
+            &mut rig,
+            &inv,
+            &desired,
+            &IterateOptions {
+                max_step: f64::INFINITY,
+                ..o.clone()
+            },
+        );
+        assert!(!free.events.iter().any(|e| e.contains("out of proportion")));
+        let f1 = free.drive(1).unwrap();
+        let biggest = (0..d0.channels())
+            .map(|c| {
+                let ch: Vec<f64> = f1
+                    .channel(c)
+                    .iter()
+                    .zip(d0.channel(c))
+                    .map(|(a, b)| a - b)
+                    .collect();
+                peak(&ch) / peak(d0.channel(c))
+            })
+            .fold(0.0f64, f64::max);
+        assert!(biggest > 10.0 * eps, "{biggest} against {eps}");
+        // a tone ten times stronger asks a change that would have to shrink below 5 %
+        rig.level = 0.1;
+        let h = run(&mut rig, &inv, &desired, &o);
+        assert_eq!(h.iterations.len(), 1, "{:?}", h.events);
+        assert!(
+            h.events.iter().any(|e| e.contains("is not played")),
+            "{:?}",
+            h.events
+        );
+    }
+
     fn sec_7_4_setup() -> (Inverse, LinearRig, Signals) {
         let fs = 50.0;
         let (model, rig_model) = mck_pair(fs);

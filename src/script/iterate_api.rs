@@ -132,6 +132,7 @@ const ITERATE_KEYS: &[&str] = &[
     "units",
     "first_scale",
     "ramp",
+    "max_step",
 ];
 
 /// True for a `reidentify` map that asks for a subspace model.
@@ -206,6 +207,7 @@ fn iterate_options(o: &Opts) -> RhaiResultOf<IterateOptions> {
             == Some("accept_unknown"),
         first_scale: o.f64_in("first_scale", 0.0, 1.0)?.unwrap_or(1.0),
         ramp: o.one_or_many("ramp")?.unwrap_or_default(),
+        max_step: o.f64_in("max_step", 1.0, f64::INFINITY)?.unwrap_or(10.0),
         reidentify: match o.get("reidentify") {
             None => None,
             Some(v) => match v.read_lock::<Map>().map(|m| m.clone()) {
@@ -1110,7 +1112,7 @@ assert(refused);"#,
 
     api.doc(
         "function",
-        "iterate(rig: Rig, inv: Inverse, desired: Signals [, #{max_iter, gain, target, band, limits, response_limits, zero_drive, retries, reidentify, reidentify_every, q_filter, first_scale, ramp, units, files, folder}]) -> History",
+        "iterate(rig: Rig, inv: Inverse, desired: Signals [, #{max_iter, gain, target, band, limits, response_limits, zero_drive, retries, reidentify, reidentify_every, q_filter, first_scale, ramp, max_step, units, files, folder}]) -> History",
         "The drive iteration (sec. 6.4): the rig's response to a zero drive is measured first and \
          compensated (`zero_drive`, default true); iteration 0 plays the linear solution; each \
          correction plays drive + gain · inv.apply(desired − response), band-limited (`band`: \
@@ -1143,7 +1145,11 @@ assert(refused);"#,
          at each play's level (history.levels), the ramp's plays come before the `max_iter` \
          corrections, and a loop that ends below full level says so and is never accepted. A \
          drive limit that refuses a play under \"abort\" says at what scale the drive would \
-         fit, and the first_scale to start with. Units: a desired channel in a compatible unit \
+         fit, and the first_scale to start with. Every correction is checked for proportion \
+         before it is played: per drive, the change's RMS and peak against the drive's may be at \
+         most `max_step` (default 10) × the largest η it corrects (as a fraction) — a larger \
+         change is shrunk to that size, and one that would shrink below 5 % of itself is not \
+         played (the loop stops with its best drive and says why). Units: a desired channel in a compatible unit \
          (N against the rig's kN, µε against mε, in against mm) is converted to the rig's with \
          a line saying so; a unit of another dimension is refused before the first play, and \
          so is one reverso does not know unless `units: \"accept_unknown\"`. Every drive and \
