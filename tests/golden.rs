@@ -3,16 +3,20 @@
 //! by one bit is seen here — the promise "the same script and inputs give the same bits".
 //!
 //! Excitation uses only ChaCha20 and rustfft's scalar planner: its bits are the same on every
-//! machine, and its hashes are pinned unconditionally, as are the virtual rig's (plain scalar
-//! arithmetic). Identification, inversion and iteration
-//! run faer's dense kernels, which choose their instruction set at run time (AVX-512, AVX2 + FMA
-//! or none): their bits are the same for any number of threads and on every machine of one
-//! instruction set, and differ between sets in the last bits. Their hashes are pinned per set;
-//! on a set with no pinned value the test still checks that 1 and 2 threads agree, and prints the
-//! hashes to pin.
+//! machine, and its hashes are pinned unconditionally. The virtual rig (its matrices are built
+//! with faer's products), identification, inversion and iteration run faer's dense kernels,
+//! which choose their instruction set at run time (AVX-512, AVX2 + FMA or none): their bits are
+//! the same for any number of threads and on every machine of one instruction set. They are
+//! pinned for each x86-64 set: AVX-512 (measured natively), AVX2 + FMA (under valgrind, which
+//! hides AVX-512 from the CPU's feature bits: `valgrind --tool=none target/release/deps/golden-*
+//! --nocapture`) — the same bits as AVX-512 for every result here — and the baseline without
+//! either (under `qemu-x86_64 -cpu qemu64`, whose SSE2 arithmetic is IEEE-exact), where the
+//! rig, the identification and what follows differ in their last bits (no fused multiply-add).
+//! aarch64 has no pinned values yet (no aarch64 toolchain on the machines that pinned these):
+//! there the test checks that 1 and 2 threads agree, and prints the hashes to pin.
 //!
 //! Regenerate after an intended change with `cargo test --release --test golden -- --nocapture`
-//! and copy the printed hashes.
+//! (and the two emulated runs above) and copy the printed hashes.
 
 use reverso::excite::{multisine, random, MultisineSpec, Psd, RandomSpec};
 use reverso::ident::{arx, ArxOptions, Kind};
@@ -167,34 +171,62 @@ const EVERYWHERE: &[(&str, &str)] = &[
         "excite::multisine",
         "087e731585d45fa31c8dcda87dc442652f3d2fd7ee1b11453bef3a64187aee06",
     ),
+];
+
+/// AVX-512 and AVX2 + FMA give the same bits for every result of the chain.
+const FMA: &[(&str, &str)] = &[
     (
         "rig::play",
         "d24805865d72da56cd45bd42cca1401ed30858634e424a0d06688ec00d8a045f",
     ),
+    (
+        "ident::arx",
+        "5f6df15cb9d8910f914d27040f05aaed0a013f96e082c194260b3b5c9369fffd",
+    ),
+    (
+        "invert::apply",
+        "32c3200c59847c52f1fc3d86a6daa18f11b717e3e10027e0d0de7ecd524a9677",
+    ),
+    (
+        "iterate::eta",
+        "93edc4ee25c623eba0bfbd9cdd6e711b0ba63583bb41e9b1900563d9d1424d50",
+    ),
+    (
+        "iterate::result",
+        "d096432e3602e1c8bd67d537d853d03d1f6e3113f9946161cfcc3c32d3982aba",
+    ),
 ];
 
 /// Pinned hashes of the rest, per instruction set.
-const PER_SET: &[(&str, &[(&str, &str)])] = &[(
-    "x86_64 avx512f",
-    &[
-        (
-            "ident::arx",
-            "5f6df15cb9d8910f914d27040f05aaed0a013f96e082c194260b3b5c9369fffd",
-        ),
-        (
-            "invert::apply",
-            "32c3200c59847c52f1fc3d86a6daa18f11b717e3e10027e0d0de7ecd524a9677",
-        ),
-        (
-            "iterate::eta",
-            "93edc4ee25c623eba0bfbd9cdd6e711b0ba63583bb41e9b1900563d9d1424d50",
-        ),
-        (
-            "iterate::result",
-            "d096432e3602e1c8bd67d537d853d03d1f6e3113f9946161cfcc3c32d3982aba",
-        ),
-    ],
-)];
+const PER_SET: &[(&str, &[(&str, &str)])] = &[
+    ("x86_64 avx512f", FMA),
+    ("x86_64 avx2+fma", FMA),
+    (
+        "x86_64 baseline",
+        &[
+            (
+                "rig::play",
+                "49ec844dc802eea76d971deb12fda5cc1b48330e7d8be6cc63bfbe2fc7e97a59",
+            ),
+            (
+                "ident::arx",
+                "bc929727f01d877dd818008fe0bfa0fd1814e887645cd86a8367715bd918dacf",
+            ),
+            (
+                "invert::apply",
+                "01689c1cc450a3de56aec9a48429e0c44abf020be81761b3fe887bba36842f32",
+            ),
+            (
+                "iterate::eta",
+                "4c17ac37164a3fe92f0976b6803a39b4f15238c18d39f0be9f7b15e89f457f1b",
+            ),
+            (
+                "iterate::result",
+                "26911a41e79ec9f593ea3c4b428ea386743ee48e28957db5b0de185549ea6eb5",
+            ),
+        ],
+    ),
+];
 
 #[test]
 fn results_are_pinned_bit_for_bit_and_do_not_depend_on_the_number_of_threads() {
