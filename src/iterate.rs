@@ -109,15 +109,22 @@ pub struct IterateOptions {
     pub ramp: Vec<f64>,
     /// The largest drive change a correction may make, as a multiple of the error it corrects:
     /// per drive, the change's RMS and peak against the corrected drive's, at most `max_step`
-    /// × the largest η (as a fraction) of the play it corrects. A larger step is shrunk to that
-    /// size, and one that would have to shrink below `MIN_SHRINK` is not played: the loop stops
-    /// with its best drive (the inverse's correction is out of proportion to the error — a
-    /// solve gone wrong, or a model that is not the rig's). ∞: no bound.
+    /// × the largest η (as a fraction) of the play it corrects, and never more than the drive
+    /// itself (`MAX_CHANGE`). A larger step is shrunk to that size, and one that would have to
+    /// shrink below `MIN_SHRINK` is not played: the loop stops with its best drive (the
+    /// inverse's correction is out of proportion to the error — a solve gone wrong, or a model
+    /// that is not the rig's). The default 1000 lets through what good inverses ask (an LQ
+    /// servo's corrections reach 15–200 × η where the plant's gain is low) and stops what
+    /// broken solves gave (4.6e4 × η: the circulant drive's end spikes). ∞: no multiple.
     pub max_step: f64,
 }
 
 /// A correction shrunk below this fraction of itself by `max_step` is not played.
 pub const MIN_SHRINK: f64 = 0.05;
+
+/// The most a correction may change a drive, relative to the drive (RMS and peak): one play
+/// never more than doubles a drive.
+pub const MAX_CHANGE: f64 = 1.0;
 
 /// How `iterate` re-identifies (sec. 1.4.6, 6.4.4).
 #[derive(Debug, Clone, PartialEq)]
@@ -181,7 +188,7 @@ impl Default for IterateOptions {
             accept_unknown_units: false,
             first_scale: 1.0,
             ramp: Vec::new(),
-            max_step: 10.0,
+            max_step: 1000.0,
         }
     }
 }
@@ -1253,7 +1260,7 @@ enum Step {
 /// peak), the worst of them against `max_step` × the largest η of the play corrected.
 fn step_shrink(corr: &Signals, drive: &Signals, gain: &[f64], eta: &[f64], max_step: f64) -> Step {
     let eps = worst(eta) / 100.0;
-    if !max_step.is_finite() || !eps.is_finite() {
+    if !eps.is_finite() {
         return Step::Whole;
     }
     let size = |x: &[f64]| {
@@ -1281,21 +1288,24 @@ fn step_shrink(corr: &Signals, drive: &Signals, gain: &[f64], eta: &[f64], max_s
         }
     }
     let (ratio, c, what, change, of) = worst_ratio;
-    let allowed = max_step * eps;
+    let allowed = (max_step * eps).min(MAX_CHANGE);
     if ratio <= allowed {
         return Step::Whole;
     }
     let f = allowed / ratio;
+    let why = if max_step * eps <= MAX_CHANGE {
+        format!("max_step {} allows {} ×", sig3(max_step), sig3(allowed))
+    } else {
+        "no correction may change a drive by more than its own size".to_string()
+    };
     let said = format!(
         "the drive change is {} × the drive it corrects ({what} of `{}`: {} against {}) for a \
-         largest η of {} % — out of proportion (max_step {} allows {} ×)",
+         largest η of {} % — out of proportion ({why})",
         sig3(ratio),
         drive.names().get(c).map(String::as_str).unwrap_or("?"),
         sig3(change),
         sig3(of),
-        sig3(100.0 * eps),
-        sig3(max_step),
-        sig3(allowed)
+        sig3(100.0 * eps)
     );
     if f < MIN_SHRINK {
         Step::Refused(format!(
@@ -1798,13 +1808,13 @@ mod tests {
         }
     }
 
-    /// The proportion check (`max_step`): on sec. 7.4's pair with a Nyquist tone in the
-    /// responses and no correction band, the inverse turns an error of a few per cent into a
-    /// drive change many times the drive, mostly at Nyquist. The change is shrunk to
-    /// max_step × η (RMS and peak per drive, and says so); without the check the whole change
-    /// is played; one that would shrink below 5 % of itself is not played. (The shrunk step
-    /// also corrects less of the error, 12.9 % against 4.0 % here: the check bounds what a
-    /// play risks, the correction band — on by default — keeps such content out.)
+    /// The proportion check (`max_step`, here 1): on sec. 7.4's pair with a Nyquist tone in
+    /// the responses and no correction band, the inverse turns an error of a few per cent into
+    /// a drive change larger than the drive, mostly at Nyquist. The change is shrunk to
+    /// max_step × η (RMS and peak per drive, and says so); with max_step ∞ a larger change is
+    /// played (bounded only by the drive's own size); one that would shrink below 5 % of
+    /// itself is not played. (The check bounds what a play risks; the correction band — on by
+    /// default — is what keeps such content out of a correction.)
     #[test]
     fn a_correction_out_of_proportion_to_the_error_is_shrunk_or_not_played() {
         let (inv, rig, desired) = sec_7_4_setup();
@@ -1814,11 +1824,12 @@ mod tests {
             band: CorrectionBand::None,
             retries: 0,
             zero_drive: false,
+            max_step: 1.0,
             ..Default::default()
         };
         let mut rig = Nyquist {
             inner: rig,
-            level: 0.01,
+            level: 0.002,
         };
         let h = run(&mut rig, &inv, &desired, &o);
         assert_eq!(h.iterations.len(), 2, "{:?}", h.events);
@@ -1840,8 +1851,8 @@ mod tests {
                 .zip(d0.channel(c))
                 .map(|(a, b)| a - b)
                 .collect();
-            assert!(rms(&ch) <= 10.0 * eps * rms(d0.channel(c)) * (1.0 + 1e-9));
-            assert!(peak(&ch) <= 10.0 * eps * peak(d0.channel(c)) * (1.0 + 1e-9));
+            assert!(rms(&ch) <= eps * rms(d0.channel(c)) * (1.0 + 1e-9));
+            assert!(peak(&ch) <= eps * peak(d0.channel(c)) * (1.0 + 1e-9));
         }
         // without the check the whole change is played
         let free = run(
@@ -1853,7 +1864,12 @@ mod tests {
                 ..o.clone()
             },
         );
-        assert!(!free.events.iter().any(|e| e.contains("out of proportion")));
+        // (only the bound of a drive's own size still holds)
+        assert!(free
+            .events
+            .iter()
+            .filter(|e| e.contains("out of proportion"))
+            .all(|e| e.contains("more than its own size")));
         let f1 = free.drive(1).unwrap();
         let biggest = (0..d0.channels())
             .map(|c| {
@@ -1866,8 +1882,8 @@ mod tests {
                 peak(&ch) / peak(d0.channel(c))
             })
             .fold(0.0f64, f64::max);
-        assert!(biggest > 10.0 * eps, "{biggest} against {eps}");
-        // a tone ten times stronger asks a change that would have to shrink below 5 %
+        assert!(biggest > eps, "{biggest} against {eps}");
+        // a tone fifty times stronger asks a change that would have to shrink below 5 %
         rig.level = 0.1;
         let h = run(&mut rig, &inv, &desired, &o);
         assert_eq!(h.iterations.len(), 1, "{:?}", h.events);

@@ -84,8 +84,12 @@ pub enum Correction {
     Thesis,
     /// u ← u_base + Σ c_{j,a} T(e_j)_a over the last two corrections j and every drive a, the
     /// coefficients minimising Σᵢ ‖eᵢ‖² / ‖desiredᵢ‖² on the model (least squares on the
-    /// responses to each part; 2m response-sized records are kept). The error cannot grow; the
-    /// corrections stop when it no longer falls.
+    /// responses to each part; 2m response-sized records are kept), refined for the sum of the
+    /// channels' η itself (an L1 ratio, eq. 6.11: reweighted least squares, up to 16 parts).
+    /// A combination is taken only if Σ ηᵢ² falls on the model — else the step from the current
+    /// drives is halved, up to three times — so η as reported cannot grow; the corrections stop
+    /// when it no longer falls. (The squares alone can fall while η grows: 1.42 → 1.47 % on sec.
+    /// 7.5's system with a tight loop.)
     MinimalResidual,
 }
 
@@ -242,6 +246,18 @@ impl LqServo {
                 .map(|((x, z), wi)| wi * x.iter().zip(z).map(|(p, q)| p * q).sum::<f64>())
                 .sum()
         };
+        // η (eq. 6.11) is an L1 ratio: per channel 1 / Σ|desiredᵢ|
+        let l1w: Vec<f64> = desired
+            .iter_channels()
+            .map(|c| {
+                let s: f64 = c.iter().map(|v| v.abs()).sum();
+                if s > 0.0 {
+                    1.0 / s
+                } else {
+                    1.0
+                }
+            })
+            .collect();
         let m = u.channels();
         // the base the window's parts are added to, and the window: per correction, its drives
         // and the model's response to each drive channel of them
@@ -311,9 +327,12 @@ impl LqServo {
             let Some(c) = crate::linalg::solve_spd(&g, &b) else {
                 break;
             };
-            let c: Vec<f64> = (0..nc).map(|i| c.get(i, 0)).collect();
+            let mut c: Vec<f64> = (0..nc).map(|i| c.get(i, 0)).collect();
             if c.iter().any(|v| !v.is_finite()) {
                 break;
+            }
+            if nc <= IRLS_MAX_PARTS {
+                c = l1_coefficients(&cols, &e_base, &l1w, c);
             }
             let mut cand = base.clone();
             for (j, (du, _)) in window.iter().enumerate() {
@@ -324,17 +343,132 @@ impl LqServo {
                     }
                 });
             }
-            let yc = self.plant.simulate(&cand)?;
-            let ec = desired.sub(&yc).map_err(sig_err)?;
-            let next = dot(&ec, &ec);
-            if next.is_nan() || next >= now * (1.0 - 1e-9) {
-                break;
+            // taken only if Σ ηᵢ² (η as reported, eq. 6.11) falls on the model: the step from
+            // the current drives towards the candidate is halved until it does, three times
+            let now_eta = sum_sq(history.last().map(Vec::as_slice).unwrap_or(&[]));
+            let mut taken = None;
+            for t in [1.0, 0.5, 0.25, 0.125] {
+                let (cand_t, c_t) = if t == 1.0 {
+                    (cand.clone(), c.clone())
+                } else {
+                    let blended = cand.clone().edit_channels(|a, x| {
+                        for (v, w) in x.iter_mut().zip(u.channel(a)) {
+                            *v = w + t * (*v - w);
+                        }
+                    });
+                    // the current drives are base + Σ coef·parts of the window, so the blend's
+                    // coefficients are the same blend (a correction new to the window had 0)
+                    let c_t = (0..nc)
+                        .map(|i| {
+                            let old = coef.get(i).copied().unwrap_or(0.0);
+                            let old = if window.len() == 2 && i >= m {
+                                0.0
+                            } else {
+                                old
+                            };
+                            old + t * (c[i] - old)
+                        })
+                        .collect();
+                    (blended, c_t)
+                };
+                let yc = self.plant.simulate(&cand_t)?;
+                let ec = desired.sub(&yc).map_err(sig_err)?;
+                let next = dot(&ec, &ec);
+                let got = etas(desired, &yc);
+                if next.is_finite() && sum_sq(&got) < now_eta * (1.0 - 1e-9) {
+                    taken = Some((cand_t, ec, next, c_t, got));
+                    break;
+                }
             }
-            history.push(etas(desired, &yc));
+            let Some((cand, ec, next, c, got)) = taken else {
+                break;
+            };
+            history.push(got);
             (u, e, now, coef) = (cand, ec, next, c);
         }
         Ok((u, history))
     }
+}
+
+/// The most parts (2 corrections × drives) whose coefficients are refined for η itself
+/// (`l1_coefficients`); each refinement pass costs parts² × responses × samples.
+const IRLS_MAX_PARTS: usize = 16;
+
+fn sum_sq(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        f64::INFINITY
+    } else {
+        v.iter().map(|x| x * x).sum()
+    }
+}
+
+/// The coefficients c of the parts `cols` that minimise Σᵢ wᵢ Σₜ |e_base − Σₖ cₖ colₖ|ᵢₜ — the
+/// sum of the channels' η (eq. 6.11 is an L1 ratio, wᵢ = 1 / Σ|desiredᵢ|), where the least
+/// squares start `c` minimises the squares: iteratively reweighted least squares (weights
+/// wᵢ / max(|rᵢₜ|, δᵢ), δᵢ = 1e-6 of channel i's mean absolute residual), eight passes, each kept
+/// only if it lowers the L1 objective.
+#[allow(clippy::needless_range_loop)] // the Gram matrix's lower triangle, k and l both index
+fn l1_coefficients(cols: &[&Signals], e_base: &Signals, l1w: &[f64], mut c: Vec<f64>) -> Vec<f64> {
+    let nc = cols.len();
+    let p = e_base.channels();
+    let residual = |c: &[f64], i: usize| -> Vec<f64> {
+        let mut r = e_base.channel(i).to_vec();
+        for (k, col) in cols.iter().enumerate() {
+            if c[k] != 0.0 {
+                for (v, x) in r.iter_mut().zip(col.channel(i)) {
+                    *v -= c[k] * x;
+                }
+            }
+        }
+        r
+    };
+    let objective = |c: &[f64]| -> f64 {
+        (0..p)
+            .map(|i| l1w[i] * residual(c, i).iter().map(|v| v.abs()).sum::<f64>())
+            .sum()
+    };
+    let mut best = objective(&c);
+    for _ in 0..8 {
+        let mut g = Mat::zeros(nc, nc);
+        let mut b = Mat::zeros(nc, 1);
+        for i in 0..p {
+            let r = residual(&c, i);
+            let mean = r.iter().map(|v| v.abs()).sum::<f64>() / r.len().max(1) as f64;
+            let delta = (1e-6 * mean).max(f64::MIN_POSITIVE);
+            let om: Vec<f64> = r.iter().map(|v| l1w[i] / v.abs().max(delta)).collect();
+            let e = e_base.channel(i);
+            for k in 0..nc {
+                let ck = cols[k].channel(i);
+                for l in 0..=k {
+                    let cl = cols[l].channel(i);
+                    let v: f64 = om.iter().zip(ck).zip(cl).map(|((o, a), b)| o * a * b).sum();
+                    g.set(k, l, g.get(k, l) + v);
+                    if l != k {
+                        g.set(l, k, g.get(l, k) + v);
+                    }
+                }
+                let v: f64 = om.iter().zip(ck).zip(e).map(|((o, a), b)| o * a * b).sum();
+                b.set(k, 0, b.get(k, 0) + v);
+            }
+        }
+        let ridge = 1e-12 * (0..nc).map(|i| g.get(i, i)).fold(0.0, f64::max);
+        for i in 0..nc {
+            g.set(i, i, g.get(i, i) + ridge.max(f64::MIN_POSITIVE));
+        }
+        let Some(sol) = crate::linalg::solve_spd(&g, &b) else {
+            break;
+        };
+        let next: Vec<f64> = (0..nc).map(|i| sol.get(i, 0)).collect();
+        if next.iter().any(|v| !v.is_finite()) {
+            break;
+        }
+        let obj = objective(&next);
+        if obj >= best {
+            break;
+        }
+        (c, best) = (next, obj);
+    }
+    c
 }
 
 fn sig_err(e: crate::signal::SignalError) -> InvertError {

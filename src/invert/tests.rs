@@ -701,3 +701,176 @@ fn a_start_from_the_data_removes_the_slow_poles_start_up_transient() {
         }
     }
 }
+
+/// Sec. 7.5's system at the thesis' 40 Hz, an ARX model identified on random forces with 1 %
+/// measurement noise, desired responses from four realisations of sec. 7.4.3's forces: every
+/// stage of the LQ route lowers Σ ηᵢ² on the model (by construction — a combination that would
+/// raise it is halved towards the current drives, up to three times, else the corrections stop;
+/// the least squares minimise Σ‖eᵢ‖²/‖dᵢ‖², which can fall while the L1 ratio η grows), with
+/// the default weights and with a tight loop (effort 0.01, where the per-channel η of the
+/// least-squares step grew: 1.42 → 1.47 %); with the thesis' weights Q = I, R = I two
+/// corrections beat table 7.2 (0.5 / 1.1 %) on every realisation (0.42–0.48 / 0.64–0.68 %
+/// measured); the default weights reach 0.59–0.63 / 0.50–0.54 %.
+#[test]
+fn lq_corrections_never_raise_eta_on_the_model() {
+    use crate::excite::{random, RandomSpec};
+    use crate::ident::arx as identify;
+    use crate::ident::tests::opts;
+    let fs = 40.0;
+    let sys = two_mass(fs);
+    let u = random(&RandomSpec::flat(
+        2,
+        fs,
+        200.0,
+        (0.0, 0.5 * fs),
+        10.0,
+        4,
+        0.0,
+    ))
+    .unwrap()
+    .with_names(vec!["u1".into(), "u2".into()])
+    .unwrap();
+    let y = sys.simulate(&u).unwrap();
+    let noise = random(&RandomSpec::flat(
+        2,
+        fs,
+        200.0,
+        (0.0, 0.5 * fs),
+        1.0,
+        99,
+        0.0,
+    ))
+    .unwrap();
+    let rms = y.rms();
+    let y = y.edit_channels(|c, x| {
+        x.iter_mut()
+            .zip(noise.channel(c))
+            .for_each(|(v, e)| *v += 0.01 * rms[c] * e)
+    });
+    let set = identify(&u, &y, &opts(crate::model::Kind::Normal, 2))
+        .unwrap()
+        .equations();
+    for seeds in [(716u64, 717u64), (1, 2), (3, 4), (5, 6)] {
+        let one = |band: (f64, f64), seed: u64| {
+            random(&RandomSpec {
+                channels: 1,
+                fs,
+                duration: 60.0,
+                band,
+                rms: vec![10.0],
+                psd: crate::excite::Psd::Flat,
+                seed,
+                fade: 2.0,
+            })
+            .unwrap()
+        };
+        let f = one((0.1, 6.0), seeds.0)
+            .stack(
+                &one((0.05, 2.0), seeds.1)
+                    .with_names(vec!["ch2".into()])
+                    .unwrap(),
+            )
+            .unwrap();
+        let desired = sys.simulate(&f).unwrap();
+        for (what, q, r, effort) in [
+            ("default", None, None, 1.0),
+            ("tight", None, None, 0.01),
+            (
+                "thesis",
+                Some(Mat::identity(4)),
+                Some(Mat::identity(2)),
+                1.0,
+            ),
+        ] {
+            let o = lq::LqOptions {
+                reference: Some(desired.clone()),
+                q,
+                r,
+                effort,
+                ..Default::default()
+            };
+            let inv = lq::lq(Source::Arx(&set), &o).unwrap();
+            let Realisation::Servo(s) = inv.realisation() else {
+                panic!("not a servo route")
+            };
+            let (_, h) = s.drives(&desired).unwrap();
+            let sq = |e: &[f64]| e.iter().map(|v| v * v).sum::<f64>();
+            assert!(h.len() >= 2, "{seeds:?} {what}: {h:?}");
+            for w in h.windows(2) {
+                assert!(sq(&w[1]) < sq(&w[0]), "{seeds:?} {what}: {h:?}");
+            }
+            let last = h.last().unwrap();
+            match what {
+                "thesis" => assert!(
+                    h.len() == 3 && last[0] <= 0.5 && last[1] <= 1.1,
+                    "{seeds:?}: {h:?}"
+                ),
+                "default" => assert!(last[0] <= 0.7 && last[1] <= 0.6, "{seeds:?}: {h:?}"),
+                _ => {}
+            }
+        }
+    }
+}
+
+/// `iterate` with the LQ servo route on a rig the model fits (sec. 7.5's system at 40 Hz, an
+/// ARX model identified on random forces): η ≤ 0.1 % within five corrections (0.62 / 0.53 % →
+/// 0.074 / 0.080 % after one, measured), with and without the correction band, and no
+/// correction is held back by the proportion check (with max_step 10 it was: every LQ
+/// correction is 15–200 × η there, and the loop crawled to 0.07 % in eight).
+#[test]
+fn iterate_with_the_lq_servo_converges_on_a_rig_the_model_fits() {
+    use crate::excite::{random, RandomSpec};
+    use crate::ident::arx as identify;
+    use crate::ident::tests::opts;
+    use crate::iterate::{iterate, CorrectionBand, IterateOptions};
+    let fs = 40.0;
+    let sys = two_mass(fs);
+    let u = random(&RandomSpec::flat(
+        2,
+        fs,
+        200.0,
+        (0.0, 0.5 * fs),
+        10.0,
+        4,
+        0.0,
+    ))
+    .unwrap()
+    .with_names(vec!["u1".into(), "u2".into()])
+    .unwrap();
+    let y = sys.simulate(&u).unwrap();
+    let set = identify(&u, &y, &opts(crate::model::Kind::Normal, 2))
+        .unwrap()
+        .equations();
+    let desired = sys.simulate(&forces(fs, 60.0)).unwrap();
+    let o = lq::LqOptions {
+        reference: Some(desired.clone()),
+        ..Default::default()
+    };
+    let inv = lq::lq(Source::Arx(&set), &o).unwrap();
+    let mut rig = crate::rig::LinearRig::new(sys.clone());
+    for band in [CorrectionBand::Auto, CorrectionBand::None] {
+        let h = iterate(
+            &mut rig,
+            &inv,
+            &desired,
+            &IterateOptions {
+                max_iter: 5,
+                target: 0.1,
+                band,
+                ..Default::default()
+            },
+            &mut |_, _, _| Ok(None),
+        )
+        .unwrap();
+        let etas: Vec<&Vec<f64>> = h.iterations.iter().map(|i| &i.eta).collect();
+        assert!(
+            h.iterations.len() <= 6 && h.iterations.last().unwrap().eta.iter().all(|e| *e <= 0.1),
+            "{band:?}: {etas:?}"
+        );
+        assert!(
+            !h.events.iter().any(|e| e.contains("out of proportion")),
+            "{:?}",
+            h.events
+        );
+    }
+}

@@ -207,7 +207,7 @@ fn iterate_options(o: &Opts) -> RhaiResultOf<IterateOptions> {
             == Some("accept_unknown"),
         first_scale: o.f64_in("first_scale", 0.0, 1.0)?.unwrap_or(1.0),
         ramp: o.one_or_many("ramp")?.unwrap_or_default(),
-        max_step: o.f64_in("max_step", 1.0, f64::INFINITY)?.unwrap_or(10.0),
+        max_step: o.f64_in("max_step", 1.0, f64::INFINITY)?.unwrap_or(1000.0),
         reidentify: match o.get("reidentify") {
             None => None,
             Some(v) => match v.read_lock::<Map>().map(|m| m.clone()) {
@@ -1147,9 +1147,10 @@ assert(refused);"#,
          drive limit that refuses a play under \"abort\" says at what scale the drive would \
          fit, and the first_scale to start with. Every correction is checked for proportion \
          before it is played: per drive, the change's RMS and peak against the drive's may be at \
-         most `max_step` (default 10) × the largest η it corrects (as a fraction) — a larger \
-         change is shrunk to that size, and one that would shrink below 5 % of itself is not \
-         played (the loop stops with its best drive and says why). Units: a desired channel in a compatible unit \
+         most `max_step` (default 1000) × the largest η it corrects (as a fraction), and never \
+         more than the drive itself — a larger change is shrunk to that size, and one that \
+         would shrink below 5 % of itself is not played (the loop stops with its best drive \
+         and says why). Units: a desired channel in a compatible unit \
          (N against the rig's kN, µε against mε, in against mm) is converted to the rig's with \
          a line saying so; a unit of another dimension is refused before the first play, and \
          so is one reverso does not know unless `units: \"accept_unknown\"`. Every drive and \
