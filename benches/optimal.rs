@@ -22,8 +22,18 @@
 //! of the difference-equation solve at 2, 6 and 16 drives (N = 1e5), which should not grow with
 //! the number of drives.
 //!
+//! Lightly damped chains (`chains`): m-c-k chains of 6 and 16 masses at 512 Hz with every mode
+//! decaying at 1 /s and 0.5 /s (slowest poles |p| = 0.998 and 0.999), a force at every mass and
+//! every displacement measured, N = 1e6 — and the 64-mass lab chain at N = 1.8e6 with
+//! `REVERSO_BENCH_LAB=1`: the circulant route's drive (time, peak RSS over the record, η on the
+//! model, its peak over the record's first and last second against the true drive's) and η
+//! after each of three norm-optimal ILC corrections on the model; against it in the same run,
+//! the CG solve (default options) of the 6-mass chain at N = 1e5 with its time, iterations and
+//! drive difference.
+//!
 //! Set `REVERSO_BENCH_SAMPLES` to change the record length (`REVERSO_BENCH_WIDE_SAMPLES=0` skips
-//! the lab-width part, `REVERSO_BENCH_ONLY=wide` runs it alone). Run: `cargo bench --bench optimal`.
+//! the lab-width part, `REVERSO_BENCH_ONLY=wide` or `chains` runs that part alone). Run:
+//! `cargo bench --bench optimal`.
 
 #![allow(clippy::needless_range_loop)]
 
@@ -302,7 +312,177 @@ fn wide(n: usize) {
     }
 }
 
+/// A chain of `n` unit masses, springs (2π·15 Hz)² N/m, every mode decaying at `decay` /s.
+fn chain(n: usize, fs: f64, decay: f64) -> StateSpace {
+    let k = (2.0 * std::f64::consts::PI * 15.0f64).powi(2);
+    let mut km = Mat::zeros(n, n);
+    for i in 0..n {
+        km.set(i, i, if i + 1 < n { 2.0 * k } else { k });
+        if i + 1 < n {
+            km.set(i, i + 1, -k);
+            km.set(i + 1, i, -k);
+        }
+    }
+    let forced: Vec<usize> = (0..n).collect();
+    reverso::rig::mck(
+        &Mat::identity(n),
+        &Mat::identity(n).scaled(2.0 * decay),
+        &km,
+        &forced,
+        reverso::rig::Quantity::Displacement,
+        1000.0,
+        fs,
+    )
+    .unwrap()
+}
+
+fn peak(x: &[f64]) -> f64 {
+    x.iter().fold(0.0f64, |a, v| a.max(v.abs()))
+}
+
+/// The lightly damped chains (see the header).
+fn chains() {
+    let fs = 512.0;
+    let mut cases = vec![(6, 1.0, 1_000_000usize), (16, 0.5, 1_000_000)];
+    if std::env::var("REVERSO_BENCH_LAB").is_ok_and(|v| v == "1") {
+        cases.push((64, 1.0, 1_800_000));
+    }
+    for (n, decay, len) in cases {
+        let model = chain(n, fs, decay);
+        let radius = model
+            .poles()
+            .unwrap()
+            .iter()
+            .map(|p| p.abs())
+            .fold(0.0, f64::max);
+        let truth = random(&RandomSpec::flat(
+            n,
+            fs,
+            len as f64 / fs,
+            (0.5, 40.0),
+            1.0,
+            3,
+            1.0,
+        ))
+        .unwrap();
+        let desired = model.simulate(&truth).unwrap();
+        let record = (desired.data().len() * 8) as f64;
+        let inv = OptimalInverse::new(
+            &model,
+            &OptimalOptions {
+                max_cg: 0,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        reset_peak();
+        let before = rss() as f64;
+        let t = Instant::now();
+        let (u, solve) = inv.drives_for(&desired).unwrap();
+        let secs = t.elapsed().as_secs_f64();
+        let peak_rss = peak_rss() as f64;
+        let y = model.simulate(&u).unwrap();
+        let mut eta = reverso::metrics::eta_per_channel(&desired, &y).unwrap();
+        let worst = |e: &[f64]| e.iter().fold(0.0f64, |a, v| a.max(*v));
+        let sec = fs as usize;
+        let (mut ends, mut true_ends) = (0.0f64, 0.0f64);
+        for c in 0..n {
+            let (a, b) = (u.channel(c), truth.channel(c));
+            ends = ends.max(peak(&a[..sec])).max(peak(&a[len - sec..]));
+            true_ends = true_ends.max(peak(&b[..sec])).max(peak(&b[len - sec..]));
+        }
+        println!(
+            "chain of {n} masses, |p| = {radius:.4}, N = {len}: circulant drive {secs:.2} s ({} \
+             CG iterations on the ends{}), peak RSS {:.2} × the record ({:.2} × above what was \
+             resident); η on the model ≤ {:.3} %; the drive's peak over the first and last \
+             second {:.3} against the true drive's {:.3}",
+            solve.iterations,
+            solve
+                .grid
+                .map(|(k, want)| format!(", symbol held at {k} of {want} lines"))
+                .unwrap_or_default(),
+            peak_rss / record,
+            (peak_rss - before).max(0.0) / record,
+            worst(&eta),
+            ends,
+            true_ends
+        );
+        drop(y);
+        // three norm-optimal ILC corrections on a rig equal to the model
+        let mut u = u;
+        let mut line = format!("  η per ILC correction: {:.4} %", worst(&eta));
+        for _ in 0..3 {
+            let y = model.simulate(&u).unwrap();
+            let e = desired.sub(&y).unwrap();
+            drop(y);
+            let t = Instant::now();
+            let (du, _) = inv.drives_owned(e).unwrap();
+            let dt = t.elapsed().as_secs_f64();
+            u = u.add(&du).unwrap();
+            eta =
+                reverso::metrics::eta_per_channel(&desired, &model.simulate(&u).unwrap()).unwrap();
+            line.push_str(&format!(" → {:.4} % ({dt:.1} s)", worst(&eta)));
+        }
+        println!("{line}");
+    }
+    // the plain reference: CG on the 6-mass chain at N = 1e5
+    let len = 100_000;
+    let model = chain(6, fs, 1.0);
+    let truth = random(&RandomSpec::flat(
+        6,
+        fs,
+        len as f64 / fs,
+        (0.5, 40.0),
+        1.0,
+        3,
+        1.0,
+    ))
+    .unwrap();
+    let desired = model.simulate(&truth).unwrap();
+    let t = Instant::now();
+    let circ = OptimalInverse::new(
+        &model,
+        &OptimalOptions {
+            max_cg: 0,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let (uc, sc) = circ.drives_for(&desired).unwrap();
+    let tc = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let cg = OptimalInverse::new(&model, &OptimalOptions::default()).unwrap();
+    let (ug, sg) = cg.drives_for(&desired).unwrap();
+    let tg = t.elapsed().as_secs_f64();
+    let gap = uc
+        .data()
+        .iter()
+        .zip(ug.data())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f64, f64::max);
+    let eta_of = |u: &Signals| {
+        let e = reverso::metrics::eta_per_channel(&desired, &model.simulate(u).unwrap()).unwrap();
+        e.iter().fold(0.0f64, |a, v| a.max(*v))
+    };
+    println!(
+        "  reference: CG (default options) on the 6-mass chain, N = {len}: {tg:.2} s, {} \
+         iterations (residual {:.1e}), η {:.3} %; the circulant route {tc:.2} s ({} end \
+         iterations), η {:.3} %: ×{:.1}; drives differ by {:.1e} of the CG drive's peak",
+        sg.iterations,
+        sg.residual,
+        eta_of(&ug),
+        sc.iterations,
+        eta_of(&uc),
+        tg / tc,
+        gap / peak(ug.data())
+    );
+}
+
 fn main() {
+    if std::env::var("REVERSO_BENCH_ONLY").is_ok_and(|v| v == "chains") {
+        chains();
+        return;
+    }
     let wide_n = std::env::var("REVERSO_BENCH_WIDE_SAMPLES")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -447,4 +627,5 @@ fn main() {
     if wide_n > 0 {
         wide(wide_n);
     }
+    chains();
 }

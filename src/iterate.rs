@@ -115,7 +115,7 @@ pub struct IterateOptions {
     /// inverse's correction is out of proportion to the error — a solve gone wrong, or a model
     /// that is not the rig's). The default 1000 lets through what good inverses ask (an LQ
     /// servo's corrections reach 15–200 × η where the plant's gain is low) and stops what
-    /// broken solves gave (4.6e4 × η: the circulant drive's end spikes). ∞: no multiple.
+    /// broken solves gave (4.6e4 × η: the circulant drive's end spikes). ∞: no check at all.
     pub max_step: f64,
 }
 
@@ -1260,7 +1260,7 @@ enum Step {
 /// peak), the worst of them against `max_step` × the largest η of the play corrected.
 fn step_shrink(corr: &Signals, drive: &Signals, gain: &[f64], eta: &[f64], max_step: f64) -> Step {
     let eps = worst(eta) / 100.0;
-    if !eps.is_finite() {
+    if !max_step.is_finite() || !eps.is_finite() {
         return Step::Whole;
     }
     let size = |x: &[f64]| {
@@ -1811,8 +1811,8 @@ mod tests {
     /// The proportion check (`max_step`, here 1): on sec. 7.4's pair with a Nyquist tone in
     /// the responses and no correction band, the inverse turns an error of a few per cent into
     /// a drive change larger than the drive, mostly at Nyquist. The change is shrunk to
-    /// max_step × η (RMS and peak per drive, and says so); with max_step ∞ a larger change is
-    /// played (bounded only by the drive's own size); one that would shrink below 5 % of
+    /// max_step × η (RMS and peak per drive, and says so); with max_step ∞ (no check) the
+    /// whole change is played; one that would shrink below 5 % of
     /// itself is not played. (The check bounds what a play risks; the correction band — on by
     /// default — is what keeps such content out of a correction.)
     #[test]
@@ -1864,12 +1864,7 @@ mod tests {
                 ..o.clone()
             },
         );
-        // (only the bound of a drive's own size still holds)
-        assert!(free
-            .events
-            .iter()
-            .filter(|e| e.contains("out of proportion"))
-            .all(|e| e.contains("more than its own size")));
+        assert!(!free.events.iter().any(|e| e.contains("out of proportion")));
         let f1 = free.drive(1).unwrap();
         let biggest = (0..d0.channels())
             .map(|c| {
@@ -2517,6 +2512,8 @@ mod tests {
             gain: vec![2.0],
             max_iter: 8,
             target: 0.0,
+            // the overshoot is what this test needs; the proportion check would shrink it
+            max_step: f64::INFINITY,
             ..Default::default()
         };
         let h = run(&mut rig, &inv, &desired, &o);
@@ -2530,6 +2527,27 @@ mod tests {
         let best = worst(&h.iterations[h.best].eta);
         assert!(h.iterations.iter().all(|i| worst(&i.eta) >= best));
         assert!(best < worst(&h.iterations[0].eta));
+        // with the proportion check (the default) the overshoot is never played: the first
+        // correction, 2.4 × the drive, is shrunk to the drive's own size and η falls
+        let checked = run(
+            &mut rig,
+            &inv,
+            &desired,
+            &IterateOptions {
+                max_step: 1000.0,
+                ..o
+            },
+        );
+        assert!(
+            checked
+                .events
+                .iter()
+                .take(3)
+                .any(|e| e.contains("more than its own size")),
+            "{:?}",
+            checked.events
+        );
+        assert!(worst(&checked.iterations[1].eta) < worst(&checked.iterations[0].eta));
     }
 
     /// With every play readable from a file, the loop keeps only the latest in memory, returns
