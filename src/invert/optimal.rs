@@ -531,6 +531,11 @@ struct Work {
 const END_CG: usize = 400;
 const END_TOL: f64 = 1e-6;
 
+/// The most a circulant drive's end windows may peak against its peak between them
+/// (`EndPlan::check_ends`): a rig's drive at rest at both ends never needs ten times its
+/// largest value elsewhere there.
+const END_PEAK_MULTIPLE: f64 = 10.0;
+
 /// Where the circulant drive is corrected exactly (`OptimalInverse::end_correction`): a window
 /// of `w` samples at each end of the record (the slowest pole's decay to 1e-4), each solved
 /// on itself and `reach` samples beyond (the decay to 1e-8: what lies farther changes the
@@ -558,6 +563,45 @@ impl EndPlan {
     /// before it (for the state it starts in) and after it (for the adjoint).
     fn segment(&self, a: usize, w: usize, len: usize) -> (usize, usize) {
         (a.saturating_sub(self.reach), (a + w + self.reach).min(len))
+    }
+
+    /// Refuses a circulant drive whose end windows peak at more than `END_PEAK_MULTIPLE` × its
+    /// peak between them, per drive: what an end correction that did not converge leaves (a
+    /// 64-mass chain at |p| = 0.998: 47 700 against the true drive's 4). A drive of one window
+    /// (the whole record) has nothing to compare with and passes.
+    fn check_ends(
+        &self,
+        u: &[f64],
+        len: usize,
+        names: &[String],
+        radius: f64,
+        iterations: usize,
+    ) -> Result<(), InvertError> {
+        let [(_, w0), (a1, _)] = self.windows[..] else {
+            return Ok(());
+        };
+        for (j, name) in names.iter().enumerate() {
+            let x = &u[j * len..(j + 1) * len];
+            if let Some(k) = x.iter().position(|v| !v.is_finite()) {
+                return Err(OptimalInverse::diverged(k));
+            }
+            let peak = |s: &[f64]| s.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let inner = peak(&x[w0..a1]);
+            for (what, end) in [("first", &x[..w0]), ("last", &x[a1..])] {
+                let p = peak(end);
+                if p > END_PEAK_MULTIPLE * inner {
+                    return Err(InvertError::Invalid(format!(
+                        "the circulant solve's drive `{name}` peaks at {p:.4e} in its {what} {w0} \
+                         samples against {inner:.4e} between the ends (more than \
+                         {END_PEAK_MULTIPLE} ×): the exact solve of the record's ends did not \
+                         converge ({iterations} CG iterations; slowest pole |p| = {radius:.5}), \
+                         and such a drive is not handed on — solve with max_cg ≥ 1 (conjugate \
+                         gradients over the whole record), or taper the desired responses' ends"
+                    )));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The desired responses (p × len) over each window's segment, channel-major.
@@ -1298,6 +1342,7 @@ impl OptimalInverse {
         u.shrink_to_fit();
         crate::progress::tell("invert::optimal", 50, 100);
         let iterations = self.end_correction(&mut u, len, &plan, &near_ends, w2, scale)?;
+        plan.check_ends(&u, len, &self.drives, self.radius, iterations)?;
         crate::progress::tell("invert::optimal", 100, 100);
         Ok((
             u,
@@ -2710,6 +2755,34 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// A circulant drive whose end windows peak at more than 10 × its peak between them is
+    /// refused, naming the drive, the end and the fix; one window (a short record) and a drive
+    /// within the multiple pass.
+    #[test]
+    fn a_drive_with_wild_ends_is_refused() {
+        let plan = EndPlan::new(1000, 100, 50);
+        assert_eq!(plan.windows, vec![(0, 100), (900, 100)]);
+        let names = vec!["f1".to_string(), "f2".to_string()];
+        let mut u: Vec<f64> = (0..2000).map(|i| ((i as f64) * 0.1).sin()).collect();
+        assert!(plan.check_ends(&u, 1000, &names, 0.998, 7).is_ok());
+        u[1000 + 990] = 9.9;
+        assert!(plan.check_ends(&u, 1000, &names, 0.998, 7).is_ok());
+        u[1000 + 990] = 10.5;
+        let e = plan
+            .check_ends(&u, 1000, &names, 0.998, 7)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("`f2` peaks at 1.0500e1 in its last 100 samples"),
+            "{e}"
+        );
+        assert!(e.contains("max_cg ≥ 1"), "{e}");
+        u[1000 + 990] = f64::NAN;
+        assert!(plan.check_ends(&u, 1000, &names, 0.998, 7).is_err());
+        let one = EndPlan::new(200, 100, 50);
+        assert!(one.check_ends(&u[..400], 200, &names, 0.998, 7).is_ok());
     }
 
     /// The discrepancy principle on the two-mass system of sec. 7.5 (both inverses unstable),

@@ -594,13 +594,15 @@ assert(s.riccati_residual < 1e-10 && s.delays.len() == 2);"#,
          difference equations (cost ∝ its coefficients per sample, not states²). The CG is \
          preconditioned by the inverse of the normal equations' circulant symbol \
          HᴴW²H + λ + μ|1 − e^(−jω)|², kept Hermitian-packed on a grid refined until it \
-         interpolates to 5 % (at most a quarter of the drives' size), with the record's last \
-         samples rescaled by their share of the impulse energy (`precondition: false` gives \
-         plain CG). `max_cg: 0` is the circulant solve: no CG, u = S⁻¹GᵀW²y_d (the \
-         frequency-domain optimal drive, exact but for the record's first and last seconds; \
-         one adjoint product where each CG iteration costs two more) — the way to norm-optimal \
-         ILC at lab size, whose next correction takes out what the ends leave (not with \
-         `bounds`). Memory: the desired responses and about five records more for CG; the \
+         interpolates to 5 % (at most the drives' own size; a grid held below what the \
+         slowest pole asks is said in iterate's trace), with the record's last samples rescaled \
+         by their share of the impulse energy (`precondition: false` gives plain CG). \
+         `max_cg: 0` is the circulant solve: no CG over the record, u = S⁻¹GᵀW²y_d (the \
+         frequency-domain optimal drive, the adjoint taken over a lead-in at rest and the \
+         record) and then the exact solve on a window at each end of the record (the slowest \
+         pole's decay), so that a lightly damped rig's drive ends as the exact one does — one \
+         adjoint product and CG on the ends only: the way to norm-optimal ILC at lab size (not \
+         with `bounds`). Memory: the desired responses and about five records more for CG; the \
          circulant solve works in one buffer grown from the desired responses' copy to the \
          drives' spectra, two records at most. Progress per iteration as `invert::optimal`. In iterate() it is norm-optimal ILC; with `bounds`, \
          each correction is solved so that the corrected drive keeps within them.",
@@ -614,7 +616,7 @@ let inv = invert::optimal(plant, #{lambda: 1e-10, tol: 1e-8, max_cg: 2000});
 assert(inv.method == "optimal");
 let y = plant.simulate(inv.apply(desired));
 assert(metrics::eta(desired, y)[0] < 1.0 && metrics::eta(desired, y)[1] < 1.0);
-// the circulant solve (max_cg: 0): the CG solve's drive, but near the record's ends
+// the circulant solve (max_cg: 0): the CG solve's drive
 let c = invert::optimal(plant, #{max_cg: 0}).apply(desired);
 let u = invert::optimal(plant).apply(desired);
 let e = metrics::eta(u.slice(2, 18), c.slice(2, 18));
