@@ -378,7 +378,17 @@ fn chains() {
         reset_peak();
         let before = rss() as f64;
         let t = Instant::now();
-        let (u, solve) = inv.drives_for(&desired).unwrap();
+        let (u, solve) = match inv.drives_for(&desired) {
+            Ok(d) => d,
+            Err(e) => {
+                println!(
+                    "chain of {n} masses, |p| = {radius:.4}, N = {len}: the circulant route \
+                     refused after {:.1} s: {e}",
+                    t.elapsed().as_secs_f64()
+                );
+                continue;
+            }
+        };
         let secs = t.elapsed().as_secs_f64();
         let peak_rss = peak_rss() as f64;
         let y = model.simulate(&u).unwrap();
