@@ -531,10 +531,11 @@ struct Work {
 const END_CG: usize = 400;
 const END_TOL: f64 = 1e-6;
 
-/// The most a circulant drive's end windows may peak against its peak between them
-/// (`EndPlan::check_ends`): a rig's drive at rest at both ends never needs ten times its
-/// largest value elsewhere there.
-const END_PEAK_MULTIPLE: f64 = 10.0;
+/// The most the model's weighted response error over an end window of a circulant drive may
+/// be, in RMS, against the weighted desired responses' RMS over the record
+/// (`OptimalInverse::check_ends`): a zero drive leaves about 1 there, a right one far less; an
+/// end correction that did not converge left 2000 (the 64-mass lab chain).
+const END_ERROR_MULTIPLE: f64 = 2.0;
 
 /// Where the circulant drive is corrected exactly (`OptimalInverse::end_correction`): a window
 /// of `w` samples at each end of the record (the slowest pole's decay to 1e-4), each solved
@@ -563,45 +564,6 @@ impl EndPlan {
     /// before it (for the state it starts in) and after it (for the adjoint).
     fn segment(&self, a: usize, w: usize, len: usize) -> (usize, usize) {
         (a.saturating_sub(self.reach), (a + w + self.reach).min(len))
-    }
-
-    /// Refuses a circulant drive whose end windows peak at more than `END_PEAK_MULTIPLE` × its
-    /// peak between them, per drive: what an end correction that did not converge leaves (a
-    /// 64-mass chain at |p| = 0.998: 47 700 against the true drive's 4). A drive of one window
-    /// (the whole record) has nothing to compare with and passes.
-    fn check_ends(
-        &self,
-        u: &[f64],
-        len: usize,
-        names: &[String],
-        radius: f64,
-        iterations: usize,
-    ) -> Result<(), InvertError> {
-        let [(_, w0), (a1, _)] = self.windows[..] else {
-            return Ok(());
-        };
-        for (j, name) in names.iter().enumerate() {
-            let x = &u[j * len..(j + 1) * len];
-            if let Some(k) = x.iter().position(|v| !v.is_finite()) {
-                return Err(OptimalInverse::diverged(k));
-            }
-            let peak = |s: &[f64]| s.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            let inner = peak(&x[w0..a1]);
-            for (what, end) in [("first", &x[..w0]), ("last", &x[a1..])] {
-                let p = peak(end);
-                if p > END_PEAK_MULTIPLE * inner {
-                    return Err(InvertError::Invalid(format!(
-                        "the circulant solve's drive `{name}` peaks at {p:.4e} in its {what} {w0} \
-                         samples against {inner:.4e} between the ends (more than \
-                         {END_PEAK_MULTIPLE} ×): the exact solve of the record's ends did not \
-                         converge ({iterations} CG iterations; slowest pole |p| = {radius:.5}), \
-                         and such a drive is not handed on — solve with max_cg ≥ 1 (conjugate \
-                         gradients over the whole record), or taper the desired responses' ends"
-                    )));
-                }
-            }
-        }
-        Ok(())
     }
 
     /// The desired responses (p × len) over each window's segment, channel-major.
@@ -1317,6 +1279,18 @@ impl OptimalInverse {
         // the end corrections need the desired responses near the ends: copied out before the
         // buffer becomes the drives
         let near_ends = plan.copy_near_ends(&desired, p, len);
+        // the weighted desired responses' RMS over the record, the scale of the end check
+        let size = ((0..p)
+            .map(|i| {
+                w2[i]
+                    * desired[i * len..(i + 1) * len]
+                        .iter()
+                        .map(|v| v * v)
+                        .sum::<f64>()
+            })
+            .sum::<f64>()
+            / (p * len).max(1) as f64)
+            .sqrt();
         let pre = plan.reach;
         let lp = len + pre;
         let mut y = desired;
@@ -1342,7 +1316,7 @@ impl OptimalInverse {
         u.shrink_to_fit();
         crate::progress::tell("invert::optimal", 50, 100);
         let iterations = self.end_correction(&mut u, len, &plan, &near_ends, w2, scale)?;
-        plan.check_ends(&u, len, &self.drives, self.radius, iterations)?;
+        self.check_ends(&u, len, &plan, &near_ends, w2, size, iterations)?;
         crate::progress::tell("invert::optimal", 100, 100);
         Ok((
             u,
@@ -1353,6 +1327,62 @@ impl OptimalInverse {
                 grid,
             },
         ))
+    }
+
+    /// Refuses a circulant drive whose end windows leave the model a weighted response error
+    /// (RMS over the window) above `END_ERROR_MULTIPLE` × `size`, the weighted desired
+    /// responses' RMS over the record: what an end correction that did not converge leaves (a
+    /// 64-mass chain at |p| = 0.998: end peaks of 47 700 against the true drive's 4, η on the
+    /// model 2e5 %). A drive of one window (the whole record) is the exact solve and passes.
+    #[allow(clippy::too_many_arguments)]
+    fn check_ends(
+        &self,
+        u: &[f64],
+        len: usize,
+        plan: &EndPlan,
+        near_ends: &[Vec<f64>],
+        w2: &[f64],
+        size: f64,
+        iterations: usize,
+    ) -> Result<(), InvertError> {
+        if plan.windows.len() < 2 {
+            return Ok(());
+        }
+        let m = self.m;
+        for (&(a, w), yd) in plan.windows.iter().zip(near_ends) {
+            let (s0, s1) = plan.segment(a, w, len);
+            let ls = s1 - s0;
+            let mut useg = vec![0.0; m * ls];
+            for j in 0..m {
+                useg[j * ls..(j + 1) * ls].copy_from_slice(&u[j * len + s0..j * len + s1]);
+            }
+            if let Some(k) = useg.iter().position(|v| !v.is_finite()) {
+                return Err(Self::diverged(s0 + k % ls));
+            }
+            let y = self.forward(&useg, ls);
+            let off = a - s0;
+            let mut sum = 0.0;
+            for (i, wi) in w2.iter().enumerate() {
+                for t in off..off + w {
+                    sum += wi * (yd[i * ls + t] - y[i * ls + t]).powi(2);
+                }
+            }
+            let rms = (sum / (self.p * w).max(1) as f64).sqrt();
+            if rms.is_nan() || rms > END_ERROR_MULTIPLE * size {
+                let which = if a == 0 { "first" } else { "last" };
+                return Err(InvertError::Invalid(format!(
+                    "the circulant solve's drive leaves the model a response error over the \
+                     record's {which} {w} samples of {} × the desired responses' RMS (weighted; \
+                     at most {END_ERROR_MULTIPLE} ×): the exact solve of the record's ends did \
+                     not converge ({iterations} CG iterations; slowest pole |p| = {:.5}), and \
+                     such a drive is not handed on — solve with max_cg ≥ 1 (conjugate gradients \
+                     over the whole record)",
+                    crate::human::sig3(rms / size.max(f64::MIN_POSITIVE)),
+                    self.radius
+                )));
+            }
+        }
+        Ok(())
     }
 
     /// The exact end corrections of a circulant drive `u`: the drive is replaced, over a
@@ -2757,32 +2787,53 @@ mod tests {
         }
     }
 
-    /// A circulant drive whose end windows peak at more than 10 × its peak between them is
-    /// refused, naming the drive, the end and the fix; one window (a short record) and a drive
-    /// within the multiple pass.
+    /// A drive whose end window leaves the model a response error above twice the desired
+    /// responses' RMS is refused, naming the end and the fix; the true drive passes, and a
+    /// short record (one window, the exact solve) is not checked.
     #[test]
     fn a_drive_with_wild_ends_is_refused() {
-        let plan = EndPlan::new(1000, 100, 50);
-        assert_eq!(plan.windows, vec![(0, 100), (900, 100)]);
-        let names = vec!["f1".to_string(), "f2".to_string()];
-        let mut u: Vec<f64> = (0..2000).map(|i| ((i as f64) * 0.1).sin()).collect();
-        assert!(plan.check_ends(&u, 1000, &names, 0.998, 7).is_ok());
-        u[1000 + 990] = 9.9;
-        assert!(plan.check_ends(&u, 1000, &names, 0.998, 7).is_ok());
-        u[1000 + 990] = 10.5;
-        let e = plan
-            .check_ends(&u, 1000, &names, 0.998, 7)
-            .unwrap_err()
-            .to_string();
+        let fs = 512.0;
+        let model = chain(2, fs, 1.0);
+        let len = 40_000;
+        let truth = crate::excite::random(&crate::excite::RandomSpec::flat(
+            2,
+            fs,
+            len as f64 / fs,
+            (0.5, 40.0),
+            1.0,
+            3,
+            1.0,
+        ))
+        .unwrap();
+        let desired = model.simulate(&truth).unwrap();
+        let inv = OptimalInverse::new(
+            &model,
+            &OptimalOptions {
+                max_cg: 0,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let (w2, _) = inv.weights_for(desired.data(), len).unwrap();
+        let plan = EndPlan::new(len, inv.decay_to(1e-4) + 64, inv.decay_to(1e-8) + 64);
+        assert_eq!(plan.windows.len(), 2);
+        let near = plan.copy_near_ends(desired.data(), 2, len);
+        let check = |u: &[f64]| inv.check_ends(u, len, &plan, &near, &w2, 1.0, 0);
+        let mut u = truth.data().to_vec();
+        check(&u).unwrap();
+        // a burst in the last samples, as an unconverged end correction leaves
+        u[2 * len - 400..2 * len - 200]
+            .iter_mut()
+            .for_each(|v| *v += 300.0);
+        let e = check(&u).unwrap_err().to_string();
         assert!(
-            e.contains("`f2` peaks at 1.0500e1 in its last 100 samples"),
+            e.contains("record's last") && e.contains("max_cg ≥ 1"),
             "{e}"
         );
-        assert!(e.contains("max_cg ≥ 1"), "{e}");
-        u[1000 + 990] = f64::NAN;
-        assert!(plan.check_ends(&u, 1000, &names, 0.998, 7).is_err());
-        let one = EndPlan::new(200, 100, 50);
-        assert!(one.check_ends(&u[..400], 200, &names, 0.998, 7).is_ok());
+        u[2 * len - 30] = f64::NAN;
+        assert!(check(&u).is_err());
+        let one = EndPlan::new(len, len, 10);
+        assert!(inv.check_ends(&u, len, &one, &near, &w2, 1.0, 0).is_ok());
     }
 
     /// The discrepancy principle on the two-mass system of sec. 7.5 (both inverses unstable),
