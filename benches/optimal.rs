@@ -312,28 +312,9 @@ fn wide(n: usize) {
     }
 }
 
-/// A chain of `n` unit masses, springs (2π·15 Hz)² N/m, every mode decaying at `decay` /s.
+/// `rig::mck_chain`: `n` masses, every mode decaying at `decay` /s.
 fn chain(n: usize, fs: f64, decay: f64) -> StateSpace {
-    let k = (2.0 * std::f64::consts::PI * 15.0f64).powi(2);
-    let mut km = Mat::zeros(n, n);
-    for i in 0..n {
-        km.set(i, i, if i + 1 < n { 2.0 * k } else { k });
-        if i + 1 < n {
-            km.set(i, i + 1, -k);
-            km.set(i + 1, i, -k);
-        }
-    }
-    let forced: Vec<usize> = (0..n).collect();
-    reverso::rig::mck(
-        &Mat::identity(n),
-        &Mat::identity(n).scaled(2.0 * decay),
-        &km,
-        &forced,
-        reverso::rig::Quantity::Displacement,
-        1000.0,
-        fs,
-    )
-    .unwrap()
+    reverso::rig::mck_chain(n, decay, fs).unwrap()
 }
 
 fn peak(x: &[f64]) -> f64 {

@@ -2695,32 +2695,9 @@ mod tests {
         assert!(e.contains("not 3 responses × 4 samples"), "{e}");
     }
 
-    /// A chain of `n` unit masses, springs (2π·15 Hz)² N/m between them and to the ground at
-    /// the first, mass-proportional damping with every mode decaying at `decay` 1/s (|p| =
-    /// e^{−decay/fs}: 0.998 at 1/s, 0.999 at 0.5/s, 512 Hz), a force at every mass and every
-    /// displacement measured in mm: a lightly damped rig whose responses have the sampling
-    /// zero near z = −1.
+    /// `rig::mck_chain` (see there).
     pub(crate) fn chain(n: usize, fs: f64, decay: f64) -> StateSpace {
-        let k = (2.0 * std::f64::consts::PI * 15.0f64).powi(2);
-        let mut km = Mat::zeros(n, n);
-        for i in 0..n {
-            km.set(i, i, if i + 1 < n { 2.0 * k } else { k });
-            if i + 1 < n {
-                km.set(i, i + 1, -k);
-                km.set(i + 1, i, -k);
-            }
-        }
-        let forced: Vec<usize> = (0..n).collect();
-        crate::rig::mck(
-            &Mat::identity(n),
-            &Mat::identity(n).scaled(2.0 * decay),
-            &km,
-            &forced,
-            crate::rig::Quantity::Displacement,
-            1000.0,
-            fs,
-        )
-        .unwrap()
+        crate::rig::mck_chain(n, decay, fs).unwrap()
     }
 
     /// The circulant route on lightly damped chains (6 masses at |p| = 0.998, 16 at 0.999):

@@ -418,6 +418,33 @@ pub enum Quantity {
 /// documented bound; a larger structure is a reduced (modal) model's job.
 pub const MAX_MCK_DOF: usize = 500;
 
+/// A hard test rig: a chain of `n` unit masses joined by springs of (2π·15 Hz)² N/m (the first
+/// also to the ground), mass-proportional damping with every mode decaying at `decay` 1/s (the
+/// slowest pole |p| = e^{−decay/fs}: 0.998 at 1 /s and 512 Hz), a force at every mass and every
+/// displacement measured in mm — lightly damped, as many drives as responses, and a sampling
+/// zero near z = −1 in every response (`mck`).
+pub fn mck_chain(n: usize, decay: f64, fs: f64) -> Result<StateSpace, RigError> {
+    let k = (2.0 * std::f64::consts::PI * 15.0f64).powi(2);
+    let mut km = Mat::zeros(n, n);
+    for i in 0..n {
+        km.set(i, i, if i + 1 < n { 2.0 * k } else { k });
+        if i + 1 < n {
+            km.set(i, i + 1, -k);
+            km.set(i + 1, i, -k);
+        }
+    }
+    let forced: Vec<usize> = (0..n).collect();
+    mck(
+        &Mat::identity(n),
+        &Mat::identity(n).scaled(2.0 * decay),
+        &km,
+        &forced,
+        Quantity::Displacement,
+        1000.0,
+        fs,
+    )
+}
+
 /// The continuous model of an n-DOF mass–spring–damper, M z̈ + C ż + K z = S f (eq. 7.13), with
 /// the forces f at the degrees of freedom `forced`, the state [z; ż], and `quantity` × `scale`
 /// measured at every degree of freedom (acceleration has a direct transmission), discretised
