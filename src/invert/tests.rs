@@ -702,21 +702,10 @@ fn a_start_from_the_data_removes_the_slow_poles_start_up_transient() {
     }
 }
 
-/// Sec. 7.5's system at the thesis' 40 Hz, an ARX model identified on random forces with 1 %
-/// measurement noise, desired responses from four realisations of sec. 7.4.3's forces: every
-/// stage of the LQ route lowers Σ ηᵢ² on the model (by construction — a combination that would
-/// raise it is halved towards the current drives, up to three times, else the corrections stop;
-/// the least squares minimise Σ‖eᵢ‖²/‖dᵢ‖², which can fall while the L1 ratio η grows), with
-/// the default weights and with a tight loop (effort 0.01, where the per-channel η of the
-/// least-squares step grew: 1.42 → 1.47 %); with the thesis' weights Q = I, R = I two
-/// corrections beat table 7.2 (0.5 / 1.1 %) on every realisation (0.42–0.48 / 0.64–0.68 %
-/// measured); the default weights reach 0.59–0.63 / 0.50–0.54 %.
-#[test]
-fn lq_corrections_never_raise_eta_on_the_model() {
+/// Sec. 7.5's system at `fs` and a normal ARX model of order 2 identified on 200 s of random
+/// forces (0 to Nyquist, 10 N RMS), its responses with white noise at `noise` × their RMS.
+fn identified_two_mass(fs: f64, noise: f64) -> (StateSpace, ArxSet) {
     use crate::excite::{random, RandomSpec};
-    use crate::ident::arx as identify;
-    use crate::ident::tests::opts;
-    let fs = 40.0;
     let sys = two_mass(fs);
     let u = random(&RandomSpec::flat(
         2,
@@ -730,26 +719,45 @@ fn lq_corrections_never_raise_eta_on_the_model() {
     .unwrap()
     .with_names(vec!["u1".into(), "u2".into()])
     .unwrap();
-    let y = sys.simulate(&u).unwrap();
-    let noise = random(&RandomSpec::flat(
-        2,
-        fs,
-        200.0,
-        (0.0, 0.5 * fs),
-        1.0,
-        99,
-        0.0,
-    ))
-    .unwrap();
-    let rms = y.rms();
-    let y = y.edit_channels(|c, x| {
-        x.iter_mut()
-            .zip(noise.channel(c))
-            .for_each(|(v, e)| *v += 0.01 * rms[c] * e)
-    });
-    let set = identify(&u, &y, &opts(crate::model::Kind::Normal, 2))
+    let mut y = sys.simulate(&u).unwrap();
+    if noise > 0.0 {
+        let white = random(&RandomSpec::flat(
+            2,
+            fs,
+            200.0,
+            (0.0, 0.5 * fs),
+            1.0,
+            99,
+            0.0,
+        ))
+        .unwrap();
+        let rms = y.rms();
+        y = y.edit_channels(|c, x| {
+            x.iter_mut()
+                .zip(white.channel(c))
+                .for_each(|(v, e)| *v += noise * rms[c] * e)
+        });
+    }
+    let set = crate::ident::arx(&u, &y, &crate::ident::tests::opts(Kind::Normal, 2))
         .unwrap()
         .equations();
+    (sys, set)
+}
+
+/// Sec. 7.5's system at the thesis' 40 Hz, an ARX model identified on random forces with 1 %
+/// measurement noise, desired responses from four realisations of sec. 7.4.3's forces: every
+/// stage of the LQ route lowers Σ ηᵢ² on the model (by construction — a combination that would
+/// raise it is halved towards the current drives, up to three times, else the corrections stop;
+/// the least squares minimise Σ‖eᵢ‖²/‖dᵢ‖², which can fall while the L1 ratio η grows), with
+/// the default weights and with a tight loop (effort 0.01, where the per-channel η of the
+/// least-squares step grew: 1.42 → 1.47 %); with the thesis' weights Q = I, R = I two
+/// corrections beat table 7.2 (0.5 / 1.1 %) on every realisation (0.42–0.48 / 0.64–0.68 %
+/// measured); the default weights reach 0.59–0.63 / 0.50–0.54 %.
+#[test]
+fn lq_corrections_never_raise_eta_on_the_model() {
+    use crate::excite::{random, RandomSpec};
+    let fs = 40.0;
+    let (sys, set) = identified_two_mass(fs, 0.01);
     for seeds in [(716u64, 717u64), (1, 2), (3, 4), (5, 6)] {
         let one = |band: (f64, f64), seed: u64| {
             random(&RandomSpec {
@@ -819,28 +827,9 @@ fn lq_corrections_never_raise_eta_on_the_model() {
 /// correction is 15–200 × η there, and the loop crawled to 0.07 % in eight).
 #[test]
 fn iterate_with_the_lq_servo_converges_on_a_rig_the_model_fits() {
-    use crate::excite::{random, RandomSpec};
-    use crate::ident::arx as identify;
-    use crate::ident::tests::opts;
     use crate::iterate::{iterate, CorrectionBand, IterateOptions};
     let fs = 40.0;
-    let sys = two_mass(fs);
-    let u = random(&RandomSpec::flat(
-        2,
-        fs,
-        200.0,
-        (0.0, 0.5 * fs),
-        10.0,
-        4,
-        0.0,
-    ))
-    .unwrap()
-    .with_names(vec!["u1".into(), "u2".into()])
-    .unwrap();
-    let y = sys.simulate(&u).unwrap();
-    let set = identify(&u, &y, &opts(crate::model::Kind::Normal, 2))
-        .unwrap()
-        .equations();
+    let (sys, set) = identified_two_mass(fs, 0.0);
     let desired = sys.simulate(&forces(fs, 60.0)).unwrap();
     let o = lq::LqOptions {
         reference: Some(desired.clone()),
